@@ -1,0 +1,173 @@
+"""Typed parameter objects of a leg (SPEC 3) and their flat array form for the kernels.
+
+Only the quadriceps Fcm (seed Table 2), body mass and height (Table 1), f and PW_max (Sect. 2.3.2)
+come from the paper; every default below is one of SPEC 3's *documented plausible values*.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from fes_gym.model import layout as L
+
+PW_SAFETY_LIMIT_US = 420.0  # SPEC 1: nothing the project outputs may command more
+
+
+@dataclass(frozen=True)
+class MuscleParams:
+    """One stimulated muscle group (Eqs. 1, 3-9). Lengths in m, rates in 1/s, forces in N."""
+
+    fcm_n: float
+    lext_m: float
+    lc0_m: float
+    l0_m: float
+    moment_arm_m: float
+    kcm_per_fcm: float = 10.0  # Kcm = kcm_per_fcm * Fcm / Lc0 (plausible value)
+    ks_n_per_m: float = 2.0e4
+    uc_per_s: float = 15.0
+    ur_per_s: float = 3.0
+    tau_c_s: float = 0.020
+    tau_r_s: float = 0.010
+    b: float = 0.5
+    c1: float = 1.0
+    c2: float = 8.0
+    c3: float = 0.5
+
+    @property
+    def kcm_n_per_m(self) -> float:
+        return self.kcm_per_fcm * self.fcm_n / self.lc0_m
+
+
+@dataclass(frozen=True)
+class FatigueParams:
+    """SPEC 2 fitness model: mu' = (mu_min - mu) a / T_fat + (1 - mu)(1 - a) / T_rec."""
+
+    mu_min: float = 0.2
+    t_fat_s: float = 30.0
+    t_rec_s: float = 50.0
+
+
+@dataclass(frozen=True)
+class LegParams:
+    """A quadriceps-hamstrings-shank unit. ``fcm`` says which quadriceps Fcm is in force."""
+
+    name: str
+    mass_kg: float
+    height_m: float
+    inertia_kgm2: float
+    viscosity_nms: float
+    static_torque_nm: float
+    theta0_rad: float
+    pw_max_us: float
+    frequency_hz: float
+    quadriceps: MuscleParams
+    hamstrings: MuscleParams
+    fcm_first_n: float
+    fcm_updated_n: float
+    fcm: str = "first"
+    source: str = ""
+    notes: str = ""
+    extra: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def with_fcm(self, fcm: str | float) -> "LegParams":
+        """The same leg with the quadriceps Fcm of 'first', 'updated', or a value in N."""
+        if fcm == "first":
+            value, label = self.fcm_first_n, "first"
+        elif fcm == "updated":
+            value, label = self.fcm_updated_n, "updated"
+        elif isinstance(fcm, (int, float)) and not isinstance(fcm, bool) and math.isfinite(fcm) and fcm > 0:
+            value, label = float(fcm), f"{float(fcm):g} N"
+        else:
+            raise ValueError(f"fcm must be 'first', 'updated' or a positive force in N, got {fcm!r}")
+        return replace(self, fcm=label, quadriceps=replace(self.quadriceps, fcm_n=value))
+
+    def to_array(self, fatigue: FatigueParams | None = None) -> np.ndarray:
+        """Flat float64 parameter vector in the layout of ``fes_gym.model.layout``."""
+        p = np.zeros(L.N_PARAMS)
+        fat = fatigue or FatigueParams()
+        for off, m, sign in ((L.QUAD, self.quadriceps, 1.0), (L.HAM, self.hamstrings, -1.0)):
+            p[off + L.FCM] = m.fcm_n
+            p[off + L.KCM] = m.kcm_n_per_m
+            p[off + L.LC0] = m.lc0_m
+            p[off + L.L0] = m.l0_m
+            p[off + L.LEXT] = m.lext_m
+            p[off + L.ARM] = m.moment_arm_m
+            p[off + L.SIGN] = sign
+            p[off + L.KS] = m.ks_n_per_m
+            p[off + L.UC] = m.uc_per_s
+            p[off + L.UR] = m.ur_per_s
+            p[off + L.TAU_C] = m.tau_c_s
+            p[off + L.TAU_R] = m.tau_r_s
+            p[off + L.B_FL] = m.b
+            p[off + L.C1] = m.c1
+            p[off + L.C2] = m.c2
+            p[off + L.C3] = m.c3
+            p[off + L.MU_MIN] = fat.mu_min
+            p[off + L.T_FAT] = fat.t_fat_s
+            p[off + L.T_REC] = fat.t_rec_s
+        p[L.J] = self.inertia_kgm2
+        p[L.B] = self.viscosity_nms
+        p[L.K] = self.static_torque_nm
+        p[L.THETA0] = self.theta0_rad
+        p[L.PW_MAX] = self.pw_max_us
+        p[L.FREQ] = self.frequency_hz
+        p[L.FATIGUE_ON] = 1.0 if fatigue is not None else 0.0
+        return p
+
+
+def anthropometric_leg(
+    name: str,
+    mass_kg: float,
+    height_m: float,
+    fcm_first_n: float,
+    fcm_updated_n: float,
+    *,
+    hamstrings_fcm_n: float = 200.0,
+    r1_m: float = 0.050,
+    r2_m: float = 0.030,
+    viscosity_nms: float = 0.5,
+    theta0_deg: float = 90.0,
+    pw_max_us: float = PW_SAFETY_LIMIT_US,
+    frequency_hz: float = 20.0,
+    inertia_kgm2: float | None = None,
+    static_torque_nm: float | None = None,
+    quadriceps: dict | None = None,
+    hamstrings: dict | None = None,
+    source: str = "",
+    notes: str = "",
+) -> LegParams:
+    """SPEC 3's formulas from body mass and height (shank-foot as one rigid body, de Leva-style fractions)."""
+    m_kg = 0.057 * mass_kg
+    ls_m = 0.246 * height_m
+    lq_ext = 0.260 * height_m
+    lh_ext = 0.250 * height_m
+    quad = MuscleParams(
+        fcm_n=fcm_first_n, lext_m=lq_ext, lc0_m=0.0533 * height_m,
+        l0_m=lq_ext + r1_m * math.radians(50.0), moment_arm_m=r1_m,
+    )
+    ham = MuscleParams(
+        fcm_n=hamstrings_fcm_n, lext_m=lh_ext, lc0_m=0.0592 * height_m,
+        l0_m=lh_ext - r2_m * math.radians(45.0), moment_arm_m=r2_m,
+    )
+    quad = replace(quad, **(quadriceps or {}))
+    ham = replace(ham, **(hamstrings or {}))
+    return LegParams(
+        name=name,
+        mass_kg=mass_kg,
+        height_m=height_m,
+        inertia_kgm2=m_kg * (0.668 * ls_m) ** 2 if inertia_kgm2 is None else inertia_kgm2,
+        viscosity_nms=viscosity_nms,
+        static_torque_nm=m_kg * 9.81 * 0.6 * ls_m if static_torque_nm is None else static_torque_nm,
+        theta0_rad=math.radians(theta0_deg),
+        pw_max_us=pw_max_us,
+        frequency_hz=frequency_hz,
+        quadriceps=quad,
+        hamstrings=ham,
+        fcm_first_n=fcm_first_n,
+        fcm_updated_n=fcm_updated_n,
+        source=source,
+        notes=notes,
+    )

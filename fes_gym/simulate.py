@@ -1,0 +1,395 @@
+"""Simulate the knee-FES model: a fast compiled path, a SciPy reference path, a step API and a batch API.
+
+Command line::
+
+    python -m fes_gym.simulate PROTOCOL.csv --subject S6L [--fcm updated] [--fatigue] --out SIM.csv [--plot SIM.png]
+
+Pulses are delivered at ``t0 + k/f`` (t0: the protocol's first sample); pulse k uses the PW in force
+at that instant, i.e. the last sample at or before it (SPEC 1-2).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from fes_gym.kernels import N_REC, rk4_batch, rk4_run
+from fes_gym.model import FatigueParams, LegParams
+from fes_gym.model.equations import calcium_phase, derivatives, recruitment, rest_strain
+from fes_gym.model.layout import (
+    ARM, EPSC_H, EPSC_Q, FC_H, FC_Q, HAM, KC_H, KC_Q, MU_H, MU_Q, N_STATE, OMEGA, QUAD, TAU_C,
+    TAU_R, THETA,
+)
+
+MAX_SUBSTEP_S = 2.5e-3  # SPEC 2: RK4 at 2.5 ms aligned with the pulses is within 2e-4 deg of LSODA
+
+
+def _fatigue(fatigue: bool | FatigueParams | None) -> FatigueParams | None:
+    if fatigue is True:
+        return FatigueParams()
+    if fatigue is False or fatigue is None:
+        return None
+    if isinstance(fatigue, FatigueParams):
+        return fatigue
+    raise TypeError(f"fatigue must be a bool or FatigueParams, got {fatigue!r}")
+
+
+def substep_s(leg: LegParams, *intervals_s: float) -> float:
+    """Largest step <= 2.5 ms that divides the pulse period, tau_c, tau_c + tau_r and ``intervals_s``."""
+    spans = [1.0 / leg.frequency_hz, *intervals_s]
+    for m in (leg.quadriceps, leg.hamstrings):
+        spans += [m.tau_c_s, m.tau_c_s + m.tau_r_s]
+    spans_ns = [round(s * 1e9) for s in spans]
+    for s, ns in zip(spans, spans_ns):
+        if ns <= 0 or abs(ns - s * 1e9) > 1e-2:
+            raise ValueError(f"time span {s!r} s is not a whole number of nanoseconds")
+    g_ns = spans_ns[0]
+    for ns in spans_ns[1:]:
+        g_ns = math.gcd(g_ns, ns)
+    return g_ns * 1e-9 / math.ceil(g_ns * 1e-9 / MAX_SUBSTEP_S - 1e-9)
+
+
+@dataclass
+class SimState:
+    """Everything needed to continue a simulation: the ODE state and the pulse schedule.
+
+    ``x`` is [theta (rad), theta' (rad/s), Kc_q, Fc_q, eps_c_q, Kc_h, Fc_h, eps_c_h, mu_q, mu_h];
+    ``since_steps`` counts substeps since each muscle's last delivered pulse (-1: none yet);
+    ``alpha`` is the recruitment in force; ``step_index`` counts substeps of ``h_s`` since t = 0.
+    """
+
+    x: np.ndarray
+    since_steps: np.ndarray
+    alpha: np.ndarray
+    step_index: int
+    h_s: float
+
+    @property
+    def t_s(self) -> float:
+        return self.step_index * self.h_s
+
+    @property
+    def theta_deg(self) -> float:
+        return math.degrees(self.x[THETA])
+
+    def copy(self) -> "SimState":
+        return replace(self, x=self.x.copy(), since_steps=self.since_steps.copy(), alpha=self.alpha.copy())
+
+
+def initial_state(leg: LegParams, theta_deg: float | None = None, h_s: float | None = None) -> SimState:
+    """SPEC 2's initial state: at rest (theta0 unless given), still, no force, fitness 1."""
+    p = leg.to_array()
+    theta = leg.theta0_rad if theta_deg is None else math.radians(theta_deg)
+    x = np.zeros(N_STATE)
+    x[THETA] = theta
+    x[EPSC_Q] = rest_strain(theta, p, QUAD)
+    x[EPSC_H] = rest_strain(theta, p, HAM)
+    x[MU_Q] = x[MU_H] = 1.0
+    return SimState(x, np.array([-1, -1], dtype=np.int64), np.zeros(2), 0, h_s or substep_s(leg))
+
+
+@dataclass
+class SimResult:
+    """A simulated trajectory, sampled at ``t_s``, in SPEC units (angles in degrees here)."""
+
+    t_s: np.ndarray
+    theta_deg: np.ndarray
+    dtheta_deg_s: np.ndarray
+    fq_n: np.ndarray
+    fh_n: np.ndarray
+    tq_nm: np.ndarray
+    th_nm: np.ndarray
+    alpha_q: np.ndarray
+    alpha_h: np.ndarray
+    mu_q: np.ndarray
+    mu_h: np.ndarray
+    kc_q: np.ndarray
+    kc_h: np.ndarray
+    epsc_q: np.ndarray
+    epsc_h: np.ndarray
+    pw_q_us: np.ndarray
+    pw_h_us: np.ndarray
+    final_state: SimState
+    method: str = "fast"
+    subject: str = ""
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def theta_rad(self) -> np.ndarray:
+        return np.radians(self.theta_deg)
+
+    @property
+    def dtheta_rad_s(self) -> np.ndarray:
+        return np.radians(self.dtheta_deg_s)
+
+
+def _result(leg: LegParams, t_s, rec, pw_q, pw_h, final: SimState, method: str) -> SimResult:
+    r_q, r_h = leg.quadriceps.moment_arm_m, leg.hamstrings.moment_arm_m
+    return SimResult(
+        t_s=t_s,
+        theta_deg=np.degrees(rec[:, THETA]),
+        dtheta_deg_s=np.degrees(rec[:, OMEGA]),
+        fq_n=rec[:, FC_Q].copy(),
+        fh_n=rec[:, FC_H].copy(),
+        tq_nm=rec[:, FC_Q] * r_q,
+        th_nm=rec[:, FC_H] * r_h,
+        alpha_q=rec[:, N_STATE].copy(),
+        alpha_h=rec[:, N_STATE + 1].copy(),
+        mu_q=rec[:, MU_Q].copy(),
+        mu_h=rec[:, MU_H].copy(),
+        kc_q=rec[:, KC_Q].copy(),
+        kc_h=rec[:, KC_H].copy(),
+        epsc_q=rec[:, EPSC_Q].copy(),
+        epsc_h=rec[:, EPSC_H].copy(),
+        pw_q_us=np.asarray(pw_q, float),
+        pw_h_us=np.asarray(pw_h, float),
+        final_state=final,
+        method=method,
+        subject=leg.name,
+    )
+
+
+def check_pw(pw_us: np.ndarray, leg: LegParams, what: str = "PW") -> np.ndarray:
+    """Refuse NaN, negative or above-PW_max pulse widths (SPEC 1 safety limit)."""
+    pw = np.asarray(pw_us, dtype=float)
+    if not np.all(np.isfinite(pw)):
+        raise ValueError(f"{what} contains NaN or infinite values")
+    if pw.size and pw.min() < 0.0:
+        raise ValueError(f"{what} contains a negative pulse width ({pw.min():g} us)")
+    if pw.size and pw.max() > leg.pw_max_us:
+        raise ValueError(f"{what} {pw.max():g} us exceeds PW_max = {leg.pw_max_us:g} us")
+    return pw
+
+
+def _grid(leg: LegParams, t_s: np.ndarray, state: SimState | None):
+    t = np.asarray(t_s, dtype=float)
+    if t.ndim != 1 or t.size < 2:
+        raise ValueError("t_s must hold at least two sample times")
+    dt = (t[-1] - t[0]) / (t.size - 1)
+    if dt <= 0 or np.max(np.abs(np.diff(t) - dt)) > 1e-6 * max(dt, 1e-3):
+        raise ValueError("t_s must be uniform and strictly increasing")
+    h = substep_s(leg, dt) if state is None else state.h_s
+    rec_every = round(dt / h)
+    if abs(rec_every * h - dt) > 1e-9:
+        raise ValueError(f"sampling interval {dt:g} s is not a multiple of the integration step {h:g} s")
+    n_steps = rec_every * (t.size - 1)
+    return t, dt, h, rec_every, n_steps
+
+
+def pulse_commands(t_s: np.ndarray, pw_us: np.ndarray, k0: int, n_steps: int, spp: int, h: float) -> np.ndarray:
+    """PW in force at each pulse due in substeps [k0, k0 + n_steps): the last sample at or before it."""
+    g = np.arange(((k0 + spp - 1) // spp) * spp, k0 + n_steps, spp)
+    t_pulse = (g - k0) * h + t_s[0]
+    dt = t_s[1] - t_s[0]
+    idx = np.clip(np.floor((t_pulse - t_s[0]) / dt + 1e-9).astype(np.int64), 0, len(t_s) - 1)
+    return np.asarray(pw_us, float)[idx]
+
+
+def simulate(
+    leg: LegParams,
+    t_s,
+    pw_q_us,
+    pw_h_us=None,
+    *,
+    fatigue: bool | FatigueParams | None = None,
+    method: str = "fast",
+    state: SimState | None = None,
+    rtol: float = 1e-7,
+    atol: float = 1e-9,
+) -> SimResult:
+    """Simulate a protocol sampled at uniform times ``t_s`` with the PW in force at each sample.
+
+    method: "fast" (compiled RK4, pulse-aligned substeps) or "reference" (``solve_ivp`` LSODA,
+    piecewise between Pi_c breakpoints). ``state`` continues from a previous ``final_state``.
+    """
+    t, dt, h, rec_every, n_steps = _grid(leg, t_s, state)
+    pw_q = check_pw(pw_q_us, leg, "quadriceps PW")
+    pw_h = check_pw(np.zeros_like(t) if pw_h_us is None else pw_h_us, leg, "hamstrings PW")
+    if pw_q.shape != t.shape or pw_h.shape != t.shape:
+        raise ValueError("PW arrays must have one value per sample time")
+    st = initial_state(leg, h_s=h) if state is None else state.copy()
+    spp = round(1.0 / (leg.frequency_hz * h))
+    cq = pulse_commands(t, pw_q, st.step_index, n_steps, spp, h)
+    ch = pulse_commands(t, pw_h, st.step_index, n_steps, spp, h)
+    p = leg.to_array(_fatigue(fatigue))
+    if method == "fast":
+        rec = np.empty((t.size, N_REC))
+        rk4_run(st.x, st.since_steps, st.alpha, st.step_index, n_steps, cq, ch, h, spp, p, rec_every, rec)
+    elif method == "reference":
+        rec = _reference_run(st, n_steps, cq, ch, h, spp, p, rec_every, rtol, atol)
+    else:
+        raise ValueError(f"method must be 'fast' or 'reference', got {method!r}")
+    st.step_index += n_steps
+    return _result(leg, t, rec, pw_q, pw_h, st, method)
+
+
+def _reference_run(st: SimState, n_steps, cq, ch, h, spp, p, rec_every, rtol, atol) -> np.ndarray:
+    """LSODA integrated piecewise: each piece lies between pulses and Pi_c breakpoints, so it is smooth
+    in Pi_c; sample times are hit exactly."""
+    rec = np.empty((n_steps // rec_every + 1, N_REC))
+    x = st.x.copy()
+    dx = np.empty(N_STATE)
+    last = [None if s < 0 else -s * h for s in st.since_steps]  # time of last delivered pulse, t = 0 here
+    alpha = st.alpha.copy()
+    t_end = n_steps * h
+    pulse_t = [(g - st.step_index) * h for g in range(st.step_index, st.step_index + n_steps) if g % spp == 0]
+    rec_t = np.arange(rec.shape[0]) * rec_every * h
+    offs = (QUAD, HAM)
+
+    def rhs(t, y):
+        pis = [0.0 if last[m] is None else calcium_phase(t - last[m], p, offs[m]) for m in (0, 1)]
+        derivatives(y, pis[0], pis[1], alpha[0], alpha[1], p, dx)
+        return dx.copy()
+
+    j = 0
+    t = 0.0
+    row = 0
+    while True:
+        while j < len(pulse_t) and pulse_t[j] <= t + 1e-12:
+            for m, cmd in ((0, cq[j]), (1, ch[j])):
+                alpha[m] = recruitment(cmd, p, offs[m])
+                if cmd > 0.0:
+                    last[m] = pulse_t[j]
+            j += 1
+        while row < len(rec_t) and rec_t[row] <= t + 1e-12:
+            rec[row, :N_STATE] = x
+            rec[row, N_STATE:] = alpha
+            row += 1
+        if row >= len(rec_t):
+            break
+        stops = [t_end, pulse_t[j] if j < len(pulse_t) else t_end]
+        for m in (0, 1):
+            if last[m] is not None:
+                tc = p[offs[m] + TAU_C]
+                stops += [last[m] + tc, last[m] + tc + p[offs[m] + TAU_R]]
+        t_next = min(s for s in stops if s > t + 1e-12)
+        t_eval = rec_t[(rec_t > t + 1e-12) & (rec_t < t_next - 1e-12)]
+        sol = solve_ivp(rhs, (t, t_next), x, method="LSODA", rtol=rtol, atol=atol,
+                        t_eval=np.append(t_eval, t_next))
+        if not sol.success:
+            raise RuntimeError(f"reference integration failed at t = {t:.4f} s: {sol.message}")
+        for k in range(t_eval.size):
+            rec[row, :N_STATE] = sol.y[:, k]
+            rec[row, N_STATE:] = alpha
+            row += 1
+        x = sol.y[:, -1].copy()
+        t = t_next
+    st.x[:] = x
+    st.alpha[:] = alpha
+    for m in (0, 1):
+        st.since_steps[m] = -1 if last[m] is None else round((t_end - last[m]) / h)
+    return rec
+
+
+class Stepper:
+    """Step API: advance one control interval at a time from a state (environment, MPC).
+
+    ``step(pw_q_us, pw_h_us)`` holds the commands for ``control_dt_s`` and returns the new state in
+    place; the command is clipped to [0, PW_max] here too, as a last safety net.
+    """
+
+    def __init__(self, leg: LegParams, *, control_dt_s: float = 0.05, fatigue=None, state: SimState | None = None):
+        self.leg = leg
+        self.h_s = substep_s(leg, control_dt_s)
+        self.n_steps = round(control_dt_s / self.h_s)
+        self.spp = round(1.0 / (leg.frequency_hz * self.h_s))
+        self.control_dt_s = control_dt_s
+        self.p = leg.to_array(_fatigue(fatigue))
+        self._cmd_q = np.zeros(self.n_steps // self.spp + 2)
+        self._cmd_h = np.zeros_like(self._cmd_q)
+        self._rec = np.empty((0, N_REC))
+        self.state = initial_state(leg, h_s=self.h_s) if state is None else state.copy()
+
+    def reset(self, state: SimState | None = None, theta_deg: float | None = None) -> SimState:
+        self.state = initial_state(self.leg, theta_deg, h_s=self.h_s) if state is None else state.copy()
+        return self.state
+
+    def step(self, pw_q_us: float, pw_h_us: float = 0.0) -> SimState:
+        pw_max = self.leg.pw_max_us
+        self._cmd_q[:] = min(max(pw_q_us, 0.0), pw_max)
+        self._cmd_h[:] = min(max(pw_h_us, 0.0), pw_max)
+        s = self.state
+        rk4_run(s.x, s.since_steps, s.alpha, s.step_index, self.n_steps, self._cmd_q, self._cmd_h,
+                self.h_s, self.spp, self.p, 0, self._rec)
+        s.step_index += self.n_steps
+        return s
+
+    @property
+    def torques_nm(self) -> tuple[float, float]:
+        x = self.state.x
+        return x[FC_Q] * self.p[QUAD + ARM], x[FC_H] * self.p[HAM + ARM]
+
+
+@dataclass
+class BatchResult:
+    """Batch rollouts on a common time grid: arrays shaped (batch, samples)."""
+
+    t_s: np.ndarray
+    theta_deg: np.ndarray
+    dtheta_deg_s: np.ndarray
+    fq_n: np.ndarray
+    fh_n: np.ndarray
+    tq_nm: np.ndarray
+    th_nm: np.ndarray
+    alpha_q: np.ndarray
+    alpha_h: np.ndarray
+    mu_q: np.ndarray
+    mu_h: np.ndarray
+
+
+def simulate_batch(
+    legs: LegParams | list[LegParams],
+    duration_s: float,
+    pw_q_pulses_us,
+    pw_h_pulses_us=None,
+    *,
+    sample_dt_s: float = 0.01,
+    fatigue: bool | FatigueParams | None = None,
+) -> BatchResult:
+    """Simulate B pulse patterns (arrays (B, n_pulses), one PW per pulse at k/f) on one leg or B legs,
+    from rest, in parallel. Legs must share f and the Pi_c timing (one substep for the batch)."""
+    pq = np.atleast_2d(np.asarray(pw_q_pulses_us, float))
+    ph = np.zeros_like(pq) if pw_h_pulses_us is None else np.atleast_2d(np.asarray(pw_h_pulses_us, float))
+    n_b = pq.shape[0]
+    leg_list = [legs] * n_b if isinstance(legs, LegParams) else list(legs)
+    if len(leg_list) != n_b or ph.shape != pq.shape:
+        raise ValueError("need one leg (or a single leg) and one hamstrings row per quadriceps row")
+    for leg in leg_list:
+        check_pw(pq, leg, "quadriceps PW")
+        check_pw(ph, leg, "hamstrings PW")
+    h = substep_s(leg_list[0], sample_dt_s)
+    if any(substep_s(leg, sample_dt_s) != h or leg.frequency_hz != leg_list[0].frequency_hz for leg in leg_list):
+        raise ValueError("all legs of a batch must share the stimulation frequency and Pi_c timing")
+    rec_every = round(sample_dt_s / h)
+    n_rec = int(round(duration_s / sample_dt_s)) + 1
+    n_steps = rec_every * (n_rec - 1)
+    spp = round(1.0 / (leg_list[0].frequency_hz * h))
+    n_pulses = -(-n_steps // spp)
+    if pq.shape[1] < n_pulses:
+        raise ValueError(f"{duration_s:g} s at {leg_list[0].frequency_hz:g} Hz needs {n_pulses} pulses per row, got {pq.shape[1]}")
+    fat = _fatigue(fatigue)
+    states = [initial_state(leg, h_s=h) for leg in leg_list]
+    x = np.stack([s.x for s in states])
+    since = np.full((n_b, 2), -1, dtype=np.int64)
+    alpha = np.zeros((n_b, 2))
+    p = np.stack([leg.to_array(fat) for leg in leg_list])
+    rec = np.empty((n_b, n_rec, N_REC))
+    rk4_batch(x, since, alpha, 0, n_steps, np.ascontiguousarray(pq), np.ascontiguousarray(ph), h, spp, p, rec_every, rec)
+    r_q = p[:, QUAD + ARM][:, None]
+    r_h = p[:, HAM + ARM][:, None]
+    return BatchResult(
+        t_s=np.arange(n_rec) * sample_dt_s,
+        theta_deg=np.degrees(rec[:, :, THETA]),
+        dtheta_deg_s=np.degrees(rec[:, :, OMEGA]),
+        fq_n=rec[:, :, FC_Q],
+        fh_n=rec[:, :, FC_H],
+        tq_nm=rec[:, :, FC_Q] * r_q,
+        th_nm=rec[:, :, FC_H] * r_h,
+        alpha_q=rec[:, :, N_STATE],
+        alpha_h=rec[:, :, N_STATE + 1],
+        mu_q=rec[:, :, MU_Q],
+        mu_h=rec[:, :, MU_H],
+    )

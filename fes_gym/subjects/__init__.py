@@ -1,0 +1,154 @@
+"""The legs of the seed, one TOML file each, loaded into validated ``LegParams``.
+
+A leg file needs ``name``, ``mass_kg``, ``height_m`` and ``[quadriceps] fcm_first_n, fcm_updated_n``;
+every other value comes from SPEC 3's formulas and plausible values unless the file overrides it:
+
+- top level: ``notes``, ``theta0_deg``, ``pw_max_us`` (<= 420), ``frequency_hz``
+- ``[joint]``: ``viscosity_nms``, ``inertia_kgm2``, ``static_torque_nm``
+- ``[quadriceps]`` and ``[hamstrings]`` (whose force is ``fcm_n``, default 200 N): ``moment_arm_m``,
+  ``lext_m``, ``lc0_m``, ``l0_m``, ``kcm_per_fcm``, ``ks_n_per_m``, ``uc_per_s``, ``ur_per_s``,
+  ``tau_c_s``, ``tau_r_s``, ``b``, ``c1``, ``c2``, ``c3``
+
+Unknown keys are refused (a typo must not silently fall back to a default).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+from fes_gym.model.params import PW_SAFETY_LIMIT_US, LegParams, anthropometric_leg
+
+SUBJECT_DIR = Path(__file__).parent
+SUBJECTS = ("S6L", "S7L", "S9R", "S9L", "S10R")
+
+
+class SubjectError(ValueError):
+    """A leg file or name that cannot be used; the message names the file, key and value."""
+
+
+def _positive(v):
+    return v > 0
+
+
+# key -> (check, description of the allowed values)
+_MUSCLE_KEYS = {
+    "moment_arm_m": (_positive, "> 0"),
+    "lext_m": (_positive, "> 0"),
+    "lc0_m": (_positive, "> 0"),
+    "l0_m": (_positive, "> 0"),
+    "kcm_per_fcm": (_positive, "> 0"),
+    "ks_n_per_m": (_positive, "> 0"),
+    "uc_per_s": (_positive, "> 0"),
+    "ur_per_s": (_positive, "> 0"),
+    "tau_c_s": (_positive, "> 0"),
+    "tau_r_s": (_positive, "> 0"),
+    "b": (_positive, "> 0"),
+    "c1": (lambda v: 0 < v <= 1, "in (0, 1]"),
+    "c2": (_positive, "> 0"),
+    "c3": (lambda v: 0 < v < 1, "in (0, 1)"),
+}
+_TOP_KEYS = {
+    "mass_kg": (_positive, "> 0"),
+    "height_m": (lambda v: 0 < v < 3, "in (0, 3) m"),
+    "theta0_deg": (lambda v: 0 < v < 180, "in (0, 180)"),
+    "pw_max_us": (lambda v: 0 < v <= PW_SAFETY_LIMIT_US, f"in (0, {PW_SAFETY_LIMIT_US:g}] us (patient-safety limit)"),
+    "frequency_hz": (lambda v: 0 < v <= 100, "in (0, 100] Hz"),
+}
+_JOINT_KEYS = {
+    "viscosity_nms": (lambda v: v >= 0, ">= 0"),
+    "inertia_kgm2": (_positive, "> 0"),
+    "static_torque_nm": (_positive, "> 0"),
+}
+_QUAD_KEYS = {"fcm_first_n": (_positive, "> 0"), "fcm_updated_n": (_positive, "> 0"), **_MUSCLE_KEYS}
+_HAM_KEYS = {"fcm_n": (_positive, "> 0"), **_MUSCLE_KEYS}
+_SECTIONS = {"joint": _JOINT_KEYS, "quadriceps": _QUAD_KEYS, "hamstrings": _HAM_KEYS}
+_REQUIRED = ("name", "mass_kg", "height_m", "quadriceps.fcm_first_n", "quadriceps.fcm_updated_n")
+
+
+def _number(src: str, key: str, value, check) -> float:
+    ok, allowed = check
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SubjectError(f"{src}: key '{key}' = {value!r}: must be a number")
+    if not math.isfinite(value) or not ok(value):
+        raise SubjectError(f"{src}: key '{key}' = {value!r}: must be {allowed}")
+    return float(value)
+
+
+def _parse(src: str, data: dict) -> LegParams:
+    for key in _REQUIRED:
+        sec, _, sub = key.rpartition(".")
+        table = data.get(sec, {}) if sec else data
+        if not isinstance(table, dict) or sub not in table:
+            raise SubjectError(f"{src}: missing key '{key}'")
+    if not isinstance(data["name"], str) or not data["name"].strip():
+        raise SubjectError(f"{src}: key 'name' = {data['name']!r}: must be a non-empty string")
+    top, sections = {}, {}
+    for key, value in data.items():
+        if key in ("name", "notes"):
+            if not isinstance(value, str):
+                raise SubjectError(f"{src}: key '{key}' = {value!r}: must be a string")
+        elif key in _SECTIONS:
+            if not isinstance(value, dict):
+                raise SubjectError(f"{src}: key '{key}' must be a table ([{key}])")
+            sections[key] = {}
+            for sub, v in value.items():
+                if sub not in _SECTIONS[key]:
+                    raise SubjectError(f"{src}: unknown key '{key}.{sub}' (allowed: {', '.join(_SECTIONS[key])})")
+                sections[key][sub] = _number(src, f"{key}.{sub}", v, _SECTIONS[key][sub])
+        elif key in _TOP_KEYS:
+            top[key] = _number(src, key, value, _TOP_KEYS[key])
+        else:
+            allowed = ", ".join(["name", "notes", *_TOP_KEYS, *_SECTIONS])
+            raise SubjectError(f"{src}: unknown key '{key}' (allowed: {allowed})")
+    quad = sections["quadriceps"]
+    ham = sections.get("hamstrings", {})
+    leg = anthropometric_leg(
+        data["name"].strip(),
+        top["mass_kg"],
+        top["height_m"],
+        quad.pop("fcm_first_n"),
+        quad.pop("fcm_updated_n"),
+        hamstrings_fcm_n=ham.pop("fcm_n", 200.0),
+        r1_m=quad.get("moment_arm_m", 0.050),
+        r2_m=ham.get("moment_arm_m", 0.030),
+        theta0_deg=top.get("theta0_deg", 90.0),
+        pw_max_us=top.get("pw_max_us", PW_SAFETY_LIMIT_US),
+        frequency_hz=top.get("frequency_hz", 20.0),
+        quadriceps=quad,
+        hamstrings=ham,
+        source=src,
+        notes=data.get("notes", ""),
+        **sections.get("joint", {}),
+    )
+    for label, m in (("quadriceps", leg.quadriceps), ("hamstrings", leg.hamstrings)):
+        if m.l0_m <= m.lc0_m:
+            raise SubjectError(f"{src}: key '{label}.l0_m' = {m.l0_m:g}: must exceed lc0_m = {m.lc0_m:g} (tendon length > 0)")
+    return leg
+
+
+def load_subject(subject: str | Path | LegParams, fcm: str | float = "first") -> LegParams:
+    """A leg by name (``"S6L"``), by path to a TOML file, or a ``LegParams`` passed through;
+    ``fcm`` selects the quadriceps Fcm: ``"first"`` (identified), ``"updated"`` (validation day) or N."""
+    if isinstance(subject, LegParams):
+        return subject.with_fcm(fcm)
+    name = str(subject)
+    path = SUBJECT_DIR / f"{name}.toml" if name in SUBJECTS else Path(name)
+    if not path.suffix == ".toml" or not path.is_file():
+        raise SubjectError(
+            f"unknown subject {name!r}: give one of {', '.join(SUBJECTS)} or the path of an existing .toml leg file"
+        )
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SubjectError(f"{path}: not valid TOML: {exc}") from None
+    leg = _parse(str(path), data)
+    try:
+        return leg.with_fcm(fcm)
+    except ValueError as exc:
+        raise SubjectError(str(exc)) from None
