@@ -10,19 +10,27 @@ at that instant, i.e. the last sample at or before it (SPEC 1-2).
 
 from __future__ import annotations
 
+import argparse
 import math
+import sys
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from pathlib import Path
+
 from scipy.integrate import solve_ivp
 
+from fes_gym.cli import ArgumentParser, UsageError, run
+from fes_gym.io import read_protocol, write_protocol
 from fes_gym.kernels import N_REC, rk4_batch, rk4_run
-from fes_gym.model import FatigueParams, LegParams
+from fes_gym.model import PW_SAFETY_LIMIT_US, FatigueParams, LegParams
 from fes_gym.model.equations import calcium_phase, derivatives, recruitment, rest_strain
 from fes_gym.model.layout import (
     ARM, EPSC_H, EPSC_Q, FC_H, FC_Q, HAM, KC_H, KC_Q, MU_H, MU_Q, N_STATE, OMEGA, QUAD, TAU_C,
     TAU_R, THETA,
 )
+from fes_gym.plotting import plot_simulation
+from fes_gym.subjects import load_subject
 
 MAX_SUBSTEP_S = 2.5e-3  # SPEC 2: RK4 at 2.5 ms aligned with the pulses is within 2e-4 deg of LSODA
 
@@ -393,3 +401,63 @@ def simulate_batch(
         mu_q=rec[:, :, MU_Q],
         mu_h=rec[:, :, MU_H],
     )
+
+
+def _fcm_arg(text: str) -> str | float:
+    if text in ("first", "updated"):
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise UsageError(f"--fcm must be 'first', 'updated' or a force in N, got {text!r}") from None
+
+
+def main(argv=None) -> int:
+    parser = ArgumentParser(
+        prog="python -m fes_gym.simulate",
+        description="Simulate a SPEC 5 stimulation protocol and write it back with the knee angle and muscle forces.",
+    )
+    parser.add_argument("protocol", help="SPEC 5 CSV: time_s, pw_quadriceps_us[, pw_hamstrings_us]")
+    parser.add_argument("--subject", help="leg name (S6L S7L S9R S9L S10R) or leg .toml file; default: the file's '# subject:'")
+    parser.add_argument("--fcm", help="quadriceps Fcm: first (default), updated, or N; default: the file's '# fcm:'")
+    parser.add_argument("--fatigue", action=argparse.BooleanOptionalAction, default=None,
+                        help="time-varying Fcm (SPEC 2 fitness model, defaults); default: the file's '# fatigue:' (off if absent)")
+    parser.add_argument("--method", choices=("fast", "reference"), default="fast", help="integrator (default fast)")
+    parser.add_argument("--out", required=True, help="output CSV")
+    parser.add_argument("--plot", help="also save a PNG figure here")
+    args = parser.parse_args(argv)
+    for target in (args.out, args.plot):
+        if target and not Path(target).resolve().parent.is_dir():
+            raise UsageError(f"output folder of {target!r} does not exist")
+    header = read_protocol(args.protocol)  # checks the file against the 420 us safety limit
+    meta = header.metadata
+    subject = args.subject or meta.get("subject")
+    if not subject:
+        raise UsageError("no subject: pass --subject or put '# subject: NAME' in the file")
+    fcm = _fcm_arg(args.fcm or meta.get("fcm", "first"))
+    fatigue = args.fatigue if args.fatigue is not None else meta.get("fatigue", "off").lower().startswith("on")
+    leg = load_subject(subject, fcm)
+    proto = read_protocol(args.protocol, leg.pw_max_us) if leg.pw_max_us < PW_SAFETY_LIMIT_US else header
+    if "frequency_hz" in meta:
+        try:
+            freq = float(meta["frequency_hz"])
+        except ValueError:
+            raise UsageError(f"{args.protocol}: metadata key 'frequency_hz' = {meta['frequency_hz']!r}: not a number") from None
+        if abs(freq - leg.frequency_hz) > 1e-9:
+            raise UsageError(f"{args.protocol}: metadata key 'frequency_hz' = {freq:g} Hz, but leg {leg.name} is stimulated at {leg.frequency_hz:g} Hz")
+    res = simulate(leg, proto.t_s, proto.pw_q_us, proto.pw_h_us, fatigue=fatigue, method=args.method)
+    out_meta = dict(meta)
+    out_meta.update(subject=leg.name, frequency_hz=f"{leg.frequency_hz:g}", fcm=leg.fcm,
+                    fatigue="on (SPEC defaults)" if fatigue else "off")
+    out_meta.setdefault("notes", f"simulated by fes_gym.simulate ({args.method} path)")
+    write_protocol(args.out, proto.t_s, proto.pw_q_us, proto.pw_h_us, knee_angle_deg=res.theta_deg,
+                   quadriceps_force_n=res.fq_n, hamstrings_force_n=res.fh_n, metadata=out_meta)
+    if args.plot:
+        plot_simulation(res, args.plot, measured_deg=proto.knee_angle_deg)
+    print(f"{args.out}: {len(res.t_s)} samples, {res.t_s[-1] - res.t_s[0]:g} s, knee angle "
+          f"{res.theta_deg.min():.1f} to {res.theta_deg.max():.1f} deg")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run(main, prog="python -m fes_gym.simulate"))

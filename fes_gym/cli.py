@@ -1,0 +1,28 @@
+"""What every command line of the project shares: one-line errors and exit code 2 for bad usage or input."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+
+
+class UsageError(Exception):
+    """Bad arguments or input: reported on one line, exit code 2."""
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse whose errors are one line (``prog: error: ...``) with exit code 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None = None, prog: str = "") -> int:
+    """Run ``main``; turn input errors (ValueError and its kin, OSError) into one line on stderr and exit 2."""
+    try:
+        return main(argv)
+    except (UsageError, ValueError, OSError) as exc:
+        msg = str(exc).replace("\n", " ")
+        print(f"{prog}: error: {msg}" if prog else f"error: {msg}", file=sys.stderr)
+        return 2

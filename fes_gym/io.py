@@ -1,0 +1,203 @@
+"""SPEC 5 files: stimulation protocols and recordings as CSV, read with checks, written atomically.
+
+A file that cannot be used raises ``ProtocolError`` whose message is one line of the form
+``FILE:LINE:COLUMN: problem`` (LINE and COLUMN 1-based; COLUMN names the header too).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from fes_gym.model import PW_SAFETY_LIMIT_US
+
+TIME = "time_s"
+PW_Q = "pw_quadriceps_us"
+PW_H = "pw_hamstrings_us"
+ANGLE = "knee_angle_deg"
+FORCE_Q = "quadriceps_force_n"
+FORCE_H = "hamstrings_force_n"
+COLUMNS = (TIME, PW_Q, PW_H, ANGLE, FORCE_Q, FORCE_H)
+REQUIRED = (TIME, PW_Q)
+OPTIONAL_VALUES = (ANGLE, FORCE_Q, FORCE_H)  # may be left empty (a protocol only to be simulated)
+METADATA_ORDER = ("subject", "frequency_hz", "fcm", "fatigue", "notes")
+
+
+class ProtocolError(ValueError):
+    """A protocol or recording file that breaks SPEC 5; the message names file, line and column."""
+
+
+@dataclass
+class Protocol:
+    """The content of a SPEC 5 file. Arrays have one entry per sample."""
+
+    t_s: np.ndarray
+    pw_q_us: np.ndarray
+    pw_h_us: np.ndarray
+    knee_angle_deg: np.ndarray | None = None
+    forces_n: dict[str, np.ndarray] = field(default_factory=dict)
+    metadata: dict[str, str] = field(default_factory=dict)
+    path: str = ""
+
+    @property
+    def dt_s(self) -> float:
+        return float((self.t_s[-1] - self.t_s[0]) / (len(self.t_s) - 1))
+
+
+def read_protocol(path: str | Path, pw_max_us: float = PW_SAFETY_LIMIT_US) -> Protocol:
+    """Read and check a SPEC 5 CSV; PW must lie in [0, pw_max_us] (never above 420 us)."""
+    src = str(path)
+    pw_max_us = min(pw_max_us, PW_SAFETY_LIMIT_US)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ProtocolError(f"{src}: no such file") from None
+    except IsADirectoryError:
+        raise ProtocolError(f"{src}: is a directory, not a CSV file") from None
+    except UnicodeDecodeError as exc:
+        raise ProtocolError(f"{src}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    lines = text.splitlines()
+    metadata: dict[str, str] = {}
+    i = 0
+    while i < len(lines) and (lines[i].startswith("#") or not lines[i].strip()):
+        body = lines[i][1:].strip() if lines[i].startswith("#") else ""
+        if body:
+            key, sep, value = body.partition(":")
+            if not sep or not key.strip():
+                raise ProtocolError(f"{src}:{i + 1}:1: metadata line must read '# key: value', got {lines[i]!r}")
+            metadata[key.strip()] = value.strip()
+        i += 1
+    if i == len(lines):
+        raise ProtocolError(f"{src}:{i + 1}:1: no header row (expected e.g. '{TIME},{PW_Q},{PW_H}')")
+    header_line = i + 1
+    header = [h.strip() for h in lines[i].split(",")]
+    if TIME not in header:
+        try:
+            float(header[0])
+            raise ProtocolError(f"{src}:{header_line}:1: no header row: first line is data, expected column names starting with '{TIME}'")
+        except ValueError:
+            pass
+    for c, name in enumerate(header, start=1):
+        if name not in COLUMNS:
+            raise ProtocolError(f"{src}:{header_line}:{c}: unknown column {name!r} (allowed: {', '.join(COLUMNS)})")
+        if header.index(name) != c - 1:
+            raise ProtocolError(f"{src}:{header_line}:{c}: duplicate column {name!r}")
+    for name in REQUIRED:
+        if name not in header:
+            raise ProtocolError(f"{src}:{header_line}:1: missing required column {name!r}")
+    rows = []
+    line_numbers = []
+    for k in range(i + 1, len(lines)):
+        if not lines[k].strip():
+            if any(s.strip() for s in lines[k + 1:]):
+                raise ProtocolError(f"{src}:{k + 1}:1: blank line inside the data")
+            break
+        cells = [s.strip() for s in lines[k].split(",")]
+        if len(cells) != len(header):
+            raise ProtocolError(f"{src}:{k + 1}:1: {len(cells)} fields, the header has {len(header)}")
+        rows.append(cells)
+        line_numbers.append(k + 1)
+    if len(rows) < 2:
+        raise ProtocolError(f"{src}:{header_line + 1}:1: need at least two data rows, found {len(rows)}")
+    data = {name: np.empty(len(rows)) for name in header}
+    for r, cells in enumerate(rows):
+        for c, (name, cell) in enumerate(zip(header, cells), start=1):
+            where = f"{src}:{line_numbers[r]}:{c} ({name})"
+            if cell == "" and name in OPTIONAL_VALUES:
+                data[name][r] = math.nan
+                continue
+            try:
+                v = float(cell)
+            except ValueError:
+                raise ProtocolError(f"{where}: not a number: {cell!r}") from None
+            if not math.isfinite(v):
+                raise ProtocolError(f"{where}: {cell!r} is not a finite number")
+            if name in (PW_Q, PW_H):
+                if v < 0:
+                    raise ProtocolError(f"{where}: negative pulse width {v:g} us")
+                if v > pw_max_us:
+                    raise ProtocolError(f"{where}: pulse width {v:g} us exceeds PW_max = {pw_max_us:g} us")
+            data[name][r] = v
+    t = data[TIME]
+    tcol = header.index(TIME) + 1
+    steps = np.diff(t)
+    bad = np.flatnonzero(steps <= 0)
+    if bad.size:
+        r = bad[0] + 1
+        raise ProtocolError(f"{src}:{line_numbers[r]}:{tcol} ({TIME}): time {t[r]:g} s is not after the previous {t[r - 1]:g} s (time must increase strictly)")
+    dt = (t[-1] - t[0]) / (len(t) - 1)
+    off = np.flatnonzero(np.abs(steps - dt) > 1e-6 + 1e-4 * dt)
+    if off.size:
+        r = off[0] + 1
+        raise ProtocolError(f"{src}:{line_numbers[r]}:{tcol} ({TIME}): step {steps[r - 1]:g} s differs from the mean step {dt:g} s (sampling must be uniform)")
+    angle = None
+    if ANGLE in data:
+        a = data[ANGLE]
+        missing = np.isnan(a)
+        if missing.any() and not missing.all():
+            r = int(np.flatnonzero(missing)[0])
+            raise ProtocolError(f"{src}:{line_numbers[r]}:{header.index(ANGLE) + 1} ({ANGLE}): empty, but other samples have an angle (leave the whole column empty for a protocol)")
+        angle = None if missing.all() else a
+    forces = {n: data[n] for n in (FORCE_Q, FORCE_H) if n in data and not np.isnan(data[n]).any()}
+    return Protocol(
+        t_s=t,
+        pw_q_us=data[PW_Q],
+        pw_h_us=data[PW_H] if PW_H in data else np.zeros_like(t),
+        knee_angle_deg=angle,
+        forces_n=forces,
+        metadata=metadata,
+        path=src,
+    )
+
+
+def write_protocol(
+    path: str | Path,
+    t_s,
+    pw_q_us,
+    pw_h_us=None,
+    *,
+    knee_angle_deg=None,
+    quadriceps_force_n=None,
+    hamstrings_force_n=None,
+    metadata: dict | None = None,
+) -> Path:
+    """Write a SPEC 5 CSV atomically (a temp file renamed into place: never a partial file).
+
+    Refuses any PW outside [0, 420 us] before writing a byte (SPEC 1 safety limit)."""
+    t = np.asarray(t_s, float)
+    pw_q = np.asarray(pw_q_us, float)
+    pw_h = np.zeros_like(t) if pw_h_us is None else np.asarray(pw_h_us, float)
+    for name, pw in ((PW_Q, pw_q), (PW_H, pw_h)):
+        if pw.shape != t.shape:
+            raise ValueError(f"{name}: {pw.shape[0] if pw.ndim else 0} values for {t.size} sample times")
+        if not np.all(np.isfinite(pw)) or pw.min() < 0 or pw.max() > PW_SAFETY_LIMIT_US:
+            raise ValueError(f"{name}: pulse widths must be finite and within [0, {PW_SAFETY_LIMIT_US:g}] us")
+    columns = [(TIME, t, "{:.6g}"), (PW_Q, pw_q, "{:.6g}"), (PW_H, pw_h, "{:.6g}")]
+    for name, values in ((ANGLE, knee_angle_deg), (FORCE_Q, quadriceps_force_n), (FORCE_H, hamstrings_force_n)):
+        if values is not None:
+            v = np.asarray(values, float)
+            if v.shape != t.shape:
+                raise ValueError(f"{name}: {v.size} values for {t.size} sample times")
+            columns.append((name, v, "{:.5f}"))
+    meta = dict(metadata or {})
+    ordered = [k for k in METADATA_ORDER if k in meta] + [k for k in meta if k not in METADATA_ORDER]
+    out = [f"# {k}: {str(meta[k]).replace(chr(10), ' ')}" for k in ordered]
+    out.append(",".join(c[0] for c in columns))
+    for r in range(t.size):
+        out.append(",".join(fmt.format(vals[r]) for _, vals, fmt in columns))
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent if str(path.parent) else ".")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write("\n".join(out) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
