@@ -1,7 +1,14 @@
 """KneeFES: the FES-driven knee of Benoussaad et al. 2015, its optimal stimulation, and KneeFES-v0."""
 
-from fes_gym.model import FatigueParams, LegParams, MuscleParams, PW_SAFETY_LIMIT_US
+from gymnasium.envs.registration import register, registry
+
+from fes_gym.model import PW_SAFETY_LIMIT_US, FatigueParams, LegParams, MuscleParams
 from fes_gym.subjects import SUBJECTS, load_subject
+
+# Registered by entry-point string so that `import fes_gym` stays light and does not import the
+# simulator (which `python -m fes_gym.simulate` must run as __main__).
+if "KneeFES-v0" not in registry:
+    register(id="KneeFES-v0", entry_point="fes_gym.envs.knee_fes:KneeFESEnv", max_episode_steps=480)
 
 __all__ = ["FatigueParams", "LegParams", "MuscleParams", "PW_SAFETY_LIMIT_US", "SUBJECTS", "load_subject"]
 __version__ = "0.1.0"

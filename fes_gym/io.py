@@ -49,6 +49,14 @@ class Protocol:
         return float((self.t_s[-1] - self.t_s[0]) / (len(self.t_s) - 1))
 
 
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def read_protocol(path: str | Path, pw_max_us: float = PW_SAFETY_LIMIT_US) -> Protocol:
     """Read and check a SPEC 5 CSV; PW must lie in [0, pw_max_us] (never above 420 us)."""
     src = str(path)
@@ -76,12 +84,8 @@ def read_protocol(path: str | Path, pw_max_us: float = PW_SAFETY_LIMIT_US) -> Pr
         raise ProtocolError(f"{src}:{i + 1}:1: no header row (expected e.g. '{TIME},{PW_Q},{PW_H}')")
     header_line = i + 1
     header = [h.strip() for h in lines[i].split(",")]
-    if TIME not in header:
-        try:
-            float(header[0])
-            raise ProtocolError(f"{src}:{header_line}:1: no header row: first line is data, expected column names starting with '{TIME}'")
-        except ValueError:
-            pass
+    if TIME not in header and _is_number(header[0]):
+        raise ProtocolError(f"{src}:{header_line}:1: no header row: the first line is data, expected column names such as '{TIME}'")
     for c, name in enumerate(header, start=1):
         if name not in COLUMNS:
             raise ProtocolError(f"{src}:{header_line}:{c}: unknown column {name!r} (allowed: {', '.join(COLUMNS)})")
@@ -130,11 +134,11 @@ def read_protocol(path: str | Path, pw_max_us: float = PW_SAFETY_LIMIT_US) -> Pr
     if bad.size:
         r = bad[0] + 1
         raise ProtocolError(f"{src}:{line_numbers[r]}:{tcol} ({TIME}): time {t[r]:g} s is not after the previous {t[r - 1]:g} s (time must increase strictly)")
-    dt = (t[-1] - t[0]) / (len(t) - 1)
+    dt = steps[0]
     off = np.flatnonzero(np.abs(steps - dt) > 1e-6 + 1e-4 * dt)
     if off.size:
         r = off[0] + 1
-        raise ProtocolError(f"{src}:{line_numbers[r]}:{tcol} ({TIME}): step {steps[r - 1]:g} s differs from the mean step {dt:g} s (sampling must be uniform)")
+        raise ProtocolError(f"{src}:{line_numbers[r]}:{tcol} ({TIME}): step {steps[r - 1]:g} s differs from the first step {dt:g} s (sampling must be uniform)")
     angle = None
     if ANGLE in data:
         a = data[ANGLE]

@@ -1,0 +1,24 @@
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+DATA = Path(__file__).parent / "data"
+
+
+def random_protocol(rng: np.random.Generator, duration_s: float = 4.0, dt_s: float = 0.01, hamstrings: bool = True):
+    """Blocks of pulse trains at random PW (and rests) for each muscle, sampled at dt_s."""
+    t = np.round(np.arange(0.0, duration_s + dt_s / 2, dt_s), 10)
+    pws = []
+    for _ in range(2 if hamstrings else 1):
+        edges = np.sort(rng.uniform(0, duration_s, 6))
+        levels = rng.uniform(0, 420, 7) * (rng.uniform(size=7) > 0.3)
+        pws.append(levels[np.searchsorted(edges, t)])
+    if not hamstrings:
+        pws.append(np.zeros_like(t))
+    return t, np.round(pws[0]), np.round(pws[1])
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(20150227)
