@@ -81,13 +81,6 @@ def _number(src: str, key: str, value, check) -> float:
 
 
 def _parse(src: str, data: dict) -> LegParams:
-    for key in _REQUIRED:
-        sec, _, sub = key.rpartition(".")
-        table = data.get(sec, {}) if sec else data
-        if not isinstance(table, dict) or sub not in table:
-            raise SubjectError(f"{src}: missing key '{key}'")
-    if not isinstance(data["name"], str) or not data["name"].strip():
-        raise SubjectError(f"{src}: key 'name' = {data['name']!r}: must be a non-empty string")
     top, sections = {}, {}
     for key, value in data.items():
         if key in ("name", "notes"):
@@ -106,6 +99,13 @@ def _parse(src: str, data: dict) -> LegParams:
         else:
             allowed = ", ".join(["name", "notes", *_TOP_KEYS, *_SECTIONS])
             raise SubjectError(f"{src}: unknown key '{key}' (allowed: {allowed})")
+    for key in _REQUIRED:
+        sec, _, sub = key.rpartition(".")
+        table = data.get(sec, {}) if sec else data
+        if not isinstance(table, dict) or sub not in table:
+            raise SubjectError(f"{src}: missing key '{key}'")
+    if not data["name"].strip():
+        raise SubjectError(f"{src}: key 'name' = {data['name']!r}: must not be empty")
     quad = sections["quadriceps"]
     ham = sections.get("hamstrings", {})
     leg = anthropometric_leg(

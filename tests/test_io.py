@@ -1,0 +1,75 @@
+"""SPEC 5 files: round trip, metadata, optional columns, atomic and safe writing."""
+
+import numpy as np
+import pytest
+
+from fes_gym.io import ProtocolError, read_protocol, write_protocol
+
+
+def test_round_trip_with_metadata(tmp_path):
+    t = np.round(np.arange(0, 1.001, 0.01), 10)
+    pw = np.where(t < 0.5, 300.0, 0.0)
+    path = write_protocol(tmp_path / "p.csv", t, pw, knee_angle_deg=90 - 10 * t,
+                          metadata={"notes": "x", "subject": "S7L", "operator": "A"})
+    lines = path.read_text().splitlines()
+    assert lines[:3] == ["# subject: S7L", "# notes: x", "# operator: A"]
+    assert lines[3] == "time_s,pw_quadriceps_us,pw_hamstrings_us,knee_angle_deg"
+    p = read_protocol(path)
+    np.testing.assert_allclose(p.t_s, t)
+    np.testing.assert_array_equal(p.pw_q_us, pw)
+    np.testing.assert_array_equal(p.pw_h_us, 0.0)
+    np.testing.assert_allclose(p.knee_angle_deg, 90 - 10 * t, atol=1e-5)
+    assert p.metadata["operator"] == "A" and p.dt_s == pytest.approx(0.01)
+
+
+def test_missing_hamstrings_means_zero_and_empty_angle_means_protocol(tmp_path):
+    path = tmp_path / "p.csv"
+    path.write_text("time_s,pw_quadriceps_us,knee_angle_deg\n0.00,100,\n0.01,100,\n")
+    p = read_protocol(path)
+    assert p.knee_angle_deg is None and np.all(p.pw_h_us == 0)
+
+
+@pytest.mark.parametrize(
+    "text, where",
+    [
+        ("time_s,pw_quadriceps_us,knee_angle_deg\n0.00,100,90\n0.01,100,\n", ":3:3 (knee_angle_deg): empty"),
+        ("time_s,pw_quadriceps_us\n0.00,100\n0.01,abc\n", ":3:2 (pw_quadriceps_us): not a number: 'abc'"),
+        ("time_s,pw_quadriceps_us\n0.00,100\n0.01\n", ":3:1: 1 fields, the header has 2"),
+        ("time_s,pw_quadriceps_us\n0.00,100\n", ":2:1: need at least two data rows"),
+        ("time_s,pw_hamstrings_us\n0.00,100\n0.01,100\n", ":1:1: missing required column 'pw_quadriceps_us'"),
+        ("time_s,pw_quadriceps_us,time_s\n0.00,100,0\n0.01,100,0\n", ":1:3: duplicate column 'time_s'"),
+        ("# just a remark\ntime_s,pw_quadriceps_us\n0,0\n0.01,0\n", ":1:1: metadata line must read"),
+        ("time_s,pw_quadriceps_us\n0,0\n\n0.01,0\n", ":3:1: blank line inside the data"),
+        ("", ":1:1: no header row"),
+    ],
+)
+def test_bad_files(tmp_path, text, where):
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    with pytest.raises(ProtocolError) as err:
+        read_protocol(path)
+    assert str(err.value).startswith(str(path)) and where in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_pw_limit_follows_the_leg(tmp_path):
+    path = tmp_path / "p.csv"
+    path.write_text("time_s,pw_quadriceps_us\n0.00,350\n0.01,350\n")
+    assert read_protocol(path).pw_q_us.max() == 350
+    with pytest.raises(ProtocolError, match="exceeds PW_max = 300 us"):
+        read_protocol(path, pw_max_us=300)
+
+
+def test_writer_refuses_unsafe_pw_and_leaves_no_file(tmp_path):
+    t = np.arange(0, 0.1, 0.01)
+    for bad in (np.full_like(t, 420.5), np.full_like(t, -1.0), np.full_like(t, np.nan)):
+        with pytest.raises(ValueError, match="within \\[0, 420\\] us"):
+            write_protocol(tmp_path / "out.csv", t, bad)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_reader_never_accepts_above_420_even_if_asked(tmp_path):
+    path = tmp_path / "p.csv"
+    path.write_text("time_s,pw_quadriceps_us\n0.00,421\n0.01,0\n")
+    with pytest.raises(ProtocolError, match="exceeds PW_max = 420 us"):
+        read_protocol(path, pw_max_us=1000)
