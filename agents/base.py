@@ -1,0 +1,38 @@
+"""The policy interface every controller of KneeFES-v0 implements, and one rollout loop for all.
+
+A policy maps what the environment returns (observation and info) to an action in [-1, 1]
+(PW = (a + 1) / 2 * PW_max). ``reset(env)`` is called after ``env.reset()`` with the unwrapped env, so
+a policy can read the leg, the task and the control interval it is run on.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class Policy:
+    """Base class: SB3 agents, the open-loop oracle, MPC and PID all share it."""
+
+    name = "policy"
+
+    def reset(self, env) -> None:
+        """Start of an episode on ``env`` (the unwrapped KneeFESEnv)."""
+
+    def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        raise NotImplementedError
+
+
+def pw_to_action(pw_us, pw_max_us: float) -> np.ndarray:
+    """The action that commands ``pw_us`` (inverse of the env's map), clipped to [-1, 1]."""
+    return np.clip(2.0 * np.asarray(pw_us, dtype=np.float64) / pw_max_us - 1.0, -1.0, 1.0)
+
+
+def rollout(env, policy: Policy, seed: int | None = 0) -> tuple[dict, dict]:
+    """Run one episode of ``policy`` on ``env`` (made with gymnasium.make or the class);
+    returns the episode metrics and the trajectory on the control grid."""
+    obs, info = env.reset(seed=seed)
+    policy.reset(env.unwrapped)
+    while True:
+        obs, _, terminated, truncated, info = env.step(policy.act(obs, info))
+        if terminated or truncated:
+            return info["metrics"], env.unwrapped.trajectory()

@@ -1,0 +1,40 @@
+# Hyperparameters of the SB3 baselines on KneeFES-v0, one block per algorithm.
+# Each block is in rl-zoo3's format (env id -> keys of rl_zoo3/hyperparams/<algo>.yml); rl-zoo3 reads one
+# algorithm per file, so write the block out first:
+#   python -m agents.hyperparams sac > sac.yml
+#   python -m rl_zoo3.train --algo sac --gym-packages fes_gym --env KneeFES-v0 --conf-file sac.yml
+# train.py reads this file directly; its command-line options override env_kwargs and n_timesteps.
+sac:
+  KneeFES-v0:
+    n_timesteps: !!float 1.2e5
+    policy: 'MlpPolicy'
+    env_kwargs:
+      task: 'track'
+      subject: 'S6L'
+    learning_rate: !!float 7.3e-4
+    buffer_size: 200000
+    batch_size: 256
+    learning_starts: 1000
+    gamma: 0.98
+    tau: 0.02
+    train_freq: 8
+    gradient_steps: 8
+    ent_coef: 'auto'
+    policy_kwargs: "dict(net_arch=[128, 128])"
+ppo:
+  KneeFES-v0:
+    n_timesteps: !!float 3e5
+    policy: 'MlpPolicy'
+    n_envs: 4
+    env_kwargs:
+      task: 'track'
+      subject: 'S6L'
+    n_steps: 512
+    batch_size: 128
+    n_epochs: 10
+    learning_rate: !!float 3e-4
+    gamma: 0.98
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.0
+    policy_kwargs: "dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), log_std_init=-1.0)"

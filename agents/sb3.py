@@ -1,0 +1,59 @@
+"""SB3 agents behind the common policy interface, and the training helpers train.py uses."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.callbacks import BaseCallback
+
+from agents.base import Policy
+
+ALGOS = {"sac": SAC, "ppo": PPO}
+
+
+def env_kwargs_of(args) -> dict:
+    """KneeFES-v0 keyword arguments from train.py's options (JSON-friendly, stored beside the model)."""
+    kwargs = {"subject": args.subject, "fcm": args.fcm, "task": args.task, "muscles": args.muscles}
+    if args.fatigue:
+        kwargs["fatigue"] = True
+    if args.randomize:
+        kwargs["randomize"] = True
+    return kwargs
+
+
+class StopAfterWallTime(BaseCallback):
+    """Ends training once ``budget_s`` of wall time has passed (a shared machine: a hard time budget)."""
+
+    def __init__(self, budget_s: float):
+        super().__init__()
+        self.budget_s = budget_s
+        self._start = time.perf_counter()
+
+    def _on_training_start(self) -> None:
+        self._start = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        return time.perf_counter() - self._start < self.budget_s
+
+
+class SB3Policy(Policy):
+    """A trained SAC/PPO model (zip + its JSON config from train.py), acting deterministically."""
+
+    def __init__(self, model_path: str | Path):
+        path = Path(model_path)
+        config_path = path.with_suffix(".json")
+        self.config = json.loads(config_path.read_text(encoding="utf-8")) if config_path.exists() else {}
+        algo = self.config.get("algo") or path.stem.split("_")[0]
+        if algo not in ALGOS:
+            raise ValueError(f"{path}: cannot tell the algorithm (config 'algo' or file prefix: {', '.join(ALGOS)})")
+        self.model = ALGOS[algo].load(path, device="cpu")
+        self.name = algo.upper()
+        self.env_kwargs = self.config.get("env_kwargs", {})
+
+    def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        action, _ = self.model.predict(obs, deterministic=True)
+        return np.asarray(action, dtype=np.float64)

@@ -1,0 +1,425 @@
+"""KneeFES-v0: FES of a paralysed knee (Benoussaad et al. 2015) as a Gymnasium environment."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from fes_gym import criteria
+from fes_gym.envs import references as refs
+from fes_gym.envs.render import LegRenderer
+from fes_gym.model import FatigueParams, LegParams
+from fes_gym.model.layout import EPSC_H, EPSC_Q, FC_H, FC_Q, KC_H, KC_Q, MU_H, MU_Q, OMEGA, THETA
+from fes_gym.simulate import Stepper
+from fes_gym.subjects import SUBJECTS, load_subject
+
+MUSCLES = ("both", "quadriceps")
+OBSERVE = ("partial", "full")
+FCM_CHOICES = ("first", "updated")
+SAFE_RANGE_DEG = (0.0, 120.0)
+PREVIEW_S = (0.1, 0.25, 0.5, 1.0)
+# Observation scales: each entry is (physical value) / scale, so typical values are O(1).
+ANGLE_SCALE_DEG = 90.0
+VELOCITY_SCALE_DEG_S = 180.0
+ERROR_SCALE_DEG = 30.0
+N_HIDDEN = 10  # alpha, Fc/Fcm, Kc/Kcm, eps_c, mu per muscle (observe="full")
+OBS_BOUND = 10.0  # observations are clipped to [-10, 10]: finite bounds, far outside normal values
+# Termination: a fixed penalty plus the cost of a 30 deg error held for the rest of the episode, so that
+# leaving the safe range never pays better than staying in it.
+TERMINATION_PENALTY = 100.0
+TERMINATION_ERROR_DEG = 30.0
+# Reach task (Eq. 13-14): end-state cost w_err * ((theta_f - 30)^2 + (REACH_VELOCITY_S * theta_f')^2) * 1 s.
+REACH_VELOCITY_S = 0.2
+RANDOMIZE_FCM_MARGIN = 0.2  # Fcm drawn in [(1 - m) min(first, updated), (1 + m) max(first, updated)]
+
+
+class KneeFESEnv(gym.Env):
+    """
+    ## Description
+    A seated paralysed leg: the shank swings about the knee under gravity, driven by functional electrical
+    stimulation (FES) of the quadriceps (extensor) and the hamstrings (flexor). The muscles follow the
+    multi-scale Hill-Huxley model of Benoussaad et al. 2015 (Eqs. 1-9, SPEC 2): recruitment by pulse width
+    (PW), calcium dynamics, contractile element with hidden stiffness/force/strain states, optional
+    fatigue. The agent chooses the PW of each muscle once per control interval so that the knee angle
+    tracks a reference while using as little muscle activation as possible.
+    Knee angle ``theta``: 0 deg is full extension, flexion positive, rest (shank vertical) 90 deg.
+
+    ## Action Space
+    ``Box(-1, 1, (2,), float32)`` (``(1,)`` with ``muscles="quadriceps"``); action ``a`` commands
+    ``PW = (a + 1) / 2 * PW_max`` (us), held for ``control_dt`` (one pulse at 20 Hz by default).
+
+    | Num | Action                        | Min | Max | PW (us)        |
+    |-----|-------------------------------|-----|-----|----------------|
+    | 0   | quadriceps pulse width        | -1  | 1   | 0 ... PW_max   |
+    | 1   | hamstrings pulse width (both) | -1  | 1   | 0 ... PW_max   |
+
+    Out-of-range actions are clipped (``info["clipped"]``, ``info["n_clipped"]`` count them); a NaN
+    action raises ``ValueError``. PW_max is the leg's ``pw_max_us`` (<= 420 us, the patient-safety
+    limit); nothing can make the environment deliver more.
+
+    ## Observation Space
+    ``Box(-10, 10, (n,), float32)``, what a real setup measures (values clipped to the bounds):
+
+    | Num    | Observation                                           | Unit / scale        |
+    |--------|-------------------------------------------------------|---------------------|
+    | 0      | measured knee angle theta (+ ``obs_noise_deg`` noise) | deg / 90            |
+    | 1      | knee angular velocity theta'                          | (deg/s) / 180       |
+    | 2      | reference angle now                                   | deg / 90            |
+    | 3-6    | reference change ahead, at +0.1, +0.25, +0.5, +1.0 s  | deg / 30            |
+    | 7      | tracking error reference - measured angle             | deg / 30            |
+    | 8(-9)  | previous action (one per muscle)                      | [-1, 1]             |
+    | next   | time elapsed / episode duration                       | [0, 1]              |
+
+    With ``observe="full"`` the hidden muscle states follow: recruitment alpha_q, alpha_h; force
+    Fc / Fcm and stiffness Kc / Kcm of each muscle; contractile strain eps_c of each muscle; fitness
+    mu_q, mu_h (1 without fatigue). For the ``reach`` task the "reference" is the constant target 30 deg.
+
+    ## Rewards
+    Minus the paper's cost (Eq. 11; Eq. 18 with ``muscles="quadriceps"``) accumulated over the step,
+    rectangle rule, with the tracking error in degrees (SPEC 4), minus a co-contraction term:
+
+        r = -dt * (w_err * e^2 + w_q * alpha_q^2 + w_h * alpha_h^2 + w_co * R_co)
+
+    with ``dt = control_dt`` (s), ``e = theta - theta_ref`` (deg) at the end of the step, alpha the
+    recruitment in force (0-1) and R_co the co-contraction rate of Eq. 17 (0-1). Units: deg^2 s; the
+    weights of the activation terms carry deg^2. So an episode's return is minus the paper's F_cost, and a
+    step costs about 1 for a 4.5 deg error at dt = 0.05 s (a well-tracking policy scores ~0.01-0.3 per step).
+    The default weights are the paper's *weighting1* (``w_err = w_q = w_h = 1``), ``w_co = 0``.
+    ``reach`` (strategy 3, Eqs. 13-14) has no reference: its step reward is only the activation terms,
+    and the last step adds ``-w_err * ((theta_f - 30)^2 + (0.2 s * theta_f')^2) * 1 s``.
+    ``info`` holds each term (``cost_err``, ``cost_q``, ``cost_h``, ``cost_co``).
+
+    ## Starting State
+    The leg at rest: theta = 90 deg (the leg's theta0), theta' = 0, no muscle force, fitness 1 (SPEC 2).
+    With ``randomize`` the leg and its quadriceps Fcm are drawn at each reset; with ``task="random"``
+    the reference is drawn at each reset. Both draws use the environment's seeded ``np_random``.
+
+    ## Episode End
+    - Termination: the knee leaves the safe range [0, 120] deg; the step's reward then also carries a
+      penalty of ``100 + (steps left) * dt * w_err * 30^2`` (leaving never pays).
+    - Truncation: the task's duration is over (``track``/``reach`` 5 s, ``repetitive`` 24 s, ``random``
+      10 s). The registered ``max_episode_steps`` (480: the longest task at the finest control) is a
+      safety net above it.
+    At the episode's end ``info["metrics"]`` holds NRMSD (%, Eq. 19), E_mus (Eq. 16), E_art (W, Eq. 15),
+    mean R_co (Eq. 17), the largest PW delivered per muscle (us), the number of clipped actions and the
+    return, all over the control-grid samples from t = 0.
+
+    ## Arguments
+    ```python
+    gymnasium.make("fes_gym:KneeFES-v0", subject="S6L", fcm="first", task="track", fatigue=False,
+                   randomize=False, muscles="both", w_err=1.0, w_q=1.0, w_h=1.0, w_co=0.0,
+                   obs_noise_deg=0.0, control_dt=0.05, observe="partial", render_mode=None)
+    ```
+    - ``subject``: a leg name (S6L, S7L, S9R, S9L, S10R), the path of a leg TOML file, or ``LegParams``.
+    - ``fcm``: quadriceps Fcm ``"first"`` (identified) or ``"updated"`` (validation day), or N.
+    - ``task``: ``track`` (quintic 90 -> 30 deg in 5 s), ``repetitive`` (SPEC 4 reduced-system reference,
+      3 x 8 s, amplitude 40 deg, 25 deg for S9R), ``reach`` (strategy 3's end state, no reference),
+      ``random`` (smooth random references inside the leg's reachable range).
+    - ``fatigue``: False, True (SPEC defaults), a ``FatigueParams`` or a dict of its fields.
+    - ``randomize``: False, True (each reset draws a leg among the five and this one, and an Fcm in
+      [0.8 min(first, updated), 1.2 max(first, updated)]), or a dict with ``subjects`` (list) and
+      ``fcm_margin`` (float).
+    - ``muscles``: ``both`` or ``quadriceps`` (the reduced system; the hamstrings get no stimulation).
+    - ``w_err, w_q, w_h, w_co``: cost weights (>= 0). ``obs_noise_deg``: s.d. of Gaussian noise on the
+      measured angle (deg). ``control_dt``: control interval (s), a whole number of pulse periods.
+    - ``observe``: ``partial`` (measurable quantities) or ``full`` (adds the hidden muscle states).
+    - ``render_mode``: ``None`` or ``"rgb_array"`` (the leg, its reference and the two PW bars).
+
+    ## Version History
+    * v0: Initial version (fes_gym 0.1.0).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(
+        self,
+        subject: str | Path | LegParams = "S6L",
+        fcm: str | float = "first",
+        task: str = "track",
+        fatigue: bool | FatigueParams | dict | None = False,
+        randomize: bool | dict = False,
+        muscles: str = "both",
+        w_err: float = 1.0,
+        w_q: float = 1.0,
+        w_h: float = 1.0,
+        w_co: float = 0.0,
+        obs_noise_deg: float = 0.0,
+        control_dt: float = 0.05,
+        observe: str = "partial",
+        render_mode: str | None = None,
+    ):
+        _choice("task", task, refs.TASKS)
+        _choice("muscles", muscles, MUSCLES)
+        _choice("observe", observe, OBSERVE)
+        _choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
+        if isinstance(fcm, str):
+            _choice("fcm", fcm, FCM_CHOICES)
+        for name, value in (("w_err", w_err), ("w_q", w_q), ("w_h", w_h), ("w_co", w_co),
+                            ("obs_noise_deg", obs_noise_deg)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        self.leg = load_subject(subject, fcm)
+        self.fcm = fcm
+        self.task = task
+        self.fatigue = _fatigue_params(fatigue)
+        self.muscles = muscles
+        self.observe = observe
+        self.render_mode = render_mode
+        self.w_err, self.w_q, self.w_h, self.w_co = float(w_err), float(w_q), float(w_h), float(w_co)
+        self.obs_noise_deg = float(obs_noise_deg)
+        self.control_dt = _control_dt(control_dt, self.leg)
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_dt)}
+        self._randomize = _randomize_options(randomize, self.leg)
+
+        self.n_act = 2 if muscles == "both" else 1
+        self.action_space = spaces.Box(-1.0, 1.0, (self.n_act,), np.float32)
+        n_obs = 3 + len(PREVIEW_S) + 1 + self.n_act + 1 + (N_HIDDEN if observe == "full" else 0)
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n_obs,), np.float32)
+
+        self.n_steps = round(refs.task_duration_s(task) / self.control_dt)
+        self._preview_steps = np.array([max(1, round(s / self.control_dt)) for s in PREVIEW_S])
+        self._t_grid_s = np.arange(self.n_steps + 1 + self._preview_steps[-1]) * self.control_dt
+        self._obs = np.zeros(n_obs, np.float32)
+        self._lowest_cache: dict[tuple, float] = {}
+        self._renderer: LegRenderer | None = None
+        self._use_leg(self.leg)
+        self._alloc_trajectory()
+        self._k = 0
+
+    # -- setup -------------------------------------------------------------------------------------
+    def _use_leg(self, leg: LegParams) -> None:
+        self.leg = leg
+        self.pw_max_us = leg.pw_max_us
+        self._stepper = Stepper(leg, control_dt_s=self.control_dt, fatigue=self.fatigue)
+        self._fcm_q = leg.quadriceps.fcm_n
+        self._fcm_h = leg.hamstrings.fcm_n
+        self._kcm_q = leg.quadriceps.kcm_n_per_m
+        self._kcm_h = leg.hamstrings.kcm_n_per_m
+        self._r1_m = leg.quadriceps.moment_arm_m
+        self._r2_m = leg.hamstrings.moment_arm_m
+
+    def _lowest_deg(self) -> float:
+        key = (self.leg.name, self.leg.quadriceps.fcm_n, self.leg.source)
+        if key not in self._lowest_cache:
+            self._lowest_cache[key] = refs.most_extended_deg(self.leg, self.control_dt)
+        return self._lowest_cache[key]
+
+    def _alloc_trajectory(self) -> None:
+        n = self.n_steps + 1
+        self._traj = {k: np.zeros(n) for k in (
+            "t_s", "theta_deg", "dtheta_deg_s", "ref_deg", "tq_nm", "th_nm", "alpha_q", "alpha_h",
+            "pw_q_us", "pw_h_us", "mu_q", "mu_h", "reward")}
+
+    # -- Gymnasium API -------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if self._randomize is not None:
+            legs, margin = self._randomize
+            base = legs[int(self.np_random.integers(len(legs)))]
+            lo = (1.0 - margin) * min(base.fcm_first_n, base.fcm_updated_n)
+            hi = (1.0 + margin) * max(base.fcm_first_n, base.fcm_updated_n)
+            self._use_leg(base.with_fcm(float(self.np_random.uniform(lo, hi))))
+        rest_deg = math.degrees(self.leg.theta0_rad)
+        lowest = self._lowest_deg() + refs.RANDOM_MARGIN_DEG if self.task == "random" else 0.0
+        self._ref = refs.reference_deg(self.task, self._t_grid_s, self.leg, rest_deg,
+                                       criteria.repetitive_amplitude_deg(self.leg.name), lowest, self.np_random)
+        self._stepper.reset()
+        self._k = 0
+        self._n_clipped = 0
+        self._return = 0.0
+        self._prev_action = np.full(self.n_act, -1.0)  # PW = 0: nothing stimulated before the start
+        self._terminated = False
+        for v in self._traj.values():
+            v[:] = 0.0
+        self._record(0, 0.0, 0.0, 0.0)
+        return self._observation(), {"t_s": 0.0, "theta_deg": rest_deg, "ref_deg": float(self._ref[0]),
+                                     "pw_max_us": self.pw_max_us, "subject": self.leg.name,
+                                     "fcm_n": self.leg.quadriceps.fcm_n}
+
+    def step(self, action):
+        a = np.asarray(action, dtype=np.float64).reshape(-1)
+        if a.shape[0] != self.n_act:
+            raise ValueError(f"action must have {self.n_act} value(s) ({self.muscles}), got shape {np.shape(action)}")
+        if np.isnan(a).any():
+            raise ValueError(f"action contains NaN: {action!r}")
+        if self._k >= self.n_steps or self._terminated:
+            raise RuntimeError("step() called after the episode ended: call reset()")
+        clipped = bool((a < -1.0).any() or (a > 1.0).any())
+        if clipped:
+            a = np.clip(a, -1.0, 1.0)
+            self._n_clipped += 1
+        half_pw = 0.5 * self.pw_max_us
+        pw_q = (a[0] + 1.0) * half_pw
+        pw_h = (a[1] + 1.0) * half_pw if self.n_act == 2 else 0.0
+        state = self._stepper.step(pw_q, pw_h)
+        self._prev_action = a
+        self._k += 1
+        k = self._k
+        x = state.x
+        theta_deg = math.degrees(x[THETA])
+        ref = float(self._ref[k])
+        err = theta_deg - ref
+        alpha_q, alpha_h = state.alpha[0], state.alpha[1]
+        tq, th = x[FC_Q] * self._r1_m, x[FC_H] * self._r2_m
+        total = tq + th
+        r_co = 1.0 - abs(th - tq) / total if total > 0.0 else 0.0
+        dt = self.control_dt
+        cost_err = 0.0 if self.task == "reach" else dt * self.w_err * err * err
+        cost_q = dt * self.w_q * alpha_q * alpha_q
+        cost_h = dt * self.w_h * alpha_h * alpha_h
+        cost_co = dt * self.w_co * r_co
+        terminated = not (SAFE_RANGE_DEG[0] <= theta_deg <= SAFE_RANGE_DEG[1])
+        truncated = k >= self.n_steps and not terminated
+        if self.task == "reach" and (terminated or truncated):
+            v = REACH_VELOCITY_S * math.degrees(x[OMEGA])
+            cost_err = self.w_err * ((theta_deg - refs.REACH_TARGET_DEG) ** 2 + v * v)
+        penalty = 0.0
+        if terminated:
+            penalty = TERMINATION_PENALTY + (self.n_steps - k) * dt * self.w_err * TERMINATION_ERROR_DEG**2
+            self._terminated = True
+        reward = -(cost_err + cost_q + cost_h + cost_co + penalty)
+        self._return += reward
+        self._record(k, pw_q, pw_h, reward)
+        info = {"t_s": k * dt, "theta_deg": theta_deg, "ref_deg": ref, "error_deg": err,
+                "pw_q_us": pw_q, "pw_h_us": pw_h, "alpha_q": alpha_q, "alpha_h": alpha_h, "r_co": r_co,
+                "cost_err": cost_err, "cost_q": cost_q, "cost_h": cost_h, "cost_co": cost_co,
+                "penalty": penalty, "clipped": clipped, "n_clipped": self._n_clipped}
+        if terminated or truncated:
+            info["metrics"] = self.episode_metrics()
+        return self._observation(), float(reward), terminated, truncated, info
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            self._renderer = LegRenderer()
+        k = self._k
+        return self._renderer.draw(self._traj["theta_deg"][k], self._ref[k], self._traj["pw_q_us"][k] / self.pw_max_us,
+                                   self._traj["pw_h_us"][k] / self.pw_max_us, self._traj["t_s"][k])
+
+    # -- internals -------------------------------------------------------------------------------------
+    def _record(self, k: int, pw_q: float, pw_h: float, reward: float) -> None:
+        x = self._stepper.state.x
+        tr = self._traj
+        tr["t_s"][k] = k * self.control_dt
+        tr["theta_deg"][k] = math.degrees(x[THETA])
+        tr["dtheta_deg_s"][k] = math.degrees(x[OMEGA])
+        tr["ref_deg"][k] = self._ref[k]
+        tr["tq_nm"][k] = x[FC_Q] * self._r1_m
+        tr["th_nm"][k] = x[FC_H] * self._r2_m
+        tr["alpha_q"][k] = self._stepper.state.alpha[0]
+        tr["alpha_h"][k] = self._stepper.state.alpha[1]
+        tr["pw_q_us"][k] = pw_q
+        tr["pw_h_us"][k] = pw_h
+        tr["mu_q"][k] = x[MU_Q]
+        tr["mu_h"][k] = x[MU_H]
+        tr["reward"][k] = reward
+
+    def _observation(self) -> np.ndarray:
+        x = self._stepper.state.x
+        k = self._k
+        theta = math.degrees(x[THETA])
+        if self.obs_noise_deg > 0.0:
+            theta += self.obs_noise_deg * float(self.np_random.standard_normal())
+        ref = self._ref
+        o = self._obs
+        o[0] = theta / ANGLE_SCALE_DEG
+        o[1] = math.degrees(x[OMEGA]) / VELOCITY_SCALE_DEG_S
+        o[2] = ref[k] / ANGLE_SCALE_DEG
+        o[3:7] = (ref[k + self._preview_steps] - ref[k]) / ERROR_SCALE_DEG
+        o[7] = (ref[k] - theta) / ERROR_SCALE_DEG
+        j = 8 + self.n_act
+        o[8:j] = self._prev_action
+        o[j] = k / self.n_steps
+        if self.observe == "full":
+            a = self._stepper.state.alpha
+            o[j + 1:j + 1 + N_HIDDEN] = (a[0], a[1], x[FC_Q] / self._fcm_q, x[FC_H] / self._fcm_h,
+                                         x[KC_Q] / self._kcm_q, x[KC_H] / self._kcm_h, x[EPSC_Q], x[EPSC_H],
+                                         x[MU_Q], x[MU_H])
+        np.clip(o, -OBS_BOUND, OBS_BOUND, out=o)
+        return o.copy()
+
+    def trajectory(self) -> dict[str, np.ndarray]:
+        """The episode so far on the control grid (deg, s, N m, us): copies, for plots and evaluation."""
+        n = self._k + 1
+        return {key: v[:n].copy() for key, v in self._traj.items()}
+
+    def episode_metrics(self) -> dict[str, float]:
+        """The paper's criteria over the episode so far (control-grid samples from t = 0)."""
+        tr = self.trajectory()
+        t = tr["t_s"]
+        out = {
+            "e_mus": criteria.e_mus(t, tr["alpha_q"], tr["alpha_h"]) if t.size > 1 else 0.0,
+            "e_art_w": criteria.e_art(t, tr["tq_nm"], tr["th_nm"], np.radians(tr["dtheta_deg_s"])) if t.size > 1 else 0.0,
+            "mean_r_co": criteria.mean_r_co(t, tr["tq_nm"], tr["th_nm"]) if t.size > 1 else 0.0,
+            "max_pw_q_us": float(tr["pw_q_us"].max()),
+            "max_pw_h_us": float(tr["pw_h_us"].max()),
+            "n_clipped": self._n_clipped,
+            "return": self._return,
+            "duration_s": float(t[-1]),
+            "terminated": self._terminated,
+            "final_theta_deg": float(tr["theta_deg"][-1]),
+            "final_dtheta_deg_s": float(tr["dtheta_deg_s"][-1]),
+        }
+        # reach has no reference: its NRMSD is against the tracking task's quintic (same end state)
+        ref = tr["ref_deg"] if self.task != "reach" else criteria.quintic_reference(t)
+        out["nrmsd_pct"] = criteria.nrmsd(tr["theta_deg"], ref) if np.ptp(ref) > 0 else float("nan")
+        return out
+
+
+def _choice(name: str, value, allowed) -> None:
+    if value not in allowed:
+        shown = ", ".join(repr(a) for a in allowed)
+        raise ValueError(f"KneeFES-v0: invalid {name} {value!r}; allowed values: {shown}")
+
+
+def _fatigue_params(fatigue) -> FatigueParams | None:
+    if fatigue is None or fatigue is False:
+        return None
+    if fatigue is True:
+        return FatigueParams()
+    if isinstance(fatigue, FatigueParams):
+        return fatigue
+    if isinstance(fatigue, dict):
+        allowed = [f.name for f in fields(FatigueParams)]
+        unknown = set(fatigue) - set(allowed)
+        if unknown:
+            raise ValueError(f"KneeFES-v0: unknown fatigue key(s) {sorted(unknown)}; allowed: {', '.join(allowed)}")
+        return FatigueParams(**fatigue)
+    raise ValueError(f"KneeFES-v0: invalid fatigue {fatigue!r}; allowed values: False, True, FatigueParams or a dict")
+
+
+def _control_dt(control_dt, leg: LegParams) -> float:
+    period_s = 1.0 / leg.frequency_hz
+    pulses = control_dt / period_s if isinstance(control_dt, (int, float)) and not isinstance(control_dt, bool) else 0.0
+    if not (pulses >= 1.0 - 1e-9 and abs(pulses - round(pulses)) < 1e-6):
+        raise ValueError(f"KneeFES-v0: invalid control_dt {control_dt!r}; allowed values: whole multiples of "
+                         f"the pulse period {period_s:g} s (e.g. 0.05, 0.1)")
+    return round(pulses) * period_s
+
+
+def _randomize_options(randomize, leg: LegParams) -> tuple[list[LegParams], float] | None:
+    if randomize is False or randomize is None:
+        return None
+    names: list = list(SUBJECTS)
+    margin = RANDOMIZE_FCM_MARGIN
+    if isinstance(randomize, dict):
+        unknown = set(randomize) - {"subjects", "fcm_margin"}
+        if unknown:
+            raise ValueError(f"KneeFES-v0: unknown randomize key(s) {sorted(unknown)}; allowed: subjects, fcm_margin")
+        names = list(randomize.get("subjects", names))
+        margin = float(randomize.get("fcm_margin", margin))
+        if not names or not 0.0 <= margin < 1.0:
+            raise ValueError("KneeFES-v0: randomize needs a non-empty 'subjects' list and 0 <= fcm_margin < 1")
+    elif randomize is not True:
+        raise ValueError(f"KneeFES-v0: invalid randomize {randomize!r}; allowed values: False, True or a dict")
+    legs = [load_subject(n) for n in names]
+    if isinstance(randomize, bool) and leg.name not in SUBJECTS:
+        legs.append(leg)
+    return legs, margin

@@ -1,0 +1,137 @@
+"""Train an SB3 agent (SAC or PPO) on KneeFES-v0.
+
+    python train.py --algo sac [--subject S6L] [--task track] [--fatigue] [--timesteps N] [--seed S] [--n-envs K]
+
+Saves ``results/models/<algo>_<task>_<subject>.zip`` (the best model of the periodic evaluations) with
+``<name>.json`` (the command, hyperparameters, wall time, final evaluation) and ``<name>_progress.csv``
+beside it; TensorBoard logs and checkpoints go to ``results/tb/<name>/`` (not committed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent
+MODELS_DIR = ROOT / "results" / "models"
+TB_DIR = ROOT / "results" / "tb"
+
+
+class OneLineParser(argparse.ArgumentParser):
+    def error(self, message: str):  # exit 2 with one line, not usage + error
+        sys.stderr.write(f"{self.prog}: error: {message}\n")
+        sys.exit(2)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    from fes_gym.envs.references import TASKS
+
+    p = OneLineParser(prog="train.py", description=__doc__.split("\n")[1])
+    p.add_argument("--algo", required=True, choices=("sac", "ppo"))
+    p.add_argument("--subject", default="S6L", help="leg name (S6L S7L S9R S9L S10R) or path of a leg TOML file")
+    p.add_argument("--fcm", default="first", choices=("first", "updated"))
+    p.add_argument("--task", default="track", choices=TASKS)
+    p.add_argument("--muscles", default=None, choices=("both", "quadriceps"),
+                   help="default: quadriceps for repetitive (the reduced system), both otherwise")
+    p.add_argument("--fatigue", action="store_true", help="train with the SPEC fatigue model on")
+    p.add_argument("--randomize", action="store_true", help="draw leg and Fcm at every episode")
+    p.add_argument("--timesteps", type=int, default=None, help="default: n_timesteps of agents/hyperparams.yaml")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--n-envs", type=int, default=None, help="default: n_envs of the hyperparameters, else 1")
+    p.add_argument("--subproc", action="store_true",
+                   help="SubprocVecEnv workers (default DummyVecEnv: one env step is ~40 us, IPC costs more)")
+    p.add_argument("--max-minutes", type=float, default=None, help="stop training after this wall time")
+    p.add_argument("--eval-freq", type=int, default=5000, help="evaluate every N total env steps")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (the machine is shared)")
+    p.add_argument("--out-dir", type=Path, default=MODELS_DIR)
+    p.add_argument("--name", default=None, help="model file stem; default <algo>_<task>_<subject>")
+    args = p.parse_args(argv)
+    for name in ("timesteps", "n_envs", "eval_freq", "threads"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+    if args.max_minutes is not None and args.max_minutes <= 0:
+        p.error(f"--max-minutes must be > 0, got {args.max_minutes}")
+    from fes_gym.subjects import SubjectError, load_subject
+
+    try:
+        args.leg_name = load_subject(args.subject).name
+    except SubjectError as exc:
+        p.error(f"--subject: {exc}")
+    if args.muscles is None:
+        args.muscles = "quadriceps" if args.task == "repetitive" else "both"
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    import torch
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.callbacks import (
+        CallbackList, CheckpointCallback, EvalCallback, ProgressBarCallback,
+    )
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from agents.hyperparams import algo_kwargs, load_block
+    from agents.sb3 import StopAfterWallTime, env_kwargs_of
+
+    torch.set_num_threads(args.threads)
+    block = load_block(args.algo)
+    timesteps = args.timesteps or int(block["n_timesteps"])
+    n_envs = args.n_envs or int(block.get("n_envs", 1))
+    env_kwargs = env_kwargs_of(args)
+    name = args.name or f"{args.algo}_{args.task}_{args.leg_name}"
+    run_dir = TB_DIR / name
+    run_dir.mkdir(parents=True, exist_ok=True)
+    args.out_dir.mkdir(parents=True, exist_ok=True)
+
+    env_id = "fes_gym:KneeFES-v0"  # the module prefix makes subprocess workers import fes_gym
+    vec_cls = SubprocVecEnv if args.subproc else DummyVecEnv
+    env = make_vec_env(env_id, n_envs=n_envs, seed=args.seed, env_kwargs=env_kwargs, vec_env_cls=vec_cls)
+    eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, env_kwargs=env_kwargs)
+    algo_cls = {"sac": SAC, "ppo": PPO}[args.algo]
+    model = algo_cls(block["policy"], env, seed=args.seed, verbose=0, device="cpu", **algo_kwargs(block))
+    model.set_logger(configure(str(run_dir), ["csv", "tensorboard"]))
+    eval_freq = max(args.eval_freq // n_envs, 1)
+    callbacks = [
+        EvalCallback(eval_env, n_eval_episodes=5 if args.randomize or args.task == "random" else 1,
+                     eval_freq=eval_freq, best_model_save_path=str(run_dir), log_path=str(run_dir),
+                     deterministic=True, verbose=0),
+        CheckpointCallback(save_freq=max(50_000 // n_envs, 1), save_path=str(run_dir / "checkpoints"),
+                           name_prefix=name),
+        ProgressBarCallback(),
+    ]
+    if args.max_minutes:
+        callbacks.append(StopAfterWallTime(args.max_minutes * 60.0))
+    start = time.perf_counter()
+    model.learn(total_timesteps=timesteps, callback=CallbackList(callbacks))
+    wall_s = time.perf_counter() - start
+    model.save(run_dir / "final_model")
+    best = run_dir / "best_model.zip"
+    chosen = best if best.exists() else run_dir / "final_model.zip"
+    shutil.copyfile(chosen, args.out_dir / f"{name}.zip")
+    if (run_dir / "progress.csv").exists():
+        shutil.copyfile(run_dir / "progress.csv", args.out_dir / f"{name}_progress.csv")
+    config = {
+        "command": "python train.py " + " ".join(sys.argv[1:] if argv is None else argv),
+        "algo": args.algo, "env_id": "KneeFES-v0", "env_kwargs": env_kwargs, "seed": args.seed,
+        "n_envs": n_envs, "timesteps_requested": timesteps, "timesteps_done": int(model.num_timesteps),
+        "wall_time_s": round(wall_s, 1), "torch_threads": args.threads,
+        "saved": "best periodic evaluation" if chosen == best else "final",
+        "hyperparameters": block,
+    }
+    (args.out_dir / f"{name}.json").write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
+    env.close()
+    eval_env.close()
+    print(f"saved {args.out_dir / (name + '.zip')} after {model.num_timesteps} steps in {wall_s / 60:.1f} min")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
