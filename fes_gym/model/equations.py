@@ -77,7 +77,9 @@ def contractile_element(kc, fc, epsc, mu, omega, pi_c, alpha, p, m):
     fcm = mu * p[m + FCM]
     kcm = mu * p[m + KCM]
     u = chemical_rate(pi_c, p, m)
-    drive = alpha * force_length(epsc, p, m) * pi_c * p[m + UC]
+    activation = alpha * pi_c
+    # exp() only when the muscle is driven: most of each pulse period Pi_c = 0
+    drive = activation * force_length(epsc, p, m) * p[m + UC] if activation > 0.0 else 0.0
     d = drive * fcm
     lc0 = p[m + LC0]
     # ks L0 eps' with eps' = +-r theta' / L0 (Eq. 1)
@@ -89,8 +91,8 @@ def contractile_element(kc, fc, epsc, mu, omega, pi_c, alpha, p, m):
     dfc = -rate * fc + d + kc * lc0 * depsc  # Eq. 6, force
     dmu = 0.0
     if p[FATIGUE_ON] > 0.0:
-        a = alpha * pi_c  # SPEC 2: Riener-type fitness
-        dmu = (p[m + MU_MIN] - mu) * a / p[m + T_FAT] + (1.0 - mu) * (1.0 - a) / p[m + T_REC]
+        # SPEC 2: Riener-type fitness, a = alpha Pi_c
+        dmu = (p[m + MU_MIN] - mu) * activation / p[m + T_FAT] + (1.0 - mu) * (1.0 - activation) / p[m + T_REC]
     return dkc, dfc, depsc, dmu
 
 

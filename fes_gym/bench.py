@@ -1,0 +1,154 @@
+"""``python -m fes_gym.bench``: time our code against a baseline in the same run; writes results/bench.md.
+
+Every figure is a ratio or a throughput measured here, on this machine, in this run. The machine's
+core count and load average are printed beside them, since other processes slow both sides.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numba
+import numpy as np
+
+from fes_gym.cli import ArgumentParser, run
+from fes_gym.subjects import load_subject
+from fes_gym.simulate import Stepper, simulate, simulate_batch
+
+# Sections of the other packages: (module, function) returning {"title": str, "rows": [(name, value, target)]}
+PLUGINS = (("fes_gym.synthesis.bench", "bench_synthesis"), ("fes_gym.envs.bench", "bench_env"))
+
+
+def bench_protocol(duration_s: float, seed: int = 7) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pulse trains at random PW for both muscles, blocks of 0.5-2 s, sampled at 100 Hz."""
+    rng = np.random.default_rng(seed)
+    t = np.round(np.arange(0.0, duration_s + 0.005, 0.01), 10)
+    out = []
+    for scale in (420.0, 250.0):
+        edges = np.cumsum(rng.uniform(0.5, 2.0, int(duration_s) + 2))
+        levels = np.round(rng.uniform(0, scale, edges.size + 1) * (rng.uniform(size=edges.size + 1) > 0.3))
+        out.append(levels[np.searchsorted(edges, t)])
+    return t, out[0], out[1]
+
+
+def _best_time(fn, repeats: int) -> float:
+    best = float("inf")
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def bench_simulator(duration_s: float = 60.0, n_steps: int = 20_000, batch: int = 256) -> dict:
+    leg = load_subject("S6L")
+    t, pw_q, pw_h = bench_protocol(duration_s)
+    fast = simulate(leg, t, pw_q, pw_h)  # compiles (or loads the cache) before timing
+    wall_fast = _best_time(lambda: simulate(leg, t, pw_q, pw_h), 5)
+    t0 = time.perf_counter()
+    ref = simulate(leg, t, pw_q, pw_h, method="reference")
+    wall_ref = time.perf_counter() - t0
+    diff_deg = float(np.abs(fast.theta_deg - ref.theta_deg).max())
+
+    stepper = Stepper(leg, control_dt_s=0.05)
+    commands = np.round(np.random.default_rng(3).uniform(0, 420, (n_steps, 2)))
+    stepper.step(0.0, 0.0)
+
+    def steps():
+        stepper.reset()
+        for q, h in commands:
+            stepper.step(q, h)
+
+    wall_steps = _best_time(steps, 2)
+
+    n_pulses = int(round(duration_s * leg.frequency_hz))
+    pq = np.round(np.random.default_rng(5).uniform(0, 420, (batch, n_pulses)))
+    ph = np.round(np.random.default_rng(6).uniform(0, 250, (batch, n_pulses)))
+    threads = numba.get_num_threads()
+    simulate_batch(leg, duration_s, pq[:2], ph[:2])
+    numba.set_num_threads(1)
+    wall_batch1 = _best_time(lambda: simulate_batch(leg, duration_s, pq, ph), 2)
+    numba.set_num_threads(threads)
+    wall_batch = _best_time(lambda: simulate_batch(leg, duration_s, pq, ph), 2)
+    control_steps = batch * duration_s / 0.05
+    step_rate = n_steps / wall_steps
+    batch1_rate = control_steps / wall_batch1
+    return {
+        "title": f"Simulator: the same {duration_s:g} s protocol on S6L (random pulse trains, both muscles)",
+        "rows": [
+            ("fast path (compiled RK4), simulated s per wall s", f"{duration_s / wall_fast:,.0f}", "thousands x real time"),
+            ("reference path (LSODA rtol 1e-7, piecewise), simulated s per wall s", f"{duration_s / wall_ref:,.1f}", "baseline"),
+            ("speed ratio fast / reference", f"{wall_ref / wall_fast:,.0f} x", ">= 200 x"),
+            ("largest angle difference fast vs reference (deg)", f"{diff_deg:.5f}", "<= 0.05"),
+            ("step API: 50 ms control steps per s (one leg, one core)", f"{step_rate:,.0f}", ">= 20,000"),
+            (f"batch API: 50 ms steps per s, one core ({batch} rows)", f"{batch1_rate:,.0f}", ">= 200,000 (10 x 20,000)"),
+            ("batch / step API throughput per core", f"{batch1_rate / step_rate:.1f} x", ""),
+            (f"batch API: 50 ms steps per s, {threads} threads", f"{control_steps / wall_batch:,.0f}", ""),
+        ],
+    }
+
+
+def _as_section(module: str, result: dict) -> dict:
+    """A plugin returns a ready section, or a flat dict of figures shown as rows."""
+    if "rows" in result:
+        return result
+    rows = [(k, f"{v:,.4g}" if isinstance(v, float) else str(v), "") for k, v in result.items()]
+    return {"title": module, "rows": rows}
+
+
+def _plugin_sections(quick: bool) -> list[dict]:
+    sections = []
+    for module, name in PLUGINS:
+        try:
+            fn = getattr(importlib.import_module(module), name)
+        except (ImportError, AttributeError):
+            continue
+        sections.append(_as_section(module, fn(quick=quick)))
+    return sections
+
+
+def render(sections: list[dict], command: str) -> str:
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    lines = [
+        "# Benchmark",
+        "",
+        f"Made by `{command}` on {platform.platform()}, Python {platform.python_version()}, "
+        f"{os.cpu_count()} cores, load average {load:.2f} at the start. "
+        "Each ratio compares two timings taken in the same run.",
+        "",
+    ]
+    for sec in sections:
+        lines += [f"## {sec['title']}", "", "| measure | value | target |", "|---|---|---|"]
+        lines += [f"| {a} | {b} | {c} |" for a, b, c in sec["rows"]]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = ArgumentParser(prog="python -m fes_gym.bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="short runs (a smoke check, not the benchmark)")
+    parser.add_argument("--out", default="results/bench.md", help="markdown report (default results/bench.md)")
+    args = parser.parse_args(argv)
+    if args.quick:
+        sections = [bench_simulator(duration_s=5.0, n_steps=500, batch=8)]
+    else:
+        sections = [bench_simulator()]
+    sections += _plugin_sections(args.quick)
+    command = "python -m fes_gym.bench" + (" --quick" if args.quick else "")
+    text = render(sections, command)
+    print(text)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    tmp.write_text(text + "\n")
+    tmp.replace(out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run(main, prog="python -m fes_gym.bench"))
