@@ -373,6 +373,12 @@ class KneeFESEnv(gym.Env):
         return out
 
 
+def measured(obs: np.ndarray) -> tuple[float, float, float]:
+    """(angle deg, angular velocity deg/s, reference deg) as the observation reports them (partial or
+    full): what a feedback controller may use."""
+    return (float(obs[0]) * ANGLE_SCALE_DEG, float(obs[1]) * VELOCITY_SCALE_DEG_S, float(obs[2]) * ANGLE_SCALE_DEG)
+
+
 def _choice(name: str, value, allowed) -> None:
     if value not in allowed:
         shown = ", ".join(repr(a) for a in allowed)
