@@ -53,7 +53,8 @@ def substep_s(leg: LegParams, *intervals_s: float) -> float:
     spans_ns = [round(s * 1e9) for s in spans]
     for s, ns in zip(spans, spans_ns):
         if ns <= 0 or abs(ns - s * 1e9) > 1e-2:
-            raise ValueError(f"time span {s!r} s is not a whole number of nanoseconds")
+            raise ValueError(f"time step {s:g} s is not a whole number of nanoseconds: the integration "
+                             "step must line up with samples, pulses and calcium phases")
     g_ns = spans_ns[0]
     for ns in spans_ns[1:]:
         g_ns = math.gcd(g_ns, ns)
@@ -407,7 +408,7 @@ def _fcm_arg(text: str) -> str | float:
     if text in ("first", "updated"):
         return text
     try:
-        return float(text)
+        return float(text.removesuffix("N").strip())  # also reads back the "270 N" this command writes
     except ValueError:
         raise UsageError(f"--fcm must be 'first', 'updated' or a force in N, got {text!r}") from None
 
