@@ -14,7 +14,7 @@ from fes_gym.model.layout import HAM, N_STATE, QUAD
 N_REC = N_STATE + 2  # recorded row: the state, then alpha_q, alpha_h
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=True)
 def _record(rec, row, x, alpha):
     for k in range(N_STATE):
         rec[row, k] = x[k]
@@ -22,7 +22,7 @@ def _record(rec, row, x, alpha):
     rec[row, N_STATE + 1] = alpha[1]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=True)
 def rk4_run(x, since, alpha, k0, n_steps, pw_q, pw_h, h, spp, p, rec_every, rec):
     """Advance ``n_steps`` substeps of size h from global substep ``k0``, in place.
 
@@ -80,7 +80,7 @@ def rk4_run(x, since, alpha, k0, n_steps, pw_q, pw_h, h, spp, p, rec_every, rec)
     return j
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
+@njit(cache=True, parallel=True, error_model="numpy", fastmath=True)
 def rk4_batch(x, since, alpha, k0, n_steps, pw_q, pw_h, h, spp, p, rec_every, rec):
     """``rk4_run`` over a batch: x (B, N_STATE), since (B, 2), alpha (B, 2), pw_* (B, n_pulses),
     p (B, N_PARAMS), rec (B, n_rec, N_REC). Rows are independent and run in parallel."""

@@ -16,7 +16,7 @@ from fes_gym.model.layout import (
 )
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=True)
 def recruitment(pw_us, p, m):
     """Eq. 3: fraction of fibres recruited by a pulse of width pw_us; an undelivered pulse (PW=0) gives 0."""
     if pw_us <= 0.0:
@@ -25,7 +25,7 @@ def recruitment(pw_us, p, m):
     return p[m + C1] / (1.0 + math.exp(p[m + C2] * (p[m + C3] - x)))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=True)
 def calcium_phase(s, p, m):
     """Eq. 5: Pi_c at time s since the muscle's last delivered pulse (s < 0: no pulse yet)."""
     if s < 0.0:
@@ -39,39 +39,39 @@ def calcium_phase(s, p, m):
     return 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=True)
 def chemical_rate(pi_c, p, m):
     """Eq. 4: u = Pi_c Uc + (1 - Pi_c) Ur."""
     return pi_c * p[m + UC] + (1.0 - pi_c) * p[m + UR]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=True)
 def force_length(epsc, p, m):
     """Eq. 7: Fl(eps_c) = exp(-(eps_c / b)^2)."""
     r = epsc / p[m + B_FL]
     return math.exp(-r * r)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=True)
 def muscle_length(theta, p, m):
     """Eq. 1: L_q = L_q,ext + r1 theta, L_h = L_h,ext - r2 theta."""
     return p[m + LEXT] + p[m + SIGN] * p[m + ARM] * theta
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=True)
 def rest_strain(theta, p, m):
     """SPEC initial state: eps_c such that the series element is slack (Fc = 0)."""
     return (muscle_length(theta, p, m) - p[m + L0]) / p[m + LC0]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=True)
 def series_force(theta, epsc, p, m):
     """SPEC consistency: Fc = ks (L - Lc - Ls0), Ls0 = L0 - Lc0, Lc = Lc0 (1 + eps_c)."""
     lc = p[m + LC0] * (1.0 + epsc)
     return p[m + KS] * (muscle_length(theta, p, m) - lc - (p[m + L0] - p[m + LC0]))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=True)
 def contractile_element(kc, fc, epsc, mu, omega, pi_c, alpha, p, m):
     """Eqs. 6, 8, 9 (and SPEC's fatigue): time derivatives of (Kc, Fc, eps_c, mu) for one muscle."""
     fcm = mu * p[m + FCM]
@@ -96,14 +96,14 @@ def contractile_element(kc, fc, epsc, mu, omega, pi_c, alpha, p, m):
     return dkc, dfc, depsc, dmu
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=True)
 def knee_acceleration(theta, omega, tq, th, p):
     """Eq. 2: J theta_r'' + B theta_r' + K sin(theta_r) = Tq - Th, theta_r = theta0 - theta; returns theta''."""
     theta_r = p[THETA0] - theta
     return (th - tq - p[B] * omega + p[K] * math.sin(theta_r)) / p[J]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=True)
 def derivatives(x, pi_q, pi_h, alpha_q, alpha_h, p, dx):
     """Right-hand side of the whole knee-FES system, written into dx."""
     theta = x[THETA]
