@@ -48,6 +48,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--eval-freq", type=int, default=5000, help="evaluate every N total env steps")
     p.add_argument("--threads", type=int, default=1, help="torch threads (the machine is shared)")
     p.add_argument("--out-dir", type=Path, default=MODELS_DIR)
+    p.add_argument("--tb-dir", type=Path, default=TB_DIR, help="TensorBoard logs and checkpoints")
     p.add_argument("--name", default=None, help="model file stem; default <algo>_<task>_<subject>")
     args = p.parse_args(argv)
     for name in ("timesteps", "n_envs", "eval_freq", "threads"):
@@ -87,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     n_envs = args.n_envs or int(block.get("n_envs", 1))
     env_kwargs = env_kwargs_of(args)
     name = args.name or f"{args.algo}_{args.task}_{args.leg_name}"
-    run_dir = TB_DIR / name
+    run_dir = args.tb_dir / name
     run_dir.mkdir(parents=True, exist_ok=True)
     args.out_dir.mkdir(parents=True, exist_ok=True)
 

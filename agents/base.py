@@ -23,8 +23,10 @@ class Policy:
 
 
 def pw_to_action(pw_us, pw_max_us: float) -> np.ndarray:
-    """The action that commands ``pw_us`` (inverse of the env's map), clipped to [-1, 1]."""
-    return np.clip(2.0 * np.asarray(pw_us, dtype=np.float64) / pw_max_us - 1.0, -1.0, 1.0)
+    """The action that commands ``pw_us`` (inverse of the env's map), clipped to [-1, 1]; a NaN PW
+    (a controller gone wrong) becomes 0: nothing stimulated."""
+    pw = np.clip(np.nan_to_num(np.asarray(pw_us, dtype=np.float64), nan=0.0), 0.0, pw_max_us)
+    return 2.0 * pw / pw_max_us - 1.0
 
 
 def rollout(env, policy: Policy, seed: int | None = 0) -> tuple[dict, dict]:

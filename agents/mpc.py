@@ -29,5 +29,5 @@ class MPCPolicy(Policy):
 
     def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
         theta, dtheta, _ = measured(obs)
-        pw = np.nan_to_num(np.asarray(self.controller.act(info["t_s"], theta, dtheta), dtype=np.float64), nan=0.0)
+        pw = np.asarray(self.controller.act(info["t_s"], theta, dtheta), dtype=np.float64)
         return pw_to_action(pw[: self.n_act], self.pw_max_us)

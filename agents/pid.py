@@ -65,7 +65,6 @@ class PIDPolicy(Policy):
         if lo < u < self.pw_max_us or (u >= self.pw_max_us and err < 0) or (u <= lo and err > 0):
             self._integral += err * self.dt_s
         u = min(max(u, lo), self.pw_max_us)
-        pw = (max(u, 0.0), max(-u, 0.0))[: self.n_act]
-        if not all(math.isfinite(p) for p in pw):
-            pw = (0.0,) * self.n_act  # a non-finite measurement must not become a command
-        return pw_to_action(pw, self.pw_max_us)
+        if not math.isfinite(u):
+            self._integral, u = 0.0, 0.0  # a non-finite measurement must not become (or stay in) a command
+        return pw_to_action((max(u, 0.0), max(-u, 0.0))[: self.n_act], self.pw_max_us)

@@ -55,5 +55,8 @@ class SB3Policy(Policy):
         self.env_kwargs = self.config.get("env_kwargs", {})
 
     def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
+        space = self.model.observation_space
+        # a corrupted measurement is bounded before the network sees it; its output is bounded after
+        obs = np.clip(np.nan_to_num(np.asarray(obs, dtype=np.float32), nan=0.0), space.low, space.high)
         action, _ = self.model.predict(obs, deterministic=True)
-        return np.asarray(action, dtype=np.float64)
+        return np.clip(np.nan_to_num(np.asarray(action, dtype=np.float64), nan=-1.0), -1.0, 1.0)

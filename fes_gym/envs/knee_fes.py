@@ -39,6 +39,10 @@ REACH_VELOCITY_S = 0.2
 RANDOMIZE_FCM_MARGIN = 0.2  # Fcm drawn in [(1 - m) min(first, updated), (1 + m) max(first, updated)]
 
 
+ENV_KWARGS = ("subject", "fcm", "task", "fatigue", "randomize", "muscles", "w_err", "w_q", "w_h", "w_co",
+              "obs_noise_deg", "control_dt", "observe", "render_mode")
+
+
 class KneeFESEnv(gym.Env):
     """
     ## Description
@@ -153,7 +157,11 @@ class KneeFESEnv(gym.Env):
         control_dt: float = 0.05,
         observe: str = "partial",
         render_mode: str | None = None,
+        **unknown,
     ):
+        if unknown:
+            allowed = ", ".join(ENV_KWARGS)
+            raise TypeError(f"KneeFES-v0: unknown keyword argument(s) {', '.join(map(repr, unknown))}; allowed: {allowed}")
         _choice("task", task, refs.TASKS)
         _choice("muscles", muscles, MUSCLES)
         _choice("observe", observe, OBSERVE)

@@ -1,0 +1,192 @@
+"""Policies (PID, oracle replay, MPC wrapper, SB3), hyperparameters, train.py and evaluate.py logic."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import fes_gym  # noqa: F401  (registers KneeFES-v0)
+from agents.base import Policy, pw_to_action, rollout
+from agents.hyperparams import ALGOS, algo_kwargs, load_block
+from agents.mpc import MPCPolicy
+from agents.oracle import OracleReplay
+from agents.pid import PIDPolicy, static_map
+from fes_gym import criteria
+from fes_gym.envs.knee_fes import KneeFESEnv
+from fes_gym.io import ProtocolError, write_protocol
+from fes_gym.simulate import simulate
+
+ADVERSARIAL_OBS = [np.full(11, np.inf), np.full(11, -np.inf), np.full(11, np.nan), np.full(11, 1e30),
+                   np.array([10, -10] * 5 + [10.0])]
+
+
+class ChaosController:
+    """An MPC controller gone wrong: huge, infinite, negative and NaN pulse widths."""
+
+    def __init__(self):
+        self.k = 0
+
+    def reset(self):
+        self.k = 0
+
+    def act(self, t_s, theta_deg, dtheta_deg_s):
+        self.k += 1
+        return [(1e9, -1e9), (np.inf, np.nan), (-np.inf, np.inf), (421.0, 5000.0)][self.k % 4]
+
+
+def _sb3_policy(tmp_path):
+    from stable_baselines3 import SAC
+
+    from agents.sb3 import SB3Policy
+
+    model = SAC("MlpPolicy", KneeFESEnv(), policy_kwargs={"net_arch": [8]}, seed=0, device="cpu")
+    model.save(tmp_path / "sac_track_S6L.zip")
+    (tmp_path / "sac_track_S6L.json").write_text(json.dumps({"algo": "sac", "env_kwargs": {}}), encoding="utf-8")
+    return SB3Policy(tmp_path / "sac_track_S6L.zip")
+
+
+def _policies(tmp_path) -> list[Policy]:
+    t = np.arange(0, 5.0, 0.25)
+    return [PIDPolicy(), OracleReplay(t, np.full_like(t, 1e6), np.full_like(t, -50.0)),
+            MPCPolicy(lambda env: ChaosController()), _sb3_policy(tmp_path)]
+
+
+def test_pw_to_action_inverts_the_env_map():
+    assert pw_to_action([0.0, 210.0, 420.0], 420.0) == pytest.approx([-1.0, 0.0, 1.0])
+    assert pw_to_action([1e9, -5.0], 420.0) == pytest.approx([1.0, -1.0])
+
+
+def test_no_policy_delivers_more_than_pw_max(tmp_path):
+    """Every policy, fed adversarial observations, outputs a finite action in [-1, 1]; the env then
+    never commands (nor recruits) more than a PW_max pulse."""
+    for policy in _policies(tmp_path):
+        env = KneeFESEnv(fatigue=True)
+        obs, info = env.reset(seed=0)
+        policy.reset(env)
+        for k in range(40):
+            if k % 3 == 2:
+                obs = ADVERSARIAL_OBS[k % len(ADVERSARIAL_OBS)].astype(np.float32)
+            a = policy.act(obs, info)
+            assert np.all(np.isfinite(a)) and a.min() >= -1.0 and a.max() <= 1.0, policy.name
+            obs, _, term, trunc, info = env.step(a)
+            assert max(info["pw_q_us"], info["pw_h_us"]) <= env.pw_max_us, policy.name
+            if term or trunc:
+                break
+        tr = env.trajectory()
+        assert max(tr["pw_q_us"].max(), tr["pw_h_us"].max()) <= env.pw_max_us <= 420.0
+
+
+def test_oracle_replay_delivers_the_pattern_exactly(tmp_path):
+    t = np.round(np.arange(0, 5.0, 0.01), 2)
+    pw_q = np.where(t < 2.5, 250.0, 120.0)
+    pw_h = np.where((t > 1.0) & (t < 3.0), 60.0, 0.0)
+    path = tmp_path / "pattern.csv"
+    write_protocol(path, t, pw_q, pw_h, metadata={"subject": "S6L", "strategy": "strategy1"})
+    oracle = OracleReplay.from_protocol(path)
+    assert oracle.subject == "S6L"
+    env = gym.make("KneeFES-v0")
+    _, traj = rollout(env, oracle)
+    sim = simulate(env.unwrapped.leg, t, pw_q, pw_h)
+    # the env samples every 0.05 s; the simulator every 0.01 s: compare on the common grid
+    assert traj["theta_deg"][:-1] == pytest.approx(sim.theta_deg[::5], abs=1e-6)
+    assert oracle.pw_at(10.0) == (0.0, 0.0)  # after the pattern: nothing stimulated
+
+
+def test_oracle_refuses_an_unsafe_pattern_file(tmp_path):
+    path = tmp_path / "bad.csv"
+    path.write_text("time_s,pw_quadriceps_us\n0.0,100\n0.01,900\n", encoding="utf-8")
+    with pytest.raises(ProtocolError, match="420"):
+        OracleReplay.from_protocol(path)
+    with pytest.raises(ValueError, match="NaN"):
+        OracleReplay([0.0, 1.0], [np.nan, 0.0])
+
+
+def test_pid_tracks_the_nominal_quintic_and_absorbs_fatigue():
+    m, traj = rollout(gym.make("KneeFES-v0"), PIDPolicy())
+    assert m["nrmsd_pct"] < 3.0 and not m["terminated"]
+    assert abs(traj["theta_deg"][-1] - 30.0) < 3.0
+    m_fat, _ = rollout(gym.make("KneeFES-v0", task="repetitive", muscles="quadriceps", fatigue=True), PIDPolicy())
+    assert m_fat["nrmsd_pct"] < 6.0 and m_fat["max_pw_h_us"] == 0.0
+
+
+def test_static_map_is_monotone_from_rest_to_full_extension():
+    angle, pw = static_map(KneeFESEnv().leg, 0.05)
+    assert angle[-1] == pytest.approx(90.0, abs=0.5) and pw[-1] == 0.0
+    assert 15.0 < angle[0] < 30.0 and pw[0] == pytest.approx(420.0)  # SPEC 3: ~20 deg at full PW
+
+
+def test_hyperparams_build_sb3_models():
+    from stable_baselines3 import PPO, SAC
+
+    env = KneeFESEnv()
+    for algo, cls in zip(ALGOS, (SAC, PPO)):
+        block = load_block(algo)
+        assert block["policy"] == "MlpPolicy" and block["n_timesteps"] > 0
+        kwargs = algo_kwargs(block)
+        assert isinstance(kwargs["policy_kwargs"], dict)
+        cls(block["policy"], env, device="cpu", **kwargs)  # every key is a valid constructor argument
+    with pytest.raises(ValueError, match="no block for algo 'td3'"):
+        load_block("td3")
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--algo", "dqn"], "invalid choice: 'dqn'"),
+    (["--algo", "sac", "--subject", "S99"], "unknown subject 'S99'"),
+    (["--algo", "sac", "--task", "walk"], "invalid choice: 'walk'"),
+    (["--algo", "ppo", "--timesteps", "0"], "--timesteps must be >= 1"),
+])
+def test_train_bad_arguments_exit_2_with_one_line(argv, message, capsys):
+    import train
+
+    with pytest.raises(SystemExit) as exc:
+        train.parse_args(argv)
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and message in err and err.count("\n") == 1
+
+
+def test_train_writes_model_config_and_logs(tmp_path):
+    import train
+    from agents.sb3 import SB3Policy
+
+    out = tmp_path / "models"
+    train.main(["--algo", "sac", "--timesteps", "300", "--eval-freq", "200", "--out-dir", str(out),
+                "--tb-dir", str(tmp_path / "tb"), "--task", "repetitive", "--fatigue"])
+    stem = "sac_repetitive_S6L"
+    cfg = json.loads((out / f"{stem}.json").read_text(encoding="utf-8"))
+    assert cfg["timesteps_done"] >= 300 and cfg["env_kwargs"]["muscles"] == "quadriceps"
+    assert cfg["env_kwargs"]["fatigue"] is True and cfg["command"].startswith("python train.py --algo sac")
+    assert (out / f"{stem}_progress.csv").exists() and (tmp_path / "tb" / stem / "evaluations.npz").exists()
+    agent = SB3Policy(out / f"{stem}.zip")
+    assert agent.name == "SAC" and agent.model.action_space.shape == (1,)
+
+
+def test_targets_are_judged_honestly():
+    import evaluate
+
+    def entry(nrmsd, e_mus=0.2):
+        return {"available": True, "nrmsd_pct": nrmsd, "e_mus": e_mus}
+
+    res = {"track_S6L": {"policies": {"SAC": entry(4.0, 0.35), "oracle": entry(1.0, 0.2)}}}
+    for leg in fes_gym.SUBJECTS:
+        res[f"repetitive_fatigue_{leg}"] = {"policies": {"SAC": entry(2.0), "MPC": entry(3.0),
+                                                         "oracle": entry(5.0)}}
+    res["repetitive_fatigue_S9R"]["policies"]["MPC"] = {"available": False, "reason": "no MPC"}
+    targets = {t["target"]: t for t in evaluate.check_targets(res)}
+    assert targets["SAC on nominal track S6L"]["met"] is False  # E_mus 1.75 x the oracle's
+    assert targets["SAC <= 0.5 x oracle NRMSD, repetitive + fatigue, S6L"]["met"] is True
+    assert targets["MPC <= 0.5 x oracle NRMSD, repetitive + fatigue, S6L"]["met"] is False  # ratio 0.6
+    assert targets["MPC <= 0.5 x oracle NRMSD, repetitive + fatigue, S9R"]["met"] is None
+
+
+def test_scenarios_cover_the_issue():
+    import evaluate
+
+    sc = evaluate.scenarios()
+    assert sc["track_S6L"]["env"]["task"] == "track"
+    assert {s["env"]["subject"] for n, s in sc.items() if n.startswith("repetitive_fatigue_")} == set(fes_gym.SUBJECTS)
+    assert all(s["env"]["fatigue"] for n, s in sc.items() if "fatigue" in n)
+    assert any(n.startswith("unseen_") for n in sc)
+    assert criteria.repetitive_amplitude_deg("S9R") == 25.0
