@@ -1,0 +1,406 @@
+"""Mismatch diagnosis: where a recording departs from the nominal model, which physics explains it,
+the fitted correction, and how much better it predicts (SPEC 6).
+
+The steps: simulate the nominal leg under the recorded stimulation; estimate the noise floor from the
+residual's high band; locate the windows where the residual stands above it and describe its
+signature; fit every candidate of ``models.CANDIDATES`` by bounded least squares on the first 70 % of
+the recording; score each by BIC on that part plus its prediction error on the held-out 30 %; keep
+the best if it beats ``none`` clearly, then try a second effect on top of it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from fes_gym.criteria import nrmsd
+from fes_gym.diagnose.models import CANDIDATES, EXCLUSIVE, SCORE_STEP_S, EffectSet, Schedule, schedule, simulate_effects
+from fes_gym.diagnose.signals import NoiseFloor, lowpass, noise_floor, windows
+from fes_gym.model import LegParams
+from fes_gym.simulate import simulate
+
+HELDOUT_FRACTION = 0.3  # the last 30 % of the recording is never fitted
+ACCEPT_GAIN = 60.0  # criterion gain (chi^2 units) a first effect needs over `none`
+PAIR_GAIN = 60.0  # ... and a second effect over the first
+PAIR_MIN_REMOVED_PCT = 40.0  # ... removing this share of what the first leaves above the noise
+PAIR_TRIES = 3  # second effects tried: the best-scoring singles after the first
+# a second effect must also be of a size that matters (below these it is a form correction of the first)
+MIN_SIZE = {"force_capacity_shift": 0.08, "recruitment_shift": 12.0, "fatigue": 6.0, "potentiation": 6.0,
+            "electromechanical_delay": 12.0, "passive_stiffness": 0.6}
+UNEXPLAINED_RMS_RATIO = 1.5  # corrected residual RMS above 1.5 x noise floor ...
+UNEXPLAINED_SMOOTH_RATIO = 2.5  # ... or its slow part above 2.5 x the smoothed noise: structure remains
+
+
+@dataclass
+class Fit:
+    """One candidate model fitted to the recording."""
+
+    effects: tuple[str, ...]
+    params: EffectSet
+    theta_deg: np.ndarray
+    mu_q: np.ndarray
+    ssr_fit_deg2: float
+    ssr_heldout_deg2: float
+    score: float = 0.0  # BIC on the fitted part + chi^2 on the held-out part (lower is better)
+    n_eval: int = 0
+
+
+@dataclass
+class Diagnosis:
+    """The SPEC 6 answer plus the evidence behind it (arrays for the figure)."""
+
+    subject: str
+    effect: str
+    explanation: str
+    windows: list[list[float]]
+    parameters: dict[str, float]
+    fit: dict[str, float]
+    candidates: list[dict]
+    effects: list[dict]
+    unexplained: bool
+    signature: dict = field(default_factory=dict)
+    signature_text: str = ""
+    residual_windows: list[list[float]] = field(default_factory=list)
+    noise: NoiseFloor | None = None
+    t_s: np.ndarray | None = None
+    measured_deg: np.ndarray | None = None
+    nominal_deg: np.ndarray | None = None
+    corrected_deg: np.ndarray | None = None
+    pw_q_us: np.ndarray | None = None
+    n_fit: int = 0
+    fcm: str = ""
+    elapsed_s: float = 0.0
+
+    def to_json(self) -> dict:
+        return {
+            "subject": self.subject,
+            "effect": self.effect,
+            "explanation": self.explanation,
+            "windows": self.windows,
+            "parameters": self.parameters,
+            "fit": self.fit,
+            "candidates": self.candidates,
+            "effects": self.effects,
+            "unexplained": self.unexplained,
+            "signature": {"text": self.signature_text, **self.signature},
+            "residual_windows": self.residual_windows,
+            "model": {"fcm": self.fcm, "heldout_fraction": HELDOUT_FRACTION,
+                      "heldout_from_s": round(float(self.t_s[self.n_fit]), 3)},
+            "elapsed_s": round(self.elapsed_s, 2),
+        }
+
+
+class _Problem:
+    """The recording and the leg, with a schedule for the fitted part and one for the whole."""
+
+    def __init__(self, leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, noise: NoiseFloor):
+        self.leg = leg
+        self.measured = np.asarray(measured_deg, float)
+        self.n = self.measured.size
+        self.n_fit = int(round((1.0 - HELDOUT_FRACTION) * (self.n - 1))) + 1
+        self.sched_all = schedule(leg, t_s, pw_q_us, pw_h_us, max_step_s=SCORE_STEP_S)
+        self.sched_fit = schedule(leg, t_s[: self.n_fit], pw_q_us[: self.n_fit], pw_h_us[: self.n_fit])
+        self.var_white = noise.white_deg**2
+        self.n_eval = 0
+
+    def run(self, sets: list[EffectSet], sched: Schedule):
+        self.n_eval += len(sets)
+        return simulate_effects(self.leg, sched, sets)
+
+    def finish(self, effects: tuple[str, ...], params: EffectSet, n_eval: int = 0) -> Fit:
+        theta, mu = self.run([params], self.sched_all)
+        r = self.measured - theta[0]
+        ssr_fit = float(r[: self.n_fit] @ r[: self.n_fit])
+        ssr_held = float(r[self.n_fit:] @ r[self.n_fit:])
+        k = sum(len(CANDIDATES[e].names) for e in effects)
+        score = (ssr_fit + ssr_held) / self.var_white + k * math.log(self.n_fit)
+        return Fit(effects, params, theta[0], mu[0], ssr_fit, ssr_held, score, n_eval)
+
+
+def _to_set(effects: tuple[str, ...], z: np.ndarray) -> EffectSet:
+    out, i = {}, 0
+    for e in effects:
+        names = CANDIDATES[e].names
+        out[e] = {n: float(v) for n, v in zip(names, z[i:i + len(names)])}
+        i += len(names)
+    return out
+
+
+def fit_effects(prob: _Problem, effects: tuple[str, ...], starts: list[np.ndarray] | None = None) -> Fit:
+    """Bounded least squares on the fitted part from the best of a coarse grid (or of ``starts``)."""
+    lo = np.array([v for e in effects for v in CANDIDATES[e].lower])
+    hi = np.array([v for e in effects for v in CANDIDATES[e].upper])
+    if starts is None:
+        starts = [np.array(z) for z in itertools.product(*[g for e in effects for g in CANDIDATES[e].grid])]
+    starts = [np.clip(z, lo, hi) for z in starts]
+    n0 = prob.n_eval
+    meas = prob.measured[: prob.n_fit]
+    theta, _ = prob.run([_to_set(effects, z) for z in starts], prob.sched_fit)
+    z0 = starts[int(np.argmin(((theta - meas) ** 2).sum(axis=1)))]
+
+    def resid(z):
+        th, _ = prob.run([_to_set(effects, z)], prob.sched_fit)
+        return th[0] - meas
+
+    # diff_step 1e-3 (relative, >= 1e-3 absolute): above the integrator's switching roughness
+    sol = least_squares(resid, z0, bounds=(lo, hi), diff_step=1e-3, x_scale=(hi - lo) / 10.0,
+                        xtol=1e-6, ftol=1e-8, max_nfev=25 * len(z0) + 10)
+    return prob.finish(effects, _to_set(effects, sol.x), prob.n_eval - n0)
+
+
+def _vector(fit: Fit) -> np.ndarray:
+    return np.array([fit.params[e][n] for e in fit.effects for n in CANDIDATES[e].names])
+
+
+def _shares_pct(ssr: dict[tuple[str, ...], float], chosen: tuple[str, ...], mismatch: float) -> dict[str, float]:
+    """Share of the mismatch each effect explains (Shapley split over the effects of the final model)."""
+    if len(chosen) == 1:
+        return {chosen[0]: 100.0 * (ssr[()] - ssr[chosen]) / mismatch}
+    a, b = chosen
+    both = ssr[chosen]
+    return {
+        a: 50.0 * ((ssr[()] - ssr[(a,)]) + (ssr[(b,)] - both)) / mismatch,
+        b: 50.0 * ((ssr[()] - ssr[(b,)]) + (ssr[(a,)] - both)) / mismatch,
+    }
+
+
+def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
+    """Diagnose one recording against ``leg`` (the model as identified)."""
+    t0 = time.perf_counter()
+    t = np.asarray(t_s, float)
+    pw_q = np.asarray(pw_q_us, float)
+    pw_h = np.zeros_like(t) if pw_h_us is None else np.asarray(pw_h_us, float)
+    meas = np.asarray(measured_deg, float)
+    fs = (t.size - 1) / (t[-1] - t[0])
+    nominal_run = simulate(leg, t, pw_q, pw_h)
+    r0 = meas - nominal_run.theta_deg
+    noise = noise_floor(r0, fs, leg.frequency_hz)
+    prob = _Problem(leg, t, pw_q, pw_h, meas, noise)
+
+    fits: dict[tuple[str, ...], Fit] = {(): prob.finish((), {})}
+    for e in CANDIDATES:
+        fits[(e,)] = fit_effects(prob, (e,))
+    singles = sorted(CANDIDATES, key=lambda e: fits[(e,)].score)
+    chosen: tuple[str, ...] = ()
+    if fits[()].score - fits[(singles[0],)].score > ACCEPT_GAIN:
+        chosen = (singles[0],)
+        first = fits[chosen]
+        for e in [e for e in singles[1:] if frozenset((chosen[0], e)) not in EXCLUSIVE][:PAIR_TRIES]:
+            pair = tuple(sorted((chosen[0], e), key=list(CANDIDATES).index))
+            # start from the first effect's fit combined with the second's own fit or its grid
+            seconds = [_vector(fits[(e,)])] + [np.array(z) for z in itertools.product(*CANDIDATES[e].grid)]
+            starts = [np.concatenate([_vector(first), z2] if pair[0] == chosen[0] else [z2, _vector(first)])
+                      for z2 in seconds]
+            fits[pair] = fit_effects(prob, pair, starts)
+        pairs = [k for k in fits if len(k) == 2]
+        if pairs:
+            best_pair = min(pairs, key=lambda k: fits[k].score)
+            ssr = {k: f.ssr_fit_deg2 + f.ssr_heldout_deg2 for k, f in fits.items()}
+            excess = ssr[chosen] - prob.n * noise.rms_deg**2
+            removed_pct = 100.0 * (ssr[chosen] - ssr[best_pair]) / max(excess, 1e-9)
+            second = next(e for e in best_pair if e != chosen[0])
+            if (first.score - fits[best_pair].score > PAIR_GAIN and removed_pct >= PAIR_MIN_REMOVED_PCT
+                    and effect_size(second, fits[best_pair]) >= MIN_SIZE[second]):
+                chosen = best_pair
+    final = fits[chosen]
+    ssr = {k: f.ssr_fit_deg2 + f.ssr_heldout_deg2 for k, f in fits.items()}
+    mismatch = max(ssr[()] - prob.n * noise.rms_deg**2, 1e-9)
+    shares = _shares_pct(ssr, chosen, mismatch) if chosen else {}
+    ranked = sorted(chosen, key=lambda e: -shares[e])
+
+    rc = meas - final.theta_deg
+    smooth_rms = float(np.sqrt(np.mean(lowpass(rc, fs) ** 2)))
+    unexplained = bool(np.sqrt(np.mean(rc**2)) > UNEXPLAINED_RMS_RATIO * noise.rms_deg
+                       or smooth_rms > UNEXPLAINED_SMOOTH_RATIO * noise.smoothed_deg(2.0))
+
+    sig = signature(t, pw_q, meas, nominal_run, leg)
+    sig_text = describe_signature(sig)
+    res_sig = signature(t, pw_q, meas, nominal_run, leg, corrected_deg=final.theta_deg) if unexplained and chosen else None
+
+    n_fit = prob.n_fit
+    nom = nominal_run.theta_deg
+    fit_fig = {
+        "nominal_nrmsd_pct": _nrmsd(nom[:n_fit], meas[:n_fit]),
+        "corrected_nrmsd_pct": _nrmsd(final.theta_deg[:n_fit], meas[:n_fit]),
+        "heldout_nominal_nrmsd_pct": _nrmsd(nom[n_fit:], meas[n_fit:]),
+        "heldout_corrected_nrmsd_pct": _nrmsd(final.theta_deg[n_fit:], meas[n_fit:]),
+        "noise_floor_deg": round(noise.rms_deg, 4),
+        "noise_floor_nrmsd_pct": _pct(noise.rms_deg, meas[:n_fit]),
+        "heldout_noise_floor_nrmsd_pct": _pct(noise.rms_deg, meas[n_fit:]),
+    }
+    candidates = [{"effect": "none", "score": 0.0, "nrmsd_pct": fit_fig["heldout_nominal_nrmsd_pct"],
+                   "fit_nrmsd_pct": fit_fig["nominal_nrmsd_pct"], "parameters": {}}]
+    for k, f in fits.items():
+        if k:
+            candidates.append({
+                "effect": "+".join(k),
+                "score": round(fits[()].score - f.score, 1),
+                "nrmsd_pct": _nrmsd(f.theta_deg[n_fit:], meas[n_fit:]),
+                "fit_nrmsd_pct": _nrmsd(f.theta_deg[:n_fit], meas[:n_fit]),
+                "parameters": {e: _report_params(e, f, leg) for e in k},
+            })
+    candidates.sort(key=lambda c: -c["score"])
+    effects = [{"effect": e, "parameters": _report_params(e, final, leg), "explained_pct": round(max(0.0, min(100.0, shares[e])), 1)}
+               for e in ranked]
+    top = ranked[0] if ranked else "none"
+    explanation = explain(ranked, final, leg, sig_text, unexplained, res_sig)
+    return Diagnosis(
+        subject=leg.name, effect=top, explanation=explanation, windows=windows(t, r0, noise),
+        parameters=effects[0]["parameters"] if effects else {}, fit=fit_fig, candidates=candidates,
+        effects=effects if effects else [{"effect": "none", "parameters": {}, "explained_pct": 0.0}],
+        unexplained=unexplained, signature=sig, signature_text=sig_text,
+        residual_windows=windows(t, rc, noise), noise=noise, t_s=t, measured_deg=meas, nominal_deg=nom,
+        corrected_deg=final.theta_deg, pw_q_us=pw_q, n_fit=n_fit, fcm=leg.fcm,
+        elapsed_s=time.perf_counter() - t0,
+    )
+
+
+def _nrmsd(model_deg: np.ndarray, measured_deg: np.ndarray) -> float:
+    """Eq. 19 of model against measurement, normalised by the measured range (as the seed's Table 2)."""
+    if np.ptp(measured_deg) == 0:
+        return 0.0
+    return round(nrmsd(model_deg, measured_deg), 3)
+
+
+def _pct(dev_deg: float, measured_deg: np.ndarray) -> float:
+    span = float(np.ptp(measured_deg))
+    return round(100.0 * dev_deg / span, 3) if span > 0 else 0.0
+
+
+def effect_size(effect: str, fit: Fit) -> float:
+    """One size per effect, in the unit of ``MIN_SIZE`` (capacity change in %, us, ms, N m)."""
+    p = fit.params[effect]
+    if effect == "force_capacity_shift":
+        return abs(p["fcm_factor"] - 1.0)
+    if effect == "recruitment_shift":
+        return abs(p["threshold_shift_us"])
+    if effect in ("fatigue", "potentiation"):
+        return abs(100.0 * float(fit.mu_q[-1]) - 100.0)
+    if effect == "electromechanical_delay":
+        return p["delay_ms"]
+    return p["torque_at_60deg_nm"]
+
+
+def _report_params(effect: str, fit: Fit, leg: LegParams) -> dict[str, float]:
+    """The fitted parameters with their derived, physically read sizes."""
+    p = dict(fit.params[effect])
+    if effect == "force_capacity_shift":
+        p["fcm_n"] = p["fcm_factor"] * leg.quadriceps.fcm_n
+    elif effect == "recruitment_shift":
+        p["c3"] = leg.quadriceps.c3 + p["threshold_shift_us"] / leg.pw_max_us
+    elif effect in ("fatigue", "potentiation"):
+        p["capacity_end_pct"] = 100.0 * float(fit.mu_q[-1])
+    elif effect == "passive_stiffness":
+        p["width_deg"] = math.degrees(p["width_rad"])
+    return {k: round(v, 4) for k, v in p.items()}
+
+
+def signature(t_s, pw_q_us, measured_deg, nominal_run, leg: LegParams, corrected_deg=None) -> dict:
+    """Numbers that describe the residual: strength ratio, its trend with delivered stimulation, its
+    dependence on angle and PW, and the lag that best aligns model and measurement."""
+    model = nominal_run.theta_deg if corrected_deg is None else np.asarray(corrected_deg)
+    theta0 = math.degrees(leg.theta0_rad)
+    ext_model = theta0 - model
+    ext_meas = theta0 - measured_deg
+    fs = (t_s.size - 1) / (t_s[-1] - t_s[0])
+    active = ext_model > max(5.0, 0.15 * ext_model.max())
+    out: dict = {"active_fraction": round(float(active.mean()), 3)}
+    if active.sum() < 20:
+        return out
+    ratio = lowpass(ext_meas, fs) [active] / ext_model[active]
+    out["extension_ratio"] = round(float(np.median(ratio)), 3)
+    cum = np.cumsum(nominal_run.alpha_q) / fs  # delivered stimulation, recruitment x seconds
+    c = cum[active]
+    third = np.quantile(c, [1 / 3, 2 / 3])
+    out["ratio_early"] = round(float(np.median(ratio[c <= third[0]])), 3)
+    out["ratio_late"] = round(float(np.median(ratio[c >= third[1]])), 3)
+    e = ext_model[active]
+    hi_e = e >= np.quantile(e, 0.75)
+    out["ratio_most_extended"] = round(float(np.median(ratio[hi_e])), 3)
+    out["ratio_least_extended"] = round(float(np.median(ratio[e <= np.quantile(e, 0.4)])), 3)
+    pw = pw_q_us[active]
+    lo_pw, hi_pw = pw < np.quantile(pw, 0.35), pw > np.quantile(pw, 0.65)
+    if lo_pw.sum() > 10 and hi_pw.sum() > 10 and np.quantile(pw, 0.65) - np.quantile(pw, 0.35) > 20:
+        out["ratio_low_pw"] = round(float(np.median(ratio[lo_pw])), 3)
+        out["ratio_high_pw"] = round(float(np.median(ratio[hi_pw])), 3)
+    r = measured_deg - model
+    dth = np.gradient(model, t_s)
+    lag = -float(r @ dth / (dth @ dth))  # r ~ -lag * theta' for a small time shift
+    out["lag_ms"] = round(1e3 * lag, 1)
+    den = float(r @ r)
+    out["lag_explains_pct"] = round(100.0 * (1.0 - float((r + lag * dth) @ (r + lag * dth)) / den), 1) if den > 0 else 0.0
+    return out
+
+
+def describe_signature(sig: dict) -> str:
+    """The signature in words."""
+    if "extension_ratio" not in sig:
+        return "The leg barely moved, so the residual has no usable signature."
+    words = []
+    ratio = sig["extension_ratio"]
+    if abs(ratio - 1) > 0.03:
+        words.append(f"the leg extends {abs(ratio - 1) * 100:.0f} % {'more' if ratio > 1 else 'less'} than predicted")
+    d = sig["ratio_late"] - sig["ratio_early"]
+    if abs(d) > 0.05:
+        words.append(f"the gap {'grows' if (d < 0) == (ratio < 1) else 'shrinks'} with the stimulation delivered "
+                     f"(ratio {sig['ratio_early']:.2f} early, {sig['ratio_late']:.2f} late)")
+    da = sig["ratio_most_extended"] - sig["ratio_least_extended"]
+    if abs(da) > 0.05:
+        words.append(f"it depends on angle (ratio {sig['ratio_least_extended']:.2f} near rest, "
+                     f"{sig['ratio_most_extended']:.2f} at the largest extensions)")
+    if "ratio_low_pw" in sig and abs(sig["ratio_high_pw"] - sig["ratio_low_pw"]) > 0.05:
+        words.append(f"it depends on PW level (ratio {sig['ratio_low_pw']:.2f} at low PW, {sig['ratio_high_pw']:.2f} at high PW)")
+    if sig["lag_explains_pct"] > 50 and abs(sig["lag_ms"]) > 5:
+        words.append(f"the measurement {'lags' if sig['lag_ms'] > 0 else 'leads'} the model by about "
+                     f"{abs(sig['lag_ms']):.0f} ms ({sig['lag_explains_pct']:.0f} % of the residual is a time shift)")
+    if not words:
+        return "No clear pattern: the residual looks like noise."
+    return "Signature: " + "; ".join(words) + "."
+
+
+def explain(ranked: list[str], final: Fit, leg: LegParams, sig_text: str, unexplained: bool, res_sig: dict | None) -> str:
+    """One or two sentences a clinician's engineer can act on."""
+    if not ranked:
+        if unexplained:
+            return ("The recording departs from the model beyond the noise, but none of the known effects "
+                    "explains it. " + sig_text)
+        return "The recording matches the nominal model within measurement noise: no effect is needed."
+    parts = [_effect_words(e, final, leg) for e in ranked]
+    text = parts[0] if len(parts) == 1 else parts[0] + " In addition, " + parts[1][0].lower() + parts[1][1:]
+    if unexplained:
+        rest = describe_signature(res_sig) if res_sig else ""
+        text += " Structure above the noise remains after this correction. " + rest.replace("Signature:", "Remaining signature:")
+    return text
+
+
+def _effect_words(effect: str, fit: Fit, leg: LegParams) -> str:
+    p = fit.params[effect]
+    fcm = leg.quadriceps.fcm_n
+    if effect == "force_capacity_shift":
+        s = p["fcm_factor"]
+        return (f"The quadriceps is {'stronger' if s > 1 else 'weaker'} than its model throughout the session: "
+                f"force capacity x{s:.2f}, Fcm about {s * fcm:.0f} N instead of {fcm:.0f} N.")
+    if effect == "recruitment_shift":
+        d = p["threshold_shift_us"]
+        c3_us = leg.quadriceps.c3 * leg.pw_max_us
+        return (f"The PW-to-recruitment curve has moved by {d:+.0f} us (half recruitment at {c3_us + d:.0f} us "
+                f"instead of {c3_us:.0f} us), as after an electrode shift: the same PW recruits "
+                f"{'fewer' if d > 0 else 'more'} fibres.")
+    if effect == "fatigue":
+        return (f"The quadriceps fatigues: its force capacity falls with the stimulation delivered, to "
+                f"{100 * fit.mu_q[-1]:.0f} % of the initial value by the end (fatigue time constant "
+                f"{p['t_fat_s']:.0f} s of stimulation, floor {100 * p['mu_min']:.0f} %).")
+    if effect == "potentiation":
+        return (f"The quadriceps potentiates: its force capacity rises with the stimulation delivered, to "
+                f"{100 * fit.mu_q[-1]:.0f} % of the initial value by the end (time constant {p['t_pot_s']:.0f} s, "
+                f"ceiling {100 * p['mu_max']:.0f} %).")
+    if effect == "electromechanical_delay":
+        return f"Force follows each pulse {p['delay_ms']:.0f} ms later than the model says (electromechanical delay)."
+    return (f"A passive joint torque beyond gravity resists movement away from rest, growing steeply toward "
+            f"the ends of the range: {p['torque_at_60deg_nm']:.1f} N m at 60 deg of extension from rest "
+            f"(shape width {math.degrees(p['width_rad']):.0f} deg).")

@@ -1,0 +1,207 @@
+"""Recordings with concealed effects, to prove the diagnosis (issue 5, item 6).
+
+Random quadriceps pulse trains at varied PW on any leg, one or two SPEC 6 effects at realistic sizes
+(or none), in the candidates' forms *and in other forms* (a fatigue without recovery, a linear
+fatigue, a saturating potentiation staircase, a capacity shift that leaves Kcm alone, a recruitment
+shift that also changes the slope, a one-sided exponential passive torque, a delay on the pulse grid),
+then sensor noise of 0.2-0.5 deg, 100 Hz sampling and the seed's 4th-order 30 Hz Butterworth
+(filtfilt). The truth goes to a separate JSON file; the CSV says nothing but the leg and frequency.
+The diagnosis never imports this module.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+from scipy import signal
+
+from fes_gym.diagnose._kernels import PASSIVE_EXP, PASSIVE_SINH, PASSIVE_REF_RAD, passive_flex_torque
+from fes_gym.diagnose.models import schedule, simulate_effects
+from fes_gym.io import write_protocol
+from fes_gym.model import FatigueParams, LegParams
+from fes_gym.model.layout import C2, C3, FCM, KCM, QUAD
+from fes_gym.model.equations import recruitment
+from fes_gym.simulate import simulate
+
+FS_HZ = 100.0
+FILTER_HZ = 30.0
+GEN_STEP_S = 2.5e-3  # the simulator's own step: the truth is made at full accuracy
+FORMS = {
+    "force_capacity_shift": ("fcm_and_kcm", "fcm_only"),
+    "recruitment_shift": ("threshold", "threshold_and_slope"),
+    "fatigue": ("spec", "no_recovery", "linear"),
+    "potentiation": ("spec_ceiling", "staircase"),
+    "electromechanical_delay": ("pulse_grid",),
+    "passive_stiffness": ("exponential", "sinh"),
+}
+
+
+@dataclass
+class Case:
+    """A generated recording and its truth."""
+
+    leg: LegParams
+    t_s: np.ndarray
+    pw_q_us: np.ndarray
+    pw_h_us: np.ndarray
+    measured_deg: np.ndarray
+    clean_deg: np.ndarray  # the angle with the effects, before noise
+    nominal_deg: np.ndarray  # the leg's model without them
+    truth: dict
+
+
+def random_protocol(rng: np.random.Generator, duration_s: float, pw_max_us: float = 420.0) -> np.ndarray:
+    """Quadriceps bursts of 1.5-4 s at 150-420 us (flat, trapezoid or two-level), 1-3 s rests."""
+    t = np.arange(int(round(duration_s * FS_HZ)) + 1) / FS_HZ
+    pw = np.zeros_like(t)
+    start = rng.uniform(0.5, 1.5)
+    while start < duration_s - 1.0:
+        length = min(rng.uniform(1.5, 4.0), duration_s - start)
+        sel = (t >= start) & (t < start + length)
+        level = rng.uniform(150.0, pw_max_us)
+        kind = rng.integers(3)
+        if kind == 0:
+            pw[sel] = level
+        elif kind == 1:
+            ramp = rng.uniform(0.3, 1.0)
+            x = np.minimum((t[sel] - start) / ramp, (start + length - t[sel]) / ramp)
+            pw[sel] = 120.0 + (level - 120.0) * np.clip(x, 0.0, 1.0)
+        else:
+            other = rng.uniform(150.0, pw_max_us)
+            pw[sel] = np.where(t[sel] < start + 0.5 * length, level, other)
+        start += length + rng.uniform(1.0, 3.0)
+    return np.round(np.clip(pw, 0.0, pw_max_us))
+
+
+def _activation_s(leg: LegParams, sched) -> np.ndarray:
+    """Cumulative delivered stimulation after each pulse: sum of alpha x (tau_c + tau_r / 2), in s."""
+    p = leg.to_array()
+    q = leg.quadriceps
+    a = np.array([recruitment(pw, p, QUAD) for pw in sched.pw_q_pulses_us])
+    return np.cumsum(a * (q.tau_c_s + 0.5 * q.tau_r_s))
+
+
+def draw_effect(rng: np.random.Generator, effect: str, form: str | None = None) -> dict:
+    """A realistic size for one effect in one form."""
+    form = form or FORMS[effect][rng.integers(len(FORMS[effect]))]
+    u = rng.uniform
+    if effect == "force_capacity_shift":
+        f = u(0.5, 0.8) if rng.random() < 0.5 else u(1.25, 2.0)
+        return {"effect": effect, "form": form, "fcm_factor": f}
+    if effect == "recruitment_shift":
+        d = u(25.0, 70.0) * (1 if rng.random() < 0.5 else -1)
+        return {"effect": effect, "form": form, "threshold_shift_us": d,
+                "slope_factor": u(0.75, 1.3) if form == "threshold_and_slope" else 1.0}
+    if effect == "fatigue":
+        if form == "spec":
+            return {"effect": effect, "form": form, "t_fat_s": u(25.0, 60.0), "mu_min": u(0.2, 0.5), "t_rec_s": u(40.0, 80.0)}
+        if form == "no_recovery":
+            return {"effect": effect, "form": form, "tau_activation_s": u(10.0, 30.0), "mu_min": u(0.3, 0.6)}
+        return {"effect": effect, "form": form, "loss_per_activation_s": u(0.012, 0.03)}
+    if effect == "potentiation":
+        if form == "spec_ceiling":
+            return {"effect": effect, "form": form, "t_pot_s": u(30.0, 80.0), "mu_max": u(1.4, 1.9)}
+        return {"effect": effect, "form": form, "tau_activation_s": u(3.0, 10.0), "gain": u(0.15, 0.4)}
+    if effect == "electromechanical_delay":
+        return {"effect": effect, "form": form, "delay_ms": GEN_STEP_S * 1e3 * round(u(25.0, 100.0) / (GEN_STEP_S * 1e3))}
+    if effect == "passive_stiffness":
+        w = u(0.2, 0.45) if form == "exponential" else u(0.3, 0.8)
+        return {"effect": effect, "form": form, "torque_at_60deg_nm": u(1.5, 5.0), "width_rad": w}
+    raise ValueError(f"unknown effect {effect!r}")
+
+
+def _apply(leg: LegParams, sched, effects: list[dict]):
+    """Kernel inputs (p, gains, delay, passive) that carry the effects in their drawn forms."""
+    cum = _activation_s(leg, sched)
+    gains = np.ones(cum.size)
+    fat = None
+    q = leg.quadriceps
+    delay = 0
+    passive = np.zeros(3)
+    fcm_only = 1.0
+    for e in effects:
+        k, form = e["effect"], e["form"]
+        if k == "force_capacity_shift":
+            if form == "fcm_and_kcm":
+                q = replace(q, fcm_n=q.fcm_n * e["fcm_factor"])
+            else:
+                fcm_only = e["fcm_factor"]
+        elif k == "recruitment_shift":
+            q = replace(q, c3=q.c3 + e["threshold_shift_us"] / leg.pw_max_us, c2=q.c2 * e["slope_factor"])
+        elif k == "fatigue" and form == "spec":
+            fat = FatigueParams(mu_min=e["mu_min"], t_fat_s=e["t_fat_s"], t_rec_s=e["t_rec_s"])
+        elif k == "fatigue" and form == "no_recovery":
+            gains *= e["mu_min"] + (1 - e["mu_min"]) * np.exp(-cum / e["tau_activation_s"])
+        elif k == "fatigue":
+            gains *= np.maximum(0.2, 1.0 - e["loss_per_activation_s"] * cum)
+        elif k == "potentiation" and form == "spec_ceiling":
+            fat = FatigueParams(mu_min=e["mu_max"], t_fat_s=e["t_pot_s"], t_rec_s=50.0)
+        elif k == "potentiation":
+            gains *= 1.0 + e["gain"] * (1.0 - np.exp(-cum / e["tau_activation_s"]))
+        elif k == "electromechanical_delay":
+            delay = round(e["delay_ms"] * 1e-3 / sched.h_s)
+        elif k == "passive_stiffness":
+            form_id = PASSIVE_EXP if form == "exponential" else PASSIVE_SINH
+            passive = np.array([form_id, e["torque_at_60deg_nm"], e["width_rad"]])
+            if form == "exponential":  # size is quoted at 60 deg: rescale the exponential's amplitude
+                passive[1] /= 1.0 - math.exp(-PASSIVE_REF_RAD / e["width_rad"])
+    p = replace(leg, quadriceps=q).to_array(fat)
+    p[QUAD + FCM] *= fcm_only
+    return p, gains, delay, passive
+
+
+def truth_size(e: dict, leg: LegParams, clean: dict) -> float:
+    """The one size per effect that the benchmark compares with the diagnosis (same definition there)."""
+    k = e["effect"]
+    if k == "force_capacity_shift":
+        return e["fcm_factor"]
+    if k == "recruitment_shift":
+        return e["threshold_shift_us"]
+    if k in ("fatigue", "potentiation"):
+        return abs(100.0 * clean["capacity_end"] - 100.0)  # capacity lost or gained by the end, %
+    if k == "electromechanical_delay":
+        return e["delay_ms"]
+    return clean["passive_at_max_ext_nm"]
+
+
+def make_case(rng: np.random.Generator, leg: LegParams, effects: list[dict], duration_s: float = 90.0,
+              noise_deg: float | None = None) -> Case:
+    t = np.arange(int(round(duration_s * FS_HZ)) + 1) / FS_HZ
+    pw_q = random_protocol(rng, duration_s, leg.pw_max_us)
+    pw_h = np.zeros_like(t)
+    sched = schedule(leg, t, pw_q, pw_h, max_step_s=GEN_STEP_S)
+    p, gains, delay, passive = _apply(leg, sched, effects)
+    theta, mu = simulate_effects(leg, sched, [{}], gains=gains[None, :], delay_steps=[delay],
+                                 passive=passive[None, :], p=p[None, :])
+    clean = theta[0]
+    nominal = simulate(leg, t, pw_q, pw_h).theta_deg
+    sigma = rng.uniform(0.2, 0.5) if noise_deg is None else noise_deg
+    b, a = signal.butter(4, FILTER_HZ / (0.5 * FS_HZ))
+    measured = signal.filtfilt(b, a, clean + rng.normal(0.0, sigma, t.size))
+    p_nom = leg.to_array()
+    max_ext = float(p_nom[-1] * 0 + np.radians(clean.min()))
+    cap_end = float(mu[0, -1]) * float(np.interp(t[-1], np.arange(gains.size) / leg.frequency_hz, gains))
+    info = {"capacity_end": cap_end,
+            "passive_at_max_ext_nm": float(passive_flex_torque(max_ext, p_nom, passive))}
+    truth = {
+        "subject": leg.name,
+        "fcm": leg.fcm,
+        "effects": [dict(e, size=truth_size(e, leg, info)) for e in effects] or [{"effect": "none", "size": 0.0}],
+        "noise_sigma_deg": sigma,
+        "duration_s": duration_s,
+        "capacity_end": cap_end,
+        "min_angle_deg": float(clean.min()),
+    }
+    return Case(leg, t, pw_q, pw_h, measured, clean, nominal, truth)
+
+
+def write_case(case: Case, csv_path: Path, truth_path: Path) -> None:
+    """The recording as SPEC 5 CSV (no hint of the truth) and the truth as JSON, in separate places."""
+    write_protocol(csv_path, case.t_s, case.pw_q_us, case.pw_h_us, knee_angle_deg=np.round(case.measured_deg, 4),
+                   metadata={"subject": case.leg.name, "frequency_hz": f"{case.leg.frequency_hz:g}"})
+    truth_path.parent.mkdir(parents=True, exist_ok=True)
+    truth_path.write_text(json.dumps(case.truth, indent=1) + "\n", encoding="utf-8")

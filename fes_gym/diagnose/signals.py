@@ -1,0 +1,69 @@
+"""The recording's own noise floor and the time windows where a residual stands above it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal
+
+BAND_HZ_FRAC = (0.08, 0.25)  # of fs: above the movement (< 3 Hz), below a 30 Hz anti-noise filter's knee
+WINDOW_LOWPASS_HZ = 2.0  # the effects change the angle on the time scale of a contraction
+WINDOW_START_SIGMA = 4.0  # a window opens where the smoothed residual exceeds 4 sigma of smoothed noise ...
+WINDOW_HOLD_SIGMA = 2.0  # ... and extends while it stays above 2 sigma
+WINDOW_MERGE_S = 0.3
+WINDOW_MIN_S = 0.1
+
+
+@dataclass(frozen=True)
+class NoiseFloor:
+    """Measurement noise estimated from the residual's high-frequency band (assumed flat there)."""
+
+    rms_deg: float  # the noise RMS in the recording (what a perfect model would leave)
+    white_deg: float  # std of white noise with the same low-frequency density: the unit of chi^2
+    level_deg2_per_hz: float  # one-sided power spectral density in the band
+    fs_hz: float
+
+    def smoothed_deg(self, cutoff_hz: float) -> float:
+        """Std of the noise after ``lowpass(.., cutoff_hz)``."""
+        b, a = signal.butter(2, cutoff_hz / (0.5 * self.fs_hz))
+        f, h = signal.freqz(b, a, worN=4096, fs=self.fs_hz)
+        return float(np.sqrt(self.level_deg2_per_hz * np.trapezoid(np.abs(h) ** 4, f)))  # filtfilt: |H|^4
+
+
+def noise_floor(residual_deg: np.ndarray, fs_hz: float, stim_hz: float = 20.0) -> NoiseFloor:
+    """Median spectral level in the band; below it the level is extrapolated flat (the movement lives
+    there), above it the measured spectrum counts (it shows any anti-noise filter's roll-off)."""
+    x = signal.detrend(np.asarray(residual_deg, float))
+    f, pxx = signal.welch(x, fs=fs_hz, nperseg=min(256, max(32, x.size // 4)))
+    near_stim = np.zeros(f.size, bool)
+    for k in range(1, int(0.5 * fs_hz / stim_hz) + 1):  # pulse-rate ripple lines are not noise
+        near_stim |= np.abs(f - k * stim_hz) < 1.6
+    band = (f >= BAND_HZ_FRAC[0] * fs_hz) & (f <= BAND_HZ_FRAC[1] * fs_hz) & ~near_stim
+    level = float(np.median(pxx[band]))
+    use = np.where((f < BAND_HZ_FRAC[0] * fs_hz) | (near_stim & (f <= BAND_HZ_FRAC[1] * fs_hz)), level, pxx)
+    df = f[1] - f[0]
+    rms = float(np.sqrt(np.sum(use) * df))
+    return NoiseFloor(rms, float(np.sqrt(level * 0.5 * fs_hz)), level, fs_hz)
+
+
+def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float = WINDOW_LOWPASS_HZ) -> np.ndarray:
+    b, a = signal.butter(2, cutoff_hz / (0.5 * fs_hz))
+    return signal.filtfilt(b, a, x)
+
+
+def windows(t_s: np.ndarray, residual_deg: np.ndarray, noise: NoiseFloor) -> list[list[float]]:
+    """[start, end] (s) of the stretches where the smoothed residual stands above the noise (hysteresis)."""
+    z = np.abs(lowpass(residual_deg, noise.fs_hz))
+    s = noise.smoothed_deg(WINDOW_LOWPASS_HZ)
+    hold = np.concatenate(([False], z > WINDOW_HOLD_SIGMA * s, [False]))
+    edges = np.flatnonzero(np.diff(hold.astype(int)))
+    out: list[list[float]] = []
+    for i0, i1 in zip(edges[::2], edges[1::2]):
+        if np.any(z[i0:i1] > WINDOW_START_SIGMA * s):
+            a, b = float(t_s[i0]), float(t_s[i1 - 1])
+            if out and a - out[-1][1] < WINDOW_MERGE_S:
+                out[-1][1] = b
+            else:
+                out.append([a, b])
+    return [[round(a, 3), round(b, 3)] for a, b in out if b - a >= WINDOW_MIN_S]
