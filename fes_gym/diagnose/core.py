@@ -28,7 +28,7 @@ HELDOUT_FRACTION = 0.3  # the last 30 % of the recording is never fitted
 ACCEPT_GAIN = 60.0  # criterion gain (chi^2 units) a first effect needs over `none`
 PAIR_GAIN = 60.0  # ... and a second effect over the first
 PAIR_MIN_REMOVED_PCT = 40.0  # ... removing this share of what the first leaves above the noise
-PAIR_TRIES = 3  # second effects tried: the best-scoring singles after the first
+PAIR_ANCHORS = 2  # pairs tried: every pair that contains one of the two best singles
 # a second effect must also be of a size that matters (below these it is a form correction of the first)
 MIN_SIZE = {"force_capacity_shift": 0.08, "recruitment_shift": 12.0, "fatigue": 6.0, "potentiation": 6.0,
             "electromechanical_delay": 12.0, "passive_stiffness": 0.6}
@@ -169,6 +169,23 @@ def _shares_pct(ssr: dict[tuple[str, ...], float], chosen: tuple[str, ...], mism
     }
 
 
+def _fit_pairs(prob: _Problem, fits: dict[tuple[str, ...], Fit], anchors: list[str]) -> tuple[str, ...] | None:
+    """Fit every pair that contains an anchor (the best singles), each started from the anchor's fit
+    combined with the other effect's own fit or grid; returns the best pair (fits are added to ``fits``)."""
+    order = list(CANDIDATES)
+    for a in anchors:
+        for e in order:
+            pair = tuple(sorted((a, e), key=order.index))
+            if e == a or pair in fits or frozenset(pair) in EXCLUSIVE:
+                continue
+            seconds = [_vector(fits[(e,)])] + [np.array(z) for z in itertools.product(*CANDIDATES[e].grid)]
+            starts = [np.concatenate([_vector(fits[(a,)]), z2] if pair[0] == a else [z2, _vector(fits[(a,)])])
+                      for z2 in seconds]
+            fits[pair] = fit_effects(prob, pair, starts)
+    pairs = [k for k in fits if len(k) == 2]
+    return min(pairs, key=lambda k: fits[k].score) if pairs else None
+
+
 def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
     """Diagnose one recording against ``leg`` (the model as identified)."""
     t0 = time.perf_counter()
@@ -190,22 +207,14 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
     if fits[()].score - fits[(singles[0],)].score > ACCEPT_GAIN:
         chosen = (singles[0],)
         first = fits[chosen]
-        for e in [e for e in singles[1:] if frozenset((chosen[0], e)) not in EXCLUSIVE][:PAIR_TRIES]:
-            pair = tuple(sorted((chosen[0], e), key=list(CANDIDATES).index))
-            # start from the first effect's fit combined with the second's own fit or its grid
-            seconds = [_vector(fits[(e,)])] + [np.array(z) for z in itertools.product(*CANDIDATES[e].grid)]
-            starts = [np.concatenate([_vector(first), z2] if pair[0] == chosen[0] else [z2, _vector(first)])
-                      for z2 in seconds]
-            fits[pair] = fit_effects(prob, pair, starts)
-        pairs = [k for k in fits if len(k) == 2]
-        if pairs:
-            best_pair = min(pairs, key=lambda k: fits[k].score)
+        excess = first.ssr_fit_deg2 + first.ssr_heldout_deg2 - prob.n * noise.rms_deg**2
+        # a second effect can gain at most what the first leaves above the noise: skip when that is too little
+        best_pair = _fit_pairs(prob, fits, singles[:PAIR_ANCHORS]) if excess / prob.var_white > PAIR_GAIN else None
+        if best_pair:
             ssr = {k: f.ssr_fit_deg2 + f.ssr_heldout_deg2 for k, f in fits.items()}
-            excess = ssr[chosen] - prob.n * noise.rms_deg**2
             removed_pct = 100.0 * (ssr[chosen] - ssr[best_pair]) / max(excess, 1e-9)
-            second = next(e for e in best_pair if e != chosen[0])
-            if (first.score - fits[best_pair].score > PAIR_GAIN and removed_pct >= PAIR_MIN_REMOVED_PCT
-                    and effect_size(second, fits[best_pair]) >= MIN_SIZE[second]):
+            if (fits[chosen].score - fits[best_pair].score > PAIR_GAIN and removed_pct >= PAIR_MIN_REMOVED_PCT
+                    and all(effect_size(e, fits[best_pair]) >= MIN_SIZE[e] for e in best_pair)):
                 chosen = best_pair
     final = fits[chosen]
     ssr = {k: f.ssr_fit_deg2 + f.ssr_heldout_deg2 for k, f in fits.items()}

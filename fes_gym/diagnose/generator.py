@@ -169,9 +169,10 @@ def truth_size(e: dict, leg: LegParams, clean: dict) -> float:
 
 
 def make_case(rng: np.random.Generator, leg: LegParams, effects: list[dict], duration_s: float = 90.0,
-              noise_deg: float | None = None) -> Case:
+              noise_deg: float | None = None, pw_q_us: np.ndarray | None = None) -> Case:
+    """One recording of ``leg`` with ``effects`` (random protocol unless pw_q_us is given at 100 Hz)."""
     t = np.arange(int(round(duration_s * FS_HZ)) + 1) / FS_HZ
-    pw_q = random_protocol(rng, duration_s, leg.pw_max_us)
+    pw_q = random_protocol(rng, duration_s, leg.pw_max_us) if pw_q_us is None else np.asarray(pw_q_us, float)
     pw_h = np.zeros_like(t)
     sched = schedule(leg, t, pw_q, pw_h, max_step_s=GEN_STEP_S)
     p, gains, delay, passive = _apply(leg, sched, effects)
@@ -183,7 +184,7 @@ def make_case(rng: np.random.Generator, leg: LegParams, effects: list[dict], dur
     b, a = signal.butter(4, FILTER_HZ / (0.5 * FS_HZ))
     measured = signal.filtfilt(b, a, clean + rng.normal(0.0, sigma, t.size))
     p_nom = leg.to_array()
-    max_ext = float(p_nom[-1] * 0 + np.radians(clean.min()))
+    max_ext = float(np.radians(clean.min()))
     cap_end = float(mu[0, -1]) * float(np.interp(t[-1], np.arange(gains.size) / leg.frequency_hz, gains))
     info = {"capacity_end": cap_end,
             "passive_at_max_ext_nm": float(passive_flex_torque(max_ext, p_nom, passive))}

@@ -8,6 +8,7 @@ parameter array, never the equations.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -65,7 +66,7 @@ class Schedule:
     pw_h_pulses_us: np.ndarray
 
 
-FIT_STEP_S = 1e-2  # 4x the simulator's 2.5 ms: within 0.013 deg of it (< 7 % of the noise), 4x as fast
+FIT_STEP_S = 1e-2  # 4x SPEC's 2.5 ms RK4: within 0.013 deg of it (< 7 % of the noise), 4x as fast
 SCORE_STEP_S = 5e-3  # within 0.003 deg: the step at which fitted models are scored and reported
 
 
@@ -76,10 +77,12 @@ def schedule(leg: LegParams, t_s: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.n
     t = np.asarray(t_s, float)
     dt = (t[-1] - t[0]) / (t.size - 1)
     h = substep_s(leg, dt)
-    aligned = [round(s / h) for m in (leg.quadriceps, leg.hamstrings) for s in (m.tau_c_s, m.tau_c_s + m.tau_r_s)]
-    aligned += [round(dt / h), round(1.0 / (leg.frequency_hz * h))]
-    mult = max(k for k in range(1, max(1, int(max_step_s / h + 1e-9)) + 1) if all(a % k == 0 for a in aligned))
-    h *= mult
+    if max_step_s < h * (1 - 1e-9):
+        h /= math.ceil(h / max_step_s - 1e-9)  # any fraction of an aligned step is aligned
+    else:
+        aligned = [round(s / h) for m in (leg.quadriceps, leg.hamstrings) for s in (m.tau_c_s, m.tau_c_s + m.tau_r_s)]
+        aligned += [round(dt / h), round(1.0 / (leg.frequency_hz * h))]
+        h *= max(k for k in range(1, int(max_step_s / h + 1e-9) + 1) if all(a % k == 0 for a in aligned))
     rec_every = round(dt / h)
     n_steps = rec_every * (t.size - 1)
     spp = round(1.0 / (leg.frequency_hz * h))

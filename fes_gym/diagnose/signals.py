@@ -49,7 +49,7 @@ def noise_floor(residual_deg: np.ndarray, fs_hz: float, stim_hz: float = 20.0) -
 
 def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float = WINDOW_LOWPASS_HZ) -> np.ndarray:
     b, a = signal.butter(2, cutoff_hz / (0.5 * fs_hz))
-    return signal.filtfilt(b, a, x)
+    return signal.filtfilt(b, a, x, method="gust")  # Gustafsson edges: no end transients
 
 
 def windows(t_s: np.ndarray, residual_deg: np.ndarray, noise: NoiseFloor) -> list[list[float]]:

@@ -1,0 +1,155 @@
+"""Diagnosis (issue 5): kernel variant, noise floor, windows, naming on 30 s recordings, CLI contract."""
+
+from __future__ import annotations
+
+import ast
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from fes_gym import load_subject
+from fes_gym.diagnose import core
+from fes_gym.diagnose.__main__ import main
+from fes_gym.diagnose.generator import FS_HZ, draw_effect, make_case, write_case
+from fes_gym.diagnose.models import delayed, schedule, simulate_effects
+from fes_gym.diagnose.signals import NoiseFloor, noise_floor, windows
+from fes_gym.model import FatigueParams
+from fes_gym.simulate import simulate, substep_s
+
+SPEC6_KEYS = {"subject", "effect", "explanation", "windows", "parameters", "fit", "candidates", "effects", "unexplained"}
+FIT_KEYS = {"nominal_nrmsd_pct", "corrected_nrmsd_pct", "heldout_nominal_nrmsd_pct", "heldout_corrected_nrmsd_pct"}
+
+
+def _bursts(duration_s=30.0):
+    t = np.arange(int(duration_s * FS_HZ) + 1) / FS_HZ
+    level = 220.0 + 180.0 * np.abs(np.sin(0.37 * t))
+    return t, np.where(np.mod(t, 5.0) < 2.5, np.round(level), 0.0)
+
+
+def test_kernel_matches_simulator_nominal_and_fatigue():
+    leg = load_subject("S6L")
+    t, pw = _bursts(10.0)
+    sched = schedule(leg, t, pw, np.zeros_like(t), max_step_s=substep_s(leg, 0.01))  # the simulator's grid
+    theta, mu = simulate_effects(leg, sched, [{}, {"fatigue": {"t_fat_s": 20.0, "mu_min": 0.3, "t_rec_s": 50.0}}])
+    ref = simulate(leg, t, pw)
+    ref_f = simulate(leg, t, pw, fatigue=FatigueParams(0.3, 20.0, 50.0))
+    assert np.max(np.abs(theta[0] - ref.theta_deg)) < 1e-3  # same equations; the simulator may use fastmath
+    assert np.max(np.abs(theta[1] - ref_f.theta_deg)) < 1e-3
+    assert mu[1, -1] == pytest.approx(ref_f.mu_q[-1], abs=1e-6) and mu[1, -1] < 0.95
+
+
+def test_pulse_delay_is_a_time_shift_of_the_response():
+    leg = load_subject("S7L")
+    t, pw = _bursts(8.0)
+    sched = schedule(leg, t, pw, np.zeros_like(t), max_step_s=2.5e-3)
+    theta, _ = simulate_effects(leg, sched, [{}, {}], delay_steps=np.array([0, 20]))  # 20 x 2.5 ms
+    assert np.max(np.abs(theta[1] - delayed(t, theta[0], 0.050))) < 1e-9
+    assert np.max(np.abs(theta[1] - theta[0])) > 1.0
+
+
+@pytest.mark.parametrize("filtered", [True, False])
+def test_noise_floor_recovers_sensor_noise(filtered):
+    rng = np.random.default_rng(3)
+    e = rng.normal(0.0, 0.4, 3001)
+    if filtered:
+        b, a = signal.butter(4, 30.0 / 50.0)
+        e = signal.filtfilt(b, a, e)
+    slow = 2.0 * np.sin(2 * np.pi * 0.2 * np.arange(3001) / FS_HZ)  # model error lives below 3 Hz
+    nf = noise_floor(e + slow, FS_HZ)
+    assert nf.rms_deg == pytest.approx(e.std(), rel=0.08)
+
+
+def test_windows_cover_a_bump_and_nothing_else():
+    t = np.arange(3001) / FS_HZ
+    rng = np.random.default_rng(1)
+    r = rng.normal(0, 0.3, t.size) + np.where((t > 10) & (t < 12), 2.0, 0.0)
+    nf = noise_floor(r, FS_HZ)
+    w = windows(t, r, nf)
+    assert len(w) == 1 and 9.7 < w[0][0] < 10.2 and 11.8 < w[0][1] < 12.3
+    assert windows(t, rng.normal(0, 0.3, t.size), NoiseFloor(0.3, 0.3, 0.3**2 / 50, FS_HZ)) == []
+
+
+@pytest.fixture(scope="module")
+def diagnosed():
+    """30 s recordings of S6L with one concealed effect each (or none), diagnosed once."""
+    leg = load_subject("S6L")
+    out = {}
+    for k, (effect, form) in enumerate([(None, None), ("force_capacity_shift", "fcm_and_kcm"),
+                                        ("fatigue", "no_recovery"), ("electromechanical_delay", "pulse_grid")]):
+        rng = np.random.default_rng(40 + k)
+        effects = [draw_effect(rng, effect, form)] if effect else []
+        case = make_case(rng, leg, effects, 30.0, noise_deg=0.3)
+        out[effect or "none"] = (case, core.diagnose(leg, case.t_s, case.pw_q_us, case.pw_h_us, case.measured_deg))
+    return out
+
+
+def test_none_is_answered_none(diagnosed):
+    _, d = diagnosed["none"]
+    assert d.effect == "none" and not d.unexplained
+    assert d.fit["heldout_corrected_nrmsd_pct"] < 1.5 * d.fit["heldout_noise_floor_nrmsd_pct"]
+
+
+@pytest.mark.parametrize("effect", ["force_capacity_shift", "fatigue", "electromechanical_delay"])
+def test_effect_is_named_sized_and_fit_improves(diagnosed, effect):
+    case, d = diagnosed[effect]
+    truth = case.truth["effects"][0]
+    assert d.effect == effect
+    f = d.fit
+    assert f["heldout_corrected_nrmsd_pct"] < 0.5 * f["heldout_nominal_nrmsd_pct"]
+    assert f["heldout_corrected_nrmsd_pct"] < 1.5 * f["heldout_noise_floor_nrmsd_pct"]
+    p = d.parameters
+    if effect == "force_capacity_shift":
+        assert p["fcm_factor"] == pytest.approx(truth["fcm_factor"], rel=0.05)
+    elif effect == "fatigue":
+        assert 100.0 - p["capacity_end_pct"] == pytest.approx(truth["size"], rel=0.2)
+    else:
+        assert p["delay_ms"] == pytest.approx(truth["delay_ms"], rel=0.1)
+    gap = np.abs(case.clean_deg - case.nominal_deg) > 1.0
+    inside = np.zeros(gap.size, bool)
+    for a, b in d.windows:
+        inside |= (case.t_s >= a) & (case.t_s <= b)
+    assert inside[gap].mean() > 0.9
+
+
+def test_cli_writes_spec6_outputs(tmp_path, capsys):
+    rng = np.random.default_rng(9)
+    leg = load_subject("S10R")
+    case = make_case(rng, leg, [draw_effect(rng, "recruitment_shift", "threshold")], 30.0, noise_deg=0.25)
+    csv = tmp_path / "rec.csv"
+    write_case(case, csv, tmp_path / "hidden" / "truth.json")
+    assert "threshold" not in csv.read_text()  # the recording carries no hint of the truth
+    out = tmp_path / "out"
+    assert main([str(csv), "--subject", "S10R", "--out", str(out)]) == 0
+    dj = json.loads((out / "diagnosis.json").read_text())
+    assert SPEC6_KEYS <= set(dj) and FIT_KEYS <= set(dj["fit"])
+    assert dj["effect"] == "recruitment_shift" == dj["effects"][0]["effect"]
+    assert dj["parameters"]["threshold_shift_us"] == pytest.approx(case.truth["effects"][0]["threshold_shift_us"], rel=0.1)
+    assert (out / "diagnosis.md").stat().st_size > 500 and (out / "diagnosis.png").stat().st_size > 10000
+    assert "recruitment" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("content, needle", [
+    ("time_s,pw_quadriceps_us,knee_angle_deg\n0,0,90\n0.01,abc,90\n", ":3:2"),
+    ("time_s,pw_quadriceps_us\n0,0\n0.01,100\n", "knee_angle_deg"),
+    ("time_s,pw_quadriceps_us,knee_angle_deg\n0,0,90\n0.01,500,90\n", "exceeds"),
+])
+def test_cli_bad_recording_exits_2_with_one_line(tmp_path, capsys, content, needle):
+    csv = tmp_path / "bad.csv"
+    csv.write_text(content)
+    out = tmp_path / "out"
+    assert main([str(csv), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err and "Traceback" not in err
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_diagnosis_never_imports_the_generator():
+    src = Path(core.__file__).parent
+    for name in ("core.py", "models.py", "signals.py", "report.py", "__main__.py", "_kernels.py"):
+        tree = ast.parse((src / name).read_text())
+        imported = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
+        imported += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+        assert not any("generator" in m or "benchmark" in m for m in imported), name
