@@ -1,0 +1,185 @@
+"""Online synthesis: receding-horizon re-synthesis (MPC) that re-estimates the quadriceps Fcm.
+
+The paper names online synthesis as the way past time-varying muscles (Sect. 4); this is it on our
+model. Every control interval the controller (1) corrects its internal model's knee angle and
+velocity to the measured ones, (2) re-estimates a factor on the quadriceps Fcm (and Kcm, as fatigue
+scales both, SPEC 2) from the measured angles of the last ``estimation_window_s`` by one damped
+Gauss-Newton step, and (3) re-solves Eq. 11/18 over the next ``horizon_s`` (blocks of ``block_s``),
+warm-started from the previous plan, with a few Gauss-Newton iterations. It applies the first block.
+Horizon, block, window and iteration counts are plausible choices, not the paper's.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from fes_gym import criteria
+from fes_gym.model import LegParams
+from fes_gym.model.layout import FCM, KCM, MU_Q, OMEGA, QUAD, THETA
+from fes_gym.simulate import Stepper
+from fes_gym.synthesis.problem import QUADRICEPS, PatternModel
+from fes_gym.synthesis.strategies import INIT_FRACTION, WEIGHTINGS, Weights, tracking_residuals
+
+
+class MPCController:
+    """Receding-horizon FES controller with online Fcm re-estimation.
+
+    Interface (what ``agents.mpc.MPCPolicy`` wraps):
+
+    - ``MPCController(leg_model, reference_fn, ...)``: ``leg_model`` is the model it plans with (e.g.
+      the first-identified leg); ``reference_fn(t_s_array) -> theta_deg_array`` is the desired angle.
+    - ``reset()``: back to t = 0 with the leg at rest and the Fcm factor at 1.
+    - ``act(t_s, measured_theta_deg, measured_dtheta_deg_s) -> (pw_q_us, pw_h_us)``: call once per
+      control interval, at t_s = k * control_dt_s (pulse instants), with the measurement at t_s; returns
+      the PW to hold until the next call, always within [0, PW_max] (hamstrings 0 unless
+      ``muscles`` includes them).
+
+    ``fcm_scale`` is the current estimate; ``replan_ms`` records the time of every re-plan.
+    """
+
+    def __init__(self, leg_model: LegParams, reference_fn: Callable[[np.ndarray], np.ndarray], *,
+                 muscles=(QUADRICEPS,), horizon_s: float = 1.2, block_s: float = 0.2, control_dt_s: float = 0.05,
+                 weights: Weights = WEIGHTINGS[1], estimate_fcm: bool = True, estimation_window_s: float = 1.0,
+                 max_batches: int = 4, fcm_scale_bounds=(0.1, 3.0)):
+        self.leg = leg_model
+        self.reference_fn = reference_fn
+        self.muscles = tuple(muscles)
+        self.control_dt_s = control_dt_s
+        self.weights = weights
+        self.estimate_fcm = estimate_fcm
+        self.window = max(1, round(estimation_window_s / control_dt_s))
+        self.max_batches = max_batches
+        self.fcm_scale_bounds = fcm_scale_bounds
+        self.model = PatternModel(leg_model, round(horizon_s / block_s), block_s, muscles=self.muscles)
+        self._stepper = Stepper(leg_model, control_dt_s=control_dt_s)
+        self._probe = Stepper(leg_model, control_dt_s=control_dt_s)
+        self._base_fcm = self._stepper.p[QUAD + FCM]
+        self._base_kcm = self._stepper.p[QUAD + KCM]
+        self.reset()
+
+    def reset(self) -> None:
+        self._stepper.reset()
+        self.fcm_scale = 1.0
+        self.z = np.full(self.model.n_vars, INIT_FRACTION)
+        self._history = deque(maxlen=self.window)  # (state at the interval start, command), oldest first
+        self._measured = deque(maxlen=self.window)  # measured angle (rad) at each interval end
+        self._started = False
+        self.replan_ms: list[float] = []
+        self.fcm_scale_log: list[tuple[float, float]] = []
+
+    def _set_scale(self, stepper: Stepper, scale: float) -> None:
+        stepper.p[QUAD + FCM] = scale * self._base_fcm
+        stepper.p[QUAD + KCM] = scale * self._base_kcm
+
+    def _estimate(self) -> None:
+        """One damped Gauss-Newton step on the Fcm factor: measured vs predicted angles over the window."""
+        if len(self._history) < self.window:
+            return
+        pred = []
+        for scale in (self.fcm_scale, self.fcm_scale * 1.05):
+            self._set_scale(self._probe, scale)
+            self._probe.reset(state=self._history[0][0])
+            theta = []
+            for _, (pq, ph) in self._history:
+                theta.append(self._probe.step(pq, ph).x[THETA])
+            pred.append(np.asarray(theta))
+        sens = (pred[1] - pred[0]) / (0.05 * self.fcm_scale)
+        err = np.asarray(self._measured) - pred[0]
+        info = float(sens @ sens)
+        if info < 1e-6:  # muscle (nearly) silent over the window: Fcm not observable
+            return
+        step = float(sens @ err) / (info + 1e-4)
+        lo, hi = self.fcm_scale_bounds
+        self.fcm_scale = float(np.clip(self.fcm_scale + 0.5 * step, lo, hi))
+
+    def act(self, t_s: float, measured_theta_deg: float, measured_dtheta_deg_s: float) -> tuple[float, float]:
+        t0 = time.perf_counter()
+        state = self._stepper.state
+        if self._started:
+            self._measured.append(math.radians(measured_theta_deg))
+            if self.estimate_fcm:
+                self._estimate()
+        self._set_scale(self._stepper, self.fcm_scale)
+        state.x[THETA] = math.radians(measured_theta_deg)
+        state.x[OMEGA] = math.radians(measured_dtheta_deg_s)
+        self.model.set_state(state)
+        self.model.set_fcm_scale(self.fcm_scale)
+        ref = np.asarray(self.reference_fn(t_s + self.model.t_s), float)
+        model, weights = self.model, self.weights
+        cache = {}
+
+        def evaluate(z):
+            if cache.get("z") is None or not np.array_equal(cache["z"], z):
+                cache["z"], cache["ev"] = z.copy(), model.evaluate(z)
+            return cache["ev"]
+
+        res = least_squares(lambda z: tracking_residuals(evaluate(z).nominal, ref, weights), self.z,
+                            jac=lambda z: evaluate(z).jacobian(tracking_residuals(evaluate(z).nominal, ref, weights),
+                                                               tracking_residuals(evaluate(z).perturbed, ref, weights)),
+                            bounds=(0.0, 1.0), method="trf", max_nfev=self.max_batches, ftol=1e-4, xtol=1e-4)
+        if np.all(np.isfinite(res.x)):
+            self.z = np.clip(res.x, 0.0, 1.0)
+        pw_q_blocks, pw_h_blocks = model.samples_us(self.z)
+        pw_q = float(np.clip(pw_q_blocks[0], 0.0, self.leg.pw_max_us))
+        pw_h = float(np.clip(pw_h_blocks[0], 0.0, self.leg.pw_max_us))
+        assert 0.0 <= pw_q <= self.leg.pw_max_us and 0.0 <= pw_h <= self.leg.pw_max_us
+        self._history.append((state.copy(), (pw_q, pw_h)))
+        self._stepper.step(pw_q, pw_h)  # the internal model's prediction for the next measurement
+        self._started = True
+        self.fcm_scale_log.append((t_s, self.fcm_scale))
+        self.replan_ms.append((time.perf_counter() - t0) * 1e3)
+        return pw_q, pw_h
+
+
+@dataclass
+class ClosedLoopRun:
+    """A run of a policy on a plant, sampled at every control instant (degrees, us)."""
+
+    t_s: np.ndarray
+    theta_deg: np.ndarray
+    reference_deg: np.ndarray
+    pw_q_us: np.ndarray
+    pw_h_us: np.ndarray
+    mu_q: np.ndarray
+
+    @property
+    def nrmsd_pct(self) -> float:
+        return criteria.nrmsd(self.theta_deg, self.reference_deg)
+
+
+def run_closed_loop(plant: LegParams, act: Callable[[float, float, float], tuple[float, float]],
+                    reference_fn: Callable[[np.ndarray], np.ndarray], duration_s: float, *,
+                    control_dt_s: float = 0.05, fatigue=None) -> ClosedLoopRun:
+    """Drive ``plant`` with ``act(t_s, theta_deg, dtheta_deg_s)`` every control interval (an
+    ``MPCController.act``, or an open-loop pattern's lookup) and record the angle at each instant."""
+    plant_stepper = Stepper(plant, control_dt_s=control_dt_s, fatigue=fatigue)
+    n = round(duration_s / control_dt_s)
+    t = np.arange(n + 1) * control_dt_s
+    theta = np.empty(n + 1)
+    mu = np.empty(n + 1)
+    pw = np.zeros((n + 1, 2))
+    for k in range(n + 1):
+        x = plant_stepper.state.x
+        theta[k], mu[k] = math.degrees(x[THETA]), x[MU_Q]
+        if k == n:
+            break
+        pw[k] = act(t[k], theta[k], math.degrees(x[OMEGA]))
+        assert 0.0 <= pw[k].min() and pw[k].max() <= plant.pw_max_us
+        plant_stepper.step(pw[k, 0], pw[k, 1])
+    pw[n] = pw[n - 1]
+    return ClosedLoopRun(t, theta, np.asarray(reference_fn(t), float), pw[:, 0], pw[:, 1], mu)
+
+
+def pattern_policy(pw_q_us: np.ndarray, pw_h_us: np.ndarray, sample_s: float) -> Callable:
+    """An open-loop pattern (PW per sample) as an ``act`` function: ignores the measurement."""
+    def act(t_s, theta_deg, dtheta_deg_s):
+        i = min(int(math.floor(t_s / sample_s + 1e-9)), len(pw_q_us) - 1)
+        return float(pw_q_us[i]), float(pw_h_us[i])
+    return act

@@ -1,0 +1,166 @@
+"""A stimulation pattern as an optimisation variable: rollouts and batched forward differences.
+
+The pattern is ``n_samples`` PW samples per stimulated muscle, each held for ``sample_s`` (a whole
+number of pulses). Variables are z = PW / PW_max in [0, 1], quadriceps samples first. Costs and
+constraints are evaluated on the 0.01 s sample grid and are vectorised over rollouts, so one batch of
+perturbed rollouts gives every gradient and constraint Jacobian of an iterate.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fes_gym.kernels import N_REC
+from fes_gym.model import LegParams
+from fes_gym.model.layout import FCM, KCM, N_STATE, OMEGA, QUAD, THETA
+from fes_gym.simulate import SimState, _fatigue, initial_state, substep_s
+from fes_gym.synthesis._kernels import perturbed_rollouts, rollout_checkpoints
+
+SAMPLE_DT_S = 0.01  # grid of the cost integrals (and of SPEC 5 files)
+FD_STEP = 1e-2  # SPEC 4: forward-difference step on PW / PW_max that converges (the default 1.5e-8 stalls)
+QUADRICEPS, HAMSTRINGS = 0, 1
+# A PW below the stimulator's resolution is not delivered (plausible value). Without it the optimiser
+# exploits the model's jump at PW = 0+ (alpha = c1 / (1 + exp(c2 c3)) ~ 0.018 for any positive PW).
+PW_RESOLUTION_US = 1.0
+
+
+@dataclass
+class Trajectories:
+    """Rollouts on the sample grid; arrays shaped (..., n_rows): one row per rollout."""
+
+    t_s: np.ndarray
+    theta_deg: np.ndarray
+    dtheta_deg_s: np.ndarray
+    alpha_q: np.ndarray
+    alpha_h: np.ndarray
+
+    @classmethod
+    def from_rec(cls, t_s: np.ndarray, rec: np.ndarray) -> "Trajectories":
+        return cls(t_s, np.degrees(rec[..., THETA]), np.degrees(rec[..., OMEGA]),
+                   rec[..., N_STATE], rec[..., N_STATE + 1])
+
+
+@dataclass
+class Evaluation:
+    """The nominal rollout of z and, if asked, one forward-difference rollout per variable.
+
+    ``dz[b]`` is the signed step of variable b (backward at the upper bound, so PW never exceeds PW_max).
+    """
+
+    z: np.ndarray
+    nominal: Trajectories
+    perturbed: Trajectories | None = None
+    dz: np.ndarray | None = None
+
+    def gradient(self, f_nominal: float, f_perturbed: np.ndarray) -> np.ndarray:
+        return (np.asarray(f_perturbed) - f_nominal) / self.dz
+
+    def jacobian(self, c_nominal: np.ndarray, c_perturbed: np.ndarray) -> np.ndarray:
+        """(n_constraints, n_vars) from constraint vectors c(nominal) (m,) and c(perturbed) (n_vars, m)."""
+        return ((np.asarray(c_perturbed) - c_nominal[None, :]) / self.dz[:, None]).T
+
+
+class PatternModel:
+    """A leg model, a horizon of ``n_samples`` samples of ``sample_s`` per muscle, and a start state.
+
+    ``muscles``: the stimulated muscles (QUADRICEPS, HAMSTRINGS); the others get PW 0 (not delivered).
+    ``fcm_scale`` multiplies the quadriceps Fcm and Kcm (what fatigue does, SPEC 2), for online use.
+    The start state must lie on a pulse instant (MPC re-plans there).
+    """
+
+    def __init__(self, leg: LegParams, n_samples: int, sample_s: float, *, muscles=(QUADRICEPS, HAMSTRINGS),
+                 fatigue=None, state: SimState | None = None, fcm_scale: float = 1.0):
+        self.leg = leg
+        self.n_samples = int(n_samples)
+        self.sample_s = float(sample_s)
+        self.muscles = tuple(muscles)
+        self.pw_max_us = leg.pw_max_us
+        self.h_s = substep_s(leg, SAMPLE_DT_S, sample_s)  # the simulator's own step: same numbers as a replay
+        self.spp = round(1.0 / (leg.frequency_hz * self.h_s))
+        self.rec_every = round(SAMPLE_DT_S / self.h_s)
+        self.seg_steps = round(sample_s / self.h_s)
+        if self.seg_steps % self.spp or self.seg_steps % self.rec_every or abs(self.seg_steps * self.h_s - sample_s) > 1e-9:
+            raise ValueError(f"sample length {sample_s:g} s must be a whole number of pulse periods and of {SAMPLE_DT_S} s")
+        self.pps = self.seg_steps // self.spp
+        self.seg_rows = self.seg_steps // self.rec_every
+        self.n_rows = self.n_samples * self.seg_rows + 1
+        self.t_s = np.arange(self.n_rows) * SAMPLE_DT_S
+        self.p = leg.to_array(_fatigue(fatigue))
+        self.set_fcm_scale(fcm_scale)
+        self.set_state(initial_state(leg, h_s=self.h_s) if state is None else state)
+        n_m = len(self.muscles)
+        self.n_vars = n_m * self.n_samples
+        self._var_muscle = np.repeat(np.asarray(self.muscles, np.int64), self.n_samples)
+        self._var_seg = np.tile(np.arange(self.n_samples, dtype=np.int64), n_m)
+        self._rec = np.empty((self.n_rows, N_REC))
+        self._cx = np.empty((self.n_samples, N_STATE))
+        self._csince = np.empty((self.n_samples, 2), np.int64)
+        self._calpha = np.empty((self.n_samples, 2))
+        self._out = np.empty((self.n_vars, self.n_rows, N_REC))
+
+    @property
+    def duration_s(self) -> float:
+        return self.n_samples * self.sample_s
+
+    def set_state(self, state: SimState) -> None:
+        """Start from a simulator state (any substep), which must lie on a pulse instant."""
+        pulses = state.t_s * self.leg.frequency_hz
+        if abs(pulses - round(pulses)) > 1e-6:
+            raise ValueError(f"a pattern must start on a pulse instant, not at t = {state.t_s:g} s")
+        # since-last-pulse counters are in the state's substeps; at a pulse instant they are whole here
+        since = np.where(state.since_steps >= 0, np.round(state.since_steps * state.h_s / self.h_s), -1)
+        self.x0 = state.x.copy()
+        self.since0 = since.astype(np.int64)
+        self.alpha0 = state.alpha.copy()
+
+    def set_fcm_scale(self, scale: float) -> None:
+        base = self.leg.to_array()
+        self.p[QUAD + FCM] = scale * base[QUAD + FCM]
+        self.p[QUAD + KCM] = scale * base[QUAD + KCM]
+
+    def samples_us(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """PW per sample (us) of each muscle, clipped to [0, PW_max]; below PW_RESOLUTION_US it is 0."""
+        pw = np.clip(np.asarray(z, float), 0.0, 1.0).reshape(len(self.muscles), self.n_samples) * self.pw_max_us
+        pw[pw < PW_RESOLUTION_US] = 0.0
+        out = [np.zeros(self.n_samples), np.zeros(self.n_samples)]
+        for k, m in enumerate(self.muscles):
+            out[m] = pw[k]
+        return out[0], out[1]
+
+    def _pulses(self, z):
+        pw_q, pw_h = self.samples_us(z)
+        return np.repeat(pw_q, self.pps), np.repeat(pw_h, self.pps)
+
+    def evaluate(self, z: np.ndarray, *, with_gradient: bool = True, fd_step: float = FD_STEP) -> Evaluation:
+        z = np.clip(np.asarray(z, float), 0.0, 1.0)
+        pq, ph = self._pulses(z)
+        rollout_checkpoints(self.x0, self.since0, self.alpha0, pq, ph, self.h_s, self.spp, self.p, self.rec_every,
+                            self.seg_steps, self.n_samples, self._rec, self._cx, self._csince, self._calpha)
+        ev = Evaluation(z, Trajectories.from_rec(self.t_s, self._rec))
+        if with_gradient:
+            dz = np.where(z + fd_step <= 1.0, fd_step, -fd_step)
+            perturbed_rollouts(self._cx, self._csince, self._calpha, pq, ph, self._var_muscle, self._var_seg,
+                               dz * self.pw_max_us, self.h_s, self.spp, self.p, self.rec_every, self.seg_steps,
+                               self.n_samples, self._rec, self._out)
+            ev.perturbed = Trajectories.from_rec(self.t_s, self._out)
+            ev.dz = dz
+        return ev
+
+
+def trapezoid_weights_s(n_rows: int, dt_s: float = SAMPLE_DT_S) -> np.ndarray:
+    """Weights w with sum(w * f) = trapezoidal integral of f over the grid (s)."""
+    w = np.full(n_rows, dt_s)
+    w[0] = w[-1] = 0.5 * dt_s
+    return w
+
+
+def protocol_from_samples(pw_q_us: np.ndarray, pw_h_us: np.ndarray, sample_s: float,
+                          dt_s: float = SAMPLE_DT_S) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """SPEC 5 grid (t, PW in force) of a sampled pattern, through its end time."""
+    n = len(pw_q_us)
+    n_rows = round(n * sample_s / dt_s) + 1
+    t = np.arange(n_rows) * dt_s
+    idx = np.minimum(np.floor(t / sample_s + 1e-9).astype(int), n - 1)
+    return t, np.asarray(pw_q_us, float)[idx], np.asarray(pw_h_us, float)[idx]

@@ -1,0 +1,78 @@
+"""Synthesise an optimal stimulation pattern and write it as a SPEC 5 protocol.
+
+Command line::
+
+    python -m fes_gym.synthesize --strategy {1,2,3,reduced} --subject S6L [--weighting 2] [--fcm first]
+        --out PATTERN.csv [--plot P.png]
+
+The pattern replays with ``python -m fes_gym.simulate PATTERN.csv --out SIM.csv``. Bad input: one
+line on stderr, exit 2. A solve that fails: one line, exit 1, and nothing written.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from fes_gym.cli import ArgumentParser, UsageError, run
+from fes_gym.plotting import plot_simulation
+from fes_gym.simulate import _fcm_arg
+from fes_gym.subjects import load_subject
+from fes_gym.synthesis import (
+    WEIGHTINGS, SynthesisFailed, pattern_criteria, reduced, replay, strategy1, strategy2, strategy3, write_pattern,
+)
+
+PROG = "python -m fes_gym.synthesize"
+
+
+def main(argv=None) -> int:
+    parser = ArgumentParser(prog=PROG, description="Optimal FES pattern synthesis (Benoussaad et al. 2015, Sects. 2.2-2.3).")
+    parser.add_argument("--strategy", required=True, choices=("1", "2", "3", "reduced"),
+                        help="1: track the quintic (Eq. 11); 2: track the Eq. 12-optimal trajectory; "
+                             "3: least effort under Eq. 14; reduced: quadriceps only on the repetitive task (Eq. 18)")
+    parser.add_argument("--subject", default="S6L", help="leg name (S6L S7L S9R S9L S10R) or leg .toml file (default S6L)")
+    parser.add_argument("--fcm", default="first", help="quadriceps Fcm of the model: first (default), updated, or N")
+    parser.add_argument("--weighting", type=int, choices=sorted(WEIGHTINGS), default=None,
+                        help="Eq. 11 weights: 1 = w_q = w_h = w_err = 1 (default), 2 = w_q = w_h = 10")
+    parser.add_argument("--out", required=True, help="output SPEC 5 CSV (written only if the solve succeeds)")
+    parser.add_argument("--plot", help="also save a PNG of the replayed pattern here")
+    args = parser.parse_args(argv)
+    for target in (args.out, args.plot):
+        if target and not Path(target).resolve().parent.is_dir():
+            raise UsageError(f"output folder of {target!r} does not exist")
+        if target and Path(target).is_dir():
+            raise UsageError(f"{target!r} is a folder, not a file name")
+    if args.weighting is not None and args.strategy == "3":
+        raise UsageError("--weighting applies to strategies 1, 2 and reduced (strategy 3 has no tracking term)")
+    leg = load_subject(args.subject, _fcm_arg(args.fcm))
+    weighting = args.weighting or 1
+    if args.strategy == "1":
+        result = strategy1(leg, weighting=weighting)
+    elif args.strategy == "2":
+        result = strategy2(leg, weighting=weighting)
+    elif args.strategy == "3":
+        result = strategy3(leg)
+    else:
+        result = reduced(leg, weights=WEIGHTINGS[weighting])
+        result.weighting = weighting
+    if not result.success:
+        print(f"{PROG}: synthesis failed: {result.message}; nothing written", file=sys.stderr)
+        return 1
+    sim = replay(leg, result)
+    crit = pattern_criteria(sim, result.reference_deg)
+    try:
+        write_pattern(args.out, result, leg)
+    except SynthesisFailed as exc:
+        print(f"{PROG}: {exc}", file=sys.stderr)
+        return 1
+    if args.plot:
+        plot_simulation(sim, args.plot, reference_deg=result.reference_deg,
+                        title=f"{leg.name}: {result.strategy} (Fcm {leg.fcm}), replayed")
+    print(f"{args.out}: {result.strategy} for {leg.name}, {len(result.pw_q_us)} samples of {result.sample_s:g} s, "
+          f"solved in {result.solve_time_s:.2f} s ({result.n_rollout_batches} rollout batches)")
+    print("  " + ", ".join(f"{k} = {v:.4g}" for k, v in crit.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run(main, prog=PROG))
