@@ -34,6 +34,7 @@ MIN_SIZE = {"force_capacity_shift": 0.08, "recruitment_shift": 12.0, "fatigue": 
             "electromechanical_delay": 12.0, "passive_stiffness": 0.6}
 UNEXPLAINED_RMS_RATIO = 1.5  # corrected residual RMS above 1.5 x noise floor ...
 UNEXPLAINED_SMOOTH_RATIO = 2.5  # ... or its slow part above 2.5 x the smoothed noise: structure remains
+SIG_STEP = 0.025  # a change of the measured/model extension ratio worth putting into words
 
 
 @dataclass
@@ -149,7 +150,7 @@ def fit_effects(prob: _Problem, effects: tuple[str, ...], starts: list[np.ndarra
 
     # diff_step 1e-3 (relative, >= 1e-3 absolute): above the integrator's switching roughness
     sol = least_squares(resid, z0, bounds=(lo, hi), diff_step=1e-3, x_scale=(hi - lo) / 10.0,
-                        xtol=1e-6, ftol=1e-8, max_nfev=25 * len(z0) + 10)
+                        xtol=1e-5, ftol=1e-5, max_nfev=25 * len(z0) + 10)
     return prob.finish(effects, _to_set(effects, sol.x), prob.n_eval - n0)
 
 
@@ -338,6 +339,9 @@ def signature(t_s, pw_q_us, measured_deg, nominal_run, leg: LegParams, corrected
         out["ratio_low_pw"] = round(float(np.median(ratio[lo_pw])), 3)
         out["ratio_high_pw"] = round(float(np.median(ratio[hi_pw])), 3)
     r = measured_deg - model
+    fq = nominal_run.fq_n
+    if np.std(fq) > 0 and np.std(r) > 0:
+        out["force_correlation"] = round(float(np.corrcoef(lowpass(r, fs), fq)[0, 1]), 3)
     dth = np.gradient(model, t_s)
     lag = -float(r @ dth / (dth @ dth))  # r ~ -lag * theta' for a small time shift
     out["lag_ms"] = round(1e3 * lag, 1)
@@ -354,15 +358,17 @@ def describe_signature(sig: dict) -> str:
     ratio = sig["extension_ratio"]
     if abs(ratio - 1) > 0.03:
         words.append(f"the leg extends {abs(ratio - 1) * 100:.0f} % {'more' if ratio > 1 else 'less'} than predicted")
+    if abs(sig.get("force_correlation", 0.0)) > 0.8:
+        words.append(f"the gap scales with the predicted quadriceps force (correlation {sig['force_correlation']:+.2f})")
     d = sig["ratio_late"] - sig["ratio_early"]
-    if abs(d) > 0.05:
+    if abs(d) > SIG_STEP:
         words.append(f"the gap {'grows' if (d < 0) == (ratio < 1) else 'shrinks'} with the stimulation delivered "
                      f"(ratio {sig['ratio_early']:.2f} early, {sig['ratio_late']:.2f} late)")
     da = sig["ratio_most_extended"] - sig["ratio_least_extended"]
-    if abs(da) > 0.05:
+    if abs(da) > SIG_STEP:
         words.append(f"it depends on angle (ratio {sig['ratio_least_extended']:.2f} near rest, "
                      f"{sig['ratio_most_extended']:.2f} at the largest extensions)")
-    if "ratio_low_pw" in sig and abs(sig["ratio_high_pw"] - sig["ratio_low_pw"]) > 0.05:
+    if "ratio_low_pw" in sig and abs(sig["ratio_high_pw"] - sig["ratio_low_pw"]) > SIG_STEP:
         words.append(f"it depends on PW level (ratio {sig['ratio_low_pw']:.2f} at low PW, {sig['ratio_high_pw']:.2f} at high PW)")
     if sig["lag_explains_pct"] > 50 and abs(sig["lag_ms"]) > 5:
         words.append(f"the measurement {'lags' if sig['lag_ms'] > 0 else 'leads'} the model by about "
@@ -392,8 +398,10 @@ def _effect_words(effect: str, fit: Fit, leg: LegParams) -> str:
     fcm = leg.quadriceps.fcm_n
     if effect == "force_capacity_shift":
         s = p["fcm_factor"]
+        k = p.get("kcm_ratio", 1.0)
+        stiff = "" if abs(k - 1) < 0.1 else f" (its stiffness capacity Kcm x{s * k:.2f}, not in proportion)"
         return (f"The quadriceps is {'stronger' if s > 1 else 'weaker'} than its model throughout the session: "
-                f"force capacity x{s:.2f}, Fcm about {s * fcm:.0f} N instead of {fcm:.0f} N.")
+                f"force capacity x{s:.2f}, Fcm about {s * fcm:.0f} N instead of {fcm:.0f} N{stiff}.")
     if effect == "recruitment_shift":
         d = p["threshold_shift_us"]
         c3_us = leg.quadriceps.c3 * leg.pw_max_us

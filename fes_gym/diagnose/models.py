@@ -34,8 +34,8 @@ class Candidate:
 CANDIDATES = {
     c.effect: c
     for c in (
-        Candidate("force_capacity_shift", ("fcm_factor",), (0.2,), (5.0,),
-                  ((0.3, 0.5, 0.7, 0.85, 1.15, 1.4, 2.0, 3.0, 4.0),)),
+        Candidate("force_capacity_shift", ("fcm_factor", "kcm_ratio"), (0.2, 0.25), (5.0, 4.0),
+                  ((0.3, 0.5, 0.7, 0.85, 1.15, 1.4, 2.0, 3.0, 4.0), (1.0,))),
         Candidate("recruitment_shift", ("threshold_shift_us",), (-150.0,), (150.0,),
                   ((-120.0, -80.0, -45.0, -20.0, 20.0, 45.0, 80.0, 120.0),)),
         Candidate("fatigue", ("t_fat_s", "mu_min", "t_rec_s"), (3.0, 0.0, 5.0), (900.0, 0.97, 5000.0),
@@ -95,7 +95,9 @@ def leg_for(leg: LegParams, effects: EffectSet) -> tuple[LegParams, FatigueParam
     """The leg and fitness model that carry the parameter-change effects of an effect set."""
     q = leg.quadriceps
     if "force_capacity_shift" in effects:
-        q = replace(q, fcm_n=q.fcm_n * effects["force_capacity_shift"]["fcm_factor"])
+        e = effects["force_capacity_shift"]
+        # Kcm follows Fcm (SPEC 3: Kcm = 10 Fcm / Lc0) unless kcm_ratio says the stiffness moved otherwise
+        q = replace(q, fcm_n=q.fcm_n * e["fcm_factor"], kcm_per_fcm=q.kcm_per_fcm * e.get("kcm_ratio", 1.0))
     if "recruitment_shift" in effects:
         q = replace(q, c3=q.c3 + effects["recruitment_shift"]["threshold_shift_us"] / leg.pw_max_us)
     fat = None

@@ -35,7 +35,7 @@ def markdown(d: Diagnosis, recording: str) -> str:
         d.explanation, "",
         "## Evidence", "",
         f"- Noise floor estimated from the residual's 8-25 Hz band: {f['noise_floor_deg']:.3f} deg RMS.",
-        f"- Residual of the nominal model: {d.signature_text}",
+        f"- Residual of the nominal model: {d.signature_text.removeprefix('Signature: ')}",
         f"- {len(d.windows)} window(s) where the smoothed residual stands above the noise: "
         + (", ".join(f"{a:.2f}-{b:.2f} s" for a, b in d.windows[:12]) + (" ..." if len(d.windows) > 12 else "") if d.windows else "none") + ".",
         f"- Fitted on the first {100 * (1 - d.to_json()['model']['heldout_fraction']):.0f} % "

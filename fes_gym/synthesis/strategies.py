@@ -264,12 +264,12 @@ def strategy2(leg: LegParams, weighting: int = 1, **kwargs) -> SynthesisResult:
 
 
 def strategy3(leg: LegParams, *, limits: Strategy3Limits = Strategy3Limits(), weights: Weights = WEIGHTINGS[1],
-              penalties=(10.0, 100.0, 1000.0), max_batches: int = 300) -> SynthesisResult:
+              penalties=(0.0, 10.0, 100.0, 1000.0), max_batches: int = 100, sqp_maxiter: int = 50) -> SynthesisResult:
     """Sect. 2.2.2, third strategy: minimise Eq. 13 under every constraint of Eq. 14.
 
     From the paper's 10 % start SLSQP alone wanders (the final-state equality is far from linear
     there), so: (1) Gauss-Newton on Eq. 13 plus quadratic penalties of the Eq. 14 violations, with a
-    rising penalty, then (2) SLSQP with the constraints proper, started there. The first of (2), (1)
+    rising penalty (0 first: Eq. 13 alone), then (2) SLSQP with the constraints proper, started there. The first of (2), (1)
     whose pattern meets Eq. 14 within the tolerances of ``limits`` is the result.
     """
     model = PatternModel(leg, N_SAMPLES, T_END_S / N_SAMPLES)
@@ -333,7 +333,7 @@ def strategy3(leg: LegParams, *, limits: Strategy3Limits = Strategy3Limits(), we
 
     res = _minimize("SLSQP", fun, penalty_z, jac=True, bounds=[(0.0, 1.0)] * model.n_vars,
                     constraints=[dict(type="ineq", **con(band)), dict(type="ineq", **con(ineq))],
-                    options={"maxiter": 100, "ftol": 1e-6})
+                    options={"maxiter": sqp_maxiter, "ftol": 1e-6})
     elapsed = time.perf_counter() - t0
     stages.append(f"SLSQP: {res.message}")
     finite = bool(np.all(np.isfinite(res.x)))

@@ -1,0 +1,178 @@
+"""Optimal stimulation synthesis: the rollouts behind the gradients, the paper's findings on our
+model (Sects. 3.1-3.2), safety of every pattern (including failed solves), Table 2 and the MPC."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from fes_gym import criteria
+from fes_gym.io import read_protocol
+from fes_gym.simulate import simulate
+from fes_gym.subjects import SUBJECTS, load_subject
+from fes_gym.synthesis import strategies as S
+from fes_gym.synthesis.mpc import MPCController, run_closed_loop
+from fes_gym.synthesis.problem import PatternModel, protocol_from_samples
+from fes_gym.synthesis.table2 import fit_fcm, identification_profile, table2_row
+
+PW_MAX = 420.0
+
+
+@pytest.fixture(scope="module")
+def leg():
+    return load_subject("S6L")
+
+
+@pytest.fixture(scope="module")
+def complete(leg):
+    """The complete-system runs of Sect. 3.1 on S6L, replayed with the project's simulator."""
+    runs = {"s1": S.strategy1(leg, weighting=1), "s1w2": S.strategy1(leg, weighting=2),
+            "s2": S.strategy2(leg), "s3": S.strategy3(leg)}
+    return {k: (r, S.pattern_criteria(S.replay(leg, r), r.reference_deg)) for k, r in runs.items()}
+
+
+def test_rollouts_are_the_simulator(leg, rng):
+    model = PatternModel(leg, 20, 0.25)
+    z = rng.uniform(0, 1, model.n_vars)
+    ev = model.evaluate(z)
+    pw_q, pw_h = model.samples_us(z)
+    t, q, h = protocol_from_samples(pw_q, pw_h, 0.25)
+    sim = simulate(leg, t, q, h)
+    assert np.max(np.abs(ev.nominal.theta_deg - sim.theta_deg)) < 1e-9
+    for b in (0, 7, 19, 20, 33, 39):  # restarted from a checkpoint == simulated from rest with z + dz
+        z2 = z.copy()
+        z2[b] += ev.dz[b]
+        full = model.evaluate(z2, with_gradient=False).nominal.theta_deg
+        assert np.max(np.abs(ev.perturbed.theta_deg[b] - full)) < 1e-9
+
+
+def test_forward_step_turns_back_at_pw_max(leg):
+    model = PatternModel(leg, 4, 0.25)
+    ev = model.evaluate(np.array([1.0, 0.5, 0.0, 0.995, 1.0, 0.2, 0.3, 0.4]))
+    assert ev.dz[0] < 0 and ev.dz[3] < 0 and ev.dz[1] > 0 and ev.dz[2] > 0
+
+
+def test_strategy1_tracks_the_quintic(complete):
+    r, crit = complete["s1"]
+    assert r.success and crit["nrmsd_pct"] <= 2.0
+
+
+def test_strategy3_reaches_the_final_state_within_eq14(complete):
+    r, crit = complete["s3"]
+    assert r.success
+    assert abs(crit["final_theta_deg"] - 30.0) <= 1.0 and abs(crit["final_dtheta_deg_s"]) <= 5.0
+
+
+def test_strategy3_has_clearly_lower_muscular_effort(complete):
+    e_mus = {k: complete[k][1]["e_mus"] for k in ("s1", "s2", "s3")}
+    assert e_mus["s3"] < 0.9 * min(e_mus["s1"], e_mus["s2"])
+
+
+def test_joint_energy_is_much_closer_than_muscular_energy(complete):
+    def spread(key):
+        v = [complete[k][1][key] for k in ("s1", "s2", "s3")]
+        return (max(v) - min(v)) / max(v)
+    assert spread("e_art_w") < 0.5 * spread("e_mus")
+
+
+@pytest.mark.xfail(strict=True, reason="our model disagrees (synthesis.md): Eq. 13 leaves near-threshold "
+                   "pulses on both muscles, and Eq. 17 counts their small opposing torques fully")
+def test_strategy3_has_lower_cocontraction(complete):
+    r_co = {k: complete[k][1]["mean_r_co"] for k in ("s1", "s2", "s3")}
+    assert r_co["s3"] < min(r_co["s1"], r_co["s2"])
+
+
+def test_weighting2_lowers_cocontraction_and_raises_tracking_error(complete):
+    w1, w2 = complete["s1"][1], complete["s1w2"][1]
+    assert w2["mean_r_co"] < w1["mean_r_co"]
+    assert w2["nrmsd_pct"] > w1["nrmsd_pct"]
+
+
+def test_strategy2_reference_keeps_the_boundary_conditions_and_lowers_eq12(leg, complete):
+    r, _ = complete["s2"]
+    t = np.arange(501) * 0.01
+    ref = r.reference_deg
+    assert ref[0] == pytest.approx(90.0) and ref[-1] == pytest.approx(30.0)
+    assert abs(np.gradient(ref, t)[0]) < 0.1 and abs(np.gradient(ref, t)[-1]) < 0.1
+    quintic = criteria.quintic_reference(t)
+    assert S.joint_power_cost(leg, t, ref) <= S.joint_power_cost(leg, t, quintic)
+
+
+def test_every_pattern_is_within_pw_max(complete):
+    for r, _ in complete.values():
+        for pw in (r.pw_q_us, r.pw_h_us, *r.protocol()[1:]):
+            assert np.all(np.isfinite(pw)) and pw.min() >= 0.0 and pw.max() <= PW_MAX
+
+
+def _broken_solver(x_value):
+    def solver(fun, z0, **kwargs):
+        return SimpleNamespace(x=np.full_like(np.asarray(z0, float), x_value), status=0, success=False,
+                               message="forced failure", njev=1, nfev=1, cost=np.nan, fun=np.nan, nit=1)
+    return solver
+
+
+@pytest.mark.parametrize("x_value", [np.nan, 7.0, -3.0])
+def test_a_failed_solve_is_reported_and_never_written(leg, tmp_path, monkeypatch, x_value):
+    monkeypatch.setattr(S, "_least_squares", _broken_solver(x_value))
+    monkeypatch.setattr(S, "_minimize", lambda method, fun, z0, **kw: _broken_solver(x_value)(fun, z0))
+    for r in (S.strategy1(leg), S.strategy3(leg, sqp_maxiter=1)):
+        assert not r.success
+        for pw in (r.pw_q_us, r.pw_h_us):
+            assert np.all(np.isfinite(pw)) and pw.min() >= 0.0 and pw.max() <= PW_MAX
+        out = tmp_path / f"{r.strategy}.csv"
+        with pytest.raises(S.SynthesisFailed):
+            S.write_pattern(out, r, leg)
+        assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_written_pattern_replays_to_the_reported_criteria(leg, complete, tmp_path):
+    r, crit = complete["s1"]
+    path = tmp_path / "p.csv"
+    S.write_pattern(path, r, leg)
+    proto = read_protocol(path)
+    assert proto.metadata["subject"] == "S6L" and proto.pw_q_us.max() <= PW_MAX
+    sim = simulate(leg, proto.t_s, proto.pw_q_us, proto.pw_h_us)
+    assert criteria.nrmsd(sim.theta_deg, r.reference_deg) == pytest.approx(crit["nrmsd_pct"], rel=1e-3, abs=1e-3)
+
+
+def test_fcm_fit_recovers_the_validation_day_leg():
+    t, pw = identification_profile()
+    day = load_subject("S9R", "updated")
+    measured = simulate(day, t, pw).theta_deg
+    assert fit_fcm(load_subject("S9R", "first"), t, pw, measured) == pytest.approx(400.0, rel=1e-3)
+
+
+def test_table2_updated_model_is_no_worse_and_equal_for_s6l():
+    # coarse samples (1 s) keep the test short; the results use 0.25 s
+    rows = {n: table2_row(n, sample_s=1.0)[0] for n in SUBJECTS}
+    for row in rows.values():
+        assert row.success
+        assert row.nrmsd_updated_pct <= row.nrmsd_first_pct + 1e-9
+    s6l = rows["S6L"]
+    assert not s6l.model_changed and s6l.nrmsd_updated_pct == s6l.nrmsd_first_pct
+    assert rows["S9R"].nrmsd_updated_pct < 0.5 * rows["S9R"].nrmsd_first_pct
+
+
+def test_reduced_system_is_quadriceps_only_on_the_repetitive_reference():
+    leg = load_subject("S9R")
+    r = S.reduced(leg, sample_s=1.0)
+    assert r.success and not r.pw_h_us.any() and r.duration_s == 24.0
+    assert np.ptp(r.reference_deg) == pytest.approx(25.0)  # SPEC 4: A = 25 deg for S9R
+    assert r.pw_q_us.min() >= 0 and r.pw_q_us.max() <= PW_MAX
+
+
+def test_mpc_reestimates_fcm_and_keeps_tracking_on_a_changed_leg():
+    # planned on S7L as first identified (269 N), run on the validation-day leg (100 N) with fatigue
+    model, plant = load_subject("S7L", "first"), load_subject("S7L", "updated")
+    ref = lambda t: criteria.repetitive_reference(t, 40.0, cycles=1)  # noqa: E731
+    runs = {}
+    for estimate in (True, False):
+        ctrl = MPCController(model, ref, estimate_fcm=estimate)
+        runs[estimate] = (run_closed_loop(plant, ctrl.act, ref, 8.0, fatigue=True), ctrl)
+    (adaptive, ctrl), (fixed, _) = runs[True], runs[False]
+    assert ctrl.fcm_scale < 0.7  # it saw the weaker quadriceps
+    assert adaptive.nrmsd_pct < 0.7 * fixed.nrmsd_pct
+    for run in (adaptive, fixed):
+        assert run.pw_q_us.min() >= 0 and run.pw_q_us.max() <= PW_MAX and not run.pw_h_us.any()
+    ctrl.reset()
+    assert ctrl.fcm_scale == 1.0 and not ctrl.replan_ms
