@@ -21,7 +21,8 @@ from fes_gym.subjects import load_subject
 from fes_gym.simulate import Stepper, simulate, simulate_batch
 
 # Sections of the other packages: (module, function) returning {"title": str, "rows": [(name, value, target)]}
-PLUGINS = (("fes_gym.synthesis.bench", "bench_synthesis"), ("fes_gym.envs.bench", "bench_env"))
+# Each plugin is ``section(quick: bool) -> {"title": str, "rows": [(measure, value, target), ...]}``.
+PLUGINS = (("fes_gym.synthesis.bench", "section"), ("fes_gym.envs.bench", "section"))
 
 
 def bench_protocol(duration_s: float, seed: int = 7) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -93,22 +94,11 @@ def bench_simulator(duration_s: float = 60.0, n_steps: int = 20_000, batch: int 
     }
 
 
-def _as_section(module: str, result: dict) -> dict:
-    """A plugin returns a ready section, or a flat dict of figures shown as rows."""
-    if "rows" in result:
-        return result
-    rows = [(k, f"{v:,.4g}" if isinstance(v, float) else str(v), "") for k, v in result.items()]
-    return {"title": module, "rows": rows}
-
-
 def _plugin_sections(quick: bool) -> list[dict]:
     sections = []
     for module, name in PLUGINS:
-        try:
-            fn = getattr(importlib.import_module(module), name)
-        except (ImportError, AttributeError):
-            continue
-        sections.append(_as_section(module, fn(quick=quick)))
+        fn = getattr(importlib.import_module(module), name)
+        sections.append(fn(quick=quick))
     return sections
 
 

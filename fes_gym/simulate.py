@@ -32,7 +32,7 @@ from fes_gym.model.layout import (
 from fes_gym.plotting import plot_simulation
 from fes_gym.subjects import load_subject
 
-MAX_SUBSTEP_S = 5e-3  # pulse-aligned RK4: <= 0.003 deg from LSODA on random protocols (bench), 2x fewer steps than 2.5 ms
+MAX_SUBSTEP_S = 10e-3  # pulse-aligned RK4: <= 0.016 deg from LSODA on random protocols (tests, bench); 5 ms gives 0.003 deg at half the speed
 
 
 def _fatigue(fatigue: bool | FatigueParams | None) -> FatigueParams | None:
@@ -46,7 +46,7 @@ def _fatigue(fatigue: bool | FatigueParams | None) -> FatigueParams | None:
 
 
 def substep_s(leg: LegParams, *intervals_s: float) -> float:
-    """Largest step <= 2.5 ms that divides the pulse period, tau_c, tau_c + tau_r and ``intervals_s``."""
+    """Largest step <= MAX_SUBSTEP_S that divides the pulse period, tau_c, tau_c + tau_r and ``intervals_s``."""
     spans = [1.0 / leg.frequency_hz, *intervals_s]
     for m in (leg.quadriceps, leg.hamstrings):
         spans += [m.tau_c_s, m.tau_c_s + m.tau_r_s]

@@ -49,7 +49,8 @@ def test_fast_path_matches_reference(subject, fatigue, rng):
 
 def test_substep_lines_up_with_pulse_phases():
     leg = load_subject("S6L")
-    assert substep_s(leg, 0.01) == pytest.approx(0.005)  # divides 50 ms, tau_c = 20 ms, tau_c + tau_r = 30 ms
+    assert substep_s(leg) == pytest.approx(0.01)  # divides 50 ms, tau_c = 20 ms, tau_c + tau_r = 30 ms
+    assert substep_s(leg, 0.005) == pytest.approx(0.005)
     assert substep_s(leg, 0.004) == pytest.approx(0.002)
     assert substep_s(leg, 0.001) == pytest.approx(0.001)
     with pytest.raises(ValueError):

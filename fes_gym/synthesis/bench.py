@@ -67,6 +67,21 @@ def bench_synthesis(threads: int = 1) -> dict:
     }
 
 
+def section(quick: bool = False) -> dict:
+    """The synthesis section of ``results/bench.md`` (``quick`` is accepted for the interface; the
+    solves are the same, they are short)."""
+    r = bench_synthesis()
+    return {"title": "Synthesis (S6L, one core)", "rows": [
+        (f"strategy 1 solve, ours ({r['strategy1_rollout_batches']} rollout batches, NRMSD "
+         f"{r['strategy1_nrmsd_pct']:.2f} %)", f"{r['strategy1_solve_s']:.2f} s", "<= 2 s"),
+        (f"strategy 1 solve, plain scipy L-BFGS-B default FD ({r['plain_scipy_nfev']} evaluations, NRMSD "
+         f"{r['plain_scipy_nrmsd_pct']:.2f} %)", f"{r['plain_scipy_solve_s']:.2f} s", ""),
+        ("plain scipy / ours, solve time", f"{r['plain_over_ours_time_ratio']:.1f} x", ""),
+        ("MPC re-plan, median / p95 / max", f"{r['mpc_replan_ms_median']:.1f} / {r['mpc_replan_ms_p95']:.1f} / "
+         f"{r['mpc_replan_ms_max']:.1f} ms", "<= 25 ms"),
+    ]}
+
+
 if __name__ == "__main__":
     for k, v in bench_synthesis().items():
         print(f"{k}: {v}")
