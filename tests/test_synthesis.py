@@ -161,17 +161,21 @@ def test_reduced_system_is_quadriceps_only_on_the_repetitive_reference():
     assert r.pw_q_us.min() >= 0 and r.pw_q_us.max() <= PW_MAX
 
 
-def test_mpc_reestimates_fcm_and_keeps_tracking_on_a_changed_leg():
-    # planned on S7L as first identified (269 N), run on the validation-day leg (100 N) with fatigue
-    model, plant = load_subject("S7L", "first"), load_subject("S7L", "updated")
-    ref = lambda t: criteria.repetitive_reference(t, 40.0, cycles=1)  # noqa: E731
+@pytest.mark.parametrize("subject", ["S7L", "S9R"])  # validation-day quadriceps 0.37x and 3.2x the model's
+def test_mpc_reestimates_fcm_and_keeps_tracking_on_a_changed_leg(subject):
+    # planned on the first-identified leg, run on the validation-day leg with fatigue on. Amplitude 25 deg:
+    # S7L's validation-day quadriceps (100 N) holds at most ~58 deg at PW_max, so SPEC 4's 40 deg (50 deg)
+    # is out of reach for any controller (mpc.md); at 25 deg both legs can follow the reference.
+    model, plant = load_subject(subject, "first"), load_subject(subject, "updated")
+    ref = lambda t: criteria.repetitive_reference(t, 25.0, cycles=1)  # noqa: E731
     runs = {}
     for estimate in (True, False):
         ctrl = MPCController(model, ref, estimate_fcm=estimate)
         runs[estimate] = (run_closed_loop(plant, ctrl.act, ref, 8.0, fatigue=True), ctrl)
     (adaptive, ctrl), (fixed, _) = runs[True], runs[False]
-    assert ctrl.fcm_scale < 0.7  # it saw the weaker quadriceps
-    assert adaptive.nrmsd_pct < 0.7 * fixed.nrmsd_pct
+    truth = plant.fcm_updated_n / model.fcm_first_n * adaptive.mu_q[-1]  # Fcm factor incl. fatigue
+    assert ctrl.fcm_scale == pytest.approx(truth, rel=0.05)
+    assert adaptive.nrmsd_pct < 3.0 and adaptive.nrmsd_pct < 0.2 * fixed.nrmsd_pct
     for run in (adaptive, fixed):
         assert run.pw_q_us.min() >= 0 and run.pw_q_us.max() <= PW_MAX and not run.pw_h_us.any()
     ctrl.reset()

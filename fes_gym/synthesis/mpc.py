@@ -47,7 +47,7 @@ class MPCController:
     def __init__(self, leg_model: LegParams, reference_fn: Callable[[np.ndarray], np.ndarray], *,
                  muscles=(QUADRICEPS,), horizon_s: float = 1.2, block_s: float = 0.2, control_dt_s: float = 0.05,
                  weights: Weights = WEIGHTINGS[1], estimate_fcm: bool = True, estimation_window_s: float = 1.0,
-                 max_batches: int = 4, fcm_scale_bounds=(0.1, 3.0)):
+                 max_batches: int = 4, fcm_scale_bounds=(0.1, 5.0)):
         self.leg = leg_model
         self.reference_fn = reference_fn
         self.muscles = tuple(muscles)
