@@ -1,19 +1,20 @@
 """Compare the controllers of KneeFES-v0: open-loop oracle, MPC, PID, PPO and SAC.
 
-    python evaluate.py [--train-missing] [--synthesize] [--out results]
+    python evaluate.py [--train-missing] [--no-synthesize] [--out results] [--no-bench]
 
 Scenarios: nominal ``track`` on S6L; ``repetitive`` with fatigue on each of the five legs (quadriceps
 only, Fcm first-identified: the oracle was planned on that leg without fatigue); legs the agents were
 not trained on (``track`` on S10R, ``repetitive`` with fatigue on the unseen leg file
 ``agents/legs/U1.toml``). Every policy runs in the same environment, one deterministic episode each.
-A policy that is not available (no committed model, no synthesised pattern, no MPC) is reported as
-such, with the reason. Writes ``results/evaluation.md``, ``results/evaluation.json`` and
+The oracle replays the committed pattern of ``results/synthesis/patterns/``; where none is committed
+(the unseen leg) it is synthesised now (seconds; ``--no-synthesize`` reports it unavailable instead).
+A policy that is not available (no committed model, no pattern, no MPC) is reported as such, with
+the reason. Writes ``results/evaluation.md``, ``results/evaluation.json`` and
 ``results/figures/eval_*.png``.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -82,7 +83,7 @@ def find_pattern(subject: str, strategy: str, fcm: str) -> Path:
 
 
 def synthesize_pattern(env, strategy: str) -> OracleReplay:
-    """Run the synthesis now (``--synthesize``) for a leg that has no committed pattern."""
+    """Run the synthesis now (the default, unless ``--no-synthesize``) for a leg that has no committed pattern."""
     try:
         from fes_gym import synthesis
     except ImportError as exc:
@@ -96,17 +97,20 @@ def synthesize_pattern(env, strategy: str) -> OracleReplay:
 
 
 def make_mpc(env) -> Policy:
-    """The synthesis package's MPC controller behind the policy interface."""
+    """The synthesis package's MPC (``fes_gym.synthesis.mpc.MPCController``) behind the policy interface:
+    it plans with the env's nominal leg (fatigue, when on, is a model error it has to absorb) against
+    the env's reference, on the env's control interval."""
     try:
-        from fes_gym.synthesis import mpc as mpc_module
+        from fes_gym.synthesis.mpc import MPCController
     except ImportError as exc:
-        raise Unavailable(f"no MPC controller yet (fes_gym.synthesis.mpc: {exc})") from None
+        raise Unavailable(f"no MPC controller (fes_gym.synthesis.mpc: {exc})") from None
     from agents.mpc import MPCPolicy
 
-    controller_cls = getattr(mpc_module, "MPCController", None) or getattr(mpc_module, "MPC", None)
-    if controller_cls is None:
-        raise Unavailable("fes_gym.synthesis.mpc has no MPCController/MPC class")
-    return MPCPolicy(lambda e: controller_cls(e.leg, task=e.task, muscles=e.muscles))
+    def build(e):
+        muscles = (0,) if e.muscles == "quadriceps" else (0, 1)
+        return MPCController(e.leg, e.reference_deg, muscles=muscles, control_dt_s=e.control_dt)
+
+    return MPCPolicy(build)
 
 
 def load_agent(stem: str, env, train_missing: bool) -> Policy:
@@ -276,7 +280,8 @@ def plot_criteria(res: dict, fig_dir: Path) -> Path:
 
 def write_markdown(report: dict, path: Path) -> None:
     lines = ["# KneeFES-v0: controller comparison", "",
-             "Written by `python evaluate.py`. One deterministic episode per policy and scenario, in the same",
+             f"Written by `{report['command']}` in {report['wall_s'] / 60:.1f} min (no training; shared 2-core "
+             "machine, one torch thread). One deterministic episode per policy and scenario, in the same",
              "environment (criteria over the 20 Hz control grid from t = 0). The oracle replays the pattern",
              "synthesised on the nominal first-identified leg (strategy 1 weighting1 for `track`, the reduced",
              "system for `repetitive`); `repetitive` runs with the SPEC fatigue model on, which the oracle and",
@@ -304,6 +309,9 @@ def write_markdown(report: dict, path: Path) -> None:
                 lines.append(f"| {policy} | - | - | - | - | - | - | unavailable: {r['reason']} |")
                 continue
             note = "left the safe range" if r["terminated"] else ""
+            if policy == "oracle" and r.get("source"):
+                src = r["source"]
+                note = (note + "; " if note else "") + (src if src.startswith("synthesised") else f"pattern `{Path(src).name}`")
             lines.append(f"| {policy} | {r['nrmsd_pct']:.2f} | {r['e_mus']:.3f} | {r['e_art_w']:.3f} | "
                          f"{r['mean_r_co']:.3f} | {max(r['max_pw_q_us'], r['max_pw_h_us']):.0f} | "
                          f"{r['return']:.1f} | {note} |")
@@ -313,15 +321,19 @@ def write_markdown(report: dict, path: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="evaluate.py", description=__doc__.split("\n")[0])
+    from train import OneLineParser
+
+    p = OneLineParser(prog="evaluate.py", description=__doc__.split("\n")[0])
     p.add_argument("--train-missing", action="store_true", help="train a 2-minute model where none is committed")
-    p.add_argument("--synthesize", action="store_true", help="synthesise a missing oracle pattern now (slow)")
+    p.add_argument("--no-synthesize", dest="synthesize", action="store_false",
+                   help="report the oracle unavailable where no pattern is committed (default: synthesise it now)")
     p.add_argument("--out", type=Path, default=ROOT / "results")
     p.add_argument("--no-bench", action="store_true", help="skip the environment throughput measurement")
     args = p.parse_args(argv)
     import torch
 
     torch.set_num_threads(1)
+    start = time.perf_counter()
     fig_dir = args.out / "figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     res = {}
@@ -333,11 +345,13 @@ def main(argv: list[str] | None = None) -> int:
     models = {}
     for cfg_path in sorted(MODELS_DIR.glob("*.json")):
         models[cfg_path.stem] = json.loads(cfg_path.read_text(encoding="utf-8"))
-    report = {"scenarios": res, "targets": check_targets(res), "models": models}
+    report = {"command": "python evaluate.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv)),
+              "scenarios": res, "targets": check_targets(res), "models": models}
     if not args.no_bench:
         from fes_gym.envs.bench import bench_env
 
         report["env_bench"] = bench_env()
+    report["wall_s"] = round(time.perf_counter() - start, 1)
     (args.out / "evaluation.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     write_markdown(report, args.out / "evaluation.md")
     print(f"wrote {args.out / 'evaluation.md'}, {args.out / 'evaluation.json'} and {fig_dir}/eval_*.png")

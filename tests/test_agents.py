@@ -190,3 +190,32 @@ def test_scenarios_cover_the_issue():
     assert all(s["env"]["fatigue"] for n, s in sc.items() if "fatigue" in n)
     assert any(n.startswith("unseen_") for n in sc)
     assert criteria.repetitive_amplitude_deg("S9R") == 25.0
+
+
+def test_the_real_mpc_stays_within_pw_max_even_on_absurd_measurements():
+    """evaluate.py's MPC (fes_gym.synthesis.mpc behind MPCPolicy), fed observations at the bounds of the
+    observation space (900 deg, 1800 deg/s), still commands a PW in [0, PW_max]."""
+    import evaluate
+
+    env = KneeFESEnv(fatigue=True)
+    policy = evaluate.make_mpc(env)
+    obs, info = env.reset(seed=0)
+    policy.reset(env)
+    for k in range(12):
+        if k % 4 == 3:
+            obs = np.array([10, 10] + [-10] * 9, np.float32)
+        a = policy.act(obs, info)
+        assert np.all(np.isfinite(a)) and a.min() >= -1.0 and a.max() <= 1.0
+        obs, _, term, trunc, info = env.step(a)
+        assert 0.0 <= min(info["pw_q_us"], info["pw_h_us"]) and max(info["pw_q_us"], info["pw_h_us"]) <= 420.0
+        if term or trunc:
+            break
+
+
+def test_the_mpc_plans_against_the_env_reference():
+    env = KneeFESEnv(task="repetitive", muscles="quadriceps", subject="S9R")
+    env.reset(seed=0)
+    t = np.array([0.0, 2.0, 4.0, 8.0, 30.0])
+    ref = env.reference_deg(t)
+    assert ref[:4] == pytest.approx(criteria.repetitive_reference(t[:4], 25.0), abs=1e-9)
+    assert ref[-1] == pytest.approx(env._ref[-1])  # held after the grid

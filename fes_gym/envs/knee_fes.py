@@ -353,6 +353,12 @@ class KneeFESEnv(gym.Env):
         np.clip(o, -OBS_BOUND, OBS_BOUND, out=o)
         return o.copy()
 
+    def reference_deg(self, t_s) -> np.ndarray:
+        """The episode's reference angle (deg) at times ``t_s`` (s from the episode start): linear
+        between control instants, held after the preview grid ends (what a model-based controller
+        such as the MPC plans against; set at ``reset``)."""
+        return np.interp(np.asarray(t_s, dtype=np.float64), self._t_grid_s, self._ref)
+
     def trajectory(self) -> dict[str, np.ndarray]:
         """The episode so far on the control grid (deg, s, N m, us): copies, for plots and evaluation."""
         n = self._k + 1
