@@ -18,6 +18,10 @@ from fes_gym.synthesis.table2 import fit_fcm, identification_profile, table2_row
 PW_MAX = 420.0
 
 
+def _in_pw_range(*pws):
+    return all(np.all(np.isfinite(pw)) and np.min(pw) >= 0.0 and np.max(pw) <= PW_MAX for pw in pws)
+
+
 @pytest.fixture(scope="module")
 def leg():
     return load_subject("S6L")
@@ -98,10 +102,13 @@ def test_strategy2_reference_keeps_the_boundary_conditions_and_lowers_eq12(leg, 
     assert S.joint_power_cost(leg, t, ref) <= S.joint_power_cost(leg, t, quintic)
 
 
-def test_every_pattern_is_within_pw_max(complete):
-    for r, _ in complete.values():
-        for pw in (r.pw_q_us, r.pw_h_us, *r.protocol()[1:]):
-            assert np.all(np.isfinite(pw)) and pw.min() >= 0.0 and pw.max() <= PW_MAX
+def test_every_pattern_and_written_file_is_within_pw_max(complete, leg, tmp_path):
+    for key, (r, _) in complete.items():
+        assert r.success, key
+        assert _in_pw_range(r.pw_q_us, r.pw_h_us, *r.protocol()[1:])
+        S.write_pattern(tmp_path / f"{key}.csv", r, leg)
+        proto = read_protocol(tmp_path / f"{key}.csv")
+        assert _in_pw_range(proto.pw_q_us, proto.pw_h_us)
 
 
 def _broken_solver(x_value):
@@ -111,18 +118,51 @@ def _broken_solver(x_value):
     return solver
 
 
+PRODUCERS = {  # every pattern producer, each as short as it can be made
+    "strategy1": lambda leg: S.strategy1(leg),
+    "strategy1_w2": lambda leg: S.strategy1(leg, weighting=2),
+    "strategy2": lambda leg: S.strategy2(leg),
+    "strategy3": lambda leg: S.strategy3(leg, sqp_maxiter=1),
+    "reduced": lambda leg: S.reduced(leg, sample_s=2.0),
+}
+
+
 @pytest.mark.parametrize("x_value", [np.nan, 7.0, -3.0])
 def test_a_failed_solve_is_reported_and_never_written(leg, tmp_path, monkeypatch, x_value):
+    """Every producer, its optimiser forced to fail (returning NaN, or PW far outside [0, PW_max]):
+    reported as failed, PW still in [0, PW_max], and write_pattern refuses it (no file, not even a partial one)."""
     monkeypatch.setattr(S, "_least_squares", _broken_solver(x_value))
     monkeypatch.setattr(S, "_minimize", lambda method, fun, z0, **kw: _broken_solver(x_value)(fun, z0))
-    for r in (S.strategy1(leg), S.strategy3(leg, sqp_maxiter=1)):
-        assert not r.success
-        for pw in (r.pw_q_us, r.pw_h_us):
-            assert np.all(np.isfinite(pw)) and pw.min() >= 0.0 and pw.max() <= PW_MAX
-        out = tmp_path / f"{r.strategy}.csv"
+    for name, produce in PRODUCERS.items():
+        r = produce(leg)
+        assert not r.success, name
+        assert _in_pw_range(r.pw_q_us, r.pw_h_us, *r.protocol()[1:]), name
+        out = tmp_path / f"{name}.csv"
         with pytest.raises(S.SynthesisFailed):
             S.write_pattern(out, r, leg)
-        assert not out.exists() and not list(tmp_path.iterdir())
+        assert not list(tmp_path.iterdir())
+
+
+def test_an_iteration_limit_is_a_failure_not_a_result(leg, tmp_path):
+    r = S.strategy1(leg, max_batches=1)
+    assert not r.success and _in_pw_range(r.pw_q_us, r.pw_h_us)
+    with pytest.raises(S.SynthesisFailed):
+        S.write_pattern(tmp_path / "p.csv", r, leg)
+    assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("x_value", [None, np.nan, 7.0, -3.0])  # None: scipy's own solver
+def test_mpc_actions_stay_within_pw_max_when_its_solver_fails(leg, monkeypatch, x_value):
+    from fes_gym.synthesis import mpc
+
+    ref = lambda t: criteria.repetitive_reference(t, 40.0, cycles=1)  # noqa: E731
+    if x_value is not None:
+        monkeypatch.setattr(mpc, "least_squares", _broken_solver(x_value))
+    ctrl = MPCController(leg, ref, muscles=(0, 1))
+    run = run_closed_loop(leg, ctrl.act, ref, 2.0, fatigue=True)
+    assert _in_pw_range(run.pw_q_us, run.pw_h_us)
+    for theta, dtheta in ((900.0, 1800.0), (-900.0, -1800.0), (np.nan, 0.0)):  # absurd measurements
+        assert _in_pw_range(ctrl.act(2.05, theta, dtheta))
 
 
 def test_written_pattern_replays_to_the_reported_criteria(leg, complete, tmp_path):

@@ -102,9 +102,12 @@ class MPCController:
     def act(self, t_s: float, measured_theta_deg: float, measured_dtheta_deg_s: float) -> tuple[float, float]:
         t0 = time.perf_counter()
         state = self._stepper.state
+        valid = math.isfinite(measured_theta_deg) and math.isfinite(measured_dtheta_deg_s)
+        if not valid:  # a lost measurement: plan from the internal model's prediction instead
+            measured_theta_deg, measured_dtheta_deg_s = math.degrees(state.x[THETA]), math.degrees(state.x[OMEGA])
         if self._started:
             self._measured.append(math.radians(measured_theta_deg))
-            if self.estimate_fcm:
+            if self.estimate_fcm and valid:
                 self._estimate()
         self._set_scale(self._stepper, self.fcm_scale)
         state.x[THETA] = math.radians(measured_theta_deg)
@@ -120,12 +123,15 @@ class MPCController:
                 cache["z"], cache["ev"] = z.copy(), model.evaluate(z)
             return cache["ev"]
 
-        res = least_squares(lambda z: tracking_residuals(evaluate(z).nominal, ref, weights), self.z,
-                            jac=lambda z: evaluate(z).jacobian(tracking_residuals(evaluate(z).nominal, ref, weights),
-                                                               tracking_residuals(evaluate(z).perturbed, ref, weights)),
-                            bounds=(0.0, 1.0), method="trf", max_nfev=self.max_batches, ftol=1e-4, xtol=1e-4)
-        if np.all(np.isfinite(res.x)):
-            self.z = np.clip(res.x, 0.0, 1.0)
+        try:
+            res = least_squares(lambda z: tracking_residuals(evaluate(z).nominal, ref, weights), self.z,
+                                jac=lambda z: evaluate(z).jacobian(tracking_residuals(evaluate(z).nominal, ref, weights),
+                                                                   tracking_residuals(evaluate(z).perturbed, ref, weights)),
+                                bounds=(0.0, 1.0), method="trf", max_nfev=self.max_batches, ftol=1e-4, xtol=1e-4)
+            if np.all(np.isfinite(res.x)):
+                self.z = np.clip(res.x, 0.0, 1.0)
+        except (ValueError, FloatingPointError, np.linalg.LinAlgError):  # e.g. non-finite residuals:
+            pass  # keep the previous plan (within bounds by construction)
         pw_q_blocks, pw_h_blocks = model.samples_us(self.z)
         pw_q = float(np.clip(pw_q_blocks[0], 0.0, self.leg.pw_max_us))
         pw_h = float(np.clip(pw_h_blocks[0], 0.0, self.leg.pw_max_us))

@@ -27,13 +27,23 @@ from fes_gym.synthesis.mpc import MPCController, pattern_policy, run_closed_loop
 from fes_gym.synthesis.strategies import (  # noqa: E402
     REDUCED_SAMPLE_S, pattern_criteria, reduced, replay, strategy1, strategy2, strategy3, write_pattern,
 )
-from fes_gym.synthesis.table2 import PAPER_TABLE2, rows_as_dicts, table2_markdown, table2_row  # noqa: E402
+from fes_gym.synthesis.table2 import (  # noqa: E402
+    PAPER_TABLE2, hold_at_pw_max_deg, rows_as_dicts, table2_markdown, table2_row,
+)
 
 
 def _summary(r, crit) -> dict:
     return {"strategy": r.strategy, "weighting": r.weighting, "success": r.success, "message": r.message,
             "solve_time_s": r.solve_time_s, "iterations": r.n_iter, "rollout_batches": r.n_rollout_batches,
             "cost": r.cost, **crit, "pw_q_us": r.pw_q_us.tolist(), "pw_h_us": r.pw_h_us.tolist(), **r.extra}
+
+
+def torque_weighted_r_co(sim) -> float:
+    """Diagnostic beside Eq. 17: the share of the muscle torque that opposes the other muscle,
+    integral of 2 min(Tq, Th) over integral of (Tq + Th). Unlike the time average of Eq. 17 it gives
+    no weight to instants where both torques are tiny."""
+    tq, th = np.maximum(sim.tq_nm, 0.0), np.maximum(sim.th_nm, 0.0)
+    return float(np.trapezoid(2.0 * np.minimum(tq, th), sim.t_s) / np.trapezoid(tq + th, sim.t_s))
 
 
 def complete_system(out: Path) -> tuple[dict, dict]:
@@ -46,6 +56,9 @@ def complete_system(out: Path) -> tuple[dict, dict]:
     for key, r in runs.items():
         sims[key] = replay(leg, r)
         summary[key] = _summary(r, pattern_criteria(sims[key], r.reference_deg))
+        summary[key]["torque_weighted_r_co"] = torque_weighted_r_co(sims[key])
+        moved = np.flatnonzero(sims[key].theta_deg < sims[key].theta_deg[0] - 1.0)  # 1 deg from the start
+        summary[key]["movement_start_s"] = float(sims[key].t_s[moved[0]]) if moved.size else float("nan")
         if r.success:
             name = {"strategy1_w1": "strategy1", "strategy2_w1": "strategy2"}.get(key, key)
             write_pattern(out / "patterns" / f"{name}_S6L.csv", r, leg)
@@ -151,6 +164,9 @@ def mpc_study(patterns: dict, legs) -> tuple[list[dict], dict]:
             ctrl = MPCController(model, ref_fn)
             mpc = run_closed_loop(plant, ctrl.act, ref_fn, duration, fatigue=True)
             row[plant_fcm] = {
+                "plant_fcm_n": plant.quadriceps.fcm_n,
+                "plant_hold_at_pw_max_deg": hold_at_pw_max_deg(plant), "reference_min_deg": float(ol.reference_deg.min()),
+                "true_fcm_factor_end": plant.quadriceps.fcm_n / model.quadriceps.fcm_n * float(mpc.mu_q[-1]),
                 "open_loop_no_fatigue_nrmsd_pct": ol_fresh.nrmsd_pct, "open_loop_fatigue_nrmsd_pct": ol.nrmsd_pct,
                 "mpc_fatigue_nrmsd_pct": mpc.nrmsd_pct, "final_mu_q_open_loop": float(ol.mu_q[-1]),
                 "final_mu_q_mpc": float(mpc.mu_q[-1]), "final_fcm_scale_estimate": ctrl.fcm_scale,
@@ -225,32 +241,42 @@ Regenerate: `python -m fes_gym.synthesis.report`.
 
 def mpc_markdown(rows) -> str:
     head = ("# Online synthesis (MPC) on the repetitive task, fatigue on\n\n"
+            "Regenerate: `python -m fes_gym.synthesis.report` (this file, `fig_mpc.png`, and the `mpc` entry of\n"
+            "`synthesis.json`).\n\n"
             "Controller: `fes_gym.synthesis.mpc.MPCController`, planning with the first-identified leg (no\n"
             "fatigue in its model), horizon 1.2 s in 0.2 s blocks, re-plan every 50 ms (4 Gauss-Newton batches\n"
             "at most, warm start), Fcm factor re-estimated from the last 1 s of measured angle. Plant: the leg\n"
-            "with the Fcm named, SPEC 2 fatigue on (defaults). Open loop: the reduced-system pattern of the\n"
-            "first-identified leg. NRMSD (%) at the 50 ms control instants.\n\n"
-            "| leg | plant Fcm | open loop, no fatigue | open loop, fatigue | MPC, fatigue | final mu_q (OL / MPC) | "
-            "Fcm factor estimate | re-plan ms mean / p95 / max |\n|---|---|---|---|---|---|---|---|\n")
+            "with the Fcm named, SPEC 2 fatigue on (defaults), SPEC 4 amplitude (40 deg, S9R 25 deg), 3 cycles\n"
+            "(24 s). Open loop: the reduced-system pattern of the first-identified leg (`patterns/reduced_<leg>.csv`).\n"
+            "NRMSD (%) at the 50 ms control instants. \"Hold at PW_max\": the angle the plant holds after 6 s of\n"
+            "PW_max from rest (no fatigue); where it is above the reference's lowest angle the reference is out\n"
+            "of reach of any controller, and the NRMSD left is the actuator's limit, not the controller's.\n\n"
+            "| leg | plant Fcm (N) | hold at PW_max / ref. min (deg) | open loop, no fatigue | open loop, fatigue | "
+            "MPC, fatigue | final mu_q (OL / MPC) | Fcm factor: estimate / true at end | re-plan ms mean / p95 / max |\n"
+            "|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for r in rows:
         for fcm in ("first", "updated"):
             d = r[fcm]
-            lines.append(f"| {r['subject']} | {fcm} | {d['open_loop_no_fatigue_nrmsd_pct']:.2f} | "
+            reach = "" if d["plant_hold_at_pw_max_deg"] <= d["reference_min_deg"] else " **out of reach**"
+            lines.append(f"| {r['subject']} | {fcm} {d['plant_fcm_n']:g} | {d['plant_hold_at_pw_max_deg']:.1f} / "
+                         f"{d['reference_min_deg']:.1f}{reach} | {d['open_loop_no_fatigue_nrmsd_pct']:.2f} | "
                          f"{d['open_loop_fatigue_nrmsd_pct']:.2f} | {d['mpc_fatigue_nrmsd_pct']:.2f} | "
-                         f"{d['final_mu_q_open_loop']:.3f} / {d['final_mu_q_mpc']:.3f} | {d['final_fcm_scale_estimate']:.3f} | "
+                         f"{d['final_mu_q_open_loop']:.3f} / {d['final_mu_q_mpc']:.3f} | "
+                         f"{d['final_fcm_scale_estimate']:.3f} / {d['true_fcm_factor_end']:.3f} | "
                          f"{d['replan_ms_mean']:.1f} / {d['replan_ms_p95']:.1f} / {d['replan_ms_max']:.1f} |")
-    return head + "\n".join(lines) + "\n\nRe-plan times are wall-clock on the machine that generated this file (shared, 2 cores); the\nbenchmark (`fes_gym.synthesis.bench`) measures them alone.\n"
+    return (head + "\n".join(lines) + "\n\nRe-plan times are wall-clock on the machine that generated this file "
+            "(shared, 2 cores); the\nbenchmark (`fes_gym.synthesis.bench`, `python -m fes_gym.bench`) measures them alone.\n")
 
 
 def synthesis_markdown(res) -> str:
     cs = res["complete_system_S6L"]
     lines = ["# Synthesis results (S6L complete system; reduced system on all legs)", "",
              "Regenerate: `python -m fes_gym.synthesis.report` (patterns in `patterns/`).", "",
-             "| run | success | E_art (W) | E_mus | mean R_co | NRMSD (%) | final angle (deg) | final velocity (deg/s) | solve (s) | iterations | rollout batches |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| run | success | E_art (W) | E_mus | mean R_co | torque-weighted R_co | NRMSD (%) | final angle (deg) | final velocity (deg/s) | solve (s) | iterations | rollout batches |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for k, d in cs.items():
-        lines.append(f"| {k} | {d['success']} | {d['e_art_w']:.4f} | {d['e_mus']:.4f} | {d['mean_r_co']:.4f} | "
+        lines.append(f"| {k} | {d['success']} | {d['e_art_w']:.4f} | {d['e_mus']:.4f} | {d['mean_r_co']:.4f} | {d['torque_weighted_r_co']:.4f} | "
                      f"{d.get('nrmsd_pct', float('nan')):.3f} | {d['final_theta_deg']:.3f} | {d['final_dtheta_deg_s']:.3f} | "
                      f"{d['solve_time_s']:.2f} | {d['iterations']} | {d['rollout_batches']} |")
     p = res["plain_scipy_strategy1"]
@@ -278,9 +304,41 @@ def synthesis_markdown(res) -> str:
         f"{ok(s1w2['nrmsd_pct'] > s1['nrmsd_pct'])} ({s1w2['nrmsd_pct']:.3f} % vs {s1['nrmsd_pct']:.3f} %).",
     ]
     t2 = res["table2"]
+    s6l = next(r for r in t2 if r["subject"] == "S6L")
     lines.append(f"- Table 2: the updated-model column is no worse than the first-identified one for every leg: "
                  f"{ok(all(r['nrmsd_updated_pct'] <= r['nrmsd_first_pct'] + 1e-9 for r in t2))}; equal for S6L: "
-                 f"{ok(next(r for r in t2 if r['subject'] == 'S6L')['model_changed'] is False)}.")
+                 f"{ok(not s6l['model_changed'] and s6l['nrmsd_updated_pct'] == s6l['nrmsd_first_pct'])} "
+                 f"({s6l['nrmsd_first_pct']:.2f} % and {s6l['nrmsd_updated_pct']:.2f} %).")
+    lines += ["", "### Where our model disagrees", ""]
+    if s3["mean_r_co"] >= min(s1["mean_r_co"], s2["mean_r_co"]):
+        lines += [
+            f"- Co-contraction: strategy 3's mean R_co (Eq. 17, time average) is {s3['mean_r_co']:.3f}, against "
+            f"{s1['mean_r_co']:.3f} (strategy 1) and {s2['mean_r_co']:.3f} (strategy 2): the paper's lower co-contraction "
+            "of strategy 3 is **not** reproduced. The pattern (`synthesis.json`, `strategy3.pw_q_us`/`pw_h_us`) "
+            "keeps both muscles at near-threshold PW (a few us; torques ~0.1 N m each) while the leg waits near rest "
+            f"(it moves 1 deg only at t = {s3['movement_start_s']:.2f} s), then extends it in what is left of the 5 s; such pulses cost almost nothing in Eq. 13 (alpha^2 ~ 5e-4) and Eq. 17 divides "
+            "by Tq + Th, so two tiny opposing torques count as full co-contraction for as long as they last.",
+            f"  Weighting each instant by its torque (the diagnostic column) gives {s3['torque_weighted_r_co']:.3f} "
+            f"vs {s1['torque_weighted_r_co']:.3f} and {s2['torque_weighted_r_co']:.3f}"
+            + (": by that measure strategy 3 co-contracts least, but that is not the paper's criterion."
+               if s3["torque_weighted_r_co"] < min(s1["torque_weighted_r_co"], s2["torque_weighted_r_co"])
+               else ": strategy 3 is not lower by that measure either.")
+            + " The model is not tuned to force the finding; `tests/test_synthesis.py::"
+            "test_strategy3_has_lower_cocontraction` is a strict xfail recording it.",
+        ]
+    lines.append(f"- E_art: {s1['e_art_w']:.4f}, {s2['e_art_w']:.4f}, {s3['e_art_w']:.4f} W (strategies 1, 2, 3); "
+                 "for a monotone 90 -> 30 deg movement most of Eq. 15 is the work against gravity, which does not "
+                 f"depend on the path: relative spread {spread(e_art):.3f} against {spread(e_mus):.3f} for E_mus.")
+    lines.append(f"- Strategy 2's reference lowers Eq. 12 only from {cs['strategy2_w1']['reference']['eq12_quintic_j']:.4f} "
+                 f"to {cs['strategy2_w1']['reference']['eq12_j']:.4f} J (same reason); its E_mus is "
+                 f"{s2['e_mus']:.4f} vs {s1['e_mus']:.4f} for strategy 1.")
+    far = [r["subject"] for r in t2 if r["day_hold_at_pw_max_deg"] > r["reference_min_deg"]]
+    lines.append("- Table 2 (`table2.md`): in silico the validation-day leg differs from the model in Fcm only (no "
+                 f"noise, no other model error), so our first-identified NRMSD for S6L ({s6l['nrmsd_first_pct']:.2f} %) is "
+                 "far below the paper's (8.46 %)" + (
+                     f"; for {', '.join(far)} the updated column stays high because the validation-day quadriceps "
+                     "cannot hold the reference's lowest angle even at PW_max: that error is the actuator's limit."
+                     if far else "."))
     lines += ["", "## Reduced system (quadriceps only, Eq. 18, repetitive reference, first-identified legs)", "",
               "| leg | A (deg) | samples | NRMSD (%) | E_mus | solve (s) | batches | success |", "|---|---|---|---|---|---|---|---|"]
     for n, d in res["reduced"].items():

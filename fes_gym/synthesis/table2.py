@@ -44,6 +44,13 @@ def identification_profile(dt_s: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
     return t, np.round(pw, 2)
 
 
+def hold_at_pw_max_deg(leg: LegParams, hold_s: float = 6.0) -> float:
+    """Knee angle after holding PW_max on the quadriceps for ``hold_s`` from rest (no fatigue): the
+    most extension the leg can hold, so a reference below it is out of any controller's reach."""
+    t = np.arange(round(hold_s / 0.01) + 1) * 0.01
+    return float(simulate(leg, t, np.full(t.size, leg.pw_max_us)).theta_deg[-1])
+
+
 def fit_fcm(model: LegParams, t_s: np.ndarray, pw_q_us: np.ndarray, measured_theta_deg: np.ndarray) -> float:
     """1-D least squares on the quadriceps Fcm: the model's response to the profile vs the measured one."""
     def sse(fcm_n):
@@ -65,6 +72,8 @@ class Table2Row:
     nrmsd_first_design_pct: float  # first-model pattern on the first model (what the planner expected)
     prediction_first_pct: float  # first-model simulation vs measured, % of the reference range
     prediction_updated_pct: float  # updated-model simulation vs measured
+    day_hold_at_pw_max_deg: float  # most extension the validation-day leg holds (hold_at_pw_max_deg)
+    reference_min_deg: float
     success: bool
 
 
@@ -92,6 +101,7 @@ def table2_row(subject: str, *, sample_s: float = REDUCED_SAMPLE_S,
         nrmsd_first_design_pct=criteria.nrmsd(replay(first, pat_first).theta_deg, ref),
         prediction_first_pct=float(np.sqrt(np.mean((replay(first, pat_first).theta_deg - measured) ** 2)) / span * 100),
         prediction_updated_pct=float(np.sqrt(np.mean((replay(updated, pat_first).theta_deg - measured) ** 2)) / span * 100),
+        day_hold_at_pw_max_deg=hold_at_pw_max_deg(day), reference_min_deg=float(ref.min()),
         success=pat_first.success and pat_updated.success,
     )
     return row, pat_first, pat_updated
@@ -116,6 +126,9 @@ def table2_markdown(rows: list[Table2Row]) -> str:
                + f" | {avg(ou):.2f} ({avg(pu):.2f}) |")
     out.append("| | Fcm (N), fitted | " + " | ".join(
         (f"{r.fcm_fitted_n:.1f}" if r.model_changed else f"{r.fcm_first_n:g} (unchanged)") for r in rows) + " | |")
+    out.append("| Validation-day leg | hold at PW_max / reference's lowest angle (deg) | " + " | ".join(
+        f"{r.day_hold_at_pw_max_deg:.1f} / {r.reference_min_deg:.1f}"
+        + (" (out of reach)" if r.day_hold_at_pw_max_deg > r.reference_min_deg else "") for r in rows) + " | |")
     return "\n".join(out) + "\n\nOurs first, the paper's in brackets.\n"
 
 
