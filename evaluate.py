@@ -278,6 +278,42 @@ def plot_criteria(res: dict, fig_dir: Path) -> Path:
     return path
 
 
+def plot_learning_curves(models: dict, fig_dir: Path) -> Path | None:
+    """Periodic-evaluation return against env steps of every committed model (its progress CSV)."""
+    import csv
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = {}
+    for stem in models:
+        path = MODELS_DIR / f"{stem}_progress.csv"
+        if not path.exists():
+            continue
+        with path.open(encoding="utf-8") as f:
+            rows = [r for r in csv.DictReader(f) if r.get("eval/mean_reward")]
+        if rows:
+            curves[stem] = ([int(float(r["time/total_timesteps"])) for r in rows],
+                            [float(r["eval/mean_reward"]) for r in rows])
+    if not curves:
+        return None
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for stem, (x, y) in curves.items():
+        ax.plot(x, y, marker=".", label=stem)
+    ax.set_yscale("symlog", linthresh=10.0)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("evaluation return (minus the paper's cost)")
+    ax.set_title("Learning curves (deterministic evaluation episodes during training)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = fig_dir / "learning_curves.png"
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
 def write_markdown(report: dict, path: Path) -> None:
     lines = ["# KneeFES-v0: controller comparison", "",
              f"Written by `{report['command']}` in {report['wall_s'] / 60:.1f} min (no training; shared 2-core "
@@ -316,6 +352,8 @@ def write_markdown(report: dict, path: Path) -> None:
                          f"{r['mean_r_co']:.3f} | {max(r['max_pw_q_us'], r['max_pw_h_us']):.0f} | "
                          f"{r['return']:.1f} | {note} |")
         lines.append(f"\n![{name}](figures/eval_{name}.png)")
+    if report.get("learning_curves"):
+        lines.append("\n![learning curves](figures/learning_curves.png)")
     lines += ["", "![criteria](figures/eval_criteria.png)", ""]
     path.write_text("\n".join(lines), encoding="utf-8")
 
@@ -345,8 +383,9 @@ def main(argv: list[str] | None = None) -> int:
     models = {}
     for cfg_path in sorted(MODELS_DIR.glob("*.json")):
         models[cfg_path.stem] = json.loads(cfg_path.read_text(encoding="utf-8"))
-    report = {"command": "python evaluate.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv)),
-              "scenarios": res, "targets": check_targets(res), "models": models}
+    command = "python evaluate.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv))
+    report = {"command": command, "scenarios": res, "targets": check_targets(res), "models": models,
+              "learning_curves": plot_learning_curves(models, fig_dir) is not None}
     if not args.no_bench:
         from fes_gym.envs.bench import bench_env
 

@@ -2,7 +2,8 @@
 
     python train.py --algo sac [--subject S6L] [--task track] [--fatigue] [--timesteps N] [--seed S] [--n-envs K]
 
-Saves ``results/models/<algo>_<task>_<subject>.zip`` (the best model of the periodic evaluations) with
+The env keywords are the hyperparameter block's ``env_kwargs`` (e.g. the training reward's ``w_co``)
+overridden by the options. Saves ``results/models/<algo>_<task>_<subject>.zip`` (the best model of the periodic evaluations) with
 ``<name>.json`` (the command, hyperparameters, wall time, final evaluation) and ``<name>_progress.csv``
 beside it; TensorBoard logs and checkpoints go to ``results/tb/<name>/`` (not committed).
 """
@@ -39,6 +40,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="default: quadriceps for repetitive (the reduced system), both otherwise")
     p.add_argument("--fatigue", action="store_true", help="train with the SPEC fatigue model on")
     p.add_argument("--randomize", action="store_true", help="draw leg and Fcm at every episode")
+    p.add_argument("--w-co", type=float, default=None,
+                   help="co-contraction weight of the training reward (default: env_kwargs of the hyperparameters)")
     p.add_argument("--timesteps", type=int, default=None, help="default: n_timesteps of agents/hyperparams.yaml")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-envs", type=int, default=None, help="default: n_envs of the hyperparameters, else 1")
@@ -55,6 +58,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         value = getattr(args, name)
         if value is not None and value < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
+    if args.w_co is not None and not args.w_co >= 0:
+        p.error(f"--w-co must be >= 0, got {args.w_co}")
     if args.max_minutes is not None and args.max_minutes <= 0:
         p.error(f"--max-minutes must be > 0, got {args.max_minutes}")
     from fes_gym.subjects import SubjectError, load_subject
@@ -86,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     block = load_block(args.algo)
     timesteps = args.timesteps or int(block["n_timesteps"])
     n_envs = args.n_envs or int(block.get("n_envs", 1))
-    env_kwargs = env_kwargs_of(args)
+    env_kwargs = env_kwargs_of(args, block.get("env_kwargs"))
     name = args.name or f"{args.algo}_{args.task}_{args.leg_name}"
     run_dir = args.tb_dir / name
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -11,6 +11,9 @@ sac:
     env_kwargs:
       task: 'track'
       subject: 'S6L'
+      # training reward only (evaluation uses the paper's cost, w_co = 0): without it SAC settled on
+      # co-contraction (mean R_co 0.5, E_mus 2.1 x the oracle's after 60k steps)
+      w_co: 1.0
     learning_rate: !!float 7.3e-4
     buffer_size: 200000
     batch_size: 256

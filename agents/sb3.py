@@ -15,13 +15,17 @@ from agents.base import Policy
 ALGOS = {"sac": SAC, "ppo": PPO}
 
 
-def env_kwargs_of(args) -> dict:
-    """KneeFES-v0 keyword arguments from train.py's options (JSON-friendly, stored beside the model)."""
-    kwargs = {"subject": args.subject, "fcm": args.fcm, "task": args.task, "muscles": args.muscles}
+def env_kwargs_of(args, defaults: dict | None = None) -> dict:
+    """KneeFES-v0 keyword arguments: the hyperparameter block's ``env_kwargs`` (``defaults``) overridden
+    by train.py's options (JSON-friendly, stored beside the model)."""
+    kwargs = dict(defaults or {})
+    kwargs.update(subject=args.subject, fcm=args.fcm, task=args.task, muscles=args.muscles)
     if args.fatigue:
         kwargs["fatigue"] = True
     if args.randomize:
         kwargs["randomize"] = True
+    if getattr(args, "w_co", None) is not None:
+        kwargs["w_co"] = args.w_co
     return kwargs
 
 

@@ -137,6 +137,7 @@ def test_hyperparams_build_sb3_models():
     (["--algo", "sac", "--subject", "S99"], "unknown subject 'S99'"),
     (["--algo", "sac", "--task", "walk"], "invalid choice: 'walk'"),
     (["--algo", "ppo", "--timesteps", "0"], "--timesteps must be >= 1"),
+    (["--algo", "sac", "--w-co", "-1"], "--w-co must be >= 0"),
 ])
 def test_train_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     import train
@@ -158,6 +159,9 @@ def test_train_writes_model_config_and_logs(tmp_path):
     cfg = json.loads((out / f"{stem}.json").read_text(encoding="utf-8"))
     assert cfg["timesteps_done"] >= 300 and cfg["env_kwargs"]["muscles"] == "quadriceps"
     assert cfg["env_kwargs"]["fatigue"] is True and cfg["command"].startswith("python train.py --algo sac")
+    # the block's env_kwargs (training-reward w_co) under the command-line options
+    assert cfg["env_kwargs"]["w_co"] == load_block("sac")["env_kwargs"]["w_co"] > 0
+    assert cfg["env_kwargs"]["task"] == "repetitive"
     assert (out / f"{stem}_progress.csv").exists() and (tmp_path / "tb" / stem / "evaluations.npz").exists()
     agent = SB3Policy(out / f"{stem}.zip")
     assert agent.name == "SAC" and agent.model.action_space.shape == (1,)
