@@ -17,7 +17,16 @@ from fes_gym.diagnose.generator import FS_HZ, draw_effect, make_case, write_case
 from fes_gym.diagnose.models import delayed, schedule, simulate_effects
 from fes_gym.diagnose.signals import NoiseFloor, noise_floor, windows
 from fes_gym.model import FatigueParams
+from fes_gym.diagnose.signals import causal_lag_s, sensor_filter
 from fes_gym.simulate import simulate, substep_s
+
+def _rc(argv):
+    """main's exit status, whether it returns it or argparse exits with it."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
 
 SPEC6_KEYS = {"subject", "effect", "explanation", "windows", "parameters", "fit", "candidates", "effects", "unexplained"}
 FIT_KEYS = {"nominal_nrmsd_pct", "corrected_nrmsd_pct", "heldout_nominal_nrmsd_pct", "heldout_corrected_nrmsd_pct"}
@@ -131,16 +140,28 @@ def test_cli_writes_spec6_outputs(tmp_path, capsys):
     assert "recruitment" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("content, needle", [
-    ("time_s,pw_quadriceps_us,knee_angle_deg\n0,0,90\n0.01,abc,90\n", ":3:2"),
-    ("time_s,pw_quadriceps_us\n0,0\n0.01,100\n", "knee_angle_deg"),
-    ("time_s,pw_quadriceps_us,knee_angle_deg\n0,0,90\n0.01,500,90\n", "exceeds"),
+_GOOD = "time_s,pw_quadriceps_us,knee_angle_deg\n" + "".join(f"{k / 100:.2f},{300 if k % 200 < 100 else 0},90\n" for k in range(500))
+
+
+@pytest.mark.parametrize("content, needle, extra", [
+    ("time_s,pw_quadriceps_us,knee_angle_deg\n0,0,90\n0.01,abc,90\n", ":3:2", []),
+    ("time_s,pw_quadriceps_us\n0,0\n0.01,100\n", "knee_angle_deg", []),
+    ("time_s,pw_quadriceps_us,knee_angle_deg\n0,0,90\n0.01,500,90\n", "exceeds", []),
+    ("0,0,90\n0.01,100,90\n", "no header", []),
+    ("", "no header", []),
+    ("time_s,pw_quadriceps_us,knee_angle_deg\n0,0,90\n0.01,100,nan\n0.02,0,90\n", "finite", []),
+    ("time_s,pw_quadriceps_us,knee_angle_deg\n0,0,90\n0.02,100,90\n0.01,0,90\n", "increase", []),
+    ("time_s,pw_quadriceps_us,knee_angle_deg\n0,0,90\n0.01,100,90\n0.03,0,90\n", "uniform", []),
+    (None, "no such file", []),
+    (_GOOD, "S99X", ["--subject", "S99X"]),
+    (_GOOD, "--fcm", ["--fcm", "strong"]),
 ])
-def test_cli_bad_recording_exits_2_with_one_line(tmp_path, capsys, content, needle):
+def test_cli_bad_recording_exits_2_with_one_line(tmp_path, capsys, content, needle, extra):
     csv = tmp_path / "bad.csv"
-    csv.write_text(content)
+    if content is not None:
+        csv.write_text(content)
     out = tmp_path / "out"
-    assert main([str(csv), "--out", str(out)]) == 2
+    assert _rc([str(csv), "--out", str(out), *extra]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and needle in err and "Traceback" not in err
     assert not out.exists() or not any(out.iterdir())
@@ -153,3 +174,32 @@ def test_diagnosis_never_imports_the_generator():
         imported = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
         imported += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
         assert not any("generator" in m or "benchmark" in m for m in imported), name
+
+
+@pytest.mark.parametrize("kind", ["zero_phase", "causal", "none"])
+def test_sensor_filter_is_read_from_the_noise_spectrum(kind):
+    rng = np.random.default_rng(11)
+    b, a = signal.butter(4, 30.0 / 50.0)
+    e = rng.normal(0.0, 0.3, 9001)
+    x = {"zero_phase": lambda v: signal.filtfilt(b, a, v), "causal": lambda v: signal.lfilter(b, a, v),
+         "none": lambda v: v}[kind](e)
+    slow = 20.0 * np.sin(2 * np.pi * 0.1 * np.arange(9001) / FS_HZ)  # model error lives below 3 Hz
+    assert sensor_filter(x + slow, FS_HZ)[0] == kind
+    assert causal_lag_s(FS_HZ) == pytest.approx(9.5e-3, abs=0.1e-3)  # 4th-order 30 Hz Butterworth at 100 Hz
+
+
+@pytest.mark.parametrize("effect", [None, "electromechanical_delay"])
+def test_causally_filtered_recording_lag_is_the_sensors(effect):
+    """A causal anti-noise filter delays the angle by ~9.5 ms: not an electromechanical delay, and a
+    real one is sized without it."""
+    leg = load_subject("S9L")
+    rng = np.random.default_rng(77)
+    eff = [{"effect": effect, "form": "pulse_grid", "delay_ms": 40.0}] if effect else []
+    case = make_case(rng, leg, eff, 30.0, noise_deg=0.3, filter_kind="causal")
+    d = core.diagnose(leg, case.t_s, case.pw_q_us, case.pw_h_us, case.measured_deg)
+    assert d.fit["measurement_filter"] == "causal"
+    assert d.effect == (effect or "none") and not d.unexplained
+    if effect:
+        assert d.parameters["delay_ms"] == pytest.approx(40.0, abs=2.0)
+    else:
+        assert d.windows == []

@@ -50,6 +50,10 @@ def plan(quick: bool = False) -> list[dict]:
         cases.append({"effects": [(e, None) for e in pair], "leg": SUBJECTS[(k + 2) % 5], "duration_s": 90.0})
     for n, c in enumerate(cases):
         c["seed"] = 1000 + n
+        # the measurement chain varies too: every 4th recording filtered causally, every 7th unfiltered;
+        # every 3rd also stimulates the hamstrings
+        c["filter"] = "causal" if n % 4 == 1 else "none" if n % 7 == 3 else "zero_phase"
+        c["hamstrings"] = n % 3 == 2
     return cases[::6] if quick else cases
 
 
@@ -71,7 +75,7 @@ def run_case(spec: dict, work: Path) -> dict:
     rng = np.random.default_rng(spec["seed"])
     leg = load_subject(spec["leg"])
     effects = [draw_effect(rng, e, f) for e, f in spec["effects"]]
-    case = make_case(rng, leg, effects, spec["duration_s"])
+    case = make_case(rng, leg, effects, spec["duration_s"], filter_kind=spec["filter"], hamstrings=spec["hamstrings"])
     csv = work / f"case_{spec['seed']}.csv"
     write_case(case, csv, work / "truth" / f"case_{spec['seed']}.json")
     rec = read_protocol(csv)  # the diagnosis sees the file only
@@ -88,14 +92,15 @@ def run_case(spec: dict, work: Path) -> dict:
             fs = fitted_size(e["effect"], dj, float(np.min(rec.knee_angle_deg)), leg)
             sizes.append({"effect": e["effect"], "form": e["form"], "true": e["size"], "fitted": fs,
                           "rel_err": abs(fs - e["size"]) / max(abs(e["size"]), 1e-9)})
-    noise_rms = float(np.std(rec.knee_angle_deg - case.clean_deg))
+    noise_rms = truth["noise_rms_deg"]
     gap = np.abs(case.clean_deg - case.nominal_deg)
     inside = np.zeros(gap.size, bool)
     for a, b in dj["windows"]:
         inside |= (rec.t_s >= a - 1e-9) & (rec.t_s <= b + 1e-9)
     acts = gap > 3.0 * noise_rms
     return {
-        "seed": spec["seed"], "leg": spec["leg"], "duration_s": spec["duration_s"],
+        "seed": spec["seed"], "leg": spec["leg"], "duration_s": spec["duration_s"], "filter": spec["filter"],
+        "hamstrings": spec["hamstrings"], "filter_found": dj["fit"]["measurement_filter"],
         "truth": true_set, "forms": [e.get("form", "") for e in truth["effects"]],
         "effect": dj["effect"], "found": found, "unexplained": dj["unexplained"], "sizes": sizes,
         "fit": dj["fit"], "true_noise_rms_deg": noise_rms, "elapsed_s": elapsed,
@@ -130,8 +135,10 @@ def report(rows: list[dict]) -> str:
         "# Diagnosis benchmark (concealed effects)", "",
         "Made by `python -m fes_gym.diagnose.benchmark` (one numba thread). Recordings from "
         "`fes_gym.diagnose.generator`: random quadriceps pulse trains (150-420 us), all five legs, "
-        "sensor noise 0.2-0.5 deg, 100 Hz, 4th-order 30 Hz Butterworth (filtfilt); effects in the "
-        "candidates' forms and in other forms (see `FORMS` there). The diagnosis reads only the CSV.", "",
+        "sensor noise 0.2-0.5 deg, 100 Hz, 4th-order 30 Hz Butterworth (forward-backward; every 4th "
+        "recording causal, every 7th unfiltered), every 3rd with hamstring bursts in the quadriceps' rests; "
+        "effects in the candidates' forms and in other forms (see `FORMS` there). The diagnosis reads only "
+        "the CSV.", "",
         "## Summary", "",
         "| measure | result | target |", "|---|---|---|",
         f"| single effects named correctly | {_pct(acc)} ({sum(r['effect'] == r['truth'][0] for r in single)}/{len(single)}) | >= 95 % |",
@@ -142,6 +149,7 @@ def report(rows: list[dict]) -> str:
         f"| held-out corrected NRMSD / noise floor: median, max | {np.median(ratio):.2f}, {np.max(ratio):.2f} | <= 1.5 |",
         f"| cases with that ratio <= 1.5 | {_pct(np.mean(np.array(ratio) <= 1.5))} | |",
         f"| windows cover where the effect acts (median, min) | {_pct(np.median(cov))}, {_pct(np.min(cov))} | |",
+        f"| measurement filter read from the noise (zero_phase / causal / none) | {_pct(np.mean([r['filter'] == r['filter_found'] for r in rows]))} | |",
         f"| time per 90 s recording: median, max | {np.median(t90):.1f} s, {np.max(t90):.1f} s | <= 15 s |",
         f"| time per 30 s recording: median, max | {np.median(t30):.1f} s, {np.max(t30):.1f} s | |" if t30 else "",
         "",
@@ -155,14 +163,15 @@ def report(rows: list[dict]) -> str:
         rs = [r for r in single + none if r["truth"][0] == t]
         lines.append(f"| {short[t]} | " + " | ".join(str(sum(r["effect"] == a for r in rs)) for a in labels) + " |")
     lines += ["", "## Cases", "",
-              "| seed | leg | s | truth (form) | answer | effects found | unexpl. | nominal -> corrected held-out NRMSD (%) | noise floor (%) | sizes true -> fitted | windows cover | time (s) |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| seed | leg | s | filter (read) | hams | truth (form) | answer | effects found | unexpl. | nominal -> corrected held-out NRMSD (%) | noise floor (%) | sizes true -> fitted | windows cover | time (s) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         f = r["fit"]
         truth = ", ".join(f"{short[t]} ({fm})" if fm else short[t] for t, fm in zip(r["truth"], r["forms"]))
         sz = "; ".join(f"{short[s['effect']]} {s['true']:.3g} -> {s['fitted']:.3g}" for s in r["sizes"])
         cov_s = "" if r["window_coverage"] is None else _pct(r["window_coverage"])
-        lines.append(f"| {r['seed']} | {r['leg']} | {r['duration_s']:.0f} | {truth} | {short[r['effect']]} | "
+        chain = r["filter"] if r["filter"] == r["filter_found"] else f"{r['filter']} ({r['filter_found']})"
+        lines.append(f"| {r['seed']} | {r['leg']} | {r['duration_s']:.0f} | {chain} | {'yes' if r['hamstrings'] else ''} | {truth} | {short[r['effect']]} | "
                      f"{', '.join(short[x] for x in r['found']) or 'none'} | {'yes' if r['unexplained'] else 'no'} | "
                      f"{f['heldout_nominal_nrmsd_pct']:.2f} -> {f['heldout_corrected_nrmsd_pct']:.2f} | "
                      f"{f['heldout_noise_floor_nrmsd_pct']:.2f} | {sz} | {cov_s} | {r['elapsed_s']:.1f} |")

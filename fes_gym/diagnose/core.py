@@ -6,6 +6,14 @@ residual's high band; locate the windows where the residual stands above it and 
 signature; fit every candidate of ``models.CANDIDATES`` by bounded least squares on the first 70 % of
 the recording; score each by BIC on that part plus its prediction error on the held-out 30 %; keep
 the best if it beats ``none`` clearly, then try a second effect on top of it.
+
+The measurement chain may lag: the seed's 4th-order 30 Hz Butterworth, applied causally rather than
+forward-backward, delays the recorded angle by its group delay (9.5 ms at 100 Hz). The noise
+spectrum's roll-off above 30 Hz tells which (``signals.sensor_filter``): if causal, every model is
+seen through that fixed lag and an electromechanical delay is what comes on top; otherwise every model
+without an electromechanical delay carries a measurement lag in [0, 1.25 x that group delay], fitted
+(profiled out) on the fitted part, so that a delay is named electromechanical only when it beats what
+the sensor alone could do.
 """
 
 from __future__ import annotations
@@ -19,8 +27,9 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from fes_gym.criteria import nrmsd
-from fes_gym.diagnose.models import CANDIDATES, EXCLUSIVE, SCORE_STEP_S, EffectSet, Schedule, schedule, simulate_effects
-from fes_gym.diagnose.signals import NoiseFloor, lowpass, noise_floor, windows
+from fes_gym.diagnose.models import (CANDIDATES, EXCLUSIVE, SCORE_STEP_S, EffectSet, Schedule, delayed, schedule,
+                                     simulate_effects)
+from fes_gym.diagnose.signals import NoiseFloor, causal_lag_s, lowpass, noise_floor, sensor_filter, windows
 from fes_gym.model import LegParams
 from fes_gym.simulate import simulate
 
@@ -35,6 +44,25 @@ MIN_SIZE = {"force_capacity_shift": 0.08, "recruitment_shift": 12.0, "fatigue": 
 UNEXPLAINED_RMS_RATIO = 1.5  # corrected residual RMS above 1.5 x noise floor ...
 UNEXPLAINED_SMOOTH_RATIO = 2.5  # ... or its slow part above 2.5 x the smoothed noise: structure remains
 SIG_STEP = 0.025  # a change of the measured/model extension ratio worth putting into words
+SENSOR_LAG_MARGIN = 1.25  # the measurement lag allowed is this x the filter's causal group delay
+LAG = "electromechanical_delay"  # models with this effect fit the whole delay themselves: no sensor lag
+
+
+def best_lag(t_s: np.ndarray, theta_deg: np.ndarray, meas_deg: np.ndarray, lag_max_s: float) -> float:
+    """The measurement lag in [0, lag_max_s] that best aligns theta with meas (Gauss-Newton on the shift)."""
+    lag = 0.0
+    for _ in range(4):
+        th = delayed(t_s, theta_deg, lag) if lag > 0 else theta_deg
+        d = np.gradient(th, t_s)
+        dd = float(d @ d)
+        if dd <= 0.0:
+            break
+        new = min(max(lag - float((meas_deg - th) @ d) / dd, 0.0), lag_max_s)
+        done = abs(new - lag) < 1e-5
+        lag = new
+        if done:
+            break
+    return lag
 
 
 @dataclass
@@ -49,6 +77,7 @@ class Fit:
     ssr_heldout_deg2: float
     score: float = 0.0  # BIC on the fitted part + chi^2 on the held-out part (lower is better)
     n_eval: int = 0
+    lag_s: float = 0.0  # measurement (sensor) lag fitted with this model
 
 
 @dataclass
@@ -73,6 +102,7 @@ class Diagnosis:
     nominal_deg: np.ndarray | None = None
     corrected_deg: np.ndarray | None = None
     pw_q_us: np.ndarray | None = None
+    pw_h_us: np.ndarray | None = None
     n_fit: int = 0
     fcm: str = ""
     elapsed_s: float = 0.0
@@ -99,7 +129,7 @@ class Diagnosis:
 class _Problem:
     """The recording and the leg, with a schedule for the fitted part and one for the whole."""
 
-    def __init__(self, leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, noise: NoiseFloor):
+    def __init__(self, leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, noise: NoiseFloor, filter_kind: str):
         self.leg = leg
         self.measured = np.asarray(measured_deg, float)
         self.n = self.measured.size
@@ -108,19 +138,41 @@ class _Problem:
         self.sched_fit = schedule(leg, t_s[: self.n_fit], pw_q_us[: self.n_fit], pw_h_us[: self.n_fit])
         self.var_white = noise.white_deg**2
         self.n_eval = 0
+        self.t = np.asarray(t_s, float)
+        gd = causal_lag_s((self.n - 1) / (self.t[-1] - self.t[0]))
+        self.filter_kind = filter_kind
+        self.lag_fixed_s = gd if filter_kind == "causal" else 0.0  # every model, delay models included
+        self.lag_max_s = 0.0 if filter_kind == "causal" else SENSOR_LAG_MARGIN * gd  # profiled, non-delay models
+        self.last_lags = np.zeros(0)
 
     def run(self, sets: list[EffectSet], sched: Schedule):
+        """Angles of each effect set, each delayed by its own best sensor lag on the fitted part
+        (none for sets with an electromechanical delay); the lags go to ``last_lags``."""
         self.n_eval += len(sets)
-        return simulate_effects(self.leg, sched, sets)
+        theta, mu = simulate_effects(self.leg, sched, sets)
+        lags = np.full(len(sets), self.lag_fixed_s)
+        if self.lag_fixed_s > 0:
+            theta = np.array([delayed(self.t[: theta.shape[1]], th, self.lag_fixed_s) for th in theta])
+        elif self.lag_max_s > 0:
+            nf = self.n_fit
+            for b, eff in enumerate(sets):
+                if LAG in eff:
+                    continue
+                lags[b] = best_lag(self.t[:nf], theta[b, :nf], self.measured[:nf], self.lag_max_s)
+                if lags[b] > 0:
+                    n = theta.shape[1]
+                    theta[b] = delayed(self.t[:n], theta[b], lags[b])
+        self.last_lags = lags
+        return theta, mu
 
     def finish(self, effects: tuple[str, ...], params: EffectSet, n_eval: int = 0) -> Fit:
         theta, mu = self.run([params], self.sched_all)
         r = self.measured - theta[0]
         ssr_fit = float(r[: self.n_fit] @ r[: self.n_fit])
         ssr_held = float(r[self.n_fit:] @ r[self.n_fit:])
-        k = sum(len(CANDIDATES[e].names) for e in effects)
+        k = sum(len(CANDIDATES[e].names) for e in effects) + (self.lag_max_s > 0 and LAG not in effects)
         score = (ssr_fit + ssr_held) / self.var_white + k * math.log(self.n_fit)
-        return Fit(effects, params, theta[0], mu[0], ssr_fit, ssr_held, score, n_eval)
+        return Fit(effects, params, theta[0], mu[0], ssr_fit, ssr_held, score, n_eval, float(self.last_lags[0]))
 
 
 def _to_set(effects: tuple[str, ...], z: np.ndarray) -> EffectSet:
@@ -198,7 +250,8 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
     nominal_run = simulate(leg, t, pw_q, pw_h)
     r0 = meas - nominal_run.theta_deg
     noise = noise_floor(r0, fs, leg.frequency_hz)
-    prob = _Problem(leg, t, pw_q, pw_h, meas, noise)
+    filter_kind, rolloff = sensor_filter(r0, fs, leg.frequency_hz)
+    prob = _Problem(leg, t, pw_q, pw_h, meas, noise, filter_kind)
 
     fits: dict[tuple[str, ...], Fit] = {(): prob.finish((), {})}
     for e in CANDIDATES:
@@ -240,6 +293,9 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
         "heldout_nominal_nrmsd_pct": _nrmsd(nom[n_fit:], meas[n_fit:]),
         "heldout_corrected_nrmsd_pct": _nrmsd(final.theta_deg[n_fit:], meas[n_fit:]),
         "noise_floor_deg": round(noise.rms_deg, 4),
+        "measurement_lag_ms": round(1e3 * final.lag_s, 2),
+        "measurement_filter": filter_kind,
+        "measurement_rolloff_log10": round(rolloff, 2) if math.isfinite(rolloff) else None,
         "noise_floor_nrmsd_pct": _pct(noise.rms_deg, meas[:n_fit]),
         "heldout_noise_floor_nrmsd_pct": _pct(noise.rms_deg, meas[n_fit:]),
     }
@@ -259,13 +315,20 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
                for e in ranked]
     top = ranked[0] if ranked else "none"
     explanation = explain(ranked, final, leg, sig_text, unexplained, res_sig)
+    if filter_kind == "causal":
+        explanation += (f" The noise spectrum shows the 30 Hz anti-noise filter applied causally: the recorded angle "
+                        f"lags by its {1e3 * final.lag_s:.1f} ms group delay, allowed for in every model.")
+    elif final.lag_s > 2e-3:
+        explanation += (f" The recorded angle lags every model by {1e3 * final.lag_s:.0f} ms, no more than the "
+                        "30 Hz anti-noise filter adds when applied causally: treated as the sensor's lag, not as physiology.")
+    r_base = meas - fits[()].theta_deg  # the nominal model seen through the sensor (its lag, if any)
     return Diagnosis(
-        subject=leg.name, effect=top, explanation=explanation, windows=windows(t, r0, noise),
+        subject=leg.name, effect=top, explanation=explanation, windows=windows(t, r_base, noise),
         parameters=effects[0]["parameters"] if effects else {}, fit=fit_fig, candidates=candidates,
         effects=effects if effects else [{"effect": "none", "parameters": {}, "explained_pct": 0.0}],
         unexplained=unexplained, signature=sig, signature_text=sig_text,
         residual_windows=windows(t, rc, noise), noise=noise, t_s=t, measured_deg=meas, nominal_deg=nom,
-        corrected_deg=final.theta_deg, pw_q_us=pw_q, n_fit=n_fit, fcm=leg.fcm,
+        corrected_deg=final.theta_deg, pw_q_us=pw_q, pw_h_us=pw_h, n_fit=n_fit, fcm=leg.fcm,
         elapsed_s=time.perf_counter() - t0,
     )
 

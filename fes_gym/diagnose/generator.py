@@ -5,7 +5,8 @@ Random quadriceps pulse trains at varied PW on any leg, one or two SPEC 6 effect
 fatigue, a saturating potentiation staircase, a capacity shift that leaves Kcm alone, a recruitment
 shift that also changes the slope, a one-sided exponential passive torque, a delay on the pulse grid),
 then sensor noise of 0.2-0.5 deg, 100 Hz sampling and the seed's 4th-order 30 Hz Butterworth
-(filtfilt). The truth goes to a separate JSON file; the CSV says nothing but the leg and frequency.
+(forward-backward by default; ``filter_kind`` 'causal' applies it once, as a real-time chain would, and
+'none' leaves the noise white). Some protocols also stimulate the hamstrings. The truth goes to a separate JSON file; the CSV says nothing but the leg and frequency.
 The diagnosis never imports this module.
 """
 
@@ -85,12 +86,26 @@ def _activation_s(leg: LegParams, sched) -> np.ndarray:
     return np.cumsum(a * (q.tau_c_s + 0.5 * q.tau_r_s))
 
 
+def hamstring_protocol(rng: np.random.Generator, pw_q_us: np.ndarray, pw_max_us: float = 420.0) -> np.ndarray:
+    """Hamstring bursts of 0.5-1.5 s at 150-350 us in some of the quadriceps' rests (0 elsewhere)."""
+    t = np.arange(pw_q_us.size) / FS_HZ
+    pw = np.zeros_like(t)
+    off = np.concatenate(([False], pw_q_us == 0, [False]))
+    edges = np.flatnonzero(np.diff(off.astype(int)))
+    for i0, i1 in zip(edges[::2], edges[1::2]):
+        if (i1 - i0) / FS_HZ > 1.2 and rng.random() < 0.6:
+            length = min(rng.uniform(0.5, 1.5), (i1 - i0) / FS_HZ - 0.6)
+            a = t[i0] + 0.3
+            pw[(t >= a) & (t < a + length)] = rng.uniform(150.0, min(350.0, pw_max_us))
+    return np.round(pw)
+
+
 def draw_effect(rng: np.random.Generator, effect: str, form: str | None = None) -> dict:
     """A realistic size for one effect in one form."""
     form = form or FORMS[effect][rng.integers(len(FORMS[effect]))]
     u = rng.uniform
     if effect == "force_capacity_shift":
-        f = u(0.5, 0.8) if rng.random() < 0.5 else u(1.25, 2.0)
+        f = u(0.35, 0.8) if rng.random() < 0.5 else u(1.25, 3.0)  # seed Table 2: x0.33 ... x3.2
         return {"effect": effect, "form": form, "fcm_factor": f}
     if effect == "recruitment_shift":
         d = u(25.0, 70.0) * (1 if rng.random() < 0.5 else -1)
@@ -169,11 +184,13 @@ def truth_size(e: dict, leg: LegParams, clean: dict) -> float:
 
 
 def make_case(rng: np.random.Generator, leg: LegParams, effects: list[dict], duration_s: float = 90.0,
-              noise_deg: float | None = None, pw_q_us: np.ndarray | None = None) -> Case:
-    """One recording of ``leg`` with ``effects`` (random protocol unless pw_q_us is given at 100 Hz)."""
+              noise_deg: float | None = None, pw_q_us: np.ndarray | None = None, filter_kind: str = "zero_phase",
+              hamstrings: bool = False) -> Case:
+    """One recording of ``leg`` with ``effects`` (random protocol unless pw_q_us is given at 100 Hz;
+    hamstring bursts in the quadriceps' rests if ``hamstrings``)."""
     t = np.arange(int(round(duration_s * FS_HZ)) + 1) / FS_HZ
     pw_q = random_protocol(rng, duration_s, leg.pw_max_us) if pw_q_us is None else np.asarray(pw_q_us, float)
-    pw_h = np.zeros_like(t)
+    pw_h = hamstring_protocol(rng, pw_q, leg.pw_max_us) if hamstrings else np.zeros_like(t)
     sched = schedule(leg, t, pw_q, pw_h, max_step_s=GEN_STEP_S)
     p, gains, delay, passive = _apply(leg, sched, effects)
     theta, mu = simulate_effects(leg, sched, [{}], gains=gains[None, :], delay_steps=[delay],
@@ -182,7 +199,19 @@ def make_case(rng: np.random.Generator, leg: LegParams, effects: list[dict], dur
     nominal = simulate(leg, t, pw_q, pw_h).theta_deg
     sigma = rng.uniform(0.2, 0.5) if noise_deg is None else noise_deg
     b, a = signal.butter(4, FILTER_HZ / (0.5 * FS_HZ))
-    measured = signal.filtfilt(b, a, clean + rng.normal(0.0, sigma, t.size))
+    noise = rng.normal(0.0, sigma, t.size)
+
+    def chain(x):
+        if filter_kind == "zero_phase":
+            return signal.filtfilt(b, a, x)
+        if filter_kind == "causal":  # started in steady state at the first sample
+            return signal.lfilter(b, a, x, zi=signal.lfilter_zi(b, a) * x[0])[0]
+        if filter_kind == "none":
+            return x
+        raise ValueError(f"filter_kind must be zero_phase, causal or none, got {filter_kind!r}")
+
+    measured = chain(clean + noise)
+    noise_rms = float(np.std(measured - chain(clean)))  # the filter is linear: this is the filtered noise
     p_nom = leg.to_array()
     max_ext = float(np.radians(clean.min()))
     cap_end = float(mu[0, -1]) * float(np.interp(t[-1], np.arange(gains.size) / leg.frequency_hz, gains))
@@ -193,6 +222,9 @@ def make_case(rng: np.random.Generator, leg: LegParams, effects: list[dict], dur
         "fcm": leg.fcm,
         "effects": [dict(e, size=truth_size(e, leg, info)) for e in effects] or [{"effect": "none", "size": 0.0}],
         "noise_sigma_deg": sigma,
+        "noise_rms_deg": noise_rms,
+        "filter": filter_kind,
+        "hamstrings": bool(hamstrings),
         "duration_s": duration_s,
         "capacity_end": cap_end,
         "min_angle_deg": float(clean.min()),
@@ -206,3 +238,37 @@ def write_case(case: Case, csv_path: Path, truth_path: Path) -> None:
                    metadata={"subject": case.leg.name, "frequency_hz": f"{case.leg.frequency_hz:g}"})
     truth_path.parent.mkdir(parents=True, exist_ok=True)
     truth_path.write_text(json.dumps(case.truth, indent=1) + "\n", encoding="utf-8")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """python -m fes_gym.diagnose.generator OUT.csv TRUTH.json [--leg S6L] [--effect E[:FORM]]... [--seed N]"""
+    import argparse
+
+    from fes_gym.subjects import load_subject
+
+    ap = argparse.ArgumentParser(prog="python -m fes_gym.diagnose.generator",
+                                 description="A recording (SPEC 5) with concealed effects; the truth goes to a separate JSON.")
+    ap.add_argument("csv", type=Path)
+    ap.add_argument("truth", type=Path)
+    ap.add_argument("--leg", default="S6L")
+    ap.add_argument("--effect", action="append", default=[], help="effect or effect:form (repeat for a pair)")
+    ap.add_argument("--duration", type=float, default=90.0)
+    ap.add_argument("--filter", default="zero_phase", choices=("zero_phase", "causal", "none"))
+    ap.add_argument("--hamstrings", action="store_true")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
+    effects = []
+    for spec in args.effect:
+        name, _, form = spec.partition(":")
+        if name not in FORMS or (form and form not in FORMS[name]):
+            ap.error(f"unknown effect/form {spec!r}; known: " + ", ".join(f"{k}:{'|'.join(v)}" for k, v in FORMS.items()))
+        effects.append(draw_effect(rng, name, form or None))
+    case = make_case(rng, load_subject(args.leg), effects, args.duration, filter_kind=args.filter, hamstrings=args.hamstrings)
+    write_case(case, args.csv, args.truth)
+    print(f"wrote {args.csv} and {args.truth}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -81,8 +81,11 @@ def figure(d: Diagnosis, path) -> None:
     ax.axhline(-n, color="grey", lw=0.6, ls="--", label=f"noise floor +-{n:.2f} deg")
     ax.set_ylabel("residual (deg)\nwindows shaded")
     ax.legend(fontsize=8, loc="best")
-    axes[2].step(t, d.pw_q_us, where="post", color="C1", lw=0.8)
-    axes[2].set_ylabel("PW quad (us)")
+    axes[2].step(t, d.pw_q_us, where="post", color="C1", lw=0.8, label="quadriceps")
+    if d.pw_h_us is not None and (d.pw_h_us > 0).any():
+        axes[2].step(t, d.pw_h_us, where="post", color="C2", lw=0.8, label="hamstrings")
+        axes[2].legend(fontsize=8, loc="upper right")
+    axes[2].set_ylabel("PW (us)")
     axes[2].set_xlabel("time (s)")
     fig.suptitle(f"{d.subject}: {d.effect}" + (" + unexplained structure" if d.unexplained else ""))
     fig.tight_layout()

@@ -79,7 +79,10 @@ def main() -> int:
         lines.append(f"| {name} | {f1:.0f} | {f2:.0f} | {d.effect} | {fcm:.1f} | {100 * abs(fcm - f2) / f2:.1f} % | "
                      f"{f['heldout_nominal_nrmsd_pct']:.2f} -> {f['heldout_corrected_nrmsd_pct']:.2f} | "
                      f"{TABLE2_NRMSD_PCT[name][0]} -> {TABLE2_NRMSD_PCT[name][1]} |")
-    found = ", ".join(f"{e['effect']} ({e['explained_pct']:.0f} %)" for e in d9.effects)
+    nom = [d.fit["heldout_nominal_nrmsd_pct"] for *_, d, _ in rows]
+    cor = [d.fit["heldout_corrected_nrmsd_pct"] for *_, d, _ in rows]
+    lines.append(f"| mean | | | | | | {np.mean(nom):.2f} -> {np.mean(cor):.2f} | 31.42 -> 13.96 (seed, Sect. 3.2.2) |")
+    found = ", ".join(f"{e['effect']} ({e['explained_pct']:.1f} %)" for e in d9.effects)
     shift9 = next((e["parameters"] for e in d9.effects if e["effect"] == "force_capacity_shift"), {})
     fat9 = next((e["parameters"] for e in d9.effects if e["effect"] == "fatigue"), {})
     lines += ["", "## S9R with fatigue at the end of the session", "",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -67,3 +68,44 @@ def windows(t_s: np.ndarray, residual_deg: np.ndarray, noise: NoiseFloor) -> lis
             else:
                 out.append([a, b])
     return [[round(a, 3), round(b, 3)] for a, b in out if b - a >= WINDOW_MIN_S]
+
+
+SENSOR_FILTER = (4, 30.0)  # SPEC/seed: the measured angle is low-passed by a 4th-order 30 Hz Butterworth
+FILTER_KINDS = {"none": 0, "causal": 2, "zero_phase": 4}  # power of |H| the noise spectrum shows
+
+
+def sensor_filter(residual_deg: np.ndarray, fs_hz: float, stim_hz: float = 20.0) -> tuple[str, float]:
+    """How the anti-noise filter was applied, read off the noise spectrum's roll-off just above the
+    cut-off: 'zero_phase' (forward-backward, |H|^4, no lag), 'causal' (|H|^2, lags by its group delay),
+    'none' (flat) or 'unknown' (sampling too slow to tell). Returns the kind and log10 of the measured
+    power ratio (roll-off band / 6-14 Hz)."""
+    order, fc = SENSOR_FILTER
+    hi = (fc + 4.0, fc + 8.0)
+    if hi[1] >= 0.5 * fs_hz - 1.0:
+        return "unknown", float("nan")
+    x = signal.detrend(np.asarray(residual_deg, float))
+    f, pxx = signal.welch(x, fs=fs_hz, nperseg=min(256, max(32, x.size // 4)))
+    near_stim = np.zeros(f.size, bool)
+    for k in range(1, int(0.5 * fs_hz / stim_hz) + 1):
+        near_stim |= np.abs(f - k * stim_hz) < 1.6
+    lo_band = (f >= 6.0) & (f <= 14.0) & ~near_stim
+    hi_band = (f >= hi[0]) & (f <= hi[1]) & ~near_stim
+    if lo_band.sum() < 2 or hi_band.sum() < 2:
+        return "unknown", float("nan")
+    measured = math.log10(max(float(np.mean(pxx[hi_band]) / np.mean(pxx[lo_band])), 1e-12))
+    b, a = signal.butter(order, fc / (0.5 * fs_hz))
+    _, h = signal.freqz(b, a, worN=f, fs=fs_hz)
+    g = np.abs(h)
+    expected = {k: math.log10(max(float(np.mean(g[hi_band] ** n) / np.mean(g[lo_band] ** n)), 1e-12))
+                for k, n in FILTER_KINDS.items()}
+    return min(expected, key=lambda k: abs(expected[k] - measured)), measured
+
+
+def causal_lag_s(fs_hz: float) -> float:
+    """Low-frequency group delay (s) of the anti-noise filter applied causally (0 if it cannot exist)."""
+    order, fc = SENSOR_FILTER
+    if fc >= 0.5 * fs_hz:
+        return 0.0
+    b, a = signal.butter(order, fc / (0.5 * fs_hz))
+    _, gd = signal.group_delay((b, a), w=[1.0], fs=fs_hz)
+    return float(gd[0]) / fs_hz
