@@ -25,7 +25,7 @@ from fes_gym.subjects import SUBJECTS, load_subject  # noqa: E402
 from fes_gym.synthesis.bench import plain_scipy_strategy1  # noqa: E402
 from fes_gym.synthesis.mpc import MPCController, pattern_policy, run_closed_loop  # noqa: E402
 from fes_gym.synthesis.strategies import (  # noqa: E402
-    REDUCED_SAMPLE_S, pattern_criteria, reduced, replay, strategy1, strategy2, strategy3, write_pattern,
+    REDUCED_SAMPLE_S, TARGET_DEG, pattern_criteria, reduced, replay, strategy1, strategy2, strategy3, write_pattern,
 )
 from fes_gym.synthesis.table2 import (  # noqa: E402
     PAPER_TABLE2, hold_at_pw_max_deg, rows_as_dicts, table2_markdown, table2_row,
@@ -57,6 +57,7 @@ def complete_system(out: Path) -> tuple[dict, dict]:
         sims[key] = replay(leg, r)
         summary[key] = _summary(r, pattern_criteria(sims[key], r.reference_deg))
         summary[key]["torque_weighted_r_co"] = torque_weighted_r_co(sims[key])
+        summary[key]["final_angle_error_deg"] = float(sims[key].theta_deg[-1] - TARGET_DEG)  # all: same target
         moved = np.flatnonzero(sims[key].theta_deg < sims[key].theta_deg[0] - 1.0)  # 1 deg from the start
         summary[key]["movement_start_s"] = float(sims[key].t_s[moved[0]]) if moved.size else float("nan")
         if r.success:
