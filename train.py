@@ -73,6 +73,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     return args
 
 
+def wrapper_class(name: str | None):
+    """The class an rl-zoo3 ``env_wrapper`` entry names (``module.Class``), or None."""
+    if not name:
+        return None
+    import importlib
+
+    module, _, cls = name.rpartition(".")
+    return getattr(importlib.import_module(module), cls)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     import torch
@@ -99,8 +109,10 @@ def main(argv: list[str] | None = None) -> int:
 
     env_id = "fes_gym:KneeFES-v0"  # the module prefix makes subprocess workers import fes_gym
     vec_cls = SubprocVecEnv if args.subproc else DummyVecEnv
-    env = make_vec_env(env_id, n_envs=n_envs, seed=args.seed, env_kwargs=env_kwargs, vec_env_cls=vec_cls)
-    eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, env_kwargs=env_kwargs)
+    wrapper = wrapper_class(block.get("env_wrapper"))
+    env = make_vec_env(env_id, n_envs=n_envs, seed=args.seed, env_kwargs=env_kwargs, vec_env_cls=vec_cls,
+                       wrapper_class=wrapper)
+    eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, env_kwargs=env_kwargs, wrapper_class=wrapper)
     algo_cls = {"sac": SAC, "ppo": PPO}[args.algo]
     model = algo_cls(block["policy"], env, seed=args.seed, verbose=0, device="cpu", **algo_kwargs(block))
     model.set_logger(configure(str(run_dir), ["csv", "tensorboard"]))

@@ -14,6 +14,8 @@ sac:
       # training reward only (evaluation uses the paper's cost, w_co = 0): without it SAC settled on
       # co-contraction (mean R_co 0.5, E_mus 2.1 x the oracle's after 60k steps)
       w_co: 1.0
+    # PW = max(b, 0) * PW_max: "off" reachable at full entropy (see agents/wrappers.py)
+    env_wrapper: agents.wrappers.RectifiedPW
     learning_rate: !!float 7.3e-4
     buffer_size: 200000
     batch_size: 256
@@ -28,7 +30,7 @@ ppo:
   KneeFES-v0:
     n_timesteps: !!float 3e5
     policy: 'MlpPolicy'
-    n_envs: 4
+    n_envs: 2
     env_kwargs:
       task: 'track'
       subject: 'S6L'

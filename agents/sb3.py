@@ -11,6 +11,7 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.base import Policy
+from agents.wrappers import ACTION_MAPS
 
 ALGOS = {"sac": SAC, "ppo": PPO}
 
@@ -57,10 +58,18 @@ class SB3Policy(Policy):
         self.model = ALGOS[algo].load(path, device="cpu")
         self.name = algo.upper()
         self.env_kwargs = self.config.get("env_kwargs", {})
+        wrapper = self.config.get("hyperparameters", {}).get("env_wrapper")
+        if wrapper and wrapper not in ACTION_MAPS:
+            raise ValueError(f"{path}: trained with env_wrapper {wrapper!r}, which has no action map "
+                             f"(known: {', '.join(ACTION_MAPS)})")
+        self.action_map = ACTION_MAPS.get(wrapper)
 
     def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
         space = self.model.observation_space
         # a corrupted measurement is bounded before the network sees it; its output is bounded after
         obs = np.clip(np.nan_to_num(np.asarray(obs, dtype=np.float32), nan=0.0), space.low, space.high)
         action, _ = self.model.predict(obs, deterministic=True)
-        return np.clip(np.nan_to_num(np.asarray(action, dtype=np.float64), nan=-1.0), -1.0, 1.0)
+        action = np.clip(np.nan_to_num(np.asarray(action, dtype=np.float64), nan=-1.0), -1.0, 1.0)
+        if self.action_map is not None:  # the map the model was trained through (agents/wrappers.py)
+            action = self.action_map(action)
+        return np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)

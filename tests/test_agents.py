@@ -223,3 +223,27 @@ def test_the_mpc_plans_against_the_env_reference():
     ref = env.reference_deg(t)
     assert ref[:4] == pytest.approx(criteria.repetitive_reference(t[:4], 25.0), abs=1e-9)
     assert ref[-1] == pytest.approx(env._ref[-1])  # held after the grid
+
+
+def test_rectified_action_map_and_sb3_policy_applies_it(tmp_path):
+    from stable_baselines3 import SAC
+
+    from agents.sb3 import SB3Policy
+    from agents.wrappers import RectifiedPW, rectified
+
+    assert rectified([-1.0, -0.3, 0.0, 0.5, 1.0, 7.0]) == pytest.approx([-1, -1, -1, 0.0, 1.0, 1.0])
+    env = RectifiedPW(KneeFESEnv())
+    env.reset(seed=0)
+    info = env.step(np.array([-0.4, 0.5], np.float32))[-1]
+    assert info["pw_q_us"] == 0.0 and info["pw_h_us"] == pytest.approx(0.5 * env.unwrapped.pw_max_us)
+    model = SAC("MlpPolicy", KneeFESEnv(), policy_kwargs={"net_arch": [8]}, seed=0, device="cpu")
+    model.save(tmp_path / "sac_x.zip")
+    cfg = {"algo": "sac", "hyperparameters": {"env_wrapper": "agents.wrappers.RectifiedPW"}}
+    (tmp_path / "sac_x.json").write_text(json.dumps(cfg), encoding="utf-8")
+    agent, raw = SB3Policy(tmp_path / "sac_x.zip"), model.predict
+    obs = KneeFESEnv().reset(seed=0)[0]
+    assert agent.act(obs, {}) == pytest.approx(rectified(raw(obs, deterministic=True)[0]))
+    cfg["hyperparameters"]["env_wrapper"] = "agents.wrappers.Unknown"
+    (tmp_path / "sac_x.json").write_text(json.dumps(cfg), encoding="utf-8")
+    with pytest.raises(ValueError, match="Unknown.*no action map"):
+        SB3Policy(tmp_path / "sac_x.zip")
