@@ -17,11 +17,15 @@ from fes_gym.model.layout import FCM, HAM, J, KCM, MU_Q, N_STATE, OMEGA, QUAD, T
 PASSIVE_REF_RAD = math.radians(60.0)  # passive torque sizes are quoted at 60 deg of extension from rest
 PASSIVE_SINH = 0.0  # candidate form: odd in theta_r, linear near rest, exponential toward both ends
 PASSIVE_EXP = 1.0  # second form (used by the generator): one-sided exponential toward full extension
+PASSIVE_MIX = 2.0  # candidate form: (1 - s) x sinh + s x one-sided exponential, s = passive[3] in [0, 1]
+PASSIVE_CUBIC = 3.0  # a further generator form: size x (theta_r / 60 deg)^3 (no exponential at all)
+PASSIVE_LEN = 4  # (form, size at 60 deg, width rad, one-sidedness)
 
 
 @njit(cache=True)
 def passive_flex_torque(theta, p, passive):
-    """Passive torque (N m) pulling toward flexion, beyond K sin(theta_r); passive = (form, size at 60 deg, width rad)."""
+    """Passive torque (N m) pulling toward flexion, beyond K sin(theta_r); passive = (form, size at 60 deg,
+    width rad[, one-sidedness]). Every form is ``size`` at 60 deg of extension from rest and 0 at rest."""
     size = passive[1]
     if size == 0.0:
         return 0.0
@@ -29,6 +33,12 @@ def passive_flex_torque(theta, p, passive):
     w = passive[2]
     if passive[0] == PASSIVE_SINH:
         return size * math.sinh(theta_r / w) / math.sinh(PASSIVE_REF_RAD / w)
+    if passive[0] == PASSIVE_CUBIC:
+        return size * (theta_r / PASSIVE_REF_RAD) ** 3
+    if passive[0] == PASSIVE_MIX:
+        s = passive[3]
+        return size * ((1.0 - s) * math.sinh(theta_r / w) / math.sinh(PASSIVE_REF_RAD / w)
+                       + s * math.expm1(theta_r / w) / math.expm1(PASSIVE_REF_RAD / w))
     return size * (math.exp((theta_r - PASSIVE_REF_RAD) / w) - math.exp(-PASSIVE_REF_RAD / w))
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from fes_gym.diagnose._kernels import PASSIVE_SINH, passive_flex_torque
+from fes_gym.diagnose._kernels import PASSIVE_MIX, passive_flex_torque
 from fes_gym.diagnose.core import diagnose
 from fes_gym.diagnose.generator import FORMS, draw_effect, make_case, write_case
 from fes_gym.diagnose.models import CANDIDATES
@@ -67,7 +67,7 @@ def fitted_size(effect: str, dj: dict, min_angle_deg: float, leg) -> float:
         return abs(p["capacity_end_pct"] - 100.0)
     if effect == "electromechanical_delay":
         return p["delay_ms"]
-    pas = np.array([PASSIVE_SINH, p["torque_at_60deg_nm"], p["width_rad"]])
+    pas = np.array([PASSIVE_MIX, p["torque_at_60deg_nm"], p["width_rad"], p.get("one_sided", 0.0)])
     return float(passive_flex_torque(math.radians(min_angle_deg), leg.to_array(), pas))
 
 

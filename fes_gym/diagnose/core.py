@@ -481,6 +481,9 @@ def _effect_words(effect: str, fit: Fit, leg: LegParams) -> str:
                 f"ceiling {100 * p['mu_max']:.0f} %).")
     if effect == "electromechanical_delay":
         return f"Force follows each pulse {p['delay_ms']:.0f} ms later than the model says (electromechanical delay)."
+    side = p.get("one_sided", 0.0)
+    where = ("symmetric about rest" if side < 0.25 else "acting mostly toward full extension" if side > 0.75
+             else "stronger toward full extension than toward flexion")
     return (f"A passive joint torque beyond gravity resists movement away from rest, growing steeply toward "
             f"the ends of the range: {p['torque_at_60deg_nm']:.1f} N m at 60 deg of extension from rest "
-            f"(shape width {math.degrees(p['width_rad']):.0f} deg).")
+            f"(shape width {math.degrees(p['width_rad']):.0f} deg, {where}).")

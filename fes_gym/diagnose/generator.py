@@ -3,7 +3,8 @@
 Random quadriceps pulse trains at varied PW on any leg, one or two SPEC 6 effects at realistic sizes
 (or none), in the candidates' forms *and in other forms* (a fatigue without recovery, a linear
 fatigue, a saturating potentiation staircase, a capacity shift that leaves Kcm alone, a recruitment
-shift that also changes the slope, a one-sided exponential passive torque, a delay on the pulse grid),
+shift that also changes the slope, a one-sided exponential or a cubic passive torque, a delay on the
+pulse grid),
 then sensor noise of 0.2-0.5 deg, 100 Hz sampling and the seed's 4th-order 30 Hz Butterworth
 (forward-backward by default; ``filter_kind`` 'causal' applies it once, as a real-time chain would, and
 'none' leaves the noise white). Some protocols also stimulate the hamstrings. The truth goes to a separate JSON file; the CSV says nothing but the leg and frequency.
@@ -20,7 +21,7 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
-from fes_gym.diagnose._kernels import PASSIVE_EXP, PASSIVE_SINH, PASSIVE_REF_RAD, passive_flex_torque
+from fes_gym.diagnose._kernels import PASSIVE_CUBIC, PASSIVE_EXP, PASSIVE_REF_RAD, PASSIVE_SINH, passive_flex_torque
 from fes_gym.diagnose.models import schedule, simulate_effects
 from fes_gym.io import write_protocol
 from fes_gym.model import FatigueParams, LegParams
@@ -37,7 +38,7 @@ FORMS = {
     "fatigue": ("spec", "no_recovery", "linear"),
     "potentiation": ("spec_ceiling", "staircase"),
     "electromechanical_delay": ("pulse_grid",),
-    "passive_stiffness": ("exponential", "sinh"),
+    "passive_stiffness": ("exponential", "sinh", "cubic"),
 }
 
 
@@ -160,7 +161,7 @@ def _apply(leg: LegParams, sched, effects: list[dict]):
         elif k == "electromechanical_delay":
             delay = round(e["delay_ms"] * 1e-3 / sched.h_s)
         elif k == "passive_stiffness":
-            form_id = PASSIVE_EXP if form == "exponential" else PASSIVE_SINH
+            form_id = {"exponential": PASSIVE_EXP, "sinh": PASSIVE_SINH, "cubic": PASSIVE_CUBIC}[form]
             passive = np.array([form_id, e["torque_at_60deg_nm"], e["width_rad"]])
             if form == "exponential":  # size is quoted at 60 deg: rescale the exponential's amplitude
                 passive[1] /= 1.0 - math.exp(-PASSIVE_REF_RAD / e["width_rad"])

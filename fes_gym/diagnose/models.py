@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from fes_gym.diagnose._kernels import PASSIVE_SINH, run_batch
+from fes_gym.diagnose._kernels import PASSIVE_LEN, PASSIVE_MIX, run_batch
 from fes_gym.model import FatigueParams, LegParams
 from fes_gym.simulate import initial_state, pulse_commands, substep_s
 
@@ -44,8 +44,9 @@ CANDIDATES = {
                   ((10.0, 25.0, 60.0, 150.0, 400.0), (1.3, 2.0), (50.0, 1000.0))),
         Candidate("electromechanical_delay", ("delay_ms",), (0.0,), (300.0,),
                   ((15.0, 35.0, 60.0, 100.0, 150.0, 220.0),)),
-        Candidate("passive_stiffness", ("torque_at_60deg_nm", "width_rad"), (0.0, 0.12), (25.0, 2.0),
-                  ((0.5, 1.5, 3.0, 6.0, 12.0), (0.25, 0.6))),
+        # symmetric about rest (one_sided 0: sinh) to acting toward full extension only (1: exponential)
+        Candidate("passive_stiffness", ("torque_at_60deg_nm", "width_rad", "one_sided"), (0.0, 0.12, 0.0), (25.0, 2.0, 1.0),
+                  ((0.5, 1.5, 3.0, 6.0, 12.0), (0.25, 0.6), (0.0, 1.0))),
     )
 }
 EFFECTS = ("none", *CANDIDATES)
@@ -119,17 +120,19 @@ def simulate_effects(leg: LegParams, sched: Schedule, effect_sets: list[EffectSe
     n_b = len(effect_sets)
     n_p = sched.pw_q_pulses_us.size
     ps = np.empty((n_b, len(leg.to_array())))
-    pas = np.zeros((n_b, 3))
+    pas = np.zeros((n_b, PASSIVE_LEN))
     for b, eff in enumerate(effect_sets):
         eleg, fat = leg_for(leg, eff)
         ps[b] = eleg.to_array(fat)
         if "passive_stiffness" in eff:
             e = eff["passive_stiffness"]
-            pas[b] = (PASSIVE_SINH, e["torque_at_60deg_nm"], e["width_rad"])
+            pas[b] = (PASSIVE_MIX, e["torque_at_60deg_nm"], e["width_rad"], e.get("one_sided", 0.0))
     if p is not None:
         ps = np.atleast_2d(p).copy()
     if passive is not None:
-        pas = np.atleast_2d(passive).astype(float)
+        pas = np.zeros((n_b, PASSIVE_LEN))
+        given = np.atleast_2d(passive).astype(float)
+        pas[:, : given.shape[1]] = given
     g = np.ones((n_b, n_p)) if gains is None else np.ascontiguousarray(np.atleast_2d(gains), float)
     d = np.zeros(n_b, np.int64) if delay_steps is None else np.asarray(delay_steps, np.int64)
     x0 = initial_state(leg, h_s=sched.h_s).x
