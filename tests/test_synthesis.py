@@ -220,3 +220,14 @@ def test_mpc_reestimates_fcm_and_keeps_tracking_on_a_changed_leg(subject):
         assert run.pw_q_us.min() >= 0 and run.pw_q_us.max() <= PW_MAX and not run.pw_h_us.any()
     ctrl.reset()
     assert ctrl.fcm_scale == 1.0 and not ctrl.replan_ms
+
+
+def test_mpc_leaves_a_plan_at_zero_when_the_reference_moves():
+    """A warm start at PW 0 (after a rest) must not stay there: the first delivered pulse's jump in
+    recruitment (alpha(0+) > 0) made the forward difference say 'stay at 0' (found in evaluate.py, S7L)."""
+    leg = load_subject("S7L")
+    ref = lambda t: criteria.repetitive_reference(t, 40.0, cycles=1)  # noqa: E731
+    ctrl = MPCController(leg, ref)
+    ctrl.z[:] = 0.0  # what a long rest leaves
+    run = run_closed_loop(leg, ctrl.act, ref, 8.0, fatigue=True)
+    assert run.nrmsd_pct < 3.0 and run.pw_q_us.max() > 100.0

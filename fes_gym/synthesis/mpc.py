@@ -123,15 +123,29 @@ class MPCController:
                 cache["z"], cache["ev"] = z.copy(), model.evaluate(z)
             return cache["ev"]
 
-        try:
-            res = least_squares(lambda z: tracking_residuals(evaluate(z).nominal, ref, weights), self.z,
-                                jac=lambda z: evaluate(z).jacobian(tracking_residuals(evaluate(z).nominal, ref, weights),
-                                                                   tracking_residuals(evaluate(z).perturbed, ref, weights)),
-                                bounds=(0.0, 1.0), method="trf", max_nfev=self.max_batches, ftol=1e-4, xtol=1e-4)
-            if np.all(np.isfinite(res.x)):
-                self.z = np.clip(res.x, 0.0, 1.0)
-        except (ValueError, FloatingPointError, np.linalg.LinAlgError):  # e.g. non-finite residuals:
-            pass  # keep the previous plan (within bounds by construction)
+        # A PW below the stimulator's resolution is not delivered, and the first delivered pulse already
+        # recruits alpha(0+) > 0 (problem.PW_RESOLUTION_US): from a plan at 0 the forward difference sees
+        # that jump in effort and almost no gain in angle, so a warm start at 0 can stay there while the
+        # reference moves away. Where the warm start is below the synthesis' start level, a second solve
+        # from that level (raised to INIT_FRACTION) runs too; the lower cost wins.
+        starts = [self.z]
+        raised = np.maximum(self.z, INIT_FRACTION)
+        if np.any(raised > self.z):
+            starts.append(raised)
+        best = None
+        for z0 in starts:
+            try:
+                res = least_squares(lambda z: tracking_residuals(evaluate(z).nominal, ref, weights), z0,
+                                    jac=lambda z: evaluate(z).jacobian(
+                                        tracking_residuals(evaluate(z).nominal, ref, weights),
+                                        tracking_residuals(evaluate(z).perturbed, ref, weights)),
+                                    bounds=(0.0, 1.0), method="trf", max_nfev=self.max_batches, ftol=1e-4, xtol=1e-4)
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError):  # e.g. non-finite residuals
+                continue
+            if np.all(np.isfinite(res.x)) and np.isfinite(res.cost) and (best is None or res.cost < best.cost):
+                best = res
+        if best is not None:  # else keep the previous plan (within bounds by construction)
+            self.z = np.clip(best.x, 0.0, 1.0)
         pw_q_blocks, pw_h_blocks = model.samples_us(self.z)
         pw_q = float(np.clip(pw_q_blocks[0], 0.0, self.leg.pw_max_us))
         pw_h = float(np.clip(pw_h_blocks[0], 0.0, self.leg.pw_max_us))
