@@ -197,7 +197,7 @@ def test_causally_filtered_recording_lag_is_the_sensors(effect):
     eff = [{"effect": effect, "form": "pulse_grid", "delay_ms": 40.0}] if effect else []
     case = make_case(rng, leg, eff, 30.0, noise_deg=0.3, filter_kind="causal")
     d = core.diagnose(leg, case.t_s, case.pw_q_us, case.pw_h_us, case.measured_deg)
-    assert d.fit["measurement_filter"] == "causal"
+    assert d.fit["measurement_filter"] == "causal" and d.fit["measurement_filter_lag_ms"] == pytest.approx(9.5, abs=0.1)
     assert d.effect == (effect or "none") and not d.unexplained
     if effect:
         assert d.parameters["delay_ms"] == pytest.approx(40.0, abs=2.0)

@@ -8,12 +8,12 @@ the recording; score each by BIC on that part plus its prediction error on the h
 the best if it beats ``none`` clearly, then try a second effect on top of it.
 
 The measurement chain may lag: the seed's 4th-order 30 Hz Butterworth, applied causally rather than
-forward-backward, delays the recorded angle by its group delay (9.5 ms at 100 Hz). The noise
-spectrum's roll-off above 30 Hz tells which (``signals.sensor_filter``): if causal, every model is
-seen through that fixed lag and an electromechanical delay is what comes on top; otherwise every model
+forward-backward, delays the recorded angle by its group delay (9.5 ms at 100 Hz). So every model
 without an electromechanical delay carries a measurement lag in [0, 1.25 x that group delay], fitted
-(profiled out) on the fitted part, so that a delay is named electromechanical only when it beats what
-the sensor alone could do.
+(profiled out) on the fitted part, and a delay is named electromechanical only when it beats what the
+sensor alone could do. The noise spectrum's shape tells how the filter was applied
+(``signals.sensor_filter``); when causally, its group delay is taken off the fitted delay to report
+the electromechanical one.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from scipy.optimize import least_squares
 from fes_gym.criteria import nrmsd
 from fes_gym.diagnose.models import (CANDIDATES, EXCLUSIVE, SCORE_STEP_S, EffectSet, Schedule, delayed, schedule,
                                      simulate_effects)
-from fes_gym.diagnose.signals import NoiseFloor, causal_lag_s, lowpass, noise_floor, sensor_filter, windows
+from fes_gym.diagnose.signals import NoiseFloor, causal_lag_s, filter_lag_s, lowpass, noise_floor, sensor_filter, windows
 from fes_gym.model import LegParams
 from fes_gym.simulate import simulate
 
@@ -78,6 +78,7 @@ class Fit:
     score: float = 0.0  # BIC on the fitted part + chi^2 on the held-out part (lower is better)
     n_eval: int = 0
     lag_s: float = 0.0  # measurement (sensor) lag fitted with this model
+    sensor_lag_s: float = 0.0  # the filter's own lag as read from the noise: not part of an electromechanical delay
 
 
 @dataclass
@@ -139,10 +140,10 @@ class _Problem:
         self.var_white = noise.white_deg**2
         self.n_eval = 0
         self.t = np.asarray(t_s, float)
-        gd = causal_lag_s((self.n - 1) / (self.t[-1] - self.t[0]))
+        fs = (self.n - 1) / (self.t[-1] - self.t[0])
         self.filter_kind = filter_kind
-        self.lag_fixed_s = gd if filter_kind == "causal" else 0.0  # every model, delay models included
-        self.lag_max_s = 0.0 if filter_kind == "causal" else SENSOR_LAG_MARGIN * gd  # profiled, non-delay models
+        self.sensor_lag_s = filter_lag_s(filter_kind, fs)  # what the filter, as read, delays the angle by
+        self.lag_max_s = SENSOR_LAG_MARGIN * causal_lag_s(fs)  # profiled in every model without a delay
         self.last_lags = np.zeros(0)
 
     def run(self, sets: list[EffectSet], sched: Schedule):
@@ -150,10 +151,8 @@ class _Problem:
         (none for sets with an electromechanical delay); the lags go to ``last_lags``."""
         self.n_eval += len(sets)
         theta, mu = simulate_effects(self.leg, sched, sets)
-        lags = np.full(len(sets), self.lag_fixed_s)
-        if self.lag_fixed_s > 0:
-            theta = np.array([delayed(self.t[: theta.shape[1]], th, self.lag_fixed_s) for th in theta])
-        elif self.lag_max_s > 0:
+        lags = np.zeros(len(sets))
+        if self.lag_max_s > 0:
             nf = self.n_fit
             for b, eff in enumerate(sets):
                 if LAG in eff:
@@ -172,7 +171,8 @@ class _Problem:
         ssr_held = float(r[self.n_fit:] @ r[self.n_fit:])
         k = sum(len(CANDIDATES[e].names) for e in effects) + (self.lag_max_s > 0 and LAG not in effects)
         score = (ssr_fit + ssr_held) / self.var_white + k * math.log(self.n_fit)
-        return Fit(effects, params, theta[0], mu[0], ssr_fit, ssr_held, score, n_eval, float(self.last_lags[0]))
+        return Fit(effects, params, theta[0], mu[0], ssr_fit, ssr_held, score, n_eval, float(self.last_lags[0]),
+                   self.sensor_lag_s)
 
 
 def _to_set(effects: tuple[str, ...], z: np.ndarray) -> EffectSet:
@@ -250,7 +250,7 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
     nominal_run = simulate(leg, t, pw_q, pw_h)
     r0 = meas - nominal_run.theta_deg
     noise = noise_floor(r0, fs, leg.frequency_hz)
-    filter_kind, rolloff = sensor_filter(r0, fs, leg.frequency_hz)
+    filter_kind, filter_misfit = sensor_filter(r0, fs, leg.frequency_hz)
     prob = _Problem(leg, t, pw_q, pw_h, meas, noise, filter_kind)
 
     fits: dict[tuple[str, ...], Fit] = {(): prob.finish((), {})}
@@ -295,7 +295,8 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
         "noise_floor_deg": round(noise.rms_deg, 4),
         "measurement_lag_ms": round(1e3 * final.lag_s, 2),
         "measurement_filter": filter_kind,
-        "measurement_rolloff_log10": round(rolloff, 2) if math.isfinite(rolloff) else None,
+        "measurement_filter_misfit_db": round(filter_misfit, 2) if math.isfinite(filter_misfit) else None,
+        "measurement_filter_lag_ms": round(1e3 * prob.sensor_lag_s, 2),
         "noise_floor_nrmsd_pct": _pct(noise.rms_deg, meas[:n_fit]),
         "heldout_noise_floor_nrmsd_pct": _pct(noise.rms_deg, meas[n_fit:]),
     }
@@ -315,10 +316,10 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
                for e in ranked]
     top = ranked[0] if ranked else "none"
     explanation = explain(ranked, final, leg, sig_text, unexplained, res_sig)
-    if filter_kind == "causal":
-        explanation += (f" The noise spectrum shows the 30 Hz anti-noise filter applied causally: the recorded angle "
-                        f"lags by its {1e3 * final.lag_s:.1f} ms group delay, allowed for in every model.")
-    elif final.lag_s > 2e-3:
+    if prob.sensor_lag_s > 0 and LAG in chosen:
+        explanation += (f" The noise spectrum shows the 30 Hz anti-noise filter applied causally: its "
+                        f"{1e3 * prob.sensor_lag_s:.1f} ms lag is not counted in the electromechanical delay.")
+    if final.lag_s > 2e-3:
         explanation += (f" The recorded angle lags every model by {1e3 * final.lag_s:.0f} ms, no more than the "
                         "30 Hz anti-noise filter adds when applied causally: treated as the sensor's lag, not as physiology.")
     r_base = meas - fits[()].theta_deg  # the nominal model seen through the sensor (its lag, if any)
@@ -355,8 +356,13 @@ def effect_size(effect: str, fit: Fit) -> float:
     if effect in ("fatigue", "potentiation"):
         return abs(100.0 * float(fit.mu_q[-1]) - 100.0)
     if effect == "electromechanical_delay":
-        return p["delay_ms"]
+        return physiological_delay_ms(fit)
     return p["torque_at_60deg_nm"]
+
+
+def physiological_delay_ms(fit: Fit) -> float:
+    """The fitted delay less what a causally applied anti-noise filter adds to it."""
+    return max(fit.params[LAG]["delay_ms"] - 1e3 * fit.sensor_lag_s, 0.0)
 
 
 def _report_params(effect: str, fit: Fit, leg: LegParams) -> dict[str, float]:
@@ -370,7 +376,11 @@ def _report_params(effect: str, fit: Fit, leg: LegParams) -> dict[str, float]:
         p["capacity_end_pct"] = 100.0 * float(fit.mu_q[-1])
     elif effect == "passive_stiffness":
         p["width_deg"] = math.degrees(p["width_rad"])
-    return {k: round(v, 4) for k, v in p.items()}
+    elif effect == LAG:
+        p["total_delay_ms"] = p["delay_ms"]
+        p["sensor_lag_ms"] = 1e3 * fit.sensor_lag_s
+        p["delay_ms"] = physiological_delay_ms(fit)
+    return {k: round(float(v), 4) for k, v in p.items()}
 
 
 def signature(t_s, pw_q_us, measured_deg, nominal_run, leg: LegParams, corrected_deg=None) -> dict:
@@ -480,7 +490,8 @@ def _effect_words(effect: str, fit: Fit, leg: LegParams) -> str:
                 f"{100 * fit.mu_q[-1]:.0f} % of the initial value by the end (time constant {p['t_pot_s']:.0f} s, "
                 f"ceiling {100 * p['mu_max']:.0f} %).")
     if effect == "electromechanical_delay":
-        return f"Force follows each pulse {p['delay_ms']:.0f} ms later than the model says (electromechanical delay)."
+        return (f"Force follows each pulse {physiological_delay_ms(fit):.0f} ms later than the model says "
+                "(electromechanical delay).")
     side = p.get("one_sided", 0.0)
     where = ("symmetric about rest" if side < 0.25 else "acting mostly toward full extension" if side > 0.75
              else "stronger toward full extension than toward flexion")

@@ -71,39 +71,56 @@ def windows(t_s: np.ndarray, residual_deg: np.ndarray, noise: NoiseFloor) -> lis
 
 
 SENSOR_FILTER = (4, 30.0)  # SPEC/seed: the measured angle is low-passed by a 4th-order 30 Hz Butterworth
-FILTER_KINDS = {"none": 0, "causal": 2, "zero_phase": 4}  # power of |H| the noise spectrum shows
+# how it may have been applied: (Butterworth order designed, passes); one pass lags by its group delay
+FILTER_KINDS = {"none": (0, 0), "causal": (4, 1), "zero_phase": (4, 2),
+                "zero_phase_2x2": (2, 2),  # a 2nd-order design run forward and back ("4th-order zero-lag")
+                "causal_2nd_order": (2, 1)}
+SHAPE_BAND_HZ = (12.0, 34.0)  # above the movement; below where a 2-decimal CSV's rounding noise shows
+
+
+def _gain(kind: str, f: np.ndarray, fs_hz: float) -> np.ndarray:
+    order, passes = FILTER_KINDS[kind]
+    if passes == 0:
+        return np.ones(f.size)
+    b, a = signal.butter(order, SENSOR_FILTER[1] / (0.5 * fs_hz))
+    _, h = signal.freqz(b, a, worN=f, fs=fs_hz)
+    return np.abs(h) ** (2 * passes)
 
 
 def sensor_filter(residual_deg: np.ndarray, fs_hz: float, stim_hz: float = 20.0) -> tuple[str, float]:
-    """How the anti-noise filter was applied, read off the noise spectrum's roll-off just above the
-    cut-off: 'zero_phase' (forward-backward, |H|^4, no lag), 'causal' (|H|^2, lags by its group delay),
-    'none' (flat) or 'unknown' (sampling too slow to tell). Returns the kind and log10 of the measured
-    power ratio (roll-off band / 6-14 Hz)."""
-    order, fc = SENSOR_FILTER
-    hi = (fc + 4.0, fc + 8.0)
-    if hi[1] >= 0.5 * fs_hz - 1.0:
+    """How the anti-noise filter was applied, read off the shape of the noise spectrum between 12 and
+    34 Hz: the kind of ``FILTER_KINDS`` whose power gain, up to a level, fits the measured log-spectrum
+    best ('unknown' when the sampling is too slow to tell). Returns the kind and the RMS misfit (dB)."""
+    fc = SENSOR_FILTER[1]
+    if fc + 6.0 >= 0.5 * fs_hz:
         return "unknown", float("nan")
     x = signal.detrend(np.asarray(residual_deg, float))
     f, pxx = signal.welch(x, fs=fs_hz, nperseg=min(256, max(32, x.size // 4)))
     near_stim = np.zeros(f.size, bool)
-    for k in range(1, int(0.5 * fs_hz / stim_hz) + 1):
-        near_stim |= np.abs(f - k * stim_hz) < 1.6
-    lo_band = (f >= 6.0) & (f <= 14.0) & ~near_stim
-    hi_band = (f >= hi[0]) & (f <= hi[1]) & ~near_stim
-    if lo_band.sum() < 2 or hi_band.sum() < 2:
+    for k in range(1, int(0.5 * fs_hz / stim_hz) + 1):  # pulse-rate ripple and its sidebands are not noise
+        near_stim |= np.abs(f - k * stim_hz) < 2.5
+    band = (f >= SHAPE_BAND_HZ[0]) & (f <= min(SHAPE_BAND_HZ[1], 0.5 * fs_hz - 2.0)) & ~near_stim & (pxx > 0)
+    if band.sum() < 8:
         return "unknown", float("nan")
-    measured = math.log10(max(float(np.mean(pxx[hi_band]) / np.mean(pxx[lo_band])), 1e-12))
-    b, a = signal.butter(order, fc / (0.5 * fs_hz))
-    _, h = signal.freqz(b, a, worN=f, fs=fs_hz)
-    g = np.abs(h)
-    expected = {k: math.log10(max(float(np.mean(g[hi_band] ** n) / np.mean(g[lo_band] ** n)), 1e-12))
-                for k, n in FILTER_KINDS.items()}
-    return min(expected, key=lambda k: abs(expected[k] - measured)), measured
+    logp = 10.0 * np.log10(pxx[band])
+    misfit = {}
+    for kind in FILTER_KINDS:
+        d = logp - 10.0 * np.log10(np.maximum(_gain(kind, f[band], fs_hz), 1e-12))
+        misfit[kind] = float(np.sqrt(np.mean((d - d.mean()) ** 2)))
+    best = min(misfit, key=misfit.get)
+    return best, misfit[best]
 
 
-def causal_lag_s(fs_hz: float) -> float:
+def filter_lag_s(kind: str, fs_hz: float) -> float:
+    """Low-frequency group delay (s) the measurement chain adds when filtered as ``kind`` (0 if none)."""
+    if kind not in FILTER_KINDS or FILTER_KINDS[kind][1] != 1:
+        return 0.0
+    return causal_lag_s(fs_hz, FILTER_KINDS[kind][0])
+
+
+def causal_lag_s(fs_hz: float, order: int = SENSOR_FILTER[0]) -> float:
     """Low-frequency group delay (s) of the anti-noise filter applied causally (0 if it cannot exist)."""
-    order, fc = SENSOR_FILTER
+    fc = SENSOR_FILTER[1]
     if fc >= 0.5 * fs_hz:
         return 0.0
     b, a = signal.butter(order, fc / (0.5 * fs_hz))
