@@ -176,15 +176,17 @@ def test_diagnosis_never_imports_the_generator():
         assert not any("generator" in m or "benchmark" in m for m in imported), name
 
 
-@pytest.mark.parametrize("kind", ["zero_phase", "causal", "none"])
-def test_sensor_filter_is_read_from_the_noise_spectrum(kind):
+@pytest.mark.parametrize("decimals", [4, 2])
+@pytest.mark.parametrize("kind", ["zero_phase", "causal", "none", "zero_phase_2x2"])
+def test_sensor_filter_is_read_from_the_noise_spectrum(kind, decimals):
     rng = np.random.default_rng(11)
     b, a = signal.butter(4, 30.0 / 50.0)
-    e = rng.normal(0.0, 0.3, 9001)
+    b2, a2 = signal.butter(2, 30.0 / 50.0)
+    e = rng.normal(0.0, 0.3, 3001)
     x = {"zero_phase": lambda v: signal.filtfilt(b, a, v), "causal": lambda v: signal.lfilter(b, a, v),
-         "none": lambda v: v}[kind](e)
-    slow = 20.0 * np.sin(2 * np.pi * 0.1 * np.arange(9001) / FS_HZ)  # model error lives below 3 Hz
-    assert sensor_filter(x + slow, FS_HZ)[0] == kind
+         "none": lambda v: v, "zero_phase_2x2": lambda v: signal.filtfilt(b2, a2, v)}[kind](e)
+    slow = 20.0 * np.sin(2 * np.pi * 0.1 * np.arange(3001) / FS_HZ)  # model error lives below 3 Hz
+    assert sensor_filter(np.round(x + slow, decimals) - slow, FS_HZ)[0] == kind  # CSV rounding does not fool it
     assert causal_lag_s(FS_HZ) == pytest.approx(9.5e-3, abs=0.1e-3)  # 4th-order 30 Hz Butterworth at 100 Hz
 
 

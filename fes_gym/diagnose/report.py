@@ -35,6 +35,9 @@ def markdown(d: Diagnosis, recording: str) -> str:
         d.explanation, "",
         "## Evidence", "",
         f"- Noise floor estimated from the residual's 8-25 Hz band: {f['noise_floor_deg']:.3f} deg RMS.",
+        f"- Anti-noise filter, read from the shape of the noise spectrum (12-34 Hz): {f['measurement_filter']}"
+        + (f" (lags the angle by {f['measurement_filter_lag_ms']:.1f} ms)" if f["measurement_filter_lag_ms"] else "")
+        + f"; measurement lag fitted with the final model: {f['measurement_lag_ms']:.1f} ms.",
         f"- Residual of the nominal model: {d.signature_text.removeprefix('Signature: ')}",
         f"- {len(d.windows)} window(s) where the smoothed residual stands above the noise: "
         + (", ".join(f"{a:.2f}-{b:.2f} s" for a, b in d.windows[:12]) + (" ..." if len(d.windows) > 12 else "") if d.windows else "none") + ".",
