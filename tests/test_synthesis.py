@@ -67,6 +67,20 @@ def test_strategy3_reaches_the_final_state_within_eq14(complete):
     assert abs(crit["final_theta_deg"] - 30.0) <= 1.0 and abs(crit["final_dtheta_deg_s"]) <= 5.0
 
 
+def test_strategy3_honours_every_path_constraint_of_eq14(leg, complete):
+    r, _ = complete["s3"]
+    lim = S.Strategy3Limits()
+    sim = S.replay(leg, r)
+    rows = slice(None, None, lim.every_rows)  # where Eq. 14 is imposed; between them within 0.1 deg/s
+    for every, tol in ((rows, lim.path_tol), (slice(None), 0.1)):
+        th, om = sim.theta_deg[every], sim.dtheta_deg_s[every]
+        assert lim.theta_min_deg - tol <= th.min() and th.max() <= lim.theta_max_deg + tol
+        assert np.abs(om).max() <= lim.dtheta_max_deg_s + tol
+        assert om.max() <= lim.direction_slack_deg_s + tol  # one direction: extension only
+    assert abs(sim.theta_deg[-1] - 30.0) <= lim.final_angle_tol_deg
+    assert abs(sim.dtheta_deg_s[-1]) <= lim.final_velocity_tol_deg_s
+
+
 def test_strategy3_has_clearly_lower_muscular_effort(complete):
     e_mus = {k: complete[k][1]["e_mus"] for k in ("s1", "s2", "s3")}
     assert e_mus["s3"] < 0.9 * min(e_mus["s1"], e_mus["s2"])

@@ -3,6 +3,10 @@
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
 import time
 
 import numba
@@ -13,6 +17,7 @@ from fes_gym import criteria
 from fes_gym.subjects import load_subject
 from fes_gym.synthesis.mpc import MPCController, run_closed_loop
 from fes_gym.synthesis.problem import PatternModel
+from fes_gym.synthesis.runtime import BLAS_THREAD_VARS
 from fes_gym.synthesis.strategies import (
     INIT_FRACTION, N_SAMPLES, START_DEG, T_END_S, TARGET_DEG, WEIGHTINGS, replay, strategy1, tracking_cost,
 )
@@ -67,11 +72,24 @@ def bench_synthesis(threads: int = 1) -> dict:
     }
 
 
+ONE_CORE_ENV = {**{v: "1" for v in BLAS_THREAD_VARS}, "NUMBA_NUM_THREADS": "1"}
+
+
+def bench_one_core() -> dict:
+    """``bench_synthesis`` in a fresh process with every thread pool at 1 (BLAS included:
+    see ``runtime``)."""
+    done = subprocess.run([sys.executable, "-m", "fes_gym.synthesis.bench", "--json"], capture_output=True, text=True,
+                          env={**os.environ, **ONE_CORE_ENV}, check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"synthesis benchmark failed: {done.stderr.strip().splitlines()[-1:]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
 def section(quick: bool = False) -> dict:
     """The synthesis section of ``results/bench.md`` (``quick`` is accepted for the interface; the
     solves are the same, they are short)."""
-    r = bench_synthesis()
-    return {"title": "Synthesis (S6L, one core)", "rows": [
+    r = bench_one_core()
+    return {"title": "Synthesis (S6L, one core: one process, BLAS and numba at 1 thread)", "rows": [
         (f"strategy 1 solve, ours ({r['strategy1_rollout_batches']} rollout batches, NRMSD "
          f"{r['strategy1_nrmsd_pct']:.2f} %)", f"{r['strategy1_solve_s']:.2f} s", "<= 2 s"),
         (f"strategy 1 solve, plain scipy L-BFGS-B default FD ({r['plain_scipy_nfev']} evaluations, NRMSD "
@@ -83,5 +101,9 @@ def section(quick: bool = False) -> dict:
 
 
 if __name__ == "__main__":
-    for k, v in bench_synthesis().items():
-        print(f"{k}: {v}")
+    result = bench_synthesis()
+    if "--json" in sys.argv[1:]:
+        print(json.dumps(result))
+    else:
+        for k, v in result.items():
+            print(f"{k}: {v}")

@@ -54,6 +54,7 @@ class Strategy3Limits:
     final_angle_tol_deg: float = 0.5
     final_velocity_tol_deg_s: float = 2.0
     every_rows: int = 5  # path constraints every 0.05 s
+    path_tol: float = 2e-3  # numerical tolerance on the path constraints (deg, deg/s), on the pattern as written
 
 
 class SynthesisFailed(RuntimeError):
@@ -296,7 +297,7 @@ def strategy3(leg: LegParams, *, limits: Strategy3Limits = Strategy3Limits(), we
     def feasible(z) -> tuple[bool, np.ndarray, float]:
         traj = model.evaluate(z, with_gradient=False).nominal
         e, g = eq(traj), ineq(traj)
-        return bool(np.all(np.abs(e) <= 1.0) and g.min() >= -1e-3), e, float(g.min())
+        return bool(np.all(np.abs(e) <= 1.0) and g.min() >= -limits.path_tol), e, float(g.min())
 
     t0 = time.perf_counter()
     z = np.full(model.n_vars, INIT_FRACTION)
@@ -340,13 +341,14 @@ def strategy3(leg: LegParams, *, limits: Strategy3Limits = Strategy3Limits(), we
     sqp_ok = bool(res.success) and finite and feasible(np.clip(res.x, 0.0, 1.0))[0]
     pen_ok = penalty_ok and feasible(penalty_z)[0]
     z_best = np.clip(res.x, 0.0, 1.0) if sqp_ok else penalty_z
-    ok, e, g_min = feasible(z_best)
-    ok = ok and (sqp_ok or pen_ok)
     pw_q, pw_h, _ = _safe_samples(model, z_best)
+    z_written = np.concatenate([pw_q, pw_h]) / model.pw_max_us  # Eq. 14 checked on the pattern as written
+    ok, e, g_min = feasible(z_written)
+    ok = ok and (sqp_ok or pen_ok)
     msg = "; ".join(stages) + ("" if ok else f"; Eq. 14 violated (final error {e[0] * limits.final_angle_tol_deg:.3g} deg, "
                                f"{e[1] * limits.final_velocity_tol_deg_s:.3g} deg/s, worst path {g_min:.3g})")
     r = SynthesisResult("strategy3", leg.name, ok, msg, pw_q, pw_h, model.sample_s, int(res.nit), cache.n_batches,
-                        elapsed, float(effort_cost(model.evaluate(z_best, with_gradient=False).nominal, weights)),
+                        elapsed, float(effort_cost(model.evaluate(z_written, with_gradient=False).nominal, weights)),
                         weighting=1)
     r.extra.update(limits=dict(limits.__dict__), result_from="SLSQP" if sqp_ok else "penalty Gauss-Newton")
     return r
