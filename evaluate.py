@@ -42,6 +42,8 @@ METRIC_KEYS = ("nrmsd_pct", "e_mus", "e_art_w", "mean_r_co", "max_pw_q_us", "max
 SAC_TRACK_NRMSD_PCT = 5.0
 SAC_TRACK_EMUS_RATIO = 1.5
 CLOSED_LOOP_NRMSD_RATIO = 0.5
+SAC_TRACK_MAX_MINUTES = 30.0
+SCENARIO_SAC_TRACK = "sac_track_S6L"
 
 
 def scenarios() -> dict[str, dict]:
@@ -187,8 +189,9 @@ def _plain(v):
     return round(float(v), 5)
 
 
-def check_targets(res: dict) -> list[dict]:
-    """Each target of issue 4 against what was measured: met, missed or not measurable."""
+def check_targets(res: dict, models: dict | None = None) -> list[dict]:
+    """Each target of issue 4 against what was measured: met, missed or not measurable. ``models``
+    (stem -> train.py config) adds the SAC track model's training wall time (<= 30 min)."""
     out = []
     track = res["track_S6L"]["policies"]
     sac, oracle = track["SAC"], track["oracle"]
@@ -202,6 +205,13 @@ def check_targets(res: dict) -> list[dict]:
         else:
             ok = None if ok else False
             detail += "; E_mus ratio not measurable: no oracle pattern"
+        cfg = (models or {}).get(SCENARIO_SAC_TRACK)
+        if cfg and "wall_time_s" in cfg:
+            minutes = cfg["wall_time_s"] / 60.0
+            if minutes > SAC_TRACK_MAX_MINUTES:
+                ok = False
+            detail += (f"; trained {minutes:.1f} min, {cfg.get('timesteps_done', '?')} steps "
+                       f"(target <= {SAC_TRACK_MAX_MINUTES:g} min on 2 cores)")
         out.append({"target": "SAC on nominal track S6L", "met": ok, "detail": detail})
     else:
         out.append({"target": "SAC on nominal track S6L", "met": None, "detail": sac["reason"]})
@@ -384,7 +394,7 @@ def main(argv: list[str] | None = None) -> int:
     for cfg_path in sorted(MODELS_DIR.glob("*.json")):
         models[cfg_path.stem] = json.loads(cfg_path.read_text(encoding="utf-8"))
     command = "python evaluate.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv))
-    report = {"command": command, "scenarios": res, "targets": check_targets(res), "models": models,
+    report = {"command": command, "scenarios": res, "targets": check_targets(res, models), "models": models,
               "learning_curves": plot_learning_curves(models, fig_dir) is not None}
     if not args.no_bench:
         from fes_gym.envs.bench import bench_env

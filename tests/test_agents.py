@@ -183,6 +183,11 @@ def test_targets_are_judged_honestly():
     assert targets["SAC <= 0.5 x oracle NRMSD, repetitive + fatigue, S6L"]["met"] is True
     assert targets["MPC <= 0.5 x oracle NRMSD, repetitive + fatigue, S6L"]["met"] is False  # ratio 0.6
     assert targets["MPC <= 0.5 x oracle NRMSD, repetitive + fatigue, S9R"]["met"] is None
+    # a track model within the ratios but trained too long misses the target
+    res["track_S6L"]["policies"]["SAC"] = entry(1.0, 0.25)
+    assert evaluate.check_targets(res, {"sac_track_S6L": {"wall_time_s": 1700}})[0]["met"] is True
+    late = evaluate.check_targets(res, {"sac_track_S6L": {"wall_time_s": 2400}})[0]
+    assert late["met"] is False and "40.0 min" in late["detail"]
 
 
 def test_scenarios_cover_the_issue():
