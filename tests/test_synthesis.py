@@ -245,3 +245,28 @@ def test_mpc_leaves_a_plan_at_zero_when_the_reference_moves():
     ctrl.z[:] = 0.0  # what a long rest leaves
     run = run_closed_loop(leg, ctrl.act, ref, 8.0, fatigue=True)
     assert run.nrmsd_pct < 3.0 and run.pw_q_us.max() > 100.0
+
+
+def test_committed_patterns_are_within_pw_max_and_replay_as_reported():
+    """results/synthesis/patterns/: every file within [0, PW_max], and each replays to the NRMSD that
+    synthesis.json reports for it."""
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "results" / "synthesis"
+    paths = sorted((root / "patterns").glob("*.csv"))
+    if not paths:
+        pytest.skip("no committed patterns")
+    names = {p.stem for p in paths}
+    assert {"strategy1_S6L", "strategy1_w2_S6L", "strategy2_S6L", "strategy3_S6L"} <= names
+    assert {f"reduced_{n}" for n in SUBJECTS} <= names
+    report = json.loads((root / "synthesis.json").read_text())
+    for path in paths:
+        proto = read_protocol(path)
+        assert _in_pw_range(proto.pw_q_us, proto.pw_h_us), path.name
+        if path.stem.startswith("reduced_"):
+            leg = load_subject(proto.metadata["subject"])
+            sim = simulate(leg, proto.t_s, proto.pw_q_us, proto.pw_h_us)
+            ref = criteria.repetitive_reference(proto.t_s, criteria.repetitive_amplitude_deg(leg.name))
+            expected = report["reduced"][leg.name]["nrmsd_pct"]
+            assert criteria.nrmsd(sim.theta_deg, ref) == pytest.approx(expected, rel=1e-3, abs=1e-3), path.name

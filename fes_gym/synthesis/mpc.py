@@ -17,6 +17,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.optimize import least_squares
 
@@ -100,6 +101,16 @@ class MPCController:
         self.fcm_scale = float(np.clip(self.fcm_scale + 0.5 * step, lo, hi))
 
     def act(self, t_s: float, measured_theta_deg: float, measured_dtheta_deg_s: float) -> tuple[float, float]:
+        # A re-plan's batch is a few short rollouts: numba's thread pool costs more than it gives (on a
+        # busy 2-core machine a mean of 17-40 ms instead of 4 ms), so the controller runs on one thread.
+        threads = numba.get_num_threads()
+        numba.set_num_threads(1)
+        try:
+            return self._act(t_s, measured_theta_deg, measured_dtheta_deg_s)
+        finally:
+            numba.set_num_threads(threads)
+
+    def _act(self, t_s: float, measured_theta_deg: float, measured_dtheta_deg_s: float) -> tuple[float, float]:
         t0 = time.perf_counter()
         state = self._stepper.state
         valid = math.isfinite(measured_theta_deg) and math.isfinite(measured_dtheta_deg_s)
