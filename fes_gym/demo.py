@@ -1,4 +1,6 @@
-"""``make demo``: simulate the default protocol on S6L and write its CSV and figure under results/demo/.
+"""``make demo`` (first part): simulate the default protocol on S6L, then synthesise the paper's three
+strategies for S6L, writing each CSV and figure under results/demo/ (``make demo`` then runs
+``evaluate.py``).
 
 The default protocol (10 s at 100 Hz, 20 Hz pulses): a quadriceps ramp 0 -> 350 us over 1 s from
 t = 0.5 s, held to 4.5 s; a hamstrings burst of 250 us from 5 to 6 s that flexes the knee past rest; then a
@@ -15,6 +17,8 @@ import numpy as np
 from fes_gym.cli import run
 from fes_gym.io import write_protocol
 from fes_gym.simulate import main as simulate_main
+from fes_gym.synthesis.runtime import reexec_with_one_blas_thread
+from fes_gym.synthesize import main as synthesize_main
 
 RESULTS = Path("results/demo")
 
@@ -34,9 +38,15 @@ def main(argv=None) -> int:
     t, pw_q, pw_h = default_protocol()
     protocol = write_protocol(RESULTS / "protocol_default.csv", t, pw_q, pw_h,
                               metadata={"subject": "S6L", "frequency_hz": "20", "notes": "fes_gym.demo default protocol"})
-    return simulate_main([str(protocol), "--subject", "S6L", "--out", str(RESULTS / "simulation_S6L.csv"),
-                          "--plot", str(RESULTS / "simulation_S6L.png")])
+    status = simulate_main([str(protocol), "--subject", "S6L", "--out", str(RESULTS / "simulation_S6L.csv"),
+                            "--plot", str(RESULTS / "simulation_S6L.png")])
+    for strategy in ("1", "2", "3"):
+        name = RESULTS / f"strategy{strategy}_S6L"
+        status = status or synthesize_main(["--strategy", strategy, "--subject", "S6L", "--out", f"{name}.csv",
+                                            "--plot", f"{name}.png"])
+    return status
 
 
 if __name__ == "__main__":
+    reexec_with_one_blas_thread("fes_gym.demo")
     sys.exit(run(main, prog="python -m fes_gym.demo"))
