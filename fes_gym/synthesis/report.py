@@ -211,6 +211,9 @@ def main(argv=None) -> int:
     fig5(data, summary, out / "fig5_criteria.png")
     print(f"complete system done ({time.perf_counter() - t0:.0f} s)", flush=True)
     plain = plain_scipy_strategy1()
+    leg = load_subject("S6L")
+    qn = strategy1(leg, solver="lbfgsb", max_batches=400)  # the paper's quasi-Newton on the same gradients
+    quasi_newton = _summary(qn, pattern_criteria(replay(leg, qn), qn.reference_deg))
     red, patterns = reduced_all(out, 0.5 if args.quick else REDUCED_SAMPLE_S)
     print(f"reduced done ({time.perf_counter() - t0:.0f} s)", flush=True)
     rows = [table2_row(n, sample_s=patterns[n].sample_s, pattern_first=patterns[n])[0] for n in SUBJECTS]
@@ -219,7 +222,8 @@ def main(argv=None) -> int:
     mpc_rows, traces = mpc_study(patterns, SUBJECTS[:1] if args.quick else SUBJECTS)
     fig_mpc(traces, out / "fig_mpc.png")
     (out / "mpc.md").write_text(mpc_markdown(mpc_rows))
-    result = {"complete_system_S6L": summary, "plain_scipy_strategy1": plain, "reduced": red,
+    result = {"complete_system_S6L": summary, "plain_scipy_strategy1": plain,
+              "strategy1_w1_lbfgsb": quasi_newton, "reduced": red,
               "table2": rows_as_dicts(rows), "table2_paper": PAPER_TABLE2, "mpc": mpc_rows}
     (out / "synthesis.json").write_text(json.dumps(result, indent=1, default=float))
     (out / "synthesis.md").write_text(synthesis_markdown(result))
@@ -284,7 +288,14 @@ def synthesis_markdown(res) -> str:
     p = res["plain_scipy_strategy1"]
     lines += ["", f"Plain `scipy.optimize.minimize(method='L-BFGS-B')` with its default finite differences on the same "
               f"strategy-1 problem: {p['solve_time_s']:.2f} s, {p['nfev']} cost evaluations, NRMSD {p['nrmsd_pct']:.2f} %, "
-              f"message: {p['message']}.", "", "## The paper's findings on our model", ""]
+              f"message: {p['message']}.", ""]
+    q, s1_ = res["strategy1_w1_lbfgsb"], cs["strategy1_w1"]
+    lines += [f"L-BFGS-B (`solver=\"lbfgsb\"`, the paper's quasi-Newton) on our batched forward-difference gradients, "
+              f"same problem, 400 batches at most: success {q['success']} ({q['message']}), {q['rollout_batches']} batches, "
+              f"{q['solve_time_s']:.2f} s, NRMSD {q['nrmsd_pct']:.3f} %, E_mus {q['e_mus']:.4f}, mean R_co {q['mean_r_co']:.4f}. "
+              f"The trust-region Gauss-Newton used for the results: cost {s1_['cost']:.4g} in {s1_['rollout_batches']} batches "
+              f"against L-BFGS-B's {q['cost']:.4g} in {q['rollout_batches']}.",
+              "", "## The paper's findings on our model", ""]
     s1, s1w2, s2, s3 = cs["strategy1_w1"], cs["strategy1_w2"], cs["strategy2_w1"], cs["strategy3"]
     def ok(b):
         return "holds" if b else "**does not hold**"
