@@ -33,6 +33,9 @@ from fes_gym.synthesis.table2 import (  # noqa: E402
 )
 
 
+COMMAND = ["python -m fes_gym.synthesis.report"]  # the command line that made the files, for their headers
+
+
 def _summary(r, crit) -> dict:
     return {"strategy": r.strategy, "weighting": r.weighting, "success": r.success, "message": r.message,
             "solve_time_s": r.solve_time_s, "iterations": r.n_iter, "rollout_batches": r.n_rollout_batches,
@@ -202,6 +205,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="results/synthesis")
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
+    COMMAND[0] = " ".join(["python -m fes_gym.synthesis.report", *(sys.argv[1:] if argv is None else argv)])
     out = Path(args.out)
     (out / "patterns").mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -217,7 +221,7 @@ def main(argv=None) -> int:
     red, patterns = reduced_all(out, 0.5 if args.quick else REDUCED_SAMPLE_S)
     print(f"reduced done ({time.perf_counter() - t0:.0f} s)", flush=True)
     rows = [table2_row(n, sample_s=patterns[n].sample_s, pattern_first=patterns[n])[0] for n in SUBJECTS]
-    (out / "table2.md").write_text(TABLE2_HEAD + table2_markdown(rows) + TABLE2_TAIL)
+    (out / "table2.md").write_text(TABLE2_HEAD + table2_markdown(rows) + TABLE2_TAIL.format(command=COMMAND[0]))
     print(f"table 2 done ({time.perf_counter() - t0:.0f} s)", flush=True)
     mpc_rows, traces = mpc_study(patterns, SUBJECTS[:1] if args.quick else SUBJECTS)
     fig_mpc(traces, out / "fig_mpc.png")
@@ -241,13 +245,13 @@ No noise, no fatigue: the validation-day leg differs from the model in Fcm only.
 
 """
 TABLE2_TAIL = """
-Regenerate: `python -m fes_gym.synthesis.report`.
+Regenerate: `{command}`.
 """
 
 
 def mpc_markdown(rows) -> str:
     head = ("# Online synthesis (MPC) on the repetitive task, fatigue on\n\n"
-            "Regenerate: `python -m fes_gym.synthesis.report` (this file, `fig_mpc.png`, and the `mpc` entry of\n"
+            f"Regenerate: `{COMMAND[0]}` (this file, `fig_mpc.png`, and the `mpc` entry of\n"
             "`synthesis.json`).\n\n"
             "Controller: `fes_gym.synthesis.mpc.MPCController`, planning with the first-identified leg (no\n"
             "fatigue in its model), horizon 1.2 s in 0.2 s blocks, re-plan every 50 ms (4 Gauss-Newton batches\n"
@@ -278,7 +282,7 @@ def mpc_markdown(rows) -> str:
 def synthesis_markdown(res) -> str:
     cs = res["complete_system_S6L"]
     lines = ["# Synthesis results (S6L complete system; reduced system on all legs)", "",
-             "Regenerate: `python -m fes_gym.synthesis.report` (patterns in `patterns/`).", "",
+             f"Regenerate: `{COMMAND[0]}` (patterns in `patterns/`).", "",
              "| run | success | E_art (W) | E_mus | mean R_co | torque-weighted R_co | NRMSD (%) | final angle (deg) | final velocity (deg/s) | solve (s) | iterations | rollout batches |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for k, d in cs.items():
