@@ -205,3 +205,17 @@ def test_causally_filtered_recording_lag_is_the_sensors(effect):
         assert d.parameters["delay_ms"] == pytest.approx(40.0, abs=2.0)
     else:
         assert d.windows == []
+
+
+def test_one_pw_level_cannot_separate_capacity_from_recruitment():
+    """At a single PW a capacity factor and a recruitment shift change the force alike: say so."""
+    leg = load_subject("S6L")
+    rng = np.random.default_rng(5)
+    t = np.arange(3001) / FS_HZ
+    pw = np.where(np.mod(t, 5.0) < 2.0, 300.0, 0.0)
+    case = make_case(rng, leg, [{"effect": "force_capacity_shift", "form": "fcm_and_kcm", "fcm_factor": 0.7}], 30.0,
+                     noise_deg=0.3, pw_q_us=pw)
+    d = core.diagnose(leg, case.t_s, case.pw_q_us, case.pw_h_us, case.measured_deg)
+    pair = {"force_capacity_shift", "recruitment_shift"}
+    assert d.effect in pair and (pair - {d.effect}) <= set(d.ambiguous_with)
+    assert "cannot tell it apart" in d.explanation

@@ -35,7 +35,7 @@ SIZE_UNIT = {"force_capacity_shift": "Fcm factor", "recruitment_shift": "thresho
              "electromechanical_delay": "delay (ms)", "passive_stiffness": "passive torque at max extension (N m)"}
 
 
-def plan(quick: bool = False) -> list[dict]:
+def plan(quick: bool = False, seed_base: int = 1000) -> list[dict]:
     """The case list: effect(s), form(s), leg, duration, seed."""
     cases = []
     i = 0
@@ -49,7 +49,7 @@ def plan(quick: bool = False) -> list[dict]:
     for k, pair in enumerate(PAIRS):
         cases.append({"effects": [(e, None) for e in pair], "leg": SUBJECTS[(k + 2) % 5], "duration_s": 90.0})
     for n, c in enumerate(cases):
-        c["seed"] = 1000 + n
+        c["seed"] = seed_base + n
         # the measurement chain varies too: every 4th recording filtered causally, every 7th unfiltered;
         # every 3rd also stimulates the hamstrings
         c["filter"] = "causal" if n % 4 == 1 else "none" if n % 7 == 3 else "zero_phase"
@@ -103,6 +103,7 @@ def run_case(spec: dict, work: Path) -> dict:
         "hamstrings": spec["hamstrings"], "filter_found": dj["fit"]["measurement_filter"],
         "truth": true_set, "forms": [e.get("form", "") for e in truth["effects"]],
         "effect": dj["effect"], "found": found, "unexplained": dj["unexplained"], "sizes": sizes,
+        "ambiguous_with": dj["ambiguous_with"],
         "fit": dj["fit"], "true_noise_rms_deg": noise_rms, "elapsed_s": elapsed,
         "window_coverage": float(inside[acts].mean()) if acts.any() else None,
         "window_precision": float((gap[inside] > noise_rms).mean()) if inside.any() else None,
@@ -113,7 +114,7 @@ def _pct(x: float) -> str:
     return f"{100 * x:.0f} %"
 
 
-def report(rows: list[dict]) -> str:
+def report(rows: list[dict], command: str = "python -m fes_gym.diagnose.benchmark") -> str:
     single = [r for r in rows if len(r["truth"]) == 1 and r["truth"][0] != "none"]
     none = [r for r in rows if r["truth"] == ["none"]]
     pairs = [r for r in rows if len(r["truth"]) == 2]
@@ -133,7 +134,7 @@ def report(rows: list[dict]) -> str:
     t30 = [r["elapsed_s"] for r in rows if r["duration_s"] == 30.0]
     lines = [
         "# Diagnosis benchmark (concealed effects)", "",
-        "Made by `python -m fes_gym.diagnose.benchmark` (one numba thread). Recordings from "
+        f"Made by `{command}` (one numba thread; wall time per case in the table). Recordings from "
         "`fes_gym.diagnose.generator`: random quadriceps pulse trains (150-420 us), all five legs, "
         "sensor noise 0.2-0.5 deg, 100 Hz, 4th-order 30 Hz Butterworth (forward-backward; every 4th "
         "recording causal, every 7th unfiltered), every 3rd with hamstring bursts in the quadriceps' rests; "
@@ -149,6 +150,7 @@ def report(rows: list[dict]) -> str:
         f"| held-out corrected NRMSD / noise floor: median, max | {np.median(ratio):.2f}, {np.max(ratio):.2f} | <= 1.5 |",
         f"| cases with that ratio <= 1.5 | {_pct(np.mean(np.array(ratio) <= 1.5))} | |",
         f"| windows cover where the effect acts (median, min) | {_pct(np.median(cov))}, {_pct(np.min(cov))} | |",
+        f"| answers flagged as not separable from another effect | {sum(bool(r.get('ambiguous_with')) for r in rows)}/{len(rows)} | |",
         f"| measurement filter read from the noise (zero_phase / causal / none) | {_pct(np.mean([r['filter'] == r['filter_found'] for r in rows]))} | |",
         f"| time per 90 s recording: median, max | {np.median(t90):.1f} s, {np.max(t90):.1f} s | <= 15 s |",
         f"| time per 30 s recording: median, max | {np.median(t30):.1f} s, {np.max(t30):.1f} s | |" if t30 else "",
@@ -185,18 +187,21 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m fes_gym.diagnose.benchmark")
     ap.add_argument("--quick", action="store_true", help="every 6th case only")
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--seed-base", type=int, default=1000, help="seed of the first case (others follow)")
     args = ap.parse_args(argv)
     numba.set_num_threads(1)  # the target is per core
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        for spec in plan(args.quick):
+        for spec in plan(args.quick, args.seed_base):
             row = run_case(spec, Path(tmp))
             rows.append(row)
             print(f"{row['seed']} {row['leg']} {row['truth']} -> {row['found']} unexplained={row['unexplained']} "
                   f"{row['elapsed_s']:.1f}s", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "benchmark.json").write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
-    (args.out / "benchmark.md").write_text(report(rows), encoding="utf-8")
+    command = "python -m fes_gym.diagnose.benchmark" + (" --quick" if args.quick else "") + (
+        f" --seed-base {args.seed_base}" if args.seed_base != 1000 else "")
+    (args.out / "benchmark.md").write_text(report(rows, command), encoding="utf-8")
     print(f"wrote {args.out / 'benchmark.md'}")
     return 0
 

@@ -43,6 +43,7 @@ MIN_SIZE = {"force_capacity_shift": 0.08, "recruitment_shift": 12.0, "fatigue": 
             "electromechanical_delay": 12.0, "passive_stiffness": 0.6}
 UNEXPLAINED_RMS_RATIO = 1.5  # corrected residual RMS above 1.5 x noise floor ...
 UNEXPLAINED_SMOOTH_RATIO = 2.5  # ... or its slow part above 2.5 x the smoothed noise: structure remains
+AMBIGUOUS_GAIN = 10.0  # another single effect within this criterion distance of the first fits as well
 SIG_STEP = 0.025  # a change of the measured/model extension ratio worth putting into words
 SENSOR_LAG_MARGIN = 1.25  # the measurement lag allowed is this x the filter's causal group delay
 LAG = "electromechanical_delay"  # models with this effect fit the whole delay themselves: no sensor lag
@@ -94,6 +95,7 @@ class Diagnosis:
     candidates: list[dict]
     effects: list[dict]
     unexplained: bool
+    ambiguous_with: list[str] = field(default_factory=list)
     signature: dict = field(default_factory=dict)
     signature_text: str = ""
     residual_windows: list[list[float]] = field(default_factory=list)
@@ -119,6 +121,7 @@ class Diagnosis:
             "candidates": self.candidates,
             "effects": self.effects,
             "unexplained": self.unexplained,
+            "ambiguous_with": self.ambiguous_with,
             "signature": {"text": self.signature_text, **self.signature},
             "residual_windows": self.residual_windows,
             "model": {"fcm": self.fcm, "heldout_fraction": HELDOUT_FRACTION,
@@ -316,6 +319,13 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
                for e in ranked]
     top = ranked[0] if ranked else "none"
     explanation = explain(ranked, final, leg, sig_text, unexplained, res_sig)
+    ambiguous = [e for e in singles[1:] if ranked and e not in ranked
+                 and fits[(e,)].score - fits[(ranked[0],)].score < AMBIGUOUS_GAIN]
+    if ambiguous:
+        why = (" (at one PW level a capacity change and a recruitment change look alike)"
+               if {ranked[0], *ambiguous} <= {"force_capacity_shift", "recruitment_shift"} else "")
+        explanation += (" This recording cannot tell it apart from " + " or ".join(ambiguous) + ", which fits as well"
+                        + why + ": a protocol with more varied stimulation would.")
     if prob.sensor_lag_s > 0 and LAG in chosen:
         explanation += (f" The noise spectrum shows the 30 Hz anti-noise filter applied causally: its "
                         f"{1e3 * prob.sensor_lag_s:.1f} ms lag is not counted in the electromechanical delay.")
@@ -327,7 +337,7 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
         subject=leg.name, effect=top, explanation=explanation, windows=windows(t, r_base, noise),
         parameters=effects[0]["parameters"] if effects else {}, fit=fit_fig, candidates=candidates,
         effects=effects if effects else [{"effect": "none", "parameters": {}, "explained_pct": 0.0}],
-        unexplained=unexplained, signature=sig, signature_text=sig_text,
+        unexplained=unexplained, ambiguous_with=ambiguous, signature=sig, signature_text=sig_text,
         residual_windows=windows(t, rc, noise), noise=noise, t_s=t, measured_deg=meas, nominal_deg=nom,
         corrected_deg=final.theta_deg, pw_q_us=pw_q, pw_h_us=pw_h, n_fit=n_fit, fcm=leg.fcm,
         elapsed_s=time.perf_counter() - t0,

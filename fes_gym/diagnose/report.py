@@ -18,7 +18,8 @@ from fes_gym.diagnose.core import Diagnosis  # noqa: E402
 def paragraph(d: Diagnosis) -> str:
     """The finding as one paragraph (what the CLI prints)."""
     f = d.fit
-    named = ", ".join(f"{e['effect']} ({e['explained_pct']:.0f} % of the mismatch)" for e in d.effects)
+    named = ", ".join(f"{e['effect']} ({e['explained_pct']:.0f} % of the mismatch)" if e["effect"] != "none" else "none"
+                      for e in d.effects)
     return (f"{d.subject}: {d.effect}. {d.explanation} Effects found: {named}. NRMSD nominal -> corrected: "
             f"{f['nominal_nrmsd_pct']:.2f} % -> {f['corrected_nrmsd_pct']:.2f} % on the fitted part, "
             f"{f['heldout_nominal_nrmsd_pct']:.2f} % -> {f['heldout_corrected_nrmsd_pct']:.2f} % on the held-out "
