@@ -21,7 +21,6 @@ from fes_gym.subjects import load_subject
 from fes_gym.synthesis import (
     WEIGHTINGS, SynthesisFailed, pattern_criteria, reduced, replay, strategy1, strategy2, strategy3, write_pattern,
 )
-from fes_gym.synthesis.runtime import reexec_with_one_blas_thread
 
 PROG = "python -m fes_gym.synthesize"
 
@@ -76,5 +75,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    reexec_with_one_blas_thread("fes_gym.synthesize")
     sys.exit(run(main, prog=PROG))

@@ -270,3 +270,19 @@ def test_committed_patterns_are_within_pw_max_and_replay_as_reported():
             ref = criteria.repetitive_reference(proto.t_s, criteria.repetitive_amplitude_deg(leg.name))
             expected = report["reduced"][leg.name]["nrmsd_pct"]
             assert criteria.nrmsd(sim.theta_deg, ref) == pytest.approx(expected, rel=1e-3, abs=1e-3), path.name
+
+
+def test_solves_run_with_one_blas_thread_and_restore_it(leg, monkeypatch):
+    from fes_gym.synthesis import runtime
+
+    before = runtime.blas_threads()
+    seen = []
+
+    def spy(fun, z0, **kwargs):
+        seen.append(runtime.blas_threads())
+        return _broken_solver(np.nan)(fun, z0)
+
+    monkeypatch.setattr(S, "least_squares", spy)
+    S.strategy1(leg)
+    assert seen and all(n == 1 for n in seen[0])
+    assert runtime.blas_threads() == before

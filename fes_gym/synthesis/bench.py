@@ -17,7 +17,6 @@ from fes_gym import criteria
 from fes_gym.subjects import load_subject
 from fes_gym.synthesis.mpc import MPCController, run_closed_loop
 from fes_gym.synthesis.problem import PatternModel
-from fes_gym.synthesis.runtime import BLAS_THREAD_VARS
 from fes_gym.synthesis.strategies import (
     INIT_FRACTION, N_SAMPLES, START_DEG, T_END_S, TARGET_DEG, WEIGHTINGS, replay, strategy1, tracking_cost,
 )
@@ -72,7 +71,7 @@ def bench_synthesis(threads: int = 1) -> dict:
     }
 
 
-ONE_CORE_ENV = {**{v: "1" for v in BLAS_THREAD_VARS}, "NUMBA_NUM_THREADS": "1"}
+ONE_CORE_ENV = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
 
 
 def bench_one_core() -> dict:

@@ -26,6 +26,7 @@ from fes_gym.model import LegParams
 from fes_gym.model.layout import FCM, KCM, MU_Q, OMEGA, QUAD, THETA
 from fes_gym.simulate import Stepper
 from fes_gym.synthesis.problem import QUADRICEPS, PatternModel
+from fes_gym.synthesis.runtime import one_blas_thread
 from fes_gym.synthesis.strategies import INIT_FRACTION, WEIGHTINGS, Weights, tracking_residuals
 
 
@@ -106,7 +107,8 @@ class MPCController:
         threads = numba.get_num_threads()
         numba.set_num_threads(1)
         try:
-            return self._act(t_s, measured_theta_deg, measured_dtheta_deg_s)
+            with one_blas_thread():
+                return self._act(t_s, measured_theta_deg, measured_dtheta_deg_s)
         finally:
             numba.set_num_threads(threads)
 

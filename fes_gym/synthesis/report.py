@@ -24,7 +24,6 @@ from fes_gym import criteria  # noqa: E402
 from fes_gym.subjects import SUBJECTS, load_subject  # noqa: E402
 from fes_gym.synthesis.bench import plain_scipy_strategy1  # noqa: E402
 from fes_gym.synthesis.mpc import MPCController, pattern_policy, run_closed_loop  # noqa: E402
-from fes_gym.synthesis.runtime import reexec_with_one_blas_thread  # noqa: E402
 from fes_gym.synthesis.strategies import (  # noqa: E402
     REDUCED_SAMPLE_S, TARGET_DEG, pattern_criteria, reduced, replay, strategy1, strategy2, strategy3, write_pattern,
 )
@@ -392,5 +391,4 @@ NOTES = """
 
 
 if __name__ == "__main__":
-    reexec_with_one_blas_thread("fes_gym.synthesis.report")
     sys.exit(main())
