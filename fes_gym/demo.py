@@ -17,7 +17,6 @@ import numpy as np
 from fes_gym.cli import run
 from fes_gym.io import write_protocol
 from fes_gym.simulate import main as simulate_main
-from fes_gym.synthesis.runtime import reexec_with_one_blas_thread
 from fes_gym.synthesize import main as synthesize_main
 
 RESULTS = Path("results/demo")
@@ -48,5 +47,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    reexec_with_one_blas_thread("fes_gym.demo")
     sys.exit(run(main, prog="python -m fes_gym.demo"))
