@@ -325,6 +325,11 @@ def synthesis_markdown(res) -> str:
                  f"{ok(all(r['nrmsd_updated_pct'] <= r['nrmsd_first_pct'] + 1e-9 for r in t2))}; equal for S6L: "
                  f"{ok(not s6l['model_changed'] and s6l['nrmsd_updated_pct'] == s6l['nrmsd_first_pct'])} "
                  f"({s6l['nrmsd_first_pct']:.2f} % and {s6l['nrmsd_updated_pct']:.2f} %).")
+    slsqp = next((m for m in s3["message"].split("; ") if m.startswith("SLSQP")), "SLSQP: not run")
+    lines.append(f"- Solver of strategy 3: the pattern comes from the {s3['result_from']} stage ({slsqp}); "
+                 + ("the SQP stage did not give a pattern that meets Eq. 14, so the result is the penalty "
+                    "continuation's (least squares, trust region), checked against every Eq. 14 constraint on the "
+                    "pattern as written." if s3["result_from"] != "SLSQP" else "SLSQP met every Eq. 14 constraint."))
     lines += ["", "### Where our model disagrees", ""]
     if s3["mean_r_co"] >= min(s1["mean_r_co"], s2["mean_r_co"]):
         lines += [
