@@ -1,9 +1,11 @@
-"""python -m fes_gym.diagnose.benchmark [--quick] — the diagnosis on recordings with concealed effects.
+"""python -m fes_gym.diagnose.benchmark [--quick] [--seed-base N] — the diagnosis on recordings with
+concealed effects.
 
 44 cases (30 single effects, 5 per effect in every generator form; 6 without effect; 8 pairs) on all
-five legs, 90 s recordings and some of 30 s. Each is written as SPEC 5 CSV, read back and diagnosed
-on one thread; the truth stays in the generator's JSON. Writes results/diagnosis/benchmark.md and
-benchmark.json.
+five legs, 90 s recordings and some of 30 s (one per effect, two of the none cases, two pairs), with
+the anti-noise filter applied forward-backward, causally or not at all, some with hamstring bursts.
+Each is written as SPEC 5 CSV, read back and diagnosed on one thread; the truth stays in the
+generator's JSON. Writes results/diagnosis/benchmark.md and benchmark.json.
 """
 
 from __future__ import annotations
@@ -47,7 +49,8 @@ def plan(quick: bool = False, seed_base: int = 1000) -> list[dict]:
     for k in range(6):
         cases.append({"effects": [], "leg": SUBJECTS[k % 5], "duration_s": 30.0 if k in (2, 4) else 90.0})
     for k, pair in enumerate(PAIRS):
-        cases.append({"effects": [(e, None) for e in pair], "leg": SUBJECTS[(k + 2) % 5], "duration_s": 90.0})
+        cases.append({"effects": [(e, None) for e in pair], "leg": SUBJECTS[(k + 2) % 5],
+                      "duration_s": 30.0 if k in (1, 4) else 90.0})
     for n, c in enumerate(cases):
         c["seed"] = seed_base + n
         # the measurement chain varies too: every 4th recording filtered causally, every 7th unfiltered;
