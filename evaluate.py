@@ -288,14 +288,9 @@ def plot_criteria(res: dict, fig_dir: Path) -> Path:
     return path
 
 
-def plot_learning_curves(models: dict, fig_dir: Path) -> Path | None:
-    """Periodic-evaluation return against env steps of every committed model (its progress CSV)."""
+def read_curves(models: dict) -> dict[str, tuple[list[int], list[float]]]:
+    """stem -> (env steps, periodic-evaluation return) from each committed model's progress CSV."""
     import csv
-
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     curves = {}
     for stem in models:
@@ -307,6 +302,16 @@ def plot_learning_curves(models: dict, fig_dir: Path) -> Path | None:
         if rows:
             curves[stem] = ([int(float(r["time/total_timesteps"])) for r in rows],
                             [float(r["eval/mean_reward"]) for r in rows])
+    return curves
+
+
+def plot_learning_curves(curves: dict, fig_dir: Path) -> Path | None:
+    """Periodic-evaluation return against env steps of every committed model (its progress CSV)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     if not curves:
         return None
     fig, ax = plt.subplots(figsize=(8, 4.5))
@@ -328,10 +333,17 @@ def write_markdown(report: dict, path: Path) -> None:
     lines = ["# KneeFES-v0: controller comparison", "",
              f"Written by `{report['command']}` in {report['wall_s'] / 60:.1f} min (no training; shared 2-core "
              "machine, one torch thread). One deterministic episode per policy and scenario, in the same",
-             "environment (criteria over the 20 Hz control grid from t = 0). The oracle replays the pattern",
-             "synthesised on the nominal first-identified leg (strategy 1 weighting1 for `track`, the reduced",
-             "system for `repetitive`); `repetitive` runs with the SPEC fatigue model on, which the oracle and",
-             "the MPC do not know of. Largest PW is over both muscles.", "", "## Targets", "",
+             "environment (criteria over the 20 Hz control grid from t = 0; the return is minus the paper's",
+             "cost, w_co = 0, whatever reward a model was trained on). The oracle replays the pattern synthesised",
+             "on the nominal first-identified leg without fatigue (strategy 1 weighting1 for `track`, the reduced",
+             "system for `repetitive`): the committed `results/synthesis/patterns/` file, or synthesised now",
+             "where none is committed (the unseen legs; the note says which). `repetitive` runs with the SPEC",
+             "fatigue model on, which neither the oracle nor the MPC's model has (the MPC re-estimates the",
+             "quadriceps Fcm online). Unseen legs: the track models were trained on S6L only (S10R unseen); the",
+             "repetitive models on the five legs with random Fcm (U1, `agents/legs/U1.toml`, unseen).",
+             "SAC was trained through `agents.wrappers.RectifiedPW` (PW = max(b, 0) PW_max) with a co-contraction",
+             "term w_co = 1 in its training reward (agents/hyperparams.yaml); PPO on the plain env and reward.",
+             "Largest PW is over both muscles.", "", "## Targets", "",
              "| target | met | measured |", "|---|---|---|"]
     for t in report["targets"]:
         met = {True: "yes", False: "**no**", None: "not measurable"}[t["met"]]
@@ -342,9 +354,11 @@ def write_markdown(report: dict, path: Path) -> None:
                       f"{bench['steps_per_s']:,.0f} steps/s (target >= 10,000)."]
     lines += ["", "## Trained models", "", "| model | command | env steps | wall time | saved |", "|---|---|---|---|---|"]
     for stem, cfg in report["models"].items():
+        be = cfg.get("best_eval")
+        best = f" (at {be['timesteps']:,} steps, training-reward return {be['return']:.2f})" if be and cfg.get("saved", "").startswith("best") else ""
         lines.append(f"| `{stem}.zip` | `{cfg.get('command', '?')}` | {cfg.get('timesteps_done', '?')} | "
                      f"{cfg.get('wall_time_s', 0) / 60:.1f} min ({cfg.get('torch_threads', '?')} torch thread) | "
-                     f"{cfg.get('saved', '?')} |")
+                     f"{cfg.get('saved', '?')}{best} |")
     for name, sc in report["scenarios"].items():
         kw = sc["env_kwargs"]
         lines += ["", f"## {name}", "", f"`{json.dumps(kw)}`", "",
@@ -393,9 +407,13 @@ def main(argv: list[str] | None = None) -> int:
     models = {}
     for cfg_path in sorted(MODELS_DIR.glob("*.json")):
         models[cfg_path.stem] = json.loads(cfg_path.read_text(encoding="utf-8"))
+    curves = read_curves(models)
+    for stem, (steps, returns) in curves.items():  # where the saved best model was evaluated
+        best = int(np.argmax(returns))
+        models[stem]["best_eval"] = {"timesteps": steps[best], "return": returns[best]}
     command = "python evaluate.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv))
     report = {"command": command, "scenarios": res, "targets": check_targets(res, models), "models": models,
-              "learning_curves": plot_learning_curves(models, fig_dir) is not None}
+              "learning_curves": plot_learning_curves(curves, fig_dir) is not None}
     if not args.no_bench:
         from fes_gym.envs.bench import bench_env
 
