@@ -219,3 +219,15 @@ def test_one_pw_level_cannot_separate_capacity_from_recruitment():
     pair = {"force_capacity_shift", "recruitment_shift"}
     assert d.effect in pair and (pair - {d.effect}) <= set(d.ambiguous_with)
     assert "cannot tell it apart" in d.explanation
+
+
+def test_structure_left_by_a_form_unlike_the_candidates_is_flagged_and_described():
+    """A recruitment change that also flattens the curve: named, flagged unexplained, remainder described."""
+    leg = load_subject("S10R")
+    rng = np.random.default_rng(21)
+    eff = {"effect": "recruitment_shift", "form": "threshold_and_slope", "threshold_shift_us": -40.0, "slope_factor": 0.7}
+    case = make_case(rng, leg, [eff], 30.0, noise_deg=0.25)
+    d = core.diagnose(leg, case.t_s, case.pw_q_us, case.pw_h_us, case.measured_deg)
+    assert d.effect == "recruitment_shift" and d.unexplained
+    assert "What remains is" in d.explanation and "x the noise floor" in d.explanation
+    assert d.residual_windows  # where the corrected model still misses

@@ -318,7 +318,8 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
     effects = [{"effect": e, "parameters": _report_params(e, final, leg), "explained_pct": round(max(0.0, min(100.0, shares[e])), 1)}
                for e in ranked]
     top = ranked[0] if ranked else "none"
-    explanation = explain(ranked, final, leg, sig_text, unexplained, res_sig)
+    remaining = remaining_words(t, meas, final.theta_deg, noise, leg, pw_h) if unexplained else ""
+    explanation = explain(ranked, final, leg, sig_text, unexplained, res_sig, remaining)
     ambiguous = [e for e in singles[1:] if ranked and e not in ranked
                  and fits[(e,)].score - fits[(ranked[0],)].score < AMBIGUOUS_GAIN]
     if ambiguous:
@@ -457,22 +458,51 @@ def describe_signature(sig: dict) -> str:
         words.append(f"the measurement {'lags' if sig['lag_ms'] > 0 else 'leads'} the model by about "
                      f"{abs(sig['lag_ms']):.0f} ms ({sig['lag_explains_pct']:.0f} % of the residual is a time shift)")
     if not words:
-        return "No clear pattern: the residual looks like noise."
+        return NO_PATTERN
     return "Signature: " + "; ".join(words) + "."
 
 
-def explain(ranked: list[str], final: Fit, leg: LegParams, sig_text: str, unexplained: bool, res_sig: dict | None) -> str:
+NO_PATTERN = "No clear pattern: the residual looks like noise."
+
+
+def remaining_words(t_s, measured_deg, model_deg, noise: NoiseFloor, leg: LegParams, pw_h_us=None) -> str:
+    """Size and place of what a model leaves above the noise, in words."""
+    r = np.asarray(measured_deg) - np.asarray(model_deg)
+    ratio = float(np.sqrt(np.mean(r**2))) / max(noise.rms_deg, 1e-12)
+    lifted = (math.degrees(leg.theta0_rad) - np.asarray(model_deg)) > 5.0
+    share = 100.0 * float((r[lifted] ** 2).sum() / max((r**2).sum(), 1e-12))
+    ham = ""
+    if pw_h_us is not None and np.any(np.asarray(pw_h_us) > 0):
+        on = np.asarray(pw_h_us) > 0
+        k = max(1, int(round(0.5 * noise.fs_hz)))  # and the half second after each hamstring burst
+        on = np.convolve(on.astype(float), np.ones(k + 1))[: on.size] > 0
+        ham = f", {100.0 * float((r[on] ** 2).sum() / max((r**2).sum(), 1e-12)):.0f} % while the hamstrings pull"
+    smooth = np.abs(lowpass(r, noise.fs_hz))
+    ws = windows(t_s, r, noise)
+    where = ""
+    if ws:
+        peak = max(ws, key=lambda w: smooth[(t_s >= w[0]) & (t_s <= w[1])].max())
+        where = f", largest at {peak[0]:.1f}-{peak[1]:.1f} s ({len(ws)} window(s) in all)"
+    return (f"What remains is {ratio:.1f}x the noise floor (RMS), {share:.0f} % of it while stimulation lifts the "
+            f"leg{ham}{where}")
+
+
+def explain(ranked: list[str], final: Fit, leg: LegParams, sig_text: str, unexplained: bool, res_sig: dict | None,
+            remaining: str = "") -> str:
     """One or two sentences a clinician's engineer can act on."""
     if not ranked:
         if unexplained:
             return ("The recording departs from the model beyond the noise, but none of the known effects "
-                    "explains it. " + sig_text)
+                    "explains it. " + (sig_text if sig_text != NO_PATTERN else remaining + ": no simple pattern."))
         return "The recording matches the nominal model within measurement noise: no effect is needed."
     parts = [_effect_words(e, final, leg) for e in ranked]
     text = parts[0] if len(parts) == 1 else parts[0] + " In addition, " + parts[1][0].lower() + parts[1][1:]
     if unexplained:
-        rest = describe_signature(res_sig) if res_sig else ""
-        text += " Structure above the noise remains after this correction. " + rest.replace("Signature:", "Remaining signature:")
+        rest = describe_signature(res_sig) if res_sig else NO_PATTERN
+        text += " Structure above the noise remains after this correction. " + remaining + (
+            "; " + rest.removeprefix("Signature: ") if rest != NO_PATTERN else
+            ": no simple pattern in strength, angle, PW or timing, so the effect's form likely differs from the "
+            "candidate's (or a further effect is at work).")
     return text
 
 
