@@ -97,7 +97,7 @@ def diagnosed():
 
 def test_none_is_answered_none(diagnosed):
     _, d = diagnosed["none"]
-    assert d.effect == "none" and not d.unexplained
+    assert d.effect == "none" and not d.unexplained and d.windows == []
     assert d.fit["heldout_corrected_nrmsd_pct"] < 1.5 * d.fit["heldout_noise_floor_nrmsd_pct"]
 
 

@@ -133,6 +133,8 @@ def report(rows: list[dict], command: str = "python -m fes_gym.diagnose.benchmar
     eff_rows = [r for r in rows if r["truth"] != ["none"]]
     ratio = [r["fit"]["heldout_corrected_nrmsd_pct"] / r["fit"]["heldout_noise_floor_nrmsd_pct"] for r in rows]
     cov = [r["window_coverage"] for r in eff_rows if r["window_coverage"] is not None]
+    prec = [r["window_precision"] for r in eff_rows if r["window_precision"] is not None]
+    quiet = sum(r["window_precision"] is None for r in none)
     t90 = [r["elapsed_s"] for r in rows if r["duration_s"] == 90.0]
     t30 = [r["elapsed_s"] for r in rows if r["duration_s"] == 30.0]
     lines = [
@@ -153,6 +155,8 @@ def report(rows: list[dict], command: str = "python -m fes_gym.diagnose.benchmar
         f"| held-out corrected NRMSD / noise floor: median, max | {np.median(ratio):.2f}, {np.max(ratio):.2f} | <= 1.5 |",
         f"| cases with that ratio <= 1.5 | {_pct(np.mean(np.array(ratio) <= 1.5))} | |",
         f"| windows cover where the effect acts (median, min) | {_pct(np.median(cov))}, {_pct(np.min(cov))} | |",
+        f"| window time where the effect moves the angle by more than the noise RMS (median, min) | {_pct(np.median(prec))}, {_pct(np.min(prec))} | |",
+        f"| `none` recordings without any window | {quiet}/{len(none)} | all |",
         f"| answers flagged as not separable from another effect | {sum(bool(r.get('ambiguous_with')) for r in rows)}/{len(rows)} | |",
         f"| measurement filter read from the noise (zero_phase / causal / none) | {_pct(np.mean([r['filter'] == r['filter_found'] for r in rows]))} | |",
         f"| time per 90 s recording: median, max | {np.median(t90):.1f} s, {np.max(t90):.1f} s | <= 15 s |",

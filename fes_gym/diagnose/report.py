@@ -13,6 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from fes_gym.diagnose.core import Diagnosis  # noqa: E402
+from fes_gym.diagnose.signals import BAND_HZ_FRAC  # noqa: E402
 
 
 def paragraph(d: Diagnosis) -> str:
@@ -35,7 +36,8 @@ def markdown(d: Diagnosis, recording: str) -> str:
         + (" (structure above the noise remains)" if d.unexplained else "") + ".", "",
         d.explanation, "",
         "## Evidence", "",
-        f"- Noise floor estimated from the residual's 8-25 Hz band: {f['noise_floor_deg']:.3f} deg RMS.",
+        f"- Noise floor estimated from the residual's {BAND_HZ_FRAC[0] * d.noise.fs_hz:.0f}-{BAND_HZ_FRAC[1] * d.noise.fs_hz:.0f} Hz "
+        f"band: {f['noise_floor_deg']:.3f} deg RMS.",
         f"- Anti-noise filter, read from the shape of the noise spectrum (12-34 Hz): {f['measurement_filter']}"
         + (f" (lags the angle by {f['measurement_filter_lag_ms']:.1f} ms)" if f["measurement_filter_lag_ms"] else "")
         + f"; measurement lag fitted with the final model: {f['measurement_lag_ms']:.1f} ms.",

@@ -6,11 +6,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
+from scipy import signal, stats
 
-BAND_HZ_FRAC = (0.08, 0.25)  # of fs: above the movement (< 3 Hz), below a 30 Hz anti-noise filter's knee
+BAND_HZ_FRAC = (0.08, 0.18)  # of fs: above the movement (< 3 Hz), where a 30 Hz anti-noise filter is still flat
 WINDOW_LOWPASS_HZ = 2.0  # the effects change the angle on the time scale of a contraction
-WINDOW_START_SIGMA = 4.0  # a window opens where the smoothed residual exceeds 4 sigma of smoothed noise ...
+WINDOW_START_SIGMA = 4.0  # a window opens where the smoothed residual exceeds 4 sigma of smoothed noise
+WINDOW_FALSE_RATE = 0.01  # (or more on long recordings: noise alone opens a window in 1 % of them) ...
 WINDOW_HOLD_SIGMA = 2.0  # ... and extends while it stays above 2 sigma
 WINDOW_MERGE_S = 0.3
 WINDOW_MIN_S = 0.1
@@ -27,9 +28,13 @@ class NoiseFloor:
 
     def smoothed_deg(self, cutoff_hz: float) -> float:
         """Std of the noise after ``lowpass(.., cutoff_hz)``."""
+        return float(np.sqrt(self.level_deg2_per_hz * self.smoothed_bandwidth_hz(cutoff_hz)))
+
+    def smoothed_bandwidth_hz(self, cutoff_hz: float) -> float:
+        """Noise-equivalent bandwidth of ``lowpass(.., cutoff_hz)`` (filtfilt: |H|^4)."""
         b, a = signal.butter(2, cutoff_hz / (0.5 * self.fs_hz))
         f, h = signal.freqz(b, a, worN=4096, fs=self.fs_hz)
-        return float(np.sqrt(self.level_deg2_per_hz * np.trapezoid(np.abs(h) ** 4, f)))  # filtfilt: |H|^4
+        return float(np.trapezoid(np.abs(h) ** 4, f))
 
 
 def noise_floor(residual_deg: np.ndarray, fs_hz: float, stim_hz: float = 20.0) -> NoiseFloor:
@@ -57,11 +62,15 @@ def windows(t_s: np.ndarray, residual_deg: np.ndarray, noise: NoiseFloor) -> lis
     """[start, end] (s) of the stretches where the smoothed residual stands above the noise (hysteresis)."""
     z = np.abs(lowpass(residual_deg, noise.fs_hz))
     s = noise.smoothed_deg(WINDOW_LOWPASS_HZ)
+    # the smoothed noise has about 2 x bandwidth independent values per second: ask of its largest
+    # excursion over the recording what WINDOW_FALSE_RATE allows (two-sided), never less than 4 sigma
+    looks = max(1.0, 2.0 * noise.smoothed_bandwidth_hz(WINDOW_LOWPASS_HZ) * (t_s[-1] - t_s[0]))
+    start = max(WINDOW_START_SIGMA, float(stats.norm.isf(WINDOW_FALSE_RATE / (2.0 * looks))))
     hold = np.concatenate(([False], z > WINDOW_HOLD_SIGMA * s, [False]))
     edges = np.flatnonzero(np.diff(hold.astype(int)))
     out: list[list[float]] = []
     for i0, i1 in zip(edges[::2], edges[1::2]):
-        if np.any(z[i0:i1] > WINDOW_START_SIGMA * s):
+        if np.any(z[i0:i1] > start * s):
             a, b = float(t_s[i0]), float(t_s[i1 - 1])
             if out and a - out[-1][1] < WINDOW_MERGE_S:
                 out[-1][1] = b
