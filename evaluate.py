@@ -356,8 +356,14 @@ def write_markdown(report: dict, path: Path) -> None:
     for stem, cfg in report["models"].items():
         be = cfg.get("best_eval")
         best = f" (at {be['timesteps']:,} steps, training-reward return {be['return']:.2f})" if be and cfg.get("saved", "").startswith("best") else ""
-        lines.append(f"| `{stem}.zip` | `{cfg.get('command', '?')}` | {cfg.get('timesteps_done', '?')} | "
-                     f"{cfg.get('wall_time_s', 0) / 60:.1f} min ({cfg.get('torch_threads', '?')} torch thread) | "
+        command, steps = f"`{cfg.get('command', '?')}`", f"{cfg.get('timesteps_done', '?')}"
+        wall = f"{cfg.get('wall_time_s', 0) / 60:.1f} min"
+        prev = cfg.get("init_from")
+        if prev:  # a continued run: both commands, both step counts, both wall times
+            command = f"`{prev.get('command')}`, then {command}"
+            steps = f"{prev.get('timesteps_done')} + {steps}"
+            wall = f"{(prev.get('wall_time_s') or 0) / 60:.1f} + {wall} = {cfg.get('wall_time_total_s', 0) / 60:.1f} min"
+        lines.append(f"| `{stem}.zip` | {command} | {steps} | {wall} ({cfg.get('torch_threads', '?')} torch thread) | "
                      f"{cfg.get('saved', '?')}{best} |")
     for name, sc in report["scenarios"].items():
         kw = sc["env_kwargs"]

@@ -50,6 +50,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--max-minutes", type=float, default=None, help="stop training after this wall time")
     p.add_argument("--eval-freq", type=int, default=5000, help="evaluate every N total env steps")
     p.add_argument("--threads", type=int, default=1, help="torch threads (the machine is shared)")
+    p.add_argument("--init-from", type=Path, default=None,
+                   help="continue training this saved model (zip of the same algo; its JSON config is recorded)")
     p.add_argument("--out-dir", type=Path, default=MODELS_DIR)
     p.add_argument("--tb-dir", type=Path, default=TB_DIR, help="TensorBoard logs and checkpoints")
     p.add_argument("--name", default=None, help="model file stem; default <algo>_<task>_<subject>")
@@ -60,6 +62,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
     if args.w_co is not None and not args.w_co >= 0:
         p.error(f"--w-co must be >= 0, got {args.w_co}")
+    if args.init_from is not None and not args.init_from.is_file():
+        p.error(f"--init-from: no such model file {args.init_from}")
     if args.max_minutes is not None and args.max_minutes <= 0:
         p.error(f"--max-minutes must be > 0, got {args.max_minutes}")
     from fes_gym.subjects import SubjectError, load_subject
@@ -114,7 +118,13 @@ def main(argv: list[str] | None = None) -> int:
                        wrapper_class=wrapper)
     eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, env_kwargs=env_kwargs, wrapper_class=wrapper)
     algo_cls = {"sac": SAC, "ppo": PPO}[args.algo]
-    model = algo_cls(block["policy"], env, seed=args.seed, verbose=0, device="cpu", **algo_kwargs(block))
+    if args.init_from:  # go on from a saved model (weights, optimiser, entropy coefficient; a new replay buffer)
+        model = algo_cls.load(args.init_from, env=env, device="cpu", seed=args.seed)
+        previous = json.loads(args.init_from.with_suffix(".json").read_text(encoding="utf-8")) \
+            if args.init_from.with_suffix(".json").exists() else {}
+    else:
+        model = algo_cls(block["policy"], env, seed=args.seed, verbose=0, device="cpu", **algo_kwargs(block))
+        previous = {}
     model.set_logger(configure(str(run_dir), ["csv", "tensorboard"]))
     eval_freq = max(args.eval_freq // n_envs, 1)
     callbacks = [
@@ -144,6 +154,11 @@ def main(argv: list[str] | None = None) -> int:
         "saved": "best periodic evaluation" if chosen == best else "final",
         "hyperparameters": block,
     }
+    if args.init_from:
+        config["init_from"] = {"model": str(args.init_from), "command": previous.get("command"),
+                               "timesteps_done": previous.get("timesteps_done"),
+                               "wall_time_s": previous.get("wall_time_s")}
+        config["wall_time_total_s"] = round(wall_s + float(previous.get("wall_time_s") or 0.0), 1)
     (args.out_dir / f"{name}.json").write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
     env.close()
     eval_env.close()

@@ -138,6 +138,7 @@ def test_hyperparams_build_sb3_models():
     (["--algo", "sac", "--task", "walk"], "invalid choice: 'walk'"),
     (["--algo", "ppo", "--timesteps", "0"], "--timesteps must be >= 1"),
     (["--algo", "sac", "--w-co", "-1"], "--w-co must be >= 0"),
+    (["--algo", "sac", "--init-from", "missing.zip"], "--init-from: no such model file missing.zip"),
 ])
 def test_train_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     import train
