@@ -216,8 +216,8 @@ def test_one_pw_level_cannot_separate_capacity_from_recruitment():
     case = make_case(rng, leg, [{"effect": "force_capacity_shift", "form": "fcm_and_kcm", "fcm_factor": 0.7}], 30.0,
                      noise_deg=0.3, pw_q_us=pw)
     d = core.diagnose(leg, case.t_s, case.pw_q_us, case.pw_h_us, case.measured_deg)
-    pair = {"force_capacity_shift", "recruitment_shift"}
-    assert d.effect in pair and (pair - {d.effect}) <= set(d.ambiguous_with)
+    assert d.effect == "force_capacity_shift" and d.ambiguous_with == ["recruitment_shift"]  # the seed's finding first
+    assert d.parameters["fcm_factor"] == pytest.approx(0.7, rel=0.03)
     assert "cannot tell it apart" in d.explanation
 
 

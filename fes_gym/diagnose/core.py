@@ -43,7 +43,7 @@ MIN_SIZE = {"force_capacity_shift": 0.08, "recruitment_shift": 12.0, "fatigue": 
             "electromechanical_delay": 12.0, "passive_stiffness": 0.6}
 UNEXPLAINED_RMS_RATIO = 1.5  # corrected residual RMS above 1.5 x noise floor ...
 UNEXPLAINED_SMOOTH_RATIO = 2.5  # ... or its slow part above 2.5 x the smoothed noise: structure remains
-AMBIGUOUS_GAIN = 10.0  # another single effect within this criterion distance of the first fits as well
+AMBIGUOUS_GAIN = 10.0  # another single effect whose chi^2 is within this of the first's fits as well
 SIG_STEP = 0.025  # a change of the measured/model extension ratio worth putting into words
 SENSOR_LAG_MARGIN = 1.25  # the measurement lag allowed is this x the filter's causal group delay
 LAG = "electromechanical_delay"  # models with this effect fit the whole delay themselves: no sensor lag
@@ -273,6 +273,10 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
             if (fits[chosen].score - fits[best_pair].score > PAIR_GAIN and removed_pct >= PAIR_MIN_REMOVED_PCT
                     and all(effect_size(e, fits[best_pair]) >= MIN_SIZE[e] for e in best_pair)):
                 chosen = best_pair
+    chi2 = {k: (f.ssr_fit_deg2 + f.ssr_heldout_deg2) / prob.var_white for k, f in fits.items()}
+    shift, recruit = ("force_capacity_shift",), ("recruitment_shift",)
+    if chosen == recruit and chi2[shift] - chi2[recruit] < AMBIGUOUS_GAIN:
+        chosen = shift  # not separable here (one PW level): the seed's own finding, an Fcm change, comes first
     final = fits[chosen]
     ssr = {k: f.ssr_fit_deg2 + f.ssr_heldout_deg2 for k, f in fits.items()}
     mismatch = max(ssr[()] - prob.n * noise.rms_deg**2, 1e-9)
@@ -320,8 +324,9 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
     top = ranked[0] if ranked else "none"
     remaining = remaining_words(t, meas, final.theta_deg, noise, leg, pw_h) if unexplained else ""
     explanation = explain(ranked, final, leg, sig_text, unexplained, res_sig, remaining)
-    ambiguous = [e for e in singles[1:] if ranked and e not in ranked
-                 and fits[(e,)].score - fits[(ranked[0],)].score < AMBIGUOUS_GAIN]
+    # (for a single effect only: in a pair, each single is a partial fit and alike ones say nothing)
+    ambiguous = [e for e in singles if len(chosen) == 1 and e not in chosen
+                 and chi2[(e,)] - chi2[chosen] < AMBIGUOUS_GAIN]
     if ambiguous:
         why = (" (at one PW level a capacity change and a recruitment change look alike)"
                if {ranked[0], *ambiguous} <= {"force_capacity_shift", "recruitment_shift"} else "")
