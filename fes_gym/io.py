@@ -62,7 +62,7 @@ def read_protocol(path: str | Path, pw_max_us: float = PW_SAFETY_LIMIT_US) -> Pr
     src = str(path)
     pw_max_us = min(pw_max_us, PW_SAFETY_LIMIT_US)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = Path(path).read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise ProtocolError(f"{src}: no such file") from None
     except IsADirectoryError:

@@ -73,3 +73,12 @@ def test_reader_never_accepts_above_420_even_if_asked(tmp_path):
     path.write_text("time_s,pw_quadriceps_us\n0.00,421\n0.01,0\n")
     with pytest.raises(ProtocolError, match="exceeds PW_max = 420 us"):
         read_protocol(path, pw_max_us=1000)
+
+
+def test_byte_order_mark_is_accepted(tmp_path):
+    # spreadsheet programs often save UTF-8 with a BOM before the first "#" line
+    path = tmp_path / "bom.csv"
+    path.write_text("\ufeff# subject: S7L\ntime_s,pw_quadriceps_us\n0,0\n0.01,100\n", encoding="utf-8")
+    proto = read_protocol(path)
+    assert proto.metadata["subject"] == "S7L"
+    assert list(proto.pw_q_us) == [0, 100]
