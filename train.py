@@ -42,6 +42,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--randomize", action="store_true", help="draw leg and Fcm at every episode")
     p.add_argument("--w-co", type=float, default=None,
                    help="co-contraction weight of the training reward (default: env_kwargs of the hyperparameters)")
+    p.add_argument("--target-entropy", type=float, default=None,
+                   help="SAC: entropy target of the automatic entropy coefficient (default: the block's, else -dim(A))")
     p.add_argument("--timesteps", type=int, default=None, help="default: n_timesteps of agents/hyperparams.yaml")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-envs", type=int, default=None, help="default: n_envs of the hyperparameters, else 1")
@@ -62,6 +64,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
     if args.w_co is not None and not args.w_co >= 0:
         p.error(f"--w-co must be >= 0, got {args.w_co}")
+    if args.target_entropy is not None and args.algo != "sac":
+        p.error("--target-entropy is a SAC option")
     if args.init_from is not None and not args.init_from.is_file():
         p.error(f"--init-from: no such model file {args.init_from}")
     if args.max_minutes is not None and args.max_minutes <= 0:
@@ -103,6 +107,8 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(args.threads)
     block = load_block(args.algo)
+    if args.target_entropy is not None:  # recorded in the config's hyperparameters
+        block["target_entropy"] = args.target_entropy
     timesteps = args.timesteps or int(block["n_timesteps"])
     n_envs = args.n_envs or int(block.get("n_envs", 1))
     env_kwargs = env_kwargs_of(args, block.get("env_kwargs"))

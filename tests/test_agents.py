@@ -139,6 +139,7 @@ def test_hyperparams_build_sb3_models():
     (["--algo", "ppo", "--timesteps", "0"], "--timesteps must be >= 1"),
     (["--algo", "sac", "--w-co", "-1"], "--w-co must be >= 0"),
     (["--algo", "sac", "--init-from", "missing.zip"], "--init-from: no such model file missing.zip"),
+    (["--algo", "ppo", "--target-entropy", "-3"], "--target-entropy is a SAC option"),
 ])
 def test_train_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     import train
