@@ -91,6 +91,17 @@ def wrapper_class(name: str | None):
     return getattr(importlib.import_module(module), cls)
 
 
+def env_factory(env_id: str, env_kwargs: dict, wrapper=None):
+    """A no-argument maker of one monitored (and wrapped) env, as SB3's vector envs take."""
+    def make():
+        import gymnasium as gym
+        from stable_baselines3.common.monitor import Monitor
+
+        env = Monitor(gym.make(env_id, **env_kwargs))
+        return wrapper(env) if wrapper else env
+    return make
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     import torch
@@ -122,7 +133,15 @@ def main(argv: list[str] | None = None) -> int:
     wrapper = wrapper_class(block.get("env_wrapper"))
     env = make_vec_env(env_id, n_envs=n_envs, seed=args.seed, env_kwargs=env_kwargs, vec_env_cls=vec_cls,
                        wrapper_class=wrapper)
-    eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, env_kwargs=env_kwargs, wrapper_class=wrapper)
+    if args.randomize:  # a fixed evaluation: one episode on each of the five legs at its nominal Fcm
+        from fes_gym.subjects import SUBJECTS
+
+        eval_env = DummyVecEnv([env_factory(env_id, {**env_kwargs, "randomize": False, "subject": leg}, wrapper)
+                                for leg in SUBJECTS])
+        n_eval = len(SUBJECTS)
+    else:
+        eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, env_kwargs=env_kwargs, wrapper_class=wrapper)
+        n_eval = 5 if args.task == "random" else 1
     algo_cls = {"sac": SAC, "ppo": PPO}[args.algo]
     if args.init_from:  # go on from a saved model (weights, optimiser, entropy coefficient; a new replay buffer)
         model = algo_cls.load(args.init_from, env=env, device="cpu", seed=args.seed)
@@ -134,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     model.set_logger(configure(str(run_dir), ["csv", "tensorboard"]))
     eval_freq = max(args.eval_freq // n_envs, 1)
     callbacks = [
-        EvalCallback(eval_env, n_eval_episodes=5 if args.randomize or args.task == "random" else 1,
+        EvalCallback(eval_env, n_eval_episodes=n_eval,
                      eval_freq=eval_freq, best_model_save_path=str(run_dir), log_path=str(run_dir),
                      deterministic=True, verbose=0),
         CheckpointCallback(save_freq=max(50_000 // n_envs, 1), save_path=str(run_dir / "checkpoints"),
