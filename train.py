@@ -44,6 +44,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="co-contraction weight of the training reward (default: env_kwargs of the hyperparameters)")
     p.add_argument("--target-entropy", type=float, default=None,
                    help="SAC: entropy target of the automatic entropy coefficient (default: the block's, else -dim(A))")
+    p.add_argument("--env-wrapper", default=None,
+                   help="module.Class of an action wrapper, or 'none' (default: the block's env_wrapper)")
     p.add_argument("--timesteps", type=int, default=None, help="default: n_timesteps of agents/hyperparams.yaml")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-envs", type=int, default=None, help="default: n_envs of the hyperparameters, else 1")
@@ -64,6 +66,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             p.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
     if args.w_co is not None and not args.w_co >= 0:
         p.error(f"--w-co must be >= 0, got {args.w_co}")
+    if args.env_wrapper not in (None, "none"):
+        try:
+            wrapper_class(args.env_wrapper)
+        except (ImportError, AttributeError, ValueError) as exc:
+            p.error(f"--env-wrapper: cannot import {args.env_wrapper!r} ({exc})")
     if args.target_entropy is not None and args.algo != "sac":
         p.error("--target-entropy is a SAC option")
     if args.init_from is not None and not args.init_from.is_file():
@@ -120,6 +127,10 @@ def main(argv: list[str] | None = None) -> int:
     block = load_block(args.algo)
     if args.target_entropy is not None:  # recorded in the config's hyperparameters
         block["target_entropy"] = args.target_entropy
+    if args.env_wrapper is not None:
+        block.pop("env_wrapper", None)
+        if args.env_wrapper != "none":
+            block["env_wrapper"] = args.env_wrapper
     timesteps = args.timesteps or int(block["n_timesteps"])
     n_envs = args.n_envs or int(block.get("n_envs", 1))
     env_kwargs = env_kwargs_of(args, block.get("env_kwargs"))

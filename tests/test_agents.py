@@ -140,6 +140,7 @@ def test_hyperparams_build_sb3_models():
     (["--algo", "sac", "--w-co", "-1"], "--w-co must be >= 0"),
     (["--algo", "sac", "--init-from", "missing.zip"], "--init-from: no such model file missing.zip"),
     (["--algo", "ppo", "--target-entropy", "-3"], "--target-entropy is a SAC option"),
+    (["--algo", "sac", "--env-wrapper", "agents.wrappers.Nope"], "--env-wrapper: cannot import 'agents.wrappers.Nope'"),
 ])
 def test_train_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     import train
