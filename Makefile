@@ -17,6 +17,7 @@ $(STAMP): pyproject.toml
 
 demo: $(STAMP)
 	$(BIN)/python -m fes_gym.demo
+	$(BIN)/python evaluate.py
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -p no:cacheprovider
