@@ -365,6 +365,15 @@ def write_markdown(report: dict, path: Path) -> None:
             wall = f"{(prev.get('wall_time_s') or 0) / 60:.1f} + {wall} = {cfg.get('wall_time_total_s', 0) / 60:.1f} min"
         lines.append(f"| `{stem}.zip` | {command} | {steps} | {wall} ({cfg.get('torch_threads', '?')} torch thread) | "
                      f"{cfg.get('saved', '?')}{best} |")
+    records = sorted((ROOT / "results" / "logs").glob("*.json"))
+    if records:
+        lines += ["", "Training runs kept as records in `results/logs/`:", ""]
+        used = {(m.get("command"), m.get("timesteps_done")) for m in report["models"].values()}
+        for rec in records:
+            cfg = json.loads(rec.read_text(encoding="utf-8"))
+            role = "the committed model's run" if (cfg.get("command"), cfg.get("timesteps_done")) in used else "not used"
+            lines.append(f"- `{rec.name}`: `{cfg.get('command', '?')}`, {cfg.get('timesteps_done', '?')} steps in "
+                         f"{cfg.get('wall_time_s', 0) / 60:.1f} min ({role})")
     for name, sc in report["scenarios"].items():
         kw = sc["env_kwargs"]
         lines += ["", f"## {name}", "", f"`{json.dumps(kw)}`", "",
