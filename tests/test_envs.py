@@ -273,3 +273,14 @@ def test_render_draws_the_leg_and_follows_the_angle():
     assert len(frames) == 21 and frames[0].shape == (240, 320, 3) and frames[0].dtype == np.uint8
     assert not np.array_equal(frames[0], frames[-1])  # the shank moved and the PW bar filled
     assert KneeFESEnv().render() is None  # no render_mode: nothing drawn
+
+
+def test_record_video_writes_an_episode(tmp_path):
+    env = gym.wrappers.RecordVideo(gym.make("KneeFES-v0", render_mode="rgb_array"), str(tmp_path),
+                                   episode_trigger=lambda episode: True, disable_logger=True)
+    env.reset(seed=0)
+    for _ in range(30):
+        env.step(np.array([0.5, -1.0], np.float32))
+    env.close()
+    videos = list(tmp_path.glob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 5_000
