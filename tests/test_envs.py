@@ -276,11 +276,11 @@ def test_render_draws_the_leg_and_follows_the_angle():
 
 
 def test_record_video_writes_an_episode(tmp_path):
-    env = gym.wrappers.RecordVideo(gym.make("KneeFES-v0", render_mode="rgb_array"), str(tmp_path),
+    env = gym.wrappers.RecordVideo(gym.make("KneeFES-v0", render_mode="rgb_array"), str(tmp_path / "videos"),
                                    episode_trigger=lambda episode: True, disable_logger=True)
     env.reset(seed=0)
     for _ in range(30):
         env.step(np.array([0.5, -1.0], np.float32))
     env.close()
-    videos = list(tmp_path.glob("*.mp4"))
+    videos = list((tmp_path / "videos").glob("*.mp4"))
     assert len(videos) == 1 and videos[0].stat().st_size > 5_000
