@@ -44,6 +44,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="co-contraction weight of the training reward (default: env_kwargs of the hyperparameters)")
     p.add_argument("--target-entropy", type=float, default=None,
                    help="SAC: entropy target of the automatic entropy coefficient (default: the block's, else -dim(A))")
+    p.add_argument("--ent-coef", type=float, default=None,
+                   help="SAC: a fixed entropy coefficient instead of the block's (default 'auto')")
     p.add_argument("--env-wrapper", default=None,
                    help="module.Class of an action wrapper, or 'none' (default: the block's env_wrapper)")
     p.add_argument("--timesteps", type=int, default=None, help="default: n_timesteps of agents/hyperparams.yaml")
@@ -71,8 +73,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             wrapper_class(args.env_wrapper)
         except (ImportError, AttributeError, ValueError) as exc:
             p.error(f"--env-wrapper: cannot import {args.env_wrapper!r} ({exc})")
-    if args.target_entropy is not None and args.algo != "sac":
-        p.error("--target-entropy is a SAC option")
+    for name in ("target_entropy", "ent_coef"):
+        if getattr(args, name) is not None and args.algo != "sac":
+            p.error(f"--{name.replace('_', '-')} is a SAC option")
+    if args.ent_coef is not None and args.ent_coef <= 0:
+        p.error(f"--ent-coef must be > 0, got {args.ent_coef}")
     if args.init_from is not None and not args.init_from.is_file():
         p.error(f"--init-from: no such model file {args.init_from}")
     if args.max_minutes is not None and args.max_minutes <= 0:
@@ -127,6 +132,8 @@ def main(argv: list[str] | None = None) -> int:
     block = load_block(args.algo)
     if args.target_entropy is not None:  # recorded in the config's hyperparameters
         block["target_entropy"] = args.target_entropy
+    if args.ent_coef is not None:
+        block["ent_coef"] = args.ent_coef
     if args.env_wrapper is not None:
         block.pop("env_wrapper", None)
         if args.env_wrapper != "none":

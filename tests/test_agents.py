@@ -137,6 +137,8 @@ def test_hyperparams_build_sb3_models():
     (["--algo", "sac", "--subject", "S99"], "unknown subject 'S99'"),
     (["--algo", "sac", "--task", "walk"], "invalid choice: 'walk'"),
     (["--algo", "ppo", "--timesteps", "0"], "--timesteps must be >= 1"),
+    (["--algo", "ppo", "--ent-coef", "0.1"], "--ent-coef is a SAC option"),
+    (["--algo", "sac", "--ent-coef", "-1"], "--ent-coef must be > 0"),
     (["--algo", "sac", "--w-co", "-1"], "--w-co must be >= 0"),
     (["--algo", "sac", "--init-from", "missing.zip"], "--init-from: no such model file missing.zip"),
     (["--algo", "ppo", "--target-entropy", "-3"], "--target-entropy is a SAC option"),
