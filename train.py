@@ -15,6 +15,7 @@ import json
 import shutil
 import sys
 import time
+import warnings
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent
@@ -123,6 +124,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.logger import configure
+    from tqdm import TqdmExperimentalWarning
+
+    # SB3's progress bar is tqdm.rich, which warns that it is experimental on every run
+    warnings.filterwarnings("ignore", category=TqdmExperimentalWarning)
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     from agents.hyperparams import algo_kwargs, load_block
