@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 
 class UsageError(Exception):
@@ -16,6 +17,15 @@ class ArgumentParser(argparse.ArgumentParser):
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def check_output_files(*targets: str | None) -> None:
+    """Refuse, before any work, an output file whose folder is missing or that names a folder (None: not asked)."""
+    for target in targets:
+        if target and not Path(target).resolve().parent.is_dir():
+            raise UsageError(f"output folder of {target!r} does not exist")
+        if target and Path(target).is_dir():
+            raise UsageError(f"{target!r} is a folder, not a file name")
 
 
 def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None = None, prog: str = "") -> int:

@@ -16,11 +16,10 @@ import sys
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from pathlib import Path
 
 from scipy.integrate import solve_ivp
 
-from fes_gym.cli import ArgumentParser, UsageError, run
+from fes_gym.cli import ArgumentParser, UsageError, check_output_files, run
 from fes_gym.io import read_protocol, write_protocol
 from fes_gym.kernels import N_REC, rk4_batch, rk4_run
 from fes_gym.model import PW_SAFETY_LIMIT_US, FatigueParams, LegParams
@@ -427,9 +426,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", required=True, help="output CSV")
     parser.add_argument("--plot", help="also save a PNG figure here")
     args = parser.parse_args(argv)
-    for target in (args.out, args.plot):
-        if target and not Path(target).resolve().parent.is_dir():
-            raise UsageError(f"output folder of {target!r} does not exist")
+    check_output_files(args.out, args.plot)
     header = read_protocol(args.protocol)  # checks the file against the 420 us safety limit
     meta = header.metadata
     subject = args.subject or meta.get("subject")

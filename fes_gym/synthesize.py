@@ -12,9 +12,8 @@ line on stderr, exit 2. A solve that fails: one line, exit 1, and nothing writte
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
-from fes_gym.cli import ArgumentParser, UsageError, run
+from fes_gym.cli import ArgumentParser, UsageError, check_output_files, run
 from fes_gym.plotting import plot_simulation
 from fes_gym.simulate import _fcm_arg
 from fes_gym.subjects import load_subject
@@ -37,11 +36,7 @@ def main(argv=None) -> int:
     parser.add_argument("--out", required=True, help="output SPEC 5 CSV (written only if the solve succeeds)")
     parser.add_argument("--plot", help="also save a PNG of the replayed pattern here")
     args = parser.parse_args(argv)
-    for target in (args.out, args.plot):
-        if target and not Path(target).resolve().parent.is_dir():
-            raise UsageError(f"output folder of {target!r} does not exist")
-        if target and Path(target).is_dir():
-            raise UsageError(f"{target!r} is a folder, not a file name")
+    check_output_files(args.out, args.plot)
     if args.weighting is not None and args.strategy == "3":
         raise UsageError("--weighting applies to strategies 1, 2 and reduced (strategy 3 has no tracking term)")
     leg = load_subject(args.subject, _fcm_arg(args.fcm))

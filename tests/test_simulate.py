@@ -169,3 +169,15 @@ def test_cli_process_exit_code_and_usage_errors(tmp_path):
     done = subprocess.run(cmd[:4] + ["--subject", "S99X", "--out", str(tmp_path / "o.csv")], capture_output=True, text=True)
     assert done.returncode == 2 and "unknown subject 'S99X'" in done.stderr and "S6L" in done.stderr
     assert not (tmp_path / "o.csv").exists()
+
+
+@pytest.mark.parametrize("target, expected", [("missing/o.csv", "output folder of"), (".", "is a folder, not a file name")])
+def test_cli_refuses_unusable_output_before_simulating(target, expected, tmp_path, capsys, monkeypatch):
+    from fes_gym.cli import run
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "p.csv").write_text("time_s,pw_quadriceps_us\n0.00,0\n0.01,300\n")
+    assert run(main, ["p.csv", "--subject", "S6L", "--out", target], prog="sim") == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and expected in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.csv"]
