@@ -6,7 +6,6 @@ core count and load average are printed beside them, since other processes slow 
 
 from __future__ import annotations
 
-import importlib
 import os
 import platform
 import sys
@@ -17,12 +16,10 @@ import numba
 import numpy as np
 
 from fes_gym.cli import ArgumentParser, run
+from fes_gym.envs.bench import section as env_section
 from fes_gym.subjects import load_subject
 from fes_gym.simulate import Stepper, simulate, simulate_batch
-
-# Sections of the other packages: (module, function) returning {"title": str, "rows": [(name, value, target)]}
-# Each plugin is ``section(quick: bool) -> {"title": str, "rows": [(measure, value, target), ...]}``.
-PLUGINS = (("fes_gym.synthesis.bench", "section"), ("fes_gym.envs.bench", "section"))
+from fes_gym.synthesis.bench import section as synthesis_section
 
 
 def bench_protocol(duration_s: float, seed: int = 7) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -94,14 +91,6 @@ def bench_simulator(duration_s: float = 60.0, n_steps: int = 20_000, batch: int 
     }
 
 
-def _plugin_sections(quick: bool) -> list[dict]:
-    sections = []
-    for module, name in PLUGINS:
-        fn = getattr(importlib.import_module(module), name)
-        sections.append(fn(quick=quick))
-    return sections
-
-
 def render(sections: list[dict], command: str) -> str:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     lines = [
@@ -128,7 +117,8 @@ def main(argv=None) -> int:
         sections = [bench_simulator(duration_s=5.0, n_steps=500, batch=8)]
     else:
         sections = [bench_simulator()]
-    sections += _plugin_sections(args.quick)
+    # each package's section(quick) -> {"title": str, "rows": [(measure, value, target), ...]}
+    sections += [synthesis_section(quick=args.quick), env_section(quick=args.quick)]
     command = "python -m fes_gym.bench" + (" --quick" if args.quick else "")
     text = render(sections, command)
     print(text)
