@@ -92,15 +92,20 @@ def table2_row(subject: str, *, sample_s: float = REDUCED_SAMPLE_S,
     updated = first.with_fcm(fcm_fit) if changed else first
     pat_updated = reduced(updated, sample_s=sample_s, amplitude_deg=amp) if changed else pat_first
     measured = replay(day, pat_first).theta_deg
+    design = replay(first, pat_first).theta_deg
     span = np.ptp(ref)
+
+    def prediction_pct(model_deg):  # model against the validation-day response, over the reference's range
+        return float(np.sqrt(np.mean((model_deg - measured) ** 2)) / span * 100)
+
     row = Table2Row(
         subject=first.name, fcm_first_n=first.fcm_first_n, fcm_day_n=day.fcm_updated_n, fcm_fitted_n=fcm_fit,
         model_changed=bool(changed),
         nrmsd_first_pct=criteria.nrmsd(measured, ref),
         nrmsd_updated_pct=criteria.nrmsd(replay(day, pat_updated).theta_deg, ref),
-        nrmsd_first_design_pct=criteria.nrmsd(replay(first, pat_first).theta_deg, ref),
-        prediction_first_pct=float(np.sqrt(np.mean((replay(first, pat_first).theta_deg - measured) ** 2)) / span * 100),
-        prediction_updated_pct=float(np.sqrt(np.mean((replay(updated, pat_first).theta_deg - measured) ** 2)) / span * 100),
+        nrmsd_first_design_pct=criteria.nrmsd(design, ref),
+        prediction_first_pct=prediction_pct(design),
+        prediction_updated_pct=prediction_pct(replay(updated, pat_first).theta_deg),
         day_hold_at_pw_max_deg=hold_at_pw_max_deg(day), reference_min_deg=float(ref.min()),
         success=pat_first.success and pat_updated.success,
     )
