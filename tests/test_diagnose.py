@@ -42,7 +42,7 @@ def test_kernel_matches_simulator_nominal_and_fatigue():
     leg = load_subject("S6L")
     t, pw = _bursts(10.0)
     sched = schedule(leg, t, pw, np.zeros_like(t), max_step_s=substep_s(leg, 0.01))  # the simulator's grid
-    theta, mu = simulate_effects(leg, sched, [{}, {"fatigue": {"t_fat_s": 20.0, "mu_min": 0.3, "t_rec_s": 50.0}}])
+    theta, mu = simulate_effects(leg, sched, [{}, {"fatigue": {"t_fat_s": 20.0, "mu_min": 0.3, "recovery_per_s": 1 / 50.0}}])
     ref = simulate(leg, t, pw)
     ref_f = simulate(leg, t, pw, fatigue=FatigueParams(0.3, 20.0, 50.0))
     assert np.max(np.abs(theta[0] - ref.theta_deg)) < 1e-3  # same equations; the simulator may use fastmath
@@ -221,13 +221,60 @@ def test_one_pw_level_cannot_separate_capacity_from_recruitment():
     assert "cannot tell it apart" in d.explanation
 
 
-def test_structure_left_by_a_form_unlike_the_candidates_is_flagged_and_described():
-    """A recruitment change that also flattens the curve: named, flagged unexplained, remainder described."""
+def _ratio(d):
+    """Held-out corrected NRMSD over the noise floor's."""
+    return d.fit["heldout_corrected_nrmsd_pct"] / d.fit["heldout_noise_floor_nrmsd_pct"]
+
+
+def test_recruitment_change_with_a_slope_change_is_fitted_to_the_noise():
+    """A recruitment change that also flattens the curve: threshold and slope both recovered."""
     leg = load_subject("S10R")
     rng = np.random.default_rng(21)
     eff = {"effect": "recruitment_shift", "form": "threshold_and_slope", "threshold_shift_us": -40.0, "slope_factor": 0.7}
     case = make_case(rng, leg, [eff], 30.0, noise_deg=0.25)
     d = core.diagnose(leg, case.t_s, case.pw_q_us, case.pw_h_us, case.measured_deg)
-    assert d.effect == "recruitment_shift" and d.unexplained
+    assert d.effect == "recruitment_shift" and not d.unexplained
+    assert d.parameters["threshold_shift_us"] == pytest.approx(-40.0, abs=2.0)
+    assert d.parameters["slope_factor"] == pytest.approx(0.7, rel=0.03)
+    assert d.parameters["c2"] == pytest.approx(0.7 * leg.quadriceps.c2, rel=0.03)
+    assert _ratio(d) < 1.5 and "slope x0.70 (flatter)" in d.explanation
+
+
+@pytest.mark.parametrize("form, seed, floor_above_0", [("no_recovery", 32, True), ("linear", 51, False)])
+def test_quadriceps_only_fatigue_with_hamstrings_stimulated_is_fitted_to_the_noise(form, seed, floor_above_0):
+    """The generator's non-SPEC fatigue forms spare the hamstrings and do not recover: with hamstring
+    bursts in the rests the candidate's switch says so, its recovery rate goes to 0, and the fit
+    reaches the noise floor (the linear loss through a floor below 0 that is never reached)."""
+    leg = load_subject("S9L")
+    rng = np.random.default_rng(seed)
+    eff = ({"effect": "fatigue", "form": form, "tau_activation_s": 15.0, "mu_min": 0.4} if form == "no_recovery"
+           else {"effect": "fatigue", "form": form, "loss_per_activation_s": 0.03})
+    case = make_case(rng, leg, [eff], 30.0, noise_deg=0.25, hamstrings=True)
+    assert case.pw_h_us.max() > 0
+    d = core.diagnose(leg, case.t_s, case.pw_q_us, case.pw_h_us, case.measured_deg)
+    p = d.parameters
+    assert d.effect == "fatigue" and not d.unexplained and _ratio(d) < 1.5
+    assert p["hamstrings"] == 0.0 and p["recovery_per_s"] < core.NO_RECOVERY_PER_S and "t_rec_s" not in p
+    assert 100.0 - p["capacity_end_pct"] == pytest.approx(100.0 - 100.0 * case.truth["capacity_end"], rel=0.1)
+    assert (p["mu_min"] > 0) == floor_above_0
+    assert "hamstrings do not fatigue" in d.explanation and "no recovery" in d.explanation
+
+
+def test_switch_is_tried_and_charged_only_with_hamstring_stimulation(diagnosed):
+    """Without hamstring stimulation the fatigue fit keeps SPEC's form (no switch, no extra parameter)."""
+    case, d = diagnosed["fatigue"]
+    assert not case.pw_h_us.any() and "hamstrings" not in d.parameters
+
+
+def test_structure_left_by_more_effects_than_the_diagnosis_combines_is_flagged_and_described():
+    """Three effects at once (the diagnosis combines at most two): flagged unexplained, remainder described."""
+    leg = load_subject("S7L")
+    rng = np.random.default_rng(41)
+    effs = [{"effect": "force_capacity_shift", "form": "fcm_and_kcm", "fcm_factor": 0.6},
+            {"effect": "electromechanical_delay", "form": "pulse_grid", "delay_ms": 60.0},
+            {"effect": "passive_stiffness", "form": "cubic", "torque_at_60deg_nm": 4.0, "width_rad": 0.5}]
+    case = make_case(rng, leg, effs, 30.0, noise_deg=0.25)
+    d = core.diagnose(leg, case.t_s, case.pw_q_us, case.pw_h_us, case.measured_deg)
+    assert d.effect == "force_capacity_shift" and d.unexplained and _ratio(d) > 1.5
     assert "What remains is" in d.explanation and "x the noise floor" in d.explanation
     assert d.residual_windows  # where the corrected model still misses

@@ -5,7 +5,9 @@ The steps: simulate the nominal leg under the recorded stimulation; estimate the
 residual's high band; locate the windows where the residual stands above it and describe its
 signature; fit every candidate of ``models.CANDIDATES`` by bounded least squares on the first 70 % of
 the recording; score each by BIC on that part plus its prediction error on the held-out 30 %; keep
-the best if it beats ``none`` clearly, then try a second effect on top of it.
+the best if it beats ``none`` clearly, then try a second effect on top of it. A candidate's form
+switch (``Candidate.choice``: whether the hamstrings fatigue too) is fitted both ways only when the
+recording stimulates the hamstrings, and is then charged as one more parameter.
 
 The measurement chain may lag: the seed's 4th-order 30 Hz Butterworth, applied causally rather than
 forward-backward, delays the recorded angle by its group delay (9.5 ms at 100 Hz). So every model
@@ -46,6 +48,7 @@ UNEXPLAINED_SMOOTH_RATIO = 2.5  # ... or its slow part above 2.5 x the smoothed 
 AMBIGUOUS_GAIN = 10.0  # another single effect whose chi^2 is within this of the first's fits as well
 SIG_STEP = 0.025  # a change of the measured/model extension ratio worth putting into words
 SENSOR_LAG_MARGIN = 1.25  # the measurement lag allowed is this x the filter's causal group delay
+NO_RECOVERY_PER_S = 1e-3  # a fatigue recovery slower than 1/1000 s is none within a session
 LAG = "electromechanical_delay"  # models with this effect fit the whole delay themselves: no sensor lag
 
 
@@ -148,6 +151,11 @@ class _Problem:
         self.sensor_lag_s = filter_lag_s(filter_kind, fs)  # what the filter, as read, delays the angle by
         self.lag_max_s = SENSOR_LAG_MARGIN * causal_lag_s(fs)  # profiled in every model without a delay
         self.last_lags = np.zeros(0)
+        self.pulls_hamstrings = bool(np.any(np.asarray(pw_h_us) > 0))  # form switches (``choice``) are tried
+
+    def choices(self, effects: tuple[str, ...]) -> list[tuple[str, str]]:
+        """The (effect, switch) pairs tried both ways for this recording."""
+        return [(e, CANDIDATES[e].choice) for e in effects if CANDIDATES[e].choice and self.pulls_hamstrings]
 
     def run(self, sets: list[EffectSet], sched: Schedule):
         """Angles of each effect set, each delayed by its own best sensor lag on the fitted part
@@ -172,22 +180,36 @@ class _Problem:
         r = self.measured - theta[0]
         ssr_fit = float(r[: self.n_fit] @ r[: self.n_fit])
         ssr_held = float(r[self.n_fit:] @ r[self.n_fit:])
-        k = sum(len(CANDIDATES[e].names) for e in effects) + (self.lag_max_s > 0 and LAG not in effects)
+        k = (sum(len(CANDIDATES[e].names) for e in effects) + len(self.choices(effects))
+             + (self.lag_max_s > 0 and LAG not in effects))
         score = (ssr_fit + ssr_held) / self.var_white + k * math.log(self.n_fit)
         return Fit(effects, params, theta[0], mu[0], ssr_fit, ssr_held, score, n_eval, float(self.last_lags[0]),
                    self.sensor_lag_s)
 
 
-def _to_set(effects: tuple[str, ...], z: np.ndarray) -> EffectSet:
+def _to_set(effects: tuple[str, ...], z: np.ndarray, fixed: EffectSet | None = None) -> EffectSet:
     out, i = {}, 0
     for e in effects:
         names = CANDIDATES[e].names
-        out[e] = {n: float(v) for n, v in zip(names, z[i:i + len(names)])}
+        out[e] = {n: float(v) for n, v in zip(names, z[i:i + len(names)])} | (fixed or {}).get(e, {})
         i += len(names)
     return out
 
 
 def fit_effects(prob: _Problem, effects: tuple[str, ...], starts: list[np.ndarray] | None = None) -> Fit:
+    """``_fit_continuous`` for each setting of the effects' form switches; the best by score."""
+    tried = prob.choices(effects)
+    best = None
+    for values in itertools.product((1.0, 0.0), repeat=len(tried)):
+        fixed: EffectSet = {}
+        for (e, name), v in zip(tried, values):
+            fixed.setdefault(e, {})[name] = v
+        fit = _fit_continuous(prob, effects, starts, fixed)
+        best = fit if best is None or fit.score < best.score else best
+    return best
+
+
+def _fit_continuous(prob: _Problem, effects: tuple[str, ...], starts: list[np.ndarray] | None, fixed: EffectSet) -> Fit:
     """Bounded least squares on the fitted part from the best of a coarse grid (or of ``starts``)."""
     lo = np.array([v for e in effects for v in CANDIDATES[e].lower])
     hi = np.array([v for e in effects for v in CANDIDATES[e].upper])
@@ -196,17 +218,17 @@ def fit_effects(prob: _Problem, effects: tuple[str, ...], starts: list[np.ndarra
     starts = [np.clip(z, lo, hi) for z in starts]
     n0 = prob.n_eval
     meas = prob.measured[: prob.n_fit]
-    theta, _ = prob.run([_to_set(effects, z) for z in starts], prob.sched_fit)
+    theta, _ = prob.run([_to_set(effects, z, fixed) for z in starts], prob.sched_fit)
     z0 = starts[int(np.argmin(((theta - meas) ** 2).sum(axis=1)))]
 
     def resid(z):
-        th, _ = prob.run([_to_set(effects, z)], prob.sched_fit)
+        th, _ = prob.run([_to_set(effects, z, fixed)], prob.sched_fit)
         return th[0] - meas
 
     # diff_step 1e-3 (relative, >= 1e-3 absolute): above the integrator's switching roughness
     sol = least_squares(resid, z0, bounds=(lo, hi), diff_step=1e-3, x_scale=(hi - lo) / 10.0,
                         xtol=1e-5, ftol=1e-5, max_nfev=25 * len(z0) + 10)
-    return prob.finish(effects, _to_set(effects, sol.x), prob.n_eval - n0)
+    return prob.finish(effects, _to_set(effects, sol.x, fixed), prob.n_eval - n0)
 
 
 def _vector(fit: Fit) -> np.ndarray:
@@ -388,8 +410,11 @@ def _report_params(effect: str, fit: Fit, leg: LegParams) -> dict[str, float]:
         p["fcm_n"] = p["fcm_factor"] * leg.quadriceps.fcm_n
     elif effect == "recruitment_shift":
         p["c3"] = leg.quadriceps.c3 + p["threshold_shift_us"] / leg.pw_max_us
+        p["c2"] = leg.quadriceps.c2 * p["slope_factor"]
     elif effect in ("fatigue", "potentiation"):
         p["capacity_end_pct"] = 100.0 * float(fit.mu_q[-1])
+        if effect == "fatigue" and p["recovery_per_s"] > NO_RECOVERY_PER_S:
+            p["t_rec_s"] = 1.0 / p["recovery_per_s"]
     elif effect == "passive_stiffness":
         p["width_deg"] = math.degrees(p["width_rad"])
     elif effect == LAG:
@@ -523,13 +548,20 @@ def _effect_words(effect: str, fit: Fit, leg: LegParams) -> str:
     if effect == "recruitment_shift":
         d = p["threshold_shift_us"]
         c3_us = leg.quadriceps.c3 * leg.pw_max_us
+        slope = p.get("slope_factor", 1.0)
+        steep = "" if abs(slope - 1) < 0.05 else f", its slope x{slope:.2f} ({'steeper' if slope > 1 else 'flatter'})"
         return (f"The PW-to-recruitment curve has moved by {d:+.0f} us (half recruitment at {c3_us + d:.0f} us "
-                f"instead of {c3_us:.0f} us), as after an electrode shift: the same PW recruits "
+                f"instead of {c3_us:.0f} us{steep}), as after an electrode shift: the same PW recruits "
                 f"{'fewer' if d > 0 else 'more'} fibres.")
     if effect == "fatigue":
-        return (f"The quadriceps fatigues: its force capacity falls with the stimulation delivered, to "
+        floor = (f"floor {100 * p['mu_min']:.0f} %" if p["mu_min"] > 0 else  # a floor below 0: a shape, never reached
+                 f"no floor reached: about {100 * (1 - p['mu_min']) / p['t_fat_s']:.1f} % lost per s of stimulation at first")
+        rate = p["recovery_per_s"]
+        rec = f"recovery time constant {1 / rate:.0f} s" if rate > NO_RECOVERY_PER_S else "no recovery in the rests"
+        who = " (the hamstrings do not fatigue)" if p.get("hamstrings", 1.0) == 0.0 else ""
+        return (f"The quadriceps fatigues{who}: its force capacity falls with the stimulation delivered, to "
                 f"{100 * fit.mu_q[-1]:.0f} % of the initial value by the end (fatigue time constant "
-                f"{p['t_fat_s']:.0f} s of stimulation, floor {100 * p['mu_min']:.0f} %).")
+                f"{p['t_fat_s']:.0f} s of stimulation, {floor}, {rec}).")
     if effect == "potentiation":
         return (f"The quadriceps potentiates: its force capacity rises with the stimulation delivered, to "
                 f"{100 * fit.mu_q[-1]:.0f} % of the initial value by the end (time constant {p['t_pot_s']:.0f} s, "

@@ -1,6 +1,6 @@
 """The candidate physics of the diagnosis (SPEC 6), each a small extension of the nominal model.
 
-An *effect set* maps effect names to their parameters, e.g. ``{"fatigue": {"t_fat_s": 40, "mu_min": 0.3}}``.
+An *effect set* maps effect names to their parameters, e.g. ``{"fatigue": {"t_fat_s": 40, "mu_min": 0.3, "recovery_per_s": 0.02}}``.
 ``simulate_effects`` runs a batch of effect sets on one recording's stimulation with the compiled
 kernel of ``_kernels.py``; parameters change the leg through ``dataclasses.replace`` or the flat
 parameter array, never the equations.
@@ -15,6 +15,7 @@ import numpy as np
 
 from fes_gym.diagnose._kernels import PASSIVE_LEN, PASSIVE_MIX, run_batch
 from fes_gym.model import FatigueParams, LegParams
+from fes_gym.model.layout import HAM, MU_MIN
 from fes_gym.simulate import initial_state, pulse_commands, substep_s
 
 EffectSet = dict[str, dict[str, float]]
@@ -22,13 +23,16 @@ EffectSet = dict[str, dict[str, float]]
 
 @dataclass(frozen=True)
 class Candidate:
-    """One SPEC 6 effect as a fit: parameter names (with units), bounds and a coarse start grid."""
+    """One SPEC 6 effect as a fit: parameter names (with units), bounds and a coarse start grid;
+    ``choice`` names a 0/1 form switch that is tried both ways only when the hamstrings are stimulated
+    (1 is SPEC's form), and then counts as one more parameter."""
 
     effect: str
     names: tuple[str, ...]
     lower: tuple[float, ...]
     upper: tuple[float, ...]
     grid: tuple[tuple[float, ...], ...]
+    choice: str = ""
 
 
 CANDIDATES = {
@@ -36,10 +40,13 @@ CANDIDATES = {
     for c in (
         Candidate("force_capacity_shift", ("fcm_factor", "kcm_ratio"), (0.2, 0.25), (5.0, 4.0),
                   ((0.3, 0.5, 0.7, 0.85, 1.15, 1.4, 2.0, 3.0, 4.0), (1.0,))),
-        Candidate("recruitment_shift", ("threshold_shift_us",), (-150.0,), (150.0,),
-                  ((-120.0, -80.0, -45.0, -20.0, 20.0, 45.0, 80.0, 120.0),)),
-        Candidate("fatigue", ("t_fat_s", "mu_min", "t_rec_s"), (3.0, 0.0, 5.0), (900.0, 0.97, 5000.0),
-                  ((10.0, 25.0, 60.0, 150.0, 400.0), (0.2, 0.6), (50.0, 1000.0))),
+        # the threshold moves; the slope of the curve (c2) may change with it
+        Candidate("recruitment_shift", ("threshold_shift_us", "slope_factor"), (-150.0, 0.4), (150.0, 2.5),
+                  ((-120.0, -80.0, -45.0, -20.0, 20.0, 45.0, 80.0, 120.0), (1.0,))),
+        # SPEC's fitness with a recovery rate that may be 0 and a floor that may lie below 0 (a capacity
+        # that falls about linearly, its floor never reached); hamstrings fatigue too (1) or not (0)
+        Candidate("fatigue", ("t_fat_s", "mu_min", "recovery_per_s"), (3.0, -2.0, 0.0), (900.0, 0.97, 0.2),
+                  ((10.0, 25.0, 60.0, 150.0, 400.0), (0.2, 0.6), (0.02, 0.001)), choice="hamstrings"),
         Candidate("potentiation", ("t_pot_s", "mu_max", "t_rec_s"), (3.0, 1.02, 5.0), (900.0, 4.0, 5000.0),
                   ((10.0, 25.0, 60.0, 150.0, 400.0), (1.3, 2.0), (50.0, 1000.0))),
         Candidate("electromechanical_delay", ("delay_ms",), (0.0,), (300.0,),
@@ -100,11 +107,12 @@ def leg_for(leg: LegParams, effects: EffectSet) -> tuple[LegParams, FatigueParam
         # Kcm follows Fcm (SPEC 3: Kcm = 10 Fcm / Lc0) unless kcm_ratio says the stiffness moved otherwise
         q = replace(q, fcm_n=q.fcm_n * e["fcm_factor"], kcm_per_fcm=q.kcm_per_fcm * e.get("kcm_ratio", 1.0))
     if "recruitment_shift" in effects:
-        q = replace(q, c3=q.c3 + effects["recruitment_shift"]["threshold_shift_us"] / leg.pw_max_us)
+        e = effects["recruitment_shift"]
+        q = replace(q, c3=q.c3 + e["threshold_shift_us"] / leg.pw_max_us, c2=q.c2 * e.get("slope_factor", 1.0))
     fat = None
     if "fatigue" in effects:
         e = effects["fatigue"]
-        fat = FatigueParams(mu_min=e["mu_min"], t_fat_s=e["t_fat_s"], t_rec_s=e["t_rec_s"])
+        fat = FatigueParams(mu_min=e["mu_min"], t_fat_s=e["t_fat_s"], t_rec_s=1.0 / max(e["recovery_per_s"], 1e-12))
     if "potentiation" in effects:
         # SPEC's fitness equation with a ceiling above 1: capacity climbs while stimulated, decays at rest
         e = effects["potentiation"]
@@ -124,6 +132,8 @@ def simulate_effects(leg: LegParams, sched: Schedule, effect_sets: list[EffectSe
     for b, eff in enumerate(effect_sets):
         eleg, fat = leg_for(leg, eff)
         ps[b] = eleg.to_array(fat)
+        if eff.get("fatigue", {}).get("hamstrings", 1.0) == 0.0:
+            ps[b, HAM + MU_MIN] = 1.0  # the hamstrings' fitness stays at 1: only the quadriceps fatigues
         if "passive_stiffness" in eff:
             e = eff["passive_stiffness"]
             pas[b] = (PASSIVE_MIX, e["torque_at_60deg_nm"], e["width_rad"], e.get("one_sided", 0.0))
