@@ -1,4 +1,4 @@
-"""Compare the controllers of KneeFES-v0: open-loop oracle, MPC, PID, PPO and SAC.
+"""Compare the controllers of KneeFES-v0: open-loop oracle, MPC, PID, PPO, SAC and residual SAC.
 
     python evaluate.py [--train-missing] [--no-synthesize] [--out results] [--no-bench]
 
@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parent
 MODELS_DIR = ROOT / "results" / "models"
 PATTERNS_DIR = ROOT / "results" / "synthesis" / "patterns"
 UNSEEN_LEG = ROOT / "agents" / "legs" / "U1.toml"
-POLICIES = ("oracle", "MPC", "PID", "PPO", "SAC")
+POLICIES = ("oracle", "MPC", "PID", "PPO", "SAC", "SAC-res")
 METRIC_KEYS = ("nrmsd_pct", "e_mus", "e_art_w", "mean_r_co", "max_pw_q_us", "max_pw_h_us", "return",
                "terminated", "n_clipped")
 # targets of issue 4
@@ -46,6 +46,11 @@ SAC_TRACK_MAX_MINUTES = 30.0
 SCENARIO_SAC_TRACK = "sac_track_S6L"
 
 
+# SAC-res: SAC acting as a correction of the oracle's feedforward (agents/residual.py), repetitive only
+REPETITIVE_MODELS = {"SAC": "sac_repetitive_fatigue_random", "PPO": "ppo_repetitive_fatigue_random",
+                     "SAC-res": "sac_residual_repetitive_fatigue_random"}
+
+
 def scenarios() -> dict[str, dict]:
     """name -> (env kwargs, the oracle pattern's strategy, the model stem of each agent)."""
     track = {"task": "track", "muscles": "both", "fcm": "first"}
@@ -54,13 +59,11 @@ def scenarios() -> dict[str, dict]:
                          "models": {"SAC": "sac_track_S6L", "PPO": "ppo_track_S6L"}}}
     for leg in SUBJECTS:
         out[f"repetitive_fatigue_{leg}"] = {"env": {**rep, "subject": leg}, "strategy": "reduced",
-                                            "models": {"SAC": "sac_repetitive_fatigue_random",
-                                                       "PPO": "ppo_repetitive_fatigue_random"}}
+                                            "models": REPETITIVE_MODELS}
     out["unseen_track_S10R"] = {"env": {**track, "subject": "S10R"}, "strategy": "strategy1",
                                 "models": {"SAC": "sac_track_S6L", "PPO": "ppo_track_S6L"}}
     out["unseen_repetitive_fatigue_U1"] = {"env": {**rep, "subject": str(UNSEEN_LEG)}, "strategy": "reduced",
-                                           "models": {"SAC": "sac_repetitive_fatigue_random",
-                                                      "PPO": "ppo_repetitive_fatigue_random"}}
+                                           "models": REPETITIVE_MODELS}
     return out
 
 
@@ -87,15 +90,13 @@ def find_pattern(subject: str, strategy: str, fcm: str) -> Path:
 def synthesize_pattern(env, strategy: str) -> OracleReplay:
     """Run the synthesis now (the default, unless ``--no-synthesize``) for a leg that has no committed pattern."""
     try:
-        from fes_gym import synthesis
+        from fes_gym.synthesis import SynthesisFailed
     except ImportError as exc:
         raise Unavailable(f"fes_gym.synthesis is not importable ({exc})") from None
-    leg = env.unwrapped.leg
-    result = synthesis.strategy1(leg) if strategy == "strategy1" else synthesis.reduced(leg)
-    if not result.success:
-        raise Unavailable(f"synthesis {strategy} for {leg.name} failed: {result.message}")
-    t, pw_q, pw_h = result.protocol()
-    return OracleReplay(t, pw_q, pw_h, source=f"synthesised now ({strategy})", subject=leg.name)
+    try:
+        return OracleReplay.synthesised(env.unwrapped.leg, strategy)
+    except SynthesisFailed as exc:
+        raise Unavailable(str(exc)) from None
 
 
 def make_mpc(env) -> Policy:
@@ -124,7 +125,7 @@ def load_agent(stem: str, env, train_missing: bool) -> Policy:
     if not path.exists():
         raise Unavailable(f"no committed model {path.relative_to(ROOT)} (run train.py, or evaluate.py --train-missing)")
     agent = SB3Policy(path)
-    obs_shape, act_shape = agent.model.observation_space.shape, agent.model.action_space.shape
+    obs_shape, act_shape = agent.env_observation_shape, agent.model.action_space.shape
     if obs_shape != env.observation_space.shape or act_shape != env.action_space.shape:
         raise Unavailable(f"{path.name} expects observations {obs_shape} and actions {act_shape}, "
                           f"the scenario has {env.observation_space.shape} and {env.action_space.shape}")
@@ -135,13 +136,18 @@ def train_short(stem: str, path: Path) -> None:
     """A 2-minute model (``--train-missing``): enough to run the comparison, not to meet a target."""
     import train
 
-    algo, task = stem.split("_")[:2]
+    algo, *words = stem.split("_")
+    task = "repetitive" if "repetitive" in words else "track"
     argv = ["--algo", algo, "--task", task, "--timesteps", "20000", "--max-minutes", "2", "--name", stem,
             "--out-dir", str(path.parent)]
     if "fatigue" in stem:
         argv.append("--fatigue")
     if "random" in stem:
         argv.append("--randomize")
+    if "residual" in stem:
+        from agents.sb3 import RESIDUAL_WRAPPER
+
+        argv += ["--env-wrapper", RESIDUAL_WRAPPER]
     train.main(argv)
 
 
@@ -163,6 +169,8 @@ def run_scenario(name: str, spec: dict, args) -> tuple[dict, dict]:
                 policy = make_mpc(env)
             elif policy_name == "PID":
                 policy = PIDPolicy()
+            elif policy_name not in spec["models"]:
+                raise Unavailable(f"no {policy_name} model for this task (trained on repetitive only)")
             else:
                 policy = load_agent(spec["models"][policy_name], env, args.train_missing)
             metrics, traj = rollout(env, policy, seed=0)
@@ -215,9 +223,11 @@ def check_targets(res: dict, models: dict | None = None) -> list[dict]:
         out.append({"target": "SAC on nominal track S6L", "met": ok, "detail": detail})
     else:
         out.append({"target": "SAC on nominal track S6L", "met": None, "detail": sac["reason"]})
-    for policy in ("SAC", "MPC"):
+    for policy in ("SAC", "SAC-res", "MPC"):
         for leg in SUBJECTS:
             pol = res[f"repetitive_fatigue_{leg}"]["policies"]
+            if policy not in pol:
+                continue
             p, o = pol[policy], pol["oracle"]
             label = f"{policy} <= {CLOSED_LOOP_NRMSD_RATIO:g} x oracle NRMSD, repetitive + fatigue, {leg}"
             if not (p["available"] and o["available"]):
@@ -343,6 +353,10 @@ def write_markdown(report: dict, path: Path) -> None:
              "repetitive models on the five legs with random Fcm (U1, `agents/legs/U1.toml`, unseen).",
              "SAC was trained through `agents.wrappers.RectifiedPW` (PW = max(b, 0) PW_max) with a co-contraction",
              "term w_co = 1 in its training reward (agents/hyperparams.yaml); PPO on the plain env and reward.",
+             "SAC-res is SAC trained from scratch as a correction of the oracle's feedforward",
+             "(`agents/residual.py`: PW = clip(PW_oracle(t) + 100 us * b, 0, PW_max), with the feedforward and the",
+             "integral of the tracking error added to its observation; b = 0 is the oracle exactly); its",
+             "feedforward is the reduced-system pattern synthesised for the episode's leg, as the oracle's is.",
              "Largest PW is over both muscles.", "", "## Targets", "",
              "| target | met | measured |", "|---|---|---|"]
     for t in report["targets"]:

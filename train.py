@@ -1,6 +1,7 @@
 """Train an SB3 agent (SAC or PPO) on KneeFES-v0.
 
     python train.py --algo sac [--subject S6L] [--task track] [--fatigue] [--timesteps N] [--seed S] [--n-envs K]
+                    [--env-wrapper agents.residual.ResidualOnFeedforward] [--hyperparams gamma:0.95 ...]
 
 The env keywords are the hyperparameter block's ``env_kwargs`` (e.g. the training reward's ``w_co``)
 overridden by the options. Saves ``results/models/<algo>_<task>_<subject>.zip`` (the best model of the periodic evaluations) with
@@ -49,6 +50,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                    help="SAC: a fixed entropy coefficient instead of the block's (default 'auto')")
     p.add_argument("--env-wrapper", default=None,
                    help="module.Class of an action wrapper, or 'none' (default: the block's env_wrapper)")
+    p.add_argument("--hyperparams", nargs="+", default=[], metavar="KEY:VALUE",
+                   help="override keys of the hyperparameter block, as rl-zoo3 does (e.g. gamma:0.95 "
+                        "ent_coef:auto_0.005); values are read as YAML")
     p.add_argument("--timesteps", type=int, default=None, help="default: n_timesteps of agents/hyperparams.yaml")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--n-envs", type=int, default=None, help="default: n_envs of the hyperparameters, else 1")
@@ -81,6 +85,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error(f"--ent-coef must be > 0, got {args.ent_coef}")
     if args.init_from is not None and not args.init_from.is_file():
         p.error(f"--init-from: no such model file {args.init_from}")
+    try:
+        args.overrides = parse_overrides(args.algo, args.hyperparams)
+    except ValueError as exc:
+        p.error(f"--hyperparams: {exc}")
     if args.max_minutes is not None and args.max_minutes <= 0:
         p.error(f"--max-minutes must be > 0, got {args.max_minutes}")
     from fes_gym.subjects import SubjectError, load_subject
@@ -92,6 +100,31 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.muscles is None:
         args.muscles = "quadriceps" if args.task == "repetitive" else "both"
     return args
+
+
+def parse_overrides(algo: str, items: list[str]) -> dict:
+    """``KEY:VALUE`` strings -> block overrides; a key must be an rl-zoo3 key or a keyword of the algorithm."""
+    import inspect
+
+    import yaml
+    from stable_baselines3 import PPO, SAC
+
+    from agents.hyperparams import ZOO_ONLY_KEYS
+
+    allowed = set(inspect.signature({"sac": SAC, "ppo": PPO}[algo].__init__).parameters) - {"self", "env"}
+    allowed |= set(ZOO_ONLY_KEYS) - {"env_kwargs", "env_wrapper"}  # those two have their own options
+    out = {}
+    for item in items:
+        key, sep, text = item.partition(":")
+        if not sep or not key:
+            raise ValueError(f"expected KEY:VALUE, got {item!r}")
+        if key not in allowed:
+            raise ValueError(f"unknown key {key!r} for {algo}")
+        try:
+            out[key] = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ValueError(f"{key}: cannot read value {text!r}") from None
+    return out
 
 
 def wrapper_class(name: str | None):
@@ -143,6 +176,7 @@ def main(argv: list[str] | None = None) -> int:
         block.pop("env_wrapper", None)
         if args.env_wrapper != "none":
             block["env_wrapper"] = args.env_wrapper
+    block.update(args.overrides)
     timesteps = args.timesteps or int(block["n_timesteps"])
     n_envs = args.n_envs or int(block.get("n_envs", 1))
     env_kwargs = env_kwargs_of(args, block.get("env_kwargs"))

@@ -37,6 +37,17 @@ class OracleReplay(Policy):
         return cls(proto.t_s - proto.t_s[0], proto.pw_q_us, proto.pw_h_us, source=str(path),
                    subject=proto.metadata.get("subject", ""))
 
+    @classmethod
+    def synthesised(cls, leg, strategy: str) -> "OracleReplay":
+        """Synthesise the pattern now (about 1 s): ``strategy1`` (track) or ``reduced`` (repetitive)."""
+        from fes_gym import synthesis
+
+        result = synthesis.strategy1(leg) if strategy == "strategy1" else synthesis.reduced(leg)
+        if not result.success:
+            raise synthesis.SynthesisFailed(f"synthesis {strategy} for {leg.name} failed: {result.message}")
+        t, pw_q, pw_h = result.protocol()
+        return cls(t, pw_q, pw_h, source=f"synthesised now ({strategy})", subject=leg.name)
+
     def reset(self, env) -> None:
         self.pw_max_us = env.pw_max_us
         self.n_act = env.action_space.shape[0]

@@ -11,7 +11,10 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.base import Policy
+from agents.residual import N_EXTRA_OBS, ResidualMap
 from agents.wrappers import ACTION_MAPS
+
+RESIDUAL_WRAPPER = "agents.residual.ResidualOnFeedforward"
 
 ALGOS = {"sac": SAC, "ppo": PPO}
 
@@ -59,16 +62,30 @@ class SB3Policy(Policy):
         self.name = algo.upper()
         self.env_kwargs = self.config.get("env_kwargs", {})
         wrapper = self.config.get("hyperparameters", {}).get("env_wrapper")
-        if wrapper and wrapper not in ACTION_MAPS:
+        if wrapper and wrapper not in ACTION_MAPS and wrapper != RESIDUAL_WRAPPER:
             raise ValueError(f"{path}: trained with env_wrapper {wrapper!r}, which has no action map "
-                             f"(known: {', '.join(ACTION_MAPS)})")
+                             f"(known: {', '.join([*ACTION_MAPS, RESIDUAL_WRAPPER])})")
         self.action_map = ACTION_MAPS.get(wrapper)
+        # a residual agent acts on the oracle's feedforward (agents/residual.py), through the same map
+        self.residual = ResidualMap() if wrapper == RESIDUAL_WRAPPER else None
+        if self.residual is not None:
+            self.name += " (residual)"
+        n_obs = self.model.observation_space.shape[0] - (N_EXTRA_OBS if self.residual else 0)
+        self.env_observation_shape = (n_obs,)  # what the plain env must give
+
+    def reset(self, env) -> None:
+        if self.residual is not None:
+            self.residual.reset(env)
 
     def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
-        space = self.model.observation_space
         # a corrupted measurement is bounded before the network sees it; its output is bounded after
-        obs = np.clip(np.nan_to_num(np.asarray(obs, dtype=np.float32), nan=0.0), space.low, space.high)
-        action, _ = self.model.predict(obs, deterministic=True)
+        obs = np.nan_to_num(np.asarray(obs, dtype=np.float32), nan=0.0)
+        if self.residual is not None:
+            obs = self.residual.observation(obs, info["t_s"])
+        space = self.model.observation_space
+        action, _ = self.model.predict(np.clip(obs, space.low, space.high), deterministic=True)
+        if self.residual is not None:
+            return np.clip(self.residual.action(action, info["t_s"]), -1.0, 1.0)
         action = np.clip(np.nan_to_num(np.asarray(action, dtype=np.float64), nan=-1.0), -1.0, 1.0)
         if self.action_map is not None:  # the map the model was trained through (agents/wrappers.py)
             action = self.action_map(action)

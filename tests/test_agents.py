@@ -48,10 +48,25 @@ def _sb3_policy(tmp_path):
     return SB3Policy(tmp_path / "sac_track_S6L.zip")
 
 
+def _residual_sb3_policy(tmp_path, stem="sac_residual"):
+    """A residual SAC (agents/residual.py) saved as train.py saves it, loaded for the plain env."""
+    from stable_baselines3 import SAC
+
+    from agents.residual import ResidualOnFeedforward
+    from agents.sb3 import RESIDUAL_WRAPPER, SB3Policy
+
+    model = SAC("MlpPolicy", ResidualOnFeedforward(KneeFESEnv()), policy_kwargs={"net_arch": [8]}, seed=0,
+                device="cpu")
+    model.save(tmp_path / f"{stem}.zip")
+    cfg = {"algo": "sac", "env_kwargs": {}, "hyperparameters": {"env_wrapper": RESIDUAL_WRAPPER}}
+    (tmp_path / f"{stem}.json").write_text(json.dumps(cfg), encoding="utf-8")
+    return SB3Policy(tmp_path / f"{stem}.zip")
+
+
 def _policies(tmp_path) -> list[Policy]:
     t = np.arange(0, 5.0, 0.25)
     return [PIDPolicy(), OracleReplay(t, np.full_like(t, 1e6), np.full_like(t, -50.0)),
-            MPCPolicy(lambda env: ChaosController()), _sb3_policy(tmp_path)]
+            MPCPolicy(lambda env: ChaosController()), _sb3_policy(tmp_path), _residual_sb3_policy(tmp_path)]
 
 
 def test_pw_to_action_inverts_the_env_map():
@@ -143,6 +158,9 @@ def test_hyperparams_build_sb3_models():
     (["--algo", "sac", "--init-from", "missing.zip"], "--init-from: no such model file missing.zip"),
     (["--algo", "ppo", "--target-entropy", "-3"], "--target-entropy is a SAC option"),
     (["--algo", "sac", "--env-wrapper", "agents.wrappers.Nope"], "--env-wrapper: cannot import 'agents.wrappers.Nope'"),
+    (["--algo", "sac", "--hyperparams", "gamma"], "--hyperparams: expected KEY:VALUE, got 'gamma'"),
+    (["--algo", "ppo", "--hyperparams", "tau:0.1"], "--hyperparams: unknown key 'tau' for ppo"),
+    (["--algo", "sac", "--hyperparams", "gamma:[0.9"], "--hyperparams: gamma: cannot read value '[0.9'"),
 ])
 def test_train_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     import train
@@ -159,7 +177,8 @@ def test_train_writes_model_config_and_logs(tmp_path):
 
     out = tmp_path / "models"
     train.main(["--algo", "sac", "--timesteps", "300", "--eval-freq", "200", "--out-dir", str(out),
-                "--tb-dir", str(tmp_path / "tb"), "--task", "repetitive", "--fatigue"])
+                "--tb-dir", str(tmp_path / "tb"), "--task", "repetitive", "--fatigue",
+                "--hyperparams", "gamma:0.9", "ent_coef:auto_0.005"])
     stem = "sac_repetitive_S6L"
     cfg = json.loads((out / f"{stem}.json").read_text(encoding="utf-8"))
     assert cfg["timesteps_done"] >= 300 and cfg["env_kwargs"]["muscles"] == "quadriceps"
@@ -167,6 +186,7 @@ def test_train_writes_model_config_and_logs(tmp_path):
     # the block's env_kwargs (training-reward w_co) under the command-line options
     assert cfg["env_kwargs"]["w_co"] == load_block("sac")["env_kwargs"]["w_co"] > 0
     assert cfg["env_kwargs"]["task"] == "repetitive"
+    assert cfg["hyperparameters"]["gamma"] == 0.9 and cfg["hyperparameters"]["ent_coef"] == "auto_0.005"
     assert (out / f"{stem}_progress.csv").exists() and (tmp_path / "tb" / stem / "evaluations.npz").exists()
     agent = SB3Policy(out / f"{stem}.zip")
     assert agent.name == "SAC" and agent.model.action_space.shape == (1,)
@@ -183,7 +203,10 @@ def test_targets_are_judged_honestly():
         res[f"repetitive_fatigue_{leg}"] = {"policies": {"SAC": entry(2.0), "MPC": entry(3.0),
                                                          "oracle": entry(5.0)}}
     res["repetitive_fatigue_S9R"]["policies"]["MPC"] = {"available": False, "reason": "no MPC"}
+    res["repetitive_fatigue_S9L"]["policies"]["SAC-res"] = entry(2.6)
     targets = {t["target"]: t for t in evaluate.check_targets(res)}
+    assert targets["SAC-res <= 0.5 x oracle NRMSD, repetitive + fatigue, S9L"]["met"] is False  # ratio 0.52
+    assert not any(t.startswith("SAC-res") and "S6L" in t for t in targets)  # not run there: not judged
     assert targets["SAC on nominal track S6L"]["met"] is False  # E_mus 1.75 x the oracle's
     assert targets["SAC <= 0.5 x oracle NRMSD, repetitive + fatigue, S6L"]["met"] is True
     assert targets["MPC <= 0.5 x oracle NRMSD, repetitive + fatigue, S6L"]["met"] is False  # ratio 0.6
@@ -203,6 +226,7 @@ def test_scenarios_cover_the_issue():
     assert {s["env"]["subject"] for n, s in sc.items() if n.startswith("repetitive_fatigue_")} == set(fes_gym.SUBJECTS)
     assert all(s["env"]["fatigue"] for n, s in sc.items() if "fatigue" in n)
     assert any(n.startswith("unseen_") for n in sc)
+    assert all("SAC-res" in s["models"] for n, s in sc.items() if "repetitive" in n)
     assert criteria.repetitive_amplitude_deg("S9R") == 25.0
 
 
@@ -257,3 +281,70 @@ def test_rectified_action_map_and_sb3_policy_applies_it(tmp_path):
     (tmp_path / "sac_x.json").write_text(json.dumps(cfg), encoding="utf-8")
     with pytest.raises(ValueError, match="Unknown.*no action map"):
         SB3Policy(tmp_path / "sac_x.zip")
+
+
+def test_residual_agent_at_zero_is_the_oracle_and_stays_within_pw_max():
+    from agents.residual import RESIDUAL_RANGE_US, ResidualOnFeedforward
+
+    env = ResidualOnFeedforward(KneeFESEnv(fatigue=True))
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == env.observation_space.shape == (14,)
+    oracle = env.map.feedforward
+    while True:  # b = 0: the feedforward exactly
+        obs, _, term, trunc, info = env.step(np.zeros(2, np.float32))
+        if term or trunc:
+            break
+    zero = env.unwrapped.trajectory()
+    _, replayed = rollout(KneeFESEnv(fatigue=True), oracle)
+    assert zero["theta_deg"] == pytest.approx(replayed["theta_deg"], abs=1e-9)
+    assert oracle.source == "synthesised now (strategy1)"
+    # b = +1 adds RESIDUAL_RANGE_US, capped at PW_max; NaN falls back to the feedforward
+    env.reset(seed=0)
+    for b in ([1.0, 1.0], [5.0, -5.0], [np.nan, np.nan]):
+        t_s = env._t_s
+        ff = np.array(oracle.pw_at(t_s))
+        info = env.step(np.array(b, np.float32))[-1]
+        want = np.clip(ff + np.clip(np.nan_to_num(b), -1, 1) * RESIDUAL_RANGE_US, 0, env.unwrapped.pw_max_us)
+        assert (info["pw_q_us"], info["pw_h_us"]) == pytest.approx(tuple(want), abs=1e-6)
+        assert max(info["pw_q_us"], info["pw_h_us"]) <= env.unwrapped.pw_max_us <= 420.0
+
+
+def test_residual_error_integral_and_fcm_grid():
+    from agents.residual import ERROR_INTEGRAL_SCALE_DEG_S, ResidualMap, planned_fcm_n
+    from fes_gym.subjects import load_subject
+
+    leg = load_subject("S9R")
+    assert planned_fcm_n(leg) == leg.fcm_first_n  # nominal leg: exactly the oracle's plan
+    for ratio in (0.8, 1.013, 3.3):
+        planned = planned_fcm_n(leg.with_fcm(ratio * leg.fcm_first_n))
+        assert abs(planned / (ratio * leg.fcm_first_n) - 1.0) <= 0.0151
+    env = KneeFESEnv()
+    env.reset(seed=0)
+    m = ResidualMap()
+    m.reset(env)
+    obs = np.zeros(11, np.float32)
+    obs[7] = 2.0 / 30.0  # a 2 deg error for 10 steps of 0.05 s: 1 deg s
+    for _ in range(10):
+        out = m.observation(obs, 0.0)
+    assert out[-1] == pytest.approx(1.0 / ERROR_INTEGRAL_SCALE_DEG_S, rel=1e-5)
+    assert out[-3] == pytest.approx(m.feedforward.pw_at(0.0)[0] / env.pw_max_us)
+    with pytest.raises(ValueError, match="no feedforward for task 'random'"):
+        bad = KneeFESEnv(task="random")
+        bad.reset(seed=0)
+        m.reset(bad)
+
+
+def test_residual_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
+    from agents.residual import ResidualOnFeedforward
+
+    agent = _residual_sb3_policy(tmp_path)
+    assert agent.name == "SAC (residual)" and agent.env_observation_shape == (11,)
+    _, plain = rollout(KneeFESEnv(fatigue=True), agent)
+    wrapped = ResidualOnFeedforward(KneeFESEnv(fatigue=True))
+    obs, _ = wrapped.reset(seed=0)
+    while True:
+        obs, _, term, trunc, _ = wrapped.step(agent.model.predict(obs, deterministic=True)[0])
+        if term or trunc:
+            break
+    assert plain["theta_deg"] == pytest.approx(wrapped.unwrapped.trajectory()["theta_deg"], abs=1e-9)
+    assert plain["pw_q_us"].max() <= 420.0

@@ -1,0 +1,106 @@
+"""Residual learning on the oracle's feedforward: the agent corrects the synthesised open-loop pattern.
+
+    PW(t_k) = clip(PW_ff(t_k) + b * RESIDUAL_RANGE_US, 0, PW_max)
+
+``PW_ff`` is the pattern the synthesis (the oracle) plans for the leg's nominal model without fatigue
+(the reduced system for ``repetitive``, strategy 1 for ``track``), and ``b`` in [-1, 1] is the agent's
+action. At b = 0 the agent *is* the open-loop oracle, so it starts from a good controller and only has
+to learn the feedback that the oracle lacks (fatigue, model error): residual policy learning (Silver et
+al. 2018, arXiv:1812.06298; Johannink et al. 2019, ICRA). The agent also sees the feedforward PW now and
+one step ahead, and the running integral of the tracking error (what a PI controller would use to
+notice a slow loss of force).
+
+``ResidualMap`` holds the per-episode state; ``ResidualOnFeedforward`` (a gymnasium wrapper, rl-zoo3's
+``env_wrapper``) trains through it, and ``agents.sb3.SB3Policy`` runs a trained model through the same
+map on the plain env.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from agents.oracle import OracleReplay
+from fes_gym.envs.knee_fes import ERROR_SCALE_DEG, OBS_BOUND
+
+RESIDUAL_RANGE_US = 100.0  # b = +-1 adds +-100 us to the feedforward PW
+ERROR_INTEGRAL_SCALE_DEG_S = 10.0  # observation: integral of the error (deg s) / 10
+ERROR_OBS_INDEX = 7  # KneeFES-v0 observation: (reference - measured) / ERROR_SCALE_DEG
+N_EXTRA_OBS = 3  # feedforward PW now and one step ahead (/ PW_max), error integral
+# The feedforward of a randomised leg is planned on a grid of Fcm (3 % steps of its ratio to the
+# identified Fcm), so a training run synthesises a bounded number of patterns; the identified Fcm is a grid
+# point, so at the nominal Fcm the feedforward is exactly the oracle's pattern.
+FCM_GRID_STEP = math.log(1.03)
+STRATEGY_OF_TASK = {"repetitive": "reduced", "track": "strategy1"}
+
+
+def planned_fcm_n(leg) -> float:
+    """The grid Fcm nearest to the leg's quadriceps Fcm (the identified Fcm is on the grid)."""
+    ratio = leg.quadriceps.fcm_n / leg.fcm_first_n
+    return leg.fcm_first_n * math.exp(round(math.log(ratio) / FCM_GRID_STEP) * FCM_GRID_STEP)
+
+
+class ResidualMap:
+    """Observation and action maps of a residual agent for one env; ``reset(env)`` at each episode start."""
+
+    def __init__(self):
+        self._patterns: dict[tuple, OracleReplay] = {}
+        self.feedforward: OracleReplay | None = None
+
+    def reset(self, env) -> None:
+        """``env`` is the unwrapped KneeFESEnv (after its reset: the episode's leg is drawn)."""
+        if env.task not in STRATEGY_OF_TASK:
+            raise ValueError(f"residual agent: no feedforward for task {env.task!r} "
+                             f"(allowed: {', '.join(STRATEGY_OF_TASK)})")
+        leg = env.leg
+        fcm_n = planned_fcm_n(leg)
+        key = (leg.name, str(leg.source), fcm_n, env.task)
+        if key not in self._patterns:
+            self._patterns[key] = OracleReplay.synthesised(leg.with_fcm(fcm_n), STRATEGY_OF_TASK[env.task])
+        self.feedforward = self._patterns[key]
+        self.pw_max_us = env.pw_max_us
+        self.dt_s = env.control_dt
+        self.n_act = env.action_space.shape[0]
+        self.error_integral_deg_s = 0.0
+
+    def _ff_us(self, t_s: float) -> np.ndarray:
+        return np.array(self.feedforward.pw_at(t_s)[: self.n_act])
+
+    def observation(self, obs: np.ndarray, t_s: float) -> np.ndarray:
+        """The env's observation at time ``t_s`` with the feedforward now, one step ahead, and the error
+        integral appended (call once per step: it integrates the error)."""
+        self.error_integral_deg_s += float(obs[ERROR_OBS_INDEX]) * ERROR_SCALE_DEG * self.dt_s
+        extra = np.array([self._ff_us(t_s)[0] / self.pw_max_us, self._ff_us(t_s + self.dt_s)[0] / self.pw_max_us,
+                          self.error_integral_deg_s / ERROR_INTEGRAL_SCALE_DEG_S])
+        return np.clip(np.concatenate([obs, extra]), -OBS_BOUND, OBS_BOUND).astype(np.float32)
+
+    def action(self, b, t_s: float) -> np.ndarray:
+        """The env action for agent action ``b`` at time ``t_s`` (PW within [0, PW_max])."""
+        b = np.clip(np.nan_to_num(np.asarray(b, dtype=np.float64).reshape(-1), nan=0.0), -1.0, 1.0)
+        pw = np.clip(self._ff_us(t_s) + b * RESIDUAL_RANGE_US, 0.0, self.pw_max_us)
+        return 2.0 * pw / self.pw_max_us - 1.0
+
+
+class ResidualOnFeedforward(gym.Wrapper):
+    """KneeFES-v0 with the agent acting as a correction of the oracle's feedforward (module docstring)."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        base = env.observation_space
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (base.shape[0] + N_EXTRA_OBS,), np.float32)
+        self.map = ResidualMap()
+        self._t_s = 0.0
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.map.reset(self.env.unwrapped)
+        self._t_s = info["t_s"]
+        return self.map.observation(obs, self._t_s), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(self.map.action(action, self._t_s))
+        self._t_s = info["t_s"]
+        return self.map.observation(obs, self._t_s), reward, terminated, truncated, info
