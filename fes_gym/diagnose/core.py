@@ -84,6 +84,11 @@ class Fit:
     lag_s: float = 0.0  # measurement (sensor) lag fitted with this model
     sensor_lag_s: float = 0.0  # the filter's own lag as read from the noise: not part of an electromechanical delay
 
+    @property
+    def ssr_deg2(self) -> float:
+        """Squared residual over the whole recording, fitted and held-out parts."""
+        return self.ssr_fit_deg2 + self.ssr_heldout_deg2
+
 
 @dataclass
 class Diagnosis:
@@ -286,21 +291,20 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
     if fits[()].score - fits[(singles[0],)].score > ACCEPT_GAIN:
         chosen = (singles[0],)
         first = fits[chosen]
-        excess = first.ssr_fit_deg2 + first.ssr_heldout_deg2 - prob.n * noise.rms_deg**2
+        excess = first.ssr_deg2 - prob.n * noise.rms_deg**2
         # a second effect can gain at most what the first leaves above the noise: skip when that is too little
         best_pair = _fit_pairs(prob, fits, singles[:PAIR_ANCHORS]) if excess / prob.var_white > PAIR_GAIN else None
         if best_pair:
-            ssr = {k: f.ssr_fit_deg2 + f.ssr_heldout_deg2 for k, f in fits.items()}
-            removed_pct = 100.0 * (ssr[chosen] - ssr[best_pair]) / max(excess, 1e-9)
+            removed_pct = 100.0 * (first.ssr_deg2 - fits[best_pair].ssr_deg2) / max(excess, 1e-9)
             if (fits[chosen].score - fits[best_pair].score > PAIR_GAIN and removed_pct >= PAIR_MIN_REMOVED_PCT
                     and all(effect_size(e, fits[best_pair]) >= MIN_SIZE[e] for e in best_pair)):
                 chosen = best_pair
-    chi2 = {k: (f.ssr_fit_deg2 + f.ssr_heldout_deg2) / prob.var_white for k, f in fits.items()}
+    ssr = {k: f.ssr_deg2 for k, f in fits.items()}
+    chi2 = {k: v / prob.var_white for k, v in ssr.items()}
     shift, recruit = ("force_capacity_shift",), ("recruitment_shift",)
     if chosen == recruit and chi2[shift] - chi2[recruit] < AMBIGUOUS_GAIN:
         chosen = shift  # not separable here (one PW level): the seed's own finding, an Fcm change, comes first
     final = fits[chosen]
-    ssr = {k: f.ssr_fit_deg2 + f.ssr_heldout_deg2 for k, f in fits.items()}
     mismatch = max(ssr[()] - prob.n * noise.rms_deg**2, 1e-9)
     shares = _shares_pct(ssr, chosen, mismatch) if chosen else {}
     ranked = sorted(chosen, key=lambda e: -shares[e])
@@ -316,11 +320,16 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
 
     n_fit = prob.n_fit
     nom = nominal_run.theta_deg
+
+    def parts(model_deg):  # NRMSD on the fitted part and on the held-out part
+        return _nrmsd(model_deg[:n_fit], meas[:n_fit]), _nrmsd(model_deg[n_fit:], meas[n_fit:])
+
+    (nom_fit, nom_held), (cor_fit, cor_held) = parts(nom), parts(final.theta_deg)
     fit_fig = {
-        "nominal_nrmsd_pct": _nrmsd(nom[:n_fit], meas[:n_fit]),
-        "corrected_nrmsd_pct": _nrmsd(final.theta_deg[:n_fit], meas[:n_fit]),
-        "heldout_nominal_nrmsd_pct": _nrmsd(nom[n_fit:], meas[n_fit:]),
-        "heldout_corrected_nrmsd_pct": _nrmsd(final.theta_deg[n_fit:], meas[n_fit:]),
+        "nominal_nrmsd_pct": nom_fit,
+        "corrected_nrmsd_pct": cor_fit,
+        "heldout_nominal_nrmsd_pct": nom_held,
+        "heldout_corrected_nrmsd_pct": cor_held,
         "noise_floor_deg": round(noise.rms_deg, 4),
         "measurement_lag_ms": round(1e3 * final.lag_s, 2),
         "measurement_filter": filter_kind,
@@ -329,17 +338,12 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
         "noise_floor_nrmsd_pct": _pct(noise.rms_deg, meas[:n_fit]),
         "heldout_noise_floor_nrmsd_pct": _pct(noise.rms_deg, meas[n_fit:]),
     }
-    candidates = [{"effect": "none", "score": 0.0, "nrmsd_pct": fit_fig["heldout_nominal_nrmsd_pct"],
-                   "fit_nrmsd_pct": fit_fig["nominal_nrmsd_pct"], "parameters": {}}]
+    candidates = [{"effect": "none", "score": 0.0, "nrmsd_pct": nom_held, "fit_nrmsd_pct": nom_fit, "parameters": {}}]
     for k, f in fits.items():
         if k:
-            candidates.append({
-                "effect": "+".join(k),
-                "score": round(fits[()].score - f.score, 1),
-                "nrmsd_pct": _nrmsd(f.theta_deg[n_fit:], meas[n_fit:]),
-                "fit_nrmsd_pct": _nrmsd(f.theta_deg[:n_fit], meas[:n_fit]),
-                "parameters": {e: _report_params(e, f, leg) for e in k},
-            })
+            f_fit, f_held = parts(f.theta_deg)
+            candidates.append({"effect": "+".join(k), "score": round(fits[()].score - f.score, 1), "nrmsd_pct": f_held,
+                               "fit_nrmsd_pct": f_fit, "parameters": {e: _report_params(e, f, leg) for e in k}})
     candidates.sort(key=lambda c: -c["score"])
     effects = [{"effect": e, "parameters": _report_params(e, final, leg), "explained_pct": round(max(0.0, min(100.0, shares[e])), 1)}
                for e in ranked]
@@ -373,15 +377,14 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
 
 
 def _nrmsd(model_deg: np.ndarray, measured_deg: np.ndarray) -> float:
-    """Eq. 19 of model against measurement, normalised by the measured range (as the seed's Table 2)."""
-    if np.ptp(measured_deg) == 0:
-        return 0.0
-    return round(nrmsd(model_deg, measured_deg), 3)
+    """Eq. 19 of model against measurement, normalised by the measured range (as the seed's Table 2);
+    0 for a recording that does not move."""
+    return round(nrmsd(model_deg, measured_deg), 3) if np.ptp(measured_deg) > 0 else 0.0
 
 
 def _pct(dev_deg: float, measured_deg: np.ndarray) -> float:
-    span = float(np.ptp(measured_deg))
-    return round(100.0 * dev_deg / span, 3) if span > 0 else 0.0
+    """An RMS deviation (deg) as a share of the measured range: the NRMSD of a model off by it throughout."""
+    return _nrmsd(np.asarray(measured_deg) + dev_deg, measured_deg)
 
 
 def effect_size(effect: str, fit: Fit) -> float:
