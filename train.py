@@ -121,9 +121,15 @@ def parse_overrides(algo: str, items: list[str]) -> dict:
         if key not in allowed:
             raise ValueError(f"unknown key {key!r} for {algo}")
         try:
-            out[key] = yaml.safe_load(text)
+            value = yaml.safe_load(text)
         except yaml.YAMLError:
             raise ValueError(f"{key}: cannot read value {text!r}") from None
+        if isinstance(value, str):  # YAML 1.1 reads 3e-4 (no dot) as a string
+            try:
+                value = float(value)
+            except ValueError:
+                pass
+        out[key] = value
     return out
 
 
@@ -205,7 +211,11 @@ def main(argv: list[str] | None = None) -> int:
         previous = json.loads(args.init_from.with_suffix(".json").read_text(encoding="utf-8")) \
             if args.init_from.with_suffix(".json").exists() else {}
     else:
-        model = algo_cls(block["policy"], env, seed=args.seed, verbose=0, device="cpu", **algo_kwargs(block))
+        try:
+            model = algo_cls(block["policy"], env, seed=args.seed, verbose=0, device="cpu", **algo_kwargs(block))
+        except (TypeError, ValueError, AssertionError) as exc:  # e.g. a --hyperparams value of the wrong type
+            sys.stderr.write(f"train.py: error: invalid {args.algo} hyperparameters: {exc}\n")
+            return 2
         previous = {}
     model.set_logger(configure(str(run_dir), ["csv", "tensorboard"]))
     eval_freq = max(args.eval_freq // n_envs, 1)

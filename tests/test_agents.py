@@ -171,6 +171,16 @@ def test_train_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     assert exc.value.code == 2 and message in err and err.count("\n") == 1
 
 
+def test_train_refuses_a_hyperparameter_of_the_wrong_type(tmp_path, capsys):
+    import train
+
+    rc = train.main(["--algo", "sac", "--hyperparams", "learning_rate:fast", "--out-dir", str(tmp_path),
+                     "--tb-dir", str(tmp_path / "tb")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith("train.py: error: invalid sac hyperparameters") and err.count("\n") == 1
+    assert not list(tmp_path.glob("*.zip"))
+
+
 def test_train_writes_model_config_and_logs(tmp_path):
     import train
     from agents.sb3 import SB3Policy
@@ -178,7 +188,7 @@ def test_train_writes_model_config_and_logs(tmp_path):
     out = tmp_path / "models"
     train.main(["--algo", "sac", "--timesteps", "300", "--eval-freq", "200", "--out-dir", str(out),
                 "--tb-dir", str(tmp_path / "tb"), "--task", "repetitive", "--fatigue",
-                "--hyperparams", "gamma:0.9", "ent_coef:auto_0.005"])
+                "--hyperparams", "gamma:0.9", "ent_coef:auto_0.005", "learning_rate:3e-4"])
     stem = "sac_repetitive_S6L"
     cfg = json.loads((out / f"{stem}.json").read_text(encoding="utf-8"))
     assert cfg["timesteps_done"] >= 300 and cfg["env_kwargs"]["muscles"] == "quadriceps"
@@ -187,6 +197,7 @@ def test_train_writes_model_config_and_logs(tmp_path):
     assert cfg["env_kwargs"]["w_co"] == load_block("sac")["env_kwargs"]["w_co"] > 0
     assert cfg["env_kwargs"]["task"] == "repetitive"
     assert cfg["hyperparameters"]["gamma"] == 0.9 and cfg["hyperparameters"]["ent_coef"] == "auto_0.005"
+    assert cfg["hyperparameters"]["learning_rate"] == 3e-4
     assert (out / f"{stem}_progress.csv").exists() and (tmp_path / "tb" / stem / "evaluations.npz").exists()
     agent = SB3Policy(out / f"{stem}.zip")
     assert agent.name == "SAC" and agent.model.action_space.shape == (1,)
