@@ -28,6 +28,7 @@ import fes_gym  # noqa: F401  (registers KneeFES-v0)
 from agents.base import Policy, rollout
 from agents.oracle import OracleReplay
 from agents.pid import PIDPolicy
+from agents.residual import RESIDUAL_RANGE_US
 from fes_gym.io import ProtocolError, read_protocol
 from fes_gym.subjects import SUBJECTS
 
@@ -354,7 +355,7 @@ def write_markdown(report: dict, path: Path) -> None:
              "SAC was trained through `agents.wrappers.RectifiedPW` (PW = max(b, 0) PW_max) with a co-contraction",
              "term w_co = 1 in its training reward (agents/hyperparams.yaml); PPO on the plain env and reward.",
              "SAC-res is SAC trained from scratch as a correction of the oracle's feedforward",
-             "(`agents/residual.py`: PW = clip(PW_oracle(t) + 100 us * b, 0, PW_max), with the feedforward and the",
+             f"(`agents/residual.py`: PW = clip(PW_oracle(t) + {RESIDUAL_RANGE_US:g} us * b, 0, PW_max), with the feedforward and the",
              "integral of the tracking error added to its observation; b = 0 is the oracle exactly); its",
              "feedforward is the reduced-system pattern synthesised for the episode's leg, as the oracle's is.",
              "Largest PW is over both muscles.", "", "## Targets", "",

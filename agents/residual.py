@@ -26,7 +26,7 @@ from gymnasium import spaces
 from agents.oracle import OracleReplay
 from fes_gym.envs.knee_fes import ERROR_SCALE_DEG, OBS_BOUND
 
-RESIDUAL_RANGE_US = 100.0  # b = +-1 adds +-100 us to the feedforward PW
+RESIDUAL_RANGE_US = 50.0  # b = +-1 adds +-50 us: a PI correction of fatigue needs 5-45 us on the five legs
 ERROR_INTEGRAL_SCALE_DEG_S = 10.0  # observation: integral of the error (deg s) / 10
 ERROR_OBS_INDEX = 7  # KneeFES-v0 observation: (reference - measured) / ERROR_SCALE_DEG
 N_EXTRA_OBS = 3  # feedforward PW now and one step ahead (/ PW_max), error integral
