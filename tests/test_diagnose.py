@@ -278,3 +278,18 @@ def test_structure_left_by_more_effects_than_the_diagnosis_combines_is_flagged_a
     assert d.effect == "force_capacity_shift" and d.unexplained and _ratio(d) > 1.5
     assert "What remains is" in d.explanation and "x the noise floor" in d.explanation
     assert d.residual_windows  # where the corrected model still misses
+
+
+def test_pair_whose_first_effect_alone_extrapolates_worse_than_none_is_found(tmp_path):
+    """Benchmark case 9036 (S9R, 90 s): Fcm x1.40 and a no-recovery fatigue to 62 %. The shift alone fits
+    the fitted part best of all singles but predicts the fatigued held-out part worse than `none`, so it is
+    not among the two best singles by score; it still anchors the pairs, and the pair is found."""
+    from fes_gym.diagnose.benchmark import plan, run_case
+
+    spec = plan(seed_base=9000)[36]
+    assert spec["effects"] == [("force_capacity_shift", None), ("fatigue", None)] and spec["leg"] == "S9R"
+    row = run_case(spec, tmp_path)
+    assert row["forms"] == ["fcm_and_kcm", "no_recovery"]
+    assert sorted(row["found"]) == ["fatigue", "force_capacity_shift"] and not row["unexplained"]
+    assert row["fit"]["heldout_corrected_nrmsd_pct"] < 1.5 * row["fit"]["heldout_noise_floor_nrmsd_pct"]
+    assert all(s["rel_err"] < 0.05 for s in row["sizes"])

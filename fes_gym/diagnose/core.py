@@ -39,7 +39,8 @@ HELDOUT_FRACTION = 0.3  # the last 30 % of the recording is never fitted
 ACCEPT_GAIN = 60.0  # criterion gain (chi^2 units) a first effect needs over `none`
 PAIR_GAIN = 60.0  # ... and a second effect over the first
 PAIR_MIN_REMOVED_PCT = 40.0  # ... removing this share of what the first leaves above the noise
-PAIR_ANCHORS = 2  # pairs tried: every pair that contains one of the two best singles
+PAIR_ANCHORS = 2  # pairs tried: every pair that contains one of the two best singles (by score) or the
+# single that best fits the fitted part (it may extrapolate badly for want of the second effect)
 # a second effect must also be of a size that matters (below these it is a form correction of the first)
 MIN_SIZE = {"force_capacity_shift": 0.08, "recruitment_shift": 12.0, "fatigue": 6.0, "potentiation": 6.0,
             "electromechanical_delay": 12.0, "passive_stiffness": 0.6}
@@ -293,7 +294,8 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
         first = fits[chosen]
         excess = first.ssr_deg2 - prob.n * noise.rms_deg**2
         # a second effect can gain at most what the first leaves above the noise: skip when that is too little
-        best_pair = _fit_pairs(prob, fits, singles[:PAIR_ANCHORS]) if excess / prob.var_white > PAIR_GAIN else None
+        anchors = list(dict.fromkeys([*singles[:PAIR_ANCHORS], min(singles, key=lambda e: fits[(e,)].ssr_fit_deg2)]))
+        best_pair = _fit_pairs(prob, fits, anchors) if excess / prob.var_white > PAIR_GAIN else None
         if best_pair:
             removed_pct = 100.0 * (first.ssr_deg2 - fits[best_pair].ssr_deg2) / max(excess, 1e-9)
             if (fits[chosen].score - fits[best_pair].score > PAIR_GAIN and removed_pct >= PAIR_MIN_REMOVED_PCT
