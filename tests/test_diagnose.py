@@ -293,3 +293,27 @@ def test_pair_whose_first_effect_alone_extrapolates_worse_than_none_is_found(tmp
     assert sorted(row["found"]) == ["fatigue", "force_capacity_shift"] and not row["unexplained"]
     assert row["fit"]["heldout_corrected_nrmsd_pct"] < 1.5 * row["fit"]["heldout_noise_floor_nrmsd_pct"]
     assert all(s["rel_err"] < 0.05 for s in row["sizes"])
+
+
+def test_generator_fatigue_follows_the_activation_of_the_moved_recruitment_curve():
+    """A recruitment shift changes which fibres are recruited, so the generator's per-pulse fatigue
+    accumulates alpha on the moved curve: a threshold 50 us lower recruits more and fatigues faster."""
+    from dataclasses import replace
+
+    from fes_gym.diagnose.generator import GEN_STEP_S, _activation_s, _apply
+
+    leg = load_subject("S9R")
+    t, pw = _bursts(30.0)
+    sched = schedule(leg, t, pw, np.zeros_like(t), max_step_s=GEN_STEP_S)
+    fat = {"effect": "fatigue", "form": "no_recovery", "tau_activation_s": 15.0, "mu_min": 0.4}
+    shift = {"effect": "recruitment_shift", "form": "threshold", "threshold_shift_us": -50.0, "slope_factor": 1.0}
+    _, g_nom, _, _ = _apply(leg, sched, [fat])
+    _, g_moved, _, _ = _apply(leg, sched, [shift, fat])
+    q = leg.quadriceps
+    moved = replace(leg, quadriceps=replace(q, c3=q.c3 - 50.0 / leg.pw_max_us))
+    cum_nom, cum_moved = _activation_s(leg, sched), _activation_s(moved, sched)
+    assert cum_moved[-1] > 1.08 * cum_nom[-1]  # the lower threshold recruits > 8 % more over the session
+    np.testing.assert_allclose(g_moved, 0.4 + 0.6 * np.exp(-cum_moved / 15.0), rtol=1e-12)
+    np.testing.assert_allclose(g_nom, 0.4 + 0.6 * np.exp(-cum_nom / 15.0), rtol=1e-12)
+    assert g_moved[-1] < g_nom[-1] - 0.01
+

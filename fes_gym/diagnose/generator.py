@@ -80,7 +80,9 @@ def random_protocol(rng: np.random.Generator, duration_s: float, pw_max_us: floa
 
 
 def _activation_s(leg: LegParams, sched) -> np.ndarray:
-    """Cumulative delivered stimulation after each pulse: sum of alpha x (tau_c + tau_r / 2), in s."""
+    """Cumulative delivered stimulation after each pulse: sum of alpha x (tau_c + tau_r / 2), in s, with
+    alpha on ``leg``'s recruitment curve: pass the leg as the effects leave it (a moved curve recruits
+    other fibres, and those are the ones that fatigue or potentiate)."""
     p = leg.to_array()
     q = leg.quadriceps
     a = np.array([recruitment(pw, p, QUAD) for pw in sched.pw_q_pulses_us])
@@ -131,11 +133,19 @@ def draw_effect(rng: np.random.Generator, effect: str, form: str | None = None) 
 
 
 def _apply(leg: LegParams, sched, effects: list[dict]):
-    """Kernel inputs (p, gains, delay, passive) that carry the effects in their drawn forms."""
-    cum = _activation_s(leg, sched)
+    """Kernel inputs (p, gains, delay, passive) that carry the effects in their drawn forms.
+
+    Fatigue and potentiation follow the activation the leg actually has: the recruitment curve as a
+    recruitment shift leaves it (SPEC's fitness in the kernel does so by itself; the per-pulse forms
+    here accumulate alpha from the same moved curve). A capacity shift, a delay or a passive torque
+    leave alpha alone (a delay moves each pulse, and its gain with it, later)."""
+    q = leg.quadriceps
+    for e in effects:
+        if e["effect"] == "recruitment_shift":
+            q = replace(q, c3=q.c3 + e["threshold_shift_us"] / leg.pw_max_us, c2=q.c2 * e["slope_factor"])
+    cum = _activation_s(replace(leg, quadriceps=q), sched)
     gains = np.ones(cum.size)
     fat = None
-    q = leg.quadriceps
     delay = 0
     passive = np.zeros(3)
     fcm_only = 1.0
@@ -147,7 +157,7 @@ def _apply(leg: LegParams, sched, effects: list[dict]):
             else:
                 fcm_only = e["fcm_factor"]
         elif k == "recruitment_shift":
-            q = replace(q, c3=q.c3 + e["threshold_shift_us"] / leg.pw_max_us, c2=q.c2 * e["slope_factor"])
+            pass  # applied above, before the activation is accumulated
         elif k == "fatigue" and form == "spec":
             fat = FatigueParams(mu_min=e["mu_min"], t_fat_s=e["t_fat_s"], t_rec_s=e["t_rec_s"])
         elif k == "fatigue" and form == "no_recovery":
