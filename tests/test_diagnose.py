@@ -317,3 +317,19 @@ def test_generator_fatigue_follows_the_activation_of_the_moved_recruitment_curve
     np.testing.assert_allclose(g_nom, 0.4 + 0.6 * np.exp(-cum_nom / 15.0), rtol=1e-12)
     assert g_moved[-1] < g_nom[-1] - 0.01
 
+
+def test_fitted_capacity_never_goes_below_zero():
+    """A fitness floor below 0 is the fatigue candidate's shape for a near-linear loss: the capacity
+    stops at 0 (no fibre left to fatigue) instead of turning the force negative; above 0 nothing changes."""
+    leg = load_subject("S6L")
+    t = np.arange(2001) / FS_HZ
+    pw = np.full_like(t, 400.0)
+    sched = schedule(leg, t, pw, np.zeros_like(t))
+    steep = {"fatigue": {"t_fat_s": 3.0, "mu_min": -2.0, "recovery_per_s": 0.0}}
+    mild = {"fatigue": {"t_fat_s": 400.0, "mu_min": -2.0, "recovery_per_s": 0.0}}
+    theta, mu = simulate_effects(leg, sched, [steep, mild])
+    assert mu.min() >= 0.0 and mu[0, -1] < 1e-9 and mu[0, 500] < 1e-9  # floor reached within 5 s
+    assert np.all(np.diff(mu[0]) <= 1e-12)
+    assert np.all(np.isfinite(theta)) and np.abs(theta[0, -200:] - theta[0, -1]).max() < 0.05  # no force left: at rest
+    # the mild one stays on SPEC's curve, far above the floor: mu(t) = -2 + 3 exp(-integral of a / 400)
+    assert 0.5 < mu[1, -1] < 0.95

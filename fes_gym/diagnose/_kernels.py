@@ -3,7 +3,8 @@
 It reuses ``fes_gym.model.equations`` for every paper equation and adds only what the nominal model
 leaves out: a passive joint torque beyond K sin(theta_r), a per-pulse factor on the quadriceps force
 capacity (Fcm and Kcm together), and a delay between each pulse and its effect. Steps line up with
-the pulses and the Pi_c breakpoints as in ``fes_gym.kernels``; it records only theta and mu_q.
+the pulses and the Pi_c breakpoints as in ``fes_gym.kernels``; it records only theta and mu_q, and
+holds each fitness at or above 0 (a floor mu_min < 0 is a shape, never a negative capacity).
 """
 
 import math
@@ -12,7 +13,7 @@ import numpy as np
 from numba import njit, prange
 
 from fes_gym.model.equations import calcium_phase, derivatives, recruitment
-from fes_gym.model.layout import FCM, HAM, J, KCM, MU_Q, N_STATE, OMEGA, QUAD, THETA, THETA0
+from fes_gym.model.layout import FCM, HAM, J, KCM, MU_H, MU_Q, N_STATE, OMEGA, QUAD, THETA, THETA0
 
 PASSIVE_REF_RAD = math.radians(60.0)  # passive torque sizes are quoted at 60 deg of extension from rest
 PASSIVE_SINH = 0.0  # candidate form: odd in theta_r, linear near rest, exponential toward both ends
@@ -44,7 +45,15 @@ def passive_flex_torque(theta, p, passive):
 
 @njit(cache=True)
 def _rhs(x, pi_q, pi_h, a_q, a_h, p, passive, dx):
+    # a capacity is never below 0: a fitness floor mu_min < 0 (the fatigue candidate's shape for a
+    # near-linear loss) stops at 0, where no fibre is left to fatigue (the stages' states as well)
+    for m in (MU_Q, MU_H):
+        if x[m] < 0.0:
+            x[m] = 0.0
     derivatives(x, pi_q, pi_h, a_q, a_h, p, dx)
+    for m in (MU_Q, MU_H):
+        if x[m] <= 0.0 and dx[m] < 0.0:
+            dx[m] = 0.0
     dx[OMEGA] += passive_flex_torque(x[THETA], p, passive) / p[J]  # a flexing torque raises theta''
 
 
@@ -103,6 +112,9 @@ def run_one(x, pw_q, pw_h, gain, delay_steps, n_steps, h, spp, p0, passive, rec_
         _rhs(xt, pq2, ph2, a_q, a_h, p, passive, k4)
         for k in range(N_STATE):
             x[k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
+        for m in (MU_Q, MU_H):
+            if x[m] < 0.0:
+                x[m] = 0.0
         if since_q >= 0:
             since_q += 1
         if since_h >= 0:
