@@ -8,7 +8,9 @@ action. At b = 0 the agent *is* the open-loop oracle, so it starts from a good c
 to learn the feedback that the oracle lacks (fatigue, model error): residual policy learning (Silver et
 al. 2018, arXiv:1812.06298; Johannink et al. 2019, ICRA). The agent also sees the feedforward PW now and
 one step ahead, and the running integral of the tracking error (what a PI controller would use to
-notice a slow loss of force).
+notice a slow loss of force), both scaled so that the 0.1-1 deg errors it has to correct are O(1)
+inputs (the env's own error channel is scaled by 30 deg, for the large errors of a policy learning from
+scratch).
 
 ``ResidualMap`` holds the per-episode state; ``ResidualOnFeedforward`` (a gymnasium wrapper, rl-zoo3's
 ``env_wrapper``) trains through it, and ``agents.sb3.SB3Policy`` runs a trained model through the same
@@ -27,9 +29,10 @@ from agents.oracle import OracleReplay
 from fes_gym.envs.knee_fes import ERROR_SCALE_DEG, OBS_BOUND
 
 RESIDUAL_RANGE_US = 50.0  # b = +-1 adds +-50 us: a PI correction of fatigue needs 5-45 us on the five legs
-ERROR_INTEGRAL_SCALE_DEG_S = 10.0  # observation: integral of the error (deg s) / 10
+FINE_ERROR_SCALE_DEG = 2.0  # observation: tracking error (deg) / 2
+ERROR_INTEGRAL_SCALE_DEG_S = 2.0  # observation: integral of the error (deg s) / 2
 ERROR_OBS_INDEX = 7  # KneeFES-v0 observation: (reference - measured) / ERROR_SCALE_DEG
-N_EXTRA_OBS = 3  # feedforward PW now and one step ahead (/ PW_max), error integral
+N_EXTRA_OBS = 4  # feedforward PW now and one step ahead (/ PW_max), fine error, error integral
 # The feedforward of a randomised leg is planned on a grid of Fcm (3 % steps of its ratio to the
 # identified Fcm), so a training run synthesises a bounded number of patterns; the identified Fcm is a grid
 # point, so at the nominal Fcm the feedforward is exactly the oracle's pattern.
@@ -70,11 +73,12 @@ class ResidualMap:
         return np.array(self.feedforward.pw_at(t_s)[: self.n_act])
 
     def observation(self, obs: np.ndarray, t_s: float) -> np.ndarray:
-        """The env's observation at time ``t_s`` with the feedforward now, one step ahead, and the error
-        integral appended (call once per step: it integrates the error)."""
-        self.error_integral_deg_s += float(obs[ERROR_OBS_INDEX]) * ERROR_SCALE_DEG * self.dt_s
+        """The env's observation at time ``t_s`` with the feedforward now and one step ahead, the error
+        and its integral appended (call once per step: it integrates the error)."""
+        error_deg = float(obs[ERROR_OBS_INDEX]) * ERROR_SCALE_DEG
+        self.error_integral_deg_s += error_deg * self.dt_s
         extra = np.array([self._ff_us(t_s)[0] / self.pw_max_us, self._ff_us(t_s + self.dt_s)[0] / self.pw_max_us,
-                          self.error_integral_deg_s / ERROR_INTEGRAL_SCALE_DEG_S])
+                          error_deg / FINE_ERROR_SCALE_DEG, self.error_integral_deg_s / ERROR_INTEGRAL_SCALE_DEG_S])
         return np.clip(np.concatenate([obs, extra]), -OBS_BOUND, OBS_BOUND).astype(np.float32)
 
     def action(self, b, t_s: float) -> np.ndarray:

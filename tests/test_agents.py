@@ -299,7 +299,7 @@ def test_residual_agent_at_zero_is_the_oracle_and_stays_within_pw_max():
 
     env = ResidualOnFeedforward(KneeFESEnv(fatigue=True))
     obs, _ = env.reset(seed=0)
-    assert obs.shape == env.observation_space.shape == (14,)
+    assert obs.shape == env.observation_space.shape == (15,)
     oracle = env.map.feedforward
     while True:  # b = 0: the feedforward exactly
         obs, _, term, trunc, info = env.step(np.zeros(2, np.float32))
@@ -321,7 +321,7 @@ def test_residual_agent_at_zero_is_the_oracle_and_stays_within_pw_max():
 
 
 def test_residual_error_integral_and_fcm_grid():
-    from agents.residual import ERROR_INTEGRAL_SCALE_DEG_S, ResidualMap, planned_fcm_n
+    from agents.residual import ERROR_INTEGRAL_SCALE_DEG_S, FINE_ERROR_SCALE_DEG, ResidualMap, planned_fcm_n
     from fes_gym.subjects import load_subject
 
     leg = load_subject("S9R")
@@ -338,7 +338,8 @@ def test_residual_error_integral_and_fcm_grid():
     for _ in range(10):
         out = m.observation(obs, 0.0)
     assert out[-1] == pytest.approx(1.0 / ERROR_INTEGRAL_SCALE_DEG_S, rel=1e-5)
-    assert out[-3] == pytest.approx(m.feedforward.pw_at(0.0)[0] / env.pw_max_us)
+    assert out[-2] == pytest.approx(2.0 / FINE_ERROR_SCALE_DEG, rel=1e-5)
+    assert out[-4] == pytest.approx(m.feedforward.pw_at(0.0)[0] / env.pw_max_us)
     with pytest.raises(ValueError, match="no feedforward for task 'random'"):
         bad = KneeFESEnv(task="random")
         bad.reset(seed=0)
