@@ -333,3 +333,20 @@ def test_fitted_capacity_never_goes_below_zero():
     assert np.all(np.isfinite(theta)) and np.abs(theta[0, -200:] - theta[0, -1]).max() < 0.05  # no force left: at rest
     # the mild one stays on SPEC's curve, far above the floor: mu(t) = -2 + 3 exp(-integral of a / 400)
     assert 0.5 < mu[1, -1] < 0.95
+
+
+def test_passive_candidate_takes_a_cubic_and_fits_benchmark_case_13040(tmp_path):
+    """shape -1 is the generator's pure cubic; case 13040 (S7L, 30 s: Fcm-only x2.61 and a cubic passive
+    torque of 4.9 N m at 60 deg) was fitted with an exponential at 2.6x the noise floor before."""
+    from fes_gym.diagnose._kernels import PASSIVE_CUBIC, PASSIVE_MIX, passive_flex_torque
+    from fes_gym.diagnose.benchmark import plan, run_case
+
+    p = load_subject("S7L").to_array()
+    for theta in np.radians([-40.0, -10.0, 20.0, 60.0]):
+        cubic = passive_flex_torque(theta, p, np.array([PASSIVE_CUBIC, 4.0, 0.5]))
+        assert passive_flex_torque(theta, p, np.array([PASSIVE_MIX, 4.0, 0.3, -1.0])) == pytest.approx(cubic, rel=1e-12)
+    row = run_case(plan(seed_base=13000)[40], tmp_path)
+    assert row["forms"] == ["fcm_only", "cubic"] and not row["unexplained"]
+    assert sorted(row["found"]) == ["force_capacity_shift", "passive_stiffness"]
+    assert row["fit"]["heldout_corrected_nrmsd_pct"] < 1.2 * row["fit"]["heldout_noise_floor_nrmsd_pct"]
+    assert all(s["rel_err"] < 0.05 for s in row["sizes"])

@@ -18,15 +18,16 @@ from fes_gym.model.layout import FCM, HAM, J, KCM, MU_H, MU_Q, N_STATE, OMEGA, Q
 PASSIVE_REF_RAD = math.radians(60.0)  # passive torque sizes are quoted at 60 deg of extension from rest
 PASSIVE_SINH = 0.0  # candidate form: odd in theta_r, linear near rest, exponential toward both ends
 PASSIVE_EXP = 1.0  # second form (used by the generator): one-sided exponential toward full extension
-PASSIVE_MIX = 2.0  # candidate form: (1 - s) x sinh + s x one-sided exponential, s = passive[3] in [0, 1]
+PASSIVE_MIX = 2.0  # candidate form, s = passive[3] in [-1, 1]: s >= 0 (1 - s) x sinh + s x one-sided
+# exponential; s < 0 (1 + s) x sinh - s x cubic (a symmetric stiffening with no linear part at rest)
 PASSIVE_CUBIC = 3.0  # a further generator form: size x (theta_r / 60 deg)^3 (no exponential at all)
-PASSIVE_LEN = 4  # (form, size at 60 deg, width rad, one-sidedness)
+PASSIVE_LEN = 4  # (form, size at 60 deg, width rad, shape)
 
 
 @njit(cache=True)
 def passive_flex_torque(theta, p, passive):
     """Passive torque (N m) pulling toward flexion, beyond K sin(theta_r); passive = (form, size at 60 deg,
-    width rad[, one-sidedness]). Every form is ``size`` at 60 deg of extension from rest and 0 at rest."""
+    width rad[, shape]). Every form is ``size`` at 60 deg of extension from rest and 0 at rest."""
     size = passive[1]
     if size == 0.0:
         return 0.0
@@ -38,8 +39,10 @@ def passive_flex_torque(theta, p, passive):
         return size * (theta_r / PASSIVE_REF_RAD) ** 3
     if passive[0] == PASSIVE_MIX:
         s = passive[3]
-        return size * ((1.0 - s) * math.sinh(theta_r / w) / math.sinh(PASSIVE_REF_RAD / w)
-                       + s * math.expm1(theta_r / w) / math.expm1(PASSIVE_REF_RAD / w))
+        sinh = math.sinh(theta_r / w) / math.sinh(PASSIVE_REF_RAD / w)
+        if s < 0.0:
+            return size * ((1.0 + s) * sinh - s * (theta_r / PASSIVE_REF_RAD) ** 3)
+        return size * ((1.0 - s) * sinh + s * math.expm1(theta_r / w) / math.expm1(PASSIVE_REF_RAD / w))
     return size * (math.exp((theta_r - PASSIVE_REF_RAD) / w) - math.exp(-PASSIVE_REF_RAD / w))
 
 

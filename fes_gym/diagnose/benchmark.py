@@ -70,7 +70,7 @@ def fitted_size(effect: str, dj: dict, min_angle_deg: float, leg) -> float:
         return abs(p["capacity_end_pct"] - 100.0)
     if effect == "electromechanical_delay":
         return p["delay_ms"]
-    pas = np.array([PASSIVE_MIX, p["torque_at_60deg_nm"], p["width_rad"], p.get("one_sided", 0.0)])
+    pas = np.array([PASSIVE_MIX, p["torque_at_60deg_nm"], p["width_rad"], p.get("shape", 0.0)])
     return float(passive_flex_torque(math.radians(min_angle_deg), leg.to_array(), pas))
 
 

@@ -29,7 +29,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from fes_gym.criteria import nrmsd
-from fes_gym.diagnose.models import (CANDIDATES, EXCLUSIVE, SCORE_STEP_S, EffectSet, Schedule, delayed, schedule,
+from fes_gym.diagnose.models import (CANDIDATES, EXCLUSIVE, SCORE_STEP_S, SHAPE_START_RATIO, EffectSet, Schedule, delayed, schedule,
                                      simulate_effects)
 from fes_gym.diagnose.signals import NoiseFloor, causal_lag_s, filter_lag_s, lowpass, noise_floor, sensor_filter, windows
 from fes_gym.model import LegParams
@@ -216,7 +216,9 @@ def fit_effects(prob: _Problem, effects: tuple[str, ...], starts: list[np.ndarra
 
 
 def _fit_continuous(prob: _Problem, effects: tuple[str, ...], starts: list[np.ndarray] | None, fixed: EffectSet) -> Fit:
-    """Bounded least squares on the fitted part from the best of a coarse grid (or of ``starts``)."""
+    """Bounded least squares on the fitted part from the best of a coarse grid (or of ``starts``); with a
+    ``shape`` parameter, from the best start on each side of 0 that the grid leaves close to the best,
+    keeping the best fit on the fitted part (the held-out part stays out of every choice)."""
     lo = np.array([v for e in effects for v in CANDIDATES[e].lower])
     hi = np.array([v for e in effects for v in CANDIDATES[e].upper])
     if starts is None:
@@ -225,15 +227,22 @@ def _fit_continuous(prob: _Problem, effects: tuple[str, ...], starts: list[np.nd
     n0 = prob.n_eval
     meas = prob.measured[: prob.n_fit]
     theta, _ = prob.run([_to_set(effects, z, fixed) for z in starts], prob.sched_fit)
-    z0 = starts[int(np.argmin(((theta - meas) ** 2).sum(axis=1)))]
+    ssr = ((theta - meas) ** 2).sum(axis=1)
+    names = [(e, n) for e in effects for n in CANDIDATES[e].names]
+    shape_at = [i for i, (e, n) in enumerate(names) if n == CANDIDATES[e].shape]
+    best_of_form: dict[tuple[bool, ...], int] = {}
+    for i in np.argsort(ssr, kind="stable"):
+        best_of_form.setdefault(tuple(starts[i][shape_at] < 0.0), int(i))
+    z0s = [starts[i] for i in best_of_form.values() if ssr[i] <= SHAPE_START_RATIO * ssr.min()]
 
     def resid(z):
         th, _ = prob.run([_to_set(effects, z, fixed)], prob.sched_fit)
         return th[0] - meas
 
     # diff_step 1e-3 (relative, >= 1e-3 absolute): above the integrator's switching roughness
-    sol = least_squares(resid, z0, bounds=(lo, hi), diff_step=1e-3, x_scale=(hi - lo) / 10.0,
-                        xtol=1e-5, ftol=1e-5, max_nfev=25 * len(z0) + 10)
+    sols = [least_squares(resid, z0, bounds=(lo, hi), diff_step=1e-3, x_scale=(hi - lo) / 10.0,
+                          xtol=1e-5, ftol=1e-5, max_nfev=25 * len(z0) + 10) for z0 in z0s]
+    sol = min(sols, key=lambda s: s.cost)
     return prob.finish(effects, _to_set(effects, sol.x, fixed), prob.n_eval - n0)
 
 
@@ -574,9 +583,11 @@ def _effect_words(effect: str, fit: Fit, leg: LegParams) -> str:
     if effect == "electromechanical_delay":
         return (f"Force follows each pulse {physiological_delay_ms(fit):.0f} ms later than the model says "
                 "(electromechanical delay).")
-    side = p.get("one_sided", 0.0)
-    where = ("symmetric about rest" if side < 0.25 else "acting mostly toward full extension" if side > 0.75
-             else "stronger toward full extension than toward flexion")
+    side = p.get("shape", 0.0)
+    where = ("acting mostly toward full extension" if side > 0.75 else "stronger toward full extension than toward flexion"
+             if side >= 0.25 else "symmetric about rest")
+    shape = ("cubic in the angle from rest" if side < -0.75 else f"shape width {math.degrees(p['width_rad']):.0f} deg"
+             + (", partly cubic" if side < -0.25 else ""))
     return (f"A passive joint torque beyond gravity resists movement away from rest, growing steeply toward "
             f"the ends of the range: {p['torque_at_60deg_nm']:.1f} N m at 60 deg of extension from rest "
-            f"(shape width {math.degrees(p['width_rad']):.0f} deg, {where}).")
+            f"({shape}, {where}).")

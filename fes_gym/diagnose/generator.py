@@ -3,8 +3,8 @@
 Random quadriceps pulse trains at varied PW on any leg, one or two SPEC 6 effects at realistic sizes
 (or none), in the candidates' forms *and in other forms* (a fatigue without recovery, a linear
 fatigue, a saturating potentiation staircase, a capacity shift that leaves Kcm alone, a recruitment
-shift that also changes the slope, a one-sided exponential or a cubic passive torque, a delay on the
-pulse grid),
+shift that also changes the slope, a delay on the pulse grid; the passive candidate's shape spans the
+sinh, one-sided exponential and cubic passive torques drawn here),
 then sensor noise of 0.2-0.5 deg, 100 Hz sampling and the seed's 4th-order 30 Hz Butterworth
 (forward-backward by default; ``filter_kind`` 'causal' applies it once, as a real-time chain would, and
 'none' leaves the noise white). Some protocols also stimulate the hamstrings. The truth goes to a separate JSON file; the CSV says nothing but the leg and frequency.

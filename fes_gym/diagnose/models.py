@@ -25,7 +25,10 @@ EffectSet = dict[str, dict[str, float]]
 class Candidate:
     """One SPEC 6 effect as a fit: parameter names (with units), bounds and a coarse start grid;
     ``choice`` names a 0/1 form switch that is tried both ways only when the hamstrings are stimulated
-    (1 is SPEC's form), and then counts as one more parameter."""
+    (1 is SPEC's form), and then counts as one more parameter. ``shape`` names a continuous parameter
+    whose two sides of 0 are distinct families of forms, which a local fit moves within but seldom
+    across: the best start on each side is polished when the grid leaves it close to the best
+    (``SHAPE_START_RATIO``)."""
 
     effect: str
     names: tuple[str, ...]
@@ -33,8 +36,10 @@ class Candidate:
     upper: tuple[float, ...]
     grid: tuple[tuple[float, ...], ...]
     choice: str = ""
+    shape: str = ""
 
 
+SHAPE_START_RATIO = 1.5  # a form's best start within 1.5x the best start's fitted SSR is polished too
 CANDIDATES = {
     c.effect: c
     for c in (
@@ -51,9 +56,10 @@ CANDIDATES = {
                   ((10.0, 25.0, 60.0, 150.0, 400.0), (1.3, 2.0), (50.0, 1000.0))),
         Candidate("electromechanical_delay", ("delay_ms",), (0.0,), (300.0,),
                   ((15.0, 35.0, 60.0, 100.0, 150.0, 220.0),)),
-        # symmetric about rest (one_sided 0: sinh) to acting toward full extension only (1: exponential)
-        Candidate("passive_stiffness", ("torque_at_60deg_nm", "width_rad", "one_sided"), (0.0, 0.12, 0.0), (25.0, 2.0, 1.0),
-                  ((0.5, 1.5, 3.0, 6.0, 12.0), (0.25, 0.6), (0.0, 1.0))),
+        # shape: a symmetric cubic (-1, no linear part at rest, width unused), symmetric sinh (0) or acting
+        # toward full extension only (1: exponential), mixed in between
+        Candidate("passive_stiffness", ("torque_at_60deg_nm", "width_rad", "shape"), (0.0, 0.12, -1.0), (25.0, 2.0, 1.0),
+                  ((0.5, 1.5, 3.0, 6.0, 12.0), (0.25, 0.6), (-1.0, 0.0, 1.0)), shape="shape"),
     )
 }
 EFFECTS = ("none", *CANDIDATES)
@@ -136,7 +142,7 @@ def simulate_effects(leg: LegParams, sched: Schedule, effect_sets: list[EffectSe
             ps[b, HAM + MU_MIN] = 1.0  # the hamstrings' fitness stays at 1: only the quadriceps fatigues
         if "passive_stiffness" in eff:
             e = eff["passive_stiffness"]
-            pas[b] = (PASSIVE_MIX, e["torque_at_60deg_nm"], e["width_rad"], e.get("one_sided", 0.0))
+            pas[b] = (PASSIVE_MIX, e["torque_at_60deg_nm"], e["width_rad"], e.get("shape", 0.0))
     if p is not None:
         ps = np.atleast_2d(p).copy()
     if passive is not None:
