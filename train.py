@@ -41,7 +41,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--muscles", default=None, choices=("both", "quadriceps"),
                    help="default: quadriceps for repetitive (the reduced system), both otherwise")
     p.add_argument("--fatigue", action="store_true", help="train with the SPEC fatigue model on")
-    p.add_argument("--randomize", action="store_true", help="draw leg and Fcm at every episode")
+    p.add_argument("--randomize", nargs="?", const="both", default=None, choices=("both", "first"),
+                   help="draw leg and Fcm at every episode: Fcm within 20 %% of the identified and validation-day "
+                        "values (both, the default) or of the identified one (first)")
     p.add_argument("--w-co", type=float, default=None,
                    help="co-contraction weight of the training reward (default: env_kwargs of the hyperparameters)")
     p.add_argument("--target-entropy", type=float, default=None,

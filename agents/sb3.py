@@ -27,7 +27,7 @@ def env_kwargs_of(args, defaults: dict | None = None) -> dict:
     if args.fatigue:
         kwargs["fatigue"] = True
     if args.randomize:
-        kwargs["randomize"] = True
+        kwargs["randomize"] = True if args.randomize == "both" else {"fcm_around": args.randomize}
     if getattr(args, "w_co", None) is not None:
         kwargs["w_co"] = args.w_co
     return kwargs

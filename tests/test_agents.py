@@ -158,6 +158,7 @@ def test_hyperparams_build_sb3_models():
     (["--algo", "sac", "--init-from", "missing.zip"], "--init-from: no such model file missing.zip"),
     (["--algo", "ppo", "--target-entropy", "-3"], "--target-entropy is a SAC option"),
     (["--algo", "sac", "--env-wrapper", "agents.wrappers.Nope"], "--env-wrapper: cannot import 'agents.wrappers.Nope'"),
+    (["--algo", "sac", "--randomize", "last"], "invalid choice: 'last'"),
     (["--algo", "sac", "--hyperparams", "gamma"], "--hyperparams: expected KEY:VALUE, got 'gamma'"),
     (["--algo", "ppo", "--hyperparams", "tau:0.1"], "--hyperparams: unknown key 'tau' for ppo"),
     (["--algo", "sac", "--hyperparams", "gamma:[0.9"], "--hyperparams: gamma: cannot read value '[0.9'"),

@@ -14,6 +14,7 @@ from fes_gym import criteria
 from fes_gym.envs.knee_fes import KneeFESEnv, PREVIEW_S, measured
 from fes_gym.model.layout import C1, C2, C3, HAM, QUAD
 from fes_gym.simulate import simulate
+from fes_gym.subjects import load_subject
 
 CONFIGS = [
     {},
@@ -178,6 +179,13 @@ def test_same_seed_same_episode_and_randomize_draws_legs():
     env = KneeFESEnv(randomize=True)
     draws = {(i["subject"], round(i["fcm_n"], 3)) for i in (env.reset(seed=s)[1] for s in range(12))}
     assert len({d[0] for d in draws}) >= 3 and len(draws) == 12
+    around_first = KneeFESEnv(randomize={"fcm_around": "first", "fcm_margin": 0.1})
+    for seed in range(12):
+        info = around_first.reset(seed=seed)[1]
+        first = load_subject(info["subject"]).fcm_first_n
+        assert 0.9 * first - 1e-9 <= info["fcm_n"] <= 1.1 * first + 1e-9
+    with pytest.raises(ValueError, match="invalid randomize fcm_around 'last'"):
+        KneeFESEnv(randomize={"fcm_around": "last"})
 
 
 def test_random_references_stay_in_the_reachable_range():

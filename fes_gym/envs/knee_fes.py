@@ -127,8 +127,10 @@ class KneeFESEnv(gym.Env):
       ``random`` (smooth random references inside the leg's reachable range).
     - ``fatigue``: False, True (SPEC defaults), a ``FatigueParams`` or a dict of its fields.
     - ``randomize``: False, True (each reset draws a leg among the five and this one, and an Fcm in
-      [0.8 min(first, updated), 1.2 max(first, updated)]), or a dict with ``subjects`` (list) and
-      ``fcm_margin`` (float).
+      [0.8 min(first, updated), 1.2 max(first, updated)]), or a dict with ``subjects`` (list),
+      ``fcm_margin`` (float) and ``fcm_around`` (``"both"``, the default range, or ``"first"``: Fcm in
+      [(1 - m) first, (1 + m) first], the identified leg give or take m, leaving out the validation-day legs
+      that cannot reach the references).
     - ``muscles``: ``both`` or ``quadriceps`` (the reduced system; the hamstrings get no stimulation).
     - ``w_err, w_q, w_h, w_co``: cost weights (>= 0). ``obs_noise_deg``: s.d. of Gaussian noise on the
       measured angle (deg). ``control_dt``: control interval (s), a whole number of pulse periods.
@@ -228,10 +230,10 @@ class KneeFESEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if self._randomize is not None:
-            legs, margin = self._randomize
+            legs, margin, around = self._randomize
             base = legs[int(self.np_random.integers(len(legs)))]
-            lo = (1.0 - margin) * min(base.fcm_first_n, base.fcm_updated_n)
-            hi = (1.0 + margin) * max(base.fcm_first_n, base.fcm_updated_n)
+            ends = (base.fcm_first_n,) if around == "first" else (base.fcm_first_n, base.fcm_updated_n)
+            lo, hi = (1.0 - margin) * min(ends), (1.0 + margin) * max(ends)
             self._use_leg(base.with_fcm(float(self.np_random.uniform(lo, hi))))
         rest_deg = math.degrees(self.leg.theta0_rad)
         lowest = self._lowest_deg() + refs.RANDOM_MARGIN_DEG if self.task == "random" else 0.0
@@ -424,22 +426,26 @@ def _control_dt(control_dt, leg: LegParams) -> float:
     return round(pulses) * period_s
 
 
-def _randomize_options(randomize, leg: LegParams) -> tuple[list[LegParams], float] | None:
+def _randomize_options(randomize, leg: LegParams) -> tuple[list[LegParams], float, str] | None:
     if randomize is False or randomize is None:
         return None
     names: list = list(SUBJECTS)
     margin = RANDOMIZE_FCM_MARGIN
+    around = "both"
     if isinstance(randomize, dict):
-        unknown = set(randomize) - {"subjects", "fcm_margin"}
+        unknown = set(randomize) - {"subjects", "fcm_margin", "fcm_around"}
         if unknown:
-            raise ValueError(f"KneeFES-v0: unknown randomize key(s) {sorted(unknown)}; allowed: subjects, fcm_margin")
+            raise ValueError(f"KneeFES-v0: unknown randomize key(s) {sorted(unknown)}; "
+                             "allowed: subjects, fcm_margin, fcm_around")
         names = list(randomize.get("subjects", names))
         margin = float(randomize.get("fcm_margin", margin))
+        around = randomize.get("fcm_around", around)
         if not names or not 0.0 <= margin < 1.0:
             raise ValueError("KneeFES-v0: randomize needs a non-empty 'subjects' list and 0 <= fcm_margin < 1")
+        _choice("randomize fcm_around", around, ("both", "first"))
     elif randomize is not True:
         raise ValueError(f"KneeFES-v0: invalid randomize {randomize!r}; allowed values: False, True or a dict")
     legs = [load_subject(n) for n in names]
     if isinstance(randomize, bool) and leg.name not in SUBJECTS:
         legs.append(leg)
-    return legs, margin
+    return legs, margin, around
