@@ -1,12 +1,15 @@
 """Residual learning on the oracle's feedforward: the agent corrects the synthesised open-loop pattern.
 
-    PW(t_k) = clip(PW_ff(t_k) + b * RESIDUAL_RANGE_US, 0, PW_max)
+    PW(t_k) = clip(PW_ff(t_k) + b * RESIDUAL_RANGE_DEG / s, 0, PW_max)
 
 ``PW_ff`` is the pattern the synthesis (the oracle) plans for the leg's nominal model without fatigue
 (the reduced system for ``repetitive``, strategy 1 for ``track``), and ``b`` in [-1, 1] is the agent's
 action. At b = 0 the agent *is* the open-loop oracle, so it starts from a good controller and only has
 to learn the feedback that the oracle lacks (fatigue, model error): residual policy learning (Silver et
-al. 2018, arXiv:1812.06298; Johannink et al. 2019, ICRA). The agent also sees the feedforward PW now and
+al. 2018, arXiv:1812.06298; Johannink et al. 2019, ICRA). The correction is in degrees: ``s`` (deg/us)
+is the nominal model's mean angle change per us added to the feedforward, so b = 1 is about
+RESIDUAL_RANGE_DEG of static correction on every leg (one us moves S9L's knee four times as far as
+S9R's: in us, no single feedback gain suits all five legs; in degrees, one PI gain does). The agent also sees the feedforward PW now and
 one step ahead, and the running integral of the tracking error (what a PI controller would use to
 notice a slow loss of force), both scaled so that the 0.1-1 deg errors it has to correct are O(1)
 inputs (the env's own error channel is scaled by 30 deg, for the large errors of a policy learning from
@@ -28,7 +31,9 @@ from gymnasium import spaces
 from agents.oracle import OracleReplay
 from fes_gym.envs.knee_fes import ERROR_SCALE_DEG, OBS_BOUND
 
-RESIDUAL_RANGE_US = 50.0  # b = +-1 adds +-50 us: a PI correction of fatigue needs 5-45 us on the five legs
+RESIDUAL_RANGE_DEG = 10.0  # b = +-1: about +-10 deg of static correction (fatigue needs a few deg)
+SENSITIVITY_PROBE_US = 5.0  # s = mean angle change (deg) when this is added to the feedforward, / 5 us
+RESIDUAL_RANGE_US = (10.0, 200.0)  # bounds of RESIDUAL_RANGE_DEG / s (a muscle the pattern barely uses)
 FINE_ERROR_SCALE_DEG = 2.0  # observation: tracking error (deg) / 2
 ERROR_INTEGRAL_SCALE_DEG_S = 2.0  # observation: integral of the error (deg s) / 2
 ERROR_OBS_INDEX = 7  # KneeFES-v0 observation: (reference - measured) / ERROR_SCALE_DEG
@@ -44,6 +49,22 @@ def planned_fcm_n(leg) -> float:
     """The grid Fcm nearest to the leg's quadriceps Fcm (the identified Fcm is on the grid)."""
     ratio = leg.quadriceps.fcm_n / leg.fcm_first_n
     return leg.fcm_first_n * math.exp(round(math.log(ratio) / FCM_GRID_STEP) * FCM_GRID_STEP)
+
+
+def residual_range_us(leg, pattern: OracleReplay) -> np.ndarray:
+    """PW (us) per muscle that b = 1 adds: RESIDUAL_RANGE_DEG over the nominal model's sensitivity s (deg/us)
+    of the mean knee angle to SENSITIVITY_PROBE_US more on that muscle, along the feedforward."""
+    from fes_gym.simulate import simulate
+
+    t, pw_q, pw_h = pattern.t_s, pattern.pw_q_us, pattern.pw_h_us
+    base = simulate(leg, t, pw_q, pw_h).theta_deg
+    out = []
+    for muscle in range(2):
+        probe = [pw_q, pw_h]
+        probe[muscle] = np.minimum(probe[muscle] + SENSITIVITY_PROBE_US, leg.pw_max_us)
+        s_deg_per_us = np.abs(simulate(leg, t, *probe).theta_deg - base).mean() / SENSITIVITY_PROBE_US
+        out.append(RESIDUAL_RANGE_DEG / max(s_deg_per_us, 1e-9))
+    return np.clip(out, *RESIDUAL_RANGE_US)
 
 
 class ResidualMap:
@@ -62,8 +83,10 @@ class ResidualMap:
         fcm_n = planned_fcm_n(leg)
         key = (leg.name, str(leg.source), fcm_n, env.task)
         if key not in self._patterns:
-            self._patterns[key] = OracleReplay.synthesised(leg.with_fcm(fcm_n), STRATEGY_OF_TASK[env.task])
-        self.feedforward = self._patterns[key]
+            planned = leg.with_fcm(fcm_n)
+            pattern = OracleReplay.synthesised(planned, STRATEGY_OF_TASK[env.task])
+            self._patterns[key] = pattern, residual_range_us(planned, pattern)
+        self.feedforward, self.range_us = self._patterns[key]
         self.pw_max_us = env.pw_max_us
         self.dt_s = env.control_dt
         self.n_act = env.action_space.shape[0]
@@ -84,7 +107,7 @@ class ResidualMap:
     def action(self, b, t_s: float) -> np.ndarray:
         """The env action for agent action ``b`` at time ``t_s`` (PW within [0, PW_max])."""
         b = np.clip(np.nan_to_num(np.asarray(b, dtype=np.float64).reshape(-1), nan=0.0), -1.0, 1.0)
-        pw = np.clip(self._ff_us(t_s) + b * RESIDUAL_RANGE_US, 0.0, self.pw_max_us)
+        pw = np.clip(self._ff_us(t_s) + b * self.range_us[: self.n_act], 0.0, self.pw_max_us)
         return 2.0 * pw / self.pw_max_us - 1.0
 
 

@@ -310,15 +310,38 @@ def test_residual_agent_at_zero_is_the_oracle_and_stays_within_pw_max():
     _, replayed = rollout(KneeFESEnv(fatigue=True), oracle)
     assert zero["theta_deg"] == pytest.approx(replayed["theta_deg"], abs=1e-9)
     assert oracle.source == "synthesised now (strategy1)"
-    # b = +1 adds RESIDUAL_RANGE_US, capped at PW_max; NaN falls back to the feedforward
+    # b = +1 adds the leg's range (RESIDUAL_RANGE_DEG over its sensitivity), capped at PW_max; NaN falls
+    # back to the feedforward
+    lo, hi = RESIDUAL_RANGE_US
+    assert lo <= env.map.range_us[0] < hi and env.map.range_us.shape == (2,)
     env.reset(seed=0)
     for b in ([1.0, 1.0], [5.0, -5.0], [np.nan, np.nan]):
         t_s = env._t_s
         ff = np.array(oracle.pw_at(t_s))
         info = env.step(np.array(b, np.float32))[-1]
-        want = np.clip(ff + np.clip(np.nan_to_num(b), -1, 1) * RESIDUAL_RANGE_US, 0, env.unwrapped.pw_max_us)
+        want = np.clip(ff + np.clip(np.nan_to_num(b), -1, 1) * env.map.range_us, 0, env.unwrapped.pw_max_us)
         assert (info["pw_q_us"], info["pw_h_us"]) == pytest.approx(tuple(want), abs=1e-6)
         assert max(info["pw_q_us"], info["pw_h_us"]) <= env.unwrapped.pw_max_us <= 420.0
+
+
+def test_residual_range_is_leg_normalised_in_degrees():
+    """b = 1 moves every leg's mean knee angle by about RESIDUAL_RANGE_DEG (static), whatever its sensitivity."""
+    from agents.residual import RESIDUAL_RANGE_DEG, ResidualOnFeedforward
+
+    ranges, moves = {}, {}
+    for leg in ("S9R", "S9L"):
+        runs = []
+        for b in (0.0, 0.1):
+            env = ResidualOnFeedforward(KneeFESEnv(subject=leg, task="repetitive", muscles="quadriceps"))
+            env.reset(seed=0)
+            while not any(env.step(np.array([b], np.float32))[2:4]):
+                pass
+            runs.append(env.unwrapped.trajectory()["theta_deg"])
+        ranges[leg] = env.map.range_us[0]
+        moves[leg] = float(np.mean(runs[0] - runs[1]))
+    assert ranges["S9R"] > 3.0 * ranges["S9L"]  # S9R's knee moves about 4x less per us
+    for leg in moves:  # b = 0.1: about 1 deg on both legs (linear enough over 0.1)
+        assert moves[leg] == pytest.approx(0.1 * RESIDUAL_RANGE_DEG, rel=0.35), (leg, moves[leg])
 
 
 def test_residual_error_integral_and_fcm_grid():
