@@ -28,7 +28,7 @@ import fes_gym  # noqa: F401  (registers KneeFES-v0)
 from agents.base import Policy, rollout
 from agents.oracle import OracleReplay
 from agents.pid import PIDPolicy
-from agents.residual import RESIDUAL_RANGE_US
+from agents.residual import RESIDUAL_RANGE_DEG
 from fes_gym.io import ProtocolError, read_protocol
 from fes_gym.subjects import SUBJECTS
 
@@ -52,6 +52,12 @@ REPETITIVE_MODELS = {"SAC": "sac_repetitive_fatigue_random", "PPO": "ppo_repetit
                      "SAC-res": "sac_residual_repetitive_fatigue_random"}
 
 
+# sensor-noise scenarios: the two legs where closed loop is hardest (S9L: most sensitive, S9R: weakest)
+NOISY_LEGS = ("S9L", "S9R")
+NOISE_DEG = 0.3  # s.d. of the measured angle (the seed's sensor: 0.2-0.5 deg)
+NOISE_SEEDS = 5
+
+
 def scenarios() -> dict[str, dict]:
     """name -> (env kwargs, the oracle pattern's strategy, the model stem of each agent)."""
     track = {"task": "track", "muscles": "both", "fcm": "first"}
@@ -65,6 +71,10 @@ def scenarios() -> dict[str, dict]:
                                 "models": {"SAC": "sac_track_S6L", "PPO": "ppo_track_S6L"}}
     out["unseen_repetitive_fatigue_U1"] = {"env": {**rep, "subject": str(UNSEEN_LEG)}, "strategy": "reduced",
                                            "models": REPETITIVE_MODELS}
+    for leg in NOISY_LEGS:  # a real angle sensor: the closed-loop policies over several noise draws
+        out[f"noisy_repetitive_fatigue_{leg}"] = {"env": {**rep, "subject": leg, "obs_noise_deg": NOISE_DEG},
+                                                  "strategy": "reduced", "models": REPETITIVE_MODELS,
+                                                  "seeds": list(range(NOISE_SEEDS))}
     return out
 
 
@@ -174,12 +184,19 @@ def run_scenario(name: str, spec: dict, args) -> tuple[dict, dict]:
                 raise Unavailable(f"no {policy_name} model for this task (trained on repetitive only)")
             else:
                 policy = load_agent(spec["models"][policy_name], env, args.train_missing)
-            metrics, traj = rollout(env, policy, seed=0)
+            runs = [rollout(env, policy, seed=seed) for seed in spec.get("seeds", [0])]
+            metrics, traj = runs[0]
         except Unavailable as exc:
             results[policy_name] = {"available": False, "reason": str(exc)}
             print(f"  {name:32s} {policy_name:6s} unavailable: {exc}")
             continue
         entry = {"available": True, **{k: _plain(metrics[k]) for k in METRIC_KEYS}}
+        if len(runs) > 1:  # several noise draws: NRMSD of each, its mean and s.d.
+            nrmsd = [m["nrmsd_pct"] for m, _ in runs]
+            entry.update(nrmsd_pct_seeds=[_plain(v) for v in nrmsd], nrmsd_pct_mean=_plain(np.mean(nrmsd)),
+                         nrmsd_pct_sd=_plain(np.std(nrmsd, ddof=1)),
+                         max_pw_q_us=_plain(max(m["max_pw_q_us"] for m, _ in runs)),
+                         max_pw_h_us=_plain(max(m["max_pw_h_us"] for m, _ in runs)))
         entry["source"] = getattr(policy, "source", "") or getattr(policy, "config", {}).get("command", "")
         entry["wall_s"] = round(time.perf_counter() - start, 2)
         results[policy_name] = entry
@@ -355,9 +372,11 @@ def write_markdown(report: dict, path: Path) -> None:
              "SAC was trained through `agents.wrappers.RectifiedPW` (PW = max(b, 0) PW_max) with a co-contraction",
              "term w_co = 1 in its training reward (agents/hyperparams.yaml); PPO on the plain env and reward.",
              "SAC-res is SAC trained from scratch as a correction of the oracle's feedforward",
-             f"(`agents/residual.py`: PW = clip(PW_oracle(t) + {RESIDUAL_RANGE_US:g} us * b, 0, PW_max), with the feedforward and the",
-             "integral of the tracking error added to its observation; b = 0 is the oracle exactly); its",
-             "feedforward is the reduced-system pattern synthesised for the episode's leg, as the oracle's is.",
+             f"(`agents/residual.py`: PW = clip(PW_oracle(t) + b {RESIDUAL_RANGE_DEG:g} deg / s, 0, PW_max), s the nominal",
+             "model's knee-angle sensitivity in deg/us; the feedforward, the tracking error and its integral are",
+             "added to its observation; b = 0 is the oracle exactly). Its feedforward is the reduced-system",
+             "pattern synthesised for the episode's leg, as the oracle's is; it trained on the five legs with Fcm",
+             "drawn within 20 % of the identified value and the SPEC fatigue on.",
              "Largest PW is over both muscles.", "", "## Targets", "",
              "| target | met | measured |", "|---|---|---|"]
     for t in report["targets"]:
@@ -391,8 +410,12 @@ def write_markdown(report: dict, path: Path) -> None:
                          f"{cfg.get('wall_time_s', 0) / 60:.1f} min ({role})")
     for name, sc in report["scenarios"].items():
         kw = sc["env_kwargs"]
-        lines += ["", f"## {name}", "", f"`{json.dumps(kw)}`", "",
-                  "| policy | NRMSD (%) | E_mus | E_art (W) | mean R_co | largest PW (us) | return | note |",
+        lines += ["", f"## {name}", "", f"`{json.dumps(kw)}`", ""]
+        n_seeds = max((len(r.get("nrmsd_pct_seeds", [0])) for r in sc["policies"].values()), default=1)
+        if n_seeds > 1:
+            lines += [f"NRMSD: mean +- s.d. over {n_seeds} draws of the sensor noise (env seeds 0-{n_seeds - 1}); "
+                      "largest PW over all draws; the other columns are seed 0's.", ""]
+        lines += ["| policy | NRMSD (%) | E_mus | E_art (W) | mean R_co | largest PW (us) | return | note |",
                   "|---|---|---|---|---|---|---|---|"]
         for policy, r in sc["policies"].items():
             if not r["available"]:
@@ -402,7 +425,9 @@ def write_markdown(report: dict, path: Path) -> None:
             if policy == "oracle" and r.get("source"):
                 src = r["source"]
                 note = (note + "; " if note else "") + (src if src.startswith("synthesised") else f"pattern `{Path(src).name}`")
-            lines.append(f"| {policy} | {r['nrmsd_pct']:.2f} | {r['e_mus']:.3f} | {r['e_art_w']:.3f} | "
+            nrmsd = (f"{r['nrmsd_pct_mean']:.2f} +- {r['nrmsd_pct_sd']:.2f}" if "nrmsd_pct_mean" in r
+                     else f"{r['nrmsd_pct']:.2f}")
+            lines.append(f"| {policy} | {nrmsd} | {r['e_mus']:.3f} | {r['e_art_w']:.3f} | "
                          f"{r['mean_r_co']:.3f} | {max(r['max_pw_q_us'], r['max_pw_h_us']):.0f} | "
                          f"{r['return']:.1f} | {note} |")
         lines.append(f"\n![{name}](figures/eval_{name}.png)")

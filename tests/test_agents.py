@@ -384,3 +384,25 @@ def test_residual_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
             break
     assert plain["theta_deg"] == pytest.approx(wrapped.unwrapped.trajectory()["theta_deg"], abs=1e-9)
     assert plain["pw_q_us"].max() <= 420.0
+
+
+def test_noise_scenarios_report_every_draw(monkeypatch, tmp_path):
+    """A scenario with seeds runs each policy once per noise draw: the open-loop oracle ignores the sensor
+    (s.d. 0), a feedback policy does not; the report shows mean +- s.d."""
+    import argparse
+
+    import evaluate
+
+    monkeypatch.setattr(evaluate, "POLICIES", ("oracle", "PID"))
+    spec = {"env": {"task": "track", "muscles": "both", "fcm": "first", "subject": "S6L", "obs_noise_deg": 0.5},
+            "strategy": "strategy1", "models": {}, "seeds": [0, 1, 2]}
+    res, _ = evaluate.run_scenario("noisy_track", spec, argparse.Namespace(synthesize=True, train_missing=False))
+    pid, oracle = res["policies"]["PID"], res["policies"]["oracle"]
+    assert len(pid["nrmsd_pct_seeds"]) == 3 and len(set(pid["nrmsd_pct_seeds"])) == 3 and pid["nrmsd_pct_sd"] > 0
+    assert oracle["nrmsd_pct_sd"] == 0.0 and pid["max_pw_q_us"] <= 420.0
+    assert {n for n in evaluate.scenarios() if n.startswith("noisy_")} == {f"noisy_repetitive_fatigue_{leg}"
+                                                                          for leg in evaluate.NOISY_LEGS}
+    report = {"command": "x", "wall_s": 1.0, "targets": [], "models": {}, "scenarios": {"noisy_track": res}}
+    evaluate.write_markdown(report, tmp_path / "e.md")
+    text = (tmp_path / "e.md").read_text(encoding="utf-8")
+    assert f"| PID | {pid['nrmsd_pct_mean']:.2f} +- {pid['nrmsd_pct_sd']:.2f} |" in text and "3 draws" in text
