@@ -156,6 +156,23 @@ def env_factory(env_id: str, env_kwargs: dict, wrapper=None):
     return make
 
 
+def hyperparameter_block(args: argparse.Namespace) -> dict:
+    """The algorithm's block of agents/hyperparams.yaml with the options' overrides (recorded in the config)."""
+    from agents.hyperparams import load_block
+
+    block = load_block(args.algo)
+    if args.target_entropy is not None:
+        block["target_entropy"] = args.target_entropy
+    if args.ent_coef is not None:
+        block["ent_coef"] = args.ent_coef
+    if args.env_wrapper is not None:
+        block.pop("env_wrapper", None)
+        if args.env_wrapper != "none":
+            block["env_wrapper"] = args.env_wrapper
+    block.update(args.overrides)
+    return block
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     import torch
@@ -171,20 +188,11 @@ def main(argv: list[str] | None = None) -> int:
     warnings.filterwarnings("ignore", category=TqdmExperimentalWarning)
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    from agents.hyperparams import algo_kwargs, load_block
+    from agents.hyperparams import algo_kwargs
     from agents.sb3 import StopAfterWallTime, env_kwargs_of
 
     torch.set_num_threads(args.threads)
-    block = load_block(args.algo)
-    if args.target_entropy is not None:  # recorded in the config's hyperparameters
-        block["target_entropy"] = args.target_entropy
-    if args.ent_coef is not None:
-        block["ent_coef"] = args.ent_coef
-    if args.env_wrapper is not None:
-        block.pop("env_wrapper", None)
-        if args.env_wrapper != "none":
-            block["env_wrapper"] = args.env_wrapper
-    block.update(args.overrides)
+    block = hyperparameter_block(args)
     timesteps = args.timesteps or int(block["n_timesteps"])
     n_envs = args.n_envs or int(block.get("n_envs", 1))
     env_kwargs = env_kwargs_of(args, block.get("env_kwargs"))
