@@ -42,7 +42,7 @@ def test_kernel_matches_simulator_nominal_and_fatigue():
     leg = load_subject("S6L")
     t, pw = _bursts(10.0)
     sched = schedule(leg, t, pw, np.zeros_like(t), max_step_s=substep_s(leg, 0.01))  # the simulator's grid
-    theta, mu = simulate_effects(leg, sched, [{}, {"fatigue": {"t_fat_s": 20.0, "mu_min": 0.3, "recovery_per_s": 1 / 50.0}}])
+    theta, mu = simulate_effects(leg, sched, [{}, {"fatigue": {"loss_rate_per_s": 0.7 / 20.0, "curvature": 1 / 0.7, "recovery_per_s": 1 / 50.0}}])
     ref = simulate(leg, t, pw)
     ref_f = simulate(leg, t, pw, fatigue=FatigueParams(0.3, 20.0, 50.0))
     assert np.max(np.abs(theta[0] - ref.theta_deg)) < 1e-3  # same equations; the simulator may use fastmath
@@ -244,7 +244,7 @@ def test_recruitment_change_with_a_slope_change_is_fitted_to_the_noise():
 def test_quadriceps_only_fatigue_with_hamstrings_stimulated_is_fitted_to_the_noise(form, seed, floor_above_0):
     """The generator's non-SPEC fatigue forms spare the hamstrings and do not recover: with hamstring
     bursts in the rests the candidate's switch says so, its recovery rate goes to 0, and the fit
-    reaches the noise floor (the linear loss through a floor below 0 that is never reached)."""
+    reaches the noise floor (the linear loss with a curvature below 1: no floor reached)."""
     leg = load_subject("S9L")
     rng = np.random.default_rng(seed)
     eff = ({"effect": "fatigue", "form": form, "tau_activation_s": 15.0, "mu_min": 0.4} if form == "no_recovery"
@@ -256,7 +256,7 @@ def test_quadriceps_only_fatigue_with_hamstrings_stimulated_is_fitted_to_the_noi
     assert d.effect == "fatigue" and not d.unexplained and _ratio(d) < 1.5
     assert p["hamstrings"] == 0.0 and p["recovery_per_s"] < core.NO_RECOVERY_PER_S and "t_rec_s" not in p
     assert 100.0 - p["capacity_end_pct"] == pytest.approx(100.0 - 100.0 * case.truth["capacity_end"], rel=0.1)
-    assert (p["mu_min"] > 0) == floor_above_0
+    assert (p["curvature"] > 1.0) == floor_above_0 and ("mu_min" in p) == floor_above_0
     assert "hamstrings do not fatigue" in d.explanation and "no recovery" in d.explanation
 
 
@@ -319,14 +319,14 @@ def test_generator_fatigue_follows_the_activation_of_the_moved_recruitment_curve
 
 
 def test_fitted_capacity_never_goes_below_zero():
-    """A fitness floor below 0 is the fatigue candidate's shape for a near-linear loss: the capacity
+    """A fatigue curvature below 1 (SPEC's floor mu_min below 0, never reached) may run the capacity down: it
     stops at 0 (no fibre left to fatigue) instead of turning the force negative; above 0 nothing changes."""
     leg = load_subject("S6L")
     t = np.arange(2001) / FS_HZ
     pw = np.full_like(t, 400.0)
     sched = schedule(leg, t, pw, np.zeros_like(t))
-    steep = {"fatigue": {"t_fat_s": 3.0, "mu_min": -2.0, "recovery_per_s": 0.0}}
-    mild = {"fatigue": {"t_fat_s": 400.0, "mu_min": -2.0, "recovery_per_s": 0.0}}
+    steep = {"fatigue": {"loss_rate_per_s": 1.0, "curvature": 1 / 3, "recovery_per_s": 0.0}}
+    mild = {"fatigue": {"loss_rate_per_s": 3.0 / 400.0, "curvature": 1 / 3, "recovery_per_s": 0.0}}
     theta, mu = simulate_effects(leg, sched, [steep, mild])
     assert mu.min() >= 0.0 and mu[0, -1] < 1e-9 and mu[0, 500] < 1e-9  # floor reached within 5 s
     assert np.all(np.diff(mu[0]) <= 1e-12)
@@ -350,3 +350,20 @@ def test_passive_candidate_takes_a_cubic_and_fits_benchmark_case_13040(tmp_path)
     assert sorted(row["found"]) == ["force_capacity_shift", "passive_stiffness"]
     assert row["fit"]["heldout_corrected_nrmsd_pct"] < 1.2 * row["fit"]["heldout_noise_floor_nrmsd_pct"]
     assert all(s["rel_err"] < 0.05 for s in row["sizes"])
+
+
+def test_linear_fatigue_over_90_s_is_fitted_exactly_with_curvature_0():
+    """The fatigue candidate's curvature c = 0 is a straight, linear loss (not a limit at a bound): a
+    generated linear fatigue losing about 40 % over 90 s is fitted to the noise floor with c ~ 0, its
+    rate (% per s of full stimulation) and the capacity at the end recovered, and said in words."""
+    leg = load_subject("S7L")
+    rng = np.random.default_rng(61)
+    eff = {"effect": "fatigue", "form": "linear", "loss_per_activation_s": 0.022}
+    case = make_case(rng, leg, [eff], 90.0, noise_deg=0.2)
+    assert 0.35 < 1.0 - case.truth["capacity_end"] < 0.45
+    d = core.diagnose(leg, case.t_s, case.pw_q_us, case.pw_h_us, case.measured_deg)
+    p = d.parameters
+    assert d.effect == "fatigue" and not d.unexplained and _ratio(d) < 1.5
+    assert p["curvature"] < 0.05 and p["loss_rate_per_s"] == pytest.approx(0.022, rel=0.03)
+    assert p["capacity_end_pct"] == pytest.approx(100.0 * case.truth["capacity_end"], abs=1.0)
+    assert "mu_min" not in p and "2.2 % of its force per s" in d.explanation and "a linear loss" in d.explanation

@@ -4,7 +4,7 @@ It reuses ``fes_gym.model.equations`` for every paper equation and adds only wha
 leaves out: a passive joint torque beyond K sin(theta_r), a per-pulse factor on the quadriceps force
 capacity (Fcm and Kcm together), and a delay between each pulse and its effect. Steps line up with
 the pulses and the Pi_c breakpoints as in ``fes_gym.kernels``; it records only theta and mu_q, and
-holds each fitness at or above 0 (a floor mu_min < 0 is a shape, never a negative capacity).
+holds each fitness at or above 0 (a fatigue of curvature < 1, its floor below 0, stops at 0: never a negative capacity).
 """
 
 import math
@@ -48,8 +48,8 @@ def passive_flex_torque(theta, p, passive):
 
 @njit(cache=True)
 def _rhs(x, pi_q, pi_h, a_q, a_h, p, passive, dx):
-    # a capacity is never below 0: a fitness floor mu_min < 0 (the fatigue candidate's shape for a
-    # near-linear loss) stops at 0, where no fibre is left to fatigue (the stages' states as well)
+    # a capacity is never below 0: a fitness floor mu_min < 0 (the fatigue candidate with curvature < 1,
+    # a linear loss included) stops at 0, where no fibre is left to fatigue (the stages' states as well)
     for m in (MU_Q, MU_H):
         if x[m] < 0.0:
             x[m] = 0.0

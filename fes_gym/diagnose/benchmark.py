@@ -5,7 +5,8 @@ concealed effects.
 five legs, 90 s recordings and some of 30 s (one per effect, two of the none cases, two pairs), with
 the anti-noise filter applied forward-backward, causally or not at all, some with hamstring bursts.
 Each is written as SPEC 5 CSV, read back and diagnosed on one thread; the truth stays in the
-generator's JSON. Writes results/diagnosis/benchmark.md and benchmark.json.
+generator's JSON. Writes results/diagnosis/benchmark.md and .json for the default seed base (1000),
+benchmark_seed<N>.md and .json for another.
 """
 
 from __future__ import annotations
@@ -205,11 +206,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{row['seed']} {row['leg']} {row['truth']} -> {row['found']} unexplained={row['unexplained']} "
                   f"{row['elapsed_s']:.1f}s", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "benchmark.json").write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
+    # each draw keeps its own files: benchmark.* for the default seed base, benchmark_seed<N>.* for others
+    stem = ("benchmark" if args.seed_base == 1000 else f"benchmark_seed{args.seed_base}") + ("_quick" if args.quick else "")
+    (args.out / f"{stem}.json").write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
     command = "python -m fes_gym.diagnose.benchmark" + (" --quick" if args.quick else "") + (
         f" --seed-base {args.seed_base}" if args.seed_base != 1000 else "")
-    (args.out / "benchmark.md").write_text(report(rows, command), encoding="utf-8")
-    print(f"wrote {args.out / 'benchmark.md'}")
+    (args.out / f"{stem}.md").write_text(report(rows, command), encoding="utf-8")
+    print(f"wrote {args.out / (stem + '.md')}")
     return 0
 
 

@@ -7,7 +7,8 @@ signature; fit every candidate of ``models.CANDIDATES`` by bounded least squares
 the recording; score each by BIC on that part plus its prediction error on the held-out 30 %; keep
 the best if it beats ``none`` clearly, then try a second effect on top of it. A candidate's form
 switch (``Candidate.choice``: whether the hamstrings fatigue too) is fitted both ways only when the
-recording stimulates the hamstrings, and is then charged as one more parameter.
+recording stimulates the hamstrings, and is then charged as one more parameter (in pairs, the way its
+single chose; the best pair both ways).
 
 The measurement chain may lag: the seed's 4th-order 30 Hz Butterworth, applied causally rather than
 forward-backward, delays the recorded angle by its group delay (9.5 ms at 100 Hz). So every model
@@ -29,8 +30,8 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from fes_gym.criteria import nrmsd
-from fes_gym.diagnose.models import (CANDIDATES, EXCLUSIVE, SCORE_STEP_S, SHAPE_START_RATIO, EffectSet, Schedule, delayed, schedule,
-                                     simulate_effects)
+from fes_gym.diagnose.models import (CANDIDATES, EXCLUSIVE, SCORE_STEP_S, EffectSet, Schedule, delayed, schedule,
+                                     simulate_effects, spec_fatigue)
 from fes_gym.diagnose.signals import NoiseFloor, causal_lag_s, filter_lag_s, lowpass, noise_floor, sensor_filter, windows
 from fes_gym.model import LegParams
 from fes_gym.simulate import simulate
@@ -39,6 +40,7 @@ HELDOUT_FRACTION = 0.3  # the last 30 % of the recording is never fitted
 ACCEPT_GAIN = 60.0  # criterion gain (chi^2 units) a first effect needs over `none`
 PAIR_GAIN = 60.0  # ... and a second effect over the first
 PAIR_MIN_REMOVED_PCT = 40.0  # ... removing this share of what the first leaves above the noise
+PAIR_GIVE_UP_RATIO = 2.0  # a pair fit whose fitted SSR is still above 2x the best pair's after its probe steps stops
 PAIR_ANCHORS = 2  # pairs tried: every pair that contains one of the two best singles (by score) or the
 # single that best fits the fitted part (it may extrapolate badly for want of the second effect)
 # a second effect must also be of a size that matters (below these it is a form correction of the first)
@@ -50,6 +52,9 @@ AMBIGUOUS_GAIN = 10.0  # another single effect whose chi^2 is within this of the
 SIG_STEP = 0.025  # a change of the measured/model extension ratio worth putting into words
 SENSOR_LAG_MARGIN = 1.25  # the measurement lag allowed is this x the filter's causal group delay
 NO_RECOVERY_PER_S = 1e-3  # a fatigue recovery slower than 1/1000 s is none within a session
+FIT_XTOL = FIT_FTOL = 1e-5  # least-squares tolerances
+PROBE_NFEV = 8  # a shape's starts on both sides of its split run this many steps first; the best goes on, the other ...
+PROBE_MARGIN = 0.1  # ... only if its fitted cost is then within 10 % of the best's final fit
 LAG = "electromechanical_delay"  # models with this effect fit the whole delay themselves: no sensor lag
 
 
@@ -202,23 +207,32 @@ def _to_set(effects: tuple[str, ...], z: np.ndarray, fixed: EffectSet | None = N
     return out
 
 
-def fit_effects(prob: _Problem, effects: tuple[str, ...], starts: list[np.ndarray] | None = None) -> Fit:
-    """``_fit_continuous`` for each setting of the effects' form switches; the best by score."""
+def fit_effects(prob: _Problem, effects: tuple[str, ...], starts: list[np.ndarray] | None = None,
+                switches: EffectSet | None = None, give_up_above: float | None = None) -> Fit:
+    """``_fit_continuous`` for each setting of the effects' form switches (only the settings in ``switches``
+    where it names one); the best by score."""
     tried = prob.choices(effects)
     best = None
     for values in itertools.product((1.0, 0.0), repeat=len(tried)):
         fixed: EffectSet = {}
         for (e, name), v in zip(tried, values):
             fixed.setdefault(e, {})[name] = v
-        fit = _fit_continuous(prob, effects, starts, fixed)
+        if any(fixed[e][n] != v for e, sw in (switches or {}).items() if e in fixed for n, v in sw.items()):
+            continue
+        fit = _fit_continuous(prob, effects, starts, fixed, give_up_above)
         best = fit if best is None or fit.score < best.score else best
     return best
 
 
-def _fit_continuous(prob: _Problem, effects: tuple[str, ...], starts: list[np.ndarray] | None, fixed: EffectSet) -> Fit:
+def _fit_continuous(prob: _Problem, effects: tuple[str, ...], starts: list[np.ndarray] | None, fixed: EffectSet,
+                    give_up_above: float | None = None) -> Fit:
     """Bounded least squares on the fitted part from the best of a coarse grid (or of ``starts``); with a
-    ``shape`` parameter, from the best start on each side of 0 that the grid leaves close to the best,
-    keeping the best fit on the fitted part (the held-out part stays out of every choice)."""
+    ``shape`` parameter, also from the best start on the other side of its split when the grid leaves it
+    close to the best: then each start first for ``PROBE_NFEV`` steps, the best of them on to the end, and
+    the other only if it is by then within ``PROBE_MARGIN`` of that one's final cost. The best fit on the
+    fitted part is kept (the held-out part stays out of every choice). With ``give_up_above`` (a fitted
+    cost, SSR / 2), the fit stops after the probe steps when it is still above that: a model left there,
+    far worse than another already fitted, is not worth the iterations."""
     lo = np.array([v for e in effects for v in CANDIDATES[e].lower])
     hi = np.array([v for e in effects for v in CANDIDATES[e].upper])
     if starts is None:
@@ -230,19 +244,35 @@ def _fit_continuous(prob: _Problem, effects: tuple[str, ...], starts: list[np.nd
     ssr = ((theta - meas) ** 2).sum(axis=1)
     names = [(e, n) for e in effects for n in CANDIDATES[e].names]
     shape_at = [i for i, (e, n) in enumerate(names) if n == CANDIDATES[e].shape]
+    split = np.array([CANDIDATES[names[i][0]].shape_split for i in shape_at])
     best_of_form: dict[tuple[bool, ...], int] = {}
     for i in np.argsort(ssr, kind="stable"):
-        best_of_form.setdefault(tuple(starts[i][shape_at] < 0.0), int(i))
-    z0s = [starts[i] for i in best_of_form.values() if ssr[i] <= SHAPE_START_RATIO * ssr.min()]
+        best_of_form.setdefault(tuple(starts[i][shape_at] < split), int(i))
+    ratio = max([CANDIDATES[names[i][0]].shape_start_ratio for i in shape_at], default=1.0)
+    z0s = [starts[i] for i in best_of_form.values() if ssr[i] <= ratio * ssr.min()]
 
     def resid(z):
         th, _ = prob.run([_to_set(effects, z, fixed)], prob.sched_fit)
         return th[0] - meas
 
-    # diff_step 1e-3 (relative, >= 1e-3 absolute): above the integrator's switching roughness
-    sols = [least_squares(resid, z0, bounds=(lo, hi), diff_step=1e-3, x_scale=(hi - lo) / 10.0,
-                          xtol=1e-5, ftol=1e-5, max_nfev=25 * len(z0) + 10) for z0 in z0s]
-    sol = min(sols, key=lambda s: s.cost)
+    budget = 25 * lo.size + 10
+
+    def solve(z0, max_nfev):
+        # diff_step 1e-3 (relative, >= 1e-3 absolute): above the integrator's switching roughness
+        return least_squares(resid, z0, bounds=(lo, hi), diff_step=1e-3, x_scale=(hi - lo) / 10.0,
+                             xtol=FIT_XTOL, ftol=FIT_FTOL, max_nfev=max_nfev)
+
+    if len(z0s) == 1 and give_up_above is None:
+        sol = solve(z0s[0], budget)
+    else:  # each form's start a few steps; the best on to the end, another only if then close to it
+        probes = sorted((solve(z0, PROBE_NFEV) for z0 in z0s), key=lambda r: r.cost)
+        sol = probes[0]
+        if sol.status == 0 and (give_up_above is None or sol.cost <= give_up_above):
+            sol = solve(sol.x, budget - sol.nfev)
+        for other in probes[1:]:
+            if other.status == 0 and other.cost <= (1.0 + PROBE_MARGIN) * sol.cost:
+                other = solve(other.x, budget - other.nfev)
+            sol = other if other.cost < sol.cost else sol
     return prob.finish(effects, _to_set(effects, sol.x, fixed), prob.n_eval - n0)
 
 
@@ -264,8 +294,13 @@ def _shares_pct(ssr: dict[tuple[str, ...], float], chosen: tuple[str, ...], mism
 
 def _fit_pairs(prob: _Problem, fits: dict[tuple[str, ...], Fit], anchors: list[str]) -> tuple[str, ...] | None:
     """Fit every pair that contains an anchor (the best singles), each started from the anchor's fit
-    combined with the other effect's own fit or grid; returns the best pair (fits are added to ``fits``)."""
+    combined with the other effect's own fit or grid; returns the best pair (fits are added to ``fits``).
+    A pair still above ``PAIR_GIVE_UP_RATIO`` x the best pair so far after the probe steps stops there
+    (its score is then that of a partial fit). A form switch keeps the setting its single fit chose; only the best pair is then refitted with the
+    other setting too (from the pair's own fit), and keeps the better by score."""
     order = list(CANDIDATES)
+    switches = {e: {CANDIDATES[e].choice: fits[(e,)].params[e][CANDIDATES[e].choice]}
+                for e in CANDIDATES if prob.choices((e,))}
     for a in anchors:
         for e in order:
             pair = tuple(sorted((a, e), key=order.index))
@@ -274,9 +309,18 @@ def _fit_pairs(prob: _Problem, fits: dict[tuple[str, ...], Fit], anchors: list[s
             seconds = [_vector(fits[(e,)])] + [np.array(z) for z in itertools.product(*CANDIDATES[e].grid)]
             starts = [np.concatenate([_vector(fits[(a,)]), z2] if pair[0] == a else [z2, _vector(fits[(a,)])])
                       for z2 in seconds]
-            fits[pair] = fit_effects(prob, pair, starts)
+            done = [fits[k].ssr_fit_deg2 / 2.0 for k in fits if len(k) == 2]
+            fits[pair] = fit_effects(prob, pair, starts, switches, PAIR_GIVE_UP_RATIO * min(done) if done else None)
     pairs = [k for k in fits if len(k) == 2]
-    return min(pairs, key=lambda k: fits[k].score) if pairs else None
+    if not pairs:
+        return None
+    best = min(pairs, key=lambda k: fits[k].score)
+    other = {e: {n: 1.0 - v for n, v in sw.items()} for e, sw in switches.items() if e in best}
+    if other:
+        refit = fit_effects(prob, best, [_vector(fits[best])], other)
+        refit.n_eval += fits[best].n_eval
+        fits[best] = refit if refit.score < fits[best].score else fits[best]
+    return min(pairs, key=lambda k: fits[k].score)
 
 
 def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
@@ -429,6 +473,8 @@ def _report_params(effect: str, fit: Fit, leg: LegParams) -> dict[str, float]:
         p["capacity_end_pct"] = 100.0 * float(fit.mu_q[-1])
         if effect == "fatigue" and p["recovery_per_s"] > NO_RECOVERY_PER_S:
             p["t_rec_s"] = 1.0 / p["recovery_per_s"]
+        if effect == "fatigue" and p["curvature"] > 1.0:  # a floor above 0: SPEC's own (mu_min, T_fat)
+            p["mu_min"], p["t_fat_s"] = spec_fatigue(p["loss_rate_per_s"], p["curvature"])
     elif effect == "passive_stiffness":
         p["width_deg"] = math.degrees(p["width_rad"])
     elif effect == LAG:
@@ -568,14 +614,22 @@ def _effect_words(effect: str, fit: Fit, leg: LegParams) -> str:
                 f"instead of {c3_us:.0f} us{steep}), as after an electrode shift: the same PW recruits "
                 f"{'fewer' if d > 0 else 'more'} fibres.")
     if effect == "fatigue":
-        floor = (f"floor {100 * p['mu_min']:.0f} %" if p["mu_min"] > 0 else  # a floor below 0: a shape, never reached
-                 f"no floor reached: about {100 * (1 - p['mu_min']) / p['t_fat_s']:.1f} % lost per s of stimulation at first")
+        r0, c = 100.0 * p["loss_rate_per_s"], p["curvature"]
+        per_s = f"{r0:.1f} % of its force per s of full stimulation (all fibres recruited)"
+        if c > 1.0:
+            mu_min, t_fat = spec_fatigue(p["loss_rate_per_s"], c)
+            shape = (f"At first it loses {per_s}, slowing toward a floor of {100 * mu_min:.0f} % (fatigue time "
+                     f"constant {t_fat:.0f} s of stimulation)")
+        elif c < 0.1:
+            shape = f"It loses {per_s} at a steady rate, no floor reached (a linear loss)"
+        else:
+            shape = (f"At first it loses {per_s}, a little less as it falls, no floor reached (curvature {c:.2f}: "
+                     "0 is a linear loss, 1 a loss toward 0)")
         rate = p["recovery_per_s"]
         rec = f"recovery time constant {1 / rate:.0f} s" if rate > NO_RECOVERY_PER_S else "no recovery in the rests"
         who = " (the hamstrings do not fatigue)" if p.get("hamstrings", 1.0) == 0.0 else ""
         return (f"The quadriceps fatigues{who}: its force capacity falls with the stimulation delivered, to "
-                f"{100 * fit.mu_q[-1]:.0f} % of the initial value by the end (fatigue time constant "
-                f"{p['t_fat_s']:.0f} s of stimulation, {floor}, {rec}).")
+                f"{100 * fit.mu_q[-1]:.0f} % of the initial value by the end. {shape}; {rec}.")
     if effect == "potentiation":
         return (f"The quadriceps potentiates: its force capacity rises with the stimulation delivered, to "
                 f"{100 * fit.mu_q[-1]:.0f} % of the initial value by the end (time constant {p['t_pot_s']:.0f} s, "

@@ -1,6 +1,6 @@
 """The candidate physics of the diagnosis (SPEC 6), each a small extension of the nominal model.
 
-An *effect set* maps effect names to their parameters, e.g. ``{"fatigue": {"t_fat_s": 40, "mu_min": 0.3, "recovery_per_s": 0.02}}``.
+An *effect set* maps effect names to their parameters, e.g. ``{"fatigue": {"loss_rate_per_s": 0.02, "curvature": 1.4, "recovery_per_s": 0.02}}``.
 ``simulate_effects`` runs a batch of effect sets on one recording's stimulation with the compiled
 kernel of ``_kernels.py``; parameters change the leg through ``dataclasses.replace`` or the flat
 parameter array, never the equations.
@@ -26,9 +26,9 @@ class Candidate:
     """One SPEC 6 effect as a fit: parameter names (with units), bounds and a coarse start grid;
     ``choice`` names a 0/1 form switch that is tried both ways only when the hamstrings are stimulated
     (1 is SPEC's form), and then counts as one more parameter. ``shape`` names a continuous parameter
-    whose two sides of 0 are distinct families of forms, which a local fit moves within but seldom
-    across: the best start on each side is polished when the grid leaves it close to the best
-    (``SHAPE_START_RATIO``)."""
+    whose two sides of ``shape_split`` are distinct families of forms, which a local fit moves within but
+    seldom across: the best start on each side is polished when the grid leaves it close to the best
+    (``shape_start_ratio``)."""
 
     effect: str
     names: tuple[str, ...]
@@ -37,9 +37,10 @@ class Candidate:
     grid: tuple[tuple[float, ...], ...]
     choice: str = ""
     shape: str = ""
+    shape_split: float = 0.0  # where ``shape`` passes from one family of forms to the other
+    shape_start_ratio: float = 1.5  # the other family's best start is polished within this x the best start's SSR
 
 
-SHAPE_START_RATIO = 1.5  # a form's best start within 1.5x the best start's fitted SSR is polished too
 CANDIDATES = {
     c.effect: c
     for c in (
@@ -48,10 +49,14 @@ CANDIDATES = {
         # the threshold moves; the slope of the curve (c2) may change with it
         Candidate("recruitment_shift", ("threshold_shift_us", "slope_factor"), (-150.0, 0.4), (150.0, 2.5),
                   ((-120.0, -80.0, -45.0, -20.0, 20.0, 45.0, 80.0, 120.0), (1.0,))),
-        # SPEC's fitness with a recovery rate that may be 0 and a floor that may lie below 0 (a capacity
-        # that falls about linearly, its floor never reached); hamstrings fatigue too (1) or not (0)
-        Candidate("fatigue", ("t_fat_s", "mu_min", "recovery_per_s"), (3.0, -2.0, 0.0), (900.0, 0.97, 0.2),
-                  ((10.0, 25.0, 60.0, 150.0, 400.0), (0.2, 0.6), (0.02, 0.001)), choice="hamstrings"),
+        # SPEC's fitness, mu' = -r0 (1 - c (1 - mu)) a + (1 - mu)(1 - a) rec: r0 the share of capacity lost per
+        # s of full activation at first, c the curvature (0: a straight, linear loss; 1: toward a floor at 0;
+        # c > 1: toward the floor 1 - 1/c, SPEC's mu_min, with T_fat = 1 / (c r0)); a recovery rate that
+        # may be 0; hamstrings fatigue too (1) or not (0). Below c = 1 (no floor reached) and above (a floor)
+        # are two families of forms, and the fit is started in each
+        Candidate("fatigue", ("loss_rate_per_s", "curvature", "recovery_per_s"), (0.0, 0.0, 0.0), (0.3, 10.0, 0.2),
+                  ((0.003, 0.008, 0.02, 0.05, 0.12), (0.0, 2.0), (0.02, 0.001)), choice="hamstrings",
+                  shape="curvature", shape_split=1.0, shape_start_ratio=math.inf),  # both, always (cheap)
         Candidate("potentiation", ("t_pot_s", "mu_max", "t_rec_s"), (3.0, 1.02, 5.0), (900.0, 4.0, 5000.0),
                   ((10.0, 25.0, 60.0, 150.0, 400.0), (1.3, 2.0), (50.0, 1000.0))),
         Candidate("electromechanical_delay", ("delay_ms",), (0.0,), (300.0,),
@@ -105,6 +110,16 @@ def schedule(leg: LegParams, t_s: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.n
     return Schedule(t, h, spp, rec_every, n_steps, cq, ch)
 
 
+MIN_CURVATURE = 1e-9  # c = 0 runs as 1e-9: the loss rate is then r0 (1 - 1e-9 (1 - mu)), linear to 1e-9
+
+
+def spec_fatigue(loss_rate_per_s: float, curvature: float) -> tuple[float, float]:
+    """SPEC's (mu_min, T_fat) for a loss rate r0 and curvature c: mu_min = 1 - 1/c, T_fat = 1 / (c r0), so that
+    (mu_min - mu) / T_fat = -r0 (1 - c (1 - mu)); c = 0 (a linear loss) as a floor far below 0, never reached."""
+    c = max(curvature, MIN_CURVATURE)
+    return 1.0 - 1.0 / c, 1.0 / (c * max(loss_rate_per_s, 1e-12))
+
+
 def leg_for(leg: LegParams, effects: EffectSet) -> tuple[LegParams, FatigueParams | None]:
     """The leg and fitness model that carry the parameter-change effects of an effect set."""
     q = leg.quadriceps
@@ -118,7 +133,7 @@ def leg_for(leg: LegParams, effects: EffectSet) -> tuple[LegParams, FatigueParam
     fat = None
     if "fatigue" in effects:
         e = effects["fatigue"]
-        fat = FatigueParams(mu_min=e["mu_min"], t_fat_s=e["t_fat_s"], t_rec_s=1.0 / max(e["recovery_per_s"], 1e-12))
+        fat = FatigueParams(*spec_fatigue(e["loss_rate_per_s"], e["curvature"]), t_rec_s=1.0 / max(e["recovery_per_s"], 1e-12))
     if "potentiation" in effects:
         # SPEC's fitness equation with a ceiling above 1: capacity climbs while stimulated, decays at rest
         e = effects["potentiation"]
