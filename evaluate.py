@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parent
 MODELS_DIR = ROOT / "results" / "models"
 PATTERNS_DIR = ROOT / "results" / "synthesis" / "patterns"
 UNSEEN_LEG = ROOT / "agents" / "legs" / "U1.toml"
-POLICIES = ("oracle", "MPC", "PID", "PPO", "SAC", "SAC-res")
+POLICIES = ("oracle", "MPC", "PID", "PPO", "SAC", "SAC-res", "SAC-res-s1")
 METRIC_KEYS = ("nrmsd_pct", "e_mus", "e_art_w", "mean_r_co", "max_pw_q_us", "max_pw_h_us", "return",
                "terminated", "n_clipped")
 # targets of issue 4
@@ -47,9 +47,11 @@ SAC_TRACK_MAX_MINUTES = 30.0
 SCENARIO_SAC_TRACK = "sac_track_S6L"
 
 
-# SAC-res: SAC acting as a correction of the oracle's feedforward (agents/residual.py), repetitive only
+# SAC-res: SAC acting as a correction of the oracle's feedforward (agents/residual.py), repetitive only;
+# SAC-res-s1: the same training command with --seed 1 (how much the result depends on the training seed)
 REPETITIVE_MODELS = {"SAC": "sac_repetitive_fatigue_random", "PPO": "ppo_repetitive_fatigue_random",
-                     "SAC-res": "sac_residual_repetitive_fatigue_random"}
+                     "SAC-res": "sac_residual_repetitive_fatigue_random",
+                     "SAC-res-s1": "sac_residual_repetitive_fatigue_random_seed1"}
 
 
 # sensor-noise scenarios: the two legs where closed loop is hardest (S9L: most sensitive, S9R: weakest)
@@ -241,7 +243,7 @@ def check_targets(res: dict, models: dict | None = None) -> list[dict]:
         out.append({"target": "SAC on nominal track S6L", "met": ok, "detail": detail})
     else:
         out.append({"target": "SAC on nominal track S6L", "met": None, "detail": sac["reason"]})
-    for policy in ("SAC", "SAC-res", "MPC"):
+    for policy in ("SAC", "SAC-res", "SAC-res-s1", "MPC"):
         for leg in SUBJECTS:
             pol = res[f"repetitive_fatigue_{leg}"]["policies"]
             if policy not in pol:
@@ -376,7 +378,8 @@ def write_markdown(report: dict, path: Path) -> None:
              "model's knee-angle sensitivity in deg/us; the feedforward, the tracking error and its integral are",
              "added to its observation; b = 0 is the oracle exactly). Its feedforward is the reduced-system",
              "pattern synthesised for the episode's leg, as the oracle's is; it trained on the five legs with Fcm",
-             "drawn within 20 % of the identified value and the SPEC fatigue on.",
+             "drawn within 20 % of the identified value and the SPEC fatigue on. SAC-res-s1: the same command with",
+             "`--seed 1` (and 22 instead of 25 minutes), to show how much the result depends on the training seed.",
              "Largest PW is over both muscles.", "", "## Targets", "",
              "| target | met | measured |", "|---|---|---|"]
     for t in report["targets"]:
