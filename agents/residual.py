@@ -9,11 +9,11 @@ to learn the feedback that the oracle lacks (fatigue, model error): residual pol
 al. 2018, arXiv:1812.06298; Johannink et al. 2019, ICRA). The correction is in degrees: ``s`` (deg/us)
 is the nominal model's mean angle change per us added to the feedforward, so b = 1 is about
 RESIDUAL_RANGE_DEG of static correction on every leg (one us moves S9L's knee four times as far as
-S9R's: in us, no single feedback gain suits all five legs; in degrees, one PI gain does). The agent also sees the feedforward PW now and
-one step ahead, and the running integral of the tracking error (what a PI controller would use to
-notice a slow loss of force), both scaled so that the 0.1-1 deg errors it has to correct are O(1)
-inputs (the env's own error channel is scaled by 30 deg, for the large errors of a policy learning from
-scratch).
+S9R's: in us, no single feedback gain suits all five legs; in degrees, one PI gain does). The agent
+also sees the feedforward PW now and one step ahead, the tracking error and its running integral (what
+a PI controller would use to notice a slow loss of force), scaled so that the 0.1-1 deg errors it has
+to correct are O(1) inputs (the env's own error channel is scaled by 30 deg, for the large errors of a
+policy learning from scratch).
 
 ``ResidualMap`` holds the per-episode state; ``ResidualOnFeedforward`` (a gymnasium wrapper, rl-zoo3's
 ``env_wrapper``) trains through it, and ``agents.sb3.SB3Policy`` runs a trained model through the same
@@ -43,6 +43,9 @@ N_EXTRA_OBS = 4  # feedforward PW now and one step ahead (/ PW_max), fine error,
 # point, so at the nominal Fcm the feedforward is exactly the oracle's pattern.
 FCM_GRID_STEP = math.log(1.03)
 STRATEGY_OF_TASK = {"repetitive": "reduced", "track": "strategy1"}
+# (leg, source, planned Fcm, task) -> (feedforward, range per muscle), shared by every map in the process:
+# the plan is deterministic, and evaluate.py runs several residual models on the same legs
+_PLANS: dict[tuple, tuple[OracleReplay, np.ndarray]] = {}
 
 
 def planned_fcm_n(leg) -> float:
@@ -71,8 +74,8 @@ class ResidualMap:
     """Observation and action maps of a residual agent for one env; ``reset(env)`` at each episode start."""
 
     def __init__(self):
-        self._patterns: dict[tuple, OracleReplay] = {}
         self.feedforward: OracleReplay | None = None
+        self.range_us: np.ndarray | None = None
 
     def reset(self, env) -> None:
         """``env`` is the unwrapped KneeFESEnv (after its reset: the episode's leg is drawn)."""
@@ -82,11 +85,11 @@ class ResidualMap:
         leg = env.leg
         fcm_n = planned_fcm_n(leg)
         key = (leg.name, str(leg.source), fcm_n, env.task)
-        if key not in self._patterns:
+        if key not in _PLANS:
             planned = leg.with_fcm(fcm_n)
             pattern = OracleReplay.synthesised(planned, STRATEGY_OF_TASK[env.task])
-            self._patterns[key] = pattern, residual_range_us(planned, pattern)
-        self.feedforward, self.range_us = self._patterns[key]
+            _PLANS[key] = pattern, residual_range_us(planned, pattern)
+        self.feedforward, self.range_us = _PLANS[key]
         self.pw_max_us = env.pw_max_us
         self.dt_s = env.control_dt
         self.n_act = env.action_space.shape[0]
