@@ -109,11 +109,11 @@ def parse_overrides(algo: str, items: list[str]) -> dict:
     import inspect
 
     import yaml
-    from stable_baselines3 import PPO, SAC
 
     from agents.hyperparams import ZOO_ONLY_KEYS
+    from agents.sb3 import ALGOS
 
-    allowed = set(inspect.signature({"sac": SAC, "ppo": PPO}[algo].__init__).parameters) - {"self", "env"}
+    allowed = set(inspect.signature(ALGOS[algo].__init__).parameters) - {"self", "env"}
     allowed |= set(ZOO_ONLY_KEYS) - {"env_kwargs", "env_wrapper"}  # those two have their own options
     out = {}
     for item in items:
@@ -176,7 +176,6 @@ def hyperparameter_block(args: argparse.Namespace) -> dict:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     import torch
-    from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import (
         CallbackList, CheckpointCallback, EvalCallback, ProgressBarCallback,
     )
@@ -189,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     from agents.hyperparams import algo_kwargs
-    from agents.sb3 import StopAfterWallTime, env_kwargs_of
+    from agents.sb3 import ALGOS, StopAfterWallTime, env_kwargs_of
 
     torch.set_num_threads(args.threads)
     block = hyperparameter_block(args)
@@ -215,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         eval_env = make_vec_env(env_id, n_envs=1, seed=args.seed + 10_000, env_kwargs=env_kwargs, wrapper_class=wrapper)
         n_eval = 5 if args.task == "random" else 1
-    algo_cls = {"sac": SAC, "ppo": PPO}[args.algo]
+    algo_cls = ALGOS[args.algo]
     if args.init_from:  # go on from a saved model (weights, optimiser, entropy coefficient; a new replay buffer)
         model = algo_cls.load(args.init_from, env=env, device="cpu", seed=args.seed)
         previous = json.loads(args.init_from.with_suffix(".json").read_text(encoding="utf-8")) \
