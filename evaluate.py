@@ -161,6 +161,8 @@ def train_short(stem: str, path: Path) -> None:
         from agents.sb3 import RESIDUAL_WRAPPER
 
         argv += ["--env-wrapper", RESIDUAL_WRAPPER]
+    if words[-1].startswith("seed") and words[-1][4:].isdigit():  # e.g. ..._seed1: the seed it names
+        argv += ["--seed", words[-1][4:]]
     train.main(argv)
 
 

@@ -406,3 +406,19 @@ def test_noise_scenarios_report_every_draw(monkeypatch, tmp_path):
     evaluate.write_markdown(report, tmp_path / "e.md")
     text = (tmp_path / "e.md").read_text(encoding="utf-8")
     assert f"| PID | {pid['nrmsd_pct_mean']:.2f} +- {pid['nrmsd_pct_sd']:.2f} |" in text and "3 draws" in text
+
+
+def test_train_missing_trains_the_model_its_stem_names(monkeypatch, tmp_path):
+    """evaluate.py --train-missing reads task, fatigue, randomisation, residual wrapper and seed off the stem."""
+    import evaluate
+    import train
+
+    seen = []
+    monkeypatch.setattr(train, "main", seen.append)
+    evaluate.train_short("sac_residual_repetitive_fatigue_random_seed1", tmp_path / "m.zip")
+    argv = seen[0]
+    assert argv[argv.index("--task") + 1] == "repetitive" and "--fatigue" in argv and "--randomize" in argv
+    assert argv[argv.index("--env-wrapper") + 1] == "agents.residual.ResidualOnFeedforward"
+    assert argv[argv.index("--seed") + 1] == "1"
+    evaluate.train_short("sac_track_S6L", tmp_path / "t.zip")
+    assert "--seed" not in seen[1] and seen[1][seen[1].index("--task") + 1] == "track"
