@@ -296,8 +296,9 @@ def _fit_pairs(prob: _Problem, fits: dict[tuple[str, ...], Fit], anchors: list[s
     """Fit every pair that contains an anchor (the best singles), each started from the anchor's fit
     combined with the other effect's own fit or grid; returns the best pair (fits are added to ``fits``).
     A pair still above ``PAIR_GIVE_UP_RATIO`` x the best pair so far after the probe steps stops there
-    (its score is then that of a partial fit). A form switch keeps the setting its single fit chose; only the best pair is then refitted with the
-    other setting too (from the pair's own fit), and keeps the better by score."""
+    (its score is then that of a partial fit). A form switch keeps the setting its single fit chose; only
+    the best pair is then refitted with the other setting too (from the pair's own fit), and keeps the
+    better by score."""
     order = list(CANDIDATES)
     switches = {e: {CANDIDATES[e].choice: fits[(e,)].params[e][CANDIDATES[e].choice]}
                 for e in CANDIDATES if prob.choices((e,))}
@@ -320,7 +321,7 @@ def _fit_pairs(prob: _Problem, fits: dict[tuple[str, ...], Fit], anchors: list[s
         refit = fit_effects(prob, best, [_vector(fits[best])], other)
         refit.n_eval += fits[best].n_eval
         fits[best] = refit if refit.score < fits[best].score else fits[best]
-    return min(pairs, key=lambda k: fits[k].score)
+    return best  # a refit only ever lowers its score: still the best pair
 
 
 def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
