@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fes_gym.model import PW_SAFETY_LIMIT_US
+from fes_gym.model import PW_RECORDED_LIMIT_US, PW_SAFETY_LIMIT_US
 
 TIME = "time_s"
 PW_Q = "pw_quadriceps_us"
@@ -25,7 +25,9 @@ FORCE_H = "hamstrings_force_n"
 COLUMNS = (TIME, PW_Q, PW_H, ANGLE, FORCE_Q, FORCE_H)
 REQUIRED = (TIME, PW_Q)
 OPTIONAL_VALUES = (ANGLE, FORCE_Q, FORCE_H)  # may be left empty (a protocol only to be simulated)
-METADATA_ORDER = ("subject", "frequency_hz", "fcm", "fatigue", "notes")
+METADATA_ORDER = ("subject", "frequency_hz", "fcm", "fatigue", "pw", "notes")
+# metadata "pw" of a file whose PW are a recording's, not a pattern to deliver (SPEC 1)
+RECORDED_PW_NOTE = f"recorded (as another stimulator delivered it, up to {PW_RECORDED_LIMIT_US:g} us; not to be delivered)"
 
 
 class ProtocolError(ValueError):
@@ -43,10 +45,21 @@ class Protocol:
     forces_n: dict[str, np.ndarray] = field(default_factory=dict)
     metadata: dict[str, str] = field(default_factory=dict)
     path: str = ""
+    recorded_pw: bool = False  # read as a recording: PW as another stimulator delivered it, up to 1000 us
+
+    @property
+    def pw_above_safety_limit(self) -> bool:
+        """True when some PW exceeds the 420 us safety limit (possible only in a recording)."""
+        return bool(max(self.pw_q_us.max(), self.pw_h_us.max()) > PW_SAFETY_LIMIT_US)
 
     @property
     def dt_s(self) -> float:
         return float((self.t_s[-1] - self.t_s[0]) / (len(self.t_s) - 1))
+
+
+def marked_recorded(metadata: dict[str, str]) -> bool:
+    """True when a file's metadata marks its PW as a recording's (``write_protocol(recorded_pw=True)``)."""
+    return metadata.get("pw", "").startswith("recorded")
 
 
 def _is_number(text: str) -> bool:
@@ -57,19 +70,19 @@ def _is_number(text: str) -> bool:
     return True
 
 
-def read_protocol(path: str | Path, pw_max_us: float = PW_SAFETY_LIMIT_US) -> Protocol:
-    """Read and check a SPEC 5 CSV; PW must lie in [0, pw_max_us] (never above 420 us)."""
-    src = str(path)
-    pw_max_us = min(pw_max_us, PW_SAFETY_LIMIT_US)
+def _read_lines(src: str) -> list[str]:
     try:
-        text = Path(path).read_text(encoding="utf-8-sig")
+        return Path(src).read_text(encoding="utf-8-sig").splitlines()
     except FileNotFoundError:
         raise ProtocolError(f"{src}: no such file") from None
     except IsADirectoryError:
         raise ProtocolError(f"{src}: is a directory, not a CSV file") from None
     except UnicodeDecodeError as exc:
         raise ProtocolError(f"{src}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    lines = text.splitlines()
+
+
+def _metadata(src: str, lines: list[str]) -> tuple[dict[str, str], int]:
+    """The leading '# key: value' lines and the index of the header row."""
     metadata: dict[str, str] = {}
     i = 0
     while i < len(lines) and (lines[i].startswith("#") or not lines[i].strip()):
@@ -82,21 +95,27 @@ def read_protocol(path: str | Path, pw_max_us: float = PW_SAFETY_LIMIT_US) -> Pr
         i += 1
     if i == len(lines):
         raise ProtocolError(f"{src}:{i + 1}:1: no header row (expected e.g. '{TIME},{PW_Q},{PW_H}')")
-    header_line = i + 1
-    header = [h.strip() for h in lines[i].split(",")]
+    return metadata, i
+
+
+def _header(src: str, line: str, line_no: int) -> list[str]:
+    header = [h.strip() for h in line.split(",")]
     if TIME not in header and _is_number(header[0]):
-        raise ProtocolError(f"{src}:{header_line}:1: no header row: the first line is data, expected column names such as '{TIME}'")
+        raise ProtocolError(f"{src}:{line_no}:1: no header row: the first line is data, expected column names such as '{TIME}'")
     for c, name in enumerate(header, start=1):
         if name not in COLUMNS:
-            raise ProtocolError(f"{src}:{header_line}:{c}: unknown column {name!r} (allowed: {', '.join(COLUMNS)})")
+            raise ProtocolError(f"{src}:{line_no}:{c}: unknown column {name!r} (allowed: {', '.join(COLUMNS)})")
         if header.index(name) != c - 1:
-            raise ProtocolError(f"{src}:{header_line}:{c}: duplicate column {name!r}")
+            raise ProtocolError(f"{src}:{line_no}:{c}: duplicate column {name!r}")
     for name in REQUIRED:
         if name not in header:
-            raise ProtocolError(f"{src}:{header_line}:1: missing required column {name!r}")
-    rows = []
-    line_numbers = []
-    for k in range(i + 1, len(lines)):
+            raise ProtocolError(f"{src}:{line_no}:1: missing required column {name!r}")
+    return header
+
+
+def _rows(src: str, lines: list[str], header: list[str], first: int) -> tuple[list[list[str]], list[int]]:
+    rows, line_numbers = [], []
+    for k in range(first, len(lines)):
         if not lines[k].strip():
             if any(s.strip() for s in lines[k + 1:]):
                 raise ProtocolError(f"{src}:{k + 1}:1: blank line inside the data")
@@ -107,7 +126,12 @@ def read_protocol(path: str | Path, pw_max_us: float = PW_SAFETY_LIMIT_US) -> Pr
         rows.append(cells)
         line_numbers.append(k + 1)
     if len(rows) < 2:
-        raise ProtocolError(f"{src}:{header_line + 1}:1: need at least two data rows, found {len(rows)}")
+        raise ProtocolError(f"{src}:{first + 1}:1: need at least two data rows, found {len(rows)}")
+    return rows, line_numbers
+
+
+def _values(src: str, header: list[str], rows: list[list[str]], line_numbers: list[int],
+            pw_limit_us: float) -> dict[str, np.ndarray]:
     data = {name: np.empty(len(rows)) for name in header}
     for r, cells in enumerate(rows):
         for c, (name, cell) in enumerate(zip(header, cells), start=1):
@@ -124,11 +148,13 @@ def read_protocol(path: str | Path, pw_max_us: float = PW_SAFETY_LIMIT_US) -> Pr
             if name in (PW_Q, PW_H):
                 if v < 0:
                     raise ProtocolError(f"{where}: negative pulse width {v:g} us")
-                if v > pw_max_us:
-                    raise ProtocolError(f"{where}: pulse width {v:g} us exceeds PW_max = {pw_max_us:g} us")
+                if v > pw_limit_us:
+                    raise ProtocolError(f"{where}: pulse width {v:g} us exceeds PW_max = {pw_limit_us:g} us")
             data[name][r] = v
-    t = data[TIME]
-    tcol = header.index(TIME) + 1
+    return data
+
+
+def _check_time(src: str, t: np.ndarray, tcol: int, line_numbers: list[int]) -> None:
     steps = np.diff(t)
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
@@ -139,23 +165,43 @@ def read_protocol(path: str | Path, pw_max_us: float = PW_SAFETY_LIMIT_US) -> Pr
     if off.size:
         r = off[0] + 1
         raise ProtocolError(f"{src}:{line_numbers[r]}:{tcol} ({TIME}): step {steps[r - 1]:g} s differs from the first step {dt:g} s (sampling must be uniform)")
-    angle = None
-    if ANGLE in data:
-        a = data[ANGLE]
-        missing = np.isnan(a)
-        if missing.any() and not missing.all():
-            r = int(np.flatnonzero(missing)[0])
-            raise ProtocolError(f"{src}:{line_numbers[r]}:{header.index(ANGLE) + 1} ({ANGLE}): empty, but other samples have an angle (leave the whole column empty for a protocol)")
-        angle = None if missing.all() else a
+
+
+def _angle(src: str, data: dict[str, np.ndarray], header: list[str], line_numbers: list[int]) -> np.ndarray | None:
+    if ANGLE not in data:
+        return None
+    a = data[ANGLE]
+    missing = np.isnan(a)
+    if missing.any() and not missing.all():
+        r = int(np.flatnonzero(missing)[0])
+        raise ProtocolError(f"{src}:{line_numbers[r]}:{header.index(ANGLE) + 1} ({ANGLE}): empty, but other samples have an angle (leave the whole column empty for a protocol)")
+    return None if missing.all() else a
+
+
+def read_protocol(path: str | Path, pw_max_us: float = PW_SAFETY_LIMIT_US, *, recording: bool = False) -> Protocol:
+    """Read and check a SPEC 5 CSV; PW must lie in [0, pw_max_us] (never above 420 us).
+
+    ``recording=True`` reads what another stimulator delivered: PW up to 1000 us is accepted and taken
+    as recorded (SPEC 1; ``Protocol.recorded_pw``), whatever ``pw_max_us`` says."""
+    src = str(path)
+    limit_us = PW_RECORDED_LIMIT_US if recording else min(pw_max_us, PW_SAFETY_LIMIT_US)
+    lines = _read_lines(src)
+    metadata, i = _metadata(src, lines)
+    header = _header(src, lines[i], i + 1)
+    rows, line_numbers = _rows(src, lines, header, i + 1)
+    data = _values(src, header, rows, line_numbers, limit_us)
+    t = data[TIME]
+    _check_time(src, t, header.index(TIME) + 1, line_numbers)
     forces = {n: data[n] for n in (FORCE_Q, FORCE_H) if n in data and not np.isnan(data[n]).any()}
     return Protocol(
         t_s=t,
         pw_q_us=data[PW_Q],
         pw_h_us=data[PW_H] if PW_H in data else np.zeros_like(t),
-        knee_angle_deg=angle,
+        knee_angle_deg=_angle(src, data, header, line_numbers),
         forces_n=forces,
         metadata=metadata,
         path=src,
+        recorded_pw=recording,
     )
 
 
@@ -169,18 +215,21 @@ def write_protocol(
     quadriceps_force_n=None,
     hamstrings_force_n=None,
     metadata: dict | None = None,
+    recorded_pw: bool = False,
 ) -> Path:
     """Write a SPEC 5 CSV atomically (a temp file renamed into place: never a partial file).
 
-    Refuses any PW outside [0, 420 us] before writing a byte (SPEC 1 safety limit)."""
+    Refuses any PW outside [0, 420 us] before writing a byte (SPEC 1 safety limit). ``recorded_pw=True``
+    writes a recording's PW (up to 1000 us) and marks the file so (metadata ``pw: recorded ...``)."""
     t = np.asarray(t_s, float)
     pw_q = np.asarray(pw_q_us, float)
     pw_h = np.zeros_like(t) if pw_h_us is None else np.asarray(pw_h_us, float)
+    limit_us = PW_RECORDED_LIMIT_US if recorded_pw else PW_SAFETY_LIMIT_US
     for name, pw in ((PW_Q, pw_q), (PW_H, pw_h)):
         if pw.shape != t.shape:
             raise ValueError(f"{name}: {pw.shape[0] if pw.ndim else 0} values for {t.size} sample times")
-        if not np.all(np.isfinite(pw)) or pw.min() < 0 or pw.max() > PW_SAFETY_LIMIT_US:
-            raise ValueError(f"{name}: pulse widths must be finite and within [0, {PW_SAFETY_LIMIT_US:g}] us")
+        if not np.all(np.isfinite(pw)) or pw.min() < 0 or pw.max() > limit_us:
+            raise ValueError(f"{name}: pulse widths must be finite and within [0, {limit_us:g}] us")
     columns = [(TIME, t, "{:.6g}"), (PW_Q, pw_q, "{:.6g}"), (PW_H, pw_h, "{:.6g}")]
     for name, values in ((ANGLE, knee_angle_deg), (FORCE_Q, quadriceps_force_n), (FORCE_H, hamstrings_force_n)):
         if values is not None:
@@ -189,6 +238,8 @@ def write_protocol(
                 raise ValueError(f"{name}: {v.size} values for {t.size} sample times")
             columns.append((name, v, "{:.5f}"))
     meta = dict(metadata or {})
+    if recorded_pw:
+        meta["pw"] = RECORDED_PW_NOTE
     ordered = [k for k in METADATA_ORDER if k in meta] + [k for k in meta if k not in METADATA_ORDER]
     out = [f"# {k}: {str(meta[k]).replace(chr(10), ' ')}" for k in ordered]
     out.append(",".join(c[0] for c in columns))

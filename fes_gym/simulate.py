@@ -16,17 +16,15 @@ import sys
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-
 from scipy.integrate import solve_ivp
 
 from fes_gym.cli import ArgumentParser, UsageError, check_output_files, run
-from fes_gym.io import read_protocol, write_protocol
+from fes_gym.io import Protocol, marked_recorded, read_protocol, write_protocol
 from fes_gym.kernels import N_REC, rk4_batch, rk4_run
-from fes_gym.model import PW_SAFETY_LIMIT_US, FatigueParams, LegParams
+from fes_gym.model import FREQUENCY_RANGE_HZ, PW_RECORDED_LIMIT_US, FatigueParams, LegParams
 from fes_gym.model.equations import calcium_phase, derivatives, recruitment, rest_strain
 from fes_gym.model.layout import (
-    ARM, EPSC_H, EPSC_Q, FC_H, FC_Q, HAM, KC_H, KC_Q, MU_H, MU_Q, N_STATE, OMEGA, QUAD, TAU_C,
-    TAU_R, THETA,
+    ARM, EPSC_H, EPSC_Q, FC_H, FC_Q, HAM, KC_H, KC_Q, MU_H, MU_Q, N_STATE, OMEGA, QUAD, TAU_C, TAU_R, THETA,
 )
 from fes_gym.plotting import plot_simulation
 from fes_gym.subjects import load_subject
@@ -123,6 +121,7 @@ class SimResult:
     final_state: SimState
     method: str = "fast"
     subject: str = ""
+    recorded_pw: bool = False  # PW taken as recorded (may exceed the 420 us safety limit, SPEC 1)
     extra: dict = field(default_factory=dict)
 
     @property
@@ -160,15 +159,17 @@ def _result(leg: LegParams, t_s, rec, pw_q, pw_h, final: SimState, method: str) 
     )
 
 
-def check_pw(pw_us: np.ndarray, leg: LegParams, what: str = "PW") -> np.ndarray:
-    """Refuse NaN, negative or above-PW_max pulse widths (SPEC 1 safety limit)."""
+def check_pw(pw_us: np.ndarray, leg: LegParams, what: str = "PW", *, recorded_pw: bool = False) -> np.ndarray:
+    """Refuse NaN, negative or above-PW_max pulse widths (SPEC 1 safety limit); a recording's PW
+    (``recorded_pw``) may reach 1000 us."""
     pw = np.asarray(pw_us, dtype=float)
+    limit_us, label = (PW_RECORDED_LIMIT_US, "the recording limit") if recorded_pw else (leg.pw_max_us, "PW_max")
     if not np.all(np.isfinite(pw)):
         raise ValueError(f"{what} contains NaN or infinite values")
     if pw.size and pw.min() < 0.0:
         raise ValueError(f"{what} contains a negative pulse width ({pw.min():g} us)")
-    if pw.size and pw.max() > leg.pw_max_us:
-        raise ValueError(f"{what} {pw.max():g} us exceeds PW_max = {leg.pw_max_us:g} us")
+    if pw.size and pw.max() > limit_us:
+        raise ValueError(f"{what} {pw.max():g} us exceeds {label} = {limit_us:g} us")
     return pw
 
 
@@ -207,15 +208,18 @@ def simulate(
     state: SimState | None = None,
     rtol: float = 1e-7,
     atol: float = 1e-9,
+    recorded_pw: bool = False,
 ) -> SimResult:
     """Simulate a protocol sampled at uniform times ``t_s`` with the PW in force at each sample.
 
     method: "fast" (compiled RK4, pulse-aligned substeps) or "reference" (``solve_ivp`` LSODA,
     piecewise between Pi_c breakpoints). ``state`` continues from a previous ``final_state``.
+    ``recorded_pw=True`` takes a recording's PW as recorded, up to 1000 us (SPEC 1), beyond the leg's
+    safety limit; the result says so (``SimResult.recorded_pw``).
     """
     t, dt, h, rec_every, n_steps = _grid(leg, t_s, state)
-    pw_q = check_pw(pw_q_us, leg, "quadriceps PW")
-    pw_h = check_pw(np.zeros_like(t) if pw_h_us is None else pw_h_us, leg, "hamstrings PW")
+    pw_q = check_pw(pw_q_us, leg, "quadriceps PW", recorded_pw=recorded_pw)
+    pw_h = check_pw(np.zeros_like(t) if pw_h_us is None else pw_h_us, leg, "hamstrings PW", recorded_pw=recorded_pw)
     if pw_q.shape != t.shape or pw_h.shape != t.shape:
         raise ValueError("PW arrays must have one value per sample time")
     st = initial_state(leg, h_s=h) if state is None else state.copy()
@@ -231,7 +235,9 @@ def simulate(
     else:
         raise ValueError(f"method must be 'fast' or 'reference', got {method!r}")
     st.step_index += n_steps
-    return _result(leg, t, rec, pw_q, pw_h, st, method)
+    res = _result(leg, t, rec, pw_q, pw_h, st, method)
+    res.recorded_pw = recorded_pw
+    return res
 
 
 def _reference_run(st: SimState, n_steps, cq, ch, h, spp, p, rec_every, rtol, atol) -> np.ndarray:
@@ -412,7 +418,7 @@ def _fcm_arg(text: str) -> str | float:
         raise UsageError(f"--fcm must be 'first', 'updated' or a force in N, got {text!r}") from None
 
 
-def main(argv=None) -> int:
+def _parser() -> ArgumentParser:
     parser = ArgumentParser(
         prog="python -m fes_gym.simulate",
         description="Simulate a SPEC 5 stimulation protocol and write it back with the knee angle and muscle forces.",
@@ -425,31 +431,57 @@ def main(argv=None) -> int:
     parser.add_argument("--method", choices=("fast", "reference"), default="fast", help="integrator (default fast)")
     parser.add_argument("--out", required=True, help="output CSV")
     parser.add_argument("--plot", help="also save a PNG figure here")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def _file_frequency(path: str, meta: dict, leg: LegParams) -> LegParams:
+    """The leg stimulated at the file's '# frequency_hz:' when it gives one (SPEC 1: 10-100 Hz)."""
+    if "frequency_hz" not in meta:
+        return leg
+    lo, hi = FREQUENCY_RANGE_HZ
+    try:
+        freq = float(meta["frequency_hz"])
+    except ValueError:
+        raise UsageError(f"{path}: metadata key 'frequency_hz' = {meta['frequency_hz']!r}: not a number") from None
+    if not lo <= freq <= hi:
+        raise UsageError(f"{path}: metadata key 'frequency_hz' = {freq:g}: must be in [{lo:g}, {hi:g}] Hz")
+    return replace(leg, frequency_hz=freq)
+
+
+def _read_input(path: str, leg: LegParams, header: Protocol) -> Protocol:
+    """A recording (a measured angle, or PW marked as recorded) is taken as recorded, up to 1000 us;
+    anything else is a protocol and must stay within the leg's PW_max (SPEC 1)."""
+    if header.knee_angle_deg is not None or marked_recorded(header.metadata):
+        return header
+    return read_protocol(path, leg.pw_max_us)  # names the first sample above the limit
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
     check_output_files(args.out, args.plot)
-    header = read_protocol(args.protocol)  # checks the file against the 420 us safety limit
+    header = read_protocol(args.protocol, recording=True)
     meta = header.metadata
     subject = args.subject or meta.get("subject")
     if not subject:
         raise UsageError("no subject: pass --subject or put '# subject: NAME' in the file")
     fcm = _fcm_arg(args.fcm or meta.get("fcm", "first"))
     fatigue = args.fatigue if args.fatigue is not None else meta.get("fatigue", "off").lower().startswith("on")
-    leg = load_subject(subject, fcm)
-    proto = read_protocol(args.protocol, leg.pw_max_us) if leg.pw_max_us < PW_SAFETY_LIMIT_US else header
-    if "frequency_hz" in meta:
-        try:
-            freq = float(meta["frequency_hz"])
-        except ValueError:
-            raise UsageError(f"{args.protocol}: metadata key 'frequency_hz' = {meta['frequency_hz']!r}: not a number") from None
-        if abs(freq - leg.frequency_hz) > 1e-9:
-            raise UsageError(f"{args.protocol}: metadata key 'frequency_hz' = {freq:g} Hz, but leg {leg.name} is stimulated at {leg.frequency_hz:g} Hz")
-    res = simulate(leg, proto.t_s, proto.pw_q_us, proto.pw_h_us, fatigue=fatigue, method=args.method)
+    leg = _file_frequency(args.protocol, meta, load_subject(subject, fcm))
+    proto = _read_input(args.protocol, leg, header)
+    recorded = max(proto.pw_q_us.max(), proto.pw_h_us.max()) > leg.pw_max_us
+    if recorded:
+        print(f"{args.protocol}: PW up to {max(proto.pw_q_us.max(), proto.pw_h_us.max()):g} us, above the "
+              f"{leg.pw_max_us:g} us safety limit, taken as recorded (a recording, not a pattern to deliver)",
+              file=sys.stderr)
+    res = simulate(leg, proto.t_s, proto.pw_q_us, proto.pw_h_us, fatigue=fatigue, method=args.method,
+                   recorded_pw=recorded)
     out_meta = dict(meta)
     out_meta.update(subject=leg.name, frequency_hz=f"{leg.frequency_hz:g}", fcm=leg.fcm,
                     fatigue="on (SPEC defaults)" if fatigue else "off")
     out_meta.setdefault("notes", f"simulated by fes_gym.simulate ({args.method} path)")
     write_protocol(args.out, proto.t_s, proto.pw_q_us, proto.pw_h_us, knee_angle_deg=res.theta_deg,
-                   quadriceps_force_n=res.fq_n, hamstrings_force_n=res.fh_n, metadata=out_meta)
+                   quadriceps_force_n=res.fq_n, hamstrings_force_n=res.fh_n, metadata=out_meta,
+                   recorded_pw=recorded or marked_recorded(meta))
     if args.plot:
         plot_simulation(res, args.plot, measured_deg=proto.knee_angle_deg)
     print(f"{args.out}: {len(res.t_s)} samples, {res.t_s[-1] - res.t_s[0]:g} s, knee angle "

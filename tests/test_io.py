@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fes_gym.io import ProtocolError, read_protocol, write_protocol
+from fes_gym.io import ProtocolError, marked_recorded, read_protocol, write_protocol
 
 
 def test_round_trip_with_metadata(tmp_path):
@@ -82,3 +82,32 @@ def test_byte_order_mark_is_accepted(tmp_path):
     proto = read_protocol(path)
     assert proto.metadata["subject"] == "S7L"
     assert list(proto.pw_q_us) == [0, 100]
+
+
+def test_recordings_may_hold_pw_up_to_1000_us_protocols_not(tmp_path):
+    path = tmp_path / "rec.csv"
+    path.write_text("time_s,pw_quadriceps_us,knee_angle_deg\n0.00,500,90\n0.01,1000,89\n")
+    with pytest.raises(ProtocolError, match=":2:2 \\(pw_quadriceps_us\\): pulse width 500 us exceeds PW_max = 420 us"):
+        read_protocol(path)  # a protocol to deliver never holds more than 420 us
+    rec = read_protocol(path, recording=True)
+    assert rec.recorded_pw and rec.pw_above_safety_limit and list(rec.pw_q_us) == [500, 1000]
+    path.write_text("time_s,pw_quadriceps_us,knee_angle_deg\n0.00,500,90\n0.01,1001,89\n")
+    with pytest.raises(ProtocolError, match=":3:2 \\(pw_quadriceps_us\\): pulse width 1001 us exceeds PW_max = 1000 us"):
+        read_protocol(path, recording=True)
+
+
+def test_writer_writes_a_recordings_pw_marked_as_recorded(tmp_path):
+    t = np.arange(0, 0.1, 0.01)
+    pw = np.full_like(t, 500.0)
+    with pytest.raises(ValueError, match="within \\[0, 420\\] us"):
+        write_protocol(tmp_path / "out.csv", t, pw, knee_angle_deg=90 + 0 * t)
+    with pytest.raises(ValueError, match="within \\[0, 1000\\] us"):
+        write_protocol(tmp_path / "out.csv", t, pw + 501, knee_angle_deg=90 + 0 * t, recorded_pw=True)
+    assert list(tmp_path.iterdir()) == []
+    path = write_protocol(tmp_path / "rec.csv", t, pw, knee_angle_deg=90 + 0 * t, metadata={"subject": "S6L"},
+                          recorded_pw=True)
+    back = read_protocol(path, recording=True)
+    assert marked_recorded(back.metadata) and back.metadata["pw"].startswith("recorded")
+    np.testing.assert_array_equal(back.pw_q_us, pw)
+    with pytest.raises(ProtocolError, match="exceeds PW_max = 420 us"):
+        read_protocol(path)  # the mark alone never lets a delivering reader accept it

@@ -27,9 +27,12 @@ def tetanus(leg, pw_us, theta_deg, on_s=1.5, total_s=3.0):
 def test_recruitment_eq3_and_undelivered_pulse():
     p = load_subject("S6L").to_array()
     assert recruitment(0.0, p, QUAD) == 0.0  # SPEC: PW = 0 is no pulse
-    assert recruitment(210.0, p, QUAD) == pytest.approx(0.5)  # inflexion c3 = 0.5 of PW_max
+    assert recruitment(210.0, p, QUAD) == pytest.approx(0.5)  # inflexion c3 = 0.5 of pw_scale_us = 420
     assert recruitment(420.0, p, QUAD) == pytest.approx(1 / (1 + math.exp(-4.0)))
-    assert recruitment(1e6, p, QUAD) == recruitment(420.0, p, QUAD)  # never beyond PW_max
+    # a recording's PW above the safety limit acts as recorded (SPEC 1): the sigmoid goes on toward c1
+    assert recruitment(1000.0, p, QUAD) == pytest.approx(1 / (1 + math.exp(8.0 * (0.5 - 1000.0 / 420.0))))
+    wide = replace(load_subject("S6L"), pw_scale_us=600.0).to_array()
+    assert recruitment(300.0, wide, QUAD) == pytest.approx(0.5)  # Eq. 3's scale is the leg's pw_scale_us
 
 
 def test_calcium_phase_eq5():

@@ -9,7 +9,7 @@ import pytest
 
 from conftest import DATA, random_protocol
 from fes_gym import SUBJECTS, load_subject
-from fes_gym.io import read_protocol
+from fes_gym.io import read_protocol, write_protocol
 from fes_gym.simulate import Stepper, main, simulate, simulate_batch, substep_s
 
 GOLDEN = sorted((DATA / "golden").glob("*.csv"))
@@ -107,6 +107,38 @@ def test_api_refuses_unsafe_pw():
             simulate(leg, t, bad)
     with pytest.raises(ValueError):
         simulate_batch(leg, 1.0, np.full((2, 20), 500.0))
+
+
+def test_recorded_pw_is_taken_as_recorded_only_when_asked():
+    leg = load_subject("S6L")
+    t = np.arange(0, 2.001, 0.01)
+    with pytest.raises(ValueError, match="exceeds PW_max = 420 us"):
+        simulate(leg, t, np.full_like(t, 500.0))
+    with pytest.raises(ValueError, match="exceeds the recording limit = 1000 us"):
+        simulate(leg, t, np.full_like(t, 1001.0), recorded_pw=True)
+    at_420 = simulate(leg, t, np.full_like(t, 420.0))
+    at_500 = simulate(leg, t, np.full_like(t, 500.0), recorded_pw=True)
+    assert at_500.recorded_pw and not at_420.recorded_pw
+    assert at_500.alpha_q.max() > at_420.alpha_q.max() and at_500.theta_deg.min() < at_420.theta_deg.min() - 0.2
+
+
+def test_cli_takes_a_recordings_pw_as_recorded_and_says_so(tmp_path, capsys):
+    t = np.round(np.arange(0, 1.001, 0.01), 10)
+    src = tmp_path / "rec.csv"
+    write_protocol(src, t, np.where(t < 0.5, 500.0, 0.0), knee_angle_deg=90 + 0 * t,
+                   metadata={"subject": "S6L", "frequency_hz": "25"}, recorded_pw=True)
+    out = tmp_path / "sim.csv"
+    assert main([str(src), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "PW up to 500 us" in err and "taken as recorded" in err
+    sim = read_protocol(out, recording=True)
+    assert sim.metadata["pw"].startswith("recorded") and sim.metadata["frequency_hz"] == "25"
+    assert sim.pw_q_us.max() == 500.0 and sim.knee_angle_deg.min() < 80.0
+    src.write_text(src.read_text().replace("# frequency_hz: 25", "# frequency_hz: 5"))
+    from fes_gym.cli import run
+
+    assert run(main, [str(src), "--out", str(tmp_path / "o.csv")], prog="sim") == 2
+    assert "'frequency_hz' = 5: must be in [10, 100] Hz" in capsys.readouterr().err
 
 
 def test_result_fields_are_in_spec_units():

@@ -70,6 +70,9 @@ def test_user_leg_file_with_overrides(tmp_path):
          "key 'pw_max_us' = 500: must be in (0, 420] us"),
         (GOOD + "fcm_n = 3\n", "unknown key 'quadriceps.fcm_n'"),
         (GOOD.replace("mass_kg", "weight_kg"), "unknown key 'weight_kg'"),
+        (GOOD.replace("height_m", "frequency_hz = 5\nheight_m"), "key 'frequency_hz' = 5: must be in [10, 100] Hz"),
+        (GOOD.replace("height_m", "frequency_hz = 120.0\nheight_m"), "key 'frequency_hz' = 120.0: must be in [10, 100] Hz"),
+        (GOOD.replace("height_m", "pw_scale_us = 0\nheight_m"), "key 'pw_scale_us' = 0: must be in (0, 1000] us"),
         (GOOD + "c3 = 1.5\n", "key 'quadriceps.c3' = 1.5: must be in (0, 1)"),
         (GOOD + "fcm_first_n = 1\n", "not valid TOML"),
         (GOOD + "l0_m = 0.01\n", "key 'quadriceps.l0_m' = 0.01: must exceed lc0_m"),
@@ -85,3 +88,14 @@ def test_wrong_leg_files_are_refused(tmp_path, text, message):
 def test_unknown_subject_lists_the_legs():
     with pytest.raises(SubjectError, match="S6L, S7L, S9R, S9L, S10R"):
         load_subject("S8L")
+
+
+def test_recruitment_scale_is_a_leg_parameter_apart_from_the_safety_limit(tmp_path):
+    from fes_gym.model.layout import PW_MAX, PW_SCALE
+
+    p = load_subject("S6L").to_array()
+    assert p[PW_SCALE] == 420.0 and p[PW_MAX] == 420.0  # the paper's legs: both 420 us
+    leg = load_subject(write(tmp_path, GOOD.replace("height_m", "pw_scale_us = 600\npw_max_us = 300\nheight_m")))
+    assert (leg.pw_scale_us, leg.pw_max_us) == (600.0, 300.0)
+    assert leg.to_array()[PW_SCALE] == 600.0 and leg.to_array()[PW_MAX] == 300.0
+    assert load_subject(write(tmp_path, GOOD.replace("height_m", "frequency_hz = 33.3\nheight_m"))).frequency_hz == 33.3

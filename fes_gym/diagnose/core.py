@@ -468,7 +468,7 @@ def _report_params(effect: str, fit: Fit, leg: LegParams) -> dict[str, float]:
     if effect == "force_capacity_shift":
         p["fcm_n"] = p["fcm_factor"] * leg.quadriceps.fcm_n
     elif effect == "recruitment_shift":
-        p["c3"] = leg.quadriceps.c3 + p["threshold_shift_us"] / leg.pw_max_us
+        p["c3"] = leg.quadriceps.c3 + p["threshold_shift_us"] / leg.pw_scale_us
         p["c2"] = leg.quadriceps.c2 * p["slope_factor"]
     elif effect in ("fatigue", "potentiation"):
         p["capacity_end_pct"] = 100.0 * float(fit.mu_q[-1])

@@ -129,7 +129,7 @@ def leg_for(leg: LegParams, effects: EffectSet) -> tuple[LegParams, FatigueParam
         q = replace(q, fcm_n=q.fcm_n * e["fcm_factor"], kcm_per_fcm=q.kcm_per_fcm * e.get("kcm_ratio", 1.0))
     if "recruitment_shift" in effects:
         e = effects["recruitment_shift"]
-        q = replace(q, c3=q.c3 + e["threshold_shift_us"] / leg.pw_max_us, c2=q.c2 * e.get("slope_factor", 1.0))
+        q = replace(q, c3=q.c3 + e["threshold_shift_us"] / leg.pw_scale_us, c2=q.c2 * e.get("slope_factor", 1.0))
     fat = None
     if "fatigue" in effects:
         e = effects["fatigue"]

@@ -1,7 +1,9 @@
 """Pure physics of the knee-FES model (no Gymnasium, no I/O)."""
 
 from fes_gym.model.params import (
-    PW_SAFETY_LIMIT_US, FatigueParams, LegParams, MuscleParams, anthropometric_leg,
+    FREQUENCY_RANGE_HZ, PW_RECORDED_LIMIT_US, PW_SAFETY_LIMIT_US, PW_SCALE_US, FatigueParams, LegParams,
+    MuscleParams, anthropometric_leg,
 )
 
-__all__ = ["PW_SAFETY_LIMIT_US", "FatigueParams", "LegParams", "MuscleParams", "anthropometric_leg"]
+__all__ = ["FREQUENCY_RANGE_HZ", "PW_RECORDED_LIMIT_US", "PW_SAFETY_LIMIT_US", "PW_SCALE_US", "FatigueParams",
+           "LegParams", "MuscleParams", "anthropometric_leg"]

@@ -11,17 +11,20 @@ from numba import njit
 
 from fes_gym.model.layout import (
     ARM, B, B_FL, C1, C2, C3, EPSC_H, EPSC_Q, FATIGUE_ON, FC_H, FC_Q, FCM, HAM, J, K, KC_H, KC_Q,
-    KCM, KS, L0, LC0, LEXT, MU_H, MU_MIN, MU_Q, OMEGA, PW_MAX, QUAD, SIGN, T_FAT, T_REC, TAU_C,
+    KCM, KS, L0, LC0, LEXT, MU_H, MU_MIN, MU_Q, OMEGA, PW_SCALE, QUAD, SIGN, T_FAT, T_REC, TAU_C,
     TAU_R, THETA, THETA0, UC, UR,
 )
 
 
 @njit(cache=True, error_model="numpy", fastmath=True)
 def recruitment(pw_us, p, m):
-    """Eq. 3: fraction of fibres recruited by a pulse of width pw_us; an undelivered pulse (PW=0) gives 0."""
+    """Eq. 3: fraction of fibres recruited by a pulse of width pw_us; an undelivered pulse (PW=0) gives 0.
+
+    PW is normalised by the leg's recruitment scale, not clipped: a recording's PW above the safety
+    limit (SPEC 1) acts as recorded; what is delivered is clipped before it gets here."""
     if pw_us <= 0.0:
         return 0.0
-    x = min(pw_us, p[PW_MAX]) / p[PW_MAX]
+    x = pw_us / p[PW_SCALE]
     return p[m + C1] / (1.0 + math.exp(p[m + C2] * (p[m + C3] - x)))
 
 

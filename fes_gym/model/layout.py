@@ -20,7 +20,7 @@ TAU_R = 11  # transition phase (s)
 B_FL = 12  # force-length shape b
 C1 = 13  # recruitment plateau
 C2 = 14  # recruitment slope
-C3 = 15  # recruitment inflexion (fraction of PW_max)
+C3 = 15  # recruitment inflexion (fraction of the recruitment scale pw_scale_us)
 MU_MIN = 16  # fatigue: lowest fitness
 T_FAT = 17  # fatigue time constant (s)
 T_REC = 18  # recovery time constant (s)
@@ -35,10 +35,11 @@ J = JOINT + 0  # shank-foot inertia about the knee (kg m^2)
 B = JOINT + 1  # viscosity (N m s/rad)
 K = JOINT + 2  # static torque coefficient (N m)
 THETA0 = JOINT + 3  # rest angle (rad)
-PW_MAX = JOINT + 4  # safety limit and recruitment scale (us)
+PW_MAX = JOINT + 4  # the leg's safety limit (us, <= 420): what may be delivered, not Eq. 3's scale
 FREQ = JOINT + 5  # stimulation frequency (Hz)
 FATIGUE_ON = JOINT + 6  # 1.0 integrates the fitness states, 0.0 holds them
-N_PARAMS = JOINT + 7
+PW_SCALE = JOINT + 7  # Eq. 3's normalisation of PW (us): a model parameter, default 420
+N_PARAMS = JOINT + 8
 
 # State vector.
 THETA = 0  # knee angle (rad), 0 = full extension, flexion positive

@@ -14,6 +14,9 @@ import numpy as np
 from fes_gym.model import layout as L
 
 PW_SAFETY_LIMIT_US = 420.0  # SPEC 1: nothing the project outputs may command more
+PW_RECORDED_LIMIT_US = 1000.0  # SPEC 1: the most a recording (another stimulator's delivery) may hold
+PW_SCALE_US = 420.0  # SPEC 1: Eq. 3's default recruitment scale (the paper normalises by its PW_max)
+FREQUENCY_RANGE_HZ = (10.0, 100.0)  # SPEC 1: stimulation frequencies a leg or recording may set
 
 
 @dataclass(frozen=True)
@@ -52,7 +55,10 @@ class FatigueParams:
 
 @dataclass(frozen=True)
 class LegParams:
-    """A quadriceps-hamstrings-shank unit. ``fcm`` says which quadriceps Fcm is in force."""
+    """A quadriceps-hamstrings-shank unit. ``fcm`` says which quadriceps Fcm is in force.
+
+    ``pw_max_us`` is the most this leg may be stimulated with (<= 420 us, SPEC 1); ``pw_scale_us`` is
+    Eq. 3's normalisation of PW, a model parameter that a recording above 420 us can be fitted with."""
 
     name: str
     mass_kg: float
@@ -68,6 +74,7 @@ class LegParams:
     fcm_first_n: float
     fcm_updated_n: float
     fcm: str = "first"
+    pw_scale_us: float = PW_SCALE_US
     source: str = ""
     notes: str = ""
     extra: dict = field(default_factory=dict, compare=False, repr=False)
@@ -115,6 +122,7 @@ class LegParams:
         p[L.PW_MAX] = self.pw_max_us
         p[L.FREQ] = self.frequency_hz
         p[L.FATIGUE_ON] = 1.0 if fatigue is not None else 0.0
+        p[L.PW_SCALE] = self.pw_scale_us
         return p
 
 
@@ -131,6 +139,7 @@ def anthropometric_leg(
     viscosity_nms: float = 0.5,
     theta0_deg: float = 90.0,
     pw_max_us: float = PW_SAFETY_LIMIT_US,
+    pw_scale_us: float = PW_SCALE_US,
     frequency_hz: float = 20.0,
     inertia_kgm2: float | None = None,
     static_torque_nm: float | None = None,
@@ -163,6 +172,7 @@ def anthropometric_leg(
         static_torque_nm=m_kg * 9.81 * 0.6 * ls_m if static_torque_nm is None else static_torque_nm,
         theta0_rad=math.radians(theta0_deg),
         pw_max_us=pw_max_us,
+        pw_scale_us=pw_scale_us,
         frequency_hz=frequency_hz,
         quadriceps=quad,
         hamstrings=ham,

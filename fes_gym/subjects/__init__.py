@@ -3,7 +3,8 @@
 A leg file needs ``name``, ``mass_kg``, ``height_m`` and ``[quadriceps] fcm_first_n, fcm_updated_n``;
 every other value comes from SPEC 3's formulas and plausible values unless the file overrides it:
 
-- top level: ``notes``, ``theta0_deg``, ``pw_max_us`` (<= 420), ``frequency_hz``
+- top level: ``notes``, ``theta0_deg``, ``pw_max_us`` (the leg's safety limit, <= 420 us),
+  ``pw_scale_us`` (Eq. 3's PW normalisation, default 420 us), ``frequency_hz`` (10-100 Hz, default 20)
 - ``[joint]``: ``viscosity_nms``, ``inertia_kgm2``, ``static_torque_nm``
 - ``[quadriceps]`` and ``[hamstrings]`` (whose force is ``fcm_n``, default 200 N): ``moment_arm_m``,
   ``lext_m``, ``lc0_m``, ``l0_m``, ``kcm_per_fcm``, ``ks_n_per_m``, ``uc_per_s``, ``ur_per_s``,
@@ -22,7 +23,9 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
-from fes_gym.model.params import PW_SAFETY_LIMIT_US, LegParams, anthropometric_leg
+from fes_gym.model.params import (
+    FREQUENCY_RANGE_HZ, PW_RECORDED_LIMIT_US, PW_SAFETY_LIMIT_US, PW_SCALE_US, LegParams, anthropometric_leg,
+)
 
 SUBJECT_DIR = Path(__file__).parent
 SUBJECTS = ("S6L", "S7L", "S9R", "S9L", "S10R")
@@ -58,7 +61,9 @@ _TOP_KEYS = {
     "height_m": (lambda v: 0 < v < 3, "in (0, 3) m"),
     "theta0_deg": (lambda v: 0 < v < 180, "in (0, 180)"),
     "pw_max_us": (lambda v: 0 < v <= PW_SAFETY_LIMIT_US, f"in (0, {PW_SAFETY_LIMIT_US:g}] us (patient-safety limit)"),
-    "frequency_hz": (lambda v: 0 < v <= 100, "in (0, 100] Hz"),
+    "pw_scale_us": (lambda v: 0 < v <= PW_RECORDED_LIMIT_US, f"in (0, {PW_RECORDED_LIMIT_US:g}] us"),
+    "frequency_hz": (lambda v: FREQUENCY_RANGE_HZ[0] <= v <= FREQUENCY_RANGE_HZ[1],
+                     f"in [{FREQUENCY_RANGE_HZ[0]:g}, {FREQUENCY_RANGE_HZ[1]:g}] Hz"),
 }
 _JOINT_KEYS = {
     "viscosity_nms": (lambda v: v >= 0, ">= 0"),
@@ -119,6 +124,7 @@ def _parse(src: str, data: dict) -> LegParams:
         r2_m=ham.get("moment_arm_m", 0.030),
         theta0_deg=top.get("theta0_deg", 90.0),
         pw_max_us=top.get("pw_max_us", PW_SAFETY_LIMIT_US),
+        pw_scale_us=top.get("pw_scale_us", PW_SCALE_US),
         frequency_hz=top.get("frequency_hz", 20.0),
         quadriceps=quad,
         hamstrings=ham,
