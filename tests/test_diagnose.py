@@ -13,12 +13,19 @@ from scipy import signal
 from fes_gym import load_subject
 from fes_gym.diagnose import core
 from fes_gym.diagnose.__main__ import main
+from fes_gym.diagnose.effects.fatigue import NO_RECOVERY_PER_S
 from fes_gym.diagnose.generator import FS_HZ, draw_effect, make_case, write_case
 from fes_gym.diagnose.models import delayed, schedule, simulate_effects
-from fes_gym.diagnose.signals import NoiseFloor, noise_floor, windows
+from fes_gym.diagnose.signals import (
+    NoiseFloor,
+    causal_lag_s,
+    noise_floor,
+    sensor_filter,
+    windows,
+)
 from fes_gym.model import FatigueParams
-from fes_gym.diagnose.signals import causal_lag_s, sensor_filter
 from fes_gym.simulate import simulate, substep_s
+
 
 def _rc(argv):
     """main's exit status, whether it returns it or argparse exits with it."""
@@ -169,8 +176,11 @@ def test_cli_bad_recording_exits_2_with_one_line(tmp_path, capsys, content, need
 
 def test_diagnosis_never_imports_the_generator():
     src = Path(core.__file__).parent
-    for name in ("core.py", "models.py", "signals.py", "report.py", "__main__.py", "_kernels.py"):
-        tree = ast.parse((src / name).read_text())
+    for path in [*src.glob("*.py"), *src.glob("effects/*.py")]:
+        if path.stem in ("generator", "benchmark", "seed_case"):
+            continue  # the proof's side: these make and judge the recordings
+        name = path.name
+        tree = ast.parse(path.read_text())
         imported = [n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)]
         imported += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
         assert not any("generator" in m or "benchmark" in m for m in imported), name
@@ -254,7 +264,7 @@ def test_quadriceps_only_fatigue_with_hamstrings_stimulated_is_fitted_to_the_noi
     d = core.diagnose(leg, case.t_s, case.pw_q_us, case.pw_h_us, case.measured_deg)
     p = d.parameters
     assert d.effect == "fatigue" and not d.unexplained and _ratio(d) < 1.5
-    assert p["hamstrings"] == 0.0 and p["recovery_per_s"] < core.NO_RECOVERY_PER_S and "t_rec_s" not in p
+    assert p["hamstrings"] == 0.0 and p["recovery_per_s"] < NO_RECOVERY_PER_S and "t_rec_s" not in p
     assert 100.0 - p["capacity_end_pct"] == pytest.approx(100.0 - 100.0 * case.truth["capacity_end"], rel=0.1)
     assert (p["curvature"] > 1.0) == floor_above_0 and ("mu_min" in p) == floor_above_0
     assert "hamstrings do not fatigue" in d.explanation and "no recovery" in d.explanation
@@ -338,7 +348,11 @@ def test_fitted_capacity_never_goes_below_zero():
 def test_passive_candidate_takes_a_cubic_and_fits_benchmark_case_13040(tmp_path):
     """shape -1 is the generator's pure cubic; case 13040 (S7L, 30 s: Fcm-only x2.61 and a cubic passive
     torque of 4.9 N m at 60 deg) was fitted with an exponential at 2.6x the noise floor before."""
-    from fes_gym.diagnose._kernels import PASSIVE_CUBIC, PASSIVE_MIX, passive_flex_torque
+    from fes_gym.diagnose._kernels import (
+        PASSIVE_CUBIC,
+        PASSIVE_MIX,
+        passive_flex_torque,
+    )
     from fes_gym.diagnose.benchmark import plan, run_case
 
     p = load_subject("S7L").to_array()

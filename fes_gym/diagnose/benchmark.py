@@ -13,18 +13,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numba
 import numpy as np
 
-from fes_gym.diagnose._kernels import PASSIVE_MIX, passive_flex_torque
 from fes_gym.diagnose.core import diagnose
+from fes_gym.diagnose.effects import CANDIDATES
+from fes_gym.diagnose.figures import benchmark_figure
 from fes_gym.diagnose.generator import FORMS, draw_effect, make_case, write_case
-from fes_gym.diagnose.models import CANDIDATES
 from fes_gym.io import read_protocol
 from fes_gym.subjects import SUBJECTS, load_subject
 
@@ -33,9 +33,7 @@ PAIRS = [("force_capacity_shift", "fatigue"), ("fatigue", "electromechanical_del
          ("recruitment_shift", "passive_stiffness"), ("potentiation", "electromechanical_delay"),
          ("force_capacity_shift", "passive_stiffness"), ("fatigue", "passive_stiffness"),
          ("recruitment_shift", "fatigue"), ("force_capacity_shift", "electromechanical_delay")]
-SIZE_UNIT = {"force_capacity_shift": "Fcm factor", "recruitment_shift": "threshold shift (us)",
-             "fatigue": "capacity lost by the end (%)", "potentiation": "capacity gained by the end (%)",
-             "electromechanical_delay": "delay (ms)", "passive_stiffness": "passive torque at max extension (N m)"}
+SIZE_UNIT = {name: e.size_unit for name, e in CANDIDATES.items()}
 
 
 def plan(quick: bool = False, seed_base: int = 1000) -> list[dict]:
@@ -62,17 +60,9 @@ def plan(quick: bool = False, seed_base: int = 1000) -> list[dict]:
 
 
 def fitted_size(effect: str, dj: dict, min_angle_deg: float, leg) -> float:
+    """The diagnosis' size of ``effect``, in the unit of the generator's truth."""
     p = next(e["parameters"] for e in dj["effects"] if e["effect"] == effect)
-    if effect == "force_capacity_shift":
-        return p["fcm_factor"]
-    if effect == "recruitment_shift":
-        return p["threshold_shift_us"]
-    if effect in ("fatigue", "potentiation"):
-        return abs(p["capacity_end_pct"] - 100.0)
-    if effect == "electromechanical_delay":
-        return p["delay_ms"]
-    pas = np.array([PASSIVE_MIX, p["torque_at_60deg_nm"], p["width_rad"], p.get("shape", 0.0)])
-    return float(passive_flex_torque(math.radians(min_angle_deg), leg.to_array(), pas))
+    return CANDIDATES[effect].fitted_size(p, min_angle_deg, leg)
 
 
 def run_case(spec: dict, work: Path) -> dict:
@@ -118,77 +108,119 @@ def _pct(x: float) -> str:
     return f"{100 * x:.0f} %"
 
 
-def report(rows: list[dict], command: str = "python -m fes_gym.diagnose.benchmark") -> str:
+@dataclass(frozen=True)
+class Finding:
+    """One judged measure of the benchmark: its name, the value measured (as shown), the target, and
+    whether it holds (None where there is no target)."""
+
+    name: str
+    measured: str
+    target: str = ""
+    holds: bool | None = None
+
+
+def _share(name: str, hits: list[bool], target: float | None, target_text: str) -> Finding:
+    """A share of cases with a count; holds when at least ``target``."""
+    if not hits:
+        return Finding(name, "no cases", target_text)
+    share = float(np.mean(hits))
+    return Finding(name, f"{_pct(share)} ({sum(hits)}/{len(hits)})", target_text,
+                   None if target is None else share >= target - 1e-12)
+
+
+def findings(rows: list[dict]) -> list[Finding]:
+    """The benchmark's summary, judged against its targets."""
     single = [r for r in rows if len(r["truth"]) == 1 and r["truth"][0] != "none"]
     none = [r for r in rows if r["truth"] == ["none"]]
     pairs = [r for r in rows if len(r["truth"]) == 2]
-    labels = ["none", *CANDIDATES]
-    short = {"none": "none", "force_capacity_shift": "shift", "recruitment_shift": "recruit", "fatigue": "fatigue",
-             "potentiation": "potent", "electromechanical_delay": "delay", "passive_stiffness": "passive"}
-    acc = np.mean([r["effect"] == r["truth"][0] for r in single]) if single else float("nan")
-    none_ok = np.mean([r["effect"] == "none" for r in none]) if none else float("nan")
-    pair_ok = np.mean([set(r["truth"]) <= set(r["found"]) for r in pairs]) if pairs else float("nan")
-    pair_top = np.mean([r["effect"] in r["truth"] for r in pairs]) if pairs else float("nan")
     sizes = [s for r in rows for s in r["sizes"]]
-    within = np.mean([s["rel_err"] <= 0.2 for s in sizes]) if sizes else float("nan")
     eff_rows = [r for r in rows if r["truth"] != ["none"]]
-    ratio = [r["fit"]["heldout_corrected_nrmsd_pct"] / r["fit"]["heldout_noise_floor_nrmsd_pct"] for r in rows]
+    ratio = np.array([r["fit"]["heldout_corrected_nrmsd_pct"] / r["fit"]["heldout_noise_floor_nrmsd_pct"]
+                      for r in rows])
     cov = [r["window_coverage"] for r in eff_rows if r["window_coverage"] is not None]
     prec = [r["window_precision"] for r in eff_rows if r["window_precision"] is not None]
     quiet = sum(r["window_precision"] is None for r in none)
     t90 = [r["elapsed_s"] for r in rows if r["duration_s"] == 90.0]
     t30 = [r["elapsed_s"] for r in rows if r["duration_s"] == 30.0]
+    out = [
+        _share("single effects named correctly", [r["effect"] == r["truth"][0] for r in single], 0.95, ">= 95 %"),
+        _share("`none` cases answered `none`", [r["effect"] == "none" for r in none], 1.0, "100 %"),
+        _share("pairs: both effects found", [set(r["truth"]) <= set(r["found"]) for r in pairs], 0.8, ">= 80 %"),
+        _share("pairs: `effect` is one of the two", [r["effect"] in r["truth"] for r in pairs], None, ""),
+        _share("fitted sizes within 20 % of truth", [s["rel_err"] <= 0.2 for s in sizes], 1.0, "all"),
+        Finding("held-out corrected NRMSD / noise floor: median, max", f"{np.median(ratio):.2f}, {np.max(ratio):.2f}",
+                "<= 1.5", bool(np.max(ratio) <= 1.5)),
+        Finding("cases with that ratio <= 1.5", _pct(np.mean(ratio <= 1.5))),
+        Finding("windows cover where the effect acts (median, min)", f"{_pct(np.median(cov))}, {_pct(np.min(cov))}"),
+        Finding("window time where the effect moves the angle by more than the noise RMS (median, min)",
+                f"{_pct(np.median(prec))}, {_pct(np.min(prec))}"),
+        Finding("`none` recordings without any window", f"{quiet}/{len(none)}", "all", quiet == len(none)),
+        Finding("answers flagged as not separable from another effect",
+                f"{sum(bool(r.get('ambiguous_with')) for r in rows)}/{len(rows)}"),
+        Finding("measurement filter read from the noise (zero_phase / causal / none)",
+                _pct(np.mean([r["filter"] == r["filter_found"] for r in rows]))),
+        Finding("time per 90 s recording: median, max", f"{np.median(t90):.1f} s, {np.max(t90):.1f} s", "<= 15 s",
+                bool(np.max(t90) <= 15.0)),
+    ]
+    if t30:
+        out.append(Finding("time per 30 s recording: median, max", f"{np.median(t30):.1f} s, {np.max(t30):.1f} s"))
+    return out
+
+
+def _holds(f: Finding) -> str:
+    return "" if f.holds is None else "yes" if f.holds else "**no**"
+
+
+def _case_line(r: dict, short: dict[str, str]) -> str:
+    f = r["fit"]
+    truth = ", ".join(f"{short[t]} ({fm})" if fm else short[t] for t, fm in zip(r["truth"], r["forms"]))
+    sz = "; ".join(f"{short[s['effect']]} {s['true']:.3g} -> {s['fitted']:.3g}" for s in r["sizes"])
+    cov_s = "" if r["window_coverage"] is None else _pct(r["window_coverage"])
+    chain = r["filter"] if r["filter"] == r["filter_found"] else f"{r['filter']} ({r['filter_found']})"
+    return (f"| {r['seed']} | {r['leg']} | {r['duration_s']:.0f} | {chain} | {'yes' if r['hamstrings'] else ''} | "
+            f"{truth} | {short[r['effect']]} | {', '.join(short[x] for x in r['found']) or 'none'} | "
+            f"{'yes' if r['unexplained'] else 'no'} | "
+            f"{f['heldout_nominal_nrmsd_pct']:.2f} -> {f['heldout_corrected_nrmsd_pct']:.2f} | "
+            f"{f['heldout_noise_floor_nrmsd_pct']:.2f} | {sz} | {cov_s} | {r['elapsed_s']:.1f} |")
+
+
+def markdown(rows: list[dict], found: list[Finding], command: str, figure: str = "") -> str:
+    """The benchmark's page, rendered from its rows and findings."""
+    labels = ["none", *CANDIDATES]
+    short = {"none": "none"} | {name: e.short for name, e in CANDIDATES.items()}
     lines = [
         "# Diagnosis benchmark (concealed effects)", "",
         f"Made by `{command}` (one numba thread; wall time per case in the table). Recordings from "
         "`fes_gym.diagnose.generator`: random quadriceps pulse trains (150-420 us), all five legs, "
         "sensor noise 0.2-0.5 deg, 100 Hz, 4th-order 30 Hz Butterworth (forward-backward; every 4th "
         "recording causal, every 7th unfiltered), every 3rd with hamstring bursts in the quadriceps' rests; "
-        "effects in the candidates' forms and in other forms (see `FORMS` there). The diagnosis reads only "
-        "the CSV.", "",
+        "effects in the candidates' forms and in other forms (see each effect's `forms`). The diagnosis "
+        "reads only the CSV.", "",
         "## Summary", "",
-        "| measure | result | target |", "|---|---|---|",
-        f"| single effects named correctly | {_pct(acc)} ({sum(r['effect'] == r['truth'][0] for r in single)}/{len(single)}) | >= 95 % |",
-        f"| `none` cases answered `none` | {_pct(none_ok)} ({sum(r['effect'] == 'none' for r in none)}/{len(none)}) | 100 % |",
-        f"| pairs: both effects found | {_pct(pair_ok)} ({sum(set(r['truth']) <= set(r['found']) for r in pairs)}/{len(pairs)}) | >= 80 % |",
-        f"| pairs: `effect` is one of the two | {_pct(pair_top)} | |",
-        f"| fitted sizes within 20 % of truth | {_pct(within)} ({sum(s['rel_err'] <= 0.2 for s in sizes)}/{len(sizes)}) | all |",
-        f"| held-out corrected NRMSD / noise floor: median, max | {np.median(ratio):.2f}, {np.max(ratio):.2f} | <= 1.5 |",
-        f"| cases with that ratio <= 1.5 | {_pct(np.mean(np.array(ratio) <= 1.5))} | |",
-        f"| windows cover where the effect acts (median, min) | {_pct(np.median(cov))}, {_pct(np.min(cov))} | |",
-        f"| window time where the effect moves the angle by more than the noise RMS (median, min) | {_pct(np.median(prec))}, {_pct(np.min(prec))} | |",
-        f"| `none` recordings without any window | {quiet}/{len(none)} | all |",
-        f"| answers flagged as not separable from another effect | {sum(bool(r.get('ambiguous_with')) for r in rows)}/{len(rows)} | |",
-        f"| measurement filter read from the noise (zero_phase / causal / none) | {_pct(np.mean([r['filter'] == r['filter_found'] for r in rows]))} | |",
-        f"| time per 90 s recording: median, max | {np.median(t90):.1f} s, {np.max(t90):.1f} s | <= 15 s |",
-        f"| time per 30 s recording: median, max | {np.median(t30):.1f} s, {np.max(t30):.1f} s | |" if t30 else "",
-        "",
+        "| measure | result | target | holds |", "|---|---|---|---|",
+        *[f"| {f.name} | {f.measured} | {f.target} | {_holds(f)} |" for f in found], "",
         "Window coverage: share of the samples where the effect moves the clean angle by more than 3x "
         "the recorded noise RMS that fall inside a located window.", "",
+        *([f"![answers and sizes against the truth]({figure})", ""] if figure else []),
         "## Confusion matrix (single effects and `none`; rows: truth, columns: `effect` answered)", "",
         "| truth \\ answer | " + " | ".join(short[x] for x in labels) + " |",
         "|---|" + "---|" * len(labels),
     ]
+    singles = [r for r in rows if len(r["truth"]) == 1]
     for t in labels:
-        rs = [r for r in single + none if r["truth"][0] == t]
+        rs = [r for r in singles if r["truth"][0] == t]
         lines.append(f"| {short[t]} | " + " | ".join(str(sum(r["effect"] == a for r in rs)) for a in labels) + " |")
     lines += ["", "## Cases", "",
-              "| seed | leg | s | filter (read) | hams | truth (form) | answer | effects found | unexpl. | nominal -> corrected held-out NRMSD (%) | noise floor (%) | sizes true -> fitted | windows cover | time (s) |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        f = r["fit"]
-        truth = ", ".join(f"{short[t]} ({fm})" if fm else short[t] for t, fm in zip(r["truth"], r["forms"]))
-        sz = "; ".join(f"{short[s['effect']]} {s['true']:.3g} -> {s['fitted']:.3g}" for s in r["sizes"])
-        cov_s = "" if r["window_coverage"] is None else _pct(r["window_coverage"])
-        chain = r["filter"] if r["filter"] == r["filter_found"] else f"{r['filter']} ({r['filter_found']})"
-        lines.append(f"| {r['seed']} | {r['leg']} | {r['duration_s']:.0f} | {chain} | {'yes' if r['hamstrings'] else ''} | {truth} | {short[r['effect']]} | "
-                     f"{', '.join(short[x] for x in r['found']) or 'none'} | {'yes' if r['unexplained'] else 'no'} | "
-                     f"{f['heldout_nominal_nrmsd_pct']:.2f} -> {f['heldout_corrected_nrmsd_pct']:.2f} | "
-                     f"{f['heldout_noise_floor_nrmsd_pct']:.2f} | {sz} | {cov_s} | {r['elapsed_s']:.1f} |")
-    lines += ["", "## Recovered vs true sizes", "", "| effect | form | unit | true | fitted | error |", "|---|---|---|---|---|---|"]
-    for s in sorted(sizes, key=lambda s: s["effect"]):
-        lines.append(f"| {s['effect']} | {s['form']} | {SIZE_UNIT[s['effect']]} | {s['true']:.3g} | {s['fitted']:.3g} | {_pct(s['rel_err'])} |")
-    return "\n".join(x for x in lines if x is not None) + "\n"
+              "| seed | leg | s | filter (read) | hams | truth (form) | answer | effects found | unexpl. | "
+              "nominal -> corrected held-out NRMSD (%) | noise floor (%) | sizes true -> fitted | windows cover | "
+              "time (s) |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines += [_case_line(r, short) for r in rows]
+    lines += ["", "## Recovered vs true sizes", "", "| effect | form | unit | true | fitted | error |",
+              "|---|---|---|---|---|---|"]
+    for s in sorted((s for r in rows for s in r["sizes"]), key=lambda s: s["effect"]):
+        lines.append(f"| {s['effect']} | {s['form']} | {SIZE_UNIT[s['effect']]} | {s['true']:.3g} | {s['fitted']:.3g} "
+                     f"| {_pct(s['rel_err'])} |")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -207,11 +239,13 @@ def main(argv: list[str] | None = None) -> int:
                   f"{row['elapsed_s']:.1f}s", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     # each draw keeps its own files: benchmark.* for the default seed base, benchmark_seed<N>.* for others
-    stem = ("benchmark" if args.seed_base == 1000 else f"benchmark_seed{args.seed_base}") + ("_quick" if args.quick else "")
+    stem = "benchmark" if args.seed_base == 1000 else f"benchmark_seed{args.seed_base}"
+    stem += "_quick" if args.quick else ""
     (args.out / f"{stem}.json").write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
     command = "python -m fes_gym.diagnose.benchmark" + (" --quick" if args.quick else "") + (
         f" --seed-base {args.seed_base}" if args.seed_base != 1000 else "")
-    (args.out / f"{stem}.md").write_text(report(rows, command), encoding="utf-8")
+    benchmark_figure(rows, ["none", *CANDIDATES], SIZE_UNIT, args.out / f"{stem}.png")
+    (args.out / f"{stem}.md").write_text(markdown(rows, findings(rows), command, f"{stem}.png"), encoding="utf-8")
     print(f"wrote {args.out / (stem + '.md')}")
     return 0
 

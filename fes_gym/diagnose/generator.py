@@ -14,32 +14,25 @@ The diagnosis never imports this module.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from scipy import signal
 
-from fes_gym.diagnose._kernels import PASSIVE_CUBIC, PASSIVE_EXP, PASSIVE_REF_RAD, PASSIVE_SINH, passive_flex_torque
+from fes_gym.diagnose._kernels import passive_flex_torque
+from fes_gym.diagnose.effects import CANDIDATES, TruthInputs
 from fes_gym.diagnose.models import schedule, simulate_effects
 from fes_gym.io import write_protocol
-from fes_gym.model import FatigueParams, LegParams
-from fes_gym.model.layout import C2, C3, FCM, KCM, QUAD
+from fes_gym.model import LegParams
 from fes_gym.model.equations import recruitment
+from fes_gym.model.layout import FCM, QUAD
 from fes_gym.simulate import simulate
 
 FS_HZ = 100.0
 FILTER_HZ = 30.0
 GEN_STEP_S = 2.5e-3  # the simulator's own step: the truth is made at full accuracy
-FORMS = {
-    "force_capacity_shift": ("fcm_and_kcm", "fcm_only"),
-    "recruitment_shift": ("threshold", "threshold_and_slope"),
-    "fatigue": ("spec", "no_recovery", "linear"),
-    "potentiation": ("spec_ceiling", "staircase"),
-    "electromechanical_delay": ("pulse_grid",),
-    "passive_stiffness": ("exponential", "sinh", "cubic"),
-}
+FORMS = {name: e.forms for name, e in CANDIDATES.items()}  # the drawn forms of every effect
 
 
 @dataclass
@@ -104,32 +97,11 @@ def hamstring_protocol(rng: np.random.Generator, pw_q_us: np.ndarray, pw_max_us:
 
 
 def draw_effect(rng: np.random.Generator, effect: str, form: str | None = None) -> dict:
-    """A realistic size for one effect in one form."""
+    """A realistic size for one effect in one form (a random form if none is given)."""
+    if effect not in CANDIDATES:
+        raise ValueError(f"unknown effect {effect!r}")
     form = form or FORMS[effect][rng.integers(len(FORMS[effect]))]
-    u = rng.uniform
-    if effect == "force_capacity_shift":
-        f = u(0.35, 0.8) if rng.random() < 0.5 else u(1.25, 3.0)  # seed Table 2: x0.33 ... x3.2
-        return {"effect": effect, "form": form, "fcm_factor": f}
-    if effect == "recruitment_shift":
-        d = u(25.0, 70.0) * (1 if rng.random() < 0.5 else -1)
-        return {"effect": effect, "form": form, "threshold_shift_us": d,
-                "slope_factor": u(0.75, 1.3) if form == "threshold_and_slope" else 1.0}
-    if effect == "fatigue":
-        if form == "spec":
-            return {"effect": effect, "form": form, "t_fat_s": u(25.0, 60.0), "mu_min": u(0.2, 0.5), "t_rec_s": u(40.0, 80.0)}
-        if form == "no_recovery":
-            return {"effect": effect, "form": form, "tau_activation_s": u(10.0, 30.0), "mu_min": u(0.3, 0.6)}
-        return {"effect": effect, "form": form, "loss_per_activation_s": u(0.012, 0.03)}
-    if effect == "potentiation":
-        if form == "spec_ceiling":
-            return {"effect": effect, "form": form, "t_pot_s": u(30.0, 80.0), "mu_max": u(1.4, 1.9)}
-        return {"effect": effect, "form": form, "tau_activation_s": u(3.0, 10.0), "gain": u(0.15, 0.4)}
-    if effect == "electromechanical_delay":
-        return {"effect": effect, "form": form, "delay_ms": GEN_STEP_S * 1e3 * round(u(25.0, 100.0) / (GEN_STEP_S * 1e3))}
-    if effect == "passive_stiffness":
-        w = u(0.2, 0.45) if form == "exponential" else u(0.3, 0.8)
-        return {"effect": effect, "form": form, "torque_at_60deg_nm": u(1.5, 5.0), "width_rad": w}
-    raise ValueError(f"unknown effect {effect!r}")
+    return CANDIDATES[effect].draw(rng, form)
 
 
 def _apply(leg: LegParams, sched, effects: list[dict]):
@@ -141,57 +113,19 @@ def _apply(leg: LegParams, sched, effects: list[dict]):
     leave alpha alone (a delay moves each pulse, and its gain with it, later)."""
     q = leg.quadriceps
     for e in effects:
-        if e["effect"] == "recruitment_shift":
-            q = replace(q, c3=q.c3 + e["threshold_shift_us"] / leg.pw_max_us, c2=q.c2 * e["slope_factor"])
-    cum = _activation_s(replace(leg, quadriceps=q), sched)
-    gains = np.ones(cum.size)
-    fat = None
-    delay = 0
-    passive = np.zeros(3)
-    fcm_only = 1.0
+        q = CANDIDATES[e["effect"]].truth_curve(q, e, leg)
+    truth = TruthInputs(q, leg.hamstrings, _activation_s(replace(leg, quadriceps=q), sched), sched.h_s)
     for e in effects:
-        k, form = e["effect"], e["form"]
-        if k == "force_capacity_shift":
-            if form == "fcm_and_kcm":
-                q = replace(q, fcm_n=q.fcm_n * e["fcm_factor"])
-            else:
-                fcm_only = e["fcm_factor"]
-        elif k == "recruitment_shift":
-            pass  # applied above, before the activation is accumulated
-        elif k == "fatigue" and form == "spec":
-            fat = FatigueParams(mu_min=e["mu_min"], t_fat_s=e["t_fat_s"], t_rec_s=e["t_rec_s"])
-        elif k == "fatigue" and form == "no_recovery":
-            gains *= e["mu_min"] + (1 - e["mu_min"]) * np.exp(-cum / e["tau_activation_s"])
-        elif k == "fatigue":
-            gains *= np.maximum(0.2, 1.0 - e["loss_per_activation_s"] * cum)
-        elif k == "potentiation" and form == "spec_ceiling":
-            fat = FatigueParams(mu_min=e["mu_max"], t_fat_s=e["t_pot_s"], t_rec_s=50.0)
-        elif k == "potentiation":
-            gains *= 1.0 + e["gain"] * (1.0 - np.exp(-cum / e["tau_activation_s"]))
-        elif k == "electromechanical_delay":
-            delay = round(e["delay_ms"] * 1e-3 / sched.h_s)
-        elif k == "passive_stiffness":
-            form_id = {"exponential": PASSIVE_EXP, "sinh": PASSIVE_SINH, "cubic": PASSIVE_CUBIC}[form]
-            passive = np.array([form_id, e["torque_at_60deg_nm"], e["width_rad"]])
-            if form == "exponential":  # size is quoted at 60 deg: rescale the exponential's amplitude
-                passive[1] /= 1.0 - math.exp(-PASSIVE_REF_RAD / e["width_rad"])
-    p = replace(leg, quadriceps=q).to_array(fat)
-    p[QUAD + FCM] *= fcm_only
-    return p, gains, delay, passive
+        CANDIDATES[e["effect"]].truth(truth, e, leg)
+    p = replace(leg, quadriceps=truth.q, hamstrings=truth.h,
+                viscosity_nms=leg.viscosity_nms * truth.viscosity_factor).to_array(truth.fatigue)
+    p[QUAD + FCM] *= truth.fcm_only
+    return p, truth.gains, truth.delay_steps, truth.passive
 
 
 def truth_size(e: dict, leg: LegParams, clean: dict) -> float:
     """The one size per effect that the benchmark compares with the diagnosis (same definition there)."""
-    k = e["effect"]
-    if k == "force_capacity_shift":
-        return e["fcm_factor"]
-    if k == "recruitment_shift":
-        return e["threshold_shift_us"]
-    if k in ("fatigue", "potentiation"):
-        return abs(100.0 * clean["capacity_end"] - 100.0)  # capacity lost or gained by the end, %
-    if k == "electromechanical_delay":
-        return e["delay_ms"]
-    return clean["passive_at_max_ext_nm"]
+    return CANDIDATES[e["effect"]].truth_size(e, clean)
 
 
 def make_case(rng: np.random.Generator, leg: LegParams, effects: list[dict], duration_s: float = 90.0,

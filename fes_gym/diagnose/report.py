@@ -7,19 +7,15 @@ import os
 import tempfile
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
-from fes_gym.diagnose.core import Diagnosis  # noqa: E402
-from fes_gym.diagnose.signals import BAND_HZ_FRAC  # noqa: E402
+from fes_gym.diagnose.figures import diagnosis_figure
+from fes_gym.diagnose.results import Diagnosis
+from fes_gym.diagnose.signals import BAND_HZ_FRAC
 
 
 def paragraph(d: Diagnosis) -> str:
     """The finding as one paragraph (what the CLI prints)."""
     f = d.fit
-    named = ", ".join(f"{e['effect']} ({e['explained_pct']:.0f} % of the mismatch)" if e["effect"] != "none" else "none"
+    named = ", ".join(f"{e.effect} ({e.explained_pct:.0f} % of the mismatch)" if e.effect != "none" else "none"
                       for e in d.effects)
     return (f"{d.subject}: {d.effect}. {d.explanation} Effects found: {named}. NRMSD nominal -> corrected: "
             f"{f['nominal_nrmsd_pct']:.2f} % -> {f['corrected_nrmsd_pct']:.2f} % on the fitted part, "
@@ -44,7 +40,7 @@ def markdown(d: Diagnosis, recording: str) -> str:
         f"- Residual of the nominal model: {d.signature_text.removeprefix('Signature: ')}",
         f"- {len(d.windows)} window(s) where the smoothed residual stands above the noise: "
         + (", ".join(f"{a:.2f}-{b:.2f} s" for a, b in d.windows[:12]) + (" ..." if len(d.windows) > 12 else "") if d.windows else "none") + ".",
-        f"- Fitted on the first {100 * (1 - d.to_json()['model']['heldout_fraction']):.0f} % "
+        f"- Fitted on the first {100 * (1 - d.heldout_fraction):.0f} % "
         f"(to {d.t_s[d.n_fit]:.1f} s), held out after.", "",
         "| NRMSD (%) | nominal | corrected | noise floor |", "|---|---|---|---|",
         f"| fitted part | {f['nominal_nrmsd_pct']:.3f} | {f['corrected_nrmsd_pct']:.3f} | {f['noise_floor_nrmsd_pct']:.3f} |",
@@ -54,49 +50,15 @@ def markdown(d: Diagnosis, recording: str) -> str:
         "| effect | explained (% of mismatch) | parameters |", "|---|---|---|",
     ]
     for e in d.effects:
-        lines.append(f"| {e['effect']} | {e['explained_pct']:.1f} | "
-                     + ", ".join(f"{k} = {v:g}" for k, v in e["parameters"].items()) + " |")
+        lines.append(f"| {e.effect} | {e.explained_pct:.1f} | "
+                     + ", ".join(f"{k} = {v:g}" for k, v in e.parameters.items()) + " |")
     lines += ["", "## Candidates", "",
               "Score: criterion gain over `none` (BIC on the fitted part plus chi-square of the held-out "
               "prediction, in units of the noise variance); higher is better.", "",
               "| candidate | score | held-out NRMSD (%) | fitted NRMSD (%) |", "|---|---|---|---|"]
     for c in d.candidates:
-        lines.append(f"| {c['effect']} | {c['score']:.1f} | {c['nrmsd_pct']:.3f} | {c['fit_nrmsd_pct']:.3f} |")
+        lines.append(f"| {c.effect} | {c.score:.1f} | {c.nrmsd_pct:.3f} | {c.fit_nrmsd_pct:.3f} |")
     return "\n".join(lines) + "\n"
-
-
-def figure(d: Diagnosis, path) -> None:
-    fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True, gridspec_kw={"height_ratios": [3, 2, 1]})
-    t = d.t_s
-    ax = axes[0]
-    ax.plot(t, d.measured_deg, color="k", lw=0.8, label="measured")
-    ax.plot(t, d.nominal_deg, color="C0", lw=1.0, label="nominal model")
-    ax.plot(t, d.corrected_deg, "--", color="C3", lw=1.0, label=f"corrected ({'+'.join(e['effect'] for e in d.effects)})")
-    ax.axvline(t[d.n_fit], color="grey", ls=":", lw=1)
-    ax.text(t[d.n_fit], ax.get_ylim()[0], " held out", va="bottom", fontsize=8, color="grey")
-    ax.set_ylabel("knee angle (deg)\n0 = full extension")
-    ax.invert_yaxis()
-    ax.legend(fontsize=8, loc="best")
-    ax = axes[1]
-    ax.plot(t, d.measured_deg - d.nominal_deg, color="C0", lw=0.7, label="measured - nominal")
-    ax.plot(t, d.measured_deg - d.corrected_deg, color="C3", lw=0.7, label="measured - corrected")
-    for a, b in d.windows:
-        ax.axvspan(a, b, color="C1", alpha=0.2, lw=0)
-    n = d.noise.rms_deg
-    ax.axhline(n, color="grey", lw=0.6, ls="--")
-    ax.axhline(-n, color="grey", lw=0.6, ls="--", label=f"noise floor +-{n:.2f} deg")
-    ax.set_ylabel("residual (deg)\nwindows shaded")
-    ax.legend(fontsize=8, loc="best")
-    axes[2].step(t, d.pw_q_us, where="post", color="C1", lw=0.8, label="quadriceps")
-    if d.pw_h_us is not None and (d.pw_h_us > 0).any():
-        axes[2].step(t, d.pw_h_us, where="post", color="C2", lw=0.8, label="hamstrings")
-        axes[2].legend(fontsize=8, loc="upper right")
-    axes[2].set_ylabel("PW (us)")
-    axes[2].set_xlabel("time (s)")
-    fig.suptitle(f"{d.subject}: {d.effect}" + (" + unexplained structure" if d.unexplained else ""))
-    fig.tight_layout()
-    fig.savefig(path, dpi=100, format="png")
-    plt.close(fig)
 
 
 def write_outputs(d: Diagnosis, out_dir: Path, recording: str) -> list[Path]:
@@ -113,7 +75,7 @@ def write_outputs(d: Diagnosis, out_dir: Path, recording: str) -> list[Path]:
         Path(names["diagnosis.json"]).write_text(json.dumps(d.to_json(), indent=1) + "\n", encoding="utf-8")
         Path(names["diagnosis.md"]).write_text(markdown(d, recording), encoding="utf-8")
         with open(names["diagnosis.png"], "wb") as fh:
-            figure(d, fh)
+            diagnosis_figure(d, fh)
         for name, tmp in names.items():
             os.chmod(tmp, 0o644)  # mkstemp makes 0600; these are ordinary results
             os.replace(tmp, out_dir / name)

@@ -46,7 +46,7 @@ def main() -> int:
         rng = np.random.default_rng(500 + k)
         case = make_case(rng, updated, [], DURATION_S, noise_deg=NOISE_DEG, pw_q_us=pw)
         d = diagnose(first, case.t_s, case.pw_q_us, case.pw_h_us, case.measured_deg)
-        shift = next((e["parameters"] for e in d.effects if e["effect"] == "force_capacity_shift"), None)
+        shift = next((e.parameters for e in d.effects if e.effect == "force_capacity_shift"), None)
         fcm = shift["fcm_n"] if shift else first.quadriceps.fcm_n
         rows.append((name, first.quadriceps.fcm_n, updated.quadriceps.fcm_n, d, fcm))
     # subject 9 right: the session shift and then fatigue at the end (Sect. 4)
@@ -82,9 +82,9 @@ def main() -> int:
     nom = [d.fit["heldout_nominal_nrmsd_pct"] for *_, d, _ in rows]
     cor = [d.fit["heldout_corrected_nrmsd_pct"] for *_, d, _ in rows]
     lines.append(f"| mean | | | | | | {np.mean(nom):.2f} -> {np.mean(cor):.2f} | 31.42 -> 13.96 (seed, Sect. 3.2.2) |")
-    found = ", ".join(f"{e['effect']} ({e['explained_pct']:.1f} %)" for e in d9.effects)
-    shift9 = next((e["parameters"] for e in d9.effects if e["effect"] == "force_capacity_shift"), {})
-    fat9 = next((e["parameters"] for e in d9.effects if e["effect"] == "fatigue"), {})
+    found = ", ".join(f"{e.effect} ({e.explained_pct:.1f} %)" for e in d9.effects)
+    shift9 = next((e.parameters for e in d9.effects if e.effect == "force_capacity_shift"), {})
+    fat9 = next((e.parameters for e in d9.effects if e.effect == "fatigue"), {})
     lines += ["", "## S9R with fatigue at the end of the session", "",
               f"Truth: updated Fcm {updated.quadriceps.fcm_n:.0f} N and SPEC fatigue (T_fat {fat['t_fat_s']:.0f} s, "
               f"mu_min {fat['mu_min']:.2f}, T_rec {fat['t_rec_s']:.0f} s; capacity {100 * case.truth['capacity_end']:.0f} % "

@@ -1,0 +1,32 @@
+"""The diagnosis' vocabulary (SPEC §6): one ``Effect`` per module, listed once here.
+
+Adding an effect is one module with its subclass of ``Effect`` plus one line below; the fit, the kernel
+run, the report, the generator and the benchmark take it from ``CANDIDATES``.
+"""
+
+from fes_gym.diagnose.effects.base import (
+    MEASUREMENT,
+    PHYSICS,
+    Effect,
+    KernelInputs,
+    TruthInputs,
+)
+from fes_gym.diagnose.effects.capacity import ForceCapacityShift
+from fes_gym.diagnose.effects.delay import ElectromechanicalDelay
+from fes_gym.diagnose.effects.fatigue import Fatigue, Potentiation
+from fes_gym.diagnose.effects.passive import PassiveStiffness
+from fes_gym.diagnose.effects.recruitment import RecruitmentShift
+
+CANDIDATES: dict[str, Effect] = {e.name: e for e in (
+    ForceCapacityShift(), RecruitmentShift(), Fatigue(), Potentiation(), ElectromechanicalDelay(),
+    PassiveStiffness(),
+)}
+EFFECTS = ("none", *dict.fromkeys(e.effect for e in CANDIDATES.values()))
+# fatigue and potentiation both act on the same fitness state: never fitted together
+EXCLUSIVE = {frozenset(("fatigue", "potentiation"))}
+# effects that one recording may not tell apart, the one named first when it cannot, and why
+ALIKE = {frozenset(("force_capacity_shift", "recruitment_shift")): (
+    "force_capacity_shift", "at one PW level a capacity change and a recruitment change look alike")}
+
+__all__ = ["CANDIDATES", "EFFECTS", "EXCLUSIVE", "ALIKE", "MEASUREMENT", "PHYSICS", "Effect", "KernelInputs",
+           "TruthInputs"]

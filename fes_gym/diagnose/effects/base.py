@@ -1,0 +1,140 @@
+"""What every diagnosis effect is: a fit (names, bounds, starts), its kernel inputs, its size and words,
+and the generator's truth for it (SPEC §6).
+
+An effect is one subclass of ``Effect`` in its own module of this package, listed once in
+``fes_gym.diagnose.effects.CANDIDATES``. The fit, the kernel run, the report and the benchmark iterate
+over that registry; none of them names an effect.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING, ClassVar
+
+import numpy as np
+
+from fes_gym.diagnose._kernels import PASSIVE_LEN
+from fes_gym.model import FatigueParams, LegParams, MuscleParams
+
+if TYPE_CHECKING:
+    from fes_gym.diagnose.results import Fit
+
+PHYSICS = "physics"
+MEASUREMENT = "measurement"  # SPEC §6: estimated and reported, never the physics left out
+
+
+@dataclass
+class KernelInputs:
+    """What one effect set changes in the nominal run: the leg, its fitness model, the passive torque,
+    a time shift of the whole response, and what the sensor adds to the angle."""
+
+    leg: LegParams
+    fatigue: FatigueParams | None = None
+    hamstrings_fatigue: bool = True  # False: the hamstrings' fitness stays at 1
+    passive: np.ndarray = field(default_factory=lambda: np.zeros(PASSIVE_LEN))
+    delay_s: float = 0.0
+    sensor_deg: list = field(default_factory=list)  # functions t_s -> deg added to the model's angle
+
+    def quadriceps(self, **changes: float) -> None:
+        self.leg = replace(self.leg, quadriceps=replace(self.leg.quadriceps, **changes))
+
+    def hamstrings(self, **changes: float) -> None:
+        self.leg = replace(self.leg, hamstrings=replace(self.leg.hamstrings, **changes))
+
+
+@dataclass
+class TruthInputs:
+    """The generator's kernel inputs for effects in its own forms (which need not be the candidates'):
+    the quadriceps as the effects leave it, per-pulse capacity gains, the fitness model, a pulse delay in
+    substeps, the passive torque, an Fcm factor that leaves Kcm alone, and the sensor's additions."""
+
+    q: MuscleParams
+    h: MuscleParams
+    cum_activation_s: np.ndarray  # delivered stimulation after each pulse (s of full recruitment)
+    h_s: float
+    gains: np.ndarray = None  # type: ignore[assignment]
+    fatigue: FatigueParams | None = None
+    delay_steps: int = 0
+    passive: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    fcm_only: float = 1.0
+    viscosity_factor: float = 1.0
+    sensor_deg: list = field(default_factory=list)  # functions (t_s, rng) -> deg added to the angle
+
+    def __post_init__(self):
+        if self.gains is None:
+            self.gains = np.ones(self.cum_activation_s.size)
+
+
+class Effect:
+    """One SPEC §6 effect as a fit: parameter names (with units), bounds and a coarse start grid;
+    ``choice`` names a 0/1 form switch that is tried both ways only when the hamstrings are stimulated
+    (1 is SPEC's form), and then counts as one more parameter. ``shape`` names a continuous parameter
+    whose two sides of ``shape_split`` are distinct families of forms, which a local fit moves within but
+    seldom across: the best start on each side is polished when the grid leaves it close to the best
+    (``shape_start_ratio``). ``min_size`` (in the unit of ``size``) is the least a second effect must be
+    to count; ``needs_hamstrings`` effects are fitted only when the recording stimulates them."""
+
+    name: ClassVar[str]
+    kind: ClassVar[str] = PHYSICS
+    names: ClassVar[tuple[str, ...]]
+    lower: ClassVar[tuple[float, ...]]
+    upper: ClassVar[tuple[float, ...]]
+    grid: ClassVar[tuple[tuple[float, ...], ...]]
+    choice: ClassVar[str] = ""
+    shape: ClassVar[str] = ""
+    shape_split: ClassVar[float] = 0.0
+    shape_start_ratio: ClassVar[float] = 1.5
+    min_size: ClassVar[float]
+    needs_hamstrings: ClassVar[bool] = False
+    absorbs_sensor_lag: ClassVar[bool] = False  # True: fits the whole delay itself, no separate sensor lag
+    reported_as: ClassVar[str] = ""  # the SPEC §6 name when it differs from ``name`` (one muscle's variant)
+    # for the generator and the benchmark
+    forms: ClassVar[tuple[str, ...]]
+    short: ClassVar[str]
+    size_unit: ClassVar[str]
+
+    @property
+    def effect(self) -> str:
+        """The SPEC §6 effect name this candidate reports."""
+        return self.reported_as or self.name
+
+    def apply(self, k: KernelInputs, p: dict[str, float]) -> None:
+        """Change the kernel inputs ``k`` by this effect with parameters ``p``."""
+        raise NotImplementedError
+
+    def muscle(self, p: dict[str, float], hamstrings_stimulated: bool) -> str | None:
+        """The muscle the effect concerns (SPEC §6), None for joint and measurement effects."""
+        return "quadriceps"
+
+    def size(self, fit: Fit) -> float:
+        """One size in the unit of ``min_size``."""
+        raise NotImplementedError
+
+    def report(self, fit: Fit, leg: LegParams) -> dict[str, float]:
+        """The fitted parameters with their derived, physically read sizes (unrounded)."""
+        return dict(fit.params[self.name])
+
+    def words(self, fit: Fit, leg: LegParams) -> str:
+        """The finding in a sentence or two."""
+        raise NotImplementedError
+
+    # the generator's truth
+    def draw(self, rng: np.random.Generator, form: str) -> dict:
+        """A realistic size of this effect in one of its ``forms``."""
+        raise NotImplementedError
+
+    def truth_curve(self, q: MuscleParams, e: dict, leg: LegParams) -> MuscleParams:
+        """The quadriceps' recruitment curve as the drawn effect leaves it (before activation is summed)."""
+        return q
+
+    def truth(self, t: TruthInputs, e: dict, leg: LegParams) -> None:
+        """Change the generator's kernel inputs by the drawn effect ``e``."""
+        raise NotImplementedError
+
+    def truth_size(self, e: dict, info: dict) -> float:
+        """The size the benchmark compares with ``fitted_size``."""
+        raise NotImplementedError
+
+    def fitted_size(self, p: dict[str, float], min_angle_deg: float, leg: LegParams) -> float:
+        """The same size, from the reported parameters of a diagnosis."""
+        raise NotImplementedError

@@ -1,0 +1,98 @@
+"""Measurement effects (SPEC §6): what the angle sensor adds, estimated and reported like the physics but
+never as the physics left out. ``sensor_offset``: the sensor's zero off by a constant; ``sensor_drift``:
+the zero moving at a steady rate during the recording (a slow wander, to first order)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fes_gym.diagnose.effects.base import MEASUREMENT, Effect, KernelInputs, TruthInputs
+
+
+class _Sensor(Effect):
+    kind = MEASUREMENT
+    benchmark_part = 1
+
+    def muscle(self, p, hamstrings_stimulated: bool) -> None:
+        return None
+
+
+class SensorOffset(_Sensor):
+    name = "sensor_offset"
+    names = ("offset_deg",)
+    lower, upper = (-30.0,), (30.0,)
+    grid = ((-8.0, -4.0, -1.5, 1.5, 4.0, 8.0),)
+    min_size = 0.5
+    forms = ("constant",)
+    short = "offset"
+    size_unit = "offset (deg)"
+
+    def apply(self, k: KernelInputs, p: dict[str, float]) -> None:
+        offset = p["offset_deg"]
+        k.sensor_deg.append(lambda t_s: offset)
+
+    def size(self, fit) -> float:
+        return abs(fit.params[self.name]["offset_deg"])
+
+    def words(self, fit, leg) -> str:
+        return (f"The angle sensor's zero is off by {fit.params[self.name]['offset_deg']:+.1f} deg (a measurement "
+                "effect, not physics: re-zero the sensor with the leg at rest).")
+
+    def draw(self, rng, form: str) -> dict:
+        return {"effect": self.name, "form": form, "offset_deg": rng.uniform(1.5, 5.0) * rng.choice((-1.0, 1.0))}
+
+    def truth(self, t: TruthInputs, e: dict, leg) -> None:
+        t.sensor_deg.append(lambda t_s, rng: np.full(t_s.size, e["offset_deg"]))
+
+    def truth_size(self, e: dict, info: dict) -> float:
+        return e["offset_deg"]
+
+    def fitted_size(self, p, min_angle_deg, leg) -> float:
+        return p["offset_deg"]
+
+
+class SensorDrift(_Sensor):
+    name = "sensor_drift"
+    names = ("zero_start_deg", "drift_deg_per_min")
+    lower, upper = (-30.0, -30.0), (30.0, 30.0)
+    grid = ((-2.0, 0.0, 2.0), (-4.0, -1.5, 1.5, 4.0))
+    min_size = 0.5
+    forms = ("linear", "wander")
+    short = "drift"
+    size_unit = "zero change over the recording (deg)"
+
+    def apply(self, k: KernelInputs, p: dict[str, float]) -> None:
+        start, rate = p["zero_start_deg"], p["drift_deg_per_min"] / 60.0
+        k.sensor_deg.append(lambda t_s: start + rate * (t_s - t_s[0]))
+
+    def size(self, fit) -> float:
+        return abs(fit.params[self.name]["drift_deg_per_min"]) / 60.0 * float(fit.duration_s)
+
+    def report(self, fit, leg) -> dict[str, float]:
+        p = dict(fit.params[self.name])
+        p["drift_over_recording_deg"] = p["drift_deg_per_min"] / 60.0 * float(fit.duration_s)
+        return p
+
+    def words(self, fit, leg) -> str:
+        p = fit.params[self.name]
+        return (f"The angle sensor's zero drifts by {p['drift_deg_per_min']:+.1f} deg per minute (from "
+                f"{p['zero_start_deg']:+.1f} deg at the start; a measurement effect, not physics).")
+
+    def draw(self, rng, form: str) -> dict:
+        if form == "linear":
+            return {"effect": self.name, "form": form, "drift_deg_per_min": rng.uniform(1.5, 4.0) * rng.choice((-1.0, 1.0))}
+        return {"effect": self.name, "form": form, "amplitude_deg": rng.uniform(1.5, 3.0),
+                "period_s": rng.uniform(120.0, 300.0), "phase_rad": rng.uniform(0.0, 2 * np.pi)}
+
+    def truth(self, t: TruthInputs, e: dict, leg) -> None:
+        if e["form"] == "linear":
+            t.sensor_deg.append(lambda t_s, rng: e["drift_deg_per_min"] / 60.0 * t_s)
+        else:  # a slow wander: one sinusoid longer than the recording, not a straight line
+            t.sensor_deg.append(lambda t_s, rng: e["amplitude_deg"] * (
+                np.sin(2 * np.pi * t_s / e["period_s"] + e["phase_rad"]) - np.sin(e["phase_rad"])))
+
+    def truth_size(self, e: dict, info: dict) -> float:
+        return abs(info["sensor_change_deg"])
+
+    def fitted_size(self, p, min_angle_deg, leg) -> float:
+        return abs(p["drift_over_recording_deg"])

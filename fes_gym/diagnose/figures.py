@@ -1,0 +1,83 @@
+"""The diagnosis' figures: one recording's diagnosis, and the benchmark's answers against the truth.
+
+Drawn on ``matplotlib.figure.Figure`` (no pyplot): no backend is chosen for the caller, and nothing of
+matplotlib is imported until a figure is drawn.
+"""
+
+from __future__ import annotations
+
+from fes_gym.diagnose.results import Diagnosis
+
+
+def diagnosis_figure(d: Diagnosis, path) -> None:
+    """Measured, nominal and corrected angle; both residuals with the windows and the noise floor; the PW."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 8))
+    axes = fig.subplots(3, 1, sharex=True, gridspec_kw={"height_ratios": [3, 2, 1]})
+    t = d.t_s
+    ax = axes[0]
+    ax.plot(t, d.measured_deg, color="k", lw=0.8, label="measured")
+    ax.plot(t, d.nominal_deg, color="C0", lw=1.0, label="nominal model")
+    ax.plot(t, d.corrected_deg, "--", color="C3", lw=1.0, label=f"corrected ({'+'.join(e.effect for e in d.effects)})")
+    ax.axvline(t[d.n_fit], color="grey", ls=":", lw=1)
+    ax.text(t[d.n_fit], ax.get_ylim()[0], " held out", va="bottom", fontsize=8, color="grey")
+    ax.set_ylabel("knee angle (deg)\n0 = full extension")
+    ax.invert_yaxis()
+    ax.legend(fontsize=8, loc="best")
+    ax = axes[1]
+    ax.plot(t, d.measured_deg - d.nominal_deg, color="C0", lw=0.7, label="measured - nominal")
+    ax.plot(t, d.measured_deg - d.corrected_deg, color="C3", lw=0.7, label="measured - corrected")
+    for a, b in d.windows:
+        ax.axvspan(a, b, color="C1", alpha=0.2, lw=0)
+    n = d.noise.rms_deg
+    ax.axhline(n, color="grey", lw=0.6, ls="--")
+    ax.axhline(-n, color="grey", lw=0.6, ls="--", label=f"noise floor +-{n:.2f} deg")
+    ax.set_ylabel("residual (deg)\nwindows shaded")
+    ax.legend(fontsize=8, loc="best")
+    axes[2].step(t, d.pw_q_us, where="post", color="C1", lw=0.8, label="quadriceps")
+    if d.pw_h_us is not None and (d.pw_h_us > 0).any():
+        axes[2].step(t, d.pw_h_us, where="post", color="C2", lw=0.8, label="hamstrings")
+        axes[2].legend(fontsize=8, loc="upper right")
+    axes[2].set_ylabel("PW (µs)")
+    axes[2].set_xlabel("time (s)")
+    more = " + unexplained structure" if d.unexplained else ""
+    fig.suptitle(f"{d.subject} (quadriceps Fcm: {d.fcm}): {d.effect}{more}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100, format="png")
+
+
+def benchmark_figure(rows: list[dict], labels: list[str], units: dict[str, str], path) -> None:
+    """Left: the confusion matrix of single effects and ``none`` (rows truth, columns answer). Right: each
+    fitted size against its truth, one panel per effect that has sizes."""
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    sized = [e for e in units if any(s["effect"] == e for r in rows for s in r["sizes"])]
+    ncol = 1 + max(1, (len(sized) + 1) // 2)
+    fig = Figure(figsize=(4.0 * ncol, 7.5))
+    grid = fig.add_gridspec(2, ncol)
+    ax = fig.add_subplot(grid[:, 0])
+    singles = [r for r in rows if len(r["truth"]) == 1]
+    m = np.array([[sum(r["effect"] == a for r in singles if r["truth"][0] == t) for a in labels] for t in labels])
+    ax.imshow(m, cmap="Blues")
+    for i, j in zip(*np.nonzero(m)):
+        ax.text(j, i, str(m[i, j]), ha="center", va="center", fontsize=8, color="k" if m[i, j] < m.max() / 2 else "w")
+    ax.set_xticks(range(len(labels)), labels, rotation=60, ha="right", fontsize=7)
+    ax.set_yticks(range(len(labels)), labels, fontsize=7)
+    ax.set_xlabel("answered")
+    ax.set_ylabel("truth")
+    ax.set_title("single effects and none (cases)")
+    for k, effect in enumerate(sized):
+        ax = fig.add_subplot(grid[k % 2, 1 + k // 2])
+        pts = np.array([(s["true"], s["fitted"]) for r in rows for s in r["sizes"] if s["effect"] == effect])
+        lo, hi = float(pts.min()), float(pts.max())
+        ax.plot([lo, hi], [lo, hi], color="grey", lw=0.6, label="fitted = true")
+        ax.plot(pts[:, 0], pts[:, 1], "o", ms=4, color="C0", label="case")
+        ax.set_title(effect, fontsize=9)
+        ax.set_xlabel(f"true: {units[effect]}", fontsize=8)
+        ax.set_ylabel("fitted", fontsize=8)
+        ax.legend(fontsize=7, loc="upper left")
+    fig.suptitle("Diagnosis benchmark: answers and fitted sizes against the concealed truth (all five legs)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100, format="png")
