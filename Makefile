@@ -1,4 +1,5 @@
-# KneeFES: `make demo` (the main job) and `make test` (the whole suite). Both build .venv when missing.
+# KneeFES: `make demo` (the main job), `make test` (lint, then the whole suite: CI) and `make test-fast`
+# (lint, then the suite without the tests marked slow). All build .venv when missing.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -6,7 +7,7 @@ STAMP := $(VENV)/.installed
 # CPU build of PyTorch (the RL baselines); installed first so that nothing pulls a multi-GB CUDA build.
 TORCH ?= torch==2.13.0
 
-.PHONY: demo test bench clean-venv
+.PHONY: demo lint test test-fast bench clean-venv
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -19,8 +20,14 @@ demo: $(STAMP)
 	$(BIN)/python -m fes_gym.demo
 	$(BIN)/python evaluate.py
 
-test: $(STAMP)
+lint: $(STAMP)
+	$(BIN)/python -m ruff check .
+
+test: lint
 	$(BIN)/python -m pytest -q -p no:cacheprovider
+
+test-fast: lint
+	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not slow"
 
 bench: $(STAMP)
 	$(BIN)/python -m fes_gym.bench

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import yaml
 
+from fes_gym import ENV_ID
+
 HYPERPARAMS_PATH = Path(__file__).with_name("hyperparams.yaml")
-ENV_ID = "KneeFES-v0"
-ALGOS = ("sac", "ppo")
 # rl-zoo3 keys that are not keyword arguments of the SB3 algorithm
 ZOO_ONLY_KEYS = ("n_timesteps", "policy", "env_kwargs", "n_envs", "normalize", "env_wrapper")
 
@@ -30,7 +30,12 @@ def algo_kwargs(block: dict) -> dict:
     return kwargs
 
 
+def algos_in_file(path: Path = HYPERPARAMS_PATH) -> list[str]:
+    """The algorithms that have a block in the file."""
+    return list(yaml.safe_load(path.read_text(encoding="utf-8")))
+
+
 if __name__ == "__main__":
-    if len(sys.argv) != 2 or sys.argv[1] not in ALGOS:
-        sys.exit(f"usage: python -m agents.hyperparams {{{','.join(ALGOS)}}}")
+    if len(sys.argv) != 2 or sys.argv[1] not in algos_in_file():
+        sys.exit(f"usage: python -m agents.hyperparams {{{','.join(algos_in_file())}}}")
     print(yaml.safe_dump({ENV_ID: load_block(sys.argv[1])}, sort_keys=False), end="")

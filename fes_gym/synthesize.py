@@ -13,24 +13,31 @@ from __future__ import annotations
 
 import sys
 
-from fes_gym.cli import ArgumentParser, UsageError, check_output_files, run
+from fes_gym.cli import ArgumentParser, UsageError, add_leg_options, check_output_files, run
 from fes_gym.plotting import plot_simulation
-from fes_gym.simulate import _fcm_arg
 from fes_gym.subjects import load_subject
 from fes_gym.synthesis import (
-    WEIGHTINGS, SynthesisFailed, pattern_criteria, reduced, replay, strategy1, strategy2, strategy3, write_pattern,
+    WEIGHTINGS,
+    SynthesisFailed,
+    pattern_criteria,
+    reduced,
+    replay,
+    strategy1,
+    strategy2,
+    strategy3,
+    write_pattern,
 )
 
 PROG = "python -m fes_gym.synthesize"
 
 
 def main(argv=None) -> int:
-    parser = ArgumentParser(prog=PROG, description="Optimal FES pattern synthesis (Benoussaad et al. 2015, Sects. 2.2-2.3).")
+    parser = ArgumentParser(prog=PROG,
+                            description="Optimal FES pattern synthesis (Benoussaad et al. 2015, Sects. 2.2-2.3).")
     parser.add_argument("--strategy", required=True, choices=("1", "2", "3", "reduced"),
                         help="1: track the quintic (Eq. 11); 2: track the Eq. 12-optimal trajectory; "
                              "3: least effort under Eq. 14; reduced: quadriceps only on the repetitive task (Eq. 18)")
-    parser.add_argument("--subject", default="S6L", help="leg name (S6L S7L S9R S9L S10R) or leg .toml file (default S6L)")
-    parser.add_argument("--fcm", default="first", help="quadriceps Fcm of the model: first (default), updated, or N")
+    add_leg_options(parser)
     parser.add_argument("--weighting", type=int, choices=sorted(WEIGHTINGS), default=None,
                         help="Eq. 11 weights: 1 = w_q = w_h = w_err = 1 (default), 2 = w_q = w_h = 10")
     parser.add_argument("--out", required=True, help="output SPEC 5 CSV (written only if the solve succeeds)")
@@ -39,7 +46,7 @@ def main(argv=None) -> int:
     check_output_files(args.out, args.plot)
     if args.weighting is not None and args.strategy == "3":
         raise UsageError("--weighting applies to strategies 1, 2 and reduced (strategy 3 has no tracking term)")
-    leg = load_subject(args.subject, _fcm_arg(args.fcm))
+    leg = load_subject(args.subject, args.fcm)
     weighting = args.weighting or 1
     if args.strategy == "1":
         result = strategy1(leg, weighting=weighting)

@@ -10,7 +10,7 @@ import pytest
 
 import fes_gym  # noqa: F401  (registers KneeFES-v0)
 from agents.base import Policy, pw_to_action, rollout
-from agents.hyperparams import ALGOS, algo_kwargs, load_block
+from agents.hyperparams import algo_kwargs, algos_in_file, load_block
 from agents.mpc import MPCPolicy
 from agents.oracle import OracleReplay
 from agents.pid import PIDPolicy, static_map
@@ -134,10 +134,11 @@ def test_static_map_is_monotone_from_rest_to_full_extension():
 
 
 def test_hyperparams_build_sb3_models():
-    from stable_baselines3 import PPO, SAC
+    from agents.sb3 import ALGOS
 
     env = KneeFESEnv()
-    for algo, cls in zip(ALGOS, (SAC, PPO)):
+    assert set(algos_in_file()) == set(ALGOS)  # a block for every algorithm of the registry, and no other
+    for algo, cls in ALGOS.items():
         block = load_block(algo)
         assert block["policy"] == "MlpPolicy" and block["n_timesteps"] > 0
         kwargs = algo_kwargs(block)
@@ -205,7 +206,7 @@ def test_train_writes_model_config_and_logs(tmp_path):
 
 
 def test_targets_are_judged_honestly():
-    import evaluate
+    from agents import evaluation
 
     def entry(nrmsd, e_mus=0.2):
         return {"available": True, "nrmsd_pct": nrmsd, "e_mus": e_mus}
@@ -216,24 +217,26 @@ def test_targets_are_judged_honestly():
                                                          "oracle": entry(5.0)}}
     res["repetitive_fatigue_S9R"]["policies"]["MPC"] = {"available": False, "reason": "no MPC"}
     res["repetitive_fatigue_S9L"]["policies"]["SAC-res"] = entry(2.6)
-    targets = {t["target"]: t for t in evaluate.check_targets(res)}
-    assert targets["SAC-res <= 0.5 x oracle NRMSD, repetitive + fatigue, S9L"]["met"] is False  # ratio 0.52
-    assert not any(t.startswith("SAC-res") and "S6L" in t for t in targets)  # not run there: not judged
-    assert targets["SAC on nominal track S6L"]["met"] is False  # E_mus 1.75 x the oracle's
-    assert targets["SAC <= 0.5 x oracle NRMSD, repetitive + fatigue, S6L"]["met"] is True
-    assert targets["MPC <= 0.5 x oracle NRMSD, repetitive + fatigue, S6L"]["met"] is False  # ratio 0.6
-    assert targets["MPC <= 0.5 x oracle NRMSD, repetitive + fatigue, S9R"]["met"] is None
+    found = {f.name: f for f in evaluation.findings(res)}
+    assert found["SAC-res, repetitive + fatigue, S9L"].holds is False  # ratio 0.52
+    assert found["SAC-res, repetitive + fatigue, S9L"].measured["ratio"] == pytest.approx(0.52)
+    assert not any(n.startswith("SAC-res") and "S6L" in n for n in found)  # not run there: not judged
+    assert found["SAC on nominal track S6L"].holds is False  # E_mus 1.75 x the oracle's
+    assert found["SAC on nominal track S6L"].measured["e_mus_ratio"] == pytest.approx(1.75)
+    assert found["SAC, repetitive + fatigue, S6L"].holds is True
+    assert found["MPC, repetitive + fatigue, S6L"].holds is False  # ratio 0.6
+    assert found["MPC, repetitive + fatigue, S9R"].holds is None and found["MPC, repetitive + fatigue, S9R"].note
     # a track model within the ratios but trained too long misses the target
     res["track_S6L"]["policies"]["SAC"] = entry(1.0, 0.25)
-    assert evaluate.check_targets(res, {"sac_track_S6L": {"wall_time_s": 1700}})[0]["met"] is True
-    late = evaluate.check_targets(res, {"sac_track_S6L": {"wall_time_s": 2400}})[0]
-    assert late["met"] is False and "40.0 min" in late["detail"]
+    assert evaluation.findings(res, {"sac_track_S6L": {"wall_time_s": 1700}})[0].holds is True
+    late = evaluation.findings(res, {"sac_track_S6L": {"wall_time_s": 2400}})[0]
+    assert late.holds is False and late.measured["train_min"] == pytest.approx(40.0)
 
 
-def test_scenarios_cover_the_issue():
-    import evaluate
+def test_scenarios_cover_the_comparison():
+    from agents import evaluation
 
-    sc = evaluate.scenarios()
+    sc = evaluation.scenarios()
     assert sc["track_S6L"]["env"]["task"] == "track"
     assert {s["env"]["subject"] for n, s in sc.items() if n.startswith("repetitive_fatigue_")} == set(fes_gym.SUBJECTS)
     assert all(s["env"]["fatigue"] for n, s in sc.items() if "fatigue" in n)
@@ -245,10 +248,10 @@ def test_scenarios_cover_the_issue():
 def test_the_real_mpc_stays_within_pw_max_even_on_absurd_measurements():
     """evaluate.py's MPC (fes_gym.synthesis.mpc behind MPCPolicy), fed observations at the bounds of the
     observation space (900 deg, 1800 deg/s), still commands a PW in [0, PW_max]."""
-    import evaluate
+    from agents import evaluation
 
     env = KneeFESEnv(fatigue=True)
-    policy = evaluate.make_mpc(env)
+    policy = evaluation.make_mpc(env)
     obs, info = env.reset(seed=0)
     policy.reset(env)
     for k in range(12):
@@ -386,39 +389,48 @@ def test_residual_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
     assert plain["pw_q_us"].max() <= 420.0
 
 
-def test_noise_scenarios_report_every_draw(monkeypatch, tmp_path):
+def test_noise_scenarios_report_every_draw(tmp_path):
     """A scenario with seeds runs each policy once per noise draw: the open-loop oracle ignores the sensor
     (s.d. 0), a feedback policy does not; the report shows mean +- s.d."""
-    import argparse
+    from agents import evaluation
+    from agents.report import evaluation_markdown
 
-    import evaluate
-
-    monkeypatch.setattr(evaluate, "POLICIES", ("oracle", "PID"))
     spec = {"env": {"task": "track", "muscles": "both", "fcm": "first", "subject": "S6L", "obs_noise_deg": 0.5},
             "strategy": "strategy1", "models": {}, "seeds": [0, 1, 2]}
-    res, _ = evaluate.run_scenario("noisy_track", spec, argparse.Namespace(synthesize=True, train_missing=False))
+    sources = evaluation.Sources(tmp_path / "models", tmp_path / "patterns")
+    res, _ = evaluation.run_scenario("noisy_track", spec, sources, ("oracle", "PID"))
     pid, oracle = res["policies"]["PID"], res["policies"]["oracle"]
     assert len(pid["nrmsd_pct_seeds"]) == 3 and len(set(pid["nrmsd_pct_seeds"])) == 3 and pid["nrmsd_pct_sd"] > 0
     assert oracle["nrmsd_pct_sd"] == 0.0 and pid["max_pw_q_us"] <= 420.0
-    assert {n for n in evaluate.scenarios() if n.startswith("noisy_")} == {f"noisy_repetitive_fatigue_{leg}"
-                                                                          for leg in evaluate.NOISY_LEGS}
-    report = {"command": "x", "wall_s": 1.0, "targets": [], "models": {}, "scenarios": {"noisy_track": res}}
-    evaluate.write_markdown(report, tmp_path / "e.md")
-    text = (tmp_path / "e.md").read_text(encoding="utf-8")
+    assert {n for n in evaluation.scenarios() if n.startswith("noisy_")} == {f"noisy_repetitive_fatigue_{leg}"
+                                                                            for leg in evaluation.NOISY_LEGS}
+    report = evaluation.Evaluation("x", {"noisy_track": res}, {}, [], {}, {}, {"cpu_count": 2, "torch_threads": 1},
+                                   wall_s=1.0)
+    text = evaluation_markdown(report)
     assert f"| PID | {pid['nrmsd_pct_mean']:.2f} +- {pid['nrmsd_pct_sd']:.2f} |" in text and "3 draws" in text
+    assert "2 CPU cores, 1 torch thread" in text
 
 
-def test_train_missing_trains_the_model_its_stem_names(monkeypatch, tmp_path):
-    """evaluate.py --train-missing reads task, fatigue, randomisation, residual wrapper and seed off the stem."""
-    import evaluate
+def test_train_missing_reruns_the_command_in_the_models_config(tmp_path):
+    """evaluate.py --train-missing trains a short run of the command recorded beside the model (not of words
+    read off its file name): seed, wrapper and randomisation as recorded, no --init-from."""
+    from agents import evaluation
+
+    command = ("python train.py --algo sac --task repetitive --fatigue --randomize first --env-wrapper "
+               "agents.residual.ResidualOnFeedforward --init-from old.zip --seed 1 --name x --out-dir /tmp/r")
+    path = tmp_path / "odd_name.zip"
+    argv = evaluation.retraining_argv({"command": command}, path)
+    assert argv[argv.index("--env-wrapper") + 1] == "agents.residual.ResidualOnFeedforward"
+    assert argv[argv.index("--seed") + 1] == "1" and "--init-from" not in argv and "old.zip" not in argv
     import train
 
+    args = train.parse_args(argv)  # the last of a repeated option wins: the short run's
+    assert (args.timesteps, args.max_minutes, args.name, args.out_dir) == (20000, 2.0, "odd_name", tmp_path)
+    assert args.randomize == "first" and args.fatigue and args.task == "repetitive"
     seen = []
-    monkeypatch.setattr(train, "main", seen.append)
-    evaluate.train_short("sac_residual_repetitive_fatigue_random_seed1", tmp_path / "m.zip")
-    argv = seen[0]
-    assert argv[argv.index("--task") + 1] == "repetitive" and "--fatigue" in argv and "--randomize" in argv
-    assert argv[argv.index("--env-wrapper") + 1] == "agents.residual.ResidualOnFeedforward"
-    assert argv[argv.index("--seed") + 1] == "1"
-    evaluate.train_short("sac_track_S6L", tmp_path / "t.zip")
-    assert "--seed" not in seen[1] and seen[1][seen[1].index("--task") + 1] == "track"
+    path.with_suffix(".json").write_text(json.dumps({"command": command}), encoding="utf-8")
+    with pytest.raises(evaluation.Unavailable, match="no committed model"):  # the stand-in trains nothing
+        evaluation.load_agent(path, KneeFESEnv(), seen.append)
+    assert seen == [argv]
+    with pytest.raises(evaluation.Unavailable, match="no train.py command"):
+        evaluation.retraining_argv({}, path)

@@ -5,13 +5,12 @@ from __future__ import annotations
 import math
 from dataclasses import fields
 from pathlib import Path
-from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from fes_gym import criteria
+from fes_gym import ENV_ID, criteria
 from fes_gym.envs import references as refs
 from fes_gym.envs.render import LegRenderer
 from fes_gym.model import FatigueParams, LegParams
@@ -30,6 +29,11 @@ VELOCITY_SCALE_DEG_S = 180.0
 ERROR_SCALE_DEG = 30.0
 N_HIDDEN = 10  # alpha, Fc/Fcm, Kc/Kcm, eps_c, mu per muscle (observe="full")
 OBS_BOUND = 10.0  # observations are clipped to [-10, 10]: finite bounds, far outside normal values
+# Observation slots (the class docstring's table), written by the env and read by name by the agents
+OBS_THETA, OBS_DTHETA, OBS_REFERENCE = 0, 1, 2
+OBS_PREVIEW = slice(3, 3 + len(PREVIEW_S))  # reference change to each preview instant
+OBS_ERROR = OBS_PREVIEW.stop  # (reference - measured angle) / ERROR_SCALE_DEG
+OBS_PREVIOUS_ACTION = OBS_ERROR + 1  # n_act slots, then the episode progress
 # Termination: a fixed penalty plus the cost of a 30 deg error held for the rest of the episode, so that
 # leaving the safe range never pays better than staying in it.
 TERMINATION_PENALTY = 100.0
@@ -163,7 +167,8 @@ class KneeFESEnv(gym.Env):
     ):
         if unknown:
             allowed = ", ".join(ENV_KWARGS)
-            raise TypeError(f"KneeFES-v0: unknown keyword argument(s) {', '.join(map(repr, unknown))}; allowed: {allowed}")
+            raise TypeError(f"{ENV_ID}: unknown keyword argument(s) {', '.join(map(repr, unknown))}; "
+                            f"allowed: {allowed}")
         _choice("task", task, refs.TASKS)
         _choice("muscles", muscles, MUSCLES)
         _choice("observe", observe, OBSERVE)
@@ -189,7 +194,7 @@ class KneeFESEnv(gym.Env):
 
         self.n_act = 2 if muscles == "both" else 1
         self.action_space = spaces.Box(-1.0, 1.0, (self.n_act,), np.float32)
-        n_obs = 3 + len(PREVIEW_S) + 1 + self.n_act + 1 + (N_HIDDEN if observe == "full" else 0)
+        n_obs = OBS_PREVIOUS_ACTION + self.n_act + 1 + (N_HIDDEN if observe == "full" else 0)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n_obs,), np.float32)
 
         self.n_steps = round(refs.task_duration_s(task) / self.control_dt)
@@ -339,13 +344,13 @@ class KneeFESEnv(gym.Env):
             theta += self.obs_noise_deg * float(self.np_random.standard_normal())
         ref = self._ref
         o = self._obs
-        o[0] = theta / ANGLE_SCALE_DEG
-        o[1] = math.degrees(x[OMEGA]) / VELOCITY_SCALE_DEG_S
-        o[2] = ref[k] / ANGLE_SCALE_DEG
-        o[3:7] = (ref[k + self._preview_steps] - ref[k]) / ERROR_SCALE_DEG
-        o[7] = (ref[k] - theta) / ERROR_SCALE_DEG
-        j = 8 + self.n_act
-        o[8:j] = self._prev_action
+        o[OBS_THETA] = theta / ANGLE_SCALE_DEG
+        o[OBS_DTHETA] = math.degrees(x[OMEGA]) / VELOCITY_SCALE_DEG_S
+        o[OBS_REFERENCE] = ref[k] / ANGLE_SCALE_DEG
+        o[OBS_PREVIEW] = (ref[k + self._preview_steps] - ref[k]) / ERROR_SCALE_DEG
+        o[OBS_ERROR] = (ref[k] - theta) / ERROR_SCALE_DEG
+        j = OBS_PREVIOUS_ACTION + self.n_act
+        o[OBS_PREVIOUS_ACTION:j] = self._prev_action
         o[j] = k / self.n_steps
         if self.observe == "full":
             a = self._stepper.state.alpha
@@ -372,7 +377,8 @@ class KneeFESEnv(gym.Env):
         t = tr["t_s"]
         out = {
             "e_mus": criteria.e_mus(t, tr["alpha_q"], tr["alpha_h"]) if t.size > 1 else 0.0,
-            "e_art_w": criteria.e_art(t, tr["tq_nm"], tr["th_nm"], np.radians(tr["dtheta_deg_s"])) if t.size > 1 else 0.0,
+            "e_art_w": (criteria.e_art(t, tr["tq_nm"], tr["th_nm"], np.radians(tr["dtheta_deg_s"]))
+                        if t.size > 1 else 0.0),
             "mean_r_co": criteria.mean_r_co(t, tr["tq_nm"], tr["th_nm"]) if t.size > 1 else 0.0,
             "max_pw_q_us": float(tr["pw_q_us"].max()),
             "max_pw_h_us": float(tr["pw_h_us"].max()),
@@ -398,7 +404,7 @@ def measured(obs: np.ndarray) -> tuple[float, float, float]:
 def _choice(name: str, value, allowed) -> None:
     if value not in allowed:
         shown = ", ".join(repr(a) for a in allowed)
-        raise ValueError(f"KneeFES-v0: invalid {name} {value!r}; allowed values: {shown}")
+        raise ValueError(f"{ENV_ID}: invalid {name} {value!r}; allowed values: {shown}")
 
 
 def _fatigue_params(fatigue) -> FatigueParams | None:
@@ -412,16 +418,16 @@ def _fatigue_params(fatigue) -> FatigueParams | None:
         allowed = [f.name for f in fields(FatigueParams)]
         unknown = set(fatigue) - set(allowed)
         if unknown:
-            raise ValueError(f"KneeFES-v0: unknown fatigue key(s) {sorted(unknown)}; allowed: {', '.join(allowed)}")
+            raise ValueError(f"{ENV_ID}: unknown fatigue key(s) {sorted(unknown)}; allowed: {', '.join(allowed)}")
         return FatigueParams(**fatigue)
-    raise ValueError(f"KneeFES-v0: invalid fatigue {fatigue!r}; allowed values: False, True, FatigueParams or a dict")
+    raise ValueError(f"{ENV_ID}: invalid fatigue {fatigue!r}; allowed values: False, True, FatigueParams or a dict")
 
 
 def _control_dt(control_dt, leg: LegParams) -> float:
     period_s = 1.0 / leg.frequency_hz
     pulses = control_dt / period_s if isinstance(control_dt, (int, float)) and not isinstance(control_dt, bool) else 0.0
     if not (pulses >= 1.0 - 1e-9 and abs(pulses - round(pulses)) < 1e-6):
-        raise ValueError(f"KneeFES-v0: invalid control_dt {control_dt!r}; allowed values: whole multiples of "
+        raise ValueError(f"{ENV_ID}: invalid control_dt {control_dt!r}; allowed values: whole multiples of "
                          f"the pulse period {period_s:g} s (e.g. 0.05, 0.1)")
     return round(pulses) * period_s
 
@@ -435,16 +441,16 @@ def _randomize_options(randomize, leg: LegParams) -> tuple[list[LegParams], floa
     if isinstance(randomize, dict):
         unknown = set(randomize) - {"subjects", "fcm_margin", "fcm_around"}
         if unknown:
-            raise ValueError(f"KneeFES-v0: unknown randomize key(s) {sorted(unknown)}; "
+            raise ValueError(f"{ENV_ID}: unknown randomize key(s) {sorted(unknown)}; "
                              "allowed: subjects, fcm_margin, fcm_around")
         names = list(randomize.get("subjects", names))
         margin = float(randomize.get("fcm_margin", margin))
         around = randomize.get("fcm_around", around)
         if not names or not 0.0 <= margin < 1.0:
-            raise ValueError("KneeFES-v0: randomize needs a non-empty 'subjects' list and 0 <= fcm_margin < 1")
+            raise ValueError(f"{ENV_ID}: randomize needs a non-empty 'subjects' list and 0 <= fcm_margin < 1")
         _choice("randomize fcm_around", around, ("both", "first"))
     elif randomize is not True:
-        raise ValueError(f"KneeFES-v0: invalid randomize {randomize!r}; allowed values: False, True or a dict")
+        raise ValueError(f"{ENV_ID}: invalid randomize {randomize!r}; allowed values: False, True or a dict")
     legs = [load_subject(n) for n in names]
     if isinstance(randomize, bool) and leg.name not in SUBJECTS:
         legs.append(leg)

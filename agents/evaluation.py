@@ -1,0 +1,390 @@
+"""The controller comparison of KneeFES-v0 that ``evaluate.py`` runs: scenarios, one rollout per policy and
+scenario, and the targets judged as data.
+
+``run_evaluation`` returns an ``Evaluation``; ``agents.figures`` draws it and ``agents.report`` writes it
+as markdown. Scenarios: nominal ``track`` on S6L; ``repetitive`` with fatigue on each of the five legs
+(quadriceps only, Fcm first-identified: the oracle was planned on that leg without fatigue); legs the
+agents were not trained on (``track`` on S10R, ``repetitive`` with fatigue on the unseen leg file
+``agents/legs/U1.toml``); sensor noise on the two legs where closed loop is hardest. Every policy runs
+in the same environment, one deterministic episode each (several for the noisy scenarios).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shlex
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from agents.base import Policy, rollout
+from agents.oracle import OracleReplay
+from agents.pid import PIDPolicy
+from fes_gym import ENV_ID
+from fes_gym.io import ProtocolError, read_protocol
+from fes_gym.subjects import SUBJECTS
+
+UNSEEN_LEG = Path(__file__).with_name("legs") / "U1.toml"
+POLICIES = ("oracle", "MPC", "PID", "PPO", "SAC", "SAC-res", "SAC-res-s1")
+METRIC_KEYS = ("nrmsd_pct", "e_mus", "e_art_w", "mean_r_co", "max_pw_q_us", "max_pw_h_us", "return",
+               "terminated", "n_clipped")
+# the comparison's targets (README): SAC on the nominal track, closed loop under fatigue
+SAC_TRACK_NRMSD_PCT = 5.0
+SAC_TRACK_EMUS_RATIO = 1.5
+CLOSED_LOOP_NRMSD_RATIO = 0.5
+SAC_TRACK_MAX_MINUTES = 30.0
+SCENARIO_SAC_TRACK = "sac_track_S6L"
+JUDGED_CLOSED_LOOP = ("SAC", "SAC-res", "SAC-res-s1", "MPC")
+# SAC-res: SAC acting as a correction of the oracle's feedforward (agents/residual.py), repetitive only;
+# SAC-res-s1: the same training command with another --seed (how much the result depends on it)
+REPETITIVE_MODELS = {"SAC": "sac_repetitive_fatigue_random", "PPO": "ppo_repetitive_fatigue_random",
+                     "SAC-res": "sac_residual_repetitive_fatigue_random",
+                     "SAC-res-s1": "sac_residual_repetitive_fatigue_random_seed1"}
+TRACK_MODELS = {"SAC": "sac_track_S6L", "PPO": "ppo_track_S6L"}
+# sensor-noise scenarios: the two legs where closed loop is hardest (S9L: most sensitive, S9R: weakest)
+NOISY_LEGS = ("S9L", "S9R")
+NOISE_DEG = 0.3  # s.d. of the measured angle (the seed's sensor: 0.2-0.5 deg)
+NOISE_SEEDS = 5
+
+
+class Unavailable(Exception):
+    """A policy that cannot be run in a scenario; the message says why."""
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One target judged against what was measured.
+
+    name : what is judged (policy, task, leg).
+    target : the threshold, in words.
+    measured : the measured quantities by name (units in the names).
+    holds : True or False; None where it cannot be measured (``note`` says why).
+    note : why it is not measurable, or empty.
+    """
+
+    name: str
+    target: str
+    measured: dict = field(default_factory=dict)
+    holds: bool | None = None
+    note: str = ""
+
+
+@dataclass
+class Evaluation:
+    """What ``run_evaluation`` measured.
+
+    command : the command line that produced it.
+    scenarios : scenario name -> {"env_kwargs": ..., "policies": policy -> metrics or unavailability}.
+    trajectories : scenario name -> policy -> the deterministic episode (seed 0) on the control grid.
+    findings : the targets judged (``findings``).
+    models : model stem -> its train.py config (with ``best_eval`` where a progress CSV gives it).
+    curves : model stem -> (env steps, periodic-evaluation return).
+    machine : CPU cores and torch threads of the run (measured).
+    env_bench : the environment's throughput (``fes_gym.envs.bench.bench_env``), or None.
+    wall_s : wall time of the whole comparison (s).
+    """
+
+    command: str
+    scenarios: dict
+    trajectories: dict
+    findings: list[Finding]
+    models: dict
+    curves: dict
+    machine: dict
+    env_bench: dict | None = None
+    wall_s: float = 0.0
+
+    def as_json(self) -> dict:
+        """evaluation.json: everything but the trajectories and curves (they are in the figures)."""
+        return {"command": self.command, "scenarios": self.scenarios,
+                "findings": [asdict(f) for f in self.findings], "models": self.models,
+                "learning_curves": bool(self.curves), "machine": self.machine,
+                **({"env_bench": self.env_bench} if self.env_bench else {}), "wall_s": self.wall_s}
+
+
+def scenarios(unseen_leg: Path = UNSEEN_LEG) -> dict[str, dict]:
+    """name -> {"env": env kwargs, "strategy": the oracle pattern's strategy, "models": policy -> model stem,
+    "seeds": env seeds (noisy scenarios only)}."""
+    track = {"task": "track", "muscles": "both", "fcm": "first"}
+    rep = {"task": "repetitive", "muscles": "quadriceps", "fcm": "first", "fatigue": True}
+    out = {"track_S6L": {"env": {**track, "subject": "S6L"}, "strategy": "strategy1", "models": TRACK_MODELS}}
+    for leg in SUBJECTS:
+        out[f"repetitive_fatigue_{leg}"] = {"env": {**rep, "subject": leg}, "strategy": "reduced",
+                                            "models": REPETITIVE_MODELS}
+    out["unseen_track_S10R"] = {"env": {**track, "subject": "S10R"}, "strategy": "strategy1", "models": TRACK_MODELS}
+    out["unseen_repetitive_fatigue_U1"] = {"env": {**rep, "subject": str(unseen_leg)}, "strategy": "reduced",
+                                           "models": REPETITIVE_MODELS}
+    for leg in NOISY_LEGS:  # a real angle sensor: the closed-loop policies over several noise draws
+        out[f"noisy_repetitive_fatigue_{leg}"] = {"env": {**rep, "subject": leg, "obs_noise_deg": NOISE_DEG},
+                                                  "strategy": "reduced", "models": REPETITIVE_MODELS,
+                                                  "seeds": list(range(NOISE_SEEDS))}
+    return out
+
+
+def find_pattern(patterns_dir: Path, subject: str, strategy: str, fcm: str) -> Path:
+    """The synthesised pattern of (subject, strategy) planned on the ``fcm`` leg, found by its metadata."""
+    if not patterns_dir.is_dir():
+        raise Unavailable(f"no synthesised patterns ({patterns_dir} is missing)")
+    for path in sorted(patterns_dir.glob("*.csv")):
+        try:
+            meta = read_protocol(path).metadata
+        except ProtocolError:
+            continue
+        weighting_ok = strategy != "strategy1" or meta.get("weighting", "1") == "1"
+        if (meta.get("subject") == subject and meta.get("strategy") == strategy
+                and meta.get("fcm", "first") == fcm and weighting_ok):
+            return path
+    raise Unavailable(f"no {strategy} pattern for {subject} (fcm {fcm}) in {patterns_dir}")
+
+
+def synthesize_pattern(env, strategy: str) -> OracleReplay:
+    """Run the synthesis now for a leg that has no committed pattern."""
+    try:
+        from fes_gym.synthesis import SynthesisFailed
+    except ImportError as exc:
+        raise Unavailable(f"fes_gym.synthesis is not importable ({exc})") from None
+    try:
+        return OracleReplay.synthesised(env.unwrapped.leg, strategy)
+    except SynthesisFailed as exc:
+        raise Unavailable(str(exc)) from None
+
+
+def make_mpc(env) -> Policy:
+    """The synthesis package's MPC (``fes_gym.synthesis.mpc.MPCController``) behind the policy interface:
+    it plans with the env's nominal leg (fatigue, when on, is a model error it has to absorb) against
+    the env's reference, on the env's control interval."""
+    try:
+        from fes_gym.synthesis.mpc import MPCController
+    except ImportError as exc:
+        raise Unavailable(f"no MPC controller (fes_gym.synthesis.mpc: {exc})") from None
+    from agents.mpc import MPCPolicy
+
+    def build(e):
+        muscles = (0,) if e.muscles == "quadriceps" else (0, 1)
+        return MPCController(e.leg, e.reference_deg, muscles=muscles, control_dt_s=e.control_dt)
+
+    return MPCPolicy(build)
+
+
+def retraining_argv(config: dict, model_path: Path) -> list[str]:
+    """train.py arguments of a short run (20,000 steps, 2 minutes) of the command recorded in a model's
+    JSON config, writing ``model_path``: enough to run the comparison, not to meet a target."""
+    recorded = shlex.split(config.get("command", ""))
+    if recorded[:2] != ["python", "train.py"]:
+        raise Unavailable(f"{model_path.with_suffix('.json')}: no train.py command recorded")
+    argv, skip = [], False
+    for word in recorded[2:]:  # a short run from scratch: no --init-from, nor its value
+        if skip or word == "--init-from":
+            skip = not skip
+            continue
+        argv.append(word)
+    return argv + ["--timesteps", "20000", "--max-minutes", "2", "--name", model_path.stem,
+                   "--out-dir", str(model_path.parent), "--tb-dir", str(model_path.parent / "tb")]
+
+
+def load_agent(path: Path, env, train: Callable[[list[str]], object] | None = None) -> Policy:
+    """The SB3 model at ``path`` for ``env``; where it is missing and ``train`` is given, ``train`` (train.py's
+    main) runs a short version of the command in the JSON config beside it first."""
+    from agents.sb3 import SB3Policy
+
+    config_path = path.with_suffix(".json")
+    if not path.exists() and train is not None and config_path.exists():
+        train(retraining_argv(json.loads(config_path.read_text(encoding="utf-8")), path))
+    if not path.exists():
+        raise Unavailable(f"no committed model {path} (run train.py, or evaluate.py --train-missing)")
+    agent = SB3Policy(path)
+    obs_shape, act_shape = agent.env_observation_shape, agent.model.action_space.shape
+    if obs_shape != env.observation_space.shape or act_shape != env.action_space.shape:
+        raise Unavailable(f"{path.name} expects observations {obs_shape} and actions {act_shape}, "
+                          f"the scenario has {env.observation_space.shape} and {env.action_space.shape}")
+    return agent
+
+
+@dataclass(frozen=True)
+class Sources:
+    """Where the comparison finds what it replays: trained models, committed patterns, and what to do
+    where they are missing (``synthesize``: plan the oracle now; ``train``: train.py's main, for a short
+    model)."""
+
+    models_dir: Path
+    patterns_dir: Path
+    synthesize: bool = True
+    train: Callable[[list[str]], object] | None = None
+
+
+def make_policy(policy_name: str, spec: dict, env, sources: Sources) -> Policy:
+    """The policy ``policy_name`` for the scenario ``spec`` (raises Unavailable, with the reason)."""
+    if policy_name == "oracle":
+        try:
+            pattern = find_pattern(sources.patterns_dir, env.unwrapped.leg.name, spec["strategy"], spec["env"]["fcm"])
+        except Unavailable:
+            if not sources.synthesize:
+                raise
+            return synthesize_pattern(env, spec["strategy"])
+        return OracleReplay.from_protocol(pattern)
+    if policy_name == "MPC":
+        return make_mpc(env)
+    if policy_name == "PID":
+        return PIDPolicy()
+    if policy_name not in spec["models"]:
+        raise Unavailable(f"no {policy_name} model for this task (trained on repetitive only)")
+    return load_agent(sources.models_dir / f"{spec['models'][policy_name]}.zip", env, sources.train)
+
+
+def _plain(v):
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    return round(float(v), 5)
+
+
+def policy_entry(runs: list[tuple[dict, dict]], policy: Policy, wall_s: float) -> dict:
+    """The JSON entry of one policy in one scenario: seed 0's metrics, and over several noise draws the
+    NRMSD of each, its mean and s.d. and the largest PW of all."""
+    metrics = runs[0][0]
+    entry = {"available": True, **{k: _plain(metrics[k]) for k in METRIC_KEYS}}
+    if len(runs) > 1:
+        nrmsd = [m["nrmsd_pct"] for m, _ in runs]
+        entry.update(nrmsd_pct_seeds=[_plain(v) for v in nrmsd], nrmsd_pct_mean=_plain(np.mean(nrmsd)),
+                     nrmsd_pct_sd=_plain(np.std(nrmsd, ddof=1)),
+                     max_pw_q_us=_plain(max(m["max_pw_q_us"] for m, _ in runs)),
+                     max_pw_h_us=_plain(max(m["max_pw_h_us"] for m, _ in runs)))
+    entry["source"] = getattr(policy, "source", "") or getattr(policy, "config", {}).get("command", "")
+    entry["wall_s"] = round(wall_s, 2)
+    return entry
+
+
+def run_scenario(name: str, spec: dict, sources: Sources, policies: Iterable[str] = POLICIES) -> tuple[dict, dict]:
+    """Every policy on the scenario ``spec``: ({"env_kwargs", "policies"}, policy -> seed 0's trajectory)."""
+    env = gym.make(ENV_ID, **spec["env"])
+    leg = env.unwrapped.leg
+    results, trajectories = {}, {}
+    for policy_name in policies:
+        start = time.perf_counter()
+        try:
+            policy = make_policy(policy_name, spec, env, sources)
+            runs = [rollout(env, policy, seed=seed) for seed in spec.get("seeds", [0])]
+        except Unavailable as exc:
+            results[policy_name] = {"available": False, "reason": str(exc)}
+            print(f"  {name:32s} {policy_name:6s} unavailable: {exc}")
+            continue
+        entry = results[policy_name] = policy_entry(runs, policy, time.perf_counter() - start)
+        trajectories[policy_name] = runs[0][1]
+        print(f"  {name:32s} {policy_name:6s} NRMSD {entry['nrmsd_pct']:6.2f} %  E_mus {entry['e_mus']:.3f}  "
+              f"R_co {entry['mean_r_co']:.3f}  max PW {max(entry['max_pw_q_us'], entry['max_pw_h_us']):.0f} us")
+    env.close()
+    scenario = {"env_kwargs": {**spec["env"], "subject": leg.name}, "quadriceps_fcm_n": leg.quadriceps.fcm_n,
+                "policies": results}
+    return scenario, trajectories
+
+
+def sac_track_finding(res: dict, models: dict) -> Finding:
+    """SAC on the nominal track: NRMSD, E_mus against the oracle's, and training wall time."""
+    name = "SAC on nominal track S6L"
+    target = (f"NRMSD <= {SAC_TRACK_NRMSD_PCT:g} %, E_mus <= {SAC_TRACK_EMUS_RATIO:g} x the oracle's, "
+              f"trained in <= {SAC_TRACK_MAX_MINUTES:g} min")
+    track = res["track_S6L"]["policies"]
+    sac, oracle = track["SAC"], track["oracle"]
+    if not sac["available"]:
+        return Finding(name, target, note=sac["reason"])
+    measured = {"nrmsd_pct": sac["nrmsd_pct"]}
+    holds = sac["nrmsd_pct"] <= SAC_TRACK_NRMSD_PCT
+    note = ""
+    if oracle["available"]:
+        measured.update(e_mus=sac["e_mus"], oracle_e_mus=oracle["e_mus"], e_mus_ratio=sac["e_mus"] / oracle["e_mus"])
+        holds = holds and measured["e_mus_ratio"] <= SAC_TRACK_EMUS_RATIO
+    else:
+        holds, note = (None if holds else False), "E_mus ratio not measurable: no oracle pattern"
+    cfg = models.get(SCENARIO_SAC_TRACK)
+    if cfg and "wall_time_s" in cfg:
+        measured.update(train_min=cfg["wall_time_s"] / 60.0, train_steps=cfg.get("timesteps_done"))
+        holds = False if measured["train_min"] > SAC_TRACK_MAX_MINUTES else holds
+    return Finding(name, target, measured, holds, note)
+
+
+def closed_loop_findings(res: dict) -> list[Finding]:
+    """Each closed-loop policy on each leg's repetitive task with fatigue: its NRMSD against the oracle's."""
+    out = []
+    target = f"NRMSD <= {CLOSED_LOOP_NRMSD_RATIO:g} x the open-loop oracle's"
+    for policy in JUDGED_CLOSED_LOOP:
+        for leg in SUBJECTS:
+            pol = res[f"repetitive_fatigue_{leg}"]["policies"]
+            if policy not in pol:
+                continue
+            p, o = pol[policy], pol["oracle"]
+            name = f"{policy}, repetitive + fatigue, {leg}"
+            if not (p["available"] and o["available"]):
+                out.append(Finding(name, target, note="; ".join(x["reason"] for x in (p, o) if not x["available"])))
+                continue
+            ratio = p["nrmsd_pct"] / o["nrmsd_pct"]
+            out.append(Finding(name, target, {"nrmsd_pct": p["nrmsd_pct"], "oracle_nrmsd_pct": o["nrmsd_pct"],
+                                              "ratio": ratio}, ratio <= CLOSED_LOOP_NRMSD_RATIO))
+    return out
+
+
+def findings(res: dict, models: dict | None = None) -> list[Finding]:
+    """Each target against what was measured. ``models`` (stem -> train.py config) adds the SAC track
+    model's training wall time."""
+    return [sac_track_finding(res, models or {}), *closed_loop_findings(res)]
+
+
+def read_models(models_dir: Path) -> tuple[dict, dict]:
+    """(stem -> train.py config, stem -> (env steps, periodic-evaluation return)) of the models in
+    ``models_dir``; a config gets ``best_eval``: where the best periodic evaluation was."""
+    import csv
+
+    models, curves = {}, {}
+    for cfg_path in sorted(models_dir.glob("*.json")):
+        models[cfg_path.stem] = json.loads(cfg_path.read_text(encoding="utf-8"))
+    for stem in models:
+        path = models_dir / f"{stem}_progress.csv"
+        if not path.exists():
+            continue
+        with path.open(encoding="utf-8") as f:
+            rows = [r for r in csv.DictReader(f) if r.get("eval/mean_reward")]
+        if rows:
+            steps = [int(float(r["time/total_timesteps"])) for r in rows]
+            returns = [float(r["eval/mean_reward"]) for r in rows]
+            curves[stem] = (steps, returns)
+            best = int(np.argmax(returns))
+            models[stem]["best_eval"] = {"timesteps": steps[best], "return": returns[best]}
+    return models, curves
+
+
+def machine() -> dict:
+    """The run's CPU cores and torch threads (measured, for the report)."""
+    import torch
+
+    return {"cpu_count": os.cpu_count(), "torch_threads": torch.get_num_threads()}
+
+
+def run_evaluation(command: str, sources: Sources, *, bench: bool = True, only: Iterable[str] | None = None,
+                   policies: Iterable[str] = POLICIES) -> Evaluation:
+    """Run the comparison (``only``: those scenarios; ``policies``: those policies) and judge the targets
+    (where the scenarios they need were run)."""
+    start = time.perf_counter()
+    chosen = scenarios()
+    if only is not None:
+        unknown = sorted(set(only) - set(chosen))
+        if unknown:
+            raise ValueError(f"unknown scenario(s) {', '.join(unknown)}; known: {', '.join(chosen)}")
+        chosen = {n: s for n, s in chosen.items() if n in set(only)}
+    policies = tuple(policies)
+    res, traj = {}, {}
+    for name, spec in chosen.items():
+        res[name], traj[name] = run_scenario(name, spec, sources, policies)
+    models, curves = read_models(sources.models_dir)
+    judged = findings(res, models) if set(scenarios()) <= set(res) and set(POLICIES) <= set(policies) else []
+    env_bench = None
+    if bench:
+        from fes_gym.envs.bench import bench_env
+
+        env_bench = bench_env()
+    return Evaluation(command, res, traj, judged, models, curves, machine(), env_bench,
+                      round(time.perf_counter() - start, 1))

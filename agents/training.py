@@ -1,0 +1,205 @@
+"""Training an SB3 agent on KneeFES-v0 (what ``train.py`` runs): the hyperparameter block with the
+options' overrides, the vector envs, the callbacks, and the model with its JSON config.
+
+``train(options)`` takes train.py's parsed options (``TrainOptions`` names the fields it reads) and
+writes ``<out_dir>/<name>.zip`` (the best periodic evaluation, else the final model),
+``<name>.json`` (command, hyperparameters, wall time, machine) and ``<name>_progress.csv``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import os
+import shutil
+import time
+import warnings
+from argparse import Namespace
+from pathlib import Path
+
+from fes_gym import ENV_ID
+
+# the module prefix makes SubprocVecEnv workers import fes_gym (which registers the env)
+ENV_ID_WITH_MODULE = f"fes_gym:{ENV_ID}"
+CHECKPOINT_EVERY_STEPS = 50_000
+
+
+class HyperparameterError(ValueError):
+    """Hyperparameters the algorithm refuses (a value of the wrong type, an unknown key)."""
+
+
+def parse_overrides(algo: str, items: list[str]) -> dict:
+    """``KEY:VALUE`` strings -> block overrides; a key must be an rl-zoo3 key or a keyword of the algorithm."""
+    import yaml
+
+    from agents.hyperparams import ZOO_ONLY_KEYS
+    from agents.sb3 import ALGOS
+
+    allowed = set(inspect.signature(ALGOS[algo].__init__).parameters) - {"self", "env"}
+    allowed |= set(ZOO_ONLY_KEYS) - {"env_kwargs", "env_wrapper"}  # those two have their own options
+    out = {}
+    for item in items:
+        key, sep, text = item.partition(":")
+        if not sep or not key:
+            raise ValueError(f"expected KEY:VALUE, got {item!r}")
+        if key not in allowed:
+            raise ValueError(f"unknown key {key!r} for {algo}")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            raise ValueError(f"{key}: cannot read value {text!r}") from None
+        if isinstance(value, str):  # YAML 1.1 reads 3e-4 (no dot) as a string
+            try:
+                value = float(value)
+            except ValueError:
+                pass
+        out[key] = value
+    return out
+
+
+def wrapper_class(name: str | None):
+    """The class an rl-zoo3 ``env_wrapper`` entry names (``module.Class``), or None."""
+    if not name:
+        return None
+    import importlib
+
+    module, _, cls = name.rpartition(".")
+    return getattr(importlib.import_module(module), cls)
+
+
+def env_factory(env_id: str, env_kwargs: dict, wrapper=None):
+    """A no-argument maker of one monitored (and wrapped) env, as SB3's vector envs take."""
+    def make():
+        import gymnasium as gym
+        from stable_baselines3.common.monitor import Monitor
+
+        env = Monitor(gym.make(env_id, **env_kwargs))
+        return wrapper(env) if wrapper else env
+    return make
+
+
+def hyperparameter_block(options: Namespace) -> dict:
+    """The algorithm's block of agents/hyperparams.yaml with the options' overrides (recorded in the config)."""
+    from agents.hyperparams import load_block
+
+    block = load_block(options.algo)
+    if options.target_entropy is not None:
+        block["target_entropy"] = options.target_entropy
+    if options.ent_coef is not None:
+        block["ent_coef"] = options.ent_coef
+    if options.env_wrapper is not None:
+        block.pop("env_wrapper", None)
+        if options.env_wrapper != "none":
+            block["env_wrapper"] = options.env_wrapper
+    block.update(options.overrides)
+    return block
+
+
+def make_envs(options: Namespace, env_kwargs: dict, n_envs: int, wrapper):
+    """(training vector env, evaluation vector env, evaluation episodes): with ``randomize``, a fixed
+    evaluation of one episode on each of the five legs at its nominal Fcm."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from fes_gym.subjects import SUBJECTS
+
+    vec_cls = SubprocVecEnv if options.subproc else DummyVecEnv
+    env = make_vec_env(ENV_ID_WITH_MODULE, n_envs=n_envs, seed=options.seed, env_kwargs=env_kwargs,
+                       vec_env_cls=vec_cls, wrapper_class=wrapper)
+    if options.randomize:
+        eval_env = DummyVecEnv([env_factory(ENV_ID_WITH_MODULE, {**env_kwargs, "randomize": False, "subject": leg},
+                                            wrapper) for leg in SUBJECTS])
+        return env, eval_env, len(SUBJECTS)
+    eval_env = make_vec_env(ENV_ID_WITH_MODULE, n_envs=1, seed=options.seed + 10_000, env_kwargs=env_kwargs,
+                            wrapper_class=wrapper)
+    return env, eval_env, 5 if options.task == "random" else 1
+
+
+def make_model(options: Namespace, block: dict, env) -> tuple[object, dict]:
+    """(model, the config of the model it continues or {}): a new model, or ``init_from`` loaded (weights,
+    optimiser, entropy coefficient; a new replay buffer)."""
+    from agents.hyperparams import algo_kwargs
+    from agents.sb3 import ALGOS
+
+    algo_cls = ALGOS[options.algo]
+    if options.init_from:
+        config_path = Path(options.init_from).with_suffix(".json")
+        previous = json.loads(config_path.read_text(encoding="utf-8")) if config_path.exists() else {}
+        return algo_cls.load(options.init_from, env=env, device="cpu", seed=options.seed), previous
+    try:
+        return algo_cls(block["policy"], env, seed=options.seed, verbose=0, device="cpu", **algo_kwargs(block)), {}
+    except (TypeError, ValueError, AssertionError) as exc:  # e.g. a --hyperparams value of the wrong type
+        raise HyperparameterError(f"invalid {options.algo} hyperparameters: {exc}") from None
+
+
+def callbacks(options: Namespace, eval_env, n_eval: int, n_envs: int, run_dir: Path, name: str):
+    from stable_baselines3.common.callbacks import (
+        CallbackList,
+        CheckpointCallback,
+        EvalCallback,
+        ProgressBarCallback,
+    )
+    from tqdm import TqdmExperimentalWarning
+
+    from agents.sb3 import StopAfterWallTime
+
+    # SB3's progress bar is tqdm.rich, which warns that it is experimental on every run
+    warnings.filterwarnings("ignore", category=TqdmExperimentalWarning)
+    out = [EvalCallback(eval_env, n_eval_episodes=n_eval, eval_freq=max(options.eval_freq // n_envs, 1),
+                        best_model_save_path=str(run_dir), log_path=str(run_dir), deterministic=True, verbose=0),
+           CheckpointCallback(save_freq=max(CHECKPOINT_EVERY_STEPS // n_envs, 1),
+                              save_path=str(run_dir / "checkpoints"), name_prefix=name),
+           ProgressBarCallback()]
+    if options.max_minutes:
+        out.append(StopAfterWallTime(options.max_minutes * 60.0))
+    return CallbackList(out)
+
+
+def train(options: Namespace, command: str) -> tuple[Path, dict]:
+    """Train as ``options`` say (train.py's parsed options, ``overrides`` and ``leg_name`` included) and
+    write the model, its progress CSV and its JSON config; returns (the model's path, the config).
+    ``command``: the command line, recorded in the config."""
+    import torch
+    from stable_baselines3.common.logger import configure
+
+    from agents.sb3 import env_kwargs_of
+
+    torch.set_num_threads(options.threads)
+    block = hyperparameter_block(options)
+    timesteps = options.timesteps or int(block["n_timesteps"])
+    n_envs = options.n_envs or int(block.get("n_envs", 1))
+    env_kwargs = env_kwargs_of(options, block.get("env_kwargs"))
+    name = options.name or f"{options.algo}_{options.task}_{options.leg_name}"
+    run_dir, out_dir = Path(options.tb_dir) / name, Path(options.out_dir)
+    wrapper = wrapper_class(block.get("env_wrapper"))
+    env, eval_env, n_eval = make_envs(options, env_kwargs, n_envs, wrapper)
+    try:
+        model, previous = make_model(options, block, env)
+        run_dir.mkdir(parents=True, exist_ok=True)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        model.set_logger(configure(str(run_dir), ["csv", "tensorboard"]))
+        start = time.perf_counter()
+        model.learn(total_timesteps=timesteps, callback=callbacks(options, eval_env, n_eval, n_envs, run_dir, name))
+        wall_s = time.perf_counter() - start
+    finally:
+        env.close()
+        eval_env.close()
+    model.save(run_dir / "final_model")
+    best = run_dir / "best_model.zip"
+    chosen = best if best.exists() else run_dir / "final_model.zip"
+    shutil.copyfile(chosen, out_dir / f"{name}.zip")
+    if (run_dir / "progress.csv").exists():
+        shutil.copyfile(run_dir / "progress.csv", out_dir / f"{name}_progress.csv")
+    config = {
+        "command": command, "algo": options.algo, "env_id": ENV_ID, "env_kwargs": env_kwargs, "seed": options.seed,
+        "n_envs": n_envs, "timesteps_requested": timesteps, "timesteps_done": int(model.num_timesteps),
+        "wall_time_s": round(wall_s, 1), "torch_threads": options.threads, "cpu_count": os.cpu_count(),
+        "saved": "best periodic evaluation" if chosen == best else "final", "hyperparameters": block,
+    }
+    if options.init_from:
+        config["init_from"] = {"model": str(options.init_from), "command": previous.get("command"),
+                               "timesteps_done": previous.get("timesteps_done"),
+                               "wall_time_s": previous.get("wall_time_s")}
+        config["wall_time_total_s"] = round(wall_s + float(previous.get("wall_time_s") or 0.0), 1)
+    (out_dir / f"{name}.json").write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
+    return out_dir / f"{name}.zip", config
