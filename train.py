@@ -5,9 +5,9 @@
 
 The env keywords are the hyperparameter block's ``env_kwargs`` (e.g. the training reward's ``w_co``)
 overridden by the options. Saves ``results/models/<algo>_<task>_<subject>.zip`` (the best model of the
-periodic evaluations) with ``<name>.json`` (the command, hyperparameters, wall time, final evaluation) and ``<name>_progress.csv``
-beside it; TensorBoard logs and checkpoints go to ``results/tb/<name>/`` (not committed). The work is
-``agents.training.train``; this script parses and checks the options.
+periodic evaluations) with ``<name>.json`` (the command, hyperparameters, wall time, machine) and
+``<name>_progress.csv`` beside it; TensorBoard logs and checkpoints go to ``results/tb/<name>/`` (not
+committed). The work is ``agents.training.train``; this script parses and checks the options.
 """
 
 from __future__ import annotations

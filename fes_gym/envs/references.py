@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fes_gym.criteria import quintic, quintic_reference, repetitive_reference, REPETITIVE_CYCLE_S, REPETITIVE_CYCLES
+from fes_gym.criteria import REPETITIVE_CYCLE_S, REPETITIVE_CYCLES, quintic, quintic_reference, repetitive_reference
 from fes_gym.model import LegParams
 from fes_gym.simulate import Stepper
 
