@@ -1,0 +1,492 @@
+"""Identify a leg from recordings: least squares on the fast simulator, with 95 % intervals (SPEC 7).
+
+Command line::
+
+    python -m fes_gym.identify REC.csv [REC.csv ...] --template S6L --out LEG.toml [--report DIR]
+
+What is fitted, each value starting from the template leg (``PARAMETERS`` lists names, units, bounds):
+
+- the joint: gravity torque K, viscosity B, and the angle sensor's zero (a measurement effect, reported
+  apart); the inertia J is held: the angle alone shows only the ratios of torques to J (SPEC 7);
+- per stimulated muscle: force scale Fcm (Kcm follows it, SPEC 3), recruitment slope c2 and inflexion
+  c3 (Eq. 3), calcium rates Uc, Ur (Eq. 4), an electromechanical delay, and how the stimulation
+  current moves the recruitment curve.
+
+The current acts through the charge per pulse: a pulse at current I recruits like a pulse of
+``PW (I / I_ref)^gamma`` at the reference current ``I_ref`` (the first recording's), which moves the
+curve of Eq. 3 exactly as ``c2 -> c2 (I / I_ref)^gamma, c3 -> c3 (I_ref / I)^gamma``. ``gamma = 1``
+(charge, a plausible value) is held unless the recordings hold two currents for that muscle.
+
+The delay shifts the muscle's PW command in time (linearly interpolated, so the fit is smooth in it).
+A parameter whose 95 % interval is wider than its value is held at the template's value and the fit
+redone; intervals come from the Jacobian at the optimum, the residual variance inflated by the
+residual's integrated autocorrelation time (samples of a recording are not independent).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from fes_gym.cli import ArgumentParser, UsageError, check_output_files, run
+from fes_gym.criteria import nrmsd
+from fes_gym.io import Protocol, read_protocol
+from fes_gym.model import PW_SAFETY_LIMIT_US, LegParams
+from fes_gym.simulate import simulate
+from fes_gym.subjects import load_subject
+
+MUSCLES = ("quadriceps", "hamstrings")
+CURRENT_KEYS = {"quadriceps": "current_quadriceps_ma", "hamstrings": "current_hamstrings_ma"}  # recording metadata
+
+# name -> (unit, lower bound, upper bound); muscle names are prefixed "quadriceps." / "hamstrings."
+JOINT_PARAMETERS = {
+    "inertia_kgm2": ("kg m^2", 1e-3, 5.0),
+    "static_torque_nm": ("N m", 0.05, 100.0),
+    "viscosity_nms": ("N m s/rad", 0.0, 20.0),
+    "sensor_offset_deg": ("deg", -30.0, 30.0),
+}
+MUSCLE_PARAMETERS = {
+    "fcm_n": ("N", 5.0, 5000.0),
+    "c2": ("1", 0.5, 80.0),
+    "c3": ("fraction of pw_scale_us", 0.01, 2.0),
+    "uc_per_s": ("1/s", 1.0, 100.0),
+    "ur_per_s": ("1/s", 0.3, 60.0),
+    "delay_s": ("s", 0.0, 0.25),
+    "current_exponent": ("1", 0.0, 5.0),
+}
+PARAMETERS = {**JOINT_PARAMETERS, **{f"{m}.{k}": v for m in MUSCLES for k, v in MUSCLE_PARAMETERS.items()}}
+# parameters that may be 0, fitted as (value + c) / c: name -> c
+ADDITIVE = {"sensor_offset_deg": 1.0, "quadriceps.delay_s": 0.02, "hamstrings.delay_s": 0.02}
+CHARGE_EXPONENT = 1.0  # recruitment follows the charge per pulse (plausible value)
+WHY_INERTIA = "the angle alone shows only the ratios of torques to inertia: J held at the template's value"
+CORRELATION_REPORTED = 0.8
+FD_STEP = 1e-3  # forward-difference step in scaled parameters (all of order 1; the model is not smooth below)
+
+
+class IdentifyError(ValueError):
+    """Recordings or a template that cannot be identified from; the message is one line."""
+
+
+@dataclass
+class IdentifyResult:
+    """What ``identify`` found, in the style of ``scipy.optimize.OptimizeResult``.
+
+    leg: the identified leg at the reference currents (``reference_current_ma``), loadable everywhere.
+    values: every parameter of ``PARAMETERS`` (unit in ``units``), free or held.
+    ci95: name -> (lo, hi), the 95 % interval of each free parameter (held ones: absent).
+    fixed: name -> why, for every parameter held (the inertia, unstimulated muscles, unpinned values).
+    correlations: (a, b, r) for the free parameters whose estimates correlate above |0.8|.
+    nrmsd_pct: Eq. 19 over all recordings, each against its measured range (root mean square of the per-recording values);
+    per_recording_nrmsd_pct: name -> Eq. 19 of each recording.
+    noise_floor_deg: the measurement noise read from the angles' second differences (white-noise estimate).
+    sensor_offset_deg: measured = model + offset (the sensor's zero; a measurement effect, not physics).
+    reference_current_ma: muscle -> current the leg's recruitment curve refers to (None: not recorded).
+    model_deg: per recording, the identified model's angle as the sensor would read it (offset added).
+    autocorrelation_factor: the residual's integrated autocorrelation time (samples), by which variances were inflated.
+    rounds: the fits run (one more each time a parameter had to be held); nfev: simulations in all.
+    """
+
+    leg: LegParams
+    values: dict[str, float]
+    ci95: dict[str, tuple[float, float]]
+    fixed: dict[str, str]
+    units: dict[str, str]
+    correlations: list[tuple[str, str, float]]
+    nrmsd_pct: float
+    per_recording_nrmsd_pct: dict[str, float]
+    noise_floor_deg: float
+    sensor_offset_deg: float
+    reference_current_ma: dict[str, float | None]
+    model_deg: list[np.ndarray]
+    recordings: list[str]
+    template: str
+    autocorrelation_factor: float = 1.0
+    rounds: int = 0
+    nfev: int = 0
+    success: bool = True
+    message: str = ""
+    extra: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        """The SPEC 7 ``identify.json`` content."""
+        params = {}
+        for name, value in self.values.items():
+            ci = self.ci95.get(name)
+            params[name] = {"value": value, "unit": self.units[name], "ci95": list(ci) if ci else None,
+                            "fixed": name in self.fixed, "why": self.fixed.get(name, "")}
+        return {
+            "recordings": self.recordings,
+            "template": self.template,
+            "parameters": params,
+            "correlations": [[a, b, round(r, 3)] for a, b, r in self.correlations],
+            "fit": {"nrmsd_pct": self.nrmsd_pct, "per_recording": self.per_recording_nrmsd_pct,
+                    "noise_floor_deg": self.noise_floor_deg},
+            "measurement": {"sensor_offset_deg": self.sensor_offset_deg},
+            "reference_current_ma": self.reference_current_ma,
+            "pw_scale_us": self.leg.extra.get("pw_scale_us", _pw_scale(self.leg)),
+            "autocorrelation_factor": self.autocorrelation_factor,
+            "rounds": self.rounds,
+            "nfev": self.nfev,
+        }
+
+
+def _pw_scale(leg: LegParams) -> float:
+    return float(getattr(leg, "pw_scale_us", leg.pw_max_us))
+
+
+def _with_pw_scale(leg: LegParams, scale_us: float) -> LegParams:
+    """The leg with Eq. 3's normalisation at scale_us (the recordings' largest PW)."""
+    if hasattr(leg, "pw_scale_us"):
+        return replace(leg, pw_scale_us=scale_us)
+    return replace(leg, pw_max_us=scale_us, extra={**leg.extra, "pw_scale_us": scale_us})
+
+
+def _simulate_recorded(leg: LegParams, t_s: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray) -> np.ndarray:
+    """Knee angle (deg) of the leg under a recording's PW, taken as recorded (SPEC 1: may exceed 420 us)."""
+    try:
+        return simulate(leg, t_s, pw_q_us, pw_h_us, recorded_pw=True).theta_deg
+    except TypeError:  # a simulator whose PW check is the leg's PW_max: the scale already covers the recording
+        return simulate(leg, t_s, pw_q_us, pw_h_us).theta_deg
+
+
+def recording_currents(rec: Protocol) -> dict[str, float | None]:
+    """Per muscle, the stimulation current (mA) from the recording's metadata (None: not recorded)."""
+    out: dict[str, float | None] = {}
+    for m, key in CURRENT_KEYS.items():
+        text = rec.metadata.get(key)
+        if text is None or text == "":
+            out[m] = None
+            continue
+        try:
+            out[m] = float(text.removesuffix("mA").strip())
+        except ValueError:
+            raise IdentifyError(f"{rec.path}: metadata key '{key}' = {text!r}: not a current in mA") from None
+        if not math.isfinite(out[m]) or out[m] < 0:
+            raise IdentifyError(f"{rec.path}: metadata key '{key}' = {text!r}: must be a current >= 0 mA")
+    return out
+
+
+def leg_with(template: LegParams, values: dict[str, float]) -> LegParams:
+    """The template leg with the joint and muscle values of ``values`` (unknown names are ignored)."""
+    muscles = {}
+    for m in MUSCLES:
+        mus = getattr(template, m)
+        changes = {k: values[f"{m}.{k}"] for k in ("fcm_n", "c2", "c3", "uc_per_s", "ur_per_s") if f"{m}.{k}" in values}
+        muscles[m] = replace(mus, **changes)
+    joint = {k: values[k] for k in ("inertia_kgm2", "static_torque_nm", "viscosity_nms") if k in values}
+    leg = replace(template, **joint, **muscles)
+    fcm_q = leg.quadriceps.fcm_n
+    return replace(leg, fcm_first_n=fcm_q, fcm_updated_n=fcm_q, fcm="first")
+
+
+def leg_at_currents(leg: LegParams, currents_ma: dict[str, float | None], reference_ma: dict[str, float | None],
+                    exponents: dict[str, float]) -> LegParams:
+    """The leg as stimulated at ``currents_ma``: Eq. 3's curve moved by the charge ratio (module docstring)."""
+    muscles = {}
+    for m in MUSCLES:
+        cur, ref = currents_ma.get(m), reference_ma.get(m)
+        mus = getattr(leg, m)
+        if cur and ref and cur != ref:
+            f = (cur / ref) ** exponents[m]
+            mus = replace(mus, c2=mus.c2 * f, c3=mus.c3 / f)
+        muscles[m] = mus
+    return replace(leg, **muscles)
+
+
+def delayed_pw(t_s: np.ndarray, pw_us: np.ndarray, delay_s: float) -> np.ndarray:
+    """The PW command arriving delay_s later, linearly interpolated between samples (smooth in the delay)."""
+    if delay_s <= 0.0:
+        return pw_us
+    return np.interp(t_s - delay_s, t_s, pw_us, left=0.0)
+
+
+def model_angle(template: LegParams, values: dict[str, float], rec: Protocol,
+                reference_ma: dict[str, float | None]) -> np.ndarray:
+    """The identified model's angle for one recording, as its sensor reads it (offset added)."""
+    leg = leg_with(template, values)
+    exps = {m: values[f"{m}.current_exponent"] for m in MUSCLES}
+    leg = leg_at_currents(leg, recording_currents(rec), reference_ma, exps)
+    pw_q = delayed_pw(rec.t_s, rec.pw_q_us, values["quadriceps.delay_s"])
+    pw_h = delayed_pw(rec.t_s, rec.pw_h_us, values["hamstrings.delay_s"])
+    return _simulate_recorded(leg, rec.t_s, pw_q, pw_h) + values["sensor_offset_deg"]
+
+
+def template_values(template: LegParams) -> dict[str, float]:
+    """Every parameter of ``PARAMETERS`` at the template's value (no delay, no offset, charge exponent)."""
+    values = {"inertia_kgm2": template.inertia_kgm2, "static_torque_nm": template.static_torque_nm,
+              "viscosity_nms": template.viscosity_nms, "sensor_offset_deg": 0.0}
+    for m in MUSCLES:
+        mus = getattr(template, m)
+        values.update({f"{m}.fcm_n": mus.fcm_n, f"{m}.c2": mus.c2, f"{m}.c3": mus.c3, f"{m}.uc_per_s": mus.uc_per_s,
+                       f"{m}.ur_per_s": mus.ur_per_s, f"{m}.delay_s": 0.0, f"{m}.current_exponent": CHARGE_EXPONENT})
+    return values
+
+
+def noise_floor_deg(angle_deg: np.ndarray) -> float:
+    """White measurement noise from second differences (var 6 sigma^2), robust to the motion (median)."""
+    d2 = np.diff(np.asarray(angle_deg, float), 2)
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
+
+
+def _initial_fixed(recs: list[Protocol], currents: list[dict]) -> dict[str, str]:
+    fixed = {"inertia_kgm2": WHY_INERTIA}
+    for m in MUSCLES:
+        col = "pw_q_us" if m == "quadriceps" else "pw_h_us"
+        if not any((getattr(r, col) > 0).any() for r in recs):
+            for k in MUSCLE_PARAMETERS:
+                fixed[f"{m}.{k}"] = f"the {m} is not stimulated in any recording: held at the template's value"
+            continue
+        levels = {c[m] for c, r in zip(currents, recs) if (getattr(r, col) > 0).any() and c[m] is not None}
+        if len(levels) < 2:
+            fixed[f"{m}.current_exponent"] = (f"the recordings hold {'one current' if levels else 'no current'} for the "
+                                              f"{m}: recruitment scaled by the charge per pulse (plausible value)")
+    return fixed
+
+
+class _Problem:
+    """The weighted residual of all recordings as a function of the free parameters, in scaled units."""
+
+    def __init__(self, template, values, free, recs, reference_ma, progress):
+        self.template, self.base, self.free, self.recs = template, dict(values), list(free), recs
+        self.reference_ma, self.progress = reference_ma, progress
+        self.shift = np.array([ADDITIVE.get(n, 0.0) for n in self.free])
+        self.scale = np.array([ADDITIVE.get(n) or abs(values[n]) or 1.0 for n in self.free])
+        self.weights = [1.0 / (np.ptp(r.knee_angle_deg) * math.sqrt(r.t_s.size)) for r in recs]
+        self.nfev = 0
+        self._cache: tuple[bytes, np.ndarray] | None = None
+
+    def values(self, u: np.ndarray) -> dict[str, float]:
+        v = dict(self.base)
+        v.update({n: float(x) for n, x in zip(self.free, u * self.scale - self.shift)})
+        return v
+
+    def to_u(self, values: dict[str, float]) -> np.ndarray:
+        return np.array([(values[n] + s) / c for n, s, c in zip(self.free, self.shift, self.scale)])
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        lo = np.array([(PARAMETERS[n][1] + s) / c for n, s, c in zip(self.free, self.shift, self.scale)])
+        hi = np.array([(PARAMETERS[n][2] + s) / c for n, s, c in zip(self.free, self.shift, self.scale)])
+        return lo, hi
+
+    def residual(self, u: np.ndarray) -> np.ndarray:
+        key = u.tobytes()
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        v = self.values(u)
+        parts = [w * (model_angle(self.template, v, r, self.reference_ma) - r.knee_angle_deg)
+                 for w, r in zip(self.weights, self.recs)]
+        res = np.concatenate(parts)
+        if not np.all(np.isfinite(res)):
+            res = np.full_like(res, 1e3)  # a diverged simulation: far worse than any real fit
+        self.nfev += 1
+        self._cache = (key, res)
+        if self.progress and self.nfev % 50 == 0:
+            self.progress(f"{self.nfev} simulations, NRMSD {100 * math.sqrt(np.sum(res ** 2) / len(self.recs)):.2f} %")
+        return res
+
+    def jacobian(self, u: np.ndarray) -> np.ndarray:
+        r0 = self.residual(u)
+        lo, hi = self.bounds()
+        jac = np.empty((r0.size, u.size))
+        for k in range(u.size):
+            step = FD_STEP if u[k] + FD_STEP <= hi[k] else -FD_STEP
+            uk = u.copy()
+            uk[k] += step
+            jac[:, k] = (self.residual(uk) - r0) / step
+        return jac
+
+
+def _autocorrelation_time(parts: list[np.ndarray]) -> float:
+    """Integrated autocorrelation time of the residuals (samples), sample-weighted over recordings;
+    the sum stops at the first lag whose autocorrelation falls below 0.05 (Sokal-style window)."""
+    taus, sizes = [], []
+    for r in parts:
+        r = r - r.mean()
+        n = r.size
+        spec = np.fft.rfft(r, 2 * n)
+        acf = np.fft.irfft(spec * np.conj(spec))[:n]
+        if acf[0] <= 0:
+            continue
+        rho = acf / acf[0]
+        below = np.flatnonzero(rho < 0.05)
+        stop = int(below[0]) if below.size else n
+        taus.append(max(1.0, 1.0 + 2.0 * float(np.sum(rho[1:stop]))))
+        sizes.append(n)
+    return float(np.average(taus, weights=sizes)) if taus else 1.0
+
+
+def _intervals(prob: _Problem, sol) -> tuple[dict, np.ndarray, float]:
+    """95 % intervals (natural units) and the correlation matrix of the free parameters at the optimum."""
+    jac = sol.jac
+    n_res, n_par = jac.shape
+    s2 = 2.0 * sol.cost / max(n_res - n_par, 1)
+    sizes = np.cumsum([r.t_s.size for r in prob.recs])[:-1]
+    tau = _autocorrelation_time(np.split(sol.fun, sizes))
+    cov_u = np.linalg.pinv(jac.T @ jac) * s2 * tau
+    sd_u = np.sqrt(np.clip(np.diag(cov_u), 0.0, None))
+    values = prob.values(sol.x)
+    ci = {}
+    for k, name in enumerate(prob.free):
+        half = 1.96 * sd_u[k] * prob.scale[k]
+        ci[name] = (values[name] - half, values[name] + half)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov_u / np.outer(sd_u, sd_u)
+    return ci, np.nan_to_num(corr), tau
+
+
+def _fit_round(prob: _Problem, start: dict[str, float]):
+    lo, hi = prob.bounds()
+    u0 = np.clip(prob.to_u(start), lo + 1e-9, hi - 1e-9)
+    return least_squares(prob.residual, u0, jac=prob.jacobian, bounds=(lo, hi), method="trf",
+                         x_scale=1.0, xtol=1e-6, ftol=1e-8, gtol=1e-8, max_nfev=60)
+
+
+def _unpinned(ci: dict, values: dict, fixed: dict) -> tuple[str, str] | None:
+    """The free parameter whose interval is widest against its value, when wider than it (else None)."""
+    worst, worst_ratio = None, 1.0
+    for name, (lo, hi) in ci.items():
+        if name in fixed or name in ADDITIVE:
+            continue
+        ratio = (hi - lo) / max(abs(values[name]), 1e-12)
+        if not math.isfinite(ratio) or ratio > worst_ratio:
+            worst, worst_ratio = name, ratio if math.isfinite(ratio) else math.inf
+    if worst is None:
+        return None
+    lo, hi = ci[worst]
+    return worst, (f"95 % interval [{lo:.4g}, {hi:.4g}] is wider than the value {values[worst]:.4g}: the recordings "
+                   "cannot pin it (it trades off with others), so it is held at the template's value")
+
+
+def _check_recordings(recs: list[Protocol]) -> float:
+    """Refuse what cannot be fitted; return the common stimulation frequency (Hz) or nan if none is recorded."""
+    if not recs:
+        raise IdentifyError("no recordings given")
+    freqs = set()
+    for r in recs:
+        if r.knee_angle_deg is None:
+            raise IdentifyError(f"{r.path}: no 'knee_angle_deg' values: identification needs the measured angle")
+        if np.ptp(r.knee_angle_deg) <= 0:
+            raise IdentifyError(f"{r.path}: the knee angle never moves: nothing to identify from")
+        if not ((r.pw_q_us > 0).any() or (r.pw_h_us > 0).any()):
+            raise IdentifyError(f"{r.path}: no pulse delivered (every PW is 0): nothing to identify from")
+        if "frequency_hz" in r.metadata:
+            try:
+                freqs.add(float(r.metadata["frequency_hz"]))
+            except ValueError:
+                raise IdentifyError(f"{r.path}: metadata key 'frequency_hz' = {r.metadata['frequency_hz']!r}: "
+                                    "not a number") from None
+    if len(freqs) > 1:
+        raise IdentifyError(f"recordings at different stimulation frequencies ({sorted(freqs)} Hz): identify one leg "
+                            "per frequency")
+    return freqs.pop() if freqs else math.nan
+
+
+def _as_recording(item: Protocol | str | Path) -> Protocol:
+    if isinstance(item, Protocol):
+        return item
+    try:
+        return read_protocol(item, recording=True)
+    except TypeError:  # a reader without recordings above 420 us
+        return read_protocol(item)
+
+
+def _start_values(base: LegParams, recs: list[Protocol], start: dict[str, float] | None) -> dict[str, float]:
+    """Template values, the sensor zero read off the samples before the first pulse, then ``start``."""
+    values = template_values(base)
+    rest = []
+    for r in recs:
+        first = np.flatnonzero((r.pw_q_us > 0) | (r.pw_h_us > 0))[0]
+        if first > 0:
+            rest.append(float(np.median(r.knee_angle_deg[:first])) - math.degrees(base.theta0_rad))
+    values["sensor_offset_deg"] = float(np.median(rest)) if rest else 0.0
+    for name, v in (start or {}).items():
+        if name not in PARAMETERS:
+            raise IdentifyError(f"unknown parameter {name!r} in start (allowed: {', '.join(PARAMETERS)})")
+        values[name] = float(v)
+    return values
+
+
+def _fit(base, values, fixed, recs, reference_ma, progress, max_rounds):
+    """Least squares, then hold the worst-pinned parameter at the template's value and refit, until
+    every free interval is narrower than its value (or ``max_rounds``)."""
+    template = template_values(base)
+    nfev = 0
+    for rounds in range(1, max_rounds + 1):
+        free = [n for n in PARAMETERS if n not in fixed]
+        prob = _Problem(base, values, free, recs, reference_ma, progress)
+        if progress:
+            progress(f"round {rounds}: {len(free)} free parameters")
+        sol = _fit_round(prob, values)
+        nfev += prob.nfev
+        values = prob.values(sol.x)
+        ci, corr, tau = _intervals(prob, sol)
+        bad = _unpinned(ci, values, fixed)
+        if bad is None or rounds == max_rounds:
+            return values, ci, corr, tau, free, rounds, nfev, sol
+        fixed[bad[0]] = bad[1]
+        values[bad[0]] = template[bad[0]]
+        if progress:
+            progress(f"holding {bad[0]}: {bad[1]}")
+    raise AssertionError("unreachable")
+
+
+def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str | None = None,
+             start: dict[str, float] | None = None, max_rounds: int = 6, progress=None) -> IdentifyResult:
+    """Fit a leg to recordings (SPEC 5 files or ``Protocol`` objects with the measured angle).
+
+    template: the leg the fit starts from and whose unpinned values it keeps (name, .toml or LegParams).
+    start: values to start from instead of the template's (names of ``PARAMETERS``).
+    progress: a callable taking one line of text (None: silent). Returns an ``IdentifyResult``.
+    """
+    recs = [_as_recording(r) for r in recordings]
+    freq = _check_recordings(recs)
+    base = load_subject(template)
+    if math.isfinite(freq):
+        base = replace(base, frequency_hz=freq)
+    pw_top = max(max(r.pw_q_us.max(), r.pw_h_us.max()) for r in recs)
+    base = _with_pw_scale(base, max(_pw_scale(base), float(pw_top)))
+    currents = [recording_currents(r) for r in recs]
+    reference_ma = {m: next((c[m] for c, r in zip(currents, recs) if c[m] is not None
+                             and (getattr(r, "pw_q_us" if m == "quadriceps" else "pw_h_us") > 0).any()), None)
+                    for m in MUSCLES}
+    fixed = _initial_fixed(recs, currents)
+    values = _start_values(base, recs, start)
+    values, ci, corr, tau, free, rounds, nfev, sol = _fit(base, values, fixed, recs, reference_ma, progress,
+                                                          max_rounds)
+    models = [model_angle(base, values, r, reference_ma) for r in recs]
+    names = [Path(r.path).name if r.path else f"recording {k + 1}" for k, r in enumerate(recs)]
+    per = {n: nrmsd(mdl, r.knee_angle_deg) for n, mdl, r in zip(names, models, recs)}
+    correlations = [(free[i], free[j], float(corr[i, j])) for i in range(len(free)) for j in range(i + 1, len(free))
+                    if abs(corr[i, j]) > CORRELATION_REPORTED]
+    leg = replace(leg_with(base, values), name=name or base.name, source="",
+                  notes=_leg_notes(base, values, fixed, reference_ma, names))
+    return IdentifyResult(
+        leg=leg, values=values, ci95=ci, fixed=dict(fixed), units={n: PARAMETERS[n][0] for n in PARAMETERS},
+        correlations=sorted(correlations, key=lambda c: -abs(c[2])),
+        nrmsd_pct=float(math.sqrt(np.mean(np.square(list(per.values()))))), per_recording_nrmsd_pct=per,
+        noise_floor_deg=float(np.median([noise_floor_deg(r.knee_angle_deg) for r in recs])),
+        sensor_offset_deg=values["sensor_offset_deg"], reference_current_ma=reference_ma, model_deg=models,
+        recordings=[r.path for r in recs], template=str(template if not isinstance(template, LegParams) else template.name),
+        autocorrelation_factor=tau, rounds=rounds, nfev=nfev, success=bool(sol.success), message=str(sol.message),
+    )
+
+
+def _leg_notes(base: LegParams, values: dict, fixed: dict, reference_ma: dict, names: list[str]) -> str:
+    parts = [f"identified by fes_gym.identify from {', '.join(names)} (template {base.name})"]
+    for m in MUSCLES:
+        if f"{m}.delay_s" not in fixed:
+            parts.append(f"{m} electromechanical delay {1e3 * values[m + '.delay_s']:.0f} ms (not a leg key: "
+                         "see identify.json)")
+        if reference_ma[m]:
+            parts.append(f"{m} recruitment at {reference_ma[m]:g} mA")
+    parts.append(f"sensor zero offset {values['sensor_offset_deg']:+.2f} deg (a measurement effect, not in the leg)")
+    return "; ".join(parts)
