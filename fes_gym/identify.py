@@ -25,7 +25,6 @@ residual's integrated autocorrelation time (samples of a recording are not indep
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -237,15 +236,15 @@ def noise_floor_deg(angle_deg: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
 
 
-def _initial_fixed(recs: list[Protocol], currents: list[dict]) -> dict[str, str]:
+def _initial_fixed(recs: list[Protocol]) -> dict[str, str]:
     fixed = {"inertia_kgm2": WHY_INERTIA}
+    currents = [recording_currents(r) for r in recs]
     for m in MUSCLES:
-        col = "pw_q_us" if m == "quadriceps" else "pw_h_us"
-        if not any((getattr(r, col) > 0).any() for r in recs):
+        if not any(stimulates(r, m) for r in recs):
             for k in MUSCLE_PARAMETERS:
                 fixed[f"{m}.{k}"] = f"the {m} is not stimulated in any recording: held at the template's value"
             continue
-        levels = {c[m] for c, r in zip(currents, recs) if (getattr(r, col) > 0).any() and c[m] is not None}
+        levels = {c[m] for c, r in zip(currents, recs) if stimulates(r, m) and c[m] is not None}
         if len(levels) < 2:
             fixed[f"{m}.current_exponent"] = (f"the recordings hold {'one current' if levels else 'no current'} for the "
                                               f"{m}: recruitment scaled by the charge per pulse (plausible value)")
@@ -399,15 +398,32 @@ def _as_recording(item: Protocol | str | Path) -> Protocol:
         return read_protocol(item)
 
 
-def _start_values(base: LegParams, recs: list[Protocol], start: dict[str, float] | None) -> dict[str, float]:
-    """Template values, the sensor zero read off the samples before the first pulse, then ``start``."""
-    values = template_values(base)
+def stimulates(rec: Protocol, muscle: str) -> bool:
+    """Whether the recording delivers any pulse to the muscle."""
+    return bool(((rec.pw_q_us if muscle == "quadriceps" else rec.pw_h_us) > 0).any())
+
+
+def reference_currents(recs: list[Protocol]) -> dict[str, float | None]:
+    """Per muscle, the current of the first recording that stimulates it (None: none recorded)."""
+    currents = [recording_currents(r) for r in recs]
+    return {m: next((c[m] for c, r in zip(currents, recs) if c[m] is not None and stimulates(r, m)), None)
+            for m in MUSCLES}
+
+
+def rest_offset_deg(recs: list[Protocol], theta0_deg: float) -> float:
+    """The sensor zero as the samples before the first pulse read it (median over recordings; 0 if none)."""
     rest = []
     for r in recs:
         first = np.flatnonzero((r.pw_q_us > 0) | (r.pw_h_us > 0))[0]
         if first > 0:
-            rest.append(float(np.median(r.knee_angle_deg[:first])) - math.degrees(base.theta0_rad))
-    values["sensor_offset_deg"] = float(np.median(rest)) if rest else 0.0
+            rest.append(float(np.median(r.knee_angle_deg[:first])) - theta0_deg)
+    return float(np.median(rest)) if rest else 0.0
+
+
+def _start_values(base: LegParams, recs: list[Protocol], start: dict[str, float] | None) -> dict[str, float]:
+    """Template values, the sensor zero read off the samples before the first pulse, then ``start``."""
+    values = template_values(base)
+    values["sensor_offset_deg"] = rest_offset_deg(recs, math.degrees(base.theta0_rad))
     for name, v in (start or {}).items():
         if name not in PARAMETERS:
             raise IdentifyError(f"unknown parameter {name!r} in start (allowed: {', '.join(PARAMETERS)})")
@@ -454,16 +470,13 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
         base = replace(base, frequency_hz=freq)
     pw_top = max(max(r.pw_q_us.max(), r.pw_h_us.max()) for r in recs)
     base = _with_pw_scale(base, max(_pw_scale(base), float(pw_top)))
-    currents = [recording_currents(r) for r in recs]
-    reference_ma = {m: next((c[m] for c, r in zip(currents, recs) if c[m] is not None
-                             and (getattr(r, "pw_q_us" if m == "quadriceps" else "pw_h_us") > 0).any()), None)
-                    for m in MUSCLES}
-    fixed = _initial_fixed(recs, currents)
+    reference_ma = reference_currents(recs)
+    fixed = _initial_fixed(recs)
     values = _start_values(base, recs, start)
     values, ci, corr, tau, free, rounds, nfev, sol = _fit(base, values, fixed, recs, reference_ma, progress,
                                                           max_rounds)
     models = [model_angle(base, values, r, reference_ma) for r in recs]
-    names = [Path(r.path).name if r.path else f"recording {k + 1}" for k, r in enumerate(recs)]
+    names = recording_names(recs)
     per = {n: nrmsd(mdl, r.knee_angle_deg) for n, mdl, r in zip(names, models, recs)}
     correlations = [(free[i], free[j], float(corr[i, j])) for i in range(len(free)) for j in range(i + 1, len(free))
                     if abs(corr[i, j]) > CORRELATION_REPORTED]
@@ -480,6 +493,14 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
     )
 
 
+def recording_names(recs: list[Protocol]) -> list[str]:
+    """A short, unique name per recording: the file name, else its path, else its position."""
+    names = [Path(r.path).name if r.path else f"recording {k + 1}" for k, r in enumerate(recs)]
+    if len(set(names)) < len(names):
+        names = [r.path or f"recording {k + 1}" for k, r in enumerate(recs)]
+    return names if len(set(names)) == len(names) else [f"{k + 1}: {n}" for k, n in enumerate(names)]
+
+
 def _leg_notes(base: LegParams, values: dict, fixed: dict, reference_ma: dict, names: list[str]) -> str:
     parts = [f"identified by fes_gym.identify from {', '.join(names)} (template {base.name})"]
     for m in MUSCLES:
@@ -490,3 +511,133 @@ def _leg_notes(base: LegParams, values: dict, fixed: dict, reference_ma: dict, n
             parts.append(f"{m} recruitment at {reference_ma[m]:g} mA")
     parts.append(f"sensor zero offset {values['sensor_offset_deg']:+.2f} deg (a measurement effect, not in the leg)")
     return "; ".join(parts)
+
+
+_MUSCLE_FILE_KEYS = ("moment_arm_m", "lext_m", "lc0_m", "l0_m", "kcm_per_fcm", "ks_n_per_m", "uc_per_s", "ur_per_s",
+                     "tau_c_s", "tau_r_s", "b", "c1", "c2", "c3")
+
+
+def leg_toml(leg: LegParams) -> str:
+    """A SPEC 3 leg file holding every value of ``leg`` explicitly (no formula left to the loader)."""
+    lines = [f"# Leg {leg.name}: {leg.notes}" if leg.notes else f"# Leg {leg.name}",
+             "# Values not fitted are the template's (SPEC 3 plausible values unless the template says otherwise).",
+             f"name = {json.dumps(leg.name)}"]
+    if leg.notes:
+        lines.append(f"notes = {json.dumps(leg.notes)}")
+    top = {"mass_kg": leg.mass_kg, "height_m": leg.height_m, "theta0_deg": math.degrees(leg.theta0_rad),
+           "pw_max_us": min(leg.pw_max_us, PW_SAFETY_LIMIT_US), "pw_scale_us": _pw_scale(leg),
+           "frequency_hz": leg.frequency_hz}
+    lines += [f"{k} = {float(v)!r}" for k, v in top.items()]
+    lines += ["", "[joint]", f"inertia_kgm2 = {leg.inertia_kgm2!r}", f"static_torque_nm = {leg.static_torque_nm!r}",
+              f"viscosity_nms = {leg.viscosity_nms!r}"]
+    for m in MUSCLES:
+        mus = getattr(leg, m)
+        lines += ["", f"[{m}]"]
+        if m == "quadriceps":
+            lines += [f"fcm_first_n = {mus.fcm_n!r}", f"fcm_updated_n = {mus.fcm_n!r}"]
+        else:
+            lines.append(f"fcm_n = {mus.fcm_n!r}")
+        lines += [f"{k} = {float(getattr(mus, k))!r}" for k in _MUSCLE_FILE_KEYS]
+    return "\n".join(lines) + "\n"
+
+
+def _write_atomic(path: Path, data: str | bytes) -> None:
+    """Write to a temp file beside ``path`` and move it into place (never a partial file)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data.encode("utf-8") if isinstance(data, str) else data)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_leg_toml(result: IdentifyResult | LegParams, path: str | Path) -> Path:
+    """Write the identified leg as a SPEC 3 file, atomically; ``load_subject(path)`` reads it back."""
+    leg = result.leg if isinstance(result, IdentifyResult) else result
+    path = Path(path)
+    _write_atomic(path, leg_toml(leg))
+    return path
+
+
+def write_identify_json(result: IdentifyResult, path: str | Path) -> Path:
+    """Write SPEC 7's ``identify.json``, atomically."""
+    path = Path(path)
+    _write_atomic(path, json.dumps(result.to_json(), indent=2) + "\n")
+    return path
+
+
+def figure_png(result: IdentifyResult, index: int, rec: Protocol) -> bytes:
+    """Measured vs identified angle of one recording, the residual below, as PNG bytes."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    model = result.model_deg[index]
+    name = list(result.per_recording_nrmsd_pct)[index]
+    fig, (ax, ax_res, ax_pw) = plt.subplots(3, 1, figsize=(10, 7), sharex=True,
+                                            gridspec_kw={"height_ratios": [3, 1.2, 1.2]})
+    ax.plot(rec.t_s, rec.knee_angle_deg, color="k", lw=1.0, label="measured")
+    ax.plot(rec.t_s, model, color="C0", lw=1.0, label="identified model")
+    ax.set_ylabel("knee angle (deg)\n0 = full extension")
+    ax.invert_yaxis()
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"{name}: NRMSD {result.per_recording_nrmsd_pct[name]:.2f} % (Eq. 19, over the measured range)")
+    ax_res.plot(rec.t_s, rec.knee_angle_deg - model, color="C3", lw=0.8)
+    ax_res.axhline(0.0, color="0.6", lw=0.5)
+    ax_res.set_ylabel("measured -\nmodel (deg)")
+    ax_pw.plot(rec.t_s, rec.pw_q_us, color="C1", lw=0.8, label="quadriceps")
+    ax_pw.plot(rec.t_s, rec.pw_h_us, color="C2", lw=0.8, label="hamstrings")
+    ax_pw.set_ylabel("PW (us,\nas recorded)")
+    ax_pw.set_xlabel("time (s)")
+    ax_pw.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def main(argv=None) -> int:
+    parser = ArgumentParser(prog="python -m fes_gym.identify",
+                            description="Fit a leg to recordings (SPEC 5 CSV with knee_angle_deg) by least squares "
+                                        "on the fast simulator; write the leg file and identify.json (SPEC 7).")
+    parser.add_argument("recordings", nargs="+", help="SPEC 5 recordings (PW up to 1000 us taken as recorded)")
+    parser.add_argument("--template", default="S6L", help="leg to start from (S6L S7L S9R S9L S10R or a .toml file)")
+    parser.add_argument("--out", required=True, help="leg file to write (.toml)")
+    parser.add_argument("--name", help="the identified leg's name (default: the --out file's stem)")
+    parser.add_argument("--report", help="folder for identify.json and a figure per recording (default: "
+                                         "identify.json beside --out)")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    if out.suffix != ".toml":
+        raise UsageError(f"--out {args.out!r}: a leg file must end in .toml")
+    check_output_files(args.out)
+    report = Path(args.report) if args.report else None
+    if report is not None and report.exists() and not report.is_dir():
+        raise UsageError(f"--report {args.report!r}: exists and is not a folder")
+    recs = [_as_recording(p) for p in args.recordings]
+    load_subject(args.template)  # a bad template fails before the fit
+    res = identify(recs, args.template, name=args.name or out.stem,
+                   progress=lambda line: print(f"identify: {line}", file=sys.stderr, flush=True))
+    figures = {f"fit_{k + 1}_{Path(r.path).stem}.png": figure_png(res, k, r) for k, r in enumerate(recs)} if report else {}
+    if report is not None:
+        report.mkdir(parents=True, exist_ok=True)
+    json_path = (report or out.parent) / "identify.json"
+    write_leg_toml(res, out)
+    write_identify_json(res, json_path)
+    for fname, png in figures.items():
+        _write_atomic(report / fname, png)
+    print(f"{out}: leg {res.leg.name}, NRMSD {res.nrmsd_pct:.2f} % over {len(recs)} recording(s) "
+          f"({', '.join(f'{k} {v:.2f} %' for k, v in res.per_recording_nrmsd_pct.items())}); "
+          f"{len(res.ci95)} parameters fitted, {len(res.fixed)} held; {json_path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run(main, prog="python -m fes_gym.identify"))
