@@ -24,7 +24,7 @@ from scipy.optimize import least_squares
 
 from fes_gym.criteria import nrmsd
 from fes_gym.identify import (
-    CHARGE_EXPONENT, MUSCLES, _as_recording, _check_recordings, delayed_pw, recording_currents, recording_names,
+    CHARGE_EXPONENT, MUSCLES, _as_recording, _check_recordings, recording_currents, recording_names,
     reference_currents, rest_offset_deg, stimulates,
 )
 from fes_gym.io import Protocol
@@ -122,7 +122,7 @@ def simulate_hammerstein(params: dict[str, float], t_s, pw_q_us, pw_h_us=None, *
     for j, m in enumerate(MUSCLES):
         cur, ref = (currents_ma or {}).get(m), (reference_current_ma or {}).get(m)
         charge = (cur / ref) ** CHARGE_EXPONENT if cur and ref else 1.0
-        pw = delayed_pw(t, pws[m], params[f"{m}.delay_s"]) * charge
+        pw = np.interp(t - params[f"{m}.delay_s"], t, pws[m], left=0.0) * charge  # smooth in the delay
         drive[:, j] = _sigmoid(pw, params[f"{m}.c2"], params[f"{m}.c3"], pw_scale_us)
     gains = np.array([params[f"{m}.gain_per_s2"] for m in MUSCLES])
     taus = np.array([params[f"{m}.tau_s"] for m in MUSCLES])
@@ -145,6 +145,11 @@ def identify_hammerstein(recordings, *, theta0_deg: float = 90.0, progress=None)
     currents = [recording_currents(r) for r in recs]
     reference = reference_currents(recs)
     params["sensor_offset_deg"] = rest_offset_deg(recs, theta0_deg)
+    for m, sign in (("quadriceps", 1.0), ("hamstrings", -1.0)):  # start where full recruitment holds the largest swing
+        swings = [np.max(sign * (theta0_deg + params["sensor_offset_deg"] - r.knee_angle_deg)) for r in recs
+                  if stimulates(r, m)]
+        if swings:
+            params[f"{m}.gain_per_s2"] = max(params["w2_per_s2"] * math.sin(math.radians(min(max(swings), 80.0))), 0.5)
     weights = [1.0 / (np.ptp(r.knee_angle_deg) * math.sqrt(r.t_s.size)) for r in recs]
     shift = np.array([1.0 if n in ("sensor_offset_deg", "b_per_s") or n.endswith("delay_s") else 0.0 for n in free])
 

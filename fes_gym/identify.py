@@ -17,7 +17,8 @@ The current acts through the charge per pulse: a pulse at current I recruits lik
 curve of Eq. 3 exactly as ``c2 -> c2 (I / I_ref)^gamma, c3 -> c3 (I_ref / I)^gamma``. ``gamma = 1``
 (charge, a plausible value) is held unless the recordings hold two currents for that muscle.
 
-The delay shifts the muscle's PW command in time (linearly interpolated, so the fit is smooth in it).
+The delay shifts the simulated angle in time when one muscle is stimulated (smooth in the delay), and
+with two, the later muscle's PW command by the difference (see ``model_angle``).
 A parameter whose 95 % interval is wider than its value is held at the template's value and the fit
 redone; intervals come from the Jacobian at the optimum, the residual variance inflated by the
 residual's integrated autocorrelation time (samples of a recording are not independent).
@@ -174,6 +175,11 @@ def recording_currents(rec: Protocol) -> dict[str, float | None]:
     return out
 
 
+def stimulates(rec: Protocol, muscle: str) -> bool:
+    """Whether the recording delivers any pulse to the muscle."""
+    return bool(((rec.pw_q_us if muscle == "quadriceps" else rec.pw_h_us) > 0).any())
+
+
 def leg_with(template: LegParams, values: dict[str, float]) -> LegParams:
     """The template leg with the joint and muscle values of ``values`` (unknown names are ignored)."""
     muscles = {}
@@ -202,21 +208,36 @@ def leg_at_currents(leg: LegParams, currents_ma: dict[str, float | None], refere
 
 
 def delayed_pw(t_s: np.ndarray, pw_us: np.ndarray, delay_s: float) -> np.ndarray:
-    """The PW command arriving delay_s later, linearly interpolated between samples (smooth in the delay)."""
+    """The PW command arriving delay_s later, linearly interpolated between samples; an instant next to a
+    sample without a pulse gets none (an interpolated sliver of a pulse would restart Eq. 5's phase)."""
     if delay_s <= 0.0:
         return pw_us
-    return np.interp(t_s - delay_s, t_s, pw_us, left=0.0)
+    x = (t_s - delay_s - t_s[0]) / (t_s[1] - t_s[0])
+    k = np.floor(x).astype(np.int64)
+    lo, hi = np.clip(k, 0, pw_us.size - 1), np.clip(k + 1, 0, pw_us.size - 1)
+    frac = x - k
+    out = pw_us[lo] * (1.0 - frac) + pw_us[hi] * frac
+    return np.where((k < 0) | (pw_us[lo] <= 0.0) | (pw_us[hi] <= 0.0), 0.0, out)
 
 
 def model_angle(template: LegParams, values: dict[str, float], rec: Protocol,
                 reference_ma: dict[str, float | None]) -> np.ndarray:
-    """The identified model's angle for one recording, as its sensor reads it (offset added)."""
+    """The identified model's angle for one recording, as its sensor reads it (offset added).
+
+    The delay the stimulated muscles share shifts the simulated angle (the model starts at rest and is
+    time-invariant, so this is exact and smooth in the delay); what one muscle has beyond the other
+    shifts its PW command (``delayed_pw``)."""
     leg = leg_with(template, values)
     exps = {m: values[f"{m}.current_exponent"] for m in MUSCLES}
     leg = leg_at_currents(leg, recording_currents(rec), reference_ma, exps)
-    pw_q = delayed_pw(rec.t_s, rec.pw_q_us, values["quadriceps.delay_s"])
-    pw_h = delayed_pw(rec.t_s, rec.pw_h_us, values["hamstrings.delay_s"])
-    return _simulate_recorded(leg, rec.t_s, pw_q, pw_h) + values["sensor_offset_deg"]
+    delays = {m: values[f"{m}.delay_s"] for m in MUSCLES}
+    common = min((delays[m] for m in MUSCLES if stimulates(rec, m)), default=0.0)
+    pw_q = delayed_pw(rec.t_s, rec.pw_q_us, delays["quadriceps"] - common)
+    pw_h = delayed_pw(rec.t_s, rec.pw_h_us, delays["hamstrings"] - common)
+    theta = _simulate_recorded(leg, rec.t_s, pw_q, pw_h)
+    if common > 0.0:
+        theta = np.interp(rec.t_s - common, rec.t_s, theta, left=theta[0])
+    return theta + values["sensor_offset_deg"]
 
 
 def template_values(template: LegParams) -> dict[str, float]:
@@ -396,11 +417,6 @@ def _as_recording(item: Protocol | str | Path) -> Protocol:
         return read_protocol(item, recording=True)
     except TypeError:  # a reader without recordings above 420 us
         return read_protocol(item)
-
-
-def stimulates(rec: Protocol, muscle: str) -> bool:
-    """Whether the recording delivers any pulse to the muscle."""
-    return bool(((rec.pw_q_us if muscle == "quadriceps" else rec.pw_h_us) > 0).any())
 
 
 def reference_currents(recs: list[Protocol]) -> dict[str, float | None]:

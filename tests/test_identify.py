@@ -1,0 +1,168 @@
+"""Identification (SPEC 7) on recordings simulated at 50 Hz from a known leg, seen through a noisy, offset sensor."""
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fes_gym.identify import identify, leg_at_currents, main, model_angle, template_values, write_leg_toml
+from fes_gym.io import Protocol, write_protocol
+from fes_gym.model.equations import recruitment
+from fes_gym.simulate import simulate
+from fes_gym.subjects import load_subject
+
+NOISE_DEG = 0.1
+OFFSET_DEG = 1.5
+DELAY_SAMPLES = {"quadriceps": 4, "hamstrings": 2}  # 40 and 20 ms at 100 Hz: whole pulse periods at 50 Hz
+
+
+def true_leg():
+    leg = replace(load_subject("S6L"), frequency_hz=50.0, static_torque_nm=8.0, viscosity_nms=0.35)
+    return replace(leg, quadriceps=replace(leg.quadriceps, fcm_n=320.0, c2=10.0, c3=0.55, uc_per_s=12.0),
+                   hamstrings=replace(leg.hamstrings, fcm_n=150.0, c2=12.0, c3=0.5, uc_per_s=18.0))
+
+
+def ramps(plateaus_us, dt_s=0.01):
+    """1 s rest, then per plateau 0.5 s up, 1 s hold, 0.5 s down, 1.5 s rest (a recruitment-curve trial)."""
+    t = np.arange(0.0, 1.0 + 3.5 * len(plateaus_us), dt_s)
+    pw = np.zeros_like(t)
+    for k, level in enumerate(plateaus_us):
+        u = t - 1.0 - 3.5 * k
+        pw += level * np.clip(np.minimum(u / 0.5, (2.0 - u) / 0.5), 0.0, 1.0)
+    return np.round(t, 6), np.round(pw)
+
+
+def recorded(leg, muscle, rng, path="", plateaus=(150, 250, 350, 420), current_ma=30.0):
+    """A recording of one muscle's ramps: the true delay, sensor offset and white noise."""
+    t, pw = ramps(plateaus)
+    n = DELAY_SAMPLES[muscle]
+    late = np.concatenate([np.zeros(n), pw[:-n]])
+    zero = np.zeros_like(t)
+    pw_q, pw_h = (late, zero) if muscle == "quadriceps" else (zero, late)
+    theta = simulate(leg, t, pw_q, pw_h).theta_deg + OFFSET_DEG + rng.normal(0.0, NOISE_DEG, t.size)
+    meta = {"frequency_hz": "50", f"current_{muscle}_ma": f"{current_ma:g}"}
+    cmd_q, cmd_h = (pw, zero) if muscle == "quadriceps" else (zero, pw)
+    return Protocol(t, cmd_q, cmd_h, theta, metadata=meta, path=path or f"{muscle}.csv")
+
+
+@pytest.fixture(scope="module")
+def session():
+    rng = np.random.default_rng(7)
+    leg = true_leg()
+    recs = [recorded(leg, "quadriceps", rng), recorded(leg, "hamstrings", rng)]
+    return leg, recs, identify(recs, "S6L")
+
+
+def truth(leg):
+    v = template_values(leg)
+    v.update({"sensor_offset_deg": OFFSET_DEG, "quadriceps.delay_s": 0.04, "hamstrings.delay_s": 0.02})
+    return v
+
+
+def test_recovers_the_leg_within_its_intervals(session):
+    leg, _, res = session
+    true = truth(leg)
+    assert len(res.ci95) >= 10
+    inside = [lo <= true[name] <= hi for name, (lo, hi) in res.ci95.items()]
+    assert sum(inside) >= len(inside) - 1  # 95 % intervals: one of a dozen or so may miss
+    for name, (lo, hi) in res.ci95.items():  # and none by more than its own width
+        assert abs(true[name] - res.values[name]) < (hi - lo), (name, true[name], lo, hi)
+    for name in ("static_torque_nm", "quadriceps.fcm_n", "quadriceps.c3", "hamstrings.c3"):
+        assert name in res.ci95  # pinned by these recordings
+        assert abs(res.values[name] - true[name]) < 0.05 * true[name]
+    assert abs(res.sensor_offset_deg - OFFSET_DEG) < 0.05
+    assert "inertia_kgm2" in res.fixed and "ratios" in res.fixed["inertia_kgm2"]
+    assert all(res.values[n] == pytest.approx(true[n]) for n in res.fixed if n != "inertia_kgm2")
+
+
+def test_nrmsd_is_the_noise(session):
+    _, recs, res = session
+    for name, rec in zip(res.per_recording_nrmsd_pct, recs):
+        floor_pct = 100.0 * NOISE_DEG / np.ptp(rec.knee_angle_deg)
+        assert floor_pct * 0.9 < res.per_recording_nrmsd_pct[name] < floor_pct * 1.1
+    assert res.noise_floor_deg == pytest.approx(NOISE_DEG, rel=0.15)
+    assert res.autocorrelation_factor < 1.5  # a right model leaves white residuals
+
+
+def test_leg_file_loads_and_reproduces_the_fit(session, tmp_path):
+    _, recs, res = session
+    path = write_leg_toml(res, tmp_path / "fitted.toml")
+    leg = load_subject(str(path))
+    assert leg.frequency_hz == 50.0
+    assert leg.quadriceps.c2 == res.values["quadriceps.c2"]
+    assert leg.hamstrings.fcm_n == res.values["hamstrings.fcm_n"]
+    assert leg.static_torque_nm == res.values["static_torque_nm"]
+    again = model_angle(leg, res.values, recs[0], res.reference_current_ma)
+    assert np.max(np.abs(again - res.model_deg[0])) < 1e-9
+    doc = res.to_json()
+    assert set(doc) >= {"recordings", "template", "parameters", "correlations", "fit", "measurement"}
+    assert doc["parameters"]["inertia_kgm2"]["fixed"] is True and doc["parameters"]["inertia_kgm2"]["why"]
+    assert doc["parameters"]["static_torque_nm"]["ci95"][0] < doc["parameters"]["static_torque_nm"]["value"]
+    assert all(abs(r) > 0.8 for _, _, r in doc["correlations"])
+
+
+def test_current_moves_the_recruitment_curve_as_the_charge():
+    leg = true_leg()
+    moved = leg_at_currents(leg, {"quadriceps": 36.0, "hamstrings": None}, {"quadriceps": 30.0, "hamstrings": 20.0},
+                            {"quadriceps": 1.0, "hamstrings": 1.0})
+    p, q = leg.to_array(), moved.to_array()
+    for pw in (80.0, 200.0, 300.0):
+        assert recruitment(pw, q, 0) == pytest.approx(recruitment(pw * 36.0 / 30.0, p, 0), rel=1e-12)
+    assert moved.hamstrings == leg.hamstrings
+
+
+def test_unstimulated_muscle_is_held(session):
+    leg, recs, _ = session
+    res = identify(recs[:1], "S6L", max_rounds=1)
+    assert all(n in res.fixed and "not stimulated" in res.fixed[n] for n in res.values if n.startswith("hamstrings."))
+    assert "current_exponent" in " ".join(n for n in res.fixed if n.startswith("quadriceps."))
+
+
+def test_command_line_writes_leg_json_and_figures(tmp_path):
+    rng = np.random.default_rng(3)
+    rec = recorded(true_leg(), "quadriceps", rng, plateaus=(200, 420))
+    src = tmp_path / "rec.csv"
+    write_protocol(src, rec.t_s, rec.pw_q_us, rec.pw_h_us, knee_angle_deg=rec.knee_angle_deg, metadata=rec.metadata)
+    out, report = tmp_path / "leg.toml", tmp_path / "report"
+    assert main([str(src), "--template", "S6L", "--out", str(out), "--report", str(report)]) == 0
+    doc = json.loads((report / "identify.json").read_text())
+    assert doc["fit"]["per_recording"]["rec.csv"] < 5.0
+    assert load_subject(str(out)).name == "leg"
+    assert (report / "fit_1_rec.png").stat().st_size > 10_000
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "fes_gym.identify", *args], cwd=cwd, capture_output=True, text=True,
+                          env={"PYTHONPATH": str(Path(__file__).resolve().parents[1]), "NUMBA_NUM_THREADS": "1",
+                               "PATH": "/usr/bin:/bin"})
+
+
+@pytest.mark.parametrize("case", ["missing", "no_angle", "frequencies", "not_toml", "template", "no_pulse"])
+def test_bad_input_one_line_exit_2_no_output(tmp_path, case):
+    t = np.round(np.arange(0.0, 2.0, 0.01), 6)
+    pw = np.where(t > 0.5, 300.0, 0.0)
+    good = tmp_path / "a.csv"
+    write_protocol(good, t, pw, knee_angle_deg=90.0 - 0.01 * pw, metadata={"frequency_hz": "50"})
+    args = [str(good), "--out", str(tmp_path / "leg.toml")]
+    if case == "missing":
+        args[0] = str(tmp_path / "nope.csv")
+    elif case == "no_angle":
+        write_protocol(good, t, pw, metadata={"frequency_hz": "50"})
+    elif case == "frequencies":
+        other = tmp_path / "b.csv"
+        write_protocol(other, t, pw, knee_angle_deg=90.0 - 0.01 * pw, metadata={"frequency_hz": "20"})
+        args.insert(1, str(other))
+    elif case == "not_toml":
+        args[-1] = str(tmp_path / "leg.txt")
+    elif case == "template":
+        args += ["--template", "S99"]
+    elif case == "no_pulse":
+        write_protocol(good, t, 0 * pw, knee_angle_deg=90.0 + np.sin(t), metadata={"frequency_hz": "50"})
+    proc = _cli(*args, cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    assert not (tmp_path / "leg.toml").exists() and not (tmp_path / "identify.json").exists()
