@@ -85,7 +85,7 @@ class IdentifyResult:
     ci95: name -> (lo, hi), the 95 % interval of each free parameter (held ones: absent).
     fixed: name -> why, for every parameter held (the inertia, unstimulated muscles, unpinned values).
     correlations: (a, b, r) for the free parameters whose estimates correlate above |0.8|.
-    nrmsd_pct: Eq. 19 over all recordings, each against its measured range (root mean square of the per-recording values);
+    nrmsd_pct: Eq. 19 over all recordings (root mean square of the per-recording values, each over its measured range);
     per_recording_nrmsd_pct: name -> Eq. 19 of each recording.
     noise_floor_deg: the measurement noise read from the angles' second differences (white-noise estimate).
     sensor_offset_deg: measured = model + offset (the sensor's zero; a measurement effect, not physics).
@@ -267,8 +267,9 @@ def _initial_fixed(recs: list[Protocol]) -> dict[str, str]:
             continue
         levels = {c[m] for c, r in zip(currents, recs) if stimulates(r, m) and c[m] is not None}
         if len(levels) < 2:
-            fixed[f"{m}.current_exponent"] = (f"the recordings hold {'one current' if levels else 'no current'} for the "
-                                              f"{m}: recruitment scaled by the charge per pulse (plausible value)")
+            held = "one current" if levels else "no current"
+            fixed[f"{m}.current_exponent"] = (f"the recordings hold {held} for the {m}: recruitment scaled by the "
+                                              "charge per pulse (plausible value)")
     return fixed
 
 
@@ -504,7 +505,7 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
         nrmsd_pct=float(math.sqrt(np.mean(np.square(list(per.values()))))), per_recording_nrmsd_pct=per,
         noise_floor_deg=float(np.median([noise_floor_deg(r.knee_angle_deg) for r in recs])),
         sensor_offset_deg=values["sensor_offset_deg"], reference_current_ma=reference_ma, model_deg=models,
-        recordings=[r.path for r in recs], template=str(template if not isinstance(template, LegParams) else template.name),
+        recordings=[r.path for r in recs], template=template.name if isinstance(template, LegParams) else str(template),
         autocorrelation_factor=tau, rounds=rounds, nfev=nfev, success=bool(sol.success), message=str(sol.message),
     )
 
@@ -641,13 +642,13 @@ def main(argv=None) -> int:
     load_subject(args.template)  # a bad template fails before the fit
     res = identify(recs, args.template, name=args.name or out.stem,
                    progress=lambda line: print(f"identify: {line}", file=sys.stderr, flush=True))
-    figures = {f"fit_{k + 1}_{Path(r.path).stem}.png": figure_png(res, k, r) for k, r in enumerate(recs)} if report else {}
+    figures = {f"fit_{k + 1}_{Path(r.path).stem}.png": figure_png(res, k, r) for k, r in enumerate(recs)}
     if report is not None:
         report.mkdir(parents=True, exist_ok=True)
     json_path = (report or out.parent) / "identify.json"
     write_leg_toml(res, out)
     write_identify_json(res, json_path)
-    for fname, png in figures.items():
+    for fname, png in figures.items() if report is not None else ():
         _write_atomic(report / fname, png)
     print(f"{out}: leg {res.leg.name}, NRMSD {res.nrmsd_pct:.2f} % over {len(recs)} recording(s) "
           f"({', '.join(f'{k} {v:.2f} %' for k, v in res.per_recording_nrmsd_pct.items())}); "
