@@ -132,38 +132,25 @@ class IdentifyResult:
                     "noise_floor_deg": self.noise_floor_deg},
             "measurement": {"sensor_offset_deg": self.sensor_offset_deg},
             "reference_current_ma": self.reference_current_ma,
-            "pw_scale_us": self.leg.extra.get("pw_scale_us", _pw_scale(self.leg)),
+            "pw_scale_us": self.leg.pw_scale_us,
             "autocorrelation_factor": self.autocorrelation_factor,
             "rounds": self.rounds,
             "nfev": self.nfev,
         }
 
 
-def _pw_scale(leg: LegParams) -> float:
-    return float(getattr(leg, "pw_scale_us", leg.pw_max_us))
-
-
-def _with_pw_scale(leg: LegParams, scale_us: float) -> LegParams:
-    """The leg with Eq. 3's normalisation at scale_us (the recordings' largest PW)."""
-    if hasattr(leg, "pw_scale_us"):
-        return replace(leg, pw_scale_us=scale_us)
-    return replace(leg, pw_max_us=scale_us, extra={**leg.extra, "pw_scale_us": scale_us})
-
-
 def _simulate_recorded(leg: LegParams, t_s: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray) -> np.ndarray:
     """Knee angle (deg) of the leg under a recording's PW, taken as recorded (SPEC 1: may exceed 420 us)."""
-    try:
-        return simulate(leg, t_s, pw_q_us, pw_h_us, recorded_pw=True).theta_deg
-    except TypeError:  # a simulator whose PW check is the leg's PW_max: the scale already covers the recording
-        return simulate(leg, t_s, pw_q_us, pw_h_us).theta_deg
+    return simulate(leg, t_s, pw_q_us, pw_h_us, recorded_pw=True).theta_deg
 
 
 def recording_currents(rec: Protocol) -> dict[str, float | None]:
-    """Per muscle, the stimulation current (mA) from the recording's metadata (None: not recorded)."""
+    """Per muscle, the stimulation current (mA) from the recording's metadata (None: not recorded, or
+    several levels such as ``"28, 30 (changed during the trial)"``, which no one current stands for)."""
     out: dict[str, float | None] = {}
     for m, key in CURRENT_KEYS.items():
-        text = rec.metadata.get(key)
-        if text is None or text == "":
+        text = rec.metadata.get(key, "").strip()
+        if text == "" or "," in text:
             out[m] = None
             continue
         try:
@@ -412,12 +399,7 @@ def _check_recordings(recs: list[Protocol]) -> float:
 
 
 def _as_recording(item: Protocol | str | Path) -> Protocol:
-    if isinstance(item, Protocol):
-        return item
-    try:
-        return read_protocol(item, recording=True)
-    except TypeError:  # a reader without recordings above 420 us
-        return read_protocol(item)
+    return item if isinstance(item, Protocol) else read_protocol(item, recording=True)
 
 
 def reference_currents(recs: list[Protocol]) -> dict[str, float | None]:
@@ -486,7 +468,7 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
     if math.isfinite(freq):
         base = replace(base, frequency_hz=freq)
     pw_top = max(max(r.pw_q_us.max(), r.pw_h_us.max()) for r in recs)
-    base = _with_pw_scale(base, max(_pw_scale(base), float(pw_top)))
+    base = replace(base, pw_scale_us=max(base.pw_scale_us, float(pw_top)))  # Eq. 3's scale covers the recordings
     reference_ma = reference_currents(recs)
     fixed = _initial_fixed(recs)
     values = _start_values(base, recs, start)
@@ -542,7 +524,7 @@ def leg_toml(leg: LegParams) -> str:
     if leg.notes:
         lines.append(f"notes = {json.dumps(leg.notes)}")
     top = {"mass_kg": leg.mass_kg, "height_m": leg.height_m, "theta0_deg": math.degrees(leg.theta0_rad),
-           "pw_max_us": min(leg.pw_max_us, PW_SAFETY_LIMIT_US), "pw_scale_us": _pw_scale(leg),
+           "pw_max_us": min(leg.pw_max_us, PW_SAFETY_LIMIT_US), "pw_scale_us": leg.pw_scale_us,
            "frequency_hz": leg.frequency_hz}
     lines += [f"{k} = {float(v)!r}" for k, v in top.items()]
     lines += ["", "[joint]", f"inertia_kgm2 = {leg.inertia_kgm2!r}", f"static_torque_nm = {leg.static_torque_nm!r}",

@@ -43,7 +43,7 @@ def recorded(leg, muscle, rng, path="", plateaus=(150, 250, 350, 420), current_m
     late = np.concatenate([np.zeros(n), pw[:-n]])
     zero = np.zeros_like(t)
     pw_q, pw_h = (late, zero) if muscle == "quadriceps" else (zero, late)
-    theta = simulate(leg, t, pw_q, pw_h).theta_deg + OFFSET_DEG + rng.normal(0.0, NOISE_DEG, t.size)
+    theta = simulate(leg, t, pw_q, pw_h, recorded_pw=True).theta_deg + OFFSET_DEG + rng.normal(0.0, NOISE_DEG, t.size)
     meta = {"frequency_hz": "50", f"current_{muscle}_ma": f"{current_ma:g}"}
     cmd_q, cmd_h = (pw, zero) if muscle == "quadriceps" else (zero, pw)
     return Protocol(t, cmd_q, cmd_h, theta, metadata=meta, path=path or f"{muscle}.csv")
@@ -124,14 +124,19 @@ def test_unstimulated_muscle_is_held(session):
 
 def test_command_line_writes_leg_json_and_figures(tmp_path):
     rng = np.random.default_rng(3)
-    rec = recorded(true_leg(), "quadriceps", rng, plateaus=(200, 420))
+    leg = true_leg()
+    rec = recorded(leg, "quadriceps", rng, plateaus=(200, 350, 500))  # another stimulator's 500 us, as recorded
     src = tmp_path / "rec.csv"
-    write_protocol(src, rec.t_s, rec.pw_q_us, rec.pw_h_us, knee_angle_deg=rec.knee_angle_deg, metadata=rec.metadata)
+    write_protocol(src, rec.t_s, rec.pw_q_us, rec.pw_h_us, knee_angle_deg=rec.knee_angle_deg, metadata=rec.metadata,
+                   recorded_pw=True)
     out, report = tmp_path / "leg.toml", tmp_path / "report"
     assert main([str(src), "--template", "S6L", "--out", str(out), "--report", str(report)]) == 0
     doc = json.loads((report / "identify.json").read_text())
-    assert doc["fit"]["per_recording"]["rec.csv"] < 5.0
-    assert load_subject(str(out)).name == "leg"
+    assert doc["fit"]["per_recording"]["rec.csv"] < 1.1 * 100 * NOISE_DEG / np.ptp(rec.knee_angle_deg)
+    fitted = load_subject(str(out))
+    assert fitted.name == "leg" and fitted.pw_max_us <= 420.0 and fitted.pw_scale_us == 500.0
+    # Eq. 3 normalised by 500 us instead of 420: the same curve
+    assert fitted.quadriceps.c3 * 500.0 == pytest.approx(leg.quadriceps.c3 * 420.0, rel=0.02)
     assert (report / "fit_1_rec.png").stat().st_size > 10_000
 
 
