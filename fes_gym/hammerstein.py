@@ -24,8 +24,8 @@ from scipy.optimize import least_squares
 
 from fes_gym.criteria import nrmsd
 from fes_gym.identify import (
-    CHARGE_EXPONENT, MUSCLES, _as_recording, _check_recordings, recording_currents, recording_names,
-    reference_currents, rest_offset_deg, stimulates,
+    CHARGE_EXPONENT, MUSCLES, _as_recording, _check_recordings, measured_samples, recording_currents,
+    recording_names, reference_currents, rest_offset_deg, stimulates,
 )
 from fes_gym.io import Protocol
 
@@ -150,7 +150,8 @@ def identify_hammerstein(recordings, *, theta0_deg: float = 90.0, progress=None)
                   if stimulates(r, m)]
         if swings:
             params[f"{m}.gain_per_s2"] = max(params["w2_per_s2"] * math.sin(math.radians(min(max(swings), 80.0))), 0.5)
-    weights = [1.0 / (np.ptp(r.knee_angle_deg) * math.sqrt(r.t_s.size)) for r in recs]
+    masks = [measured_samples(r) for r in recs]
+    weights = [1.0 / (np.ptp(r.knee_angle_deg[k]) * math.sqrt(k.sum())) for r, k in zip(recs, masks)]
     shift = np.array([1.0 if n in ("sensor_offset_deg", "b_per_s") or n.endswith("delay_s") else 0.0 for n in free])
 
     def values(u):
@@ -161,8 +162,8 @@ def identify_hammerstein(recordings, *, theta0_deg: float = 90.0, progress=None)
     def residual(u):
         v = values(u)
         parts = [w * (simulate_hammerstein(v, r.t_s, r.pw_q_us, r.pw_h_us, pw_scale_us=scale_us, theta0_deg=theta0_deg,
-                                           currents_ma=c, reference_current_ma=reference) - r.knee_angle_deg)
-                 for w, r, c in zip(weights, recs, currents)]
+                                           currents_ma=c, reference_current_ma=reference) - r.knee_angle_deg)[k]
+                 for w, r, c, k in zip(weights, recs, currents, masks)]
         res = np.concatenate(parts)
         return res if np.all(np.isfinite(res)) else np.full_like(res, 1e3)
 
@@ -176,7 +177,7 @@ def identify_hammerstein(recordings, *, theta0_deg: float = 90.0, progress=None)
     fitted = values(sol.x)
     models = [simulate_hammerstein(fitted, r.t_s, r.pw_q_us, r.pw_h_us, pw_scale_us=scale_us, theta0_deg=theta0_deg,
                                    currents_ma=c, reference_current_ma=reference) for r, c in zip(recs, currents)]
-    per = {n: nrmsd(mdl, r.knee_angle_deg) for n, mdl, r in zip(recording_names(recs), models, recs)}
+    per = {n: nrmsd(mdl[k], r.knee_angle_deg[k]) for n, mdl, r, k in zip(recording_names(recs), models, recs, masks)}
     return HammersteinResult(
         params=fitted, units={n: s[0] for n, s in specs.items()}, pw_scale_us=scale_us, theta0_deg=theta0_deg,
         reference_current_ma=reference, nrmsd_pct=float(math.sqrt(np.mean(np.square(list(per.values()))))),

@@ -45,6 +45,7 @@ from fes_gym.simulate import simulate
 from fes_gym.subjects import load_subject
 
 MUSCLES = ("quadriceps", "hamstrings")
+GAPS_KEY = "angle_gaps_s"  # recording metadata: spans without a measured angle
 CURRENT_KEYS = {"quadriceps": "current_quadriceps_ma", "hamstrings": "current_hamstrings_ma"}  # recording metadata
 
 # name -> (unit, lower bound, upper bound); muscle names are prefixed "quadriceps." / "hamstrings."
@@ -86,7 +87,7 @@ class IdentifyResult:
     fixed: name -> why, for every parameter held (the inertia, unstimulated muscles, unpinned values).
     correlations: (a, b, r) for the free parameters whose estimates correlate above |0.8|.
     nrmsd_pct: Eq. 19 over all recordings (root mean square of the per-recording values, each over its measured range);
-    per_recording_nrmsd_pct: name -> Eq. 19 of each recording.
+    per_recording_nrmsd_pct: name -> Eq. 19 of each recording, over its measured samples (``measured_samples``).
     noise_floor_deg: the measurement noise read from the angles' second differences (white-noise estimate).
     sensor_offset_deg: measured = model + offset (the sensor's zero; a measurement effect, not physics).
     reference_current_ma: muscle -> current the leg's recruitment curve refers to (None: not recorded).
@@ -160,6 +161,23 @@ def recording_currents(rec: Protocol) -> dict[str, float | None]:
         if not math.isfinite(out[m]) or out[m] < 0:
             raise IdentifyError(f"{rec.path}: metadata key '{key}' = {text!r}: must be a current >= 0 mA")
     return out
+
+
+def measured_samples(rec: Protocol) -> np.ndarray:
+    """True at each sample whose angle was measured: outside every span of the recording's ``angle_gaps_s``
+    metadata (JSON ``[[start_s, end_s], ...]``, bridged by a reader, not measured), which the fit ignores."""
+    text = rec.metadata.get(GAPS_KEY, "").strip()
+    ok = np.ones(rec.t_s.size, bool)
+    if not text:
+        return ok
+    try:
+        spans = [(float(a), float(b)) for a, b in json.loads(text)]
+    except (ValueError, TypeError):
+        raise IdentifyError(f"{rec.path}: metadata key '{GAPS_KEY}' = {text!r}: not a list of [start_s, end_s]"
+                            ) from None
+    for start, end in spans:
+        ok &= ~((rec.t_s > start) & (rec.t_s < end))
+    return ok
 
 
 def stimulates(rec: Protocol, muscle: str) -> bool:
@@ -268,7 +286,8 @@ class _Problem:
         self.reference_ma, self.progress = reference_ma, progress
         self.shift = np.array([ADDITIVE.get(n, 0.0) for n in self.free])
         self.scale = np.array([ADDITIVE.get(n) or abs(values[n]) or 1.0 for n in self.free])
-        self.weights = [1.0 / (np.ptp(r.knee_angle_deg) * math.sqrt(r.t_s.size)) for r in recs]
+        self.masks = [measured_samples(r) for r in recs]
+        self.weights = [1.0 / (np.ptp(r.knee_angle_deg[k]) * math.sqrt(k.sum())) for r, k in zip(recs, self.masks)]
         self.nfev = 0
         self._cache: tuple[bytes, np.ndarray] | None = None
 
@@ -290,8 +309,8 @@ class _Problem:
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
         v = self.values(u)
-        parts = [w * (model_angle(self.template, v, r, self.reference_ma) - r.knee_angle_deg)
-                 for w, r in zip(self.weights, self.recs)]
+        parts = [w * (model_angle(self.template, v, r, self.reference_ma) - r.knee_angle_deg)[k]
+                 for w, r, k in zip(self.weights, self.recs, self.masks)]
         res = np.concatenate(parts)
         if not np.all(np.isfinite(res)):
             res = np.full_like(res, 1e3)  # a diverged simulation: far worse than any real fit
@@ -337,7 +356,7 @@ def _intervals(prob: _Problem, sol) -> tuple[dict, np.ndarray, float]:
     jac = sol.jac
     n_res, n_par = jac.shape
     s2 = 2.0 * sol.cost / max(n_res - n_par, 1)
-    sizes = np.cumsum([r.t_s.size for r in prob.recs])[:-1]
+    sizes = np.cumsum([k.sum() for k in prob.masks])[:-1]
     tau = _autocorrelation_time(np.split(sol.fun, sizes))
     cov_u = np.linalg.pinv(jac.T @ jac) * s2 * tau
     sd_u = np.sqrt(np.clip(np.diag(cov_u), 0.0, None))
@@ -476,7 +495,8 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
                                                           max_rounds)
     models = [model_angle(base, values, r, reference_ma) for r in recs]
     names = recording_names(recs)
-    per = {n: nrmsd(mdl, r.knee_angle_deg) for n, mdl, r in zip(names, models, recs)}
+    masks = [measured_samples(r) for r in recs]
+    per = {n: nrmsd(mdl[k], r.knee_angle_deg[k]) for n, mdl, r, k in zip(names, models, recs, masks)}
     correlations = [(free[i], free[j], float(corr[i, j])) for i in range(len(free)) for j in range(i + 1, len(free))
                     if abs(corr[i, j]) > CORRELATION_REPORTED]
     leg = replace(leg_with(base, values), name=name or base.name, source="",
@@ -485,7 +505,7 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
         leg=leg, values=values, ci95=ci, fixed=dict(fixed), units={n: PARAMETERS[n][0] for n in PARAMETERS},
         correlations=sorted(correlations, key=lambda c: -abs(c[2])),
         nrmsd_pct=float(math.sqrt(np.mean(np.square(list(per.values()))))), per_recording_nrmsd_pct=per,
-        noise_floor_deg=float(np.median([noise_floor_deg(r.knee_angle_deg) for r in recs])),
+        noise_floor_deg=float(np.median([noise_floor_deg(r.knee_angle_deg[k]) for r, k in zip(recs, masks)])),
         sensor_offset_deg=values["sensor_offset_deg"], reference_current_ma=reference_ma, model_deg=models,
         recordings=[r.path for r in recs], template=template.name if isinstance(template, LegParams) else str(template),
         autocorrelation_factor=tau, rounds=rounds, nfev=nfev, success=bool(sol.success), message=str(sol.message),

@@ -122,6 +122,18 @@ def test_unstimulated_muscle_is_held(session):
     assert "current_exponent" in " ".join(n for n in res.fixed if n.startswith("quadriceps."))
 
 
+def test_angle_gaps_are_not_fitted(session):
+    leg, recs, res = session
+    rec = recs[0]
+    bad = rec.knee_angle_deg.copy()
+    bad[(rec.t_s > 5.0) & (rec.t_s < 5.6)] += 30.0  # a reader's straight line across a lost stretch, far off
+    gapped = replace(rec, knee_angle_deg=bad, metadata={**rec.metadata, "angle_gaps_s": "[[5.0, 5.6]]"})
+    again = identify([gapped, recs[1]], "S6L", start=res.values, max_rounds=1)
+    name = "quadriceps.csv"
+    assert again.per_recording_nrmsd_pct[name] == pytest.approx(res.per_recording_nrmsd_pct[name], rel=0.02)
+    assert abs(again.values["static_torque_nm"] - res.values["static_torque_nm"]) < 0.01
+
+
 def test_command_line_writes_leg_json_and_figures(tmp_path):
     rng = np.random.default_rng(3)
     leg = true_leg()
