@@ -377,8 +377,9 @@ def _fit_round(prob: _Problem, start: dict[str, float]):
                          x_scale=1.0, xtol=1e-6, ftol=1e-8, gtol=1e-8, max_nfev=60)
 
 
-def _unpinned(ci: dict, values: dict, fixed: dict) -> tuple[str, str] | None:
-    """The free parameter whose interval is widest against its value, when wider than it (else None)."""
+def _unpinned(ci: dict, values: dict, fixed: dict, corr: np.ndarray, free: list[str]) -> tuple[str, str] | None:
+    """The free parameter whose interval is widest against its value, when wider than it (else None), and
+    why it is held, naming the parameter it trades off with most."""
     worst, worst_ratio = None, 1.0
     for name, (lo, hi) in ci.items():
         if name in fixed or name in ADDITIVE:
@@ -389,8 +390,12 @@ def _unpinned(ci: dict, values: dict, fixed: dict) -> tuple[str, str] | None:
     if worst is None:
         return None
     lo, hi = ci[worst]
+    k = free.index(worst)
+    others = [j for j in range(len(free)) if j != k]
+    partner = max(others, key=lambda j: abs(corr[k, j])) if others else None
+    trade = f" (r = {corr[k, partner]:+.2f} with {free[partner]})" if partner is not None else ""
     return worst, (f"95 % interval [{lo:.4g}, {hi:.4g}] is wider than the value {values[worst]:.4g}: the recordings "
-                   "cannot pin it (it trades off with others), so it is held at the template's value")
+                   f"cannot pin it{trade}, so it is held at the template's value")
 
 
 def _check_recordings(recs: list[Protocol]) -> float:
@@ -463,7 +468,7 @@ def _fit(base, values, fixed, recs, reference_ma, progress, max_rounds):
         nfev += prob.nfev
         values = prob.values(sol.x)
         ci, corr, tau = _intervals(prob, sol)
-        bad = _unpinned(ci, values, fixed)
+        bad = _unpinned(ci, values, fixed, corr, free)
         if bad is None or rounds == max_rounds:
             return values, ci, corr, tau, free, rounds, nfev, sol
         fixed[bad[0]] = bad[1]
@@ -538,7 +543,7 @@ _MUSCLE_FILE_KEYS = ("moment_arm_m", "lext_m", "lc0_m", "l0_m", "kcm_per_fcm", "
 
 def leg_toml(leg: LegParams) -> str:
     """A SPEC 3 leg file holding every value of ``leg`` explicitly (no formula left to the loader)."""
-    lines = [f"# Leg {leg.name}: {leg.notes}" if leg.notes else f"# Leg {leg.name}",
+    lines = [f"# Leg {leg.name}, every value explicit. What was fitted, with its interval: identify.json.",
              "# Values not fitted are the template's (SPEC 3 plausible values unless the template says otherwise).",
              f"name = {json.dumps(leg.name)}"]
     if leg.notes:
