@@ -96,7 +96,8 @@ def _load_mat(path: Path) -> dict:
     try:
         return scipy.io.loadmat(path, squeeze_me=True)
     except Exception as exc:  # scipy raises ValueError, MatReadError, TypeError ... on a file that is not a .mat
-        raise EmaFormatError(f"{path}: not a readable MATLAB .mat file ({type(exc).__name__}: {exc})".replace("\n", " ")) from None
+        why = f"{type(exc).__name__}: {exc}".replace("\n", " ")
+        raise EmaFormatError(f"{path}: not a readable MATLAB .mat file ({why})") from None
 
 
 def _table(mat: dict, name: str, rows: tuple[str, ...], src: Path) -> np.ndarray:
@@ -106,7 +107,8 @@ def _table(mat: dict, name: str, rows: tuple[str, ...], src: Path) -> np.ndarray
     try:
         a = np.asarray(mat[name], dtype=float)
     except (TypeError, ValueError):
-        raise EmaFormatError(f"{src}: variable '{name}' is not a numeric table (expected rows {', '.join(rows)})") from None
+        raise EmaFormatError(f"{src}: variable '{name}' is not a numeric table "
+                             f"(expected rows {', '.join(rows)})") from None
     if a.size == 0:
         raise EmaFormatError(f"{src}: variable '{name}' holds no samples: an empty trial")
     if a.ndim == 1 and a.size == len(rows):  # one sample, squeezed by loadmat
@@ -172,11 +174,13 @@ def _stim_log(table: np.ndarray, src: Path, notes: list[str]) -> dict[str, np.nd
     for r, name in enumerate(STIM_ROWS):
         bad = np.flatnonzero(~np.isfinite(table[r]))
         if bad.size:
-            raise EmaFormatError(f"{src}: variable '{STIM_VAR}' row {r + 1} ({name}), sample {bad[0] + 1}: not a finite number")
+            raise EmaFormatError(f"{src}: variable '{STIM_VAR}' row {r + 1} ({name}), sample {bad[0] + 1}: "
+                                 "not a finite number")
     for name in STIM_ROWS[:4]:
         bad = np.flatnonzero(log[name] < 0)
         if bad.size:
-            raise EmaFormatError(f"{src}: variable '{STIM_VAR}' {name}, sample {bad[0] + 1}: negative value {log[name][bad[0]]:g}")
+            raise EmaFormatError(f"{src}: variable '{STIM_VAR}' {name}, sample {bad[0] + 1}: "
+                                 f"negative value {log[name][bad[0]]:g}")
     for name in STIM_ROWS[2:4]:
         bad = np.flatnonzero(log[name] > RECORDING_PW_LIMIT_US)
         if bad.size:
