@@ -1,0 +1,171 @@
+"""The session report: session.json, identify.json, README.md and figures, each written whole or not at all."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+LABELS = {"forecast": "forecast (model in force)", "never_moving": "leg that never moves",
+          "no_update": "identified leg, no update", "seed_remedy": "seed's remedy (Fcm of the previous trial)",
+          "hammerstein": "Hammerstein"}
+
+
+def _atomic_write(path: Path, text: str | None = None, figure=None) -> None:
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    try:
+        if figure is not None:
+            os.close(fd)
+            figure.savefig(tmp, dpi=90)
+        else:
+            with os.fdopen(fd, "w", encoding="utf-8") as fh:
+                fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _median(rows: list[dict], key: str) -> float | None:
+    values = [r[key] for r in rows if r[key] is not None]
+    return float(np.median(values)) if values else None
+
+
+def summary(rows: list[dict]) -> dict:
+    """Medians over the walked trials, and where the physiological forecast loses."""
+    keys = [k for k in rows[0] if k.endswith("_nrmsd_pct")]
+    med = {k: _median(rows, k) for k in keys}
+    loses = {other: [r["trial"] for r in rows if r[f"{other}_nrmsd_pct"] is not None
+                     and r[f"{other}_nrmsd_pct"] < r["forecast_nrmsd_pct"]]
+             for other in ("never_moving", "seed_remedy", "hammerstein", "no_update")}
+    named = [r for r in rows if r["effects"] and r["effects"][0]["effect"] != "none"]
+    rises = [r["trial"] for r in named if r["heldout_corrected_nrmsd_pct"] > r["heldout_nominal_nrmsd_pct"]]
+    return {"median": med, "forecast_loses_to": loses, "trials_with_effects": len(named),
+            "heldout_rises_where_named": rises}
+
+
+def _figures(session: dict, out: Path) -> list[str]:
+    trials = session["trials"]
+    fig, axes = plt.subplots(len(trials), 1, figsize=(11, 2.2 * len(trials)), squeeze=False)
+    for ax, tr in zip(axes[:, 0], trials):
+        t = np.arange(tr.traces["measured"].size) * 0.01
+        ax.plot(t, tr.traces["measured"], "k", lw=1.0, label="measured")
+        for name, style in (("forecast", "C0"), ("no_update", "C3:"), ("seed_remedy", "C2--"), ("hammerstein", "C1-.")):
+            if name in tr.traces:
+                ax.plot(t, tr.traces[name], style, lw=0.8, label=LABELS[name])
+        ax.set_title(f"{tr.trial}: forecast {tr.nrmsd_pct['forecast']:.1f} %, never-moving "
+                     f"{tr.nrmsd_pct['never_moving']:.1f} %", fontsize=9)
+        ax.set_ylabel("knee (deg)")
+        ax.invert_yaxis()
+    axes[0, 0].legend(fontsize=7, ncol=5, loc="lower left")
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.tight_layout()
+    _atomic_write(out / "trials.png", figure=fig)
+    plt.close(fig)
+    rows = [tr.to_json() for tr in trials]
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.6))
+    x = np.arange(len(rows)) + 1
+    for name in LABELS:
+        y = [r[f"{name}_nrmsd_pct"] for r in rows]
+        if any(v is not None for v in y):
+            a1.plot(x, [np.nan if v is None else v for v in y], "o-", ms=3, label=LABELS[name])
+    a1.set_xlabel("walked trial (time order)")
+    a1.set_ylabel("NRMSD (%)")
+    a1.legend(fontsize=7)
+    a2.plot([r["charge_before_mc"] for r in rows], [r["in_sample_capacity_factor"] for r in rows], "ko",
+            label="refit on the trial itself")
+    a2.plot([r["charge_before_mc"] for r in rows], [r["forecast_capacity_factor"] for r in rows], "C0x",
+            label="forecast from the earlier trials")
+    a2.set_xlabel("quadriceps charge delivered before the trial (mC)")
+    a2.set_ylabel("quadriceps capacity / identified")
+    a2.legend(fontsize=7)
+    fig.tight_layout()
+    _atomic_write(out / "session.png", figure=fig)
+    plt.close(fig)
+    return ["trials.png", "session.png"]
+
+
+def _fmt(v: float | None) -> str:
+    return "—" if v is None else f"{v:.1f}"
+
+
+def _effects_text(effects: list[dict]) -> str:
+    parts = []
+    for e in effects:
+        if e["effect"] == "none":
+            continue
+        size = ", ".join(f"{k} {v:g}" for k, v in list(e["parameters"].items())[:3])
+        muscle = f" ({e['muscle']})" if "muscle" in e else ""
+        parts.append(f"{e['effect']}{muscle}: {size}")
+    return "; ".join(parts) or "none"
+
+
+def _identification_md(ident) -> list[str]:
+    lines = [f"Identified on {', '.join(Path(p).name for p in ident.recordings)} (template {ident.template}): "
+             f"NRMSD {ident.nrmsd_pct:.2f} % over all; per trial "
+             + ", ".join(f"{Path(k).stem} {v:.2f} %" for k, v in ident.per_recording_nrmsd_pct.items()) + ".", "",
+             "| parameter | value | 95 % interval | held? |", "|---|---|---|---|"]
+    for name, value in ident.values.items():
+        ci = ident.ci95.get(name)
+        ci_text = f"[{ci[0]:.4g}, {ci[1]:.4g}]" if ci else "—"
+        lines.append(f"| {name} ({ident.units[name]}) | {value:.4g} | {ci_text} | {ident.fixed.get(name, '')} |")
+    return lines
+
+
+def readme(session: dict, rows: list[dict], summ: dict, command: str) -> str:
+    med = summ["median"]
+    recs = [*session["rc"], *session["recordings"]]
+    pw_top = max(max(r.pw_q_us.max(), r.pw_h_us.max()) for r in recs)
+    freq = session["rc"][0].metadata.get("frequency_hz", "?")
+    lines = ["# A real knee-FES session, end to end", "",
+             f"Made by `{command}` ({session['elapsed_s'] / 60:.1f} min) from {len(rows) + len(session['rc'])} "
+             "EMA lab logs (read by `fes_gym.datasets.ema`; the logs themselves are not in this repository, only "
+             f"what is derived from them). PW is taken as recorded (up to {pw_top:g} us here; the project delivers "
+             "at most 420 us): these are recordings, never patterns to deliver. Stimulation frequency "
+             f"{freq} Hz ({session['rc'][0].metadata.get('frequency_source', '')}).", "", "## Identification", ""]
+    lines += _identification_md(session["ident"])
+    lines += ["", "## The later trials, in time order", "",
+              "NRMSD (Eq. 19, % of the measured range, outside the angle gaps) of each model on the whole trial; "
+              "held-out: the diagnosis' last 30 %, nominal (the model in force) and corrected (with the effects "
+              "it found).", "",
+              "| trial | controller | forecast | never moves | no update | seed's remedy | Hammerstein | in-sample "
+              "capacity | effects found | held-out nominal → corrected |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['trial']} | {r['controller']} | {_fmt(r['forecast_nrmsd_pct'])} | "
+                     f"{_fmt(r['never_moving_nrmsd_pct'])} | {_fmt(r['no_update_nrmsd_pct'])} | "
+                     f"{_fmt(r['seed_remedy_nrmsd_pct'])} | {_fmt(r['hammerstein_nrmsd_pct'])} | "
+                     f"{_fmt(r['in_sample_capacity_nrmsd_pct'])} (×{r['in_sample_capacity_factor']:.2f}) | "
+                     f"{_effects_text(r['effects'])} | {_fmt(r['heldout_nominal_nrmsd_pct'])} → "
+                     f"{_fmt(r['heldout_corrected_nrmsd_pct'])} |")
+    lines += ["", "Medians: " + ", ".join(f"{k.removesuffix('_nrmsd_pct').replace('_', ' ')} {_fmt(v)} %"
+                                         for k, v in med.items()) + ".", "", "## Where the physiological model loses",
+              ""]
+    for other, names in summ["forecast_loses_to"].items():
+        lines.append(f"- to the {LABELS[other]}: {len(names)} of {len(rows)} trials"
+                     + (f" ({', '.join(names)})" if names else "") + ".")
+    if summ["heldout_rises_where_named"]:
+        lines.append("- the held-out NRMSD rises after the correction on "
+                     + ", ".join(summ["heldout_rises_where_named"]) + ".")
+    lines += ["", "Figures: `trials.png` (measured and predicted angle per trial), `session.png` (NRMSD per trial; "
+              "the quadriceps capacity against the charge delivered before each trial).", ""]
+    return "\n".join(lines)
+
+
+def write_report(session: dict, out: Path, command: str) -> None:
+    """Write session.json, identify.json, the figures and README.md into ``out``."""
+    rows = [tr.to_json() for tr in session["trials"]]
+    summ = summary(rows)
+    _atomic_write(out / "identify.json", json.dumps(session["ident"].to_json(), indent=1) + "\n")
+    _figures(session, out)
+    doc = {"command": command, "elapsed_s": round(session["elapsed_s"], 1),
+           "identified_on": [Path(r.path).stem for r in session["rc"]], "trials": rows, "summary": summ}
+    _atomic_write(out / "session.json", json.dumps(doc, indent=1) + "\n")
+    _atomic_write(out / "README.md", readme(session, rows, summ, command))

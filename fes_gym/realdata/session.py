@@ -1,0 +1,280 @@
+"""A real knee-FES session end to end: convert, identify on the recruitment curves, then forecast and diagnose.
+
+Command line::
+
+    python -m fes_gym.realdata FOLDER --out results/realdata/ [--template S6L] [--frequency-hz 50]
+
+FOLDER holds one session's EMA logs (``fes_gym.datasets.ema``), named so that they sort in time order
+(``DATE_HHMMSS_KIND.mat``). The recruitment-curve trials that open the session identify the leg
+(``fes_gym.identify``); every later trial is then, in time order:
+
+1. **forecast** by the model in force: the identified leg with the quadriceps capacity the earlier trials
+   taught, carried forward by the session-level physics their capacities show: a capacity that falls with
+   the quadriceps charge delivered so far in the session and does not recover in the breaks, and that
+   moves with the stimulation current (``trend_capacity``: a robust log-linear fit, from the second taught
+   trial on; before, the last one);
+2. **diagnosed** against that model (``fes_gym.diagnose``); the capacity it names (``force_capacity_shift``)
+   updates the model in force, else the trial's own one-parameter capacity refit does;
+3. compared with, on the same samples: a leg that never moves (the angle before the first pulse, the
+   model-free floor), the identified leg with no update, the seed's remedy (the quadriceps Fcm refitted on
+   the previous trial) and the Hammerstein model identified on the same recruitment curves.
+
+NRMSD is Eq. 19 over the measured range (``fes_gym.criteria.nrmsd``), on the samples outside the angle
+gaps the reader reported. Writes ``session.json``, ``identify.json``, ``README.md`` and figures into OUT.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import least_squares, minimize_scalar
+
+from fes_gym.cli import ArgumentParser, UsageError
+from fes_gym.criteria import nrmsd
+from fes_gym.datasets import ema
+from fes_gym.diagnose import diagnose
+from fes_gym.realdata.report import write_report
+from fes_gym.identify import delayed_pw, identify, leg_at_currents, leg_with, model_angle, recording_currents
+
+FCM_Q = "quadriceps.fcm_n"
+CAPACITY_BOUNDS = (0.1, 5.0)  # a one-parameter capacity refit searches this factor range
+TREND_MIN_TRIALS = 2  # a charge trend is fitted from this many taught capacities on (before: the last one)
+CHARGE_SCALE_MC = 100.0  # charges enter the trend fit in units of 100 mC (the fit's parameters of order 1)
+TREND_F_SCALE = 0.3  # soft-L1 scale of the trend fit in ln(capacity): a trial 35 % off its trend counts less
+REST_S = 0.5  # the never-moving leg holds the median angle of the samples before the first pulse (at most this long)
+MODELS = ("forecast", "never_moving", "no_update", "seed_remedy", "hammerstein")
+
+
+@dataclass
+class Model:
+    """The identified leg and how it predicts a recording: ``identify``'s values, with a capacity factor."""
+
+    ident: object  # fes_gym.identify.IdentifyResult
+
+    def values(self, capacity: float = 1.0) -> dict[str, float]:
+        values = dict(self.ident.values)
+        values[FCM_Q] *= capacity
+        return values
+
+    def angle(self, rec: ema.EmaRecording, capacity: float = 1.0) -> np.ndarray:
+        """The knee angle (deg) the model predicts for the recording, as its sensor reads it."""
+        return model_angle(self.ident.leg, self.values(capacity), rec, self.ident.reference_current_ma)
+
+    def leg_for(self, rec: ema.EmaRecording, capacity: float):
+        """The leg at the recording's currents, its delayed PW commands, and the sensor offset (for diagnose)."""
+        v = self.values(capacity)
+        exps = {m: v[f"{m}.current_exponent"] for m in ("quadriceps", "hamstrings")}
+        leg = leg_at_currents(leg_with(self.ident.leg, v), recording_currents(rec), self.ident.reference_current_ma,
+                              exps)
+        pw_q = delayed_pw(rec.t_s, rec.pw_q_us, v["quadriceps.delay_s"])
+        pw_h = delayed_pw(rec.t_s, rec.pw_h_us, v["hamstrings.delay_s"])
+        return leg, pw_q, pw_h, v["sensor_offset_deg"]
+
+
+@dataclass
+class TrialResult:
+    """One walked trial: the NRMSD of each model (``MODELS``) and what its diagnosis found."""
+
+    trial: str
+    controller: str
+    charge_before_mc: float
+    nrmsd_pct: dict[str, float | None]
+    forecast_capacity: float
+    taught_capacity: float
+    in_sample_capacity: float
+    in_sample_nrmsd_pct: float
+    effects: list[dict]
+    heldout_nominal_nrmsd_pct: float
+    heldout_corrected_nrmsd_pct: float
+    unexplained: bool
+    explanation: str
+    angle_gaps: int
+    traces: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+
+    def to_json(self) -> dict:
+        out = {"trial": self.trial, "controller": self.controller}
+        out.update({f"{m}_nrmsd_pct": _round(self.nrmsd_pct[m]) for m in MODELS})
+        out.update(effects=self.effects, heldout_nominal_nrmsd_pct=_round(self.heldout_nominal_nrmsd_pct),
+                   heldout_corrected_nrmsd_pct=_round(self.heldout_corrected_nrmsd_pct), unexplained=self.unexplained,
+                   explanation=self.explanation, charge_before_mc=round(self.charge_before_mc, 2),
+                   forecast_capacity_factor=round(self.forecast_capacity, 4),
+                   taught_capacity_factor=round(self.taught_capacity, 4),
+                   in_sample_capacity_factor=round(self.in_sample_capacity, 4),
+                   in_sample_capacity_nrmsd_pct=_round(self.in_sample_nrmsd_pct), angle_gaps=self.angle_gaps)
+        return out
+
+
+def _round(x: float | None) -> float | None:
+    return None if x is None else round(float(x), 2)
+
+
+def load_session(folder: Path, frequency_hz: float) -> list[ema.EmaRecording]:
+    """Every .mat log of the folder, in time order (their names sort so)."""
+    if not folder.is_dir():
+        raise UsageError(f"{folder}: not a folder")
+    paths = sorted(folder.glob("*.mat"))
+    if not paths:
+        raise UsageError(f"{folder}: no .mat logs in this folder")
+    return [ema.load(p, frequency_hz) for p in paths]
+
+
+def quadriceps_charge_mc(rec: ema.EmaRecording) -> float:
+    """Charge delivered to the quadriceps (mC): PW x current per pulse, summed over the pulses."""
+    current = recording_currents(rec)["quadriceps"] or 0.0
+    f = float(rec.metadata["frequency_hz"])
+    return float(np.sum(rec.pw_q_us) * rec.dt_s * f * current * 1e-6)
+
+
+def score(model_deg: np.ndarray, rec: ema.EmaRecording) -> float:
+    """Eq. 19 over the measured range, on the samples outside the reported angle gaps."""
+    ok = rec.angle_measured()
+    return nrmsd(model_deg[ok], rec.knee_angle_deg[ok])
+
+
+def never_moving(rec: ema.EmaRecording) -> np.ndarray:
+    """The model-free floor: the angle before the first pulse, held for the whole trial."""
+    pulsed = np.flatnonzero((rec.pw_q_us > 0) | (rec.pw_h_us > 0))
+    first = pulsed[0] if pulsed.size else rec.t_s.size
+    n_rest = max(1, min(first, round(REST_S / rec.dt_s)))
+    return np.full(rec.t_s.size, float(np.median(rec.knee_angle_deg[:n_rest])))
+
+
+def refit_capacity(model: Model, rec: ema.EmaRecording) -> tuple[float | None, float]:
+    """The quadriceps capacity factor that best fits the recording alone (one parameter), and its NRMSD;
+    None (and the identified leg's NRMSD) where the recording never stimulates the quadriceps."""
+    ok = rec.angle_measured()
+    if not (rec.pw_q_us > 0).any():
+        return None, score(model.angle(rec), rec)
+
+    def ssr(log_factor: float) -> float:
+        return float(np.sum((model.angle(rec, math.exp(log_factor))[ok] - rec.knee_angle_deg[ok]) ** 2))
+
+    lo, hi = (math.log(b) for b in CAPACITY_BOUNDS)
+    best = minimize_scalar(ssr, bounds=(lo, hi), method="bounded", options={"xatol": 5e-3})
+    factor = math.exp(best.x)
+    return factor, score(model.angle(rec, factor), rec)
+
+
+def trend_capacity(history: list[tuple[float, float, float]], charge_mc: float, current_ma: float) -> float:
+    """The capacity factor of a trial from the (charge before, quadriceps current, factor) the earlier trials
+    taught: log f = a + b Q + g ln(I / I_first), a capacity that falls with the charge Q delivered so far
+    (b <= 0: nothing recovers between trials) and grows with the current beyond what the identified charge
+    exponent says (g >= 0, fitted once two currents are seen); robust to one odd trial (soft-L1), from
+    TREND_MIN_TRIALS on; before, the last one (1 before any)."""
+    if len(history) < TREND_MIN_TRIALS:
+        return history[-1][2] if history else 1.0
+    q, cur, f = (np.array(c, float) for c in zip(*history))
+    with_current = np.unique(cur).size > 1
+    cols = [np.ones_like(q), q / CHARGE_SCALE_MC] + ([np.log(cur / cur[0])] if with_current else [])
+    x = np.array(cols).T
+    lo = [-np.inf, -np.inf] + ([0.0] if with_current else [])
+    hi = [np.inf, 0.0] + ([np.inf] if with_current else [])
+    start = np.array([0.0, -0.1] + ([0.5] if with_current else []))
+    fit = least_squares(lambda p: x @ p - np.log(f), start, bounds=(lo, hi), loss="soft_l1", f_scale=TREND_F_SCALE)
+    row = [1.0, charge_mc / CHARGE_SCALE_MC] + ([math.log(current_ma / cur[0])] if with_current else [])
+    return float(np.clip(math.exp(float(np.dot(fit.x, row))), *CAPACITY_BOUNDS))
+
+
+def taught_capacity(diag, forecast: float, refit: float) -> float:
+    """The capacity the trial teaches: the diagnosis' force_capacity_shift if it names one, else the refit."""
+    for e in diag.effects:
+        if e["effect"] == "force_capacity_shift" and e.get("muscle", "quadriceps") in ("quadriceps", "both"):
+            return forecast * e["parameters"]["fcm_factor"]
+    return refit
+
+
+def hammerstein_model(rc_trials: list[ema.EmaRecording]):
+    """The identify helper's Hammerstein model fitted on the recruitment curves, or None where this checkout
+    has none (``fes_gym.hammerstein``)."""
+    if importlib.util.find_spec("fes_gym.hammerstein") is None:
+        return None
+    from fes_gym import hammerstein
+
+    return hammerstein.identify(rc_trials)
+
+
+def walk_trial(model: Model, rec: ema.EmaRecording, history: list[tuple[float, float, float]], charge_mc: float,
+               previous_refit: float, ham) -> tuple[TrialResult, float]:
+    """Forecast, baselines and diagnosis of one later trial; returns its result and its own capacity refit."""
+    forecast = trend_capacity(history, charge_mc, recording_currents(rec)["quadriceps"] or 0.0)
+    traces = {"measured": rec.knee_angle_deg, "forecast": model.angle(rec, forecast), "never_moving": never_moving(rec),
+              "no_update": model.angle(rec, 1.0), "seed_remedy": model.angle(rec, previous_refit)}
+    if ham is not None:
+        traces["hammerstein"] = ham.predict(rec)
+    own_refit, refit_nrmsd = refit_capacity(model, rec)
+    refit = forecast if own_refit is None else own_refit
+    leg, pw_q, pw_h, offset = model.leg_for(rec, forecast)
+    diag = diagnose(leg, rec.t_s, pw_q, pw_h, rec.knee_angle_deg - offset)
+    taught = taught_capacity(diag, forecast, refit)
+    scores = {m: score(traces[m], rec) if m in traces else None for m in MODELS}
+    return TrialResult(
+        trial=Path(rec.path).stem, controller=rec.metadata["controller"], charge_before_mc=charge_mc, nrmsd_pct=scores,
+        forecast_capacity=forecast, taught_capacity=taught, in_sample_capacity=refit, in_sample_nrmsd_pct=refit_nrmsd,
+        effects=diag.effects, heldout_nominal_nrmsd_pct=diag.fit["heldout_nominal_nrmsd_pct"],
+        heldout_corrected_nrmsd_pct=diag.fit["heldout_corrected_nrmsd_pct"], unexplained=diag.unexplained,
+        explanation=diag.explanation, angle_gaps=len(rec.angle_gaps_s), traces=traces,
+    ), previous_refit if own_refit is None else own_refit
+
+
+def _progress(text: str) -> None:
+    print(f"[realdata {time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
+
+
+def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_progress) -> dict:
+    """Identify on the opening recruitment-curve trials, then walk the rest in time order (module docstring)."""
+    n_rc = next((k for k, r in enumerate(recs) if not r.metadata["controller"].startswith("rc")), len(recs))
+    if n_rc == 0:
+        raise UsageError(f"{Path(recs[0].path).name}: the session does not open with a recruitment-curve trial "
+                         "(controller rc-*): nothing to identify the leg on")
+    if n_rc == len(recs):
+        raise UsageError("the session holds only recruitment-curve trials: nothing to forecast")
+    progress(f"identifying the leg on {n_rc} recruitment-curve trial(s)")
+    t0 = time.perf_counter()
+    ident = identify(recs[:n_rc], template=template, progress=progress)
+    model = Model(ident)
+    ham = hammerstein_model(recs[:n_rc])
+    charge = sum(quadriceps_charge_mc(r) for r in recs[:n_rc])
+    history: list[tuple[float, float, float]] = []
+    quad_rc = [r for r in recs[:n_rc] if (r.pw_q_us > 0).any()]
+    previous = refit_capacity(model, quad_rc[-1])[0] if quad_rc else 1.0
+    trials = []
+    for k, rec in enumerate(recs[n_rc:], start=1):
+        progress(f"trial {k}/{len(recs) - n_rc}: {Path(rec.path).name}")
+        result, previous = walk_trial(model, rec, history, charge, previous, ham)
+        trials.append(result)
+        if (rec.pw_q_us > 0).any():
+            history.append((charge, recording_currents(rec)["quadriceps"], result.taught_capacity))
+        charge += quadriceps_charge_mc(rec)
+        progress(f"  forecast {result.nrmsd_pct['forecast']:.1f} %, never-moving "
+                 f"{result.nrmsd_pct['never_moving']:.1f} %, effects {[e['effect'] for e in result.effects]}")
+    return {"ident": ident, "rc": recs[:n_rc], "recordings": recs[n_rc:], "trials": trials,
+            "elapsed_s": time.perf_counter() - t0, "hammerstein": ham}
+
+
+def main(argv=None) -> int:
+    parser = ArgumentParser(prog="python -m fes_gym.realdata",
+                            description="Identify a leg on a real session's recruitment curves, then forecast and "
+                                        "diagnose each later trial (EMA .mat logs).")
+    parser.add_argument("folder", type=Path, help="one session's .mat logs (names sort in time order)")
+    parser.add_argument("--out", required=True, type=Path, help="output folder (created if missing)")
+    parser.add_argument("--template", default="S6L", help="leg the identification starts from (default S6L)")
+    parser.add_argument("--frequency-hz", type=float, default=ema.DEFAULT_FREQUENCY_HZ,
+                        help="stimulation frequency of the logs (default 50: the lab's configuration)")
+    args = parser.parse_args(argv)
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"--out {args.out}: exists and is not a folder")
+    recs = load_session(args.folder, args.frequency_hz)
+    _progress(f"{len(recs)} trials read from {args.folder}")
+    session = run_session(recs, args.template)
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_report(session, args.out, command=" ".join(["python -m fes_gym.realdata", *sys.argv[1:]]) if argv is None
+                 else " ".join(["python -m fes_gym.realdata", *argv]))
+    _progress(f"wrote {args.out}/README.md, session.json, identify.json and figures "
+              f"({session['elapsed_s']:.0f} s)")
+    return 0
