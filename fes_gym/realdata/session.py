@@ -234,7 +234,7 @@ def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_p
                          "(controller rc-*): nothing to identify the leg on")
     if n_rc == len(recs):
         raise UsageError("the session holds only recruitment-curve trials: nothing to forecast")
-    progress(f"identifying the leg on {n_rc} recruitment-curve trial(s)")
+    progress(f"{len(recs)} trials; identifying the leg on the first {n_rc} (recruitment curves)")
     t0 = time.perf_counter()
     ident = identify(recs[:n_rc], template=template, progress=progress)
     model = Model(ident)
@@ -270,7 +270,6 @@ def main(argv=None) -> int:
     if args.out.exists() and not args.out.is_dir():
         raise UsageError(f"--out {args.out}: exists and is not a folder")
     recs = load_session(args.folder, args.frequency_hz)
-    _progress(f"{len(recs)} trials read from {args.folder}")
     session = run_session(recs, args.template)
     args.out.mkdir(parents=True, exist_ok=True)
     write_report(session, args.out, command=" ".join(["python -m fes_gym.realdata", *sys.argv[1:]]) if argv is None

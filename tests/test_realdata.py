@@ -1,0 +1,118 @@
+"""fes_gym.realdata on a tiny synthetic session: logs in the EMA layout, made here by the simulator."""
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import scipy.io
+
+from fes_gym.datasets import ema
+from fes_gym.realdata.session import never_moving, quadriceps_charge_mc, score, trend_capacity
+from fes_gym.simulate import simulate
+from fes_gym.subjects import load_subject
+
+LEG = replace(load_subject("S6L"), frequency_hz=50.0)
+CAPACITY = {"rc-quadriceps": 1.0, "openloop": 0.75, "pid": 0.55}  # the leg tires through the session
+
+
+def write_log(path, t_s, pw_q_us, capacity, rng):
+    """Simulate the leg (quadriceps Fcm x capacity) and store it as the lab logs it: pitch at 200 Hz after a
+    placeholder row, the command at 100 Hz with the current on."""
+    leg = LEG.with_fcm(LEG.quadriceps.fcm_n * capacity)
+    t_fine = np.round(np.arange(0.0, t_s[-1] + 1e-9, 0.005), 6)
+    pw_fine = pw_q_us[np.minimum(np.round(t_fine / 0.01).astype(int), pw_q_us.size - 1)]
+    theta = simulate(leg, t_fine, pw_fine).theta_deg + rng.normal(0.0, 0.03, t_fine.size)
+    t_log = t_fine + 0.8  # the lab's clock starts before the IMU's first sample
+    angle = np.vstack([np.r_[0.0, 90.0 - theta], np.zeros(t_fine.size + 1), np.r_[0.0, t_log]])
+    stim = np.vstack([np.full(t_s.size, 32.0), np.zeros(t_s.size), pw_q_us, np.zeros(t_s.size), t_s + 0.8])
+    scipy.io.savemat(path, {"angle_err_lists": angle, "stim_lists": stim})
+
+
+def session(folder, rng):
+    t_rc = np.round(np.arange(0.0, 24.0, 0.01), 6)
+    phase = t_rc % 6.0
+    level = 100.0 + 100.0 * (t_rc // 6.0)  # plateaus 100 ... 400 us, 1 s up, 1 s hold, 1 s down, 3 s rest
+    ramp = np.clip(np.minimum(phase - 0.5, 3.5 - phase), 0.0, 1.0) * level
+    write_log(folder / "2019-07-02_093734_rc-quadriceps.mat", t_rc, np.round(ramp), CAPACITY["rc-quadriceps"], rng)
+    t = np.round(np.arange(0.0, 12.0, 0.01), 6)
+    bursts = np.where((t % 3.0 > 1.0) & (t % 3.0 < 2.0), 300.0, 0.0)
+    write_log(folder / "2019-07-02_094000_openloop.mat", t, bursts, CAPACITY["openloop"], rng)
+    write_log(folder / "2019-07-02_094500_pid.mat", t, bursts, CAPACITY["pid"], rng)
+
+
+def test_trend_falls_with_charge_and_follows_the_current():
+    assert trend_capacity([], 10.0, 32.0) == 1.0
+    assert trend_capacity([(0.0, 32.0, 0.8)], 50.0, 32.0) == 0.8
+    history = [(q, 32.0, float(np.exp(-q / 100.0))) for q in (0.0, 50.0, 100.0)]
+    assert trend_capacity(history, 150.0, 32.0) == pytest.approx(np.exp(-1.5), rel=1e-3)
+    rising = [(0.0, 32.0, 0.5), (50.0, 32.0, 0.7), (100.0, 32.0, 0.9)]
+    assert trend_capacity(rising, 150.0, 32.0) == pytest.approx(0.7, rel=0.05)  # no recovery: slope held at 0
+    by_current = [(0.0, 32.0, 0.8), (10.0, 28.0, 0.4), (20.0, 32.0, 0.8), (30.0, 28.0, 0.4)]
+    assert trend_capacity(by_current, 40.0, 28.0) < 0.5 < trend_capacity(by_current, 40.0, 32.0)
+
+
+def test_baselines_and_scores_on_one_log(tmp_path):
+    rng = np.random.default_rng(3)
+    t = np.round(np.arange(0.0, 6.0, 0.01), 6)
+    write_log(tmp_path / "a_openloop.mat", t, np.where(t > 2.0, 300.0, 0.0), 1.0, rng)
+    rec = ema.load(tmp_path / "a_openloop.mat")
+    assert np.all(never_moving(rec) == pytest.approx(90.0, abs=0.05))
+    on = rec.pw_q_us > 0
+    # 300 us x 32 mA per pulse, 50 pulses per second: 0.48 mC/s
+    assert quadriceps_charge_mc(rec) == pytest.approx(0.48 * on.sum() * 0.01, rel=0.02)
+    assert score(rec.knee_angle_deg, rec) == 0.0
+    rec.angle_gaps_s = [[3.0, 6.0]]  # samples in a reported gap are not scored
+    wrong = rec.knee_angle_deg.copy()
+    wrong[rec.t_s > 3.0] += 50.0
+    assert score(wrong, rec) == pytest.approx(0.0, abs=1e-9)
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "fes_gym.realdata", *map(str, args)], capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_session_end_to_end(tmp_path):
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    session(logs, np.random.default_rng(7))
+    out = tmp_path / "out"
+    done = run_cli(logs, "--out", out)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "trial 2/2" in done.stderr  # progress
+    doc = json.loads((out / "session.json").read_text())
+    assert doc["identified_on"] == ["2019-07-02_093734_rc-quadriceps"]
+    rows = doc["trials"]
+    assert [r["trial"] for r in rows] == ["2019-07-02_094000_openloop", "2019-07-02_094500_pid"]
+    keys = {"trial", "forecast_nrmsd_pct", "never_moving_nrmsd_pct", "no_update_nrmsd_pct", "seed_remedy_nrmsd_pct",
+            "hammerstein_nrmsd_pct", "effects", "heldout_nominal_nrmsd_pct", "heldout_corrected_nrmsd_pct"}
+    assert keys <= set(rows[0])
+    first, second = rows
+    # the leg lost capacity: each trial's own refit says so, and the second forecast carries the first's loss
+    assert first["in_sample_capacity_factor"] == pytest.approx(0.75, abs=0.08)
+    assert second["in_sample_capacity_factor"] == pytest.approx(0.55, abs=0.08)
+    assert second["forecast_capacity_factor"] == pytest.approx(first["taught_capacity_factor"], rel=1e-3)
+    assert second["forecast_nrmsd_pct"] < second["no_update_nrmsd_pct"]
+    assert second["forecast_nrmsd_pct"] < second["never_moving_nrmsd_pct"]
+    assert first["effects"][0]["effect"] != "none"  # a 25 % capacity loss is found
+    readme = (out / "README.md").read_text()
+    assert "python -m fes_gym.realdata" in readme and "2019-07-02_094500_pid" in readme
+    assert (out / "trials.png").stat().st_size > 0 and json.loads((out / "identify.json").read_text())["parameters"]
+
+
+@pytest.mark.parametrize("names, words", [
+    ([], "no .mat logs in this folder"),
+    (["2019-07-02_094000_openloop.mat"], "does not open with a recruitment-curve trial"),
+    (["2019-07-02_093734_rc-quadriceps.mat"], "only recruitment-curve trials"),
+])
+def test_sessions_that_cannot_be_walked(tmp_path, names, words):
+    rng = np.random.default_rng(1)
+    t = np.round(np.arange(0.0, 3.0, 0.01), 6)
+    for name in names:
+        write_log(tmp_path / name, t, np.where(t > 1.0, 200.0, 0.0), 1.0, rng)
+    done = run_cli(tmp_path, "--out", tmp_path / "out")
+    assert done.returncode == 2 and words in done.stderr, done.stderr
+    assert done.stderr.strip().count("\n") == 0 and not (tmp_path / "out").exists()
