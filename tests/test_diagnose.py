@@ -317,8 +317,8 @@ def test_generator_fatigue_follows_the_activation_of_the_moved_recruitment_curve
     sched = schedule(leg, t, pw, np.zeros_like(t), max_step_s=GEN_STEP_S)
     fat = {"effect": "fatigue", "form": "no_recovery", "tau_activation_s": 15.0, "mu_min": 0.4}
     shift = {"effect": "recruitment_shift", "form": "threshold", "threshold_shift_us": -50.0, "slope_factor": 1.0}
-    _, g_nom, _, _ = _apply(leg, sched, [fat])
-    _, g_moved, _, _ = _apply(leg, sched, [shift, fat])
+    g_nom = _apply(leg, sched, [fat])[1].gains
+    g_moved = _apply(leg, sched, [shift, fat])[1].gains
     q = leg.quadriceps
     moved = replace(leg, quadriceps=replace(q, c3=q.c3 - 50.0 / leg.pw_max_us))
     cum_nom, cum_moved = _activation_s(leg, sched), _activation_s(moved, sched)

@@ -36,40 +36,63 @@ PAIRS = [("force_capacity_shift", "fatigue"), ("fatigue", "electromechanical_del
 SIZE_UNIT = {name: e.size_unit for name, e in CANDIDATES.items()}
 
 
+SENSOR_NOISE = [{"coloured_deg": 0.4}, {"coloured_deg": 0.8}, {"quantum_deg": 0.1}, {"quantum_deg": 0.25},
+                {"coloured_deg": 0.5, "quantum_deg": 0.1}]  # a nominal leg through a noisy sensor: no physics
+
+
 def plan(quick: bool = False, seed_base: int = 1000) -> list[dict]:
-    """The case list: effect(s), form(s), leg, duration, seed."""
-    cases = []
-    i = 0
-    for effect in CANDIDATES:
+    """The case list: effect(s), form(s), leg, duration, seed. Part 0 (its seeds fixed since it was first
+    drawn): 5 cases of each part-0 effect, 6 without effect, 8 pairs. Part 1 (the measurement layer,
+    joint damping, the hamstrings): 5 cases of each part-1 effect in turn through its forms, then a
+    nominal leg through coloured or quantised sensor noise (``SENSOR_NOISE``)."""
+    cases = _part0()
+    for i, (name, effect) in enumerate((n, e) for n, e in CANDIDATES.items() if e.benchmark_part == 1):
         for k in range(5):
-            cases.append({"effects": [(effect, FORMS[effect][k % len(FORMS[effect])])],
-                          "leg": SUBJECTS[(i + k) % 5], "duration_s": 30.0 if k == 2 else 90.0})
-        i += 1
-    for k in range(6):
-        cases.append({"effects": [], "leg": SUBJECTS[k % 5], "duration_s": 30.0 if k in (2, 4) else 90.0})
-    for k, pair in enumerate(PAIRS):
-        cases.append({"effects": [(e, None) for e in pair], "leg": SUBJECTS[(k + 2) % 5],
-                      "duration_s": 30.0 if k in (1, 4) else 90.0})
+            cases.append({"effects": [(name, effect.forms[k % len(effect.forms)])], "leg": SUBJECTS[(i + k) % 5],
+                          "duration_s": 30.0 if k == 2 else 90.0, "part": 1, "hamstrings": effect.needs_hamstrings})
+    for k, sensor in enumerate(SENSOR_NOISE):
+        cases.append({"effects": [], "leg": SUBJECTS[k % 5], "duration_s": 90.0, "part": 1, "sensor": sensor})
     for n, c in enumerate(cases):
         c["seed"] = seed_base + n
         # the measurement chain varies too: every 4th recording filtered causally, every 7th unfiltered;
         # every 3rd also stimulates the hamstrings
         c["filter"] = "causal" if n % 4 == 1 else "none" if n % 7 == 3 else "zero_phase"
-        c["hamstrings"] = n % 3 == 2
+        c["hamstrings"] = c.get("hamstrings", False) or n % 3 == 2
     return cases[::6] if quick else cases
+
+
+def _part0() -> list[dict]:
+    cases = []
+    for i, effect in enumerate(n for n, e in CANDIDATES.items() if e.benchmark_part == 0):
+        for k in range(5):
+            cases.append({"effects": [(effect, FORMS[effect][k % len(FORMS[effect])])],
+                          "leg": SUBJECTS[(i + k) % 5], "duration_s": 30.0 if k == 2 else 90.0})
+    for k in range(6):
+        cases.append({"effects": [], "leg": SUBJECTS[k % 5], "duration_s": 30.0 if k in (2, 4) else 90.0})
+    for k, pair in enumerate(PAIRS):
+        cases.append({"effects": [(e, None) for e in pair], "leg": SUBJECTS[(k + 2) % 5],
+                      "duration_s": 30.0 if k in (1, 4) else 90.0})
+    return cases
 
 
 def fitted_size(effect: str, dj: dict, min_angle_deg: float, leg) -> float:
     """The diagnosis' size of ``effect``, in the unit of the generator's truth."""
-    p = next(e["parameters"] for e in dj["effects"] if e["effect"] == effect)
+    p = next(e["parameters"] for e in dj["effects"] if _internal(e) == effect)
     return CANDIDATES[effect].fitted_size(p, min_angle_deg, leg)
+
+
+def _internal(entry: dict) -> str:
+    """The registry's name of a reported effect (a hamstrings' capacity change is reported as the hamstrings')."""
+    return next((n for n, e in CANDIDATES.items() if e.effect == entry["effect"]
+                 and (e.needs_hamstrings == (entry.get("muscle") == "hamstrings"))), entry["effect"])
 
 
 def run_case(spec: dict, work: Path) -> dict:
     rng = np.random.default_rng(spec["seed"])
     leg = load_subject(spec["leg"])
     effects = [draw_effect(rng, e, f) for e, f in spec["effects"]]
-    case = make_case(rng, leg, effects, spec["duration_s"], filter_kind=spec["filter"], hamstrings=spec["hamstrings"])
+    case = make_case(rng, leg, effects, spec["duration_s"], filter_kind=spec["filter"], hamstrings=spec["hamstrings"],
+                     **spec.get("sensor", {}))
     csv = work / f"case_{spec['seed']}.csv"
     write_case(case, csv, work / "truth" / f"case_{spec['seed']}.json")
     rec = read_protocol(csv)  # the diagnosis sees the file only
@@ -79,7 +102,7 @@ def run_case(spec: dict, work: Path) -> dict:
     dj = d.to_json()
     truth = case.truth
     true_set = [e["effect"] for e in truth["effects"]]
-    found = [e["effect"] for e in dj["effects"] if e["effect"] != "none"]
+    found = [_internal(e) for e in dj["effects"] if e["effect"] != "none"]
     sizes = []
     for e in truth["effects"]:
         if e["effect"] in found:
@@ -96,7 +119,8 @@ def run_case(spec: dict, work: Path) -> dict:
         "seed": spec["seed"], "leg": spec["leg"], "duration_s": spec["duration_s"], "filter": spec["filter"],
         "hamstrings": spec["hamstrings"], "filter_found": dj["fit"]["measurement_filter"],
         "truth": true_set, "forms": [e.get("form", "") for e in truth["effects"]],
-        "effect": dj["effect"], "found": found, "unexplained": dj["unexplained"], "sizes": sizes,
+        "part": spec.get("part", 0), "sensor": spec.get("sensor", {}),
+        "effect": _internal(dj["effects"][0]), "found": found, "unexplained": dj["unexplained"], "sizes": sizes,
         "ambiguous_with": dj["ambiguous_with"],
         "fit": dj["fit"], "true_noise_rms_deg": noise_rms, "elapsed_s": elapsed,
         "window_coverage": float(inside[acts].mean()) if acts.any() else None,
@@ -129,7 +153,36 @@ def _share(name: str, hits: list[bool], target: float | None, target_text: str) 
 
 
 def findings(rows: list[dict]) -> list[Finding]:
-    """The benchmark's summary, judged against its targets."""
+    """The benchmark's summary, judged against its targets: part 0 as first drawn, then part 1."""
+    part = [[r for r in rows if r.get("part", 0) == k] for k in (0, 1)]
+    return _findings0(part[0]) + _findings1(part[1])
+
+
+def _findings1(rows: list[dict]) -> list[Finding]:
+    """The measurement layer, joint damping and the hamstrings (SPEC §6)."""
+    if not rows:
+        return []
+    physics = {n for n, e in CANDIDATES.items() if e.kind == "physics"}
+    faulty = [r for r in rows if not set(r["truth"]) & physics]  # a nominal leg through a faulty sensor
+    named = [r for r in faulty if r["truth"] != ["none"]]
+    ham = [r for r in rows if r["truth"] == ["hamstrings_capacity_shift"]]
+    damp = [r for r in rows if r["truth"] == ["joint_damping"]]
+    sizes = [s for r in rows for s in r["sizes"]]
+    return [
+        _share("part 1: nominal leg through a faulty sensor, no physics named",
+               [not set(r["found"]) & physics for r in faulty], 0.9, "all but 1 in 10"),
+        _share("part 1: the sensor fault named (offset, drift, outliers)",
+               [set(r["truth"]) <= set(r["found"]) for r in named], 1.0, "all"),
+        _share("part 1: a hamstrings' capacity change named as the hamstrings'",
+               [r["effect"] == "hamstrings_capacity_shift" for r in ham], 1.0, "all"),
+        _share("part 1: a joint damping change named joint_damping", [r["effect"] == "joint_damping" for r in damp],
+               1.0, "all"),
+        _share("part 1: fitted sizes within 20 % of truth", [s["rel_err"] <= 0.2 for s in sizes], None, ""),
+    ]
+
+
+def _findings0(rows: list[dict]) -> list[Finding]:
+    """The part first drawn: single effects, none, pairs, sizes, fit, windows, time."""
     single = [r for r in rows if len(r["truth"]) == 1 and r["truth"][0] != "none"]
     none = [r for r in rows if r["truth"] == ["none"]]
     pairs = [r for r in rows if len(r["truth"]) == 2]
@@ -174,6 +227,7 @@ def _holds(f: Finding) -> str:
 def _case_line(r: dict, short: dict[str, str]) -> str:
     f = r["fit"]
     truth = ", ".join(f"{short[t]} ({fm})" if fm else short[t] for t, fm in zip(r["truth"], r["forms"]))
+    truth += "".join(f", {k.removesuffix('_deg')} {v:g} deg" for k, v in r.get("sensor", {}).items())
     sz = "; ".join(f"{short[s['effect']]} {s['true']:.3g} -> {s['fitted']:.3g}" for s in r["sizes"])
     cov_s = "" if r["window_coverage"] is None else _pct(r["window_coverage"])
     chain = r["filter"] if r["filter"] == r["filter_found"] else f"{r['filter']} ({r['filter_found']})"
@@ -195,7 +249,10 @@ def markdown(rows: list[dict], found: list[Finding], command: str, figure: str =
         "sensor noise 0.2-0.5 deg, 100 Hz, 4th-order 30 Hz Butterworth (forward-backward; every 4th "
         "recording causal, every 7th unfiltered), every 3rd with hamstring bursts in the quadriceps' rests; "
         "effects in the candidates' forms and in other forms (see each effect's `forms`). The diagnosis "
-        "reads only the CSV.", "",
+        "reads only the CSV. Part 0 is the benchmark as first drawn (its seeds unchanged); part 1 adds the "
+        "measurement effects (sensor offset, drift, outliers), joint damping and the hamstrings' capacity, and "
+        "a nominal leg seen through coloured (low-frequency, AR(1) with a 1 s time constant) or quantised "
+        "sensor noise.", "",
         "## Summary", "",
         "| measure | result | target | holds |", "|---|---|---|---|",
         *[f"| {f.name} | {f.measured} | {f.target} | {_holds(f)} |" for f in found], "",

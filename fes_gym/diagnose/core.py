@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from fes_gym.criteria import nrmsd
-from fes_gym.diagnose.effects import ALIKE, CANDIDATES
+from fes_gym.diagnose.effects import ALIKE, CANDIDATES, PHYSICS
 from fes_gym.diagnose.results import CandidateFit, Diagnosis, Fit, FoundEffect
 from fes_gym.diagnose.selection import (
     HELDOUT_FRACTION,
@@ -68,6 +68,9 @@ def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str],
     if fits[()].score - fits[(singles[0],)].score <= ACCEPT_GAIN:
         return ()
     chosen = (singles[0],)
+    lead = CANDIDATES[singles[0]]
+    if lead.kind != PHYSICS and lead.size(fits[chosen]) < lead.min_size:
+        return ()  # a sensor fault too small to matter (what low-frequency noise leaves to an offset)
     first = fits[chosen]
     excess = first.ssr_deg2 - prob.n * noise_rms_deg**2
     # a second effect can gain at most what the first leaves above the noise: skip when that is too little
@@ -141,10 +144,34 @@ def _parts(model_deg: np.ndarray, meas: np.ndarray, n_fit: int) -> tuple[float, 
 
 def _found(ranked: list[str], final: Fit, shares: dict[str, float], leg: LegParams,
            hamstrings: bool) -> list[FoundEffect]:
-    """SPEC §6's ``effects``, ranked; ``none`` alone when nothing was found."""
+    """SPEC §6's ``effects``: the physics found, ranked (``none`` when there is none: a measurement effect is
+    never the physics left out), then the measurement effects."""
     found = [FoundEffect(CANDIDATES[e].effect, _report_params(e, final, leg), round(max(0.0, min(100.0, shares[e])), 1),
                          CANDIDATES[e].muscle(final.params[e], hamstrings), CANDIDATES[e].kind) for e in ranked]
-    return found or [FoundEffect("none", {}, 0.0)]
+    physics = [f for f in found if f.kind == PHYSICS]
+    return (physics or [FoundEffect("none", {}, 0.0)]) + [f for f in found if f.kind != PHYSICS]
+
+
+def _clean(t: np.ndarray, measured_deg: np.ndarray) -> tuple[np.ndarray, dict[str, dict[str, float]]]:
+    """The recording with what the effects that are not fitted (outliers) found taken out, and what they found."""
+    found = {}
+    for name, e in CANDIDATES.items():
+        if not e.fitted:
+            measured_deg, params = e.clean(t, measured_deg)
+            if params:
+                found[name] = params
+    return measured_deg, found
+
+
+def _cleaned_effects(found: dict[str, dict[str, float]], raw_deg: np.ndarray, prob: Problem, nominal_deg: np.ndarray,
+                     noise_rms_deg: float) -> tuple[list[FoundEffect], str]:
+    """The effects found before the fit, with the share of the raw mismatch they remove, and their words."""
+    ssr_raw = float(((raw_deg - nominal_deg) ** 2).sum())
+    ssr_clean = float(((prob.measured - nominal_deg) ** 2).sum())
+    share = 100.0 * (ssr_raw - ssr_clean) / max(ssr_raw - prob.n * noise_rms_deg**2, 1e-9)
+    out = [FoundEffect(name, {k: round(v, 4) for k, v in p.items()}, round(max(0.0, min(100.0, share)), 1), None,
+                       CANDIDATES[name].kind) for name, p in found.items()]
+    return out, "".join(CANDIDATES[name].words(p) for name, p in found.items())
 
 
 def _caveats(chosen: tuple[str, ...], ranked: list[str], ambiguous: list[str], prob: Problem, final: Fit) -> str:
@@ -177,7 +204,8 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
     t = np.asarray(t_s, float)
     pw_q = np.asarray(pw_q_us, float)
     pw_h = np.zeros_like(t) if pw_h_us is None else np.asarray(pw_h_us, float)
-    meas = np.asarray(measured_deg, float)
+    raw = np.asarray(measured_deg, float)
+    meas, cleaned = _clean(t, raw)
     fs = (t.size - 1) / (t[-1] - t[0])
     nominal_run = simulate(leg, t, pw_q, pw_h)
     r0 = meas - nominal_run.theta_deg
@@ -186,9 +214,9 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
     prob = Problem(leg, t, pw_q, pw_h, meas, noise, filter_kind)
 
     fits: dict[tuple[str, ...], Fit] = {(): prob.finish((), {})}
-    for e in CANDIDATES:
+    for e in prob.candidates:
         fits[(e,)] = fit_effects(prob, (e,))
-    singles = sorted(CANDIDATES, key=lambda e: fits[(e,)].score)
+    singles = sorted(prob.candidates, key=lambda e: fits[(e,)].score)
     chosen = _select(prob, fits, singles, noise.rms_deg)
     final = fits[chosen]
     ssr = {k: f.ssr_deg2 for k, f in fits.items()}
@@ -201,17 +229,18 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
     sig_text = describe_signature(sig)
     res_sig = (signature(t, pw_q, meas, nominal_run, leg, corrected_deg=final.theta_deg)
                if unexplained and chosen else None)
-    effects = _found(ranked, final, shares, leg, prob.pulls_hamstrings)
+    pre, pre_words = _cleaned_effects(cleaned, raw, prob, nominal_run.theta_deg, noise.rms_deg)
+    effects = _found(ranked, final, shares, leg, prob.pulls_hamstrings) + pre
     remaining = remaining_words(t, meas, final.theta_deg, noise, leg, pw_h) if unexplained else ""
     # (for a single effect only: in a pair, each single is a partial fit and alike ones say nothing)
     chi2 = {k: v / prob.var_white for k, v in ssr.items()}
-    ambiguous = [e for e in singles if len(chosen) == 1 and e not in chosen
-                 and chi2[(e,)] - chi2[chosen] < AMBIGUOUS_GAIN]
+    ambiguous = [e for e in singles if len(chosen) == 1 and e not in chosen and CANDIDATES[e].kind == PHYSICS
+                 and CANDIDATES[chosen[0]].kind == PHYSICS and chi2[(e,)] - chi2[chosen] < AMBIGUOUS_GAIN]
     explanation = (explain(ranked, final, leg, sig_text, unexplained, res_sig, remaining)
-                   + _caveats(chosen, ranked, ambiguous, prob, final))
+                   + _caveats(chosen, ranked, ambiguous, prob, final) + pre_words)
     r_base = meas - fits[()].theta_deg  # the nominal model seen through the sensor (its lag, if any)
     return Diagnosis(
-        subject=leg.name, effect=ranked[0] if ranked else "none", explanation=explanation,
+        subject=leg.name, effect=effects[0].effect, explanation=explanation,
         windows=windows(t, r_base, noise), parameters=effects[0].parameters,
         fit=_figures(prob, final, nominal_run.theta_deg, noise, filter_kind, filter_misfit),
         candidates=_candidates(fits, nominal_run.theta_deg, meas, prob.n_fit, leg), effects=effects,

@@ -14,6 +14,7 @@ The diagnosis never imports this module.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -105,7 +106,8 @@ def draw_effect(rng: np.random.Generator, effect: str, form: str | None = None) 
 
 
 def _apply(leg: LegParams, sched, effects: list[dict]):
-    """Kernel inputs (p, gains, delay, passive) that carry the effects in their drawn forms.
+    """The parameter array and the other kernel inputs (``TruthInputs``) that carry the effects in their
+    drawn forms.
 
     Fatigue and potentiation follow the activation the leg actually has: the recruitment curve as a
     recruitment shift leaves it (SPEC's fitness in the kernel does so by itself; the per-pulse forms
@@ -120,7 +122,7 @@ def _apply(leg: LegParams, sched, effects: list[dict]):
     p = replace(leg, quadriceps=truth.q, hamstrings=truth.h,
                 viscosity_nms=leg.viscosity_nms * truth.viscosity_factor).to_array(truth.fatigue)
     p[QUAD + FCM] *= truth.fcm_only
-    return p, truth.gains, truth.delay_steps, truth.passive
+    return p, truth
 
 
 def truth_size(e: dict, leg: LegParams, clean: dict) -> float:
@@ -128,46 +130,65 @@ def truth_size(e: dict, leg: LegParams, clean: dict) -> float:
     return CANDIDATES[e["effect"]].truth_size(e, clean)
 
 
+def coloured_noise(rng: np.random.Generator, n: int, std_deg: float, tau_s: float = 1.0) -> np.ndarray:
+    """Low-frequency sensor noise: a first-order autoregressive process with time constant tau_s."""
+    a = math.exp(-1.0 / (tau_s * FS_HZ))
+    e = rng.normal(0.0, std_deg * math.sqrt(1.0 - a * a), n)
+    return signal.lfilter([1.0], [1.0, -a], e, zi=[std_deg * rng.normal() * a])[0]
+
+
+def _chain(filter_kind: str):
+    """The anti-noise filter as applied: forward-backward, causally (started in steady state) or not at all."""
+    b, a = signal.butter(4, FILTER_HZ / (0.5 * FS_HZ))
+    if filter_kind == "zero_phase":
+        return lambda x: signal.filtfilt(b, a, x)
+    if filter_kind == "causal":
+        return lambda x: signal.lfilter(b, a, x, zi=signal.lfilter_zi(b, a) * x[0])[0]
+    if filter_kind == "none":
+        return lambda x: x
+    raise ValueError(f"filter_kind must be zero_phase, causal or none, got {filter_kind!r}")
+
+
 def make_case(rng: np.random.Generator, leg: LegParams, effects: list[dict], duration_s: float = 90.0,
               noise_deg: float | None = None, pw_q_us: np.ndarray | None = None, filter_kind: str = "zero_phase",
-              hamstrings: bool = False) -> Case:
+              hamstrings: bool = False, coloured_deg: float = 0.0, quantum_deg: float = 0.0) -> Case:
     """One recording of ``leg`` with ``effects`` (random protocol unless pw_q_us is given at 100 Hz;
-    hamstring bursts in the quadriceps' rests if ``hamstrings``)."""
+    hamstring bursts in the quadriceps' rests if ``hamstrings``); the sensor adds white noise, low-frequency
+    noise of ``coloured_deg`` (std) and rounds to ``quantum_deg`` if given."""
     t = np.arange(int(round(duration_s * FS_HZ)) + 1) / FS_HZ
     pw_q = random_protocol(rng, duration_s, leg.pw_max_us) if pw_q_us is None else np.asarray(pw_q_us, float)
     pw_h = hamstring_protocol(rng, pw_q, leg.pw_max_us) if hamstrings else np.zeros_like(t)
     sched = schedule(leg, t, pw_q, pw_h, max_step_s=GEN_STEP_S)
-    p, gains, delay, passive = _apply(leg, sched, effects)
-    theta, mu = simulate_effects(leg, sched, [{}], gains=gains[None, :], delay_steps=[delay],
-                                 passive=passive[None, :], p=p[None, :])
+    p, tr = _apply(leg, sched, effects)
+    theta, mu = simulate_effects(leg, sched, [{}], gains=tr.gains[None, :], delay_steps=[tr.delay_steps],
+                                 passive=tr.passive[None, :], p=p[None, :])
     clean = theta[0]
     nominal = simulate(leg, t, pw_q, pw_h).theta_deg
     sigma = rng.uniform(0.2, 0.5) if noise_deg is None else noise_deg
-    b, a = signal.butter(4, FILTER_HZ / (0.5 * FS_HZ))
+    chain = _chain(filter_kind)
     noise = rng.normal(0.0, sigma, t.size)
-
-    def chain(x):
-        if filter_kind == "zero_phase":
-            return signal.filtfilt(b, a, x)
-        if filter_kind == "causal":  # started in steady state at the first sample
-            return signal.lfilter(b, a, x, zi=signal.lfilter_zi(b, a) * x[0])[0]
-        if filter_kind == "none":
-            return x
-        raise ValueError(f"filter_kind must be zero_phase, causal or none, got {filter_kind!r}")
-
-    measured = chain(clean + noise)
-    noise_rms = float(np.std(measured - chain(clean)))  # the filter is linear: this is the filtered noise
-    p_nom = leg.to_array()
-    max_ext = float(np.radians(clean.min()))
-    cap_end = float(mu[0, -1]) * float(np.interp(t[-1], np.arange(gains.size) / leg.frequency_hz, gains))
+    if coloured_deg > 0:
+        noise += coloured_noise(rng, t.size, coloured_deg)
+    sensor = clean + sum((f(t, rng) for f in tr.sensor_deg), np.zeros(t.size))
+    measured = chain(sensor + noise)
+    noise_rms = float(np.std(measured - chain(sensor)))  # the filter is linear: this is the filtered noise
+    for glitch in tr.glitches:
+        measured = glitch(measured, rng)
+    if quantum_deg > 0:
+        measured = quantum_deg * np.round(measured / quantum_deg)
+    cap_end = float(mu[0, -1]) * float(np.interp(t[-1], np.arange(tr.gains.size) / leg.frequency_hz, tr.gains))
     info = {"capacity_end": cap_end,
-            "passive_at_max_ext_nm": float(passive_flex_torque(max_ext, p_nom, passive))}
+            "passive_at_max_ext_nm": float(passive_flex_torque(float(np.radians(clean.min())), leg.to_array(),
+                                                               tr.passive)),
+            "sensor_change_deg": float(np.polyfit(t, sensor - clean, 1)[0] * (t[-1] - t[0]))}
     truth = {
         "subject": leg.name,
         "fcm": leg.fcm,
         "effects": [dict(e, size=truth_size(e, leg, info)) for e in effects] or [{"effect": "none", "size": 0.0}],
         "noise_sigma_deg": sigma,
         "noise_rms_deg": noise_rms,
+        "coloured_noise_deg": coloured_deg,
+        "quantum_deg": quantum_deg,
         "filter": filter_kind,
         "hamstrings": bool(hamstrings),
         "duration_s": duration_s,
@@ -200,6 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=90.0)
     ap.add_argument("--filter", default="zero_phase", choices=("zero_phase", "causal", "none"))
     ap.add_argument("--hamstrings", action="store_true")
+    ap.add_argument("--coloured-noise", type=float, default=0.0, help="std (deg) of low-frequency sensor noise")
+    ap.add_argument("--quantum", type=float, default=0.0, help="the sensor's resolution (deg): angles rounded to it")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
@@ -209,7 +232,9 @@ def main(argv: list[str] | None = None) -> int:
         if name not in FORMS or (form and form not in FORMS[name]):
             ap.error(f"unknown effect/form {spec!r}; known: " + ", ".join(f"{k}:{'|'.join(v)}" for k, v in FORMS.items()))
         effects.append(draw_effect(rng, name, form or None))
-    case = make_case(rng, load_subject(args.leg), effects, args.duration, filter_kind=args.filter, hamstrings=args.hamstrings)
+    case = make_case(rng, load_subject(args.leg), effects, args.duration, filter_kind=args.filter,
+                     hamstrings=args.hamstrings or any(CANDIDATES[e["effect"]].needs_hamstrings for e in effects),
+                     coloured_deg=args.coloured_noise, quantum_deg=args.quantum)
     write_case(case, args.csv, args.truth)
     print(f"wrote {args.csv} and {args.truth}")
     return 0

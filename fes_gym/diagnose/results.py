@@ -25,6 +25,7 @@ class Fit:
     n_eval: int = 0
     lag_s: float = 0.0  # measurement (sensor) lag fitted with this model
     sensor_lag_s: float = 0.0  # the filter's own lag as read from the noise: not part of an electromechanical delay
+    duration_s: float = 0.0  # of the recording
 
     @property
     def ssr_deg2(self) -> float:

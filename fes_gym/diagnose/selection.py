@@ -76,6 +76,9 @@ class Problem:
         self.lag_max_s = SENSOR_LAG_MARGIN * causal_lag_s(fs)  # profiled in every model without a delay
         self.last_lags = np.zeros(0)
         self.pulls_hamstrings = bool(np.any(np.asarray(pw_h_us) > 0))  # form switches (``choice``) are tried
+        # the candidates this recording can show (a hamstrings' effect needs hamstring stimulation)
+        self.candidates = [e for e, c in CANDIDATES.items()
+                           if c.fitted and (self.pulls_hamstrings or not c.needs_hamstrings)]
 
     def choices(self, effects: tuple[str, ...]) -> list[tuple[str, str]]:
         """The (effect, switch) pairs tried both ways for this recording."""
@@ -108,7 +111,7 @@ class Problem:
              + (self.lag_max_s > 0 and not own_lag(effects)))
         score = (ssr_fit + ssr_held) / self.var_white + k * math.log(self.n_fit)
         return Fit(effects, params, theta[0], mu[0], ssr_fit, ssr_held, score, n_eval, float(self.last_lags[0]),
-                   self.sensor_lag_s)
+                   self.sensor_lag_s, float(self.t[-1] - self.t[0]))
 
 
 def _to_set(effects: tuple[str, ...], z: np.ndarray, fixed: EffectSet | None = None) -> EffectSet:
@@ -200,9 +203,9 @@ def fit_pairs(prob: Problem, fits: dict[tuple[str, ...], Fit], anchors: list[str
     (its score is then that of a partial fit). A form switch keeps the setting its single fit chose; only
     the best pair is then refitted with the other setting too (from the pair's own fit), and keeps the
     better by score."""
-    order = list(CANDIDATES)
+    order = prob.candidates
     switches = {e: {CANDIDATES[e].choice: fits[(e,)].params[e][CANDIDATES[e].choice]}
-                for e in CANDIDATES if prob.choices((e,))}
+                for e in order if prob.choices((e,))}
     for a in anchors:
         for e in order:
             pair = tuple(sorted((a, e), key=order.index))

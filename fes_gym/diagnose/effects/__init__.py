@@ -12,14 +12,18 @@ from fes_gym.diagnose.effects.base import (
     TruthInputs,
 )
 from fes_gym.diagnose.effects.capacity import ForceCapacityShift
+from fes_gym.diagnose.effects.capacity_hamstrings import HamstringsCapacityShift
+from fes_gym.diagnose.effects.damping import JointDamping
 from fes_gym.diagnose.effects.delay import ElectromechanicalDelay
 from fes_gym.diagnose.effects.fatigue import Fatigue, Potentiation
+from fes_gym.diagnose.effects.outliers import Outliers
 from fes_gym.diagnose.effects.passive import PassiveStiffness
 from fes_gym.diagnose.effects.recruitment import RecruitmentShift
+from fes_gym.diagnose.effects.sensor import SensorDrift, SensorOffset
 
 CANDIDATES: dict[str, Effect] = {e.name: e for e in (
     ForceCapacityShift(), RecruitmentShift(), Fatigue(), Potentiation(), ElectromechanicalDelay(),
-    PassiveStiffness(),
+    PassiveStiffness(), JointDamping(), HamstringsCapacityShift(), SensorOffset(), SensorDrift(), Outliers(),
 )}
 EFFECTS = ("none", *dict.fromkeys(e.effect for e in CANDIDATES.values()))
 # fatigue and potentiation both act on the same fitness state: never fitted together

@@ -59,6 +59,7 @@ class TruthInputs:
     fcm_only: float = 1.0
     viscosity_factor: float = 1.0
     sensor_deg: list = field(default_factory=list)  # functions (t_s, rng) -> deg added to the angle
+    glitches: list = field(default_factory=list)  # functions (angle_deg, rng) -> angle_deg, after the sensor's filter
 
     def __post_init__(self):
         if self.gains is None:
@@ -86,7 +87,9 @@ class Effect:
     shape_start_ratio: ClassVar[float] = 1.5
     min_size: ClassVar[float]
     needs_hamstrings: ClassVar[bool] = False
+    fitted: ClassVar[bool] = True  # False: found on the recording itself before the fit (``clean``)
     absorbs_sensor_lag: ClassVar[bool] = False  # True: fits the whole delay itself, no separate sensor lag
+    benchmark_part: ClassVar[int] = 0  # the benchmark's part that first drew it (earlier parts keep their seeds)
     reported_as: ClassVar[str] = ""  # the SPEC §6 name when it differs from ``name`` (one muscle's variant)
     # for the generator and the benchmark
     forms: ClassVar[tuple[str, ...]]

@@ -66,7 +66,7 @@ class SensorDrift(_Sensor):
         k.sensor_deg.append(lambda t_s: start + rate * (t_s - t_s[0]))
 
     def size(self, fit) -> float:
-        return abs(fit.params[self.name]["drift_deg_per_min"]) / 60.0 * float(fit.duration_s)
+        return abs(fit.params[self.name]["drift_deg_per_min"]) / 60.0 * fit.duration_s
 
     def report(self, fit, leg) -> dict[str, float]:
         p = dict(fit.params[self.name])
@@ -80,7 +80,8 @@ class SensorDrift(_Sensor):
 
     def draw(self, rng, form: str) -> dict:
         if form == "linear":
-            return {"effect": self.name, "form": form, "drift_deg_per_min": rng.uniform(1.5, 4.0) * rng.choice((-1.0, 1.0))}
+            rate = rng.uniform(1.5, 4.0) * rng.choice((-1.0, 1.0))
+            return {"effect": self.name, "form": form, "drift_deg_per_min": rate}
         return {"effect": self.name, "form": form, "amplitude_deg": rng.uniform(1.5, 3.0),
                 "period_s": rng.uniform(120.0, 300.0), "phase_rad": rng.uniform(0.0, 2 * np.pi)}
 
