@@ -13,7 +13,7 @@ from fes_gym.diagnose.effects.base import MEASUREMENT, Effect, TruthInputs
 
 OUTLIER_SIGMA = 10.0  # a sample this many robust sigmas from its neighbourhood's median is an outlier ...
 OUTLIER_MIN_DEG = 1.5  # ... and at least this far (a smooth knee angle at 100 Hz never jumps so)
-NEIGHBOURHOOD = 5  # samples in the median (a glitch of up to 2 samples in a row is isolated)
+NEIGHBOURHOOD = 5  # samples in the median
 
 
 class Outliers(Effect):
@@ -33,7 +33,11 @@ class Outliers(Effect):
         (None when nothing)."""
         d = measured_deg - ndimage.median_filter(measured_deg, NEIGHBOURHOOD, mode="nearest")
         sigma = 1.4826 * float(np.median(np.abs(d - np.median(d))))
-        bad = np.abs(d) > max(OUTLIER_SIGMA * sigma, OUTLIER_MIN_DEG)
+        limit = max(OUTLIER_SIGMA * sigma, OUTLIER_MIN_DEG)
+        # a spike stands off both neighbours the same way (a fast movement's kink stands off one of them only)
+        up = np.diff(measured_deg, prepend=measured_deg[0])
+        down = -np.diff(measured_deg, append=measured_deg[-1])
+        bad = (np.abs(d) > limit) & (np.sign(up) == np.sign(down)) & (np.minimum(np.abs(up), np.abs(down)) > limit)
         if not bad.any() or bad.mean() > 0.1:  # more than one sample in ten is not isolated: leave it
             return measured_deg, None
         out = measured_deg.copy()
@@ -51,7 +55,7 @@ class Outliers(Effect):
 
     def draw(self, rng, form: str) -> dict:
         return {"effect": self.name, "form": form, "share_pct": rng.uniform(0.2, 1.0),
-                "size_deg": rng.uniform(4.0, 15.0)}
+                "size_deg": rng.uniform(6.0, 15.0)}
 
     def truth(self, t: TruthInputs, e: dict, leg) -> None:
         def glitch(angle_deg, rng):
