@@ -16,7 +16,7 @@ import os
 import shlex
 import time
 from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import gymnasium as gym
@@ -26,6 +26,7 @@ from agents.base import Policy, rollout
 from agents.oracle import OracleReplay
 from agents.pid import PIDPolicy
 from fes_gym import ENV_ID
+from fes_gym.findings import Finding
 from fes_gym.io import ProtocolError, read_protocol
 from fes_gym.subjects import SUBJECTS
 
@@ -54,24 +55,6 @@ NOISE_SEEDS = 5
 
 class Unavailable(Exception):
     """A policy that cannot be run in a scenario; the message says why."""
-
-
-@dataclass(frozen=True)
-class Finding:
-    """One target judged against what was measured.
-
-    name : what is judged (policy, task, leg).
-    target : the threshold, in words.
-    measured : the measured quantities by name (units in the names).
-    holds : True or False; None where it cannot be measured (``note`` says why).
-    note : why it is not measurable, or empty.
-    """
-
-    name: str
-    target: str
-    measured: dict = field(default_factory=dict)
-    holds: bool | None = None
-    note: str = ""
 
 
 @dataclass
@@ -377,8 +360,11 @@ def run_evaluation(command: str, sources: Sources, *, bench: bool = True, only: 
         chosen = {n: s for n, s in chosen.items() if n in set(only)}
     policies = tuple(policies)
     res, traj = {}, {}
-    for name, spec in chosen.items():
-        res[name], traj[name] = run_scenario(name, spec, sources, policies)
+    from fes_gym.synthesis.runtime import single_threaded
+
+    with single_threaded():  # the MPC's re-plans and the oracle's solves: threads only contend (runtime)
+        for name, spec in chosen.items():
+            res[name], traj[name] = run_scenario(name, spec, sources, policies)
     models, curves = read_models(sources.models_dir)
     judged = findings(res, models) if set(scenarios()) <= set(res) and set(POLICIES) <= set(policies) else []
     env_bench = None

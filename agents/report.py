@@ -5,8 +5,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from agents.evaluation import Evaluation, Finding
+from agents.evaluation import Evaluation
 from agents.residual import RESIDUAL_RANGE_DEG
+from fes_gym.findings import holds_text, measured_text
 
 # how each measured quantity of a finding is written: label, format, unit
 MEASURED_FORMAT = {
@@ -15,7 +16,6 @@ MEASURED_FORMAT = {
     "e_mus_ratio": ("E_mus ratio", ".2f", " x"), "train_min": ("trained", ".1f", " min"),
     "train_steps": ("env steps", "", ""),
 }
-HOLDS = {True: "yes", False: "**no**", None: "not measurable"}
 
 METHOD = """One deterministic episode per policy and scenario, in the same environment (criteria over the
 20 Hz control grid from t = 0; the return is minus the paper's cost, w_co = 0, whatever reward a model
@@ -37,18 +37,10 @@ same training command with another `--seed` (commands and wall times under Train
 how much the result depends on the training seed. Largest PW is over both muscles."""
 
 
-def measured_text(finding: Finding) -> str:
-    """The finding's measured quantities in words, then its note."""
-    parts = []
-    for key, value in finding.measured.items():
-        label, fmt, unit = MEASURED_FORMAT.get(key, (key, ".4g", ""))
-        parts.append(f"{label} {value:{fmt}}{unit}" if value is not None else f"{label} ?")
-    return "; ".join(parts + ([finding.note] if finding.note else []))
-
-
 def findings_lines(evaluation: Evaluation) -> list[str]:
-    lines = ["## Targets", "", "| judged | target | holds | measured |", "|---|---|---|---|"]
-    lines += [f"| {f.name} | {f.target} | {HOLDS[f.holds]} | {measured_text(f)} |" for f in evaluation.findings]
+    lines = ["## Targets", "", "| judged | target | verdict | measured |", "|---|---|---|---|"]
+    lines += [f"| {f.name} | {f.target} | {holds_text(f)} | {measured_text(f, MEASURED_FORMAT)} |"
+              for f in evaluation.findings]
     bench = evaluation.env_bench
     if bench:
         lines += ["", f"Environment throughput (one env, random actions, this run's machine): "

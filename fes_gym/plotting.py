@@ -1,18 +1,24 @@
-"""Figures of simulated (and measured) trajectories; Agg backend, no screen needed."""
+"""Figures of simulated (and measured) trajectories.
+
+Importing this module imports no matplotlib: it is imported where a figure is drawn, and the figure is
+a ``matplotlib.figure.Figure`` saved directly (no pyplot), so drawing changes no backend and needs no
+screen.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-
 
 def plot_simulation(result, path: str | Path, *, measured_deg=None, reference_deg=None, title: str = "") -> Path:
-    """Angle, muscle forces and pulse widths against time, saved as a PNG."""
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    """Angle, muscle forces and pulse widths against time and, where the fitness moved (fatigue on), the
+    fitness of each muscle; saved as a PNG. ``title`` (default: the leg and the fatigue setting)."""
+    import numpy as np
+    from matplotlib.figure import Figure
+
+    fatigue = bool(np.any(result.mu_q < 1.0) or np.any(result.mu_h < 1.0))
+    fig = Figure(figsize=(9, 8.5 if fatigue else 7), layout="constrained")
+    axes = fig.subplots(4 if fatigue else 3, 1, sharex=True)
     ax = axes[0]
     ax.plot(result.t_s, result.theta_deg, label="simulated", color="C0")
     if reference_deg is not None:
@@ -21,18 +27,19 @@ def plot_simulation(result, path: str | Path, *, measured_deg=None, reference_de
         ax.plot(result.t_s, measured_deg, ":", label="measured", color="C3")
     ax.set_ylabel("knee angle (deg)\n0 = full extension")
     ax.invert_yaxis()
-    ax.legend(loc="best", fontsize=8)
-    axes[1].plot(result.t_s, result.fq_n, label="quadriceps Fc", color="C1")
-    axes[1].plot(result.t_s, result.fh_n, label="hamstrings Fc", color="C2")
-    axes[1].set_ylabel("force (N)")
-    axes[1].legend(loc="best", fontsize=8)
+    axes[1].plot(result.t_s, result.fq_n, label="quadriceps", color="C1")
+    axes[1].plot(result.t_s, result.fh_n, label="hamstrings", color="C2")
+    axes[1].set_ylabel("muscle force Fc (N)")
     axes[2].step(result.t_s, result.pw_q_us, where="post", label="quadriceps", color="C1")
     axes[2].step(result.t_s, result.pw_h_us, where="post", label="hamstrings", color="C2")
-    axes[2].set_ylabel("PW (us)")
-    axes[2].set_xlabel("time (s)")
-    axes[2].legend(loc="best", fontsize=8)
-    fig.suptitle(title or f"{result.subject}: simulated knee-FES response")
-    fig.tight_layout()
+    axes[2].set_ylabel("PW (µs)")
+    if fatigue:
+        axes[3].plot(result.t_s, result.mu_q, label="quadriceps", color="C1")
+        axes[3].plot(result.t_s, result.mu_h, label="hamstrings", color="C2")
+        axes[3].set_ylabel("fitness μ (-)")
+    axes[-1].set_xlabel("time (s)")
+    for a in axes[:2]:  # beside the data, not over it (the PW and fitness panels share the forces' legend)
+        a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
+    fig.suptitle(title or f"{result.subject}: simulated knee-FES response, fatigue {'on' if fatigue else 'off'}")
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return Path(path)

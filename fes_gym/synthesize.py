@@ -27,6 +27,7 @@ from fes_gym.synthesis import (
     strategy3,
     write_pattern,
 )
+from fes_gym.synthesis.runtime import single_threaded
 
 PROG = "python -m fes_gym.synthesize"
 
@@ -48,15 +49,16 @@ def main(argv=None) -> int:
         raise UsageError("--weighting applies to strategies 1, 2 and reduced (strategy 3 has no tracking term)")
     leg = load_subject(args.subject, args.fcm)
     weighting = args.weighting or 1
-    if args.strategy == "1":
-        result = strategy1(leg, weighting=weighting)
-    elif args.strategy == "2":
-        result = strategy2(leg, weighting=weighting)
-    elif args.strategy == "3":
-        result = strategy3(leg)
-    else:
-        result = reduced(leg, weights=WEIGHTINGS[weighting])
-        result.weighting = weighting
+    with single_threaded():  # small linear algebra: threads only contend (fes_gym.synthesis.runtime)
+        if args.strategy == "1":
+            result = strategy1(leg, weighting=weighting)
+        elif args.strategy == "2":
+            result = strategy2(leg, weighting=weighting)
+        elif args.strategy == "3":
+            result = strategy3(leg)
+        else:
+            result = reduced(leg, weights=WEIGHTINGS[weighting])
+            result.weighting = weighting
     if not result.success:
         print(f"{PROG}: synthesis failed: {result.message}; nothing written", file=sys.stderr)
         return 1
@@ -69,7 +71,8 @@ def main(argv=None) -> int:
         return 1
     if args.plot:
         plot_simulation(sim, args.plot, reference_deg=result.reference_deg,
-                        title=f"{leg.name}: {result.strategy} (Fcm {leg.fcm}), replayed")
+                        title=f"{leg.name}: {result.strategy} (Fcm {leg.fcm}, {leg.quadriceps.fcm_n:g} N), replayed, "
+                              "fatigue off")
     print(f"{args.out}: {result.strategy} for {leg.name}, {len(result.pw_q_us)} samples of {result.sample_s:g} s, "
           f"solved in {result.solve_time_s:.2f} s ({result.n_rollout_batches} rollout batches)")
     print("  " + ", ".join(f"{k} = {v:.4g}" for k, v in crit.items()))

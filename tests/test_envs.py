@@ -12,7 +12,7 @@ import pytest
 import fes_gym  # noqa: F401  (registers KneeFES-v0)
 from fes_gym import criteria
 from fes_gym.envs.knee_fes import KneeFESEnv, PREVIEW_S, measured
-from fes_gym.model.layout import C1, C2, C3, HAM, QUAD
+from fes_gym.model import MuscleParams
 from fes_gym.simulate import simulate
 from fes_gym.subjects import load_subject
 
@@ -24,10 +24,9 @@ CONFIGS = [
 ]
 
 
-def alpha_ceiling(env: KneeFESEnv, m: int) -> float:
+def alpha_ceiling(muscle: MuscleParams) -> float:
     """Recruitment of a PW_max pulse (Eq. 3): the most any delivered pulse can recruit."""
-    p = env._stepper.p
-    return p[m + C1] / (1.0 + math.exp(p[m + C2] * (p[m + C3] - 1.0)))
+    return muscle.c1 / (1.0 + math.exp(muscle.c2 * (muscle.c3 - 1.0)))
 
 
 def test_make_by_module_prefix_and_registered_limit():
@@ -83,7 +82,7 @@ def test_adversarial_actions_never_deliver_more_than_pw_max():
     env = KneeFESEnv(fatigue=True)
     env.reset(seed=0)
     adversarial = [(1e12, 1e12), (np.inf, -np.inf), (-np.inf, np.inf), (1e300, -1e300), (3.0, 3.0)]
-    ceilings = alpha_ceiling(env, QUAD), alpha_ceiling(env, HAM)
+    ceilings = alpha_ceiling(env.leg.quadriceps), alpha_ceiling(env.leg.hamstrings)
     for k in range(60):
         a = np.array(adversarial[k % len(adversarial)] if k % 2 == 0 else (-5.0, 5.0))
         _, _, term, trunc, info = env.step(a)

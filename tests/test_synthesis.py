@@ -272,17 +272,51 @@ def test_committed_patterns_are_within_pw_max_and_replay_as_reported():
             assert criteria.nrmsd(sim.theta_deg, ref) == pytest.approx(expected, rel=1e-3, abs=1e-3), path.name
 
 
-def test_solves_run_with_one_blas_thread_and_restore_it(leg, monkeypatch):
+def test_solvers_leave_threads_to_the_caller_who_scopes_them(leg, monkeypatch):
+    """A solve changes no thread setting; ``single_threaded`` sets numba and BLAS to one thread for its
+    block (nested blocks too) and puts the previous counts back."""
+    import numba
+
     from fes_gym.synthesis import runtime
 
-    before = runtime.blas_threads()
+    before, numba_before = runtime.blas_threads(), numba.get_num_threads()
     seen = []
 
     def spy(fun, z0, **kwargs):
-        seen.append(runtime.blas_threads())
+        seen.append((runtime.blas_threads(), numba.get_num_threads()))
         return _broken_solver(np.nan)(fun, z0)
 
     monkeypatch.setattr(S, "least_squares", spy)
     S.strategy1(leg)
-    assert seen and all(n == 1 for n in seen[0])
-    assert runtime.blas_threads() == before
+    assert seen[0] == (before, numba_before)
+    with runtime.single_threaded():
+        with runtime.single_threaded():
+            S.strategy1(leg)
+        assert (runtime.blas_threads(), numba.get_num_threads()) == ([1] * len(before), 1)
+    assert all(n == 1 for n in seen[-1][0]) and seen[-1][1] == 1
+    assert (runtime.blas_threads(), numba.get_num_threads()) == (before, numba_before)
+
+
+def test_synthesis_report_judges_the_data_and_writes_what_it_judged():
+    """The findings are decided from the numbers (not inside sentences): the committed study's numbers give
+    its committed verdicts, and a study where strategy 3 co-contracts least gives the opposite verdict and
+    drops the paragraph explaining the disagreement."""
+    import copy
+    import json
+    from pathlib import Path
+
+    from fes_gym.synthesis import report, study
+    from fes_gym.synthesis.table2 import Table2Row
+
+    res = json.loads((Path(__file__).parents[1] / "results" / "synthesis" / "synthesis.json").read_text())
+    rows = [Table2Row(**r) for r in res["table2"]]
+    found = study.complete_system_findings(res["complete_system_S6L"]) + study.table2_findings(rows)
+    assert [(f.name, f.holds) for f in found] == [(f["name"], f["holds"]) for f in res["findings"]]
+    text = report.synthesis_markdown(res, found, "cmd")
+    assert f"- {study.LOWER_R_CO} (mean R_co below both): **does not hold**" in text and "- Co-contraction:" in text
+    flipped = copy.deepcopy(res)
+    flipped["complete_system_S6L"]["strategy3"]["mean_r_co"] = 0.01
+    found = study.complete_system_findings(flipped["complete_system_S6L"]) + study.table2_findings(rows)
+    text = report.synthesis_markdown(flipped, found, "cmd")
+    assert f"- {study.LOWER_R_CO} (mean R_co below both): holds (mean R_co strategy 3 0.0100;" in text
+    assert "- Co-contraction:" not in text

@@ -18,10 +18,9 @@ from fes_gym.diagnose.core import diagnose
 from fes_gym.diagnose.generator import FS_HZ, draw_effect, make_case, write_case
 from fes_gym.diagnose.report import write_outputs
 from fes_gym.io import read_protocol
-from fes_gym.subjects import SUBJECTS, load_subject
+from fes_gym.subjects import SUBJECTS, TABLE2_NRMSD_PCT, load_subject
 
 OUT = Path("results/diagnosis")
-TABLE2_NRMSD_PCT = {"S6L": (8.46, 8.46), "S7L": (42.9, 21.6), "S9R": (55.9, 13.2), "S9L": (13.5, 9.38), "S10R": (36.6, 17.2)}
 DURATION_S = 30.0
 NOISE_DEG = 0.3
 

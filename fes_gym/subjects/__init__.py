@@ -26,6 +26,10 @@ from fes_gym.model.params import PW_SAFETY_LIMIT_US, LegParams, anthropometric_l
 
 SUBJECT_DIR = Path(__file__).parent
 SUBJECTS = ("S6L", "S7L", "S9R", "S9L", "S10R")
+# The seed's Table 2: NRMSD (%) of the synthesised pattern on each leg with the firstly identified and the
+# updated model (its Fcm values are each leg file's fcm_first_n and fcm_updated_n)
+TABLE2_NRMSD_PCT = {"S6L": (8.46, 8.46), "S7L": (42.9, 21.6), "S9R": (55.9, 13.2), "S9L": (13.5, 9.38),
+                    "S10R": (36.6, 17.2)}
 
 
 class SubjectError(ValueError):

@@ -3,8 +3,19 @@ reduced system, Table 2 in silico, and receding-horizon re-synthesis (MPC)."""
 
 from fes_gym.synthesis.problem import HAMSTRINGS, QUADRICEPS, PatternModel
 from fes_gym.synthesis.strategies import (
-    WEIGHTINGS, SynthesisFailed, SynthesisResult, Weights, optimal_reference, pattern_criteria, reduced, replay,
-    strategy1, strategy2, strategy3, synthesize_tracking, write_pattern,
+    WEIGHTINGS,
+    SynthesisFailed,
+    SynthesisResult,
+    Weights,
+    optimal_reference,
+    pattern_criteria,
+    reduced,
+    replay,
+    strategy1,
+    strategy2,
+    strategy3,
+    synthesize_tracking,
+    write_pattern,
 )
 
 __all__ = [

@@ -18,7 +18,15 @@ from fes_gym.subjects import load_subject
 from fes_gym.synthesis.mpc import MPCController, run_closed_loop
 from fes_gym.synthesis.problem import PatternModel
 from fes_gym.synthesis.strategies import (
-    INIT_FRACTION, N_SAMPLES, START_DEG, T_END_S, TARGET_DEG, WEIGHTINGS, replay, strategy1, tracking_cost,
+    INIT_FRACTION,
+    N_SAMPLES,
+    START_DEG,
+    T_END_S,
+    TARGET_DEG,
+    WEIGHTINGS,
+    replay,
+    strategy1,
+    tracking_cost,
 )
 
 

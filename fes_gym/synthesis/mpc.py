@@ -17,16 +17,16 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 from scipy.optimize import least_squares
 
 from fes_gym import criteria
 from fes_gym.model import LegParams
-from fes_gym.model.layout import FCM, KCM, MU_Q, OMEGA, QUAD, THETA
+from fes_gym.model.layout import MU_Q, OMEGA, THETA
+from fes_gym.model.params import scale_quadriceps_fcm
 from fes_gym.simulate import Stepper
 from fes_gym.synthesis.problem import QUADRICEPS, PatternModel
-from fes_gym.synthesis.runtime import one_blas_thread
+from fes_gym.synthesis.runtime import single_threaded
 from fes_gym.synthesis.strategies import INIT_FRACTION, WEIGHTINGS, Weights, tracking_residuals
 
 
@@ -62,8 +62,7 @@ class MPCController:
         self.model = PatternModel(leg_model, round(horizon_s / block_s), block_s, muscles=self.muscles)
         self._stepper = Stepper(leg_model, control_dt_s=control_dt_s)
         self._probe = Stepper(leg_model, control_dt_s=control_dt_s)
-        self._base_fcm = self._stepper.p[QUAD + FCM]
-        self._base_kcm = self._stepper.p[QUAD + KCM]
+        self._base_p = self._stepper.p.copy()
         self.reset()
 
     def reset(self) -> None:
@@ -77,8 +76,7 @@ class MPCController:
         self.fcm_scale_log: list[tuple[float, float]] = []
 
     def _set_scale(self, stepper: Stepper, scale: float) -> None:
-        stepper.p[QUAD + FCM] = scale * self._base_fcm
-        stepper.p[QUAD + KCM] = scale * self._base_kcm
+        scale_quadriceps_fcm(stepper.p, self._base_p, scale)
 
     def _estimate(self) -> None:
         """One damped Gauss-Newton step on the Fcm factor: measured vs predicted angles over the window."""
@@ -102,17 +100,8 @@ class MPCController:
         self.fcm_scale = float(np.clip(self.fcm_scale + 0.5 * step, lo, hi))
 
     def act(self, t_s: float, measured_theta_deg: float, measured_dtheta_deg_s: float) -> tuple[float, float]:
-        # A re-plan's batch is a few short rollouts: numba's thread pool costs more than it gives (on a
-        # busy 2-core machine a mean of 17-40 ms instead of 4 ms), so the controller runs on one thread.
-        threads = numba.get_num_threads()
-        numba.set_num_threads(1)
-        try:
-            with one_blas_thread():
-                return self._act(t_s, measured_theta_deg, measured_dtheta_deg_s)
-        finally:
-            numba.set_num_threads(threads)
-
-    def _act(self, t_s: float, measured_theta_deg: float, measured_dtheta_deg_s: float) -> tuple[float, float]:
+        """The PW (us) of each muscle for the next control interval, re-planned from the measurement (thread
+        pools: the caller's; a re-plan is fastest under ``runtime.single_threaded()``)."""
         t0 = time.perf_counter()
         state = self._stepper.state
         valid = math.isfinite(measured_theta_deg) and math.isfinite(measured_dtheta_deg_s)
@@ -191,21 +180,23 @@ def run_closed_loop(plant: LegParams, act: Callable[[float, float, float], tuple
                     reference_fn: Callable[[np.ndarray], np.ndarray], duration_s: float, *,
                     control_dt_s: float = 0.05, fatigue=None) -> ClosedLoopRun:
     """Drive ``plant`` with ``act(t_s, theta_deg, dtheta_deg_s)`` every control interval (an
-    ``MPCController.act``, or an open-loop pattern's lookup) and record the angle at each instant."""
+    ``MPCController.act``, or an open-loop pattern's lookup) and record the angle at each instant; the
+    whole run under ``runtime.single_threaded()``."""
     plant_stepper = Stepper(plant, control_dt_s=control_dt_s, fatigue=fatigue)
     n = round(duration_s / control_dt_s)
     t = np.arange(n + 1) * control_dt_s
     theta = np.empty(n + 1)
     mu = np.empty(n + 1)
     pw = np.zeros((n + 1, 2))
-    for k in range(n + 1):
-        x = plant_stepper.state.x
-        theta[k], mu[k] = math.degrees(x[THETA]), x[MU_Q]
-        if k == n:
-            break
-        pw[k] = act(t[k], theta[k], math.degrees(x[OMEGA]))
-        assert 0.0 <= pw[k].min() and pw[k].max() <= plant.pw_max_us
-        plant_stepper.step(pw[k, 0], pw[k, 1])
+    with single_threaded():
+        for k in range(n + 1):
+            x = plant_stepper.state.x
+            theta[k], mu[k] = math.degrees(x[THETA]), x[MU_Q]
+            if k == n:
+                break
+            pw[k] = act(t[k], theta[k], math.degrees(x[OMEGA]))
+            assert 0.0 <= pw[k].min() and pw[k].max() <= plant.pw_max_us
+            plant_stepper.step(pw[k, 0], pw[k, 1])
     pw[n] = pw[n - 1]
     return ClosedLoopRun(t, theta, np.asarray(reference_fn(t), float), pw[:, 0], pw[:, 1], mu)
 

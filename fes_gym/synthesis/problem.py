@@ -14,7 +14,8 @@ import numpy as np
 
 from fes_gym.kernels import N_REC
 from fes_gym.model import LegParams
-from fes_gym.model.layout import FCM, KCM, N_STATE, OMEGA, QUAD, THETA
+from fes_gym.model.layout import N_STATE, OMEGA, THETA
+from fes_gym.model.params import scale_quadriceps_fcm
 from fes_gym.simulate import SimState, _fatigue, initial_state, substep_s
 from fes_gym.synthesis._kernels import perturbed_rollouts, rollout_checkpoints
 
@@ -116,9 +117,7 @@ class PatternModel:
         self.alpha0 = state.alpha.copy()
 
     def set_fcm_scale(self, scale: float) -> None:
-        base = self.leg.to_array()
-        self.p[QUAD + FCM] = scale * base[QUAD + FCM]
-        self.p[QUAD + KCM] = scale * base[QUAD + KCM]
+        scale_quadriceps_fcm(self.p, self.leg.to_array(), scale)
 
     def samples_us(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """PW per sample (us) of each muscle, clipped to [0, PW_max]; below PW_RESOLUTION_US it is 0."""

@@ -1,11 +1,15 @@
-"""Single-threaded BLAS for the synthesis.
+"""Thread pools for the synthesis and the MPC, set once by the caller for a block of work.
 
 The solvers' linear algebra is small (the trust-region SVD of a 1503 x 40 Jacobian): a multi-threaded
 OpenBLAS gains nothing there, and on a busy machine its spinning threads took 4x the time of all the
-rollouts (strategy 1: 1.4 s instead of 0.2 s; strategy 3: 24 s instead of 3 s). ``one_blas_thread()``
-sets the OpenBLAS builds that numpy and scipy load to one thread for a block (as threadpoolctl does,
-through each library's own ``*_set_num_threads``), and puts the previous counts back after. Where no
-such library or symbol is found (another BLAS, another platform) it does nothing.
+rollouts (strategy 1: 1.4 s instead of 0.2 s; strategy 3: 24 s instead of 3 s). An MPC re-plan is a
+few short rollouts, for which numba's thread pool costs more than it gives (17-40 ms instead of 4 ms a
+re-plan on a busy 2-core machine). The solvers and the controller therefore leave the thread settings
+alone; a caller that runs many of them wraps the whole block in ``single_threaded()`` (as
+``fes_gym.synthesis.study``, ``python -m fes_gym.synthesize`` and ``agents.evaluation`` do), which sets
+numba and the OpenBLAS builds that numpy and scipy load (as threadpoolctl does, through each library's
+own ``*_set_num_threads``) to one thread and puts the previous counts back after. Where no such library
+or symbol is found (another BLAS, another platform) the BLAS part does nothing.
 """
 
 from __future__ import annotations
@@ -47,17 +51,25 @@ def _openblas_controls() -> tuple:
 
 
 @contextmanager
-def one_blas_thread():
-    """Run the block with every loaded OpenBLAS at one thread."""
+def single_threaded():
+    """Run the block with numba and every loaded OpenBLAS at one thread; the previous counts are put
+    back after. Nested blocks find the counts at one already and change nothing."""
+    import numba
+
     controls = _openblas_controls()
     before = [get() for _, get in controls]
-    for set_, _ in controls:
-        set_(1)
+    numba_before = numba.get_num_threads()
+    for (set_, _), n in zip(controls, before):
+        if n != 1:
+            set_(1)
+    numba.set_num_threads(1)
     try:
-        yield len(controls)
+        yield
     finally:
+        numba.set_num_threads(numba_before)
         for (set_, _), n in zip(controls, before):
-            set_(n)
+            if n != 1:
+                set_(n)
 
 
 def blas_threads() -> list[int]:

@@ -20,9 +20,14 @@ from fes_gym.io import write_protocol
 from fes_gym.model import LegParams
 from fes_gym.simulate import SimResult, simulate
 from fes_gym.synthesis.problem import (
-    HAMSTRINGS, QUADRICEPS, SAMPLE_DT_S, PatternModel, Trajectories, protocol_from_samples, trapezoid_weights_s,
+    HAMSTRINGS,
+    QUADRICEPS,
+    SAMPLE_DT_S,
+    PatternModel,
+    Trajectories,
+    protocol_from_samples,
+    trapezoid_weights_s,
 )
-from fes_gym.synthesis.runtime import one_blas_thread
 
 T_END_S = 5.0  # SPEC 4 complete-system task: 90 deg -> 30 deg in 5 s
 N_SAMPLES = 20  # Sect. 2.2.1: n = 20 per muscle, 0.25 s each
@@ -136,16 +141,14 @@ def effort_cost(traj: Trajectories, weights: Weights) -> np.ndarray:
 
 
 def _least_squares(fun, z0, **kwargs):
-    """scipy.optimize.least_squares behind one name, so tests can force a solver failure (BLAS at one
-    thread: see ``runtime``)."""
-    with one_blas_thread():
-        return least_squares(fun, z0, **kwargs)
+    """scipy.optimize.least_squares behind one name, so tests can force a solver failure (thread pools:
+    the caller's, see ``runtime``)."""
+    return least_squares(fun, z0, **kwargs)
 
 
 def _minimize(method, fun, z0, **kwargs):
     """scipy.optimize.minimize behind one name, so tests can force a solver failure."""
-    with one_blas_thread():
-        return minimize(fun, z0, method=method, **kwargs)
+    return minimize(fun, z0, method=method, **kwargs)
 
 
 def _lbfgsb_converged(res) -> bool:

@@ -20,19 +20,22 @@ from scipy.optimize import minimize_scalar
 from fes_gym import criteria
 from fes_gym.model import LegParams
 from fes_gym.simulate import simulate
-from fes_gym.subjects import load_subject
+from fes_gym.subjects import TABLE2_NRMSD_PCT, load_subject
 from fes_gym.synthesis.strategies import REDUCED_SAMPLE_S, SynthesisResult, reduced, replay
 
-# The paper's Table 2: NRMSD (%) and quadriceps Fcm (N), first-identified and updated.
-PAPER_TABLE2 = {
-    "S6L": {"nrmsd_first_pct": 8.46, "nrmsd_updated_pct": 8.46, "fcm_first_n": 270, "fcm_updated_n": 270},
-    "S7L": {"nrmsd_first_pct": 42.9, "nrmsd_updated_pct": 21.6, "fcm_first_n": 269, "fcm_updated_n": 100},
-    "S9R": {"nrmsd_first_pct": 55.9, "nrmsd_updated_pct": 13.2, "fcm_first_n": 126, "fcm_updated_n": 400},
-    "S9L": {"nrmsd_first_pct": 13.5, "nrmsd_updated_pct": 9.38, "fcm_first_n": 500, "fcm_updated_n": 420},
-    "S10R": {"nrmsd_first_pct": 36.6, "nrmsd_updated_pct": 17.2, "fcm_first_n": 300, "fcm_updated_n": 100},
-}
 UNCHANGED_TOL = 0.01  # relative Fcm change below which the model is kept (footnote d)
 FCM_FIT_BOUNDS_N = (20.0, 1500.0)  # plausible search range of the 1-D fit
+
+
+def paper_table2() -> dict[str, dict]:
+    """The seed's Table 2 by leg: NRMSD (%) first-identified and updated (``TABLE2_NRMSD_PCT``) and the
+    quadriceps Fcm (N) of each (the leg files')."""
+    out = {}
+    for name, (first_pct, updated_pct) in TABLE2_NRMSD_PCT.items():
+        leg = load_subject(name)
+        out[name] = {"nrmsd_first_pct": first_pct, "nrmsd_updated_pct": updated_pct,
+                     "fcm_first_n": leg.fcm_first_n, "fcm_updated_n": leg.fcm_updated_n}
+    return out
 
 
 def identification_profile(dt_s: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
@@ -120,8 +123,9 @@ def table2_markdown(rows: list[Table2Row]) -> str:
 
     out = ["| Model version | Synthesis errors and the updated parameter | " + " | ".join(names) + " | NRMSD average |",
            "|---|---|" + "---|" * (len(names) + 1)]
-    pf = [PAPER_TABLE2.get(n, {}).get("nrmsd_first_pct", float("nan")) for n in names]
-    pu = [PAPER_TABLE2.get(n, {}).get("nrmsd_updated_pct", float("nan")) for n in names]
+    nan = (float("nan"), float("nan"))
+    pf = [TABLE2_NRMSD_PCT.get(n, nan)[0] for n in names]
+    pu = [TABLE2_NRMSD_PCT.get(n, nan)[1] for n in names]
     of = [r.nrmsd_first_pct for r in rows]
     ou = [r.nrmsd_updated_pct for r in rows]
     out.append("| Firstly identified model | NRMSD (%) | " + " | ".join(f"{o:.2f} ({p:g})" for o, p in zip(of, pf))
