@@ -5,6 +5,7 @@ the nominal state checkpointed at the start of s: on average half a rollout per 
 kernels advance with ``fes_gym.kernels.rk4_run``; no equation is written here.
 """
 
+import numpy as np
 from numba import njit, prange
 
 from fes_gym.kernels import rk4_run
