@@ -70,6 +70,8 @@ ADDITIVE = {"sensor_offset_deg": 1.0, "quadriceps.delay_s": 0.02, "hamstrings.de
 CHARGE_EXPONENT = 1.0  # recruitment follows the charge per pulse (plausible value)
 WHY_INERTIA = "the angle alone shows only the ratios of torques to inertia: J held at the template's value"
 CORRELATION_REPORTED = 0.8
+C3_GRID = (0.3, 0.45, 0.6, 0.75, 0.9)  # coarse start: recruitment inflexion, fraction of pw_scale_us
+FCM_GRID = (0.5, 1.0, 2.0)  # coarse start: factor on the template's Fcm
 FD_STEP = 1e-3  # forward-difference step in scaled parameters (all of order 1; the model is not smooth below)
 
 
@@ -93,7 +95,8 @@ class IdentifyResult:
     reference_current_ma: muscle -> current the leg's recruitment curve refers to (None: not recorded).
     model_deg: per recording, the identified model's angle as the sensor would read it (offset added).
     autocorrelation_factor: the residual's integrated autocorrelation time (samples), by which variances were inflated.
-    rounds: the fits run (one more each time a parameter had to be held); nfev: simulations in all.
+    rounds: per fit run (one more each time a parameter had to be held): free parameters, NRMSD, the one held after.
+    warnings: sentences for the user (a held value that binds the fit); nfev: simulations in all.
     """
 
     leg: LegParams
@@ -111,7 +114,8 @@ class IdentifyResult:
     recordings: list[str]
     template: str
     autocorrelation_factor: float = 1.0
-    rounds: int = 0
+    rounds: list[dict] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
     nfev: int = 0
     success: bool = True
     message: str = ""
@@ -136,6 +140,7 @@ class IdentifyResult:
             "pw_scale_us": self.leg.pw_scale_us,
             "autocorrelation_factor": self.autocorrelation_factor,
             "rounds": self.rounds,
+            "warnings": self.warnings,
             "nfev": self.nfev,
         }
 
@@ -454,11 +459,41 @@ def _start_values(base: LegParams, recs: list[Protocol], start: dict[str, float]
     return values
 
 
-def _fit(base, values, fixed, recs, reference_ma, progress, max_rounds):
+def _coarse_start(base, values, fixed, recs, reference_ma) -> dict[str, float]:
+    """Each stimulated muscle's recruitment threshold (c3) and force (Fcm) from a coarse grid, one muscle
+    after the other: a leg far from the template must not leave the fit in another valley."""
+    values = dict(values)
+    for m in MUSCLES:
+        if f"{m}.c3" in fixed:
+            continue
+        best, best_cost = None, math.inf
+        for c3 in C3_GRID:
+            for factor in FCM_GRID:
+                trial = {**values, f"{m}.c3": c3, f"{m}.fcm_n": values[f"{m}.fcm_n"] * factor}
+                cost = float(np.sum(_Problem(base, trial, [], recs, reference_ma, None).residual(np.empty(0)) ** 2))
+                if cost < best_cost:
+                    best, best_cost = trial, cost
+        values = best
+    return values
+
+
+@dataclass
+class _Fit:
+    values: dict[str, float]
+    ci: dict[str, tuple[float, float]]
+    corr: np.ndarray
+    tau: float
+    free: list[str]
+    sol: object
+    nfev: int = 0
+    history: list[dict] = field(default_factory=list)  # per round: free parameters, NRMSD, what was held after it
+
+
+def _fit(base, values, fixed, recs, reference_ma, progress, max_rounds) -> _Fit:
     """Least squares, then hold the worst-pinned parameter at the template's value and refit, until
     every free interval is narrower than its value (or ``max_rounds``)."""
     template = template_values(base)
-    nfev = 0
+    history, nfev = [], 0
     for rounds in range(1, max_rounds + 1):
         free = [n for n in PARAMETERS if n not in fixed]
         prob = _Problem(base, values, free, recs, reference_ma, progress)
@@ -468,18 +503,32 @@ def _fit(base, values, fixed, recs, reference_ma, progress, max_rounds):
         nfev += prob.nfev
         values = prob.values(sol.x)
         ci, corr, tau = _intervals(prob, sol)
+        history.append({"free": len(free), "nrmsd_pct": 100.0 * math.sqrt(2.0 * sol.cost / len(recs)), "held": ""})
+        if progress:
+            progress(f"round {rounds}: NRMSD {history[-1]['nrmsd_pct']:.2f} % after {prob.nfev} simulations")
         bad = _unpinned(ci, values, fixed, corr, free)
         if bad is None or rounds == max_rounds:
-            return values, ci, corr, tau, free, rounds, nfev, sol
+            return _Fit(values, ci, corr, tau, free, sol, nfev, history)
         fixed[bad[0]] = bad[1]
+        history[-1]["held"] = bad[0]
         values[bad[0]] = template[bad[0]]
         if progress:
             progress(f"holding {bad[0]}: {bad[1]}")
     raise AssertionError("unreachable")
 
 
+def _warnings(history: list[dict]) -> list[str]:
+    """Where holding a value at the template's cost more than a tenth of the fit: the template binds."""
+    first, last = history[0]["nrmsd_pct"], history[-1]["nrmsd_pct"]
+    if last <= 1.1 * first:
+        return []
+    held = ", ".join(h["held"] for h in history if h["held"])
+    return [f"holding {held} at the template's values raised the NRMSD from {first:.2f} % to {last:.2f} %: the "
+            "template's values bind (a template whose held values suit this leg better may fit better)"]
+
+
 def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str | None = None,
-             start: dict[str, float] | None = None, max_rounds: int = 6, progress=None) -> IdentifyResult:
+             start: dict[str, float] | None = None, max_rounds: int = 8, progress=None) -> IdentifyResult:
     """Fit a leg to recordings (SPEC 5 files or ``Protocol`` objects with the measured angle).
 
     template: the leg the fit starts from and whose unpinned values it keeps (name, .toml or LegParams).
@@ -496,8 +545,10 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
     reference_ma = reference_currents(recs)
     fixed = _initial_fixed(recs)
     values = _start_values(base, recs, start)
-    values, ci, corr, tau, free, rounds, nfev, sol = _fit(base, values, fixed, recs, reference_ma, progress,
-                                                          max_rounds)
+    if start is None:
+        values = _coarse_start(base, values, fixed, recs, reference_ma)
+    fit = _fit(base, values, fixed, recs, reference_ma, progress, max_rounds)
+    values, free, corr = fit.values, fit.free, fit.corr
     models = [model_angle(base, values, r, reference_ma) for r in recs]
     names = recording_names(recs)
     masks = [measured_samples(r) for r in recs]
@@ -507,13 +558,14 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
     leg = replace(leg_with(base, values), name=name or base.name, source="",
                   notes=_leg_notes(base, values, fixed, reference_ma, names))
     return IdentifyResult(
-        leg=leg, values=values, ci95=ci, fixed=dict(fixed), units={n: PARAMETERS[n][0] for n in PARAMETERS},
+        leg=leg, values=values, ci95=fit.ci, fixed=dict(fixed), units={n: PARAMETERS[n][0] for n in PARAMETERS},
         correlations=sorted(correlations, key=lambda c: -abs(c[2])),
         nrmsd_pct=float(math.sqrt(np.mean(np.square(list(per.values()))))), per_recording_nrmsd_pct=per,
         noise_floor_deg=float(np.median([noise_floor_deg(r.knee_angle_deg[k]) for r, k in zip(recs, masks)])),
         sensor_offset_deg=values["sensor_offset_deg"], reference_current_ma=reference_ma, model_deg=models,
         recordings=[r.path for r in recs], template=template.name if isinstance(template, LegParams) else str(template),
-        autocorrelation_factor=tau, rounds=rounds, nfev=nfev, success=bool(sol.success), message=str(sol.message),
+        autocorrelation_factor=fit.tau, rounds=fit.history, warnings=_warnings(fit.history), nfev=fit.nfev,
+        success=bool(fit.sol.success), message=str(fit.sol.message),
     )
 
 
@@ -657,6 +709,8 @@ def main(argv=None) -> int:
     write_identify_json(res, json_path)
     for fname, png in figures.items() if report is not None else ():
         _write_atomic(report / fname, png)
+    for line in res.warnings:
+        print(f"identify: warning: {line}", file=sys.stderr)
     print(f"{out}: leg {res.leg.name}, NRMSD {res.nrmsd_pct:.2f} % over {len(recs)} recording(s) "
           f"({', '.join(f'{k} {v:.2f} %' for k, v in res.per_recording_nrmsd_pct.items())}); "
           f"{len(res.ci95)} parameters fitted, {len(res.fixed)} held; {json_path}")

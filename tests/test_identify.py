@@ -183,3 +183,12 @@ def test_bad_input_one_line_exit_2_no_output(tmp_path, case):
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
     assert not (tmp_path / "leg.toml").exists() and not (tmp_path / "identify.json").exists()
+
+
+def test_a_held_value_that_binds_the_fit_is_said():
+    from fes_gym.identify import _warnings
+
+    history = [{"free": 9, "nrmsd_pct": 3.0, "held": "quadriceps.fcm_n"}, {"free": 8, "nrmsd_pct": 4.5, "held": ""}]
+    (line,) = _warnings(history)
+    assert "quadriceps.fcm_n" in line and "3.00 % to 4.50 %" in line
+    assert _warnings([{"free": 9, "nrmsd_pct": 3.0, "held": "x"}, {"free": 8, "nrmsd_pct": 3.2, "held": ""}]) == []
