@@ -121,6 +121,16 @@ class IdentifyResult:
     message: str = ""
     extra: dict = field(default_factory=dict)
 
+    def simulate(self, recording: Protocol | str | Path) -> np.ndarray:
+        """The identified model's angle (deg, as the sensor reads it) for any recording: its currents move
+        the recruitment curves, the delays and the sensor offset apply (``model_deg`` holds it for the fitted ones)."""
+        return model_angle(self.leg, self.values, _as_recording(recording), self.reference_current_ma)
+
+    def leg_for(self, recording: Protocol | str | Path) -> LegParams:
+        """The identified leg at a recording's currents (delays and sensor offset are not leg keys: see ``values``)."""
+        exps = {m: self.values[f"{m}.current_exponent"] for m in MUSCLES}
+        return leg_at_currents(self.leg, recording_currents(_as_recording(recording)), self.reference_current_ma, exps)
+
     def to_json(self) -> dict:
         """The SPEC 7 ``identify.json`` content."""
         params = {}
@@ -238,8 +248,8 @@ def model_angle(template: LegParams, values: dict[str, float], rec: Protocol,
     time-invariant, so this is exact and smooth in the delay); what one muscle has beyond the other
     shifts its PW command (``delayed_pw``)."""
     leg = leg_with(template, values)
-    exps = {m: values[f"{m}.current_exponent"] for m in MUSCLES}
-    leg = leg_at_currents(leg, recording_currents(rec), reference_ma, exps)
+    leg = leg_at_currents(leg, recording_currents(rec), reference_ma,
+                          {m: values[f"{m}.current_exponent"] for m in MUSCLES})
     delays = {m: values[f"{m}.delay_s"] for m in MUSCLES}
     common = min((delays[m] for m in MUSCLES if stimulates(rec, m)), default=0.0)
     pw_q = delayed_pw(rec.t_s, rec.pw_q_us, delays["quadriceps"] - common)

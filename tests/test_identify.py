@@ -98,6 +98,10 @@ def test_leg_file_loads_and_reproduces_the_fit(session, tmp_path):
     assert leg.static_torque_nm == res.values["static_torque_nm"]
     again = model_angle(leg, res.values, recs[0], res.reference_current_ma)
     assert np.max(np.abs(again - res.model_deg[0])) < 1e-9
+    assert np.max(np.abs(res.simulate(recs[1]) - res.model_deg[1])) < 1e-9
+    stronger = replace(recs[0], metadata={**recs[0].metadata, "current_quadriceps_ma": "33"})
+    assert res.leg_for(stronger).quadriceps.c3 == pytest.approx(res.leg.quadriceps.c3 * 30.0 / 33.0)
+    assert np.mean(res.simulate(stronger)) < np.mean(res.model_deg[0]) - 1.0  # more charge, more extension
     doc = res.to_json()
     assert set(doc) >= {"recordings", "template", "parameters", "correlations", "fit", "measurement"}
     assert doc["parameters"]["inertia_kgm2"]["fixed"] is True and doc["parameters"]["inertia_kgm2"]["why"]
