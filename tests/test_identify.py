@@ -196,3 +196,17 @@ def test_a_held_value_that_binds_the_fit_is_said():
     (line,) = _warnings(history)
     assert "quadriceps.fcm_n" in line and "3.00 % to 4.50 %" in line
     assert _warnings([{"free": 9, "nrmsd_pct": 3.0, "held": "x"}, {"free": 8, "nrmsd_pct": 3.2, "held": ""}]) == []
+
+
+def test_two_currents_pin_how_the_current_moves_the_curve():
+    """Recruitment-curve trials of one muscle at 28 and 34 mA: the charge exponent is fitted, not held."""
+    rng = np.random.default_rng(19)
+    leg = true_leg()
+    ref = recorded(leg, "quadriceps", rng, plateaus=(150, 250, 350), current_ma=28.0, path="q28.csv")
+    moved = leg_at_currents(leg, {"quadriceps": 34.0}, {"quadriceps": 28.0}, {"quadriceps": 1.6})
+    other = recorded(moved, "quadriceps", rng, plateaus=(150, 250, 350), current_ma=34.0, path="q34.csv")
+    res = identify([ref, other], "S6L")
+    assert "quadriceps.current_exponent" not in res.fixed
+    lo, hi = res.ci95["quadriceps.current_exponent"]
+    assert lo <= 1.6 <= hi and hi - lo < 0.5
+    assert res.reference_current_ma["quadriceps"] == 28.0
