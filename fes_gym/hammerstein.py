@@ -69,7 +69,7 @@ class HammersteinResult:
     message: str = ""
     extra: dict = field(default_factory=dict)
 
-    def simulate(self, recording: Protocol | str | Path) -> np.ndarray:
+    def predict(self, recording: Protocol | str | Path) -> np.ndarray:
         """The model's angle (deg, as the sensor reads it) for any recording or protocol with PW columns."""
         rec = _as_recording(recording)
         return simulate_hammerstein(self.params, rec.t_s, rec.pw_q_us, rec.pw_h_us, pw_scale_us=self.pw_scale_us,
@@ -134,7 +134,7 @@ def _specs() -> dict[str, tuple]:
     return {**JOINT, **{f"{m}.{k}": v for m in MUSCLES for k, v in MUSCLE.items()}}
 
 
-def identify_hammerstein(recordings, *, theta0_deg: float = 90.0, progress=None) -> HammersteinResult:
+def identify(recordings, *, theta0_deg: float = 90.0, progress=None) -> HammersteinResult:
     """Fit the Hammerstein model to recordings (SPEC 5 files or ``Protocol`` objects with the angle)."""
     recs = [_as_recording(r) for r in recordings]
     _check_recordings(recs)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fes_gym.hammerstein import identify_hammerstein, simulate_hammerstein
+from fes_gym.hammerstein import identify, simulate_hammerstein
 from fes_gym.io import Protocol
 
 from test_identify import ramps, recorded, true_leg
@@ -27,26 +27,26 @@ def own_output(rng, muscle, current_ma=30.0):
 def test_recovers_its_own_parameters():
     rng = np.random.default_rng(11)
     recs = [own_output(rng, "quadriceps"), own_output(rng, "hamstrings")]
-    fit = identify_hammerstein(recs)
+    fit = identify(recs)
     for name, value in TRUE.items():
         assert fit.params[name] == pytest.approx(value, rel=0.05, abs=0.003), name
     for name, rec in zip(fit.per_recording_nrmsd_pct, recs):
         assert fit.per_recording_nrmsd_pct[name] < 1.1 * 100 * 0.1 / np.ptp(rec.knee_angle_deg)
     # a later trial at another current: the sigmoid moves with the charge per pulse
     later = own_output(rng, "quadriceps", current_ma=26.0)
-    assert np.sqrt(np.mean((fit.simulate(later) - later.knee_angle_deg) ** 2)) < 0.12
+    assert np.sqrt(np.mean((fit.predict(later) - later.knee_angle_deg) ** 2)) < 0.12
     assert fit.to_json()["fit"]["nrmsd_pct"] == fit.nrmsd_pct
 
 
 def test_fits_the_physiological_models_recruitment_curves():
     rng = np.random.default_rng(5)
     recs = [recorded(true_leg(), "quadriceps", rng), recorded(true_leg(), "hamstrings", rng)]
-    fit = identify_hammerstein(recs)
+    fit = identify(recs)
     assert fit.nrmsd_pct < 5.0
-    assert all(np.max(np.abs(m - fit.simulate(r))) < 1e-9 for m, r in zip(fit.model_deg, recs))
+    assert all(np.max(np.abs(m - fit.predict(r))) < 1e-9 for m, r in zip(fit.model_deg, recs))
 
 
 def test_an_unstimulated_muscle_keeps_its_start_values():
     rng = np.random.default_rng(2)
-    fit = identify_hammerstein([own_output(rng, "quadriceps")])
+    fit = identify([own_output(rng, "quadriceps")])
     assert fit.params["hamstrings.gain_per_s2"] == 40.0 and fit.params["hamstrings.c3"] == 0.5
