@@ -162,7 +162,8 @@ def _cli(*args, cwd):
                                "PATH": "/usr/bin:/bin"})
 
 
-@pytest.mark.parametrize("case", ["missing", "no_angle", "frequencies", "not_toml", "template", "no_pulse"])
+@pytest.mark.parametrize("case", ["missing", "no_angle", "frequencies", "not_toml", "template", "no_pulse", "gaps",
+                                  "report_is_file"])
 def test_bad_input_one_line_exit_2_no_output(tmp_path, case):
     t = np.round(np.arange(0.0, 2.0, 0.01), 6)
     pw = np.where(t > 0.5, 300.0, 0.0)
@@ -183,6 +184,11 @@ def test_bad_input_one_line_exit_2_no_output(tmp_path, case):
         args += ["--template", "S99"]
     elif case == "no_pulse":
         write_protocol(good, t, 0 * pw, knee_angle_deg=90.0 + np.sin(t), metadata={"frequency_hz": "50"})
+    elif case == "gaps":
+        write_protocol(good, t, pw, knee_angle_deg=90.0 - 0.01 * pw, metadata={"angle_gaps_s": "[[1.0]]"})
+    elif case == "report_is_file":
+        (tmp_path / "r").write_text("x")
+        args += ["--report", str(tmp_path / "r")]
     proc = _cli(*args, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
