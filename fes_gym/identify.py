@@ -705,8 +705,8 @@ def main(argv=None) -> int:
         raise UsageError(f"--out {args.out!r}: a leg file must end in .toml")
     check_output_files(args.out)
     report = Path(args.report) if args.report else None
-    if report is not None and report.exists() and not report.is_dir():
-        raise UsageError(f"--report {args.report!r}: exists and is not a folder")
+    if report is not None and (report.exists() and not report.is_dir() or report.resolve() == out.resolve()):
+        raise UsageError(f"--report {args.report!r}: must be a folder, not a file nor the leg file")
     recs = [_as_recording(p) for p in args.recordings]
     load_subject(args.template)  # a bad template fails before the fit
     res = identify(recs, args.template, name=args.name or out.stem,

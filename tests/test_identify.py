@@ -163,7 +163,7 @@ def _cli(*args, cwd):
 
 
 @pytest.mark.parametrize("case", ["missing", "no_angle", "frequencies", "not_toml", "template", "no_pulse", "gaps",
-                                  "report_is_file"])
+                                  "report_is_file", "report_is_out"])
 def test_bad_input_one_line_exit_2_no_output(tmp_path, case):
     t = np.round(np.arange(0.0, 2.0, 0.01), 6)
     pw = np.where(t > 0.5, 300.0, 0.0)
@@ -189,6 +189,8 @@ def test_bad_input_one_line_exit_2_no_output(tmp_path, case):
     elif case == "report_is_file":
         (tmp_path / "r").write_text("x")
         args += ["--report", str(tmp_path / "r")]
+    elif case == "report_is_out":
+        args += ["--report", str(tmp_path / "leg.toml")]
     proc = _cli(*args, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
