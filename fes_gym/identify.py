@@ -627,31 +627,39 @@ def leg_toml(leg: LegParams) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write_atomic(path: Path, data: str | bytes) -> None:
-    """Write to a temp file beside ``path`` and move it into place (never a partial file)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+def _write_files(files: dict[Path, str | bytes]) -> None:
+    """Write every file to a temp name beside it, then move them all into place: a failure leaves none."""
+    staged: list[tuple[str, Path]] = []
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data.encode("utf-8") if isinstance(data, str) else data)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        for path, data in files.items():
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+            staged.append((tmp, path))
+            with os.fdopen(fd, "wb") as fh:
+                fh.write(data.encode("utf-8") if isinstance(data, str) else data)
+        for tmp, path in staged:
+            os.replace(tmp, path)
+    finally:
+        for tmp, _ in staged:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
 
 
 def write_leg_toml(result: IdentifyResult | LegParams, path: str | Path) -> Path:
     """Write the identified leg as a SPEC 3 file, atomically; ``load_subject(path)`` reads it back."""
     leg = result.leg if isinstance(result, IdentifyResult) else result
     path = Path(path)
-    _write_atomic(path, leg_toml(leg))
+    _write_files({path: leg_toml(leg)})
     return path
+
+
+def identify_json(result: IdentifyResult) -> str:
+    return json.dumps(result.to_json(), indent=2) + "\n"
 
 
 def write_identify_json(result: IdentifyResult, path: str | Path) -> Path:
     """Write SPEC 7's ``identify.json``, atomically."""
     path = Path(path)
-    _write_atomic(path, json.dumps(result.to_json(), indent=2) + "\n")
+    _write_files({path: identify_json(result)})
     return path
 
 
@@ -711,14 +719,13 @@ def main(argv=None) -> int:
     load_subject(args.template)  # a bad template fails before the fit
     res = identify(recs, args.template, name=args.name or out.stem,
                    progress=lambda line: print(f"identify: {line}", file=sys.stderr, flush=True))
-    figures = {f"fit_{k + 1}_{Path(r.path).stem}.png": figure_png(res, k, r) for k, r in enumerate(recs)}
-    if report is not None:
-        report.mkdir(parents=True, exist_ok=True)
     json_path = (report or out.parent) / "identify.json"
-    write_leg_toml(res, out)
-    write_identify_json(res, json_path)
-    for fname, png in figures.items() if report is not None else ():
-        _write_atomic(report / fname, png)
+    files = {out: leg_toml(res.leg), json_path: identify_json(res)}
+    if report is not None:
+        for k, r in enumerate(recs):
+            files[report / f"fit_{k + 1}_{Path(r.path).stem}.png"] = figure_png(res, k, r)
+        report.mkdir(parents=True, exist_ok=True)
+    _write_files(files)
     for line in res.warnings:
         print(f"identify: warning: {line}", file=sys.stderr)
     print(f"{out}: leg {res.leg.name}, NRMSD {res.nrmsd_pct:.2f} % over {len(recs)} recording(s) "
