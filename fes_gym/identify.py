@@ -91,6 +91,8 @@ class IdentifyResult:
     nrmsd_pct: Eq. 19 over all recordings (root mean square of the per-recording values, each over its measured range);
     per_recording_nrmsd_pct: name -> Eq. 19 of each recording, over its measured samples (``measured_samples``).
     noise_floor_deg: the measurement noise read from the angles' second differences (white-noise estimate).
+    rest_rms_deg: RMS of the angle about its median before the first pulse (the sensor's slow wander at rest
+        included, which a white-noise estimate misses; None when no recording rests 0.5 s first).
     sensor_offset_deg: measured = model + offset (the sensor's zero; a measurement effect, not physics).
     reference_current_ma: muscle -> current the leg's recruitment curve refers to (None: not recorded).
     model_deg: per recording, the identified model's angle as the sensor would read it (offset added).
@@ -108,6 +110,7 @@ class IdentifyResult:
     nrmsd_pct: float
     per_recording_nrmsd_pct: dict[str, float]
     noise_floor_deg: float
+    rest_rms_deg: float | None
     sensor_offset_deg: float
     reference_current_ma: dict[str, float | None]
     model_deg: list[np.ndarray]
@@ -144,7 +147,7 @@ class IdentifyResult:
             "parameters": params,
             "correlations": [[a, b, round(r, 3)] for a, b, r in self.correlations],
             "fit": {"nrmsd_pct": self.nrmsd_pct, "per_recording": self.per_recording_nrmsd_pct,
-                    "noise_floor_deg": self.noise_floor_deg},
+                    "noise_floor_deg": self.noise_floor_deg, "rest_rms_deg": self.rest_rms_deg},
             "measurement": {"sensor_offset_deg": self.sensor_offset_deg},
             "reference_current_ma": self.reference_current_ma,
             "pw_scale_us": self.leg.pw_scale_us,
@@ -193,6 +196,18 @@ def measured_samples(rec: Protocol) -> np.ndarray:
     for start, end in spans:
         ok &= ~((rec.t_s > start) & (rec.t_s < end))
     return ok
+
+
+def rest_rms_deg(recs: list[Protocol], min_rest_s: float = 0.5) -> float | None:
+    """RMS of the angle about its median over the samples before the first pulse, pooled over the recordings
+    that rest at least min_rest_s first (None: none does)."""
+    sq, n = 0.0, 0
+    for r in recs:
+        first = int(np.flatnonzero((r.pw_q_us > 0) | (r.pw_h_us > 0))[0])
+        if r.t_s[first] - r.t_s[0] >= min_rest_s:
+            a = r.knee_angle_deg[:first][measured_samples(r)[:first]]
+            sq, n = sq + float(np.sum((a - np.median(a)) ** 2)), n + a.size
+    return math.sqrt(sq / n) if n else None
 
 
 def stimulates(rec: Protocol, muscle: str) -> bool:
@@ -572,6 +587,7 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
         correlations=sorted(correlations, key=lambda c: -abs(c[2])),
         nrmsd_pct=float(math.sqrt(np.mean(np.square(list(per.values()))))), per_recording_nrmsd_pct=per,
         noise_floor_deg=float(np.median([noise_floor_deg(r.knee_angle_deg[k]) for r, k in zip(recs, masks)])),
+        rest_rms_deg=rest_rms_deg(recs),
         sensor_offset_deg=values["sensor_offset_deg"], reference_current_ma=reference_ma, model_deg=models,
         recordings=[r.path for r in recs], template=template.name if isinstance(template, LegParams) else str(template),
         autocorrelation_factor=fit.tau, rounds=fit.history, warnings=_warnings(fit.history), nfev=fit.nfev,

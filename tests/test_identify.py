@@ -85,6 +85,7 @@ def test_nrmsd_is_the_noise(session):
         floor_pct = 100.0 * NOISE_DEG / np.ptp(rec.knee_angle_deg)
         assert floor_pct * 0.9 < res.per_recording_nrmsd_pct[name] < floor_pct * 1.1
     assert res.noise_floor_deg == pytest.approx(NOISE_DEG, rel=0.15)
+    assert res.rest_rms_deg == pytest.approx(NOISE_DEG, rel=0.25)  # 1 s of rest per recording
     assert res.autocorrelation_factor < 1.5  # a right model leaves white residuals
 
 
