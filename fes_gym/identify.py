@@ -13,15 +13,19 @@ What is fitted, each value starting from the template leg (``PARAMETERS`` lists 
   current moves the recruitment curve.
 
 The current acts through the charge per pulse: a pulse at current I recruits like a pulse of
-``PW (I / I_ref)^gamma`` at the reference current ``I_ref`` (the first recording's), which moves the
+``PW (I / I_ref)^gamma`` at the reference current ``I_ref`` (that of the first recording stimulating the
+muscle; recording metadata ``current_quadriceps_ma``, ``current_hamstrings_ma``), which moves the
 curve of Eq. 3 exactly as ``c2 -> c2 (I / I_ref)^gamma, c3 -> c3 (I_ref / I)^gamma``. ``gamma = 1``
 (charge, a plausible value) is held unless the recordings hold two currents for that muscle.
 
 The delay shifts the simulated angle in time when one muscle is stimulated (smooth in the delay), and
 with two, the later muscle's PW command by the difference (see ``model_angle``).
-A parameter whose 95 % interval is wider than its value is held at the template's value and the fit
-redone; intervals come from the Jacobian at the optimum, the residual variance inflated by the
-residual's integrated autocorrelation time (samples of a recording are not independent).
+The fit starts from a coarse grid of each muscle's threshold and force, then least squares. A parameter
+whose 95 % interval is wider than its value is held at the template's value and the fit redone (a warning
+says when that costs more than a tenth of the NRMSD); intervals come from the Jacobian at the optimum,
+the residual variance inflated by the residual's integrated autocorrelation time (samples of a
+recording are not independent). Samples inside a recording's ``angle_gaps_s`` are not fitted.
+The delays and the sensor zero are not leg-file keys: they are in ``identify.json`` and the leg's notes.
 """
 
 from __future__ import annotations
