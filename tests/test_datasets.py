@@ -117,12 +117,14 @@ def run_cli(*args):
 
 def test_command_writes_a_spec5_recording_and_reports_gaps(tmp_path):
     out = tmp_path / "rec.csv"
-    done = run_cli(save(tmp_path, lab_log()), "--out", out, "--frequency-hz", "50")
+    done = run_cli(save(tmp_path, lab_log(pw_quad_us=500.0)), "--out", out, "--frequency-hz", "50")
     assert done.returncode == 0, done.stderr
     assert "angle gap of" in done.stderr and "2.00 s" not in done.stdout
-    rec = read_protocol(out)
+    rec = read_protocol(out, recording=True)  # the lab's 500 us, taken as recorded and marked so
+    assert rec.recorded_pw and rec.pw_q_us.max() == 500.0 and rec.knee_angle_deg is not None
     assert rec.metadata["frequency_hz"] == "50" and rec.metadata["source_file"].endswith("rc-quadriceps.mat")
-    assert rec.pw_q_us.max() == 300.0 and rec.knee_angle_deg is not None
+    with pytest.raises(ValueError, match="exceeds"):
+        read_protocol(out)  # never mistaken for a pattern to deliver
     assert len(json.loads(rec.metadata["angle_gaps_s"])) == 2
 
 

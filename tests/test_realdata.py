@@ -98,6 +98,8 @@ def test_session_end_to_end(tmp_path):
     assert second["forecast_nrmsd_pct"] < second["no_update_nrmsd_pct"]
     assert second["forecast_nrmsd_pct"] < second["never_moving_nrmsd_pct"]
     assert first["effects"][0]["effect"] != "none"  # a 25 % capacity loss is found
+    assert all(r[k] is not None for r in rows for k in keys)
+    assert doc["identification"]["nrmsd_pct"] < 5.0 and doc["identification"]["hammerstein_nrmsd_pct"] < 20.0
     readme = (out / "README.md").read_text()
     assert "python -m fes_gym.realdata" in readme and "2019-07-02_094500_pid" in readme
     assert (out / "trials.png").stat().st_size > 0 and json.loads((out / "identify.json").read_text())["parameters"]

@@ -42,15 +42,14 @@ import scipy.io
 
 from fes_gym.cli import ArgumentParser, UsageError, check_output_files, run
 from fes_gym.io import Protocol, write_protocol
+from fes_gym.model import FREQUENCY_RANGE_HZ, PW_RECORDED_LIMIT_US
 
 SAMPLE_DT_S = 0.01  # SPEC 5: 100 Hz as in the paper
 GAP_S = 0.05  # longer intervals without a valid angle sample are reported
 FROZEN_S = 0.05  # a run of one identical value longer than this is a frozen sensor
 STALE_WINDOW_S = 1.5  # the previous trial's value lasted up to 1.03 s into a log of this session
 STALE_JUMP_DEG = 0.05  # ~40 quanta of the IMU (0.00115 deg): the stale value ends in a jump, not a drift
-RECORDING_PW_LIMIT_US = 1000.0  # SPEC 1: what a recording may hold (not what the project may deliver)
 DEFAULT_FREQUENCY_HZ = 50.0  # the lab's configuration file (not logged)
-FREQUENCY_RANGE_HZ = (10.0, 100.0)  # SPEC 1
 
 ANGLE_VAR = "angle_err_lists"
 STIM_VAR = "stim_lists"
@@ -182,10 +181,10 @@ def _stim_log(table: np.ndarray, src: Path, notes: list[str]) -> dict[str, np.nd
             raise EmaFormatError(f"{src}: variable '{STIM_VAR}' {name}, sample {bad[0] + 1}: "
                                  f"negative value {log[name][bad[0]]:g}")
     for name in STIM_ROWS[2:4]:
-        bad = np.flatnonzero(log[name] > RECORDING_PW_LIMIT_US)
+        bad = np.flatnonzero(log[name] > PW_RECORDED_LIMIT_US)
         if bad.size:
             raise EmaFormatError(f"{src}: variable '{STIM_VAR}' {name}, sample {bad[0] + 1}: {log[name][bad[0]]:g} us "
-                                 f"exceeds the {RECORDING_PW_LIMIT_US:g} us a recording may hold (SPEC 1)")
+                                 f"exceeds the {PW_RECORDED_LIMIT_US:g} us a recording may hold (SPEC 1)")
     back = np.flatnonzero(np.diff(log["time_s"]) < 0)
     if back.size:
         raise EmaFormatError(f"{src}: variable '{STIM_VAR}' time_s, sample {back[0] + 2}: "
@@ -306,21 +305,20 @@ def load(path: str | Path, frequency_hz: float = DEFAULT_FREQUENCY_HZ) -> EmaRec
         "source_file": src.name,
         "log_time_origin_s": f"{origin:.4f}",
         "angle_convention": "knee_angle_deg = 90 - logged shank pitch (deg); sensor zero not corrected",
-        "pw_as_recorded": f"max {max(pw['quadriceps'].max(), pw['hamstrings'].max()):g} us, taken as recorded "
-                          f"(a recording may hold up to {RECORDING_PW_LIMIT_US:g} us; not a pattern to deliver)",
         "angle_gaps_s": _spans(gaps),
         "angle_frozen_s": _spans(frozen_rec),
         "notes": "read by fes_gym.datasets.ema; " + "; ".join(notes) if notes else "read by fes_gym.datasets.ema",
     }
     return EmaRecording(t_s=t, pw_q_us=pw["quadriceps"], pw_h_us=pw["hamstrings"],
                         knee_angle_deg=90.0 - np.interp(t_log, t_angle, pitch), metadata=metadata, path=str(src),
+                        recorded_pw=True,
                         angle_gaps_s=gaps, frozen_s=frozen_rec, notes=notes)
 
 
 def write(rec: EmaRecording, out: str | Path) -> Path:
     """Write the recording as a SPEC 5 CSV, atomically (the only place this reader writes)."""
     return write_protocol(out, rec.t_s, rec.pw_q_us, rec.pw_h_us, knee_angle_deg=rec.knee_angle_deg,
-                          metadata=rec.metadata)
+                          metadata=rec.metadata, recorded_pw=True)
 
 
 def main(argv=None) -> int:

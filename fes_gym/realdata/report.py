@@ -108,10 +108,16 @@ def _effects_text(effects: list[dict]) -> str:
     return "; ".join(parts) or "none"
 
 
-def _identification_md(ident) -> list[str]:
-    lines = [f"Identified on {', '.join(Path(p).name for p in ident.recordings)} (template {ident.template}): "
-             f"NRMSD {ident.nrmsd_pct:.2f} % over all; per trial "
-             + ", ".join(f"{Path(k).stem} {v:.2f} %" for k, v in ident.per_recording_nrmsd_pct.items()) + ".", "",
+def _per_trial(nrmsd_pct: dict[str, float]) -> str:
+    return ", ".join(f"{Path(k).stem} {v:.2f} %" for k, v in nrmsd_pct.items())
+
+
+def _identification_md(ident, ham) -> list[str]:
+    lines = [f"Identified on {', '.join(Path(p).name for p in ident.recordings)} (template {ident.template}, "
+             f"`fes_gym.identify`): NRMSD {ident.nrmsd_pct:.2f} % over all; per trial "
+             f"{_per_trial(ident.per_recording_nrmsd_pct)}. The Hammerstein model (`fes_gym.hammerstein`) on the "
+             f"same trials: {ham.nrmsd_pct:.2f} %; per trial {_per_trial(ham.per_recording_nrmsd_pct)}. "
+             "Parameters (`identify.json` has the correlations):", "",
              "| parameter | value | 95 % interval | held? |", "|---|---|---|---|"]
     for name, value in ident.values.items():
         ci = ident.ci95.get(name)
@@ -131,7 +137,7 @@ def readme(session: dict, rows: list[dict], summ: dict, command: str) -> str:
              f"what is derived from them). PW is taken as recorded (up to {pw_top:g} us here; the project delivers "
              "at most 420 us): these are recordings, never patterns to deliver. Stimulation frequency "
              f"{freq} Hz ({session['rc'][0].metadata.get('frequency_source', '')}).", "", "## Identification", ""]
-    lines += _identification_md(session["ident"])
+    lines += _identification_md(session["ident"], session["hammerstein"])
     lines += ["", "## The later trials, in time order", "",
               "NRMSD (Eq. 19, % of the measured range, outside the angle gaps) of each model on the whole trial; "
               "held-out: the diagnosis' last 30 %, nominal (the model in force) and corrected (with the effects "
@@ -165,7 +171,13 @@ def write_report(session: dict, out: Path, command: str) -> None:
     summ = summary(rows)
     _atomic_write(out / "identify.json", json.dumps(session["ident"].to_json(), indent=1) + "\n")
     _figures(session, out)
+    ident, ham = session["ident"], session["hammerstein"]
     doc = {"command": command, "elapsed_s": round(session["elapsed_s"], 1),
-           "identified_on": [Path(r.path).stem for r in session["rc"]], "trials": rows, "summary": summ}
+           "identified_on": [Path(r.path).stem for r in session["rc"]],
+           "identification": {"nrmsd_pct": ident.nrmsd_pct, "per_recording": ident.per_recording_nrmsd_pct,
+                              "hammerstein_nrmsd_pct": ham.nrmsd_pct,
+                              "hammerstein_per_recording": ham.per_recording_nrmsd_pct},
+           "trials": rows, "summary": summ}
+    _atomic_write(out / "hammerstein.json", json.dumps(ham.to_json(), indent=1) + "\n")
     _atomic_write(out / "session.json", json.dumps(doc, indent=1) + "\n")
     _atomic_write(out / "README.md", readme(session, rows, summ, command))

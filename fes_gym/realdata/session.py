@@ -25,11 +25,10 @@ gaps the reader reported. Writes ``session.json``, ``identify.json``, ``README.m
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -40,6 +39,7 @@ from fes_gym.criteria import nrmsd
 from fes_gym.datasets import ema
 from fes_gym.diagnose import diagnose
 from fes_gym.realdata.report import write_report
+from fes_gym.hammerstein import identify_hammerstein
 from fes_gym.identify import delayed_pw, identify, leg_at_currents, leg_with, model_angle, recording_currents
 
 FCM_Q = "quadriceps.fcm_n"
@@ -67,13 +67,19 @@ class Model:
         return model_angle(self.ident.leg, self.values(capacity), rec, self.ident.reference_current_ma)
 
     def leg_for(self, rec: ema.EmaRecording, capacity: float):
-        """The leg at the recording's currents, its delayed PW commands, and the sensor offset (for diagnose)."""
+        """What ``diagnose`` takes for the model in force: the leg at the recording's currents, each muscle's PW
+        command delayed by its identified delay, and the sensor offset to take off the measured angle.
+
+        ``diagnose`` checks PW against the leg's safety limit; it only replays a recording here, whose PW may
+        reach 1000 us (SPEC 1), so the copy it gets has that limit raised to the recording's largest PW
+        (the copy never leaves this function's caller, nothing is delivered or written with it)."""
         v = self.values(capacity)
         exps = {m: v[f"{m}.current_exponent"] for m in ("quadriceps", "hamstrings")}
         leg = leg_at_currents(leg_with(self.ident.leg, v), recording_currents(rec), self.ident.reference_current_ma,
                               exps)
         pw_q = delayed_pw(rec.t_s, rec.pw_q_us, v["quadriceps.delay_s"])
         pw_h = delayed_pw(rec.t_s, rec.pw_h_us, v["hamstrings.delay_s"])
+        leg = replace(leg, pw_max_us=max(leg.pw_max_us, float(pw_q.max()), float(pw_h.max())))
         return leg, pw_q, pw_h, v["sensor_offset_deg"]
 
 
@@ -181,22 +187,13 @@ def trend_capacity(history: list[tuple[float, float, float]], charge_mc: float, 
     return float(np.clip(math.exp(float(np.dot(fit.x, row))), *CAPACITY_BOUNDS))
 
 
-def taught_capacity(diag, forecast: float, refit: float) -> float:
-    """The capacity the trial teaches: the diagnosis' force_capacity_shift if it names one, else the refit."""
-    for e in diag.effects:
+def taught_capacity(effects: list[dict], forecast: float, refit: float) -> float:
+    """The capacity the trial teaches: the diagnosis' quadriceps force_capacity_shift (SPEC 6 ``effects``
+    entries) if it names one, else the trial's own refit."""
+    for e in effects:
         if e["effect"] == "force_capacity_shift" and e.get("muscle", "quadriceps") in ("quadriceps", "both"):
             return forecast * e["parameters"]["fcm_factor"]
     return refit
-
-
-def hammerstein_model(rc_trials: list[ema.EmaRecording]):
-    """The identify helper's Hammerstein model fitted on the recruitment curves, or None where this checkout
-    has none (``fes_gym.hammerstein``)."""
-    if importlib.util.find_spec("fes_gym.hammerstein") is None:
-        return None
-    from fes_gym import hammerstein
-
-    return hammerstein.identify(rc_trials)
 
 
 def walk_trial(model: Model, rec: ema.EmaRecording, history: list[tuple[float, float, float]], charge_mc: float,
@@ -204,19 +201,19 @@ def walk_trial(model: Model, rec: ema.EmaRecording, history: list[tuple[float, f
     """Forecast, baselines and diagnosis of one later trial; returns its result and its own capacity refit."""
     forecast = trend_capacity(history, charge_mc, recording_currents(rec)["quadriceps"] or 0.0)
     traces = {"measured": rec.knee_angle_deg, "forecast": model.angle(rec, forecast), "never_moving": never_moving(rec),
-              "no_update": model.angle(rec, 1.0), "seed_remedy": model.angle(rec, previous_refit)}
-    if ham is not None:
-        traces["hammerstein"] = ham.predict(rec)
+              "no_update": model.angle(rec, 1.0), "seed_remedy": model.angle(rec, previous_refit),
+              "hammerstein": ham.simulate(rec)}
     own_refit, refit_nrmsd = refit_capacity(model, rec)
     refit = forecast if own_refit is None else own_refit
     leg, pw_q, pw_h, offset = model.leg_for(rec, forecast)
     diag = diagnose(leg, rec.t_s, pw_q, pw_h, rec.knee_angle_deg - offset)
-    taught = taught_capacity(diag, forecast, refit)
-    scores = {m: score(traces[m], rec) if m in traces else None for m in MODELS}
+    effects = [e.to_json() for e in diag.effects]
+    taught = taught_capacity(effects, forecast, refit)
+    scores = {m: score(traces[m], rec) for m in MODELS}
     return TrialResult(
         trial=Path(rec.path).stem, controller=rec.metadata["controller"], charge_before_mc=charge_mc, nrmsd_pct=scores,
         forecast_capacity=forecast, taught_capacity=taught, in_sample_capacity=refit, in_sample_nrmsd_pct=refit_nrmsd,
-        effects=diag.effects, heldout_nominal_nrmsd_pct=diag.fit["heldout_nominal_nrmsd_pct"],
+        effects=effects, heldout_nominal_nrmsd_pct=diag.fit["heldout_nominal_nrmsd_pct"],
         heldout_corrected_nrmsd_pct=diag.fit["heldout_corrected_nrmsd_pct"], unexplained=diag.unexplained,
         explanation=diag.explanation, angle_gaps=len(rec.angle_gaps_s), traces=traces,
     ), previous_refit if own_refit is None else own_refit
@@ -238,7 +235,8 @@ def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_p
     t0 = time.perf_counter()
     ident = identify(recs[:n_rc], template=template, progress=progress)
     model = Model(ident)
-    ham = hammerstein_model(recs[:n_rc])
+    progress("identifying the Hammerstein model on the same trials")
+    ham = identify_hammerstein(recs[:n_rc], progress=progress)
     charge = sum(quadriceps_charge_mc(r) for r in recs[:n_rc])
     history: list[tuple[float, float, float]] = []
     quad_rc = [r for r in recs[:n_rc] if (r.pw_q_us > 0).any()]
