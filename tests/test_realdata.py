@@ -48,6 +48,7 @@ def test_trend_falls_with_charge_and_follows_the_current():
     assert trend_capacity([(0.0, 32.0, 0.8)], 50.0, 32.0) == 0.8
     history = [(q, 32.0, float(np.exp(-q / 100.0))) for q in (0.0, 50.0, 100.0)]
     assert trend_capacity(history, 150.0, 32.0) == pytest.approx(np.exp(-1.5), rel=1e-3)
+    assert trend_capacity(history, 1000.0, 32.0) == pytest.approx(np.exp(-1.0) / 2.0)  # no further than 2x
     rising = [(0.0, 32.0, 0.5), (50.0, 32.0, 0.7), (100.0, 32.0, 0.9)]
     assert trend_capacity(rising, 150.0, 32.0) == pytest.approx(0.7, rel=0.05)  # no recovery: slope held at 0
     by_current = [(0.0, 32.0, 0.8), (10.0, 28.0, 0.4), (20.0, 32.0, 0.8), (30.0, 28.0, 0.4)]
@@ -94,7 +95,7 @@ def test_session_end_to_end(tmp_path):
     # the leg lost capacity: each trial's own refit says so, and the second forecast carries the first's loss
     assert first["in_sample_capacity_factor"] == pytest.approx(0.75, abs=0.08)
     assert second["in_sample_capacity_factor"] == pytest.approx(0.55, abs=0.08)
-    assert second["forecast_capacity_factor"] == pytest.approx(first["taught_capacity_factor"], rel=1e-3)
+    assert second["forecast_capacity_factor"] == pytest.approx(first["in_sample_capacity_factor"], rel=1e-3)
     assert second["forecast_nrmsd_pct"] < second["no_update_nrmsd_pct"]
     assert second["forecast_nrmsd_pct"] < second["never_moving_nrmsd_pct"]
     assert first["effects"][0]["effect"] != "none"  # a 25 % capacity loss is found

@@ -20,6 +20,9 @@ LABELS = {"forecast": "forecast (model in force)", "never_moving": "leg that nev
 
 def _atomic_write(path: Path, text: str | None = None, figure=None) -> None:
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would hide the report from the rest of the group
     try:
         if figure is not None:
             os.close(fd)
@@ -126,6 +129,42 @@ def _identification_md(ident, ham) -> list[str]:
     return lines
 
 
+def targets(session: dict, rows: list[dict], summ: dict) -> list[dict]:
+    """The session targets (identification, forecast, held-out correction, run time): measured, and whether held."""
+    med = summ["median"]
+    named = [r for r in rows if r["effects"] and r["effects"][0]["effect"] != "none"]
+    fell = [r for r in named if r["heldout_corrected_nrmsd_pct"] <= 0.9 * r["heldout_nominal_nrmsd_pct"]]
+    worst_ident = max(session["ident"].per_recording_nrmsd_pct.values())
+    return [
+        {"target": "identification NRMSD <= 5 % on every recruitment-curve trial",
+         "measured": f"worst {worst_ident:.2f} %", "holds": worst_ident <= 5.0},
+        {"target": "forecast median NRMSD below the never-moving leg's and the seed's remedy's",
+         "measured": f"{_fmt(med['forecast_nrmsd_pct'])} % vs {_fmt(med['never_moving_nrmsd_pct'])} % and "
+                     f"{_fmt(med['seed_remedy_nrmsd_pct'])} %",
+         "holds": med["forecast_nrmsd_pct"] < min(med["never_moving_nrmsd_pct"], med["seed_remedy_nrmsd_pct"])},
+        {"target": "held-out NRMSD falls >= 10 % wherever an effect is named, and never rises",
+         "measured": f"falls >= 10 % on {len(fell)} of {len(named)}; rises on {len(summ['heldout_rises_where_named'])}",
+         "holds": len(fell) == len(named) and not summ["heldout_rises_where_named"]},
+        {"target": "median corrected held-out NRMSD <= 20 %",
+         "measured": f"{_fmt(med['heldout_corrected_nrmsd_pct'])} %",
+         "holds": med["heldout_corrected_nrmsd_pct"] <= 20.0},
+        {"target": "the whole session in <= 20 min", "measured": f"{session['elapsed_s'] / 60:.1f} min",
+         "holds": session["elapsed_s"] <= 1200.0},
+    ]
+
+
+METHOD = ("How each column is made (`fes_gym/realdata/session.py`): *forecast*: the identified leg with the "
+          "quadriceps capacity (Fcm factor) the earlier trials taught, carried by a session trend: a robust "
+          "log-linear fit of each earlier trial's own capacity on the quadriceps charge delivered before it (falling "
+          "only: no recovery in the breaks) and on the current, extrapolated no further than 2x the capacities "
+          "seen (this rule was chosen on this one session: other sessions may want another); *never moves*: the "
+          "angle before the first pulse, held; *no update*: the identified leg as it is; *seed's remedy*: the "
+          "quadriceps Fcm refitted on the previous trial that stimulated it; *Hammerstein*: fitted on the same "
+          "recruitment curves; *in-sample capacity*: the capacity refitted on the trial itself (one parameter, "
+          "in-sample: a bound, not a forecast). The diagnosis runs against the forecast's model; its effects "
+          "are reported, and only the capacity is carried to the next trial.")
+
+
 def readme(session: dict, rows: list[dict], summ: dict, command: str) -> str:
     med = summ["median"]
     recs = [*session["rc"], *session["recordings"]]
@@ -144,6 +183,7 @@ def readme(session: dict, rows: list[dict], summ: dict, command: str) -> str:
               "it found).", "",
               "| trial | controller | forecast | never moves | no update | seed's remedy | Hammerstein | in-sample "
               "capacity | effects found | held-out nominal → corrected |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = lines[:-2] + [METHOD, ""] + lines[-2:]
     for r in rows:
         lines.append(f"| {r['trial']} | {r['controller']} | {_fmt(r['forecast_nrmsd_pct'])} | "
                      f"{_fmt(r['never_moving_nrmsd_pct'])} | {_fmt(r['no_update_nrmsd_pct'])} | "
@@ -160,6 +200,8 @@ def readme(session: dict, rows: list[dict], summ: dict, command: str) -> str:
     if summ["heldout_rises_where_named"]:
         lines.append("- the held-out NRMSD rises after the correction on "
                      + ", ".join(summ["heldout_rises_where_named"]) + ".")
+    lines += ["", "## Targets", "", "| target | measured | holds |", "|---|---|---|"]
+    lines += [f"| {t['target']} | {t['measured']} | {'yes' if t['holds'] else 'no'} |" for t in summ["targets"]]
     lines += ["", "Figures: `trials.png` (measured and predicted angle per trial), `session.png` (NRMSD per trial; "
               "the quadriceps capacity against the charge delivered before each trial).", ""]
     return "\n".join(lines)
@@ -169,6 +211,7 @@ def write_report(session: dict, out: Path, command: str) -> None:
     """Write session.json, identify.json, the figures and README.md into ``out``."""
     rows = [tr.to_json() for tr in session["trials"]]
     summ = summary(rows)
+    summ["targets"] = targets(session, rows, summ)
     _atomic_write(out / "identify.json", json.dumps(session["ident"].to_json(), indent=1) + "\n")
     _figures(session, out)
     ident, ham = session["ident"], session["hammerstein"]

@@ -13,8 +13,11 @@ FOLDER holds one session's EMA logs (``fes_gym.datasets.ema``), named so that th
    the quadriceps charge delivered so far in the session and does not recover in the breaks, and that
    moves with the stimulation current (``trend_capacity``: a robust log-linear fit, from the second taught
    trial on; before, the last one);
-2. **diagnosed** against that model (``fes_gym.diagnose``); the capacity it names (``force_capacity_shift``)
-   updates the model in force, else the trial's own one-parameter capacity refit does;
+2. **diagnosed** against that model (``fes_gym.diagnose``), which names what changed; the model in force
+   takes on the capacity part in its own one-parameter form (the trial's quadriceps capacity refitted on the
+   trial, the figure the next forecast starts from): the diagnosis' ``force_capacity_shift`` also moves Kcm
+   and a sensor lag, and its other effects (recruitment, stiffness ...) are reported, not carried, since
+   carrying them did not forecast better on the one session at hand;
 3. compared with, on the same samples: a leg that never moves (the angle before the first pulse, the
    model-free floor), the identified leg with no update, the seed's remedy (the quadriceps Fcm refitted on
    the previous trial) and the Hammerstein model identified on the same recruitment curves.
@@ -47,6 +50,7 @@ CAPACITY_BOUNDS = (0.1, 5.0)  # a one-parameter capacity refit searches this fac
 TREND_MIN_TRIALS = 2  # a charge trend is fitted from this many taught capacities on (before: the last one)
 CHARGE_SCALE_MC = 100.0  # charges enter the trend fit in units of 100 mC (the fit's parameters of order 1)
 TREND_F_SCALE = 0.3  # soft-L1 scale of the trend fit in ln(capacity): a trial 35 % off its trend counts less
+TREND_REACH = 2.0  # a trend from a few trials is not extrapolated beyond 2x the capacities they taught
 REST_S = 0.5  # the never-moving leg holds the median angle of the samples before the first pulse (at most this long)
 MODELS = ("forecast", "never_moving", "no_update", "seed_remedy", "hammerstein")
 
@@ -92,7 +96,6 @@ class TrialResult:
     charge_before_mc: float
     nrmsd_pct: dict[str, float | None]
     forecast_capacity: float
-    taught_capacity: float
     in_sample_capacity: float
     in_sample_nrmsd_pct: float
     effects: list[dict]
@@ -110,7 +113,6 @@ class TrialResult:
                    heldout_corrected_nrmsd_pct=_round(self.heldout_corrected_nrmsd_pct), unexplained=self.unexplained,
                    explanation=self.explanation, charge_before_mc=round(self.charge_before_mc, 2),
                    forecast_capacity_factor=round(self.forecast_capacity, 4),
-                   taught_capacity_factor=round(self.taught_capacity, 4),
                    in_sample_capacity_factor=round(self.in_sample_capacity, 4),
                    in_sample_capacity_nrmsd_pct=_round(self.in_sample_nrmsd_pct), angle_gaps=self.angle_gaps)
         return out
@@ -172,7 +174,7 @@ def trend_capacity(history: list[tuple[float, float, float]], charge_mc: float, 
     taught: log f = a + b Q + g ln(I / I_first), a capacity that falls with the charge Q delivered so far
     (b <= 0: nothing recovers between trials) and grows with the current beyond what the identified charge
     exponent says (g >= 0, fitted once two currents are seen); robust to one odd trial (soft-L1), from
-    TREND_MIN_TRIALS on; before, the last one (1 before any)."""
+    TREND_MIN_TRIALS on, within TREND_REACH of the capacities taught; before, the last one (1 before any)."""
     if len(history) < TREND_MIN_TRIALS:
         return history[-1][2] if history else 1.0
     q, cur, f = (np.array(c, float) for c in zip(*history))
@@ -184,16 +186,9 @@ def trend_capacity(history: list[tuple[float, float, float]], charge_mc: float, 
     start = np.array([0.0, -0.1] + ([0.5] if with_current else []))
     fit = least_squares(lambda p: x @ p - np.log(f), start, bounds=(lo, hi), loss="soft_l1", f_scale=TREND_F_SCALE)
     row = [1.0, charge_mc / CHARGE_SCALE_MC] + ([math.log(current_ma / cur[0])] if with_current else [])
-    return float(np.clip(math.exp(float(np.dot(fit.x, row))), *CAPACITY_BOUNDS))
-
-
-def taught_capacity(effects: list[dict], forecast: float, refit: float) -> float:
-    """The capacity the trial teaches: the diagnosis' quadriceps force_capacity_shift (SPEC 6 ``effects``
-    entries) if it names one, else the trial's own refit."""
-    for e in effects:
-        if e["effect"] == "force_capacity_shift" and e.get("muscle", "quadriceps") in ("quadriceps", "both"):
-            return forecast * e["parameters"]["fcm_factor"]
-    return refit
+    value = math.exp(float(np.dot(fit.x, row)))
+    lo_f, hi_f = max(f.min() / TREND_REACH, CAPACITY_BOUNDS[0]), min(f.max() * TREND_REACH, CAPACITY_BOUNDS[1])
+    return float(np.clip(value, lo_f, hi_f))
 
 
 def walk_trial(model: Model, rec: ema.EmaRecording, history: list[tuple[float, float, float]], charge_mc: float,
@@ -208,11 +203,10 @@ def walk_trial(model: Model, rec: ema.EmaRecording, history: list[tuple[float, f
     leg, pw_q, pw_h, offset = model.leg_for(rec, forecast)
     diag = diagnose(leg, rec.t_s, pw_q, pw_h, rec.knee_angle_deg - offset)
     effects = [e.to_json() for e in diag.effects]
-    taught = taught_capacity(effects, forecast, refit)
     scores = {m: score(traces[m], rec) for m in MODELS}
     return TrialResult(
         trial=Path(rec.path).stem, controller=rec.metadata["controller"], charge_before_mc=charge_mc, nrmsd_pct=scores,
-        forecast_capacity=forecast, taught_capacity=taught, in_sample_capacity=refit, in_sample_nrmsd_pct=refit_nrmsd,
+        forecast_capacity=forecast, in_sample_capacity=refit, in_sample_nrmsd_pct=refit_nrmsd,
         effects=effects, heldout_nominal_nrmsd_pct=diag.fit["heldout_nominal_nrmsd_pct"],
         heldout_corrected_nrmsd_pct=diag.fit["heldout_corrected_nrmsd_pct"], unexplained=diag.unexplained,
         explanation=diag.explanation, angle_gaps=len(rec.angle_gaps_s), traces=traces,
@@ -247,7 +241,7 @@ def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_p
         result, previous = walk_trial(model, rec, history, charge, previous, ham)
         trials.append(result)
         if (rec.pw_q_us > 0).any():
-            history.append((charge, recording_currents(rec)["quadriceps"], result.taught_capacity))
+            history.append((charge, recording_currents(rec)["quadriceps"], result.in_sample_capacity))
         charge += quadriceps_charge_mc(rec)
         progress(f"  forecast {result.nrmsd_pct['forecast']:.1f} %, never-moving "
                  f"{result.nrmsd_pct['never_moving']:.1f} %, effects {[e['effect'] for e in result.effects]}")
