@@ -4,13 +4,15 @@ import json
 import subprocess
 import sys
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import scipy.io
 
 from fes_gym.datasets import ema
-from fes_gym.realdata.session import never_moving, quadriceps_charge_mc, score, trend_capacity
+from fes_gym.identify import template_values
+from fes_gym.realdata.session import Model, never_moving, quadriceps_charge_mc, score, trend_capacity
 from fes_gym.simulate import simulate
 from fes_gym.subjects import load_subject
 
@@ -69,6 +71,23 @@ def test_baselines_and_scores_on_one_log(tmp_path):
     wrong = rec.knee_angle_deg.copy()
     wrong[rec.t_s > 3.0] += 50.0
     assert score(wrong, rec) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_diagnosis_sees_the_model_in_force(tmp_path):
+    rng = np.random.default_rng(5)
+    t = np.round(np.arange(0.0, 6.0, 0.01), 6)
+    write_log(tmp_path / "a_openloop.mat", t, np.where((t > 1.0) & (t < 4.0), 350.0, 0.0), 0.8, rng)
+    rec = ema.load(tmp_path / "a_openloop.mat")
+    values = {**template_values(LEG), "quadriceps.delay_s": 0.06, "sensor_offset_deg": 1.5}
+    ident = SimpleNamespace(leg=LEG, values=values, reference_current_ma={"quadriceps": 32.0, "hamstrings": None})
+    model = Model(ident)
+    leg, pw_q, pw_h, measured = model.for_diagnosis(rec, 0.7)
+    nominal = simulate(leg, rec.t_s, pw_q, pw_h).theta_deg
+    forecast = model.angle(rec, 0.7)
+    early = rec.t_s < rec.t_s[-1] - 0.06
+    np.testing.assert_allclose(nominal[early], np.interp(rec.t_s + 0.06, rec.t_s, forecast)[early] - 1.5, atol=1e-6)
+    np.testing.assert_allclose(measured[early], np.interp(rec.t_s + 0.06, rec.t_s, rec.knee_angle_deg)[early] - 1.5)
+    assert leg.quadriceps.fcm_n == pytest.approx(0.7 * LEG.quadriceps.fcm_n)
 
 
 def run_cli(*args):

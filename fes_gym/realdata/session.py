@@ -41,9 +41,10 @@ from fes_gym.cli import ArgumentParser, UsageError
 from fes_gym.criteria import nrmsd
 from fes_gym.datasets import ema
 from fes_gym.diagnose import diagnose
-from fes_gym.realdata.report import write_report
 from fes_gym.hammerstein import identify_hammerstein
-from fes_gym.identify import delayed_pw, identify, leg_at_currents, leg_with, model_angle, recording_currents
+from fes_gym.identify import (MUSCLES, delayed_pw, identify, leg_at_currents, leg_with, model_angle, recording_currents,
+                              stimulates)
+from fes_gym.realdata.report import write_report
 
 FCM_Q = "quadriceps.fcm_n"
 CAPACITY_BOUNDS = (0.1, 5.0)  # a one-parameter capacity refit searches this factor range
@@ -70,21 +71,25 @@ class Model:
         """The knee angle (deg) the model predicts for the recording, as its sensor reads it."""
         return model_angle(self.ident.leg, self.values(capacity), rec, self.ident.reference_current_ma)
 
-    def leg_for(self, rec: ema.EmaRecording, capacity: float):
-        """What ``diagnose`` takes for the model in force: the leg at the recording's currents, each muscle's PW
-        command delayed by its identified delay, and the sensor offset to take off the measured angle.
+    def for_diagnosis(self, rec: ema.EmaRecording, capacity: float):
+        """What ``diagnose`` takes so that its nominal model is this one (``model_angle``): the leg at the
+        recording's currents, each muscle's PW delayed by what its delay has beyond the shared one, and the
+        measured angle with the sensor offset taken off and moved earlier by the shared delay.
 
         ``diagnose`` checks PW against the leg's safety limit; it only replays a recording here, whose PW may
         reach 1000 us (SPEC 1), so the copy it gets has that limit raised to the recording's largest PW
         (the copy never leaves this function's caller, nothing is delivered or written with it)."""
         v = self.values(capacity)
-        exps = {m: v[f"{m}.current_exponent"] for m in ("quadriceps", "hamstrings")}
+        exps = {m: v[f"{m}.current_exponent"] for m in MUSCLES}
         leg = leg_at_currents(leg_with(self.ident.leg, v), recording_currents(rec), self.ident.reference_current_ma,
                               exps)
-        pw_q = delayed_pw(rec.t_s, rec.pw_q_us, v["quadriceps.delay_s"])
-        pw_h = delayed_pw(rec.t_s, rec.pw_h_us, v["hamstrings.delay_s"])
+        delays = {m: v[f"{m}.delay_s"] for m in MUSCLES}
+        common = min((delays[m] for m in MUSCLES if stimulates(rec, m)), default=0.0)
+        pw_q = delayed_pw(rec.t_s, rec.pw_q_us, delays["quadriceps"] - common)
+        pw_h = delayed_pw(rec.t_s, rec.pw_h_us, delays["hamstrings"] - common)
+        measured = np.interp(rec.t_s + common, rec.t_s, rec.knee_angle_deg) - v["sensor_offset_deg"]
         leg = replace(leg, pw_max_us=max(leg.pw_max_us, float(pw_q.max()), float(pw_h.max())))
-        return leg, pw_q, pw_h, v["sensor_offset_deg"]
+        return leg, pw_q, pw_h, measured
 
 
 @dataclass
@@ -200,8 +205,8 @@ def walk_trial(model: Model, rec: ema.EmaRecording, history: list[tuple[float, f
               "hammerstein": ham.simulate(rec)}
     own_refit, refit_nrmsd = refit_capacity(model, rec)
     refit = forecast if own_refit is None else own_refit
-    leg, pw_q, pw_h, offset = model.leg_for(rec, forecast)
-    diag = diagnose(leg, rec.t_s, pw_q, pw_h, rec.knee_angle_deg - offset)
+    leg, pw_q, pw_h, measured = model.for_diagnosis(rec, forecast)
+    diag = diagnose(leg, rec.t_s, pw_q, pw_h, measured)
     effects = [e.to_json() for e in diag.effects]
     scores = {m: score(traces[m], rec) for m in MODELS}
     return TrialResult(
