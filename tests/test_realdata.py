@@ -4,13 +4,15 @@ import json
 import subprocess
 import sys
 from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 import scipy.io
 
 from fes_gym.datasets import ema
-from fes_gym.realdata.session import never_moving, quadriceps_charge_mc, score, trend_capacity
+from fes_gym.identify import template_values
+from fes_gym.realdata.session import Model, never_moving, quadriceps_charge_mc, score, trend_capacity
 from fes_gym.simulate import simulate
 from fes_gym.subjects import load_subject
 
@@ -48,6 +50,7 @@ def test_trend_falls_with_charge_and_follows_the_current():
     assert trend_capacity([(0.0, 32.0, 0.8)], 50.0, 32.0) == 0.8
     history = [(q, 32.0, float(np.exp(-q / 100.0))) for q in (0.0, 50.0, 100.0)]
     assert trend_capacity(history, 150.0, 32.0) == pytest.approx(np.exp(-1.5), rel=1e-3)
+    assert trend_capacity(history, 1000.0, 32.0) == pytest.approx(np.exp(-1.0) / 2.0)  # no further than 2x
     rising = [(0.0, 32.0, 0.5), (50.0, 32.0, 0.7), (100.0, 32.0, 0.9)]
     assert trend_capacity(rising, 150.0, 32.0) == pytest.approx(0.7, rel=0.05)  # no recovery: slope held at 0
     by_current = [(0.0, 32.0, 0.8), (10.0, 28.0, 0.4), (20.0, 32.0, 0.8), (30.0, 28.0, 0.4)]
@@ -68,6 +71,23 @@ def test_baselines_and_scores_on_one_log(tmp_path):
     wrong = rec.knee_angle_deg.copy()
     wrong[rec.t_s > 3.0] += 50.0
     assert score(wrong, rec) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_the_diagnosis_sees_the_model_in_force(tmp_path):
+    rng = np.random.default_rng(5)
+    t = np.round(np.arange(0.0, 6.0, 0.01), 6)
+    write_log(tmp_path / "a_openloop.mat", t, np.where((t > 1.0) & (t < 4.0), 350.0, 0.0), 0.8, rng)
+    rec = ema.load(tmp_path / "a_openloop.mat")
+    values = {**template_values(LEG), "quadriceps.delay_s": 0.06, "sensor_offset_deg": 1.5}
+    ident = SimpleNamespace(leg=LEG, values=values, reference_current_ma={"quadriceps": 32.0, "hamstrings": None})
+    model = Model(ident)
+    leg, pw_q, pw_h, measured = model.for_diagnosis(rec, 0.7)
+    nominal = simulate(leg, rec.t_s, pw_q, pw_h).theta_deg
+    forecast = model.angle(rec, 0.7)
+    early = rec.t_s < rec.t_s[-1] - 0.06
+    np.testing.assert_allclose(nominal[early], np.interp(rec.t_s + 0.06, rec.t_s, forecast)[early] - 1.5, atol=1e-6)
+    np.testing.assert_allclose(measured[early], np.interp(rec.t_s + 0.06, rec.t_s, rec.knee_angle_deg)[early] - 1.5)
+    assert leg.quadriceps.fcm_n == pytest.approx(0.7 * LEG.quadriceps.fcm_n)
 
 
 def run_cli(*args):
@@ -94,10 +114,12 @@ def test_session_end_to_end(tmp_path):
     # the leg lost capacity: each trial's own refit says so, and the second forecast carries the first's loss
     assert first["in_sample_capacity_factor"] == pytest.approx(0.75, abs=0.08)
     assert second["in_sample_capacity_factor"] == pytest.approx(0.55, abs=0.08)
-    assert second["forecast_capacity_factor"] == pytest.approx(first["taught_capacity_factor"], rel=1e-3)
+    assert second["forecast_capacity_factor"] == pytest.approx(first["in_sample_capacity_factor"], rel=1e-3)
     assert second["forecast_nrmsd_pct"] < second["no_update_nrmsd_pct"]
     assert second["forecast_nrmsd_pct"] < second["never_moving_nrmsd_pct"]
     assert first["effects"][0]["effect"] != "none"  # a 25 % capacity loss is found
+    assert all(r[k] is not None for r in rows for k in keys)
+    assert doc["identification"]["nrmsd_pct"] < 5.0 and doc["identification"]["hammerstein_nrmsd_pct"] < 20.0
     readme = (out / "README.md").read_text()
     assert "python -m fes_gym.realdata" in readme and "2019-07-02_094500_pid" in readme
     assert (out / "trials.png").stat().st_size > 0 and json.loads((out / "identify.json").read_text())["parameters"]

@@ -13,8 +13,11 @@ FOLDER holds one session's EMA logs (``fes_gym.datasets.ema``), named so that th
    the quadriceps charge delivered so far in the session and does not recover in the breaks, and that
    moves with the stimulation current (``trend_capacity``: a robust log-linear fit, from the second taught
    trial on; before, the last one);
-2. **diagnosed** against that model (``fes_gym.diagnose``); the capacity it names (``force_capacity_shift``)
-   updates the model in force, else the trial's own one-parameter capacity refit does;
+2. **diagnosed** against that model (``fes_gym.diagnose``), which names what changed; the model in force
+   takes on the capacity part in its own one-parameter form (the trial's quadriceps capacity refitted on the
+   trial, the figure the next forecast starts from): the diagnosis' ``force_capacity_shift`` also moves Kcm
+   and a sensor lag, and its other effects (recruitment, stiffness ...) are reported, not carried, since
+   carrying them did not forecast better on the one session at hand;
 3. compared with, on the same samples: a leg that never moves (the angle before the first pulse, the
    model-free floor), the identified leg with no update, the seed's remedy (the quadriceps Fcm refitted on
    the previous trial) and the Hammerstein model identified on the same recruitment curves.
@@ -25,11 +28,10 @@ gaps the reader reported. Writes ``session.json``, ``identify.json``, ``README.m
 
 from __future__ import annotations
 
-import importlib.util
 import math
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -39,14 +41,17 @@ from fes_gym.cli import ArgumentParser, UsageError
 from fes_gym.criteria import nrmsd
 from fes_gym.datasets import ema
 from fes_gym.diagnose import diagnose
+from fes_gym.hammerstein import identify_hammerstein
+from fes_gym.identify import (MUSCLES, delayed_pw, identify, leg_at_currents, leg_with, model_angle, recording_currents,
+                              stimulates)
 from fes_gym.realdata.report import write_report
-from fes_gym.identify import delayed_pw, identify, leg_at_currents, leg_with, model_angle, recording_currents
 
 FCM_Q = "quadriceps.fcm_n"
 CAPACITY_BOUNDS = (0.1, 5.0)  # a one-parameter capacity refit searches this factor range
 TREND_MIN_TRIALS = 2  # a charge trend is fitted from this many taught capacities on (before: the last one)
 CHARGE_SCALE_MC = 100.0  # charges enter the trend fit in units of 100 mC (the fit's parameters of order 1)
 TREND_F_SCALE = 0.3  # soft-L1 scale of the trend fit in ln(capacity): a trial 35 % off its trend counts less
+TREND_REACH = 2.0  # a trend from a few trials is not extrapolated beyond 2x the capacities they taught
 REST_S = 0.5  # the never-moving leg holds the median angle of the samples before the first pulse (at most this long)
 MODELS = ("forecast", "never_moving", "no_update", "seed_remedy", "hammerstein")
 
@@ -66,15 +71,25 @@ class Model:
         """The knee angle (deg) the model predicts for the recording, as its sensor reads it."""
         return model_angle(self.ident.leg, self.values(capacity), rec, self.ident.reference_current_ma)
 
-    def leg_for(self, rec: ema.EmaRecording, capacity: float):
-        """The leg at the recording's currents, its delayed PW commands, and the sensor offset (for diagnose)."""
+    def for_diagnosis(self, rec: ema.EmaRecording, capacity: float):
+        """What ``diagnose`` takes so that its nominal model is this one (``model_angle``): the leg at the
+        recording's currents, each muscle's PW delayed by what its delay has beyond the shared one, and the
+        measured angle with the sensor offset taken off and moved earlier by the shared delay.
+
+        ``diagnose`` checks PW against the leg's safety limit; it only replays a recording here, whose PW may
+        reach 1000 us (SPEC 1), so the copy it gets has that limit raised to the recording's largest PW
+        (the copy never leaves this function's caller, nothing is delivered or written with it)."""
         v = self.values(capacity)
-        exps = {m: v[f"{m}.current_exponent"] for m in ("quadriceps", "hamstrings")}
+        exps = {m: v[f"{m}.current_exponent"] for m in MUSCLES}
         leg = leg_at_currents(leg_with(self.ident.leg, v), recording_currents(rec), self.ident.reference_current_ma,
                               exps)
-        pw_q = delayed_pw(rec.t_s, rec.pw_q_us, v["quadriceps.delay_s"])
-        pw_h = delayed_pw(rec.t_s, rec.pw_h_us, v["hamstrings.delay_s"])
-        return leg, pw_q, pw_h, v["sensor_offset_deg"]
+        delays = {m: v[f"{m}.delay_s"] for m in MUSCLES}
+        common = min((delays[m] for m in MUSCLES if stimulates(rec, m)), default=0.0)
+        pw_q = delayed_pw(rec.t_s, rec.pw_q_us, delays["quadriceps"] - common)
+        pw_h = delayed_pw(rec.t_s, rec.pw_h_us, delays["hamstrings"] - common)
+        measured = np.interp(rec.t_s + common, rec.t_s, rec.knee_angle_deg) - v["sensor_offset_deg"]
+        leg = replace(leg, pw_max_us=max(leg.pw_max_us, float(pw_q.max()), float(pw_h.max())))
+        return leg, pw_q, pw_h, measured
 
 
 @dataclass
@@ -86,7 +101,6 @@ class TrialResult:
     charge_before_mc: float
     nrmsd_pct: dict[str, float | None]
     forecast_capacity: float
-    taught_capacity: float
     in_sample_capacity: float
     in_sample_nrmsd_pct: float
     effects: list[dict]
@@ -104,7 +118,6 @@ class TrialResult:
                    heldout_corrected_nrmsd_pct=_round(self.heldout_corrected_nrmsd_pct), unexplained=self.unexplained,
                    explanation=self.explanation, charge_before_mc=round(self.charge_before_mc, 2),
                    forecast_capacity_factor=round(self.forecast_capacity, 4),
-                   taught_capacity_factor=round(self.taught_capacity, 4),
                    in_sample_capacity_factor=round(self.in_sample_capacity, 4),
                    in_sample_capacity_nrmsd_pct=_round(self.in_sample_nrmsd_pct), angle_gaps=self.angle_gaps)
         return out
@@ -166,7 +179,7 @@ def trend_capacity(history: list[tuple[float, float, float]], charge_mc: float, 
     taught: log f = a + b Q + g ln(I / I_first), a capacity that falls with the charge Q delivered so far
     (b <= 0: nothing recovers between trials) and grows with the current beyond what the identified charge
     exponent says (g >= 0, fitted once two currents are seen); robust to one odd trial (soft-L1), from
-    TREND_MIN_TRIALS on; before, the last one (1 before any)."""
+    TREND_MIN_TRIALS on, within TREND_REACH of the capacities taught; before, the last one (1 before any)."""
     if len(history) < TREND_MIN_TRIALS:
         return history[-1][2] if history else 1.0
     q, cur, f = (np.array(c, float) for c in zip(*history))
@@ -178,25 +191,9 @@ def trend_capacity(history: list[tuple[float, float, float]], charge_mc: float, 
     start = np.array([0.0, -0.1] + ([0.5] if with_current else []))
     fit = least_squares(lambda p: x @ p - np.log(f), start, bounds=(lo, hi), loss="soft_l1", f_scale=TREND_F_SCALE)
     row = [1.0, charge_mc / CHARGE_SCALE_MC] + ([math.log(current_ma / cur[0])] if with_current else [])
-    return float(np.clip(math.exp(float(np.dot(fit.x, row))), *CAPACITY_BOUNDS))
-
-
-def taught_capacity(diag, forecast: float, refit: float) -> float:
-    """The capacity the trial teaches: the diagnosis' force_capacity_shift if it names one, else the refit."""
-    for e in diag.effects:
-        if e["effect"] == "force_capacity_shift" and e.get("muscle", "quadriceps") in ("quadriceps", "both"):
-            return forecast * e["parameters"]["fcm_factor"]
-    return refit
-
-
-def hammerstein_model(rc_trials: list[ema.EmaRecording]):
-    """The identify helper's Hammerstein model fitted on the recruitment curves, or None where this checkout
-    has none (``fes_gym.hammerstein``)."""
-    if importlib.util.find_spec("fes_gym.hammerstein") is None:
-        return None
-    from fes_gym import hammerstein
-
-    return hammerstein.identify(rc_trials)
+    value = math.exp(float(np.dot(fit.x, row)))
+    lo_f, hi_f = max(f.min() / TREND_REACH, CAPACITY_BOUNDS[0]), min(f.max() * TREND_REACH, CAPACITY_BOUNDS[1])
+    return float(np.clip(value, lo_f, hi_f))
 
 
 def walk_trial(model: Model, rec: ema.EmaRecording, history: list[tuple[float, float, float]], charge_mc: float,
@@ -204,19 +201,18 @@ def walk_trial(model: Model, rec: ema.EmaRecording, history: list[tuple[float, f
     """Forecast, baselines and diagnosis of one later trial; returns its result and its own capacity refit."""
     forecast = trend_capacity(history, charge_mc, recording_currents(rec)["quadriceps"] or 0.0)
     traces = {"measured": rec.knee_angle_deg, "forecast": model.angle(rec, forecast), "never_moving": never_moving(rec),
-              "no_update": model.angle(rec, 1.0), "seed_remedy": model.angle(rec, previous_refit)}
-    if ham is not None:
-        traces["hammerstein"] = ham.predict(rec)
+              "no_update": model.angle(rec, 1.0), "seed_remedy": model.angle(rec, previous_refit),
+              "hammerstein": ham.simulate(rec)}
     own_refit, refit_nrmsd = refit_capacity(model, rec)
     refit = forecast if own_refit is None else own_refit
-    leg, pw_q, pw_h, offset = model.leg_for(rec, forecast)
-    diag = diagnose(leg, rec.t_s, pw_q, pw_h, rec.knee_angle_deg - offset)
-    taught = taught_capacity(diag, forecast, refit)
-    scores = {m: score(traces[m], rec) if m in traces else None for m in MODELS}
+    leg, pw_q, pw_h, measured = model.for_diagnosis(rec, forecast)
+    diag = diagnose(leg, rec.t_s, pw_q, pw_h, measured)
+    effects = [e.to_json() for e in diag.effects]
+    scores = {m: score(traces[m], rec) for m in MODELS}
     return TrialResult(
         trial=Path(rec.path).stem, controller=rec.metadata["controller"], charge_before_mc=charge_mc, nrmsd_pct=scores,
-        forecast_capacity=forecast, taught_capacity=taught, in_sample_capacity=refit, in_sample_nrmsd_pct=refit_nrmsd,
-        effects=diag.effects, heldout_nominal_nrmsd_pct=diag.fit["heldout_nominal_nrmsd_pct"],
+        forecast_capacity=forecast, in_sample_capacity=refit, in_sample_nrmsd_pct=refit_nrmsd,
+        effects=effects, heldout_nominal_nrmsd_pct=diag.fit["heldout_nominal_nrmsd_pct"],
         heldout_corrected_nrmsd_pct=diag.fit["heldout_corrected_nrmsd_pct"], unexplained=diag.unexplained,
         explanation=diag.explanation, angle_gaps=len(rec.angle_gaps_s), traces=traces,
     ), previous_refit if own_refit is None else own_refit
@@ -238,7 +234,8 @@ def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_p
     t0 = time.perf_counter()
     ident = identify(recs[:n_rc], template=template, progress=progress)
     model = Model(ident)
-    ham = hammerstein_model(recs[:n_rc])
+    progress("identifying the Hammerstein model on the same trials")
+    ham = identify_hammerstein(recs[:n_rc], progress=progress)
     charge = sum(quadriceps_charge_mc(r) for r in recs[:n_rc])
     history: list[tuple[float, float, float]] = []
     quad_rc = [r for r in recs[:n_rc] if (r.pw_q_us > 0).any()]
@@ -249,7 +246,7 @@ def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_p
         result, previous = walk_trial(model, rec, history, charge, previous, ham)
         trials.append(result)
         if (rec.pw_q_us > 0).any():
-            history.append((charge, recording_currents(rec)["quadriceps"], result.taught_capacity))
+            history.append((charge, recording_currents(rec)["quadriceps"], result.in_sample_capacity))
         charge += quadriceps_charge_mc(rec)
         progress(f"  forecast {result.nrmsd_pct['forecast']:.1f} %, never-moving "
                  f"{result.nrmsd_pct['never_moving']:.1f} %, effects {[e['effect'] for e in result.effects]}")
