@@ -35,7 +35,8 @@ def _rc(argv):
         return exc.code
 
 
-SPEC6_KEYS = {"subject", "effect", "explanation", "windows", "parameters", "fit", "candidates", "effects", "unexplained"}
+SPEC6_KEYS = {"subject", "effect", "explanation", "windows", "parameters", "fit", "candidates", "effects",
+              "unexplained"}
 FIT_KEYS = {"nominal_nrmsd_pct", "corrected_nrmsd_pct", "heldout_nominal_nrmsd_pct", "heldout_corrected_nrmsd_pct"}
 
 
@@ -49,7 +50,8 @@ def test_kernel_matches_simulator_nominal_and_fatigue():
     leg = load_subject("S6L")
     t, pw = _bursts(10.0)
     sched = schedule(leg, t, pw, np.zeros_like(t), max_step_s=substep_s(leg, 0.01))  # the simulator's grid
-    theta, mu = simulate_effects(leg, sched, [{}, {"fatigue": {"loss_rate_per_s": 0.7 / 20.0, "curvature": 1 / 0.7, "recovery_per_s": 1 / 50.0}}])
+    spec_fatigue = {"loss_rate_per_s": 0.7 / 20.0, "curvature": 1 / 0.7, "recovery_per_s": 1 / 50.0}
+    theta, mu = simulate_effects(leg, sched, [{}, {"fatigue": spec_fatigue}])
     ref = simulate(leg, t, pw)
     ref_f = simulate(leg, t, pw, fatigue=FatigueParams(0.3, 20.0, 50.0))
     assert np.max(np.abs(theta[0] - ref.theta_deg)) < 1e-3  # same equations; the simulator may use fastmath
@@ -142,12 +144,14 @@ def test_cli_writes_spec6_outputs(tmp_path, capsys):
     dj = json.loads((out / "diagnosis.json").read_text())
     assert SPEC6_KEYS <= set(dj) and FIT_KEYS <= set(dj["fit"])
     assert dj["effect"] == "recruitment_shift" == dj["effects"][0]["effect"]
-    assert dj["parameters"]["threshold_shift_us"] == pytest.approx(case.truth["effects"][0]["threshold_shift_us"], rel=0.1)
+    truth = case.truth["effects"][0]
+    assert dj["parameters"]["threshold_shift_us"] == pytest.approx(truth["threshold_shift_us"], rel=0.1)
     assert (out / "diagnosis.md").stat().st_size > 500 and (out / "diagnosis.png").stat().st_size > 10000
     assert "recruitment" in capsys.readouterr().out
 
 
-_GOOD = "time_s,pw_quadriceps_us,knee_angle_deg\n" + "".join(f"{k / 100:.2f},{300 if k % 200 < 100 else 0},90\n" for k in range(500))
+_GOOD = ("time_s,pw_quadriceps_us,knee_angle_deg\n"
+         + "".join(f"{k / 100:.2f},{300 if k % 200 < 100 else 0},90\n" for k in range(500)))
 
 
 @pytest.mark.parametrize("content, needle, extra", [
@@ -240,7 +244,8 @@ def test_recruitment_change_with_a_slope_change_is_fitted_to_the_noise():
     """A recruitment change that also flattens the curve: threshold and slope both recovered."""
     leg = load_subject("S10R")
     rng = np.random.default_rng(21)
-    eff = {"effect": "recruitment_shift", "form": "threshold_and_slope", "threshold_shift_us": -40.0, "slope_factor": 0.7}
+    eff = {"effect": "recruitment_shift", "form": "threshold_and_slope", "threshold_shift_us": -40.0,
+           "slope_factor": 0.7}
     case = make_case(rng, leg, [eff], 30.0, noise_deg=0.25)
     d = core.diagnose(leg, case.t_s, case.pw_q_us, case.pw_h_us, case.measured_deg)
     assert d.effect == "recruitment_shift" and not d.unexplained

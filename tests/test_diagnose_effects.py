@@ -35,7 +35,7 @@ def test_a_sensor_fault_alone_is_named_but_not_as_physics(effect, form):
     if effect == "sensor_offset":
         assert p["offset_deg"] == pytest.approx(truth["offset_deg"], abs=0.15)
     elif effect == "sensor_drift":
-        assert p["drift_deg_per_min"] == pytest.approx(truth["drift_deg_per_min"], rel=0.1)
+        assert p["drift_range_deg"] == pytest.approx(truth["size"], rel=0.1)
     else:
         assert p["count"] == truth["count"]
     assert d.fit["heldout_corrected_nrmsd_pct"] < 1.5 * d.fit["heldout_noise_floor_nrmsd_pct"]

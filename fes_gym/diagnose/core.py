@@ -33,7 +33,7 @@ from fes_gym.diagnose.selection import (
     fit_pairs,
     own_lag,
 )
-from fes_gym.diagnose.signals import lowpass, noise_floor, sensor_filter, windows
+from fes_gym.diagnose.signals import lowpass, noise_floor, sensor_filter, slow_noise_ratio, windows
 from fes_gym.diagnose.signature import describe_signature, signature
 from fes_gym.diagnose.words import explain, remaining_words
 from fes_gym.model import LegParams
@@ -47,6 +47,8 @@ PAIR_ANCHORS = 2  # pairs tried: every pair that contains one of the two best si
 UNEXPLAINED_RMS_RATIO = 1.5  # corrected residual RMS above 1.5 x noise floor ...
 UNEXPLAINED_SMOOTH_RATIO = 2.5  # ... or its slow part above 2.5 x the smoothed noise: structure remains
 AMBIGUOUS_GAIN = 10.0  # another single effect whose chi^2 is within this of the first's fits as well
+COLOURED_RATIO = 2.0  # rests with more than 2x the slow residual white noise leaves: the noise is coloured, and
+# chi^2 is counted in units of its slow variance (what a model could fit of it is noise, not physics)
 
 
 def _shares_pct(ssr: dict[tuple[str, ...], float], chosen: tuple[str, ...], mismatch: float) -> dict[str, float]:
@@ -117,7 +119,8 @@ def _candidates(fits: dict[tuple[str, ...], Fit], nominal_deg: np.ndarray, meas:
     return sorted(out, key=lambda c: -c.score)
 
 
-def _figures(prob: Problem, final: Fit, nominal_deg: np.ndarray, noise, filter_kind: str, filter_misfit: float):
+def _figures(prob: Problem, final: Fit, nominal_deg: np.ndarray, noise, filter_kind: str, filter_misfit: float,
+             colour: float):
     """SPEC §6's ``fit`` block: NRMSD of nominal and corrected models on both parts, and the measurement
     chain as read."""
     meas, n_fit = prob.measured, prob.n_fit
@@ -134,6 +137,7 @@ def _figures(prob: Problem, final: Fit, nominal_deg: np.ndarray, noise, filter_k
         "measurement_filter_lag_ms": round(1e3 * prob.sensor_lag_s, 2),
         "noise_floor_nrmsd_pct": _pct(noise.rms_deg, meas[:n_fit]),
         "heldout_noise_floor_nrmsd_pct": _pct(noise.rms_deg, meas[n_fit:]),
+        "slow_noise_ratio": round(colour, 2),
     }
 
 
@@ -190,12 +194,21 @@ def _caveats(chosen: tuple[str, ...], ranked: list[str], ambiguous: list[str], p
     return text
 
 
-def _unexplained(prob: Problem, final: Fit, noise) -> bool:
-    """Whether structure above the noise remains after the correction."""
+def _rescore(prob: Problem, fits: dict[tuple[str, ...], Fit], factor: float) -> None:
+    """Count chi^2 in units ``factor`` x larger: the fits' scores and every later fit's (``prob.var_white``)."""
+    for f in fits.values():
+        f.score += f.ssr_deg2 / (prob.var_white * factor) - f.ssr_deg2 / prob.var_white
+    prob.var_white *= factor
+
+
+def _unexplained(prob: Problem, final: Fit, noise, colour: float) -> bool:
+    """Whether structure above the noise remains after the correction (slow structure against the slow
+    noise the rests show when it is coloured)."""
     rc = prob.measured - final.theta_deg
     smooth_rms = float(np.sqrt(np.mean(lowpass(rc, noise.fs_hz) ** 2)))
     return bool(np.sqrt(np.mean(rc**2)) > UNEXPLAINED_RMS_RATIO * noise.rms_deg
-                or smooth_rms > UNEXPLAINED_SMOOTH_RATIO * noise.smoothed_deg(2.0))
+                or smooth_rms > UNEXPLAINED_SMOOTH_RATIO * noise.smoothed_deg(2.0) * (colour if colour > COLOURED_RATIO
+                                                                                      else 1.0))
 
 
 def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
@@ -217,13 +230,17 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
     for e in prob.candidates:
         fits[(e,)] = fit_effects(prob, (e,))
     singles = sorted(prob.candidates, key=lambda e: fits[(e,)].score)
+    colour = slow_noise_ratio(t, meas - fits[(singles[0],)].theta_deg, pw_q, pw_h, noise)
+    if colour > COLOURED_RATIO:
+        _rescore(prob, fits, colour**2)
+        singles = sorted(prob.candidates, key=lambda e: fits[(e,)].score)
     chosen = _select(prob, fits, singles, noise.rms_deg)
     final = fits[chosen]
     ssr = {k: f.ssr_deg2 for k, f in fits.items()}
     mismatch = max(ssr[()] - prob.n * noise.rms_deg**2, 1e-9)
     shares = _shares_pct(ssr, chosen, mismatch) if chosen else {}
     ranked = sorted(chosen, key=lambda e: -shares[e])
-    unexplained = _unexplained(prob, final, noise)
+    unexplained = _unexplained(prob, final, noise, colour)
 
     sig = signature(t, pw_q, meas, nominal_run, leg)
     sig_text = describe_signature(sig)
@@ -238,11 +255,14 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
                  and CANDIDATES[chosen[0]].kind == PHYSICS and chi2[(e,)] - chi2[chosen] < AMBIGUOUS_GAIN]
     explanation = (explain(ranked, final, leg, sig_text, unexplained, res_sig, remaining)
                    + _caveats(chosen, ranked, ambiguous, prob, final) + pre_words)
+    if colour > COLOURED_RATIO:
+        explanation += (f" The rests hold {colour:.1f}x the slow residual that white sensor noise leaves: the sensor's "
+                        "noise is coloured (low-frequency), and a model is judged against it.")
     r_base = meas - fits[()].theta_deg  # the nominal model seen through the sensor (its lag, if any)
     return Diagnosis(
         subject=leg.name, effect=effects[0].effect, explanation=explanation,
         windows=windows(t, r_base, noise), parameters=effects[0].parameters,
-        fit=_figures(prob, final, nominal_run.theta_deg, noise, filter_kind, filter_misfit),
+        fit=_figures(prob, final, nominal_run.theta_deg, noise, filter_kind, filter_misfit, colour),
         candidates=_candidates(fits, nominal_run.theta_deg, meas, prob.n_fit, leg), effects=effects,
         unexplained=unexplained,
         heldout_fraction=HELDOUT_FRACTION, ambiguous_with=ambiguous, signature=sig, signature_text=sig_text,

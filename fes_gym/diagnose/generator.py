@@ -7,7 +7,8 @@ shift that also changes the slope, a delay on the pulse grid; the passive candid
 sinh, one-sided exponential and cubic passive torques drawn here),
 then sensor noise of 0.2-0.5 deg, 100 Hz sampling and the seed's 4th-order 30 Hz Butterworth
 (forward-backward by default; ``filter_kind`` 'causal' applies it once, as a real-time chain would, and
-'none' leaves the noise white). Some protocols also stimulate the hamstrings. The truth goes to a separate JSON file; the CSV says nothing but the leg and frequency.
+'none' leaves the noise white). Some protocols also stimulate the hamstrings. The truth goes to a separate
+JSON file; the CSV says nothing but the leg and frequency.
 The diagnosis never imports this module.
 """
 
@@ -180,7 +181,7 @@ def make_case(rng: np.random.Generator, leg: LegParams, effects: list[dict], dur
     info = {"capacity_end": cap_end,
             "passive_at_max_ext_nm": float(passive_flex_torque(float(np.radians(clean.min())), leg.to_array(),
                                                                tr.passive)),
-            "sensor_change_deg": float(np.polyfit(t, sensor - clean, 1)[0] * (t[-1] - t[0]))}
+            "sensor_range_deg": float(np.ptp(sensor - clean))}
     truth = {
         "subject": leg.name,
         "fcm": leg.fcm,
@@ -213,7 +214,8 @@ def main(argv: list[str] | None = None) -> int:
     from fes_gym.subjects import load_subject
 
     ap = argparse.ArgumentParser(prog="python -m fes_gym.diagnose.generator",
-                                 description="A recording (SPEC 5) with concealed effects; the truth goes to a separate JSON.")
+                                 description="A recording (SPEC 5) with concealed effects; the truth goes to a "
+                                 "separate JSON.")
     ap.add_argument("csv", type=Path)
     ap.add_argument("truth", type=Path)
     ap.add_argument("--leg", default="S6L")
@@ -230,7 +232,8 @@ def main(argv: list[str] | None = None) -> int:
     for spec in args.effect:
         name, _, form = spec.partition(":")
         if name not in FORMS or (form and form not in FORMS[name]):
-            ap.error(f"unknown effect/form {spec!r}; known: " + ", ".join(f"{k}:{'|'.join(v)}" for k, v in FORMS.items()))
+            known = ", ".join(f"{k}:{'|'.join(v)}" for k, v in FORMS.items())
+            ap.error(f"unknown effect/form {spec!r}; known: {known}")
         effects.append(draw_effect(rng, name, form or None))
     case = make_case(rng, load_subject(args.leg), effects, args.duration, filter_kind=args.filter,
                      hamstrings=args.hamstrings or any(CANDIDATES[e["effect"]].needs_hamstrings for e in effects),

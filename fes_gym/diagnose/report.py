@@ -32,19 +32,23 @@ def markdown(d: Diagnosis, recording: str) -> str:
         + (" (structure above the noise remains)" if d.unexplained else "") + ".", "",
         d.explanation, "",
         "## Evidence", "",
-        f"- Noise floor estimated from the residual's {BAND_HZ_FRAC[0] * d.noise.fs_hz:.0f}-{BAND_HZ_FRAC[1] * d.noise.fs_hz:.0f} Hz "
+        f"- Noise floor estimated from the residual's {BAND_HZ_FRAC[0] * d.noise.fs_hz:.0f}-"
+        f"{BAND_HZ_FRAC[1] * d.noise.fs_hz:.0f} Hz "
         f"band: {f['noise_floor_deg']:.3f} deg RMS.",
         f"- Anti-noise filter, read from the shape of the noise spectrum (12-34 Hz): {f['measurement_filter']}"
         + (f" (lags the angle by {f['measurement_filter_lag_ms']:.1f} ms)" if f["measurement_filter_lag_ms"] else "")
         + f"; measurement lag fitted with the final model: {f['measurement_lag_ms']:.1f} ms.",
         f"- Residual of the nominal model: {d.signature_text.removeprefix('Signature: ')}",
         f"- {len(d.windows)} window(s) where the smoothed residual stands above the noise: "
-        + (", ".join(f"{a:.2f}-{b:.2f} s" for a, b in d.windows[:12]) + (" ..." if len(d.windows) > 12 else "") if d.windows else "none") + ".",
+        + (", ".join(f"{a:.2f}-{b:.2f} s" for a, b in d.windows[:12]) + (" ..." if len(d.windows) > 12 else "")
+           if d.windows else "none") + ".",
         f"- Fitted on the first {100 * (1 - d.heldout_fraction):.0f} % "
         f"(to {d.t_s[d.n_fit]:.1f} s), held out after.", "",
         "| NRMSD (%) | nominal | corrected | noise floor |", "|---|---|---|---|",
-        f"| fitted part | {f['nominal_nrmsd_pct']:.3f} | {f['corrected_nrmsd_pct']:.3f} | {f['noise_floor_nrmsd_pct']:.3f} |",
-        f"| held-out part | {f['heldout_nominal_nrmsd_pct']:.3f} | {f['heldout_corrected_nrmsd_pct']:.3f} | {f['heldout_noise_floor_nrmsd_pct']:.3f} |",
+        f"| fitted part | {f['nominal_nrmsd_pct']:.3f} | {f['corrected_nrmsd_pct']:.3f} | "
+        f"{f['noise_floor_nrmsd_pct']:.3f} |",
+        f"| held-out part | {f['heldout_nominal_nrmsd_pct']:.3f} | {f['heldout_corrected_nrmsd_pct']:.3f} | "
+        f"{f['heldout_noise_floor_nrmsd_pct']:.3f} |",
         "",
         "## Effects found", "",
         "| effect | explained (% of mismatch) | parameters |", "|---|---|---|",

@@ -21,7 +21,8 @@ from fes_gym.io import read_protocol
 from fes_gym.subjects import SUBJECTS, load_subject
 
 OUT = Path("results/diagnosis")
-TABLE2_NRMSD_PCT = {"S6L": (8.46, 8.46), "S7L": (42.9, 21.6), "S9R": (55.9, 13.2), "S9L": (13.5, 9.38), "S10R": (36.6, 17.2)}
+TABLE2_NRMSD_PCT = {"S6L": (8.46, 8.46), "S7L": (42.9, 21.6), "S9R": (55.9, 13.2), "S9L": (13.5, 9.38),
+                    "S10R": (36.6, 17.2)}
 DURATION_S = 30.0
 NOISE_DEG = 0.3
 
@@ -87,7 +88,8 @@ def main() -> int:
     fat9 = next((e.parameters for e in d9.effects if e.effect == "fatigue"), {})
     lines += ["", "## S9R with fatigue at the end of the session", "",
               f"Truth: updated Fcm {updated.quadriceps.fcm_n:.0f} N and SPEC fatigue (T_fat {fat['t_fat_s']:.0f} s, "
-              f"mu_min {fat['mu_min']:.2f}, T_rec {fat['t_rec_s']:.0f} s; capacity {100 * case.truth['capacity_end']:.0f} % "
+              f"mu_min {fat['mu_min']:.2f}, T_rec {fat['t_rec_s']:.0f} s; capacity "
+              f"{100 * case.truth['capacity_end']:.0f} % "
               f"at the end). Found: {found}; Fcm {shift9.get('fcm_n', float('nan')):.1f} N, capacity at the end "
               f"{fat9.get('capacity_end_pct', float('nan')):.0f} %. Files: `seed_case_S9R/` (recording.csv, "
               "truth.json, diagnosis.json/.md/.png).", "", d9.explanation, ""]

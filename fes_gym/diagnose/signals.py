@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -135,3 +134,22 @@ def causal_lag_s(fs_hz: float, order: int = SENSOR_FILTER[0]) -> float:
     b, a = signal.butter(order, fc / (0.5 * fs_hz))
     _, gd = signal.group_delay((b, a), w=[1.0], fs=fs_hz)
     return float(gd[0]) / fs_hz
+
+
+REST_AFTER_S = 1.0  # a sample this long after the last pulse of either muscle is at rest
+
+
+def slow_noise_ratio(t_s: np.ndarray, residual_deg: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray,
+                     noise: NoiseFloor) -> float:
+    """How much more slow (below 2 Hz) residual the rests hold than white noise at the band's level would
+    leave, after a straight line through them (a sensor's zero and drift) is taken off: about 1 for white
+    sensor noise, more for low-frequency (coloured) noise. 1 when the rests are too short to tell."""
+    stim = (np.asarray(pw_q_us) > 0) | (np.asarray(pw_h_us) > 0)
+    k = int(round(REST_AFTER_S * noise.fs_hz))
+    rest = ~(np.convolve(stim.astype(float), np.ones(k + 1))[: stim.size] > 0)
+    if rest.sum() < max(5.0 * noise.fs_hz, 0.1 * rest.size):
+        return 1.0
+    slow = lowpass(np.asarray(residual_deg, float), noise.fs_hz)[rest]
+    t = np.asarray(t_s, float)[rest]
+    slow = slow - np.polyval(np.polyfit(t, slow, 1), t)
+    return float(np.std(slow)) / max(noise.smoothed_deg(WINDOW_LOWPASS_HZ), 1e-12)

@@ -50,7 +50,8 @@ def signature(t_s, pw_q_us, measured_deg, nominal_run, leg: LegParams, corrected
     lag = -float(r @ dth / (dth @ dth))  # r ~ -lag * theta' for a small time shift
     out["lag_ms"] = round(1e3 * lag, 1)
     den = float(r @ r)
-    out["lag_explains_pct"] = round(100.0 * (1.0 - float((r + lag * dth) @ (r + lag * dth)) / den), 1) if den > 0 else 0.0
+    shifted = r + lag * dth
+    out["lag_explains_pct"] = round(100.0 * (1.0 - float(shifted @ shifted) / den), 1) if den > 0 else 0.0
     return out
 
 
@@ -63,7 +64,8 @@ def describe_signature(sig: dict) -> str:
     if abs(ratio - 1) > 0.03:
         words.append(f"the leg extends {abs(ratio - 1) * 100:.0f} % {'more' if ratio > 1 else 'less'} than predicted")
     if abs(sig.get("force_correlation", 0.0)) > 0.8:
-        words.append(f"the gap scales with the predicted quadriceps force (correlation {sig['force_correlation']:+.2f})")
+        words.append("the gap scales with the predicted quadriceps force "
+                     f"(correlation {sig['force_correlation']:+.2f})")
     d = sig["ratio_late"] - sig["ratio_early"]
     if abs(d) > SIG_STEP:
         words.append(f"the gap {'grows' if (d < 0) == (ratio < 1) else 'shrinks'} with the stimulation delivered "
@@ -73,7 +75,8 @@ def describe_signature(sig: dict) -> str:
         words.append(f"it depends on angle (ratio {sig['ratio_least_extended']:.2f} near rest, "
                      f"{sig['ratio_most_extended']:.2f} at the largest extensions)")
     if "ratio_low_pw" in sig and abs(sig["ratio_high_pw"] - sig["ratio_low_pw"]) > SIG_STEP:
-        words.append(f"it depends on PW level (ratio {sig['ratio_low_pw']:.2f} at low PW, {sig['ratio_high_pw']:.2f} at high PW)")
+        words.append(f"it depends on PW level (ratio {sig['ratio_low_pw']:.2f} at low PW, "
+                     f"{sig['ratio_high_pw']:.2f} at high PW)")
     if sig["lag_explains_pct"] > 50 and abs(sig["lag_ms"]) > 5:
         words.append(f"the measurement {'lags' if sig['lag_ms'] > 0 else 'leads'} the model by about "
                      f"{abs(sig['lag_ms']):.0f} ms ({sig['lag_explains_pct']:.0f} % of the residual is a time shift)")

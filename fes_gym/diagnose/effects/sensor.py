@@ -53,30 +53,38 @@ class SensorOffset(_Sensor):
 
 class SensorDrift(_Sensor):
     name = "sensor_drift"
-    names = ("zero_start_deg", "drift_deg_per_min")
-    lower, upper = (-30.0, -30.0), (30.0, 30.0)
-    grid = ((-2.0, 0.0, 2.0), (-4.0, -1.5, 1.5, 4.0))
+    names = ("zero_start_deg", "drift_deg_per_min", "bend_deg_per_min2")  # a slow wander to second order
+    lower, upper = (-30.0, -30.0, -30.0), (30.0, 30.0, 30.0)
+    grid = ((-2.0, 0.0, 2.0), (-4.0, -1.5, 1.5, 4.0), (0.0,))
     min_size = 0.5
     forms = ("linear", "wander")
     short = "drift"
     size_unit = "zero change over the recording (deg)"
 
     def apply(self, k: KernelInputs, p: dict[str, float]) -> None:
-        start, rate = p["zero_start_deg"], p["drift_deg_per_min"] / 60.0
-        k.sensor_deg.append(lambda t_s: start + rate * (t_s - t_s[0]))
+        start, rate, bend = p["zero_start_deg"], p["drift_deg_per_min"], p.get("bend_deg_per_min2", 0.0)
+        k.sensor_deg.append(lambda t_s: start + ((t_s - t_s[0]) / 60.0) * (rate + bend * (t_s - t_s[0]) / 60.0))
 
     def size(self, fit) -> float:
-        return abs(fit.params[self.name]["drift_deg_per_min"]) / 60.0 * fit.duration_s
+        return self._range_deg(fit.params[self.name], fit.duration_s)
+
+    @staticmethod
+    def _range_deg(p: dict[str, float], duration_s: float) -> float:
+        """How far the zero moves over the recording (its largest minus its smallest value)."""
+        m = np.linspace(0.0, duration_s / 60.0, 201)
+        zero = m * (p["drift_deg_per_min"] + p.get("bend_deg_per_min2", 0.0) * m)
+        return float(np.ptp(zero))
 
     def report(self, fit, leg) -> dict[str, float]:
         p = dict(fit.params[self.name])
-        p["drift_over_recording_deg"] = p["drift_deg_per_min"] / 60.0 * float(fit.duration_s)
+        p["drift_range_deg"] = self._range_deg(p, fit.duration_s)
         return p
 
     def words(self, fit, leg) -> str:
         p = fit.params[self.name]
-        return (f"The angle sensor's zero drifts by {p['drift_deg_per_min']:+.1f} deg per minute (from "
-                f"{p['zero_start_deg']:+.1f} deg at the start; a measurement effect, not physics).")
+        return (f"The angle sensor's zero moves by {self._range_deg(p, fit.duration_s):.1f} deg over the recording "
+                f"({p['drift_deg_per_min']:+.1f} deg per minute at first, from {p['zero_start_deg']:+.1f} deg; a "
+                "measurement effect, not physics).")
 
     def draw(self, rng, form: str) -> dict:
         if form == "linear":
@@ -93,7 +101,7 @@ class SensorDrift(_Sensor):
                 np.sin(2 * np.pi * t_s / e["period_s"] + e["phase_rad"]) - np.sin(e["phase_rad"])))
 
     def truth_size(self, e: dict, info: dict) -> float:
-        return abs(info["sensor_change_deg"])
+        return info["sensor_range_deg"]
 
     def fitted_size(self, p, min_angle_deg, leg) -> float:
-        return abs(p["drift_over_recording_deg"])
+        return p["drift_range_deg"]
