@@ -7,15 +7,21 @@ import os
 import tempfile
 from pathlib import Path
 
+from fes_gym.diagnose.effects import PHYSICS
 from fes_gym.diagnose.figures import diagnosis_figure
-from fes_gym.diagnose.results import Diagnosis
+from fes_gym.diagnose.results import Diagnosis, FoundEffect
 from fes_gym.diagnose.signals import BAND_HZ_FRAC
+
+
+def _label(e: FoundEffect) -> str:
+    """An effect with its muscle, or marked as the sensor's."""
+    return e.effect + (f" ({e.muscle})" if e.muscle else "") + (f" [{e.kind}]" if e.kind != PHYSICS else "")
 
 
 def paragraph(d: Diagnosis) -> str:
     """The finding as one paragraph (what the CLI prints)."""
     f = d.fit
-    named = ", ".join(f"{e.effect} ({e.explained_pct:.0f} % of the mismatch)" if e.effect != "none" else "none"
+    named = ", ".join(f"{_label(e)} ({e.explained_pct:.0f} % of the mismatch)" if e.effect != "none" else "none"
                       for e in d.effects)
     return (f"{d.subject}: {d.effect}. {d.explanation} Effects found: {named}. NRMSD nominal -> corrected: "
             f"{f['nominal_nrmsd_pct']:.2f} % -> {f['corrected_nrmsd_pct']:.2f} % on the fitted part, "
@@ -54,7 +60,7 @@ def markdown(d: Diagnosis, recording: str) -> str:
         "| effect | explained (% of mismatch) | parameters |", "|---|---|---|",
     ]
     for e in d.effects:
-        lines.append(f"| {e.effect} | {e.explained_pct:.1f} | "
+        lines.append(f"| {_label(e)} | {e.explained_pct:.1f} | "
                      + ", ".join(f"{k} = {v:g}" for k, v in e.parameters.items()) + " |")
     lines += ["", "## Candidates", "",
               "Score: criterion gain over `none` (BIC on the fitted part plus chi-square of the held-out "

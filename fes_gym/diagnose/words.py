@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from fes_gym.diagnose.effects import CANDIDATES
+from fes_gym.diagnose.effects import CANDIDATES, PHYSICS
 from fes_gym.diagnose.results import Fit
 from fes_gym.diagnose.signals import NoiseFloor, lowpass, windows
 from fes_gym.diagnose.signature import NO_PATTERN, describe_signature
@@ -45,6 +45,8 @@ def explain(ranked: list[str], final: Fit, leg: LegParams, sig_text: str, unexpl
         return "The recording matches the nominal model within measurement noise: no effect is needed."
     parts = [CANDIDATES[e].words(final, leg) for e in ranked]
     text = parts[0] if len(parts) == 1 else parts[0] + " In addition, " + parts[1][0].lower() + parts[1][1:]
+    if all(CANDIDATES[e].kind != PHYSICS for e in ranked):
+        text = "The leg behaves as its model: what differs is the sensor's. " + text
     if unexplained:
         rest = describe_signature(res_sig) if res_sig else NO_PATTERN
         text += " Structure above the noise remains after this correction. " + remaining + (
