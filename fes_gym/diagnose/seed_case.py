@@ -86,7 +86,8 @@ def main() -> int:
     fat9 = next((e.parameters for e in d9.effects if e.effect == "fatigue"), {})
     lines += ["", "## S9R with fatigue at the end of the session", "",
               f"Truth: updated Fcm {updated.quadriceps.fcm_n:.0f} N and SPEC fatigue (T_fat {fat['t_fat_s']:.0f} s, "
-              f"mu_min {fat['mu_min']:.2f}, T_rec {fat['t_rec_s']:.0f} s; capacity {100 * case.truth['capacity_end']:.0f} % "
+              f"mu_min {fat['mu_min']:.2f}, T_rec {fat['t_rec_s']:.0f} s; capacity "
+              f"{100 * case.truth['capacity_end']:.0f} % "
               f"at the end). Found: {found}; Fcm {shift9.get('fcm_n', float('nan')):.1f} N, capacity at the end "
               f"{fat9.get('capacity_end_pct', float('nan')):.0f} %. Files: `seed_case_S9R/` (recording.csv, "
               "truth.json, diagnosis.json/.md/.png).", "", d9.explanation, ""]
