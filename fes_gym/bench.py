@@ -17,8 +17,8 @@ import numpy as np
 
 from fes_gym.cli import ArgumentParser, run
 from fes_gym.envs.bench import section as env_section
-from fes_gym.subjects import load_subject
 from fes_gym.simulate import Stepper, simulate, simulate_batch
+from fes_gym.subjects import load_subject
 from fes_gym.synthesis.bench import section as synthesis_section
 
 
@@ -79,12 +79,15 @@ def bench_simulator(duration_s: float = 60.0, n_steps: int = 20_000, batch: int 
     return {
         "title": f"Simulator: the same {duration_s:g} s protocol on S6L (random pulse trains, both muscles)",
         "rows": [
-            ("fast path (compiled RK4), simulated s per wall s", f"{duration_s / wall_fast:,.0f}", "thousands x real time"),
-            ("reference path (LSODA rtol 1e-7, piecewise), simulated s per wall s", f"{duration_s / wall_ref:,.1f}", "baseline"),
+            ("fast path (compiled RK4), simulated s per wall s", f"{duration_s / wall_fast:,.0f}",
+             "thousands x real time"),
+            ("reference path (LSODA rtol 1e-7, piecewise), simulated s per wall s", f"{duration_s / wall_ref:,.1f}",
+             "baseline"),
             ("speed ratio fast / reference", f"{wall_ref / wall_fast:,.0f} x", ">= 200 x"),
             ("largest angle difference fast vs reference (deg)", f"{diff_deg:.5f}", "<= 0.05"),
             ("step API: 50 ms control steps per s (one leg, one core)", f"{step_rate:,.0f}", ">= 20,000"),
-            (f"batch API: 50 ms steps per s, one core ({batch} rows)", f"{batch1_rate:,.0f}", ">= 200,000 (10 x 20,000)"),
+            (f"batch API: 50 ms steps per s, one core ({batch} rows)", f"{batch1_rate:,.0f}",
+             ">= 200,000 (10 x 20,000)"),
             ("batch / step API throughput per core", f"{batch1_rate / step_rate:.1f} x", ""),
             (f"batch API: 50 ms steps per s, {threads} threads", f"{control_steps / wall_batch:,.0f}", ""),
         ],

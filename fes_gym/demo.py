@@ -36,7 +36,8 @@ def main(argv=None) -> int:
     RESULTS.mkdir(parents=True, exist_ok=True)
     t, pw_q, pw_h = default_protocol()
     protocol = write_protocol(RESULTS / "protocol_default.csv", t, pw_q, pw_h,
-                              metadata={"subject": "S6L", "frequency_hz": "20", "notes": "fes_gym.demo default protocol"})
+                              metadata={"subject": "S6L", "frequency_hz": "20",
+                                        "notes": "fes_gym.demo default protocol"})
     status = simulate_main([str(protocol), "--subject", "S6L", "--out", str(RESULTS / "simulation_S6L.csv"),
                             "--plot", str(RESULTS / "simulation_S6L.png")])
     for strategy in ("1", "2", "3"):

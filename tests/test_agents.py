@@ -74,6 +74,7 @@ def test_pw_to_action_inverts_the_env_map():
     assert pw_to_action([1e9, -5.0], 420.0) == pytest.approx([1.0, -1.0])
 
 
+@pytest.mark.slow
 def test_no_policy_delivers_more_than_pw_max(tmp_path):
     """Every policy, fed adversarial observations, outputs a finite action in [-1, 1]; the env then
     never commands (nor recruits) more than a PW_max pulse."""
@@ -327,6 +328,7 @@ def test_residual_agent_at_zero_is_the_oracle_and_stays_within_pw_max():
         assert max(info["pw_q_us"], info["pw_h_us"]) <= env.unwrapped.pw_max_us <= 420.0
 
 
+@pytest.mark.slow
 def test_residual_range_is_leg_normalised_in_degrees():
     """b = 1 moves every leg's mean knee angle by about RESIDUAL_RANGE_DEG (static), whatever its sensitivity."""
     from agents.residual import RESIDUAL_RANGE_DEG, ResidualOnFeedforward
@@ -389,6 +391,7 @@ def test_residual_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
     assert plain["pw_q_us"].max() <= 420.0
 
 
+@pytest.mark.slow
 def test_noise_scenarios_report_every_draw(tmp_path):
     """A scenario with seeds runs each policy once per noise draw: the open-loop oracle ignores the sensor
     (s.d. 0), a feedback policy does not; the report shows mean +- s.d."""

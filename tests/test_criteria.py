@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 
 from fes_gym.criteria import (
-    e_art, e_mus, mean_r_co, nrmsd, quintic_reference, r_co, repetitive_amplitude_deg, repetitive_reference,
+    e_art,
+    e_mus,
+    mean_r_co,
+    nrmsd,
+    quintic_reference,
+    r_co,
+    repetitive_amplitude_deg,
+    repetitive_reference,
 )
 
 

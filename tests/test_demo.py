@@ -1,6 +1,6 @@
 """`make demo`'s first step: the default protocol simulated on S6L and the three strategies synthesised."""
 
-import numpy as np
+import pytest
 
 from fes_gym import criteria, demo
 from fes_gym.io import read_protocol
@@ -8,6 +8,7 @@ from fes_gym.simulate import simulate
 from fes_gym.subjects import load_subject
 
 
+@pytest.mark.slow
 def test_demo_writes_simulation_and_strategies(tmp_path, monkeypatch):
     monkeypatch.setattr(demo, "RESULTS", tmp_path)
     assert demo.main([]) == 0

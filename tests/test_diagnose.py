@@ -290,6 +290,7 @@ def test_structure_left_by_more_effects_than_the_diagnosis_combines_is_flagged_a
     assert d.residual_windows  # where the corrected model still misses
 
 
+@pytest.mark.slow
 def test_pair_whose_first_effect_alone_extrapolates_worse_than_none_is_found(tmp_path):
     """Benchmark case 9036 (S9R, 90 s): Fcm x1.40 and a no-recovery fatigue to 62 %. The shift alone fits
     the fitted part best of all singles but predicts the fatigued held-out part worse than `none`, so it is

@@ -11,7 +11,7 @@ import pytest
 
 import fes_gym  # noqa: F401  (registers KneeFES-v0)
 from fes_gym import criteria
-from fes_gym.envs.knee_fes import KneeFESEnv, PREVIEW_S, measured
+from fes_gym.envs.knee_fes import PREVIEW_S, KneeFESEnv, measured
 from fes_gym.model import MuscleParams
 from fes_gym.simulate import simulate
 from fes_gym.subjects import load_subject
@@ -253,6 +253,7 @@ def test_unknown_keyword_names_it_and_the_allowed_ones():
         gym.make("KneeFES-v0", speed=3)
 
 
+@pytest.mark.slow
 def test_vector_envs():
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv

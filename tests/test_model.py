@@ -1,12 +1,12 @@
-"""Physics of the model: behaviour a paralysed quadriceps-shank unit must show (issue 2)."""
+"""Physics of the model: behaviour a paralysed quadriceps-shank unit must show."""
 
 import math
 from dataclasses import replace
 
 import numpy as np
 import pytest
-
 from conftest import random_protocol
+
 from fes_gym import SUBJECTS, load_subject
 from fes_gym.model.equations import calcium_phase, force_length, recruitment, series_force
 from fes_gym.model.layout import EPSC_H, EPSC_Q, FC_H, FC_Q, HAM, QUAD, THETA

@@ -190,6 +190,7 @@ def test_cli_bad_file_exit_2_one_line_no_output(case, tmp_path, capsys):
     assert not out.exists() and list(tmp_path.iterdir()) == [src]
 
 
+@pytest.mark.slow
 def test_cli_process_exit_code_and_usage_errors(tmp_path):
     src = tmp_path / "p.csv"
     src.write_text("time_s,pw_quadriceps_us\n0.00,0\n0.01,500\n")

@@ -56,17 +56,20 @@ def test_forward_step_turns_back_at_pw_max(leg):
     assert ev.dz[0] < 0 and ev.dz[3] < 0 and ev.dz[1] > 0 and ev.dz[2] > 0
 
 
+@pytest.mark.slow
 def test_strategy1_tracks_the_quintic(complete):
     r, crit = complete["s1"]
     assert r.success and crit["nrmsd_pct"] <= 2.0
 
 
+@pytest.mark.slow
 def test_strategy3_reaches_the_final_state_within_eq14(complete):
     r, crit = complete["s3"]
     assert r.success
     assert abs(crit["final_theta_deg"] - 30.0) <= 1.0 and abs(crit["final_dtheta_deg_s"]) <= 5.0
 
 
+@pytest.mark.slow
 def test_strategy3_honours_every_path_constraint_of_eq14(leg, complete):
     r, _ = complete["s3"]
     lim = S.Strategy3Limits()
@@ -81,11 +84,13 @@ def test_strategy3_honours_every_path_constraint_of_eq14(leg, complete):
     assert abs(sim.dtheta_deg_s[-1]) <= lim.final_velocity_tol_deg_s
 
 
+@pytest.mark.slow
 def test_strategy3_has_clearly_lower_muscular_effort(complete):
     e_mus = {k: complete[k][1]["e_mus"] for k in ("s1", "s2", "s3")}
     assert e_mus["s3"] < 0.9 * min(e_mus["s1"], e_mus["s2"])
 
 
+@pytest.mark.slow
 def test_joint_energy_is_much_closer_than_muscular_energy(complete):
     def spread(key):
         v = [complete[k][1][key] for k in ("s1", "s2", "s3")]
@@ -95,17 +100,20 @@ def test_joint_energy_is_much_closer_than_muscular_energy(complete):
 
 @pytest.mark.xfail(strict=True, reason="our model disagrees (synthesis.md): Eq. 13 leaves near-threshold "
                    "pulses on both muscles, and Eq. 17 counts their small opposing torques fully")
+@pytest.mark.slow
 def test_strategy3_has_lower_cocontraction(complete):
     r_co = {k: complete[k][1]["mean_r_co"] for k in ("s1", "s2", "s3")}
     assert r_co["s3"] < min(r_co["s1"], r_co["s2"])
 
 
+@pytest.mark.slow
 def test_weighting2_lowers_cocontraction_and_raises_tracking_error(complete):
     w1, w2 = complete["s1"][1], complete["s1w2"][1]
     assert w2["mean_r_co"] < w1["mean_r_co"]
     assert w2["nrmsd_pct"] > w1["nrmsd_pct"]
 
 
+@pytest.mark.slow
 def test_strategy2_reference_keeps_the_boundary_conditions_and_lowers_eq12(leg, complete):
     r, _ = complete["s2"]
     t = np.arange(501) * 0.01
@@ -116,6 +124,7 @@ def test_strategy2_reference_keeps_the_boundary_conditions_and_lowers_eq12(leg, 
     assert S.joint_power_cost(leg, t, ref) <= S.joint_power_cost(leg, t, quintic)
 
 
+@pytest.mark.slow
 def test_every_pattern_and_written_file_is_within_pw_max(complete, leg, tmp_path):
     for key, (r, _) in complete.items():
         assert r.success, key
@@ -179,6 +188,7 @@ def test_mpc_actions_stay_within_pw_max_when_its_solver_fails(leg, monkeypatch, 
         assert _in_pw_range(ctrl.act(2.05, theta, dtheta))
 
 
+@pytest.mark.slow
 def test_written_pattern_replays_to_the_reported_criteria(leg, complete, tmp_path):
     r, crit = complete["s1"]
     path = tmp_path / "p.csv"
@@ -196,6 +206,7 @@ def test_fcm_fit_recovers_the_validation_day_leg():
     assert fit_fcm(load_subject("S9R", "first"), t, pw, measured) == pytest.approx(400.0, rel=1e-3)
 
 
+@pytest.mark.slow
 def test_table2_updated_model_is_no_worse_and_equal_for_s6l():
     # coarse samples (1 s) keep the test short; the results use 0.25 s
     rows = {n: table2_row(n, sample_s=1.0)[0] for n in SUBJECTS}
@@ -207,6 +218,7 @@ def test_table2_updated_model_is_no_worse_and_equal_for_s6l():
     assert rows["S9R"].nrmsd_updated_pct < 0.5 * rows["S9R"].nrmsd_first_pct
 
 
+@pytest.mark.slow
 def test_reduced_system_is_quadriceps_only_on_the_repetitive_reference():
     leg = load_subject("S9R")
     r = S.reduced(leg, sample_s=1.0)

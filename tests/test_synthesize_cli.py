@@ -21,6 +21,7 @@ def cli(argv):
         return exc.code
 
 
+@pytest.mark.slow
 def test_strategy1_writes_a_replayable_pattern_and_prints_criteria(tmp_path, capsys):
     out, fig = tmp_path / "p.csv", tmp_path / "p.png"
     assert cli(["--strategy", "1", "--subject", "S6L", "--out", str(out), "--plot", str(fig)]) == 0
@@ -63,7 +64,8 @@ def test_bad_input_from_a_real_process_has_no_traceback(tmp_path):
 
 def test_failed_solve_exits_1_and_writes_nothing(tmp_path, capsys, monkeypatch):
     def broken(fun, z0, **kwargs):
-        return SimpleNamespace(x=np.full(len(z0), np.nan), status=0, message="forced failure", njev=1, nfev=1, cost=np.nan)
+        return SimpleNamespace(x=np.full(len(z0), np.nan), status=0, message="forced failure", njev=1, nfev=1,
+                               cost=np.nan)
     monkeypatch.setattr(S, "_least_squares", broken)
     out = tmp_path / "p.csv"
     assert cli(["--strategy", "1", "--out", str(out)]) == 1

@@ -138,7 +138,8 @@ def _parse(src: str, data: dict) -> LegParams:
     )
     for label, m in (("quadriceps", leg.quadriceps), ("hamstrings", leg.hamstrings)):
         if m.l0_m <= m.lc0_m:
-            raise SubjectError(f"{src}: key '{label}.l0_m' = {m.l0_m:g}: must exceed lc0_m = {m.lc0_m:g} (tendon length > 0)")
+            raise SubjectError(f"{src}: key '{label}.l0_m' = {m.l0_m:g}: must exceed lc0_m = {m.lc0_m:g} "
+                               "(tendon length > 0)")
     return leg
 
 

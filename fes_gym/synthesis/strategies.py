@@ -277,8 +277,8 @@ def strategy3(leg: LegParams, *, limits: Strategy3Limits = Strategy3Limits(), we
 
     From the paper's 10 % start SLSQP alone wanders (the final-state equality is far from linear
     there), so: (1) Gauss-Newton on Eq. 13 plus quadratic penalties of the Eq. 14 violations, with a
-    rising penalty (0 first: Eq. 13 alone), then (2) SLSQP with the constraints proper, started there. The first of (2), (1)
-    whose pattern meets Eq. 14 within the tolerances of ``limits`` is the result.
+    rising penalty (0 first: Eq. 13 alone), then (2) SLSQP with the constraints proper, started there. The
+    first of (2), (1) whose pattern meets Eq. 14 within the tolerances of ``limits`` is the result.
     """
     model = PatternModel(leg, N_SAMPLES, T_END_S / N_SAMPLES)
     cache = _Cached(model)
@@ -352,8 +352,8 @@ def strategy3(leg: LegParams, *, limits: Strategy3Limits = Strategy3Limits(), we
     z_written = np.concatenate([pw_q, pw_h]) / model.pw_max_us  # Eq. 14 checked on the pattern as written
     ok, e, g_min = feasible(z_written)
     ok = ok and (sqp_ok or pen_ok)
-    msg = "; ".join(stages) + ("" if ok else f"; Eq. 14 violated (final error {e[0] * limits.final_angle_tol_deg:.3g} deg, "
-                               f"{e[1] * limits.final_velocity_tol_deg_s:.3g} deg/s, worst path {g_min:.3g})")
+    msg = "; ".join(stages) + ("" if ok else f"; Eq. 14 violated (final error {e[0] * limits.final_angle_tol_deg:.3g} "
+                               f"deg, {e[1] * limits.final_velocity_tol_deg_s:.3g} deg/s, worst path {g_min:.3g})")
     r = SynthesisResult("strategy3", leg.name, ok, msg, pw_q, pw_h, model.sample_s, int(res.nit), cache.n_batches,
                         elapsed, float(effort_cost(model.evaluate(z_written, with_gradient=False).nominal, weights)),
                         weighting=1)
