@@ -23,9 +23,8 @@ MODELS_DIR = ROOT / "results" / "models"
 TB_DIR = ROOT / "results" / "tb"
 
 
-def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+def make_parser() -> ArgumentParser:
     from agents.sb3 import ALGOS
-    from agents.training import parse_overrides, wrapper_class
     from fes_gym.envs.references import TASKS
 
     p = ArgumentParser(prog="train.py", description=__doc__.split("\n")[1])
@@ -62,7 +61,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--out-dir", type=Path, default=MODELS_DIR)
     p.add_argument("--tb-dir", type=Path, default=TB_DIR, help="TensorBoard logs and checkpoints")
     p.add_argument("--name", default=None, help="model file stem; default <algo>_<task>_<subject>")
-    args = p.parse_args(argv)
+    return p
+
+
+def check_args(p: ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse bad values on one line (``p.error``: exit code 2), before any work."""
+    from agents.training import wrapper_class
+
     for name in ("timesteps", "n_envs", "eval_freq", "threads"):
         value = getattr(args, name)
         if value is not None and value < 1:
@@ -81,14 +86,22 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error(f"--ent-coef must be > 0, got {args.ent_coef}")
     if args.init_from is not None and not args.init_from.is_file():
         p.error(f"--init-from: no such model file {args.init_from}")
+    if args.max_minutes is not None and args.max_minutes <= 0:
+        p.error(f"--max-minutes must be > 0, got {args.max_minutes}")
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """train.py's options, checked; adds ``overrides`` (the --hyperparams) and ``leg_name``."""
+    from agents.training import parse_overrides
+    from fes_gym.subjects import SubjectError, load_subject
+
+    p = make_parser()
+    args = p.parse_args(argv)
+    check_args(p, args)
     try:
         args.overrides = parse_overrides(args.algo, args.hyperparams)
     except ValueError as exc:
         p.error(f"--hyperparams: {exc}")
-    if args.max_minutes is not None and args.max_minutes <= 0:
-        p.error(f"--max-minutes must be > 0, got {args.max_minutes}")
-    from fes_gym.subjects import SubjectError, load_subject
-
     try:
         args.leg_name = load_subject(args.subject).name
     except SubjectError as exc:

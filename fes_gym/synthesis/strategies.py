@@ -271,6 +271,80 @@ def strategy2(leg: LegParams, weighting: int = 1, **kwargs) -> SynthesisResult:
     return r
 
 
+class _Strategy3:
+    """Eq. 13 and the constraints of Eq. 14 on the pattern model, and the two stages that solve them."""
+
+    def __init__(self, leg: LegParams, limits: Strategy3Limits, weights: Weights):
+        self.model = PatternModel(leg, N_SAMPLES, T_END_S / N_SAMPLES)
+        self.cache = _Cached(self.model)
+        self.limits, self.weights = limits, weights
+        self.rows = np.arange(0, self.model.n_rows, limits.every_rows)
+        self.direction = np.sign(TARGET_DEG - START_DEG)
+        self.w = trapezoid_weights_s(self.model.n_rows)
+
+    def eq(self, traj):  # final angle and velocity (Eq. 14, first line), in units of their tolerances
+        lim = self.limits
+        return np.stack([(traj.theta_deg[..., -1] - TARGET_DEG) / lim.final_angle_tol_deg,
+                         traj.dtheta_deg_s[..., -1] / lim.final_velocity_tol_deg_s], axis=-1)
+
+    def ineq(self, traj):  # >= 0 (deg, deg/s): angle bounds, speed bound, one direction of movement
+        lim = self.limits
+        th = traj.theta_deg[..., self.rows]
+        om = traj.dtheta_deg_s[..., self.rows]
+        return np.concatenate([th - lim.theta_min_deg, lim.theta_max_deg - th, lim.dtheta_max_deg_s - np.abs(om),
+                               lim.direction_slack_deg_s + self.direction * om], axis=-1)
+
+    def effort_residuals(self, traj):
+        wq, wh = self.weights.w_q, self.weights.w_h
+        return np.concatenate([np.sqrt(wq * self.w) * traj.alpha_q, np.sqrt(wh * self.w) * traj.alpha_h], axis=-1)
+
+    def feasible(self, z) -> tuple[bool, np.ndarray, float]:
+        traj = self.model.evaluate(z, with_gradient=False).nominal
+        e, g = self.eq(traj), self.ineq(traj)
+        return bool(np.all(np.abs(e) <= 1.0) and g.min() >= -self.limits.path_tol), e, float(g.min())
+
+    def penalty_stages(self, penalties, max_batches: int, stages: list[str]) -> tuple[np.ndarray, bool]:
+        """(1): Gauss-Newton on Eq. 13 plus the rising quadratic penalty of the Eq. 14 violations."""
+        cache = self.cache
+        z = np.full(self.model.n_vars, INIT_FRACTION)
+        for rho in penalties:
+            def residuals_of(traj, rho=rho):
+                return np.concatenate([self.effort_residuals(traj), np.sqrt(rho) * self.eq(traj),
+                                       np.sqrt(rho) * np.minimum(self.ineq(traj), 0.0)], axis=-1)
+
+            res = _least_squares(lambda z: residuals_of(cache(z).nominal), z,
+                                 jac=lambda z: cache(z).jacobian(residuals_of(cache(z).nominal),
+                                                                 residuals_of(cache(z).perturbed)),
+                                 bounds=(0.0, 1.0), method="trf", ftol=1e-6, xtol=1e-6, max_nfev=max_batches)
+            z = np.clip(res.x, 0.0, 1.0)
+            stages.append(f"penalty {rho:g}: {res.message}")
+        return z, res.status > 0
+
+    def sqp_stage(self, z0: np.ndarray, sqp_maxiter: int):
+        """(2): SLSQP on Eq. 13 with the constraints themselves, from ``z0``."""
+        cache, weights = self.cache, self.weights
+        eff_scale = 100.0  # Eq. 13 is ~1: scaled so SLSQP's objective tolerance is meaningful
+
+        def fun(z):
+            ev = cache(z)
+            f = eff_scale * float(effort_cost(ev.nominal, weights))
+            return f, ev.gradient(f, eff_scale * effort_cost(ev.perturbed, weights))
+
+        def con(c):
+            return {"fun": lambda z: c(cache(z).nominal),
+                    "jac": lambda z: cache(z).jacobian(c(cache(z).nominal), c(cache(z).perturbed))}
+
+        # equalities as two-sided inequalities |e| <= 1 (within tolerance): exact equality is not reachable
+        # with forward-difference Jacobians of a non-smooth model
+        def band(traj):
+            e = self.eq(traj)
+            return np.concatenate([1.0 - e, 1.0 + e], axis=-1)
+
+        return _minimize("SLSQP", fun, z0, jac=True, bounds=[(0.0, 1.0)] * self.model.n_vars,
+                         constraints=[dict(type="ineq", **con(band)), dict(type="ineq", **con(self.ineq))],
+                         options={"maxiter": sqp_maxiter, "ftol": 1e-6})
+
+
 def strategy3(leg: LegParams, *, limits: Strategy3Limits = Strategy3Limits(), weights: Weights = WEIGHTINGS[1],
               penalties=(0.0, 10.0, 100.0, 1000.0), max_batches: int = 100, sqp_maxiter: int = 50) -> SynthesisResult:
     """Sect. 2.2.2, third strategy: minimise Eq. 13 under every constraint of Eq. 14.
@@ -280,81 +354,25 @@ def strategy3(leg: LegParams, *, limits: Strategy3Limits = Strategy3Limits(), we
     rising penalty (0 first: Eq. 13 alone), then (2) SLSQP with the constraints proper, started there. The
     first of (2), (1) whose pattern meets Eq. 14 within the tolerances of ``limits`` is the result.
     """
-    model = PatternModel(leg, N_SAMPLES, T_END_S / N_SAMPLES)
-    cache = _Cached(model)
-    rows = np.arange(0, model.n_rows, limits.every_rows)
-    direction = np.sign(TARGET_DEG - START_DEG)
-    w = trapezoid_weights_s(model.n_rows)
-
-    def eq(traj):  # final angle and velocity (Eq. 14, first line), in units of their tolerances
-        return np.stack([(traj.theta_deg[..., -1] - TARGET_DEG) / limits.final_angle_tol_deg,
-                         traj.dtheta_deg_s[..., -1] / limits.final_velocity_tol_deg_s], axis=-1)
-
-    def ineq(traj):  # >= 0 (deg, deg/s): angle bounds, speed bound, one direction of movement
-        th = traj.theta_deg[..., rows]
-        om = traj.dtheta_deg_s[..., rows]
-        return np.concatenate([th - limits.theta_min_deg, limits.theta_max_deg - th,
-                               limits.dtheta_max_deg_s - np.abs(om),
-                               limits.direction_slack_deg_s + direction * om], axis=-1)
-
-    def effort_residuals(traj):
-        return np.concatenate([np.sqrt(weights.w_q * w) * traj.alpha_q, np.sqrt(weights.w_h * w) * traj.alpha_h],
-                              axis=-1)
-
-    def feasible(z) -> tuple[bool, np.ndarray, float]:
-        traj = model.evaluate(z, with_gradient=False).nominal
-        e, g = eq(traj), ineq(traj)
-        return bool(np.all(np.abs(e) <= 1.0) and g.min() >= -limits.path_tol), e, float(g.min())
-
+    prob = _Strategy3(leg, limits, weights)
+    model = prob.model
     t0 = time.perf_counter()
-    z = np.full(model.n_vars, INIT_FRACTION)
-    stages = []
-    for rho in penalties:
-        def residuals_of(traj, rho=rho):
-            return np.concatenate([effort_residuals(traj), np.sqrt(rho) * eq(traj),
-                                   np.sqrt(rho) * np.minimum(ineq(traj), 0.0)], axis=-1)
-
-        res = _least_squares(lambda z: residuals_of(cache(z).nominal), z,
-                             jac=lambda z: cache(z).jacobian(residuals_of(cache(z).nominal),
-                                                             residuals_of(cache(z).perturbed)),
-                             bounds=(0.0, 1.0), method="trf", ftol=1e-6, xtol=1e-6, max_nfev=max_batches)
-        z = np.clip(res.x, 0.0, 1.0)
-        stages.append(f"penalty {rho:g}: {res.message}")
-    penalty_z, penalty_ok = z, res.status > 0
-
-    eff_scale = 100.0  # Eq. 13 is ~1: scaled so SLSQP's objective tolerance is meaningful
-
-    def fun(z):
-        ev = cache(z)
-        f = eff_scale * float(effort_cost(ev.nominal, weights))
-        return f, ev.gradient(f, eff_scale * effort_cost(ev.perturbed, weights))
-
-    def con(c):
-        return {"fun": lambda z: c(cache(z).nominal),
-                "jac": lambda z: cache(z).jacobian(c(cache(z).nominal), c(cache(z).perturbed))}
-
-    # equalities as two-sided inequalities |e| <= 1 (within tolerance): exact equality is not reachable
-    # with forward-difference Jacobians of a non-smooth model
-    def band(traj):
-        e = eq(traj)
-        return np.concatenate([1.0 - e, 1.0 + e], axis=-1)
-
-    res = _minimize("SLSQP", fun, penalty_z, jac=True, bounds=[(0.0, 1.0)] * model.n_vars,
-                    constraints=[dict(type="ineq", **con(band)), dict(type="ineq", **con(ineq))],
-                    options={"maxiter": sqp_maxiter, "ftol": 1e-6})
+    stages: list[str] = []
+    penalty_z, penalty_ok = prob.penalty_stages(penalties, max_batches, stages)
+    res = prob.sqp_stage(penalty_z, sqp_maxiter)
     elapsed = time.perf_counter() - t0
     stages.append(f"SLSQP: {res.message}")
     finite = bool(np.all(np.isfinite(res.x)))
-    sqp_ok = bool(res.success) and finite and feasible(np.clip(res.x, 0.0, 1.0))[0]
-    pen_ok = penalty_ok and feasible(penalty_z)[0]
+    sqp_ok = bool(res.success) and finite and prob.feasible(np.clip(res.x, 0.0, 1.0))[0]
+    pen_ok = penalty_ok and prob.feasible(penalty_z)[0]
     z_best = np.clip(res.x, 0.0, 1.0) if sqp_ok else penalty_z
     pw_q, pw_h, _ = _safe_samples(model, z_best)
     z_written = np.concatenate([pw_q, pw_h]) / model.pw_max_us  # Eq. 14 checked on the pattern as written
-    ok, e, g_min = feasible(z_written)
+    ok, e, g_min = prob.feasible(z_written)
     ok = ok and (sqp_ok or pen_ok)
     msg = "; ".join(stages) + ("" if ok else f"; Eq. 14 violated (final error {e[0] * limits.final_angle_tol_deg:.3g} "
                                f"deg, {e[1] * limits.final_velocity_tol_deg_s:.3g} deg/s, worst path {g_min:.3g})")
-    r = SynthesisResult("strategy3", leg.name, ok, msg, pw_q, pw_h, model.sample_s, int(res.nit), cache.n_batches,
+    r = SynthesisResult("strategy3", leg.name, ok, msg, pw_q, pw_h, model.sample_s, int(res.nit), prob.cache.n_batches,
                         elapsed, float(effort_cost(model.evaluate(z_written, with_gradient=False).nominal, weights)),
                         weighting=1)
     r.extra.update(limits=dict(limits.__dict__), result_from="SLSQP" if sqp_ok else "penalty Gauss-Newton")
