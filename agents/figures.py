@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from agents.evaluation import POLICIES, Evaluation
+from fes_gym import ENV_ID
 
 DPI = 100
 
@@ -89,7 +90,7 @@ def plot_criteria(evaluation: Evaluation, path: Path) -> Path:
     axes[-1].set_xticks(x, [n.replace("_", "\n", 1) for n in names], fontsize=7)
     axes[-1].set_xlabel("scenario (task, fatigue and leg in its name; quadriceps Fcm first-identified)")
     fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=len(POLICIES), fontsize=8)
-    fig.suptitle("KneeFES-v0: criteria per policy and scenario (no bar: policy unavailable)")
+    fig.suptitle(f"{ENV_ID}: criteria per policy and scenario (no bar: policy unavailable)")
     fig.savefig(path, dpi=DPI)
     return path
 

@@ -8,13 +8,13 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import fes_gym  # noqa: F401  (registers KneeFES-v0)
+import fes_gym  # noqa: F401  (registers the env)
 from agents.base import Policy, pw_to_action, rollout
 from agents.hyperparams import algo_kwargs, algos_in_file, load_block
 from agents.mpc import MPCPolicy
 from agents.oracle import OracleReplay
 from agents.pid import PIDPolicy, static_map
-from fes_gym import criteria
+from fes_gym import ENV_ID, criteria
 from fes_gym.envs.knee_fes import KneeFESEnv
 from fes_gym.io import ProtocolError, write_protocol
 from fes_gym.simulate import simulate
@@ -103,7 +103,7 @@ def test_oracle_replay_delivers_the_pattern_exactly(tmp_path):
     write_protocol(path, t, pw_q, pw_h, metadata={"subject": "S6L", "strategy": "strategy1"})
     oracle = OracleReplay.from_protocol(path)
     assert oracle.subject == "S6L"
-    env = gym.make("KneeFES-v0")
+    env = gym.make(ENV_ID)
     _, traj = rollout(env, oracle)
     sim = simulate(env.unwrapped.leg, t, pw_q, pw_h)
     # the env samples every 0.05 s; the simulator every 0.01 s: compare on the common grid
@@ -121,10 +121,10 @@ def test_oracle_refuses_an_unsafe_pattern_file(tmp_path):
 
 
 def test_pid_tracks_the_nominal_quintic_and_absorbs_fatigue():
-    m, traj = rollout(gym.make("KneeFES-v0"), PIDPolicy())
+    m, traj = rollout(gym.make(ENV_ID), PIDPolicy())
     assert m["nrmsd_pct"] < 3.0 and not m["terminated"]
     assert abs(traj["theta_deg"][-1] - 30.0) < 3.0
-    m_fat, _ = rollout(gym.make("KneeFES-v0", task="repetitive", muscles="quadriceps", fatigue=True), PIDPolicy())
+    m_fat, _ = rollout(gym.make(ENV_ID, task="repetitive", muscles="quadriceps", fatigue=True), PIDPolicy())
     assert m_fat["nrmsd_pct"] < 6.0 and m_fat["max_pw_h_us"] == 0.0
 
 

@@ -9,8 +9,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import fes_gym  # noqa: F401  (registers KneeFES-v0)
-from fes_gym import criteria
+import fes_gym  # noqa: F401  (registers the env)
+from fes_gym import ENV_ID, criteria
 from fes_gym.envs.knee_fes import PREVIEW_S, KneeFESEnv, measured
 from fes_gym.model import MuscleParams
 from fes_gym.simulate import simulate
@@ -30,10 +30,11 @@ def alpha_ceiling(muscle: MuscleParams) -> float:
 
 
 def test_make_by_module_prefix_and_registered_limit():
-    env = gym.make("fes_gym:KneeFES-v0")
+    env = gym.make(f"fes_gym:{ENV_ID}")
     assert env.spec.max_episode_steps == 480
     assert isinstance(env.unwrapped, KneeFESEnv)
-    assert gym.spec("KneeFES-v0").entry_point == "fes_gym.envs.knee_fes:KneeFESEnv"
+    assert gym.spec(ENV_ID).entry_point == "fes_gym.envs.knee_fes:KneeFESEnv"
+    assert ENV_ID == "KneeFES-v0"  # the public name users type
 
 
 @pytest.mark.parametrize("kwargs", CONFIGS)
@@ -43,7 +44,7 @@ def test_both_checkers_pass_without_warnings(kwargs):
 
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        check_env(gym.make("KneeFES-v0", **kwargs).unwrapped)
+        check_env(gym.make(ENV_ID, **kwargs).unwrapped)
         sb3_check_env(KneeFESEnv(**kwargs), warn=True)
 
 
@@ -226,7 +227,7 @@ def test_leg_file_subject(tmp_path):
     leg = tmp_path / "X1.toml"
     leg.write_text('name = "X1"\nmass_kg = 70.0\nheight_m = 1.8\n[quadriceps]\nfcm_first_n = 320.0\n'
                    'fcm_updated_n = 280.0\n', encoding="utf-8")
-    env = gym.make("fes_gym:KneeFES-v0", subject=str(leg), fcm="updated")
+    env = gym.make(f"fes_gym:{ENV_ID}", subject=str(leg), fcm="updated")
     _, info = env.reset(seed=0)
     assert info["subject"] == "X1" and info["fcm_n"] == 280.0
     env.step(env.action_space.sample())
@@ -250,7 +251,7 @@ def test_bad_arguments_give_one_clear_error(kwargs, named):
 
 def test_unknown_keyword_names_it_and_the_allowed_ones():
     with pytest.raises(TypeError, match="'speed'.*allowed: subject, fcm, task"):
-        gym.make("KneeFES-v0", speed=3)
+        gym.make(ENV_ID, speed=3)
 
 
 @pytest.mark.slow
@@ -258,13 +259,13 @@ def test_vector_envs():
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import SubprocVecEnv
 
-    venv = gym.make_vec("fes_gym:KneeFES-v0", num_envs=3, vectorization_mode="sync")
+    venv = gym.make_vec(f"fes_gym:{ENV_ID}", num_envs=3, vectorization_mode="sync")
     obs, _ = venv.reset(seed=0)
     assert obs.shape == (3, 11)
     obs, r, *_ = venv.step(np.zeros((3, 2), np.float32))
     assert np.all(r < 0) and np.allclose(r, r[0])
     venv.close()
-    sub = make_vec_env("fes_gym:KneeFES-v0", n_envs=2, vec_env_cls=SubprocVecEnv,
+    sub = make_vec_env(f"fes_gym:{ENV_ID}", n_envs=2, vec_env_cls=SubprocVecEnv,
                        env_kwargs={"task": "repetitive", "muscles": "quadriceps"})
     sub.reset()
     _, r, _, _ = sub.step(np.zeros((2, 1), np.float32))
@@ -273,7 +274,7 @@ def test_vector_envs():
 
 
 def test_render_draws_the_leg_and_follows_the_angle():
-    env = gym.wrappers.RenderCollection(gym.make("KneeFES-v0", render_mode="rgb_array"))
+    env = gym.wrappers.RenderCollection(gym.make(ENV_ID, render_mode="rgb_array"))
     env.reset(seed=0)
     for _ in range(20):
         env.step(np.array([1.0, -1.0], np.float32))
@@ -284,7 +285,7 @@ def test_render_draws_the_leg_and_follows_the_angle():
 
 
 def test_record_video_writes_an_episode(tmp_path):
-    env = gym.wrappers.RecordVideo(gym.make("KneeFES-v0", render_mode="rgb_array"), str(tmp_path / "videos"),
+    env = gym.wrappers.RecordVideo(gym.make(ENV_ID, render_mode="rgb_array"), str(tmp_path / "videos"),
                                    episode_trigger=lambda episode: True, disable_logger=True)
     env.reset(seed=0)
     for _ in range(30):

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 
+from fes_gym import ENV_ID
 from fes_gym.envs.knee_fes import KneeFESEnv
 
 
@@ -27,14 +28,14 @@ def bench_env(n_steps: int = 50_000, task: str = "track", seed: int = 0) -> dict
             env.reset()
             episodes += 1
     elapsed_s = time.perf_counter() - start
-    return {"env": "KneeFES-v0", "task": task, "steps": n_steps, "episodes": episodes,
+    return {"env": ENV_ID, "task": task, "steps": n_steps, "episodes": episodes,
             "seconds": elapsed_s, "steps_per_s": n_steps / elapsed_s}
 
 
 def section(quick: bool = False) -> dict:
     """The environment's section of ``results/bench.md``."""
     r = bench_env(n_steps=2_000 if quick else 50_000)
-    return {"title": "KneeFES-v0 (one environment, random actions, one core)", "rows": [
+    return {"title": f"{ENV_ID} (one environment, random actions, one core)", "rows": [
         (f"env steps per s ({r['task']}, {r['steps']:,} steps, {r['episodes']} resets)", f"{r['steps_per_s']:,.0f}",
          ">= 10,000"),
     ]}
