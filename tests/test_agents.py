@@ -8,13 +8,13 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import fes_gym  # noqa: F401  (registers KneeFES-v0)
+import fes_gym  # noqa: F401  (registers the env)
 from agents.base import Policy, pw_to_action, rollout
 from agents.hyperparams import algo_kwargs, algos_in_file, load_block
 from agents.mpc import MPCPolicy
 from agents.oracle import OracleReplay
 from agents.pid import PIDPolicy, static_map
-from fes_gym import criteria
+from fes_gym import ENV_ID, criteria
 from fes_gym.envs.knee_fes import KneeFESEnv
 from fes_gym.io import ProtocolError, write_protocol
 from fes_gym.simulate import simulate
@@ -74,6 +74,7 @@ def test_pw_to_action_inverts_the_env_map():
     assert pw_to_action([1e9, -5.0], 420.0) == pytest.approx([1.0, -1.0])
 
 
+@pytest.mark.slow
 def test_no_policy_delivers_more_than_pw_max(tmp_path):
     """Every policy, fed adversarial observations, outputs a finite action in [-1, 1]; the env then
     never commands (nor recruits) more than a PW_max pulse."""
@@ -102,7 +103,7 @@ def test_oracle_replay_delivers_the_pattern_exactly(tmp_path):
     write_protocol(path, t, pw_q, pw_h, metadata={"subject": "S6L", "strategy": "strategy1"})
     oracle = OracleReplay.from_protocol(path)
     assert oracle.subject == "S6L"
-    env = gym.make("KneeFES-v0")
+    env = gym.make(ENV_ID)
     _, traj = rollout(env, oracle)
     sim = simulate(env.unwrapped.leg, t, pw_q, pw_h)
     # the env samples every 0.05 s; the simulator every 0.01 s: compare on the common grid
@@ -120,10 +121,10 @@ def test_oracle_refuses_an_unsafe_pattern_file(tmp_path):
 
 
 def test_pid_tracks_the_nominal_quintic_and_absorbs_fatigue():
-    m, traj = rollout(gym.make("KneeFES-v0"), PIDPolicy())
+    m, traj = rollout(gym.make(ENV_ID), PIDPolicy())
     assert m["nrmsd_pct"] < 3.0 and not m["terminated"]
     assert abs(traj["theta_deg"][-1] - 30.0) < 3.0
-    m_fat, _ = rollout(gym.make("KneeFES-v0", task="repetitive", muscles="quadriceps", fatigue=True), PIDPolicy())
+    m_fat, _ = rollout(gym.make(ENV_ID, task="repetitive", muscles="quadriceps", fatigue=True), PIDPolicy())
     assert m_fat["nrmsd_pct"] < 6.0 and m_fat["max_pw_h_us"] == 0.0
 
 
@@ -327,6 +328,7 @@ def test_residual_agent_at_zero_is_the_oracle_and_stays_within_pw_max():
         assert max(info["pw_q_us"], info["pw_h_us"]) <= env.unwrapped.pw_max_us <= 420.0
 
 
+@pytest.mark.slow
 def test_residual_range_is_leg_normalised_in_degrees():
     """b = 1 moves every leg's mean knee angle by about RESIDUAL_RANGE_DEG (static), whatever its sensitivity."""
     from agents.residual import RESIDUAL_RANGE_DEG, ResidualOnFeedforward
@@ -389,6 +391,7 @@ def test_residual_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
     assert plain["pw_q_us"].max() <= 420.0
 
 
+@pytest.mark.slow
 def test_noise_scenarios_report_every_draw(tmp_path):
     """A scenario with seeds runs each policy once per noise draw: the open-loop oracle ignores the sensor
     (s.d. 0), a feedback policy does not; the report shows mean +- s.d."""
