@@ -1,9 +1,25 @@
+import hashlib
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 DATA = Path(__file__).parent / "data"
+ROOT = Path(__file__).parent.parent
+
+
+def _source_digest() -> str:
+    digest = hashlib.sha256()
+    for path in sorted((ROOT / "fes_gym").rglob("*.py")):
+        digest.update(path.relative_to(ROOT).as_posix().encode() + path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+# Numba's cache=True checks only the timestamp of the file that holds a kernel, not of the equations it calls:
+# after an edit of fes_gym/model/equations.py a stale kernel would run. A cache folder per source state avoids it
+# (subprocesses of the tests inherit it).
+os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache" / _source_digest()))
 
 
 def random_protocol(rng: np.random.Generator, duration_s: float = 4.0, dt_s: float = 0.01, hamstrings: bool = True):
