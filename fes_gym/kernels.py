@@ -1,88 +1,209 @@
-"""Compiled fixed-step integrators (RK4) whose steps line up with every pulse phase.
+"""The one compiled integrator: fixed-step RK4 on a ``fes_gym.grid.Grid``, whose steps line up with every pulse phase.
 
-The substep ``h`` divides the pulse period and both Pi_c breakpoints (tau_c, tau_c + tau_r), so
-within a step Pi_c is a single polynomial piece and RK4 keeps its order; only the |eps_c'| and
-sign(N) switches are stepped across.
+Each step lies between two boundaries of samples, pulses and Pi_c breakpoints, so within a step Pi_c is
+a single polynomial piece and RK4 keeps its order; only the |eps_c'| and sign(N) switches are stepped
+across. Optional inputs carry what the nominal model leaves out (the diagnosis' effects); their
+default, ``None``, is the nominal model (and compiles to the nominal code, with no test in the loop):
+
+- ``gain`` (n_pulses, 2): per pulse and muscle, a factor on that muscle's force capacity (Fcm and Kcm
+  together), set when the pulse arrives.
+- ``extra`` (N_EXTRA,): each muscle's electromechanical delay (s, the pulse arrives that much later), an
+  extra joint damping (N m s/rad, added to B), a fitness floor (mu held >= it; ``NO_FLOOR``: not held) and a
+  passive torque beyond K sin(theta_r) (``fes_gym.model.passive``).
 """
 
 import numpy as np
 from numba import njit, prange
 
 from fes_gym.model.equations import calcium_phase, derivatives, recruitment
-from fes_gym.model.layout import HAM, N_STATE, QUAD
+from fes_gym.model.layout import FCM, HAM, J, KCM, MU_H, MU_Q, N_STATE, OMEGA, QUAD, THETA
+from fes_gym.model.passive import PASSIVE_LEN, passive_flex_torque
 
 N_REC = N_STATE + 2  # recorded row: the state, then alpha_q, alpha_h
+REC_ALL = np.arange(N_REC)  # record every column
+
+DELAY_Q_S = 0  # quadriceps electromechanical delay (s)
+DELAY_H_S = 1  # hamstrings electromechanical delay (s)
+EXTRA_DAMPING_NMS = 2  # joint damping added to B (N m s/rad)
+MU_FLOOR = 3  # fitness floor (NO_FLOOR: none)
+NO_FLOOR = -1e30  # finite: fastmath assumes no infinities
+PASSIVE = 4  # PASSIVE_LEN slots: (form, size at 60 deg, width rad, shape) of passive_flex_torque
+N_EXTRA = PASSIVE + PASSIVE_LEN
+ARRIVAL_TOL_S = 1e-10  # below the grid's 1 ns resolution, above the rounding of pulse time + delay
+
+
+def nominal_extra() -> np.ndarray:
+    """The ``extra`` vector of the nominal model: no delay, no extra damping, no floor, no passive torque."""
+    e = np.zeros(N_EXTRA)
+    e[MU_FLOOR] = NO_FLOOR
+    return e
+
+
+NOMINAL_EXTRA = nominal_extra()
 
 
 @njit(cache=True, error_model="numpy", fastmath=True)
-def _record(rec, row, x, alpha):
-    for k in range(N_STATE):
-        rec[row, k] = x[k]
-    rec[row, N_STATE] = alpha[0]
-    rec[row, N_STATE + 1] = alpha[1]
+def _record(rec, row, x, alpha, cols):
+    for c in range(cols.size):
+        k = cols[c]
+        rec[row, c] = x[k] if k < N_STATE else alpha[k - N_STATE]
 
 
 @njit(cache=True, error_model="numpy", fastmath=True)
-def rk4_run(x, since, alpha, k0, n_steps, pw_q, pw_h, h, spp, p, rec_every, rec):
-    """Advance ``n_steps`` substeps of size h from global substep ``k0``, in place.
+def _hold_floor(x, extra):
+    """A capacity held at its floor: no fibre left to fatigue (the stages' states as well)."""
+    if extra is None:  # the nominal model: compiled to nothing
+        return
+    floor = extra[MU_FLOOR]
+    if floor > NO_FLOOR:
+        x[MU_Q] = max(x[MU_Q], floor)
+        x[MU_H] = max(x[MU_H], floor)
 
-    x: state (N_STATE,); since: int64[2] substeps since each muscle's last delivered pulse (-1: none);
-    alpha: recruitment in force per muscle. A pulse is due at every global substep that is a multiple
-    of ``spp``; the j-th due pulse of this run uses pw_q[j], pw_h[j] (us). When rec_every > 0, rows
-    of ``rec`` get the state every rec_every substeps, from substep 0 to n_steps inclusive.
+
+@njit(cache=True, error_model="numpy", fastmath=True)
+def _extra_terms(x, p, extra, dx):
+    """What ``extra`` adds to the nominal right-hand side dx."""
+    if extra is None:  # the nominal model: compiled to nothing
+        return
+    floor = extra[MU_FLOOR]
+    if floor > NO_FLOOR:
+        for m in (MU_Q, MU_H):
+            if x[m] <= floor and dx[m] < 0.0:
+                dx[m] = 0.0
+    if extra[PASSIVE + 1] != 0.0 or extra[EXTRA_DAMPING_NMS] != 0.0:
+        # a flexing torque raises theta''; damping opposes theta'
+        torque = passive_flex_torque(x[THETA], p, extra[PASSIVE:]) - extra[EXTRA_DAMPING_NMS] * x[OMEGA]
+        dx[OMEGA] += torque / p[J]
+
+
+@njit(cache=True, error_model="numpy", fastmath=True)
+def _phase(s, offset_s, p, m):
+    return calcium_phase(s + offset_s if s >= 0.0 else -1.0, p, m)
+
+
+@njit(cache=True, error_model="numpy", fastmath=True, inline="always")  # inlined: a call per step costs
+def _deliver_due(m, j, n_p, reach_s, pulse_t_s, delay_s, pw_us, p, p0, gain, alpha, since_s):
+    """Pulses j, j + 1, ... that reach muscle m (offset QUAD or HAM) by reach_s: gain, recruitment,
+    phase restart (PW 0: not delivered, alpha 0). Returns the next pulse not yet arrived."""
+    k = m // HAM
+    while j < n_p and pulse_t_s[j] + delay_s <= reach_s:
+        if gain is not None:
+            p[m + FCM] = p0[m + FCM] * gain[j, k]
+            p[m + KCM] = p0[m + KCM] * gain[j, k]
+        alpha[k] = recruitment(pw_us[j], p, m)
+        if pw_us[j] > 0.0:
+            since_s[k] = 0.0
+        j += 1
+    return j
+
+
+@njit(cache=True, error_model="numpy", fastmath=True)
+def _delays(extra):
+    if extra is None:
+        return 0.0, 0.0
+    return extra[DELAY_Q_S], extra[DELAY_H_S]
+
+
+@njit(cache=True, error_model="numpy", fastmath=True)
+def _first_pending(pulse_t_s, t_s, i0, delay_s):
+    """The first pulse a run from boundary i0 delivers: one that reached the muscle at or before the
+    previous boundary was delivered by an earlier run."""
+    if i0 > 0:
+        return np.searchsorted(pulse_t_s, t_s[i0 - 1] + ARRIVAL_TOL_S - delay_s, side="right")
+    return np.searchsorted(pulse_t_s, t_s[0] - ARRIVAL_TOL_S - delay_s)
+
+
+@njit(cache=True, error_model="numpy", fastmath=True)
+def rk4_core(x, since_s, alpha, t_s, h_s, i0, i1, pulse_t_s, pw_q, pw_h, p0, gain, extra, rec_at, rec_cols, rec):
+    """Advance steps i0 .. i1 - 1 of a grid (t_s, h_s, pulse_t_s) in place.
+
+    x: state (N_STATE,); since_s: float[2] time since each muscle's last delivered pulse (-1: none);
+    alpha: recruitment in force per muscle. Pulse j (PW pw_q[j], pw_h[j] us) reaches muscle m at the
+    first boundary at or after pulse_t_s[j] + its delay (on the grid when the grid was built with the
+    delay); one that reached it at or before t_s[i0 - 1] was delivered by an earlier run. At boundaries
+    i0 .. i1 with rec_at[i] >= 0, row rec_at[i] of rec gets the columns rec_cols of (state, alpha_q, alpha_h).
     """
+    p = p0 if gain is None else p0.copy()  # the gains write the capacities of a copy
+    d_q, d_h = _delays(extra)
+    n_p = pulse_t_s.shape[0]
+    j_q = _first_pending(pulse_t_s, t_s, i0, d_q)
+    j_h = _first_pending(pulse_t_s, t_s, i0, d_h)
     k1 = np.empty(N_STATE)
     k2 = np.empty(N_STATE)
     k3 = np.empty(N_STATE)
     k4 = np.empty(N_STATE)
     xt = np.empty(N_STATE)
-    j = 0
-    half = 0.5 * h
-    for i in range(n_steps + 1):
-        if i < n_steps and (k0 + i) % spp == 0:
-            a_q = recruitment(pw_q[j], p, QUAD)
-            a_h = recruitment(pw_h[j], p, HAM)
-            alpha[0] = a_q
-            alpha[1] = a_h
-            if pw_q[j] > 0.0:
-                since[0] = 0
-            if pw_h[j] > 0.0:
-                since[1] = 0
-            j += 1
-        if rec_every > 0 and i % rec_every == 0:
-            _record(rec, i // rec_every, x, alpha)
-        if i == n_steps:
+    for i in range(i0, i1 + 1):
+        if i < i1:
+            reach = t_s[i] + ARRIVAL_TOL_S
+            j_q = _deliver_due(QUAD, j_q, n_p, reach, pulse_t_s, d_q, pw_q, p, p0, gain, alpha, since_s)
+            j_h = _deliver_due(HAM, j_h, n_p, reach, pulse_t_s, d_h, pw_h, p, p0, gain, alpha, since_s)
+        if rec.shape[0] > 0 and rec_at[i] >= 0:
+            _record(rec, rec_at[i], x, alpha, rec_cols)
+        if i == i1:
             break
-        s_q = since[0] * h if since[0] >= 0 else -1.0
-        s_h = since[1] * h if since[1] >= 0 else -1.0
-        pq0 = calcium_phase(s_q, p, QUAD)
-        ph0 = calcium_phase(s_h, p, HAM)
-        pq1 = calcium_phase(s_q + half if s_q >= 0.0 else -1.0, p, QUAD)
-        ph1 = calcium_phase(s_h + half if s_h >= 0.0 else -1.0, p, HAM)
-        pq2 = calcium_phase(s_q + h if s_q >= 0.0 else -1.0, p, QUAD)
-        ph2 = calcium_phase(s_h + h if s_h >= 0.0 else -1.0, p, HAM)
+        h = h_s[i]
+        half = 0.5 * h
+        s_q = since_s[0]
+        s_h = since_s[1]
+        pq0, ph0 = _phase(s_q, 0.0, p, QUAD), _phase(s_h, 0.0, p, HAM)
+        pq1, ph1 = _phase(s_q, half, p, QUAD), _phase(s_h, half, p, HAM)
+        pq2, ph2 = _phase(s_q, h, p, QUAD), _phase(s_h, h, p, HAM)
+        _hold_floor(x, extra)
         derivatives(x, pq0, ph0, alpha[0], alpha[1], p, k1)
-        for k in range(N_STATE):
+        _extra_terms(x, p, extra, k1)
+        for k in range(N_STATE):  # explicit loops: no temporaries in the hot path
             xt[k] = x[k] + half * k1[k]
+        _hold_floor(xt, extra)
         derivatives(xt, pq1, ph1, alpha[0], alpha[1], p, k2)
+        _extra_terms(xt, p, extra, k2)
         for k in range(N_STATE):
             xt[k] = x[k] + half * k2[k]
+        _hold_floor(xt, extra)
         derivatives(xt, pq1, ph1, alpha[0], alpha[1], p, k3)
+        _extra_terms(xt, p, extra, k3)
         for k in range(N_STATE):
             xt[k] = x[k] + h * k3[k]
+        _hold_floor(xt, extra)
         derivatives(xt, pq2, ph2, alpha[0], alpha[1], p, k4)
+        _extra_terms(xt, p, extra, k4)
         for k in range(N_STATE):
             x[k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
-        if since[0] >= 0:
-            since[0] += 1
-        if since[1] >= 0:
-            since[1] += 1
-    return j
+        _hold_floor(x, extra)
+        if s_q >= 0.0:
+            since_s[0] = s_q + h
+        if s_h >= 0.0:
+            since_s[1] = s_h + h
+
+
+@njit(cache=True, error_model="numpy", fastmath=True)
+def rk4_run(x, since_s, alpha, t_s, h_s, pulse_t_s, pw_q, pw_h, p, rec_at, rec):
+    """The nominal model over a whole grid, every column recorded (``rk4_core`` with the defaults)."""
+    rk4_core(x, since_s, alpha, t_s, h_s, 0, h_s.size, pulse_t_s, pw_q, pw_h, p, None, None, rec_at,
+             REC_ALL, rec)
+
+
+@njit(cache=True, error_model="numpy", fastmath=True)
+def rk4_hold(x, since_s, alpha, t_s, h_s, pulse_t_s, pw_q_us, pw_h_us, p, buf_q, buf_h):
+    """The nominal model over a whole grid with one command held for every pulse, nothing recorded (the step API)."""
+    buf_q[:] = pw_q_us
+    buf_h[:] = pw_h_us
+    rk4_core(x, since_s, alpha, t_s, h_s, 0, h_s.size, pulse_t_s, buf_q, buf_h, p, None, None, np.empty(0, np.int64),
+             REC_ALL, np.empty((0, N_REC)))
 
 
 @njit(cache=True, parallel=True, error_model="numpy", fastmath=True)
-def rk4_batch(x, since, alpha, k0, n_steps, pw_q, pw_h, h, spp, p, rec_every, rec):
-    """``rk4_run`` over a batch: x (B, N_STATE), since (B, 2), alpha (B, 2), pw_* (B, n_pulses),
-    p (B, N_PARAMS), rec (B, n_rec, N_REC). Rows are independent and run in parallel."""
+def rk4_batch(x, since_s, alpha, t_s, h_s, pulse_t_s, pw_q, pw_h, p, gain, extra, rec_at, rec_cols, rec):
+    """``rk4_core`` over a whole grid for a batch: x (B, N_STATE), since_s (B, 2), alpha (B, 2), pw_* (B, n_pulses),
+    p (B, N_PARAMS), gain (B, n_pulses, 2) or None, extra (B, N_EXTRA) or None, rec (B, n_rec, rec_cols.size).
+    Rows run in parallel."""
     for b in prange(x.shape[0]):
-        rk4_run(x[b], since[b], alpha[b], k0, n_steps, pw_q[b], pw_h[b], h, spp, p[b], rec_every, rec[b])
+        if extra is None:
+            rk4_core(x[b], since_s[b], alpha[b], t_s, h_s, 0, h_s.size, pulse_t_s, pw_q[b], pw_h[b], p[b], None, None,
+                     rec_at, rec_cols, rec[b])
+        elif gain is None:
+            rk4_core(x[b], since_s[b], alpha[b], t_s, h_s, 0, h_s.size, pulse_t_s, pw_q[b], pw_h[b], p[b], None,
+                     extra[b], rec_at, rec_cols, rec[b])
+        else:
+            rk4_core(x[b], since_s[b], alpha[b], t_s, h_s, 0, h_s.size, pulse_t_s, pw_q[b], pw_h[b], p[b], gain[b],
+                     extra[b], rec_at, rec_cols, rec[b])

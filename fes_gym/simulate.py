@@ -4,8 +4,9 @@ Command line::
 
     python -m fes_gym.simulate PROTOCOL.csv --subject S6L [--fcm updated] [--fatigue] --out SIM.csv [--plot SIM.png]
 
-Pulses are delivered at ``t0 + k/f`` (t0: the protocol's first sample); pulse k uses the PW in force
-at that instant, i.e. the last sample at or before it (SPEC 1-2).
+Pulses are delivered at ``k/f`` on the simulation clock, which starts at the initial state (a
+protocol's first sample); pulse k uses the PW in force at that instant, i.e. the last sample at or
+before it (SPEC 1-2). Every path integrates on the grid of ``fes_gym.grid.make_grid``.
 """
 
 from __future__ import annotations
@@ -19,8 +20,9 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from fes_gym.cli import ArgumentParser, UsageError, check_output_files, run
+from fes_gym.grid import MAX_SUBSTEP_S, NS_PER_S, Grid, make_grid
 from fes_gym.io import Protocol, marked_recorded, read_protocol, write_protocol
-from fes_gym.kernels import N_REC, rk4_batch, rk4_run
+from fes_gym.kernels import N_REC, REC_ALL, rk4_batch, rk4_hold, rk4_run
 from fes_gym.model import FREQUENCY_RANGE_HZ, PW_RECORDED_LIMIT_US, FatigueParams, LegParams
 from fes_gym.model.equations import calcium_phase, derivatives, recruitment, rest_strain
 from fes_gym.model.layout import (
@@ -29,7 +31,7 @@ from fes_gym.model.layout import (
 from fes_gym.plotting import plot_simulation
 from fes_gym.subjects import load_subject
 
-MAX_SUBSTEP_S = 10e-3  # pulse-aligned RK4: <= 0.016 deg from LSODA on random protocols (tests, bench); 5 ms gives 0.003 deg at half the speed
+GRID_CACHE_SIZE = 4096  # control-interval grids a Stepper keeps (one per phase in the pulse period)
 
 
 def _fatigue(fatigue: bool | FatigueParams | None) -> FatigueParams | None:
@@ -42,50 +44,34 @@ def _fatigue(fatigue: bool | FatigueParams | None) -> FatigueParams | None:
     raise TypeError(f"fatigue must be a bool or FatigueParams, got {fatigue!r}")
 
 
-def substep_s(leg: LegParams, *intervals_s: float) -> float:
-    """Largest step <= MAX_SUBSTEP_S that divides the pulse period, tau_c, tau_c + tau_r and ``intervals_s``."""
-    spans = [1.0 / leg.frequency_hz, *intervals_s]
-    for m in (leg.quadriceps, leg.hamstrings):
-        spans += [m.tau_c_s, m.tau_c_s + m.tau_r_s]
-    spans_ns = [round(s * 1e9) for s in spans]
-    for s, ns in zip(spans, spans_ns):
-        if ns <= 0 or abs(ns - s * 1e9) > 1e-2:
-            raise ValueError(f"time step {s:g} s is not a whole number of nanoseconds: the integration "
-                             "step must line up with samples, pulses and calcium phases")
-    g_ns = spans_ns[0]
-    for ns in spans_ns[1:]:
-        g_ns = math.gcd(g_ns, ns)
-    return g_ns * 1e-9 / math.ceil(g_ns * 1e-9 / MAX_SUBSTEP_S - 1e-9)
-
-
 @dataclass
 class SimState:
-    """Everything needed to continue a simulation: the ODE state and the pulse schedule.
+    """Everything needed to continue a simulation: the ODE state and where the pulse train stands.
 
     ``x`` is [theta (rad), theta' (rad/s), Kc_q, Fc_q, eps_c_q, Kc_h, Fc_h, eps_c_h, mu_q, mu_h];
-    ``since_steps`` counts substeps since each muscle's last delivered pulse (-1: none yet);
-    ``alpha`` is the recruitment in force; ``step_index`` counts substeps of ``h_s`` since t = 0.
+    ``since_s`` is the time since each muscle's last delivered pulse (-1: none yet); ``alpha`` is the
+    recruitment in force; ``t_ns`` is the simulation clock (ns since the initial state), on which
+    pulses fall at k/f.
     """
 
     x: np.ndarray
-    since_steps: np.ndarray
+    since_s: np.ndarray
     alpha: np.ndarray
-    step_index: int
-    h_s: float
+    t_ns: int = 0
 
     @property
     def t_s(self) -> float:
-        return self.step_index * self.h_s
+        return self.t_ns / NS_PER_S
 
     @property
     def theta_deg(self) -> float:
         return math.degrees(self.x[THETA])
 
     def copy(self) -> "SimState":
-        return replace(self, x=self.x.copy(), since_steps=self.since_steps.copy(), alpha=self.alpha.copy())
+        return replace(self, x=self.x.copy(), since_s=self.since_s.copy(), alpha=self.alpha.copy())
 
 
-def initial_state(leg: LegParams, theta_deg: float | None = None, h_s: float | None = None) -> SimState:
+def initial_state(leg: LegParams, theta_deg: float | None = None) -> SimState:
     """SPEC 2's initial state: at rest (theta0 unless given), still, no force, fitness 1."""
     p = leg.to_array()
     theta = leg.theta0_rad if theta_deg is None else math.radians(theta_deg)
@@ -94,7 +80,7 @@ def initial_state(leg: LegParams, theta_deg: float | None = None, h_s: float | N
     x[EPSC_Q] = rest_strain(theta, p, QUAD)
     x[EPSC_H] = rest_strain(theta, p, HAM)
     x[MU_Q] = x[MU_H] = 1.0
-    return SimState(x, np.array([-1, -1], dtype=np.int64), np.zeros(2), 0, h_s or substep_s(leg))
+    return SimState(x, np.array([-1.0, -1.0]), np.zeros(2), 0)
 
 
 @dataclass
@@ -135,22 +121,23 @@ class SimResult:
 
 def _result(leg: LegParams, t_s, rec, pw_q, pw_h, final: SimState, method: str) -> SimResult:
     r_q, r_h = leg.quadriceps.moment_arm_m, leg.hamstrings.moment_arm_m
+    col = np.ascontiguousarray(rec.T)  # one pass, then every field is a contiguous row of its own array
     return SimResult(
         t_s=t_s,
-        theta_deg=np.degrees(rec[:, THETA]),
-        dtheta_deg_s=np.degrees(rec[:, OMEGA]),
-        fq_n=rec[:, FC_Q].copy(),
-        fh_n=rec[:, FC_H].copy(),
-        tq_nm=rec[:, FC_Q] * r_q,
-        th_nm=rec[:, FC_H] * r_h,
-        alpha_q=rec[:, N_STATE].copy(),
-        alpha_h=rec[:, N_STATE + 1].copy(),
-        mu_q=rec[:, MU_Q].copy(),
-        mu_h=rec[:, MU_H].copy(),
-        kc_q=rec[:, KC_Q].copy(),
-        kc_h=rec[:, KC_H].copy(),
-        epsc_q=rec[:, EPSC_Q].copy(),
-        epsc_h=rec[:, EPSC_H].copy(),
+        theta_deg=np.degrees(col[THETA]),
+        dtheta_deg_s=np.degrees(col[OMEGA]),
+        fq_n=col[FC_Q],
+        fh_n=col[FC_H],
+        tq_nm=col[FC_Q] * r_q,
+        th_nm=col[FC_H] * r_h,
+        alpha_q=col[N_STATE],
+        alpha_h=col[N_STATE + 1],
+        mu_q=col[MU_Q],
+        mu_h=col[MU_H],
+        kc_q=col[KC_Q],
+        kc_h=col[KC_H],
+        epsc_q=col[EPSC_Q],
+        epsc_h=col[EPSC_H],
         pw_q_us=np.asarray(pw_q, float),
         pw_h_us=np.asarray(pw_h, float),
         final_state=final,
@@ -173,30 +160,6 @@ def check_pw(pw_us: np.ndarray, leg: LegParams, what: str = "PW", *, recorded_pw
     return pw
 
 
-def _grid(leg: LegParams, t_s: np.ndarray, state: SimState | None):
-    t = np.asarray(t_s, dtype=float)
-    if t.ndim != 1 or t.size < 2:
-        raise ValueError("t_s must hold at least two sample times")
-    dt = (t[-1] - t[0]) / (t.size - 1)
-    if dt <= 0 or np.max(np.abs(np.diff(t) - dt)) > 1e-6 * max(dt, 1e-3):
-        raise ValueError("t_s must be uniform and strictly increasing")
-    h = substep_s(leg, dt) if state is None else state.h_s
-    rec_every = round(dt / h)
-    if abs(rec_every * h - dt) > 1e-9:
-        raise ValueError(f"sampling interval {dt:g} s is not a multiple of the integration step {h:g} s")
-    n_steps = rec_every * (t.size - 1)
-    return t, dt, h, rec_every, n_steps
-
-
-def pulse_commands(t_s: np.ndarray, pw_us: np.ndarray, k0: int, n_steps: int, spp: int, h: float) -> np.ndarray:
-    """PW in force at each pulse due in substeps [k0, k0 + n_steps): the last sample at or before it."""
-    g = np.arange(((k0 + spp - 1) // spp) * spp, k0 + n_steps, spp)
-    t_pulse = (g - k0) * h + t_s[0]
-    dt = t_s[1] - t_s[0]
-    idx = np.clip(np.floor((t_pulse - t_s[0]) / dt + 1e-9).astype(np.int64), 0, len(t_s) - 1)
-    return np.asarray(pw_us, float)[idx]
-
-
 def simulate(
     leg: LegParams,
     t_s,
@@ -209,48 +172,49 @@ def simulate(
     rtol: float = 1e-7,
     atol: float = 1e-9,
     recorded_pw: bool = False,
+    max_substep_s: float = MAX_SUBSTEP_S,
 ) -> SimResult:
-    """Simulate a protocol sampled at uniform times ``t_s`` with the PW in force at each sample.
+    """Simulate a protocol sampled at times ``t_s`` (strictly increasing) with the PW in force at each sample.
 
-    method: "fast" (compiled RK4, pulse-aligned substeps) or "reference" (``solve_ivp`` LSODA,
-    piecewise between Pi_c breakpoints). ``state`` continues from a previous ``final_state``.
-    ``recorded_pw=True`` takes a recording's PW as recorded, up to 1000 us (SPEC 1), beyond the leg's
-    safety limit; the result says so (``SimResult.recorded_pw``).
+    method: "fast" (compiled RK4 on the pulse-aligned grid, steps <= ``max_substep_s``) or "reference"
+    (``solve_ivp`` LSODA, piecewise between Pi_c breakpoints, on the same pulse schedule). ``state``
+    continues from a previous ``final_state`` (t_s[0] is then its time). ``recorded_pw=True`` takes a
+    recording's PW as recorded, up to 1000 us (SPEC 1), beyond the leg's safety limit; the result says
+    so (``SimResult.recorded_pw``).
     """
-    t, dt, h, rec_every, n_steps = _grid(leg, t_s, state)
+    st = initial_state(leg) if state is None else state.copy()
+    t = np.asarray(t_s, dtype=float)
+    grid = make_grid(leg, t, t0_ns=st.t_ns, max_substep_s=max_substep_s)
     pw_q = check_pw(pw_q_us, leg, "quadriceps PW", recorded_pw=recorded_pw)
     pw_h = check_pw(np.zeros_like(t) if pw_h_us is None else pw_h_us, leg, "hamstrings PW", recorded_pw=recorded_pw)
     if pw_q.shape != t.shape or pw_h.shape != t.shape:
         raise ValueError("PW arrays must have one value per sample time")
-    st = initial_state(leg, h_s=h) if state is None else state.copy()
-    spp = round(1.0 / (leg.frequency_hz * h))
-    cq = pulse_commands(t, pw_q, st.step_index, n_steps, spp, h)
-    ch = pulse_commands(t, pw_h, st.step_index, n_steps, spp, h)
+    cq, ch = grid.pulse_commands(pw_q, pw_h)
     p = leg.to_array(_fatigue(fatigue))
     if method == "fast":
         rec = np.empty((t.size, N_REC))
-        rk4_run(st.x, st.since_steps, st.alpha, st.step_index, n_steps, cq, ch, h, spp, p, rec_every, rec)
+        rk4_run(st.x, st.since_s, st.alpha, grid.t_s, grid.h_s, grid.pulse_t_s, cq, ch, p, grid.rec_at, rec)
     elif method == "reference":
-        rec = _reference_run(st, n_steps, cq, ch, h, spp, p, rec_every, rtol, atol)
+        rec = _reference_run(st, grid, cq, ch, p, rtol, atol)
     else:
         raise ValueError(f"method must be 'fast' or 'reference', got {method!r}")
-    st.step_index += n_steps
+    st.t_ns += grid.duration_ns
     res = _result(leg, t, rec, pw_q, pw_h, st, method)
     res.recorded_pw = recorded_pw
     return res
 
 
-def _reference_run(st: SimState, n_steps, cq, ch, h, spp, p, rec_every, rtol, atol) -> np.ndarray:
+def _reference_run(st: SimState, grid: Grid, cq, ch, p, rtol, atol) -> np.ndarray:
     """LSODA integrated piecewise: each piece lies between pulses and Pi_c breakpoints, so it is smooth
-    in Pi_c; sample times are hit exactly."""
-    rec = np.empty((n_steps // rec_every + 1, N_REC))
+    in Pi_c; sample times are hit exactly. The pulses are the grid's, as in the fast path."""
+    rec_t = grid.t_s[grid.sample_step]
+    rec = np.empty((rec_t.size, N_REC))
     x = st.x.copy()
     dx = np.empty(N_STATE)
-    last = [None if s < 0 else -s * h for s in st.since_steps]  # time of last delivered pulse, t = 0 here
+    last = [None if s < 0 else -s for s in st.since_s]  # time of last delivered pulse, t = 0 here
     alpha = st.alpha.copy()
-    t_end = n_steps * h
-    pulse_t = [(g - st.step_index) * h for g in range(st.step_index, st.step_index + n_steps) if g % spp == 0]
-    rec_t = np.arange(rec.shape[0]) * rec_every * h
+    t_end = float(grid.t_s[-1])
+    pulse_t = grid.pulse_t_s
     offs = (QUAD, HAM)
 
     def rhs(t, y):
@@ -294,7 +258,7 @@ def _reference_run(st: SimState, n_steps, cq, ch, h, spp, p, rec_every, rtol, at
     st.x[:] = x
     st.alpha[:] = alpha
     for m in (0, 1):
-        st.since_steps[m] = -1 if last[m] is None else round((t_end - last[m]) / h)
+        st.since_s[m] = -1.0 if last[m] is None else t_end - last[m]
     return rec
 
 
@@ -302,33 +266,44 @@ class Stepper:
     """Step API: advance one control interval at a time from a state (environment, MPC).
 
     ``step(pw_q_us, pw_h_us)`` holds the commands for ``control_dt_s`` and returns the new state in
-    place; the command is clipped to [0, PW_max] here too, as a last safety net.
+    place; the command is clipped to [0, PW_max] here too, as a last safety net. Each interval's grid
+    depends only on where the interval starts in the pulse period, so it is built once per phase.
     """
 
     def __init__(self, leg: LegParams, *, control_dt_s: float = 0.05, fatigue=None, state: SimState | None = None):
         self.leg = leg
-        self.h_s = substep_s(leg, control_dt_s)
-        self.n_steps = round(control_dt_s / self.h_s)
-        self.spp = round(1.0 / (leg.frequency_hz * self.h_s))
         self.control_dt_s = control_dt_s
+        self.dt_ns = round(control_dt_s * NS_PER_S)
+        period_ns = NS_PER_S / leg.frequency_hz
+        self._period_ns = round(period_ns) if abs(period_ns - round(period_ns)) < 1e-6 else 0  # 0: no exact period
         self.p = leg.to_array(_fatigue(fatigue))
-        self._cmd_q = np.zeros(self.n_steps // self.spp + 2)
-        self._cmd_h = np.zeros_like(self._cmd_q)
-        self._rec = np.empty((0, N_REC))
-        self.state = initial_state(leg, h_s=self.h_s) if state is None else state.copy()
+        self._grids: dict[int, Grid] = {}
+        n_pulses = math.ceil(control_dt_s * leg.frequency_hz) + 1
+        self._cmd_q = np.zeros(n_pulses)
+        self._cmd_h = np.zeros(n_pulses)
+        self.state = initial_state(leg) if state is None else state.copy()
 
     def reset(self, state: SimState | None = None, theta_deg: float | None = None) -> SimState:
-        self.state = initial_state(self.leg, theta_deg, h_s=self.h_s) if state is None else state.copy()
+        self.state = initial_state(self.leg, theta_deg) if state is None else state.copy()
         return self.state
+
+    def grid_at(self, t_ns: int) -> Grid:
+        """The grid of the control interval that starts at ``t_ns`` on the simulation clock."""
+        key = t_ns % self._period_ns if self._period_ns else t_ns
+        grid = self._grids.get(key)
+        if grid is None:
+            if len(self._grids) >= GRID_CACHE_SIZE:  # no exact period: intervals rarely repeat
+                self._grids.clear()
+            grid = self._grids[key] = make_grid(self.leg, (0.0, self.dt_ns / NS_PER_S), t0_ns=t_ns)
+        return grid
 
     def step(self, pw_q_us: float, pw_h_us: float = 0.0) -> SimState:
         pw_max = self.leg.pw_max_us
-        self._cmd_q[:] = min(max(pw_q_us, 0.0), pw_max)
-        self._cmd_h[:] = min(max(pw_h_us, 0.0), pw_max)
         s = self.state
-        rk4_run(s.x, s.since_steps, s.alpha, s.step_index, self.n_steps, self._cmd_q, self._cmd_h,
-                self.h_s, self.spp, self.p, 0, self._rec)
-        s.step_index += self.n_steps
+        g = self.grid_at(s.t_ns)
+        rk4_hold(s.x, s.since_s, s.alpha, g.t_s, g.h_s, g.pulse_t_s, min(max(pw_q_us, 0.0), pw_max),
+                 min(max(pw_h_us, 0.0), pw_max), self.p, self._cmd_q, self._cmd_h)
+        s.t_ns += self.dt_ns
         return s
 
     @property
@@ -364,7 +339,7 @@ def simulate_batch(
     fatigue: bool | FatigueParams | None = None,
 ) -> BatchResult:
     """Simulate B pulse patterns (arrays (B, n_pulses), one PW per pulse at k/f) on one leg or B legs,
-    from rest, in parallel. Legs must share f and the Pi_c timing (one substep for the batch)."""
+    from rest, in parallel. Legs must share f and the Pi_c timing (one grid for the batch)."""
     pq = np.atleast_2d(np.asarray(pw_q_pulses_us, float))
     ph = np.zeros_like(pq) if pw_h_pulses_us is None else np.atleast_2d(np.asarray(pw_h_pulses_us, float))
     n_b = pq.shape[0]
@@ -374,24 +349,20 @@ def simulate_batch(
     for leg in leg_list:
         check_pw(pq, leg, "quadriceps PW")
         check_pw(ph, leg, "hamstrings PW")
-    h = substep_s(leg_list[0], sample_dt_s)
-    if any(substep_s(leg, sample_dt_s) != h or leg.frequency_hz != leg_list[0].frequency_hz for leg in leg_list):
+    if len({_timing(leg) for leg in leg_list}) > 1:
         raise ValueError("all legs of a batch must share the stimulation frequency and Pi_c timing")
-    rec_every = round(sample_dt_s / h)
     n_rec = int(round(duration_s / sample_dt_s)) + 1
-    n_steps = rec_every * (n_rec - 1)
-    spp = round(1.0 / (leg_list[0].frequency_hz * h))
-    n_pulses = -(-n_steps // spp)
-    if pq.shape[1] < n_pulses:
-        raise ValueError(f"{duration_s:g} s at {leg_list[0].frequency_hz:g} Hz needs {n_pulses} pulses per row, got {pq.shape[1]}")
+    grid = make_grid(leg_list[0], np.arange(n_rec) * sample_dt_s)
+    if pq.shape[1] < grid.n_pulses:
+        raise ValueError(f"{duration_s:g} s at {leg_list[0].frequency_hz:g} Hz needs {grid.n_pulses} pulses per row, got {pq.shape[1]}")
     fat = _fatigue(fatigue)
-    states = [initial_state(leg, h_s=h) for leg in leg_list]
-    x = np.stack([s.x for s in states])
-    since = np.full((n_b, 2), -1, dtype=np.int64)
+    x = np.stack([initial_state(leg).x for leg in leg_list])
+    since = np.full((n_b, 2), -1.0)
     alpha = np.zeros((n_b, 2))
     p = np.stack([leg.to_array(fat) for leg in leg_list])
     rec = np.empty((n_b, n_rec, N_REC))
-    rk4_batch(x, since, alpha, 0, n_steps, np.ascontiguousarray(pq), np.ascontiguousarray(ph), h, spp, p, rec_every, rec)
+    rk4_batch(x, since, alpha, grid.t_s, grid.h_s, grid.pulse_t_s, np.ascontiguousarray(pq), np.ascontiguousarray(ph),
+              p, None, None, grid.rec_at, REC_ALL, rec)
     r_q = p[:, QUAD + ARM][:, None]
     r_h = p[:, HAM + ARM][:, None]
     return BatchResult(
@@ -407,6 +378,11 @@ def simulate_batch(
         mu_q=rec[:, :, MU_Q],
         mu_h=rec[:, :, MU_H],
     )
+
+
+def _timing(leg: LegParams) -> tuple[float, ...]:
+    """What a leg's grid depends on besides the sample times."""
+    return (leg.frequency_hz, *(v for m in (leg.quadriceps, leg.hamstrings) for v in (m.tau_c_s, m.tau_r_s)))
 
 
 def _fcm_arg(text: str) -> str | float:

@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,7 +11,8 @@ import scipy.io
 
 from fes_gym.datasets import READERS, ema, reader
 from fes_gym.io import read_protocol
-from fes_gym.simulate import pulse_commands
+from fes_gym.grid import make_grid
+from fes_gym.subjects import load_subject
 
 
 def lab_log(duration_s=4.0, pw_quad_us=300.0, stale_deg=2.0, gap=(2.0, 2.2), frozen=(3.0, 3.1), rate_hz=100.0):
@@ -83,9 +85,8 @@ def test_each_pulse_carries_the_command_at_its_time(frequency_hz):
     pw = ema.pulse_pw_us(t, log_t, log_pw, np.ones_like(log_t), frequency_hz)
     t_pulse = np.arange(0.0, 0.995, 1.0 / frequency_hz)
     expected = log_pw[np.searchsorted(log_t, t_pulse + 1e-12, side="right") - 1]
-    h = 0.0025
-    spp = round(1.0 / (frequency_hz * h))
-    delivered = pulse_commands(t, pw, 0, round(0.01 / h) * (t.size - 1), spp, h)  # what the simulator reads
+    leg = replace(load_subject("S6L"), frequency_hz=frequency_hz)
+    (delivered,) = make_grid(leg, t).pulse_commands(pw)  # what the simulator reads
     np.testing.assert_array_equal(delivered, expected[:delivered.size])
     changes = np.flatnonzero(np.diff(pw)) + 1
     pulses = t[changes] * frequency_hz

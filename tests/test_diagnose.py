@@ -23,8 +23,9 @@ from fes_gym.diagnose.signals import (
     sensor_filter,
     windows,
 )
+from fes_gym.grid import MAX_SUBSTEP_S
 from fes_gym.model import FatigueParams
-from fes_gym.simulate import simulate, substep_s
+from fes_gym.simulate import simulate
 
 
 def _rc(argv):
@@ -49,7 +50,7 @@ def _bursts(duration_s=30.0):
 def test_kernel_matches_simulator_nominal_and_fatigue():
     leg = load_subject("S6L")
     t, pw = _bursts(10.0)
-    sched = schedule(leg, t, pw, np.zeros_like(t), max_step_s=substep_s(leg, 0.01))  # the simulator's grid
+    sched = schedule(leg, t, pw, np.zeros_like(t), max_step_s=MAX_SUBSTEP_S)  # the simulator's grid
     spec_fatigue = {"loss_rate_per_s": 0.7 / 20.0, "curvature": 1 / 0.7, "recovery_per_s": 1 / 50.0}
     theta, mu = simulate_effects(leg, sched, [{}, {"fatigue": spec_fatigue}])
     ref = simulate(leg, t, pw)
@@ -354,12 +355,12 @@ def test_fitted_capacity_never_goes_below_zero():
 def test_passive_candidate_takes_a_cubic_and_fits_benchmark_case_13040(tmp_path):
     """shape -1 is the generator's pure cubic; case 13040 (S7L, 30 s: Fcm-only x2.61 and a cubic passive
     torque of 4.9 N m at 60 deg) was fitted with an exponential at 2.6x the noise floor before."""
-    from fes_gym.diagnose._kernels import (
+    from fes_gym.diagnose.benchmark import plan, run_case
+    from fes_gym.model.passive import (
         PASSIVE_CUBIC,
         PASSIVE_MIX,
         passive_flex_torque,
     )
-    from fes_gym.diagnose.benchmark import plan, run_case
 
     p = load_subject("S7L").to_array()
     for theta in np.radians([-40.0, -10.0, 20.0, 60.0]):

@@ -21,7 +21,7 @@ def held_still(leg):
 def tetanus(leg, pw_us, theta_deg, on_s=1.5, total_s=3.0):
     t = np.round(np.arange(0, total_s + 1e-9, 0.005), 10)
     pw = np.where(t < on_s, pw_us, 0.0)
-    return t, simulate(leg, t, pw, state=initial_state(leg, theta_deg=theta_deg, h_s=0.0025))
+    return t, simulate(leg, t, pw, state=initial_state(leg, theta_deg=theta_deg), max_substep_s=0.0025)
 
 
 def test_recruitment_eq3_and_undelivered_pulse():

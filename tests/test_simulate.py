@@ -3,6 +3,7 @@ batch and continuation APIs, and the command line."""
 
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,7 +11,8 @@ import pytest
 from conftest import DATA, random_protocol
 from fes_gym import SUBJECTS, load_subject
 from fes_gym.io import read_protocol, write_protocol
-from fes_gym.simulate import Stepper, main, simulate, simulate_batch, substep_s
+from fes_gym.grid import make_grid
+from fes_gym.simulate import Stepper, main, simulate, simulate_batch
 
 GOLDEN = sorted((DATA / "golden").glob("*.csv"))
 
@@ -47,14 +49,43 @@ def test_fast_path_matches_reference(subject, fatigue, rng):
     assert np.abs(fast.theta_deg - 90).max() > 5  # the protocol moved the leg
 
 
-def test_substep_lines_up_with_pulse_phases():
+def test_grid_lines_up_with_samples_pulses_and_calcium_phases():
     leg = load_subject("S6L")
-    assert substep_s(leg) == pytest.approx(0.01)  # divides 50 ms, tau_c = 20 ms, tau_c + tau_r = 30 ms
-    assert substep_s(leg, 0.005) == pytest.approx(0.005)
-    assert substep_s(leg, 0.004) == pytest.approx(0.002)
-    assert substep_s(leg, 0.001) == pytest.approx(0.001)
-    with pytest.raises(ValueError):
-        substep_s(leg, 1 / 3)
+    t = np.round(np.arange(0, 1.0 + 1e-9, 0.01), 10)
+    g = make_grid(leg, t)  # 20 Hz, 10 ms samples: every boundary a multiple of 10 ms, as the paper's grid
+    np.testing.assert_allclose(g.h_s, 0.01, rtol=1e-12)
+    assert g.n_pulses == 20 and list(g.sample_step[:3]) == [0, 1, 2]
+    assert np.all(make_grid(leg, t, max_substep_s=0.004).h_s == pytest.approx(0.01 / 3))
+    odd = replace(leg, frequency_hz=33.3)  # the period (30.03 ms) shares no step with tau_c, tau_r, samples
+    g = make_grid(odd, t)
+    k = np.arange(34)
+    marks = np.concatenate([t, k / 33.3, k / 33.3 + 0.020, k / 33.3 + 0.030])
+    marks = marks[marks <= 1.0 + 1e-9]
+    on_grid = np.abs(g.t_s[None, :] - marks[:, None]).min(axis=1)
+    assert on_grid.max() < 1e-9 and g.h_s.max() <= 0.01 + 1e-12
+    np.testing.assert_allclose(g.pulse_t_s, k[k / 33.3 < 1.0] / 33.3, atol=1e-9)
+    g = make_grid(leg, [0.0, 1 / 3])  # a sampling interval that is no whole number of ns is not refused
+    assert g.t_s[-1] == pytest.approx(1 / 3, abs=1e-9) and g.h_s.max() <= 0.01
+
+
+@pytest.mark.parametrize("frequency_hz", [20.0, 25.0, 33.3, 50.0])
+def test_any_frequency_fast_path_matches_reference(frequency_hz, rng):
+    leg = replace(load_subject("S7L"), frequency_hz=frequency_hz)
+    t, pw_q, pw_h = random_protocol(rng, duration_s=4.0)
+    fast = simulate(leg, t, pw_q, pw_h, fatigue=True)
+    ref = simulate(leg, t, pw_q, pw_h, fatigue=True, method="reference")
+    assert np.abs(fast.theta_deg - ref.theta_deg).max() <= 0.05
+    assert np.abs(fast.theta_deg - 90).max() > 5
+
+
+def test_step_api_at_an_odd_frequency_continues_like_one_simulation():
+    leg = replace(load_subject("S6L"), frequency_hz=33.3)
+    stepper = Stepper(leg, control_dt_s=0.05)
+    cmds = [300.0] * 12 + [0.0] * 8
+    angles = [stepper.state.theta_deg] + [stepper.step(q).theta_deg for q in cmds]
+    t = np.round(np.arange(0, 0.05 * len(cmds) + 1e-9, 0.05), 10)
+    whole = simulate(leg, t, np.array(cmds + [0.0]))
+    np.testing.assert_allclose(angles, whole.theta_deg, atol=1e-9)
 
 
 def test_step_api_continues_like_one_simulation():

@@ -22,13 +22,13 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
-from fes_gym.diagnose._kernels import passive_flex_torque
 from fes_gym.diagnose.effects import CANDIDATES, TruthInputs
 from fes_gym.diagnose.models import schedule, simulate_effects
 from fes_gym.io import write_protocol
 from fes_gym.model import LegParams
 from fes_gym.model.equations import recruitment
 from fes_gym.model.layout import FCM, QUAD
+from fes_gym.model.passive import passive_flex_torque
 from fes_gym.simulate import simulate
 
 FS_HZ = 100.0

@@ -3,36 +3,40 @@
 An *effect set* maps effect names to their parameters, e.g. ``{"fatigue": {"loss_rate_per_s": 0.02,
 "curvature": 1.4, "recovery_per_s": 0.02}}``; each effect of ``fes_gym.diagnose.effects`` turns its
 parameters into kernel inputs (a changed leg, a fitness model, a passive torque, a time shift, what the
-sensor adds), never into equations. ``simulate_effects`` runs a batch of effect sets with the compiled
-kernel of ``_kernels.py``.
+sensor adds), never into equations. ``simulate_effects`` runs a batch of effect sets with the simulator's
+compiled kernel (``fes_gym.kernels``, whose optional inputs carry what the nominal model leaves out).
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from fes_gym.diagnose._kernels import PASSIVE_LEN, run_batch
 from fes_gym.diagnose.effects import CANDIDATES, KernelInputs
 from fes_gym.diagnose.results import EffectSet
+from fes_gym.grid import Grid, make_grid
+from fes_gym.kernels import DELAY_H_S, DELAY_Q_S, MU_FLOOR, NOMINAL_EXTRA, PASSIVE, rk4_batch
 from fes_gym.model import LegParams
-from fes_gym.model.layout import HAM, MU_MIN
-from fes_gym.simulate import initial_state, pulse_commands, substep_s
+from fes_gym.model.layout import HAM, MU_MIN, MU_Q, THETA
+from fes_gym.simulate import initial_state
+
+RECORDED = np.array([THETA, MU_Q])  # the kernel's columns the diagnosis reads
 
 
 @dataclass(frozen=True)
 class Schedule:
-    """A recording's stimulation on the integration grid: one PW per pulse, substeps, sampling."""
+    """A recording's stimulation on the integration grid: one PW per pulse of the grid."""
 
     t_s: np.ndarray
-    h_s: float
-    spp: int
-    rec_every: int
-    n_steps: int
+    grid: Grid
     pw_q_pulses_us: np.ndarray
     pw_h_pulses_us: np.ndarray
+
+    @property
+    def h_s(self) -> float:
+        """The longest substep (the step of a uniform grid): a delay of n steps is n x h_s."""
+        return float(self.grid.h_s.max())
 
 
 FIT_STEP_S = 1e-2  # 4x SPEC's 2.5 ms RK4: within 0.013 deg of it (< 7 % of the noise), 4x as fast
@@ -41,23 +45,10 @@ SCORE_STEP_S = 5e-3  # within 0.003 deg: the step at which fitted models are sco
 
 def schedule(leg: LegParams, t_s: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray,
              max_step_s: float = FIT_STEP_S) -> Schedule:
-    """Pulses at t0 + k/f with the PW in force at that instant, as ``fes_gym.simulate`` delivers them;
-    the substep is the largest multiple of the simulator's that stays aligned and <= max_step_s."""
-    t = np.asarray(t_s, float)
-    dt = (t[-1] - t[0]) / (t.size - 1)
-    h = substep_s(leg, dt)
-    if max_step_s < h * (1 - 1e-9):
-        h /= math.ceil(h / max_step_s - 1e-9)  # any fraction of an aligned step is aligned
-    else:
-        aligned = [round(s / h) for m in (leg.quadriceps, leg.hamstrings) for s in (m.tau_c_s, m.tau_c_s + m.tau_r_s)]
-        aligned += [round(dt / h), round(1.0 / (leg.frequency_hz * h))]
-        h *= max(k for k in range(1, int(max_step_s / h + 1e-9) + 1) if all(a % k == 0 for a in aligned))
-    rec_every = round(dt / h)
-    n_steps = rec_every * (t.size - 1)
-    spp = round(1.0 / (leg.frequency_hz * h))
-    cq = pulse_commands(t, pw_q_us, 0, n_steps, spp, h)
-    ch = pulse_commands(t, pw_h_us, 0, n_steps, spp, h)
-    return Schedule(t, h, spp, rec_every, n_steps, cq, ch)
+    """Pulses at k/f from the first sample with the PW in force at that instant, as ``fes_gym.simulate``
+    delivers them, on the simulator's grid with substeps <= max_step_s."""
+    grid = make_grid(leg, t_s, max_substep_s=max_step_s)
+    return Schedule(np.asarray(t_s, float), grid, *grid.pulse_commands(pw_q_us, pw_h_us))
 
 
 def kernel_inputs(leg: LegParams, effects: EffectSet) -> KernelInputs:
@@ -68,34 +59,47 @@ def kernel_inputs(leg: LegParams, effects: EffectSet) -> KernelInputs:
     return k
 
 
-def simulate_effects(leg: LegParams, sched: Schedule, effect_sets: list[EffectSet],
-                     *, gains: np.ndarray | None = None, delay_steps: np.ndarray | None = None,
-                     passive: np.ndarray | None = None, p: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Knee angle (deg) and quadriceps fitness mu_q at the recording's samples, shape (B, n), one row per
-    effect set. ``gains``/``delay_steps``/``passive``/``p`` override the kernel inputs (the generator's forms)."""
-    n_b = len(effect_sets)
-    n_p = sched.pw_q_pulses_us.size
-    ps = np.empty((n_b, len(leg.to_array())))
-    pas = np.zeros((n_b, PASSIVE_LEN))
-    inputs = [kernel_inputs(leg, eff) for eff in effect_sets]
+def _kernel_arrays(leg: LegParams, inputs: list[KernelInputs]) -> tuple[np.ndarray, np.ndarray]:
+    """Per effect set, the flat parameters and the kernel's ``extra`` vector: its passive torque, and the
+    fitness held >= 0 (a fatigue of curvature < 1, its floor below 0, stops at 0: never a negative capacity)."""
+    ps = np.empty((len(inputs), len(leg.to_array())))
+    extra = np.tile(NOMINAL_EXTRA, (len(inputs), 1))
+    extra[:, MU_FLOOR] = 0.0
     for b, k in enumerate(inputs):
         ps[b] = k.leg.to_array(k.fatigue)
         if not k.hamstrings_fatigue:
             ps[b, HAM + MU_MIN] = 1.0  # the hamstrings' fitness stays at 1: only the quadriceps fatigues
-        pas[b] = k.passive
+        extra[b, PASSIVE:] = k.passive
+    return ps, extra
+
+
+def simulate_effects(leg: LegParams, sched: Schedule, effect_sets: list[EffectSet],
+                     *, gains: np.ndarray | None = None, delay_steps: np.ndarray | None = None,
+                     passive: np.ndarray | None = None, p: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Knee angle (deg) and quadriceps fitness mu_q at the recording's samples, shape (B, n), one row per
+    effect set, from the simulator's kernel (``fes_gym.kernels``). ``gains`` (quadriceps, per pulse) /
+    ``delay_steps`` (both muscles, in steps of ``sched.h_s``) / ``passive`` / ``p`` override the kernel
+    inputs (the generator's forms)."""
+    n_b = len(effect_sets)
+    inputs = [kernel_inputs(leg, eff) for eff in effect_sets]
+    ps, extra = _kernel_arrays(leg, inputs)
     if p is not None:
         ps = np.atleast_2d(p).copy()
     if passive is not None:
-        pas = np.zeros((n_b, PASSIVE_LEN))
+        extra[:, PASSIVE:] = 0.0
         given = np.atleast_2d(passive).astype(float)
-        pas[:, : given.shape[1]] = given
-    g = np.ones((n_b, n_p)) if gains is None else np.ascontiguousarray(np.atleast_2d(gains), float)
-    d = np.zeros(n_b, np.int64) if delay_steps is None else np.asarray(delay_steps, np.int64)
-    x0 = initial_state(leg, h_s=sched.h_s).x
-    n_rec = sched.t_s.size
-    out = np.empty((n_b, n_rec, 2))
-    run_batch(x0, sched.pw_q_pulses_us, sched.pw_h_pulses_us, g, d, sched.n_steps, sched.h_s, sched.spp,
-              ps, pas, sched.rec_every, out)
+        extra[:, PASSIVE: PASSIVE + given.shape[1]] = given
+    if delay_steps is not None:
+        extra[:, DELAY_Q_S] = extra[:, DELAY_H_S] = np.asarray(delay_steps, float) * sched.h_s
+    g = None
+    if gains is not None:
+        g = np.ones((n_b, sched.pw_q_pulses_us.size, 2))
+        g[:, :, 0] = np.atleast_2d(gains)
+    grid = sched.grid
+    out = np.empty((n_b, sched.t_s.size, 2))
+    rk4_batch(np.tile(initial_state(leg).x, (n_b, 1)), np.full((n_b, 2), -1.0), np.zeros((n_b, 2)), grid.t_s,
+              grid.h_s, grid.pulse_t_s, np.tile(sched.pw_q_pulses_us, (n_b, 1)), np.tile(sched.pw_h_pulses_us, (n_b, 1)),
+              ps, g, extra, grid.rec_at, RECORDED, out)
     theta = np.degrees(out[:, :, 0])
     for b, k in enumerate(inputs):
         if k.delay_s:

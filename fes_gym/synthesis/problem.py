@@ -12,11 +12,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fes_gym.grid import NS_PER_S, make_grid
 from fes_gym.kernels import N_REC
 from fes_gym.model import LegParams
 from fes_gym.model.layout import N_STATE, OMEGA, THETA
 from fes_gym.model.params import scale_quadriceps_fcm
-from fes_gym.simulate import SimState, _fatigue, initial_state, substep_s
+from fes_gym.simulate import GRID_CACHE_SIZE, SimState, _fatigue, initial_state
 from fes_gym.synthesis._kernels import perturbed_rollouts, rollout_checkpoints
 
 SAMPLE_DT_S = 0.01  # grid of the cost integrals (and of SPEC 5 files)
@@ -68,7 +69,7 @@ class PatternModel:
 
     ``muscles``: the stimulated muscles (QUADRICEPS, HAMSTRINGS); the others get PW 0 (not delivered).
     ``fcm_scale`` multiplies the quadriceps Fcm and Kcm (what fatigue does, SPEC 2), for online use.
-    The start state must lie on a pulse instant (MPC re-plans there).
+    Pulses fall at k/f on the start state's clock; a sample's PW holds for the pulses within it.
     """
 
     def __init__(self, leg: LegParams, n_samples: int, sample_s: float, *, muscles=(QUADRICEPS, HAMSTRINGS),
@@ -78,26 +79,23 @@ class PatternModel:
         self.sample_s = float(sample_s)
         self.muscles = tuple(muscles)
         self.pw_max_us = leg.pw_max_us
-        self.h_s = substep_s(leg, SAMPLE_DT_S, sample_s)  # the simulator's own step: same numbers as a replay
-        self.spp = round(1.0 / (leg.frequency_hz * self.h_s))
-        self.rec_every = round(SAMPLE_DT_S / self.h_s)
-        self.seg_steps = round(sample_s / self.h_s)
-        if self.seg_steps % self.spp or self.seg_steps % self.rec_every or abs(self.seg_steps * self.h_s - sample_s) > 1e-9:
-            raise ValueError(f"sample length {sample_s:g} s must be a whole number of pulse periods and of {SAMPLE_DT_S} s")
-        self.pps = self.seg_steps // self.spp
-        self.seg_rows = self.seg_steps // self.rec_every
+        self.seg_rows = round(sample_s / SAMPLE_DT_S)
+        if self.seg_rows < 1 or abs(self.seg_rows * SAMPLE_DT_S - sample_s) > 1e-9:
+            raise ValueError(f"sample length {sample_s:g} s must be a whole number of {SAMPLE_DT_S} s")
         self.n_rows = self.n_samples * self.seg_rows + 1
         self.t_s = np.arange(self.n_rows) * SAMPLE_DT_S
+        self._seg_row = np.arange(self.n_samples + 1, dtype=np.int64) * self.seg_rows
         self.p = leg.to_array(_fatigue(fatigue))
+        self._grids: dict[int, tuple] = {}
         self.set_fcm_scale(fcm_scale)
-        self.set_state(initial_state(leg, h_s=self.h_s) if state is None else state)
+        self.set_state(initial_state(leg) if state is None else state)
         n_m = len(self.muscles)
         self.n_vars = n_m * self.n_samples
         self._var_muscle = np.repeat(np.asarray(self.muscles, np.int64), self.n_samples)
         self._var_seg = np.tile(np.arange(self.n_samples, dtype=np.int64), n_m)
         self._rec = np.empty((self.n_rows, N_REC))
         self._cx = np.empty((self.n_samples, N_STATE))
-        self._csince = np.empty((self.n_samples, 2), np.int64)
+        self._csince = np.empty((self.n_samples, 2))
         self._calpha = np.empty((self.n_samples, 2))
         self._out = np.empty((self.n_vars, self.n_rows, N_REC))
 
@@ -106,15 +104,25 @@ class PatternModel:
         return self.n_samples * self.sample_s
 
     def set_state(self, state: SimState) -> None:
-        """Start from a simulator state (any substep), which must lie on a pulse instant."""
-        pulses = state.t_s * self.leg.frequency_hz
-        if abs(pulses - round(pulses)) > 1e-6:
-            raise ValueError(f"a pattern must start on a pulse instant, not at t = {state.t_s:g} s")
-        # since-last-pulse counters are in the state's substeps; at a pulse instant they are whole here
-        since = np.where(state.since_steps >= 0, np.round(state.since_steps * state.h_s / self.h_s), -1)
+        """Start from a simulator state (any time: the grid follows the pulse train's phase there)."""
         self.x0 = state.x.copy()
-        self.since0 = since.astype(np.int64)
+        self.since0 = state.since_s.copy()
         self.alpha0 = state.alpha.copy()
+        self.grid, self._seg_step, self._seg_pulse, self._pulse_seg = self._grid_at(state.t_ns)
+
+    def _grid_at(self, t_ns: int) -> tuple:
+        """The horizon's grid from t_ns, with each segment's first step and pulse and each pulse's segment;
+        the same for every start at the same phase of the pulse period (MPC re-plans there)."""
+        period_ns = NS_PER_S / self.leg.frequency_hz
+        key = t_ns % round(period_ns) if abs(period_ns - round(period_ns)) < 1e-6 else t_ns
+        if key not in self._grids:
+            if len(self._grids) >= GRID_CACHE_SIZE:
+                self._grids.clear()
+            grid = make_grid(self.leg, self.t_s, t0_ns=t_ns)
+            seg_ns = grid.sample_ns[:: self.seg_rows]
+            self._grids[key] = (grid, grid.sample_step[:: self.seg_rows].copy(), np.searchsorted(grid.pulse_ns, seg_ns),
+                                np.searchsorted(seg_ns, grid.pulse_ns, side="right") - 1)
+        return self._grids[key]
 
     def set_fcm_scale(self, scale: float) -> None:
         scale_quadriceps_fcm(self.p, self.leg.to_array(), scale)
@@ -130,19 +138,20 @@ class PatternModel:
 
     def _pulses(self, z):
         pw_q, pw_h = self.samples_us(z)
-        return np.repeat(pw_q, self.pps), np.repeat(pw_h, self.pps)
+        return pw_q[self._pulse_seg], pw_h[self._pulse_seg]
 
     def evaluate(self, z: np.ndarray, *, with_gradient: bool = True, fd_step: float = FD_STEP) -> Evaluation:
         z = np.clip(np.asarray(z, float), 0.0, 1.0)
         pq, ph = self._pulses(z)
-        rollout_checkpoints(self.x0, self.since0, self.alpha0, pq, ph, self.h_s, self.spp, self.p, self.rec_every,
-                            self.seg_steps, self.n_samples, self._rec, self._cx, self._csince, self._calpha)
+        g = self.grid
+        rollout_checkpoints(self.x0, self.since0, self.alpha0, pq, ph, g.t_s, g.h_s, g.pulse_t_s, self.p, g.rec_at,
+                            self._seg_step, self._rec, self._cx, self._csince, self._calpha)
         ev = Evaluation(z, Trajectories.from_rec(self.t_s, self._rec))
         if with_gradient:
             dz = np.where(z + fd_step <= 1.0, fd_step, -fd_step)
             perturbed_rollouts(self._cx, self._csince, self._calpha, pq, ph, self._var_muscle, self._var_seg,
-                               dz * self.pw_max_us, self.h_s, self.spp, self.p, self.rec_every, self.seg_steps,
-                               self.n_samples, self._rec, self._out)
+                               dz * self.pw_max_us, g.t_s, g.h_s, g.pulse_t_s, self.p, g.rec_at, self._seg_step,
+                               self._seg_pulse, self._seg_row, self._rec, self._out)
             ev.perturbed = Trajectories.from_rec(self.t_s, self._out)
             ev.dz = dz
         return ev

@@ -13,8 +13,8 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from fes_gym.diagnose._kernels import PASSIVE_LEN
 from fes_gym.model import FatigueParams, LegParams, MuscleParams
+from fes_gym.model.passive import PASSIVE_LEN
 
 if TYPE_CHECKING:
     from fes_gym.diagnose.results import Fit

@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from fes_gym.diagnose._kernels import (
+from fes_gym.diagnose.effects.base import Effect, KernelInputs, TruthInputs
+from fes_gym.model.passive import (
     PASSIVE_CUBIC,
     PASSIVE_EXP,
     PASSIVE_MIX,
@@ -14,7 +15,6 @@ from fes_gym.diagnose._kernels import (
     PASSIVE_SINH,
     passive_flex_torque,
 )
-from fes_gym.diagnose.effects.base import Effect, KernelInputs, TruthInputs
 
 FORM_IDS = {"exponential": PASSIVE_EXP, "sinh": PASSIVE_SINH, "cubic": PASSIVE_CUBIC}
 
