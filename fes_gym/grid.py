@@ -21,7 +21,9 @@ from numba import njit
 
 from fes_gym.model import LegParams
 
-MAX_SUBSTEP_S = 10e-3  # pulse-aligned RK4: <= 0.016 deg from LSODA on random protocols (tests, bench); 5 ms gives 0.003 deg at half the speed
+# pulse-aligned RK4 at 10 ms: <= 0.016 deg from LSODA on random protocols (tests, bench); 5 ms gives 0.003 deg
+# at half the speed
+MAX_SUBSTEP_S = 10e-3
 NS_PER_S = 1_000_000_000
 
 

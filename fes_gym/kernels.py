@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit, prange
 
 from fes_gym.model.equations import calcium_phase, derivatives, recruitment
-from fes_gym.model.layout import FCM, HAM, J, KCM, MU_H, MU_Q, N_STATE, OMEGA, QUAD, THETA
+from fes_gym.model.layout import FCM, HAM, KCM, MU_H, MU_Q, N_STATE, OMEGA, QUAD, THETA, J
 from fes_gym.model.passive import PASSIVE_LEN, passive_flex_torque
 
 N_REC = N_STATE + 2  # recorded row: the state, then alpha_q, alpha_h

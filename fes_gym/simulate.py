@@ -26,7 +26,22 @@ from fes_gym.kernels import N_REC, REC_ALL, rk4_batch, rk4_hold, rk4_run
 from fes_gym.model import FREQUENCY_RANGE_HZ, PW_RECORDED_LIMIT_US, FatigueParams, LegParams
 from fes_gym.model.equations import calcium_phase, derivatives, recruitment, rest_strain
 from fes_gym.model.layout import (
-    ARM, EPSC_H, EPSC_Q, FC_H, FC_Q, HAM, KC_H, KC_Q, MU_H, MU_Q, N_STATE, OMEGA, QUAD, TAU_C, TAU_R, THETA,
+    ARM,
+    EPSC_H,
+    EPSC_Q,
+    FC_H,
+    FC_Q,
+    HAM,
+    KC_H,
+    KC_Q,
+    MU_H,
+    MU_Q,
+    N_STATE,
+    OMEGA,
+    QUAD,
+    TAU_C,
+    TAU_R,
+    THETA,
 )
 from fes_gym.plotting import plot_simulation
 from fes_gym.subjects import load_subject
@@ -354,7 +369,8 @@ def simulate_batch(
     n_rec = int(round(duration_s / sample_dt_s)) + 1
     grid = make_grid(leg_list[0], np.arange(n_rec) * sample_dt_s)
     if pq.shape[1] < grid.n_pulses:
-        raise ValueError(f"{duration_s:g} s at {leg_list[0].frequency_hz:g} Hz needs {grid.n_pulses} pulses per row, got {pq.shape[1]}")
+        raise ValueError(f"{duration_s:g} s at {leg_list[0].frequency_hz:g} Hz needs {grid.n_pulses} pulses per row, "
+                         f"got {pq.shape[1]}")
     fat = _fatigue(fatigue)
     x = np.stack([initial_state(leg).x for leg in leg_list])
     since = np.full((n_b, 2), -1.0)
@@ -400,10 +416,12 @@ def _parser() -> ArgumentParser:
         description="Simulate a SPEC 5 stimulation protocol and write it back with the knee angle and muscle forces.",
     )
     parser.add_argument("protocol", help="SPEC 5 CSV: time_s, pw_quadriceps_us[, pw_hamstrings_us]")
-    parser.add_argument("--subject", help="leg name (S6L S7L S9R S9L S10R) or leg .toml file; default: the file's '# subject:'")
+    parser.add_argument("--subject", help="leg name (S6L S7L S9R S9L S10R) or leg .toml file; "
+                                          "default: the file's '# subject:'")
     parser.add_argument("--fcm", help="quadriceps Fcm: first (default), updated, or N; default: the file's '# fcm:'")
     parser.add_argument("--fatigue", action=argparse.BooleanOptionalAction, default=None,
-                        help="time-varying Fcm (SPEC 2 fitness model, defaults); default: the file's '# fatigue:' (off if absent)")
+                        help="time-varying Fcm (SPEC 2 fitness model, defaults); "
+                             "default: the file's '# fatigue:' (off if absent)")
     parser.add_argument("--method", choices=("fast", "reference"), default="fast", help="integrator (default fast)")
     parser.add_argument("--out", required=True, help="output CSV")
     parser.add_argument("--plot", help="also save a PNG figure here")

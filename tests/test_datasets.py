@@ -10,8 +10,8 @@ import pytest
 import scipy.io
 
 from fes_gym.datasets import READERS, ema, reader
-from fes_gym.io import read_protocol
 from fes_gym.grid import make_grid
+from fes_gym.io import read_protocol
 from fes_gym.subjects import load_subject
 
 

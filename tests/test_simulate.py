@@ -7,11 +7,11 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
 from conftest import DATA, random_protocol
+
 from fes_gym import SUBJECTS, load_subject
-from fes_gym.io import read_protocol, write_protocol
 from fes_gym.grid import make_grid
+from fes_gym.io import read_protocol, write_protocol
 from fes_gym.simulate import Stepper, main, simulate, simulate_batch
 
 GOLDEN = sorted((DATA / "golden").glob("*.csv"))
@@ -200,9 +200,12 @@ BAD_FILES = {
     "no_header": ("0.00,0,0\n0.01,0,0\n", "no header row"),
     "unsorted": ("time_s,pw_quadriceps_us\n0.00,0\n0.02,0\n0.01,0\n", ":4:1 (time_s): time 0.01 s is not after"),
     "non_uniform": ("time_s,pw_quadriceps_us\n0.00,0\n0.01,0\n0.03,0\n", ":4:1 (time_s): step 0.02 s differs"),
-    "nan": ("time_s,pw_quadriceps_us,pw_hamstrings_us\n0.00,0,0\n0.01,nan,0\n", ":3:2 (pw_quadriceps_us): 'nan' is not a finite"),
-    "negative_pw": ("time_s,pw_quadriceps_us,pw_hamstrings_us\n0.00,0,0\n0.01,0,-5\n", ":3:3 (pw_hamstrings_us): negative pulse width"),
-    "pw_above_max": ("# subject: S6L\ntime_s,pw_quadriceps_us\n0.00,0\n0.01,421\n", ":4:2 (pw_quadriceps_us): pulse width 421 us exceeds PW_max = 420 us"),
+    "nan": ("time_s,pw_quadriceps_us,pw_hamstrings_us\n0.00,0,0\n0.01,nan,0\n",
+            ":3:2 (pw_quadriceps_us): 'nan' is not a finite"),
+    "negative_pw": ("time_s,pw_quadriceps_us,pw_hamstrings_us\n0.00,0,0\n0.01,0,-5\n",
+                    ":3:3 (pw_hamstrings_us): negative pulse width"),
+    "pw_above_max": ("# subject: S6L\ntime_s,pw_quadriceps_us\n0.00,0\n0.01,421\n",
+                     ":4:2 (pw_quadriceps_us): pulse width 421 us exceeds PW_max = 420 us"),
     "unknown_column": ("time_s,pw_quadriceps_us,stim_freq\n0.00,0,20\n0.01,0,20\n", ":1:3: unknown column 'stim_freq'"),
 }
 
@@ -230,12 +233,14 @@ def test_cli_process_exit_code_and_usage_errors(tmp_path):
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert done.stderr.strip().count("\n") == 0 and "exceeds PW_max" in done.stderr
     src.write_text("time_s,pw_quadriceps_us\n0.00,0\n0.01,300\n")
-    done = subprocess.run(cmd[:4] + ["--subject", "S99X", "--out", str(tmp_path / "o.csv")], capture_output=True, text=True)
+    cmd = cmd[:4] + ["--subject", "S99X", "--out", str(tmp_path / "o.csv")]
+    done = subprocess.run(cmd, capture_output=True, text=True)
     assert done.returncode == 2 and "unknown subject 'S99X'" in done.stderr and "S6L" in done.stderr
     assert not (tmp_path / "o.csv").exists()
 
 
-@pytest.mark.parametrize("target, expected", [("missing/o.csv", "output folder of"), (".", "is a folder, not a file name")])
+@pytest.mark.parametrize("target, expected",
+                         [("missing/o.csv", "output folder of"), (".", "is a folder, not a file name")])
 def test_cli_refuses_unusable_output_before_simulating(target, expected, tmp_path, capsys, monkeypatch):
     from fes_gym.cli import run
 

@@ -71,7 +71,7 @@ def test_user_leg_file_with_overrides(tmp_path):
         (GOOD + "fcm_n = 3\n", "unknown key 'quadriceps.fcm_n'"),
         (GOOD.replace("mass_kg", "weight_kg"), "unknown key 'weight_kg'"),
         (GOOD.replace("height_m", "frequency_hz = 5\nheight_m"), "key 'frequency_hz' = 5: must be in [10, 100] Hz"),
-        (GOOD.replace("height_m", "frequency_hz = 120.0\nheight_m"), "key 'frequency_hz' = 120.0: must be in [10, 100] Hz"),
+        (GOOD.replace("height_m", "frequency_hz = 120.0\nheight_m"), "'frequency_hz' = 120.0: must be in [10, 100] Hz"),
         (GOOD.replace("height_m", "pw_scale_us = 0\nheight_m"), "key 'pw_scale_us' = 0: must be in (0, 1000] us"),
         (GOOD + "c3 = 1.5\n", "key 'quadriceps.c3' = 1.5: must be in (0, 1)"),
         (GOOD + "fcm_first_n = 1\n", "not valid TOML"),

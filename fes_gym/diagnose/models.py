@@ -97,9 +97,9 @@ def simulate_effects(leg: LegParams, sched: Schedule, effect_sets: list[EffectSe
         g[:, :, 0] = np.atleast_2d(gains)
     grid = sched.grid
     out = np.empty((n_b, sched.t_s.size, 2))
+    pw_q, pw_h = (np.tile(pw, (n_b, 1)) for pw in (sched.pw_q_pulses_us, sched.pw_h_pulses_us))
     rk4_batch(np.tile(initial_state(leg).x, (n_b, 1)), np.full((n_b, 2), -1.0), np.zeros((n_b, 2)), grid.t_s,
-              grid.h_s, grid.pulse_t_s, np.tile(sched.pw_q_pulses_us, (n_b, 1)), np.tile(sched.pw_h_pulses_us, (n_b, 1)),
-              ps, g, extra, grid.rec_at, RECORDED, out)
+              grid.h_s, grid.pulse_t_s, pw_q, pw_h, ps, g, extra, grid.rec_at, RECORDED, out)
     theta = np.degrees(out[:, :, 0])
     for b, k in enumerate(inputs):
         if k.delay_s:

@@ -1,8 +1,14 @@
 """Pure physics of the knee-FES model (no Gymnasium, no I/O)."""
 
 from fes_gym.model.params import (
-    FREQUENCY_RANGE_HZ, PW_RECORDED_LIMIT_US, PW_SAFETY_LIMIT_US, PW_SCALE_US, FatigueParams, LegParams,
-    MuscleParams, anthropometric_leg,
+    FREQUENCY_RANGE_HZ,
+    PW_RECORDED_LIMIT_US,
+    PW_SAFETY_LIMIT_US,
+    PW_SCALE_US,
+    FatigueParams,
+    LegParams,
+    MuscleParams,
+    anthropometric_leg,
 )
 
 __all__ = ["FREQUENCY_RANGE_HZ", "PW_RECORDED_LIMIT_US", "PW_SAFETY_LIMIT_US", "PW_SCALE_US", "FatigueParams",

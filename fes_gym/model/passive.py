@@ -14,7 +14,8 @@ from fes_gym.model.layout import THETA0
 PASSIVE_REF_RAD = math.radians(60.0)  # passive torque sizes are quoted at 60 deg of extension from rest
 PASSIVE_SINH = 0.0  # odd in theta_r, linear near rest, exponential toward both ends
 PASSIVE_EXP = 1.0  # one-sided exponential toward full extension
-PASSIVE_MIX = 2.0  # shape s in [-1, 1]: s >= 0 (1 - s) x sinh + s x one-sided exponential; s < 0 (1 + s) x sinh - s x cubic
+# shape s in [-1, 1]: s >= 0 (1 - s) x sinh + s x one-sided exponential; s < 0 (1 + s) x sinh - s x cubic
+PASSIVE_MIX = 2.0
 PASSIVE_CUBIC = 3.0  # size x (theta_r / 60 deg)^3: a symmetric stiffening with no linear part at rest
 PASSIVE_LEN = 4  # (form, size at 60 deg, width rad, shape)
 
