@@ -293,3 +293,18 @@ def test_record_video_writes_an_episode(tmp_path):
     env.close()
     videos = list((tmp_path / "videos").glob("*.mp4"))
     assert len(videos) == 1 and videos[0].stat().st_size > 5_000
+
+
+@pytest.mark.parametrize("frequency_hz", [33.3, 50.0])
+def test_any_stimulation_frequency_steps_like_the_simulator(frequency_hz):
+    """A 50 ms control interval at 33.3 Hz holds one or two pulses: the env's angle is the simulator's."""
+    from dataclasses import replace
+
+    env = KneeFESEnv(subject=replace(load_subject("S6L"), frequency_hz=frequency_hz))
+    env.reset(seed=0)
+    actions = np.linspace(-0.2, 0.8, 24)
+    angles = [env.step(np.array([a, -1.0], np.float32))[4]["theta_deg"] for a in actions]
+    t = np.round(np.arange(0.0, 0.05 * (actions.size + 1) - 1e-9, 0.05), 10)
+    pw = np.append((actions + 1.0) / 2.0 * env.pw_max_us, 0.0)
+    sim = simulate(env.leg, t, pw)
+    np.testing.assert_allclose(angles, sim.theta_deg[1:], atol=1e-9)

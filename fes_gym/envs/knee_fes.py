@@ -137,7 +137,7 @@ class KneeFESEnv(gym.Env):
       that cannot reach the references).
     - ``muscles``: ``both`` or ``quadriceps`` (the reduced system; the hamstrings get no stimulation).
     - ``w_err, w_q, w_h, w_co``: cost weights (>= 0). ``obs_noise_deg``: s.d. of Gaussian noise on the
-      measured angle (deg). ``control_dt``: control interval (s), a whole number of pulse periods.
+      measured angle (deg). ``control_dt``: control interval (s), at least one pulse period.
     - ``observe``: ``partial`` (measurable quantities) or ``full`` (adds the hidden muscle states).
     - ``render_mode``: ``None`` or ``"rgb_array"`` (the leg, its reference and the two PW bars).
 
@@ -424,12 +424,14 @@ def _fatigue_params(fatigue) -> FatigueParams | None:
 
 
 def _control_dt(control_dt, leg: LegParams) -> float:
+    """At least one pulse per control interval; a whole number of pulse periods kept exact (any frequency:
+    the simulator's grid follows the pulses wherever the intervals fall)."""
     period_s = 1.0 / leg.frequency_hz
     pulses = control_dt / period_s if isinstance(control_dt, (int, float)) and not isinstance(control_dt, bool) else 0.0
-    if not (pulses >= 1.0 - 1e-9 and abs(pulses - round(pulses)) < 1e-6):
-        raise ValueError(f"{ENV_ID}: invalid control_dt {control_dt!r}; allowed values: whole multiples of "
-                         f"the pulse period {period_s:g} s (e.g. 0.05, 0.1)")
-    return round(pulses) * period_s
+    if not pulses >= 1.0 - 1e-9:
+        raise ValueError(f"{ENV_ID}: invalid control_dt {control_dt!r}; allowed values: at least one pulse period "
+                         f"{period_s:g} s (e.g. 0.05, 0.1)")
+    return round(pulses) * period_s if abs(pulses - round(pulses)) < 1e-6 else float(control_dt)
 
 
 def _randomize_options(randomize, leg: LegParams) -> tuple[list[LegParams], float, str] | None:
