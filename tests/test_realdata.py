@@ -121,7 +121,10 @@ def test_session_end_to_end(tmp_path):
     assert all(r[k] is not None for r in rows for k in keys)
     assert doc["identification"]["nrmsd_pct"] < 5.0 and doc["identification"]["hammerstein_nrmsd_pct"] < 20.0
     readme = (out / "README.md").read_text()
-    assert "python -m fes_gym.realdata" in readme and "2019-07-02_094500_pid" in readme
+    assert "python -m fes_gym.realdata" in readme and "2019-07-02_094500_pid" in readme and "## Targets" in readme
+    held = {t["target"]: t["holds"] for t in doc["summary"]["targets"]}
+    assert held["the whole session in <= 20 min"]
+    assert held["identification NRMSD <= 5 % on every recruitment-curve trial"]
     assert (out / "trials.png").stat().st_size > 0 and json.loads((out / "identify.json").read_text())["parameters"]
 
 

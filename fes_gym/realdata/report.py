@@ -49,10 +49,16 @@ def summary(rows: list[dict]) -> dict:
     loses = {other: [r["trial"] for r in rows if r[f"{other}_nrmsd_pct"] is not None
                      and r[f"{other}_nrmsd_pct"] < r["forecast_nrmsd_pct"]]
              for other in ("never_moving", "seed_remedy", "hammerstein", "no_update")}
-    named = [r for r in rows if r["effects"] and r["effects"][0]["effect"] != "none"]
+    named = _named(rows)
     rises = [r["trial"] for r in named if r["heldout_corrected_nrmsd_pct"] > r["heldout_nominal_nrmsd_pct"]]
     return {"median": med, "forecast_loses_to": loses, "trials_with_effects": len(named),
-            "heldout_rises_where_named": rises}
+            "trials_with_physics": sum(r["effects"][0]["effect"] != "none" for r in rows),
+            "heldout_rises_where_named": rises, "unexplained": [r["trial"] for r in rows if r["unexplained"]]}
+
+
+def _named(rows: list[dict]) -> list[dict]:
+    """The trials where the diagnosis names any effect (physics or measurement)."""
+    return [r for r in rows if any(e["effect"] != "none" for e in r["effects"])]
 
 
 def _figures(session: dict, out: Path) -> list[str]:
@@ -132,7 +138,7 @@ def _identification_md(ident, ham) -> list[str]:
 def targets(session: dict, rows: list[dict], summ: dict) -> list[dict]:
     """The session targets (identification, forecast, held-out correction, run time): measured, and whether held."""
     med = summ["median"]
-    named = [r for r in rows if r["effects"] and r["effects"][0]["effect"] != "none"]
+    named = _named(rows)
     fell = [r for r in named if r["heldout_corrected_nrmsd_pct"] <= 0.9 * r["heldout_nominal_nrmsd_pct"]]
     worst_ident = max(session["ident"].per_recording_nrmsd_pct.values())
     return [
@@ -197,6 +203,12 @@ def readme(session: dict, rows: list[dict], summ: dict, command: str) -> str:
     for other, names in summ["forecast_loses_to"].items():
         lines.append(f"- to the {LABELS[other]}: {len(names)} of {len(rows)} trials"
                      + (f" ({', '.join(names)})" if names else "") + ".")
+    lines.append(f"- its own form: even the capacity refitted on each trial itself (in-sample, one parameter) leaves a "
+                 f"median {_fmt(med['in_sample_capacity_nrmsd_pct'])} %; no update of the capacity alone can "
+                 "forecast better than that.")
+    lines.append(f"- the diagnosis names physics on {summ['trials_with_physics']} of {len(rows)} trials, and leaves "
+                 f"structure above the noise that its vocabulary does not explain on {len(summ['unexplained'])} of "
+                 f"{len(rows)} (`unexplained` in session.json).")
     if summ["heldout_rises_where_named"]:
         lines.append("- the held-out NRMSD rises after the correction on "
                      + ", ".join(summ["heldout_rises_where_named"]) + ".")
