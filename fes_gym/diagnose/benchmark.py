@@ -96,9 +96,9 @@ def run_case(spec: dict, work: Path) -> dict:
     csv = work / f"case_{spec['seed']}.csv"
     write_case(case, csv, work / "truth" / f"case_{spec['seed']}.json")
     rec = read_protocol(csv)  # the diagnosis sees the file only
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU time of this one-thread process: what other jobs on the machine do not change
     d = diagnose(leg, rec.t_s, rec.pw_q_us, rec.pw_h_us, rec.knee_angle_deg)
-    elapsed = time.perf_counter() - t0
+    elapsed = time.process_time() - t0
     dj = d.to_json()
     truth = case.truth
     true_set = [e["effect"] for e in truth["effects"]]
@@ -212,11 +212,11 @@ def _findings0(rows: list[dict]) -> list[Finding]:
                 f"{sum(bool(r.get('ambiguous_with')) for r in rows)}/{len(rows)}"),
         Finding("measurement filter read from the noise (zero_phase / causal / none)",
                 _pct(np.mean([r["filter"] == r["filter_found"] for r in rows]))),
-        Finding("time per 90 s recording: median, max", f"{np.median(t90):.1f} s, {np.max(t90):.1f} s", "<= 15 s",
+        Finding("CPU time per 90 s recording: median, max", f"{np.median(t90):.1f} s, {np.max(t90):.1f} s", "<= 15 s",
                 bool(np.max(t90) <= 15.0)),
     ]
     if t30:
-        out.append(Finding("time per 30 s recording: median, max", f"{np.median(t30):.1f} s, {np.max(t30):.1f} s"))
+        out.append(Finding("CPU time per 30 s recording: median, max", f"{np.median(t30):.1f} s, {np.max(t30):.1f} s"))
     return out
 
 
@@ -244,7 +244,8 @@ def markdown(rows: list[dict], found: list[Finding], command: str, figure: str =
     short = {"none": "none"} | {name: e.short for name, e in CANDIDATES.items()}
     lines = [
         "# Diagnosis benchmark (concealed effects)", "",
-        f"Made by `{command}` (one numba thread; wall time per case in the table). Recordings from "
+        f"Made by `{command}` (one numba thread; CPU time per case in the table, which other jobs on the "
+        "machine do not change). Recordings from "
         "`fes_gym.diagnose.generator`: random quadriceps pulse trains (150-420 us), all five legs, "
         "sensor noise 0.2-0.5 deg, 100 Hz, 4th-order 30 Hz Butterworth (forward-backward; every 4th "
         "recording causal, every 7th unfiltered), every 3rd with hamstring bursts in the quadriceps' rests; "

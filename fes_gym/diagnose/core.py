@@ -194,6 +194,29 @@ def _caveats(chosen: tuple[str, ...], ranked: list[str], ambiguous: list[str], p
     return text
 
 
+def _physics(chosen: tuple[str, ...]) -> bool:
+    return any(CANDIDATES[e].kind == PHYSICS for e in chosen)
+
+
+def _against_slow_noise(prob: Problem, fits: dict[tuple[str, ...], Fit], chosen: tuple[str, ...], factor: float,
+                        noise_rms_deg: float) -> tuple[str, ...]:
+    """The rests hold slow residual beyond white noise: either the noise is coloured or the model errs there
+    too. Chosen again with chi^2 in that slow variance: if no physics is then needed, the noise explains the
+    mismatch (that answer, judged so, is kept); if physics still is, the model's error is real and the first
+    answer stands (scores as they were)."""
+    before = {k: f.score for k, f in fits.items()}
+    var = prob.var_white
+    _rescore(prob, fits, factor)
+    again = _select(prob, fits, sorted(prob.candidates, key=lambda e: fits[(e,)].score), noise_rms_deg)
+    if not _physics(again):
+        return again
+    _rescore(prob, fits, 1.0 / factor)
+    prob.var_white = var
+    for k, s in before.items():
+        fits[k].score = s
+    return chosen
+
+
 def _rescore(prob: Problem, fits: dict[tuple[str, ...], Fit], factor: float) -> None:
     """Count chi^2 in units ``factor`` x larger: the fits' scores and every later fit's (``prob.var_white``)."""
     for f in fits.values():
@@ -201,14 +224,13 @@ def _rescore(prob: Problem, fits: dict[tuple[str, ...], Fit], factor: float) -> 
     prob.var_white *= factor
 
 
-def _unexplained(prob: Problem, final: Fit, noise, colour: float) -> bool:
-    """Whether structure above the noise remains after the correction (slow structure against the slow
-    noise the rests show when it is coloured)."""
+def _unexplained(prob: Problem, final: Fit, noise, slow_noise_factor: float) -> bool:
+    """Whether structure above the noise remains after the correction (slow structure against
+    ``slow_noise_factor`` x the smoothed white noise: the slow noise the rests show when it is coloured)."""
     rc = prob.measured - final.theta_deg
     smooth_rms = float(np.sqrt(np.mean(lowpass(rc, noise.fs_hz) ** 2)))
     return bool(np.sqrt(np.mean(rc**2)) > UNEXPLAINED_RMS_RATIO * noise.rms_deg
-                or smooth_rms > UNEXPLAINED_SMOOTH_RATIO * noise.smoothed_deg(2.0) * (colour if colour > COLOURED_RATIO
-                                                                                      else 1.0))
+                or smooth_rms > UNEXPLAINED_SMOOTH_RATIO * noise.smoothed_deg(2.0) * slow_noise_factor)
 
 
 def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
@@ -230,17 +252,17 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
     for e in prob.candidates:
         fits[(e,)] = fit_effects(prob, (e,))
     singles = sorted(prob.candidates, key=lambda e: fits[(e,)].score)
-    colour = slow_noise_ratio(t, meas - fits[(singles[0],)].theta_deg, pw_q, pw_h, noise)
-    if colour > COLOURED_RATIO:
-        _rescore(prob, fits, colour**2)
-        singles = sorted(prob.candidates, key=lambda e: fits[(e,)].score)
     chosen = _select(prob, fits, singles, noise.rms_deg)
+    colour = slow_noise_ratio(t, meas - fits[(singles[0],)].theta_deg, pw_q, pw_h, noise)
+    if colour > COLOURED_RATIO and _physics(chosen):
+        chosen = _against_slow_noise(prob, fits, chosen, colour**2, noise.rms_deg)
+    coloured = colour > COLOURED_RATIO and not _physics(chosen)  # the slow residual is the sensor's noise
     final = fits[chosen]
     ssr = {k: f.ssr_deg2 for k, f in fits.items()}
     mismatch = max(ssr[()] - prob.n * noise.rms_deg**2, 1e-9)
     shares = _shares_pct(ssr, chosen, mismatch) if chosen else {}
     ranked = sorted(chosen, key=lambda e: -shares[e])
-    unexplained = _unexplained(prob, final, noise, colour)
+    unexplained = _unexplained(prob, final, noise, colour if coloured else 1.0)
 
     sig = signature(t, pw_q, meas, nominal_run, leg)
     sig_text = describe_signature(sig)
@@ -255,7 +277,7 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
                  and CANDIDATES[chosen[0]].kind == PHYSICS and chi2[(e,)] - chi2[chosen] < AMBIGUOUS_GAIN]
     explanation = (explain(ranked, final, leg, sig_text, unexplained, res_sig, remaining)
                    + _caveats(chosen, ranked, ambiguous, prob, final) + pre_words)
-    if colour > COLOURED_RATIO:
+    if coloured:
         explanation += (f" The rests hold {colour:.1f}x the slow residual that white sensor noise leaves: the sensor's "
                         "noise is coloured (low-frequency), and a model is judged against it.")
     r_base = meas - fits[()].theta_deg  # the nominal model seen through the sensor (its lag, if any)

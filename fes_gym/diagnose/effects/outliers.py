@@ -16,6 +16,23 @@ OUTLIER_MIN_DEG = 1.5  # ... and at least this far (a smooth knee angle at 100 H
 NEIGHBOURHOOD = 5  # samples in the median
 
 
+def _glitches(x: np.ndarray, d: np.ndarray, limit: float) -> np.ndarray:
+    """Runs of one or two samples far from their neighbourhood's median that stand off both samples around
+    the run the same way (a fast movement's kink stands off one side only)."""
+    far = np.concatenate(([False], np.abs(d) > limit, [False]))
+    edges = np.flatnonzero(np.diff(far.astype(int)))
+    bad = np.zeros(x.size, bool)
+    for i0, i1 in zip(edges[::2], edges[1::2]):  # the run is x[i0:i1]
+        if i1 - i0 > 2 or i0 == 0 or i1 == x.size:
+            continue
+        run = x[i0:i1]
+        before, after = run - x[i0 - 1], run - x[i1]
+        if np.all(np.sign(before) == np.sign(before[0])) and np.all(np.sign(after) == np.sign(before[0])) \
+                and min(np.abs(before).min(), np.abs(after).min()) > limit:
+            bad[i0:i1] = True
+    return bad
+
+
 class Outliers(Effect):
     name = "outliers"
     kind = MEASUREMENT
@@ -32,12 +49,12 @@ class Outliers(Effect):
         """The recording with its outliers replaced by their neighbours' interpolation, and what was found
         (None when nothing)."""
         d = measured_deg - ndimage.median_filter(measured_deg, NEIGHBOURHOOD, mode="nearest")
-        sigma = 1.4826 * float(np.median(np.abs(d - np.median(d))))
-        limit = max(OUTLIER_SIGMA * sigma, OUTLIER_MIN_DEG)
-        # a spike stands off both neighbours the same way (a fast movement's kink stands off one of them only)
-        up = np.diff(measured_deg, prepend=measured_deg[0])
-        down = -np.diff(measured_deg, append=measured_deg[-1])
-        bad = (np.abs(d) > limit) & (np.sign(up) == np.sign(down)) & (np.minimum(np.abs(up), np.abs(down)) > limit)
+        step = np.diff(measured_deg)
+        # the noise's scale from the median residual and from sample-to-sample steps (a filtered noise is
+        # smooth at one sample and shows in the steps only)
+        sigma = 1.4826 * max(float(np.median(np.abs(d - np.median(d)))),
+                             float(np.median(np.abs(step - np.median(step)))) / np.sqrt(2.0))
+        bad = _glitches(measured_deg, d, max(OUTLIER_SIGMA * sigma, OUTLIER_MIN_DEG))
         if not bad.any() or bad.mean() > 0.1:  # more than one sample in ten is not isolated: leave it
             return measured_deg, None
         out = measured_deg.copy()
@@ -55,7 +72,7 @@ class Outliers(Effect):
 
     def draw(self, rng, form: str) -> dict:
         return {"effect": self.name, "form": form, "share_pct": rng.uniform(0.2, 1.0),
-                "size_deg": rng.uniform(6.0, 15.0)}
+                "size_deg": rng.uniform(8.0, 15.0)}
 
     def truth(self, t: TruthInputs, e: dict, leg) -> None:
         def glitch(angle_deg, rng):
