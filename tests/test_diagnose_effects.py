@@ -70,6 +70,7 @@ def test_quadriceps_effects_name_their_muscle():
     assert d.to_json()["effects"][0]["muscle"] == "quadriceps"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sensor", [{"quantum_deg": 0.25}, {"coloured_deg": 0.5}])
 def test_sensor_noise_gives_no_physics(sensor):
     _, d = _diagnose(None, None, 78, leg="S10R", duration_s=90.0, **sensor)

@@ -24,6 +24,7 @@ def own_output(rng, muscle, current_ma=30.0):
                     metadata={f"current_{muscle}_ma": f"{current_ma:g}"}, path=f"{muscle}.csv")
 
 
+@pytest.mark.slow
 def test_recovers_its_own_parameters():
     rng = np.random.default_rng(11)
     recs = [own_output(rng, "quadriceps"), own_output(rng, "hamstrings")]
@@ -38,6 +39,7 @@ def test_recovers_its_own_parameters():
     assert fit.to_json()["fit"]["nrmsd_pct"] == fit.nrmsd_pct
 
 
+@pytest.mark.slow
 def test_fits_the_physiological_models_recruitment_curves():
     rng = np.random.default_rng(5)
     recs = [recorded(true_leg(), "quadriceps", rng), recorded(true_leg(), "hamstrings", rng)]

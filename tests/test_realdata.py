@@ -95,6 +95,7 @@ def run_cli(*args):
                           text=True, timeout=600)
 
 
+@pytest.mark.slow
 def test_session_end_to_end(tmp_path):
     logs = tmp_path / "logs"
     logs.mkdir()
@@ -125,6 +126,7 @@ def test_session_end_to_end(tmp_path):
     assert (out / "trials.png").stat().st_size > 0 and json.loads((out / "identify.json").read_text())["parameters"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("names, words", [
     ([], "no .mat logs in this folder"),
     (["2019-07-02_094000_openloop.mat"], "does not open with a recruitment-curve trial"),
