@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fes_gym.cli import run
+from fes_gym.cli import ArgumentParser, run
 from fes_gym.io import write_protocol
 from fes_gym.simulate import main as simulate_main
 from fes_gym.synthesize import main as synthesize_main
@@ -33,6 +33,8 @@ def default_protocol(duration_s: float = 10.0, dt_s: float = 0.01) -> tuple[np.n
 
 
 def main(argv=None) -> int:
+    ArgumentParser(prog="python -m fes_gym.demo", description="Simulate the default protocol on S6L and synthesise "
+                   "the paper's three strategies into results/demo/").parse_args(argv)
     RESULTS.mkdir(parents=True, exist_ok=True)
     t, pw_q, pw_h = default_protocol()
     protocol = write_protocol(RESULTS / "protocol_default.csv", t, pw_q, pw_h,

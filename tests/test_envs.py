@@ -293,3 +293,16 @@ def test_record_video_writes_an_episode(tmp_path):
     env.close()
     videos = list((tmp_path / "videos").glob("*.mp4"))
     assert len(videos) == 1 and videos[0].stat().st_size > 5_000
+
+
+def test_making_the_env_imports_no_matplotlib():
+    """``gym.make`` (and the simulator, the synthesis, the comparison) leaves a notebook's matplotlib alone:
+    nothing is imported until a figure is drawn."""
+    import subprocess
+    import sys
+
+    code = ("import sys, gymnasium as gym; env = gym.make('fes_gym:KneeFES-v0'); env.reset(seed=0); "
+            "env.step(env.action_space.sample()); import fes_gym.simulate, fes_gym.synthesis, fes_gym.plotting, "
+            "agents.evaluation, agents.figures; print('matplotlib' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert done.stdout.strip() == "False"

@@ -14,6 +14,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from fes_gym import criteria
+from fes_gym.cli import ArgumentParser, run
 from fes_gym.subjects import load_subject
 from fes_gym.synthesis.mpc import MPCController, run_closed_loop
 from fes_gym.synthesis.problem import PatternModel
@@ -107,10 +108,19 @@ def section(quick: bool = False) -> dict:
     ]}
 
 
-if __name__ == "__main__":
+def main(argv: list[str] | None = None) -> int:
+    ap = ArgumentParser(prog="python -m fes_gym.synthesis.bench",
+                        description="Strategy 1 solve time (ours and plain scipy) and MPC re-plan times on S6L")
+    ap.add_argument("--json", action="store_true", help="one JSON line (what fes_gym.bench reads)")
+    args = ap.parse_args(argv)
     result = bench_synthesis()
-    if "--json" in sys.argv[1:]:
+    if args.json:
         print(json.dumps(result))
     else:
         for k, v in result.items():
             print(f"{k}: {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run(main, prog="python -m fes_gym.synthesis.bench"))
