@@ -142,13 +142,14 @@ def make_mpc(env) -> Policy:
     it plans with the env's nominal leg (fatigue, when on, is a model error it has to absorb) against
     the env's reference, on the env's control interval."""
     try:
+        from fes_gym.synthesis import HAMSTRINGS, QUADRICEPS
         from fes_gym.synthesis.mpc import MPCController
     except ImportError as exc:
         raise Unavailable(f"no MPC controller (fes_gym.synthesis.mpc: {exc})") from None
     from agents.mpc import MPCPolicy
 
     def build(e):
-        muscles = (0,) if e.muscles == "quadriceps" else (0, 1)
+        muscles = (QUADRICEPS,) if e.muscles == "quadriceps" else (QUADRICEPS, HAMSTRINGS)
         return MPCController(e.leg, e.reference_deg, muscles=muscles, control_dt_s=e.control_dt)
 
     return MPCPolicy(build)

@@ -33,6 +33,26 @@ def env_kwargs_of(args, defaults: dict | None = None) -> dict:
     return kwargs
 
 
+def saved_algo(path: Path) -> str:
+    """The algorithm of a saved SB3 model, read from the model file's own record of its constructor
+    arguments (the arguments only that algorithm of ``ALGOS`` has are all there), never from its name."""
+    import inspect
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            saved = set(json.loads(z.read("data")))
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path}: not a saved SB3 model ({exc})") from None
+    params = {algo: set(inspect.signature(cls.__init__).parameters) for algo, cls in ALGOS.items()}
+    found = [algo for algo, own in params.items()
+             if own - set().union(*(p for a, p in params.items() if a != algo)) <= saved]
+    if len(found) != 1:
+        raise ValueError(f"{path}: cannot tell which of {', '.join(ALGOS)} saved it; give the algorithm as "
+                         "'algo' in the JSON config beside it")
+    return found[0]
+
+
 class StopAfterWallTime(BaseCallback):
     """Ends training once ``budget_s`` of wall time has passed (a shared machine: a hard time budget)."""
 
@@ -55,9 +75,7 @@ class SB3Policy(Policy):
         path = Path(model_path)
         config_path = path.with_suffix(".json")
         self.config = json.loads(config_path.read_text(encoding="utf-8")) if config_path.exists() else {}
-        algo = self.config.get("algo") or path.stem.split("_")[0]
-        if algo not in ALGOS:
-            raise ValueError(f"{path}: cannot tell the algorithm (config 'algo' or file prefix: {', '.join(ALGOS)})")
+        algo = self.config.get("algo") or saved_algo(path)
         self.model = ALGOS[algo].load(path, device="cpu")
         self.name = algo.upper()
         self.env_kwargs = self.config.get("env_kwargs", {})

@@ -437,3 +437,16 @@ def test_train_missing_reruns_the_command_in_the_models_config(tmp_path):
     assert seen == [argv]
     with pytest.raises(evaluation.Unavailable, match="no train.py command"):
         evaluation.retraining_argv({}, path)
+
+
+def test_sb3_policy_reads_the_algorithm_from_the_model_not_its_file_name(tmp_path):
+    from stable_baselines3 import PPO
+
+    from agents.sb3 import SB3Policy, saved_algo
+
+    PPO("MlpPolicy", KneeFESEnv(), n_steps=64, batch_size=32, seed=0, device="cpu").save(tmp_path / "sac_named.zip")
+    assert saved_algo(tmp_path / "sac_named.zip") == "ppo"  # no JSON config: the model's own record decides
+    assert SB3Policy(tmp_path / "sac_named.zip").name == "PPO"
+    (tmp_path / "junk.zip").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="junk.zip: not a saved SB3 model"):
+        SB3Policy(tmp_path / "junk.zip")
