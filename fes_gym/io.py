@@ -27,7 +27,8 @@ REQUIRED = (TIME, PW_Q)
 OPTIONAL_VALUES = (ANGLE, FORCE_Q, FORCE_H)  # may be left empty (a protocol only to be simulated)
 METADATA_ORDER = ("subject", "frequency_hz", "fcm", "fatigue", "pw", "notes")
 # metadata "pw" of a file whose PW are a recording's, not a pattern to deliver (SPEC 1)
-RECORDED_PW_NOTE = f"recorded (as another stimulator delivered it, up to {PW_RECORDED_LIMIT_US:g} us; not to be delivered)"
+RECORDED_PW_NOTE = (f"recorded (as another stimulator delivered it, up to {PW_RECORDED_LIMIT_US:g} us; "
+                    "not to be delivered)")
 
 
 class ProtocolError(ValueError):
@@ -101,7 +102,8 @@ def _metadata(src: str, lines: list[str]) -> tuple[dict[str, str], int]:
 def _header(src: str, line: str, line_no: int) -> list[str]:
     header = [h.strip() for h in line.split(",")]
     if TIME not in header and _is_number(header[0]):
-        raise ProtocolError(f"{src}:{line_no}:1: no header row: the first line is data, expected column names such as '{TIME}'")
+        raise ProtocolError(f"{src}:{line_no}:1: no header row: the first line is data, expected column names "
+                            f"such as '{TIME}'")
     for c, name in enumerate(header, start=1):
         if name not in COLUMNS:
             raise ProtocolError(f"{src}:{line_no}:{c}: unknown column {name!r} (allowed: {', '.join(COLUMNS)})")
@@ -159,12 +161,14 @@ def _check_time(src: str, t: np.ndarray, tcol: int, line_numbers: list[int]) -> 
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
         r = bad[0] + 1
-        raise ProtocolError(f"{src}:{line_numbers[r]}:{tcol} ({TIME}): time {t[r]:g} s is not after the previous {t[r - 1]:g} s (time must increase strictly)")
+        raise ProtocolError(f"{src}:{line_numbers[r]}:{tcol} ({TIME}): time {t[r]:g} s is not after the previous "
+                            f"{t[r - 1]:g} s (time must increase strictly)")
     dt = steps[0]
     off = np.flatnonzero(np.abs(steps - dt) > 1e-6 + 1e-4 * dt)
     if off.size:
         r = off[0] + 1
-        raise ProtocolError(f"{src}:{line_numbers[r]}:{tcol} ({TIME}): step {steps[r - 1]:g} s differs from the first step {dt:g} s (sampling must be uniform)")
+        raise ProtocolError(f"{src}:{line_numbers[r]}:{tcol} ({TIME}): step {steps[r - 1]:g} s differs from the "
+                            f"first step {dt:g} s (sampling must be uniform)")
 
 
 def _angle(src: str, data: dict[str, np.ndarray], header: list[str], line_numbers: list[int]) -> np.ndarray | None:
@@ -174,7 +178,8 @@ def _angle(src: str, data: dict[str, np.ndarray], header: list[str], line_number
     missing = np.isnan(a)
     if missing.any() and not missing.all():
         r = int(np.flatnonzero(missing)[0])
-        raise ProtocolError(f"{src}:{line_numbers[r]}:{header.index(ANGLE) + 1} ({ANGLE}): empty, but other samples have an angle (leave the whole column empty for a protocol)")
+        raise ProtocolError(f"{src}:{line_numbers[r]}:{header.index(ANGLE) + 1} ({ANGLE}): empty, but other samples "
+                            "have an angle (leave the whole column empty for a protocol)")
     return None if missing.all() else a
 
 

@@ -92,7 +92,8 @@ def test_recordings_may_hold_pw_up_to_1000_us_protocols_not(tmp_path):
     rec = read_protocol(path, recording=True)
     assert rec.recorded_pw and rec.pw_above_safety_limit and list(rec.pw_q_us) == [500, 1000]
     path.write_text("time_s,pw_quadriceps_us,knee_angle_deg\n0.00,500,90\n0.01,1001,89\n")
-    with pytest.raises(ProtocolError, match=":3:2 \\(pw_quadriceps_us\\): pulse width 1001 us exceeds PW_max = 1000 us"):
+    with pytest.raises(ProtocolError,
+                       match=":3:2 \\(pw_quadriceps_us\\): pulse width 1001 us exceeds PW_max = 1000 us"):
         read_protocol(path, recording=True)
 
 

@@ -24,7 +24,12 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from fes_gym.model.params import (
-    FREQUENCY_RANGE_HZ, PW_RECORDED_LIMIT_US, PW_SAFETY_LIMIT_US, PW_SCALE_US, LegParams, anthropometric_leg,
+    FREQUENCY_RANGE_HZ,
+    PW_RECORDED_LIMIT_US,
+    PW_SAFETY_LIMIT_US,
+    PW_SCALE_US,
+    LegParams,
+    anthropometric_leg,
 )
 
 SUBJECT_DIR = Path(__file__).parent
