@@ -318,6 +318,28 @@ def findings(res: dict, models: dict | None = None) -> list[Finding]:
     return [sac_track_finding(res, models or {}), *closed_loop_findings(res)]
 
 
+def training_setting(config: dict) -> str:
+    """What a model was trained on, read from its train.py config: task, legs and Fcm, fatigue, the
+    training reward's w_co and the action wrapper."""
+    import inspect
+
+    from fes_gym.envs.knee_fes import RANDOMIZE_FCM_MARGIN, KneeFESEnv
+
+    kw = config.get("env_kwargs", {})
+    w_co = kw.get("w_co", inspect.signature(KneeFESEnv.__init__).parameters["w_co"].default)
+    randomize = kw.get("randomize")
+    if randomize:
+        opts = randomize if isinstance(randomize, dict) else {}
+        around = "the identified" if opts.get("fcm_around") == "first" else "the identified and validation-day"
+        margin = 100 * float(opts.get("fcm_margin", RANDOMIZE_FCM_MARGIN))
+        legs = f"{len(opts.get('subjects', SUBJECTS))} legs drawn, Fcm within {margin:g} % of {around} values"
+    else:
+        legs = f"{kw.get('subject', '?')}, Fcm {kw.get('fcm', 'first')}"
+    wrapper = config.get("hyperparameters", {}).get("env_wrapper") or "none"
+    return (f"{kw.get('task', '?')}, {legs}, fatigue {'on' if kw.get('fatigue') else 'off'}, "
+            f"training reward w_co {w_co:g}, wrapper {wrapper}")
+
+
 def read_models(models_dir: Path) -> tuple[dict, dict]:
     """(stem -> train.py config, stem -> (env steps, periodic-evaluation return)) of the models in
     ``models_dir``; a config gets ``best_eval``: where the best periodic evaluation was."""

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.evaluation import POLICIES, Evaluation
+from agents.evaluation import POLICIES, Evaluation, training_setting
 from fes_gym import ENV_ID
 
 DPI = 100
@@ -95,14 +95,6 @@ def plot_criteria(evaluation: Evaluation, path: Path) -> Path:
     return path
 
 
-def model_label(stem: str, config: dict) -> str:
-    """A model's stem with the task, legs, Fcm and fatigue it was trained on."""
-    kw = config.get("env_kwargs", {})
-    legs = "random legs" if kw.get("randomize") else kw.get("subject", "?")
-    return (f"{stem} ({kw.get('task', '?')}, {legs}, Fcm {kw.get('fcm', 'first')}, "
-            f"fatigue {'on' if kw.get('fatigue') else 'off'})")
-
-
 def plot_learning_curves(evaluation: Evaluation, path: Path) -> Path | None:
     """Periodic-evaluation return against env steps of every model with a progress CSV (None: no model has)."""
     if not evaluation.curves:
@@ -110,11 +102,12 @@ def plot_learning_curves(evaluation: Evaluation, path: Path) -> Path | None:
     fig = _new_figure(figsize=(10, 6))
     ax = fig.subplots()
     for stem, (x, y) in evaluation.curves.items():
-        ax.plot(x, y, marker=".", label=model_label(stem, evaluation.models.get(stem, {})))
+        ax.plot(x, y, marker=".", label=f"{stem}: {training_setting(evaluation.models.get(stem, {}))}")
     ax.set_yscale("symlog", linthresh=10.0)
     ax.set_xlabel("env steps (-)")
     ax.set_ylabel("evaluation return (-)\nminus the training reward's cost")
-    ax.set_title("Learning curves: deterministic evaluation episodes during training")
+    ax.set_title("Learning curves: deterministic evaluation episodes during training\n"
+                 "(task, legs, Fcm and fatigue of each model in its label)", fontsize=10)
     fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=2, fontsize=7)
     fig.savefig(path, dpi=DPI)
     return path

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from agents.evaluation import Evaluation
+from agents.evaluation import Evaluation, training_setting
 from agents.residual import RESIDUAL_RANGE_DEG
 from fes_gym.findings import holds_text, measured_text
 
@@ -25,14 +25,13 @@ fatigue (strategy 1 weighting1 for `track`, the reduced system for `repetitive`)
 note says which). `repetitive` runs with the SPEC 2 fatigue model on, which neither the oracle nor the
 MPC's model has (the MPC re-estimates the quadriceps Fcm online). Unseen legs: the track models were
 trained on S6L only (S10R unseen); the repetitive models on the five legs with random Fcm (U1,
-`agents/legs/U1.toml`, unseen). SAC was trained through `agents.wrappers.RectifiedPW`
-(PW = max(b, 0) PW_max) with a co-contraction term w_co = 1 in its training reward
-(agents/hyperparams.yaml); PPO on the plain env and reward. SAC-res is SAC trained from scratch as a
+`agents/legs/U1.toml`, unseen). What each model was trained on (task, legs and Fcm, fatigue, the
+training reward's co-contraction weight w_co, the action wrapper, e.g. `agents.wrappers.RectifiedPW`:
+PW = max(b, 0) PW_max) is read from its config under Trained models. SAC-res is SAC trained from scratch as a
 correction of the oracle's feedforward (`agents/residual.py`: PW = clip(PW_oracle(t) + b {range:g} deg / s,
 0, PW_max), s the nominal model's knee-angle sensitivity in deg/us; the feedforward, the tracking error
 and its integral are added to its observation; b = 0 is the oracle exactly). Its feedforward is the
-reduced-system pattern synthesised for the episode's leg, as the oracle's is; it trained on the five
-legs with Fcm drawn within 20 % of the identified value and the SPEC 2 fatigue on. SAC-res-s1: the
+reduced-system pattern synthesised for the episode's leg, as the oracle's is. SAC-res-s1: the
 same training command with another `--seed` (commands and wall times under Trained models), to show
 how much the result depends on the training seed. Largest PW is over both muscles."""
 
@@ -60,12 +59,13 @@ def model_row(stem: str, cfg: dict) -> str:
         steps = f"{prev.get('timesteps_done')} + {steps}"
         wall = f"{(prev.get('wall_time_s') or 0) / 60:.1f} + {wall} = {cfg.get('wall_time_total_s', 0) / 60:.1f} min"
     cores = f", {cfg['cpu_count']} cores" if cfg.get("cpu_count") else ""
-    return (f"| `{stem}.zip` | {command} | {steps} | {wall} ({cfg.get('torch_threads', '?')} torch thread{cores}) | "
-            f"{cfg.get('saved', '?')}{best} |")
+    return (f"| `{stem}.zip` | {training_setting(cfg)} | {command} | {steps} | {wall} "
+            f"({cfg.get('torch_threads', '?')} torch thread{cores}) | {cfg.get('saved', '?')}{best} |")
 
 
 def models_lines(evaluation: Evaluation, logs_dir: Path | None) -> list[str]:
-    lines = ["## Trained models", "", "| model | command | env steps | wall time | saved |", "|---|---|---|---|---|"]
+    lines = ["## Trained models", "", "| model | trained on | command | env steps | wall time | saved |",
+             "|---|---|---|---|---|---|"]
     lines += [model_row(stem, cfg) for stem, cfg in evaluation.models.items()]
     records = sorted(logs_dir.glob("*.json")) if logs_dir and logs_dir.is_dir() else []
     if records:

@@ -450,3 +450,14 @@ def test_sb3_policy_reads_the_algorithm_from_the_model_not_its_file_name(tmp_pat
     (tmp_path / "junk.zip").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="junk.zip: not a saved SB3 model"):
         SB3Policy(tmp_path / "junk.zip")
+
+
+def test_training_setting_is_read_from_the_config():
+    from agents.evaluation import training_setting
+
+    cfg = {"env_kwargs": {"task": "repetitive", "fatigue": True, "w_co": 1.0, "randomize": {"fcm_around": "first"}},
+           "hyperparameters": {"env_wrapper": "agents.wrappers.RectifiedPW"}}
+    assert training_setting(cfg) == ("repetitive, 5 legs drawn, Fcm within 20 % of the identified values, fatigue on, "
+                                     "training reward w_co 1, wrapper agents.wrappers.RectifiedPW")
+    plain = training_setting({"env_kwargs": {"task": "track", "subject": "S6L", "fcm": "updated"}})
+    assert plain == "track, S6L, Fcm updated, fatigue off, training reward w_co 0, wrapper none"
