@@ -29,7 +29,7 @@ from fes_gym.synthesis.study import (
     SynthesisStudy,
     run_study,
 )
-from fes_gym.synthesis.table2 import paper_table2, rows_as_dicts, table2_markdown
+from fes_gym.synthesis.table2 import Table2Row, paper_table2, rows_as_dicts
 
 PROG = "python -m fes_gym.synthesis.report"
 TABLE2_HEAD = """# Table 2 in silico
@@ -82,6 +82,32 @@ def machine_note() -> str:
     return f"{os.cpu_count()} CPU cores, numba and BLAS at one thread"
 
 
+def table2_markdown(rows: list[Table2Row]) -> str:
+    """The seed's Table 2 layout, our in-silico figures beside the paper's."""
+    names = [r.subject for r in rows]
+    def avg(xs):
+        return sum(xs) / len(xs)
+
+    out = ["| Model version | Synthesis errors and the updated parameter | " + " | ".join(names) + " | NRMSD average |",
+           "|---|---|" + "---|" * (len(names) + 1)]
+    nan = (float("nan"), float("nan"))
+    pf = [TABLE2_NRMSD_PCT.get(n, nan)[0] for n in names]
+    pu = [TABLE2_NRMSD_PCT.get(n, nan)[1] for n in names]
+    of = [r.nrmsd_first_pct for r in rows]
+    ou = [r.nrmsd_updated_pct for r in rows]
+    out.append("| Firstly identified model | NRMSD (%) | " + " | ".join(f"{o:.2f} ({p:g})" for o, p in zip(of, pf))
+               + f" | {avg(of):.2f} ({avg(pf):.2f}) |")
+    out.append("| | Fcm (N) | " + " | ".join(f"{r.fcm_first_n:g}" for r in rows) + " | |")
+    out.append("| Updated model | NRMSD (%) | " + " | ".join(f"{o:.2f} ({p:g})" for o, p in zip(ou, pu))
+               + f" | {avg(ou):.2f} ({avg(pu):.2f}) |")
+    out.append("| | Fcm (N), fitted | " + " | ".join(
+        (f"{r.fcm_fitted_n:.1f}" if r.model_changed else f"{r.fcm_first_n:g} (unchanged)") for r in rows) + " | |")
+    out.append("| Validation-day leg | hold at PW_max / reference's lowest angle (deg) | " + " | ".join(
+        f"{r.day_hold_at_pw_max_deg:.1f} / {r.reference_min_deg:.1f}"
+        + (" (out of reach)" if r.out_of_reach else "") for r in rows) + " | |")
+    return "\n".join(out) + "\n\nOurs first, the paper's in brackets.\n"
+
+
 def mpc_markdown(rows: list[dict], command: str) -> str:
     head = ("# Online synthesis (MPC) on the repetitive task, fatigue on\n\n"
             f"Regenerate: `{command}` (this file, `fig_mpc.png`, and the `mpc` entry of\n"
@@ -103,7 +129,7 @@ def mpc_markdown(rows: list[dict], command: str) -> str:
     for r in rows:
         for fcm in ("first", "updated"):
             d = r[fcm]
-            reach = "" if d["plant_hold_at_pw_max_deg"] <= d["reference_min_deg"] else " **out of reach**"
+            reach = " **out of reach**" if d["out_of_reach"] else ""
             lines.append(f"| {r['subject']} | {fcm} {d['plant_fcm_n']:g} | {d['plant_hold_at_pw_max_deg']:.1f} / "
                          f"{d['reference_min_deg']:.1f}{reach} | {d['open_loop_no_fatigue_nrmsd_pct']:.2f} | "
                          f"{d['open_loop_fatigue_nrmsd_pct']:.2f} | {d['mpc_fatigue_nrmsd_pct']:.2f} | "
@@ -179,7 +205,7 @@ def disagreement_lines(res: dict, by_name: dict[str, Finding]) -> list[str]:
     s1, s2, s3 = cs["strategy1_w1"], cs["strategy2_w1"], cs["strategy3"]
     spreads = by_name[E_ART_CLOSER].measured
     s6l = next(r for r in t2 if r["subject"] == "S6L")
-    far = [r["subject"] for r in t2 if r["day_hold_at_pw_max_deg"] > r["reference_min_deg"]]
+    far = [r["subject"] for r in t2 if Table2Row(**r).out_of_reach]
     return ["", "### Where our model disagrees", "", *co_contraction_lines(cs, by_name),
             f"- E_art: {s1['e_art_w']:.4f}, {s2['e_art_w']:.4f}, {s3['e_art_w']:.4f} W (strategies 1, 2, 3); "
             "for a monotone 90 -> 30 deg movement most of Eq. 15 is the work against gravity, which does not "

@@ -135,9 +135,10 @@ def mpc_row(name: str, plant_fcm: str, pattern: SynthesisResult) -> tuple[dict, 
     ol = run_closed_loop(plant, open_loop, ref_fn, duration, fatigue=True)
     ctrl = MPCController(model, ref_fn)
     mpc = run_closed_loop(plant, ctrl.act, ref_fn, duration, fatigue=True)
+    hold_deg, ref_min_deg = hold_at_pw_max_deg(plant), float(ol.reference_deg.min())
     row = {
-        "plant_fcm_n": plant.quadriceps.fcm_n,
-        "plant_hold_at_pw_max_deg": hold_at_pw_max_deg(plant), "reference_min_deg": float(ol.reference_deg.min()),
+        "plant_fcm_n": plant.quadriceps.fcm_n, "plant_hold_at_pw_max_deg": hold_deg, "reference_min_deg": ref_min_deg,
+        "out_of_reach": hold_deg > ref_min_deg,  # the reference is beyond the plant even at PW_max
         "true_fcm_factor_end": plant.quadriceps.fcm_n / model.quadriceps.fcm_n * float(mpc.mu_q[-1]),
         "open_loop_no_fatigue_nrmsd_pct": ol_fresh.nrmsd_pct, "open_loop_fatigue_nrmsd_pct": ol.nrmsd_pct,
         "mpc_fatigue_nrmsd_pct": mpc.nrmsd_pct, "final_mu_q_open_loop": float(ol.mu_q[-1]),

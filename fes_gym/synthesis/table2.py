@@ -79,6 +79,11 @@ class Table2Row:
     reference_min_deg: float
     success: bool
 
+    @property
+    def out_of_reach(self) -> bool:
+        """The validation-day leg cannot hold the reference's lowest angle even at PW_max."""
+        return self.day_hold_at_pw_max_deg > self.reference_min_deg
+
 
 def table2_row(subject: str, *, sample_s: float = REDUCED_SAMPLE_S,
                pattern_first: SynthesisResult | None = None) -> tuple[Table2Row, SynthesisResult, SynthesisResult]:
@@ -113,32 +118,6 @@ def table2_row(subject: str, *, sample_s: float = REDUCED_SAMPLE_S,
         success=pat_first.success and pat_updated.success,
     )
     return row, pat_first, pat_updated
-
-
-def table2_markdown(rows: list[Table2Row]) -> str:
-    """The seed's Table 2 layout, our in-silico figures beside the paper's."""
-    names = [r.subject for r in rows]
-    def avg(xs):
-        return sum(xs) / len(xs)
-
-    out = ["| Model version | Synthesis errors and the updated parameter | " + " | ".join(names) + " | NRMSD average |",
-           "|---|---|" + "---|" * (len(names) + 1)]
-    nan = (float("nan"), float("nan"))
-    pf = [TABLE2_NRMSD_PCT.get(n, nan)[0] for n in names]
-    pu = [TABLE2_NRMSD_PCT.get(n, nan)[1] for n in names]
-    of = [r.nrmsd_first_pct for r in rows]
-    ou = [r.nrmsd_updated_pct for r in rows]
-    out.append("| Firstly identified model | NRMSD (%) | " + " | ".join(f"{o:.2f} ({p:g})" for o, p in zip(of, pf))
-               + f" | {avg(of):.2f} ({avg(pf):.2f}) |")
-    out.append("| | Fcm (N) | " + " | ".join(f"{r.fcm_first_n:g}" for r in rows) + " | |")
-    out.append("| Updated model | NRMSD (%) | " + " | ".join(f"{o:.2f} ({p:g})" for o, p in zip(ou, pu))
-               + f" | {avg(ou):.2f} ({avg(pu):.2f}) |")
-    out.append("| | Fcm (N), fitted | " + " | ".join(
-        (f"{r.fcm_fitted_n:.1f}" if r.model_changed else f"{r.fcm_first_n:g} (unchanged)") for r in rows) + " | |")
-    out.append("| Validation-day leg | hold at PW_max / reference's lowest angle (deg) | " + " | ".join(
-        f"{r.day_hold_at_pw_max_deg:.1f} / {r.reference_min_deg:.1f}"
-        + (" (out of reach)" if r.day_hold_at_pw_max_deg > r.reference_min_deg else "") for r in rows) + " | |")
-    return "\n".join(out) + "\n\nOurs first, the paper's in brackets.\n"
 
 
 def rows_as_dicts(rows: list[Table2Row]) -> list[dict]:
