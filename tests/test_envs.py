@@ -308,3 +308,16 @@ def test_any_stimulation_frequency_steps_like_the_simulator(frequency_hz):
     pw = np.append((actions + 1.0) / 2.0 * env.pw_max_us, 0.0)
     sim = simulate(env.leg, t, pw)
     np.testing.assert_allclose(angles, sim.theta_deg[1:], atol=1e-9)
+
+
+def test_making_the_env_imports_no_matplotlib():
+    """``gym.make`` (and the simulator, the synthesis, the comparison) leaves a notebook's matplotlib alone:
+    nothing is imported until a figure is drawn."""
+    import subprocess
+    import sys
+
+    code = ("import sys, gymnasium as gym; env = gym.make('fes_gym:KneeFES-v0'); env.reset(seed=0); "
+            "env.step(env.action_space.sample()); import fes_gym.simulate, fes_gym.synthesis, fes_gym.plotting, "
+            "agents.evaluation, agents.figures; print('matplotlib' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert done.stdout.strip() == "False"
