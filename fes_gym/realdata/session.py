@@ -41,7 +41,7 @@ from fes_gym.cli import ArgumentParser, UsageError
 from fes_gym.criteria import nrmsd
 from fes_gym.datasets import ema
 from fes_gym.diagnose import diagnose
-from fes_gym.hammerstein import identify_hammerstein
+from fes_gym import hammerstein
 from fes_gym.identify import (MUSCLES, delayed_pw, identify, leg_at_currents, leg_with, model_angle, recording_currents,
                               stimulates)
 from fes_gym.realdata.report import write_report
@@ -202,7 +202,7 @@ def walk_trial(model: Model, rec: ema.EmaRecording, history: list[tuple[float, f
     forecast = trend_capacity(history, charge_mc, recording_currents(rec)["quadriceps"] or 0.0)
     traces = {"measured": rec.knee_angle_deg, "forecast": model.angle(rec, forecast), "never_moving": never_moving(rec),
               "no_update": model.angle(rec, 1.0), "seed_remedy": model.angle(rec, previous_refit),
-              "hammerstein": ham.simulate(rec)}
+              "hammerstein": ham.predict(rec)}
     own_refit, refit_nrmsd = refit_capacity(model, rec)
     refit = forecast if own_refit is None else own_refit
     leg, pw_q, pw_h, measured = model.for_diagnosis(rec, forecast)
@@ -235,7 +235,7 @@ def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_p
     ident = identify(recs[:n_rc], template=template, progress=progress)
     model = Model(ident)
     progress("identifying the Hammerstein model on the same trials")
-    ham = identify_hammerstein(recs[:n_rc], progress=progress)
+    ham = hammerstein.identify(recs[:n_rc], progress=progress)
     charge = sum(quadriceps_charge_mc(r) for r in recs[:n_rc])
     history: list[tuple[float, float, float]] = []
     quad_rc = [r for r in recs[:n_rc] if (r.pw_q_us > 0).any()]
