@@ -1,7 +1,7 @@
 """Open-loop oracle: replays a synthesised PW pattern (a SPEC 5 protocol file or arrays) step by step.
 
 Pulse k of the env at t_k = k dt gets the PW in force at t_k (the last pattern sample at or before it,
-as SPEC 1-2 and ``fes_gym.simulate`` read a protocol), so the env delivers the pattern exactly; after
+as SPEC 1-2 and ``fes_gym.simulator`` read a protocol), so the env delivers the pattern exactly; after
 the pattern ends nothing is stimulated.
 """
 

@@ -10,7 +10,7 @@ import numpy as np
 from agents.base import Policy, pw_to_action
 from fes_gym.envs.knee_fes import measured
 from fes_gym.model import LegParams
-from fes_gym.simulate import Stepper
+from fes_gym.simulator import Stepper
 
 FF_LEVELS = 22  # PW levels of the static map, 0 ... PW_max
 FF_HOLD_S = 3.0  # long enough for the leg to settle at each level (relaxation ~0.3 s, swing ~1 s)

@@ -56,7 +56,7 @@ def planned_fcm_n(leg) -> float:
 def residual_range_us(leg, pattern: OracleReplay) -> np.ndarray:
     """PW (us) per muscle that b = 1 adds: RESIDUAL_RANGE_DEG over the nominal model's sensitivity s (deg/us)
     of the mean knee angle to SENSITIVITY_PROBE_US more on that muscle, along the feedforward."""
-    from fes_gym.simulate import simulate
+    from fes_gym.simulator import simulate
 
     t, pw_q, pw_h = pattern.t_s, pattern.pw_q_us, pattern.pw_h_us
     base = simulate(leg, t, pw_q, pw_h).theta_deg

@@ -17,7 +17,7 @@ import numpy as np
 
 from fes_gym.cli import ArgumentParser, run
 from fes_gym.envs.bench import section as env_section
-from fes_gym.simulate import Stepper, simulate, simulate_batch
+from fes_gym.simulator import Stepper, simulate, simulate_batch
 from fes_gym.subjects import load_subject
 from fes_gym.synthesis.bench import section as synthesis_section
 

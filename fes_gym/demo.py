@@ -9,6 +9,7 @@ co-contraction (quadriceps 250 us, hamstrings 200 us) from 7 to 9 s.
 
 from __future__ import annotations
 
+import runpy
 import sys
 from pathlib import Path
 
@@ -16,7 +17,6 @@ import numpy as np
 
 from fes_gym.cli import run
 from fes_gym.io import write_protocol
-from fes_gym.simulate import main as simulate_main
 from fes_gym.synthesize import main as synthesize_main
 
 RESULTS = Path("results/demo")
@@ -38,6 +38,8 @@ def main(argv=None) -> int:
     protocol = write_protocol(RESULTS / "protocol_default.csv", t, pw_q, pw_h,
                               metadata={"subject": "S6L", "frequency_hz": "20",
                                         "notes": "fes_gym.demo default protocol"})
+    # the command line's main, without importing fes_gym.simulate (that would rebind fes_gym.simulate, the function)
+    simulate_main = runpy.run_module("fes_gym.simulate")["main"]
     status = simulate_main([str(protocol), "--subject", "S6L", "--out", str(RESULTS / "simulation_S6L.csv"),
                             "--plot", str(RESULTS / "simulation_S6L.png")])
     for strategy in ("1", "2", "3"):

@@ -45,7 +45,7 @@ from fes_gym.cli import ArgumentParser, UsageError, check_output_files, run
 from fes_gym.criteria import nrmsd
 from fes_gym.io import Protocol, read_protocol
 from fes_gym.model import PW_SAFETY_LIMIT_US, LegParams
-from fes_gym.simulate import simulate
+from fes_gym.simulator import simulate
 from fes_gym.subjects import load_subject
 
 MUSCLES = ("quadriceps", "hamstrings")

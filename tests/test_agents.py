@@ -17,7 +17,7 @@ from agents.pid import PIDPolicy, static_map
 from fes_gym import ENV_ID, criteria
 from fes_gym.envs.knee_fes import KneeFESEnv
 from fes_gym.io import ProtocolError, write_protocol
-from fes_gym.simulate import simulate
+from fes_gym.simulator import simulate
 
 ADVERSARIAL_OBS = [np.full(11, np.inf), np.full(11, -np.inf), np.full(11, np.nan), np.full(11, 1e30),
                    np.array([10, -10] * 5 + [10.0])]

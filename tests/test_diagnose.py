@@ -25,7 +25,7 @@ from fes_gym.diagnose.signals import (
 )
 from fes_gym.grid import MAX_SUBSTEP_S
 from fes_gym.model import FatigueParams
-from fes_gym.simulate import simulate
+from fes_gym.simulator import simulate
 
 
 def _rc(argv):

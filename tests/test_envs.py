@@ -13,7 +13,7 @@ import fes_gym  # noqa: F401  (registers the env)
 from fes_gym import ENV_ID, criteria
 from fes_gym.envs.knee_fes import PREVIEW_S, KneeFESEnv, measured
 from fes_gym.model import MuscleParams
-from fes_gym.simulate import simulate
+from fes_gym.simulator import simulate
 from fes_gym.subjects import load_subject
 
 CONFIGS = [

@@ -12,7 +12,7 @@ import pytest
 from fes_gym.identify import identify, leg_at_currents, main, model_angle, template_values, write_leg_toml
 from fes_gym.io import Protocol, write_protocol
 from fes_gym.model.equations import recruitment
-from fes_gym.simulate import simulate
+from fes_gym.simulator import simulate
 from fes_gym.subjects import load_subject
 
 NOISE_DEG = 0.1

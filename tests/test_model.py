@@ -10,7 +10,7 @@ from conftest import random_protocol
 from fes_gym import SUBJECTS, load_subject
 from fes_gym.model.equations import calcium_phase, force_length, recruitment, series_force
 from fes_gym.model.layout import EPSC_H, EPSC_Q, FC_H, FC_Q, HAM, QUAD, THETA
-from fes_gym.simulate import initial_state, simulate
+from fes_gym.simulator import initial_state, simulate
 
 
 def held_still(leg):

@@ -13,7 +13,7 @@ import scipy.io
 from fes_gym.datasets import ema
 from fes_gym.identify import template_values
 from fes_gym.realdata.session import Model, never_moving, quadriceps_charge_mc, score, trend_capacity
-from fes_gym.simulate import simulate
+from fes_gym.simulator import simulate
 from fes_gym.subjects import load_subject
 
 LEG = replace(load_subject("S6L"), frequency_hz=50.0)

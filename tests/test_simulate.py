@@ -1,6 +1,7 @@
 """The simulator: independence (golden rollouts), accuracy against the reference path, the step,
 batch and continuation APIs, and the command line."""
 
+import runpy
 import subprocess
 import sys
 from dataclasses import replace
@@ -9,10 +10,15 @@ import numpy as np
 import pytest
 from conftest import DATA, random_protocol
 
+import fes_gym
 from fes_gym import SUBJECTS, load_subject
 from fes_gym.grid import make_grid
 from fes_gym.io import read_protocol, write_protocol
-from fes_gym.simulate import Stepper, main, simulate, simulate_batch
+from fes_gym.simulator import Stepper, simulate, simulate_batch
+
+# the command line's main, run as a module's code without importing fes_gym.simulate (which would rebind
+# the package's ``fes_gym.simulate``, the function, to the module)
+main = runpy.run_module("fes_gym.simulate")["main"]
 
 GOLDEN = sorted((DATA / "golden").glob("*.csv"))
 
@@ -250,3 +256,12 @@ def test_cli_refuses_unusable_output_before_simulating(target, expected, tmp_pat
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and expected in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.csv"]
+
+
+def test_the_package_exports_the_verbs_and_the_cli_runs_without_warnings(tmp_path):
+    assert fes_gym.simulate is simulate and fes_gym.Stepper is Stepper and fes_gym.simulate_batch is simulate_batch
+    assert "fes_gym.simulate" not in sys.modules  # no library module imports the command line
+    cmd = [sys.executable, "-W", "error::RuntimeWarning", "-m", "fes_gym.simulate", str(GOLDEN[0]),
+           "--out", str(tmp_path / "o.csv")]
+    done = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0 and "Warning" not in done.stderr and (tmp_path / "o.csv").exists()

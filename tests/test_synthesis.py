@@ -8,7 +8,7 @@ import pytest
 
 from fes_gym import criteria
 from fes_gym.io import read_protocol
-from fes_gym.simulate import simulate
+from fes_gym.simulator import simulate
 from fes_gym.subjects import SUBJECTS, load_subject
 from fes_gym.synthesis import strategies as S
 from fes_gym.synthesis.mpc import MPCController, run_closed_loop

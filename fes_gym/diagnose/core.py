@@ -37,7 +37,7 @@ from fes_gym.diagnose.signals import lowpass, noise_floor, sensor_filter, slow_n
 from fes_gym.diagnose.signature import describe_signature, signature
 from fes_gym.diagnose.words import explain, remaining_words
 from fes_gym.model import LegParams
-from fes_gym.simulate import simulate
+from fes_gym.simulator import simulate
 
 ACCEPT_GAIN = 60.0  # criterion gain (chi^2 units) a first effect needs over `none`
 PAIR_GAIN = 60.0  # ... and a second effect over the first

@@ -29,7 +29,7 @@ from fes_gym.model import LegParams
 from fes_gym.model.equations import recruitment
 from fes_gym.model.layout import FCM, QUAD
 from fes_gym.model.passive import passive_flex_torque
-from fes_gym.simulate import simulate
+from fes_gym.simulator import simulate
 
 FS_HZ = 100.0
 FILTER_HZ = 30.0

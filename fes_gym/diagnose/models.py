@@ -19,7 +19,7 @@ from fes_gym.grid import Grid, make_grid
 from fes_gym.kernels import DELAY_H_S, DELAY_Q_S, MU_FLOOR, NOMINAL_EXTRA, PASSIVE, rk4_batch
 from fes_gym.model import LegParams
 from fes_gym.model.layout import HAM, MU_MIN, MU_Q, THETA
-from fes_gym.simulate import initial_state
+from fes_gym.simulator import initial_state
 
 RECORDED = np.array([THETA, MU_Q])  # the kernel's columns the diagnosis reads
 
@@ -45,7 +45,7 @@ SCORE_STEP_S = 5e-3  # within 0.003 deg: the step at which fitted models are sco
 
 def schedule(leg: LegParams, t_s: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray,
              max_step_s: float = FIT_STEP_S) -> Schedule:
-    """Pulses at k/f from the first sample with the PW in force at that instant, as ``fes_gym.simulate``
+    """Pulses at k/f from the first sample with the PW in force at that instant, as ``fes_gym.simulator``
     delivers them, on the simulator's grid with substeps <= max_step_s."""
     grid = make_grid(leg, t_s, max_substep_s=max_step_s)
     return Schedule(np.asarray(t_s, float), grid, *grid.pulse_commands(pw_q_us, pw_h_us))

@@ -15,7 +15,7 @@ from fes_gym.envs import references as refs
 from fes_gym.envs.render import LegRenderer
 from fes_gym.model import FatigueParams, LegParams
 from fes_gym.model.layout import EPSC_H, EPSC_Q, FC_H, FC_Q, KC_H, KC_Q, MU_H, MU_Q, OMEGA, THETA
-from fes_gym.simulate import Stepper
+from fes_gym.simulator import Stepper
 from fes_gym.subjects import SUBJECTS, load_subject
 
 MUSCLES = ("both", "quadriceps")

@@ -10,7 +10,7 @@ import numpy as np
 
 from fes_gym.criteria import REPETITIVE_CYCLE_S, REPETITIVE_CYCLES, quintic, quintic_reference, repetitive_reference
 from fes_gym.model import LegParams
-from fes_gym.simulate import Stepper
+from fes_gym.simulator import Stepper
 
 TASKS = ("track", "repetitive", "reach", "random")
 TRACK_DURATION_S = 5.0  # SPEC 4: 90 -> 30 deg in 5 s

@@ -24,7 +24,7 @@ from fes_gym import criteria
 from fes_gym.model import LegParams
 from fes_gym.model.layout import MU_Q, OMEGA, THETA
 from fes_gym.model.params import scale_quadriceps_fcm
-from fes_gym.simulate import Stepper
+from fes_gym.simulator import Stepper
 from fes_gym.synthesis.problem import QUADRICEPS, PatternModel
 from fes_gym.synthesis.runtime import single_threaded
 from fes_gym.synthesis.strategies import INIT_FRACTION, WEIGHTINGS, Weights, tracking_residuals

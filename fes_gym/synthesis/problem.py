@@ -17,7 +17,7 @@ from fes_gym.kernels import N_REC
 from fes_gym.model import LegParams
 from fes_gym.model.layout import N_STATE, OMEGA, THETA
 from fes_gym.model.params import scale_quadriceps_fcm
-from fes_gym.simulate import GRID_CACHE_SIZE, SimState, _fatigue, initial_state
+from fes_gym.simulator import GRID_CACHE_SIZE, SimState, _fatigue, initial_state
 from fes_gym.synthesis._kernels import perturbed_rollouts, rollout_checkpoints
 
 SAMPLE_DT_S = 0.01  # grid of the cost integrals (and of SPEC 5 files)

@@ -18,7 +18,7 @@ from scipy.optimize import least_squares, minimize
 from fes_gym import criteria
 from fes_gym.io import write_protocol
 from fes_gym.model import LegParams
-from fes_gym.simulate import SimResult, simulate
+from fes_gym.simulator import SimResult, simulate
 from fes_gym.synthesis.problem import (
     HAMSTRINGS,
     QUADRICEPS,

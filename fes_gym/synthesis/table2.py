@@ -19,7 +19,7 @@ from scipy.optimize import minimize_scalar
 
 from fes_gym import criteria
 from fes_gym.model import LegParams
-from fes_gym.simulate import simulate
+from fes_gym.simulator import simulate
 from fes_gym.subjects import TABLE2_NRMSD_PCT, load_subject
 from fes_gym.synthesis.strategies import REDUCED_SAMPLE_S, SynthesisResult, reduced, replay
 

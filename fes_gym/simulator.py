@@ -1,0 +1,392 @@
+"""The knee-FES simulator: a fast compiled path, a SciPy reference path, a step API and a batch API.
+
+Pulses are delivered at ``k/f`` on the simulation clock, which starts at the initial state (a
+protocol's first sample); pulse k uses the PW in force at that instant, i.e. the last sample at or
+before it (SPEC 1-2). Every path integrates on the grid of ``fes_gym.grid.make_grid``. The command line
+is ``python -m fes_gym.simulate`` (``fes_gym/simulate.py``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from fes_gym.grid import MAX_SUBSTEP_S, NS_PER_S, Grid, make_grid
+from fes_gym.kernels import N_REC, REC_ALL, rk4_batch, rk4_hold, rk4_run
+from fes_gym.model import PW_RECORDED_LIMIT_US, FatigueParams, LegParams
+from fes_gym.model.equations import calcium_phase, derivatives, recruitment, rest_strain
+from fes_gym.model.layout import (
+    ARM,
+    EPSC_H,
+    EPSC_Q,
+    FC_H,
+    FC_Q,
+    HAM,
+    KC_H,
+    KC_Q,
+    MU_H,
+    MU_Q,
+    N_STATE,
+    OMEGA,
+    QUAD,
+    TAU_C,
+    TAU_R,
+    THETA,
+)
+
+GRID_CACHE_SIZE = 4096  # control-interval grids a Stepper keeps (one per phase in the pulse period)
+
+
+def _fatigue(fatigue: bool | FatigueParams | None) -> FatigueParams | None:
+    if fatigue is True:
+        return FatigueParams()
+    if fatigue is False or fatigue is None:
+        return None
+    if isinstance(fatigue, FatigueParams):
+        return fatigue
+    raise TypeError(f"fatigue must be a bool or FatigueParams, got {fatigue!r}")
+
+
+@dataclass
+class SimState:
+    """Everything needed to continue a simulation: the ODE state and where the pulse train stands.
+
+    ``x`` is [theta (rad), theta' (rad/s), Kc_q, Fc_q, eps_c_q, Kc_h, Fc_h, eps_c_h, mu_q, mu_h];
+    ``since_s`` is the time since each muscle's last delivered pulse (-1: none yet); ``alpha`` is the
+    recruitment in force; ``t_ns`` is the simulation clock (ns since the initial state), on which
+    pulses fall at k/f.
+    """
+
+    x: np.ndarray
+    since_s: np.ndarray
+    alpha: np.ndarray
+    t_ns: int = 0
+
+    @property
+    def t_s(self) -> float:
+        return self.t_ns / NS_PER_S
+
+    @property
+    def theta_deg(self) -> float:
+        return math.degrees(self.x[THETA])
+
+    def copy(self) -> "SimState":
+        return replace(self, x=self.x.copy(), since_s=self.since_s.copy(), alpha=self.alpha.copy())
+
+
+def initial_state(leg: LegParams, theta_deg: float | None = None) -> SimState:
+    """SPEC 2's initial state: at rest (theta0 unless given), still, no force, fitness 1."""
+    p = leg.to_array()
+    theta = leg.theta0_rad if theta_deg is None else math.radians(theta_deg)
+    x = np.zeros(N_STATE)
+    x[THETA] = theta
+    x[EPSC_Q] = rest_strain(theta, p, QUAD)
+    x[EPSC_H] = rest_strain(theta, p, HAM)
+    x[MU_Q] = x[MU_H] = 1.0
+    return SimState(x, np.array([-1.0, -1.0]), np.zeros(2), 0)
+
+
+@dataclass
+class SimResult:
+    """A simulated trajectory, sampled at ``t_s``, in SPEC units (angles in degrees here)."""
+
+    t_s: np.ndarray
+    theta_deg: np.ndarray
+    dtheta_deg_s: np.ndarray
+    fq_n: np.ndarray
+    fh_n: np.ndarray
+    tq_nm: np.ndarray
+    th_nm: np.ndarray
+    alpha_q: np.ndarray
+    alpha_h: np.ndarray
+    mu_q: np.ndarray
+    mu_h: np.ndarray
+    kc_q: np.ndarray
+    kc_h: np.ndarray
+    epsc_q: np.ndarray
+    epsc_h: np.ndarray
+    pw_q_us: np.ndarray
+    pw_h_us: np.ndarray
+    final_state: SimState
+    method: str = "fast"
+    subject: str = ""
+    recorded_pw: bool = False  # PW taken as recorded (may exceed the 420 us safety limit, SPEC 1)
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def theta_rad(self) -> np.ndarray:
+        return np.radians(self.theta_deg)
+
+    @property
+    def dtheta_rad_s(self) -> np.ndarray:
+        return np.radians(self.dtheta_deg_s)
+
+
+def _result(leg: LegParams, t_s, rec, pw_q, pw_h, final: SimState, method: str) -> SimResult:
+    r_q, r_h = leg.quadriceps.moment_arm_m, leg.hamstrings.moment_arm_m
+    col = np.ascontiguousarray(rec.T)  # one pass, then every field is a contiguous row of its own array
+    return SimResult(
+        t_s=t_s,
+        theta_deg=np.degrees(col[THETA]),
+        dtheta_deg_s=np.degrees(col[OMEGA]),
+        fq_n=col[FC_Q],
+        fh_n=col[FC_H],
+        tq_nm=col[FC_Q] * r_q,
+        th_nm=col[FC_H] * r_h,
+        alpha_q=col[N_STATE],
+        alpha_h=col[N_STATE + 1],
+        mu_q=col[MU_Q],
+        mu_h=col[MU_H],
+        kc_q=col[KC_Q],
+        kc_h=col[KC_H],
+        epsc_q=col[EPSC_Q],
+        epsc_h=col[EPSC_H],
+        pw_q_us=np.asarray(pw_q, float),
+        pw_h_us=np.asarray(pw_h, float),
+        final_state=final,
+        method=method,
+        subject=leg.name,
+    )
+
+
+def check_pw(pw_us: np.ndarray, leg: LegParams, what: str = "PW", *, recorded_pw: bool = False) -> np.ndarray:
+    """Refuse NaN, negative or above-PW_max pulse widths (SPEC 1 safety limit); a recording's PW
+    (``recorded_pw``) may reach 1000 us."""
+    pw = np.asarray(pw_us, dtype=float)
+    limit_us, label = (PW_RECORDED_LIMIT_US, "the recording limit") if recorded_pw else (leg.pw_max_us, "PW_max")
+    if not np.all(np.isfinite(pw)):
+        raise ValueError(f"{what} contains NaN or infinite values")
+    if pw.size and pw.min() < 0.0:
+        raise ValueError(f"{what} contains a negative pulse width ({pw.min():g} us)")
+    if pw.size and pw.max() > limit_us:
+        raise ValueError(f"{what} {pw.max():g} us exceeds {label} = {limit_us:g} us")
+    return pw
+
+
+def simulate(
+    leg: LegParams,
+    t_s,
+    pw_q_us,
+    pw_h_us=None,
+    *,
+    fatigue: bool | FatigueParams | None = None,
+    method: str = "fast",
+    state: SimState | None = None,
+    rtol: float = 1e-7,
+    atol: float = 1e-9,
+    recorded_pw: bool = False,
+    max_substep_s: float = MAX_SUBSTEP_S,
+) -> SimResult:
+    """Simulate a protocol sampled at times ``t_s`` (strictly increasing) with the PW in force at each sample.
+
+    method: "fast" (compiled RK4 on the pulse-aligned grid, steps <= ``max_substep_s``) or "reference"
+    (``solve_ivp`` LSODA, piecewise between Pi_c breakpoints, on the same pulse schedule). ``state``
+    continues from a previous ``final_state`` (t_s[0] is then its time). ``recorded_pw=True`` takes a
+    recording's PW as recorded, up to 1000 us (SPEC 1), beyond the leg's safety limit; the result says
+    so (``SimResult.recorded_pw``).
+    """
+    st = initial_state(leg) if state is None else state.copy()
+    t = np.asarray(t_s, dtype=float)
+    grid = make_grid(leg, t, t0_ns=st.t_ns, max_substep_s=max_substep_s)
+    pw_q = check_pw(pw_q_us, leg, "quadriceps PW", recorded_pw=recorded_pw)
+    pw_h = check_pw(np.zeros_like(t) if pw_h_us is None else pw_h_us, leg, "hamstrings PW", recorded_pw=recorded_pw)
+    if pw_q.shape != t.shape or pw_h.shape != t.shape:
+        raise ValueError("PW arrays must have one value per sample time")
+    cq, ch = grid.pulse_commands(pw_q, pw_h)
+    p = leg.to_array(_fatigue(fatigue))
+    if method == "fast":
+        rec = np.empty((t.size, N_REC))
+        rk4_run(st.x, st.since_s, st.alpha, grid.t_s, grid.h_s, grid.pulse_t_s, cq, ch, p, grid.rec_at, rec)
+    elif method == "reference":
+        rec = _reference_run(st, grid, cq, ch, p, rtol, atol)
+    else:
+        raise ValueError(f"method must be 'fast' or 'reference', got {method!r}")
+    st.t_ns += grid.duration_ns
+    res = _result(leg, t, rec, pw_q, pw_h, st, method)
+    res.recorded_pw = recorded_pw
+    return res
+
+
+def _reference_run(st: SimState, grid: Grid, cq, ch, p, rtol, atol) -> np.ndarray:
+    """LSODA integrated piecewise: each piece lies between pulses and Pi_c breakpoints, so it is smooth
+    in Pi_c; sample times are hit exactly. The pulses are the grid's, as in the fast path."""
+    rec_t = grid.t_s[grid.sample_step]
+    rec = np.empty((rec_t.size, N_REC))
+    x = st.x.copy()
+    dx = np.empty(N_STATE)
+    last = [None if s < 0 else -s for s in st.since_s]  # time of last delivered pulse, t = 0 here
+    alpha = st.alpha.copy()
+    t_end = float(grid.t_s[-1])
+    pulse_t = grid.pulse_t_s
+    offs = (QUAD, HAM)
+
+    def rhs(t, y):
+        pis = [0.0 if last[m] is None else calcium_phase(t - last[m], p, offs[m]) for m in (0, 1)]
+        derivatives(y, pis[0], pis[1], alpha[0], alpha[1], p, dx)
+        return dx.copy()
+
+    j = 0
+    t = 0.0
+    row = 0
+    while True:
+        while j < len(pulse_t) and pulse_t[j] <= t + 1e-12:
+            for m, cmd in ((0, cq[j]), (1, ch[j])):
+                alpha[m] = recruitment(cmd, p, offs[m])
+                if cmd > 0.0:
+                    last[m] = pulse_t[j]
+            j += 1
+        while row < len(rec_t) and rec_t[row] <= t + 1e-12:
+            rec[row, :N_STATE] = x
+            rec[row, N_STATE:] = alpha
+            row += 1
+        if row >= len(rec_t):
+            break
+        stops = [t_end, pulse_t[j] if j < len(pulse_t) else t_end]
+        for m in (0, 1):
+            if last[m] is not None:
+                tc = p[offs[m] + TAU_C]
+                stops += [last[m] + tc, last[m] + tc + p[offs[m] + TAU_R]]
+        t_next = min(s for s in stops if s > t + 1e-12)
+        t_eval = rec_t[(rec_t > t + 1e-12) & (rec_t < t_next - 1e-12)]
+        sol = solve_ivp(rhs, (t, t_next), x, method="LSODA", rtol=rtol, atol=atol,
+                        t_eval=np.append(t_eval, t_next))
+        if not sol.success:
+            raise RuntimeError(f"reference integration failed at t = {t:.4f} s: {sol.message}")
+        for k in range(t_eval.size):
+            rec[row, :N_STATE] = sol.y[:, k]
+            rec[row, N_STATE:] = alpha
+            row += 1
+        x = sol.y[:, -1].copy()
+        t = t_next
+    st.x[:] = x
+    st.alpha[:] = alpha
+    for m in (0, 1):
+        st.since_s[m] = -1.0 if last[m] is None else t_end - last[m]
+    return rec
+
+
+class Stepper:
+    """Step API: advance one control interval at a time from a state (environment, MPC).
+
+    ``step(pw_q_us, pw_h_us)`` holds the commands for ``control_dt_s`` and returns the new state in
+    place; the command is clipped to [0, PW_max] here too, as a last safety net. Each interval's grid
+    depends only on where the interval starts in the pulse period, so it is built once per phase.
+    """
+
+    def __init__(self, leg: LegParams, *, control_dt_s: float = 0.05, fatigue=None, state: SimState | None = None):
+        self.leg = leg
+        self.control_dt_s = control_dt_s
+        self.dt_ns = round(control_dt_s * NS_PER_S)
+        period_ns = NS_PER_S / leg.frequency_hz
+        self._period_ns = round(period_ns) if abs(period_ns - round(period_ns)) < 1e-6 else 0  # 0: no exact period
+        self.p = leg.to_array(_fatigue(fatigue))
+        self._grids: dict[int, Grid] = {}
+        n_pulses = math.ceil(control_dt_s * leg.frequency_hz) + 1
+        self._cmd_q = np.zeros(n_pulses)
+        self._cmd_h = np.zeros(n_pulses)
+        self.state = initial_state(leg) if state is None else state.copy()
+
+    def reset(self, state: SimState | None = None, theta_deg: float | None = None) -> SimState:
+        self.state = initial_state(self.leg, theta_deg) if state is None else state.copy()
+        return self.state
+
+    def grid_at(self, t_ns: int) -> Grid:
+        """The grid of the control interval that starts at ``t_ns`` on the simulation clock."""
+        key = t_ns % self._period_ns if self._period_ns else t_ns
+        grid = self._grids.get(key)
+        if grid is None:
+            if len(self._grids) >= GRID_CACHE_SIZE:  # no exact period: intervals rarely repeat
+                self._grids.clear()
+            grid = self._grids[key] = make_grid(self.leg, (0.0, self.dt_ns / NS_PER_S), t0_ns=t_ns)
+        return grid
+
+    def step(self, pw_q_us: float, pw_h_us: float = 0.0) -> SimState:
+        pw_max = self.leg.pw_max_us
+        s = self.state
+        g = self.grid_at(s.t_ns)
+        rk4_hold(s.x, s.since_s, s.alpha, g.t_s, g.h_s, g.pulse_t_s, min(max(pw_q_us, 0.0), pw_max),
+                 min(max(pw_h_us, 0.0), pw_max), self.p, self._cmd_q, self._cmd_h)
+        s.t_ns += self.dt_ns
+        return s
+
+    @property
+    def torques_nm(self) -> tuple[float, float]:
+        x = self.state.x
+        return x[FC_Q] * self.p[QUAD + ARM], x[FC_H] * self.p[HAM + ARM]
+
+
+@dataclass
+class BatchResult:
+    """Batch rollouts on a common time grid: arrays shaped (batch, samples)."""
+
+    t_s: np.ndarray
+    theta_deg: np.ndarray
+    dtheta_deg_s: np.ndarray
+    fq_n: np.ndarray
+    fh_n: np.ndarray
+    tq_nm: np.ndarray
+    th_nm: np.ndarray
+    alpha_q: np.ndarray
+    alpha_h: np.ndarray
+    mu_q: np.ndarray
+    mu_h: np.ndarray
+
+
+def simulate_batch(
+    legs: LegParams | list[LegParams],
+    duration_s: float,
+    pw_q_pulses_us,
+    pw_h_pulses_us=None,
+    *,
+    sample_dt_s: float = 0.01,
+    fatigue: bool | FatigueParams | None = None,
+) -> BatchResult:
+    """Simulate B pulse patterns (arrays (B, n_pulses), one PW per pulse at k/f) on one leg or B legs,
+    from rest, in parallel. Legs must share f and the Pi_c timing (one grid for the batch)."""
+    pq = np.atleast_2d(np.asarray(pw_q_pulses_us, float))
+    ph = np.zeros_like(pq) if pw_h_pulses_us is None else np.atleast_2d(np.asarray(pw_h_pulses_us, float))
+    n_b = pq.shape[0]
+    leg_list = [legs] * n_b if isinstance(legs, LegParams) else list(legs)
+    if len(leg_list) != n_b or ph.shape != pq.shape:
+        raise ValueError("need one leg (or a single leg) and one hamstrings row per quadriceps row")
+    for leg in leg_list:
+        check_pw(pq, leg, "quadriceps PW")
+        check_pw(ph, leg, "hamstrings PW")
+    if len({_timing(leg) for leg in leg_list}) > 1:
+        raise ValueError("all legs of a batch must share the stimulation frequency and Pi_c timing")
+    n_rec = int(round(duration_s / sample_dt_s)) + 1
+    grid = make_grid(leg_list[0], np.arange(n_rec) * sample_dt_s)
+    if pq.shape[1] < grid.n_pulses:
+        raise ValueError(f"{duration_s:g} s at {leg_list[0].frequency_hz:g} Hz needs {grid.n_pulses} pulses per row, "
+                         f"got {pq.shape[1]}")
+    fat = _fatigue(fatigue)
+    x = np.stack([initial_state(leg).x for leg in leg_list])
+    since = np.full((n_b, 2), -1.0)
+    alpha = np.zeros((n_b, 2))
+    p = np.stack([leg.to_array(fat) for leg in leg_list])
+    rec = np.empty((n_b, n_rec, N_REC))
+    rk4_batch(x, since, alpha, grid.t_s, grid.h_s, grid.pulse_t_s, np.ascontiguousarray(pq), np.ascontiguousarray(ph),
+              p, None, None, grid.rec_at, REC_ALL, rec)
+    r_q = p[:, QUAD + ARM][:, None]
+    r_h = p[:, HAM + ARM][:, None]
+    return BatchResult(
+        t_s=np.arange(n_rec) * sample_dt_s,
+        theta_deg=np.degrees(rec[:, :, THETA]),
+        dtheta_deg_s=np.degrees(rec[:, :, OMEGA]),
+        fq_n=rec[:, :, FC_Q],
+        fh_n=rec[:, :, FC_H],
+        tq_nm=rec[:, :, FC_Q] * r_q,
+        th_nm=rec[:, :, FC_H] * r_h,
+        alpha_q=rec[:, :, N_STATE],
+        alpha_h=rec[:, :, N_STATE + 1],
+        mu_q=rec[:, :, MU_Q],
+        mu_h=rec[:, :, MU_H],
+    )
+
+
+def _timing(leg: LegParams) -> tuple[float, ...]:
+    """What a leg's grid depends on besides the sample times."""
+    return (leg.frequency_hz, *(v for m in (leg.quadriceps, leg.hamstrings) for v in (m.tau_c_s, m.tau_r_s)))
