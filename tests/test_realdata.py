@@ -12,7 +12,7 @@ import scipy.io
 
 from fes_gym.datasets import ema
 from fes_gym.identify import template_values
-from fes_gym.realdata.session import Model, never_moving, quadriceps_charge_mc, score, trend_capacity
+from fes_gym.realdata.session import MIN_RECRUITMENT, Model, never_moving, quadriceps_charge_mc, score, trend_capacity
 from fes_gym.simulator import simulate
 from fes_gym.subjects import load_subject
 
@@ -88,6 +88,10 @@ def test_the_diagnosis_sees_the_model_in_force(tmp_path):
     np.testing.assert_allclose(nominal[early], np.interp(rec.t_s + 0.06, rec.t_s, forecast)[early] - 1.5, atol=1e-6)
     np.testing.assert_allclose(measured[early], np.interp(rec.t_s + 0.06, rec.t_s, rec.knee_angle_deg)[early] - 1.5)
     assert leg.quadriceps.fcm_n == pytest.approx(0.7 * LEG.quadriceps.fcm_n)
+    # Eq. 3 at the largest pulse (350 us of 420 us, c2 = 8, c3 = 0.5): 0.93, enough to teach a capacity
+    assert model.peak_recruitment(rec) == pytest.approx(1.0 / (1.0 + np.exp(8.0 * (0.5 - 350.0 / 420.0))), rel=1e-6)
+    rec.pw_q_us = np.minimum(rec.pw_q_us, 60.0)
+    assert model.peak_recruitment(rec) < MIN_RECRUITMENT  # 60 us barely recruits: its capacity is not taught
 
 
 def run_cli(*args):

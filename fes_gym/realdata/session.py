@@ -22,6 +22,11 @@ FOLDER holds one session's EMA logs (``fes_gym.datasets.ema``), named so that th
    model-free floor), the identified leg with no update, the seed's remedy (the quadriceps Fcm refitted on
    the previous trial) and the Hammerstein model identified on the same recruitment curves.
 
+A trial teaches a capacity only where its largest quadriceps pulse recruits at least ``MIN_RECRUITMENT``
+on the identified curve: below, a capacity factor only stands in for a threshold the curve has wrong
+(with an earlier identification of this session, a trial at 200-345 us taught x4.1 and the next forecast
+went from 21 % to 43 %).
+
 NRMSD is Eq. 19 over the measured range (``fes_gym.criteria.nrmsd``), on the samples outside the angle
 gaps the reader reported. Writes ``session.json``, ``identify.json``, ``README.md`` and figures into OUT.
 """
@@ -44,6 +49,8 @@ from fes_gym.diagnose import diagnose
 from fes_gym import hammerstein
 from fes_gym.identify import (MUSCLES, delayed_pw, identify, leg_at_currents, leg_with, model_angle, recording_currents,
                               stimulates)
+from fes_gym.model.equations import recruitment
+from fes_gym.model.layout import QUAD
 from fes_gym.realdata.report import write_report
 
 FCM_Q = "quadriceps.fcm_n"
@@ -52,6 +59,9 @@ TREND_MIN_TRIALS = 2  # a charge trend is fitted from this many taught capacitie
 CHARGE_SCALE_MC = 100.0  # charges enter the trend fit in units of 100 mC (the fit's parameters of order 1)
 TREND_F_SCALE = 0.3  # soft-L1 scale of the trend fit in ln(capacity): a trial 35 % off its trend counts less
 TREND_REACH = 2.0  # a trend from a few trials is not extrapolated beyond 2x the capacities they taught
+# a trial whose largest quadriceps pulse recruits less than this (Eq. 3, the identified curve at its current)
+# teaches no capacity: there the capacity trades off with the recruitment threshold, not with the force
+MIN_RECRUITMENT = 0.1
 REST_S = 0.5  # the never-moving leg holds the median angle of the samples before the first pulse (at most this long)
 MODELS = ("forecast", "never_moving", "no_update", "seed_remedy", "hammerstein")
 
@@ -70,6 +80,11 @@ class Model:
     def angle(self, rec: ema.EmaRecording, capacity: float = 1.0) -> np.ndarray:
         """The knee angle (deg) the model predicts for the recording, as its sensor reads it."""
         return model_angle(self.ident.leg, self.values(capacity), rec, self.ident.reference_current_ma)
+
+    def peak_recruitment(self, rec: ema.EmaRecording) -> float:
+        """Eq. 3 at the recording's largest quadriceps PW, on the identified curve moved to its current."""
+        p = self.for_diagnosis(rec, 1.0)[0].to_array()
+        return float(recruitment(float(rec.pw_q_us.max()), p, QUAD))
 
     def for_diagnosis(self, rec: ema.EmaRecording, capacity: float):
         """What ``diagnose`` takes so that its nominal model is this one (``model_angle``): the leg at the
@@ -102,6 +117,8 @@ class TrialResult:
     nrmsd_pct: dict[str, float | None]
     forecast_capacity: float
     in_sample_capacity: float
+    teaches_capacity: bool
+    peak_recruitment: float
     in_sample_nrmsd_pct: float
     effects: list[dict]
     heldout_nominal_nrmsd_pct: float
@@ -119,6 +136,7 @@ class TrialResult:
                    explanation=self.explanation, charge_before_mc=round(self.charge_before_mc, 2),
                    forecast_capacity_factor=round(self.forecast_capacity, 4),
                    in_sample_capacity_factor=round(self.in_sample_capacity, 4),
+                   teaches_capacity=self.teaches_capacity, peak_quadriceps_recruitment=round(self.peak_recruitment, 4),
                    in_sample_capacity_nrmsd_pct=_round(self.in_sample_nrmsd_pct), angle_gaps=self.angle_gaps)
         return out
 
@@ -204,6 +222,7 @@ def walk_trial(model: Model, rec: ema.EmaRecording, history: list[tuple[float, f
               "no_update": model.angle(rec, 1.0), "seed_remedy": model.angle(rec, previous_refit),
               "hammerstein": ham.predict(rec)}
     own_refit, refit_nrmsd = refit_capacity(model, rec)
+    peak = model.peak_recruitment(rec)
     refit = forecast if own_refit is None else own_refit
     leg, pw_q, pw_h, measured = model.for_diagnosis(rec, forecast)
     diag = diagnose(leg, rec.t_s, pw_q, pw_h, measured)
@@ -211,7 +230,8 @@ def walk_trial(model: Model, rec: ema.EmaRecording, history: list[tuple[float, f
     scores = {m: score(traces[m], rec) for m in MODELS}
     return TrialResult(
         trial=Path(rec.path).stem, controller=rec.metadata["controller"], charge_before_mc=charge_mc, nrmsd_pct=scores,
-        forecast_capacity=forecast, in_sample_capacity=refit, in_sample_nrmsd_pct=refit_nrmsd,
+        forecast_capacity=forecast, in_sample_capacity=refit, peak_recruitment=peak,
+        teaches_capacity=own_refit is not None and peak >= MIN_RECRUITMENT, in_sample_nrmsd_pct=refit_nrmsd,
         effects=effects, heldout_nominal_nrmsd_pct=diag.fit["heldout_nominal_nrmsd_pct"],
         heldout_corrected_nrmsd_pct=diag.fit["heldout_corrected_nrmsd_pct"], unexplained=diag.unexplained,
         explanation=diag.explanation, angle_gaps=len(rec.angle_gaps_s), traces=traces,
@@ -245,7 +265,7 @@ def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_p
         progress(f"trial {k}/{len(recs) - n_rc}: {Path(rec.path).name}")
         result, previous = walk_trial(model, rec, history, charge, previous, ham)
         trials.append(result)
-        if (rec.pw_q_us > 0).any():
+        if result.teaches_capacity:
             history.append((charge, recording_currents(rec)["quadriceps"], result.in_sample_capacity))
         charge += quadriceps_charge_mc(rec)
         progress(f"  forecast {result.nrmsd_pct['forecast']:.1f} %, never-moving "
