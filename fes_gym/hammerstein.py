@@ -24,8 +24,16 @@ from scipy.optimize import least_squares
 
 from fes_gym.criteria import nrmsd
 from fes_gym.identify import (
-    CHARGE_EXPONENT, MUSCLES, _as_recording, _check_recordings, measured_samples, recording_currents,
-    recording_names, reference_currents, rest_offset_deg, stimulates,
+    CHARGE_EXPONENT,
+    MUSCLES,
+    _as_recording,
+    _check_recordings,
+    measured_samples,
+    recording_currents,
+    recording_names,
+    reference_currents,
+    rest_offset_deg,
+    stimulates,
 )
 from fes_gym.io import Protocol
 

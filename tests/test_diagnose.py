@@ -151,6 +151,23 @@ def test_cli_writes_spec6_outputs(tmp_path, capsys):
     assert "recruitment" in capsys.readouterr().out
 
 
+def test_cli_takes_a_recordings_pw_above_the_safety_limit_as_recorded(tmp_path, capsys):
+    """Another stimulator's 500 us pulses (SPEC §1): diagnosed, and the answer says they were taken as recorded."""
+    rng = np.random.default_rng(4)
+    leg = load_subject("S6L")
+    t = np.round(np.arange(0.0, 20.0 + 1e-9, 0.01), 10)
+    pw_q = np.where((t % 4.0) < 2.0, 500.0, 0.0)
+    theta = simulate(leg, t, pw_q, recorded_pw=True).theta_deg + rng.normal(0.0, 0.2, t.size)
+    csv = tmp_path / "rec.csv"
+    csv.write_text("time_s,pw_quadriceps_us,knee_angle_deg\n"
+                   + "".join(f"{a:.2f},{p:g},{b:.4f}\n" for a, p, b in zip(t, pw_q, theta)))
+    out = tmp_path / "out"
+    assert main([str(csv), "--subject", "S6L", "--out", str(out)]) == 0
+    dj = json.loads((out / "diagnosis.json").read_text())
+    assert dj["model"]["pw_taken_as_recorded_up_to_us"] == 500.0 and dj["effect"] == "none"
+    assert "taken as recorded" in dj["explanation"] and "taken as recorded" in capsys.readouterr().err
+
+
 _GOOD = ("time_s,pw_quadriceps_us,knee_angle_deg\n"
          + "".join(f"{k / 100:.2f},{300 if k % 200 < 100 else 0},90\n" for k in range(500)))
 
@@ -158,7 +175,7 @@ _GOOD = ("time_s,pw_quadriceps_us,knee_angle_deg\n"
 @pytest.mark.parametrize("content, needle, extra", [
     ("time_s,pw_quadriceps_us,knee_angle_deg\n0,0,90\n0.01,abc,90\n", ":3:2", []),
     ("time_s,pw_quadriceps_us\n0,0\n0.01,100\n", "knee_angle_deg", []),
-    ("time_s,pw_quadriceps_us,knee_angle_deg\n0,0,90\n0.01,500,90\n", "exceeds", []),
+    ("time_s,pw_quadriceps_us,knee_angle_deg\n0,0,90\n0.01,1001,90\n", "exceeds", []),
     ("0,0,90\n0.01,100,90\n", "no header", []),
     ("", "no header", []),
     ("time_s,pw_quadriceps_us,knee_angle_deg\n0,0,90\n0.01,100,nan\n0.02,0,90\n", "finite", []),

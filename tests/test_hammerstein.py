@@ -2,11 +2,10 @@
 
 import numpy as np
 import pytest
+from test_identify import ramps, recorded, true_leg
 
 from fes_gym.hammerstein import identify, simulate_hammerstein
 from fes_gym.io import Protocol
-
-from test_identify import ramps, recorded, true_leg
 
 TRUE = {"w2_per_s2": 36.0, "b_per_s": 1.5, "sensor_offset_deg": -2.0,
         "quadriceps.gain_per_s2": 28.0, "quadriceps.c2": 9.0, "quadriceps.c3": 0.6, "quadriceps.tau_s": 0.25,

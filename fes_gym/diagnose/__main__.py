@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", required=True, type=Path, help="output directory (diagnosis.json, .md, .png)")
     args = ap.parse_args(argv)
     try:
-        rec = read_protocol(args.recording)
+        rec = read_protocol(args.recording, recording=True)  # another stimulator's PW, up to 1000 us (SPEC §1)
         subject = args.subject or rec.metadata.get("subject") or "S6L"
         fcm = args.fcm
         if fcm is None:
@@ -45,7 +45,6 @@ def main(argv: list[str] | None = None) -> int:
                 raise ProtocolError(f"{args.recording}: metadata key 'fcm' = {rec.metadata['fcm']!r}: must be "
                                     "first, updated or a force in N") from None
         leg = load_subject(subject, fcm=fcm)
-        rec = read_protocol(args.recording, pw_max_us=leg.pw_max_us)
         if rec.knee_angle_deg is None:
             raise ProtocolError(f"{args.recording}: no 'knee_angle_deg' values: a recording needs the measured angle")
         if rec.t_s[-1] - rec.t_s[0] < 3.0:
@@ -61,7 +60,10 @@ def main(argv: list[str] | None = None) -> int:
         from fes_gym.diagnose.core import diagnose
         from fes_gym.diagnose.report import paragraph, write_outputs
 
-        d = diagnose(leg, rec.t_s, rec.pw_q_us, rec.pw_h_us, rec.knee_angle_deg)
+        d = diagnose(leg, rec.t_s, rec.pw_q_us, rec.pw_h_us, rec.knee_angle_deg, recorded_pw=True)
+        if d.pw_recorded_max_us is not None:
+            print(f"note: {args.recording}: PW up to {d.pw_recorded_max_us:g} us exceeds the {leg.pw_max_us:g} us "
+                  "safety limit, taken as recorded (a recording, not a pattern to deliver)", file=sys.stderr)
         write_outputs(d, args.out, args.recording)
     except ValueError as exc:  # e.g. a sampling interval the integrator cannot align with
         print(f"error: {args.recording}: {exc}", file=sys.stderr)

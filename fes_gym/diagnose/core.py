@@ -233,8 +233,11 @@ def _unexplained(prob: Problem, final: Fit, noise, slow_noise_factor: float) -> 
                 or smooth_rms > UNEXPLAINED_SMOOTH_RATIO * noise.smoothed_deg(2.0) * slow_noise_factor)
 
 
-def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
-    """Diagnose one recording against ``leg`` (the model as identified)."""
+def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw: bool = False) -> Diagnosis:
+    """Diagnose one recording against ``leg`` (the model as identified).
+
+    ``recorded_pw``: the PW is what another stimulator delivered and may reach 1000 us (SPEC §1); it is taken
+    as recorded and the answer says so when it exceeds the leg's PW_max."""
     t0 = time.perf_counter()
     t = np.asarray(t_s, float)
     pw_q = np.asarray(pw_q_us, float)
@@ -242,7 +245,7 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
     raw = np.asarray(measured_deg, float)
     meas, cleaned = _clean(t, raw)
     fs = (t.size - 1) / (t[-1] - t[0])
-    nominal_run = simulate(leg, t, pw_q, pw_h)
+    nominal_run = simulate(leg, t, pw_q, pw_h, recorded_pw=recorded_pw)
     r0 = meas - nominal_run.theta_deg
     noise = noise_floor(r0, fs, leg.frequency_hz)
     filter_kind, filter_misfit = sensor_filter(r0, fs, leg.frequency_hz)
@@ -281,6 +284,10 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
         explanation += (f" The rests hold {colour:.1f}x the slow residual that white sensor noise leaves: the sensor's "
                         "noise is coloured (low-frequency), and a model is judged against it.")
     r_base = meas - fits[()].theta_deg  # the nominal model seen through the sensor (its lag, if any)
+    top_us = _recorded_max_us(leg, pw_q, pw_h) if recorded_pw else None
+    if top_us is not None:
+        explanation += (f" Its PW reaches {top_us:g} us, above the {leg.pw_max_us:g} us safety limit: taken as "
+                        "recorded (what another stimulator delivered).")
     return Diagnosis(
         subject=leg.name, effect=effects[0].effect, explanation=explanation,
         windows=windows(t, r_base, noise), parameters=effects[0].parameters,
@@ -291,4 +298,11 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg) -> Diagnosis:
         residual_windows=windows(t, meas - final.theta_deg, noise), noise=noise, t_s=t, measured_deg=meas,
         nominal_deg=nominal_run.theta_deg, corrected_deg=final.theta_deg, pw_q_us=pw_q, pw_h_us=pw_h,
         n_fit=prob.n_fit, fcm=leg.fcm, elapsed_s=time.perf_counter() - t0,
+        pw_recorded_max_us=top_us,
     )
+
+
+def _recorded_max_us(leg: LegParams, pw_q: np.ndarray, pw_h: np.ndarray) -> float | None:
+    """The largest recorded PW when it exceeds the leg's PW_max (taken as recorded), else None."""
+    top = float(max(pw_q.max(initial=0.0), pw_h.max(initial=0.0)))
+    return top if top > leg.pw_max_us else None

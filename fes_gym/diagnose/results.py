@@ -96,6 +96,7 @@ class Diagnosis:
     n_fit: int = 0
     fcm: str = ""
     elapsed_s: float = 0.0
+    pw_recorded_max_us: float | None = None  # a recording's PW above PW_max, taken as recorded (SPEC §1)
 
     def to_json(self) -> dict:
         return {
@@ -112,6 +113,7 @@ class Diagnosis:
             "signature": {"text": self.signature_text, **self.signature},
             "residual_windows": self.residual_windows,
             "model": {"fcm": self.fcm, "heldout_fraction": self.heldout_fraction,
-                      "heldout_from_s": round(float(self.t_s[self.n_fit]), 3)},
+                      "heldout_from_s": round(float(self.t_s[self.n_fit]), 3),
+                      "pw_taken_as_recorded_up_to_us": self.pw_recorded_max_us},
             "elapsed_s": round(self.elapsed_s, 2),
         }

@@ -42,13 +42,21 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
 
+from fes_gym import hammerstein
 from fes_gym.cli import ArgumentParser, UsageError
 from fes_gym.criteria import nrmsd
 from fes_gym.datasets import ema
 from fes_gym.diagnose import diagnose
-from fes_gym import hammerstein
-from fes_gym.identify import (MUSCLES, delayed_pw, identify, leg_at_currents, leg_with, model_angle, recording_currents,
-                              stimulates)
+from fes_gym.identify import (
+    MUSCLES,
+    delayed_pw,
+    identify,
+    leg_at_currents,
+    leg_with,
+    model_angle,
+    recording_currents,
+    stimulates,
+)
 from fes_gym.model.equations import recruitment
 from fes_gym.model.layout import QUAD
 from fes_gym.realdata.report import write_report
