@@ -26,8 +26,8 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/python -m pytest -q -p no:cacheprovider
 
-test-fast: lint
-	$(BIN)/python -m pytest -q -p no:cacheprovider -m "not slow"
+test-fast: lint  # one pytest worker per core (pytest-xdist, in the dev extra)
+	$(BIN)/python -m pytest -q -p no:cacheprovider -n auto -m "not slow"
 
 bench: $(STAMP)
 	$(BIN)/python -m fes_gym.bench

@@ -134,6 +134,7 @@ def test_static_map_is_monotone_from_rest_to_full_extension():
     assert 15.0 < angle[0] < 30.0 and pw[0] == pytest.approx(420.0)  # SPEC 3: ~20 deg at full PW
 
 
+@pytest.mark.slow
 def test_hyperparams_build_sb3_models():
     from agents.sb3 import ALGOS
 
@@ -299,6 +300,7 @@ def test_rectified_action_map_and_sb3_policy_applies_it(tmp_path):
         SB3Policy(tmp_path / "sac_x.zip")
 
 
+@pytest.mark.slow
 def test_residual_agent_at_zero_is_the_oracle_and_stays_within_pw_max():
     from agents.residual import RESIDUAL_RANGE_US, ResidualOnFeedforward
 

@@ -282,6 +282,7 @@ def test_switch_is_tried_and_charged_only_with_hamstring_stimulation(diagnosed):
     assert not case.pw_h_us.any() and "hamstrings" not in d.parameters
 
 
+@pytest.mark.slow
 def test_structure_left_by_more_effects_than_the_diagnosis_combines_is_flagged_and_described():
     """Three effects at once (the diagnosis combines at most two): flagged unexplained, remainder described."""
     leg = load_subject("S7L")
@@ -352,6 +353,7 @@ def test_fitted_capacity_never_goes_below_zero():
     assert 0.5 < mu[1, -1] < 0.95
 
 
+@pytest.mark.slow
 def test_passive_candidate_takes_a_cubic_and_fits_benchmark_case_13040(tmp_path):
     """shape -1 is the generator's pure cubic; case 13040 (S7L, 30 s: Fcm-only x2.61 and a cubic passive
     torque of 4.9 N m at 60 deg) was fitted with an exponential at 2.6x the noise floor before."""
