@@ -90,8 +90,10 @@ def initial_state(leg: LegParams, theta_deg: float | None = None) -> SimState:
 
 
 @dataclass
-class SimResult:
-    """A simulated trajectory, sampled at ``t_s``, in SPEC units (angles in degrees here)."""
+class BatchResult:
+    """Rollouts on a common time grid in SPEC units (angles in degrees): arrays shaped (samples,) for one
+    simulation, (batch, samples) for ``simulate_batch``. Forces Fc (N), torques Fc r (N m), recruitment
+    alpha and fitness mu per muscle."""
 
     t_s: np.ndarray
     theta_deg: np.ndarray
@@ -104,17 +106,6 @@ class SimResult:
     alpha_h: np.ndarray
     mu_q: np.ndarray
     mu_h: np.ndarray
-    kc_q: np.ndarray
-    kc_h: np.ndarray
-    epsc_q: np.ndarray
-    epsc_h: np.ndarray
-    pw_q_us: np.ndarray
-    pw_h_us: np.ndarray
-    final_state: SimState
-    method: str = "fast"
-    subject: str = ""
-    recorded_pw: bool = False  # PW taken as recorded (may exceed the 420 us safety limit, SPEC 1)
-    extra: dict = field(default_factory=dict)
 
     @property
     def theta_rad(self) -> np.ndarray:
@@ -125,31 +116,38 @@ class SimResult:
         return np.radians(self.dtheta_deg_s)
 
 
+@dataclass
+class SimResult(BatchResult):
+    """One simulated trajectory, sampled at ``t_s``: ``BatchResult``'s fields, the contractile states, the
+    PW per sample and the state to continue from."""
+
+    kc_q: np.ndarray = None  # type: ignore[assignment]
+    kc_h: np.ndarray = None  # type: ignore[assignment]
+    epsc_q: np.ndarray = None  # type: ignore[assignment]
+    epsc_h: np.ndarray = None  # type: ignore[assignment]
+    pw_q_us: np.ndarray = None  # type: ignore[assignment]
+    pw_h_us: np.ndarray = None  # type: ignore[assignment]
+    final_state: SimState = None  # type: ignore[assignment]
+    method: str = "fast"
+    subject: str = ""
+    recorded_pw: bool = False  # PW taken as recorded (may exceed the 420 us safety limit, SPEC 1)
+    extra: dict = field(default_factory=dict)
+
+
+def _trajectory(t_s, rec: np.ndarray, r_q, r_h) -> dict[str, np.ndarray]:
+    """``BatchResult``'s fields from recorded rows (..., N_REC): the state, then alpha_q, alpha_h."""
+    return {"t_s": t_s, "theta_deg": np.degrees(rec[..., THETA]), "dtheta_deg_s": np.degrees(rec[..., OMEGA]),
+            "fq_n": rec[..., FC_Q], "fh_n": rec[..., FC_H], "tq_nm": rec[..., FC_Q] * r_q,
+            "th_nm": rec[..., FC_H] * r_h, "alpha_q": rec[..., N_STATE], "alpha_h": rec[..., N_STATE + 1],
+            "mu_q": rec[..., MU_Q], "mu_h": rec[..., MU_H]}
+
+
 def _result(leg: LegParams, t_s, rec, pw_q, pw_h, final: SimState, method: str) -> SimResult:
-    r_q, r_h = leg.quadriceps.moment_arm_m, leg.hamstrings.moment_arm_m
-    col = np.ascontiguousarray(rec.T)  # one pass, then every field is a contiguous row of its own array
-    return SimResult(
-        t_s=t_s,
-        theta_deg=np.degrees(col[THETA]),
-        dtheta_deg_s=np.degrees(col[OMEGA]),
-        fq_n=col[FC_Q],
-        fh_n=col[FC_H],
-        tq_nm=col[FC_Q] * r_q,
-        th_nm=col[FC_H] * r_h,
-        alpha_q=col[N_STATE],
-        alpha_h=col[N_STATE + 1],
-        mu_q=col[MU_Q],
-        mu_h=col[MU_H],
-        kc_q=col[KC_Q],
-        kc_h=col[KC_H],
-        epsc_q=col[EPSC_Q],
-        epsc_h=col[EPSC_H],
-        pw_q_us=np.asarray(pw_q, float),
-        pw_h_us=np.asarray(pw_h, float),
-        final_state=final,
-        method=method,
-        subject=leg.name,
-    )
+    col = np.ascontiguousarray(rec.T).T  # one pass; each field then reads one contiguous row of this copy
+    return SimResult(**_trajectory(t_s, col, leg.quadriceps.moment_arm_m, leg.hamstrings.moment_arm_m),
+                     kc_q=col[:, KC_Q], kc_h=col[:, KC_H], epsc_q=col[:, EPSC_Q], epsc_h=col[:, EPSC_H],
+                     pw_q_us=np.asarray(pw_q, float), pw_h_us=np.asarray(pw_h, float), final_state=final,
+                     method=method, subject=leg.name)
 
 
 def check_pw(pw_us: np.ndarray, leg: LegParams, what: str = "PW", *, recorded_pw: bool = False) -> np.ndarray:
@@ -318,23 +316,6 @@ class Stepper:
         return x[FC_Q] * self.p[QUAD + ARM], x[FC_H] * self.p[HAM + ARM]
 
 
-@dataclass
-class BatchResult:
-    """Batch rollouts on a common time grid: arrays shaped (batch, samples)."""
-
-    t_s: np.ndarray
-    theta_deg: np.ndarray
-    dtheta_deg_s: np.ndarray
-    fq_n: np.ndarray
-    fh_n: np.ndarray
-    tq_nm: np.ndarray
-    th_nm: np.ndarray
-    alpha_q: np.ndarray
-    alpha_h: np.ndarray
-    mu_q: np.ndarray
-    mu_h: np.ndarray
-
-
 def simulate_batch(
     legs: LegParams | list[LegParams],
     duration_s: float,
@@ -370,21 +351,8 @@ def simulate_batch(
     rec = np.empty((n_b, n_rec, N_REC))
     rk4_batch(x, since, alpha, grid.t_s, grid.h_s, grid.pulse_t_s, np.ascontiguousarray(pq), np.ascontiguousarray(ph),
               p, None, None, grid.rec_at, REC_ALL, rec)
-    r_q = p[:, QUAD + ARM][:, None]
-    r_h = p[:, HAM + ARM][:, None]
-    return BatchResult(
-        t_s=np.arange(n_rec) * sample_dt_s,
-        theta_deg=np.degrees(rec[:, :, THETA]),
-        dtheta_deg_s=np.degrees(rec[:, :, OMEGA]),
-        fq_n=rec[:, :, FC_Q],
-        fh_n=rec[:, :, FC_H],
-        tq_nm=rec[:, :, FC_Q] * r_q,
-        th_nm=rec[:, :, FC_H] * r_h,
-        alpha_q=rec[:, :, N_STATE],
-        alpha_h=rec[:, :, N_STATE + 1],
-        mu_q=rec[:, :, MU_Q],
-        mu_h=rec[:, :, MU_H],
-    )
+    return BatchResult(**_trajectory(np.arange(n_rec) * sample_dt_s, rec, p[:, QUAD + ARM][:, None],
+                                     p[:, HAM + ARM][:, None]))
 
 
 def _timing(leg: LegParams) -> tuple[float, ...]:
