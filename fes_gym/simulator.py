@@ -143,11 +143,13 @@ def _trajectory(t_s, rec: np.ndarray, r_q, r_h) -> dict[str, np.ndarray]:
 
 
 def _result(leg: LegParams, t_s, rec, pw_q, pw_h, final: SimState, method: str) -> SimResult:
-    col = np.ascontiguousarray(rec.T).T  # one pass; each field then reads one contiguous row of this copy
-    return SimResult(**_trajectory(t_s, col, leg.quadriceps.moment_arm_m, leg.hamstrings.moment_arm_m),
-                     kc_q=col[:, KC_Q], kc_h=col[:, KC_H], epsc_q=col[:, EPSC_Q], epsc_h=col[:, EPSC_H],
-                     pw_q_us=np.asarray(pw_q, float), pw_h_us=np.asarray(pw_h, float), final_state=final,
-                     method=method, subject=leg.name)
+    # contiguous copies of the recorded columns (small arrays the heap reuses, where one more copy of the
+    # whole record would be fresh memory on every call)
+    fields = {k: np.ascontiguousarray(v) for k, v in
+              _trajectory(t_s, rec, leg.quadriceps.moment_arm_m, leg.hamstrings.moment_arm_m).items()}
+    return SimResult(**fields, kc_q=rec[:, KC_Q].copy(), kc_h=rec[:, KC_H].copy(), epsc_q=rec[:, EPSC_Q].copy(),
+                     epsc_h=rec[:, EPSC_H].copy(), pw_q_us=np.asarray(pw_q, float), pw_h_us=np.asarray(pw_h, float),
+                     final_state=final, method=method, subject=leg.name)
 
 
 def check_pw(pw_us: np.ndarray, leg: LegParams, what: str = "PW", *, recorded_pw: bool = False) -> np.ndarray:
