@@ -15,8 +15,10 @@ from fes_gym.simulator import BatchResult, SimResult, SimState, Stepper, initial
 from fes_gym.subjects import SUBJECTS, load_subject
 
 ENV_ID = "KneeFES-v0"  # the environment's one name: every gym.make and config reads it from here
+# the single env, and the native vector env of fes_gym.envs.vector for gymnasium.make_vec
 if ENV_ID not in registry:
-    register(id=ENV_ID, entry_point="fes_gym.envs.knee_fes:KneeFESEnv", max_episode_steps=480)
+    register(id=ENV_ID, entry_point="fes_gym.envs.knee_fes:KneeFESEnv", max_episode_steps=480,
+             vector_entry_point="fes_gym.envs.vector:KneeFESVectorEnv")
 
 
 def __getattr__(name: str):

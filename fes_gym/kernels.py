@@ -207,3 +207,26 @@ def rk4_batch(x, since_s, alpha, t_s, h_s, pulse_t_s, pw_q, pw_h, p, gain, extra
         else:
             rk4_core(x[b], since_s[b], alpha[b], t_s, h_s, 0, h_s.size, pulse_t_s, pw_q[b], pw_h[b], p[b], gain[b],
                      extra[b], rec_at, rec_cols, rec[b])
+
+
+@njit(cache=True, parallel=True, error_model="numpy", fastmath=True)
+def rk4_hold_rows(x, since_s, alpha, active, grid_of_row, t_all, h_all, pulse_all, t_start, h_start, pulse_start,
+                  pw_q_us, pw_h_us, p, buf_q, buf_h):
+    """``rk4_hold`` for the active rows of a batch, each on its own control-interval grid, in one call (the
+    vector environment's step). Row b integrates grid g = grid_of_row[b]: boundaries t_all[t_start[g]:t_start[g + 1]],
+    steps h_all[h_start[g]:h_start[g + 1]], pulses pulse_all[pulse_start[g]:pulse_start[g + 1]]; its command
+    (pw_q_us[b], pw_h_us[b]) is held for every pulse. buf_q, buf_h: (B, max pulses per grid) scratch. Rows run
+    in parallel."""
+    no_rec_at = np.empty(0, np.int64)
+    no_rec = np.empty((0, N_REC))
+    for b in prange(x.shape[0]):
+        if not active[b]:
+            continue
+        g = grid_of_row[b]
+        t_s = t_all[t_start[g]:t_start[g + 1]]
+        h_s = h_all[h_start[g]:h_start[g + 1]]
+        pulse_t_s = pulse_all[pulse_start[g]:pulse_start[g + 1]]
+        buf_q[b, :] = pw_q_us[b]
+        buf_h[b, :] = pw_h_us[b]
+        rk4_core(x[b], since_s[b], alpha[b], t_s, h_s, 0, h_s.size, pulse_t_s, buf_q[b], buf_h[b], p[b], None, None,
+                 no_rec_at, REC_ALL, no_rec)

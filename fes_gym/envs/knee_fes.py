@@ -40,6 +40,8 @@ TERMINATION_PENALTY = 100.0
 TERMINATION_ERROR_DEG = 30.0
 # Reach task (Eq. 13-14): end-state cost w_err * ((theta_f - 30)^2 + (REACH_VELOCITY_S * theta_f')^2) * 1 s.
 REACH_VELOCITY_S = 0.2
+TRAJECTORY_KEYS = ("t_s", "theta_deg", "dtheta_deg_s", "ref_deg", "tq_nm", "th_nm", "alpha_q", "alpha_h",
+                   "pw_q_us", "pw_h_us", "mu_q", "mu_h", "reward")  # trajectory()'s arrays, one per control instant
 RANDOMIZE_FCM_MARGIN = 0.2  # Fcm drawn in [(1 - m) min(first, updated), (1 + m) max(first, updated)]
 
 
@@ -227,9 +229,7 @@ class KneeFESEnv(gym.Env):
 
     def _alloc_trajectory(self) -> None:
         n = self.n_steps + 1
-        self._traj = {k: np.zeros(n) for k in (
-            "t_s", "theta_deg", "dtheta_deg_s", "ref_deg", "tq_nm", "th_nm", "alpha_q", "alpha_h",
-            "pw_q_us", "pw_h_us", "mu_q", "mu_h", "reward")}
+        self._traj = {k: np.zeros(n) for k in TRAJECTORY_KEYS}
 
     # -- Gymnasium API -------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -373,26 +373,32 @@ class KneeFESEnv(gym.Env):
 
     def episode_metrics(self) -> dict[str, float]:
         """The paper's criteria over the episode so far (control-grid samples from t = 0)."""
-        tr = self.trajectory()
-        t = tr["t_s"]
-        out = {
-            "e_mus": criteria.e_mus(t, tr["alpha_q"], tr["alpha_h"]) if t.size > 1 else 0.0,
-            "e_art_w": (criteria.e_art(t, tr["tq_nm"], tr["th_nm"], np.radians(tr["dtheta_deg_s"]))
-                        if t.size > 1 else 0.0),
-            "mean_r_co": criteria.mean_r_co(t, tr["tq_nm"], tr["th_nm"]) if t.size > 1 else 0.0,
-            "max_pw_q_us": float(tr["pw_q_us"].max()),
-            "max_pw_h_us": float(tr["pw_h_us"].max()),
-            "n_clipped": self._n_clipped,
-            "return": self._return,
-            "duration_s": float(t[-1]),
-            "terminated": self._terminated,
-            "final_theta_deg": float(tr["theta_deg"][-1]),
-            "final_dtheta_deg_s": float(tr["dtheta_deg_s"][-1]),
-        }
-        # reach has no reference: its NRMSD is against the tracking task's quintic (same end state)
-        ref = tr["ref_deg"] if self.task != "reach" else criteria.quintic_reference(t)
-        out["nrmsd_pct"] = criteria.nrmsd(tr["theta_deg"], ref) if np.ptp(ref) > 0 else float("nan")
-        return out
+        return episode_metrics(self.trajectory(), self.task, self._n_clipped, self._return, self._terminated)
+
+
+def episode_metrics(tr: dict[str, np.ndarray], task: str, n_clipped: int, episode_return: float,
+                    terminated: bool) -> dict[str, float]:
+    """The paper's criteria over a trajectory on the control grid (``KneeFESEnv.trajectory``'s keys) from t = 0:
+    ``info["metrics"]`` of the single and the vector environment."""
+    t = tr["t_s"]
+    out = {
+        "e_mus": criteria.e_mus(t, tr["alpha_q"], tr["alpha_h"]) if t.size > 1 else 0.0,
+        "e_art_w": (criteria.e_art(t, tr["tq_nm"], tr["th_nm"], np.radians(tr["dtheta_deg_s"]))
+                    if t.size > 1 else 0.0),
+        "mean_r_co": criteria.mean_r_co(t, tr["tq_nm"], tr["th_nm"]) if t.size > 1 else 0.0,
+        "max_pw_q_us": float(tr["pw_q_us"].max()),
+        "max_pw_h_us": float(tr["pw_h_us"].max()),
+        "n_clipped": n_clipped,
+        "return": episode_return,
+        "duration_s": float(t[-1]),
+        "terminated": terminated,
+        "final_theta_deg": float(tr["theta_deg"][-1]),
+        "final_dtheta_deg_s": float(tr["dtheta_deg_s"][-1]),
+    }
+    # reach has no reference: its NRMSD is against the tracking task's quintic (same end state)
+    ref = tr["ref_deg"] if task != "reach" else criteria.quintic_reference(t)
+    out["nrmsd_pct"] = criteria.nrmsd(tr["theta_deg"], ref) if np.ptp(ref) > 0 else float("nan")
+    return out
 
 
 def measured(obs: np.ndarray) -> tuple[float, float, float]:

@@ -1,0 +1,115 @@
+"""The native vector KneeFES-v0: the single env's trajectories row by row, next-step autoreset, safety, errors."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode, VectorEnv
+
+import fes_gym  # noqa: F401  (registers the env)
+from fes_gym import ENV_ID
+from fes_gym.subjects import load_subject
+
+MODULE_ID = f"fes_gym:{ENV_ID}"
+
+
+def make_both(n: int, **kwargs):
+    native = gym.make_vec(MODULE_ID, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+    sync = gym.make_vec(MODULE_ID, num_envs=n, vectorization_mode="sync", **kwargs)
+    return native, sync
+
+
+def run_both(native, sync, actions: np.ndarray, seed: int) -> list:
+    """Step both with the same actions; returns the (step, row, native metrics, sync metrics) of every episode end."""
+    obs_n, _ = native.reset(seed=seed)
+    obs_s, _ = sync.reset(seed=seed)
+    np.testing.assert_array_equal(obs_n, obs_s)
+    ends = []
+    for k, a in enumerate(actions):
+        obs_n, r_n, term_n, trunc_n, info_n = native.step(a)
+        obs_s, r_s, term_s, trunc_s, info_s = sync.step(a)
+        np.testing.assert_allclose(obs_n, obs_s, rtol=0, atol=1e-6, err_msg=f"step {k}")
+        np.testing.assert_allclose(r_n, r_s, rtol=1e-12, atol=1e-12, err_msg=f"step {k}")
+        np.testing.assert_array_equal(term_n, term_s)
+        np.testing.assert_array_equal(trunc_n, trunc_s)
+        for b in np.flatnonzero(info_s.get("_metrics", np.zeros(len(a), bool))):
+            ends.append((k, b, {m: v[b] for m, v in info_n["metrics"].items() if not m.startswith("_")},
+                         {m: v[b] for m, v in info_s["metrics"].items() if not m.startswith("_")}))
+    return ends
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"task": "track", "control_dt": 0.25, "randomize": True, "fatigue": True, "obs_noise_deg": 0.5},
+    {"task": "random", "control_dt": 0.5, "observe": "full", "randomize": True, "muscles": "quadriceps"},
+    {"task": "reach", "control_dt": 0.25, "subject": replace(load_subject("S6L"), frequency_hz=33.3)},
+])
+def test_each_row_follows_the_single_env_with_seed_plus_row(kwargs):
+    """Over several episodes (next-step autoresets included) every row is gym.make's env reset with seed + row:
+    same observations, rewards, ends and episode metrics."""
+    native, sync = make_both(3, **kwargs)
+    assert isinstance(native.unwrapped, VectorEnv) and native.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    actions = np.random.default_rng(1).uniform(-1.3, 1.3, (55, *native.action_space.shape)).astype(np.float32)
+    ends = run_both(native, sync, actions, seed=11)
+    assert len(ends) >= 3 * 2  # at least two episodes per row
+    for _, _, m_native, m_sync in ends:
+        assert m_native.keys() == m_sync.keys()
+        for key, value in m_sync.items():
+            assert m_native[key] == pytest.approx(value, rel=1e-9, abs=1e-9, nan_ok=True), key
+
+
+def test_next_step_autoreset_ignores_the_action_and_pays_nothing(tmp_path):
+    leg = tmp_path / "strong_hamstrings.toml"  # as in test_envs: hamstrings that flex past 120 deg
+    leg.write_text('name = "H"\nmass_kg = 50.0\nheight_m = 1.69\n[quadriceps]\nfcm_first_n = 270.0\n'
+                   'fcm_updated_n = 270.0\n[hamstrings]\nfcm_n = 600.0\n', encoding="utf-8")
+    native, sync = make_both(2, subject=str(leg))
+    actions = np.tile(np.array([[-1.0, 1.0], [-1.0, -1.0]], np.float32), (40, 1, 1))
+    ends = run_both(native, sync, actions, seed=0)
+    k, row, metrics, _ = ends[0]
+    assert row == 0 and metrics["terminated"]
+    native.reset(seed=0)
+    for _ in range(k + 1):
+        _, r, term, _, info = native.step(actions[0])
+    assert term[0] and not term[1] and info["penalty"][0] > 100.0
+    obs, r, term, trunc, info = native.step(actions[0])
+    assert r[0] == 0.0 and not term[0] and not trunc[0] and obs[0, -1] == 0.0  # reset: progress 0
+    assert info["_t_s"].tolist() == [False, True] and info["subject"][0] == "H"
+
+
+def test_reset_mask_resets_only_those_rows():
+    native = gym.make_vec(MODULE_ID, num_envs=3, vectorization_mode="vector_entry_point")
+    native.reset(seed=0)
+    for _ in range(5):
+        obs, *_ = native.step(np.zeros((3, 2), np.float32))
+    obs2, info = native.reset(options={"reset_mask": np.array([False, True, False])})
+    assert obs2[1, -1] == 0.0 and obs2[0, -1] == obs[0, -1] > 0.0 and info["_subject"].tolist() == [False, True, False]
+    with pytest.raises(ValueError, match="reset_mask"):
+        native.reset(options={"reset_mask": np.zeros(3, bool)})
+
+
+def test_adversarial_actions_never_deliver_more_than_pw_max():
+    native = gym.make_vec(MODULE_ID, num_envs=4, vectorization_mode="vector_entry_point", fatigue=True,
+                          randomize=True)
+    native.reset(seed=0)
+    adversarial = np.array([(1e12, 1e12), (np.inf, -np.inf), (-np.inf, np.inf), (1e300, -1e300)])
+    env = native.unwrapped
+    for k in range(60):
+        a = np.roll(adversarial, k, axis=0) if k % 2 == 0 else np.full((4, 2), 5.0)
+        _, _, _, _, info = native.step(a)
+        assert info["pw_q_us"].max() <= 420.0 and info["pw_h_us"].max() <= 420.0
+        assert np.all(info["pw_q_us"] <= env._pw_max + 1e-12) and info["clipped"].all()
+    for key in ("pw_q_us", "pw_h_us"):
+        assert env._traj[key].max() <= 420.0
+    assert env._n_clipped.tolist() == [60] * 4
+    with pytest.raises(ValueError, match="NaN"):
+        native.step(np.full((4, 2), np.nan))
+
+
+@pytest.mark.parametrize("kwargs, named", [({"num_envs": 0}, "num_envs"), ({"render_mode": "rgb_array"}, "render"),
+                                           ({"task": "jump"}, "task")])
+def test_bad_arguments_give_one_clear_error(kwargs, named):
+    kwargs = {"num_envs": 2, **kwargs}
+    with pytest.raises(ValueError, match=named):
+        gym.make_vec(MODULE_ID, vectorization_mode="vector_entry_point", **kwargs)
