@@ -50,7 +50,9 @@ def make_parser() -> ArgumentParser:
                         "ent_coef:auto_0.005); values are read as YAML")
     p.add_argument("--timesteps", type=int, default=None, help="default: n_timesteps of agents/hyperparams.yaml")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--n-envs", type=int, default=None, help="default: n_envs of the hyperparameters, else 1")
+    p.add_argument("--n-envs", type=int, default=None,
+                   help="default: n_envs of the hyperparameters, else 1; more than 1 without an env wrapper or "
+                        "--subproc: the native vector env (all envs stepped in one compiled call)")
     p.add_argument("--subproc", action="store_true",
                    help="SubprocVecEnv workers (default DummyVecEnv: one env step is ~40 us, IPC costs more)")
     p.add_argument("--max-minutes", type=float, default=None, help="stop training after this wall time")

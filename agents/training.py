@@ -95,17 +95,36 @@ def hyperparameter_block(options: Namespace) -> dict:
     return block
 
 
+def native_vec_env(env_kwargs: dict, n_envs: int, seed: int, action_map=None):
+    """The native vector KneeFES-v0 (one compiled call steps all ``n_envs``) as a monitored SB3 VecEnv, row i
+    seeded ``seed + i`` as ``make_vec_env`` seeds its envs; ``action_map`` in place of an action wrapper."""
+    import gymnasium as gym
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from agents.vec import NativeVecEnv
+
+    env = NativeVecEnv(gym.make_vec(ENV_ID_WITH_MODULE, num_envs=n_envs, vectorization_mode="vector_entry_point",
+                                    **env_kwargs), action_map)
+    env.seed(seed)
+    return VecMonitor(env)
+
+
 def make_envs(options: Namespace, env_kwargs: dict, n_envs: int, wrapper):
     """(training vector env, evaluation vector env, evaluation episodes): with ``randomize``, a fixed
-    evaluation of one episode on each of the five legs at its nominal Fcm."""
+    evaluation of one episode on each of the five legs at its nominal Fcm. Several training envs without
+    ``--subproc``, with no env wrapper or an action map's, are the native vector env."""
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
+    from agents.wrappers import ACTION_MAPS
     from fes_gym.subjects import SUBJECTS
 
-    vec_cls = SubprocVecEnv if options.subproc else DummyVecEnv
-    env = make_vec_env(ENV_ID_WITH_MODULE, n_envs=n_envs, seed=options.seed, env_kwargs=env_kwargs,
-                       vec_env_cls=vec_cls, wrapper_class=wrapper)
+    wrapper_name = f"{wrapper.__module__}.{wrapper.__qualname__}" if wrapper else None
+    if n_envs > 1 and not options.subproc and (wrapper is None or wrapper_name in ACTION_MAPS):
+        env = native_vec_env(env_kwargs, n_envs, options.seed, ACTION_MAPS.get(wrapper_name))
+    else:
+        env = make_vec_env(ENV_ID_WITH_MODULE, n_envs=n_envs, seed=options.seed, env_kwargs=env_kwargs,
+                           vec_env_cls=SubprocVecEnv if options.subproc else DummyVecEnv, wrapper_class=wrapper)
     if options.randomize:
         eval_env = DummyVecEnv([env_factory(ENV_ID_WITH_MODULE, {**env_kwargs, "randomize": False, "subject": leg},
                                             wrapper) for leg in SUBJECTS])
@@ -145,6 +164,8 @@ def callbacks(options: Namespace, eval_env, n_eval: int, n_envs: int, run_dir: P
 
     # SB3's progress bar is tqdm.rich, which warns that it is experimental on every run
     warnings.filterwarnings("ignore", category=TqdmExperimentalWarning)
+    # the native vector env (VecMonitor) trains, DummyVecEnv evaluates: the same env, of another class
+    warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
     out = [EvalCallback(eval_env, n_eval_episodes=n_eval, eval_freq=max(options.eval_freq // n_envs, 1),
                         best_model_save_path=str(run_dir), log_path=str(run_dir), deterministic=True, verbose=0),
            CheckpointCallback(save_freq=max(CHECKPOINT_EVERY_STEPS // n_envs, 1),
@@ -192,7 +213,8 @@ def train(options: Namespace, command: str) -> tuple[Path, dict]:
         shutil.copyfile(run_dir / "progress.csv", out_dir / f"{name}_progress.csv")
     config = {
         "command": command, "algo": options.algo, "env_id": ENV_ID, "env_kwargs": env_kwargs, "seed": options.seed,
-        "n_envs": n_envs, "timesteps_requested": timesteps, "timesteps_done": int(model.num_timesteps),
+        "n_envs": n_envs, "vec_env": type(env.unwrapped).__name__, "timesteps_requested": timesteps,
+        "timesteps_done": int(model.num_timesteps),
         "wall_time_s": round(wall_s, 1), "torch_threads": options.threads, "cpu_count": os.cpu_count(),
         "saved": "best periodic evaluation" if chosen == best else "final", "hyperparameters": block,
     }

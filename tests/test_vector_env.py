@@ -113,3 +113,46 @@ def test_bad_arguments_give_one_clear_error(kwargs, named):
     kwargs = {"num_envs": 2, **kwargs}
     with pytest.raises(ValueError, match=named):
         gym.make_vec(MODULE_ID, vectorization_mode="vector_entry_point", **kwargs)
+
+
+def test_sb3_adapter_steps_like_make_vec_env_and_resets_at_once():
+    """The SB3 adapter over the native env gives DummyVecEnv's observations, rewards, dones, terminal observations
+    and TimeLimit flags for the same seed (the action map standing in for the action wrapper)."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from agents.training import native_vec_env
+    from agents.wrappers import RectifiedPW, rectified
+
+    kwargs = {"task": "track", "control_dt": 0.25, "randomize": True, "fatigue": True}
+    native = native_vec_env(kwargs, 3, seed=5, action_map=rectified)
+    dummy = make_vec_env(MODULE_ID, n_envs=3, seed=5, env_kwargs=kwargs, wrapper_class=RectifiedPW)
+    np.testing.assert_array_equal(native.reset(), dummy.reset())
+    actions = np.random.default_rng(2).uniform(-1, 1, (45, 3, 2)).astype(np.float32)
+    n_done = 0
+    for a in actions:
+        obs_n, r_n, done_n, info_n = native.step(a)
+        obs_d, r_d, done_d, info_d = dummy.step(a)
+        np.testing.assert_allclose(obs_n, obs_d, atol=1e-6)
+        np.testing.assert_allclose(r_n, r_d, rtol=1e-6)
+        np.testing.assert_array_equal(done_n, done_d)
+        for b in np.flatnonzero(done_d):
+            n_done += 1
+            np.testing.assert_allclose(info_n[b]["terminal_observation"], info_d[b]["terminal_observation"], atol=1e-6)
+            assert info_n[b]["TimeLimit.truncated"] == info_d[b]["TimeLimit.truncated"]
+            assert info_n[b]["episode"]["r"] == pytest.approx(info_d[b]["episode"]["r"], rel=1e-5)
+            assert info_n[b]["metrics"]["nrmsd_pct"] == pytest.approx(info_d[b]["metrics"]["nrmsd_pct"], rel=1e-9)
+    assert n_done == 6  # 20-step episodes: two per row
+    native.close()
+
+
+def test_train_with_n_envs_trains_on_the_native_vector_env(tmp_path):
+    import json
+
+    import train
+
+    out = tmp_path / "models"
+    train.main(["--algo", "ppo", "--n-envs", "8", "--timesteps", "256", "--eval-freq", "128", "--out-dir", str(out),
+                "--tb-dir", str(tmp_path / "tb"), "--hyperparams", "n_steps:32", "batch_size:64", "n_epochs:1"])
+    cfg = json.loads((out / "ppo_track_S6L.json").read_text(encoding="utf-8"))
+    assert cfg["vec_env"] == "NativeVecEnv" and cfg["n_envs"] == 8 and cfg["timesteps_done"] >= 256
+    assert (out / "ppo_track_S6L.zip").exists()
