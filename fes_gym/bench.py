@@ -17,6 +17,7 @@ import numpy as np
 
 from fes_gym.cli import ArgumentParser, run
 from fes_gym.envs.bench import section as env_section
+from fes_gym.envs.bench import vector_section
 from fes_gym.simulator import Stepper, simulate, simulate_batch
 from fes_gym.subjects import load_subject
 from fes_gym.synthesis.bench import section as synthesis_section
@@ -121,7 +122,7 @@ def main(argv=None) -> int:
     else:
         sections = [bench_simulator()]
     # each package's section(quick) -> {"title": str, "rows": [(measure, value, target), ...]}
-    sections += [synthesis_section(quick=args.quick), env_section(quick=args.quick)]
+    sections += [synthesis_section(quick=args.quick), env_section(quick=args.quick), vector_section(quick=args.quick)]
     command = "python -m fes_gym.bench" + (" --quick" if args.quick else "")
     text = render(sections, command)
     print(text)

@@ -26,3 +26,13 @@ def test_simulator_section_is_consistent(tmp_path):
     assert _number(rows["largest angle difference fast vs reference (deg)"]) <= 0.05
     text = render([sec], "python -m fes_gym.bench")
     assert "| speed ratio fast / reference |" in text and "`python -m fes_gym.bench`" in text
+
+
+def test_vector_section_is_consistent():
+    from fes_gym.envs.bench import vector_section
+
+    rows = {name: value for name, value, _ in vector_section(quick=True)["rows"]}
+    native = _number(rows["native, N = 64, 1 thread(s): env steps per s"])
+    sync = _number(rows["sync (SyncVectorEnv), N = 64: env steps per s"])
+    assert abs(_number(rows["native / sync, N = 64, 1 thread(s)"]) - native / sync) <= 0.051 + 0.01 * native / sync
+    assert all(_number(v) > 0 for v in rows.values())

@@ -1,9 +1,12 @@
-"""Throughput of KneeFES-v0 (one environment, random actions), for ``fes_gym.bench``."""
+"""Throughput of KneeFES-v0 (one environment; the native vector env against Gymnasium's sync one), random
+actions, for ``fes_gym.bench``."""
 
 from __future__ import annotations
 
 import time
 
+import gymnasium as gym
+import numba
 import numpy as np
 
 from fes_gym import ENV_ID
@@ -39,3 +42,43 @@ def section(quick: bool = False) -> dict:
         (f"env steps per s ({r['task']}, {r['steps']:,} steps, {r['episodes']} resets)", f"{r['steps_per_s']:,.0f}",
          ">= 10,000"),
     ]}
+
+
+def bench_vector(num_envs: int, mode: str, n_steps: int, seed: int = 0) -> float:
+    """Env steps per second (sub-environment steps, autoresets included) of ``gymnasium.make_vec`` in ``mode``
+    (``"vector_entry_point"``: the native vector env; ``"sync"``: SyncVectorEnv), random actions, track task."""
+    envs = gym.make_vec(f"fes_gym:{ENV_ID}", num_envs=num_envs, vectorization_mode=mode)
+    actions = np.random.default_rng(seed).uniform(-1.0, 1.0, (n_steps + 20, *envs.action_space.shape))
+    envs.reset(seed=seed)
+    for a in actions[:20]:  # compile / warm caches outside the timed loop
+        envs.step(a.astype(np.float32))
+    start = time.perf_counter()
+    for a in actions[20:].astype(np.float32):
+        envs.step(a)
+    elapsed_s = time.perf_counter() - start
+    envs.close()
+    return num_envs * n_steps / elapsed_s
+
+
+def vector_section(quick: bool = False) -> dict:
+    """The native vector env's section of ``results/bench.md``: against SyncVectorEnv at N = 64 (same run) and
+    its throughput at N = 256, on one thread and on all of numba's (on a loaded machine the parallel kernel
+    waits for descheduled threads at every step)."""
+    n_steps = 20 if quick else 400
+    sync_64 = bench_vector(64, "sync", n_steps // 4)
+    threads = numba.get_num_threads()
+    native = {}
+    for n_threads in dict.fromkeys((1, threads)):
+        numba.set_num_threads(n_threads)
+        try:
+            native[n_threads] = [bench_vector(n, "vector_entry_point", n_steps) for n in (64, 256)]
+        finally:
+            numba.set_num_threads(threads)
+    rows = [("sync (SyncVectorEnv), N = 64: env steps per s", f"{sync_64:,.0f}", "baseline")]
+    for n_threads, (at_64, at_256) in native.items():
+        rows += [(f"native, N = 64, {n_threads} thread(s): env steps per s", f"{at_64:,.0f}", ""),
+                 (f"native / sync, N = 64, {n_threads} thread(s)", f"{at_64 / sync_64:.1f} x", ">= 10 x"),
+                 (f"native, N = 256, {n_threads} thread(s): env steps per s", f"{at_256:,.0f}",
+                  ">= 500,000 on 2 cores")]
+    return {"title": f"{ENV_ID} vector env (make_vec, track task, random actions, autoresets included)",
+            "rows": rows}
