@@ -2,6 +2,7 @@
 
     python evaluate.py [--train-missing] [--no-synthesize] [--out results] [--no-bench]
                        [--scenarios NAME ...] [--policies NAME ...] [--models DIR] [--patterns DIR]
+    python evaluate.py --sweep DIR     (a sweep.py output folder: its trials and returns over seeds)
 
 The comparison is ``agents.evaluation`` (scenarios, policies, targets), its figures ``agents.figures`` and
 its markdown ``agents.report``; this script parses the options and writes the files. The oracle replays
@@ -41,11 +42,15 @@ def parse_args(argv: list[str] | None = None):
     p.add_argument("--models", type=Path, default=RESULTS_DIR / "models", help="folder of the trained models")
     p.add_argument("--patterns", type=Path, default=RESULTS_DIR / "synthesis" / "patterns",
                    help="folder of the synthesised patterns the oracle replays")
+    p.add_argument("--sweep", type=Path, default=None,
+                   help="summarise this sweep.py output folder instead (writes <DIR>/sweep.md)")
     return p.parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.sweep is not None:
+        return summarise_sweep(args.sweep)
     import torch
 
     from agents.evaluation import Sources, run_evaluation
@@ -68,6 +73,16 @@ def main(argv: list[str] | None = None) -> int:
     write_text_atomic(args.out / "evaluation.json", json.dumps(evaluation.as_json(), indent=2) + "\n")
     write_text_atomic(args.out / "evaluation.md", evaluation_markdown(evaluation, args.out / "logs"))
     print(f"wrote {args.out / 'evaluation.md'}, {args.out / 'evaluation.json'} and {fig_dir}{os.sep}eval_*.png")
+    return 0
+
+
+def summarise_sweep(sweep_dir: Path) -> int:
+    from agents.evaluation import read_models
+    from agents.sweep import summary_markdown
+
+    text = summary_markdown(sweep_dir, read_models)
+    print(text, end="")
+    write_text_atomic(sweep_dir / "sweep.md", text)
     return 0
 
 

@@ -1,0 +1,104 @@
+"""Run a sweep of train.py trainings (seeds x algorithms x tasks x hyperparameters) as Ray Tune trials.
+
+    python sweep.py SWEEP.yaml [--out DIR] [--address ray://HOST:10001] [--cpus-per-trial 1] [--max-concurrent K]
+
+The sweep file's format is ``agents.sweep``'s docstring. A local Ray on this machine by default, an existing
+cluster with ``--address``. Every trial's command line is checked by train.py's parser before Ray starts (a
+bad one: one line, exit code 2). Each trial writes ``<out>/models/<name>.zip`` with its JSON config and
+progress CSV as train.py does; ``<out>/trials.json`` lists the trials, done or failed (with the error). The
+same command on the same ``--out`` resumes a killed sweep: finished trials are kept, the others rerun. A
+failed trial does not stop the others; the exit code is then 1. ``python evaluate.py --sweep <out>``
+summarises the output. Needs the optional extra: ``pip install .[cluster]``.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from fes_gym.cli import ArgumentParser, UsageError, run
+
+ROOT = Path(__file__).resolve().parent
+SWEEPS_DIR = ROOT / "results" / "sweeps"
+PLAN_FILE = "sweep_plan.json"  # the trials of the sweep in this folder: a resume must be the same sweep
+
+
+def parse_args(argv: list[str] | None):
+    p = ArgumentParser(prog="sweep.py", description=__doc__.split("\n")[0])
+    p.add_argument("sweep_file", type=Path, help="the sweep (YAML)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default results/sweeps/<file stem>)")
+    p.add_argument("--address", default=None, help="an existing Ray cluster (default: start a local Ray)")
+    p.add_argument("--cpus-per-trial", type=float, default=1.0, help="CPUs Ray reserves per trial (default 1)")
+    p.add_argument("--max-concurrent", type=int, default=None, help="most trials at once (default: as CPUs allow)")
+    p.add_argument("--verbose", type=int, default=1, choices=(0, 1, 2), help="Ray Tune's verbosity (default 1)")
+    args = p.parse_args(argv)
+    if not args.cpus_per_trial > 0:
+        p.error(f"--cpus-per-trial must be > 0, got {args.cpus_per_trial}")
+    if args.max_concurrent is not None and args.max_concurrent < 1:
+        p.error(f"--max-concurrent must be >= 1, got {args.max_concurrent}")
+    return args
+
+
+def checked_options(trial_list: list[dict]) -> dict:
+    """Each trial's train.py options, parsed as train.py parses them (a bad one is a usage error naming the trial)."""
+    import contextlib
+    import io
+
+    import train
+
+    options = {}
+    for t in trial_list:
+        err = io.StringIO()
+        try:
+            with contextlib.redirect_stderr(err):
+                options[t["name"]] = train.parse_args(t["argv"])
+        except SystemExit:
+            message = err.getvalue().strip().splitlines()[-1] if err.getvalue().strip() else "bad options"
+            raise UsageError(f"trial {t['name']}: {message.removeprefix('train.py: error: ')}") from None
+    return options
+
+
+def _plan(out: Path, trial_list: list[dict]) -> None:
+    """Record the trials in ``out``, or check that a resumed folder holds the same ones."""
+    from fes_gym.cli import write_text_atomic
+
+    plan = out / PLAN_FILE
+    if plan.exists() and json.loads(plan.read_text(encoding="utf-8")) != trial_list:
+        raise UsageError(f"{out} holds another sweep's trials ({plan}); give another --out")
+    write_text_atomic(plan, json.dumps(trial_list, indent=2) + "\n")
+
+
+def _main(argv: list[str] | None) -> int:
+    from agents.sweep import read_sweep, run_sweep, trials, write_trials
+
+    args = parse_args(argv)
+    if not args.sweep_file.is_file():
+        raise UsageError(f"no such sweep file {args.sweep_file}")
+    out = (args.out or SWEEPS_DIR / args.sweep_file.stem).resolve()
+    trial_list = trials(read_sweep(args.sweep_file), out)
+    options = checked_options(trial_list)
+    out.mkdir(parents=True, exist_ok=True)
+    _plan(out, trial_list)
+    start = time.perf_counter()
+    try:
+        entries = run_sweep(trial_list, options, out, address=args.address, cpus_per_trial=args.cpus_per_trial,
+                            max_concurrent=args.max_concurrent, verbose=args.verbose)
+    except RuntimeError as exc:  # Ray missing, or no cluster at --address
+        raise UsageError(str(exc)) from None
+    path = write_trials(out, args.sweep_file, entries, time.perf_counter() - start)
+    failed = [e for e in entries if e["status"] != "done"]
+    for e in failed:
+        print(f"sweep.py: trial {e['name']} {e['status']}: {e['error']}", file=sys.stderr)
+    print(f"{len(entries) - len(failed)} of {len(entries)} trials done; wrote {path} and {out / 'models'}")
+    return 1 if failed else 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """sweep.py's command line; bad options or sweep files: one line on stderr, exit code 2."""
+    return run(_main, argv, prog="sweep.py")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,89 @@
+"""sweep.py: the sweep file's trials, bad input, and a 2-trial sweep on a local Ray (one trial fails, the other goes
+on; a rerun resumes without retraining the finished one; evaluate.py --sweep reads the output)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from agents.sweep import read_sweep, trials
+
+ROOT = Path(__file__).resolve().parents[1]
+TWO_TRIALS = """\
+seeds: [3]
+algorithms: [ppo]
+tasks: [track]
+hyperparameters:
+  learning_rate: [0.0003, "not-a-rate"]
+  n_steps: [32]
+  batch_size: [64]
+  n_epochs: [1]
+train:
+  timesteps: 128
+  n_envs: 4
+  eval_freq: 64
+"""
+
+
+def test_trials_are_the_product_with_train_py_command_lines(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_text("seeds: [0, 1]\nalgorithms: [ppo, sac]\ntasks: [track, repetitive]\n"
+                    "hyperparameters: {gamma: [0.9, 0.98], tau: [0.01]}\ntrain: {fatigue: true, timesteps: 50}\n",
+                    encoding="utf-8")
+    out = trials(read_sweep(path), tmp_path / "out")
+    assert len(out) == 2 * 2 * 2 * 2 and len({t["name"] for t in out}) == 16
+    first = out[0]
+    assert first["name"] == "ppo_track_gamma0.9_seed0"  # only the varying hyperparameter is in the name
+    argv = first["argv"]
+    assert argv[:6] == ["--algo", "ppo", "--task", "track", "--seed", "0"] and "--fatigue" in argv
+    assert argv[argv.index("--hyperparams") + 1:argv.index("--hyperparams") + 3] == ["gamma:0.9", "tau:0.01"]
+    assert argv[argv.index("--out-dir") + 1] == str(tmp_path / "out" / "models")
+
+
+@pytest.mark.parametrize("text, named", [
+    ("seeds: [0]\nalgorithms: [ppo]\ntasks: [track]\nrepeats: 2\n", "repeats"),
+    ("seeds: []\nalgorithms: [ppo]\ntasks: [track]\n", "seeds"),
+    ("seeds: [0]\nalgorithms: [ppo]\ntasks: [track]\ntrain: {seed: 4}\n", "train.seed"),
+    ("seeds: [0]\nalgorithms: [ppo]\ntasks: [track]\nhyperparameters: {gamma: 0.9}\n", "hyperparameters.gamma"),
+    ("seeds: [0]\nalgorithms: [dqn]\ntasks: [track]\n", "dqn"),
+    ("seeds: [0]\nalgorithms: [ppo]\ntasks: [track]\ntrain: {timesteps: -5}\n", "timesteps"),
+    ("seeds: [0\n", "line 2, column 1: not valid YAML"),
+])
+def test_bad_sweep_files_exit_2_with_one_line_before_ray(tmp_path, text, named):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text, encoding="utf-8")
+    proc = subprocess.run([sys.executable, "sweep.py", str(path), "--out", str(tmp_path / "out")], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and named in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in proc.stderr and not (tmp_path / "out" / "ray").exists()
+
+
+@pytest.mark.slow
+def test_two_trial_sweep_on_local_ray_resumes_and_reports_the_failure(tmp_path):
+    pytest.importorskip("ray.tune", reason="Ray Tune is not installed (pip install .[cluster])")
+    sweep_file = tmp_path / "two.yaml"
+    sweep_file.write_text(TWO_TRIALS, encoding="utf-8")
+    out = tmp_path / "sweep"
+    cmd = [sys.executable, "sweep.py", str(sweep_file), "--out", str(out), "--verbose", "0"]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=400)
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "trial ppo_track_learning_ratenot-a-rate_seed3 failed" in proc.stderr
+    doc = json.loads((out / "trials.json").read_text(encoding="utf-8"))
+    status = {t["name"]: t["status"] for t in doc["trials"]}
+    assert status == {"ppo_track_learning_rate0.0003_seed3": "done",
+                      "ppo_track_learning_ratenot-a-rate_seed3": "failed"}
+    model = out / "models" / "ppo_track_learning_rate0.0003_seed3.zip"
+    config = json.loads(model.with_suffix(".json").read_text(encoding="utf-8"))
+    assert config["seed"] == 3 and config["timesteps_done"] >= 128 and config["vec_env"] == "NativeVecEnv"
+    assert (out / "models" / "ppo_track_learning_rate0.0003_seed3_progress.csv").exists()
+    stamp = model.stat().st_mtime_ns
+    again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=400)  # resumes the same sweep
+    assert again.returncode == 1 and model.stat().st_mtime_ns == stamp  # the finished trial is not rerun
+    summary = subprocess.run([sys.executable, "evaluate.py", "--sweep", str(out)], cwd=ROOT, capture_output=True,
+                             text=True, timeout=120)
+    assert summary.returncode == 0 and "| ppo_track_learning_rate0.0003 | 1 |" in summary.stdout
+    assert (out / "sweep.md").exists()
