@@ -107,10 +107,26 @@ def run_trial(config: dict, options: dict) -> None:
 
     trial = config["trial"]
     trial_options: Namespace = options[trial["name"]]
-    _, cfg = train(trial_options, "python train.py " + " ".join(trial["argv"]))
+    command = "python train.py " + " ".join(trial["argv"])
+    cfg = _finished_run(Path(trial_options.out_dir) / trial["name"], command)
+    if cfg is None:
+        _, cfg = train(trial_options, command)
     best = _best_eval_return(Path(trial_options.out_dir) / f"{trial['name']}_progress.csv")
     _report({"timesteps_done": cfg["timesteps_done"], "wall_time_s": cfg["wall_time_s"],
              "best_eval_return": best, "saved": cfg["saved"]})
+
+
+def _finished_run(stem: Path, command: str) -> dict | None:
+    """The config of a run of ``command`` already saved at ``stem`` (a sweep killed after the trial had saved its
+    model but before Ray recorded it), else None."""
+    config_path = stem.with_suffix(".json")
+    if not (config_path.exists() and stem.with_suffix(".zip").exists()):
+        return None
+    try:  # train() writes the config last: a complete one means the run finished
+        cfg = json.loads(config_path.read_text(encoding="utf-8"))
+    except ValueError:
+        return None
+    return cfg if cfg.get("command") == command else None
 
 
 def _report(metrics: dict) -> None:
