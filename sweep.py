@@ -8,7 +8,8 @@ bad one: one line, exit code 2). Each trial writes ``<out>/models/<name>.zip`` w
 progress CSV as train.py does; ``<out>/trials.json`` lists the trials, done or failed (with the error). The
 same command on the same ``--out`` resumes a killed sweep: finished trials are kept, the others rerun. A
 failed trial does not stop the others; the exit code is then 1. ``python evaluate.py --sweep <out>``
-summarises the output. Needs the optional extra: ``pip install .[cluster]``.
+summarises the output. Needs the optional extra: ``pip install .[cluster]``. On a cluster the trials write
+to ``--out`` on the node that runs them: give a folder every node sees (a shared file system).
 """
 
 from __future__ import annotations

@@ -174,11 +174,14 @@ def run_sweep(trial_list: list[dict], options: dict[str, Namespace], out: Path, 
     Ray unless ``address`` names a cluster. Returns each trial's entry of ``trials.json``."""
     ray, tune = _ray_modules()
     root = Path(__file__).resolve().parents[1]
+    # a trial's compiled kernels use the CPUs it reserved, not every core of the node
+    env_vars = {"NUMBA_NUM_THREADS": str(max(1, int(cpus_per_trial)))}
     if address:  # the cluster's workers get this checkout, without the results and the virtual env
-        runtime_env = {"working_dir": str(root), "excludes": ["results/", ".venv/", ".git/", "*.zip"]}
+        runtime_env = {"working_dir": str(root), "excludes": ["results/", ".venv/", ".git/", "*.zip"],
+                       "env_vars": env_vars}
     else:
-        runtime_env = {"env_vars": {"PYTHONPATH": os.pathsep.join(filter(None, (str(root),
-                                                                                  os.environ.get("PYTHONPATH"))))}}
+        path = os.pathsep.join(filter(None, (str(root), os.environ.get("PYTHONPATH"))))
+        runtime_env = {"env_vars": {**env_vars, "PYTHONPATH": path}}
     ray.init(address=address, runtime_env=runtime_env, include_dashboard=False, log_to_driver=verbose > 1,
              ignore_reinit_error=True)
     try:
