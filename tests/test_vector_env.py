@@ -107,7 +107,8 @@ def test_adversarial_actions_never_deliver_more_than_pw_max():
         native.step(np.full((4, 2), np.nan))
 
 
-@pytest.mark.parametrize("kwargs, named", [({"num_envs": 0}, "num_envs"), ({"render_mode": "rgb_array"}, "render"),
+@pytest.mark.parametrize("kwargs, named", [({"num_envs": 0}, "num_envs"), ({"num_threads": 0}, "num_threads"),
+                                           ({"render_mode": "rgb_array"}, "render"),
                                            ({"task": "jump"}, "task")])
 def test_bad_arguments_give_one_clear_error(kwargs, named):
     kwargs = {"num_envs": 2, **kwargs}
@@ -156,3 +157,16 @@ def test_train_with_n_envs_trains_on_the_native_vector_env(tmp_path):
     cfg = json.loads((out / "ppo_track_S6L.json").read_text(encoding="utf-8"))
     assert cfg["vec_env"] == "NativeVecEnv" and cfg["n_envs"] == 8 and cfg["timesteps_done"] >= 256
     assert (out / "ppo_track_S6L.zip").exists()
+
+
+def test_threads_change_nothing_but_speed():
+    """The compiled step on all of numba's threads gives the one-thread trajectories."""
+    obs = []
+    for threads in (1, None):
+        envs = gym.make_vec(MODULE_ID, num_envs=5, vectorization_mode="vector_entry_point", num_threads=threads,
+                            randomize=True, fatigue=True)
+        envs.reset(seed=2)
+        for a in np.random.default_rng(0).uniform(-1, 1, (30, 5, 2)):
+            o, *_ = envs.step(a)
+        obs.append(o)
+    np.testing.assert_array_equal(obs[0], obs[1])

@@ -44,10 +44,10 @@ def section(quick: bool = False) -> dict:
     ]}
 
 
-def bench_vector(num_envs: int, mode: str, n_steps: int, seed: int = 0) -> float:
+def bench_vector(num_envs: int, mode: str, n_steps: int, seed: int = 0, **kwargs) -> float:
     """Env steps per second (sub-environment steps, autoresets included) of ``gymnasium.make_vec`` in ``mode``
     (``"vector_entry_point"``: the native vector env; ``"sync"``: SyncVectorEnv), random actions, track task."""
-    envs = gym.make_vec(f"fes_gym:{ENV_ID}", num_envs=num_envs, vectorization_mode=mode)
+    envs = gym.make_vec(f"fes_gym:{ENV_ID}", num_envs=num_envs, vectorization_mode=mode, **kwargs)
     actions = np.random.default_rng(seed).uniform(-1.0, 1.0, (n_steps + 20, *envs.action_space.shape))
     envs.reset(seed=seed)
     for a in actions[:20]:  # compile / warm caches outside the timed loop
@@ -62,18 +62,13 @@ def bench_vector(num_envs: int, mode: str, n_steps: int, seed: int = 0) -> float
 
 def vector_section(quick: bool = False) -> dict:
     """The native vector env's section of ``results/bench.md``: against SyncVectorEnv at N = 64 (same run) and
-    its throughput at N = 256, on one thread and on all of numba's (on a loaded machine the parallel kernel
-    waits for descheduled threads at every step)."""
+    its throughput at N = 256, with ``num_threads`` 1 (its default) and all of numba's (on a loaded machine the
+    parallel step waits for descheduled threads at every call)."""
     n_steps = 20 if quick else 400
     sync_64 = bench_vector(64, "sync", n_steps // 4)
     threads = numba.get_num_threads()
-    native = {}
-    for n_threads in dict.fromkeys((1, threads)):
-        numba.set_num_threads(n_threads)
-        try:
-            native[n_threads] = [bench_vector(n, "vector_entry_point", n_steps) for n in (64, 256)]
-        finally:
-            numba.set_num_threads(threads)
+    native = {n_threads: [bench_vector(n, "vector_entry_point", n_steps, num_threads=n_threads) for n in (64, 256)]
+              for n_threads in dict.fromkeys((1, threads))}
     rows = [("sync (SyncVectorEnv), N = 64: env steps per s", f"{sync_64:,.0f}", "baseline")]
     for n_threads, (at_64, at_256) in native.items():
         rows += [(f"native, N = 64, {n_threads} thread(s): env steps per s", f"{at_64:,.0f}", ""),

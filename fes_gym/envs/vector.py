@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -72,14 +73,19 @@ class GridTable:
 
 class KneeFESVectorEnv(VectorEnv):
     """``num_envs`` KneeFES-v0 episodes stepped together (the module docstring says how). Keywords: those of
-    ``KneeFESEnv`` (``render_mode`` None only), and ``max_episode_steps`` (the registered safety net, as
-    ``TimeLimit`` applies it to the single environment)."""
+    ``KneeFESEnv`` (``render_mode`` None only), ``max_episode_steps`` (the registered safety net, as
+    ``TimeLimit`` applies it to the single environment) and ``num_threads``: the threads of the compiled step
+    (default 1: on a shared machine a parallel step waits at every call for its descheduled threads; None:
+    numba's setting)."""
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, **env_kwargs):
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"{ENV_ID}: num_envs must be an integer >= 1, got {num_envs!r}")
+    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, num_threads: int | None = 1,
+                 **env_kwargs):
+        for name, value in (("num_envs", num_envs), ("num_threads", 1 if num_threads is None else num_threads)):
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{ENV_ID}: {name} must be an integer >= 1, got {value!r}")
+        self.num_threads = None if num_threads is None else min(num_threads, numba.config.NUMBA_NUM_THREADS)
         if env_kwargs.get("render_mode") is not None:
             raise ValueError(f"{ENV_ID}: the vector environment does not render; render_mode must be None")
         self.envs = [kf.KneeFESEnv(**env_kwargs) for _ in range(num_envs)]
@@ -203,8 +209,13 @@ class KneeFESVectorEnv(VectorEnv):
         self._update_grids(rows)
         if self._buf.shape[2] < self._grids.max_pulses:
             self._buf = np.empty((2, self.num_envs, self._grids.max_pulses))
-        rk4_hold_rows(self._x, self._since, self._alpha, stepped, self._grid_of_row, *self._grids.arrays, pw_q, pw_h,
-                      self._p, self._buf[0], self._buf[1])
+        threads = numba.get_num_threads()
+        numba.set_num_threads(self.num_threads or threads)
+        try:
+            rk4_hold_rows(self._x, self._since, self._alpha, stepped, self._grid_of_row, *self._grids.arrays, pw_q,
+                          pw_h, self._p, self._buf[0], self._buf[1])
+        finally:
+            numba.set_num_threads(threads)
         self._t_ns[rows] += self._dt_ns
 
     def _step_rows(self, a: np.ndarray, stepped: np.ndarray):
