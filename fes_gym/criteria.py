@@ -46,6 +46,15 @@ def mean_r_co(t_s, tq_nm, th_nm) -> float:
     return _mean_over_time(t_s, r_co(tq_nm, th_nm))
 
 
+def torque_weighted_r_co(t_s, tq_nm, th_nm) -> float:
+    """Eq. 17 averaged with weight Tq + Th: the share of the muscle torque that opposes the other muscle,
+    integral of 2 min(Tq, Th) over integral of (Tq + Th) (0 without torque). Unlike the time average it
+    gives no weight to instants where both torques are tiny."""
+    tq, th = np.maximum(np.asarray(tq_nm, float), 0.0), np.maximum(np.asarray(th_nm, float), 0.0)
+    total = trapezoid(tq + th, np.asarray(t_s, float))
+    return float(trapezoid(r_co(tq, th) * (tq + th), np.asarray(t_s, float)) / total) if total > 0 else 0.0
+
+
 def nrmsd(measured, reference) -> float:
     """Eq. 19: RMS error normalised by the range of the reference, in %."""
     m = np.asarray(measured, float)

@@ -22,6 +22,11 @@ def _in_pw_range(*pws):
     return all(np.all(np.isfinite(pw)) and np.min(pw) >= 0.0 and np.max(pw) <= PW_MAX for pw in pws)
 
 
+def _deliverable(pw_min_us, *pws):
+    """Every pulse either not delivered (0) or at the leg's threshold PW_min or above."""
+    return all(not np.any((np.asarray(pw) > 0.0) & (np.asarray(pw) < pw_min_us)) for pw in pws)
+
+
 @pytest.fixture(scope="module")
 def leg():
     return load_subject("S6L")
@@ -98,12 +103,13 @@ def test_joint_energy_is_much_closer_than_muscular_energy(complete):
     assert spread("e_art_w") < 0.5 * spread("e_mus")
 
 
-@pytest.mark.xfail(strict=True, reason="our model disagrees (synthesis.md): Eq. 13 leaves near-threshold "
-                   "pulses on both muscles, and Eq. 17 counts their small opposing torques fully")
 @pytest.mark.slow
 def test_strategy3_has_lower_cocontraction(complete):
-    r_co = {k: complete[k][1]["mean_r_co"] for k in ("s1", "s2", "s3")}
-    assert r_co["s3"] < min(r_co["s1"], r_co["s2"])
+    """The seed's finding, on patterns whose pulses are all 0 or >= PW_min: lower by Eq. 17's time
+    average and by Eq. 17 weighted with Tq + Th."""
+    for key in ("mean_r_co", "torque_weighted_r_co"):
+        r_co = {k: complete[k][1][key] for k in ("s1", "s2", "s3")}
+        assert r_co["s3"] < min(r_co["s1"], r_co["s2"]), key
 
 
 @pytest.mark.slow
@@ -132,6 +138,17 @@ def test_every_pattern_and_written_file_is_within_pw_max(complete, leg, tmp_path
         S.write_pattern(tmp_path / f"{key}.csv", r, leg)
         proto = read_protocol(tmp_path / f"{key}.csv")
         assert _in_pw_range(proto.pw_q_us, proto.pw_h_us)
+
+
+def test_no_fresh_pattern_has_a_sub_threshold_pulse(complete, leg, tmp_path):
+    """Strategies 1-3 and both weightings, as solved and as written: each PW 0 or >= PW_min (~55 us);
+    and each still drives the quadriceps well above the threshold."""
+    assert leg.pw_min_us == pytest.approx(55.417, abs=1e-3)
+    for key, (r, _) in complete.items():
+        S.write_pattern(tmp_path / f"{key}.csv", r, leg)
+        proto = read_protocol(tmp_path / f"{key}.csv")
+        assert _deliverable(leg.pw_min_us, r.pw_q_us, r.pw_h_us, proto.pw_q_us, proto.pw_h_us), key
+        assert r.pw_q_us.max() > 100.0, key
 
 
 def _broken_solver(x_value):
@@ -183,9 +200,10 @@ def test_mpc_actions_stay_within_pw_max_when_its_solver_fails(leg, monkeypatch, 
         monkeypatch.setattr(mpc, "least_squares", _broken_solver(x_value))
     ctrl = MPCController(leg, ref, muscles=(0, 1))
     run = run_closed_loop(leg, ctrl.act, ref, 2.0, fatigue=True)
-    assert _in_pw_range(run.pw_q_us, run.pw_h_us)
+    assert _in_pw_range(run.pw_q_us, run.pw_h_us) and _deliverable(leg.pw_min_us, run.pw_q_us, run.pw_h_us)
     for theta, dtheta in ((900.0, 1800.0), (-900.0, -1800.0), (np.nan, 0.0)):  # absurd measurements
-        assert _in_pw_range(ctrl.act(2.05, theta, dtheta))
+        pw = ctrl.act(2.05, theta, dtheta)
+        assert _in_pw_range(pw) and _deliverable(leg.pw_min_us, pw)
 
 
 @pytest.mark.slow
@@ -223,6 +241,7 @@ def test_reduced_system_is_quadriceps_only_on_the_repetitive_reference():
     leg = load_subject("S9R")
     r = S.reduced(leg, sample_s=1.0)
     assert r.success and not r.pw_h_us.any() and r.duration_s == 24.0
+    assert _deliverable(leg.pw_min_us, r.pw_q_us)
     assert np.ptp(r.reference_deg) == pytest.approx(25.0)  # SPEC 4: A = 25 deg for S9R
     assert r.pw_q_us.min() >= 0 and r.pw_q_us.max() <= PW_MAX
 
@@ -244,6 +263,7 @@ def test_mpc_reestimates_fcm_and_keeps_tracking_on_a_changed_leg(subject):
     assert adaptive.nrmsd_pct < 3.0 and adaptive.nrmsd_pct < 0.2 * fixed.nrmsd_pct
     for run in (adaptive, fixed):
         assert run.pw_q_us.min() >= 0 and run.pw_q_us.max() <= PW_MAX and not run.pw_h_us.any()
+        assert _deliverable(model.pw_min_us, run.pw_q_us)
     ctrl.reset()
     assert ctrl.fcm_scale == 1.0 and not ctrl.replan_ms
 
@@ -260,8 +280,8 @@ def test_mpc_leaves_a_plan_at_zero_when_the_reference_moves():
 
 
 def test_committed_patterns_are_within_pw_max_and_replay_as_reported():
-    """results/synthesis/patterns/: every file within [0, PW_max], and each replays to the NRMSD that
-    synthesis.json reports for it."""
+    """results/synthesis/patterns/: every file within [0, PW_max] with no pulse in (0, PW_min), and each
+    replays to the NRMSD that synthesis.json reports for it."""
     import json
     from pathlib import Path
 
@@ -276,6 +296,8 @@ def test_committed_patterns_are_within_pw_max_and_replay_as_reported():
     for path in paths:
         proto = read_protocol(path)
         assert _in_pw_range(proto.pw_q_us, proto.pw_h_us), path.name
+        pw_min_us = load_subject(proto.metadata["subject"]).pw_min_us
+        assert _deliverable(pw_min_us, proto.pw_q_us, proto.pw_h_us), path.name
         if path.stem.startswith("reduced_"):
             leg = load_subject(proto.metadata["subject"])
             sim = simulate(leg, proto.t_s, proto.pw_q_us, proto.pw_h_us)
@@ -311,8 +333,8 @@ def test_solvers_leave_threads_to_the_caller_who_scopes_them(leg, monkeypatch):
 
 def test_synthesis_report_judges_the_data_and_writes_what_it_judged():
     """The findings are decided from the numbers (not inside sentences): the committed study's numbers give
-    its committed verdicts, and a study where strategy 3 co-contracts least gives the opposite verdict and
-    drops the paragraph explaining the disagreement."""
+    its committed verdicts (strategy 3 co-contracts least), and a study where it does not gives the
+    opposite verdict and adds the paragraph on the disagreement."""
     import copy
     import json
     from pathlib import Path
@@ -325,10 +347,10 @@ def test_synthesis_report_judges_the_data_and_writes_what_it_judged():
     found = study.complete_system_findings(res["complete_system_S6L"]) + study.table2_findings(rows)
     assert [(f.name, f.holds) for f in found] == [(f["name"], f["holds"]) for f in res["findings"]]
     text = report.synthesis_markdown(res, found, "cmd")
-    assert f"- {study.LOWER_R_CO} (mean R_co below both): **does not hold**" in text and "- Co-contraction:" in text
+    assert f"- {study.LOWER_R_CO} (mean R_co below both): holds" in text and "- Co-contraction:" not in text
     flipped = copy.deepcopy(res)
-    flipped["complete_system_S6L"]["strategy3"]["mean_r_co"] = 0.01
+    flipped["complete_system_S6L"]["strategy3"]["mean_r_co"] = 0.5
     found = study.complete_system_findings(flipped["complete_system_S6L"]) + study.table2_findings(rows)
     text = report.synthesis_markdown(flipped, found, "cmd")
-    assert f"- {study.LOWER_R_CO} (mean R_co below both): holds (mean R_co strategy 3 0.0100;" in text
-    assert "- Co-contraction:" not in text
+    assert f"- {study.LOWER_R_CO} (mean R_co below both): **does not hold** (mean R_co strategy 3 0.5000;" in text
+    assert "- Co-contraction:" in text

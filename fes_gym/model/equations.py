@@ -62,6 +62,11 @@ def recruitment(pw_us, p, m):
     return p[m + C1] / (1.0 + math.exp(p[m + C2] * (p[m + C3] - x)))
 
 
+def recruitment_inverse_pw_us(alpha, c1, c2, c3, pw_scale_us):
+    """Eq. 3 solved for PW: the pulse width (us) that recruits the fraction alpha (0 < alpha < c1)."""
+    return pw_scale_us * (c3 + math.log(alpha / (c1 - alpha)) / c2)
+
+
 @njit(cache=True, error_model="numpy", fastmath=True)
 def calcium_phase(s, p, m):
     """Eq. 5: Pi_c at time s since the muscle's last delivered pulse (s < 0: no pulse yet)."""

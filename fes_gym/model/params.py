@@ -12,11 +12,15 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from fes_gym.model import layout as L
+from fes_gym.model.equations import recruitment_inverse_pw_us
 
 PW_SAFETY_LIMIT_US = 420.0  # SPEC 1: nothing the project outputs may command more
 PW_RECORDED_LIMIT_US = 1000.0  # SPEC 1: the most a recording (another stimulator's delivery) may hold
 PW_SCALE_US = 420.0  # SPEC 1: Eq. 3's default recruitment scale (the paper normalises by its PW_max)
 FREQUENCY_RANGE_HZ = (10.0, 100.0)  # SPEC 1: stimulation frequencies a leg or recording may set
+# A pulse that recruits less than this fraction of the fibres moves nothing in a real muscle (whose
+# recruitment curve has a threshold, unlike Eq. 3): the default PW_min recruits it (plausible value).
+THRESHOLD_RECRUITMENT = 0.05
 
 
 @dataclass(frozen=True)
@@ -58,7 +62,9 @@ class LegParams:
     """A quadriceps-hamstrings-shank unit. ``fcm`` says which quadriceps Fcm is in force.
 
     ``pw_max_us`` is the most this leg may be stimulated with (<= 420 us, SPEC 1); ``pw_scale_us`` is
-    Eq. 3's normalisation of PW, a model parameter that a recording above 420 us can be fitted with."""
+    Eq. 3's normalisation of PW, a model parameter that a recording above 420 us can be fitted with.
+    ``pw_min_us`` is the stimulation threshold: a pattern delivers each pulse at 0 (not at all) or at
+    PW >= pw_min_us, never in between (default: the PW at which Eq. 3 recruits THRESHOLD_RECRUITMENT)."""
 
     name: str
     mass_kg: float
@@ -75,9 +81,15 @@ class LegParams:
     fcm_updated_n: float
     fcm: str = "first"
     pw_scale_us: float = PW_SCALE_US
+    pw_min_us: float | None = None  # None: default_pw_min_us of the muscles, set at construction
     source: str = ""
     notes: str = ""
     extra: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def __post_init__(self):
+        if self.pw_min_us is None:
+            object.__setattr__(self, "pw_min_us", default_pw_min_us(self.quadriceps, self.hamstrings,
+                                                                    self.pw_scale_us))
 
     def with_fcm(self, fcm: str | float) -> "LegParams":
         """The same leg with the quadriceps Fcm of 'first', 'updated', or a value in N."""
@@ -126,6 +138,17 @@ class LegParams:
         return p
 
 
+def default_pw_min_us(quadriceps: MuscleParams, hamstrings: MuscleParams, pw_scale_us: float) -> float:
+    """The PW at which Eq. 3 recruits THRESHOLD_RECRUITMENT of either muscle's fibres (the larger of the
+    two): about 55.5 us for SPEC 3's c1 = 1, c2 = 8, c3 = 0.5 and a 420 us scale."""
+    pws = []
+    for m in (quadriceps, hamstrings):
+        if m.c1 <= THRESHOLD_RECRUITMENT:
+            raise ValueError(f"c1 = {m.c1:g} never recruits {THRESHOLD_RECRUITMENT:g}: give pw_min_us explicitly")
+        pws.append(recruitment_inverse_pw_us(THRESHOLD_RECRUITMENT, m.c1, m.c2, m.c3, pw_scale_us))
+    return max(0.0, *pws)
+
+
 def anthropometric_leg(
     name: str,
     mass_kg: float,
@@ -140,6 +163,7 @@ def anthropometric_leg(
     theta0_deg: float = 90.0,
     pw_max_us: float = PW_SAFETY_LIMIT_US,
     pw_scale_us: float = PW_SCALE_US,
+    pw_min_us: float | None = None,
     frequency_hz: float = 20.0,
     inertia_kgm2: float | None = None,
     static_torque_nm: float | None = None,
@@ -173,6 +197,7 @@ def anthropometric_leg(
         theta0_rad=math.radians(theta0_deg),
         pw_max_us=pw_max_us,
         pw_scale_us=pw_scale_us,
+        pw_min_us=pw_min_us,
         frequency_hz=frequency_hz,
         quadriceps=quad,
         hamstrings=ham,

@@ -4,7 +4,9 @@ A leg file needs ``name``, ``mass_kg``, ``height_m`` and ``[quadriceps] fcm_firs
 every other value comes from SPEC 3's formulas and plausible values unless the file overrides it:
 
 - top level: ``notes``, ``theta0_deg``, ``pw_max_us`` (the leg's safety limit, <= 420 us),
-  ``pw_scale_us`` (Eq. 3's PW normalisation, default 420 us), ``frequency_hz`` (10-100 Hz, default 20)
+  ``pw_scale_us`` (Eq. 3's PW normalisation, default 420 us), ``pw_min_us`` (stimulation threshold: no
+  pattern delivers a pulse below it; default the PW at which Eq. 3 recruits 5 %, ~56 us), ``frequency_hz``
+  (10-100 Hz, default 20)
 - ``[joint]``: ``viscosity_nms``, ``inertia_kgm2``, ``static_torque_nm``
 - ``[quadriceps]`` and ``[hamstrings]`` (whose force is ``fcm_n``, default 200 N): ``moment_arm_m``,
   ``lext_m``, ``lc0_m``, ``l0_m``, ``kcm_per_fcm``, ``ks_n_per_m``, ``uc_per_s``, ``ur_per_s``,
@@ -71,6 +73,7 @@ _TOP_KEYS = {
     "theta0_deg": (lambda v: 0 < v < 180, "in (0, 180)"),
     "pw_max_us": (lambda v: 0 < v <= PW_SAFETY_LIMIT_US, f"in (0, {PW_SAFETY_LIMIT_US:g}] us (patient-safety limit)"),
     "pw_scale_us": (lambda v: 0 < v <= PW_RECORDED_LIMIT_US, f"in (0, {PW_RECORDED_LIMIT_US:g}] us"),
+    "pw_min_us": (_positive, "> 0 and below pw_max_us"),
     "frequency_hz": (lambda v: FREQUENCY_RANGE_HZ[0] <= v <= FREQUENCY_RANGE_HZ[1],
                      f"in [{FREQUENCY_RANGE_HZ[0]:g}, {FREQUENCY_RANGE_HZ[1]:g}] Hz"),
 }
@@ -122,30 +125,42 @@ def _parse(src: str, data: dict) -> LegParams:
         raise SubjectError(f"{src}: key 'name' = {data['name']!r}: must not be empty")
     quad = sections["quadriceps"]
     ham = sections.get("hamstrings", {})
-    leg = anthropometric_leg(
-        data["name"].strip(),
-        top["mass_kg"],
-        top["height_m"],
-        quad.pop("fcm_first_n"),
-        quad.pop("fcm_updated_n"),
-        hamstrings_fcm_n=ham.pop("fcm_n", 200.0),
-        r1_m=quad.get("moment_arm_m", 0.050),
-        r2_m=ham.get("moment_arm_m", 0.030),
-        theta0_deg=top.get("theta0_deg", 90.0),
-        pw_max_us=top.get("pw_max_us", PW_SAFETY_LIMIT_US),
-        pw_scale_us=top.get("pw_scale_us", PW_SCALE_US),
-        frequency_hz=top.get("frequency_hz", 20.0),
-        quadriceps=quad,
-        hamstrings=ham,
-        source=src,
-        notes=data.get("notes", ""),
-        **sections.get("joint", {}),
-    )
+    try:
+        leg = anthropometric_leg(
+            data["name"].strip(),
+            top["mass_kg"],
+            top["height_m"],
+            quad.pop("fcm_first_n"),
+            quad.pop("fcm_updated_n"),
+            hamstrings_fcm_n=ham.pop("fcm_n", 200.0),
+            r1_m=quad.get("moment_arm_m", 0.050),
+            r2_m=ham.get("moment_arm_m", 0.030),
+            theta0_deg=top.get("theta0_deg", 90.0),
+            pw_max_us=top.get("pw_max_us", PW_SAFETY_LIMIT_US),
+            pw_scale_us=top.get("pw_scale_us", PW_SCALE_US),
+            pw_min_us=top.get("pw_min_us"),
+            frequency_hz=top.get("frequency_hz", 20.0),
+            quadriceps=quad,
+            hamstrings=ham,
+            source=src,
+            notes=data.get("notes", ""),
+            **sections.get("joint", {}),
+        )
+    except ValueError as exc:  # no default threshold for this recruitment curve
+        raise SubjectError(f"{src}: {exc}") from None
+    _check_consistent(src, leg)
+    return leg
+
+
+def _check_consistent(src: str, leg: LegParams) -> None:
+    """The checks that need more than one key."""
+    if not leg.pw_min_us < leg.pw_max_us:
+        raise SubjectError(f"{src}: key 'pw_min_us' = {leg.pw_min_us:g}: must be below pw_max_us = "
+                           f"{leg.pw_max_us:g}")
     for label, m in (("quadriceps", leg.quadriceps), ("hamstrings", leg.hamstrings)):
         if m.l0_m <= m.lc0_m:
             raise SubjectError(f"{src}: key '{label}.l0_m' = {m.l0_m:g}: must exceed lc0_m = {m.lc0_m:g} "
                                "(tendon length > 0)")
-    return leg
 
 
 def load_subject(subject: str | Path | LegParams, fcm: str | float = "first") -> LegParams:

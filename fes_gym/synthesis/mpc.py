@@ -26,8 +26,9 @@ from fes_gym.model.layout import MU_Q, OMEGA, THETA
 from fes_gym.model.params import scale_quadriceps_fcm
 from fes_gym.simulator import Stepper
 from fes_gym.synthesis.problem import QUADRICEPS, PatternModel
+from fes_gym.synthesis.pulses import OnOff, Solve, deliverable, least_squares_on, threshold_z
 from fes_gym.synthesis.runtime import single_threaded
-from fes_gym.synthesis.strategies import INIT_FRACTION, WEIGHTINGS, Weights, tracking_residuals
+from fes_gym.synthesis.strategies import INIT_FRACTION, WEIGHTINGS, Weights, tracking_cost, tracking_residuals
 
 
 class MPCController:
@@ -40,7 +41,7 @@ class MPCController:
     - ``reset()``: back to t = 0 with the leg at rest and the Fcm factor at 1.
     - ``act(t_s, measured_theta_deg, measured_dtheta_deg_s) -> (pw_q_us, pw_h_us)``: call once per
       control interval, at t_s = k * control_dt_s (pulse instants), with the measurement at t_s; returns
-      the PW to hold until the next call, always within [0, PW_max] (hamstrings 0 unless
+      the PW to hold until the next call, always 0 or within [PW_min, PW_max] (hamstrings 0 unless
       ``muscles`` includes them).
 
     ``fcm_scale`` is the current estimate; ``replan_ms`` records the time of every re-plan.
@@ -99,6 +100,62 @@ class MPCController:
         lo, hi = self.fcm_scale_bounds
         self.fcm_scale = float(np.clip(self.fcm_scale + 0.5 * step, lo, hi))
 
+    def _solve(self, ref: np.ndarray) -> Solve:
+        """A few Gauss-Newton iterations of Eq. 11/18 over the on samples (``pulses.Solve``); converged
+        means a finite plan (the iteration limit is the design here)."""
+        model, weights, cache = self.model, self.weights, {}
+
+        def evaluate(z):
+            if cache.get("z") is None or not np.array_equal(cache["z"], z):
+                cache["z"], cache["ev"] = z.copy(), model.evaluate(z)
+            return cache["ev"]
+
+        def residuals(z):
+            return tracking_residuals(evaluate(z).nominal, ref, weights)
+
+        def jacobian(z):
+            ev = evaluate(z)
+            return ev.jacobian(tracking_residuals(ev.nominal, ref, weights),
+                               tracking_residuals(ev.perturbed, ref, weights))
+
+        def solve(onoff: OnOff, z_start: np.ndarray):
+            try:
+                z, res = least_squares_on(least_squares, onoff, z_start, residuals, jacobian, method="trf",
+                                          max_nfev=self.max_batches, ftol=1e-4, xtol=1e-4)
+            except (ValueError, FloatingPointError, np.linalg.LinAlgError):  # e.g. non-finite residuals
+                return z_start, False, "solver error"
+            ok = bool(np.all(np.isfinite(z))) and (res is None or np.isfinite(res.cost))
+            return z, ok, "no sample delivered" if res is None else str(res.message)
+        return solve
+
+    def _plan(self, ref: np.ndarray) -> np.ndarray:
+        """The next plan: every block at 0 or >= PW_min (``pulses``: one round of switches, one single switch
+        re-solved at most, to keep the re-plan short)."""
+        solve = self._solve(ref)
+        # The first delivered pulse already recruits alpha(0+) > 0: from a plan at 0 the forward
+        # difference sees that jump in effort and almost no gain in angle, so a warm start at 0 can stay
+        # there while the reference moves away. Where the warm start is below the synthesis' start level,
+        # a second solve from that level (raised to INIT_FRACTION) runs too; the lower cost wins.
+        starts = [self.z]
+        raised = np.maximum(self.z, INIT_FRACTION)
+        if np.any(raised > self.z):
+            starts.append(raised)
+        best, best_cost = None, np.inf
+        for z0 in starts:
+            z, ok, _ = solve(OnOff.everything(self.model.n_vars), z0)
+            traj = self.model.evaluate(z, with_gradient=False).nominal
+            cost = float(tracking_cost(traj, ref, self.weights)) if ok else np.inf
+            if cost < best_cost:
+                best, best_cost = z, cost
+        if best is not None:
+            active = deliverable(self.model, best, solve, lambda traj: tracking_residuals(traj, ref, self.weights),
+                                 max_rounds=1, max_tried=1)
+            if active.converged and np.all(np.isfinite(active.z)):
+                return active.z
+        # every solve failed: keep the previous plan, each block at the nearer of 0 and PW_min or above it
+        z_min = threshold_z(self.model)
+        return np.where(self.z >= 0.5 * z_min, np.clip(self.z, z_min, 1.0), 0.0)
+
     def act(self, t_s: float, measured_theta_deg: float, measured_dtheta_deg_s: float) -> tuple[float, float]:
         """The PW (us) of each muscle for the next control interval, re-planned from the measurement (thread
         pools: the caller's; a re-plan is fastest under ``runtime.single_threaded()``)."""
@@ -117,41 +174,12 @@ class MPCController:
         self.model.set_state(state)
         self.model.set_fcm_scale(self.fcm_scale)
         ref = np.asarray(self.reference_fn(t_s + self.model.t_s), float)
-        model, weights = self.model, self.weights
-        cache = {}
-
-        def evaluate(z):
-            if cache.get("z") is None or not np.array_equal(cache["z"], z):
-                cache["z"], cache["ev"] = z.copy(), model.evaluate(z)
-            return cache["ev"]
-
-        # A PW below the stimulator's resolution is not delivered, and the first delivered pulse already
-        # recruits alpha(0+) > 0 (problem.PW_RESOLUTION_US): from a plan at 0 the forward difference sees
-        # that jump in effort and almost no gain in angle, so a warm start at 0 can stay there while the
-        # reference moves away. Where the warm start is below the synthesis' start level, a second solve
-        # from that level (raised to INIT_FRACTION) runs too; the lower cost wins.
-        starts = [self.z]
-        raised = np.maximum(self.z, INIT_FRACTION)
-        if np.any(raised > self.z):
-            starts.append(raised)
-        best = None
-        for z0 in starts:
-            try:
-                res = least_squares(lambda z: tracking_residuals(evaluate(z).nominal, ref, weights), z0,
-                                    jac=lambda z: evaluate(z).jacobian(
-                                        tracking_residuals(evaluate(z).nominal, ref, weights),
-                                        tracking_residuals(evaluate(z).perturbed, ref, weights)),
-                                    bounds=(0.0, 1.0), method="trf", max_nfev=self.max_batches, ftol=1e-4, xtol=1e-4)
-            except (ValueError, FloatingPointError, np.linalg.LinAlgError):  # e.g. non-finite residuals
-                continue
-            if np.all(np.isfinite(res.x)) and np.isfinite(res.cost) and (best is None or res.cost < best.cost):
-                best = res
-        if best is not None:  # else keep the previous plan (within bounds by construction)
-            self.z = np.clip(best.x, 0.0, 1.0)
-        pw_q_blocks, pw_h_blocks = model.samples_us(self.z)
+        self.z = self._plan(ref)
+        pw_q_blocks, pw_h_blocks = self.model.samples_us(self.z)
         pw_q = float(np.clip(pw_q_blocks[0], 0.0, self.leg.pw_max_us))
         pw_h = float(np.clip(pw_h_blocks[0], 0.0, self.leg.pw_max_us))
         assert 0.0 <= pw_q <= self.leg.pw_max_us and 0.0 <= pw_h <= self.leg.pw_max_us
+        assert all(pw == 0.0 or pw >= self.leg.pw_min_us for pw in (pw_q, pw_h))
         self._history.append((state.copy(), (pw_q, pw_h)))
         self._stepper.step(pw_q, pw_h)  # the internal model's prediction for the next measurement
         self._started = True

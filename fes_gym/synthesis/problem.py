@@ -140,7 +140,10 @@ class PatternModel:
         pw_q, pw_h = self.samples_us(z)
         return pw_q[self._pulse_seg], pw_h[self._pulse_seg]
 
-    def evaluate(self, z: np.ndarray, *, with_gradient: bool = True, fd_step: float = FD_STEP) -> Evaluation:
+    def evaluate(self, z: np.ndarray, *, with_gradient: bool = True, fd_step: float = FD_STEP,
+                 dz: np.ndarray | None = None) -> Evaluation:
+        """The rollout of z and, with_gradient, one per variable b moved by dz[b] (default: the forward
+        difference step, backward at PW_max); a dz of -z[b] switches that sample off."""
         z = np.clip(np.asarray(z, float), 0.0, 1.0)
         pq, ph = self._pulses(z)
         g = self.grid
@@ -148,7 +151,8 @@ class PatternModel:
                             self._seg_step, self._rec, self._cx, self._csince, self._calpha)
         ev = Evaluation(z, Trajectories.from_rec(self.t_s, self._rec))
         if with_gradient:
-            dz = np.where(z + fd_step <= 1.0, fd_step, -fd_step)
+            if dz is None:
+                dz = np.where(z + fd_step <= 1.0, fd_step, -fd_step)
             perturbed_rollouts(self._cx, self._csince, self._calpha, pq, ph, self._var_muscle, self._var_seg,
                                dz * self.pw_max_us, g.t_s, g.h_s, g.pulse_t_s, self.p, g.rec_at, self._seg_step,
                                self._seg_pulse, self._seg_row, self._rec, self._out)

@@ -160,7 +160,8 @@ def complete_system_lines(res: dict, command: str) -> list[str]:
             f"strategy-1 problem: {p['solve_time_s']:.2f} s, {p['nfev']} cost evaluations, NRMSD "
             f"{p['nrmsd_pct']:.2f} %, message: {p['message']}.", "",
         f"L-BFGS-B (`solver=\"lbfgsb\"`, the paper's quasi-Newton) on our batched forward-difference gradients, "
-        f"same problem, 400 batches at most: success {q['success']} ({q['message']}), {q['rollout_batches']} batches, "
+        f"same problem, 400 batches at most per solve (the continuous one and each on/off re-solve): success "
+        f"{q['success']} ({q['message']}), {q['rollout_batches']} batches, "
         f"{q['solve_time_s']:.2f} s, NRMSD {q['nrmsd_pct']:.3f} %, E_mus {q['e_mus']:.4f}, mean R_co "
         f"{q['mean_r_co']:.4f}. The trust-region Gauss-Newton used for the results: cost {s1['cost']:.4g} in "
         f"{s1['rollout_batches']} batches against L-BFGS-B's {q['cost']:.4g} in {q['rollout_batches']}."]
@@ -177,8 +178,29 @@ def findings_lines(findings: list[Finding], s3: dict) -> list[str]:
     return lines
 
 
+def _hamstrings_used(d: dict) -> str:
+    on = [(0.25 * i, pw) for i, pw in enumerate(d["pw_h_us"]) if pw > 0]
+    listed = ", ".join(f"{pw:.1f} us from {t:.2f} s" for t, pw in on)
+    return f"hamstrings in {len(on)} sample(s) ({listed})" if on else "no hamstrings"
+
+
+def threshold_lines(cs: dict) -> list[str]:
+    """What the stimulation threshold does to the patterns, in this run's numbers."""
+    pw_min_us = load_subject(COMPLETE_SYSTEM_LEG).pw_min_us
+    used = "; ".join(f"{k}: {_hamstrings_used(d)}" for k, d in cs.items())
+    return ["", "### Co-contraction and the stimulation threshold", "",
+            f"Every pattern delivers each pulse at 0 or at PW >= PW_min ({pw_min_us:.2f} us on "
+            f"{COMPLETE_SYSTEM_LEG}: the PW at which Eq. 3 recruits 5 %; written PW never fall below it), the "
+            "choice made inside the optimisation (`fes_gym/synthesis/pulses.py`). The patterns committed before "
+            "the threshold held pulses of 2-24 us, each recruiting about 2 % of the fibres for almost no Eq. 13 "
+            "cost, and two such opposing torques made Eq. 17 large while the leg waited near rest. "
+            f"Now {used}. A delivered pulse recruits at least 5 %, so a muscle's smallest torque is no longer "
+            "near zero; a tracking strategy that keeps a threshold hamstrings sample sets it against a "
+            "threshold quadriceps torque where the reference asks for less than that torque."]
+
+
 def co_contraction_lines(cs: dict, by_name: dict[str, Finding]) -> list[str]:
-    """Why strategy 3's lower co-contraction is not reproduced (only where that finding does not hold)."""
+    """Where strategy 3's lower co-contraction is not reproduced: the numbers and the patterns behind them."""
     if by_name[LOWER_R_CO].holds:
         return []
     s1, s2, s3 = cs["strategy1_w1"], cs["strategy2_w1"], cs["strategy3"]
@@ -186,17 +208,15 @@ def co_contraction_lines(cs: dict, by_name: dict[str, Finding]) -> list[str]:
     return [
         f"- Co-contraction: strategy 3's mean R_co (Eq. 17, time average) is {s3['mean_r_co']:.3f}, against "
         f"{s1['mean_r_co']:.3f} (strategy 1) and {s2['mean_r_co']:.3f} (strategy 2): the paper's lower "
-        "co-contraction of strategy 3 is **not** reproduced. The pattern (`synthesis.json`, "
-        "`strategy3.pw_q_us`/`pw_h_us`) keeps both muscles at near-threshold PW (a few us; torques ~0.1 N m each) "
-        f"while the leg waits near rest (it moves 1 deg only at t = {s3['movement_start_s']:.2f} s), then extends "
-        "it in what is left of the 5 s; such pulses cost almost nothing in Eq. 13 (alpha^2 ~ 5e-4) and Eq. 17 "
-        "divides by Tq + Th, so two tiny opposing torques count as full co-contraction for as long as they last.",
-        f"  Weighting each instant by its torque (the diagnostic column) gives {s3['torque_weighted_r_co']:.3f} "
-        f"vs {s1['torque_weighted_r_co']:.3f} and {s2['torque_weighted_r_co']:.3f}"
-        + (": by that measure strategy 3 co-contracts least, but that is not the paper's criterion."
-           if torque_lowest else ": strategy 3 is not lower by that measure either.")
+        "co-contraction of strategy 3 is **not** reproduced. Strategy 3 uses "
+        f"{_hamstrings_used(s3)}, strategy 1 {_hamstrings_used(s1)}, strategy 2 {_hamstrings_used(s2)} "
+        "(`synthesis.json`, `pw_h_us`).",
+        f"  Weighted by Tq + Th: {s3['torque_weighted_r_co']:.3f} vs {s1['torque_weighted_r_co']:.3f} and "
+        f"{s2['torque_weighted_r_co']:.3f}"
+        + (": by that measure strategy 3 co-contracts least." if torque_lowest
+           else ": strategy 3 is not lower by that measure either.")
         + " The model is not tuned to force the finding; `tests/test_synthesis.py::"
-        "test_strategy3_has_lower_cocontraction` is a strict xfail recording it.",
+        "test_strategy3_has_lower_cocontraction` fails on such patterns.",
     ]
 
 
@@ -238,8 +258,8 @@ def synthesis_markdown(res: dict, findings: list[Finding], command: str) -> str:
     """synthesis.md from the study's JSON and its findings."""
     by_name = {f.name: f for f in findings}
     s3 = res["complete_system_S6L"]["strategy3"]
-    lines = (complete_system_lines(res, command) + findings_lines(findings, s3) + disagreement_lines(res, by_name)
-             + reduced_lines(res))
+    lines = (complete_system_lines(res, command) + findings_lines(findings, s3)
+             + threshold_lines(res["complete_system_S6L"]) + disagreement_lines(res, by_name) + reduced_lines(res))
     return "\n".join(lines) + NOTES
 
 
@@ -279,18 +299,23 @@ NOTES = """
   the least-squares problem it is (`scipy.optimize.least_squares`, trust-region reflective: a
   Gauss-Newton model J^T J of the Hessian); `solver="lbfgsb"` gives the paper's quasi-Newton on the
   same gradients for comparison.
-- Strategy 3 (Eqs. 13-14): penalty continuation by Gauss-Newton (penalty 0, 10, 100, 1000), then SLSQP
-  with the constraints themselves; the result is the first of the two that meets Eq. 14. Eq. 14's
+- Strategy 3 (Eqs. 13-14): penalty continuation by Gauss-Newton (penalty 0, 10, 100, 1000), the
+  delivered samples chosen on the last penalty's merit, then SLSQP with the constraints themselves over
+  those samples; the result is the first of the two that meets Eq. 14. Eq. 14's
   bounds are plausible values (the paper gives none): 25 deg <= theta <= 91 deg, |theta'| <= 60 deg/s,
   theta' <= 0.5 deg/s (one direction, with slack since theta' = 0 at rest), final angle within 0.5 deg
-  and final velocity within 2 deg/s, path constraints every 0.05 s.
+  and final velocity within 2 deg/s, path constraints every 0.03 s (off the 0.05 s pulse period, so
+  the velocity ripple between pulses cannot slip between constraint rows).
 - Strategy 2: Eq. 12 minimised over the quintic plus 4 polynomial corrections that keep zero angle,
   velocity and acceleration offsets at both ends (Nelder-Mead); Gamma_a from inverse dynamics (Eq. 2).
   Gravity work is path-independent for a monotone movement, so Eq. 12 barely separates trajectories.
-- A PW below 1 us is not delivered (plausible stimulator resolution): without this the optimiser uses
-  the model's jump at PW = 0+ (any delivered pulse recruits c1/(1+exp(c2 c3)) = 1.8 % of the fibres).
-  Even so, near-threshold pulses cost almost nothing in Eq. 13 (alpha^2 ~ 5e-4), and the solutions keep
-  some; Eq. 17 normalises by the total torque, so small opposing torques still count as co-contraction.
+- Stimulation threshold (`fes_gym/synthesis/pulses.py`): each sample is delivered at PW >= PW_min or
+  not at all (leg key `pw_min_us`; default the PW at which Eq. 3 recruits 5 %, a plausible value: Eq. 3
+  itself recruits c1/(1+exp(c2 c3)) = 1.8 % at any PW > 0). The continuous problem is solved first;
+  each sample is then on (bounded below by PW_min) or off (0), the nearer of the two; the bounded
+  problem is re-solved, and rounds of single switches (probed exactly with the other samples kept, and
+  predicted by bounded linear least squares with them re-fitted) are re-solved while one lowers the
+  merit (Eq. 11/18; the last penalty's merit for strategy 3). The MPC does one such round per re-plan.
 """
 
 

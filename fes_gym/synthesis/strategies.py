@@ -1,8 +1,9 @@
 """The paper's synthesis strategies (Sect. 2.2, Eqs. 10-14) and the reduced system (Sect. 2.3, Eq. 18).
 
 Every solve starts at 10 % of PW_max (Sect. 2.2.1), uses forward-difference gradients from batched
-rollouts (``problem.PatternModel``) and returns a ``SynthesisResult``. Its PW are clipped to
-[0, PW_max] and rounded to 0.01 us, so the reported criteria are those of the pattern as written.
+rollouts (``problem.PatternModel``), then decides which samples are delivered (``pulses``: each at 0
+or at >= the leg's PW_min) and returns a ``SynthesisResult``. Its PW are clipped to [0, PW_max] and
+rounded to 0.01 us (PW_min rounded up), so the reported criteria are those of the pattern as written.
 A solve that did not converge (or broke a constraint) has ``success = False``; ``write_pattern``
 refuses it.
 """
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 from scipy.optimize import least_squares, minimize
@@ -28,13 +30,14 @@ from fes_gym.synthesis.problem import (
     protocol_from_samples,
     trapezoid_weights_s,
 )
+from fes_gym.synthesis.pulses import PW_WRITTEN_DECIMALS, OnOff, Solve, deliverable, least_squares_on, threshold_z
 
 T_END_S = 5.0  # SPEC 4 complete-system task: 90 deg -> 30 deg in 5 s
 N_SAMPLES = 20  # Sect. 2.2.1: n = 20 per muscle, 0.25 s each
 START_DEG, TARGET_DEG = 90.0, 30.0
 INIT_FRACTION = 0.10  # Sect. 2.2.1: PW initialised at 10 % of PW_max
+RELAXED_TOL = 1e-3  # Gauss-Newton ftol/xtol of the continuous solve that precedes the on/off choice
 REDUCED_SAMPLE_S = 0.25  # reduced system: the complete system's 0.25 s, hence 96 samples over 24 s
-PW_DECIMALS = 2  # written PW resolution (us); PW below problem.PW_RESOLUTION_US is already 0
 
 
 @dataclass(frozen=True)
@@ -59,7 +62,7 @@ class Strategy3Limits:
     direction_slack_deg_s: float = 0.5  # sign(theta') may not be strictly kept at rest (theta' = 0)
     final_angle_tol_deg: float = 0.5
     final_velocity_tol_deg_s: float = 2.0
-    every_rows: int = 5  # path constraints every 0.05 s
+    every_rows: int = 3  # path constraints every 0.03 s: off the 0.05 s pulse period, so all of its ripple is seen
     path_tol: float = 2e-3  # numerical tolerance on the path constraints (deg, deg/s), on the pattern as written
 
 
@@ -100,7 +103,7 @@ def _safe_samples(model: PatternModel, z: np.ndarray) -> tuple[np.ndarray, np.nd
     z = np.asarray(z, float)
     finite = bool(np.all(np.isfinite(z)))
     pw_q, pw_h = model.samples_us(z if finite else np.zeros_like(z))
-    pw_q, pw_h = (np.clip(np.round(pw, PW_DECIMALS), 0.0, model.pw_max_us) for pw in (pw_q, pw_h))
+    pw_q, pw_h = (np.clip(np.round(pw, PW_WRITTEN_DECIMALS), 0.0, model.pw_max_us) for pw in (pw_q, pw_h))
     assert pw_q.min() >= 0 and pw_h.min() >= 0 and max(pw_q.max(), pw_h.max()) <= model.pw_max_us
     return pw_q, pw_h, finite
 
@@ -157,54 +160,77 @@ def _lbfgsb_converged(res) -> bool:
     return bool(res.success) or "ABNORMAL" in str(res.message)
 
 
+def _tracking_solve(cache: _Cached, ref: np.ndarray, weights: Weights, solver: str, max_batches: int,
+                    iterations: list, tol: float = 1e-6) -> Solve:
+    """Eq. 11 over the on samples of an ``OnOff`` (``pulses.Solve``); appends each solve's iterations."""
+    def residuals(z):
+        return tracking_residuals(cache(z).nominal, ref, weights)
+
+    def jacobian(z):
+        ev = cache(z)
+        return ev.jacobian(tracking_residuals(ev.nominal, ref, weights), tracking_residuals(ev.perturbed, ref, weights))
+
+    def cost_and_gradient(z):
+        ev = cache(z)
+        f = float(tracking_cost(ev.nominal, ref, weights))
+        return f, ev.gradient(f, tracking_cost(ev.perturbed, ref, weights))
+
+    def solve(onoff: OnOff, z_start: np.ndarray):
+        if onoff.n_on == 0:
+            return onoff.full(np.zeros(0)), True, "no sample delivered"
+        if solver == "gauss-newton":
+            z, res = least_squares_on(_least_squares, onoff, z_start, residuals, jacobian, method="trf", ftol=tol,
+                                      xtol=tol, max_nfev=max_batches)
+            iterations.append(int(res.njev or res.nfev))
+            return z, res.status > 0, str(res.message)
+        lb, ub = onoff.bounds()
+        fun = onoff.restrict(cost_and_gradient)
+        res = _minimize("L-BFGS-B", lambda sub: (lambda f, g: (f, g[onoff.on]))(*fun(sub)), onoff.sub(z_start),
+                        jac=True, bounds=list(zip(lb, ub)), options={"maxfun": max_batches, "maxiter": max_batches})
+        iterations.append(int(res.nit))
+        x = np.asarray(res.x, float)
+        z = onoff.full(np.clip(x, onoff.z_min, 1.0) if np.all(np.isfinite(x)) else x)
+        return z, _lbfgsb_converged(res), str(res.message)
+
+    return solve
+
+
 def synthesize_tracking(leg: LegParams, reference_deg: np.ndarray, *, n_samples: int = N_SAMPLES,
                         sample_s: float = T_END_S / N_SAMPLES, weights: Weights = WEIGHTINGS[1],
                         muscles=(QUADRICEPS, HAMSTRINGS), fatigue=None, solver: str = "gauss-newton",
                         max_batches: int = 200, strategy: str = "tracking",
                         z0: np.ndarray | None = None) -> SynthesisResult:
-    """Minimise Eq. 11 (Eq. 18 with ``muscles=(QUADRICEPS,)``) over z = PW/PW_max in [0, 1].
+    """Minimise Eq. 11 (Eq. 18 with ``muscles=(QUADRICEPS,)``) over z = PW/PW_max in [0, 1], then over
+    which samples are delivered (``pulses``: each 0 or >= the leg's PW_min).
 
     solver "gauss-newton": ``scipy.optimize.least_squares`` (trust-region reflective; Eq. 11 is a sum of
     squares, so J^T J from the batched forward-difference Jacobian is its Hessian model: ~15-20 rollout
     batches). solver "lbfgsb": the paper's quasi-Newton, L-BFGS-B, on the forward-difference gradient
     of the cost (several times more batches, and stops at a higher cost).
     """
+    if solver not in ("gauss-newton", "lbfgsb"):
+        raise ValueError(f"solver must be 'gauss-newton' or 'lbfgsb', got {solver!r}")
     model = PatternModel(leg, n_samples, sample_s, muscles=muscles, fatigue=fatigue)
     ref = np.asarray(reference_deg, float)
     if ref.shape != model.t_s.shape:
         raise ValueError(f"reference needs {model.t_s.size} samples on the {SAMPLE_DT_S} s grid, got {ref.shape}")
     cache = _Cached(model)
     start = np.full(model.n_vars, INIT_FRACTION) if z0 is None else np.clip(np.asarray(z0, float), 0.0, 1.0)
+    iterations: list[int] = []
     t0 = time.perf_counter()
-    if solver == "gauss-newton":
-        def residuals(z):
-            return tracking_residuals(cache(z).nominal, ref, weights)
-
-        def jacobian(z):
-            ev = cache(z)
-            return ev.jacobian(tracking_residuals(ev.nominal, ref, weights),
-                               tracking_residuals(ev.perturbed, ref, weights))
-
-        res = _least_squares(residuals, start, jac=jacobian, bounds=(0.0, 1.0), method="trf", ftol=1e-6,
-                             xtol=1e-6, max_nfev=max_batches)
-        converged, n_iter, cost = res.status > 0, int(res.njev or res.nfev), 2.0 * float(res.cost)
-    elif solver == "lbfgsb":
-        def fun(z):
-            ev = cache(z)
-            f = float(tracking_cost(ev.nominal, ref, weights))
-            return f, ev.gradient(f, tracking_cost(ev.perturbed, ref, weights))
-
-        res = _minimize("L-BFGS-B", fun, start, jac=True, bounds=[(0.0, 1.0)] * model.n_vars,
-                        options={"maxfun": max_batches, "maxiter": max_batches})
-        converged, n_iter, cost = _lbfgsb_converged(res), int(res.nit), float(res.fun)
-    else:
-        raise ValueError(f"solver must be 'gauss-newton' or 'lbfgsb', got {solver!r}")
+    solve = _tracking_solve(cache, ref, weights, solver, max_batches, iterations)
+    # the continuous solve only tells which samples to deliver and where to start: converged loosely
+    relaxed = _tracking_solve(cache, ref, weights, solver, max_batches, iterations, tol=RELAXED_TOL)
+    z_relaxed, relaxed_ok, _ = relaxed(OnOff.everything(model.n_vars), start)
+    active = deliverable(model, z_relaxed, solve, lambda traj: tracking_residuals(traj, ref, weights))
     elapsed = time.perf_counter() - t0
-    pw_q, pw_h, finite = _safe_samples(model, res.x)
+    pw_q, pw_h, finite = _safe_samples(model, active.z)
     f0 = float(tracking_cost(model.evaluate(start, with_gradient=False).nominal, ref, weights))
-    ok = converged and finite and np.isfinite(cost) and cost <= f0
-    return SynthesisResult(strategy, leg.name, ok, str(res.message), pw_q, pw_h, sample_s, n_iter,
-                           cache.n_batches, elapsed, cost, ref, extra={"solver": solver})
+    cost = active.merit
+    ok = relaxed_ok and active.converged and finite and np.isfinite(cost) and cost <= f0
+    return SynthesisResult(strategy, leg.name, ok, active.message, pw_q, pw_h, sample_s, sum(iterations),
+                           cache.n_batches + active.n_batches, elapsed, cost, ref,
+                           extra={"solver": solver, **active.summary()})
 
 
 def strategy1(leg: LegParams, weighting: int = 1, **kwargs) -> SynthesisResult:
@@ -271,111 +297,130 @@ def strategy2(leg: LegParams, weighting: int = 1, **kwargs) -> SynthesisResult:
     return r
 
 
-class _Strategy3:
-    """Eq. 13 and the constraints of Eq. 14 on the pattern model, and the two stages that solve them."""
+@dataclass
+class _Eq14:
+    """Eq. 14's constraints of the complete-system task on a model's rollouts."""
 
-    def __init__(self, leg: LegParams, limits: Strategy3Limits, weights: Weights):
-        self.model = PatternModel(leg, N_SAMPLES, T_END_S / N_SAMPLES)
-        self.cache = _Cached(self.model)
-        self.limits, self.weights = limits, weights
-        self.rows = np.arange(0, self.model.n_rows, limits.every_rows)
-        self.direction = np.sign(TARGET_DEG - START_DEG)
-        self.w = trapezoid_weights_s(self.model.n_rows)
+    model: PatternModel
+    limits: Strategy3Limits
 
-    def eq(self, traj):  # final angle and velocity (Eq. 14, first line), in units of their tolerances
+    def eq(self, traj: Trajectories) -> np.ndarray:
+        """Final angle and velocity (Eq. 14, first line), in units of their tolerances."""
         lim = self.limits
         return np.stack([(traj.theta_deg[..., -1] - TARGET_DEG) / lim.final_angle_tol_deg,
                          traj.dtheta_deg_s[..., -1] / lim.final_velocity_tol_deg_s], axis=-1)
 
-    def ineq(self, traj):  # >= 0 (deg, deg/s): angle bounds, speed bound, one direction of movement
+    def band(self, traj: Trajectories) -> np.ndarray:
+        """|eq| <= 1 as inequalities >= 0: exact equality is out of reach of forward-difference Jacobians
+        of a non-smooth model."""
+        e = self.eq(traj)
+        return np.concatenate([1.0 - e, 1.0 + e], axis=-1)
+
+    def ineq(self, traj: Trajectories) -> np.ndarray:
+        """>= 0 (deg, deg/s): angle bounds, speed bound, one direction of movement."""
         lim = self.limits
-        th = traj.theta_deg[..., self.rows]
-        om = traj.dtheta_deg_s[..., self.rows]
+        rows = np.arange(0, self.model.n_rows, lim.every_rows)
+        th, om = traj.theta_deg[..., rows], traj.dtheta_deg_s[..., rows]
+        direction = np.sign(TARGET_DEG - START_DEG)
         return np.concatenate([th - lim.theta_min_deg, lim.theta_max_deg - th, lim.dtheta_max_deg_s - np.abs(om),
-                               lim.direction_slack_deg_s + self.direction * om], axis=-1)
+                               lim.direction_slack_deg_s + direction * om], axis=-1)
 
-    def effort_residuals(self, traj):
-        wq, wh = self.weights.w_q, self.weights.w_h
-        return np.concatenate([np.sqrt(wq * self.w) * traj.alpha_q, np.sqrt(wh * self.w) * traj.alpha_h], axis=-1)
-
-    def feasible(self, z) -> tuple[bool, np.ndarray, float]:
+    def check(self, z: np.ndarray) -> tuple[bool, np.ndarray, float]:
+        """(every constraint met within the tolerances, eq, worst path constraint) of the pattern z."""
         traj = self.model.evaluate(z, with_gradient=False).nominal
         e, g = self.eq(traj), self.ineq(traj)
         return bool(np.all(np.abs(e) <= 1.0) and g.min() >= -self.limits.path_tol), e, float(g.min())
 
-    def penalty_stages(self, penalties, max_batches: int, stages: list[str]) -> tuple[np.ndarray, bool]:
-        """(1): Gauss-Newton on Eq. 13 plus the rising quadratic penalty of the Eq. 14 violations."""
-        cache = self.cache
-        z = np.full(self.model.n_vars, INIT_FRACTION)
-        for rho in penalties:
-            def residuals_of(traj, rho=rho):
-                return np.concatenate([self.effort_residuals(traj), np.sqrt(rho) * self.eq(traj),
-                                       np.sqrt(rho) * np.minimum(self.ineq(traj), 0.0)], axis=-1)
 
-            res = _least_squares(lambda z: residuals_of(cache(z).nominal), z,
-                                 jac=lambda z: cache(z).jacobian(residuals_of(cache(z).nominal),
-                                                                 residuals_of(cache(z).perturbed)),
-                                 bounds=(0.0, 1.0), method="trf", ftol=1e-6, xtol=1e-6, max_nfev=max_batches)
-            z = np.clip(res.x, 0.0, 1.0)
-            stages.append(f"penalty {rho:g}: {res.message}")
-        return z, res.status > 0
+def _effort_residuals(traj: Trajectories, weights: Weights) -> np.ndarray:
+    w = trapezoid_weights_s(traj.theta_deg.shape[-1])
+    return np.concatenate([np.sqrt(weights.w_q * w) * traj.alpha_q, np.sqrt(weights.w_h * w) * traj.alpha_h], axis=-1)
 
-    def sqp_stage(self, z0: np.ndarray, sqp_maxiter: int):
-        """(2): SLSQP on Eq. 13 with the constraints themselves, from ``z0``."""
-        cache, weights = self.cache, self.weights
-        eff_scale = 100.0  # Eq. 13 is ~1: scaled so SLSQP's objective tolerance is meaningful
 
-        def fun(z):
-            ev = cache(z)
-            f = eff_scale * float(effort_cost(ev.nominal, weights))
-            return f, ev.gradient(f, eff_scale * effort_cost(ev.perturbed, weights))
+def _penalty_residuals(eq14: _Eq14, weights: Weights, rho: float):
+    """Eq. 13 plus rho times the squared Eq. 14 violations, as least-squares residuals."""
+    def residuals_of(traj):
+        return np.concatenate([_effort_residuals(traj, weights), np.sqrt(rho) * eq14.eq(traj),
+                               np.sqrt(rho) * np.minimum(eq14.ineq(traj), 0.0)], axis=-1)
+    return residuals_of
 
-        def con(c):
-            return {"fun": lambda z: c(cache(z).nominal),
-                    "jac": lambda z: cache(z).jacobian(c(cache(z).nominal), c(cache(z).perturbed))}
 
-        # equalities as two-sided inequalities |e| <= 1 (within tolerance): exact equality is not reachable
-        # with forward-difference Jacobians of a non-smooth model
-        def band(traj):
-            e = self.eq(traj)
-            return np.concatenate([1.0 - e, 1.0 + e], axis=-1)
+def _penalty_solve(cache: _Cached, residuals_of, max_batches: int, stages: list) -> Solve:
+    """Gauss-Newton on a penalty merit over the on samples of an ``OnOff`` (``pulses.Solve``)."""
+    def solve(onoff: OnOff, z_start: np.ndarray):
+        z, res = least_squares_on(_least_squares, onoff, z_start, lambda z: residuals_of(cache(z).nominal),
+                                  lambda z: cache(z).jacobian(residuals_of(cache(z).nominal),
+                                                              residuals_of(cache(z).perturbed)),
+                                  method="trf", ftol=1e-6, xtol=1e-6, max_nfev=max_batches)
+        message = "no sample delivered" if res is None else str(res.message)
+        stages.append(message)
+        return z, res is None or res.status > 0, message
+    return solve
 
-        return _minimize("SLSQP", fun, z0, jac=True, bounds=[(0.0, 1.0)] * self.model.n_vars,
-                         constraints=[dict(type="ineq", **con(band)), dict(type="ineq", **con(self.ineq))],
-                         options={"maxiter": sqp_maxiter, "ftol": 1e-6})
+
+def _sqp(cache: _Cached, eq14: _Eq14, weights: Weights, onoff: OnOff, z_start: np.ndarray, maxiter: int):
+    """SLSQP on Eq. 13 under Eq. 14 over the on samples (bounded below by PW_min): (z, converged, result)."""
+    eff_scale = 100.0  # Eq. 13 is ~1: scaled so SLSQP's objective tolerance is meaningful
+    if onoff.n_on == 0:
+        return onoff.full(np.zeros(0)), False, SimpleNamespace(message="no sample delivered", nit=0)
+
+    def fun(z):
+        ev = cache(z)
+        f = eff_scale * float(effort_cost(ev.nominal, weights))
+        return f, ev.gradient(f, eff_scale * effort_cost(ev.perturbed, weights))[onoff.on]
+
+    def con(c):
+        return dict(type="ineq", fun=onoff.restrict(lambda z: c(cache(z).nominal)),
+                    jac=onoff.restrict_jac(lambda z: cache(z).jacobian(c(cache(z).nominal), c(cache(z).perturbed))))
+
+    lb, ub = onoff.bounds()
+    res = _minimize("SLSQP", onoff.restrict(fun), onoff.sub(z_start), jac=True, bounds=list(zip(lb, ub)),
+                    constraints=[con(eq14.band), con(eq14.ineq)], options={"maxiter": maxiter, "ftol": 1e-6})
+    x = np.asarray(res.x, float)
+    finite = bool(np.all(np.isfinite(x)))
+    z = onoff.full(np.clip(x, onoff.z_min, 1.0) if finite else x)
+    return z, bool(res.success) and finite and eq14.check(z)[0], res
 
 
 def strategy3(leg: LegParams, *, limits: Strategy3Limits = Strategy3Limits(), weights: Weights = WEIGHTINGS[1],
-              penalties=(0.0, 10.0, 100.0, 1000.0), max_batches: int = 100, sqp_maxiter: int = 50) -> SynthesisResult:
+              penalties=(0.0, 10.0, 100.0, 1000.0), max_batches: int = 100, sqp_maxiter: int = 50,
+              muscles=(QUADRICEPS, HAMSTRINGS)) -> SynthesisResult:
     """Sect. 2.2.2, third strategy: minimise Eq. 13 under every constraint of Eq. 14.
 
     From the paper's 10 % start SLSQP alone wanders (the final-state equality is far from linear
     there), so: (1) Gauss-Newton on Eq. 13 plus quadratic penalties of the Eq. 14 violations, with a
-    rising penalty (0 first: Eq. 13 alone), then (2) SLSQP with the constraints proper, started there. The
-    first of (2), (1) whose pattern meets Eq. 14 within the tolerances of ``limits`` is the result.
+    rising penalty (0 first: Eq. 13 alone); (2) the delivered samples chosen (``pulses``) on the last
+    penalty's merit; (3) SLSQP with the constraints proper over those samples, started there. The first
+    of (3), (2) whose pattern meets Eq. 14 within the tolerances of ``limits`` is the result.
+    ``muscles=(QUADRICEPS,)`` leaves the hamstrings unstimulated (what the least effort costs without them).
     """
-    prob = _Strategy3(leg, limits, weights)
-    model = prob.model
+    model = PatternModel(leg, N_SAMPLES, T_END_S / N_SAMPLES, muscles=muscles)
+    cache, eq14, stages = _Cached(model), _Eq14(model, limits), []
     t0 = time.perf_counter()
-    stages: list[str] = []
-    penalty_z, penalty_ok = prob.penalty_stages(penalties, max_batches, stages)
-    res = prob.sqp_stage(penalty_z, sqp_maxiter)
+    z = np.full(model.n_vars, INIT_FRACTION)
+    for rho in penalties:
+        z, relaxed_ok, _ = _penalty_solve(cache, _penalty_residuals(eq14, weights, rho), max_batches, stages)(
+            OnOff.everything(model.n_vars), z)
+    merit = _penalty_residuals(eq14, weights, penalties[-1])
+    active = deliverable(model, z, _penalty_solve(cache, merit, max_batches, stages), merit)
+    onoff = OnOff(active.z > 0, threshold_z(model))
+    z_sqp, sqp_ok, res = _sqp(cache, eq14, weights, onoff, active.z, sqp_maxiter)
     elapsed = time.perf_counter() - t0
-    stages.append(f"SLSQP: {res.message}")
-    finite = bool(np.all(np.isfinite(res.x)))
-    sqp_ok = bool(res.success) and finite and prob.feasible(np.clip(res.x, 0.0, 1.0))[0]
-    pen_ok = penalty_ok and prob.feasible(penalty_z)[0]
-    z_best = np.clip(res.x, 0.0, 1.0) if sqp_ok else penalty_z
-    pw_q, pw_h, _ = _safe_samples(model, z_best)
-    z_written = np.concatenate([pw_q, pw_h]) / model.pw_max_us  # Eq. 14 checked on the pattern as written
-    ok, e, g_min = prob.feasible(z_written)
+    pen_ok = relaxed_ok and active.converged and eq14.check(active.z)[0]
+    pw_q, pw_h, _ = _safe_samples(model, z_sqp if sqp_ok else active.z)
+    z_written = np.concatenate([(pw_q, pw_h)[m] for m in muscles]) / model.pw_max_us  # Eq. 14 on the pattern as written
+    ok, e, g_min = eq14.check(z_written)
     ok = ok and (sqp_ok or pen_ok)
-    msg = "; ".join(stages) + ("" if ok else f"; Eq. 14 violated (final error {e[0] * limits.final_angle_tol_deg:.3g} "
-                               f"deg, {e[1] * limits.final_velocity_tol_deg_s:.3g} deg/s, worst path {g_min:.3g})")
-    r = SynthesisResult("strategy3", leg.name, ok, msg, pw_q, pw_h, model.sample_s, int(res.nit), prob.cache.n_batches,
-                        elapsed, float(effort_cost(model.evaluate(z_written, with_gradient=False).nominal, weights)),
-                        weighting=1)
-    r.extra.update(limits=dict(limits.__dict__), result_from="SLSQP" if sqp_ok else "penalty Gauss-Newton")
+    msg = (f"penalty {penalties[-1]:g}: {stages[len(penalties) - 1]}; on/off: {active.rounds} rounds, "
+           f"{active.switches} switches; SLSQP: {res.message}")
+    if not ok:
+        msg += (f"; Eq. 14 violated (final error {e[0] * limits.final_angle_tol_deg:.3g} deg, "
+                f"{e[1] * limits.final_velocity_tol_deg_s:.3g} deg/s, worst path {g_min:.3g})")
+    cost = float(effort_cost(model.evaluate(z_written, with_gradient=False).nominal, weights))
+    r = SynthesisResult("strategy3", leg.name, ok, msg, pw_q, pw_h, model.sample_s, int(res.nit),
+                        cache.n_batches + active.n_batches, elapsed, cost, weighting=1)
+    r.extra.update(limits=dict(limits.__dict__), result_from="SLSQP" if sqp_ok else "penalty Gauss-Newton",
+                   **active.summary())
     return r
 
 
@@ -397,11 +442,13 @@ def replay(leg: LegParams, result: SynthesisResult, fatigue=None) -> SimResult:
 
 
 def pattern_criteria(sim: SimResult, reference_deg: np.ndarray | None = None) -> dict:
-    """Eqs. 15-17 and 19, and the final state, of a replayed pattern."""
+    """Eqs. 15-17 (R_co as its time average and weighted by Tq + Th) and 19, and the final state, of a
+    replayed pattern."""
     out = {
         "e_art_w": criteria.e_art(sim.t_s, sim.tq_nm, sim.th_nm, sim.dtheta_rad_s),
         "e_mus": criteria.e_mus(sim.t_s, sim.alpha_q, sim.alpha_h),
         "mean_r_co": criteria.mean_r_co(sim.t_s, sim.tq_nm, sim.th_nm),
+        "torque_weighted_r_co": criteria.torque_weighted_r_co(sim.t_s, sim.tq_nm, sim.th_nm),
         "final_theta_deg": float(sim.theta_deg[-1]),
         "final_dtheta_deg_s": float(sim.dtheta_deg_s[-1]),
     }
@@ -417,6 +464,10 @@ def write_pattern(path, result: SynthesisResult, leg: LegParams, notes: str = ""
         raise SynthesisFailed(f"{result.strategy} for {result.subject} failed ({result.message}); nothing written")
     t, pw_q, pw_h = result.protocol()
     assert pw_q.min() >= 0 and pw_h.min() >= 0 and max(pw_q.max(), pw_h.max()) <= leg.pw_max_us
+    below = [pw for pw in np.concatenate([pw_q, pw_h]) if 0.0 < pw < leg.pw_min_us]
+    if below:  # the optimisation decides on/off (pulses.py): reaching here is a bug, never a file
+        raise SynthesisFailed(f"{result.strategy} for {result.subject}: PW {min(below):g} us is below the leg's "
+                              f"threshold PW_min = {leg.pw_min_us:g} us; nothing written")
     meta = {"subject": leg.name, "frequency_hz": f"{leg.frequency_hz:g}", "fcm": leg.fcm, "fatigue": "off",
             "notes": notes or f"fes_gym.synthesis {result.strategy}", "strategy": result.strategy}
     if result.weighting is not None:

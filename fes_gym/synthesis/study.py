@@ -79,14 +79,6 @@ def summary(r: SynthesisResult, crit: dict) -> dict:
             "cost": r.cost, **crit, "pw_q_us": r.pw_q_us.tolist(), "pw_h_us": r.pw_h_us.tolist(), **r.extra}
 
 
-def torque_weighted_r_co(sim) -> float:
-    """Diagnostic beside Eq. 17: the share of the muscle torque that opposes the other muscle,
-    integral of 2 min(Tq, Th) over integral of (Tq + Th). Unlike the time average of Eq. 17 it gives
-    no weight to instants where both torques are tiny."""
-    tq, th = np.maximum(sim.tq_nm, 0.0), np.maximum(sim.th_nm, 0.0)
-    return float(np.trapezoid(2.0 * np.minimum(tq, th), sim.t_s) / np.trapezoid(tq + th, sim.t_s))
-
-
 def complete_system() -> tuple[dict, dict, dict]:
     """(summaries, results, simulations) of strategies 1 (both weightings), 2 and 3 on S6L."""
     leg = load_subject(COMPLETE_SYSTEM_LEG)
@@ -98,7 +90,6 @@ def complete_system() -> tuple[dict, dict, dict]:
     for key, r in runs.items():
         sims[key] = replay(leg, r)
         out[key] = summary(r, pattern_criteria(sims[key], r.reference_deg))
-        out[key]["torque_weighted_r_co"] = torque_weighted_r_co(sims[key])
         out[key]["final_angle_error_deg"] = float(sims[key].theta_deg[-1] - TARGET_DEG)  # all: same target
         moved = np.flatnonzero(sims[key].theta_deg < sims[key].theta_deg[0] - 1.0)  # 1 deg from the start
         out[key]["movement_start_s"] = float(sims[key].t_s[moved[0]]) if moved.size else float("nan")
