@@ -1,4 +1,4 @@
-"""Diagnosis (issue 5): kernel variant, noise floor, windows, naming on 30 s recordings, CLI contract."""
+"""Diagnosis: kernel variant, noise floor, windows, naming on 30 s recordings, CLI contract."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Recordings with concealed effects, to prove the diagnosis (issue 5, item 6).
+"""Recordings with concealed effects, to prove the diagnosis.
 
 Random quadriceps pulse trains at varied PW on any leg, one or two SPEC 6 effects at realistic sizes
 (or none), in the candidates' forms *and in other forms* (a fatigue without recovery, a linear
