@@ -1,13 +1,20 @@
 """What every command line of the project shares: one parser class (one-line errors, exit code 2 for bad
-usage or input), the leg options (``--subject``, ``--fcm``), output checks and atomic writes."""
+usage or input, ``--debug``), the leg options (``--subject``, ``--fcm``), argument types that refuse NaN and
+out-of-range numbers, and ``Outputs``: every file a command writes goes to a temporary name beside it and is
+moved into place only when the whole command succeeded (never a partial output, never an input overwritten)."""
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
-from collections.abc import Callable, Sequence
+import tempfile
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
+
+from fes_gym.io import umask_mode
+from fes_gym.model import FCM_RANGE_N
 
 FCM_NAMES = ("first", "updated")
 
@@ -16,8 +23,17 @@ class UsageError(Exception):
     """Bad arguments or input: reported on one line, exit code 2."""
 
 
+class CommandFailed(RuntimeError):
+    """The command ran but its result is not acceptable (a failed solve): one line, exit code 1, nothing written."""
+
+
 class ArgumentParser(argparse.ArgumentParser):
-    """argparse whose errors are one line (``prog: error: ...``) with exit code 2."""
+    """argparse whose errors are one line (``prog: error: ...``) with exit code 2; every command takes
+    ``--debug`` (``run`` then shows the traceback of an error)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.add_argument("--debug", action="store_true", help="on an error, show the Python traceback")
 
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -36,8 +52,9 @@ def fcm_arg(text: str) -> str | float:
         value = float(str(text).removesuffix("N").strip())
     except ValueError:
         raise FcmError(f"--fcm must be 'first', 'updated' or a force in N, got {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise FcmError(f"--fcm must be a positive, finite force in N, got {text!r}")
+    lo, hi = FCM_RANGE_N
+    if not lo <= value <= hi:  # NaN fails too
+        raise FcmError(f"--fcm must be a force in N within [{lo:g}, {hi:g}] (a human quadriceps), got {text!r}")
     return value
 
 
@@ -56,28 +73,190 @@ def add_leg_options(parser: argparse.ArgumentParser, *, subject_default: str | N
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:
-    """Write ``text`` to a temporary file beside ``path``, then move it into place: never a partial file."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-    return path
+    """Write ``text`` to ``path`` through ``Outputs``: never a partial file."""
+    with Outputs() as out:
+        out.file(path, str(path)).write_text(text, encoding="utf-8")
+    return Path(path)
 
 
-def check_output_files(*targets: str | None) -> None:
-    """Refuse, before any work, an output file whose folder is missing or that names a folder (None: not asked)."""
-    for target in targets:
-        if target and not Path(target).resolve().parent.is_dir():
-            raise UsageError(f"output folder of {target!r} does not exist")
-        if target and Path(target).is_dir():
-            raise UsageError(f"{target!r} is a folder, not a file name")
+def same_file(a: str | Path, b: str | Path) -> bool:
+    """True when two paths name one file, after resolving links and relative paths (and hard links)."""
+    pa, pb = Path(a), Path(b)
+    if pa.exists() and pb.exists():
+        return os.path.samefile(pa, pb)
+    return pa.resolve() == pb.resolve()
+
+
+IMAGE_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff", ".webp")
+
+
+class Outputs:
+    """The files (and folders) one command writes, all or none.
+
+    ``file(path, what)`` checks an output before any work (its folder exists and can be written, it is not
+    a folder, not read-only, not one of ``inputs``) and reserves a temporary file beside it, with the same
+    suffix so that writers that look at it (matplotlib) keep the format; the command writes the temporary
+    path. ``commit()`` moves every temporary file into place, with the user's umask mode; a failure before
+    it removes them (and any folder ``folder`` created), so no partial output and no half-overwritten
+    result. Use as a context manager: committed on success, discarded on an exception.
+    """
+
+    def __init__(self, inputs: Iterable[str | Path | None] = ()):
+        self.inputs = [Path(p) for p in inputs if p]
+        self.pending: dict[Path, tuple[Path, str]] = {}  # temporary path -> (final path, argument)
+        self.made_dirs: list[Path] = []
+
+    def _refuse_input(self, path: Path, what: str) -> None:
+        for source in self.inputs:
+            if same_file(path, source):
+                raise UsageError(f"{what} {path}: is the input file {source}; refusing to overwrite it")
+
+    def folder(self, path: str | Path, what: str = "--out", *, create: bool = True) -> Path:
+        """A folder outputs go into: must be a writable folder, or (``create``) be made inside an existing one."""
+        path = Path(path)
+        if path.exists() and not path.is_dir():
+            raise UsageError(f"{what} {path}: exists and is not a folder")
+        if not path.exists():
+            if not create or not path.resolve().parent.is_dir():
+                raise UsageError(f"{what} {path}: folder does not exist")
+            _check_writable_dir(path.resolve().parent, what, path)
+            path.mkdir()
+            self.made_dirs.append(path)
+        _check_writable_dir(path, what, path)
+        self._refuse_input(path, what)
+        return path
+
+    def file(self, path: str | Path, what: str = "--out", suffixes: Sequence[str] = ()) -> Path:
+        """Check the output ``path`` (its suffix one of ``suffixes`` when given) and return the temporary
+        path to write instead."""
+        path = Path(path)
+        if suffixes and path.suffix.lower() not in suffixes:
+            raise UsageError(f"{what} {path}: unknown format {path.suffix or '(none)'!r}; use {', '.join(suffixes)}")
+        if path.is_dir():
+            raise UsageError(f"{what} {path}: is a folder, not a file name")
+        parent = path.resolve().parent
+        if not parent.is_dir():
+            raise UsageError(f"{what} {path}: folder {parent} does not exist")
+        _check_writable_dir(parent, what, path)
+        if path.exists() and not os.stat(path).st_mode & 0o222:
+            raise UsageError(f"{what} {path}: exists and is read-only; refusing to replace it")
+        self._refuse_input(path, what)
+        if any(final.resolve() == path.resolve() for final, _ in self.pending.values()):
+            raise UsageError(f"{what} {path}: named twice as an output")
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f"{path.suffix}.part{path.suffix}",
+                                       dir=parent)
+        except OSError as exc:
+            raise UsageError(f"{what} {path}: cannot write there ({exc.strerror})") from None
+        os.close(fd)
+        self.pending[Path(tmp)] = (path, what)
+        return Path(tmp)
+
+    def commit(self) -> None:
+        mode = umask_mode()
+        for tmp, (final, _) in list(self.pending.items()):
+            os.chmod(tmp, mode)
+            os.replace(tmp, final)
+            del self.pending[tmp]
+
+    def discard(self) -> None:
+        for tmp in self.pending:
+            tmp.unlink(missing_ok=True)
+        self.pending.clear()
+        for folder in reversed(self.made_dirs):
+            if folder.is_dir() and not any(folder.iterdir()):
+                folder.rmdir()
+        self.made_dirs.clear()
+
+    def __enter__(self) -> "Outputs":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            names = dict(self.pending)
+            self.discard()
+            if isinstance(exc, OSError) and exc.filename:
+                _rename_error(exc, names)
+            return
+        names = dict(self.pending)
+        try:
+            self.commit()
+        except OSError as err:
+            self.discard()
+            _rename_error(err, names)
+            raise
+
+
+def _rename_error(exc: OSError, names: dict[Path, tuple[Path, str]]) -> None:
+    """An OSError on a temporary file is reported with the output's own name and argument."""
+    for tmp, (final, what) in names.items():
+        if str(tmp) in (str(exc.filename), str(exc.filename2)):
+            raise UsageError(f"{what} {final}: cannot write ({exc.strerror})") from None
+
+
+def _check_writable_dir(folder: Path, what: str, path: Path) -> None:
+    """A folder marked read-only is refused even for a user (root) whom the system would let write."""
+    if not os.access(folder, os.W_OK | os.X_OK) or not os.stat(folder).st_mode & 0o222:
+        raise UsageError(f"{what} {path}: folder {folder} is not writable")
+
+
+def finite_float(lo: float = -math.inf, hi: float = math.inf, *, lo_open: bool = False) -> Callable[[str], float]:
+    """An argparse type: a finite number in [lo, hi] (or (lo, hi] with ``lo_open``); NaN and inf refused."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        low_ok = value > lo if lo_open else value >= lo
+        if not math.isfinite(value) or not low_ok or value > hi:
+            interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+            raise argparse.ArgumentTypeError(f"must be a finite number in {interval}, got {text!r}")
+        return value
+    return parse
+
+
+def int_in(lo: int, hi: int | None = None) -> Callable[[str], int]:
+    """An argparse type: a whole number >= lo (and <= hi)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+        if value < lo or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(f"must be a whole number >= {lo}" + (f" and <= {hi}" if hi else "")
+                                             + f", got {text!r}")
+        return value
+    return parse
 
 
 def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None = None, prog: str = "") -> int:
-    """Run ``main``; turn input errors (ValueError and its kin, OSError) into one line on stderr and exit 2."""
+    """Run ``main``: input errors (UsageError, ValueError and its kin, OSError) are one line on stderr and
+    exit 2; any other error is one line and exit 1, with the traceback only under ``--debug``."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    label = f"{prog}: error" if prog else "error"
     try:
         return main(argv)
     except (UsageError, ValueError, OSError) as exc:
-        msg = str(exc).replace("\n", " ")
-        print(f"{prog}: error: {msg}" if prog else f"error: {msg}", file=sys.stderr)
+        if "--debug" in args:
+            raise
+        print(f"{label}: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except CommandFailed as exc:
+        if "--debug" in args:
+            raise
+        print(f"{label}: {_one_line(exc)}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"{label}: interrupted; nothing written", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - the promise is one line, never a traceback
+        if "--debug" in args:
+            raise
+        print(f"{label}: internal error: {type(exc).__name__}: {_one_line(exc)} (run again with --debug for the "
+              "traceback)", file=sys.stderr)
+        return 1
+
+
+def _one_line(exc: BaseException) -> str:
+    msg = " ".join(str(exc).split()) or type(exc).__name__
+    return msg if len(msg) <= 500 else msg[:497] + "..."

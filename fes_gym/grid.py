@@ -25,6 +25,8 @@ from fes_gym.model import LegParams
 # at half the speed
 MAX_SUBSTEP_S = 10e-3
 NS_PER_S = 1_000_000_000
+GRID_BYTES_PER_NODE = 64  # the grid's arrays and sort temporaries, per node
+MAX_GRID_BYTES = 4 * 2**30  # one simulation's grid at most 4 GiB: a 1-hour 1 kHz recording needs ~0.1 GiB
 
 
 @dataclass(frozen=True)
@@ -122,6 +124,15 @@ def _substeps(marks_ns, samples_ns, max_substep_ns):
     return t_steps, h, sample_step, rec_at
 
 
+def _check_grid_size(leg: LegParams, duration_s: float, n_samples: int, max_substep_s: float) -> None:
+    """Refuse, before allocating, a protocol whose grid could not fit (e.g. a last time of 1e12 s)."""
+    per_s = leg.frequency_hz * (len(_breakpoint_offsets_ns(leg, (0.0, 0.0))) + 1) + 1.0 / max(max_substep_s, 1e-6)
+    need_bytes = (duration_s * per_s + n_samples) * GRID_BYTES_PER_NODE
+    if not need_bytes <= MAX_GRID_BYTES:
+        raise ValueError(f"a protocol of {duration_s:g} s would need about {need_bytes / 2**30:.3g} GiB for its "
+                         f"integration grid (limit {MAX_GRID_BYTES / 2**30:g} GiB): split it into shorter protocols")
+
+
 def make_grid(leg: LegParams, sample_t_s, *, t0_ns: int = 0, max_substep_s: float = MAX_SUBSTEP_S,
               delay_s: tuple[float, float] = (0.0, 0.0)) -> Grid:
     """The grid from the first of ``sample_t_s`` (which lies at ``t0_ns`` on the simulation clock) to the last.
@@ -133,6 +144,7 @@ def make_grid(leg: LegParams, sample_t_s, *, t0_ns: int = 0, max_substep_s: floa
     t = np.asarray(sample_t_s, float)
     if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)):
         raise ValueError("sample times must be at least two finite values")
+    _check_grid_size(leg, float(t[-1] - t[0]), t.size, max_substep_s)
     samples = np.round((t - t[0]) * NS_PER_S).astype(np.int64)
     if np.any(np.diff(samples) <= 0):
         raise ValueError("sample times must increase strictly (by at least 1 ns)")

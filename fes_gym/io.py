@@ -58,6 +58,27 @@ class Protocol:
         return float((self.t_s[-1] - self.t_s[0]) / (len(self.t_s) - 1))
 
 
+FLAG_WORDS = {"on": True, "yes": True, "true": True, "1": True, "off": False, "no": False, "false": False, "0": False}
+
+
+def metadata_flag(src: str, metadata: dict[str, str], key: str, default: bool = False) -> bool:
+    """A yes/no metadata line (``# fatigue: on``; also yes/true/1, off/no/false/0, with any words after,
+    as in ``on (SPEC defaults)``); anything else is refused, never read as off."""
+    if key not in metadata:
+        return default
+    words = metadata[key].strip().lower().split()
+    if not words or words[0] not in FLAG_WORDS:
+        raise ProtocolError(f"{src}: metadata key '{key}' = {metadata[key]!r}: must be on or off (yes/no)")
+    return FLAG_WORDS[words[0]]
+
+
+def umask_mode() -> int:
+    """The mode (0666 less the user's umask) that a plain ``open`` would give a new file; mkstemp gives 0600."""
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def marked_recorded(metadata: dict[str, str]) -> bool:
     """True when a file's metadata marks its PW as a recording's (``write_protocol(recorded_pw=True)``)."""
     return metadata.get("pw", "").startswith("recorded")
@@ -151,7 +172,7 @@ def _values(src: str, header: list[str], rows: list[list[str]], line_numbers: li
                 if v < 0:
                     raise ProtocolError(f"{where}: negative pulse width {v:g} us")
                 if v > pw_limit_us:
-                    raise ProtocolError(f"{where}: pulse width {v:g} us exceeds PW_max = {pw_limit_us:g} us")
+                    raise ProtocolError(f"{where}: pulse width {cell} us exceeds PW_max = {pw_limit_us:g} us")
             data[name][r] = v
     return data
 
@@ -161,8 +182,8 @@ def _check_time(src: str, t: np.ndarray, tcol: int, line_numbers: list[int]) -> 
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
         r = bad[0] + 1
-        raise ProtocolError(f"{src}:{line_numbers[r]}:{tcol} ({TIME}): time {t[r]:g} s is not after the previous "
-                            f"{t[r - 1]:g} s (time must increase strictly)")
+        raise ProtocolError(f"{src}:{line_numbers[r]}:{tcol} ({TIME}): time {t[r]:.12g} s is not after the previous "
+                            f"{t[r - 1]:.12g} s (time must increase strictly)")
     dt = steps[0]
     off = np.flatnonzero(np.abs(steps - dt) > 1e-6 + 1e-4 * dt)
     if off.size:
@@ -235,7 +256,7 @@ def write_protocol(
             raise ValueError(f"{name}: {pw.shape[0] if pw.ndim else 0} values for {t.size} sample times")
         if not np.all(np.isfinite(pw)) or pw.min() < 0 or pw.max() > limit_us:
             raise ValueError(f"{name}: pulse widths must be finite and within [0, {limit_us:g}] us")
-    columns = [(TIME, t, "{:.6g}"), (PW_Q, pw_q, "{:.6g}"), (PW_H, pw_h, "{:.6g}")]
+    columns = [(TIME, t, "{:.12g}"), (PW_Q, pw_q, "{:.10g}"), (PW_H, pw_h, "{:.10g}")]  # enough digits to read back
     for name, values in ((ANGLE, knee_angle_deg), (FORCE_Q, quadriceps_force_n), (FORCE_H, hamstrings_force_n)):
         if values is not None:
             v = np.asarray(values, float)
@@ -255,6 +276,7 @@ def write_protocol(
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
             fh.write("\n".join(out) + "\n")
+        os.chmod(tmp, umask_mode())
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):

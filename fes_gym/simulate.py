@@ -15,11 +15,11 @@ import argparse
 import sys
 from dataclasses import replace
 
-from fes_gym.cli import ArgumentParser, UsageError, add_leg_options, check_output_files, fcm_arg, run
-from fes_gym.io import Protocol, marked_recorded, read_protocol, write_protocol
+from fes_gym.cli import IMAGE_SUFFIXES, ArgumentParser, Outputs, UsageError, add_leg_options, fcm_arg, run
+from fes_gym.io import Protocol, marked_recorded, metadata_flag, read_protocol, write_protocol
 from fes_gym.model import FREQUENCY_RANGE_HZ, LegParams
 from fes_gym.plotting import plot_simulation
-from fes_gym.simulator import simulate
+from fes_gym.simulator import check_physical, simulate
 from fes_gym.subjects import load_subject
 
 
@@ -62,16 +62,31 @@ def _read_input(path: str, leg: LegParams, header: Protocol) -> Protocol:
     return read_protocol(path, leg.pw_max_us)  # names the first sample above the limit
 
 
+def _say_overrides(args: argparse.Namespace, meta: dict[str, str]) -> None:
+    """A command-line choice that replaces the file's own line is said on stderr, never silently."""
+    for key in ("subject", "fcm"):
+        given, in_file = getattr(args, key), meta.get(key)
+        if given is not None and in_file is not None and str(given).strip() != in_file.strip():
+            print(f"{args.protocol}: --{key} {given} overrides the file's '# {key}: {in_file}'", file=sys.stderr)
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    check_output_files(args.out, args.plot)
+    with Outputs(inputs=[args.protocol, args.subject if str(args.subject).endswith(".toml") else None]) as out:
+        plot_tmp = out.file(args.plot, "--plot", IMAGE_SUFFIXES) if args.plot else None
+        return _main(args, out.file(args.out, "--out"), plot_tmp)
+
+
+def _main(args: argparse.Namespace, out_tmp, plot_tmp) -> int:
+    """Simulate into the temporary files that ``main``'s Outputs moves into place on success."""
     header = read_protocol(args.protocol, recording=True)
     meta = header.metadata
     subject = args.subject or meta.get("subject")
     if not subject:
         raise UsageError("no subject: pass --subject or put '# subject: NAME' in the file")
+    _say_overrides(args, meta)
     fcm = args.fcm if args.fcm is not None else fcm_arg(meta.get("fcm", "first"))
-    fatigue = args.fatigue if args.fatigue is not None else meta.get("fatigue", "off").lower().startswith("on")
+    fatigue = args.fatigue if args.fatigue is not None else metadata_flag(args.protocol, meta, "fatigue")
     leg = _file_frequency(args.protocol, meta, load_subject(subject, fcm))
     proto = _read_input(args.protocol, leg, header)
     recorded = max(proto.pw_q_us.max(), proto.pw_h_us.max()) > leg.pw_max_us
@@ -81,15 +96,16 @@ def main(argv=None) -> int:
               file=sys.stderr)
     res = simulate(leg, proto.t_s, proto.pw_q_us, proto.pw_h_us, fatigue=fatigue, method=args.method,
                    recorded_pw=recorded)
+    check_physical(res, args.protocol)
     out_meta = dict(meta)
     out_meta.update(subject=leg.name, frequency_hz=f"{leg.frequency_hz:g}", fcm=leg.fcm,
                     fatigue="on (SPEC defaults)" if fatigue else "off")
     out_meta.setdefault("notes", f"simulated by fes_gym.simulate ({args.method} path)")
-    write_protocol(args.out, proto.t_s, proto.pw_q_us, proto.pw_h_us, knee_angle_deg=res.theta_deg,
+    write_protocol(out_tmp, proto.t_s, proto.pw_q_us, proto.pw_h_us, knee_angle_deg=res.theta_deg,
                    quadriceps_force_n=res.fq_n, hamstrings_force_n=res.fh_n, metadata=out_meta,
                    recorded_pw=recorded or marked_recorded(meta))
     if args.plot:
-        plot_simulation(res, args.plot, measured_deg=proto.knee_angle_deg)
+        plot_simulation(res, plot_tmp, measured_deg=proto.knee_angle_deg)
     print(f"{args.out}: {len(res.t_s)} samples, {res.t_s[-1] - res.t_s[0]:g} s, knee angle "
           f"{res.theta_deg.min():.1f} to {res.theta_deg.max():.1f} deg")
     return 0

@@ -162,8 +162,26 @@ def check_pw(pw_us: np.ndarray, leg: LegParams, what: str = "PW", *, recorded_pw
     if pw.size and pw.min() < 0.0:
         raise ValueError(f"{what} contains a negative pulse width ({pw.min():g} us)")
     if pw.size and pw.max() > limit_us:
-        raise ValueError(f"{what} {pw.max():g} us exceeds {label} = {limit_us:g} us")
+        raise ValueError(f"{what} {pw.max():.10g} us exceeds {label} = {limit_us:g} us")
     return pw
+
+
+THETA_PHYSICAL_DEG = (-60.0, 240.0)  # beyond any knee: hyperextension to a folded leg (plausible bounds)
+FORCE_PHYSICAL_N = 2e4  # no muscle force of this model reaches it (Fcm <= 5000 N)
+
+
+def check_physical(res: SimResult, what: str) -> None:
+    """Refuse a result outside physical ranges (non-finite, angles far beyond a knee's, forces beyond any
+    muscle's): a model or parameter error, never a result to write."""
+    lo, hi = THETA_PHYSICAL_DEG
+    columns = (("knee angle", res.theta_deg, lo, hi, "deg"), ("quadriceps force", res.fq_n, -FORCE_PHYSICAL_N,
+               FORCE_PHYSICAL_N, "N"), ("hamstrings force", res.fh_n, -FORCE_PHYSICAL_N, FORCE_PHYSICAL_N, "N"))
+    for name, values, low, high, unit in columns:
+        bad = np.flatnonzero(~((values >= low) & (values <= high)))
+        if bad.size:
+            i = bad[0]
+            raise ValueError(f"{what}: simulated {name} {values[i]:.6g} {unit} at t = {res.t_s[i]:.12g} s is outside "
+                             f"the physical range [{low:g}, {high:g}] {unit}: check the leg's parameters")
 
 
 def simulate(

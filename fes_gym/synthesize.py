@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import sys
 
-from fes_gym.cli import ArgumentParser, UsageError, add_leg_options, check_output_files, run
+from fes_gym.cli import IMAGE_SUFFIXES, ArgumentParser, Outputs, UsageError, add_leg_options, run
 from fes_gym.plotting import plot_simulation
 from fes_gym.subjects import load_subject
 from fes_gym.synthesis import (
@@ -44,7 +44,13 @@ def main(argv=None) -> int:
     parser.add_argument("--out", required=True, help="output SPEC 5 CSV (written only if the solve succeeds)")
     parser.add_argument("--plot", help="also save a PNG of the replayed pattern here")
     args = parser.parse_args(argv)
-    check_output_files(args.out, args.plot)
+    with Outputs(inputs=[args.subject if str(args.subject).endswith(".toml") else None]) as out:
+        return _main(args, out.file(args.out, "--out"), out.file(args.plot, "--plot", IMAGE_SUFFIXES) if args.plot
+                     else None)
+
+
+def _main(args, out_tmp, plot_tmp) -> int:
+    """Solve, check, then write into the reserved temporary files (moved into place by ``main``'s Outputs)."""
     if args.weighting is not None and args.strategy == "3":
         raise UsageError("--weighting applies to strategies 1, 2 and reduced (strategy 3 has no tracking term)")
     leg = load_subject(args.subject, args.fcm)
@@ -60,17 +66,12 @@ def main(argv=None) -> int:
             result = reduced(leg, weights=WEIGHTINGS[weighting])
             result.weighting = weighting
     if not result.success:
-        print(f"{PROG}: synthesis failed: {result.message}; nothing written", file=sys.stderr)
-        return 1
+        raise SynthesisFailed(f"synthesis failed: {result.message}; nothing written")
     sim = replay(leg, result)
     crit = pattern_criteria(sim, result.reference_deg)
-    try:
-        write_pattern(args.out, result, leg)
-    except SynthesisFailed as exc:
-        print(f"{PROG}: {exc}", file=sys.stderr)
-        return 1
+    write_pattern(out_tmp, result, leg)
     if args.plot:
-        plot_simulation(sim, args.plot, reference_deg=result.reference_deg,
+        plot_simulation(sim, plot_tmp, reference_deg=result.reference_deg,
                         title=f"{leg.name}: {result.strategy} (Fcm {leg.fcm}, {leg.quadriceps.fcm_n:g} N), replayed, "
                               "fatigue off")
     print(f"{args.out}: {result.strategy} for {leg.name}, {len(result.pw_q_us)} samples of {result.sample_s:g} s, "

@@ -246,7 +246,7 @@ def test_cli_process_exit_code_and_usage_errors(tmp_path):
 
 
 @pytest.mark.parametrize("target, expected",
-                         [("missing/o.csv", "output folder of"), (".", "is a folder, not a file name")])
+                         [("missing/o.csv", "does not exist"), (".", "is a folder, not a file name")])
 def test_cli_refuses_unusable_output_before_simulating(target, expected, tmp_path, capsys, monkeypatch):
     from fes_gym.cli import run
 

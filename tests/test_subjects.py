@@ -64,7 +64,7 @@ def test_user_leg_file_with_overrides(tmp_path):
     [
         (GOOD.replace('name = "P1"\n', ""), "missing key 'name'"),
         (GOOD.replace("fcm_updated_n = 200\n", ""), "missing key 'quadriceps.fcm_updated_n'"),
-        (GOOD.replace("mass_kg = 70.0", "mass_kg = -70.0"), "key 'mass_kg' = -70.0: must be > 0"),
+        (GOOD.replace("mass_kg = 70.0", "mass_kg = -70.0"), "key 'mass_kg' = -70.0: must be in [10, 300] kg"),
         (GOOD.replace("mass_kg = 70.0", 'mass_kg = "heavy"'), "key 'mass_kg' = 'heavy': must be a number"),
         (GOOD.replace("height_m", "pw_max_us = 500\nheight_m"),
          "key 'pw_max_us' = 500: must be in (0, 420] us"),

@@ -21,6 +21,10 @@ FREQUENCY_RANGE_HZ = (10.0, 100.0)  # SPEC 1: stimulation frequencies a leg or r
 # A pulse that recruits less than this fraction of the fibres moves nothing in a real muscle (whose
 # recruitment curve has a threshold, unlike Eq. 3): the default PW_min recruits it (plausible value).
 THRESHOLD_RECRUITMENT = 0.05
+# what a user may give as a quadriceps Fcm (N) or a body mass (kg): a paralysed to a very strong muscle, a child
+# to a heavy adult (plausible bounds, not from the paper): outside them the model only produces nonsense
+FCM_RANGE_N = (10.0, 5000.0)
+MASS_RANGE_KG = (10.0, 300.0)
 
 
 @dataclass(frozen=True)

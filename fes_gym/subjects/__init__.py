@@ -26,7 +26,9 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from fes_gym.model.params import (
+    FCM_RANGE_N,
     FREQUENCY_RANGE_HZ,
+    MASS_RANGE_KG,
     PW_RECORDED_LIMIT_US,
     PW_SAFETY_LIMIT_US,
     PW_SCALE_US,
@@ -68,7 +70,8 @@ _MUSCLE_KEYS = {
     "c3": (lambda v: 0 < v < 1, "in (0, 1)"),
 }
 _TOP_KEYS = {
-    "mass_kg": (_positive, "> 0"),
+    "mass_kg": (lambda v: MASS_RANGE_KG[0] <= v <= MASS_RANGE_KG[1],
+                f"in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] kg (a human body mass)"),
     "height_m": (lambda v: 0 < v < 3, "in (0, 3) m"),
     "theta0_deg": (lambda v: 0 < v < 180, "in (0, 180)"),
     "pw_max_us": (lambda v: 0 < v <= PW_SAFETY_LIMIT_US, f"in (0, {PW_SAFETY_LIMIT_US:g}] us (patient-safety limit)"),
@@ -82,7 +85,8 @@ _JOINT_KEYS = {
     "inertia_kgm2": (_positive, "> 0"),
     "static_torque_nm": (_positive, "> 0"),
 }
-_QUAD_KEYS = {"fcm_first_n": (_positive, "> 0"), "fcm_updated_n": (_positive, "> 0"), **_MUSCLE_KEYS}
+_FCM_KEY = (lambda v: FCM_RANGE_N[0] <= v <= FCM_RANGE_N[1], f"in [{FCM_RANGE_N[0]:g}, {FCM_RANGE_N[1]:g}] N")
+_QUAD_KEYS = {"fcm_first_n": _FCM_KEY, "fcm_updated_n": _FCM_KEY, **_MUSCLE_KEYS}
 _HAM_KEYS = {"fcm_n": (_positive, "> 0"), **_MUSCLE_KEYS}
 _SECTIONS = {"joint": _JOINT_KEYS, "quadriceps": _QUAD_KEYS, "hamstrings": _HAM_KEYS}
 _REQUIRED = ("name", "mass_kg", "height_m", "quadriceps.fcm_first_n", "quadriceps.fcm_updated_n")
@@ -123,6 +127,9 @@ def _parse(src: str, data: dict) -> LegParams:
             raise SubjectError(f"{src}: missing key '{key}'")
     if not data["name"].strip():
         raise SubjectError(f"{src}: key 'name' = {data['name']!r}: must not be empty")
+    if any(c in data["name"] for c in '/\\:') or not data["name"].isprintable() or data["name"].strip(" .") == "":
+        raise SubjectError(f"{src}: key 'name' = {data['name']!r}: must not hold '/', '\\', ':' or control "
+                           "characters (it names output files)")
     quad = sections["quadriceps"]
     ham = sections.get("hamstrings", {})
     try:
@@ -175,7 +182,7 @@ def load_subject(subject: str | Path | LegParams, fcm: str | float = "first") ->
             f"unknown subject {name!r}: give one of {', '.join(SUBJECTS)} or the path of an existing .toml leg file"
         )
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(path.read_text(encoding="utf-8-sig"))  # a BOM accepted, as in CSVs
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SubjectError(f"{path}: not valid TOML: {exc}") from None
     leg = _parse(str(path), data)
