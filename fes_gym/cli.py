@@ -111,9 +111,15 @@ class Outputs:
             if same_file(path, source):
                 raise UsageError(f"{what} {path}: is the input file {source}; refusing to overwrite it")
 
+    def _refuse_twice(self, path: Path, what: str) -> None:
+        for final, other in self.pending.values():
+            if final.resolve() == path.resolve():
+                raise UsageError(f"{what} {path}: is already the output of {other}")
+
     def folder(self, path: str | Path, what: str = "--out", *, create: bool = True) -> Path:
         """A folder outputs go into: must be a writable folder, or (``create``) be made inside an existing one."""
         path = Path(path)
+        self._refuse_twice(path, what)
         if path.exists() and not path.is_dir():
             raise UsageError(f"{what} {path}: exists and is not a folder")
         if not path.exists():
@@ -141,8 +147,7 @@ class Outputs:
         if path.exists() and not os.stat(path).st_mode & 0o222:
             raise UsageError(f"{what} {path}: exists and is read-only; refusing to replace it")
         self._refuse_input(path, what)
-        if any(final.resolve() == path.resolve() for final, _ in self.pending.values()):
-            raise UsageError(f"{what} {path}: named twice as an output")
+        self._refuse_twice(path, what)
         try:
             fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f"{path.suffix}.part{path.suffix}",
                                        dir=parent)

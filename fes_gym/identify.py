@@ -32,21 +32,19 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
-import tempfile
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from fes_gym.cli import ArgumentParser, UsageError, check_output_files, run
+from fes_gym.cli import ArgumentParser, Outputs, UsageError, run, write_text_atomic
 from fes_gym.criteria import nrmsd
 from fes_gym.io import Protocol, read_protocol
 from fes_gym.model import PW_SAFETY_LIMIT_US, LegParams
 from fes_gym.simulator import simulate
-from fes_gym.subjects import load_subject
+from fes_gym.subjects import check_leg_name, load_subject
 
 MUSCLES = ("quadriceps", "hamstrings")
 GAPS_KEY = "angle_gaps_s"  # recording metadata: spans without a measured angle
@@ -647,29 +645,11 @@ def leg_toml(leg: LegParams) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _write_files(files: dict[Path, str | bytes]) -> None:
-    """Write every file to a temp name beside it, then move them all into place: a failure leaves none."""
-    staged: list[tuple[str, Path]] = []
-    try:
-        for path, data in files.items():
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-            staged.append((tmp, path))
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(data.encode("utf-8") if isinstance(data, str) else data)
-        for tmp, path in staged:
-            os.replace(tmp, path)
-    finally:
-        for tmp, _ in staged:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-
-
 def write_leg_toml(result: IdentifyResult | LegParams, path: str | Path) -> Path:
     """Write the identified leg as a SPEC 3 file, atomically; ``load_subject(path)`` reads it back."""
     leg = result.leg if isinstance(result, IdentifyResult) else result
     path = Path(path)
-    _write_files({path: leg_toml(leg)})
-    return path
+    return write_text_atomic(path, leg_toml(leg))
 
 
 def identify_json(result: IdentifyResult) -> str:
@@ -678,9 +658,7 @@ def identify_json(result: IdentifyResult) -> str:
 
 def write_identify_json(result: IdentifyResult, path: str | Path) -> Path:
     """Write SPEC 7's ``identify.json``, atomically."""
-    path = Path(path)
-    _write_files({path: identify_json(result)})
-    return path
+    return write_text_atomic(path, identify_json(result))
 
 
 def figure_png(result: IdentifyResult, index: int, rec: Protocol) -> bytes:
@@ -731,21 +709,23 @@ def main(argv=None) -> int:
     out = Path(args.out)
     if out.suffix != ".toml":
         raise UsageError(f"--out {args.out!r}: a leg file must end in .toml")
-    check_output_files(args.out)
+    check_leg_name("--name" if args.name else f"--out {out} (the leg's name)", args.name or out.stem)
     report = Path(args.report) if args.report else None
-    if report is not None and (report.exists() and not report.is_dir() or report.resolve() == out.resolve()):
-        raise UsageError(f"--report {args.report!r}: must be a folder, not a file nor the leg file")
     recs = [_as_recording(p) for p in args.recordings]
     load_subject(args.template)  # a bad template fails before the fit
-    res = identify(recs, args.template, name=args.name or out.stem,
-                   progress=lambda line: print(f"identify: {line}", file=sys.stderr, flush=True))
-    json_path = (report or out.parent) / "identify.json"
-    files = {out: leg_toml(res.leg), json_path: identify_json(res)}
-    if report is not None:
-        for k, r in enumerate(recs):
-            files[report / f"fit_{k + 1}_{Path(r.path).stem}.png"] = figure_png(res, k, r)
-        report.mkdir(parents=True, exist_ok=True)
-    _write_files(files)
+    inputs = [*args.recordings, args.template if args.template.endswith(".toml") else None]
+    with Outputs(inputs) as outputs:
+        leg_tmp = outputs.file(out, "--out")
+        json_path = (outputs.folder(report, "--report") if report else out.parent) / "identify.json"
+        json_tmp = outputs.file(json_path, "--report" if report else "--out (identify.json beside it)")
+        figure_tmps = [outputs.file(report / f"fit_{k + 1}_{Path(r.path).stem}.png", "--report")
+                       for k, r in enumerate(recs)] if report else []
+        res = identify(recs, args.template, name=args.name or out.stem,
+                       progress=lambda line: print(f"identify: {line}", file=sys.stderr, flush=True))
+        leg_tmp.write_text(leg_toml(res.leg), encoding="utf-8")
+        json_tmp.write_text(identify_json(res), encoding="utf-8")
+        for k, (tmp, r) in enumerate(zip(figure_tmps, recs)):
+            tmp.write_bytes(figure_png(res, k, r))
     for line in res.warnings:
         print(f"identify: warning: {line}", file=sys.stderr)
     print(f"{out}: leg {res.leg.name}, NRMSD {res.nrmsd_pct:.2f} % over {len(recs)} recording(s) "

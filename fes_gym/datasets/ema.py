@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
-from fes_gym.cli import ArgumentParser, UsageError, check_output_files, run
+from fes_gym.cli import ArgumentParser, Outputs, finite_float, run
 from fes_gym.io import Protocol, write_protocol
 from fes_gym.model import FREQUENCY_RANGE_HZ, PW_RECORDED_LIMIT_US
 
@@ -326,17 +326,16 @@ def main(argv=None) -> int:
                             description="Convert an EMA lab knee-FES log (.mat) to a SPEC 5 recording CSV at 100 Hz.")
     parser.add_argument("log", help="the lab's .mat file (angle_err_lists, stim_lists[, gui_lists])")
     parser.add_argument("--out", required=True, help="output SPEC 5 CSV")
-    parser.add_argument("--frequency-hz", type=float, default=DEFAULT_FREQUENCY_HZ,
+    parser.add_argument("--frequency-hz", type=finite_float(*FREQUENCY_RANGE_HZ), default=DEFAULT_FREQUENCY_HZ,
                         help="stimulation frequency, 10-100 Hz (default 50: the lab's configuration, not logged)")
     args = parser.parse_args(argv)
-    check_output_files(args.out)
-    if Path(args.out).resolve() == Path(args.log).resolve():
-        raise UsageError("--out would overwrite the input log")
-    rec = load(args.log, args.frequency_hz)
-    for a, b in rec.angle_gaps_s:
-        print(f"{args.log}: angle gap of {(b - a) * 1e3:.0f} ms at {a:.2f}-{b:.2f} s: bridged by a straight line, "
-              "listed in '# angle_gaps_s'", file=sys.stderr)
-    write(rec, args.out)
+    with Outputs(inputs=[args.log]) as outputs:
+        out_tmp = outputs.file(args.out, "--out")
+        rec = load(args.log, args.frequency_hz)
+        for a, b in rec.angle_gaps_s:
+            print(f"{args.log}: angle gap of {(b - a) * 1e3:.0f} ms at {a:.2f}-{b:.2f} s: bridged by a straight "
+                  "line, listed in '# angle_gaps_s'", file=sys.stderr)
+        write(rec, out_tmp)
     print(f"{args.out}: {rec.t_s.size} samples, {rec.t_s[-1]:g} s, {rec.metadata['controller']}, knee angle "
           f"{rec.knee_angle_deg.min():.1f} to {rec.knee_angle_deg.max():.1f} deg, {len(rec.angle_gaps_s)} angle gaps")
     return 0

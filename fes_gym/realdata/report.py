@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -13,28 +11,20 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from fes_gym.cli import Outputs  # noqa: E402
+
 LABELS = {"forecast": "forecast (model in force)", "never_moving": "leg that never moves",
           "no_update": "identified leg, no update", "seed_remedy": "seed's remedy (Fcm of the previous trial)",
           "hammerstein": "Hammerstein"}
 
 
-def _atomic_write(path: Path, text: str | None = None, figure=None) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would hide the report from the rest of the group
-    try:
-        if figure is not None:
-            os.close(fd)
-            figure.savefig(tmp, dpi=90)
-        else:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+def _write(outputs: Outputs, path: Path, text: str | None = None, figure=None) -> None:
+    """Into the temporary file ``outputs`` reserves: the report appears whole when the command succeeds."""
+    tmp = outputs.file(path, "--out")
+    if figure is not None:
+        figure.savefig(tmp, dpi=90)
+    else:
+        tmp.write_text(text, encoding="utf-8")
 
 
 def _median(rows: list[dict], key: str) -> float | None:
@@ -61,7 +51,7 @@ def _named(rows: list[dict]) -> list[dict]:
     return [r for r in rows if any(e["effect"] != "none" for e in r["effects"])]
 
 
-def _figures(session: dict, out: Path) -> list[str]:
+def _figures(session: dict, out: Path, outputs: Outputs) -> list[str]:
     trials = session["trials"]
     fig, axes = plt.subplots(len(trials), 1, figsize=(11, 2.2 * len(trials)), squeeze=False)
     for ax, tr in zip(axes[:, 0], trials):
@@ -77,7 +67,7 @@ def _figures(session: dict, out: Path) -> list[str]:
     axes[0, 0].legend(fontsize=7, ncol=5, loc="lower left")
     axes[-1, 0].set_xlabel("time (s)")
     fig.tight_layout()
-    _atomic_write(out / "trials.png", figure=fig)
+    _write(outputs, out / "trials.png", figure=fig)
     plt.close(fig)
     rows = [tr.to_json() for tr in trials]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.6))
@@ -97,7 +87,7 @@ def _figures(session: dict, out: Path) -> list[str]:
     a2.set_ylabel("quadriceps capacity / identified")
     a2.legend(fontsize=7)
     fig.tight_layout()
-    _atomic_write(out / "session.png", figure=fig)
+    _write(outputs, out / "session.png", figure=fig)
     plt.close(fig)
     return ["trials.png", "session.png"]
 
@@ -219,13 +209,13 @@ def readme(session: dict, rows: list[dict], summ: dict, command: str) -> str:
     return "\n".join(lines)
 
 
-def write_report(session: dict, out: Path, command: str) -> None:
-    """Write session.json, identify.json, the figures and README.md into ``out``."""
+def write_report(session: dict, out: Path, command: str, outputs: Outputs) -> None:
+    """Write session.json, identify.json, the figures and README.md into ``out``, through ``outputs``."""
     rows = [tr.to_json() for tr in session["trials"]]
     summ = summary(rows)
     summ["targets"] = targets(session, rows, summ)
-    _atomic_write(out / "identify.json", json.dumps(session["ident"].to_json(), indent=1) + "\n")
-    _figures(session, out)
+    _write(outputs, out / "identify.json", json.dumps(session["ident"].to_json(), indent=1) + "\n")
+    _figures(session, out, outputs)
     ident, ham = session["ident"], session["hammerstein"]
     doc = {"command": command, "elapsed_s": round(session["elapsed_s"], 1),
            "identified_on": [Path(r.path).stem for r in session["rc"]],
@@ -233,6 +223,6 @@ def write_report(session: dict, out: Path, command: str) -> None:
                               "hammerstein_nrmsd_pct": ham.nrmsd_pct,
                               "hammerstein_per_recording": ham.per_recording_nrmsd_pct},
            "trials": rows, "summary": summ}
-    _atomic_write(out / "hammerstein.json", json.dumps(ham.to_json(), indent=1) + "\n")
-    _atomic_write(out / "session.json", json.dumps(doc, indent=1) + "\n")
-    _atomic_write(out / "README.md", readme(session, rows, summ, command))
+    _write(outputs, out / "hammerstein.json", json.dumps(ham.to_json(), indent=1) + "\n")
+    _write(outputs, out / "session.json", json.dumps(doc, indent=1) + "\n")
+    _write(outputs, out / "README.md", readme(session, rows, summ, command))

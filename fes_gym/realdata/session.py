@@ -34,6 +34,7 @@ gaps the reader reported. Writes ``session.json``, ``identify.json``, ``README.m
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, field, replace
@@ -43,7 +44,7 @@ import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
 
 from fes_gym import hammerstein
-from fes_gym.cli import ArgumentParser, UsageError
+from fes_gym.cli import ArgumentParser, Outputs, UsageError, finite_float
 from fes_gym.criteria import nrmsd
 from fes_gym.datasets import ema
 from fes_gym.diagnose import diagnose
@@ -57,6 +58,7 @@ from fes_gym.identify import (
     recording_currents,
     stimulates,
 )
+from fes_gym.model import FREQUENCY_RANGE_HZ
 from fes_gym.model.equations import recruitment
 from fes_gym.model.layout import QUAD
 from fes_gym.realdata.report import write_report
@@ -289,16 +291,17 @@ def main(argv=None) -> int:
     parser.add_argument("folder", type=Path, help="one session's .mat logs (names sort in time order)")
     parser.add_argument("--out", required=True, type=Path, help="output folder (created if missing)")
     parser.add_argument("--template", default="S6L", help="leg the identification starts from (default S6L)")
-    parser.add_argument("--frequency-hz", type=float, default=ema.DEFAULT_FREQUENCY_HZ,
+    parser.add_argument("--frequency-hz", type=finite_float(*FREQUENCY_RANGE_HZ), default=ema.DEFAULT_FREQUENCY_HZ,
                         help="stimulation frequency of the logs (default 50: the lab's configuration)")
     args = parser.parse_args(argv)
-    if args.out.exists() and not args.out.is_dir():
-        raise UsageError(f"--out {args.out}: exists and is not a folder")
-    recs = load_session(args.folder, args.frequency_hz)
-    session = run_session(recs, args.template)
-    args.out.mkdir(parents=True, exist_ok=True)
-    write_report(session, args.out, command=" ".join(["python -m fes_gym.realdata", *sys.argv[1:]]) if argv is None
-                 else " ".join(["python -m fes_gym.realdata", *argv]))
+    if args.folder.exists() and args.out.exists() and os.path.samefile(args.folder, args.out):
+        raise UsageError(f"--out {args.out}: is the input folder; write the report elsewhere")
+    with Outputs() as outputs:
+        outputs.folder(args.out, "--out")
+        recs = load_session(args.folder, args.frequency_hz)
+        session = run_session(recs, args.template)
+        write_report(session, args.out, " ".join(["python -m fes_gym.realdata", *sys.argv[1:]]) if argv is None
+                     else " ".join(["python -m fes_gym.realdata", *argv]), outputs)
     _progress(f"wrote {args.out}/README.md, session.json, identify.json and figures "
               f"({session['elapsed_s']:.0f} s)")
     return 0

@@ -101,6 +101,14 @@ def _number(src: str, key: str, value, check) -> float:
     return float(value)
 
 
+def check_leg_name(what: str, name: str) -> str:
+    """A leg's name names output files: no path characters, no control characters, not only dots."""
+    if any(c in name for c in '/\\:') or not name.isprintable() or name.strip(" .") == "":
+        raise SubjectError(f"{what} = {name!r}: must not hold '/', '\\', ':' or control characters, nor be only dots "
+                           "(it names output files)")
+    return name
+
+
 def _parse(src: str, data: dict) -> LegParams:
     top, sections = {}, {}
     for key, value in data.items():
@@ -127,9 +135,7 @@ def _parse(src: str, data: dict) -> LegParams:
             raise SubjectError(f"{src}: missing key '{key}'")
     if not data["name"].strip():
         raise SubjectError(f"{src}: key 'name' = {data['name']!r}: must not be empty")
-    if any(c in data["name"] for c in '/\\:') or not data["name"].isprintable() or data["name"].strip(" .") == "":
-        raise SubjectError(f"{src}: key 'name' = {data['name']!r}: must not hold '/', '\\', ':' or control "
-                           "characters (it names output files)")
+    check_leg_name(f"{src}: key 'name'", data["name"])
     quad = sections["quadriceps"]
     ham = sections.get("hamstrings", {})
     try:
