@@ -11,7 +11,6 @@ benchmark_seed<N>.md and .json for another.
 
 from __future__ import annotations
 
-import argparse
 import json
 import tempfile
 import time
@@ -21,6 +20,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from fes_gym.cli import ArgumentParser, Outputs, int_in, run
 from fes_gym.diagnose.core import diagnose
 from fes_gym.diagnose.effects import CANDIDATES
 from fes_gym.diagnose.figures import benchmark_figure
@@ -281,31 +281,37 @@ def markdown(rows: list[dict], found: list[Finding], command: str, figure: str =
     return "\n".join(lines) + "\n"
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m fes_gym.diagnose.benchmark")
+def _main(argv: list[str] | None = None) -> int:
+    ap = ArgumentParser(prog="python -m fes_gym.diagnose.benchmark")
     ap.add_argument("--quick", action="store_true", help="every 6th case only")
     ap.add_argument("--out", type=Path, default=OUT)
-    ap.add_argument("--seed-base", type=int, default=1000, help="seed of the first case (others follow)")
+    ap.add_argument("--seed-base", type=int_in(0), default=1000, help="seed of the first case (others follow)")
     args = ap.parse_args(argv)
-    numba.set_num_threads(1)  # the target is per core
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for spec in plan(args.quick, args.seed_base):
-            row = run_case(spec, Path(tmp))
-            rows.append(row)
-            print(f"{row['seed']} {row['leg']} {row['truth']} -> {row['found']} unexplained={row['unexplained']} "
-                  f"{row['elapsed_s']:.1f}s", flush=True)
-    args.out.mkdir(parents=True, exist_ok=True)
     # each draw keeps its own files: benchmark.* for the default seed base, benchmark_seed<N>.* for others
     stem = "benchmark" if args.seed_base == 1000 else f"benchmark_seed{args.seed_base}"
     stem += "_quick" if args.quick else ""
-    (args.out / f"{stem}.json").write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
-    command = "python -m fes_gym.diagnose.benchmark" + (" --quick" if args.quick else "") + (
-        f" --seed-base {args.seed_base}" if args.seed_base != 1000 else "")
-    benchmark_figure(rows, ["none", *CANDIDATES], SIZE_UNIT, args.out / f"{stem}.png")
-    (args.out / f"{stem}.md").write_text(markdown(rows, findings(rows), command, f"{stem}.png"), encoding="utf-8")
+    with Outputs() as outputs:
+        outputs.folder(args.out, "--out")
+        paths = {ext: outputs.file(args.out / f"{stem}.{ext}", "--out") for ext in ("json", "png", "md")}
+        numba.set_num_threads(1)  # the target is per core
+        rows = []
+        with tempfile.TemporaryDirectory() as tmp:
+            for spec in plan(args.quick, args.seed_base):
+                row = run_case(spec, Path(tmp))
+                rows.append(row)
+                print(f"{row['seed']} {row['leg']} {row['truth']} -> {row['found']} unexplained={row['unexplained']} "
+                      f"{row['elapsed_s']:.1f}s", flush=True)
+        paths["json"].write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
+        command = "python -m fes_gym.diagnose.benchmark" + (" --quick" if args.quick else "") + (
+            f" --seed-base {args.seed_base}" if args.seed_base != 1000 else "")
+        benchmark_figure(rows, ["none", *CANDIDATES], SIZE_UNIT, paths["png"])
+        paths["md"].write_text(markdown(rows, findings(rows), command, f"{stem}.png"), encoding="utf-8")
     print(f"wrote {args.out / (stem + '.md')}")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(_main, argv, prog="python -m fes_gym.diagnose.benchmark")
 
 
 if __name__ == "__main__":

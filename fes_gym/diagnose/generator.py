@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
+from fes_gym.cli import ArgumentParser, Outputs, finite_float, int_in, run
 from fes_gym.diagnose.effects import CANDIDATES, TruthInputs
 from fes_gym.diagnose.models import schedule, simulate_effects
 from fes_gym.io import write_protocol
@@ -207,26 +208,34 @@ def write_case(case: Case, csv_path: Path, truth_path: Path) -> None:
     truth_path.write_text(json.dumps(case.truth, indent=1) + "\n", encoding="utf-8")
 
 
-def main(argv: list[str] | None = None) -> int:
-    """python -m fes_gym.diagnose.generator OUT.csv TRUTH.json [--leg S6L] [--effect E[:FORM]]... [--seed N]"""
-    import argparse
+MAX_DURATION_S = 4 * 3600.0  # a long lab session; what the diagnosis is asked to handle
 
-    from fes_gym.subjects import load_subject
 
-    ap = argparse.ArgumentParser(prog="python -m fes_gym.diagnose.generator",
-                                 description="A recording (SPEC 5) with concealed effects; the truth goes to a "
-                                 "separate JSON.")
+def _parser():
+    ap = ArgumentParser(prog="python -m fes_gym.diagnose.generator",
+                        description="A recording (SPEC 5) with concealed effects; the truth goes to a separate JSON.")
     ap.add_argument("csv", type=Path)
     ap.add_argument("truth", type=Path)
-    ap.add_argument("--leg", default="S6L")
+    ap.add_argument("--leg", default="S6L", help="leg name or .toml file (default S6L)")
     ap.add_argument("--effect", action="append", default=[], help="effect or effect:form (repeat for a pair)")
-    ap.add_argument("--duration", type=float, default=90.0)
+    ap.add_argument("--duration", type=finite_float(0.0, MAX_DURATION_S, lo_open=True), default=90.0,
+                    help=f"seconds, in (0, {MAX_DURATION_S:g}] (default 90)")
     ap.add_argument("--filter", default="zero_phase", choices=("zero_phase", "causal", "none"))
     ap.add_argument("--hamstrings", action="store_true")
-    ap.add_argument("--coloured-noise", type=float, default=0.0, help="std (deg) of low-frequency sensor noise")
-    ap.add_argument("--quantum", type=float, default=0.0, help="the sensor's resolution (deg): angles rounded to it")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--coloured-noise", type=finite_float(0.0, 10.0), default=0.0,
+                    help="std (deg) of low-frequency sensor noise, 0-10")
+    ap.add_argument("--quantum", type=finite_float(0.0, 10.0), default=0.0,
+                    help="the sensor's resolution (deg), 0-10: angles rounded to it")
+    ap.add_argument("--seed", type=int_in(0), default=0, help="a whole number >= 0 (default 0)")
+    return ap
+
+
+def _main(argv: list[str] | None = None) -> int:
+    from fes_gym.subjects import load_subject
+
+    ap = _parser()
     args = ap.parse_args(argv)
+    leg = load_subject(args.leg)
     rng = np.random.default_rng(args.seed)
     effects = []
     for spec in args.effect:
@@ -235,12 +244,19 @@ def main(argv: list[str] | None = None) -> int:
             known = ", ".join(f"{k}:{'|'.join(v)}" for k, v in FORMS.items())
             ap.error(f"unknown effect/form {spec!r}; known: {known}")
         effects.append(draw_effect(rng, name, form or None))
-    case = make_case(rng, load_subject(args.leg), effects, args.duration, filter_kind=args.filter,
-                     hamstrings=args.hamstrings or any(CANDIDATES[e["effect"]].needs_hamstrings for e in effects),
-                     coloured_deg=args.coloured_noise, quantum_deg=args.quantum)
-    write_case(case, args.csv, args.truth)
+    with Outputs(inputs=[args.leg if args.leg.endswith(".toml") else None]) as outputs:
+        csv_tmp, truth_tmp = outputs.file(args.csv, "csv"), outputs.file(args.truth, "truth")
+        case = make_case(rng, leg, effects, args.duration, filter_kind=args.filter,
+                         hamstrings=args.hamstrings or any(CANDIDATES[e["effect"]].needs_hamstrings for e in effects),
+                         coloured_deg=args.coloured_noise, quantum_deg=args.quantum)
+        write_case(case, csv_tmp, truth_tmp)
     print(f"wrote {args.csv} and {args.truth}")
     return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """python -m fes_gym.diagnose.generator OUT.csv TRUTH.json [--leg S6L] [--effect E[:FORM]]... [--seed N]"""
+    return run(_main, argv, prog="python -m fes_gym.diagnose.generator")
 
 
 if __name__ == "__main__":

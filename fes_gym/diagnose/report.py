@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 from fes_gym.diagnose.effects import PHYSICS
 from fes_gym.diagnose.figures import diagnosis_figure
 from fes_gym.diagnose.results import Diagnosis, FoundEffect
 from fes_gym.diagnose.signals import BAND_HZ_FRAC
+
+OUTPUT_NAMES = ("diagnosis.json", "diagnosis.md", "diagnosis.png")
 
 
 def _label(e: FoundEffect) -> str:
@@ -71,26 +71,10 @@ def markdown(d: Diagnosis, recording: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_outputs(d: Diagnosis, out_dir: Path, recording: str) -> list[Path]:
-    """Render all three into temporary files in out_dir, then rename them into place."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    names = {"diagnosis.json": None, "diagnosis.md": None, "diagnosis.png": None}
-    temps: list[str] = []
-    try:
-        for name in names:
-            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", dir=out_dir)
-            os.close(fd)
-            temps.append(tmp)
-            names[name] = tmp
-        Path(names["diagnosis.json"]).write_text(json.dumps(d.to_json(), indent=1) + "\n", encoding="utf-8")
-        Path(names["diagnosis.md"]).write_text(markdown(d, recording), encoding="utf-8")
-        with open(names["diagnosis.png"], "wb") as fh:
-            diagnosis_figure(d, fh)
-        for name, tmp in names.items():
-            os.chmod(tmp, 0o644)  # mkstemp makes 0600; these are ordinary results
-            os.replace(tmp, out_dir / name)
-    finally:
-        for tmp in temps:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-    return [out_dir / n for n in names]
+def write_outputs(d: Diagnosis, paths: dict[str, Path], recording: str) -> None:
+    """Render the three files into ``paths`` (name in ``OUTPUT_NAMES`` -> where to write it: the temporary
+    files of a ``fes_gym.cli.Outputs``, which moves them into place together or removes them)."""
+    Path(paths["diagnosis.json"]).write_text(json.dumps(d.to_json(), indent=1) + "\n", encoding="utf-8")
+    Path(paths["diagnosis.md"]).write_text(markdown(d, recording), encoding="utf-8")
+    with open(paths["diagnosis.png"], "wb") as fh:
+        diagnosis_figure(d, fh)

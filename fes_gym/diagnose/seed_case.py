@@ -14,9 +14,10 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from fes_gym.cli import Outputs
 from fes_gym.diagnose.core import diagnose
 from fes_gym.diagnose.generator import FS_HZ, draw_effect, make_case, write_case
-from fes_gym.diagnose.report import write_outputs
+from fes_gym.diagnose.report import OUTPUT_NAMES, write_outputs
 from fes_gym.io import read_protocol
 from fes_gym.subjects import SUBJECTS, TABLE2_NRMSD_PCT, load_subject
 
@@ -59,7 +60,9 @@ def main() -> int:
     write_case(case, case_dir / "recording.csv", case_dir / "truth.json")
     rec = read_protocol(case_dir / "recording.csv")
     d9 = diagnose(first, rec.t_s, rec.pw_q_us, rec.pw_h_us, rec.knee_angle_deg)
-    write_outputs(d9, case_dir, str(case_dir / "recording.csv"))
+    with Outputs() as outputs:
+        write_outputs(d9, {name: outputs.file(case_dir / name, name) for name in OUTPUT_NAMES},
+                      str(case_dir / "recording.csv"))
 
     lines = [
         "# The seed's own case: updated legs diagnosed against the first-identified model", "",

@@ -13,5 +13,6 @@ from fes_gym.model.params import (
     anthropometric_leg,
 )
 
-__all__ = ["FCM_RANGE_N", "FREQUENCY_RANGE_HZ", "MASS_RANGE_KG", "PW_RECORDED_LIMIT_US", "PW_SAFETY_LIMIT_US", "PW_SCALE_US", "FatigueParams",
+__all__ = ["FCM_RANGE_N", "FREQUENCY_RANGE_HZ", "MASS_RANGE_KG",
+           "PW_RECORDED_LIMIT_US", "PW_SAFETY_LIMIT_US", "PW_SCALE_US", "FatigueParams",
            "LegParams", "MuscleParams", "anthropometric_leg"]
