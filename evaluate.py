@@ -17,9 +17,10 @@ from __future__ import annotations
 import json
 import os
 import sys
+import tempfile
 from pathlib import Path
 
-from fes_gym.cli import ArgumentParser, run, write_text_atomic
+from fes_gym.cli import ArgumentParser, Outputs, run, write_text_atomic
 
 ROOT = Path(__file__).resolve().parent
 RESULTS_DIR = ROOT / "results"
@@ -53,11 +54,17 @@ def main(argv: list[str] | None = None) -> int:
         return summarise_sweep(args.sweep)
     import torch
 
+    torch.set_num_threads(1)  # one episode at a time: more threads only contend
+    with Outputs() as outputs:
+        outputs.folder(args.out, "--out")  # checked before the evaluation's minutes
+        return _evaluate(args, argv, outputs)
+
+
+def _evaluate(args, argv: list[str] | None, outputs: Outputs) -> int:
     from agents.evaluation import Sources, run_evaluation
     from agents.figures import draw_evaluation
     from agents.report import evaluation_markdown
 
-    torch.set_num_threads(1)  # one episode at a time: more threads only contend
     train = None
     if args.train_missing:
         import train as train_script
@@ -67,12 +74,8 @@ def main(argv: list[str] | None = None) -> int:
     command = "python evaluate.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv))
     evaluation = run_evaluation(command, sources, bench=not args.no_bench, only=args.scenarios,
                                 policies=args.policies)
-    fig_dir = args.out / "figures"
-    fig_dir.mkdir(parents=True, exist_ok=True)
-    draw_evaluation(evaluation, fig_dir)
-    write_text_atomic(args.out / "evaluation.json", json.dumps(evaluation.as_json(), indent=2) + "\n")
-    write_text_atomic(args.out / "evaluation.md", evaluation_markdown(evaluation, args.out / "logs"))
-    print(f"wrote {args.out / 'evaluation.md'}, {args.out / 'evaluation.json'} and {fig_dir}{os.sep}eval_*.png")
+    _write(args.out, evaluation, outputs, lambda fig_dir: draw_evaluation(evaluation, fig_dir),
+           evaluation_markdown(evaluation, args.out / "logs"))
     return 0
 
 
@@ -84,6 +87,19 @@ def summarise_sweep(sweep_dir: Path) -> int:
     print(text, end="")
     write_text_atomic(sweep_dir / "sweep.md", text)
     return 0
+
+
+def _write(out: Path, evaluation, outputs: Outputs, draw, markdown: str) -> None:
+    """The figures drawn in a scratch folder inside ``out``, then every file through ``outputs``."""
+    fig_dir = outputs.folder(out / "figures", "--out")
+    with tempfile.TemporaryDirectory(prefix=".figures.", dir=out) as scratch:
+        draw(Path(scratch))
+        for drawn in sorted(Path(scratch).iterdir()):
+            os.replace(drawn, outputs.file(fig_dir / drawn.name, "--out"))
+    outputs.file(out / "evaluation.json", "--out").write_text(json.dumps(evaluation.as_json(), indent=2) + "\n",
+                                                              encoding="utf-8")
+    outputs.file(out / "evaluation.md", "--out").write_text(markdown, encoding="utf-8")
+    print(f"wrote {out / 'evaluation.md'}, {out / 'evaluation.json'} and {fig_dir}{os.sep}eval_*.png")
 
 
 if __name__ == "__main__":

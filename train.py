@@ -4,23 +4,28 @@
                     [--env-wrapper agents.residual.ResidualOnFeedforward] [--hyperparams gamma:0.95 ...]
 
 The env keywords are the hyperparameter block's ``env_kwargs`` (e.g. the training reward's ``w_co``)
-overridden by the options. Saves ``results/models/<algo>_<task>_<subject>.zip`` (the best model of the
-periodic evaluations) with ``<name>.json`` (the command, hyperparameters, wall time, machine) and
-``<name>_progress.csv`` beside it; TensorBoard logs and checkpoints go to ``results/tb/<name>/`` (not
-committed). The work is ``agents.training.train``; this script parses and checks the options.
+overridden by the options. Saves ``<name>.zip`` (``<algo>_<task>_<subject>`` by default; the best model of
+this run's periodic evaluations) with ``<name>.json`` (the command, hyperparameters, wall time, machine)
+and ``<name>_progress.csv`` into a fresh run folder ``results/runs/<name>_<UTC time>/``, or into
+``--out-dir``, where an existing ``<name>.zip`` is replaced only with ``--replace`` (the committed models
+of ``results/models/`` are never overwritten by accident). TensorBoard logs and checkpoints go to a fresh
+folder under ``results/tb/`` (not committed). The work is ``agents.training.train``; this script parses
+and checks the options, and writes the files only when training completed.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
-from fes_gym.cli import ArgumentParser, add_leg_options, run
+from fes_gym.cli import ArgumentParser, Outputs, UsageError, add_leg_options, finite_float, int_in, run
 
 ROOT = Path(__file__).resolve().parent
-MODELS_DIR = ROOT / "results" / "models"
+RUNS_DIR = ROOT / "results" / "runs"
 TB_DIR = ROOT / "results" / "tb"
+OUTPUT_SUFFIXES = {"zip": ".zip", "json": ".json", "progress": "_progress.csv"}
 
 
 def make_parser() -> ArgumentParser:
@@ -37,30 +42,33 @@ def make_parser() -> ArgumentParser:
     p.add_argument("--randomize", nargs="?", const="both", default=None, choices=("both", "first"),
                    help="draw leg and Fcm at every episode: Fcm within 20 %% of the identified and validation-day "
                         "values (both, the default) or of the identified one (first)")
-    p.add_argument("--w-co", type=float, default=None,
+    p.add_argument("--w-co", type=finite_float(0.0), default=None,
                    help="co-contraction weight of the training reward (default: env_kwargs of the hyperparameters)")
-    p.add_argument("--target-entropy", type=float, default=None,
+    p.add_argument("--target-entropy", type=finite_float(), default=None,
                    help="SAC: entropy target of the automatic entropy coefficient (default: the block's, else -dim(A))")
-    p.add_argument("--ent-coef", type=float, default=None,
+    p.add_argument("--ent-coef", type=finite_float(0.0, lo_open=True), default=None,
                    help="SAC: a fixed entropy coefficient instead of the block's (default 'auto')")
     p.add_argument("--env-wrapper", default=None,
                    help="module.Class of an action wrapper, or 'none' (default: the block's env_wrapper)")
     p.add_argument("--hyperparams", nargs="+", default=[], metavar="KEY:VALUE",
                    help="override keys of the hyperparameter block, as rl-zoo3 does (e.g. gamma:0.95 "
                         "ent_coef:auto_0.005); values are read as YAML")
-    p.add_argument("--timesteps", type=int, default=None, help="default: n_timesteps of agents/hyperparams.yaml")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--n-envs", type=int, default=None,
+    p.add_argument("--timesteps", type=int_in(1), default=None, help="default: n_timesteps of agents/hyperparams.yaml")
+    p.add_argument("--seed", type=int_in(0, 2**32 - 1), default=0)
+    p.add_argument("--n-envs", type=int_in(1, 256), default=None,
                    help="default: n_envs of the hyperparameters, else 1; more than 1 without an env wrapper or "
                         "--subproc: the native vector env (all envs stepped in one compiled call)")
     p.add_argument("--subproc", action="store_true",
                    help="SubprocVecEnv workers (default DummyVecEnv: one env step is ~40 us, IPC costs more)")
-    p.add_argument("--max-minutes", type=float, default=None, help="stop training after this wall time")
-    p.add_argument("--eval-freq", type=int, default=5000, help="evaluate every N total env steps")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (the machine is shared)")
+    p.add_argument("--max-minutes", type=finite_float(0.0, lo_open=True), default=None,
+                   help="stop training after this wall time")
+    p.add_argument("--eval-freq", type=int_in(1), default=5000, help="evaluate every N total env steps")
+    p.add_argument("--threads", type=int_in(1, 256), default=1, help="torch threads (the machine is shared)")
     p.add_argument("--init-from", type=Path, default=None,
                    help="continue training this saved model (zip of the same algo; its JSON config is recorded)")
-    p.add_argument("--out-dir", type=Path, default=MODELS_DIR)
+    p.add_argument("--out-dir", type=Path, default=None,
+                   help="folder for <name>.zip/.json/_progress.csv (default: a fresh results/runs/<name>_<time>/)")
+    p.add_argument("--replace", action="store_true", help="replace an existing <name>.zip in --out-dir")
     p.add_argument("--tb-dir", type=Path, default=TB_DIR, help="TensorBoard logs and checkpoints")
     p.add_argument("--name", default=None, help="model file stem; default <algo>_<task>_<subject>")
     return p
@@ -70,38 +78,29 @@ def check_args(p: ArgumentParser, args: argparse.Namespace) -> None:
     """Refuse bad values on one line (``p.error``: exit code 2), before any work."""
     from agents.training import wrapper_class
 
-    for name in ("timesteps", "n_envs", "eval_freq", "threads"):
-        value = getattr(args, name)
-        if value is not None and value < 1:
-            p.error(f"--{name.replace('_', '-')} must be >= 1, got {value}")
-    if args.w_co is not None and not args.w_co >= 0:
-        p.error(f"--w-co must be >= 0, got {args.w_co}")
     if args.env_wrapper not in (None, "none"):
         try:
             wrapper_class(args.env_wrapper)
         except (ImportError, AttributeError, ValueError) as exc:
-            p.error(f"--env-wrapper: cannot import {args.env_wrapper!r} ({exc})")
+            p.error(f"--env-wrapper: cannot use {args.env_wrapper!r} ({exc})")
     for name in ("target_entropy", "ent_coef"):
         if getattr(args, name) is not None and args.algo != "sac":
             p.error(f"--{name.replace('_', '-')} is a SAC option")
-    if args.ent_coef is not None and args.ent_coef <= 0:
-        p.error(f"--ent-coef must be > 0, got {args.ent_coef}")
     if args.init_from is not None and not args.init_from.is_file():
         p.error(f"--init-from: no such model file {args.init_from}")
-    if args.max_minutes is not None and args.max_minutes <= 0:
-        p.error(f"--max-minutes must be > 0, got {args.max_minutes}")
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """train.py's options, checked; adds ``overrides`` (the --hyperparams) and ``leg_name``."""
-    from agents.training import parse_overrides
-    from fes_gym.subjects import SubjectError, load_subject
+    from agents.training import check_block, hyperparameter_block, parse_overrides
+    from fes_gym.subjects import SubjectError, check_leg_name, load_subject
 
     p = make_parser()
     args = p.parse_args(argv)
     check_args(p, args)
     try:
         args.overrides = parse_overrides(args.algo, args.hyperparams)
+        check_block(hyperparameter_block(args))  # before any env or model is built
     except ValueError as exc:
         p.error(f"--hyperparams: {exc}")
     try:
@@ -110,7 +109,30 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         p.error(f"--subject: {exc}")
     if args.muscles is None:
         args.muscles = "quadriceps" if args.task == "repetitive" else "both"
+    args.name = args.name or f"{args.algo}_{args.task}_{args.leg_name}"
+    try:
+        check_leg_name("--name", args.name)
+    except SubjectError as exc:
+        p.error(str(exc))
     return args
+
+
+def _out_dir(args: argparse.Namespace, outputs: Outputs) -> Path:
+    """``--out-dir`` (its ``<name>.zip`` replaced only with ``--replace``), else a fresh run folder."""
+    if args.out_dir is None:
+        RUNS_DIR.mkdir(parents=True, exist_ok=True)
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+        folder = RUNS_DIR / f"{args.name}_{stamp}"
+        k = 1
+        while folder.exists():
+            k += 1
+            folder = RUNS_DIR / f"{args.name}_{stamp}_{k}"
+        return outputs.folder(folder, "--out-dir")
+    model = args.out_dir / f"{args.name}.zip"
+    if model.exists() and not args.replace:
+        raise UsageError(f"--out-dir {args.out_dir}: {model} exists; pass --replace to replace it (or another "
+                         "--name or --out-dir)")
+    return outputs.folder(args.out_dir, "--out-dir")
 
 
 def _main(argv: list[str] | None) -> int:
@@ -118,9 +140,12 @@ def _main(argv: list[str] | None) -> int:
     from agents.training import train
 
     command = "python train.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    path, config = train(args, command)
-    print(f"saved {path} after {config['timesteps_done']} steps in "
-          f"{config['wall_time_s'] / 60:.1f} min")
+    with Outputs(inputs=[args.init_from, args.subject if str(args.subject).endswith(".toml") else None]) as outputs:
+        out_dir = _out_dir(args, outputs)
+        outputs.folder(args.tb_dir, "--tb-dir")
+        finals = {kind: out_dir / f"{args.name}{suffix}" for kind, suffix in OUTPUT_SUFFIXES.items()}
+        config = train(args, command, {kind: outputs.file(path, "--out-dir") for kind, path in finals.items()})
+    print(f"saved {finals['zip']} after {config['timesteps_done']} steps in {config['wall_time_s'] / 60:.1f} min")
     return 0
 
 

@@ -1,15 +1,16 @@
 """Training an SB3 agent on KneeFES-v0 (what ``train.py`` runs): the hyperparameter block with the
 options' overrides, the vector envs, the callbacks, and the model with its JSON config.
 
-``train(options)`` takes train.py's parsed options (``TrainOptions`` names the fields it reads) and
-writes ``<out_dir>/<name>.zip`` (the best periodic evaluation, else the final model),
-``<name>.json`` (command, hyperparameters, wall time, machine) and ``<name>_progress.csv``.
+``train(options, command, files)`` takes train.py's parsed options and writes the model (the best periodic
+evaluation of this run, else its final model), its JSON config (command, hyperparameters, wall time,
+machine) and its progress CSV into the files train.py reserved.
 """
 
 from __future__ import annotations
 
 import inspect
 import json
+import math
 import os
 import shutil
 import time
@@ -18,6 +19,7 @@ from argparse import Namespace
 from pathlib import Path
 
 from fes_gym import ENV_ID
+from fes_gym.io import umask_mode
 
 # the module prefix makes SubprocVecEnv workers import fes_gym (which registers the env)
 ENV_ID_WITH_MODULE = f"fes_gym:{ENV_ID}"
@@ -57,14 +59,61 @@ def parse_overrides(algo: str, items: list[str]) -> dict:
     return out
 
 
+# block keys SB3 checks late (or never): (lowest value, lowest included?, highest value or None)
+COUNT_KEYS = {"batch_size": 1, "n_steps": 1, "buffer_size": 1, "n_epochs": 1, "gradient_steps": 1, "train_freq": 1,
+              "learning_starts": 0, "n_envs": 1, "n_timesteps": 1, "target_update_interval": 1}
+REAL_KEYS = {"learning_rate": (0.0, False, None), "gamma": (0.0, False, 1.0), "tau": (0.0, False, 1.0),
+             "gae_lambda": (0.0, True, 1.0), "clip_range": (0.0, False, None), "vf_coef": (0.0, True, None),
+             "max_grad_norm": (0.0, False, None), "target_entropy": (None, True, None),
+             "ent_coef": (0.0, True, None)}
+
+
+def _check_real(key: str, value) -> None:
+    lo, lo_in, hi = REAL_KEYS[key]
+    if isinstance(value, str) and (value == "auto" or key == "ent_coef" and value.startswith("auto_")):
+        value = value.removeprefix("auto").removeprefix("_") or None
+        if value is None:
+            return
+        try:
+            value = float(value)
+        except ValueError:
+            raise HyperparameterError(f"{key}: {value!r} is not a number") from None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        auto = " or auto" if key in ("ent_coef", "target_entropy") else ""
+        raise HyperparameterError(f"{key}: must be a finite number{auto}, got {value!r}")
+    if lo is not None and (value < lo or value == lo and not lo_in) or hi is not None and value > hi:
+        raise HyperparameterError(f"{key}: {value!r} is out of range ({'>=' if lo_in else '>'} {lo:g}"
+                                  + (f", <= {hi:g})" if hi is not None else ")"))
+
+
+def check_block(block: dict) -> None:
+    """Refuse, before any env or model is built, values SB3 would reject late (a traceback after minutes)
+    or take silently (NaN): counts must be whole numbers >= their minimum, rates finite and in range."""
+    for key, value in block.items():
+        if key in COUNT_KEYS and not (key == "train_freq" and isinstance(value, (list, tuple))):
+            whole = isinstance(value, int) or isinstance(value, float) and value.is_integer()  # YAML's 1.2e5
+            if isinstance(value, bool) or not whole or value < COUNT_KEYS[key]:
+                raise HyperparameterError(f"{key}: must be a whole number >= {COUNT_KEYS[key]}, got {value!r}")
+        elif key in REAL_KEYS:
+            _check_real(key, value)
+
+
 def wrapper_class(name: str | None):
-    """The class an rl-zoo3 ``env_wrapper`` entry names (``module.Class``), or None."""
+    """The class an rl-zoo3 ``env_wrapper`` entry names (``module.Class``), or None; anything that is not a
+    Gymnasium wrapper class is refused (ValueError)."""
     if not name:
         return None
     import importlib
 
+    import gymnasium as gym
+
     module, _, cls = name.rpartition(".")
-    return getattr(importlib.import_module(module), cls)
+    if not module:
+        raise ValueError(f"{name!r} is not module.Class")
+    found = getattr(importlib.import_module(module), cls)
+    if not (isinstance(found, type) and issubclass(found, gym.Wrapper)):
+        raise ValueError(f"{name!r} is not a gymnasium.Wrapper class")
+    return found
 
 
 def env_factory(env_id: str, env_kwargs: dict, wrapper=None):
@@ -144,7 +193,11 @@ def make_model(options: Namespace, block: dict, env) -> tuple[object, dict]:
     if options.init_from:
         config_path = Path(options.init_from).with_suffix(".json")
         previous = json.loads(config_path.read_text(encoding="utf-8")) if config_path.exists() else {}
-        return algo_cls.load(options.init_from, env=env, device="cpu", seed=options.seed), previous
+        try:
+            return algo_cls.load(options.init_from, env=env, device="cpu", seed=options.seed), previous
+        except Exception as exc:  # noqa: BLE001 - SB3 raises anything from a zip that is not its model
+            raise HyperparameterError(f"--init-from {options.init_from}: not a {options.algo} model for this env "
+                                      f"({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") from None
     try:
         return algo_cls(block["policy"], env, seed=options.seed, verbose=0, device="cpu", **algo_kwargs(block)), {}
     except (TypeError, ValueError, AssertionError) as exc:  # e.g. a --hyperparams value of the wrong type
@@ -176,10 +229,14 @@ def callbacks(options: Namespace, eval_env, n_eval: int, n_envs: int, run_dir: P
     return CallbackList(out)
 
 
-def train(options: Namespace, command: str) -> tuple[Path, dict]:
-    """Train as ``options`` say (train.py's parsed options, ``overrides`` and ``leg_name`` included) and
-    write the model, its progress CSV and its JSON config; returns (the model's path, the config).
-    ``command``: the command line, recorded in the config."""
+def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
+    """Train as ``options`` say (train.py's parsed options, ``overrides``, ``leg_name`` and ``name`` included)
+    and write the model, its progress CSV and its JSON config into ``files`` ("zip", "progress", "json": the
+    temporary files of train.py's ``Outputs``); returns the config. ``command``: the command line, recorded
+    in the config. TensorBoard logs and checkpoints go to a fresh folder under ``options.tb_dir``, so that
+    no earlier run's best model can be taken for this one's."""
+    import tempfile
+
     import torch
     from stable_baselines3.common.logger import configure
 
@@ -187,20 +244,22 @@ def train(options: Namespace, command: str) -> tuple[Path, dict]:
 
     torch.set_num_threads(options.threads)
     block = hyperparameter_block(options)
+    check_block(block)
     timesteps = options.timesteps or int(block["n_timesteps"])
     n_envs = options.n_envs or int(block.get("n_envs", 1))
     env_kwargs = env_kwargs_of(options, block.get("env_kwargs"))
-    name = options.name or f"{options.algo}_{options.task}_{options.leg_name}"
-    run_dir, out_dir = Path(options.tb_dir) / name, Path(options.out_dir)
     wrapper = wrapper_class(block.get("env_wrapper"))
     env, eval_env, n_eval = make_envs(options, env_kwargs, n_envs, wrapper)
     try:
         model, previous = make_model(options, block, env)
-        run_dir.mkdir(parents=True, exist_ok=True)
-        out_dir.mkdir(parents=True, exist_ok=True)
+        Path(options.tb_dir).mkdir(parents=True, exist_ok=True)
+        run_dir = Path(tempfile.mkdtemp(prefix=f"{options.name}_{time.strftime('%Y%m%d-%H%M%S')}_",
+                                        dir=options.tb_dir))
+        os.chmod(run_dir, umask_mode(folder=True))
         model.set_logger(configure(str(run_dir), ["csv", "tensorboard"]))
         start = time.perf_counter()
-        model.learn(total_timesteps=timesteps, callback=callbacks(options, eval_env, n_eval, n_envs, run_dir, name))
+        model.learn(total_timesteps=timesteps,
+                    callback=callbacks(options, eval_env, n_eval, n_envs, run_dir, options.name))
         wall_s = time.perf_counter() - start
     finally:
         env.close()
@@ -208,20 +267,21 @@ def train(options: Namespace, command: str) -> tuple[Path, dict]:
     model.save(run_dir / "final_model")
     best = run_dir / "best_model.zip"
     chosen = best if best.exists() else run_dir / "final_model.zip"
-    shutil.copyfile(chosen, out_dir / f"{name}.zip")
+    shutil.copyfile(chosen, files["zip"])
     if (run_dir / "progress.csv").exists():
-        shutil.copyfile(run_dir / "progress.csv", out_dir / f"{name}_progress.csv")
+        shutil.copyfile(run_dir / "progress.csv", files["progress"])
     config = {
         "command": command, "algo": options.algo, "env_id": ENV_ID, "env_kwargs": env_kwargs, "seed": options.seed,
         "n_envs": n_envs, "vec_env": type(env.unwrapped).__name__, "timesteps_requested": timesteps,
         "timesteps_done": int(model.num_timesteps),
         "wall_time_s": round(wall_s, 1), "torch_threads": options.threads, "cpu_count": os.cpu_count(),
         "saved": "best periodic evaluation" if chosen == best else "final", "hyperparameters": block,
+        "run_dir": str(run_dir),
     }
     if options.init_from:
         config["init_from"] = {"model": str(options.init_from), "command": previous.get("command"),
                                "timesteps_done": previous.get("timesteps_done"),
                                "wall_time_s": previous.get("wall_time_s")}
         config["wall_time_total_s"] = round(wall_s + float(previous.get("wall_time_s") or 0.0), 1)
-    (out_dir / f"{name}.json").write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
-    return out_dir / f"{name}.zip", config
+    Path(files["json"]).write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
+    return config

@@ -214,8 +214,10 @@ def finite_float(lo: float = -math.inf, hi: float = math.inf, *, lo_open: bool =
             raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
         low_ok = value > lo if lo_open else value >= lo
         if not math.isfinite(value) or not low_ok or value > hi:
-            interval = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
-            raise argparse.ArgumentTypeError(f"must be a finite number in {interval}, got {text!r}")
+            bounds = [f"{'>' if lo_open else '>='} {lo:g}"] if lo > -math.inf else []
+            bounds += [f"<= {hi:g}"] if hi < math.inf else []
+            raise argparse.ArgumentTypeError(f"must be a finite number {' and '.join(bounds)}, got {text!r}".replace(
+                "number , got", "number, got"))
         return value
     return parse
 

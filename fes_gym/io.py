@@ -72,11 +72,12 @@ def metadata_flag(src: str, metadata: dict[str, str], key: str, default: bool = 
     return FLAG_WORDS[words[0]]
 
 
-def umask_mode() -> int:
-    """The mode (0666 less the user's umask) that a plain ``open`` would give a new file; mkstemp gives 0600."""
+def umask_mode(folder: bool = False) -> int:
+    """The mode (0666, or 0777 for a folder, less the user's umask) that a plain ``open`` (``mkdir``) would give;
+    mkstemp gives 0600 and mkdtemp 0700."""
     mask = os.umask(0)
     os.umask(mask)
-    return 0o666 & ~mask
+    return (0o777 if folder else 0o666) & ~mask
 
 
 def marked_recorded(metadata: dict[str, str]) -> bool:

@@ -154,13 +154,13 @@ def test_hyperparams_build_sb3_models():
     (["--algo", "dqn"], "invalid choice: 'dqn'"),
     (["--algo", "sac", "--subject", "S99"], "unknown subject 'S99'"),
     (["--algo", "sac", "--task", "walk"], "invalid choice: 'walk'"),
-    (["--algo", "ppo", "--timesteps", "0"], "--timesteps must be >= 1"),
+    (["--algo", "ppo", "--timesteps", "0"], "argument --timesteps: must be a whole number >= 1"),
     (["--algo", "ppo", "--ent-coef", "0.1"], "--ent-coef is a SAC option"),
-    (["--algo", "sac", "--ent-coef", "-1"], "--ent-coef must be > 0"),
-    (["--algo", "sac", "--w-co", "-1"], "--w-co must be >= 0"),
+    (["--algo", "sac", "--ent-coef", "-1"], "argument --ent-coef: must be a finite number > 0"),
+    (["--algo", "sac", "--w-co", "-1"], "argument --w-co: must be a finite number >= 0"),
     (["--algo", "sac", "--init-from", "missing.zip"], "--init-from: no such model file missing.zip"),
     (["--algo", "ppo", "--target-entropy", "-3"], "--target-entropy is a SAC option"),
-    (["--algo", "sac", "--env-wrapper", "agents.wrappers.Nope"], "--env-wrapper: cannot import 'agents.wrappers.Nope'"),
+    (["--algo", "sac", "--env-wrapper", "agents.wrappers.Nope"], "--env-wrapper: cannot use 'agents.wrappers.Nope'"),
     (["--algo", "sac", "--randomize", "last"], "invalid choice: 'last'"),
     (["--algo", "sac", "--hyperparams", "gamma"], "--hyperparams: expected KEY:VALUE, got 'gamma'"),
     (["--algo", "ppo", "--hyperparams", "tau:0.1"], "--hyperparams: unknown key 'tau' for ppo"),
@@ -178,10 +178,12 @@ def test_train_bad_arguments_exit_2_with_one_line(argv, message, capsys):
 def test_train_refuses_a_hyperparameter_of_the_wrong_type(tmp_path, capsys):
     import train
 
-    rc = train.main(["--algo", "sac", "--hyperparams", "learning_rate:fast", "--out-dir", str(tmp_path),
-                     "--tb-dir", str(tmp_path / "tb")])
+    with pytest.raises(SystemExit) as exc:  # refused while parsing, before any env or model is built
+        train.main(["--algo", "sac", "--hyperparams", "learning_rate:fast", "--out-dir", str(tmp_path),
+                    "--tb-dir", str(tmp_path / "tb")])
     err = capsys.readouterr().err
-    assert rc == 2 and err.startswith("train.py: error: invalid sac hyperparameters") and err.count("\n") == 1
+    assert exc.value.code == 2 and err.count("\n") == 1
+    assert err.startswith("train.py: error: --hyperparams: learning_rate: must be a finite number, got 'fast'")
     assert not list(tmp_path.glob("*.zip"))
 
 
@@ -202,7 +204,7 @@ def test_train_writes_model_config_and_logs(tmp_path):
     assert cfg["env_kwargs"]["task"] == "repetitive"
     assert cfg["hyperparameters"]["gamma"] == 0.9 and cfg["hyperparameters"]["ent_coef"] == "auto_0.005"
     assert cfg["hyperparameters"]["learning_rate"] == 3e-4
-    assert (out / f"{stem}_progress.csv").exists() and (tmp_path / "tb" / stem / "evaluations.npz").exists()
+    assert (out / f"{stem}_progress.csv").exists() and len(list((tmp_path / "tb").glob(f"{stem}_*/evaluations.npz"))) == 1
     agent = SB3Policy(out / f"{stem}.zip")
     assert agent.name == "SAC" and agent.model.action_space.shape == (1,)
 
