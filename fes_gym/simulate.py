@@ -62,12 +62,13 @@ def _read_input(path: str, leg: LegParams, header: Protocol) -> Protocol:
     return read_protocol(path, leg.pw_max_us)  # names the first sample above the limit
 
 
-def _say_overrides(args: argparse.Namespace, meta: dict[str, str]) -> None:
+def _say_overrides(args: argparse.Namespace, meta: dict[str, str], leg: LegParams) -> None:
     """A command-line choice that replaces the file's own line is said on stderr, never silently."""
-    for key in ("subject", "fcm"):
-        given, in_file = getattr(args, key), meta.get(key)
-        if given is not None and in_file is not None and str(given).strip() != in_file.strip():
-            print(f"{args.protocol}: --{key} {given} overrides the file's '# {key}: {in_file}'", file=sys.stderr)
+    if args.subject is not None and meta.get("subject") not in (None, leg.name):
+        print(f"{args.protocol}: --subject {args.subject} overrides the file's '# subject: {meta['subject']}'",
+              file=sys.stderr)
+    if args.fcm is not None and meta.get("fcm", leg.fcm).strip() != leg.fcm:
+        print(f"{args.protocol}: --fcm {args.fcm} overrides the file's '# fcm: {meta['fcm']}'", file=sys.stderr)
 
 
 def main(argv=None) -> int:
@@ -84,10 +85,10 @@ def _main(args: argparse.Namespace, out_tmp, plot_tmp) -> int:
     subject = args.subject or meta.get("subject")
     if not subject:
         raise UsageError("no subject: pass --subject or put '# subject: NAME' in the file")
-    _say_overrides(args, meta)
     fcm = args.fcm if args.fcm is not None else fcm_arg(meta.get("fcm", "first"))
     fatigue = args.fatigue if args.fatigue is not None else metadata_flag(args.protocol, meta, "fatigue")
     leg = _file_frequency(args.protocol, meta, load_subject(subject, fcm))
+    _say_overrides(args, meta, leg)
     proto = _read_input(args.protocol, leg, header)
     recorded = max(proto.pw_q_us.max(), proto.pw_h_us.max()) > leg.pw_max_us
     if recorded:

@@ -36,13 +36,13 @@ def _file_fcm(path: str, metadata: dict[str, str]) -> str | float:
 def _recording(args: argparse.Namespace):
     """The leg and the recording, checked before any work (SPEC 5; at least 3 s and one pulse)."""
     rec = read_protocol(args.recording, recording=True)  # another stimulator's PW, up to 1000 us (SPEC §1)
-    for key in ("subject", "fcm"):
-        given, in_file = getattr(args, key), rec.metadata.get(key)
-        if given is not None and in_file is not None and str(given) != in_file.strip():
-            print(f"{args.recording}: --{key} {given} overrides the file's '# {key}: {in_file}'", file=sys.stderr)
     subject = args.subject or rec.metadata.get("subject") or "S6L"
     fcm = args.fcm if args.fcm is not None else _file_fcm(args.recording, rec.metadata)
     leg = load_subject(subject, fcm=fcm)
+    for key, given, used in (("subject", args.subject, leg.name), ("fcm", args.fcm, leg.fcm)):
+        in_file = rec.metadata.get(key, used).strip()
+        if given is not None and in_file != used:  # said, never silent
+            print(f"{args.recording}: --{key} {given} overrides the file's '# {key}: {in_file}'", file=sys.stderr)
     if rec.knee_angle_deg is None:
         raise ProtocolError(f"{args.recording}: no 'knee_angle_deg' values: a recording needs the measured angle")
     if rec.t_s[-1] - rec.t_s[0] < 3.0:
