@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 # CPU build of PyTorch (the RL baselines); installed first so that nothing pulls a multi-GB CUDA build.
 TORCH ?= torch==2.13.0
 
-.PHONY: demo lint test test-fast bench clean-venv
+.PHONY: demo lint test test-fast fuzz bench clean-venv
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,6 +28,10 @@ test: lint
 
 test-fast: lint  # one pytest worker per core (pytest-xdist, in the dev extra)
 	$(BIN)/python -m pytest -q -p no:cacheprovider -n auto -m "not slow"
+
+# the fuzzing suite with many more examples than CI runs (tests/test_fuzz.py; minutes)
+fuzz: $(STAMP)
+	HYPOTHESIS_PROFILE=fuzz $(BIN)/python -m pytest -q -p no:cacheprovider tests/test_fuzz.py
 
 bench: $(STAMP)
 	$(BIN)/python -m fes_gym.bench

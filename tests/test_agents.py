@@ -204,7 +204,8 @@ def test_train_writes_model_config_and_logs(tmp_path):
     assert cfg["env_kwargs"]["task"] == "repetitive"
     assert cfg["hyperparameters"]["gamma"] == 0.9 and cfg["hyperparameters"]["ent_coef"] == "auto_0.005"
     assert cfg["hyperparameters"]["learning_rate"] == 3e-4
-    assert (out / f"{stem}_progress.csv").exists() and len(list((tmp_path / "tb").glob(f"{stem}_*/evaluations.npz"))) == 1
+    assert (out / f"{stem}_progress.csv").exists()
+    assert len(list((tmp_path / "tb").glob(f"{stem}_*/evaluations.npz"))) == 1  # this run's own folder
     agent = SB3Policy(out / f"{stem}.zip")
     assert agent.name == "SAC" and agent.model.action_space.shape == (1,)
 

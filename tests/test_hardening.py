@@ -1,60 +1,23 @@
 """Never destroy a user's data, never a traceback: the regressions of the hardening review, each run as an
-outside check does (a subprocess in another folder, PYTHONPATH set to this tree)."""
+outside check does: from another folder, the modules' own ``__main__`` (a subprocess with PYTHONPATH set where
+it matters: overwritten inputs, unwritable folders, a committed model)."""
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import os
-import runpy
 import stat
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from clitools import ROOT, command, one_line_error
 
 from fes_gym.cli import Outputs, UsageError, run
 from fes_gym.io import read_protocol, write_protocol
 from fes_gym.subjects import SubjectError, load_subject
 
-ROOT = Path(__file__).resolve().parent.parent
 S6L_TOML = (ROOT / "fes_gym" / "subjects" / "S6L.toml").read_text(encoding="utf-8")
-
-
-def command(*argv: str, cwd: Path, module: str | None = None, script: str | None = None, outside: bool = False):
-    """``python -m module argv`` (or ``python script argv``) from ``cwd``, as a user would type it: a
-    subprocess when ``outside``, else the same ``__main__`` run in this process (seconds faster)."""
-    if outside:
-        env = dict(os.environ, PYTHONPATH=str(ROOT), NUMBA_NUM_THREADS="1")
-        head = ["-m", module] if module else [str(ROOT / script)]
-        return subprocess.run([sys.executable, *head, *argv], cwd=cwd, env=env, capture_output=True, text=True,
-                              timeout=300)
-    out, err, code, here = io.StringIO(), io.StringIO(), 0, os.getcwd()
-    saved_argv = sys.argv
-    try:
-        os.chdir(cwd)
-        sys.argv = [module or script, *argv]
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            try:
-                runpy.run_module(module, run_name="__main__") if module else runpy.run_path(str(ROOT / script),
-                                                                                             run_name="__main__")
-            except SystemExit as exc:
-                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-    finally:
-        os.chdir(here)
-        sys.argv = saved_argv
-    return subprocess.CompletedProcess(argv, code, out.getvalue(), err.getvalue())
-
-
-def one_line_error(done, code: int = 2, needle: str = "") -> str:
-    err = done.stderr
-    assert done.returncode == code, (done.returncode, err)
-    assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
-    assert needle in err, err
-    return err
 
 
 def protocol(folder: Path, name: str = "p.csv", seconds: float = 2.0, angle: bool = False, meta=None) -> Path:
@@ -92,7 +55,7 @@ def _read_only(folder: Path) -> Path:
 
 @pytest.mark.parametrize("where", ["read_only", "file_in_the_way", "missing"])
 def test_unwritable_output_folders_are_one_line_and_leave_nothing(tmp_path, where):
-    rec = protocol(tmp_path, "rec.csv", seconds=4.0, angle=True)
+    protocol(tmp_path, "rec.csv", seconds=4.0, angle=True)
     if where == "read_only":
         target = _read_only(tmp_path / "ro")
     elif where == "file_in_the_way":
@@ -310,3 +273,11 @@ def test_outputs_are_all_or_nothing_and_keep_an_existing_result(tmp_path):
             outputs.file(tmp_path / "c.txt", "--out")
             outputs.file(tmp_path / "c.txt", "--plot")
     assert not (tmp_path / "c.txt").exists()
+
+
+def test_diagnose_names_a_sampling_it_cannot_use(tmp_path):
+    t = np.arange(31) / 3
+    write_protocol(tmp_path / "r.csv", t, np.where(t > 1, 300.0, 0.0), knee_angle_deg=np.full(t.size, 90.0))
+    one_line_error(command("r.csv", "--out", "d", cwd=tmp_path, module="fes_gym.diagnose"),
+                   needle="r.csv: sampled every 0.333333 s; the diagnosis needs at least 20 Hz")
+    assert not (tmp_path / "d").exists()

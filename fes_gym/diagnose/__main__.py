@@ -11,6 +11,7 @@ from fes_gym.io import ProtocolError, read_protocol
 from fes_gym.subjects import load_subject
 
 PROG = "python -m fes_gym.diagnose"
+MAX_SAMPLE_INTERVAL_S = 0.05  # the noise-spectrum and residual filters need the angle at 20 Hz or faster
 
 
 def _parser() -> ArgumentParser:
@@ -45,6 +46,9 @@ def _recording(args: argparse.Namespace):
             print(f"{args.recording}: --{key} {given} overrides the file's '# {key}: {in_file}'", file=sys.stderr)
     if rec.knee_angle_deg is None:
         raise ProtocolError(f"{args.recording}: no 'knee_angle_deg' values: a recording needs the measured angle")
+    if rec.dt_s > MAX_SAMPLE_INTERVAL_S:
+        raise ProtocolError(f"{args.recording}: sampled every {rec.dt_s:.6g} s; the diagnosis needs at least "
+                            f"{1 / MAX_SAMPLE_INTERVAL_S:g} Hz (the paper's recordings: 100 Hz)")
     if rec.t_s[-1] - rec.t_s[0] < 3.0:
         raise ProtocolError(f"{args.recording}: recording lasts {rec.t_s[-1] - rec.t_s[0]:g} s; need at least 3 s")
     if not (rec.pw_q_us > 0).any() and not (rec.pw_h_us > 0).any():

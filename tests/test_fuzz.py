@@ -1,0 +1,185 @@
+"""Property-based fuzzing of every command: malformed protocols, recordings, leg files and argument lists.
+
+Whatever the input, a command exits 0 or 2 (never a traceback, never exit 1 from bad input), says a failure
+on one line of stderr, leaves no output behind when it fails and never touches its inputs. The CI profile
+runs a few examples per command (the suite stays within its 10 minutes); ``make fuzz`` runs the ``fuzz``
+profile (HYPOTHESIS_PROFILE=fuzz), many more.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+from clitools import ROOT, command
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+settings.register_profile("ci", max_examples=12, deadline=None, derandomize=True,
+                          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+settings.register_profile("fuzz", max_examples=300, deadline=None,
+                          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+S6L_TOML = (ROOT / "fes_gym" / "subjects" / "S6L.toml").read_text(encoding="utf-8")
+WEIRD_NUMBERS = ["nan", "inf", "-inf", "-1", "0", "1e-9", "1e20", "1e308", "420.0001", "1000.5", "-0", "0x10",
+                 "", " ", "abc", "1,5", "3e", "1e12", "99990.01"]
+NUMBER = st.one_of(st.sampled_from(WEIRD_NUMBERS), st.floats(allow_nan=True, allow_infinity=True).map(repr),
+                   st.integers(-10**6, 10**6).map(str), st.floats(0, 500).map(lambda v: f"{v:.2f}"))
+TEXT = st.text(st.characters(blacklist_categories=("Cs",)), max_size=12)
+META_KEYS = ["subject", "frequency_hz", "fcm", "fatigue", "notes", "pw", "angle_gaps_s", "strange"]
+META_VALUES = st.one_of(st.sampled_from(["S6L", "S7L", "S99", "../x", "first", "updated", "yes", "no", "maybe",
+                                         "on", "33.3", "5", "150", "[[1, 2]]", "recorded"]), NUMBER, TEXT)
+HEADERS = ["time_s,pw_quadriceps_us,pw_hamstrings_us,knee_angle_deg", "time_s,pw_quadriceps_us",
+           "time_s,pw_quadriceps_us,knee_angle_deg", "time_s,knee_angle_deg", "pw_quadriceps_us,time_s",
+           "time_s,pw_quadriceps_us,time_s", "time_s,pw_quadriceps_us,extra", ""]
+
+
+@st.composite
+def csv_files(draw) -> bytes:
+    """A SPEC 5 file, mostly well formed, with something wrong (or odd) in it."""
+    if draw(st.integers(0, 9)) == 0:
+        return draw(st.binary(max_size=200))
+    lines = [f"# {draw(st.sampled_from(META_KEYS))}: {draw(META_VALUES)}" for _ in range(draw(st.integers(0, 3)))]
+    header = draw(st.sampled_from(HEADERS))
+    lines.append(header)
+    n_cols = len(header.split(",")) if header else 2
+    dt = draw(st.sampled_from([0.01, 0.001, 1 / 3, 0.05, 1.0, 0.0]))
+    t0 = draw(st.sampled_from([0.0, 99990.0, -1.0, 1e12]))
+    good_row = st.tuples(st.floats(0, 420).map(lambda v: f"{v:.1f}"), st.floats(30, 100).map(lambda v: f"{v:.2f}"))
+    for k in range(draw(st.integers(0, 40))):
+        pw, angle = draw(good_row)
+        cells = [f"{t0 + k * dt:.12g}", pw, pw if n_cols > 3 else angle, angle][:n_cols]
+        if draw(st.integers(0, 6)) == 0:
+            cells[draw(st.integers(0, n_cols - 1))] = draw(NUMBER)
+        if draw(st.integers(0, 15)) == 0:
+            cells = cells[:-1]
+        lines.append(",".join(cells))
+    text = "\n".join(lines) + draw(st.sampled_from(["\n", "", "\r\n"]))
+    return (b"\xef\xbb\xbf" if draw(st.booleans()) else b"") + text.encode("utf-8", "surrogatepass")
+
+
+@st.composite
+def leg_files(draw) -> bytes:
+    """The S6L leg file with one value replaced, a line dropped or garbage added."""
+    lines = S6L_TOML.splitlines()
+    kind = draw(st.integers(0, 3))
+    k = draw(st.integers(0, len(lines) - 1))
+    if kind == 0 and "=" in lines[k]:
+        key = lines[k].split("=")[0].strip()
+        value = draw(st.one_of(NUMBER, st.sampled_from(['"a/b"', '"..."', '""', "[1, 2]", "true", '"x"', "1e-9"])))
+        lines[k] = f"{key} = {value}"
+    elif kind == 1:
+        del lines[k]
+    elif kind == 2:
+        lines.insert(k, draw(TEXT))
+    return (b"\xef\xbb\xbf" if draw(st.booleans()) else b"") + "\n".join(lines).encode("utf-8", "surrogatepass")
+
+
+def _check(done, folder: Path, inputs: dict[str, bytes]) -> None:
+    """Exit 0 or 2; on failure one line and nothing new in the folder; inputs untouched either way."""
+    event(f"exit {done.returncode}")  # the balance of accepted and refused draws (--hypothesis-show-statistics)
+    assert done.returncode in (0, 2), (done.returncode, done.stderr)
+    assert "Traceback" not in done.stderr, done.stderr
+    for name, data in inputs.items():
+        assert (folder / name).read_bytes() == data, f"{name} was modified"
+    if done.returncode:
+        assert len(done.stderr.strip().splitlines()) == 1, done.stderr
+        assert sorted(p.name for p in folder.iterdir()) == sorted(inputs), "a failed command left an output"
+
+
+def _folder(tmp_path_factory, files: dict[str, bytes]) -> Path:
+    folder = tmp_path_factory.mktemp("fuzz")
+    for name, data in files.items():
+        (folder / name).write_bytes(data)
+    return folder
+
+
+@given(data=csv_files(), leg=leg_files(), use_leg=st.booleans(),
+       extra=st.lists(st.sampled_from(["--fatigue", "--no-fatigue", "--method=reference", "--fcm=updated",
+                                       "--fcm=1e9", "--fcm=nan", "--subject=S7L", "--plot=s.png", "--plot=s.txt",
+                                       "--out=p.csv", "--out=.", "--out=missing/s.csv"]), max_size=3))
+def test_simulate_fuzz(tmp_path_factory, data, leg, use_leg, extra):
+    inputs = {"p.csv": data, "leg.toml": leg}
+    folder = _folder(tmp_path_factory, inputs)
+    argv = ["p.csv", "--out", "s.csv", *(["--subject", "leg.toml"] if use_leg else []), *extra]
+    _check(command(*argv, cwd=folder, module="fes_gym.simulate"), folder, inputs)
+
+
+@given(data=csv_files(), extra=st.lists(st.sampled_from(["--fcm=updated", "--fcm=-3", "--subject=S99",
+                                                         "--out=r.csv", "--out=p.csv", "--subject=S9R"]), max_size=2))
+def test_diagnose_fuzz(tmp_path_factory, data, extra):
+    inputs = {"r.csv": data}
+    folder = _folder(tmp_path_factory, inputs)
+    _check(command("r.csv", "--out", "d", *extra, cwd=folder, module="fes_gym.diagnose"), folder, inputs)
+
+
+@given(data=csv_files(), leg=leg_files(),
+       extra=st.lists(st.sampled_from(["--template=leg.toml", "--template=S99", "--name=a/b", "--name=..",
+                                       "--report=r.csv", "--report=leg.toml", "--out=r.csv", "--out=x.txt"]),
+                      max_size=2))
+def test_identify_fuzz(tmp_path_factory, data, leg, extra):
+    inputs = {"r.csv": data, "leg.toml": leg}
+    folder = _folder(tmp_path_factory, inputs)
+    _check(command("r.csv", "--out", "fit.toml", *extra, cwd=folder, module="fes_gym.identify"), folder, inputs)
+
+
+@given(leg=leg_files(), argv=st.lists(st.one_of(
+    st.tuples(st.sampled_from(["--duration", "--seed", "--coloured-noise", "--quantum"]), NUMBER),
+    st.tuples(st.just("--leg"), st.sampled_from(["leg.toml", "S99", "S7L", ""])),
+    st.tuples(st.just("--effect"), st.sampled_from(["fatigue", "nope", "fatigue:nope", "sensor_offset", ":"])),
+    st.tuples(st.just("--filter"), st.sampled_from(["causal", "x"]))), max_size=3))
+def test_generator_fuzz(tmp_path_factory, leg, argv):
+    inputs = {"leg.toml": leg}
+    folder = _folder(tmp_path_factory, inputs)
+    flat = [w for pair in argv for w in pair]
+    if "--duration" not in flat:
+        flat += ["--duration", "4"]  # a valid draw generates a short recording, seconds
+    _check(command("g.csv", "t.json", *flat, cwd=folder, module="fes_gym.diagnose.generator"), folder, inputs)
+
+
+@given(argv=st.lists(st.one_of(
+    st.tuples(st.sampled_from(["--fcm", "--weighting"]), NUMBER),
+    st.tuples(st.just("--strategy"), st.sampled_from(["0", "4", "x", ""])),
+    st.tuples(st.just("--subject"), st.sampled_from(["S99", "../S6L"])),
+    st.tuples(st.just("--out"), st.sampled_from([".", "missing/p.csv", "leg.toml"]))), min_size=1, max_size=3))
+def test_synthesize_fuzz(tmp_path_factory, argv):
+    inputs = {"leg.toml": S6L_TOML.encode()}
+    folder = _folder(tmp_path_factory, inputs)
+    flat = [w for pair in argv for w in pair]
+    _check(command("--strategy", "1", "--subject", "leg.toml", "--out", "p.csv", *flat, cwd=folder,
+                   module="fes_gym.synthesize"), folder, inputs)
+
+
+HYPER_KEYS = ["batch_size", "learning_rate", "gamma", "tau", "ent_coef", "target_entropy", "buffer_size",
+              "learning_starts", "train_freq", "gradient_steps", "nope"]
+
+
+@pytest.mark.slow
+@given(argv=st.lists(st.one_of(
+    st.tuples(st.sampled_from(["--timesteps", "--seed", "--n-envs", "--max-minutes", "--eval-freq", "--w-co",
+                               "--ent-coef", "--target-entropy", "--threads", "--fcm"]), NUMBER),
+    st.tuples(st.just("--hyperparams"), st.builds(lambda k, v: f"{k}:{v}", st.sampled_from(HYPER_KEYS), NUMBER)),
+    st.tuples(st.just("--env-wrapper"), st.sampled_from(["os.path", "fes_gym.cli.Outputs", "x", "agents.nope.A"])),
+    st.tuples(st.just("--init-from"), st.sampled_from(["junk.zip", "missing.zip"])),
+    st.tuples(st.just("--name"), st.sampled_from(["a/b", "..", "ok"]))), min_size=1, max_size=3))
+@settings(max_examples=6)
+def test_train_fuzz(tmp_path_factory, argv):
+    inputs = {"junk.zip": b"PK\x03\x04 not a model"}
+    folder = _folder(tmp_path_factory, inputs)
+    flat = [w for pair in argv for w in pair]
+    done = command("--algo", "sac", "--out-dir", "m", "--tb-dir", "tb", *flat, "--timesteps", "1", cwd=folder,
+                   script="train.py")
+    if done.returncode == 0:  # a valid draw trained one step: its files are outputs, not leftovers
+        return
+    _check(done, folder, inputs)
+
+
+@given(data=st.binary(max_size=300), out=st.sampled_from(["e.csv", "log.mat", ".", "missing/e.csv"]),
+       freq=NUMBER)
+def test_ema_fuzz(tmp_path_factory, data, out, freq):
+    inputs = {"log.mat": data}
+    folder = _folder(tmp_path_factory, inputs)
+    _check(command("log.mat", "--out", out, "--frequency-hz", freq, cwd=folder, module="fes_gym.datasets.ema"),
+           folder, inputs)
