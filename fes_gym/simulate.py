@@ -88,7 +88,6 @@ def _main(args: argparse.Namespace, out_tmp, plot_tmp) -> int:
     fcm = args.fcm if args.fcm is not None else fcm_arg(meta.get("fcm", "first"))
     fatigue = args.fatigue if args.fatigue is not None else metadata_flag(args.protocol, meta, "fatigue")
     leg = _file_frequency(args.protocol, meta, load_subject(subject, fcm))
-    _say_overrides(args, meta, leg)
     proto = _read_input(args.protocol, leg, header)
     recorded = max(proto.pw_q_us.max(), proto.pw_h_us.max()) > leg.pw_max_us
     if recorded:
@@ -98,6 +97,7 @@ def _main(args: argparse.Namespace, out_tmp, plot_tmp) -> int:
     res = simulate(leg, proto.t_s, proto.pw_q_us, proto.pw_h_us, fatigue=fatigue, method=args.method,
                    recorded_pw=recorded)
     check_physical(res, args.protocol)
+    _say_overrides(args, meta, leg)  # once nothing can fail any more: an error stays one line
     out_meta = dict(meta)
     out_meta.update(subject=leg.name, frequency_hz=f"{leg.frequency_hz:g}", fcm=leg.fcm,
                     fatigue="on (SPEC defaults)" if fatigue else "off")

@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
-from fes_gym.cli import ArgumentParser, Outputs, finite_float, run
+from fes_gym.cli import ArgumentParser, Outputs, run
 from fes_gym.io import Protocol, write_protocol
 from fes_gym.model import FREQUENCY_RANGE_HZ, PW_RECORDED_LIMIT_US
 
@@ -326,7 +326,7 @@ def main(argv=None) -> int:
                             description="Convert an EMA lab knee-FES log (.mat) to a SPEC 5 recording CSV at 100 Hz.")
     parser.add_argument("log", help="the lab's .mat file (angle_err_lists, stim_lists[, gui_lists])")
     parser.add_argument("--out", required=True, help="output SPEC 5 CSV")
-    parser.add_argument("--frequency-hz", type=finite_float(*FREQUENCY_RANGE_HZ), default=DEFAULT_FREQUENCY_HZ,
+    parser.add_argument("--frequency-hz", type=float, default=DEFAULT_FREQUENCY_HZ,
                         help="stimulation frequency, 10-100 Hz (default 50: the lab's configuration, not logged)")
     args = parser.parse_args(argv)
     with Outputs(inputs=[args.log]) as outputs:

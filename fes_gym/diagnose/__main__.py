@@ -40,10 +40,6 @@ def _recording(args: argparse.Namespace):
     subject = args.subject or rec.metadata.get("subject") or "S6L"
     fcm = args.fcm if args.fcm is not None else _file_fcm(args.recording, rec.metadata)
     leg = load_subject(subject, fcm=fcm)
-    for key, given, used in (("subject", args.subject, leg.name), ("fcm", args.fcm, leg.fcm)):
-        in_file = rec.metadata.get(key, used).strip()
-        if given is not None and in_file != used:  # said, never silent
-            print(f"{args.recording}: --{key} {given} overrides the file's '# {key}: {in_file}'", file=sys.stderr)
     if rec.knee_angle_deg is None:
         raise ProtocolError(f"{args.recording}: no 'knee_angle_deg' values: a recording needs the measured angle")
     if rec.dt_s > MAX_SAMPLE_INTERVAL_S:
@@ -53,6 +49,10 @@ def _recording(args: argparse.Namespace):
         raise ProtocolError(f"{args.recording}: recording lasts {rec.t_s[-1] - rec.t_s[0]:g} s; need at least 3 s")
     if not (rec.pw_q_us > 0).any() and not (rec.pw_h_us > 0).any():
         raise ProtocolError(f"{args.recording}: no pulse delivered (every PW is 0): nothing to diagnose")
+    for key, given, used in (("subject", args.subject, leg.name), ("fcm", args.fcm, leg.fcm)):
+        in_file = rec.metadata.get(key, used).strip()
+        if given is not None and in_file != used:  # said (once all checks passed), never silent
+            print(f"{args.recording}: --{key} {given} overrides the file's '# {key}: {in_file}'", file=sys.stderr)
     return leg, rec, subject
 
 

@@ -44,7 +44,7 @@ import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
 
 from fes_gym import hammerstein
-from fes_gym.cli import ArgumentParser, Outputs, UsageError, finite_float
+from fes_gym.cli import ArgumentParser, Outputs, UsageError
 from fes_gym.criteria import nrmsd
 from fes_gym.datasets import ema
 from fes_gym.diagnose import diagnose
@@ -58,7 +58,6 @@ from fes_gym.identify import (
     recording_currents,
     stimulates,
 )
-from fes_gym.model import FREQUENCY_RANGE_HZ
 from fes_gym.model.equations import recruitment
 from fes_gym.model.layout import QUAD
 from fes_gym.realdata.report import write_report
@@ -291,7 +290,7 @@ def main(argv=None) -> int:
     parser.add_argument("folder", type=Path, help="one session's .mat logs (names sort in time order)")
     parser.add_argument("--out", required=True, type=Path, help="output folder (created if missing)")
     parser.add_argument("--template", default="S6L", help="leg the identification starts from (default S6L)")
-    parser.add_argument("--frequency-hz", type=finite_float(*FREQUENCY_RANGE_HZ), default=ema.DEFAULT_FREQUENCY_HZ,
+    parser.add_argument("--frequency-hz", type=float, default=ema.DEFAULT_FREQUENCY_HZ,
                         help="stimulation frequency of the logs (default 50: the lab's configuration)")
     args = parser.parse_args(argv)
     if args.folder.exists() and args.out.exists() and os.path.samefile(args.folder, args.out):
