@@ -8,6 +8,7 @@ import os
 import runpy
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -26,7 +27,8 @@ def command(*argv: str, cwd: Path, module: str | None = None, script: str | None
     try:
         os.chdir(cwd)
         sys.argv = [module or script, *argv]
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "'.*' found in sys.modules", RuntimeWarning)  # runpy of a package's module
             try:
                 runpy.run_module(module, run_name="__main__") if module else runpy.run_path(str(ROOT / script),
                                                                                              run_name="__main__")

@@ -281,3 +281,15 @@ def test_diagnose_names_a_sampling_it_cannot_use(tmp_path):
     one_line_error(command("r.csv", "--out", "d", cwd=tmp_path, module="fes_gym.diagnose"),
                    needle="r.csv: sampled every 0.333333 s; the diagnosis needs at least 20 Hz")
     assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.parametrize("argv, where", [
+    (["--out", "blocker", "--scenarios", "track_S6L", "--policies", "PID", "--no-bench"], "evaluate.py"),
+    (["recordings", "--out", "blocker"], "fes_gym.realdata"),
+])
+def test_report_folders_that_are_files_are_refused_before_work(tmp_path, argv, where):
+    (tmp_path / "blocker").write_text("a file the user keeps")
+    (tmp_path / "recordings").mkdir()
+    module, script = (None, where) if where.endswith(".py") else (where, None)
+    one_line_error(command(*argv, cwd=tmp_path, module=module, script=script), needle="--out blocker")
+    assert (tmp_path / "blocker").read_text() == "a file the user keeps"
