@@ -28,7 +28,8 @@ def command(*argv: str, cwd: Path, module: str | None = None, script: str | None
         os.chdir(cwd)
         sys.argv = [module or script, *argv]
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), warnings.catch_warnings():
-            warnings.filterwarnings("ignore", "'.*' found in sys.modules", RuntimeWarning)  # runpy of a package's module
+            # runpy re-running a module that its package imported already
+            warnings.filterwarnings("ignore", "'.*' found in sys.modules", RuntimeWarning)
             try:
                 runpy.run_module(module, run_name="__main__") if module else runpy.run_path(str(ROOT / script),
                                                                                              run_name="__main__")
