@@ -91,15 +91,14 @@ def summarise_sweep(sweep_dir: Path) -> int:
 
 def _write(out: Path, evaluation, outputs: Outputs, draw, markdown: str) -> None:
     """The figures drawn in a scratch folder inside ``out``, then every file through ``outputs``."""
-    fig_dir = outputs.folder(out / "figures", "--out")
-    with tempfile.TemporaryDirectory(prefix=".figures.", dir=out) as scratch:
-        draw(Path(scratch))
-        for drawn in sorted(Path(scratch).iterdir()):
-            os.replace(drawn, outputs.file(fig_dir / drawn.name, "--out"))
-    outputs.file(out / "evaluation.json", "--out").write_text(json.dumps(evaluation.as_json(), indent=2) + "\n",
-                                                              encoding="utf-8")
-    outputs.file(out / "evaluation.md", "--out").write_text(markdown, encoding="utf-8")
-    print(f"wrote {out / 'evaluation.md'}, {out / 'evaluation.json'} and {fig_dir}{os.sep}eval_*.png")
+    with tempfile.TemporaryDirectory(prefix=".evaluation.", dir=out) as scratch:
+        (Path(scratch) / "figures").mkdir()
+        draw(Path(scratch) / "figures")
+        (Path(scratch) / "evaluation.json").write_text(json.dumps(evaluation.as_json(), indent=2) + "\n",
+                                                       encoding="utf-8")
+        (Path(scratch) / "evaluation.md").write_text(markdown, encoding="utf-8")
+        outputs.adopt(Path(scratch), out)
+    print(f"wrote {out / 'evaluation.md'}, {out / 'evaluation.json'} and {out / 'figures'}{os.sep}eval_*.png")
 
 
 if __name__ == "__main__":

@@ -116,21 +116,33 @@ class Outputs:
             if final.resolve() == path.resolve():
                 raise UsageError(f"{what} {path}: is already the output of {other}")
 
-    def folder(self, path: str | Path, what: str = "--out", *, create: bool = True) -> Path:
-        """A folder outputs go into: must be a writable folder, or (``create``) be made inside an existing one."""
+    def folder(self, path: str | Path, what: str = "--out", *, create: bool = True, parents: bool = False) -> Path:
+        """A folder outputs go into: must be a writable folder, or (``create``) be made inside an existing one
+        (``parents``: with its missing ancestors too); what it made is removed again on a failure."""
         path = Path(path)
         self._refuse_twice(path, what)
         if path.exists() and not path.is_dir():
             raise UsageError(f"{what} {path}: exists and is not a folder")
         if not path.exists():
-            if not create or not path.resolve().parent.is_dir():
+            parent = path.resolve().parent
+            if create and parents and not parent.exists():
+                self.folder(parent, what, parents=True)
+            if not create or not parent.is_dir():
                 raise UsageError(f"{what} {path}: folder does not exist")
-            _check_writable_dir(path.resolve().parent, what, path)
+            _check_writable_dir(parent, what, path)
             path.mkdir()
             self.made_dirs.append(path)
         _check_writable_dir(path, what, path)
         self._refuse_input(path, what)
         return path
+
+    def adopt(self, scratch: Path, target: Path, what: str = "--out") -> None:
+        """Every file written into ``scratch`` (a folder on ``target``'s file system, e.g. inside it) becomes an
+        output at the same relative path under ``target``: for writers that fill a folder themselves."""
+        for drawn in sorted(p for p in Path(scratch).rglob("*") if p.is_file()):
+            dest = Path(target) / drawn.relative_to(scratch)
+            self.folder(dest.parent, what, parents=True)
+            os.replace(drawn, self.file(dest, what))
 
     def file(self, path: str | Path, what: str = "--out", suffixes: Sequence[str] = ()) -> Path:
         """Check the output ``path`` (its suffix one of ``suffixes`` when given) and return the temporary

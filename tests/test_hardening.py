@@ -4,6 +4,7 @@ it matters: overwritten inputs, unwritable folders, a committed model)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import stat
@@ -293,3 +294,30 @@ def test_report_folders_that_are_files_are_refused_before_work(tmp_path, argv, w
     module, script = (None, where) if where.endswith(".py") else (where, None)
     one_line_error(command(*argv, cwd=tmp_path, module=module, script=script), needle="--out blocker")
     assert (tmp_path / "blocker").read_text() == "a file the user keeps"
+
+
+def test_a_full_disk_names_the_output_not_its_temporary_file(tmp_path):
+    import errno
+
+    with pytest.raises(UsageError, match=r"--out .*r\.csv: cannot write \(No space left on device\)"):
+        with Outputs() as outputs:
+            tmp = outputs.file(tmp_path / "r.csv", "--out")
+            raise OSError(errno.ENOSPC, "No space left on device", str(tmp))
+    assert not any(tmp_path.iterdir())
+
+
+def test_a_folder_filled_by_a_writer_is_adopted_whole_or_not_at_all(tmp_path):
+    out = tmp_path / "report"
+    for fail in (True, False):
+        with pytest.raises(RuntimeError) if fail else contextlib.nullcontext():
+            with Outputs() as outputs:
+                outputs.folder(out, "--out", parents=True)
+                scratch = tmp_path / "scratch"
+                (scratch / "figures").mkdir(parents=True, exist_ok=True)
+                (scratch / "figures" / "a.png").write_bytes(b"png")
+                (scratch / "b.json").write_text("{}")
+                outputs.adopt(scratch, out)
+                if fail:
+                    raise RuntimeError("the last writer failed")
+        assert out.exists() != fail
+    assert (out / "figures" / "a.png").read_bytes() == b"png" and (out / "b.json").read_text() == "{}"

@@ -13,10 +13,11 @@ from __future__ import annotations
 import json
 import os
 import sys
+import tempfile
 import time
 from pathlib import Path
 
-from fes_gym.cli import ArgumentParser, run, write_text_atomic
+from fes_gym.cli import ArgumentParser, Outputs, run
 from fes_gym.findings import Finding, holds_text, measured_text
 from fes_gym.subjects import SUBJECTS, TABLE2_NRMSD_PCT, load_subject
 from fes_gym.synthesis.strategies import write_pattern
@@ -263,6 +264,21 @@ def synthesis_markdown(res: dict, findings: list[Finding], command: str) -> str:
     return "\n".join(lines) + NOTES
 
 
+def _write_study(study, folder: Path, command: str) -> None:
+    """Figures, patterns, tables and the JSON of the study into ``folder``."""
+    from fes_gym.synthesis.figures import draw_study
+
+    (folder / "patterns").mkdir()
+    draw_study(study, folder)
+    write_patterns(study, folder / "patterns")
+    res = study_json(study)
+    (folder / "table2.md").write_text(TABLE2_HEAD + table2_markdown(study.table2) + f"\nRegenerate: `{command}`.\n",
+                                      encoding="utf-8")
+    (folder / "mpc.md").write_text(mpc_markdown(study.mpc, command), encoding="utf-8")
+    (folder / "synthesis.json").write_text(json.dumps(res, indent=1, default=float), encoding="utf-8")
+    (folder / "synthesis.md").write_text(synthesis_markdown(res, study.findings, command), encoding="utf-8")
+
+
 def main(argv=None) -> int:
     ap = ArgumentParser(prog=PROG, description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results/synthesis")
@@ -270,20 +286,14 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     command = " ".join([PROG, *(sys.argv[1:] if argv is None else argv)])
     out = Path(args.out)
-    (out / "patterns").mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    study = run_study(args.quick, progress=lambda stage: print(f"{stage} ({time.perf_counter() - t0:.0f} s)",
-                                                                flush=True))
-    from fes_gym.synthesis.figures import draw_study
-
-    draw_study(study, out)
-    write_patterns(study, out / "patterns")
-    res = study_json(study)
-    write_text_atomic(out / "table2.md", TABLE2_HEAD + table2_markdown(study.table2)
-                      + f"\nRegenerate: `{command}`.\n")
-    write_text_atomic(out / "mpc.md", mpc_markdown(study.mpc, command))
-    write_text_atomic(out / "synthesis.json", json.dumps(res, indent=1, default=float))
-    write_text_atomic(out / "synthesis.md", synthesis_markdown(res, study.findings, command))
+    with Outputs() as outputs:  # the folder checked before the study's minutes; every file moved in at the end
+        outputs.folder(out, "--out", parents=True)
+        t0 = time.perf_counter()
+        study = run_study(args.quick, progress=lambda stage: print(f"{stage} ({time.perf_counter() - t0:.0f} s)",
+                                                                    flush=True))
+        with tempfile.TemporaryDirectory(prefix=".synthesis.", dir=out) as scratch:
+            _write_study(study, Path(scratch), command)
+            outputs.adopt(Path(scratch), out)
     print(f"all done ({time.perf_counter() - t0:.0f} s)")
     return 0
 
