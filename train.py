@@ -25,7 +25,6 @@ from fes_gym.cli import ArgumentParser, Outputs, UsageError, add_leg_options, fi
 ROOT = Path(__file__).resolve().parent
 RUNS_DIR = ROOT / "results" / "runs"
 TB_DIR = ROOT / "results" / "tb"
-OUTPUT_SUFFIXES = {"zip": ".zip", "json": ".json", "progress": "_progress.csv"}
 
 
 def make_parser() -> ArgumentParser:
@@ -92,7 +91,7 @@ def check_args(p: ArgumentParser, args: argparse.Namespace) -> None:
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """train.py's options, checked; adds ``overrides`` (the --hyperparams) and ``leg_name``."""
-    from agents.training import check_block, hyperparameter_block, parse_overrides
+    from agents.training import parse_overrides
     from fes_gym.subjects import SubjectError, check_leg_name, load_subject
 
     p = make_parser()
@@ -100,7 +99,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     check_args(p, args)
     try:
         args.overrides = parse_overrides(args.algo, args.hyperparams)
-        check_block(hyperparameter_block(args))  # before any env or model is built
     except ValueError as exc:
         p.error(f"--hyperparams: {exc}")
     try:
@@ -137,15 +135,15 @@ def _out_dir(args: argparse.Namespace, outputs: Outputs) -> Path:
 
 def _main(argv: list[str] | None) -> int:
     args = parse_args(argv)
-    from agents.training import train
+    from agents.training import reserve_outputs, train
 
     command = "python train.py " + " ".join(sys.argv[1:] if argv is None else argv)
     with Outputs(inputs=[args.init_from, args.subject if str(args.subject).endswith(".toml") else None]) as outputs:
         out_dir = _out_dir(args, outputs)
         outputs.folder(args.tb_dir, "--tb-dir")
-        finals = {kind: out_dir / f"{args.name}{suffix}" for kind, suffix in OUTPUT_SUFFIXES.items()}
-        config = train(args, command, {kind: outputs.file(path, "--out-dir") for kind, path in finals.items()})
-    print(f"saved {finals['zip']} after {config['timesteps_done']} steps in {config['wall_time_s'] / 60:.1f} min")
+        config = train(args, command, reserve_outputs(outputs, out_dir, args.name))
+    print(f"saved {out_dir / (args.name + '.zip')} after {config['timesteps_done']} steps in "
+          f"{config['wall_time_s'] / 60:.1f} min")
     return 0
 
 

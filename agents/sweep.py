@@ -103,14 +103,16 @@ def trials(spec: dict, out: Path) -> list[dict]:
 def run_trial(config: dict, options: dict) -> None:
     """A Ray Tune function trainable: train.py's training of the trial ``config["trial"]`` (its parsed options in
     ``options``, by name); reports the run's summary."""
-    from agents.training import train
+    from agents.training import reserve_outputs, train
+    from fes_gym.cli import Outputs
 
     trial = config["trial"]
     trial_options: Namespace = options[trial["name"]]
     command = "python train.py " + " ".join(trial["argv"])
     cfg = _finished_run(Path(trial_options.out_dir) / trial["name"], command)
     if cfg is None:
-        _, cfg = train(trial_options, command)
+        with Outputs() as outputs:  # the model, config and progress appear together when the trial completed
+            cfg = train(trial_options, command, reserve_outputs(outputs, Path(trial_options.out_dir), trial["name"]))
     best = _best_eval_return(Path(trial_options.out_dir) / f"{trial['name']}_progress.csv")
     _report({"timesteps_done": cfg["timesteps_done"], "wall_time_s": cfg["wall_time_s"],
              "best_eval_return": best, "saved": cfg["saved"]})

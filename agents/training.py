@@ -229,6 +229,17 @@ def callbacks(options: Namespace, eval_env, n_eval: int, n_envs: int, run_dir: P
     return CallbackList(out)
 
 
+OUTPUT_SUFFIXES = {"zip": ".zip", "json": ".json", "progress": "_progress.csv"}  # a run's files: <name><suffix>
+
+
+def reserve_outputs(outputs, out_dir: Path, name: str) -> dict[str, Path]:
+    """The temporary files (``fes_gym.cli.Outputs``) a run writes, moved to ``out_dir/<name><suffix>`` when the
+    whole run succeeded; ``out_dir`` is made (with its parents) if missing."""
+    outputs.folder(out_dir, "--out-dir", parents=True)
+    return {kind: outputs.file(Path(out_dir) / f"{name}{suffix}", "--out-dir")
+            for kind, suffix in OUTPUT_SUFFIXES.items()}
+
+
 def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
     """Train as ``options`` say (train.py's parsed options, ``overrides``, ``leg_name`` and ``name`` included)
     and write the model, its progress CSV and its JSON config into ``files`` ("zip", "progress", "json": the
@@ -244,7 +255,10 @@ def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
 
     torch.set_num_threads(options.threads)
     block = hyperparameter_block(options)
-    check_block(block)
+    try:
+        check_block(block)  # before any env or model is built
+    except HyperparameterError as exc:
+        raise HyperparameterError(f"--hyperparams: {exc}") from None
     timesteps = options.timesteps or int(block["n_timesteps"])
     n_envs = options.n_envs or int(block.get("n_envs", 1))
     env_kwargs = env_kwargs_of(options, block.get("env_kwargs"))

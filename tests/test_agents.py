@@ -178,11 +178,10 @@ def test_train_bad_arguments_exit_2_with_one_line(argv, message, capsys):
 def test_train_refuses_a_hyperparameter_of_the_wrong_type(tmp_path, capsys):
     import train
 
-    with pytest.raises(SystemExit) as exc:  # refused while parsing, before any env or model is built
-        train.main(["--algo", "sac", "--hyperparams", "learning_rate:fast", "--out-dir", str(tmp_path),
-                    "--tb-dir", str(tmp_path / "tb")])
+    rc = train.main(["--algo", "sac", "--hyperparams", "learning_rate:fast", "--out-dir", str(tmp_path),
+                     "--tb-dir", str(tmp_path / "tb")])  # refused before any env or model is built
     err = capsys.readouterr().err
-    assert exc.value.code == 2 and err.count("\n") == 1
+    assert rc == 2 and err.count("\n") == 1
     assert err.startswith("train.py: error: --hyperparams: learning_rate: must be a finite number, got 'fast'")
     assert not list(tmp_path.glob("*.zip"))
 
