@@ -9,7 +9,8 @@ default, ``None``, is the nominal model (and compiles to the nominal code, with 
   together), set when the pulse arrives.
 - ``extra`` (N_EXTRA,): each muscle's electromechanical delay (s, the pulse arrives that much later), an
   extra joint damping (N m s/rad, added to B), a fitness floor (mu held >= it; ``NO_FLOOR``: not held) and a
-  passive torque beyond K sin(theta_r) (``fes_gym.model.passive``).
+  passive torque beyond K sin(theta_r) (``fes_gym.model.passive``), then N_TERMS slots of joint torque terms
+  outside the vocabulary (``fes_gym.model.terms``: what the diagnosis discovers; coefficient 0: none).
 """
 
 import numpy as np
@@ -18,6 +19,7 @@ from numba import njit, prange
 from fes_gym.model.equations import calcium_phase, derivatives, recruitment
 from fes_gym.model.layout import FCM, HAM, KCM, MU_H, MU_Q, N_STATE, OMEGA, QUAD, THETA, J
 from fes_gym.model.passive import PASSIVE_LEN, passive_flex_torque
+from fes_gym.model.terms import TERM_LEN, terms_torque
 
 N_REC = N_STATE + 2  # recorded row: the state, then alpha_q, alpha_h
 REC_ALL = np.arange(N_REC)  # record every column
@@ -28,7 +30,9 @@ EXTRA_DAMPING_NMS = 2  # joint damping added to B (N m s/rad)
 MU_FLOOR = 3  # fitness floor (NO_FLOOR: none)
 NO_FLOOR = -1e30  # finite: fastmath assumes no infinities
 PASSIVE = 4  # PASSIVE_LEN slots: (form, size at 60 deg, width rad, shape) of passive_flex_torque
-N_EXTRA = PASSIVE + PASSIVE_LEN
+TERMS = PASSIVE + PASSIVE_LEN  # N_TERMS slots of (form, coefficient, parameter) of terms_torque
+N_TERMS = 4
+N_EXTRA = TERMS + N_TERMS * TERM_LEN
 ARRIVAL_TOL_S = 1e-10  # below the grid's 1 ns resolution, above the rounding of pulse time + delay
 
 
@@ -74,6 +78,8 @@ def _extra_terms(x, p, extra, dx):
         # a flexing torque raises theta''; damping opposes theta'
         torque = passive_flex_torque(x[THETA], p, extra[PASSIVE:]) - extra[EXTRA_DAMPING_NMS] * x[OMEGA]
         dx[OMEGA] += torque / p[J]
+    if extra[TERMS + 1] != 0.0:  # terms fill their slots from the first
+        dx[OMEGA] += terms_torque(x, p, extra[TERMS:]) / p[J]
 
 
 @njit(cache=True, error_model="numpy", fastmath=True)

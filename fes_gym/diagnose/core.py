@@ -24,6 +24,7 @@ import time
 import numpy as np
 
 from fes_gym.criteria import nrmsd
+from fes_gym.diagnose.discover import discover, discovered_words
 from fes_gym.diagnose.effects import ALIKE, CANDIDATES, PHYSICS
 from fes_gym.diagnose.results import CandidateFit, Diagnosis, Fit, FoundEffect
 from fes_gym.diagnose.selection import (
@@ -266,6 +267,8 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     shares = _shares_pct(ssr, chosen, mismatch) if chosen else {}
     ranked = sorted(chosen, key=lambda e: -shares[e])
     unexplained = _unexplained(prob, final, noise, colour if coloured else 1.0)
+    found_terms = (discover(prob, list({final.effects: final, (): fits[()]}.values()),
+                            lambda th: _parts(th, meas, prob.n_fit)) if unexplained else None)
 
     sig = signature(t, pw_q, meas, nominal_run, leg)
     sig_text = describe_signature(sig)
@@ -279,6 +282,7 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     ambiguous = [e for e in singles if len(chosen) == 1 and e not in chosen and CANDIDATES[e].kind == PHYSICS
                  and CANDIDATES[chosen[0]].kind == PHYSICS and chi2[(e,)] - chi2[chosen] < AMBIGUOUS_GAIN]
     explanation = (explain(ranked, final, leg, sig_text, unexplained, res_sig, remaining)
+                   + discovered_words(found_terms, _parts(final.theta_deg, meas, prob.n_fit))
                    + _caveats(chosen, ranked, ambiguous, prob, final) + pre_words)
     if coloured:
         explanation += (f" The rests hold {colour:.1f}x the slow residual that white sensor noise leaves: the sensor's "
@@ -293,7 +297,7 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
         windows=windows(t, r_base, noise), parameters=effects[0].parameters,
         fit=_figures(prob, final, nominal_run.theta_deg, noise, filter_kind, filter_misfit, colour),
         candidates=_candidates(fits, nominal_run.theta_deg, meas, prob.n_fit, leg), effects=effects,
-        unexplained=unexplained,
+        unexplained=unexplained, discovered=found_terms,
         heldout_fraction=HELDOUT_FRACTION, ambiguous_with=ambiguous, signature=sig, signature_text=sig_text,
         residual_windows=windows(t, meas - final.theta_deg, noise), noise=noise, t_s=t, measured_deg=meas,
         nominal_deg=nominal_run.theta_deg, corrected_deg=final.theta_deg, pw_q_us=pw_q, pw_h_us=pw_h,

@@ -30,6 +30,7 @@ from fes_gym.model import LegParams
 from fes_gym.model.equations import recruitment
 from fes_gym.model.layout import FCM, QUAD
 from fes_gym.model.passive import passive_flex_torque
+from fes_gym.model.terms import TERM_ACT_VELOCITY, TERM_COULOMB, TERM_EXTENSION_ABOVE, TERM_EXTENSION_STOP
 from fes_gym.simulator import simulate
 
 FS_HZ = 100.0
@@ -107,6 +108,40 @@ def draw_effect(rng: np.random.Generator, effect: str, form: str | None = None) 
     return CANDIDATES[effect].draw(rng, form)
 
 
+# torques outside the vocabulary, in the kernel's term forms with parameters off the discovery's grids
+# (plausible values): kind -> (form, coefficient range, parameter range, what the kind of term is)
+UNMODELLED = {
+    "stretch_reflex": (TERM_EXTENSION_ABOVE, (6.0, 15.0), (0.3, 0.7), "velocity"),
+    "coulomb_friction": (TERM_COULOMB, (-0.6, -0.2), (0.02, 0.03), "friction"),
+    "end_stop": (TERM_EXTENSION_STOP, (40.0, 120.0), (0.04, 0.1), "angle"),  # limit: rad short of the largest extension
+    "activation_damping": (TERM_ACT_VELOCITY, (-4.0, -1.5), (0.0, 0.0), "activation"),
+}
+
+
+def draw_unmodelled(rng: np.random.Generator, kind: str) -> dict:
+    """One torque outside the vocabulary (``UNMODELLED``) at a plausible size: its kind, the kernel's term
+    (form, coefficient, parameter) and the kind of term that describes it."""
+    if kind not in UNMODELLED:
+        raise ValueError(f"unknown unmodelled torque {kind!r}; known: {', '.join(UNMODELLED)}")
+    form, coef, param, term_kind = UNMODELLED[kind]
+    return {"kind": kind, "form": form, "coefficient": float(rng.uniform(*coef)),
+            "parameter": float(rng.uniform(*param)), "term_kind": term_kind}
+
+
+def _within_reach(u: dict, nominal_deg: np.ndarray) -> dict:
+    """An end stop's limit drawn short of the largest extension the nominal model reaches (else it is never met)."""
+    if u["kind"] != "end_stop":
+        return u
+    return dict(u, parameter=math.radians(float(nominal_deg.min())) + u["parameter"])
+
+
+def _term_slots(unmodelled: list[dict]) -> np.ndarray | None:
+    """The kernel's term slots for the unmodelled torques (None: none)."""
+    if not unmodelled:
+        return None
+    return np.array([[v for u in unmodelled for v in (u["form"], u["coefficient"], u["parameter"])]])
+
+
 def _apply(leg: LegParams, sched, effects: list[dict]):
     """The parameter array and the other kernel inputs (``TruthInputs``) that carry the effects in their
     drawn forms.
@@ -153,19 +188,22 @@ def _chain(filter_kind: str):
 
 def make_case(rng: np.random.Generator, leg: LegParams, effects: list[dict], duration_s: float = 90.0,
               noise_deg: float | None = None, pw_q_us: np.ndarray | None = None, filter_kind: str = "zero_phase",
-              hamstrings: bool = False, coloured_deg: float = 0.0, quantum_deg: float = 0.0) -> Case:
+              hamstrings: bool = False, coloured_deg: float = 0.0, quantum_deg: float = 0.0,
+              unmodelled: list[dict] | None = None) -> Case:
     """One recording of ``leg`` with ``effects`` (random protocol unless pw_q_us is given at 100 Hz;
     hamstring bursts in the quadriceps' rests if ``hamstrings``); the sensor adds white noise, low-frequency
-    noise of ``coloured_deg`` (std) and rounds to ``quantum_deg`` if given."""
+    noise of ``coloured_deg`` (std) and rounds to ``quantum_deg`` if given. ``unmodelled``: joint torques
+    outside the vocabulary (``draw_unmodelled``), carried by the kernel's terms."""
     t = np.arange(int(round(duration_s * FS_HZ)) + 1) / FS_HZ
     pw_q = random_protocol(rng, duration_s, leg.pw_max_us) if pw_q_us is None else np.asarray(pw_q_us, float)
     pw_h = hamstring_protocol(rng, pw_q, leg.pw_max_us) if hamstrings else np.zeros_like(t)
     sched = schedule(leg, t, pw_q, pw_h, max_step_s=GEN_STEP_S)
     p, tr = _apply(leg, sched, effects)
-    theta, mu = simulate_effects(leg, sched, [{}], gains=tr.gains[None, :], delay_steps=[tr.delay_steps],
-                                 passive=tr.passive[None, :], p=p[None, :])
-    clean = theta[0]
     nominal = simulate(leg, t, pw_q, pw_h).theta_deg
+    unmodelled = [_within_reach(u, nominal) for u in unmodelled or []]
+    theta, mu = simulate_effects(leg, sched, [{}], gains=tr.gains[None, :], delay_steps=[tr.delay_steps],
+                                 passive=tr.passive[None, :], p=p[None, :], terms=_term_slots(unmodelled or []))
+    clean = theta[0]
     sigma = rng.uniform(0.2, 0.5) if noise_deg is None else noise_deg
     chain = _chain(filter_kind)
     noise = rng.normal(0.0, sigma, t.size)
@@ -197,6 +235,8 @@ def make_case(rng: np.random.Generator, leg: LegParams, effects: list[dict], dur
         "capacity_end": cap_end,
         "min_angle_deg": float(clean.min()),
     }
+    if unmodelled:
+        truth["unmodelled"] = unmodelled
     return Case(leg, t, pw_q, pw_h, measured, clean, nominal, truth)
 
 

@@ -16,9 +16,10 @@ import numpy as np
 from fes_gym.diagnose.effects import CANDIDATES, KernelInputs
 from fes_gym.diagnose.results import EffectSet
 from fes_gym.grid import Grid, make_grid
-from fes_gym.kernels import DELAY_H_S, DELAY_Q_S, MU_FLOOR, NOMINAL_EXTRA, PASSIVE, rk4_batch
+from fes_gym.kernels import DELAY_H_S, DELAY_Q_S, MU_FLOOR, NOMINAL_EXTRA, PASSIVE, TERMS, rk4_batch
 from fes_gym.model import LegParams
-from fes_gym.model.layout import HAM, MU_MIN, MU_Q, THETA
+from fes_gym.model.layout import FC_H, FC_Q, HAM, MU_MIN, MU_Q, OMEGA, THETA
+from fes_gym.model.passive import PASSIVE_LEN
 from fes_gym.simulator import initial_state
 
 RECORDED = np.array([THETA, MU_Q])  # the kernel's columns the diagnosis reads
@@ -69,26 +70,26 @@ def _kernel_arrays(leg: LegParams, inputs: list[KernelInputs]) -> tuple[np.ndarr
         ps[b] = k.leg.to_array(k.fatigue)
         if not k.hamstrings_fatigue:
             ps[b, HAM + MU_MIN] = 1.0  # the hamstrings' fitness stays at 1: only the quadriceps fatigues
-        extra[b, PASSIVE:] = k.passive
+        extra[b, PASSIVE: PASSIVE + PASSIVE_LEN] = k.passive
     return ps, extra
 
 
-def simulate_effects(leg: LegParams, sched: Schedule, effect_sets: list[EffectSet],
-                     *, gains: np.ndarray | None = None, delay_steps: np.ndarray | None = None,
-                     passive: np.ndarray | None = None, p: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Knee angle (deg) and quadriceps fitness mu_q at the recording's samples, shape (B, n), one row per
-    effect set, from the simulator's kernel (``fes_gym.kernels``). ``gains`` (quadriceps, per pulse) /
-    ``delay_steps`` (both muscles, in steps of ``sched.h_s``) / ``passive`` / ``p`` override the kernel
-    inputs (the generator's forms)."""
+def _run(leg: LegParams, sched: Schedule, effect_sets: list[EffectSet], cols: np.ndarray, *,
+         gains: np.ndarray | None = None, delay_steps: np.ndarray | None = None, passive: np.ndarray | None = None,
+         p: np.ndarray | None = None, terms: np.ndarray | None = None) -> tuple[np.ndarray, list[KernelInputs]]:
+    """The kernel's columns ``cols`` at the recording's samples, shape (B, n, cols.size), and each set's inputs."""
     n_b = len(effect_sets)
     inputs = [kernel_inputs(leg, eff) for eff in effect_sets]
     ps, extra = _kernel_arrays(leg, inputs)
     if p is not None:
         ps = np.atleast_2d(p).copy()
     if passive is not None:
-        extra[:, PASSIVE:] = 0.0
+        extra[:, PASSIVE: PASSIVE + PASSIVE_LEN] = 0.0
         given = np.atleast_2d(passive).astype(float)
         extra[:, PASSIVE: PASSIVE + given.shape[1]] = given
+    if terms is not None:
+        given = np.atleast_2d(terms).astype(float)
+        extra[:, TERMS: TERMS + given.shape[1]] = given
     if delay_steps is not None:
         extra[:, DELAY_Q_S] = extra[:, DELAY_H_S] = np.asarray(delay_steps, float) * sched.h_s
     g = None
@@ -96,10 +97,21 @@ def simulate_effects(leg: LegParams, sched: Schedule, effect_sets: list[EffectSe
         g = np.ones((n_b, sched.pw_q_pulses_us.size, 2))
         g[:, :, 0] = np.atleast_2d(gains)
     grid = sched.grid
-    out = np.empty((n_b, sched.t_s.size, 2))
+    out = np.empty((n_b, sched.t_s.size, cols.size))
     pw_q, pw_h = (np.tile(pw, (n_b, 1)) for pw in (sched.pw_q_pulses_us, sched.pw_h_pulses_us))
     rk4_batch(np.tile(initial_state(leg).x, (n_b, 1)), np.full((n_b, 2), -1.0), np.zeros((n_b, 2)), grid.t_s,
-              grid.h_s, grid.pulse_t_s, pw_q, pw_h, ps, g, extra, grid.rec_at, RECORDED, out)
+              grid.h_s, grid.pulse_t_s, pw_q, pw_h, ps, g, extra, grid.rec_at, cols, out)
+    return out, inputs
+
+
+def simulate_effects(leg: LegParams, sched: Schedule, effect_sets: list[EffectSet], **overrides) -> tuple[
+        np.ndarray, np.ndarray]:
+    """Knee angle (deg) and quadriceps fitness mu_q at the recording's samples, shape (B, n), one row per
+    effect set, from the simulator's kernel (``fes_gym.kernels``). ``overrides``: ``gains`` (quadriceps, per
+    pulse) / ``delay_steps`` (both muscles, in steps of ``sched.h_s``) / ``passive`` / ``p`` override the kernel
+    inputs (the generator's forms); ``terms`` (B, <= N_TERMS x TERM_LEN) adds joint torque terms
+    (``fes_gym.model.terms``)."""
+    out, inputs = _run(leg, sched, effect_sets, RECORDED, **overrides)
     theta = np.degrees(out[:, :, 0])
     for b, k in enumerate(inputs):
         if k.delay_s:
@@ -107,6 +119,19 @@ def simulate_effects(leg: LegParams, sched: Schedule, effect_sets: list[EffectSe
         for sensor in k.sensor_deg:
             theta[b] += sensor(sched.t_s)
     return theta, out[:, :, 1]
+
+
+JOINT_COLUMNS = np.array([THETA, OMEGA, FC_Q, FC_H])
+
+
+def joint_states(leg: LegParams, sched: Schedule, effects: EffectSet) -> tuple[np.ndarray, KernelInputs]:
+    """The model's knee angle (rad), velocity (rad/s) and both muscles' forces Fc (N) at the samples, shape
+    (n, 4), shifted as a whole by the set's delay if any (what the sensor adds left out), and its inputs."""
+    out, inputs = _run(leg, sched, [effects], JOINT_COLUMNS)
+    states = out[0]
+    if inputs[0].delay_s:
+        states = np.column_stack([delayed(sched.t_s, c, inputs[0].delay_s) for c in states.T])
+    return states, inputs[0]
 
 
 def delayed(t_s: np.ndarray, theta_deg: np.ndarray, delay_s: float) -> np.ndarray:

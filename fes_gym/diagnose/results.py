@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from fes_gym.diagnose.signals import NoiseFloor
+
+if TYPE_CHECKING:
+    from fes_gym.diagnose.discover import Discovered
 
 EffectSet = dict[str, dict[str, float]]  # effect name -> its parameters, e.g. {"fatigue": {"curvature": 1.4, ...}}
 
@@ -82,6 +86,7 @@ class Diagnosis:
     effects: list[FoundEffect]
     unexplained: bool
     heldout_fraction: float
+    discovered: Discovered | None = None  # the missing torque's terms, when ``unexplained``
     ambiguous_with: list[str] = field(default_factory=list)
     signature: dict = field(default_factory=dict)
     signature_text: str = ""
@@ -109,6 +114,7 @@ class Diagnosis:
             "candidates": [c.to_json() for c in self.candidates],
             "effects": [e.to_json() for e in self.effects],
             "unexplained": self.unexplained,
+            **({"discovered": self.discovered.to_json()} if self.discovered else {}),
             "ambiguous_with": self.ambiguous_with,
             "signature": {"text": self.signature_text, **self.signature},
             "residual_windows": self.residual_windows,
