@@ -22,9 +22,10 @@ import numpy as np
 
 from fes_gym.cli import ArgumentParser, Outputs, int_in, run
 from fes_gym.diagnose.core import diagnose
+from fes_gym.diagnose.discover import term_label
 from fes_gym.diagnose.effects import CANDIDATES
 from fes_gym.diagnose.figures import benchmark_figure
-from fes_gym.diagnose.generator import FORMS, draw_effect, make_case, write_case
+from fes_gym.diagnose.generator import FORMS, UNMODELLED, draw_effect, draw_unmodelled, make_case, write_case
 from fes_gym.io import read_protocol
 from fes_gym.subjects import SUBJECTS, load_subject
 
@@ -44,7 +45,8 @@ def plan(quick: bool = False, seed_base: int = 1000) -> list[dict]:
     """The case list: effect(s), form(s), leg, duration, seed. Part 0 (its seeds fixed since it was first
     drawn): 5 cases of each part-0 effect, 6 without effect, 8 pairs. Part 1 (the measurement layer,
     joint damping, the hamstrings): 5 cases of each part-1 effect in turn through its forms, then a
-    nominal leg through coloured or quantised sensor noise (``SENSOR_NOISE``)."""
+    nominal leg through coloured or quantised sensor noise (``SENSOR_NOISE``). Part 2: 5 cases of each
+    torque outside the vocabulary (``generator.UNMODELLED``)."""
     cases = _part0()
     for i, (name, effect) in enumerate((n, e) for n, e in CANDIDATES.items() if e.benchmark_part == 1):
         for k in range(5):
@@ -52,6 +54,10 @@ def plan(quick: bool = False, seed_base: int = 1000) -> list[dict]:
                           "duration_s": 30.0 if k == 2 else 90.0, "part": 1, "hamstrings": effect.needs_hamstrings})
     for k, sensor in enumerate(SENSOR_NOISE):
         cases.append({"effects": [], "leg": SUBJECTS[k % 5], "duration_s": 90.0, "part": 1, "sensor": sensor})
+    for i, kind in enumerate(UNMODELLED):  # part 2: a torque outside the vocabulary, 5 cases of each
+        for k in range(5):
+            cases.append({"effects": [], "unmodelled": kind, "leg": SUBJECTS[(i + k) % 5], "duration_s": 90.0,
+                          "part": 2})
     for n, c in enumerate(cases):
         c["seed"] = seed_base + n
         # the measurement chain varies too: every 4th recording filtered causally, every 7th unfiltered;
@@ -91,8 +97,9 @@ def run_case(spec: dict, work: Path) -> dict:
     rng = np.random.default_rng(spec["seed"])
     leg = load_subject(spec["leg"])
     effects = [draw_effect(rng, e, f) for e, f in spec["effects"]]
+    unmodelled = [draw_unmodelled(rng, spec["unmodelled"])] if spec.get("unmodelled") else []
     case = make_case(rng, leg, effects, spec["duration_s"], filter_kind=spec["filter"], hamstrings=spec["hamstrings"],
-                     **spec.get("sensor", {}))
+                     unmodelled=unmodelled, **spec.get("sensor", {}))
     csv = work / f"case_{spec['seed']}.csv"
     write_case(case, csv, work / "truth" / f"case_{spec['seed']}.json")
     rec = read_protocol(csv)  # the diagnosis sees the file only
@@ -125,6 +132,7 @@ def run_case(spec: dict, work: Path) -> dict:
         "fit": dj["fit"], "true_noise_rms_deg": noise_rms, "elapsed_s": elapsed,
         "window_coverage": float(inside[acts].mean()) if acts.any() else None,
         "window_precision": float((gap[inside] > noise_rms).mean()) if inside.any() else None,
+        **({"unmodelled": truth["unmodelled"], "discovered": dj.get("discovered")} if unmodelled else {}),
     }
 
 
@@ -154,8 +162,36 @@ def _share(name: str, hits: list[bool], target: float | None, target_text: str) 
 
 def findings(rows: list[dict]) -> list[Finding]:
     """The benchmark's summary, judged against its targets: part 0 as first drawn, then part 1."""
-    part = [[r for r in rows if r.get("part", 0) == k] for k in (0, 1)]
-    return _findings0(part[0]) + _findings1(part[1])
+    part = [[r for r in rows if r.get("part", 0) == k] for k in (0, 1, 2)]
+    return _findings0(part[0]) + _findings1(part[1]) + _findings2(part[2])
+
+
+def _discovered_ratio(r: dict) -> float:
+    """The discovered model's held-out NRMSD over the noise floor there (inf when nothing was discovered)."""
+    d = r.get("discovered")
+    return d["heldout_nrmsd_pct"] / r["fit"]["heldout_noise_floor_nrmsd_pct"] if d else float("inf")
+
+
+def _findings2(rows: list[dict]) -> list[Finding]:
+    """Torques outside the vocabulary: flagged, and their form discovered."""
+    if not rows:
+        return []
+    t90 = [r["discovered"]["elapsed_s"] for r in rows if r.get("discovered") and r["duration_s"] == 90.0]
+    ratio = np.array([_discovered_ratio(r) for r in rows])
+    return [
+        _share("part 2: a torque outside the vocabulary flagged unexplained", [r["unexplained"] for r in rows], 1.0,
+               "all"),
+        _share("part 2: discovered model's held-out NRMSD within 1.5x the noise floor", list(ratio <= 1.5), 0.8,
+               ">= 80 %"),
+        _share("part 2: the right kind of term (velocity, angle, friction, activation) first",
+               [bool(r.get("discovered")) and r["discovered"]["kinds"][0] == r["unmodelled"][0]["term_kind"]
+                for r in rows], 0.8, ">= 80 %"),
+        Finding("part 2: discovered held-out NRMSD / noise floor: median, max",
+                f"{np.median(ratio):.2f}, {np.max(ratio):.2f}"),
+        Finding("part 2: CPU time the discovery adds per 90 s recording: median, max",
+                f"{np.median(t90):.1f} s, {np.max(t90):.1f} s" if t90 else "none", "<= 15 s",
+                bool(t90) and max(t90) <= 15.0),
+    ]
 
 
 def _findings1(rows: list[dict]) -> list[Finding]:
@@ -183,6 +219,8 @@ def _findings1(rows: list[dict]) -> list[Finding]:
 
 def _findings0(rows: list[dict]) -> list[Finding]:
     """The part first drawn: single effects, none, pairs, sizes, fit, windows, time."""
+    if not rows:
+        return []
     single = [r for r in rows if len(r["truth"]) == 1 and r["truth"][0] != "none"]
     none = [r for r in rows if r["truth"] == ["none"]]
     pairs = [r for r in rows if len(r["truth"]) == 2]
@@ -238,6 +276,25 @@ def _case_line(r: dict, short: dict[str, str]) -> str:
             f"{f['heldout_noise_floor_nrmsd_pct']:.2f} | {sz} | {cov_s} | {r['elapsed_s']:.1f} |")
 
 
+def _discovered_lines(rows: list[dict]) -> list[str]:
+    """Part 2's table: each torque outside the vocabulary, the form discovered, and how it predicts."""
+    if not rows:
+        return []
+    lines = ["", "## Torques outside the vocabulary: truth and discovered form", "",
+             "| seed | leg | truth (N m, toward flexion) | discovered | on effects | held-out NRMSD vocabulary -> "
+             "discovered (%) | noise floor (%) | discovery CPU (s) |", "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        truth = " ".join(f"{u['coefficient']:+.3g} * {term_label(u['form'], u['parameter'])}" for u in r["unmodelled"])
+        d = r.get("discovered")
+        found = d["formula"].removeprefix("tau_nm = ") if d else "nothing"
+        on = (", ".join(d["with_effects"]) or "none") if d else ""
+        after = f"{d['heldout_nrmsd_pct']:.2f}" if d else "-"
+        lines.append(f"| {r['seed']} | {r['leg']} | {r['unmodelled'][0]['kind']}: {truth} | {found} | {on} | "
+                     f"{r['fit']['heldout_corrected_nrmsd_pct']:.2f} -> {after} | "
+                     f"{r['fit']['heldout_noise_floor_nrmsd_pct']:.2f} | {d['elapsed_s'] if d else 0:.1f} |")
+    return lines
+
+
 def markdown(rows: list[dict], found: list[Finding], command: str, figure: str = "") -> str:
     """The benchmark's page, rendered from its rows and findings."""
     labels = ["none", *CANDIDATES]
@@ -264,7 +321,7 @@ def markdown(rows: list[dict], found: list[Finding], command: str, figure: str =
         "| truth \\ answer | " + " | ".join(short[x] for x in labels) + " |",
         "|---|" + "---|" * len(labels),
     ]
-    singles = [r for r in rows if len(r["truth"]) == 1]
+    singles = [r for r in rows if len(r["truth"]) == 1 and not r.get("unmodelled")]
     for t in labels:
         rs = [r for r in singles if r["truth"][0] == t]
         lines.append(f"| {short[t]} | " + " | ".join(str(sum(r["effect"] == a for r in rs)) for a in labels) + " |")
@@ -273,6 +330,7 @@ def markdown(rows: list[dict], found: list[Finding], command: str, figure: str =
               "nominal -> corrected held-out NRMSD (%) | noise floor (%) | sizes true -> fitted | windows cover | "
               "time (s) |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     lines += [_case_line(r, short) for r in rows]
+    lines += _discovered_lines([r for r in rows if r.get("unmodelled")])
     lines += ["", "## Recovered vs true sizes", "", "| effect | form | unit | true | fitted | error |",
               "|---|---|---|---|---|---|"]
     for s in sorted((s for r in rows for s in r["sizes"]), key=lambda s: s["effect"]):
@@ -286,26 +344,34 @@ def _main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="every 6th case only")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--seed-base", type=int_in(0), default=1000, help="seed of the first case (others follow)")
+    ap.add_argument("--part", type=int, choices=(0, 1, 2), help="only this part's cases (seeds as in the whole)")
     args = ap.parse_args(argv)
     # each draw keeps its own files: benchmark.* for the default seed base, benchmark_seed<N>.* for others
     stem = "benchmark" if args.seed_base == 1000 else f"benchmark_seed{args.seed_base}"
-    stem += "_quick" if args.quick else ""
+    stem += ("_quick" if args.quick else "") + (f"_part{args.part}" if args.part is not None else "")
+    specs = [c for c in plan(args.quick, args.seed_base) if args.part in (None, c.get("part", 0))]
+    figured = any(not c.get("unmodelled") for c in specs)  # the figure: the vocabulary's confusion matrix and sizes
     with Outputs() as outputs:
         outputs.folder(args.out, "--out")
-        paths = {ext: outputs.file(args.out / f"{stem}.{ext}", "--out") for ext in ("json", "png", "md")}
+        exts = ("json", "png", "md") if figured else ("json", "md")
+        paths = {ext: outputs.file(args.out / f"{stem}.{ext}", "--out") for ext in exts}
         numba.set_num_threads(1)  # the target is per core
         rows = []
         with tempfile.TemporaryDirectory() as tmp:
-            for spec in plan(args.quick, args.seed_base):
+            for spec in specs:
                 row = run_case(spec, Path(tmp))
                 rows.append(row)
                 print(f"{row['seed']} {row['leg']} {row['truth']} -> {row['found']} unexplained={row['unexplained']} "
                       f"{row['elapsed_s']:.1f}s", flush=True)
         paths["json"].write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
         command = "python -m fes_gym.diagnose.benchmark" + (" --quick" if args.quick else "") + (
-            f" --seed-base {args.seed_base}" if args.seed_base != 1000 else "")
-        benchmark_figure(rows, ["none", *CANDIDATES], SIZE_UNIT, paths["png"])
-        paths["md"].write_text(markdown(rows, findings(rows), command, f"{stem}.png"), encoding="utf-8")
+            f" --seed-base {args.seed_base}" if args.seed_base != 1000 else "") + (
+            f" --part {args.part}" if args.part is not None else "")
+        if figured:
+            benchmark_figure([r for r in rows if not r.get("unmodelled")], ["none", *CANDIDATES], SIZE_UNIT,
+                             paths["png"])
+        figure = f"{stem}.png" if figured else ""
+        paths["md"].write_text(markdown(rows, findings(rows), command, figure), encoding="utf-8")
     print(f"wrote {args.out / (stem + '.md')}")
     return 0
 

@@ -20,6 +20,7 @@ the noise is white and the form right.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -92,6 +93,7 @@ class Discovered:
     heldout_nrmsd_pct: float
     theta_deg: np.ndarray
     with_effects: list[str]  # the vocabulary's effects (as fitted) the terms are added to
+    elapsed_s: float = 0.0  # CPU time of the discovery
 
     @property
     def kinds(self) -> list[str]:
@@ -111,7 +113,7 @@ class Discovered:
                 "coefficients": {term_label(f, q): [round(float(c), 4), round(float(lo), 4), round(float(hi), 4)]
                                  for (f, q, _), c, (lo, hi) in zip(self.terms, self.coefficients, self.ci95)},
                 "kinds": self.kinds, "with_effects": self.with_effects, "fit_nrmsd_pct": self.fit_nrmsd_pct,
-                "heldout_nrmsd_pct": self.heldout_nrmsd_pct}
+                "heldout_nrmsd_pct": self.heldout_nrmsd_pct, "elapsed_s": round(self.elapsed_s, 2)}
 
 
 def stlsq(a: np.ndarray, y: np.ndarray, threshold: float) -> np.ndarray:
@@ -284,12 +286,13 @@ def discover(prob: Problem, bases: list[Fit], nrmsd_parts) -> Discovered | None:
     an effect chosen only to make up for the missing torque is then dropped), the best by BIC; with the base
     it was found on (``with_effects``). None when no support beats its base. ``nrmsd_parts(theta_deg)`` gives
     (fitted, held-out) NRMSD (%)."""
+    t0 = time.process_time()
     found = [(r, base) for base in bases if (r := _best_terms(prob, base))]
     if not found:
         return None
     (_, terms, coef, ci), base = min(found, key=lambda x: x[0][0])
     theta = _angles(prob, base, prob.sched_all, [([(f, q) for f, q, _ in terms], coef)])[0]
-    return Discovered(terms, coef, ci, *nrmsd_parts(theta), theta, list(base.effects))
+    return Discovered(terms, coef, ci, *nrmsd_parts(theta), theta, list(base.effects), time.process_time() - t0)
 
 
 def term_words(form: float, param: float, coef: float) -> str:
