@@ -3,13 +3,16 @@ vocabulary are flagged unexplained, and the torque's form is found, sized and pr
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
 from fes_gym import load_subject
 from fes_gym.diagnose import core
 from fes_gym.diagnose.discover import stlsq
-from fes_gym.diagnose.generator import draw_unmodelled, make_case
+from fes_gym.diagnose.__main__ import main
+from fes_gym.diagnose.generator import draw_unmodelled, make_case, write_case
 
 
 def test_stlsq_keeps_the_terms_that_make_the_signal_and_sizes_them():
@@ -40,3 +43,14 @@ def test_torque_outside_the_vocabulary_is_discovered_with_the_right_term(kind, s
     assert out["heldout_nrmsd_pct"] <= 1.5 * d.fit["heldout_noise_floor_nrmsd_pct"]
     assert out["heldout_nrmsd_pct"] < 0.5 * d.fit["heldout_corrected_nrmsd_pct"]
     assert "that no effect of the vocabulary describes" in d.explanation
+
+
+def test_cli_reports_the_discovered_torque(tmp_path):
+    rng = np.random.default_rng(5)
+    case = make_case(rng, load_subject("S7L"), [], 30.0, unmodelled=[draw_unmodelled(rng, "activation_damping")])
+    write_case(case, tmp_path / "rec.csv", tmp_path / "truth.json")
+    assert main([str(tmp_path / "rec.csv"), "--subject", "S7L", "--out", str(tmp_path / "out")]) == 0
+    out = json.loads((tmp_path / "out" / "diagnosis.json").read_text())
+    assert out["unexplained"] and out["discovered"]["kinds"][0] == "activation"
+    assert set(out["discovered"]) >= {"terms", "formula", "coefficients", "fit_nrmsd_pct", "heldout_nrmsd_pct"}
+    assert "a * omega" in (tmp_path / "out" / "diagnosis.md").read_text()

@@ -30,6 +30,17 @@ def paragraph(d: Diagnosis) -> str:
             f"{len(d.windows)} window(s) above the noise; unexplained structure: {'yes' if d.unexplained else 'no'}.")
 
 
+def _discovered_lines(d: Diagnosis) -> list[str]:
+    """The discovered torque (SPEC §6 ``discovered``): its formula, coefficients and how it predicts."""
+    if d.discovered is None:
+        return []
+    j = d.discovered.to_json()
+    return ["", f"Discovered missing torque (N m, positive toward flexion): `{j['formula']}`, added to "
+            f"{' + '.join(j['with_effects']) or 'the nominal model'}; NRMSD {j['fit_nrmsd_pct']:.3f} % fitted, "
+            f"{j['heldout_nrmsd_pct']:.3f} % held out.", "", "| term | coefficient | 95 % interval |", "|---|---|---|",
+            *[f"| `{k}` | {v:.4g} | {lo:.4g} .. {hi:.4g} |" for k, (v, lo, hi) in j["coefficients"].items()]]
+
+
 def markdown(d: Diagnosis, recording: str) -> str:
     f = d.fit
     lines = [
@@ -55,6 +66,7 @@ def markdown(d: Diagnosis, recording: str) -> str:
         f"{f['noise_floor_nrmsd_pct']:.3f} |",
         f"| held-out part | {f['heldout_nominal_nrmsd_pct']:.3f} | {f['heldout_corrected_nrmsd_pct']:.3f} | "
         f"{f['heldout_noise_floor_nrmsd_pct']:.3f} |",
+        *_discovered_lines(d),
         "",
         "## Effects found", "",
         "| effect | explained (% of mismatch) | parameters |", "|---|---|---|",
