@@ -48,7 +48,7 @@ from fes_gym.model.terms import (
 
 SMOOTH_S = 0.11  # Savitzky-Golay window (cubic): passes the knee's swing (< 3 Hz), not the noise above 10 Hz
 THRESHOLDS_RAD_S = (0.25, 0.5, 1.0, 1.5, 2.0, 3.0)  # the one-sided velocity terms' v0
-STOPS_DEG = (5.0, 10.0, 15.0, 20.0, 30.0)  # the end-stop terms' limits
+STOPS_DEG = (5.0, 10.0, 15.0, 20.0, 30.0, 45.0, 60.0)  # the end-stop terms' limits (deg from full extension)
 COULOMB_RAD_S = 0.05  # the sign of velocity smoothed over this speed
 STOP_EXP_RAD = 0.1  # the exponential stiffening's width toward full extension
 # the library: (form, parameter, kind); kind is what the benchmark checks the truth against
@@ -60,7 +60,7 @@ LIBRARY = ([(TERM_ANGLE, 0.0, "angle"), (TERM_VELOCITY, 0.0, "velocity")]
            + [(TERM_EXTENSION_EXP, STOP_EXP_RAD, "angle"), (TERM_ACT_ANGLE, 0.0, "activation"),
               (TERM_ACT_VELOCITY, 0.0, "activation")])
 # forms whose parameter the refit frees, within these bounds: a threshold or smoothing (rad/s), a limit (rad)
-FREE_PARAMETER = {TERM_EXTENSION_ABOVE: (0.0, 5.0), TERM_FLEXION_ABOVE: (0.0, 5.0), TERM_EXTENSION_STOP: (0.0, 0.8),
+FREE_PARAMETER = {TERM_EXTENSION_ABOVE: (0.0, 5.0), TERM_FLEXION_ABOVE: (0.0, 5.0), TERM_EXTENSION_STOP: (0.0, 1.3),
                   TERM_COULOMB: (0.005, 0.5)}
 STLSQ_PATH = np.geomspace(0.01, 0.5, 12)  # thresholds on standardised coefficients (share of the torque's std)
 STLSQ_ITER = 10
