@@ -10,8 +10,8 @@ import pytest
 
 from fes_gym import load_subject
 from fes_gym.diagnose import core
-from fes_gym.diagnose.discover import stlsq
 from fes_gym.diagnose.__main__ import main
+from fes_gym.diagnose.discover import stlsq
 from fes_gym.diagnose.generator import draw_unmodelled, make_case, write_case
 
 

@@ -252,14 +252,7 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     filter_kind, filter_misfit = sensor_filter(r0, fs, leg.frequency_hz)
     prob = Problem(leg, t, pw_q, pw_h, meas, noise, filter_kind)
 
-    fits: dict[tuple[str, ...], Fit] = {(): prob.finish((), {})}
-    for e in prob.candidates:
-        fits[(e,)] = fit_effects(prob, (e,))
-    singles = sorted(prob.candidates, key=lambda e: fits[(e,)].score)
-    chosen = _select(prob, fits, singles, noise.rms_deg)
-    colour = slow_noise_ratio(t, meas - fits[(singles[0],)].theta_deg, pw_q, pw_h, noise)
-    if colour > COLOURED_RATIO and _physics(chosen):
-        chosen = _against_slow_noise(prob, fits, chosen, colour**2, noise.rms_deg)
+    fits, singles, chosen, colour = _choose(prob, t, meas, pw_q, pw_h, noise)
     coloured = colour > COLOURED_RATIO and not _physics(chosen)  # the slow residual is the sensor's noise
     final = fits[chosen]
     ssr = {k: f.ssr_deg2 for k, f in fits.items()}
@@ -284,14 +277,9 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     explanation = (explain(ranked, final, leg, sig_text, unexplained, res_sig, remaining)
                    + discovered_words(found_terms, _parts(final.theta_deg, meas, prob.n_fit))
                    + _caveats(chosen, ranked, ambiguous, prob, final) + pre_words)
-    if coloured:
-        explanation += (f" The rests hold {colour:.1f}x the slow residual that white sensor noise leaves: the sensor's "
-                        "noise is coloured (low-frequency), and a model is judged against it.")
-    r_base = meas - fits[()].theta_deg  # the nominal model seen through the sensor (its lag, if any)
     top_us = _recorded_max_us(leg, pw_q, pw_h) if recorded_pw else None
-    if top_us is not None:
-        explanation += (f" Its PW reaches {top_us:g} us, above the {leg.pw_max_us:g} us safety limit: taken as "
-                        "recorded (what another stimulator delivered).")
+    explanation += _measurement_notes(colour if coloured else None, top_us, leg)
+    r_base = meas - fits[()].theta_deg  # the nominal model seen through the sensor (its lag, if any)
     return Diagnosis(
         subject=leg.name, effect=effects[0].effect, explanation=explanation,
         windows=windows(t, r_base, noise), parameters=effects[0].parameters,
@@ -304,6 +292,32 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
         n_fit=prob.n_fit, fcm=leg.fcm, elapsed_s=time.perf_counter() - t0,
         pw_recorded_max_us=top_us,
     )
+
+
+def _choose(prob: Problem, t: np.ndarray, meas: np.ndarray, pw_q: np.ndarray, pw_h: np.ndarray, noise):
+    """Fit every single effect, choose the answer, and judge it again against the sensor's slow noise when the
+    rests show coloured noise. Returns (fits, singles best first, chosen effects, slow-noise ratio)."""
+    fits: dict[tuple[str, ...], Fit] = {(): prob.finish((), {})}
+    for e in prob.candidates:
+        fits[(e,)] = fit_effects(prob, (e,))
+    singles = sorted(prob.candidates, key=lambda e: fits[(e,)].score)
+    chosen = _select(prob, fits, singles, noise.rms_deg)
+    colour = slow_noise_ratio(t, meas - fits[(singles[0],)].theta_deg, pw_q, pw_h, noise)
+    if colour > COLOURED_RATIO and _physics(chosen):
+        chosen = _against_slow_noise(prob, fits, chosen, colour**2, noise.rms_deg)
+    return fits, singles, chosen, colour
+
+
+def _measurement_notes(coloured_ratio: float | None, recorded_top_us: float | None, leg: LegParams) -> str:
+    """Sentences on how the recording was read: coloured sensor noise, PW taken as recorded."""
+    text = ""
+    if coloured_ratio is not None:
+        text += (f" The rests hold {coloured_ratio:.1f}x the slow residual that white sensor noise leaves: the "
+                 "sensor's noise is coloured (low-frequency), and a model is judged against it.")
+    if recorded_top_us is not None:
+        text += (f" Its PW reaches {recorded_top_us:g} us, above the {leg.pw_max_us:g} us safety limit: taken as "
+                 "recorded (what another stimulator delivered).")
+    return text
 
 
 def _recorded_max_us(leg: LegParams, pw_q: np.ndarray, pw_h: np.ndarray) -> float | None:

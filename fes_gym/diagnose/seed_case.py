@@ -36,10 +36,9 @@ def repetitive_protocol(pw_hold_us: float = 330.0) -> np.ndarray:
     return np.round(np.where(t < 24.0, pw, 0.0))
 
 
-def main() -> int:
-    numba.set_num_threads(1)
+def _updated_legs(pw: np.ndarray) -> list[tuple]:
+    """Each leg's validation-day (updated) recording diagnosed against its first-identified model."""
     rows = []
-    pw = repetitive_protocol()
     for k, name in enumerate(SUBJECTS):
         first = load_subject(name, "first")
         updated = load_subject(name, "updated")
@@ -49,6 +48,13 @@ def main() -> int:
         shift = next((e.parameters for e in d.effects if e.effect == "force_capacity_shift"), None)
         fcm = shift["fcm_n"] if shift else first.quadriceps.fcm_n
         rows.append((name, first.quadriceps.fcm_n, updated.quadriceps.fcm_n, d, fcm))
+    return rows
+
+
+def main() -> int:
+    numba.set_num_threads(1)
+    pw = repetitive_protocol()
+    rows = _updated_legs(pw)
     # subject 9 right: the session shift and then fatigue at the end (Sect. 4)
     first = load_subject("S9R", "first")
     updated = load_subject("S9R", "updated")
