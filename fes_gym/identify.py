@@ -44,7 +44,7 @@ from fes_gym.criteria import nrmsd
 from fes_gym.io import Protocol, read_protocol
 from fes_gym.model import PW_SAFETY_LIMIT_US, LegParams
 from fes_gym.simulator import simulate
-from fes_gym.subjects import check_leg_name, load_subject
+from fes_gym.subjects import SUBJECTS, check_leg_name, load_subject
 
 MUSCLES = ("quadriceps", "hamstrings")
 GAPS_KEY = "angle_gaps_s"  # recording metadata: spans without a measured angle
@@ -700,7 +700,7 @@ def main(argv=None) -> int:
                             description="Fit a leg to recordings (SPEC 5 CSV with knee_angle_deg) by least squares "
                                         "on the fast simulator; write the leg file and identify.json (SPEC 7).")
     parser.add_argument("recordings", nargs="+", help="SPEC 5 recordings (PW up to 1000 us taken as recorded)")
-    parser.add_argument("--template", default="S6L", help="leg to start from (S6L S7L S9R S9L S10R or a .toml file)")
+    parser.add_argument("--template", default="S6L", help=f"leg to start from ({', '.join(SUBJECTS)} or a .toml file)")
     parser.add_argument("--out", required=True, help="leg file to write (.toml)")
     parser.add_argument("--name", help="the identified leg's name (default: the --out file's stem)")
     parser.add_argument("--report", help="folder for identify.json and a figure per recording (default: "

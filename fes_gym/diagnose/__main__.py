@@ -8,7 +8,7 @@ from pathlib import Path
 
 from fes_gym.cli import ArgumentParser, Outputs, fcm_arg, run
 from fes_gym.io import ProtocolError, read_protocol
-from fes_gym.subjects import load_subject
+from fes_gym.subjects import SUBJECTS, load_subject
 
 PROG = "python -m fes_gym.diagnose"
 MAX_SAMPLE_INTERVAL_S = 0.05  # the noise-spectrum and residual filters need the angle at 20 Hz or faster
@@ -18,7 +18,7 @@ def _parser() -> ArgumentParser:
     ap = ArgumentParser(prog=PROG,
                         description="Locate and name the physics a recording shows beyond the nominal model (SPEC 6).")
     ap.add_argument("recording", help="SPEC 5 CSV with knee_angle_deg")
-    ap.add_argument("--subject", help="leg name (S6L, S7L, S9R, S9L, S10R) or .toml file; default: the file's "
+    ap.add_argument("--subject", help=f"leg name ({', '.join(SUBJECTS)}) or .toml file; default: the file's "
                     "'# subject:' line, else S6L")
     ap.add_argument("--fcm", type=fcm_arg, help="quadriceps Fcm of the model: first (default, or the file's "
                     "'# fcm:' line), updated, or N")
