@@ -37,7 +37,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -98,11 +98,8 @@ class Model:
     def for_diagnosis(self, rec: ema.EmaRecording, capacity: float):
         """What ``diagnose`` takes so that its nominal model is this one (``model_angle``): the leg at the
         recording's currents, each muscle's PW delayed by what its delay has beyond the shared one, and the
-        measured angle with the sensor offset taken off and moved earlier by the shared delay.
-
-        ``diagnose`` checks PW against the leg's safety limit; it only replays a recording here, whose PW may
-        reach 1000 us (SPEC 1), so the copy it gets has that limit raised to the recording's largest PW
-        (the copy never leaves this function's caller, nothing is delivered or written with it)."""
+        measured angle with the sensor offset taken off and moved earlier by the shared delay. The PW is a
+        recording's (up to 1000 us, SPEC §1): ``diagnose(..., recorded_pw=True)`` takes it as recorded."""
         v = self.values(capacity)
         exps = {m: v[f"{m}.current_exponent"] for m in MUSCLES}
         leg = leg_at_currents(leg_with(self.ident.leg, v), recording_currents(rec), self.ident.reference_current_ma,
@@ -112,7 +109,6 @@ class Model:
         pw_q = delayed_pw(rec.t_s, rec.pw_q_us, delays["quadriceps"] - common)
         pw_h = delayed_pw(rec.t_s, rec.pw_h_us, delays["hamstrings"] - common)
         measured = np.interp(rec.t_s + common, rec.t_s, rec.knee_angle_deg) - v["sensor_offset_deg"]
-        leg = replace(leg, pw_max_us=max(leg.pw_max_us, float(pw_q.max()), float(pw_h.max())))
         return leg, pw_q, pw_h, measured
 
 
@@ -234,7 +230,7 @@ def walk_trial(model: Model, rec: ema.EmaRecording, history: list[tuple[float, f
     peak = model.peak_recruitment(rec)
     refit = forecast if own_refit is None else own_refit
     leg, pw_q, pw_h, measured = model.for_diagnosis(rec, forecast)
-    diag = diagnose(leg, rec.t_s, pw_q, pw_h, measured)
+    diag = diagnose(leg, rec.t_s, pw_q, pw_h, measured, recorded_pw=True)
     effects = [e.to_json() for e in diag.effects]
     scores = {m: score(traces[m], rec) for m in MODELS}
     return TrialResult(
