@@ -19,7 +19,7 @@ from fes_gym.cli import IMAGE_SUFFIXES, ArgumentParser, Outputs, UsageError, add
 from fes_gym.io import Protocol, marked_recorded, metadata_flag, read_protocol, write_protocol
 from fes_gym.model import FREQUENCY_RANGE_HZ, LegParams
 from fes_gym.plotting import plot_simulation
-from fes_gym.simulator import check_physical, simulate
+from fes_gym.simulator import check_physical, pw_above_limit_us, simulate
 from fes_gym.subjects import load_subject
 
 
@@ -89,9 +89,10 @@ def _main(args: argparse.Namespace, out_tmp, plot_tmp) -> int:
     fatigue = args.fatigue if args.fatigue is not None else metadata_flag(args.protocol, meta, "fatigue")
     leg = _file_frequency(args.protocol, meta, load_subject(subject, fcm))
     proto = _read_input(args.protocol, leg, header)
-    recorded = max(proto.pw_q_us.max(), proto.pw_h_us.max()) > leg.pw_max_us
+    top_us = pw_above_limit_us(leg, proto.pw_q_us, proto.pw_h_us)
+    recorded = top_us is not None
     if recorded:
-        print(f"{args.protocol}: PW up to {max(proto.pw_q_us.max(), proto.pw_h_us.max()):g} us, above the "
+        print(f"{args.protocol}: PW up to {top_us:g} us, above the "
               f"{leg.pw_max_us:g} us safety limit, taken as recorded (a recording, not a pattern to deliver)",
               file=sys.stderr)
     res = simulate(leg, proto.t_s, proto.pw_q_us, proto.pw_h_us, fatigue=fatigue, method=args.method,

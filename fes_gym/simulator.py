@@ -184,6 +184,12 @@ def check_physical(res: SimResult, what: str) -> None:
                              f"the physical range [{low:g}, {high:g}] {unit}: check the leg's parameters")
 
 
+def pw_above_limit_us(leg: LegParams, pw_q_us: np.ndarray, pw_h_us: np.ndarray) -> float | None:
+    """A recording's largest PW when it exceeds the leg's PW_max (to be taken as recorded, SPEC §1), else None."""
+    top_us = float(max(np.max(pw_q_us, initial=0.0), np.max(pw_h_us, initial=0.0)))
+    return top_us if top_us > leg.pw_max_us else None
+
+
 def simulate(
     leg: LegParams,
     t_s,

@@ -38,7 +38,7 @@ from fes_gym.diagnose.signals import lowpass, noise_floor, sensor_filter, slow_n
 from fes_gym.diagnose.signature import describe_signature, signature
 from fes_gym.diagnose.words import explain, remaining_words
 from fes_gym.model import LegParams
-from fes_gym.simulator import simulate
+from fes_gym.simulator import pw_above_limit_us, simulate
 
 ACCEPT_GAIN = 60.0  # criterion gain (chi^2 units) a first effect needs over `none`
 PAIR_GAIN = 60.0  # ... and a second effect over the first
@@ -277,7 +277,7 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     explanation = (explain(ranked, final, leg, sig_text, unexplained, res_sig, remaining)
                    + discovered_words(found_terms, _parts(final.theta_deg, meas, prob.n_fit))
                    + _caveats(chosen, ranked, ambiguous, prob, final) + pre_words)
-    top_us = _recorded_max_us(leg, pw_q, pw_h) if recorded_pw else None
+    top_us = pw_above_limit_us(leg, pw_q, pw_h) if recorded_pw else None
     explanation += _measurement_notes(colour if coloured else None, top_us, leg)
     r_base = meas - fits[()].theta_deg  # the nominal model seen through the sensor (its lag, if any)
     return Diagnosis(
@@ -318,9 +318,3 @@ def _measurement_notes(coloured_ratio: float | None, recorded_top_us: float | No
         text += (f" Its PW reaches {recorded_top_us:g} us, above the {leg.pw_max_us:g} us safety limit: taken as "
                  "recorded (what another stimulator delivered).")
     return text
-
-
-def _recorded_max_us(leg: LegParams, pw_q: np.ndarray, pw_h: np.ndarray) -> float | None:
-    """The largest recorded PW when it exceeds the leg's PW_max (taken as recorded), else None."""
-    top = float(max(pw_q.max(initial=0.0), pw_h.max(initial=0.0)))
-    return top if top > leg.pw_max_us else None
