@@ -409,7 +409,8 @@ def _fit_round(prob: _Problem, start: dict[str, float]):
                          x_scale=1.0, xtol=1e-6, ftol=1e-8, gtol=1e-8, max_nfev=60)
 
 
-def _unpinned(ci: dict, values: dict, fixed: dict, corr: np.ndarray, free: list[str]) -> tuple[str, str] | None:
+def _unpinned(ci: dict, values: dict, template: dict, fixed: dict, corr: np.ndarray,
+              free: list[str]) -> tuple[str, str] | None:
     """The free parameter whose interval is widest against its value, when wider than it (else None), and
     why it is held, naming the parameter it trades off with most."""
     worst, worst_ratio = None, 1.0
@@ -426,8 +427,11 @@ def _unpinned(ci: dict, values: dict, fixed: dict, corr: np.ndarray, free: list[
     others = [j for j in range(len(free)) if j != k]
     partner = max(others, key=lambda j: abs(corr[k, j])) if others else None
     trade = f" (r = {corr[k, partner]:+.2f} with {free[partner]})" if partner is not None else ""
-    return worst, (f"95 % interval [{lo:.4g}, {hi:.4g}] is wider than the value {values[worst]:.4g}: the recordings "
-                   f"cannot pin it{trade}, so it is held at the template's value")
+    why = (f"95 % interval [{lo:.4g}, {hi:.4g}] is wider than the fitted value {values[worst]:.4g}: the recordings "
+           f"cannot pin it{trade}, so it is held at the template's value {template[worst]:.4g}")
+    if not lo <= template[worst] <= hi:
+        why += " (outside that interval: the recordings disagree with the template there, see the warnings)"
+    return worst, why
 
 
 def _check_recordings(recs: list[Protocol]) -> float:
@@ -533,7 +537,7 @@ def _fit(base, values, fixed, recs, reference_ma, progress, max_rounds) -> _Fit:
         history.append({"free": len(free), "nrmsd_pct": 100.0 * math.sqrt(2.0 * sol.cost / len(recs)), "held": ""})
         if progress:
             progress(f"round {rounds}: NRMSD {history[-1]['nrmsd_pct']:.2f} % after {prob.nfev} simulations")
-        bad = _unpinned(ci, values, fixed, corr, free)
+        bad = _unpinned(ci, values, template, fixed, corr, free)
         if bad is None or rounds == max_rounds:
             return _Fit(values, ci, corr, tau, free, sol, nfev, history)
         fixed[bad[0]] = bad[1]
