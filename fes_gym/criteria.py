@@ -1,6 +1,7 @@
 """The paper's criteria (Eqs. 15-17, 19) and the reference trajectories of SPEC 4, used everywhere.
 
-Integrals are trapezoidal over the sample grid; t_end is the span of that grid.
+Integrals are trapezoidal over the sample grid; t_end is the span of that grid. The criteria of one trajectory are
+floats; given rows of trajectories (..., n) on one grid t_s (n,), they are arrays, one value per row.
 """
 
 from __future__ import annotations
@@ -12,18 +13,23 @@ REPETITIVE_AMPLITUDE_DEG = {"S9R": 25.0}  # SPEC 4: S9R's first-identified quadr
 DEFAULT_REPETITIVE_AMPLITUDE_DEG = 40.0
 
 
-def _mean_over_time(t_s, values) -> float:
+def _scalar_or_rows(value):
+    """A float for one trajectory, the array of per-row values for several."""
+    return float(value) if np.ndim(value) == 0 else value
+
+
+def _mean_over_time(t_s, values):
     t = np.asarray(t_s, float)
-    return float(trapezoid(values, t) / (t[-1] - t[0]))
+    return _scalar_or_rows(trapezoid(values, t, axis=-1) / (t[-1] - t[0]))
 
 
-def e_art(t_s, tq_nm, th_nm, dtheta_rad_s) -> float:
+def e_art(t_s, tq_nm, th_nm, dtheta_rad_s) -> float | np.ndarray:
     """Eq. 15: mean |(Fh r2 - Fq r1) theta'| over the movement, in W (theta' in rad/s)."""
     power = np.abs((np.asarray(th_nm) - np.asarray(tq_nm)) * np.asarray(dtheta_rad_s))
     return _mean_over_time(t_s, power)
 
 
-def e_mus(t_s, alpha_q, alpha_h=None) -> float:
+def e_mus(t_s, alpha_q, alpha_h=None) -> float | np.ndarray:
     """Eq. 16: mean of alpha_q^2 + alpha_h^2 over the movement (dimensionless)."""
     a_q = np.asarray(alpha_q, float)
     a_h = np.zeros_like(a_q) if alpha_h is None else np.asarray(alpha_h, float)
@@ -41,7 +47,7 @@ def r_co(tq_nm, th_nm) -> np.ndarray:
     return out
 
 
-def mean_r_co(t_s, tq_nm, th_nm) -> float:
+def mean_r_co(t_s, tq_nm, th_nm) -> float | np.ndarray:
     """Time average of Eq. 17 over the movement."""
     return _mean_over_time(t_s, r_co(tq_nm, th_nm))
 
@@ -55,14 +61,14 @@ def torque_weighted_r_co(t_s, tq_nm, th_nm) -> float:
     return float(trapezoid(r_co(tq, th) * (tq + th), np.asarray(t_s, float)) / total) if total > 0 else 0.0
 
 
-def nrmsd(measured, reference) -> float:
+def nrmsd(measured, reference) -> float | np.ndarray:
     """Eq. 19: RMS error normalised by the range of the reference, in %."""
     m = np.asarray(measured, float)
     ref = np.asarray(reference, float)
-    span = abs(ref.max() - ref.min())
-    if span == 0:
+    span = np.abs(ref.max(axis=-1) - ref.min(axis=-1))
+    if np.any(span == 0):
         raise ValueError("NRMSD is undefined for a constant reference")
-    return float(np.sqrt(np.mean((m - ref) ** 2)) / span * 100.0)
+    return _scalar_or_rows(np.sqrt(np.mean((m - ref) ** 2, axis=-1)) / span * 100.0)
 
 
 def quintic(t_s, t_start_s: float, t_end_s: float, start_deg: float, end_deg: float) -> np.ndarray:

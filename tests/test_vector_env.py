@@ -101,7 +101,7 @@ def test_adversarial_actions_never_deliver_more_than_pw_max():
         assert info["pw_q_us"].max() <= 420.0 and info["pw_h_us"].max() <= 420.0
         assert np.all(info["pw_q_us"] <= env._pw_max + 1e-12) and info["clipped"].all()
     for key in ("pw_q_us", "pw_h_us"):
-        assert env._traj[key].max() <= 420.0
+        assert max(env.trajectory(b)[key].max() for b in range(4)) <= 420.0
     assert env._n_clipped.tolist() == [60] * 4
     with pytest.raises(ValueError, match="NaN"):
         native.step(np.full((4, 2), np.nan))

@@ -204,6 +204,7 @@ class KneeFESEnv(gym.Env):
         self._t_grid_s = np.arange(self.n_steps + 1 + self._preview_steps[-1]) * self.control_dt
         self._obs = np.zeros(n_obs, np.float32)
         self._lowest_cache: dict[tuple, float] = {}
+        self._reference_cache: dict[tuple, np.ndarray] = {}  # (rest deg, amplitude deg): a task's fixed reference
         self._renderer: LegRenderer | None = None
         self._use_leg(self.leg)
         self._alloc_trajectory()
@@ -213,7 +214,7 @@ class KneeFESEnv(gym.Env):
     def _use_leg(self, leg: LegParams) -> None:
         self.leg = leg
         self.pw_max_us = leg.pw_max_us
-        self._stepper = Stepper(leg, control_dt_s=self.control_dt, fatigue=self.fatigue)
+        self._stepper: Stepper | None = None  # built at reset: the vector env draws legs it never steps here
         self._fcm_q = leg.quadriceps.fcm_n
         self._fcm_h = leg.hamstrings.fcm_n
         self._kcm_q = leg.quadriceps.kcm_n_per_m
@@ -232,7 +233,9 @@ class KneeFESEnv(gym.Env):
         self._traj = {k: np.zeros(n) for k in TRAJECTORY_KEYS}
 
     # -- Gymnasium API -------------------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def draw_episode(self, seed: int | None = None) -> None:
+        """A reset's draws from ``np_random`` (seeded with ``seed`` if given), in order: the leg and its Fcm
+        (``randomize``), then the reference (``self.leg``, ``self._ref``); the vector env resets its rows with it."""
         super().reset(seed=seed)
         if self._randomize is not None:
             legs, margin, around = self._randomize
@@ -241,9 +244,24 @@ class KneeFESEnv(gym.Env):
             lo, hi = (1.0 - margin) * min(ends), (1.0 + margin) * max(ends)
             self._use_leg(base.with_fcm(float(self.np_random.uniform(lo, hi))))
         rest_deg = math.degrees(self.leg.theta0_rad)
-        lowest = self._lowest_deg() + refs.RANDOM_MARGIN_DEG if self.task == "random" else 0.0
-        self._ref = refs.reference_deg(self.task, self._t_grid_s, self.leg, rest_deg,
-                                       criteria.repetitive_amplitude_deg(self.leg.name), lowest, self.np_random)
+        amplitude_deg = criteria.repetitive_amplitude_deg(self.leg.name)
+        if self.task == "random":
+            lowest = self._lowest_deg() + refs.RANDOM_MARGIN_DEG
+            self._ref = refs.reference_deg(self.task, self._t_grid_s, self.leg, rest_deg, amplitude_deg, lowest,
+                                           self.np_random)
+            return
+        key = (rest_deg, amplitude_deg)  # all a fixed task's reference depends on: computed once per leg
+        if key not in self._reference_cache:
+            ref = refs.reference_deg(self.task, self._t_grid_s, self.leg, rest_deg, amplitude_deg, 0.0, self.np_random)
+            ref.flags.writeable = False  # shared by the episodes
+            self._reference_cache[key] = ref
+        self._ref = self._reference_cache[key]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        self.draw_episode(seed)
+        rest_deg = math.degrees(self.leg.theta0_rad)
+        if self._stepper is None:
+            self._stepper = Stepper(self.leg, control_dt_s=self.control_dt, fatigue=self.fatigue)
         self._stepper.reset()
         self._k = 0
         self._n_clipped = 0
@@ -376,29 +394,34 @@ class KneeFESEnv(gym.Env):
         return episode_metrics(self.trajectory(), self.task, self._n_clipped, self._return, self._terminated)
 
 
-def episode_metrics(tr: dict[str, np.ndarray], task: str, n_clipped: int, episode_return: float,
-                    terminated: bool) -> dict[str, float]:
+def episode_metrics(tr: dict[str, np.ndarray], task: str, n_clipped, episode_return, terminated) -> dict:
     """The paper's criteria over a trajectory on the control grid (``KneeFESEnv.trajectory``'s keys) from t = 0:
-    ``info["metrics"]`` of the single and the vector environment."""
+    ``info["metrics"]``, floats. Rows of trajectories of one length (arrays (rows, n), ``t_s`` (n,) shared, the
+    other arguments (rows,)) give an array per metric, one value per row: the vector env's episode ends."""
     t = tr["t_s"]
+    moved = t.size > 1
     out = {
-        "e_mus": criteria.e_mus(t, tr["alpha_q"], tr["alpha_h"]) if t.size > 1 else 0.0,
-        "e_art_w": (criteria.e_art(t, tr["tq_nm"], tr["th_nm"], np.radians(tr["dtheta_deg_s"]))
-                    if t.size > 1 else 0.0),
-        "mean_r_co": criteria.mean_r_co(t, tr["tq_nm"], tr["th_nm"]) if t.size > 1 else 0.0,
-        "max_pw_q_us": float(tr["pw_q_us"].max()),
-        "max_pw_h_us": float(tr["pw_h_us"].max()),
+        "e_mus": criteria.e_mus(t, tr["alpha_q"], tr["alpha_h"]) if moved else 0.0,
+        "e_art_w": criteria.e_art(t, tr["tq_nm"], tr["th_nm"], np.radians(tr["dtheta_deg_s"])) if moved else 0.0,
+        "mean_r_co": criteria.mean_r_co(t, tr["tq_nm"], tr["th_nm"]) if moved else 0.0,
+        "max_pw_q_us": tr["pw_q_us"].max(axis=-1),
+        "max_pw_h_us": tr["pw_h_us"].max(axis=-1),
         "n_clipped": n_clipped,
         "return": episode_return,
         "duration_s": float(t[-1]),
         "terminated": terminated,
-        "final_theta_deg": float(tr["theta_deg"][-1]),
-        "final_dtheta_deg_s": float(tr["dtheta_deg_s"][-1]),
+        "final_theta_deg": tr["theta_deg"][..., -1],
+        "final_dtheta_deg_s": tr["dtheta_deg_s"][..., -1],
     }
     # reach has no reference: its NRMSD is against the tracking task's quintic (same end state)
-    ref = tr["ref_deg"] if task != "reach" else criteria.quintic_reference(t)
-    out["nrmsd_pct"] = criteria.nrmsd(tr["theta_deg"], ref) if np.ptp(ref) > 0 else float("nan")
-    return out
+    theta = np.atleast_2d(tr["theta_deg"])
+    ref = np.broadcast_to(tr["ref_deg"] if task != "reach" else criteria.quintic_reference(t), theta.shape)
+    varies = np.ptp(ref, axis=-1) > 0  # NRMSD is undefined for a constant reference
+    nrmsd = np.full(theta.shape[0], np.nan)
+    if varies.any():
+        nrmsd[varies] = criteria.nrmsd(theta[varies], ref[varies])
+    out["nrmsd_pct"] = nrmsd if tr["theta_deg"].ndim > 1 else nrmsd[0]
+    return {key: float(v) if isinstance(v, np.floating) else v for key, v in out.items()}
 
 
 def measured(obs: np.ndarray) -> tuple[float, float, float]:

@@ -11,6 +11,10 @@ sub-environment i follows the trajectory of ``gymnasium.make(..., **kwargs)`` re
 same actions. Autoreset is Gymnasium 1.x's next-step mode (``metadata["autoreset_mode"]``): the step after
 an episode ends resets that sub-environment, ignores its action and returns reward 0; ``reset`` takes
 ``options={"reset_mask": mask}`` to reset some sub-environments only.
+
+Everything but a reset's draws is array-at-a-time: the resets of a step set their rows together (a leg's
+parameters and initial state are computed once), each step records one row of one history array per
+sub-environment, and the episodes that end in a step get their metrics from one call per episode length.
 """
 
 from __future__ import annotations
@@ -27,14 +31,19 @@ from fes_gym.envs import knee_fes as kf
 from fes_gym.envs import references as refs
 from fes_gym.grid import NS_PER_S, make_grid
 from fes_gym.kernels import rk4_hold_rows
-from fes_gym.model import PW_SAFETY_LIMIT_US
+from fes_gym.model import PW_SAFETY_LIMIT_US, LegParams
 from fes_gym.model import layout as L
+from fes_gym.simulator import initial_state
 
 GRID_TABLE_SIZE = 4096  # control-interval grids kept (one per leg timing and phase in the pulse period)
 # what a leg's control-interval grid depends on besides its phase
 TIMING_SLOTS = [L.FREQ, L.QUAD + L.TAU_C, L.QUAD + L.TAU_R, L.HAM + L.TAU_C, L.HAM + L.TAU_R]
 STEP_INFO_KEYS = ("t_s", "theta_deg", "ref_deg", "error_deg", "pw_q_us", "pw_h_us", "alpha_q", "alpha_h", "r_co",
                   "cost_err", "cost_q", "cost_h", "cost_co", "penalty", "clipped", "n_clipped")
+LEG_CACHE_SIZE = 256  # legs whose row constants are kept (randomize draws a new Fcm, hence a new leg, per episode)
+# columns of the history a row records per control instant: the state, then these
+H_ALPHA_Q, H_ALPHA_H, H_PW_Q, H_PW_H, H_REWARD = range(L.N_STATE, L.N_STATE + 5)
+N_HIST = L.N_STATE + 5
 
 
 class GridTable:
@@ -100,6 +109,7 @@ class KneeFESVectorEnv(VectorEnv):
         self.max_episode_steps = max_episode_steps
         self._dt_ns = round(self.control_dt * NS_PER_S)
         self._grids = GridTable(self._dt_ns)
+        self._leg_rows: dict[LegParams, tuple] = {}
         self._alloc(num_envs, len(first._t_grid_s), first.observation_space.shape[0])
         self._autoreset = np.zeros(num_envs, bool)
 
@@ -123,7 +133,7 @@ class KneeFESVectorEnv(VectorEnv):
         self._return = np.zeros(n)
         self._terminated = np.zeros(n, bool)
         self._obs = np.zeros((n, n_obs), np.float32)
-        self._traj = {key: np.zeros((n, self.n_steps + 1)) for key in kf.TRAJECTORY_KEYS}
+        self._hist = np.zeros((n, self.n_steps + 1, N_HIST))  # per row and control instant: state, alpha, PW, reward
 
     # -- Gymnasium API ----------------------------------------------------------------------------------------
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
@@ -134,9 +144,7 @@ class KneeFESVectorEnv(VectorEnv):
             [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed))
         if len(seeds) != self.num_envs:
             raise ValueError(f"{ENV_ID}: need {self.num_envs} seeds, got {len(seeds)}")
-        infos: dict = {}
-        for b in np.flatnonzero(mask):
-            infos = self._add_info(infos, self._reset_row(b, seeds[b], options or None), b)
+        infos = self._reset_rows(np.flatnonzero(mask), seeds)
         self._autoreset[mask] = False
         return self._obs.copy(), infos
 
@@ -145,14 +153,14 @@ class KneeFESVectorEnv(VectorEnv):
         stepped = ~self._autoreset
         if np.isnan(a[stepped]).any():
             raise ValueError(f"action contains NaN: rows {np.flatnonzero(np.isnan(a).any(axis=1)).tolist()}")
-        infos: dict = {}
-        for b in np.flatnonzero(self._autoreset):
-            infos = self._add_info(infos, self._reset_row(b, None, None), b)
+        resets = np.flatnonzero(self._autoreset)
+        infos = self._reset_rows(resets, [None] * self.num_envs) if resets.size else {}
         rewards, terminated, truncated, step_info = self._step_rows(a, stepped)
         for key, value in step_info.items():
             infos[key], infos["_" + key] = value, stepped
-        for b in np.flatnonzero(stepped & (terminated | (self._k >= self.n_steps))):
-            infos = self._add_info(infos, {"metrics": self._metrics(b)}, b)
+        ended = np.flatnonzero(stepped & (terminated | (self._k >= self.n_steps)))
+        if ended.size:
+            infos["metrics"], infos["_metrics"] = self._metrics(ended), _mask(ended, self.num_envs)
         self._autoreset = terminated | truncated
         return self._obs.copy(), rewards, terminated, truncated, infos
 
@@ -160,32 +168,51 @@ class KneeFESVectorEnv(VectorEnv):
         for env in self.envs:
             env.close()
 
+    def trajectory(self, b: int) -> dict[str, np.ndarray]:
+        """Sub-environment b's episode so far on the control grid: ``KneeFESEnv.trajectory``'s arrays."""
+        tr = self._trajectories(np.array([b]), int(self._k[b]) + 1)
+        return {key: v if v.ndim == 1 else v[0] for key, v in tr.items()}
+
     # -- internals -------------------------------------------------------------------------------------------
-    def _reset_row(self, b: int, seed: int | None, options: dict | None) -> dict:
-        """Sub-environment b's reset (its draws, its reference, its first observation), copied into row b."""
-        env = self.envs[b]
-        obs, info = env.reset(seed=seed, options=options)
-        stepper = env._stepper
-        self._x[b], self._since[b], self._alpha[b] = stepper.state.x, stepper.state.since_s, stepper.state.alpha
-        self._t_ns[b] = stepper.state.t_ns
-        self._p[b] = stepper.p
-        self._pw_max[b] = min(env.pw_max_us, PW_SAFETY_LIMIT_US)
-        self._timing[b] = tuple(stepper.p[TIMING_SLOTS])
-        period_ns = NS_PER_S / env.leg.frequency_hz
-        self._period_ns[b] = round(period_ns) if abs(period_ns - round(period_ns)) < 1e-6 else 0
-        self._fixed_grid[b] = self._period_ns[b] > 0 and self._dt_ns % self._period_ns[b] == 0
-        self._grid_of_row[b] = self._grid_index(b)
-        self._ref[b] = env._ref
-        self._k[b] = 0
-        self._prev_action[b] = -1.0
-        self._n_clipped[b] = 0
-        self._return[b] = 0.0
-        self._terminated[b] = False
-        for key, values in self._traj.items():
-            values[b] = 0.0
-            values[b, 0] = env._traj[key][0]
-        self._obs[b] = obs
-        return info
+    def _reset_rows(self, rows: np.ndarray, seeds: list) -> dict:
+        """The resets of sub-environments ``rows`` (each its own draws, ``KneeFESEnv.draw_episode``), set together;
+        returns their infos (``KneeFESEnv.reset``'s, as vector infos)."""
+        for b in rows:
+            env = self.envs[b]
+            env.draw_episode(seeds[b])
+            self._use_leg(b, env.leg)
+            self._ref[b] = env._ref
+            self._grid_of_row[b] = self._grid_index(b)
+        self._since[rows] = -1.0
+        self._alpha[rows] = 0.0
+        self._t_ns[rows] = 0
+        self._k[rows] = 0
+        self._prev_action[rows] = -1.0  # PW = 0: nothing stimulated before the start
+        self._n_clipped[rows] = 0
+        self._return[rows] = 0.0
+        self._terminated[rows] = False
+        self._hist[rows, 0] = 0.0
+        self._hist[rows, 0, :L.N_STATE] = self._x[rows]
+        self._observe(rows)
+        legs = [self.envs[b].leg for b in rows]
+        return _vector_info({"t_s": np.zeros(rows.size), "theta_deg": np.degrees(self._x[rows, L.THETA]),
+                             "ref_deg": self._ref[rows, 0], "pw_max_us": np.array([leg.pw_max_us for leg in legs]),
+                             "subject": np.array([leg.name for leg in legs], object),
+                             "fcm_n": np.array([leg.quadriceps.fcm_n for leg in legs])}, rows, self.num_envs)
+
+    def _use_leg(self, b: int, leg: LegParams) -> None:
+        """Row b's constants for ``leg``: parameters, PW_max, initial state, grid timing (computed once per leg)."""
+        row = self._leg_rows.get(leg)
+        if row is None:
+            if len(self._leg_rows) >= LEG_CACHE_SIZE:
+                self._leg_rows.clear()
+            p = leg.to_array(self.envs[b].fatigue)
+            period_ns = NS_PER_S / leg.frequency_hz
+            period_ns = round(period_ns) if abs(period_ns - round(period_ns)) < 1e-6 else 0  # 0: no exact period
+            row = self._leg_rows[leg] = (p, min(leg.pw_max_us, PW_SAFETY_LIMIT_US), initial_state(leg).x,
+                                         tuple(p[TIMING_SLOTS]), period_ns,
+                                         period_ns > 0 and self._dt_ns % period_ns == 0)
+        self._p[b], self._pw_max[b], self._x[b], self._timing[b], self._period_ns[b], self._fixed_grid[b] = row
 
     def _grid_index(self, b: int) -> int:
         """Row b's grid for the interval it starts now (the table's row)."""
@@ -204,37 +231,40 @@ class KneeFESVectorEnv(VectorEnv):
                 self._grid_of_row[b] = self._grid_index(b)
         self._grid_generation = self._grids.generation
 
-    def _integrate(self, pw_q: np.ndarray, pw_h: np.ndarray, stepped: np.ndarray) -> None:
-        rows = np.flatnonzero(stepped)
+    def _integrate(self, pw_q: np.ndarray, pw_h: np.ndarray, stepped: np.ndarray, rows: np.ndarray) -> None:
         self._update_grids(rows)
         if self._buf.shape[2] < self._grids.max_pulses:
             self._buf = np.empty((2, self.num_envs, self._grids.max_pulses))
+        args = (self._x, self._since, self._alpha, stepped, self._grid_of_row, *self._grids.arrays, pw_q, pw_h,
+                self._p, self._buf[0], self._buf[1])
         threads = numba.get_num_threads()
-        numba.set_num_threads(self.num_threads or threads)
-        try:
-            rk4_hold_rows(self._x, self._since, self._alpha, stepped, self._grid_of_row, *self._grids.arrays, pw_q,
-                          pw_h, self._p, self._buf[0], self._buf[1])
-        finally:
-            numba.set_num_threads(threads)
+        if self.num_threads is None or self.num_threads == threads:
+            rk4_hold_rows(*args)
+        else:
+            numba.set_num_threads(self.num_threads)
+            try:
+                rk4_hold_rows(*args)
+            finally:
+                numba.set_num_threads(threads)
         self._t_ns[rows] += self._dt_ns
 
     def _step_rows(self, a: np.ndarray, stepped: np.ndarray):
         """The stepped rows' KneeFESEnv.step, for all at once; the others keep their reset values."""
+        rows = np.flatnonzero(stepped)
         clipped = ((a < -1.0) | (a > 1.0)).any(axis=1) & stepped
         a = np.clip(a, -1.0, 1.0)
         self._n_clipped += clipped
         half_pw = 0.5 * self._pw_max
         pw_q = np.clip((a[:, 0] + 1.0) * half_pw, 0.0, self._pw_max)
         pw_h = np.clip((a[:, 1] + 1.0) * half_pw, 0.0, self._pw_max) if self.n_act == 2 else np.zeros(self.num_envs)
-        self._integrate(pw_q, pw_h, stepped)
-        self._prev_action[stepped] = a[stepped]
+        self._integrate(pw_q, pw_h, stepped, rows)
+        self._prev_action[rows] = a[rows]
         self._k += stepped
         rewards, terminated, truncated, info = self._rewards(stepped)
         info.update(pw_q_us=pw_q, pw_h_us=pw_h, clipped=clipped, n_clipped=self._n_clipped.copy())
-        self._record(stepped, pw_q, pw_h, rewards)
-        self._observe(stepped)
+        self._record(rows, pw_q, pw_h, rewards)
+        self._observe(rows)
         return rewards, terminated, truncated, info
-
     def _rewards(self, stepped: np.ndarray):
         """KneeFESEnv.step's reward terms, termination and truncation for every row (0 / False off ``stepped``)."""
         env, x, k, dt = self.envs[0], self._x, self._k, self.control_dt
@@ -264,21 +294,28 @@ class KneeFESVectorEnv(VectorEnv):
                 "cost_co": cost_co, "penalty": penalty}
         return reward, terminated, truncated, info
 
-    def _record(self, stepped: np.ndarray, pw_q: np.ndarray, pw_h: np.ndarray, reward: np.ndarray) -> None:
-        rows = np.flatnonzero(stepped)
-        k, x, tr = self._k[rows], self._x[rows], self._traj
-        values = {"t_s": k * self.control_dt, "theta_deg": np.degrees(x[:, L.THETA]),
-                  "dtheta_deg_s": np.degrees(x[:, L.OMEGA]), "ref_deg": self._ref[rows, k],
-                  "tq_nm": x[:, L.FC_Q] * self._p[rows, L.QUAD + L.ARM],
-                  "th_nm": x[:, L.FC_H] * self._p[rows, L.HAM + L.ARM],
-                  "alpha_q": self._alpha[rows, 0], "alpha_h": self._alpha[rows, 1], "pw_q_us": pw_q[rows],
-                  "pw_h_us": pw_h[rows], "mu_q": x[:, L.MU_Q], "mu_h": x[:, L.MU_H], "reward": reward[rows]}
-        for key, v in values.items():
-            tr[key][rows, k] = v
+    def _record(self, rows: np.ndarray, pw_q: np.ndarray, pw_h: np.ndarray, reward: np.ndarray) -> None:
+        """One history row per stepped sub-environment: its state, alpha, PW and reward at its new instant."""
+        block = np.empty((rows.size, N_HIST))
+        block[:, :L.N_STATE] = self._x[rows]
+        block[:, H_ALPHA_Q:H_ALPHA_H + 1] = self._alpha[rows]
+        block[:, H_PW_Q] = pw_q[rows]
+        block[:, H_PW_H] = pw_h[rows]
+        block[:, H_REWARD] = reward[rows]
+        self._hist[rows, self._k[rows]] = block
 
-    def _observe(self, stepped: np.ndarray) -> None:
-        """KneeFESEnv._observation for the stepped rows (noise from each sub-environment's own generator)."""
-        rows = np.flatnonzero(stepped)
+    def _trajectories(self, rows: np.ndarray, n: int) -> dict[str, np.ndarray]:
+        """The first n control instants of rows' episodes (``KneeFESEnv.trajectory``'s keys): (rows, n), t_s (n,)."""
+        h, p = self._hist[rows, :n], self._p[rows]
+        return {"t_s": np.arange(n) * self.control_dt, "theta_deg": np.degrees(h[..., L.THETA]),
+                "dtheta_deg_s": np.degrees(h[..., L.OMEGA]), "ref_deg": self._ref[rows, :n],
+                "tq_nm": h[..., L.FC_Q] * p[:, L.QUAD + L.ARM, None],
+                "th_nm": h[..., L.FC_H] * p[:, L.HAM + L.ARM, None],
+                "alpha_q": h[..., H_ALPHA_Q], "alpha_h": h[..., H_ALPHA_H], "pw_q_us": h[..., H_PW_Q],
+                "pw_h_us": h[..., H_PW_H], "mu_q": h[..., L.MU_Q], "mu_h": h[..., L.MU_H], "reward": h[..., H_REWARD]}
+
+    def _observe(self, rows: np.ndarray) -> None:
+        """KneeFESEnv._observation for rows (noise from each sub-environment's own generator)."""
         env, x, k, ref = self.envs[0], self._x[rows], self._k[rows], self._ref[rows]
         theta = np.degrees(x[:, L.THETA])
         if env.obs_noise_deg > 0.0:
@@ -303,11 +340,39 @@ class KneeFESVectorEnv(VectorEnv):
                  x[:, L.EPSC_H], x[:, L.MU_Q], x[:, L.MU_H]), axis=1)
         self._obs[rows] = np.clip(o, -kf.OBS_BOUND, kf.OBS_BOUND)
 
-    def _metrics(self, b: int) -> dict:
-        n = self._k[b] + 1
-        tr = {key: v[b, :n].copy() for key, v in self._traj.items()}
-        return kf.episode_metrics(tr, self.task, int(self._n_clipped[b]), float(self._return[b]),
-                                  bool(self._terminated[b]))
+    def _metrics(self, rows: np.ndarray) -> dict:
+        """``info["metrics"]`` of the episodes of rows, which end now: one ``episode_metrics`` call per length."""
+        n_samples = self._k[rows] + 1
+        out: dict = {}
+        for n in np.unique(n_samples):
+            group = rows[n_samples == n]
+            metrics = kf.episode_metrics(self._trajectories(group, int(n)), self.task, self._n_clipped[group],
+                                         self._return[group], self._terminated[group])
+            for key, value in metrics.items():
+                if key not in out:
+                    out[key] = np.zeros(self.num_envs, np.asarray(value).dtype)
+                out[key][group] = value
+        return _vector_info(out, rows, self.num_envs, scattered=True)
+
+
+def _mask(rows: np.ndarray, n: int) -> np.ndarray:
+    mask = np.zeros(n, bool)
+    mask[rows] = True
+    return mask
+
+
+def _vector_info(values: dict[str, np.ndarray], rows: np.ndarray, n: int, scattered: bool = False) -> dict:
+    """The vector info of sub-environments ``rows`` (``VectorEnv._add_info``'s layout): each key's array over the
+    n sub-environments (object arrays for strings) and its ``_key`` mask. ``values``: one entry per row, or
+    (``scattered``) arrays over all n already."""
+    out = {}
+    for key, value in values.items():
+        if not scattered:
+            full = np.full(n, None, object) if value.dtype == object else np.zeros(n, value.dtype)
+            full[rows] = value
+            value = full
+        out[key], out["_" + key] = value, _mask(rows, n)
+    return out
 
 
 def _reset_mask(mask, n: int) -> np.ndarray:
