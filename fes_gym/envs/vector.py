@@ -19,8 +19,6 @@ sub-environment, and the episodes that end in a step get their metrics from one 
 
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -28,7 +26,8 @@ from gymnasium.vector.utils import batch_space
 
 from fes_gym import ENV_ID
 from fes_gym.envs import knee_fes as kf
-from fes_gym.envs import references as refs
+from fes_gym.envs import vector_rows as vr
+from fes_gym.envs.vector_rows import N_HIST, finish_steps, observe_rows
 from fes_gym.grid import NS_PER_S, make_grid
 from fes_gym.kernels import rk4_hold_rows
 from fes_gym.model import PW_SAFETY_LIMIT_US, LegParams
@@ -38,12 +37,8 @@ from fes_gym.simulator import initial_state
 GRID_TABLE_SIZE = 4096  # control-interval grids kept (one per leg timing and phase in the pulse period)
 # what a leg's control-interval grid depends on besides its phase
 TIMING_SLOTS = [L.FREQ, L.QUAD + L.TAU_C, L.QUAD + L.TAU_R, L.HAM + L.TAU_C, L.HAM + L.TAU_R]
-STEP_INFO_KEYS = ("t_s", "theta_deg", "ref_deg", "error_deg", "pw_q_us", "pw_h_us", "alpha_q", "alpha_h", "r_co",
-                  "cost_err", "cost_q", "cost_h", "cost_co", "penalty", "clipped", "n_clipped")
 LEG_CACHE_SIZE = 256  # legs whose row constants are kept (randomize draws a new Fcm, hence a new leg, per episode)
-# columns of the history a row records per control instant: the state, then these
-H_ALPHA_Q, H_ALPHA_H, H_PW_Q, H_PW_H, H_REWARD = range(L.N_STATE, L.N_STATE + 5)
-N_HIST = L.N_STATE + 5
+NO_STEP_LIMIT = 2**62  # max_episode_steps None
 
 
 class GridTable:
@@ -110,6 +105,7 @@ class KneeFESVectorEnv(VectorEnv):
         self._dt_ns = round(self.control_dt * NS_PER_S)
         self._grids = GridTable(self._dt_ns)
         self._leg_rows: dict[LegParams, tuple] = {}
+        self._weights = np.array([first.w_err, first.w_q, first.w_h, first.w_co])
         self._alloc(num_envs, len(first._t_grid_s), first.observation_space.shape[0])
         self._autoreset = np.zeros(num_envs, bool)
 
@@ -260,49 +256,24 @@ class KneeFESVectorEnv(VectorEnv):
         self._integrate(pw_q, pw_h, stepped, rows)
         self._prev_action[rows] = a[rows]
         self._k += stepped
-        rewards, terminated, truncated, info = self._rewards(stepped)
+        n, env = self.num_envs, self.envs[0]
+        rewards, terminated, truncated = np.zeros(n), np.zeros(n, bool), np.zeros(n, bool)
+        block = np.zeros((len(vr.INFO_KEYS), n))
+        finish_steps(rows, self._x, self._alpha, self._p, self._ref, self._k, self._prev_action, pw_q, pw_h,
+                     self._noise_deg(rows), env._preview_steps, self.control_dt, self._weights, self.n_steps,
+                     self.max_episode_steps or NO_STEP_LIMIT, self.task == "reach", env.observe == "full",
+                     self._return, self._terminated, self._hist, self._obs, block, rewards, terminated, truncated)
+        info = dict(zip(vr.INFO_KEYS, block))
         info.update(pw_q_us=pw_q, pw_h_us=pw_h, clipped=clipped, n_clipped=self._n_clipped.copy())
-        self._record(rows, pw_q, pw_h, rewards)
-        self._observe(rows)
         return rewards, terminated, truncated, info
-    def _rewards(self, stepped: np.ndarray):
-        """KneeFESEnv.step's reward terms, termination and truncation for every row (0 / False off ``stepped``)."""
-        env, x, k, dt = self.envs[0], self._x, self._k, self.control_dt
-        theta_deg = np.degrees(x[:, L.THETA])
-        ref = self._ref[np.arange(self.num_envs), k]
-        err = theta_deg - ref
-        alpha_q, alpha_h = self._alpha[:, 0], self._alpha[:, 1]
-        tq, th = x[:, L.FC_Q] * self._p[:, L.QUAD + L.ARM], x[:, L.FC_H] * self._p[:, L.HAM + L.ARM]
-        total = tq + th
-        r_co = np.where(total > 0.0, 1.0 - np.abs(th - tq) / np.where(total > 0.0, total, 1.0), 0.0)
-        cost_err = np.zeros(self.num_envs) if self.task == "reach" else dt * env.w_err * err * err
-        cost_q, cost_h, cost_co = dt * env.w_q * alpha_q**2, dt * env.w_h * alpha_h**2, dt * env.w_co * r_co
-        terminated = stepped & ~((kf.SAFE_RANGE_DEG[0] <= theta_deg) & (theta_deg <= kf.SAFE_RANGE_DEG[1]))
-        ends = stepped & (k >= self.n_steps) & ~terminated
-        if self.task == "reach":
-            v = kf.REACH_VELOCITY_S * np.degrees(x[:, L.OMEGA])
-            end_cost = env.w_err * ((theta_deg - refs.REACH_TARGET_DEG) ** 2 + v * v)
-            cost_err = np.where(terminated | ends, end_cost, cost_err)
-        penalty = np.where(terminated, kf.TERMINATION_PENALTY
-                           + (self.n_steps - k) * dt * env.w_err * kf.TERMINATION_ERROR_DEG**2, 0.0)
-        reward = np.where(stepped, -(cost_err + cost_q + cost_h + cost_co + penalty), 0.0)
-        self._terminated |= terminated
-        self._return += reward
-        truncated = ends | (stepped & ~terminated & (k >= (self.max_episode_steps or math.inf)))
-        info = {"t_s": k * dt, "theta_deg": theta_deg, "ref_deg": ref, "error_deg": err, "alpha_q": alpha_q,
-                "alpha_h": alpha_h, "r_co": r_co, "cost_err": cost_err, "cost_q": cost_q, "cost_h": cost_h,
-                "cost_co": cost_co, "penalty": penalty}
-        return reward, terminated, truncated, info
 
-    def _record(self, rows: np.ndarray, pw_q: np.ndarray, pw_h: np.ndarray, reward: np.ndarray) -> None:
-        """One history row per stepped sub-environment: its state, alpha, PW and reward at its new instant."""
-        block = np.empty((rows.size, N_HIST))
-        block[:, :L.N_STATE] = self._x[rows]
-        block[:, H_ALPHA_Q:H_ALPHA_H + 1] = self._alpha[rows]
-        block[:, H_PW_Q] = pw_q[rows]
-        block[:, H_PW_H] = pw_h[rows]
-        block[:, H_REWARD] = reward[rows]
-        self._hist[rows, self._k[rows]] = block
+    def _noise_deg(self, rows: np.ndarray) -> np.ndarray:
+        """Each row's measurement noise on the angle (deg) for its next observation, from its own generator."""
+        noise = np.zeros(self.num_envs)
+        sd = self.envs[0].obs_noise_deg
+        if sd > 0.0:
+            noise[rows] = [sd * float(self.envs[b].np_random.standard_normal()) for b in rows]
+        return noise
 
     def _trajectories(self, rows: np.ndarray, n: int) -> dict[str, np.ndarray]:
         """The first n control instants of rows' episodes (``KneeFESEnv.trajectory``'s keys): (rows, n), t_s (n,)."""
@@ -311,34 +282,15 @@ class KneeFESVectorEnv(VectorEnv):
                 "dtheta_deg_s": np.degrees(h[..., L.OMEGA]), "ref_deg": self._ref[rows, :n],
                 "tq_nm": h[..., L.FC_Q] * p[:, L.QUAD + L.ARM, None],
                 "th_nm": h[..., L.FC_H] * p[:, L.HAM + L.ARM, None],
-                "alpha_q": h[..., H_ALPHA_Q], "alpha_h": h[..., H_ALPHA_H], "pw_q_us": h[..., H_PW_Q],
-                "pw_h_us": h[..., H_PW_H], "mu_q": h[..., L.MU_Q], "mu_h": h[..., L.MU_H], "reward": h[..., H_REWARD]}
+                "alpha_q": h[..., vr.H_ALPHA_Q], "alpha_h": h[..., vr.H_ALPHA_H], "pw_q_us": h[..., vr.H_PW_Q],
+                "pw_h_us": h[..., vr.H_PW_H], "mu_q": h[..., L.MU_Q], "mu_h": h[..., L.MU_H],
+                "reward": h[..., vr.H_REWARD]}
 
     def _observe(self, rows: np.ndarray) -> None:
         """KneeFESEnv._observation for rows (noise from each sub-environment's own generator)."""
-        env, x, k, ref = self.envs[0], self._x[rows], self._k[rows], self._ref[rows]
-        theta = np.degrees(x[:, L.THETA])
-        if env.obs_noise_deg > 0.0:
-            theta += env.obs_noise_deg * np.array([float(self.envs[b].np_random.standard_normal()) for b in rows])
-        r = np.arange(rows.size)
-        ref_now = ref[r, k]
-        o = np.empty((rows.size, self._obs.shape[1]))
-        o[:, kf.OBS_THETA] = theta / kf.ANGLE_SCALE_DEG
-        o[:, kf.OBS_DTHETA] = np.degrees(x[:, L.OMEGA]) / kf.VELOCITY_SCALE_DEG_S
-        o[:, kf.OBS_REFERENCE] = ref_now / kf.ANGLE_SCALE_DEG
-        ahead = ref[r[:, None], k[:, None] + env._preview_steps]
-        o[:, kf.OBS_PREVIEW] = (ahead - ref_now[:, None]) / kf.ERROR_SCALE_DEG
-        o[:, kf.OBS_ERROR] = (ref_now - theta) / kf.ERROR_SCALE_DEG
-        j = kf.OBS_PREVIOUS_ACTION + self.n_act
-        o[:, kf.OBS_PREVIOUS_ACTION:j] = self._prev_action[rows]
-        o[:, j] = k / self.n_steps
-        if env.observe == "full":
-            p, alpha = self._p[rows], self._alpha[rows]
-            o[:, j + 1:j + 1 + kf.N_HIDDEN] = np.stack(
-                (alpha[:, 0], alpha[:, 1], x[:, L.FC_Q] / p[:, L.QUAD + L.FCM], x[:, L.FC_H] / p[:, L.HAM + L.FCM],
-                 x[:, L.KC_Q] / p[:, L.QUAD + L.KCM], x[:, L.KC_H] / p[:, L.HAM + L.KCM], x[:, L.EPSC_Q],
-                 x[:, L.EPSC_H], x[:, L.MU_Q], x[:, L.MU_H]), axis=1)
-        self._obs[rows] = np.clip(o, -kf.OBS_BOUND, kf.OBS_BOUND)
+        env = self.envs[0]
+        observe_rows(rows, self._obs, self._x, self._alpha, self._p, self._ref, self._k, self._prev_action,
+                     self._noise_deg(rows), env._preview_steps, self.n_steps, env.observe == "full")
 
     def _metrics(self, rows: np.ndarray) -> dict:
         """``info["metrics"]`` of the episodes of rows, which end now: one ``episode_metrics`` call per length."""
