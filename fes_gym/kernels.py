@@ -22,6 +22,7 @@ from fes_gym.model.passive import PASSIVE_LEN, passive_flex_torque
 from fes_gym.model.terms import TERM_LEN, terms_torque
 
 N_REC = N_STATE + 2  # recorded row: the state, then alpha_q, alpha_h
+N_WORK = 5  # rk4_core's scratch vectors (the four slopes and the trial state)
 REC_ALL = np.arange(N_REC)  # record every column
 
 DELAY_Q_S = 0  # quadriceps electromechanical delay (s)
@@ -120,7 +121,8 @@ def _first_pending(pulse_t_s, t_s, i0, delay_s):
 
 
 @njit(cache=True, error_model="numpy", fastmath=True)
-def rk4_core(x, since_s, alpha, t_s, h_s, i0, i1, pulse_t_s, pw_q, pw_h, p0, gain, extra, rec_at, rec_cols, rec):
+def rk4_core(x, since_s, alpha, t_s, h_s, i0, i1, pulse_t_s, pw_q, pw_h, p0, gain, extra, rec_at, rec_cols, rec,
+             work=None):
     """Advance steps i0 .. i1 - 1 of a grid (t_s, h_s, pulse_t_s) in place.
 
     x: state (N_STATE,); since_s: float[2] time since each muscle's last delivered pulse (-1: none);
@@ -128,17 +130,17 @@ def rk4_core(x, since_s, alpha, t_s, h_s, i0, i1, pulse_t_s, pw_q, pw_h, p0, gai
     first boundary at or after pulse_t_s[j] + its delay (on the grid when the grid was built with the
     delay); one that reached it at or before t_s[i0 - 1] was delivered by an earlier run. At boundaries
     i0 .. i1 with rec_at[i] >= 0, row rec_at[i] of rec gets the columns rec_cols of (state, alpha_q, alpha_h).
+    work: (N_WORK, N_STATE) scratch, or None to allocate it (a caller of many short runs passes its own: the
+    allocation costs a quarter of a control interval's run).
     """
     p = p0 if gain is None else p0.copy()  # the gains write the capacities of a copy
     d_q, d_h = _delays(extra)
     n_p = pulse_t_s.shape[0]
     j_q = _first_pending(pulse_t_s, t_s, i0, d_q)
     j_h = _first_pending(pulse_t_s, t_s, i0, d_h)
-    k1 = np.empty(N_STATE)
-    k2 = np.empty(N_STATE)
-    k3 = np.empty(N_STATE)
-    k4 = np.empty(N_STATE)
-    xt = np.empty(N_STATE)
+    if work is None:
+        work = np.empty((N_WORK, N_STATE))
+    k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
     for i in range(i0, i1 + 1):
         if i < i1:
             reach = t_s[i] + ARRIVAL_TOL_S
@@ -217,12 +219,12 @@ def rk4_batch(x, since_s, alpha, t_s, h_s, pulse_t_s, pw_q, pw_h, p, gain, extra
 
 @njit(cache=True, parallel=True, error_model="numpy", fastmath=True)
 def rk4_hold_rows(x, since_s, alpha, active, grid_of_row, t_all, h_all, pulse_all, t_start, h_start, pulse_start,
-                  pw_q_us, pw_h_us, p, buf_q, buf_h):
+                  pw_q_us, pw_h_us, p, buf_q, buf_h, work):
     """``rk4_hold`` for the active rows of a batch, each on its own control-interval grid, in one call (the
     vector environment's step). Row b integrates grid g = grid_of_row[b]: boundaries t_all[t_start[g]:t_start[g + 1]],
     steps h_all[h_start[g]:h_start[g + 1]], pulses pulse_all[pulse_start[g]:pulse_start[g + 1]]; its command
-    (pw_q_us[b], pw_h_us[b]) is held for every pulse. buf_q, buf_h: (B, max pulses per grid) scratch. Rows run
-    in parallel."""
+    (pw_q_us[b], pw_h_us[b]) is held for every pulse. buf_q, buf_h: (B, max pulses per grid) and work
+    (B, N_WORK, N_STATE) scratch. Rows run in parallel."""
     no_rec_at = np.empty(0, np.int64)
     no_rec = np.empty((0, N_REC))
     for b in prange(x.shape[0]):
@@ -235,4 +237,4 @@ def rk4_hold_rows(x, since_s, alpha, active, grid_of_row, t_all, h_all, pulse_al
         buf_q[b, :] = pw_q_us[b]
         buf_h[b, :] = pw_h_us[b]
         rk4_core(x[b], since_s[b], alpha[b], t_s, h_s, 0, h_s.size, pulse_t_s, buf_q[b], buf_h[b], p[b], None, None,
-                 no_rec_at, REC_ALL, no_rec)
+                 no_rec_at, REC_ALL, no_rec, work[b])

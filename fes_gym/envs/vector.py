@@ -29,7 +29,7 @@ from fes_gym.envs import knee_fes as kf
 from fes_gym.envs import vector_rows as vr
 from fes_gym.envs.vector_rows import N_HIST, finish_steps, observe_rows
 from fes_gym.grid import NS_PER_S, make_grid
-from fes_gym.kernels import rk4_hold_rows
+from fes_gym.kernels import N_WORK, rk4_hold_rows
 from fes_gym.model import PW_SAFETY_LIMIT_US, LegParams
 from fes_gym.model import layout as L
 from fes_gym.simulator import initial_state
@@ -120,6 +120,7 @@ class KneeFESVectorEnv(VectorEnv):
         self._grid_of_row = np.zeros(n, np.int64)
         self._grid_generation = -1
         self._buf = np.empty((2, n, 1))
+        self._work = np.empty((n, N_WORK, L.N_STATE))
         self._p = np.zeros((n, L.N_PARAMS))
         self._pw_max = np.zeros(n)
         self._ref = np.zeros((n, n_ref))
@@ -232,7 +233,7 @@ class KneeFESVectorEnv(VectorEnv):
         if self._buf.shape[2] < self._grids.max_pulses:
             self._buf = np.empty((2, self.num_envs, self._grids.max_pulses))
         args = (self._x, self._since, self._alpha, stepped, self._grid_of_row, *self._grids.arrays, pw_q, pw_h,
-                self._p, self._buf[0], self._buf[1])
+                self._p, self._buf[0], self._buf[1], self._work)
         threads = numba.get_num_threads()
         if self.num_threads is None or self.num_threads == threads:
             rk4_hold_rows(*args)

@@ -10,24 +10,7 @@ from numba import njit
 
 from fes_gym.envs import knee_fes as kf
 from fes_gym.envs import references as refs
-from fes_gym.model.layout import (
-    ARM,
-    EPSC_H,
-    EPSC_Q,
-    FC_H,
-    FC_Q,
-    FCM,
-    HAM,
-    KC_H,
-    KC_Q,
-    KCM,
-    MU_H,
-    MU_Q,
-    N_STATE,
-    OMEGA,
-    QUAD,
-    THETA,
-)
+from fes_gym.model import layout as L
 
 # rows of the step-info block, in ``KneeFESEnv.step``'s info order
 INFO_KEYS = ("t_s", "theta_deg", "ref_deg", "error_deg", "alpha_q", "alpha_h", "r_co", "cost_err", "cost_q",
@@ -35,8 +18,8 @@ INFO_KEYS = ("t_s", "theta_deg", "ref_deg", "error_deg", "alpha_q", "alpha_h", "
 I_T, I_THETA, I_REF, I_ERR, I_ALPHA_Q, I_ALPHA_H, I_R_CO, I_COST_ERR, I_COST_Q, I_COST_H, I_COST_CO, I_PENALTY = (
     range(len(INFO_KEYS)))
 # columns of the history a row records per control instant: the state, then these
-H_ALPHA_Q, H_ALPHA_H, H_PW_Q, H_PW_H, H_REWARD = range(N_STATE, N_STATE + 5)
-N_HIST = N_STATE + 5
+H_ALPHA_Q, H_ALPHA_H, H_PW_Q, H_PW_H, H_REWARD = range(L.N_STATE, L.N_STATE + 5)
+N_HIST = L.N_STATE + 5
 OBS_PREVIEW_START = kf.OBS_PREVIEW.start
 SAFE_LO_DEG, SAFE_HI_DEG = kf.SAFE_RANGE_DEG
 
@@ -52,7 +35,7 @@ def observe_row(obs, b, x, alpha, p, ref, k, prev_action, theta_deg, preview, n_
     o, kb = obs[b], k[b]
     r = ref[b, kb]
     _put(o, kf.OBS_THETA, theta_deg / kf.ANGLE_SCALE_DEG)
-    _put(o, kf.OBS_DTHETA, math.degrees(x[b, OMEGA]) / kf.VELOCITY_SCALE_DEG_S)
+    _put(o, kf.OBS_DTHETA, math.degrees(x[b, L.OMEGA]) / kf.VELOCITY_SCALE_DEG_S)
     _put(o, kf.OBS_REFERENCE, r / kf.ANGLE_SCALE_DEG)
     for i in range(preview.size):
         _put(o, OBS_PREVIEW_START + i, (ref[b, kb + preview[i]] - r) / kf.ERROR_SCALE_DEG)
@@ -65,21 +48,21 @@ def observe_row(obs, b, x, alpha, p, ref, k, prev_action, theta_deg, preview, n_
     if full:
         _put(o, j + 1, alpha[b, 0])
         _put(o, j + 2, alpha[b, 1])
-        _put(o, j + 3, x[b, FC_Q] / p[b, QUAD + FCM])
-        _put(o, j + 4, x[b, FC_H] / p[b, HAM + FCM])
-        _put(o, j + 5, x[b, KC_Q] / p[b, QUAD + KCM])
-        _put(o, j + 6, x[b, KC_H] / p[b, HAM + KCM])
-        _put(o, j + 7, x[b, EPSC_Q])
-        _put(o, j + 8, x[b, EPSC_H])
-        _put(o, j + 9, x[b, MU_Q])
-        _put(o, j + 10, x[b, MU_H])
+        _put(o, j + 3, x[b, L.FC_Q] / p[b, L.QUAD + L.FCM])
+        _put(o, j + 4, x[b, L.FC_H] / p[b, L.HAM + L.FCM])
+        _put(o, j + 5, x[b, L.KC_Q] / p[b, L.QUAD + L.KCM])
+        _put(o, j + 6, x[b, L.KC_H] / p[b, L.HAM + L.KCM])
+        _put(o, j + 7, x[b, L.EPSC_Q])
+        _put(o, j + 8, x[b, L.EPSC_H])
+        _put(o, j + 9, x[b, L.MU_Q])
+        _put(o, j + 10, x[b, L.MU_H])
 
 
 @njit(cache=True)
 def observe_rows(rows, obs, x, alpha, p, ref, k, prev_action, noise_deg, preview, n_steps, full):
     """``observe_row`` for rows (a reset's first observations); noise_deg: each row's angle noise (deg)."""
     for b in rows:
-        observe_row(obs, b, x, alpha, p, ref, k, prev_action, math.degrees(x[b, THETA]) + noise_deg[b], preview,
+        observe_row(obs, b, x, alpha, p, ref, k, prev_action, math.degrees(x[b, L.THETA]) + noise_deg[b], preview,
                     n_steps, full)
 
 
@@ -88,11 +71,11 @@ def _reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
     """``KneeFESEnv.step``'s reward terms of row b into info[:, b]; returns (reward, terminated, at the task's end)."""
     w_err, w_q, w_h, w_co = weights[0], weights[1], weights[2], weights[3]
     kb = k[b]
-    theta_deg = math.degrees(x[b, THETA])
+    theta_deg = math.degrees(x[b, L.THETA])
     r = ref[b, kb]
     err = theta_deg - r
     alpha_q, alpha_h = alpha[b, 0], alpha[b, 1]
-    tq, th = x[b, FC_Q] * p[b, QUAD + ARM], x[b, FC_H] * p[b, HAM + ARM]
+    tq, th = x[b, L.FC_Q] * p[b, L.QUAD + L.ARM], x[b, L.FC_H] * p[b, L.HAM + L.ARM]
     total = tq + th
     r_co = 1.0 - abs(th - tq) / total if total > 0.0 else 0.0
     cost_err = 0.0 if reach else dt * w_err * err * err
@@ -102,7 +85,7 @@ def _reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
     terminated = not (SAFE_LO_DEG <= theta_deg <= SAFE_HI_DEG)
     at_end = kb >= n_steps and not terminated
     if reach and (terminated or at_end):
-        v = kf.REACH_VELOCITY_S * math.degrees(x[b, OMEGA])
+        v = kf.REACH_VELOCITY_S * math.degrees(x[b, L.OMEGA])
         cost_err = w_err * ((theta_deg - refs.REACH_TARGET_DEG) ** 2 + v * v)
     penalty = 0.0
     if terminated:
@@ -129,7 +112,7 @@ def finish_steps(rows, x, alpha, p, ref, k, prev_action, pw_q, pw_h, noise_deg, 
         episode_return[b] += r
         episode_terminated[b] |= term
         h = hist[b, k[b]]
-        h[:N_STATE] = x[b]
+        h[:L.N_STATE] = x[b]
         h[H_ALPHA_Q], h[H_ALPHA_H], h[H_PW_Q], h[H_PW_H], h[H_REWARD] = alpha[b, 0], alpha[b, 1], pw_q[b], pw_h[b], r
         observe_row(obs, b, x, alpha, p, ref, k, prev_action, info[I_THETA, b] + noise_deg[b], preview, n_steps,
                     full)
