@@ -37,7 +37,7 @@ from fes_gym.simulator import initial_state
 GRID_TABLE_SIZE = 4096  # control-interval grids kept (one per leg timing and phase in the pulse period)
 # what a leg's control-interval grid depends on besides its phase
 TIMING_SLOTS = [L.FREQ, L.QUAD + L.TAU_C, L.QUAD + L.TAU_R, L.HAM + L.TAU_C, L.HAM + L.TAU_R]
-LEG_CACHE_SIZE = 256  # legs whose row constants are kept (randomize draws a new Fcm, hence a new leg, per episode)
+LEGS_KEPT_PER_ENV = 4  # legs whose row constants are kept, per sub-environment (randomize: a new leg per episode)
 NO_STEP_LIMIT = 2**62  # max_episode_steps None
 
 
@@ -104,7 +104,7 @@ class KneeFESVectorEnv(VectorEnv):
         self.max_episode_steps = max_episode_steps
         self._dt_ns = round(self.control_dt * NS_PER_S)
         self._grids = GridTable(self._dt_ns)
-        self._leg_rows: dict[LegParams, tuple] = {}
+        self._leg_rows: dict[int, tuple] = {}  # id(leg): (leg, its row constants)
         self._weights = np.array([first.w_err, first.w_q, first.w_h, first.w_co])
         self._alloc(num_envs, len(first._t_grid_s), first.observation_space.shape[0])
         self._autoreset = np.zeros(num_envs, bool)
@@ -130,7 +130,8 @@ class KneeFESVectorEnv(VectorEnv):
         self._return = np.zeros(n)
         self._terminated = np.zeros(n, bool)
         self._obs = np.zeros((n, n_obs), np.float32)
-        self._hist = np.zeros((n, self.n_steps + 1, N_HIST))  # per row and control instant: state, alpha, PW, reward
+        # per column (state, alpha, PW, reward), row and control instant: a column of an episode is contiguous
+        self._hist = np.zeros((N_HIST, n, self.n_steps + 1))
 
     # -- Gymnasium API ----------------------------------------------------------------------------------------
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
@@ -188,8 +189,8 @@ class KneeFESVectorEnv(VectorEnv):
         self._n_clipped[rows] = 0
         self._return[rows] = 0.0
         self._terminated[rows] = False
-        self._hist[rows, 0] = 0.0
-        self._hist[rows, 0, :L.N_STATE] = self._x[rows]
+        self._hist[:, rows, 0] = 0.0
+        self._hist[:L.N_STATE, rows, 0] = self._x[rows].T
         self._observe(rows)
         legs = [self.envs[b].leg for b in rows]
         return _vector_info({"t_s": np.zeros(rows.size), "theta_deg": np.degrees(self._x[rows, L.THETA]),
@@ -199,17 +200,17 @@ class KneeFESVectorEnv(VectorEnv):
 
     def _use_leg(self, b: int, leg: LegParams) -> None:
         """Row b's constants for ``leg``: parameters, PW_max, initial state, grid timing (computed once per leg)."""
-        row = self._leg_rows.get(leg)
-        if row is None:
-            if len(self._leg_rows) >= LEG_CACHE_SIZE:
+        cached = self._leg_rows.get(id(leg))  # by identity: comparing legs field by field costs more than a miss
+        if cached is None or cached[0] is not leg:
+            if len(self._leg_rows) >= LEGS_KEPT_PER_ENV * self.num_envs:
                 self._leg_rows.clear()
             p = leg.to_array(self.envs[b].fatigue)
             period_ns = NS_PER_S / leg.frequency_hz
             period_ns = round(period_ns) if abs(period_ns - round(period_ns)) < 1e-6 else 0  # 0: no exact period
-            row = self._leg_rows[leg] = (p, min(leg.pw_max_us, PW_SAFETY_LIMIT_US), initial_state(leg).x,
-                                         tuple(p[TIMING_SLOTS]), period_ns,
-                                         period_ns > 0 and self._dt_ns % period_ns == 0)
-        self._p[b], self._pw_max[b], self._x[b], self._timing[b], self._period_ns[b], self._fixed_grid[b] = row
+            cached = self._leg_rows[id(leg)] = (leg, (p, min(leg.pw_max_us, PW_SAFETY_LIMIT_US), initial_state(leg).x,
+                                                      tuple(p[TIMING_SLOTS]), period_ns,
+                                                      period_ns > 0 and self._dt_ns % period_ns == 0))
+        self._p[b], self._pw_max[b], self._x[b], self._timing[b], self._period_ns[b], self._fixed_grid[b] = cached[1]
 
     def _grid_index(self, b: int) -> int:
         """Row b's grid for the interval it starts now (the table's row)."""
@@ -249,11 +250,11 @@ class KneeFESVectorEnv(VectorEnv):
         """The stepped rows' KneeFESEnv.step, for all at once; the others keep their reset values."""
         rows = np.flatnonzero(stepped)
         clipped = ((a < -1.0) | (a > 1.0)).any(axis=1) & stepped
-        a = np.clip(a, -1.0, 1.0)
+        a = _clip(a, -1.0, 1.0)
         self._n_clipped += clipped
         half_pw = 0.5 * self._pw_max
-        pw_q = np.clip((a[:, 0] + 1.0) * half_pw, 0.0, self._pw_max)
-        pw_h = np.clip((a[:, 1] + 1.0) * half_pw, 0.0, self._pw_max) if self.n_act == 2 else np.zeros(self.num_envs)
+        pw_q = _clip((a[:, 0] + 1.0) * half_pw, 0.0, self._pw_max)
+        pw_h = _clip((a[:, 1] + 1.0) * half_pw, 0.0, self._pw_max) if self.n_act == 2 else np.zeros(self.num_envs)
         self._integrate(pw_q, pw_h, stepped, rows)
         self._prev_action[rows] = a[rows]
         self._k += stepped
@@ -278,14 +279,17 @@ class KneeFESVectorEnv(VectorEnv):
 
     def _trajectories(self, rows: np.ndarray, n: int) -> dict[str, np.ndarray]:
         """The first n control instants of rows' episodes (``KneeFESEnv.trajectory``'s keys): (rows, n), t_s (n,)."""
-        h, p = self._hist[rows, :n], self._p[rows]
-        return {"t_s": np.arange(n) * self.control_dt, "theta_deg": np.degrees(h[..., L.THETA]),
-                "dtheta_deg_s": np.degrees(h[..., L.OMEGA]), "ref_deg": self._ref[rows, :n],
-                "tq_nm": h[..., L.FC_Q] * p[:, L.QUAD + L.ARM, None],
-                "th_nm": h[..., L.FC_H] * p[:, L.HAM + L.ARM, None],
-                "alpha_q": h[..., vr.H_ALPHA_Q], "alpha_h": h[..., vr.H_ALPHA_H], "pw_q_us": h[..., vr.H_PW_Q],
-                "pw_h_us": h[..., vr.H_PW_H], "mu_q": h[..., L.MU_Q], "mu_h": h[..., L.MU_H],
-                "reward": h[..., vr.H_REWARD]}
+        def column(c: int) -> np.ndarray:
+            return self._hist[c, rows, :n]
+
+        p = self._p[rows]
+        return {"t_s": np.arange(n) * self.control_dt, "theta_deg": np.degrees(column(L.THETA)),
+                "dtheta_deg_s": np.degrees(column(L.OMEGA)), "ref_deg": self._ref[rows, :n],
+                "tq_nm": column(L.FC_Q) * p[:, L.QUAD + L.ARM, None],
+                "th_nm": column(L.FC_H) * p[:, L.HAM + L.ARM, None],
+                "alpha_q": column(vr.H_ALPHA_Q), "alpha_h": column(vr.H_ALPHA_H), "pw_q_us": column(vr.H_PW_Q),
+                "pw_h_us": column(vr.H_PW_H), "mu_q": column(L.MU_Q), "mu_h": column(L.MU_H),
+                "reward": column(vr.H_REWARD)}
 
     def _observe(self, rows: np.ndarray) -> None:
         """KneeFESEnv._observation for rows (noise from each sub-environment's own generator)."""
@@ -306,6 +310,11 @@ class KneeFESVectorEnv(VectorEnv):
                     out[key] = np.zeros(self.num_envs, np.asarray(value).dtype)
                 out[key][group] = value
         return _vector_info(out, rows, self.num_envs, scattered=True)
+
+
+def _clip(values: np.ndarray, low, high) -> np.ndarray:
+    """np.clip's values (NaN kept), without its dispatch, which costs more than the step's arithmetic."""
+    return np.minimum(np.maximum(values, low), high)
 
 
 def _mask(rows: np.ndarray, n: int) -> np.ndarray:
