@@ -78,6 +78,34 @@ def test_next_step_autoreset_ignores_the_action_and_pays_nothing(tmp_path):
     assert info["_t_s"].tolist() == [False, True] and info["subject"][0] == "H"
 
 
+def test_noise_and_draws_after_early_ends_follow_the_single_env(tmp_path):
+    """Noisy observations with legs drawn at each reset: after episodes that end early (termination, a reset_mask
+    reset) each row's generator stands where the single env's does, so the next draws and noise agree."""
+    leg = tmp_path / "strong_hamstrings.toml"  # flexes past 120 deg: early terminations
+    leg.write_text('name = "H"\nmass_kg = 50.0\nheight_m = 1.69\n[quadriceps]\nfcm_first_n = 270.0\n'
+                   'fcm_updated_n = 270.0\n[hamstrings]\nfcm_n = 600.0\n', encoding="utf-8")
+    kwargs = {"subject": str(leg), "randomize": True, "obs_noise_deg": 1.0, "control_dt": 0.25}
+    native, sync = make_both(3, **kwargs)
+    actions = np.random.default_rng(3).uniform(-1.0, 1.0, (70, 3, 2)).astype(np.float32)
+    actions[..., 1] = np.where(actions[..., 1] > 0.0, 1.0, actions[..., 1])  # hamstrings often at PW_max
+    ends = run_both(native, sync, actions, seed=4)
+    assert any(m["terminated"] for _, _, m, _ in ends) and len(ends) >= 6
+    single = gym.make(MODULE_ID, **kwargs)
+    single.reset(seed=7)
+    native.reset(seed=[7, 8, 9])
+    for _ in range(3):
+        native.step(actions[0])
+        single.step(actions[0][0])
+    obs, _ = native.reset(options={"reset_mask": np.array([True, False, False])})  # mid-episode
+    np.testing.assert_allclose(obs[0], single.reset()[0], atol=1e-6)
+    for a in actions[:25]:
+        obs, *_ = native.step(a)
+        o, _, term, trunc, _ = single.step(a[0])
+        np.testing.assert_allclose(obs[0], o, atol=1e-6)
+        if term or trunc:
+            break
+
+
 def test_reset_mask_resets_only_those_rows():
     native = gym.make_vec(MODULE_ID, num_envs=3, vectorization_mode="vector_entry_point")
     native.reset(seed=0)

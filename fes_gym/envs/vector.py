@@ -130,8 +130,11 @@ class KneeFESVectorEnv(VectorEnv):
         self._return = np.zeros(n)
         self._terminated = np.zeros(n, bool)
         self._obs = np.zeros((n, n_obs), np.float32)
-        # per column (state, alpha, PW, reward), row and control instant: a column of an episode is contiguous
-        self._hist = np.zeros((N_HIST, n, self.n_steps + 1))
+        # per row, control instant and column (state, alpha, PW, reward): a step writes one stretch of memory per row
+        self._hist = np.zeros((n, self.n_steps + 1, N_HIST))
+        noisy = self.envs[0].obs_noise_deg > 0.0
+        self._noise_deg_table = np.zeros((n, self.n_steps + 1)) if noisy else None  # per row and instant
+        self._noise_start: list[dict | None] = [None] * n  # each row's generator state before its episode's noise
 
     # -- Gymnasium API ----------------------------------------------------------------------------------------
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
@@ -177,7 +180,10 @@ class KneeFESVectorEnv(VectorEnv):
         returns their infos (``KneeFESEnv.reset``'s, as vector infos)."""
         for b in rows:
             env = self.envs[b]
+            if seeds[b] is None:
+                self._rewind_noise(b)
             env.draw_episode(seeds[b])
+            self._draw_noise(b)
             self._use_leg(b, env.leg)
             self._ref[b] = env._ref
             self._grid_of_row[b] = self._grid_index(b)
@@ -189,8 +195,8 @@ class KneeFESVectorEnv(VectorEnv):
         self._n_clipped[rows] = 0
         self._return[rows] = 0.0
         self._terminated[rows] = False
-        self._hist[:, rows, 0] = 0.0
-        self._hist[:L.N_STATE, rows, 0] = self._x[rows].T
+        self._hist[rows, 0] = 0.0
+        self._hist[rows, 0, :L.N_STATE] = self._x[rows]
         self._observe(rows)
         legs = [self.envs[b].leg for b in rows]
         return _vector_info({"t_s": np.zeros(rows.size), "theta_deg": np.degrees(self._x[rows, L.THETA]),
@@ -269,18 +275,36 @@ class KneeFESVectorEnv(VectorEnv):
         info.update(pw_q_us=pw_q, pw_h_us=pw_h, clipped=clipped, n_clipped=self._n_clipped.copy())
         return rewards, terminated, truncated, info
 
+    def _draw_noise(self, b: int) -> None:
+        """Row b's angle noise (deg) for every observation of its episode, drawn at once from its generator as the
+        single env draws it, one per observation; the generator's state before them is kept (``_rewind_noise``)."""
+        if self._noise_deg_table is None:
+            return
+        rng = self.envs[b].np_random
+        self._noise_start[b] = rng.bit_generator.state
+        self._noise_deg_table[b] = self.envs[b].obs_noise_deg * rng.standard_normal(self.n_steps + 1)
+
+    def _rewind_noise(self, b: int) -> None:
+        """Row b's generator where the single env's is after the episode: its drawn noise less the unused."""
+        if self._noise_deg_table is None or self._noise_start[b] is None:
+            return
+        used = int(self._k[b]) + 1  # the reset's observation and one per step
+        if used < self.n_steps + 1:
+            rng = self.envs[b].np_random
+            rng.bit_generator.state = self._noise_start[b]
+            rng.standard_normal(used)
+
     def _noise_deg(self, rows: np.ndarray) -> np.ndarray:
-        """Each row's measurement noise on the angle (deg) for its next observation, from its own generator."""
+        """Each row's angle noise (deg) for its observation at its instant k."""
         noise = np.zeros(self.num_envs)
-        sd = self.envs[0].obs_noise_deg
-        if sd > 0.0:
-            noise[rows] = [sd * float(self.envs[b].np_random.standard_normal()) for b in rows]
+        if self._noise_deg_table is not None:
+            noise[rows] = self._noise_deg_table[rows, self._k[rows]]
         return noise
 
     def _trajectories(self, rows: np.ndarray, n: int) -> dict[str, np.ndarray]:
         """The first n control instants of rows' episodes (``KneeFESEnv.trajectory``'s keys): (rows, n), t_s (n,)."""
         def column(c: int) -> np.ndarray:
-            return self._hist[c, rows, :n]
+            return self._hist[rows, :n, c]
 
         p = self._p[rows]
         return {"t_s": np.arange(n) * self.control_dt, "theta_deg": np.degrees(column(L.THETA)),

@@ -102,7 +102,7 @@ def finish_steps(rows, x, alpha, p, ref, k, prev_action, pw_q, pw_h, noise_deg, 
                  max_steps, reach, full, episode_return, episode_terminated, hist, obs, info, reward, terminated,
                  truncated):
     """After the integration of rows (their k already advanced): each row's reward, ends and step info
-    (``info`` (len(INFO_KEYS), B)), its history at instant k (``hist`` (N_HIST, B, instants)) and its
+    (``info`` (len(INFO_KEYS), B)), its history at instant k (``hist`` (B, instants, N_HIST)) and its
     observation. ``weights``: (w_err, w_q, w_h, w_co); ``max_steps``: the registered step limit;
     ``reach``/``full``: the task and the observation mode."""
     for b in rows:
@@ -112,10 +112,8 @@ def finish_steps(rows, x, alpha, p, ref, k, prev_action, pw_q, pw_h, noise_deg, 
         truncated[b] = at_end or (not term and k[b] >= max_steps)
         episode_return[b] += r
         episode_terminated[b] |= term
-        kb = k[b]
-        for c in range(L.N_STATE):
-            hist[c, b, kb] = x[b, c]
-        hist[H_ALPHA_Q, b, kb], hist[H_ALPHA_H, b, kb] = alpha[b, 0], alpha[b, 1]
-        hist[H_PW_Q, b, kb], hist[H_PW_H, b, kb], hist[H_REWARD, b, kb] = pw_q[b], pw_h[b], r
+        h = hist[b, k[b]]
+        h[:L.N_STATE] = x[b]
+        h[H_ALPHA_Q], h[H_ALPHA_H], h[H_PW_Q], h[H_PW_H], h[H_REWARD] = alpha[b, 0], alpha[b, 1], pw_q[b], pw_h[b], r
         observe_row(obs, b, x, alpha, p, ref, k, prev_action, info[I_THETA, b] + noise_deg[b], preview, n_steps,
                     full)
