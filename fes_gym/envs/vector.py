@@ -6,7 +6,8 @@
 Each sub-environment is a ``KneeFESEnv`` with the same keywords, which draws its episode at reset (leg, Fcm,
 reference, noise: its own seeded ``np_random``, seed + i for sub-environment i as ``SyncVectorEnv`` does); the
 steps of all of them then run in ``fes_gym.kernels.rk4_hold_rows``, and the reward, termination and
-observation are computed for all rows at once, as ``KneeFESEnv.step`` computes them for one. So
+observation of all rows in one more compiled call (``fes_gym.envs.vector_rows``, ``KneeFESEnv.step``'s
+arithmetic). So
 sub-environment i follows the trajectory of ``gymnasium.make(..., **kwargs)`` reset with seed + i under the
 same actions. Autoreset is Gymnasium 1.x's next-step mode (``metadata["autoreset_mode"]``): the step after
 an episode ends resets that sub-environment, ignores its action and returns reward 0; ``reset`` takes
@@ -14,7 +15,9 @@ an episode ends resets that sub-environment, ignores its action and returns rewa
 
 Everything but a reset's draws is array-at-a-time: the resets of a step set their rows together (a leg's
 parameters and initial state are computed once), each step records one row of one history array per
-sub-environment, and the episodes that end in a step get their metrics from one call per episode length.
+sub-environment, and the episodes that end in a step get their metrics from one call per episode length. A
+row's observation noise is drawn at its reset for the whole episode (the values one draw per observation
+gives), and its generator put back where the single env's stands if the episode ends early.
 """
 
 from __future__ import annotations
