@@ -130,8 +130,7 @@ def rk4_core(x, since_s, alpha, t_s, h_s, i0, i1, pulse_t_s, pw_q, pw_h, p0, gai
     first boundary at or after pulse_t_s[j] + its delay (on the grid when the grid was built with the
     delay); one that reached it at or before t_s[i0 - 1] was delivered by an earlier run. At boundaries
     i0 .. i1 with rec_at[i] >= 0, row rec_at[i] of rec gets the columns rec_cols of (state, alpha_q, alpha_h).
-    work: (N_WORK, N_STATE) scratch, or None to allocate it (a caller of many short runs passes its own: the
-    allocation costs a quarter of a control interval's run).
+    work: (N_WORK, N_STATE) scratch, or None to allocate it (costs a quarter of a 50 ms run: short runs pass one).
     """
     p = p0 if gain is None else p0.copy()  # the gains write the capacities of a copy
     d_q, d_h = _delays(extra)
