@@ -22,7 +22,8 @@ def test_simulator_section_is_consistent(tmp_path):
     fast = _number(rows["fast path (compiled RK4), simulated s per wall s"])
     ref = _number(rows["reference path (LSODA rtol 1e-7, piecewise), simulated s per wall s"])
     ratio = _number(rows["speed ratio fast / reference"])
-    assert abs(ratio - fast / ref) <= 0.02 * ratio + 1
+    # each figure is shown rounded (fast and the ratio to 1, the reference to 0.1): allow that, no more
+    assert abs(ratio / (fast / ref) - 1) <= 0.01 + 0.05 / ref + 0.5 / fast + 0.5 / ratio
     assert _number(rows["largest angle difference fast vs reference (deg)"]) <= 0.05
     text = render([sec], "python -m fes_gym.bench")
     assert "| speed ratio fast / reference |" in text and "`python -m fes_gym.bench`" in text
