@@ -66,7 +66,8 @@ def _main(argv: list[str] | None = None) -> int:
         outputs.folder(args.out, "--out")
         paths = {name: outputs.file(args.out / name, "--out") for name in OUTPUT_NAMES}
         try:
-            d = diagnose(leg, rec.t_s, rec.pw_q_us, rec.pw_h_us, rec.knee_angle_deg, recorded_pw=True)
+            d = diagnose(leg, rec.t_s, rec.pw_q_us, rec.pw_h_us, rec.knee_angle_deg, recorded_pw=True,
+                         progress=lambda line: print(f"diagnose: {line}", file=sys.stderr, flush=True))
         except ValueError as exc:  # e.g. a sampling interval the integrator cannot align with
             raise ProtocolError(f"{args.recording}: {exc}") from None
         if d.pw_recorded_max_us is not None:

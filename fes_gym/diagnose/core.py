@@ -20,15 +20,16 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Callable
 
 import numpy as np
 
 from fes_gym.criteria import nrmsd
 from fes_gym.diagnose.discover import discover, discovered_words
 from fes_gym.diagnose.effects import ALIKE, CANDIDATES, PHYSICS
+from fes_gym.diagnose.long import Whole, analysed_samples, extend, windowing_words
 from fes_gym.diagnose.results import CandidateFit, Diagnosis, Fit, FoundEffect
 from fes_gym.diagnose.selection import (
-    HELDOUT_FRACTION,
     Problem,
     fit_effects,
     fit_pairs,
@@ -120,12 +121,12 @@ def _candidates(fits: dict[tuple[str, ...], Fit], nominal_deg: np.ndarray, meas:
     return sorted(out, key=lambda c: -c.score)
 
 
-def _figures(prob: Problem, final: Fit, nominal_deg: np.ndarray, noise, filter_kind: str, filter_misfit: float,
-             colour: float):
-    """SPEC §6's ``fit`` block: NRMSD of nominal and corrected models on both parts, and the measurement
-    chain as read."""
-    meas, n_fit = prob.measured, prob.n_fit
-    (nom_fit, nom_held), (cor_fit, cor_held) = _parts(nominal_deg, meas, n_fit), _parts(final.theta_deg, meas, n_fit)
+def _figures(prob: Problem, final: Fit, whole: Whole, noise, filter_kind: str, filter_misfit: float, colour: float):
+    """SPEC §6's ``fit`` block: NRMSD of nominal and corrected models on both parts of the whole recording,
+    and the measurement chain as read."""
+    meas, n_fit = whole.measured_deg, prob.n_fit
+    (nom_fit, nom_held), (cor_fit, cor_held) = (_parts(whole.nominal_deg, meas, n_fit),
+                                                _parts(whole.corrected_deg, meas, n_fit))
     return {
         "nominal_nrmsd_pct": nom_fit,
         "corrected_nrmsd_pct": cor_fit,
@@ -225,73 +226,89 @@ def _rescore(prob: Problem, fits: dict[tuple[str, ...], Fit], factor: float) -> 
     prob.var_white *= factor
 
 
-def _unexplained(prob: Problem, final: Fit, noise, slow_noise_factor: float) -> bool:
-    """Whether structure above the noise remains after the correction (slow structure against
-    ``slow_noise_factor`` x the smoothed white noise: the slow noise the rests show when it is coloured)."""
-    rc = prob.measured - final.theta_deg
+def _unexplained(whole: Whole, noise, slow_noise_factor: float) -> bool:
+    """Whether structure above the noise remains after the correction, over the whole recording (slow
+    structure against ``slow_noise_factor`` x the smoothed white noise: the slow noise the rests show when it
+    is coloured)."""
+    rc = whole.measured_deg - whole.corrected_deg
     smooth_rms = float(np.sqrt(np.mean(lowpass(rc, noise.fs_hz) ** 2)))
     return bool(np.sqrt(np.mean(rc**2)) > UNEXPLAINED_RMS_RATIO * noise.rms_deg
                 or smooth_rms > UNEXPLAINED_SMOOTH_RATIO * noise.smoothed_deg(2.0) * slow_noise_factor)
 
 
-def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw: bool = False) -> Diagnosis:
+def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw: bool = False,
+             progress: Callable[[str], None] | None = None) -> Diagnosis:
     """Diagnose one recording against ``leg`` (the model as identified).
 
     ``recorded_pw``: the PW is what another stimulator delivered and may reach 1000 us (SPEC §1); it is taken
-    as recorded and the answer says so when it exceeds the leg's PW_max."""
+    as recorded and the answer says so when it exceeds the leg's PW_max. A recording longer than
+    ``long.LONG_RECORDING_S`` is analysed on its first part and the chosen model run over the whole (``long``);
+    ``progress`` (a callable taking one line) hears of each stage then."""
     t0 = time.perf_counter()
-    t = np.asarray(t_s, float)
-    pw_q = np.asarray(pw_q_us, float)
-    pw_h = np.zeros_like(t) if pw_h_us is None else np.asarray(pw_h_us, float)
-    raw = np.asarray(measured_deg, float)
-    meas, cleaned = _clean(t, raw)
+    t_all, pw_q_all, pw_h_all, raw_all, meas_all, cleaned = _arrays(t_s, pw_q_us, pw_h_us, measured_deg)
+    n = analysed_samples(t_all, progress)
+    t, pw_q, pw_h, raw, meas = (a[:n] for a in (t_all, pw_q_all, pw_h_all, raw_all, meas_all))
     fs = (t.size - 1) / (t[-1] - t[0])
     nominal_run = simulate(leg, t, pw_q, pw_h, recorded_pw=recorded_pw)
     r0 = meas - nominal_run.theta_deg
     noise = noise_floor(r0, fs, leg.frequency_hz)
     filter_kind, filter_misfit = sensor_filter(r0, fs, leg.frequency_hz)
     prob = Problem(leg, t, pw_q, pw_h, meas, noise, filter_kind)
-
     fits, singles, chosen, colour = _choose(prob, t, meas, pw_q, pw_h, noise)
     coloured = colour > COLOURED_RATIO and not _physics(chosen)  # the slow residual is the sensor's noise
     final = fits[chosen]
+    whole = (Whole(t, meas, nominal_run.theta_deg, fits[()].theta_deg, final.theta_deg) if n == t_all.size else
+             extend(leg, t_all, pw_q_all, pw_h_all, meas_all, fits[()], final, prob.n_fit, n, recorded_pw, progress))
     ssr = {k: f.ssr_deg2 for k, f in fits.items()}
     mismatch = max(ssr[()] - prob.n * noise.rms_deg**2, 1e-9)
     shares = _shares_pct(ssr, chosen, mismatch) if chosen else {}
     ranked = sorted(chosen, key=lambda e: -shares[e])
-    unexplained = _unexplained(prob, final, noise, colour if coloured else 1.0)
+    unexplained = _unexplained(whole, noise, colour if coloured else 1.0)
     found_terms = (discover(prob, list({final.effects: final, (): fits[()]}.values()),
                             lambda th: _parts(th, meas, prob.n_fit)) if unexplained else None)
-
     sig = signature(t, pw_q, meas, nominal_run, leg)
     sig_text = describe_signature(sig)
     res_sig = (signature(t, pw_q, meas, nominal_run, leg, corrected_deg=final.theta_deg)
                if unexplained and chosen else None)
     pre, pre_words = _cleaned_effects(cleaned, raw, prob, nominal_run.theta_deg, noise.rms_deg)
     effects = _found(ranked, final, shares, leg, prob.pulls_hamstrings) + pre
-    remaining = remaining_words(t, meas, final.theta_deg, noise, leg, pw_h) if unexplained else ""
-    # (for a single effect only: in a pair, each single is a partial fit and alike ones say nothing)
-    chi2 = {k: v / prob.var_white for k, v in ssr.items()}
-    ambiguous = [e for e in singles if len(chosen) == 1 and e not in chosen and CANDIDATES[e].kind == PHYSICS
-                 and CANDIDATES[chosen[0]].kind == PHYSICS and chi2[(e,)] - chi2[chosen] < AMBIGUOUS_GAIN]
+    remaining = (remaining_words(whole.t_s, whole.measured_deg, whole.corrected_deg, noise, leg, pw_h_all)
+                 if unexplained else "")
+    ambiguous = _ambiguous(singles, chosen, {k: v / prob.var_white for k, v in ssr.items()})
     explanation = (explain(ranked, final, leg, sig_text, unexplained, res_sig, remaining)
-                   + discovered_words(found_terms, _parts(final.theta_deg, meas, prob.n_fit))
+                   + (discovered_words(found_terms, _parts(final.theta_deg, meas, prob.n_fit)) if unexplained else "")
                    + _caveats(chosen, ranked, ambiguous, prob, final) + pre_words)
-    top_us = pw_above_limit_us(leg, pw_q, pw_h) if recorded_pw else None
-    explanation += _measurement_notes(colour if coloured else None, top_us, leg)
-    r_base = meas - fits[()].theta_deg  # the nominal model seen through the sensor (its lag, if any)
+    top_us = pw_above_limit_us(leg, pw_q_all, pw_h_all) if recorded_pw else None
+    explanation += _measurement_notes(colour if coloured else None, top_us, leg) + windowing_words(whole.windowing)
+    wt = whole.t_s
     return Diagnosis(
         subject=leg.name, effect=effects[0].effect, explanation=explanation,
-        windows=windows(t, r_base, noise), parameters=effects[0].parameters,
-        fit=_figures(prob, final, nominal_run.theta_deg, noise, filter_kind, filter_misfit, colour),
+        windows=windows(wt, whole.measured_deg - whole.base_deg, noise), parameters=effects[0].parameters,
+        fit=_figures(prob, final, whole, noise, filter_kind, filter_misfit, colour),
         candidates=_candidates(fits, nominal_run.theta_deg, meas, prob.n_fit, leg), effects=effects,
-        unexplained=unexplained, discovered=found_terms,
-        heldout_fraction=HELDOUT_FRACTION, ambiguous_with=ambiguous, signature=sig, signature_text=sig_text,
-        residual_windows=windows(t, meas - final.theta_deg, noise), noise=noise, t_s=t, measured_deg=meas,
-        nominal_deg=nominal_run.theta_deg, corrected_deg=final.theta_deg, pw_q_us=pw_q, pw_h_us=pw_h,
-        n_fit=prob.n_fit, fcm=leg.fcm, elapsed_s=time.perf_counter() - t0,
-        pw_recorded_max_us=top_us,
+        unexplained=unexplained, discovered=found_terms, heldout_fraction=whole.heldout_fraction(prob.n_fit),
+        ambiguous_with=ambiguous, signature=sig, signature_text=sig_text,
+        residual_windows=windows(wt, whole.measured_deg - whole.corrected_deg, noise), noise=noise, t_s=wt,
+        measured_deg=whole.measured_deg, nominal_deg=whole.nominal_deg, corrected_deg=whole.corrected_deg,
+        pw_q_us=pw_q_all, pw_h_us=pw_h_all, n_fit=prob.n_fit, fcm=leg.fcm, elapsed_s=time.perf_counter() - t0,
+        pw_recorded_max_us=top_us, windowing=whole.windowing,
     )
+
+
+def _arrays(t_s, pw_q_us, pw_h_us, measured_deg):
+    """The recording as float arrays: time, both PW (none for the hamstrings: 0), the angle as measured and
+    with the outliers taken out; and what the effects that clean found."""
+    t = np.asarray(t_s, float)
+    raw = np.asarray(measured_deg, float)
+    pw_h = np.zeros_like(t) if pw_h_us is None else np.asarray(pw_h_us, float)
+    return (t, np.asarray(pw_q_us, float), pw_h, raw, *_clean(t, raw))
+
+
+def _ambiguous(singles: list[str], chosen: tuple[str, ...], chi2: dict[tuple[str, ...], float]) -> list[str]:
+    """The other single physics effects that fit as well as a chosen single physics effect (for a single
+    effect only: in a pair, each single is a partial fit and alike ones say nothing)."""
+    return [e for e in singles if len(chosen) == 1 and e not in chosen and CANDIDATES[e].kind == PHYSICS
+            and CANDIDATES[chosen[0]].kind == PHYSICS and chi2[(e,)] - chi2[chosen] < AMBIGUOUS_GAIN]
 
 
 def _choose(prob: Problem, t: np.ndarray, meas: np.ndarray, pw_q: np.ndarray, pw_h: np.ndarray, noise):

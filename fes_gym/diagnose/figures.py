@@ -20,8 +20,10 @@ def diagnosis_figure(d: Diagnosis, path) -> None:
     ax.plot(t, d.measured_deg, color="k", lw=0.8, label="measured")
     ax.plot(t, d.nominal_deg, color="C0", lw=1.0, label="nominal model")
     ax.plot(t, d.corrected_deg, "--", color="C3", lw=1.0, label=f"corrected ({'+'.join(e.effect for e in d.effects)})")
-    if d.discovered is not None:
-        ax.plot(t, d.discovered.theta_deg, ":", color="C2", lw=1.2, label="with the discovered torque")
+    found = d.discovered.theta_deg if d.discovered is not None else None  # over the part analysed (a long
+    # recording's first part)
+    if found is not None:
+        ax.plot(t[:found.size], found, ":", color="C2", lw=1.2, label="with the discovered torque")
     ax.axvline(t[d.n_fit], color="grey", ls=":", lw=1)
     ax.text(t[d.n_fit], ax.get_ylim()[0], " held out", va="bottom", fontsize=8, color="grey")
     ax.set_ylabel("knee angle (deg)\n0 = full extension")
@@ -30,8 +32,9 @@ def diagnosis_figure(d: Diagnosis, path) -> None:
     ax = axes[1]
     ax.plot(t, d.measured_deg - d.nominal_deg, color="C0", lw=0.7, label="measured - nominal")
     ax.plot(t, d.measured_deg - d.corrected_deg, color="C3", lw=0.7, label="measured - corrected")
-    if d.discovered is not None:
-        ax.plot(t, d.measured_deg - d.discovered.theta_deg, color="C2", lw=0.7, label="measured - with discovered")
+    if found is not None:
+        ax.plot(t[:found.size], d.measured_deg[:found.size] - found, color="C2", lw=0.7,
+                label="measured - with discovered")
     for a, b in d.windows:
         ax.axvspan(a, b, color="C1", alpha=0.2, lw=0)
     n = d.noise.rms_deg

@@ -45,10 +45,11 @@ SCORE_STEP_S = 5e-3  # within 0.003 deg: the step at which fitted models are sco
 
 
 def schedule(leg: LegParams, t_s: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray,
-             max_step_s: float = FIT_STEP_S) -> Schedule:
+             max_step_s: float = FIT_STEP_S, t0_ns: int = 0) -> Schedule:
     """Pulses at k/f from the first sample with the PW in force at that instant, as ``fes_gym.simulator``
-    delivers them, on the simulator's grid with substeps <= max_step_s."""
-    grid = make_grid(leg, t_s, max_substep_s=max_step_s)
+    delivers them, on the simulator's grid with substeps <= max_step_s. ``t0_ns``: where the first sample
+    lies on the simulation clock (a later chunk of a recording)."""
+    grid = make_grid(leg, t_s, t0_ns=t0_ns, max_substep_s=max_step_s)
     return Schedule(np.asarray(t_s, float), grid, *grid.pulse_commands(pw_q_us, pw_h_us))
 
 
@@ -112,13 +113,43 @@ def simulate_effects(leg: LegParams, sched: Schedule, effect_sets: list[EffectSe
     inputs (the generator's forms); ``terms`` (B, <= N_TERMS x TERM_LEN) adds joint torque terms
     (``fes_gym.model.terms``)."""
     out, inputs = _run(leg, sched, effect_sets, RECORDED, **overrides)
+    return _angles(sched.t_s, out, inputs), out[:, :, 1]
+
+
+def _angles(t_s: np.ndarray, out: np.ndarray, inputs: list[KernelInputs]) -> np.ndarray:
+    """Knee angles (deg) from the kernel's recorded columns, each set's delay and sensor terms applied."""
     theta = np.degrees(out[:, :, 0])
     for b, k in enumerate(inputs):
         if k.delay_s:
-            theta[b] = delayed(sched.t_s, theta[b], k.delay_s)
+            theta[b] = delayed(t_s, theta[b], k.delay_s)
         for sensor in k.sensor_deg:
-            theta[b] += sensor(sched.t_s)
-    return theta, out[:, :, 1]
+            theta[b] += sensor(t_s)
+    return theta
+
+
+def simulate_effects_streamed(leg: LegParams, t_s: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray,
+                              effect_sets: list[EffectSet], chunk_samples: int,
+                              max_step_s: float = SCORE_STEP_S) -> tuple[np.ndarray, np.ndarray]:
+    """``simulate_effects`` over a long recording, integrated chunk by chunk (``chunk_samples`` samples each),
+    the kernel's state carried from one chunk to the next: the integration grid held at any time is one
+    chunk's, not the recording's. Same answer as one run over the whole grid (same pulses, same boundaries)."""
+    t = np.asarray(t_s, float)
+    inputs = [kernel_inputs(leg, eff) for eff in effect_sets]
+    ps, extra = _kernel_arrays(leg, inputs)
+    n_b = len(effect_sets)
+    x, since_s, alpha = np.tile(initial_state(leg).x, (n_b, 1)), np.full((n_b, 2), -1.0), np.zeros((n_b, 2))
+    out = np.empty((n_b, t.size, RECORDED.size))
+    t0_ns = 0
+    for a in range(0, t.size - 1, max(1, chunk_samples)):
+        b = min(a + max(1, chunk_samples), t.size - 1) + 1
+        sched = schedule(leg, t[a:b], pw_q_us[a:b], pw_h_us[a:b], max_step_s, t0_ns)
+        g = sched.grid
+        pw_q, pw_h = (np.tile(pw, (n_b, 1)) for pw in (sched.pw_q_pulses_us, sched.pw_h_pulses_us))
+        part = np.empty((n_b, b - a, RECORDED.size))
+        rk4_batch(x, since_s, alpha, g.t_s, g.h_s, g.pulse_t_s, pw_q, pw_h, ps, None, extra, g.rec_at, RECORDED, part)
+        out[:, a:b] = part  # the first row is the previous chunk's last: the same state
+        t0_ns += g.duration_ns
+    return _angles(t, out, inputs), out[:, :, 1]
 
 
 JOINT_COLUMNS = np.array([THETA, OMEGA, FC_Q, FC_H])

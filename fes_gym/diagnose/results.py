@@ -102,6 +102,7 @@ class Diagnosis:
     fcm: str = ""
     elapsed_s: float = 0.0
     pw_recorded_max_us: float | None = None  # a recording's PW above PW_max, taken as recorded (SPEC §1)
+    windowing: dict | None = None  # how a long recording was analysed (``long.Whole.windowing``); None: whole
 
     def to_json(self) -> dict:
         return {
@@ -120,6 +121,7 @@ class Diagnosis:
             "residual_windows": self.residual_windows,
             "model": {"fcm": self.fcm, "heldout_fraction": self.heldout_fraction,
                       "heldout_from_s": round(float(self.t_s[self.n_fit]), 3),
-                      "pw_taken_as_recorded_up_to_us": self.pw_recorded_max_us},
+                      "pw_taken_as_recorded_up_to_us": self.pw_recorded_max_us,
+                      **({"long_recording": self.windowing} if self.windowing else {})},
             "elapsed_s": round(self.elapsed_s, 2),
         }
