@@ -37,9 +37,13 @@ def e_mus(t_s, alpha_q, alpha_h=None) -> float | np.ndarray:
 
 
 def r_co(tq_nm, th_nm) -> np.ndarray:
-    """Eq. 17: co-contraction rate 1 - |Th - Tq| / (Th + Tq), 0 where Tq + Th = 0 (SPEC 4)."""
-    tq = np.asarray(tq_nm, float)
-    th = np.asarray(th_nm, float)
+    """Eq. 17: co-contraction rate 1 - |Th - Tq| / (Th + Tq), 0 where Tq + Th = 0 (SPEC 4); in [0, 1].
+
+    A muscle only pulls: a slightly negative torque is the fast integrator's undershoot of a force decaying
+    to 0 (RK4 at 10 ms; within SPEC 5's 1 N of the reference, yet up to -7 N at Fcm 5000 N), taken as 0, so
+    that no rate falls below 0 (a negative torque would make |Th - Tq| exceed Th + Tq)."""
+    tq = np.maximum(np.asarray(tq_nm, float), 0.0)
+    th = np.maximum(np.asarray(th_nm, float), 0.0)
     total = th + tq
     out = np.zeros_like(total)
     nz = total > 0
@@ -56,7 +60,7 @@ def torque_weighted_r_co(t_s, tq_nm, th_nm) -> float:
     """Eq. 17 averaged with weight Tq + Th: the share of the muscle torque that opposes the other muscle,
     integral of 2 min(Tq, Th) over integral of (Tq + Th) (0 without torque). Unlike the time average it
     gives no weight to instants where both torques are tiny."""
-    tq, th = np.maximum(np.asarray(tq_nm, float), 0.0), np.maximum(np.asarray(th_nm, float), 0.0)
+    tq, th = np.maximum(np.asarray(tq_nm, float), 0.0), np.maximum(np.asarray(th_nm, float), 0.0)  # as r_co
     total = trapezoid(tq + th, np.asarray(t_s, float))
     return float(trapezoid(r_co(tq, th) * (tq + th), np.asarray(t_s, float)) / total) if total > 0 else 0.0
 

@@ -6,7 +6,8 @@ Command line::
         --out PATTERN.csv [--plot P.png]
 
 The pattern replays with ``python -m fes_gym.simulate PATTERN.csv --out SIM.csv``. Bad input: one
-line on stderr, exit 2. A solve that fails: one line, exit 1, and nothing written.
+line on stderr, exit 2. A solve that fails, or whose replay tracks its reference with NRMSD above
+``MAX_TRACKING_NRMSD_PCT``: one line, exit 1, and nothing written.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ from fes_gym.synthesis import (
 from fes_gym.synthesis.runtime import single_threaded
 
 PROG = "python -m fes_gym.synthesize"
+MAX_TRACKING_NRMSD_PCT = 5.0  # a replayed pattern further than this from its reference (Eq. 19) is a failed solve
+# (plausible value: the solves that succeed on the five legs track within 1.2 %, results/synthesis/)
 
 
 def main(argv=None) -> int:
@@ -69,6 +72,11 @@ def _main(args, out_tmp, plot_tmp) -> int:
         raise SynthesisFailed(f"synthesis failed: {result.message}; nothing written")
     sim = replay(leg, result)
     crit = pattern_criteria(sim, result.reference_deg)
+    if crit.get("nrmsd_pct", 0.0) > MAX_TRACKING_NRMSD_PCT:
+        raise SynthesisFailed(f"synthesis failed: {result.strategy} for {leg.name} (quadriceps Fcm "
+                              f"{leg.quadriceps.fcm_n:g} N) tracks its reference with NRMSD {crit['nrmsd_pct']:.2f} %, "
+                              f"above the {MAX_TRACKING_NRMSD_PCT:g} % accepted: the leg cannot follow it; "
+                              "nothing written")
     write_pattern(out_tmp, result, leg)
     if args.plot:
         plot_simulation(sim, plot_tmp, reference_deg=result.reference_deg,

@@ -48,6 +48,13 @@ def test_energy_and_cocontraction():
     assert mean_r_co(t, tq, np.zeros_like(t)) == 0.0
 
 
+def test_cocontraction_never_below_zero_for_the_integrators_negative_torque():
+    # the fast path's force undershoots 0 by a few N as it decays (-7 N at Fcm 5000 N): a muscle only pulls
+    np.testing.assert_allclose(r_co([-0.1, 1.0, 2.0, -3.0], [1.0, 1.0, -0.5, -1.0]), [0.0, 1.0, 0.0, 0.0])
+    t = np.linspace(0, 1, 11)
+    assert mean_r_co(t, np.full_like(t, -0.2), np.full_like(t, 1.0)) == 0.0
+
+
 def test_nrmsd_percent_of_reference_range():
     ref = np.array([90.0, 60.0, 30.0])
     assert nrmsd(ref + 6.0, ref) == pytest.approx(10.0)

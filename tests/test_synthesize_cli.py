@@ -72,3 +72,12 @@ def test_failed_solve_exits_1_and_writes_nothing(tmp_path, capsys, monkeypatch):
     err = capsys.readouterr().err
     assert "failed" in err and "nothing written" in err
     assert not list(tmp_path.iterdir())
+
+
+def test_a_solve_that_does_not_track_exits_1_and_writes_nothing(tmp_path, capsys):
+    # a 30 N quadriceps cannot lift the shank to the quintic's 30 deg: the solve 'converges' at NRMSD ~54 %
+    out = tmp_path / "p.csv"
+    assert cli(["--strategy", "1", "--subject", "S6L", "--fcm", "30", "--out", str(out)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "NRMSD" in err and "above the 5 % accepted" in err and "nothing written" in err
+    assert not list(tmp_path.iterdir())
