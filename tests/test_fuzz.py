@@ -77,21 +77,27 @@ def leg_files(draw) -> bytes:
     return (b"\xef\xbb\xbf" if draw(st.booleans()) else b"") + "\n".join(lines).encode("utf-8", "surrogatepass")
 
 
+PROGRESS_PREFIXES = ("[realdata ", "identify: ", "diagnose: ")  # the commands' progress lines on stderr
+
+
 def _check(done, folder: Path, inputs: dict[str, bytes]) -> None:
-    """Exit 0 or 2; on failure one line and nothing new in the folder; inputs untouched either way."""
+    """Exit 0 or 2; on failure one line and nothing new in the folder (at any depth); inputs untouched either way."""
     event(f"exit {done.returncode}")  # the balance of accepted and refused draws (--hypothesis-show-statistics)
     assert done.returncode in (0, 2), (done.returncode, done.stderr)
     assert "Traceback" not in done.stderr, done.stderr
     for name, data in inputs.items():
         assert (folder / name).read_bytes() == data, f"{name} was modified"
-    if done.returncode:
-        assert len(done.stderr.strip().splitlines()) == 1, done.stderr
-        assert sorted(p.name for p in folder.iterdir()) == sorted(inputs), "a failed command left an output"
+    if done.returncode:  # progress lines (a long command says what it does) may come before the one line
+        said = [line for line in done.stderr.strip().splitlines() if not line.startswith(PROGRESS_PREFIXES)]
+        assert len(said) == 1, done.stderr
+        expected = {q for name in inputs for q in [Path(name), *Path(name).parents] if q != Path(".")}
+        assert {q.relative_to(folder) for q in folder.rglob("*")} == expected, "a failed command left an output"
 
 
 def _folder(tmp_path_factory, files: dict[str, bytes]) -> Path:
     folder = tmp_path_factory.mktemp("fuzz")
     for name, data in files.items():
+        (folder / name).parent.mkdir(parents=True, exist_ok=True)
         (folder / name).write_bytes(data)
     return folder
 
@@ -182,4 +188,78 @@ def test_ema_fuzz(tmp_path_factory, data, out, freq):
     inputs = {"log.mat": data}
     folder = _folder(tmp_path_factory, inputs)
     _check(command("log.mat", "--out", out, "--frequency-hz", freq, cwd=folder, module="fes_gym.datasets.ema"),
+           folder, inputs)
+
+
+EMA_NAMES = ["2019-07-02_093734_rc-quadriceps.mat", "2019-07-02_094000_openloop.mat", "2019-07-02_094500_pid.mat",
+             "x.mat"]
+ODD_VALUES = [float("nan"), float("inf"), -1.0, 0.0, 1e9, 500.0, 1000.5, -90.0]
+
+
+@st.composite
+def ema_logs(draw) -> bytes:
+    """A lab log (``fes_gym.datasets.ema``'s layout) of under a second, mostly well formed, with something wrong
+    (or odd) in it: a value, a missing table or row, tables the other way round, times that go back; or garbage."""
+    import io
+
+    import numpy as np
+    import scipy.io
+
+    if draw(st.integers(0, 7)) == 0:
+        return draw(st.binary(max_size=200))
+    n = draw(st.integers(0, 40))
+    t = 0.8 + draw(st.sampled_from([0.005, 0.01, 0.0, -0.01, 1.0])) * np.arange(n)
+    pitch = 90.0 - np.array(draw(st.lists(st.floats(0, 60), min_size=n, max_size=n)))
+    tables = {"angle_err_lists": np.vstack([np.r_[0.0, pitch], np.zeros(n + 1), np.r_[0.0, t]]),
+              "stim_lists": np.vstack([np.full(n, draw(st.sampled_from([0.0, 32.0]))), np.zeros(n),
+                                       np.full(n, draw(st.sampled_from([0.0, 300.0, 500.0]))), np.zeros(n), t])}
+    for _ in range(draw(st.integers(0, 2))):
+        name = draw(st.sampled_from(sorted(tables)))
+        a = tables[name]
+        kind = draw(st.integers(0, 3))
+        if kind == 0 and a.size:
+            a.flat[draw(st.integers(0, a.size - 1))] = draw(st.sampled_from(ODD_VALUES))
+        elif kind == 1:
+            tables[name] = a[:-1]
+        elif kind == 2:
+            tables[name] = a.T.copy()
+        else:
+            del tables[name]
+            if not tables:
+                break
+    buf = io.BytesIO()
+    scipy.io.savemat(buf, tables)
+    return buf.getvalue()
+
+
+@given(logs=st.lists(st.tuples(st.sampled_from(EMA_NAMES), ema_logs()), max_size=3, unique_by=lambda x: x[0]),
+       argv=st.lists(st.one_of(st.tuples(st.just("--frequency-hz"), NUMBER),
+                               st.tuples(st.just("--template"), st.sampled_from(["S7L", "S99", "leg.toml", "../x"])),
+                               st.tuples(st.just("--out"), st.sampled_from([".", "missing/r", "logs", "r"]))),
+                     max_size=2))
+def test_realdata_fuzz(tmp_path_factory, logs, argv):
+    # a session folder holds other files too (and may hold no log at all)
+    inputs = {f"logs/{name}": data for name, data in logs} | {"logs/notes.txt": b"trial 2 aborted", "leg.toml":
+                                                                S6L_TOML.encode()}
+    folder = _folder(tmp_path_factory, inputs)
+    flat = [w for pair in argv for w in pair]
+    _check(command("logs", "--out", "r", *flat, cwd=folder, module="fes_gym.realdata"), folder, inputs)
+
+
+@given(pattern=csv_files(), model=st.one_of(st.binary(max_size=100), st.just(b"PK\x03\x04 not a model")),
+       argv=st.lists(st.one_of(
+           st.tuples(st.just("--policies"), st.sampled_from(["oracle", "PPO", "SAC", "nope", "MPC"])),
+           st.tuples(st.just("--scenarios"), st.sampled_from(["nope", "unseen_track_S10R", ""])),
+           st.tuples(st.just("--out"), st.sampled_from([".", "missing/e", "pat", "pat/p.csv"])),
+           st.tuples(st.sampled_from(["--models", "--patterns"]), st.sampled_from(["none", "leg.toml", "pat"]))),
+           max_size=2))
+def test_evaluate_fuzz(tmp_path_factory, pattern, model, argv):
+    # the policies that replay files: a malformed oracle pattern and a garbage model where the comparison looks
+    # for them (what it reports unavailable, with the reason, or refuses); no training, no synthesis
+    header = b"# subject: S6L\n# strategy: strategy1\n"
+    inputs = {"pat/p.csv": header + pattern, "m/ppo_track_S6L.zip": model, "leg.toml": S6L_TOML.encode()}
+    folder = _folder(tmp_path_factory, inputs)
+    flat = [w for pair in argv for w in pair]
+    _check(command("--scenarios", "track_S6L", "--policies", "oracle", "PPO", "--patterns", "pat", "--models", "m",
+                   "--no-bench", "--no-synthesize", "--out", "e", *flat, cwd=folder, script="evaluate.py"),
            folder, inputs)
