@@ -16,6 +16,7 @@ import numba
 import numpy as np
 
 from fes_gym.cli import ArgumentParser, run
+from fes_gym.diagnose.bench import section as diagnose_section
 from fes_gym.envs.bench import section as env_section
 from fes_gym.envs.bench import vector_section
 from fes_gym.simulator import Stepper, simulate, simulate_batch
@@ -122,7 +123,8 @@ def main(argv=None) -> int:
     else:
         sections = [bench_simulator()]
     # each package's section(quick) -> {"title": str, "rows": [(measure, value, target), ...]}
-    sections += [synthesis_section(quick=args.quick), env_section(quick=args.quick), vector_section(quick=args.quick)]
+    sections += [synthesis_section(quick=args.quick), env_section(quick=args.quick), vector_section(quick=args.quick),
+                 diagnose_section(quick=args.quick)]
     command = "python -m fes_gym.bench" + (" --quick" if args.quick else "")
     text = render(sections, command)
     print(text)

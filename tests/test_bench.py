@@ -37,3 +37,19 @@ def test_vector_section_is_consistent():
     sync = _number(rows["sync (SyncVectorEnv), N = 64: env steps per s"])
     assert abs(_number(rows["native / sync, N = 64, 1 thread(s)"]) - native / sync) <= 0.051 + 0.01 * native / sync
     assert all(_number(v) > 0 for v in rows.values())
+
+
+def test_diagnosis_section_measures_the_command_in_its_own_process(tmp_path):
+    import pytest
+
+    from fes_gym.diagnose.bench import _run_command
+    from fes_gym.io import write_protocol
+
+    t = np.arange(501) / 100.0
+    write_protocol(tmp_path / "r.csv", t, np.where(t % 2 < 1, 300.0, 0.0), knee_angle_deg=90.0 - 0.1 * t)
+    wall_s, rss_bytes = _run_command(tmp_path / "r.csv", tmp_path / "d")
+    assert wall_s > 0 and 30 * 2**20 < rss_bytes < 2**31  # a Python process with numpy and numba: tens of MiB
+    assert (tmp_path / "d" / "diagnosis.json").exists()
+    (tmp_path / "bad.csv").write_text("time_s,pw_quadriceps_us\n0,1\n")
+    with pytest.raises(RuntimeError, match="bad.csv"):
+        _run_command(tmp_path / "bad.csv", tmp_path / "e")
