@@ -137,28 +137,29 @@ def _header(src: str, line: str, line_no: int) -> list[str]:
     return header
 
 
-def _rows(src: str, lines: list[str], header: list[str], first: int) -> tuple[list[list[str]], list[int]]:
-    rows, line_numbers = [], []
+def _rows(src: str, lines: list[str], header: list[str], first: int) -> tuple[range, range]:
+    """The data rows' indices in ``lines`` and their line numbers, each row checked for its field count (a
+    range, not the split rows: an hour at 100 Hz is 360,000 rows, whose cells ``_values`` splits one at a time)."""
+    end = first
     for k in range(first, len(lines)):
         if not lines[k].strip():
             if any(s.strip() for s in lines[k + 1:]):
                 raise ProtocolError(f"{src}:{k + 1}:1: blank line inside the data")
             break
-        cells = [s.strip() for s in lines[k].split(",")]
-        if len(cells) != len(header):
-            raise ProtocolError(f"{src}:{k + 1}:1: {len(cells)} fields, the header has {len(header)}")
-        rows.append(cells)
-        line_numbers.append(k + 1)
-    if len(rows) < 2:
-        raise ProtocolError(f"{src}:{first + 1}:1: need at least two data rows, found {len(rows)}")
-    return rows, line_numbers
+        n_cells = lines[k].count(",") + 1
+        if n_cells != len(header):
+            raise ProtocolError(f"{src}:{k + 1}:1: {n_cells} fields, the header has {len(header)}")
+        end = k + 1
+    if end - first < 2:
+        raise ProtocolError(f"{src}:{first + 1}:1: need at least two data rows, found {end - first}")
+    return range(first, end), range(first + 1, end + 1)
 
 
-def _values(src: str, header: list[str], rows: list[list[str]], line_numbers: list[int],
+def _values(src: str, header: list[str], lines: list[str], rows: range, line_numbers: range,
             pw_limit_us: float) -> dict[str, np.ndarray]:
     data = {name: np.empty(len(rows)) for name in header}
-    for r, cells in enumerate(rows):
-        for c, (name, cell) in enumerate(zip(header, cells), start=1):
+    for r, k in enumerate(rows):
+        for c, (name, cell) in enumerate(zip(header, (s.strip() for s in lines[k].split(","))), start=1):
             where = f"{src}:{line_numbers[r]}:{c} ({name})"
             if cell == "" and name in OPTIONAL_VALUES:
                 data[name][r] = math.nan
@@ -178,7 +179,7 @@ def _values(src: str, header: list[str], rows: list[list[str]], line_numbers: li
     return data
 
 
-def _check_time(src: str, t: np.ndarray, tcol: int, line_numbers: list[int]) -> None:
+def _check_time(src: str, t: np.ndarray, tcol: int, line_numbers: range) -> None:
     steps = np.diff(t)
     bad = np.flatnonzero(steps <= 0)
     if bad.size:
@@ -193,7 +194,7 @@ def _check_time(src: str, t: np.ndarray, tcol: int, line_numbers: list[int]) -> 
                             f"first step {dt:g} s (sampling must be uniform)")
 
 
-def _angle(src: str, data: dict[str, np.ndarray], header: list[str], line_numbers: list[int]) -> np.ndarray | None:
+def _angle(src: str, data: dict[str, np.ndarray], header: list[str], line_numbers: range) -> np.ndarray | None:
     if ANGLE not in data:
         return None
     a = data[ANGLE]
@@ -216,7 +217,7 @@ def read_protocol(path: str | Path, pw_max_us: float = PW_SAFETY_LIMIT_US, *, re
     metadata, i = _metadata(src, lines)
     header = _header(src, lines[i], i + 1)
     rows, line_numbers = _rows(src, lines, header, i + 1)
-    data = _values(src, header, rows, line_numbers, limit_us)
+    data = _values(src, header, lines, rows, line_numbers, limit_us)
     t = data[TIME]
     _check_time(src, t, header.index(TIME) + 1, line_numbers)
     forces = {n: data[n] for n in (FORCE_Q, FORCE_H) if n in data and not np.isnan(data[n]).any()}
