@@ -199,7 +199,7 @@ def test_cli_bad_recording_exits_2_with_one_line(tmp_path, capsys, content, need
 def test_diagnosis_never_imports_the_generator():
     src = Path(core.__file__).parent
     for path in [*src.glob("*.py"), *src.glob("effects/*.py")]:
-        if path.stem in ("generator", "benchmark", "seed_case"):
+        if path.stem in ("generator", "benchmark", "long_benchmark", "bench", "seed_case"):
             continue  # the proof's side: these make and judge the recordings
         name = path.name
         tree = ast.parse(path.read_text())

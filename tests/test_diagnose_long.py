@@ -95,3 +95,15 @@ def test_the_command_on_a_long_recording_says_its_progress_and_writes_all(short_
     assert j["effect"] == "none" and j["effects"][1]["effect"] == "sensor_offset"
     assert j["effects"][1]["parameters"]["offset_deg"] == pytest.approx(case.truth["effects"][0]["offset_deg"], abs=0.1)
     assert (tmp_path / "d" / "diagnosis.png").stat().st_size > 0
+
+
+def test_a_long_series_is_drawn_as_its_envelope_and_a_short_one_whole():
+    from fes_gym.diagnose.figures import ENVELOPE_BINS, MAX_DRAWN_SAMPLES, _drawn
+
+    t = np.arange(MAX_DRAWN_SAMPLES) / 100.0
+    assert _drawn(t, np.sin(t))[1].size == t.size  # the 90 s benchmark's figures are drawn as before
+    t = np.arange(360_001) / 100.0
+    y = np.sin(t) + np.where(np.arange(t.size) == 123_457, 5.0, 0.0)  # one spike: still drawn
+    td, yd = _drawn(t, y)
+    assert yd.size <= 2 * ENVELOPE_BINS + 200 and np.all(np.diff(td) >= 0)
+    assert yd.max() == y.max() and yd.min() == y.min() and np.array_equal(np.interp(td, t, y), yd)

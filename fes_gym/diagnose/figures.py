@@ -6,7 +6,29 @@ matplotlib is imported until a figure is drawn.
 
 from __future__ import annotations
 
+import numpy as np
+
 from fes_gym.diagnose.results import Diagnosis
+
+MAX_DRAWN_SAMPLES = 20_000  # a longer series (over 200 s at 100 Hz) is drawn as its envelope: each of ...
+ENVELOPE_BINS = 4_000  # ... this many bins as its lowest and highest sample (the figure is 1,000 px wide)
+
+
+def _drawn(t_s: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The samples of a series that are drawn: all of a short one; of a long one (an hour holds 360,000), each
+    bin's lowest and highest in time order, which look the same at the figure's width for a fraction of the
+    memory and time."""
+    y = np.asarray(y, float)
+    if y.size <= MAX_DRAWN_SAMPLES:
+        return t_s, y
+    k = -(-y.size // ENVELOPE_BINS)
+    full = y.size // k * k
+    bins = y[:full].reshape(-1, k)
+    lo, hi = bins.argmin(axis=1), bins.argmax(axis=1)
+    start = np.arange(bins.shape[0]) * k
+    idx = np.concatenate([np.column_stack([start + np.minimum(lo, hi), start + np.maximum(lo, hi)]).ravel(),
+                          np.arange(full, y.size)])
+    return t_s[idx], y[idx]
 
 
 def diagnosis_figure(d: Diagnosis, path) -> None:
@@ -17,23 +39,24 @@ def diagnosis_figure(d: Diagnosis, path) -> None:
     axes = fig.subplots(3, 1, sharex=True, gridspec_kw={"height_ratios": [3, 2, 1]})
     t = d.t_s
     ax = axes[0]
-    ax.plot(t, d.measured_deg, color="k", lw=0.8, label="measured")
-    ax.plot(t, d.nominal_deg, color="C0", lw=1.0, label="nominal model")
-    ax.plot(t, d.corrected_deg, "--", color="C3", lw=1.0, label=f"corrected ({'+'.join(e.effect for e in d.effects)})")
+    ax.plot(*_drawn(t, d.measured_deg), color="k", lw=0.8, label="measured")
+    ax.plot(*_drawn(t, d.nominal_deg), color="C0", lw=1.0, label="nominal model")
+    ax.plot(*_drawn(t, d.corrected_deg), "--", color="C3", lw=1.0,
+            label=f"corrected ({'+'.join(e.effect for e in d.effects)})")
     found = d.discovered.theta_deg if d.discovered is not None else None  # over the part analysed (a long
     # recording's first part)
     if found is not None:
-        ax.plot(t[:found.size], found, ":", color="C2", lw=1.2, label="with the discovered torque")
+        ax.plot(*_drawn(t[:found.size], found), ":", color="C2", lw=1.2, label="with the discovered torque")
     ax.axvline(t[d.n_fit], color="grey", ls=":", lw=1)
     ax.text(t[d.n_fit], ax.get_ylim()[0], " held out", va="bottom", fontsize=8, color="grey")
     ax.set_ylabel("knee angle (deg)\n0 = full extension")
     ax.invert_yaxis()
     ax.legend(fontsize=8, loc="best")
     ax = axes[1]
-    ax.plot(t, d.measured_deg - d.nominal_deg, color="C0", lw=0.7, label="measured - nominal")
-    ax.plot(t, d.measured_deg - d.corrected_deg, color="C3", lw=0.7, label="measured - corrected")
+    ax.plot(*_drawn(t, d.measured_deg - d.nominal_deg), color="C0", lw=0.7, label="measured - nominal")
+    ax.plot(*_drawn(t, d.measured_deg - d.corrected_deg), color="C3", lw=0.7, label="measured - corrected")
     if found is not None:
-        ax.plot(t[:found.size], d.measured_deg[:found.size] - found, color="C2", lw=0.7,
+        ax.plot(*_drawn(t[:found.size], d.measured_deg[:found.size] - found), color="C2", lw=0.7,
                 label="measured - with discovered")
     for a, b in d.windows:
         ax.axvspan(a, b, color="C1", alpha=0.2, lw=0)
@@ -42,9 +65,9 @@ def diagnosis_figure(d: Diagnosis, path) -> None:
     ax.axhline(-n, color="grey", lw=0.6, ls="--", label=f"noise floor +-{n:.2f} deg")
     ax.set_ylabel("residual (deg)\nwindows shaded")
     ax.legend(fontsize=8, loc="best")
-    axes[2].step(t, d.pw_q_us, where="post", color="C1", lw=0.8, label="quadriceps")
+    axes[2].step(*_drawn(t, d.pw_q_us), where="post", color="C1", lw=0.8, label="quadriceps")
     if d.pw_h_us is not None and (d.pw_h_us > 0).any():
-        axes[2].step(t, d.pw_h_us, where="post", color="C2", lw=0.8, label="hamstrings")
+        axes[2].step(*_drawn(t, d.pw_h_us), where="post", color="C2", lw=0.8, label="hamstrings")
         axes[2].legend(fontsize=8, loc="upper right")
     axes[2].set_ylabel("PW (µs)")
     axes[2].set_xlabel("time (s)")
