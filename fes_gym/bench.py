@@ -113,19 +113,24 @@ def render(sections: list[dict], command: str) -> str:
     return "\n".join(lines)
 
 
+SECTIONS = {  # name -> section(quick) -> {"title": str, "rows": [(measure, value, target), ...]}
+    "simulator": lambda quick: bench_simulator(duration_s=5.0, n_steps=500, batch=8) if quick else bench_simulator(),
+    "synthesis": synthesis_section, "env": env_section, "vector": vector_section, "diagnosis": diagnose_section,
+}
+
+
 def main(argv=None) -> int:
     parser = ArgumentParser(prog="python -m fes_gym.bench", description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="short runs (a smoke check, not the benchmark)")
+    parser.add_argument("--only", nargs="+", choices=list(SECTIONS), metavar="SECTION",
+                        help=f"run only these sections (default: all: {' '.join(SECTIONS)})")
     parser.add_argument("--out", default="results/bench.md", help="markdown report (default results/bench.md)")
     args = parser.parse_args(argv)
-    if args.quick:
-        sections = [bench_simulator(duration_s=5.0, n_steps=500, batch=8)]
-    else:
-        sections = [bench_simulator()]
-    # each package's section(quick) -> {"title": str, "rows": [(measure, value, target), ...]}
-    sections += [synthesis_section(quick=args.quick), env_section(quick=args.quick), vector_section(quick=args.quick),
-                 diagnose_section(quick=args.quick)]
-    command = "python -m fes_gym.bench" + (" --quick" if args.quick else "")
+    names = args.only or list(SECTIONS)
+    sections = [SECTIONS[name](args.quick) for name in SECTIONS if name in names]
+    command = ("python -m fes_gym.bench" + (" --quick" if args.quick else "")
+               + (f" --only {' '.join(args.only)}" if args.only else "")
+               + (f" --out {args.out}" if args.out != "results/bench.md" else ""))
     text = render(sections, command)
     print(text)
     out = Path(args.out)

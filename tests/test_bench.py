@@ -53,3 +53,13 @@ def test_diagnosis_section_measures_the_command_in_its_own_process(tmp_path):
     (tmp_path / "bad.csv").write_text("time_s,pw_quadriceps_us\n0,1\n")
     with pytest.raises(RuntimeError, match="bad.csv"):
         _run_command(tmp_path / "bad.csv", tmp_path / "e")
+
+
+def test_only_the_sections_asked_for_are_run_and_the_command_says_so(tmp_path):
+    from fes_gym.bench import main
+
+    out = tmp_path / "b.md"
+    assert main(["--quick", "--only", "simulator", "--out", str(out)]) == 0
+    text = out.read_text()
+    assert "## Simulator" in text and "## Synthesis" not in text and "## Diagnosis" not in text
+    assert f"`python -m fes_gym.bench --quick --only simulator --out {out}`" in text

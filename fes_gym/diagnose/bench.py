@@ -1,6 +1,7 @@
 """The benchmark's diagnosis section: ``python -m fes_gym.diagnose`` on a 1-hour recording against the 5-minute,
 1 GB budget, and on a 90 s recording of the same leg and effect in the same run (each in a fresh process, as a
-user runs it: wall time and peak resident memory of that process)."""
+user runs it: wall time and peak resident memory of that process, after an untimed run that compiles the
+kernels or loads their cache)."""
 
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ def section(quick: bool = False) -> dict:
     leg = load_subject("S6L")
     measured = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for duration in (90.0, long_s):  # the short one first: it also loads the compiled kernels' cache
+        for duration in (10.0, 90.0, long_s):  # 10 s, untimed: compiles the kernels or loads their cache
             rng = np.random.default_rng(11)
             case = make_case(rng, leg, [draw_effect(rng, "force_capacity_shift", "fcm_only")], duration)
             csv = Path(tmp) / f"rec_{duration:g}.csv"
