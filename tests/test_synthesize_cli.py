@@ -79,5 +79,6 @@ def test_a_solve_that_does_not_track_exits_1_and_writes_nothing(tmp_path, capsys
     out = tmp_path / "p.csv"
     assert cli(["--strategy", "1", "--subject", "S6L", "--fcm", "30", "--out", str(out)]) == 1
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "NRMSD" in err and "above the 5 % accepted" in err and "nothing written" in err
+    assert len(err.splitlines()) == 1 and "NRMSD" in err and "above the 5 % accepted" in err
+    assert "nothing written" in err
     assert not list(tmp_path.iterdir())
