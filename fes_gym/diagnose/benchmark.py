@@ -35,6 +35,10 @@ PAIRS = [("force_capacity_shift", "fatigue"), ("fatigue", "electromechanical_del
          ("force_capacity_shift", "passive_stiffness"), ("fatigue", "passive_stiffness"),
          ("recruitment_shift", "fatigue"), ("force_capacity_shift", "electromechanical_delay")]
 SIZE_UNIT = {name: e.size_unit for name, e in CANDIDATES.items()}
+# part 3: pairs whose second effect is small, a passive torque toward full extension of 0.2-0.25 N m at 60 deg
+# from rest (plausible values) on top of a fatigue or a potentiation in any of their forms
+SMALL_SECOND = {"effect": "passive_stiffness", "form": "exponential", "torque_at_60deg_nm": (0.2, 0.25)}
+SMALL_FIRSTS = ("fatigue", "potentiation")
 
 
 SENSOR_NOISE = [{"coloured_deg": 0.4}, {"coloured_deg": 0.8}, {"quantum_deg": 0.1}, {"quantum_deg": 0.25},
@@ -46,7 +50,8 @@ def plan(quick: bool = False, seed_base: int = 1000) -> list[dict]:
     drawn): 5 cases of each part-0 effect, 6 without effect, 8 pairs. Part 1 (the measurement layer,
     joint damping, the hamstrings): 5 cases of each part-1 effect in turn through its forms, then a
     nominal leg through coloured or quantised sensor noise (``SENSOR_NOISE``). Part 2: 5 cases of each
-    torque outside the vocabulary (``generator.UNMODELLED``)."""
+    torque outside the vocabulary (``generator.UNMODELLED``). Part 3: 10 pairs whose second effect is small
+    (``SMALL_SECOND``)."""
     cases = _part0()
     for i, (name, effect) in enumerate((n, e) for n, e in CANDIDATES.items() if e.benchmark_part == 1):
         for k in range(5):
@@ -58,6 +63,9 @@ def plan(quick: bool = False, seed_base: int = 1000) -> list[dict]:
         for k in range(5):
             cases.append({"effects": [], "unmodelled": kind, "leg": SUBJECTS[(i + k) % 5], "duration_s": 90.0,
                           "part": 2})
+    for k in range(10):  # part 3: pairs with a small second effect
+        cases.append({"effects": [(SMALL_FIRSTS[k % 2], None), (SMALL_SECOND["effect"], SMALL_SECOND["form"])],
+                      "small": SMALL_SECOND, "leg": SUBJECTS[k % 5], "duration_s": 90.0, "part": 3})
     for n, c in enumerate(cases):
         c["seed"] = seed_base + n
         # the measurement chain varies too: every 4th recording filtered causally, every 7th unfiltered;
@@ -93,10 +101,18 @@ def _internal(entry: dict) -> str:
                  and (e.needs_hamstrings == (entry.get("muscle") == "hamstrings"))), entry["effect"])
 
 
+def _drawn(rng: np.random.Generator, effect: str, form: str | None, small: dict) -> dict:
+    """One effect as the generator draws it; for the small second effect of part 3, its size from ``small``'s range."""
+    e = draw_effect(rng, effect, form)
+    if small.get("effect") == effect:
+        e |= {k: float(rng.uniform(*v)) for k, v in small.items() if isinstance(v, tuple)}
+    return e
+
+
 def run_case(spec: dict, work: Path) -> dict:
     rng = np.random.default_rng(spec["seed"])
     leg = load_subject(spec["leg"])
-    effects = [draw_effect(rng, e, f) for e, f in spec["effects"]]
+    effects = [_drawn(rng, e, f, spec.get("small", {})) for e, f in spec["effects"]]
     unmodelled = [draw_unmodelled(rng, spec["unmodelled"])] if spec.get("unmodelled") else []
     case = make_case(rng, leg, effects, spec["duration_s"], filter_kind=spec["filter"], hamstrings=spec["hamstrings"],
                      unmodelled=unmodelled, **spec.get("sensor", {}))
@@ -128,7 +144,7 @@ def run_case(spec: dict, work: Path) -> dict:
         "truth": true_set, "forms": [e.get("form", "") for e in truth["effects"]],
         "part": spec.get("part", 0), "sensor": spec.get("sensor", {}),
         "effect": _internal(dj["effects"][0]), "found": found, "unexplained": dj["unexplained"], "sizes": sizes,
-        "ambiguous_with": dj["ambiguous_with"],
+        "ambiguous_with": dj["ambiguous_with"], "selection": d.selection.to_json(),
         "fit": dj["fit"], "true_noise_rms_deg": noise_rms, "elapsed_s": elapsed,
         "window_coverage": float(inside[acts].mean()) if acts.any() else None,
         "window_precision": float((gap[inside] > noise_rms).mean()) if inside.any() else None,
@@ -162,8 +178,23 @@ def _share(name: str, hits: list[bool], target: float | None, target_text: str) 
 
 def findings(rows: list[dict]) -> list[Finding]:
     """The benchmark's summary, judged against its targets: part 0 as first drawn, then part 1."""
-    part = [[r for r in rows if r.get("part", 0) == k] for k in (0, 1, 2)]
-    return _findings0(part[0]) + _findings1(part[1]) + _findings2(part[2])
+    part = [[r for r in rows if r.get("part", 0) == k] for k in (0, 1, 2, 3)]
+    return _findings0(part[0]) + _findings1(part[1]) + _findings2(part[2]) + _findings3(part[3], rows)
+
+
+def _findings3(rows: list[dict], every: list[dict]) -> list[Finding]:
+    """Single-effect cases of every part answered with two effects (measurement effects included), and the pairs
+    with a small second effect found."""
+    single = [r for r in every if len(r["truth"]) == 1 and r["truth"] != ["none"] and not r.get("unmodelled")]
+    out = []
+    if single:
+        false = [len(r["found"]) >= 2 for r in single]
+        out.append(Finding("single-effect cases answered with a pair (false pairs)",
+                           f"{_pct(np.mean(false))} ({sum(false)}/{len(false)})", "<= 5 %", np.mean(false) <= 0.05))
+    if rows:
+        out.append(_share("part 3: pairs with a small second effect (passive 0.2-0.25 N m), both found",
+                          [set(r["truth"]) <= set(r["found"]) for r in rows], 0.9, ">= 90 %"))
+    return out
 
 
 def _discovered_ratio(r: dict) -> float:
@@ -344,7 +375,7 @@ def _main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="every 6th case only")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--seed-base", type=int_in(0), default=1000, help="seed of the first case (others follow)")
-    ap.add_argument("--part", type=int, choices=(0, 1, 2), help="only this part's cases (seeds as in the whole)")
+    ap.add_argument("--part", type=int, choices=(0, 1, 2, 3), help="only this part's cases (seeds as in the whole)")
     args = ap.parse_args(argv)
     # each draw keeps its own files: benchmark.* for the default seed base, benchmark_seed<N>.* for others
     stem = "benchmark" if args.seed_base == 1000 else f"benchmark_seed{args.seed_base}"

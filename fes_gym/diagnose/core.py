@@ -20,19 +20,22 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 
 import numpy as np
 
 from fes_gym.criteria import nrmsd
 from fes_gym.diagnose.discover import discover, discovered_words
 from fes_gym.diagnose.effects import ALIKE, CANDIDATES, PHYSICS
-from fes_gym.diagnose.results import CandidateFit, Diagnosis, Fit, FoundEffect
+from fes_gym.diagnose.results import CandidateFit, Diagnosis, Fit, FoundEffect, Gain, Selection
 from fes_gym.diagnose.selection import (
     HELDOUT_FRACTION,
     Problem,
     fit_effects,
     fit_pairs,
+    gain,
     own_lag,
+    pair_gain,
 )
 from fes_gym.diagnose.signals import lowpass, noise_floor, sensor_filter, slow_noise_ratio, windows
 from fes_gym.diagnose.signature import describe_signature, signature
@@ -40,11 +43,16 @@ from fes_gym.diagnose.words import explain, remaining_words
 from fes_gym.model import LegParams
 from fes_gym.simulator import pw_above_limit_us, simulate
 
-ACCEPT_GAIN = 60.0  # criterion gain (chi^2 units) a first effect needs over `none`
-PAIR_GAIN = 60.0  # ... and a second effect over the first
-PAIR_MIN_REMOVED_PCT = 40.0  # ... removing this share of what the first leaves above the noise
-PAIR_ANCHORS = 2  # pairs tried: every pair that contains one of the two best singles (by score) or the
-# single that best fits the fitted part (it may extrapolate badly for want of the second effect)
+# The evidence a model needs over a simpler one it contains (chi^2 units of the white noise variance), on the
+# fitted part (BIC) and on the held-out part (never fitted); calibrated on the benchmark's null and single-effect
+# cases: results/diagnosis/calibration.md (python -m fes_gym.diagnose.calibration)
+FIRST_BIC_GAIN = 30.0  # a first effect over `none`
+FIRST_HELDOUT_GAIN = 10.0
+PAIR_BIC_GAIN = 30.0  # a pair over each of its singles
+PAIR_HELDOUT_GAIN = 10.0
+HELDOUT_FALL = 0.1  # and a named model's held-out NRMSD at least 10 % below the nominal model's
+PAIR_ANCHORS = 2  # pairs tried: every pair that contains one of the two best singles (by score), the first
+# supported single, or the single that best fits the fitted part (it may extrapolate badly for want of the second)
 UNEXPLAINED_RMS_RATIO = 1.5  # corrected residual RMS above 1.5 x noise floor ...
 UNEXPLAINED_SMOOTH_RATIO = 2.5  # ... or its slow part above 2.5 x the smoothed noise: structure remains
 AMBIGUOUS_GAIN = 10.0  # another single effect whose chi^2 is within this of the first's fits as well
@@ -64,32 +72,81 @@ def _shares_pct(ssr: dict[tuple[str, ...], float], chosen: tuple[str, ...], mism
     }
 
 
-def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str],
-            noise_rms_deg: float) -> tuple[str, ...]:
-    """The model named: the best single if it beats ``none`` clearly, a pair if it beats that single clearly,
-    removes enough of what the single leaves and both its effects are of a size that matters."""
-    if fits[()].score - fits[(singles[0],)].score <= ACCEPT_GAIN:
-        return ()
-    chosen = (singles[0],)
-    lead = CANDIDATES[singles[0]]
-    if lead.kind != PHYSICS and lead.size(fits[chosen]) < lead.min_size:
-        return ()  # a sensor fault too small to matter (what low-frequency noise leaves to an offset)
-    first = fits[chosen]
-    excess = first.ssr_deg2 - prob.n * noise_rms_deg**2
-    # a second effect can gain at most what the first leaves above the noise: skip when that is too little
-    anchors = list(dict.fromkeys([*singles[:PAIR_ANCHORS], min(singles, key=lambda e: fits[(e,)].ssr_fit_deg2)]))
-    best_pair = fit_pairs(prob, fits, anchors) if excess / prob.var_white > PAIR_GAIN else None
-    if best_pair:
-        removed_pct = 100.0 * (first.ssr_deg2 - fits[best_pair].ssr_deg2) / max(excess, 1e-9)
-        if (fits[chosen].score - fits[best_pair].score > PAIR_GAIN and removed_pct >= PAIR_MIN_REMOVED_PCT
-                and all(CANDIDATES[e].size(fits[best_pair]) >= CANDIDATES[e].min_size for e in best_pair)):
-            chosen = best_pair
+def _first_supported(g: Gain) -> bool:
+    return g.bic > FIRST_BIC_GAIN and g.heldout > FIRST_HELDOUT_GAIN and g.heldout_ratio <= 1.0 - HELDOUT_FALL
+
+
+def _pair_supported(g: Gain) -> bool:
+    return g.bic > PAIR_BIC_GAIN and g.heldout > PAIR_HELDOUT_GAIN
+
+
+def _shortfall(g: Gain, bic_needed: float, heldout_needed: float, fall: bool) -> str:
+    """Why a gain is not evidence enough, in words (the first criterion it misses)."""
+    if fall and g.heldout_ratio > 1.0 - HELDOUT_FALL:
+        change = (f"only {100 * (1 - g.heldout_ratio):.0f} % below" if g.heldout_ratio < 1.0
+                  else f"{100 * (g.heldout_ratio - 1):.0f} % above")
+        return f"its held-out NRMSD is {change} the nominal model's (a named effect needs {100 * HELDOUT_FALL:.0f} %)"
+    if g.heldout <= heldout_needed:
+        return f"it predicts the held-out part no better (chi^2 gain {g.heldout:.0f}, needs > {heldout_needed:g})"
+    return f"its BIC gain on the fitted part is {g.bic:.0f} (needs > {bic_needed:g})"
+
+
+def _selection_words(sel: Selection, singles: list[str], chosen: tuple[str, ...]) -> str:
+    """The best-scoring models the evidence did not support, and why."""
+    text = ""
+    top = singles[0] if singles else ""
+    if top and top not in chosen and top != sel.first and sel.singles[top].bic > FIRST_BIC_GAIN:
+        text += (f" {top} fits the fitted part best but is not named: "
+                 f"{_shortfall(sel.singles[top], FIRST_BIC_GAIN, FIRST_HELDOUT_GAIN, True)}.")
+    better = [k for k, v in sel.pairs_over_first.items() if v > 0 and k != chosen]
+    if len(chosen) <= 1 and better:
+        pair = max(better, key=lambda k: sel.pairs_over_first[k])
+        why = (_shortfall(sel.pairs_vs_none[pair], FIRST_BIC_GAIN, FIRST_HELDOUT_GAIN, True)
+               if not _first_supported(sel.pairs_vs_none[pair])
+               else _shortfall(sel.pairs[pair], PAIR_BIC_GAIN, PAIR_HELDOUT_GAIN, False) + " over one of its singles")
+        text += (f" {' + '.join(pair)} scores better than {sel.first + ' alone' if sel.first else 'the nominal model'}"
+                 f" but is not named: {why}.")
+    return text
+
+
+def _singles_gains(prob: Problem, fits: dict[tuple[str, ...], Fit], models: list[tuple[str, ...]],
+                   nominal_heldout_ssr: float) -> dict[tuple[str, ...], Gain]:
+    """Each model's gain over ``none``, its held-out ratio against the nominal model as simulated."""
+    return {k: replace(gain(prob, fits[k], fits[()]),
+                       heldout_ratio=math.sqrt(fits[k].ssr_heldout_deg2 / max(nominal_heldout_ssr, 1e-300)))
+            for k in models}
+
+
+def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str], noise_rms_deg: float,
+            nominal_heldout_ssr: float) -> tuple[tuple[str, ...], Selection]:
+    """The model named: the best single (by score) that the evidence supports over ``none``, then the best pair
+    that the evidence supports over ``none`` and over each of its singles and that beats that single's score
+    (or ``none``'s, when no single is supported: each effect of a pair may extrapolate badly alone)."""
+    sel = Selection(singles={k[0]: g for k, g in _singles_gains(prob, fits, [(e,) for e in singles],
+                                                                nominal_heldout_ssr).items()})
+    sel.first = next((e for e in singles if _first_supported(sel.singles[e])), "")
+    chosen = (sel.first,) if sel.first else ()
+    excess = fits[chosen or (singles[0],)].ssr_deg2 - prob.n * noise_rms_deg**2
+    # a second effect can gain at most what the first leaves above the noise: skip when that is too little, or
+    # when no single finds structure on the fitted part
+    sel.pairs_tried = (excess / prob.var_white > PAIR_BIC_GAIN + PAIR_HELDOUT_GAIN
+                       and max(g.bic for g in sel.singles.values()) > FIRST_BIC_GAIN)
+    if sel.pairs_tried:
+        best_fit = min(singles, key=lambda e: fits[(e,)].ssr_fit_deg2)
+        fit_pairs(prob, fits, list(dict.fromkeys([*singles[:PAIR_ANCHORS], *chosen, best_fit])))
+        pairs = [k for k in fits if len(k) == 2]
+        sel.pairs = {k: pair_gain(prob, fits, k) for k in pairs}
+        sel.pairs_vs_none = _singles_gains(prob, fits, pairs, nominal_heldout_ssr)
+        sel.pairs_over_first = {k: fits[chosen].score - fits[k].score for k in pairs}
+        supported = [k for k in pairs if _pair_supported(sel.pairs[k]) and _first_supported(sel.pairs_vs_none[k])
+                     and sel.pairs_over_first[k] > 0]
+        chosen = min(supported, key=lambda k: fits[k].score) if supported else chosen
     chi2 = {k: f.ssr_deg2 / prob.var_white for k, f in fits.items()}
     for alike, (first_named, _) in ALIKE.items():
         if len(chosen) == 1 and chosen[0] in alike and chosen[0] != first_named \
                 and chi2[(first_named,)] - chi2[chosen] < AMBIGUOUS_GAIN:
             chosen = (first_named,)  # not separable here (one PW level): the seed's own finding comes first
-    return chosen
+    return chosen, sel
 
 
 def _nrmsd(model_deg: np.ndarray, measured_deg: np.ndarray) -> float:
@@ -200,7 +257,8 @@ def _physics(chosen: tuple[str, ...]) -> bool:
 
 
 def _against_slow_noise(prob: Problem, fits: dict[tuple[str, ...], Fit], chosen: tuple[str, ...], factor: float,
-                        noise_rms_deg: float) -> tuple[str, ...]:
+                        noise_rms_deg: float, nominal_heldout_ssr: float,
+                        sel: Selection) -> tuple[tuple[str, ...], Selection]:
     """The rests hold slow residual beyond white noise: either the noise is coloured or the model errs there
     too. Chosen again with chi^2 in that slow variance: if no physics is then needed, the noise explains the
     mismatch (that answer, judged so, is kept); if physics still is, the model's error is real and the first
@@ -208,14 +266,15 @@ def _against_slow_noise(prob: Problem, fits: dict[tuple[str, ...], Fit], chosen:
     before = {k: f.score for k, f in fits.items()}
     var = prob.var_white
     _rescore(prob, fits, factor)
-    again = _select(prob, fits, sorted(prob.candidates, key=lambda e: fits[(e,)].score), noise_rms_deg)
+    again, sel_again = _select(prob, fits, sorted(prob.candidates, key=lambda e: fits[(e,)].score), noise_rms_deg,
+                               nominal_heldout_ssr)
     if not _physics(again):
-        return again
+        return again, sel_again
     _rescore(prob, fits, 1.0 / factor)
     prob.var_white = var
     for k, s in before.items():
         fits[k].score = s
-    return chosen
+    return chosen, sel
 
 
 def _rescore(prob: Problem, fits: dict[tuple[str, ...], Fit], factor: float) -> None:
@@ -252,7 +311,8 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     filter_kind, filter_misfit = sensor_filter(r0, fs, leg.frequency_hz)
     prob = Problem(leg, t, pw_q, pw_h, meas, noise, filter_kind)
 
-    fits, singles, chosen, colour = _choose(prob, t, meas, pw_q, pw_h, noise)
+    nominal_heldout_ssr = float(((meas - nominal_run.theta_deg)[prob.n_fit:] ** 2).sum())
+    fits, singles, chosen, colour, sel = _choose(prob, t, meas, pw_q, pw_h, noise, nominal_heldout_ssr)
     coloured = colour > COLOURED_RATIO and not _physics(chosen)  # the slow residual is the sensor's noise
     final = fits[chosen]
     ssr = {k: f.ssr_deg2 for k, f in fits.items()}
@@ -276,7 +336,8 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
                  and CANDIDATES[chosen[0]].kind == PHYSICS and chi2[(e,)] - chi2[chosen] < AMBIGUOUS_GAIN]
     explanation = (explain(ranked, final, leg, sig_text, unexplained, res_sig, remaining)
                    + discovered_words(found_terms, _parts(final.theta_deg, meas, prob.n_fit))
-                   + _caveats(chosen, ranked, ambiguous, prob, final) + pre_words)
+                   + _caveats(chosen, ranked, ambiguous, prob, final) + _selection_words(sel, singles, chosen)
+                   + pre_words)
     top_us = pw_above_limit_us(leg, pw_q, pw_h) if recorded_pw else None
     explanation += _measurement_notes(colour if coloured else None, top_us, leg)
     r_base = meas - fits[()].theta_deg  # the nominal model seen through the sensor (its lag, if any)
@@ -290,22 +351,23 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
         residual_windows=windows(t, meas - final.theta_deg, noise), noise=noise, t_s=t, measured_deg=meas,
         nominal_deg=nominal_run.theta_deg, corrected_deg=final.theta_deg, pw_q_us=pw_q, pw_h_us=pw_h,
         n_fit=prob.n_fit, fcm=leg.fcm, elapsed_s=time.perf_counter() - t0,
-        pw_recorded_max_us=top_us,
+        pw_recorded_max_us=top_us, selection=sel,
     )
 
 
-def _choose(prob: Problem, t: np.ndarray, meas: np.ndarray, pw_q: np.ndarray, pw_h: np.ndarray, noise):
+def _choose(prob: Problem, t: np.ndarray, meas: np.ndarray, pw_q: np.ndarray, pw_h: np.ndarray, noise,
+            nominal_heldout_ssr: float):
     """Fit every single effect, choose the answer, and judge it again against the sensor's slow noise when the
-    rests show coloured noise. Returns (fits, singles best first, chosen effects, slow-noise ratio)."""
+    rests show coloured noise. Returns (fits, singles best first, chosen effects, slow-noise ratio, evidence)."""
     fits: dict[tuple[str, ...], Fit] = {(): prob.finish((), {})}
     for e in prob.candidates:
         fits[(e,)] = fit_effects(prob, (e,))
     singles = sorted(prob.candidates, key=lambda e: fits[(e,)].score)
-    chosen = _select(prob, fits, singles, noise.rms_deg)
+    chosen, sel = _select(prob, fits, singles, noise.rms_deg, nominal_heldout_ssr)
     colour = slow_noise_ratio(t, meas - fits[(singles[0],)].theta_deg, pw_q, pw_h, noise)
     if colour > COLOURED_RATIO and _physics(chosen):
-        chosen = _against_slow_noise(prob, fits, chosen, colour**2, noise.rms_deg)
-    return fits, singles, chosen, colour
+        chosen, sel = _against_slow_noise(prob, fits, chosen, colour**2, noise.rms_deg, nominal_heldout_ssr, sel)
+    return fits, singles, chosen, colour, sel
 
 
 def _measurement_notes(coloured_ratio: float | None, recorded_top_us: float | None, leg: LegParams) -> str:

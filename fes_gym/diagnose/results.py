@@ -37,6 +37,40 @@ class Fit:
         return self.ssr_fit_deg2 + self.ssr_heldout_deg2
 
 
+@dataclass(frozen=True)
+class Gain:
+    """What a model gains over a simpler one it contains, in chi^2 units of the white noise variance (lower
+    criteria are better, so positive gains favour the model)."""
+
+    bic: float  # BIC on the fitted part: the simpler model's minus the model's
+    heldout: float  # chi^2 on the held-out part (never fitted): the simpler model's minus the model's
+    heldout_ratio: float  # held-out RMS residual of the model over the simpler one's
+
+    def to_json(self) -> dict[str, float]:
+        return {"bic_gain": round(self.bic, 1), "heldout_gain": round(self.heldout, 1),
+                "heldout_ratio": round(self.heldout_ratio, 4)}
+
+
+@dataclass
+class Selection:
+    """The evidence behind the choice: each single's gain over ``none`` (``Gain.heldout_ratio`` there against
+    the nominal model as simulated) and each pair's over its singles."""
+
+    singles: dict[str, Gain] = field(default_factory=dict)
+    first: str = ""  # the best single the evidence supports over `none` ("" when none is)
+    pairs: dict[tuple[str, str], Gain] = field(default_factory=dict)
+    pairs_vs_none: dict[tuple[str, str], Gain] = field(default_factory=dict)  # as ``singles``
+    pairs_over_first: dict[tuple[str, str], float] = field(default_factory=dict)  # score gain over ``first``
+    # (over `none` when no single is supported)
+    pairs_tried: bool = False  # False: what the first leaves above the noise is less than a pair needs
+
+    def to_json(self) -> dict:
+        return {"singles": {e: g.to_json() for e, g in self.singles.items()}, "first": self.first,
+                "pairs": {"+".join(k): g.to_json() | {"score_gain_over_first": round(self.pairs_over_first[k], 1),
+                                                      "vs_none": self.pairs_vs_none[k].to_json()}
+                          for k, g in self.pairs.items()}, "pairs_tried": self.pairs_tried}
+
+
 @dataclass
 class FoundEffect:
     """One entry of SPEC §6's ``effects``: the effect, its reported parameters, the share of the mismatch
@@ -102,6 +136,7 @@ class Diagnosis:
     fcm: str = ""
     elapsed_s: float = 0.0
     pw_recorded_max_us: float | None = None  # a recording's PW above PW_max, taken as recorded (SPEC §1)
+    selection: Selection | None = None  # the evidence for and against each model tried
 
     def to_json(self) -> dict:
         return {

@@ -23,7 +23,7 @@ from fes_gym.diagnose.models import (
     schedule,
     simulate_effects,
 )
-from fes_gym.diagnose.results import EffectSet, Fit
+from fes_gym.diagnose.results import EffectSet, Fit, Gain
 from fes_gym.diagnose.signals import NoiseFloor, causal_lag_s, filter_lag_s
 from fes_gym.model import LegParams
 
@@ -33,6 +33,20 @@ SENSOR_LAG_MARGIN = 1.25  # the measurement lag allowed is this x the filter's c
 FIT_XTOL = FIT_FTOL = 1e-5  # least-squares tolerances
 PROBE_NFEV = 8  # a shape's starts on both sides of its split run this many steps first; the best goes on, the other ...
 PROBE_MARGIN = 0.1  # ... only if its fitted cost is then within 10 % of the best's final fit
+
+
+def gain(prob: Problem, model: Fit, base: Fit) -> Gain:
+    """``model``'s gain over ``base`` on the fitted part (BIC) and on the held-out part (chi^2)."""
+    v = prob.var_white
+    bic_model, bic_base = model.score - model.ssr_heldout_deg2 / v, base.score - base.ssr_heldout_deg2 / v
+    return Gain(bic_base - bic_model, (base.ssr_heldout_deg2 - model.ssr_heldout_deg2) / v,
+                math.sqrt(model.ssr_heldout_deg2 / max(base.ssr_heldout_deg2, 1e-300)))
+
+
+def pair_gain(prob: Problem, fits: dict[tuple[str, ...], Fit], pair: tuple[str, ...]) -> Gain:
+    """A pair's gain over each of its singles: the least of the two (what its weaker effect adds to the other)."""
+    gains = [gain(prob, fits[pair], fits[(e,)]) for e in pair]
+    return Gain(min(g.bic for g in gains), min(g.heldout for g in gains), max(g.heldout_ratio for g in gains))
 
 
 def own_lag(effects) -> bool:

@@ -72,8 +72,8 @@ class Effect:
     (1 is SPEC's form), and then counts as one more parameter. ``shape`` names a continuous parameter
     whose two sides of ``shape_split`` are distinct families of forms, which a local fit moves within but
     seldom across: the best start on each side is polished when the grid leaves it close to the best
-    (``shape_start_ratio``). ``min_size`` (in the unit of ``size``) is the least a second effect must be
-    to count; ``needs_hamstrings`` effects are fitted only when the recording stimulates them."""
+    (``shape_start_ratio``). ``needs_hamstrings`` effects are fitted only when the recording stimulates
+    them. No effect has a size floor: whether it is named is the evidence's call (``core._select``)."""
 
     name: ClassVar[str]
     kind: ClassVar[str] = PHYSICS
@@ -85,7 +85,6 @@ class Effect:
     shape: ClassVar[str] = ""
     shape_split: ClassVar[float] = 0.0
     shape_start_ratio: ClassVar[float] = 1.5
-    min_size: ClassVar[float]
     needs_hamstrings: ClassVar[bool] = False
     fitted: ClassVar[bool] = True  # False: found on the recording itself before the fit (``clean``)
     absorbs_sensor_lag: ClassVar[bool] = False  # True: fits the whole delay itself, no separate sensor lag
@@ -108,10 +107,6 @@ class Effect:
     def muscle(self, p: dict[str, float], hamstrings_stimulated: bool) -> str | None:
         """The muscle the effect concerns (SPEC §6), None for joint and measurement effects."""
         return "quadriceps"
-
-    def size(self, fit: Fit) -> float:
-        """One size in the unit of ``min_size``."""
-        raise NotImplementedError
 
     def report(self, fit: Fit, leg: LegParams) -> dict[str, float]:
         """The fitted parameters with their derived, physically read sizes (unrounded)."""

@@ -12,7 +12,6 @@ class ForceCapacityShift(Effect):
     names = ("fcm_factor", "kcm_ratio")
     lower, upper = (0.2, 0.25), (5.0, 4.0)
     grid = ((0.3, 0.5, 0.7, 0.85, 1.15, 1.4, 2.0, 3.0, 4.0), (1.0,))
-    min_size = 0.08
     forms = ("fcm_and_kcm", "fcm_only")
     short = "shift"
     size_unit = "Fcm factor"
@@ -21,9 +20,6 @@ class ForceCapacityShift(Effect):
         q = k.leg.quadriceps
         # Kcm follows Fcm (SPEC §3: Kcm = 10 Fcm / Lc0) unless kcm_ratio says the stiffness moved otherwise
         k.quadriceps(fcm_n=q.fcm_n * p["fcm_factor"], kcm_per_fcm=q.kcm_per_fcm * p.get("kcm_ratio", 1.0))
-
-    def size(self, fit) -> float:
-        return abs(fit.params[self.name]["fcm_factor"] - 1.0)
 
     def report(self, fit, leg) -> dict[str, float]:
         p = dict(fit.params[self.name])

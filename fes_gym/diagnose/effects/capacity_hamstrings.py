@@ -15,7 +15,6 @@ class HamstringsCapacityShift(Effect):
     names = ("fcm_factor",)
     lower, upper = (0.1,), (5.0,)
     grid = ((0.2, 0.4, 0.6, 0.8, 1.25, 1.6, 2.2, 3.2),)
-    min_size = 0.15
     benchmark_part = 1
     forms = ("fcm_and_kcm",)
     short = "hams shift"
@@ -26,9 +25,6 @@ class HamstringsCapacityShift(Effect):
 
     def muscle(self, p, hamstrings_stimulated: bool) -> str:
         return "hamstrings"
-
-    def size(self, fit) -> float:
-        return abs(fit.params[self.name]["fcm_factor"] - 1.0)
 
     def report(self, fit, leg) -> dict[str, float]:
         p = dict(fit.params[self.name])

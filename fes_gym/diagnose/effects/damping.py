@@ -14,7 +14,6 @@ class JointDamping(Effect):
     names = ("viscosity_factor",)
     lower, upper = (0.05, ), (12.0,)
     grid = ((0.2, 0.4, 0.7, 1.5, 2.5, 4.0, 7.0),)
-    min_size = 0.3
     benchmark_part = 1
     forms = ("viscous",)
     short = "damping"
@@ -25,9 +24,6 @@ class JointDamping(Effect):
 
     def muscle(self, p, hamstrings_stimulated: bool) -> None:
         return None
-
-    def size(self, fit) -> float:
-        return abs(fit.params[self.name]["viscosity_factor"] - 1.0)
 
     def report(self, fit, leg) -> dict[str, float]:
         p = dict(fit.params[self.name])

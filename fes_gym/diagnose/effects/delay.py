@@ -17,7 +17,6 @@ class ElectromechanicalDelay(Effect):
     names = ("delay_ms",)
     lower, upper = (0.0,), (300.0,)
     grid = ((15.0, 35.0, 60.0, 100.0, 150.0, 220.0),)
-    min_size = 12.0
     absorbs_sensor_lag = True  # it fits the whole delay itself: no separate sensor lag
     forms = ("pulse_grid",)
     short = "delay"
@@ -25,9 +24,6 @@ class ElectromechanicalDelay(Effect):
 
     def apply(self, k: KernelInputs, p: dict[str, float]) -> None:
         k.delay_s = p["delay_ms"] * 1e-3
-
-    def size(self, fit) -> float:
-        return physiological_delay_ms(fit)
 
     def report(self, fit, leg) -> dict[str, float]:
         p = dict(fit.params[self.name])

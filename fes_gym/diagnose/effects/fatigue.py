@@ -26,9 +26,6 @@ def spec_fatigue(loss_rate_per_s: float, curvature: float) -> tuple[float, float
 class _Capacity(Effect):
     """Shared by fatigue and potentiation: sized by the capacity change at the end of the recording."""
 
-    def size(self, fit) -> float:
-        return abs(100.0 * float(fit.mu_q[-1]) - 100.0)
-
     def report(self, fit, leg) -> dict[str, float]:
         return dict(fit.params[self.name]) | {"capacity_end_pct": 100.0 * float(fit.mu_q[-1])}
 
@@ -52,7 +49,6 @@ class Fatigue(_Capacity):
     grid = ((0.003, 0.008, 0.02, 0.05, 0.12), (0.0, 2.0), (0.02, 0.001))
     choice = "hamstrings"
     shape, shape_split, shape_start_ratio = "curvature", 1.0, math.inf
-    min_size = 6.0
     forms = ("spec", "no_recovery", "linear")
     short = "fatigue"
     size_unit = "capacity lost by the end (%)"
@@ -117,7 +113,6 @@ class Potentiation(_Capacity):
     names = ("t_pot_s", "mu_max", "t_rec_s")
     lower, upper = (3.0, 1.02, 5.0), (900.0, 4.0, 5000.0)
     grid = ((10.0, 25.0, 60.0, 150.0, 400.0), (1.3, 2.0), (50.0, 1000.0))
-    min_size = 6.0
     forms = ("spec_ceiling", "staircase")
     short = "potent"
     size_unit = "capacity gained by the end (%)"

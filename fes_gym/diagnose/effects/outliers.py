@@ -39,7 +39,6 @@ class Outliers(Effect):
     fitted = False
     names = ()
     lower = upper = grid = ()
-    min_size = 1.0
     benchmark_part = 1
     forms = ("spikes", "dropouts")
     short = "outliers"

@@ -28,7 +28,6 @@ class PassiveStiffness(Effect):
     lower, upper = (0.0, 0.12, -1.0), (25.0, 2.0, 1.0)
     grid = ((0.5, 1.5, 3.0, 6.0, 12.0), (0.25, 0.6), (-1.0, 0.0, 1.0))
     shape = "shape"
-    min_size = 0.6
     forms = ("exponential", "sinh", "cubic")
     short = "passive"
     size_unit = "passive torque at max extension (N m)"
@@ -38,9 +37,6 @@ class PassiveStiffness(Effect):
 
     def muscle(self, p, hamstrings_stimulated: bool) -> None:
         return None
-
-    def size(self, fit) -> float:
-        return fit.params[self.name]["torque_at_60deg_nm"]
 
     def report(self, fit, leg) -> dict[str, float]:
         p = dict(fit.params[self.name])

@@ -13,7 +13,6 @@ class RecruitmentShift(Effect):
     names = ("threshold_shift_us", "slope_factor")
     lower, upper = (-150.0, 0.4), (150.0, 2.5)
     grid = ((-120.0, -80.0, -45.0, -20.0, 20.0, 45.0, 80.0, 120.0), (1.0,))
-    min_size = 12.0
     forms = ("threshold", "threshold_and_slope")
     short = "recruit"
     size_unit = "threshold shift (us)"
@@ -21,9 +20,6 @@ class RecruitmentShift(Effect):
     def apply(self, k: KernelInputs, p: dict[str, float]) -> None:
         q = k.leg.quadriceps
         k.quadriceps(c3=q.c3 + p["threshold_shift_us"] / k.leg.pw_scale_us, c2=q.c2 * p.get("slope_factor", 1.0))
-
-    def size(self, fit) -> float:
-        return abs(fit.params[self.name]["threshold_shift_us"])
 
     def report(self, fit, leg) -> dict[str, float]:
         p = dict(fit.params[self.name])

@@ -22,7 +22,6 @@ class SensorOffset(_Sensor):
     names = ("offset_deg",)
     lower, upper = (-30.0,), (30.0,)
     grid = ((-8.0, -4.0, -1.5, 1.5, 4.0, 8.0),)
-    min_size = 0.5
     forms = ("constant",)
     short = "offset"
     size_unit = "offset (deg)"
@@ -30,9 +29,6 @@ class SensorOffset(_Sensor):
     def apply(self, k: KernelInputs, p: dict[str, float]) -> None:
         offset = p["offset_deg"]
         k.sensor_deg.append(lambda t_s: offset)
-
-    def size(self, fit) -> float:
-        return abs(fit.params[self.name]["offset_deg"])
 
     def words(self, fit, leg) -> str:
         return (f"The angle sensor's zero is off by {fit.params[self.name]['offset_deg']:+.1f} deg (a measurement "
@@ -56,7 +52,6 @@ class SensorDrift(_Sensor):
     names = ("zero_start_deg", "drift_deg_per_min", "bend_deg_per_min2")  # a slow wander to second order
     lower, upper = (-30.0, -30.0, -30.0), (30.0, 30.0, 30.0)
     grid = ((-2.0, 0.0, 2.0), (-4.0, -1.5, 1.5, 4.0), (0.0,))
-    min_size = 0.5
     forms = ("linear", "wander")
     short = "drift"
     size_unit = "zero change over the recording (deg)"
@@ -64,9 +59,6 @@ class SensorDrift(_Sensor):
     def apply(self, k: KernelInputs, p: dict[str, float]) -> None:
         start, rate, bend = p["zero_start_deg"], p["drift_deg_per_min"], p.get("bend_deg_per_min2", 0.0)
         k.sensor_deg.append(lambda t_s: start + ((t_s - t_s[0]) / 60.0) * (rate + bend * (t_s - t_s[0]) / 60.0))
-
-    def size(self, fit) -> float:
-        return self._range_deg(fit.params[self.name], fit.duration_s)
 
     @staticmethod
     def _range_deg(p: dict[str, float], duration_s: float) -> float:
