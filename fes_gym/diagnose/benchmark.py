@@ -1,9 +1,11 @@
 """python -m fes_gym.diagnose.benchmark [--quick] [--seed-base N] — the diagnosis on recordings with
 concealed effects.
 
-44 cases (30 single effects, 5 per effect in every generator form; 6 without effect; 8 pairs) on all
-five legs, 90 s recordings and some of 30 s (one per effect, two of the none cases, two pairs), with
-the anti-noise filter applied forward-backward, causally or not at all, some with hamstring bursts.
+Part 0: 44 cases (30 single effects, 5 per effect in every generator form; 6 without effect; 8 pairs) on
+all five legs, 90 s recordings and some of 30 s (one per effect, two of the none cases, two pairs), with
+the anti-noise filter applied forward-backward, causally or not at all, some with hamstring bursts; part 1
+the measurement layer, joint damping and the hamstrings; part 2 torques outside the vocabulary; part 3
+pairs with a small second effect (see ``plan``).
 Each is written as SPEC 5 CSV, read back and diagnosed on one thread; the truth stays in the
 generator's JSON. Writes results/diagnosis/benchmark.md and .json for the default seed base (1000),
 benchmark_seed<N>.md and .json for another.
@@ -341,7 +343,10 @@ def markdown(rows: list[dict], found: list[Finding], command: str, figure: str =
         "reads only the CSV. Part 0 is the benchmark as first drawn (its seeds unchanged); part 1 adds the "
         "measurement effects (sensor offset, drift, outliers), joint damping and the hamstrings' capacity, and "
         "a nominal leg seen through coloured (low-frequency, AR(1) with a 1 s time constant) or quantised "
-        "sensor noise.", "",
+        "sensor noise; part 2 adds joint torques outside the vocabulary; part 3 pairs whose second effect is small "
+        "(a passive torque toward full extension of 0.2-0.25 N m at 60 deg from rest on top of a fatigue or a "
+        "potentiation). Every row keeps the evidence its answer weighed (`selection`), which "
+        "`python -m fes_gym.diagnose.calibration` reads.", "",
         "## Summary", "",
         "| measure | result | target | holds |", "|---|---|---|---|",
         *[f"| {f.name} | {f.measured} | {f.target} | {_holds(f)} |" for f in found], "",

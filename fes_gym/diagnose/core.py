@@ -4,8 +4,11 @@ the fitted correction, and how much better it predicts (SPEC §6).
 The steps: simulate the nominal leg under the recorded stimulation; estimate the noise floor from the
 residual's high band; locate the windows where the residual stands above it and describe its
 signature; fit every candidate of ``effects.CANDIDATES`` on the first 70 % of the recording and score
-it on the whole (``selection``); keep the best if it beats ``none`` clearly, then try a second effect
-on top of it; put the result in words (``words``) and in SPEC §6's form (``results``).
+it on the whole (``selection``); name the best that the evidence supports over ``none`` (its BIC gain on
+the fitted part, its chi^2 gain on the held-out part, never fitted, and a held-out NRMSD at least 10 % below
+the nominal model's), then a pair only where the same evidence supports it over each of its singles (no
+size floors: thresholds calibrated on the benchmark, ``calibration``); put the result in words (``words``)
+and in SPEC §6's form (``results``).
 
 The measurement chain may lag: the seed's 4th-order 30 Hz Butterworth, applied causally rather than
 forward-backward, delays the recorded angle by its group delay (9.5 ms at 100 Hz). So every model
@@ -50,6 +53,8 @@ FIRST_BIC_GAIN = 30.0  # a first effect over `none`
 FIRST_HELDOUT_GAIN = 10.0
 PAIR_BIC_GAIN = 30.0  # a pair over each of its singles
 PAIR_HELDOUT_GAIN = 10.0
+PAIR_MIN_REMOVED_PCT = 50.0  # ... removing at least half of what the first leaves above the noise (else the
+# second effect is a part of structure that remains: physics outside the vocabulary, left to the discovery)
 HELDOUT_FALL = 0.1  # and a named model's held-out NRMSD at least 10 % below the nominal model's
 PAIR_ANCHORS = 2  # pairs tried: every pair that contains one of the two best singles (by score), the first
 # supported single, or the single that best fits the fitted part (it may extrapolate badly for want of the second)
@@ -91,19 +96,27 @@ def _shortfall(g: Gain, bic_needed: float, heldout_needed: float, fall: bool) ->
     return f"its BIC gain on the fitted part is {g.bic:.0f} (needs > {bic_needed:g})"
 
 
+def _pair_shortfall(sel: Selection, pair: tuple[str, str]) -> str:
+    """Why a pair that scores better than the first is not evidence enough, in words."""
+    if not _first_supported(sel.pairs_vs_none[pair]):
+        return _shortfall(sel.pairs_vs_none[pair], FIRST_BIC_GAIN, FIRST_HELDOUT_GAIN, True)
+    if not _pair_supported(sel.pairs[pair]):
+        return _shortfall(sel.pairs[pair], PAIR_BIC_GAIN, PAIR_HELDOUT_GAIN, False) + " over one of its singles"
+    return (f"it removes only {sel.pairs_removed_pct[pair]:.0f} % of what {sel.first or 'the nominal model'} leaves "
+            f"above the noise (needs {PAIR_MIN_REMOVED_PCT:g} %)")
+
+
 def _selection_words(sel: Selection, singles: list[str], chosen: tuple[str, ...]) -> str:
     """The best-scoring models the evidence did not support, and why."""
     text = ""
     top = singles[0] if singles else ""
     if top and top not in chosen and top != sel.first and sel.singles[top].bic > FIRST_BIC_GAIN:
-        text += (f" {top} fits the fitted part best but is not named: "
+        text += (f" {top} scores best of the single effects but is not named: "
                  f"{_shortfall(sel.singles[top], FIRST_BIC_GAIN, FIRST_HELDOUT_GAIN, True)}.")
     better = [k for k, v in sel.pairs_over_first.items() if v > 0 and k != chosen]
     if len(chosen) <= 1 and better:
         pair = max(better, key=lambda k: sel.pairs_over_first[k])
-        why = (_shortfall(sel.pairs_vs_none[pair], FIRST_BIC_GAIN, FIRST_HELDOUT_GAIN, True)
-               if not _first_supported(sel.pairs_vs_none[pair])
-               else _shortfall(sel.pairs[pair], PAIR_BIC_GAIN, PAIR_HELDOUT_GAIN, False) + " over one of its singles")
+        why = _pair_shortfall(sel, pair)
         text += (f" {' + '.join(pair)} scores better than {sel.first + ' alone' if sel.first else 'the nominal model'}"
                  f" but is not named: {why}.")
     return text
@@ -127,6 +140,7 @@ def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str],
     sel.first = next((e for e in singles if _first_supported(sel.singles[e])), "")
     chosen = (sel.first,) if sel.first else ()
     excess = fits[chosen or (singles[0],)].ssr_deg2 - prob.n * noise_rms_deg**2
+    left = max(fits[chosen].ssr_deg2 - prob.n * noise_rms_deg**2, 1e-9)  # what the pair may remove
     # a second effect can gain at most what the first leaves above the noise: skip when that is too little, or
     # when no single finds structure on the fitted part
     sel.pairs_tried = (excess / prob.var_white > PAIR_BIC_GAIN + PAIR_HELDOUT_GAIN
@@ -138,8 +152,9 @@ def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str],
         sel.pairs = {k: pair_gain(prob, fits, k) for k in pairs}
         sel.pairs_vs_none = _singles_gains(prob, fits, pairs, nominal_heldout_ssr)
         sel.pairs_over_first = {k: fits[chosen].score - fits[k].score for k in pairs}
+        sel.pairs_removed_pct = {k: 100.0 * (fits[chosen].ssr_deg2 - fits[k].ssr_deg2) / left for k in pairs}
         supported = [k for k in pairs if _pair_supported(sel.pairs[k]) and _first_supported(sel.pairs_vs_none[k])
-                     and sel.pairs_over_first[k] > 0]
+                     and sel.pairs_over_first[k] > 0 and sel.pairs_removed_pct[k] >= PAIR_MIN_REMOVED_PCT]
         chosen = min(supported, key=lambda k: fits[k].score) if supported else chosen
     chi2 = {k: f.ssr_deg2 / prob.var_white for k, f in fits.items()}
     for alike, (first_named, _) in ALIKE.items():

@@ -62,11 +62,14 @@ class Selection:
     pairs_vs_none: dict[tuple[str, str], Gain] = field(default_factory=dict)  # as ``singles``
     pairs_over_first: dict[tuple[str, str], float] = field(default_factory=dict)  # score gain over ``first``
     # (over `none` when no single is supported)
+    pairs_removed_pct: dict[tuple[str, str], float] = field(default_factory=dict)  # of what ``first`` leaves above
+    # the noise (or `none`)
     pairs_tried: bool = False  # False: what the first leaves above the noise is less than a pair needs
 
     def to_json(self) -> dict:
         return {"singles": {e: g.to_json() for e, g in self.singles.items()}, "first": self.first,
                 "pairs": {"+".join(k): g.to_json() | {"score_gain_over_first": round(self.pairs_over_first[k], 1),
+                                                      "removed_pct": round(self.pairs_removed_pct[k], 1),
                                                       "vs_none": self.pairs_vs_none[k].to_json()}
                           for k, g in self.pairs.items()}, "pairs_tried": self.pairs_tried}
 

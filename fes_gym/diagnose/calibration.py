@@ -1,0 +1,155 @@
+"""python -m fes_gym.diagnose.calibration BENCHMARK.json [...] --out CALIBRATION.md — the evidence thresholds of
+``core._select`` against the benchmark's own cases.
+
+Every benchmark row holds the evidence its diagnosis weighed (``selection``: each single's gain over ``none``,
+each pair's over its singles and over ``none``). This command reads those rows and reports, per class of case
+(no physics, one effect, two effects, a small second effect), the gains of the right and of the wrong answers,
+then decides every case again from its recorded gains under a grid of thresholds: how many `none` cases get an
+effect, how many single-effect cases get a false pair, how many pairs are found. The thresholds in use are the
+row marked; they are chosen where false pairs stay rare (<= 5 %) with a margin on both sides.
+The re-decision uses the models each run fitted (pairs are tried only when the first effect leaves enough
+above the noise), so it is exact at the thresholds in use and an estimate elsewhere.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from fes_gym.cli import ArgumentParser, Outputs, UsageError, run
+from fes_gym.diagnose import core
+
+GRID_BIC = (0.0, 10.0, 30.0, 100.0, 300.0, 1000.0)  # thresholds tried (chi^2 units), first and pair steps alike
+GRID_HELDOUT = (0.0, 10.0, 30.0, 100.0, 300.0)
+
+
+def read_rows(paths: list[Path]) -> list[dict]:
+    """The benchmark rows that carry their selection evidence (one-line error on a file that is not one)."""
+    rows = []
+    for p in paths:
+        try:
+            data = json.loads(p.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise UsageError(f"{p}: not a readable benchmark JSON file ({exc})") from None
+        if not isinstance(data, list) or not all(isinstance(r, dict) and "truth" in r for r in data):
+            raise UsageError(f"{p}: not a benchmark JSON file (a list of rows with 'truth')")
+        missing = [r.get("seed") for r in data if "selection" not in r]
+        if missing:
+            raise UsageError(f"{p}: rows without 'selection' (seed {missing[0]}): rerun the benchmark")
+        rows += [r for r in data if not r.get("unmodelled")]
+    return rows
+
+
+def _kind(r: dict) -> str:
+    truth = r["truth"]
+    if r.get("part") == 3:
+        return "small second"
+    return "no effect" if truth == ["none"] else "single" if len(truth) == 1 else "pair"
+
+
+def _first_ok(g: dict, tb: float, th: float) -> bool:
+    return g["bic_gain"] > tb and g["heldout_gain"] > th and g["heldout_ratio"] <= 1.0 - core.HELDOUT_FALL
+
+
+def decide(sel: dict, t1: tuple[float, float], t2: tuple[float, float]) -> set[str]:
+    """The effects a run's recorded evidence names under first-step thresholds ``t1`` and pair thresholds ``t2``."""
+    first = next((e for e, g in sel["singles"].items() if _first_ok(g, *t1)), "")
+    ok = [(g["score_gain_over_first"], k) for k, g in sel["pairs"].items()
+          if g["bic_gain"] > t2[0] and g["heldout_gain"] > t2[1] and _first_ok(g["vs_none"], *t1)
+          and g["score_gain_over_first"] > 0 and g["removed_pct"] >= core.PAIR_MIN_REMOVED_PCT]
+    return set(max(ok)[1].split("+")) if ok else {first} - {""}
+
+
+def _named_right(r: dict, named: set[str]) -> bool:
+    """Whether the fitted effects named are the truth's (measurement effects found before the fit aside)."""
+    return named == set(r["truth"]) - {"none", "outliers"}
+
+
+def _grid_lines(rows: list[dict]) -> list[str]:
+    """Every case decided again from its evidence under each pair of thresholds (both steps alike)."""
+    kinds = {k: [r for r in rows if _kind(r) == k] for k in ("no effect", "single", "pair", "small second")}
+    lines = ["| BIC gain > | held-out chi^2 gain > | `none` cases naming an effect | single cases: right | "
+             "single cases: false pairs | pairs: both found | small-second pairs: both found |",
+             "|---|---|---|---|---|---|---|"]
+    in_use = (core.PAIR_BIC_GAIN, core.PAIR_HELDOUT_GAIN)
+    grid = sorted({(b, h) for b in GRID_BIC for h in GRID_HELDOUT} | {in_use})
+    for b, h in grid:
+        named = {id(r): decide(r["selection"], (b, h), (b, h)) for r in rows}
+        none_named = sum(bool(named[id(r)] - {"sensor_offset", "sensor_drift"}) for r in kinds["no effect"])
+        single_ok = sum(_named_right(r, named[id(r)]) for r in kinds["single"])
+        false_pairs = sum(len(named[id(r)]) >= 2 for r in kinds["single"])
+        found = [sum(set(r["truth"]) <= named[id(r)] for r in kinds[k]) for k in ("pair", "small second")]
+        mark = " **(in use)**" if (b, h) == in_use else ""
+        lines.append(f"| {b:g}{mark} | {h:g} | {none_named}/{len(kinds['no effect'])} (physics) | "
+                     f"{single_ok}/{len(kinds['single'])} | {false_pairs}/{len(kinds['single'])} | "
+                     f"{found[0]}/{len(kinds['pair'])} | {found[1]}/{len(kinds['small second'])} |")
+    return lines
+
+
+def _spread(values: list[float]) -> str:
+    return f"{np.min(values):.0f}, {np.median(values):.0f}, {np.max(values):.0f}" if values else "none"
+
+
+def _gain_lines(rows: list[dict]) -> list[str]:
+    """The gains of the right answer and of the strongest wrong one, per class of case."""
+    right_first, wrong_first, right_pair, wrong_pair = [], [], [], []
+    for r in rows:
+        sel, truth = r["selection"], set(r["truth"]) - {"none", "outliers"}
+        for e, g in sel["singles"].items():
+            (right_first if {e} <= truth and len(truth) == 1 else wrong_first if not truth else []).append(g)
+        for k, g in sel["pairs"].items():
+            if g["score_gain_over_first"] > 0 and _first_ok(g["vs_none"], 0.0, 0.0):
+                (right_pair if set(k.split("+")) == truth else wrong_pair if len(truth) == 1 else []).append(g)
+    lines = ["| evidence | models | BIC gain: min, median, max | held-out chi^2 gain: min, median, max |",
+             "|---|---|---|---|"]
+    for name, gs in (("the true single over `none` (single cases)", right_first),
+                     ("any single over `none` on cases without an effect", wrong_first),
+                     ("the true pair over its singles (pair and small-second cases; those that beat the first)",
+                      right_pair),
+                     ("a pair over its singles on single-effect cases (those that beat the single and pass over "
+                      "`none`)", wrong_pair)):
+        lines.append(f"| {name} | {len(gs)} | {_spread([g['bic_gain'] for g in gs])} | "
+                     f"{_spread([g['heldout_gain'] for g in gs])} |")
+    return lines
+
+
+def markdown(rows: list[dict], command: str) -> str:
+    t = (f"first effect over `none`: BIC gain > {core.FIRST_BIC_GAIN:g}, held-out chi^2 gain > "
+         f"{core.FIRST_HELDOUT_GAIN:g}, held-out NRMSD <= {1 - core.HELDOUT_FALL:.2f} x the nominal's; a pair over "
+         f"each of its singles: BIC gain > {core.PAIR_BIC_GAIN:g}, held-out chi^2 gain > {core.PAIR_HELDOUT_GAIN:g} "
+         "(and over `none` as a first effect)")
+    return "\n".join([
+        "# Calibration of the diagnosis' evidence thresholds", "",
+        f"Made by `{command}` from {len(rows)} benchmark cases (torques outside the vocabulary left out). "
+        "Gains in chi^2 units of the white noise variance (coloured-noise recordings: of the slow variance, when "
+        "the diagnosis judged them so).", "",
+        f"Thresholds in use (`fes_gym/diagnose/core.py`): {t}.", "",
+        "## Gains of right and wrong answers", "", *_gain_lines(rows), "",
+        "## Every case decided again under other thresholds", "",
+        "Both steps take the same pair of thresholds here; the 10 % held-out fall against the nominal model stays "
+        "in every row. `none` cases: physics named (a sensor offset or drift named on a nominal leg is counted in "
+        "part 1's own figures).", "", *_grid_lines(rows), ""])
+
+
+def _main(argv: list[str] | None = None) -> int:
+    ap = ArgumentParser(prog="python -m fes_gym.diagnose.calibration")
+    ap.add_argument("benchmark", type=Path, nargs="+",
+                    help="benchmark JSON files (python -m fes_gym.diagnose.benchmark)")
+    ap.add_argument("--out", type=Path, required=True, help="the Markdown report to write")
+    args = ap.parse_args(argv)
+    rows = read_rows(args.benchmark)
+    command = "python -m fes_gym.diagnose.calibration " + " ".join(map(str, args.benchmark)) + f" --out {args.out}"
+    with Outputs(inputs=args.benchmark) as outputs:
+        outputs.file(args.out, "--out").write_text(markdown(rows, command), encoding="utf-8")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(_main, argv, prog="python -m fes_gym.diagnose.calibration")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
