@@ -58,11 +58,10 @@ def _gain(bic, held, ratio=0.5):
     return {"bic_gain": bic, "heldout_gain": held, "heldout_ratio": ratio}
 
 
+PAIR_EVIDENCE = _gain(60.0, 25.0) | {"score_gain_over_first": 85.0, "removed_pct": 97.0,
+                                    "vs_none": _gain(1000.0, 900.0, 0.3)}
 SELECTION = {"singles": {"fatigue": _gain(900.0, 800.0), "passive_stiffness": _gain(500.0, 5.0, 0.95)},
-             "first": "fatigue",
-             "pairs": {"fatigue+passive_stiffness": _gain(60.0, 25.0) | {"score_gain_over_first": 85.0, "removed_pct": 97.0,
-                                                                         "vs_none": _gain(1000.0, 900.0, 0.3)}},
-             "pairs_tried": True}
+             "first": "fatigue", "pairs": {"fatigue+passive_stiffness": PAIR_EVIDENCE}, "pairs_tried": True}
 
 
 @pytest.mark.parametrize("t1, t2, named", [
@@ -75,6 +74,11 @@ def test_calibration_decides_again_from_the_recorded_evidence(t1, t2, named):
     assert decide(SELECTION, t1, t2) == named
 
 
+def test_a_pair_that_removes_little_of_what_the_first_leaves_is_not_named():
+    pairs = {"fatigue+passive_stiffness": PAIR_EVIDENCE | {"removed_pct": core.PAIR_MIN_REMOVED_PCT - 1.0}}
+    assert decide(SELECTION | {"pairs": pairs}, (30.0, 10.0), (30.0, 10.0)) == {"fatigue"}
+
+
 def test_calibration_command_reports_thresholds_and_refuses_rows_without_evidence(tmp_path, capsys):
     rows = [{"seed": 1, "part": 0, "truth": ["fatigue"], "selection": SELECTION},
             {"seed": 2, "part": 3, "truth": ["fatigue", "passive_stiffness"], "selection": SELECTION}]
@@ -83,10 +87,10 @@ def test_calibration_command_reports_thresholds_and_refuses_rows_without_evidenc
     out = tmp_path / "c.md"
     assert calibration_main([str(bench), "--out", str(out)]) == 0
     text = out.read_text(encoding="utf-8")
-    assert "**(in use)** | 10 | 0/0 (physics) | 0/1 | 1/1 | 0/0 | 1/1 |" in text
+    assert "**(in use)** | 10 | 0/0 (physics) | 0/1 | 1/1 | 0/0 | 1/1 | 0/0 |" in text
     bad = tmp_path / "old.json"
     bad.write_text(json.dumps([{"seed": 7, "truth": ["none"]}]), encoding="utf-8")
     capsys.readouterr()
     assert calibration_main([str(bad), "--out", str(tmp_path / "d.md")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "seed 7" in err[0] and not (tmp_path / "d.md").exists()
+    assert len(err) == 1 and "seed 7 has no 'selection'" in err[0] and not (tmp_path / "d.md").exists()

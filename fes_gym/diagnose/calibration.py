@@ -23,6 +23,7 @@ from fes_gym.diagnose import core
 
 GRID_BIC = (0.0, 10.0, 30.0, 100.0, 300.0, 1000.0)  # thresholds tried (chi^2 units), first and pair steps alike
 GRID_HELDOUT = (0.0, 10.0, 30.0, 100.0, 300.0)
+PAIR_KEYS = ("bic_gain", "heldout_gain", "score_gain_over_first", "removed_pct", "vs_none")  # of each pair's evidence
 
 
 def read_rows(paths: list[Path]) -> list[dict]:
@@ -35,15 +36,21 @@ def read_rows(paths: list[Path]) -> list[dict]:
             raise UsageError(f"{p}: not a readable benchmark JSON file ({exc})") from None
         if not isinstance(data, list) or not all(isinstance(r, dict) and "truth" in r for r in data):
             raise UsageError(f"{p}: not a benchmark JSON file (a list of rows with 'truth')")
-        missing = [r.get("seed") for r in data if "selection" not in r]
-        if missing:
-            raise UsageError(f"{p}: rows without 'selection' (seed {missing[0]}): rerun the benchmark")
-        rows += [r for r in data if not r.get("unmodelled")]
+        for r in data:
+            pairs = r.get("selection", {}).get("pairs", {})
+            key = "selection" if "selection" not in r else next(
+                (k for g in pairs.values() for k in PAIR_KEYS if k not in g), None)
+            if key:
+                raise UsageError(f"{p}: row of seed {r.get('seed')} has no {key!r}: made by an older benchmark, "
+                                 "rerun it")
+        rows += data
     return rows
 
 
 def _kind(r: dict) -> str:
     truth = r["truth"]
+    if r.get("unmodelled"):
+        return "outside"
     if r.get("part") == 3:
         return "small second"
     return "no effect" if truth == ["none"] else "single" if len(truth) == 1 else "pair"
@@ -69,10 +76,11 @@ def _named_right(r: dict, named: set[str]) -> bool:
 
 def _grid_lines(rows: list[dict]) -> list[str]:
     """Every case decided again from its evidence under each pair of thresholds (both steps alike)."""
-    kinds = {k: [r for r in rows if _kind(r) == k] for k in ("no effect", "single", "pair", "small second")}
+    kinds = {k: [r for r in rows if _kind(r) == k] for k in ("no effect", "single", "pair", "small second",
+                                                              "outside")}
     lines = ["| BIC gain > | held-out chi^2 gain > | `none` cases naming an effect | single cases: right | "
-             "single cases: false pairs | pairs: both found | small-second pairs: both found |",
-             "|---|---|---|---|---|---|---|"]
+             "single cases: false pairs | pairs: both found | small-second pairs: both found | "
+             "outside the vocabulary: a pair named |", "|---|---|---|---|---|---|---|---|"]
     in_use = (core.PAIR_BIC_GAIN, core.PAIR_HELDOUT_GAIN)
     grid = sorted({(b, h) for b in GRID_BIC for h in GRID_HELDOUT} | {in_use})
     for b, h in grid:
@@ -81,10 +89,12 @@ def _grid_lines(rows: list[dict]) -> list[str]:
         single_ok = sum(_named_right(r, named[id(r)]) for r in kinds["single"])
         false_pairs = sum(len(named[id(r)]) >= 2 for r in kinds["single"])
         found = [sum(set(r["truth"]) <= named[id(r)] for r in kinds[k]) for k in ("pair", "small second")]
+        outside = sum(len(named[id(r)]) >= 2 for r in kinds["outside"])
         mark = " **(in use)**" if (b, h) == in_use else ""
         lines.append(f"| {b:g}{mark} | {h:g} | {none_named}/{len(kinds['no effect'])} (physics) | "
                      f"{single_ok}/{len(kinds['single'])} | {false_pairs}/{len(kinds['single'])} | "
-                     f"{found[0]}/{len(kinds['pair'])} | {found[1]}/{len(kinds['small second'])} |")
+                     f"{found[0]}/{len(kinds['pair'])} | {found[1]}/{len(kinds['small second'])} | "
+                     f"{outside}/{len(kinds['outside'])} |")
     return lines
 
 
@@ -92,26 +102,42 @@ def _spread(values: list[float]) -> str:
     return f"{np.min(values):.0f}, {np.median(values):.0f}, {np.max(values):.0f}" if values else "none"
 
 
-def _gain_lines(rows: list[dict]) -> list[str]:
-    """The gains of the right answer and of the strongest wrong one, per class of case."""
-    right_first, wrong_first, right_pair, wrong_pair = [], [], [], []
+def _evidence_of(rows: list[dict]) -> dict[str, list[dict]]:
+    """The gains of the right answers and of the strongest wrong ones, by class."""
+    out: dict[str, list[dict]] = {"right first": [], "wrong first": [], "right pair": [], "wrong pair": [],
+                                  "outside pair": []}
     for r in rows:
-        sel, truth = r["selection"], set(r["truth"]) - {"none", "outliers"}
+        sel, truth, kind = r["selection"], set(r["truth"]) - {"none", "outliers"}, _kind(r)
         for e, g in sel["singles"].items():
-            (right_first if {e} <= truth and len(truth) == 1 else wrong_first if not truth else []).append(g)
+            if kind == "single" and {e} == truth:
+                out["right first"].append(g)
+            elif kind == "no effect":
+                out["wrong first"].append(g)
         for k, g in sel["pairs"].items():
-            if g["score_gain_over_first"] > 0 and _first_ok(g["vs_none"], 0.0, 0.0):
-                (right_pair if set(k.split("+")) == truth else wrong_pair if len(truth) == 1 else []).append(g)
-    lines = ["| evidence | models | BIC gain: min, median, max | held-out chi^2 gain: min, median, max |",
-             "|---|---|---|---|"]
-    for name, gs in (("the true single over `none` (single cases)", right_first),
-                     ("any single over `none` on cases without an effect", wrong_first),
-                     ("the true pair over its singles (pair and small-second cases; those that beat the first)",
-                      right_pair),
-                     ("a pair over its singles on single-effect cases (those that beat the single and pass over "
-                      "`none`)", wrong_pair)):
+            if g["score_gain_over_first"] <= 0 or not _first_ok(g["vs_none"], 0.0, 0.0):
+                continue  # never a contender
+            if kind in ("pair", "small second") and set(k.split("+")) == truth:
+                out["right pair"].append(g)
+            elif kind in ("single", "outside"):
+                out["wrong pair" if kind == "single" else "outside pair"].append(g)
+    return out
+
+
+def _gain_lines(rows: list[dict]) -> list[str]:
+    """The gains of the right answer and of the wrong ones, per class of case (min, median, max)."""
+    ev = _evidence_of(rows)
+    lines = ["| evidence | models | BIC gain | held-out chi^2 gain | share of what the first leaves removed (%) |",
+             "|---|---|---|---|---|"]
+    names = {"right first": "the true single over `none` (single-effect cases)",
+             "wrong first": "any single over `none` on cases without physics (nominal legs, noisy sensors)",
+             "right pair": "the true pair over each of its singles (pair and small-second cases)",
+             "wrong pair": "a pair on single-effect cases (those that beat the single's score and pass over `none`)",
+             "outside pair": "a pair on torques outside the vocabulary (the same contenders)"}
+    for key, name in names.items():
+        gs = ev[key]
+        removed = _spread([g["removed_pct"] for g in gs]) if "pair" in key else ""
         lines.append(f"| {name} | {len(gs)} | {_spread([g['bic_gain'] for g in gs])} | "
-                     f"{_spread([g['heldout_gain'] for g in gs])} |")
+                     f"{_spread([g['heldout_gain'] for g in gs])} | {removed} |")
     return lines
 
 
@@ -119,18 +145,19 @@ def markdown(rows: list[dict], command: str) -> str:
     t = (f"first effect over `none`: BIC gain > {core.FIRST_BIC_GAIN:g}, held-out chi^2 gain > "
          f"{core.FIRST_HELDOUT_GAIN:g}, held-out NRMSD <= {1 - core.HELDOUT_FALL:.2f} x the nominal's; a pair over "
          f"each of its singles: BIC gain > {core.PAIR_BIC_GAIN:g}, held-out chi^2 gain > {core.PAIR_HELDOUT_GAIN:g} "
-         "(and over `none` as a first effect)")
+         f"(and over `none` as a first effect), removing >= {core.PAIR_MIN_REMOVED_PCT:g} % of what the first leaves "
+         "above the noise")
     return "\n".join([
         "# Calibration of the diagnosis' evidence thresholds", "",
-        f"Made by `{command}` from {len(rows)} benchmark cases (torques outside the vocabulary left out). "
+        f"Made by `{command}` from {len(rows)} benchmark cases. "
         "Gains in chi^2 units of the white noise variance (coloured-noise recordings: of the slow variance, when "
         "the diagnosis judged them so).", "",
         f"Thresholds in use (`fes_gym/diagnose/core.py`): {t}.", "",
         "## Gains of right and wrong answers", "", *_gain_lines(rows), "",
         "## Every case decided again under other thresholds", "",
-        "Both steps take the same pair of thresholds here; the 10 % held-out fall against the nominal model stays "
-        "in every row. `none` cases: physics named (a sensor offset or drift named on a nominal leg is counted in "
-        "part 1's own figures).", "", *_grid_lines(rows), ""])
+        "Both steps take the same pair of thresholds here; the 10 % held-out fall against the nominal model and the "
+        "pair's removed share stay as in use in every row. `none` cases: physics named (a sensor offset or drift "
+        "named on a nominal leg is counted in part 1's own figures).", "", *_grid_lines(rows), ""])
 
 
 def _main(argv: list[str] | None = None) -> int:
