@@ -87,7 +87,7 @@ def test_calibration_command_reports_thresholds_and_refuses_rows_without_evidenc
     out = tmp_path / "c.md"
     assert calibration_main([str(bench), "--out", str(out)]) == 0
     text = out.read_text(encoding="utf-8")
-    assert "**(in use)** | 10 | 0/0 (physics) | 0/1 | 1/1 | 0/0 | 1/1 | 0/0 |" in text
+    assert "**(in use)** | 10 | 50 | 0/0 (physics) | 0/1 | 1/1 | 0/0 | 1/1 | 0/0 |" in text
     bad = tmp_path / "old.json"
     bad.write_text(json.dumps([{"seed": 7, "truth": ["none"]}]), encoding="utf-8")
     capsys.readouterr()

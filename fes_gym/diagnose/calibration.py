@@ -23,6 +23,7 @@ from fes_gym.diagnose import core
 
 GRID_BIC = (0.0, 10.0, 30.0, 100.0, 300.0, 1000.0)  # thresholds tried (chi^2 units), first and pair steps alike
 GRID_HELDOUT = (0.0, 10.0, 30.0, 100.0, 300.0)
+GRID_REMOVED_PCT = (0.0, 10.0, 25.0, 40.0, 50.0, 60.0, 80.0, 95.0)  # the pair's removed share tried
 PAIR_KEYS = ("bic_gain", "heldout_gain", "score_gain_over_first", "removed_pct", "vs_none")  # of each pair's evidence
 
 
@@ -60,12 +61,14 @@ def _first_ok(g: dict, tb: float, th: float) -> bool:
     return g["bic_gain"] > tb and g["heldout_gain"] > th and g["heldout_ratio"] <= 1.0 - core.HELDOUT_FALL
 
 
-def decide(sel: dict, t1: tuple[float, float], t2: tuple[float, float]) -> set[str]:
-    """The effects a run's recorded evidence names under first-step thresholds ``t1`` and pair thresholds ``t2``."""
+def decide(sel: dict, t1: tuple[float, float], t2: tuple[float, float],
+           removed_pct: float = core.PAIR_MIN_REMOVED_PCT) -> set[str]:
+    """The effects a run's recorded evidence names under first-step thresholds ``t1`` (BIC, held-out gains), pair
+    thresholds ``t2`` and a pair's least removed share ``removed_pct``."""
     first = next((e for e, g in sel["singles"].items() if _first_ok(g, *t1)), "")
     ok = [(g["score_gain_over_first"], k) for k, g in sel["pairs"].items()
           if g["bic_gain"] > t2[0] and g["heldout_gain"] > t2[1] and _first_ok(g["vs_none"], *t1)
-          and g["score_gain_over_first"] > 0 and g["removed_pct"] >= core.PAIR_MIN_REMOVED_PCT]
+          and g["score_gain_over_first"] > 0 and g["removed_pct"] >= removed_pct]
     return set(max(ok)[1].split("+")) if ok else {first} - {""}
 
 
@@ -78,28 +81,30 @@ def _grid_lines(rows: list[dict]) -> list[str]:
     """Every case decided again from its evidence under each pair of thresholds (both steps alike)."""
     kinds = {k: [r for r in rows if _kind(r) == k] for k in ("no effect", "single", "pair", "small second",
                                                               "outside")}
-    lines = ["| BIC gain > | held-out chi^2 gain > | `none` cases naming an effect | single cases: right | "
-             "single cases: false pairs | pairs: both found | small-second pairs: both found | "
-             "outside the vocabulary: a pair named |", "|---|---|---|---|---|---|---|---|"]
-    in_use = (core.PAIR_BIC_GAIN, core.PAIR_HELDOUT_GAIN)
-    grid = sorted({(b, h) for b in GRID_BIC for h in GRID_HELDOUT} | {in_use})
-    for b, h in grid:
-        named = {id(r): decide(r["selection"], (b, h), (b, h)) for r in rows}
+    lines = ["| BIC gain > | held-out chi^2 gain > | pair removes >= (%) | `none` cases naming an effect | "
+             "single cases: right | single cases: false pairs | pairs: both found | small-second pairs: both found | "
+             "outside the vocabulary: a pair named |", "|---|---|---|---|---|---|---|---|---|"]
+    in_use = (core.PAIR_BIC_GAIN, core.PAIR_HELDOUT_GAIN, core.PAIR_MIN_REMOVED_PCT)
+    grid = sorted({(b, h, in_use[2]) for b in GRID_BIC for h in GRID_HELDOUT}
+                  | {(*in_use[:2], r) for r in GRID_REMOVED_PCT} | {in_use})
+    for b, h, rm in grid:
+        named = {id(r): decide(r["selection"], (b, h), (b, h), rm) for r in rows}
         none_named = sum(bool(named[id(r)] - {"sensor_offset", "sensor_drift"}) for r in kinds["no effect"])
         single_ok = sum(_named_right(r, named[id(r)]) for r in kinds["single"])
         false_pairs = sum(len(named[id(r)]) >= 2 for r in kinds["single"])
         found = [sum(set(r["truth"]) <= named[id(r)] for r in kinds[k]) for k in ("pair", "small second")]
         outside = sum(len(named[id(r)]) >= 2 for r in kinds["outside"])
-        mark = " **(in use)**" if (b, h) == in_use else ""
-        lines.append(f"| {b:g}{mark} | {h:g} | {none_named}/{len(kinds['no effect'])} (physics) | "
+        mark = " **(in use)**" if (b, h, rm) == in_use else ""
+        lines.append(f"| {b:g}{mark} | {h:g} | {rm:g} | {none_named}/{len(kinds['no effect'])} (physics) | "
                      f"{single_ok}/{len(kinds['single'])} | {false_pairs}/{len(kinds['single'])} | "
                      f"{found[0]}/{len(kinds['pair'])} | {found[1]}/{len(kinds['small second'])} | "
                      f"{outside}/{len(kinds['outside'])} |")
     return lines
 
 
-def _spread(values: list[float]) -> str:
-    return f"{np.min(values):.0f}, {np.median(values):.0f}, {np.max(values):.0f}" if values else "none"
+def _spread(values: list[float], fmt: str = "{:.0f}") -> str:
+    """min, median, max."""
+    return ", ".join(fmt.format(v) for v in (np.min(values), np.median(values), np.max(values))) if values else "none"
 
 
 def _evidence_of(rows: list[dict]) -> dict[str, list[dict]]:
@@ -126,8 +131,8 @@ def _evidence_of(rows: list[dict]) -> dict[str, list[dict]]:
 def _gain_lines(rows: list[dict]) -> list[str]:
     """The gains of the right answer and of the wrong ones, per class of case (min, median, max)."""
     ev = _evidence_of(rows)
-    lines = ["| evidence | models | BIC gain | held-out chi^2 gain | share of what the first leaves removed (%) |",
-             "|---|---|---|---|---|"]
+    lines = ["| evidence | models | BIC gain | held-out chi^2 gain | held-out NRMSD / nominal's (singles) or "
+             "share of what the first leaves removed, % (pairs) |", "|---|---|---|---|---|"]
     names = {"right first": "the true single over `none` (single-effect cases)",
              "wrong first": "any single over `none` on cases without physics (nominal legs, noisy sensors)",
              "right pair": "the true pair over each of its singles (pair and small-second cases)",
@@ -135,7 +140,8 @@ def _gain_lines(rows: list[dict]) -> list[str]:
              "outside pair": "a pair on torques outside the vocabulary (the same contenders)"}
     for key, name in names.items():
         gs = ev[key]
-        removed = _spread([g["removed_pct"] for g in gs]) if "pair" in key else ""
+        removed = (_spread([g["removed_pct"] for g in gs]) if "pair" in key
+                   else _spread([g["heldout_ratio"] for g in gs], "{:.2f}"))
         lines.append(f"| {name} | {len(gs)} | {_spread([g['bic_gain'] for g in gs])} | "
                      f"{_spread([g['heldout_gain'] for g in gs])} | {removed} |")
     return lines
@@ -153,11 +159,13 @@ def markdown(rows: list[dict], command: str) -> str:
         "Gains in chi^2 units of the white noise variance (coloured-noise recordings: of the slow variance, when "
         "the diagnosis judged them so).", "",
         f"Thresholds in use (`fes_gym/diagnose/core.py`): {t}.", "",
-        "## Gains of right and wrong answers", "", *_gain_lines(rows), "",
+        "## Gains of right and wrong answers", "",
+        "Each cell: min, median, max over the models of that class.", "", *_gain_lines(rows), "",
         "## Every case decided again under other thresholds", "",
-        "Both steps take the same pair of thresholds here; the 10 % held-out fall against the nominal model and the "
-        "pair's removed share stay as in use in every row. `none` cases: physics named (a sensor offset or drift "
-        "named on a nominal leg is counted in part 1's own figures).", "", *_grid_lines(rows), ""])
+        "Both steps take the same BIC and held-out thresholds here; the 10 % held-out fall against the nominal "
+        "model stays in every row; the removed share is varied with the other thresholds as in use. `none` cases: "
+        "physics named (a sensor offset or drift named on a nominal leg is counted in part 1's own figures).", "",
+        *_grid_lines(rows), ""])
 
 
 def _main(argv: list[str] | None = None) -> int:
