@@ -39,6 +39,7 @@ def test_every_named_effect_lowers_the_heldout_nrmsd_by_10_pct():
     assert [e.effect for e in d.effects] == ["none", "sensor_offset"]
     fit = d.fit
     assert fit["heldout_corrected_nrmsd_pct"] <= (1 - core.HELDOUT_FALL) * fit["heldout_nominal_nrmsd_pct"]
+    assert not d.unexplained and "discovery" not in d.explanation  # nothing left to discover, nothing said of it
 
 
 @pytest.mark.slow

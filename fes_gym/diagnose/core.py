@@ -350,7 +350,7 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     ambiguous = [e for e in singles if len(chosen) == 1 and e not in chosen and CANDIDATES[e].kind == PHYSICS
                  and CANDIDATES[chosen[0]].kind == PHYSICS and chi2[(e,)] - chi2[chosen] < AMBIGUOUS_GAIN]
     explanation = (explain(ranked, final, leg, sig_text, unexplained, res_sig, remaining)
-                   + discovered_words(found_terms, _parts(final.theta_deg, meas, prob.n_fit))
+                   + (discovered_words(found_terms, _parts(final.theta_deg, meas, prob.n_fit)) if unexplained else "")
                    + _caveats(chosen, ranked, ambiguous, prob, final) + _selection_words(sel, singles, chosen)
                    + pre_words)
     top_us = pw_above_limit_us(leg, pw_q, pw_h) if recorded_pw else None
