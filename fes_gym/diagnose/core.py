@@ -4,8 +4,11 @@ the fitted correction, and how much better it predicts (SPEC §6).
 The steps: simulate the nominal leg under the recorded stimulation; estimate the noise floor from the
 residual's high band; locate the windows where the residual stands above it and describe its
 signature; fit every candidate of ``effects.CANDIDATES`` on the first 70 % of the recording and score
-it on the whole (``selection``); keep the best if it beats ``none`` clearly, then try a second effect
-on top of it; put the result in words (``words``) and in SPEC §6's form (``results``).
+it on the whole (``selection``); name the best that the evidence supports over ``none`` (its BIC gain on
+the fitted part, its chi^2 gain on the held-out part, never fitted, and a held-out NRMSD at least 10 % below
+the nominal model's), then a pair only where the same evidence supports it over each of its singles (no
+size floors: thresholds calibrated on the benchmark, ``calibration``); put the result in words (``words``)
+and in SPEC §6's form (``results``).
 
 The measurement chain may lag: the seed's 4th-order 30 Hz Butterworth, applied causally rather than
 forward-backward, delays the recorded angle by its group delay (9.5 ms at 100 Hz). So every model
@@ -20,6 +23,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from typing import Callable
 
 import numpy as np
@@ -28,12 +32,14 @@ from fes_gym.criteria import nrmsd
 from fes_gym.diagnose.discover import discover, discovered_words
 from fes_gym.diagnose.effects import ALIKE, CANDIDATES, PHYSICS
 from fes_gym.diagnose.long import Whole, analysed_samples, extend, windowing_words
-from fes_gym.diagnose.results import CandidateFit, Diagnosis, Fit, FoundEffect
+from fes_gym.diagnose.results import CandidateFit, Diagnosis, Fit, FoundEffect, Gain, Selection
 from fes_gym.diagnose.selection import (
     Problem,
     fit_effects,
     fit_pairs,
+    gain,
     own_lag,
+    pair_gain,
 )
 from fes_gym.diagnose.signals import lowpass, noise_floor, sensor_filter, slow_noise_ratio, windows
 from fes_gym.diagnose.signature import describe_signature, signature
@@ -41,11 +47,18 @@ from fes_gym.diagnose.words import explain, remaining_words
 from fes_gym.model import LegParams
 from fes_gym.simulator import pw_above_limit_us, simulate
 
-ACCEPT_GAIN = 60.0  # criterion gain (chi^2 units) a first effect needs over `none`
-PAIR_GAIN = 60.0  # ... and a second effect over the first
-PAIR_MIN_REMOVED_PCT = 40.0  # ... removing this share of what the first leaves above the noise
-PAIR_ANCHORS = 2  # pairs tried: every pair that contains one of the two best singles (by score) or the
-# single that best fits the fitted part (it may extrapolate badly for want of the second effect)
+# The evidence a model needs over a simpler one it contains (chi^2 units of the white noise variance), on the
+# fitted part (BIC) and on the held-out part (never fitted); calibrated on the benchmark's null and single-effect
+# cases: results/diagnosis/calibration.md (python -m fes_gym.diagnose.calibration)
+FIRST_BIC_GAIN = 30.0  # a first effect over `none`
+FIRST_HELDOUT_GAIN = 10.0
+PAIR_BIC_GAIN = 30.0  # a pair over each of its singles
+PAIR_HELDOUT_GAIN = 10.0
+PAIR_MIN_REMOVED_PCT = 50.0  # ... removing at least half of what the first leaves above the noise (else the
+# second effect is a part of structure that remains: physics outside the vocabulary, left to the discovery)
+HELDOUT_FALL = 0.1  # and a named model's held-out NRMSD at least 10 % below the nominal model's
+PAIR_ANCHORS = 2  # pairs tried: every pair that contains one of the two best singles (by score), the first
+# supported single, or the single that best fits the fitted part (it may extrapolate badly for want of the second)
 UNEXPLAINED_RMS_RATIO = 1.5  # corrected residual RMS above 1.5 x noise floor ...
 UNEXPLAINED_SMOOTH_RATIO = 2.5  # ... or its slow part above 2.5 x the smoothed noise: structure remains
 AMBIGUOUS_GAIN = 10.0  # another single effect whose chi^2 is within this of the first's fits as well
@@ -65,32 +78,91 @@ def _shares_pct(ssr: dict[tuple[str, ...], float], chosen: tuple[str, ...], mism
     }
 
 
-def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str],
-            noise_rms_deg: float) -> tuple[str, ...]:
-    """The model named: the best single if it beats ``none`` clearly, a pair if it beats that single clearly,
-    removes enough of what the single leaves and both its effects are of a size that matters."""
-    if fits[()].score - fits[(singles[0],)].score <= ACCEPT_GAIN:
-        return ()
-    chosen = (singles[0],)
-    lead = CANDIDATES[singles[0]]
-    if lead.kind != PHYSICS and lead.size(fits[chosen]) < lead.min_size:
-        return ()  # a sensor fault too small to matter (what low-frequency noise leaves to an offset)
-    first = fits[chosen]
-    excess = first.ssr_deg2 - prob.n * noise_rms_deg**2
-    # a second effect can gain at most what the first leaves above the noise: skip when that is too little
-    anchors = list(dict.fromkeys([*singles[:PAIR_ANCHORS], min(singles, key=lambda e: fits[(e,)].ssr_fit_deg2)]))
-    best_pair = fit_pairs(prob, fits, anchors) if excess / prob.var_white > PAIR_GAIN else None
-    if best_pair:
-        removed_pct = 100.0 * (first.ssr_deg2 - fits[best_pair].ssr_deg2) / max(excess, 1e-9)
-        if (fits[chosen].score - fits[best_pair].score > PAIR_GAIN and removed_pct >= PAIR_MIN_REMOVED_PCT
-                and all(CANDIDATES[e].size(fits[best_pair]) >= CANDIDATES[e].min_size for e in best_pair)):
-            chosen = best_pair
+def _first_supported(g: Gain) -> bool:
+    return g.bic > FIRST_BIC_GAIN and g.heldout > FIRST_HELDOUT_GAIN and g.heldout_ratio <= 1.0 - HELDOUT_FALL
+
+
+def _pair_supported(g: Gain) -> bool:
+    return g.bic > PAIR_BIC_GAIN and g.heldout > PAIR_HELDOUT_GAIN
+
+
+def _shortfall(g: Gain, bic_needed: float, heldout_needed: float, fall: bool) -> str:
+    """Why a gain is not evidence enough, in words (the first criterion it misses)."""
+    if fall and g.heldout_ratio > 1.0 - HELDOUT_FALL:
+        change = (f"only {100 * (1 - g.heldout_ratio):.0f} % below" if g.heldout_ratio < 1.0
+                  else f"{100 * (g.heldout_ratio - 1):.0f} % above")
+        return f"its held-out NRMSD is {change} the nominal model's (a named effect needs {100 * HELDOUT_FALL:.0f} %)"
+    if g.heldout <= heldout_needed:
+        return f"it predicts the held-out part no better (chi^2 gain {g.heldout:.0f}, needs > {heldout_needed:g})"
+    return f"its BIC gain on the fitted part is {g.bic:.0f} (needs > {bic_needed:g})"
+
+
+def _pair_shortfall(sel: Selection, pair: tuple[str, str]) -> str:
+    """Why a pair that scores better than the first is not evidence enough, in words."""
+    if not _first_supported(sel.pairs_vs_none[pair]):
+        return _shortfall(sel.pairs_vs_none[pair], FIRST_BIC_GAIN, FIRST_HELDOUT_GAIN, True)
+    if not _pair_supported(sel.pairs[pair]):
+        return _shortfall(sel.pairs[pair], PAIR_BIC_GAIN, PAIR_HELDOUT_GAIN, False) + " over one of its singles"
+    return (f"it removes only {sel.pairs_removed_pct[pair]:.0f} % of what {sel.first or 'the nominal model'} leaves "
+            f"above the noise (needs {PAIR_MIN_REMOVED_PCT:g} %)")
+
+
+def _selection_words(sel: Selection, singles: list[str], chosen: tuple[str, ...]) -> str:
+    """The best-scoring models the evidence did not support, and why."""
+    text = ""
+    top = singles[0] if singles else ""
+    if top and top not in chosen and top != sel.first and sel.singles[top].bic > FIRST_BIC_GAIN:
+        text += (f" {top} scores best of the single effects but is not named: "
+                 f"{_shortfall(sel.singles[top], FIRST_BIC_GAIN, FIRST_HELDOUT_GAIN, True)}.")
+    better = [k for k, v in sel.pairs_over_first.items() if v > 0 and k != chosen]
+    if len(chosen) <= 1 and better:
+        pair = max(better, key=lambda k: sel.pairs_over_first[k])
+        why = _pair_shortfall(sel, pair)
+        text += (f" {' + '.join(pair)} scores better than {sel.first + ' alone' if sel.first else 'the nominal model'}"
+                 f" but is not named: {why}.")
+    return text
+
+
+def _singles_gains(prob: Problem, fits: dict[tuple[str, ...], Fit], models: list[tuple[str, ...]],
+                   nominal_heldout_ssr: float) -> dict[tuple[str, ...], Gain]:
+    """Each model's gain over ``none``, its held-out ratio against the nominal model as simulated."""
+    return {k: replace(gain(prob, fits[k], fits[()]),
+                       heldout_ratio=math.sqrt(fits[k].ssr_heldout_deg2 / max(nominal_heldout_ssr, 1e-300)))
+            for k in models}
+
+
+def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str], noise_rms_deg: float,
+            nominal_heldout_ssr: float) -> tuple[tuple[str, ...], Selection]:
+    """The model named: the best single (by score) that the evidence supports over ``none``, then the best pair
+    that the evidence supports over ``none`` and over each of its singles and that beats that single's score
+    (or ``none``'s, when no single is supported: each effect of a pair may extrapolate badly alone)."""
+    sel = Selection(singles={k[0]: g for k, g in _singles_gains(prob, fits, [(e,) for e in singles],
+                                                                nominal_heldout_ssr).items()})
+    sel.first = next((e for e in singles if _first_supported(sel.singles[e])), "")
+    chosen = (sel.first,) if sel.first else ()
+    excess = fits[chosen or (singles[0],)].ssr_deg2 - prob.n * noise_rms_deg**2
+    left = max(fits[chosen].ssr_deg2 - prob.n * noise_rms_deg**2, 1e-9)  # what the pair may remove
+    # a second effect can gain at most what the first leaves above the noise: skip when that is too little, or
+    # when no single finds structure on the fitted part
+    sel.pairs_tried = (excess / prob.var_white > PAIR_BIC_GAIN + PAIR_HELDOUT_GAIN
+                       and max(g.bic for g in sel.singles.values()) > FIRST_BIC_GAIN)
+    if sel.pairs_tried:
+        best_fit = min(singles, key=lambda e: fits[(e,)].ssr_fit_deg2)
+        fit_pairs(prob, fits, list(dict.fromkeys([*singles[:PAIR_ANCHORS], *chosen, best_fit])))
+        pairs = [k for k in fits if len(k) == 2]
+        sel.pairs = {k: pair_gain(prob, fits, k) for k in pairs}
+        sel.pairs_vs_none = _singles_gains(prob, fits, pairs, nominal_heldout_ssr)
+        sel.pairs_over_first = {k: fits[chosen].score - fits[k].score for k in pairs}
+        sel.pairs_removed_pct = {k: 100.0 * (fits[chosen].ssr_deg2 - fits[k].ssr_deg2) / left for k in pairs}
+        supported = [k for k in pairs if _pair_supported(sel.pairs[k]) and _first_supported(sel.pairs_vs_none[k])
+                     and sel.pairs_over_first[k] > 0 and sel.pairs_removed_pct[k] >= PAIR_MIN_REMOVED_PCT]
+        chosen = min(supported, key=lambda k: fits[k].score) if supported else chosen
     chi2 = {k: f.ssr_deg2 / prob.var_white for k, f in fits.items()}
     for alike, (first_named, _) in ALIKE.items():
         if len(chosen) == 1 and chosen[0] in alike and chosen[0] != first_named \
                 and chi2[(first_named,)] - chi2[chosen] < AMBIGUOUS_GAIN:
             chosen = (first_named,)  # not separable here (one PW level): the seed's own finding comes first
-    return chosen
+    return chosen, sel
 
 
 def _nrmsd(model_deg: np.ndarray, measured_deg: np.ndarray) -> float:
@@ -201,7 +273,8 @@ def _physics(chosen: tuple[str, ...]) -> bool:
 
 
 def _against_slow_noise(prob: Problem, fits: dict[tuple[str, ...], Fit], chosen: tuple[str, ...], factor: float,
-                        noise_rms_deg: float) -> tuple[str, ...]:
+                        noise_rms_deg: float, nominal_heldout_ssr: float,
+                        sel: Selection) -> tuple[tuple[str, ...], Selection]:
     """The rests hold slow residual beyond white noise: either the noise is coloured or the model errs there
     too. Chosen again with chi^2 in that slow variance: if no physics is then needed, the noise explains the
     mismatch (that answer, judged so, is kept); if physics still is, the model's error is real and the first
@@ -209,14 +282,15 @@ def _against_slow_noise(prob: Problem, fits: dict[tuple[str, ...], Fit], chosen:
     before = {k: f.score for k, f in fits.items()}
     var = prob.var_white
     _rescore(prob, fits, factor)
-    again = _select(prob, fits, sorted(prob.candidates, key=lambda e: fits[(e,)].score), noise_rms_deg)
+    again, sel_again = _select(prob, fits, sorted(prob.candidates, key=lambda e: fits[(e,)].score), noise_rms_deg,
+                               nominal_heldout_ssr)
     if not _physics(again):
-        return again
+        return again, sel_again
     _rescore(prob, fits, 1.0 / factor)
     prob.var_white = var
     for k, s in before.items():
         fits[k].score = s
-    return chosen
+    return chosen, sel
 
 
 def _rescore(prob: Problem, fits: dict[tuple[str, ...], Fit], factor: float) -> None:
@@ -254,7 +328,8 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     noise = noise_floor(r0, fs, leg.frequency_hz)
     filter_kind, filter_misfit = sensor_filter(r0, fs, leg.frequency_hz)
     prob = Problem(leg, t, pw_q, pw_h, meas, noise, filter_kind)
-    fits, singles, chosen, colour = _choose(prob, t, meas, pw_q, pw_h, noise)
+    nominal_heldout_ssr = float(((meas - nominal_run.theta_deg)[prob.n_fit:] ** 2).sum())
+    fits, singles, chosen, colour, sel = _choose(prob, t, meas, pw_q, pw_h, noise, nominal_heldout_ssr)
     coloured = colour > COLOURED_RATIO and not _physics(chosen)  # the slow residual is the sensor's noise
     final = fits[chosen]
     whole = (Whole(t, meas, nominal_run.theta_deg, fits[()].theta_deg, final.theta_deg) if n == t_all.size else
@@ -277,7 +352,8 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     ambiguous = _ambiguous(singles, chosen, {k: v / prob.var_white for k, v in ssr.items()})
     explanation = (explain(ranked, final, leg, sig_text, unexplained, res_sig, remaining)
                    + (discovered_words(found_terms, _parts(final.theta_deg, meas, prob.n_fit)) if unexplained else "")
-                   + _caveats(chosen, ranked, ambiguous, prob, final) + pre_words)
+                   + _caveats(chosen, ranked, ambiguous, prob, final) + _selection_words(sel, singles, chosen)
+                   + pre_words)
     top_us = pw_above_limit_us(leg, pw_q_all, pw_h_all) if recorded_pw else None
     explanation += _measurement_notes(colour if coloured else None, top_us, leg) + windowing_words(whole.windowing)
     wt = whole.t_s
@@ -291,7 +367,7 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
         residual_windows=windows(wt, whole.measured_deg - whole.corrected_deg, noise), noise=noise, t_s=wt,
         measured_deg=whole.measured_deg, nominal_deg=whole.nominal_deg, corrected_deg=whole.corrected_deg,
         pw_q_us=pw_q_all, pw_h_us=pw_h_all, n_fit=prob.n_fit, fcm=leg.fcm, elapsed_s=time.perf_counter() - t0,
-        pw_recorded_max_us=top_us, windowing=whole.windowing,
+        pw_recorded_max_us=top_us, windowing=whole.windowing, selection=sel,
     )
 
 
@@ -311,18 +387,19 @@ def _ambiguous(singles: list[str], chosen: tuple[str, ...], chi2: dict[tuple[str
             and CANDIDATES[chosen[0]].kind == PHYSICS and chi2[(e,)] - chi2[chosen] < AMBIGUOUS_GAIN]
 
 
-def _choose(prob: Problem, t: np.ndarray, meas: np.ndarray, pw_q: np.ndarray, pw_h: np.ndarray, noise):
+def _choose(prob: Problem, t: np.ndarray, meas: np.ndarray, pw_q: np.ndarray, pw_h: np.ndarray, noise,
+            nominal_heldout_ssr: float):
     """Fit every single effect, choose the answer, and judge it again against the sensor's slow noise when the
-    rests show coloured noise. Returns (fits, singles best first, chosen effects, slow-noise ratio)."""
+    rests show coloured noise. Returns (fits, singles best first, chosen effects, slow-noise ratio, evidence)."""
     fits: dict[tuple[str, ...], Fit] = {(): prob.finish((), {})}
     for e in prob.candidates:
         fits[(e,)] = fit_effects(prob, (e,))
     singles = sorted(prob.candidates, key=lambda e: fits[(e,)].score)
-    chosen = _select(prob, fits, singles, noise.rms_deg)
+    chosen, sel = _select(prob, fits, singles, noise.rms_deg, nominal_heldout_ssr)
     colour = slow_noise_ratio(t, meas - fits[(singles[0],)].theta_deg, pw_q, pw_h, noise)
     if colour > COLOURED_RATIO and _physics(chosen):
-        chosen = _against_slow_noise(prob, fits, chosen, colour**2, noise.rms_deg)
-    return fits, singles, chosen, colour
+        chosen, sel = _against_slow_noise(prob, fits, chosen, colour**2, noise.rms_deg, nominal_heldout_ssr, sel)
+    return fits, singles, chosen, colour, sel
 
 
 def _measurement_notes(coloured_ratio: float | None, recorded_top_us: float | None, leg: LegParams) -> str:
