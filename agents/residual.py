@@ -43,14 +43,24 @@ N_EXTRA_OBS = 4  # feedforward PW now and one step ahead (/ PW_max), fine error,
 FCM_GRID_STEP = math.log(1.03)
 STRATEGY_OF_TASK = {"repetitive": "reduced", "track": "strategy1"}
 # (leg, source, planned Fcm, task) -> (feedforward, range per muscle), shared by every map in the process:
-# the plan is deterministic, and evaluate.py runs several residual models on the same legs
+# the plan is deterministic, and evaluate.py runs several residual models on the same legs (on disk:
+# agents.plans, shared by processes and runs)
 _PLANS: dict[tuple, tuple[OracleReplay, np.ndarray]] = {}
+
+
+def fcm_grid_index(leg, fcm_n: float) -> int:
+    """Index k of the grid Fcm nearest to ``fcm_n``: the grid is Fcm_first * exp(k * FCM_GRID_STEP)."""
+    return round(math.log(fcm_n / leg.fcm_first_n) / FCM_GRID_STEP)
+
+
+def grid_fcm_n(leg, k: int) -> float:
+    """The grid Fcm of index k (one expression, so that a cached plan's leg is bit for bit the one asked for)."""
+    return leg.fcm_first_n * math.exp(k * FCM_GRID_STEP)
 
 
 def planned_fcm_n(leg) -> float:
     """The grid Fcm nearest to the leg's quadriceps Fcm (the identified Fcm is on the grid)."""
-    ratio = leg.quadriceps.fcm_n / leg.fcm_first_n
-    return leg.fcm_first_n * math.exp(round(math.log(ratio) / FCM_GRID_STEP) * FCM_GRID_STEP)
+    return grid_fcm_n(leg, fcm_grid_index(leg, leg.quadriceps.fcm_n))
 
 
 def residual_range_us(leg, pattern: OracleReplay) -> np.ndarray:
@@ -69,6 +79,22 @@ def residual_range_us(leg, pattern: OracleReplay) -> np.ndarray:
     return np.clip(out, *RESIDUAL_RANGE_US)
 
 
+def plan(planned_leg, task: str) -> tuple[OracleReplay, np.ndarray]:
+    """The feedforward of ``task`` for the planned leg and its range per muscle: from the disk cache
+    (``agents.plans``), else synthesised now (seconds) and stored there."""
+    from agents import plans
+
+    cached = plans.load(planned_leg, task)
+    if cached is not None:
+        t_s, pw_q_us, pw_h_us, range_us = cached
+        source = f"synthesised ({STRATEGY_OF_TASK[task]}), from the plan cache"
+        return OracleReplay(t_s, pw_q_us, pw_h_us, source=source, subject=planned_leg.name), range_us
+    pattern = OracleReplay.synthesised(planned_leg, STRATEGY_OF_TASK[task])
+    range_us = residual_range_us(planned_leg, pattern)
+    plans.store(planned_leg, task, pattern.t_s, pattern.pw_q_us, pattern.pw_h_us, range_us)
+    return pattern, range_us
+
+
 class ResidualMap:
     """Observation and action maps of a residual agent for one env; ``reset(env)`` at each episode start."""
 
@@ -85,9 +111,7 @@ class ResidualMap:
         fcm_n = planned_fcm_n(leg)
         key = (leg.name, str(leg.source), fcm_n, env.task)
         if key not in _PLANS:
-            planned = leg.with_fcm(fcm_n)
-            pattern = OracleReplay.synthesised(planned, STRATEGY_OF_TASK[env.task])
-            _PLANS[key] = pattern, residual_range_us(planned, pattern)
+            _PLANS[key] = plan(leg.with_fcm(fcm_n), env.task)
         self.feedforward, self.range_us = _PLANS[key]
         self.pw_max_us = env.pw_max_us
         self.dt_s = env.control_dt

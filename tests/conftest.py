@@ -20,6 +20,8 @@ def _source_digest() -> str:
 # after an edit of fes_gym/model/equations.py a stale kernel would run. A cache folder per source state avoids it
 # (subprocesses of the tests inherit it).
 os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache" / _source_digest()))
+# the residual agent's plans (agents.plans) in the tests' own cache, not the user's
+os.environ.setdefault("FES_GYM_PLAN_CACHE", str(ROOT / ".pytest_cache" / "plans"))
 
 
 def random_protocol(rng: np.random.Generator, duration_s: float = 4.0, dt_s: float = 0.01, hamstrings: bool = True):

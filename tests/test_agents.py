@@ -317,7 +317,7 @@ def test_residual_agent_at_zero_is_the_oracle_and_stays_within_pw_max():
     zero = env.unwrapped.trajectory()
     _, replayed = rollout(KneeFESEnv(fatigue=True), oracle)
     assert zero["theta_deg"] == pytest.approx(replayed["theta_deg"], abs=1e-9)
-    assert oracle.source == "synthesised now (strategy1)"
+    assert oracle.source.startswith("synthesised") and "strategy1" in oracle.source  # now, or the plan cache
     # b = +1 adds the leg's range (RESIDUAL_RANGE_DEG over its sensitivity), capped at PW_max; NaN falls
     # back to the feedforward
     lo, hi = RESIDUAL_RANGE_US
