@@ -6,13 +6,17 @@ as markdown. Scenarios: nominal ``track`` on S6L; ``repetitive`` with fatigue on
 (quadriceps only, Fcm first-identified: the oracle was planned on that leg without fatigue); legs the
 agents were not trained on (``track`` on S10R, ``repetitive`` with fatigue on the unseen leg file
 ``agents/legs/U1.toml``); sensor noise on the two legs where closed loop is hardest. Every policy runs
-in the same environment, one deterministic episode each (several for the noisy scenarios).
+in the same environment, one deterministic episode each (20 noise draws in the noisy scenarios). A learned
+controller is every training seed of its model found (``model_files``), each run on every episode; the
+scenario entry holds every run's NRMSD and, against the oracle's, the IQM of the ratio with its 95 %
+stratified-bootstrap interval (``agents.aggregate``); ``aggregates`` pools the five legs (seeds x legs).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import shlex
 import time
 from collections.abc import Callable, Iterable
@@ -22,6 +26,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from agents import aggregate
 from agents.base import Policy, rollout
 from agents.oracle import OracleReplay
 from agents.pid import PIDPolicy
@@ -31,7 +36,7 @@ from fes_gym.io import ProtocolError, read_protocol
 from fes_gym.subjects import SUBJECTS
 
 UNSEEN_LEG = Path(__file__).with_name("legs") / "U1.toml"
-POLICIES = ("oracle", "MPC", "PID", "PPO", "SAC", "SAC-res", "SAC-res-s1")
+POLICIES = ("oracle", "MPC", "PID", "PPO", "SAC", "SAC-res")
 METRIC_KEYS = ("nrmsd_pct", "e_mus", "e_art_w", "mean_r_co", "max_pw_q_us", "max_pw_h_us", "return",
                "terminated", "n_clipped")
 # the comparison's targets (README): SAC on the nominal track, closed loop under fatigue
@@ -40,17 +45,20 @@ SAC_TRACK_EMUS_RATIO = 1.5
 CLOSED_LOOP_NRMSD_RATIO = 0.5
 SAC_TRACK_MAX_MINUTES = 30.0
 SCENARIO_SAC_TRACK = "sac_track_S6L"
-JUDGED_CLOSED_LOOP = ("SAC", "SAC-res", "SAC-res-s1", "MPC")
-# SAC-res: SAC acting as a correction of the oracle's feedforward (agents/residual.py), repetitive only;
-# SAC-res-s1: the same training command with another --seed (how much the result depends on it)
+# how each closed-loop policy is judged on each leg: "interval" (the 95 % interval of the ratio's IQM over
+# training seeds wholly below the ratio) or "iqm" (the IQM at or below it, its interval stated)
+JUDGED_CLOSED_LOOP = {"SAC": "iqm", "SAC-res": "interval", "MPC": "iqm"}
+MIN_TRAINING_SEEDS = 5  # a learned controller's target is judged over at least this many training seeds
+LEARNED = ("PPO", "SAC", "SAC-res")
+# model stems: <stem>_seed{K}.zip per training seed K (model_files); SAC-res: SAC acting as a correction
+# of the oracle's feedforward (agents/residual.py), repetitive only
 REPETITIVE_MODELS = {"SAC": "sac_repetitive_fatigue_random", "PPO": "ppo_repetitive_fatigue_random",
-                     "SAC-res": "sac_residual_repetitive_fatigue_random",
-                     "SAC-res-s1": "sac_residual_repetitive_fatigue_random_seed1"}
+                     "SAC-res": "sac_residual_repetitive_fatigue_random"}
 TRACK_MODELS = {"SAC": "sac_track_S6L", "PPO": "ppo_track_S6L"}
 # sensor-noise scenarios: the two legs where closed loop is hardest (S9L: most sensitive, S9R: weakest)
 NOISY_LEGS = ("S9L", "S9R")
 NOISE_DEG = 0.3  # s.d. of the measured angle (the seed's sensor: 0.2-0.5 deg)
-NOISE_SEEDS = 5
+NOISE_SEEDS = 20
 
 
 class Unavailable(Exception):
@@ -70,6 +78,8 @@ class Evaluation:
     machine : CPU cores and torch threads of the run (measured).
     env_bench : the environment's throughput (``fes_gym.envs.bench.bench_env``), or None.
     wall_s : wall time of the whole comparison (s).
+    aggregates : policy -> NRMSD ratio to the oracle pooled over the five legs' repetitive task with fatigue
+        (``aggregate_over_legs``), or the reason it is not available.
     """
 
     command: str
@@ -81,12 +91,13 @@ class Evaluation:
     machine: dict
     env_bench: dict | None = None
     wall_s: float = 0.0
+    aggregates: dict | None = None
 
     def as_json(self) -> dict:
         """evaluation.json: everything but the trajectories and curves (they are in the figures)."""
         return {"command": self.command, "scenarios": self.scenarios,
                 "findings": [asdict(f) for f in self.findings], "models": self.models,
-                "learning_curves": bool(self.curves), "machine": self.machine,
+                "aggregates": self.aggregates or {}, "learning_curves": bool(self.curves), "machine": self.machine,
                 **({"env_bench": self.env_bench} if self.env_bench else {}), "wall_s": self.wall_s}
 
 
@@ -201,23 +212,42 @@ class Sources:
     train: Callable[[list[str]], object] | None = None
 
 
-def make_policy(policy_name: str, spec: dict, env, sources: Sources) -> Policy:
-    """The policy ``policy_name`` for the scenario ``spec`` (raises Unavailable, with the reason)."""
+def model_files(models_dir: Path, stem: str) -> list[tuple[int, Path]]:
+    """(training seed, model) of every model of ``stem`` in ``models_dir``, by seed: ``<stem>_seed{K}.zip``,
+    and a ``<stem>.zip`` of the earlier naming under the seed its JSON config records (where no
+    ``_seed`` file of that seed is there)."""
+    found: dict[int, Path] = {}
+    legacy = models_dir / f"{stem}.zip"
+    if legacy.exists():
+        config = legacy.with_suffix(".json")
+        found[int(json.loads(config.read_text(encoding="utf-8")).get("seed", 0)) if config.exists() else 0] = legacy
+    for path in models_dir.glob(f"{stem}_seed*.zip"):
+        match = re.fullmatch(rf"{re.escape(stem)}_seed(\d+)", path.stem)
+        if match:
+            found[int(match.group(1))] = path
+    return sorted(found.items())
+
+
+def make_policies(policy_name: str, spec: dict, env, sources: Sources) -> list[tuple[int | None, Policy]]:
+    """The policy ``policy_name`` for the scenario ``spec``: [(None, policy)], or for a learned controller
+    [(training seed, policy)] of every model found (raises Unavailable, with the reason)."""
     if policy_name == "oracle":
         try:
             pattern = find_pattern(sources.patterns_dir, env.unwrapped.leg.name, spec["strategy"], spec["env"]["fcm"])
         except Unavailable:
             if not sources.synthesize:
                 raise
-            return synthesize_pattern(env, spec["strategy"])
-        return OracleReplay.from_protocol(pattern)
+            return [(None, synthesize_pattern(env, spec["strategy"]))]
+        return [(None, OracleReplay.from_protocol(pattern))]
     if policy_name == "MPC":
-        return make_mpc(env)
+        return [(None, make_mpc(env))]
     if policy_name == "PID":
-        return PIDPolicy()
+        return [(None, PIDPolicy())]
     if policy_name not in spec["models"]:
         raise Unavailable(f"no {policy_name} model for this task (trained on repetitive only)")
-    return load_agent(sources.models_dir / f"{spec['models'][policy_name]}.zip", env, sources.train)
+    stem = spec["models"][policy_name]
+    files = model_files(sources.models_dir, stem) or [(0, sources.models_dir / f"{stem}_seed0.zip")]
+    return [(seed, load_agent(path, env, sources.train)) for seed, path in files]
 
 
 def _plain(v):
@@ -228,41 +258,70 @@ def _plain(v):
     return round(float(v), 5)
 
 
-def policy_entry(runs: list[tuple[dict, dict]], policy: Policy, wall_s: float) -> dict:
-    """The JSON entry of one policy in one scenario: seed 0's metrics, and over several noise draws the
-    NRMSD of each, its mean and s.d. and the largest PW of all."""
-    metrics = runs[0][0]
+def policy_entry(runs: list[list[tuple[dict, dict]]], model_seeds: list, policy: Policy, wall_s: float) -> dict:
+    """The JSON entry of one policy in one scenario from its runs (per model, per episode seed): the first
+    run's metrics; over several runs the NRMSD of each (``nrmsd_pct_seeds``, flat), its mean and s.d. and
+    the largest PW of all; for learned controllers the training seeds, the NRMSD per seed and episode
+    (``nrmsd_pct_runs``) and its IQM over all runs."""
+    flat = [run for per_model in runs for run in per_model]
+    metrics = flat[0][0]
     entry = {"available": True, **{k: _plain(metrics[k]) for k in METRIC_KEYS}}
-    if len(runs) > 1:
-        nrmsd = [m["nrmsd_pct"] for m, _ in runs]
+    if len(flat) > 1:
+        nrmsd = [m["nrmsd_pct"] for m, _ in flat]
         entry.update(nrmsd_pct_seeds=[_plain(v) for v in nrmsd], nrmsd_pct_mean=_plain(np.mean(nrmsd)),
                      nrmsd_pct_sd=_plain(np.std(nrmsd, ddof=1)),
-                     max_pw_q_us=_plain(max(m["max_pw_q_us"] for m, _ in runs)),
-                     max_pw_h_us=_plain(max(m["max_pw_h_us"] for m, _ in runs)))
+                     max_pw_q_us=_plain(max(m["max_pw_q_us"] for m, _ in flat)),
+                     max_pw_h_us=_plain(max(m["max_pw_h_us"] for m, _ in flat)))
+    if model_seeds[0] is not None:
+        entry.update(model_seeds=list(model_seeds),
+                     nrmsd_pct_runs=[[_plain(m["nrmsd_pct"]) for m, _ in per_model] for per_model in runs],
+                     nrmsd_pct_iqm=_plain(aggregate.iqm([m["nrmsd_pct"] for m, _ in flat])))
     entry["source"] = getattr(policy, "source", "") or getattr(policy, "config", {}).get("command", "")
     entry["wall_s"] = round(wall_s, 2)
     return entry
 
 
+def ratio_runs(entry: dict, oracle: dict) -> np.ndarray:
+    """NRMSD over the oracle's, per run (training seeds x episodes; one row for a policy without seeds)."""
+    runs = entry.get("nrmsd_pct_runs") or [entry.get("nrmsd_pct_seeds", [entry["nrmsd_pct"]])]
+    return np.asarray(runs, dtype=np.float64) / oracle.get("nrmsd_pct_mean", oracle["nrmsd_pct"])
+
+
+def ratio_summary(entry: dict, oracle: dict) -> dict:
+    """The ratio's IQM over all runs and its 95 % stratified-bootstrap interval (the runs of one scenario
+    are one task), with the number of training seeds (1 for a policy without)."""
+    value, lo, hi = aggregate.iqm_interval(ratio_runs(entry, oracle).reshape(-1))
+    return {"ratio_iqm": _plain(value), "ratio_ci95": [_plain(lo), _plain(hi)],
+            "training_seeds": len(entry.get("model_seeds", [None]))}
+
+
 def run_scenario(name: str, spec: dict, sources: Sources, policies: Iterable[str] = POLICIES) -> tuple[dict, dict]:
-    """Every policy on the scenario ``spec``: ({"env_kwargs", "policies"}, policy -> seed 0's trajectory)."""
+    """Every policy on the scenario ``spec``: ({"env_kwargs", "policies"}, policy -> the first run's
+    trajectory); every available policy's entry gets its ratio to the oracle (``ratio_summary``)."""
     env = gym.make(ENV_ID, **spec["env"])
     leg = env.unwrapped.leg
     results, trajectories = {}, {}
     for policy_name in policies:
         start = time.perf_counter()
         try:
-            policy = make_policy(policy_name, spec, env, sources)
-            runs = [rollout(env, policy, seed=seed) for seed in spec.get("seeds", [0])]
+            agents = make_policies(policy_name, spec, env, sources)
+            runs = [[rollout(env, policy, seed=seed) for seed in spec.get("seeds", [0])] for _, policy in agents]
         except Unavailable as exc:
             results[policy_name] = {"available": False, "reason": str(exc)}
-            print(f"  {name:32s} {policy_name:6s} unavailable: {exc}")
+            print(f"  {name:32s} {policy_name:7s} unavailable: {exc}")
             continue
-        entry = results[policy_name] = policy_entry(runs, policy, time.perf_counter() - start)
-        trajectories[policy_name] = runs[0][1]
-        print(f"  {name:32s} {policy_name:6s} NRMSD {entry['nrmsd_pct']:6.2f} %  E_mus {entry['e_mus']:.3f}  "
-              f"R_co {entry['mean_r_co']:.3f}  max PW {max(entry['max_pw_q_us'], entry['max_pw_h_us']):.0f} us")
+        entry = results[policy_name] = policy_entry(runs, [k for k, _ in agents], agents[0][1],
+                                                    time.perf_counter() - start)
+        trajectories[policy_name] = runs[0][0][1]
+        print(f"  {name:32s} {policy_name:7s} NRMSD {entry.get('nrmsd_pct_iqm', entry['nrmsd_pct']):6.2f} %  "
+              f"({len(runs)} model(s) x {len(runs[0])} episode(s))  E_mus {entry['e_mus']:.3f}  "
+              f"max PW {max(entry['max_pw_q_us'], entry['max_pw_h_us']):.0f} us")
     env.close()
+    oracle = results.get("oracle", {"available": False})
+    if oracle["available"]:
+        for entry in results.values():
+            if entry["available"]:
+                entry.update(ratio_summary(entry, oracle))
     scenario = {"env_kwargs": {**spec["env"], "subject": leg.name}, "quadriceps_fcm_n": leg.quadriceps.fcm_n,
                 "policies": results}
     return scenario, trajectories
@@ -292,23 +351,62 @@ def sac_track_finding(res: dict, models: dict) -> Finding:
     return Finding(name, target, measured, holds, note)
 
 
+def closed_loop_finding(policy: str, leg: str, p: dict, o: dict) -> Finding:
+    """One policy on one leg's repetitive task with fatigue, judged by its rule (``JUDGED_CLOSED_LOOP``) on
+    the NRMSD ratio to the oracle over its training seeds."""
+    rule = JUDGED_CLOSED_LOOP[policy]
+    limit = CLOSED_LOOP_NRMSD_RATIO
+    target = (f"95 % interval of the NRMSD ratio's IQM over training seeds wholly below {limit:g} x the open-loop "
+              f"oracle's" if rule == "interval" else f"NRMSD (IQM over training seeds) <= {limit:g} x the open-loop "
+              "oracle's, 95 % interval stated")
+    name = f"{policy}, repetitive + fatigue, {leg}"
+    if not (p["available"] and o["available"]):
+        return Finding(name, target, note="; ".join(x["reason"] for x in (p, o) if not x["available"]))
+    summary = p if "ratio_iqm" in p else ratio_summary(p, o)
+    (lo, hi), n_seeds = summary["ratio_ci95"], summary["training_seeds"]
+    measured = {"nrmsd_pct": p.get("nrmsd_pct_iqm", p["nrmsd_pct"]), "oracle_nrmsd_pct": o["nrmsd_pct"],
+                "ratio_iqm": summary["ratio_iqm"], "ratio_ci95": (lo, hi),
+                "training_seeds": n_seeds if policy in LEARNED else None}
+    measured = {k: v for k, v in measured.items() if v is not None}
+    holds = hi < limit if rule == "interval" else summary["ratio_iqm"] <= limit
+    if policy in LEARNED and n_seeds < MIN_TRAINING_SEEDS:
+        return Finding(name, target, measured, None, f"{n_seeds} training seed(s) found; the target is judged over "
+                                                     f"{MIN_TRAINING_SEEDS}")
+    return Finding(name, target, measured, bool(holds))
+
+
 def closed_loop_findings(res: dict) -> list[Finding]:
     """Each closed-loop policy on each leg's repetitive task with fatigue: its NRMSD against the oracle's."""
-    out = []
-    target = f"NRMSD <= {CLOSED_LOOP_NRMSD_RATIO:g} x the open-loop oracle's"
-    for policy in JUDGED_CLOSED_LOOP:
-        for leg in SUBJECTS:
-            pol = res[f"repetitive_fatigue_{leg}"]["policies"]
-            if policy not in pol:
-                continue
-            p, o = pol[policy], pol["oracle"]
-            name = f"{policy}, repetitive + fatigue, {leg}"
-            if not (p["available"] and o["available"]):
-                out.append(Finding(name, target, note="; ".join(x["reason"] for x in (p, o) if not x["available"])))
-                continue
-            ratio = p["nrmsd_pct"] / o["nrmsd_pct"]
-            out.append(Finding(name, target, {"nrmsd_pct": p["nrmsd_pct"], "oracle_nrmsd_pct": o["nrmsd_pct"],
-                                              "ratio": ratio}, ratio <= CLOSED_LOOP_NRMSD_RATIO))
+    return [closed_loop_finding(policy, leg, pol[policy], pol["oracle"])
+            for policy in JUDGED_CLOSED_LOOP for leg in SUBJECTS
+            for pol in [res[f"repetitive_fatigue_{leg}"]["policies"]] if policy in pol]
+
+
+def aggregate_over_legs(res: dict, policies: Iterable[str] = POLICIES) -> dict:
+    """policy -> its NRMSD ratio to the oracle pooled over the five legs' repetitive task with fatigue
+    (a runs x legs matrix): IQM and 95 % stratified-bootstrap interval, the probability of improvement over
+    the oracle and over MPC (a run improves on another with a lower ratio on the same leg), ``scores`` (the
+    matrix, for the performance profile); ``{"reason": ...}`` where a leg lacks it or the runs differ."""
+    legs = [res.get(f"repetitive_fatigue_{leg}", {}).get("policies", {}) for leg in SUBJECTS]
+    scores, out = {}, {}
+    for policy in policies:
+        entries = [(pol.get(policy, {"available": False, "reason": "not run"}), pol.get("oracle", {})) for pol in legs]
+        missing = [x.get("reason", "no oracle") for pair in entries for x in pair if not x.get("available")]
+        if missing:
+            out[policy] = {"reason": missing[0]}
+            continue
+        runs = [ratio_runs(p, o).reshape(-1) for p, o in entries]
+        if len({len(r) for r in runs}) > 1:
+            out[policy] = {"reason": "not the same runs on every leg"}
+            continue
+        scores[policy] = np.column_stack(runs)
+    for policy, m in scores.items():
+        value, lo, hi = aggregate.iqm_interval(m)
+        improvement = {other: _plain(aggregate.probability_of_improvement(m, scores[other]))
+                       for other in ("oracle", "MPC") if other in scores and other != policy}
+        out[policy] = {"runs": m.shape[0], "legs": m.shape[1], "ratio_iqm": _plain(value),
+                       "ratio_ci95": [_plain(lo), _plain(hi)], "probability_of_improvement": improvement,
+                       "scores": [[_plain(v) for v in row] for row in m]}
     return out
 
 
@@ -390,10 +488,11 @@ def run_evaluation(command: str, sources: Sources, *, bench: bool = True, only: 
             res[name], traj[name] = run_scenario(name, spec, sources, policies)
     models, curves = read_models(sources.models_dir)
     judged = findings(res, models) if set(scenarios()) <= set(res) and set(POLICIES) <= set(policies) else []
+    pooled = aggregate_over_legs(res, policies)
     env_bench = None
     if bench:
         from fes_gym.envs.bench import bench_env
 
         env_bench = bench_env()
     return Evaluation(command, res, traj, judged, models, curves, machine(), env_bench,
-                      round(time.perf_counter() - start, 1))
+                      round(time.perf_counter() - start, 1), pooled)

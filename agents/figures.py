@@ -1,5 +1,6 @@
 """Figures of the controller comparison (``agents.evaluation.Evaluation``): one per scenario, the criteria
-of every policy and scenario, and the learning curves of the trained models.
+of every policy and scenario, the performance profile over training seeds and legs, and the learning
+curves of the trained models.
 
 Figures are drawn on ``matplotlib.figure.Figure`` directly (no pyplot), so drawing them changes no
 backend and needs no screen.
@@ -73,10 +74,12 @@ def plot_scenario(name: str, scenario: dict, trajectories: dict, path: Path) -> 
 
 
 def plot_criteria(evaluation: Evaluation, path: Path) -> Path:
-    """NRMSD, E_mus and mean R_co of every policy in every scenario (no bar: policy unavailable)."""
+    """NRMSD (IQM over runs where there are several), E_mus and mean R_co (the first run's) of every policy in
+    every scenario (no bar: policy unavailable)."""
     res = evaluation.scenarios
     names = list(res)
-    keys = (("nrmsd_pct", "NRMSD, Eq. 19 (%)"), ("e_mus", "E_mus, Eq. 16 (-)"), ("mean_r_co", "mean R_co, Eq. 17 (-)"))
+    keys = (("nrmsd_pct", "NRMSD, Eq. 19 (%)\nIQM over runs"), ("e_mus", "E_mus, Eq. 16 (-)"),
+            ("mean_r_co", "mean R_co, Eq. 17 (-)"))
     fig = _new_figure(figsize=(13, 9))
     axes = fig.subplots(len(keys), 1, sharex=True)
     width = 0.8 / len(POLICIES)
@@ -84,13 +87,44 @@ def plot_criteria(evaluation: Evaluation, path: Path) -> Path:
     for ax, (key, label) in zip(axes, keys):
         for j, policy in enumerate(POLICIES):
             entries = [res[n]["policies"].get(policy, {"available": False}) for n in names]
-            vals = [e.get(key, math.nan) if e["available"] else math.nan for e in entries]
+            vals = [e.get(f"{key}_iqm", e.get(key, math.nan)) if e["available"] else math.nan for e in entries]
             ax.bar(x + (j - len(POLICIES) / 2 + 0.5) * width, vals, width, label=policy, color=f"C{j}")
         ax.set_ylabel(label)
     axes[-1].set_xticks(x, [n.replace("_", "\n", 1) for n in names], fontsize=7)
     axes[-1].set_xlabel("scenario (task, fatigue and leg in its name; quadriceps Fcm first-identified)")
     fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=len(POLICIES), fontsize=8)
     fig.suptitle(f"{ENV_ID}: criteria per policy and scenario (no bar: policy unavailable)")
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
+PROFILE_TAUS = np.linspace(0.0, 1.5, 151)  # NRMSD ratios to the oracle's at which the profile is drawn
+
+
+def plot_performance_profile(evaluation: Evaluation, path: Path) -> Path | None:
+    """The fraction of runs x legs (repetitive task with fatigue) whose NRMSD is at most tau times the
+    oracle's, with its 95 % stratified-bootstrap band (``agents.aggregate.performance_profiles``; None: no
+    policy has scores on every leg)."""
+    from agents.aggregate import performance_profiles
+
+    scores = {p: np.asarray(a["scores"]) for p, a in (evaluation.aggregates or {}).items() if "scores" in a}
+    if not scores:
+        return None
+    profiles, bands = performance_profiles(scores, PROFILE_TAUS)
+    fig = _new_figure(figsize=(8, 5))
+    ax = fig.subplots()
+    for policy, profile in profiles.items():
+        color = f"C{POLICIES.index(policy)}" if policy in POLICIES else None
+        runs, legs = scores[policy].shape
+        ax.plot(PROFILE_TAUS, profile, color=color, label=f"{policy} ({runs} run(s) x {legs} legs)")
+        ax.fill_between(PROFILE_TAUS, bands[policy][0], bands[policy][1], color=color, alpha=0.2, lw=0)
+    ax.axvline(0.5, color="k", ls=":", lw=1)
+    ax.set_xlabel("τ: NRMSD over the open-loop oracle's (-)")
+    ax.set_ylabel("fraction of runs x legs with ratio <= τ (-)")
+    ax.set_title("Performance profile: repetitive task with fatigue, five legs\n"
+                 "(band: 95 % stratified-bootstrap interval over training seeds; dotted: the 0.5 x target)",
+                 fontsize=10)
+    ax.legend(fontsize=8, loc="lower right")
     fig.savefig(path, dpi=DPI)
     return path
 
@@ -115,9 +149,10 @@ def plot_learning_curves(evaluation: Evaluation, path: Path) -> Path | None:
 
 def draw_evaluation(evaluation: Evaluation, fig_dir: Path) -> list[Path]:
     """Every figure of the comparison into ``fig_dir`` (eval_<scenario>.png, eval_criteria.png,
-    learning_curves.png)."""
+    performance_profile.png, learning_curves.png)."""
     out = [plot_scenario(name, evaluation.scenarios[name], traj, fig_dir / f"eval_{name}.png")
            for name, traj in evaluation.trajectories.items() if traj]
     out.append(plot_criteria(evaluation, fig_dir / "eval_criteria.png"))
-    curves = plot_learning_curves(evaluation, fig_dir / "learning_curves.png")
-    return out + ([curves] if curves else [])
+    extra = [plot_performance_profile(evaluation, fig_dir / "performance_profile.png"),
+             plot_learning_curves(evaluation, fig_dir / "learning_curves.png")]
+    return out + [p for p in extra if p]

@@ -12,12 +12,14 @@ from fes_gym.findings import holds_text, measured_text
 # how each measured quantity of a finding is written: label, format, unit
 MEASURED_FORMAT = {
     "nrmsd_pct": ("NRMSD", ".2f", " %"), "oracle_nrmsd_pct": ("oracle's NRMSD", ".2f", " %"),
-    "ratio": ("ratio", ".2f", ""), "e_mus": ("E_mus", ".3f", ""), "oracle_e_mus": ("oracle's E_mus", ".3f", ""),
+    "ratio": ("ratio", ".2f", ""), "ratio_iqm": ("ratio (IQM)", ".2f", ""), "ratio_ci95": ("95 % interval", ".2f", ""),
+    "training_seeds": ("training seeds", "d", ""), "e_mus": ("E_mus", ".3f", ""),
+    "oracle_e_mus": ("oracle's E_mus", ".3f", ""),
     "e_mus_ratio": ("E_mus ratio", ".2f", " x"), "train_min": ("trained", ".1f", " min"),
     "train_steps": ("env steps", "", ""),
 }
 
-METHOD = """One deterministic episode per policy and scenario, in the same environment (criteria over the
+METHOD = """One deterministic episode per policy, training seed and scenario, in the same environment (criteria over the
 20 Hz control grid from t = 0; the return is minus the paper's cost, w_co = 0, whatever reward a model
 was trained on). The oracle replays the pattern synthesised on the nominal first-identified leg without
 fatigue (strategy 1 weighting1 for `track`, the reduced system for `repetitive`): the committed
@@ -31,9 +33,13 @@ PW = max(b, 0) PW_max) is read from its config under Trained models. SAC-res is 
 correction of the oracle's feedforward (`agents/residual.py`: PW = clip(PW_oracle(t) + b {range:g} deg / s,
 0, PW_max), s the nominal model's knee-angle sensitivity in deg/us; the feedforward, the tracking error
 and its integral are added to its observation; b = 0 is the oracle exactly). Its feedforward is the
-reduced-system pattern synthesised for the episode's leg, as the oracle's is. SAC-res-s1: the
-same training command with another `--seed` (commands and wall times under Trained models), to show
-how much the result depends on the training seed. Largest PW is over both muscles."""
+reduced-system pattern synthesised for the episode's leg, as the oracle's is. A learned controller is
+every training seed of its model (`<stem>_seed{{K}}.zip`, the same train.py command with `--seed K`;
+commands and wall times under Trained models), each run on every episode; its NRMSD is the interquartile
+mean (IQM) over those runs, and its NRMSD over the oracle's (the ratio) has a 95 % stratified-bootstrap
+interval (`agents/aggregate.py`, the `rliable` library: runs resampled within each leg, 2000 resamples,
+percentile interval); no single run is a headline. The targets judge the aggregate. Largest PW is over both
+muscles and all runs."""
 
 
 def findings_lines(evaluation: Evaluation) -> list[str]:
@@ -80,29 +86,67 @@ def models_lines(evaluation: Evaluation, logs_dir: Path | None) -> list[str]:
     return lines
 
 
+def _nrmsd_cells(r: dict) -> str:
+    """The NRMSD cell (IQM over runs, mean +- s.d. over noise draws, or the one episode's) and the ratio's."""
+    if "nrmsd_pct_iqm" in r:
+        nrmsd = f"{r['nrmsd_pct_iqm']:.2f} (IQM of {len(r.get('nrmsd_pct_seeds', [0]))})"
+    elif "nrmsd_pct_mean" in r:
+        nrmsd = f"{r['nrmsd_pct_mean']:.2f} +- {r['nrmsd_pct_sd']:.2f}"
+    else:
+        nrmsd = f"{r['nrmsd_pct']:.2f}"
+    ratio = f"{r['ratio_iqm']:.2f} [{r['ratio_ci95'][0]:.2f}, {r['ratio_ci95'][1]:.2f}]" if "ratio_iqm" in r else "-"
+    return f"{nrmsd} | {ratio}"
+
+
 def policy_row(policy: str, r: dict) -> str:
     if not r["available"]:
-        return f"| {policy} | - | - | - | - | - | - | unavailable: {r['reason']} |"
+        return f"| {policy} | - | - | - | - | - | - | - | unavailable: {r['reason']} |"
     notes = ["left the safe range"] if r["terminated"] else []
     if policy == "oracle" and r.get("source"):
         src = r["source"]
         notes.append(src if src.startswith("synthesised") else f"pattern `{Path(src).name}`")
-    nrmsd = (f"{r['nrmsd_pct_mean']:.2f} +- {r['nrmsd_pct_sd']:.2f}" if "nrmsd_pct_mean" in r
-             else f"{r['nrmsd_pct']:.2f}")
-    return (f"| {policy} | {nrmsd} | {r['e_mus']:.3f} | {r['e_art_w']:.3f} | {r['mean_r_co']:.3f} | "
+    if r.get("model_seeds"):
+        notes.append(f"training seeds {', '.join(map(str, r['model_seeds']))}")
+    return (f"| {policy} | {_nrmsd_cells(r)} | {r['e_mus']:.3f} | {r['e_art_w']:.3f} | {r['mean_r_co']:.3f} | "
             f"{max(r['max_pw_q_us'], r['max_pw_h_us']):.0f} | {r['return']:.1f} | {'; '.join(notes)} |")
 
 
 def scenario_lines(name: str, sc: dict) -> list[str]:
     lines = ["", f"## {name}", "", f"`{json.dumps(sc['env_kwargs'])}`", ""]
-    n_seeds = max((len(r.get("nrmsd_pct_seeds", [0])) for r in sc["policies"].values()), default=1)
-    if n_seeds > 1:
-        lines += [f"NRMSD: mean +- s.d. over {n_seeds} draws of the sensor noise (env seeds 0-{n_seeds - 1}); "
-                  "largest PW over all draws; the other columns are seed 0's.", ""]
-    lines += ["| policy | NRMSD (%) | E_mus | E_art (W) | mean R_co | largest PW (us) | return | note |",
-              "|---|---|---|---|---|---|---|---|"]
+    n_draws = max((len(r.get("nrmsd_pct_runs", [r.get("nrmsd_pct_seeds", [0])])[0]) for r in sc["policies"].values()
+                   if r["available"]), default=1)
+    if n_draws > 1:
+        lines += [f"NRMSD: mean +- s.d. over {n_draws} draws of the sensor noise (env seeds 0-{n_draws - 1}), or the "
+                  "IQM over training seeds x draws; largest PW over all runs; the other columns are the first run's.",
+                  ""]
+    lines += ["| policy | NRMSD (%) | NRMSD / oracle's: IQM [95 % interval] | E_mus | E_art (W) | mean R_co | "
+              "largest PW (us) | return | note |", "|---|---|---|---|---|---|---|---|---|"]
     lines += [policy_row(policy, r) for policy, r in sc["policies"].items()]
     return lines + [f"\n![{name}](figures/eval_{name}.png)"]
+
+
+def aggregate_lines(evaluation: Evaluation) -> list[str]:
+    """The five legs pooled: IQM of the ratio with its interval and the probabilities of improvement."""
+    pooled = evaluation.aggregates or {}
+    if not pooled:
+        return []
+    lines = ["## Over training seeds and legs", "",
+             "Repetitive task with fatigue, the five legs pooled: NRMSD over the open-loop oracle's per run (training "
+             "seed) and leg; IQM over runs x legs with its 95 % stratified-bootstrap interval (runs resampled within "
+             "each leg); P(better than X): the probability that a run has a lower ratio than a run of X on the same "
+             "leg, averaged over the legs (rliable's probability of improvement; 0.5: no difference). Oracle, MPC "
+             "and PID are deterministic: one run per leg.", "",
+             "| controller | runs x legs | NRMSD / oracle's: IQM [95 % interval] | P(better than the oracle) | "
+             "P(better than MPC) |", "|---|---|---|---|---|"]
+    for policy, a in pooled.items():
+        if "reason" in a:
+            lines.append(f"| {policy} | - | unavailable: {a['reason']} | - | - |")
+            continue
+        p = a["probability_of_improvement"]
+        cells = [f"{p[k]:.2f}" if k in p else "-" for k in ("oracle", "MPC")]
+        lines.append(f"| {policy} | {a['runs']} x {a['legs']} | {a['ratio_iqm']:.2f} [{a['ratio_ci95'][0]:.2f}, "
+                     f"{a['ratio_ci95'][1]:.2f}] | {cells[0]} | {cells[1]} |")
+    return lines + ["", "![performance profile](figures/performance_profile.png)", ""]
 
 
 def evaluation_markdown(evaluation: Evaluation, logs_dir: Path | None = None) -> str:
@@ -112,7 +156,7 @@ def evaluation_markdown(evaluation: Evaluation, logs_dir: Path | None = None) ->
              f"Written by `{evaluation.command}` in {evaluation.wall_s / 60:.1f} min (no training; "
              f"{m.get('cpu_count', '?')} CPU cores, {m.get('torch_threads', '?')} torch thread(s)).",
              METHOD.format(range=RESIDUAL_RANGE_DEG), ""]
-    lines += findings_lines(evaluation) + [""] + models_lines(evaluation, logs_dir)
+    lines += findings_lines(evaluation) + [""] + aggregate_lines(evaluation) + models_lines(evaluation, logs_dir)
     for name, sc in evaluation.scenarios.items():
         lines += scenario_lines(name, sc)
     if evaluation.curves:

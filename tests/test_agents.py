@@ -222,12 +222,15 @@ def test_targets_are_judged_honestly():
     res["repetitive_fatigue_S9R"]["policies"]["MPC"] = {"available": False, "reason": "no MPC"}
     res["repetitive_fatigue_S9L"]["policies"]["SAC-res"] = entry(2.6)
     found = {f.name: f for f in evaluation.findings(res)}
-    assert found["SAC-res, repetitive + fatigue, S9L"].holds is False  # ratio 0.52
-    assert found["SAC-res, repetitive + fatigue, S9L"].measured["ratio"] == pytest.approx(0.52)
+    # one training seed: a learned controller is not judged on it (over seeds: tests/test_aggregate.py)
+    assert found["SAC-res, repetitive + fatigue, S9L"].holds is None  # ratio 0.52
+    assert found["SAC-res, repetitive + fatigue, S9L"].measured["ratio_iqm"] == pytest.approx(0.52)
+    assert "1 training seed(s)" in found["SAC-res, repetitive + fatigue, S9L"].note
     assert not any(n.startswith("SAC-res") and "S6L" in n for n in found)  # not run there: not judged
     assert found["SAC on nominal track S6L"].holds is False  # E_mus 1.75 x the oracle's
     assert found["SAC on nominal track S6L"].measured["e_mus_ratio"] == pytest.approx(1.75)
-    assert found["SAC, repetitive + fatigue, S6L"].holds is True
+    assert found["SAC, repetitive + fatigue, S6L"].holds is None
+    assert found["SAC, repetitive + fatigue, S6L"].measured["ratio_iqm"] == pytest.approx(0.4)
     assert found["MPC, repetitive + fatigue, S6L"].holds is False  # ratio 0.6
     assert found["MPC, repetitive + fatigue, S9R"].holds is None and found["MPC, repetitive + fatigue, S9R"].note
     # a track model within the ratios but trained too long misses the target
