@@ -4,7 +4,7 @@
 #   python -m agents.hyperparams sac > sac.yml
 #   python -m rl_zoo3.train --algo sac --gym-packages fes_gym --env KneeFES-v0 --conf-file sac.yml
 # train.py reads this file directly; its command-line options override env_kwargs and n_timesteps.
-# The residual SAC of the fatigued repetitive task (results/models/sac_residual_repetitive_fatigue_random.json
+# The residual SAC of the fatigued repetitive task (results/models/sac_residual_repetitive_fatigue_random_seed0.json
 # records its exact command) is this block with train.py's --env-wrapper agents.residual.ResidualOnFeedforward
 # --randomize first --hyperparams gamma:0.95 learning_rate:3e-4 ent_coef:auto_0.005
 sac:
