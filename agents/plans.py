@@ -15,8 +15,10 @@ functions and constants, and the NumPy and SciPy versions, so any change to them
 share a cache.
 
     python -m agents.plans [--task repetitive] [--randomize first] [--workers N]
+    python -m agents.plans --bench N
 
-synthesises every grid point of a randomised training run not in the cache yet (``--randomize`` as in train.py).
+synthesises every grid point of a randomised training run not in the cache yet (``--randomize`` as in train.py);
+``--bench N`` times N resets of the residual agent's training env (``bench_resets``) and fills nothing.
 """
 
 from __future__ import annotations
@@ -132,6 +134,28 @@ def _fill(job: tuple) -> str:
     return f"{planned.name} Fcm {planned.quadriceps.fcm_n:.1f} N"
 
 
+def bench_resets(n_resets: int, task: str = "repetitive", randomize: str = "first") -> float:
+    """Resets per second of the residual agent's randomised training env (train.py's for ``task``), each reset
+    a new draw of leg and Fcm, in a process that has planned nothing yet: the plans come from this cache or are
+    synthesised (and stored). One reset before the clock starts loads the compiled kernels."""
+    import time
+
+    import gymnasium as gym
+
+    from agents import residual
+    from fes_gym import ENV_ID
+
+    muscles = "quadriceps" if task == "repetitive" else "both"  # train.py's default
+    env = residual.ResidualOnFeedforward(gym.make(ENV_ID, task=task, fatigue=True, muscles=muscles,
+                                                  randomize={"fcm_around": randomize}))
+    env.reset(seed=10**6)
+    residual._PLANS.clear()
+    start = time.perf_counter()
+    for seed in range(n_resets):
+        env.reset(seed=seed)
+    return n_resets / (time.perf_counter() - start)
+
+
 def main(argv: list[str] | None = None) -> int:
     import time
     from concurrent.futures import ProcessPoolExecutor
@@ -144,7 +168,13 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument("--task", default="repetitive", choices=list(STRATEGY_OF_TASK))
         p.add_argument("--randomize", default="first", choices=("both", "first"))
         p.add_argument("--workers", type=int_in(1, 64), default=1)
+        p.add_argument("--bench", type=int_in(1), default=None, metavar="N",
+                       help="time N resets of the residual training env instead (plans from the cache or synthesised)")
         args = p.parse_args(args_list)
+        if args.bench:
+            rate = bench_resets(args.bench, args.task, args.randomize)
+            print(f"{args.bench} resets of the residual training env: {rate:.3g} resets/s (plan cache {cache_dir()})")
+            return 0
         jobs = [(leg, args.task) for leg in training_grid(args.randomize) if load(leg, args.task) is None]
         print(f"{len(jobs)} plans to synthesise into {cache_dir()}")
         start = time.perf_counter()

@@ -79,3 +79,11 @@ def test_fill_command_synthesises_only_what_is_missing(counted_synthesis, monkey
         plans.main(["--task", "reach"])
     assert bad.value.code == 2
     assert "invalid choice: 'reach'" in capsys.readouterr().err
+
+
+def test_bench_times_resets_from_the_cache(counted_synthesis, capsys):
+    assert plans.main(["--bench", "4"]) == 0
+    assert "4 resets of the residual training env" in capsys.readouterr().out
+    planned = len(counted_synthesis)  # the warm-up reset's plan and those of the 4 draws
+    assert 1 <= planned <= 5
+    assert plans.bench_resets(4) > 0 and len(counted_synthesis) == planned  # the same draws: all from disk
