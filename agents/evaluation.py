@@ -7,7 +7,8 @@ as markdown. Scenarios: nominal ``track`` on S6L; ``repetitive`` with fatigue on
 agents were not trained on (``track`` on S10R, ``repetitive`` with fatigue on the unseen leg file
 ``agents/legs/U1.toml``); sensor noise on the two legs where closed loop is hardest. Every policy runs
 in the same environment, one deterministic episode each (20 noise draws in the noisy scenarios). A learned
-controller is every training seed of its model found (``model_files``), each run on every episode; the
+controller is every training seed of its model found (``model_files``), each run on every episode (noisy
+scenarios: the seeds share the 20 draws, ``episodes_per_model``); the
 scenario entry holds every run's NRMSD and, against the oracle's, the IQM of the ratio with its 95 %
 stratified-bootstrap interval (``agents.aggregate``); ``aggregates`` pools the five legs (seeds x legs).
 """
@@ -15,6 +16,7 @@ stratified-bootstrap interval (``agents.aggregate``); ``aggregates`` pools the f
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import shlex
@@ -58,7 +60,7 @@ TRACK_MODELS = {"SAC": "sac_track_S6L", "PPO": "ppo_track_S6L"}
 # sensor-noise scenarios: the two legs where closed loop is hardest (S9L: most sensitive, S9R: weakest)
 NOISY_LEGS = ("S9L", "S9R")
 NOISE_DEG = 0.3  # s.d. of the measured angle (the seed's sensor: 0.2-0.5 deg)
-NOISE_SEEDS = 20
+NOISE_SEEDS = 20  # noisy episodes per controller: a learned one's training seeds share them (episodes_per_model)
 
 
 class Unavailable(Exception):
@@ -295,6 +297,13 @@ def ratio_summary(entry: dict, oracle: dict) -> dict:
             "training_seeds": len(entry.get("model_seeds", [None]))}
 
 
+def episodes_per_model(env_seeds: list[int], n_models: int) -> list[int]:
+    """The episode seeds each of ``n_models`` models runs: the first ceil(len / n_models) of ``env_seeds``, so that
+    a controller gets at least len(env_seeds) episodes in all (20 noise draws: 4 for each of 5 training seeds, the
+    same 4 for each: paired)."""
+    return env_seeds[: max(1, math.ceil(len(env_seeds) / n_models))]
+
+
 def run_scenario(name: str, spec: dict, sources: Sources, policies: Iterable[str] = POLICIES) -> tuple[dict, dict]:
     """Every policy on the scenario ``spec``: ({"env_kwargs", "policies"}, policy -> the first run's
     trajectory); every available policy's entry gets its ratio to the oracle (``ratio_summary``)."""
@@ -305,7 +314,8 @@ def run_scenario(name: str, spec: dict, sources: Sources, policies: Iterable[str
         start = time.perf_counter()
         try:
             agents = make_policies(policy_name, spec, env, sources)
-            runs = [[rollout(env, policy, seed=seed) for seed in spec.get("seeds", [0])] for _, policy in agents]
+            episodes = episodes_per_model(spec.get("seeds", [0]), len(agents))
+            runs = [[rollout(env, policy, seed=seed) for seed in episodes] for _, policy in agents]
         except Unavailable as exc:
             results[policy_name] = {"available": False, "reason": str(exc)}
             print(f"  {name:32s} {policy_name:7s} unavailable: {exc}")

@@ -113,11 +113,11 @@ def policy_row(policy: str, r: dict) -> str:
 
 def scenario_lines(name: str, sc: dict) -> list[str]:
     lines = ["", f"## {name}", "", f"`{json.dumps(sc['env_kwargs'])}`", ""]
-    n_draws = max((len(r.get("nrmsd_pct_runs", [r.get("nrmsd_pct_seeds", [0])])[0]) for r in sc["policies"].values()
-                   if r["available"]), default=1)
+    n_draws = max((len(r.get("nrmsd_pct_seeds", [0])) for r in sc["policies"].values() if r["available"]), default=1)
     if n_draws > 1:
-        lines += [f"NRMSD: mean +- s.d. over {n_draws} draws of the sensor noise (env seeds 0-{n_draws - 1}), or the "
-                  "IQM over training seeds x draws; largest PW over all runs; the other columns are the first run's.",
+        lines += [f"NRMSD: mean +- s.d. over {n_draws} draws of the sensor noise (env seeds 0-{n_draws - 1}); a "
+                  "learned controller's training seeds share the draws (each seed the first 20 / seeds of them), its "
+                  "NRMSD the IQM over seeds x draws; largest PW over all runs; the other columns are the first run's.",
                   ""]
     lines += ["| policy | NRMSD (%) | NRMSD / oracle's: IQM [95 % interval] | E_mus | E_art (W) | mean R_co | "
               "largest PW (us) | return | note |", "|---|---|---|---|---|---|---|---|---|"]

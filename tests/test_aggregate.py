@@ -138,3 +138,11 @@ def test_a_scenario_runs_every_training_seed(tmp_path):
     shutil.rmtree(models)
     res, _ = evaluation.run_scenario("track", spec, sources, ("PPO",))
     assert "no committed model" in res["policies"]["PPO"]["reason"]
+
+
+def test_training_seeds_share_the_noise_draws():
+    draws = list(range(evaluation.NOISE_SEEDS))
+    assert evaluation.episodes_per_model(draws, 1) == draws
+    assert evaluation.episodes_per_model(draws, 5) == [0, 1, 2, 3]  # 5 x 4 = 20 episodes
+    assert evaluation.episodes_per_model(draws, 3) == list(range(7))  # 21 >= 20
+    assert evaluation.episodes_per_model([0], 5) == [0]
