@@ -29,14 +29,13 @@ import numpy as np
 from gymnasium import spaces
 
 from agents.oracle import OracleReplay
-from fes_gym.envs.knee_fes import ERROR_SCALE_DEG, OBS_BOUND, OBS_ERROR
+from agents.wrappers import ErrorIntegral
+from fes_gym.envs.knee_fes import OBS_BOUND
 
 RESIDUAL_RANGE_DEG = 10.0  # b = +-1: about +-10 deg of static correction (fatigue needs a few deg)
 SENSITIVITY_PROBE_US = 5.0  # s = mean angle change (deg) when this is added to the feedforward, / 5 us
 RESIDUAL_RANGE_US = (10.0, 200.0)  # bounds of RESIDUAL_RANGE_DEG / s (a muscle the pattern barely uses)
-FINE_ERROR_SCALE_DEG = 2.0  # observation: tracking error (deg) / 2
-ERROR_INTEGRAL_SCALE_DEG_S = 2.0  # observation: integral of the error (deg s) / 2
-N_EXTRA_OBS = 4  # feedforward PW now and one step ahead (/ PW_max), fine error, error integral
+N_EXTRA_OBS = 2 + ErrorIntegral.n_extra  # feedforward PW now and one step ahead (/ PW_max), fine error, integral
 # The feedforward of a randomised leg is planned on a grid of Fcm (3 % steps of its ratio to the
 # identified Fcm), so a training run synthesises a bounded number of patterns; the identified Fcm is a grid
 # point, so at the nominal Fcm the feedforward is exactly the oracle's pattern.
@@ -101,6 +100,7 @@ class ResidualMap:
     def __init__(self):
         self.feedforward: OracleReplay | None = None
         self.range_us: np.ndarray | None = None
+        self.feedback = ErrorIntegral()
 
     def reset(self, env) -> None:
         """``env`` is the unwrapped KneeFESEnv (after its reset: the episode's leg is drawn)."""
@@ -116,7 +116,7 @@ class ResidualMap:
         self.pw_max_us = env.pw_max_us
         self.dt_s = env.control_dt
         self.n_act = env.action_space.shape[0]
-        self.error_integral_deg_s = 0.0
+        self.feedback.reset(env)
 
     def _ff_us(self, t_s: float) -> np.ndarray:
         return np.array(self.feedforward.pw_at(t_s)[: self.n_act])
@@ -124,10 +124,8 @@ class ResidualMap:
     def observation(self, obs: np.ndarray, t_s: float) -> np.ndarray:
         """The env's observation at time ``t_s`` with the feedforward now and one step ahead, the error
         and its integral appended (call once per step: it integrates the error)."""
-        error_deg = float(obs[OBS_ERROR]) * ERROR_SCALE_DEG
-        self.error_integral_deg_s += error_deg * self.dt_s
-        extra = np.array([self._ff_us(t_s)[0] / self.pw_max_us, self._ff_us(t_s + self.dt_s)[0] / self.pw_max_us,
-                          error_deg / FINE_ERROR_SCALE_DEG, self.error_integral_deg_s / ERROR_INTEGRAL_SCALE_DEG_S])
+        ff = [self._ff_us(t_s)[0] / self.pw_max_us, self._ff_us(t_s + self.dt_s)[0] / self.pw_max_us]
+        extra = np.concatenate([ff, self.feedback.extra(obs)])
         return np.clip(np.concatenate([obs, extra]), -OBS_BOUND, OBS_BOUND).astype(np.float32)
 
     def action(self, b, t_s: float) -> np.ndarray:

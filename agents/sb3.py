@@ -12,7 +12,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.base import Policy
 from agents.residual import N_EXTRA_OBS, ResidualMap
-from agents.wrappers import ACTION_MAPS
+from agents.wrappers import ACTION_MAPS, OBSERVATION_MAPS
 
 RESIDUAL_WRAPPER = "agents.residual.ResidualOnFeedforward"
 
@@ -84,22 +84,28 @@ class SB3Policy(Policy):
             raise ValueError(f"{path}: trained with env_wrapper {wrapper!r}, which has no action map "
                              f"(known: {', '.join([*ACTION_MAPS, RESIDUAL_WRAPPER])})")
         self.action_map = ACTION_MAPS.get(wrapper)
+        # the observation slots the wrapper appended (agents/wrappers.py), rebuilt per episode on the plain env
+        self.observation_map = OBSERVATION_MAPS[wrapper]() if wrapper in OBSERVATION_MAPS else None
         # a residual agent acts on the oracle's feedforward (agents/residual.py), through the same map
         self.residual = ResidualMap() if wrapper == RESIDUAL_WRAPPER else None
         if self.residual is not None:
             self.name += " (residual)"
-        n_obs = self.model.observation_space.shape[0] - (N_EXTRA_OBS if self.residual else 0)
-        self.env_observation_shape = (n_obs,)  # what the plain env must give
+        n_extra = N_EXTRA_OBS if self.residual else self.observation_map.n_extra if self.observation_map else 0
+        self.env_observation_shape = (self.model.observation_space.shape[0] - n_extra,)  # what the plain env gives
 
     def reset(self, env) -> None:
         if self.residual is not None:
             self.residual.reset(env)
+        if self.observation_map is not None:
+            self.observation_map.reset(env)
 
     def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
         # a corrupted measurement is bounded before the network sees it; its output is bounded after
         obs = np.nan_to_num(np.asarray(obs, dtype=np.float32), nan=0.0)
         if self.residual is not None:
             obs = self.residual.observation(obs, info["t_s"])
+        if self.observation_map is not None:
+            obs = self.observation_map.observation(obs)
         space = self.model.observation_space
         action, _ = self.model.predict(np.clip(obs, space.low, space.high), deterministic=True)
         if self.residual is not None:

@@ -165,11 +165,12 @@ def make_envs(options: Namespace, env_kwargs: dict, n_envs: int, wrapper):
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    from agents.wrappers import ACTION_MAPS
+    from agents.wrappers import ACTION_MAPS, OBSERVATION_MAPS
     from fes_gym.subjects import SUBJECTS
 
     wrapper_name = f"{wrapper.__module__}.{wrapper.__qualname__}" if wrapper else None
-    if n_envs > 1 and not options.subproc and (wrapper is None or wrapper_name in ACTION_MAPS):
+    action_map_only = wrapper_name in ACTION_MAPS and wrapper_name not in OBSERVATION_MAPS
+    if n_envs > 1 and not options.subproc and (wrapper is None or action_map_only):
         env = native_vec_env(env_kwargs, n_envs, options.seed, ACTION_MAPS.get(wrapper_name))
     else:
         env = make_vec_env(ENV_ID_WITH_MODULE, n_envs=n_envs, seed=options.seed, env_kwargs=env_kwargs,

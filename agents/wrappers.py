@@ -1,17 +1,25 @@
-"""Action wrappers the SB3 baselines train with (rl-zoo3's ``env_wrapper`` key of agents/hyperparams.yaml).
+"""Env wrappers the SB3 baselines train with (rl-zoo3's ``env_wrapper`` key of agents/hyperparams.yaml).
 
-``SB3Policy`` applies the same map to a trained model's actions, so the model runs on the plain env.
+``SB3Policy`` applies the same maps to a trained model's observations and actions, so the model runs on
+the plain env: ``ACTION_MAPS`` (agent action -> env action) and ``OBSERVATION_MAPS`` (per-episode state that
+extends the env's observation), one entry per wrapper name.
 """
 
 from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
+
+from fes_gym.envs.knee_fes import ERROR_SCALE_DEG, OBS_BOUND, OBS_ERROR
+
+FINE_ERROR_SCALE_DEG = 2.0  # observation: tracking error (deg) / 2
+ERROR_INTEGRAL_SCALE_DEG_S = 2.0  # observation: integral of the error (deg s) / 2
 
 
 def rectified(action) -> np.ndarray:
     """Agent action b in [-1, 1] -> env action a with PW = max(b, 0) * PW_max (a = 2 max(b, 0) - 1)."""
-    b = np.clip(np.asarray(action, dtype=np.float32), -1.0, 1.0)
+    b = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)  # float64: a huge value clips, no overflow
     return (2.0 * np.maximum(b, 0.0) - 1.0).astype(np.float32)
 
 
@@ -28,5 +36,55 @@ class RectifiedPW(gym.ActionWrapper):
         return rectified(action)
 
 
-# env_wrapper names of agents/hyperparams.yaml -> the map SB3Policy applies to a model's actions
-ACTION_MAPS = {"agents.wrappers.RectifiedPW": rectified}
+class ErrorIntegral:
+    """The tracking error, finely scaled, and its running integral over the episode: what a PI controller
+    uses to notice a persistent error. The env's observation is a snapshot, so a memoryless policy cannot
+    tell a weak leg (or a fatigued muscle) from a strong one; the integral can (``reset`` at each episode
+    start, ``observation`` once per step)."""
+
+    n_extra = 2  # observation slots appended: error / FINE_ERROR_SCALE_DEG, integral / ERROR_INTEGRAL_SCALE_DEG_S
+
+    def __init__(self):
+        self.dt_s = 0.0
+        self.error_integral_deg_s = 0.0
+
+    def reset(self, env) -> None:
+        """``env``: the unwrapped KneeFESEnv (its control interval)."""
+        self.dt_s = env.control_dt
+        self.error_integral_deg_s = 0.0
+
+    def extra(self, obs: np.ndarray) -> np.ndarray:
+        """The appended slots for the env's observation ``obs`` (integrates its error: once per step)."""
+        error_deg = float(obs[OBS_ERROR]) * ERROR_SCALE_DEG
+        self.error_integral_deg_s += error_deg * self.dt_s
+        return np.array([error_deg / FINE_ERROR_SCALE_DEG, self.error_integral_deg_s / ERROR_INTEGRAL_SCALE_DEG_S])
+
+    def observation(self, obs: np.ndarray) -> np.ndarray:
+        """``obs`` with the two slots appended, clipped to the env's bounds."""
+        return np.clip(np.concatenate([obs, self.extra(obs)]), -OBS_BOUND, OBS_BOUND).astype(np.float32)
+
+
+class IntegralFeedbackPW(gym.Wrapper):
+    """``RectifiedPW`` with the tracking error's integral in the observation (``ErrorIntegral``): a policy
+    trained from scratch (no oracle plan) that can still remove a leg's or a fatigued muscle's steady error."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        base = env.observation_space
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (base.shape[0] + ErrorIntegral.n_extra,),
+                                            np.float32)
+        self.feedback = ErrorIntegral()
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.feedback.reset(self.env.unwrapped)
+        return self.feedback.observation(obs), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(rectified(action))
+        return self.feedback.observation(obs), reward, terminated, truncated, info
+
+
+# env_wrapper names of agents/hyperparams.yaml -> the maps SB3Policy applies to a model's actions and observations
+ACTION_MAPS = {"agents.wrappers.RectifiedPW": rectified, "agents.wrappers.IntegralFeedbackPW": rectified}
+OBSERVATION_MAPS = {"agents.wrappers.IntegralFeedbackPW": ErrorIntegral}

@@ -63,10 +63,25 @@ def _residual_sb3_policy(tmp_path, stem="sac_residual"):
     return SB3Policy(tmp_path / f"{stem}.zip")
 
 
+def _integral_sb3_policy(tmp_path, stem="sac_integral"):
+    """A SAC trained through agents.wrappers.IntegralFeedbackPW, saved as train.py saves it."""
+    from stable_baselines3 import SAC
+
+    from agents.sb3 import SB3Policy
+    from agents.wrappers import IntegralFeedbackPW
+
+    model = SAC("MlpPolicy", IntegralFeedbackPW(KneeFESEnv()), policy_kwargs={"net_arch": [8]}, seed=0, device="cpu")
+    model.save(tmp_path / f"{stem}.zip")
+    cfg = {"algo": "sac", "env_kwargs": {}, "hyperparameters": {"env_wrapper": "agents.wrappers.IntegralFeedbackPW"}}
+    (tmp_path / f"{stem}.json").write_text(json.dumps(cfg), encoding="utf-8")
+    return SB3Policy(tmp_path / f"{stem}.zip")
+
+
 def _policies(tmp_path) -> list[Policy]:
     t = np.arange(0, 5.0, 0.25)
     return [PIDPolicy(), OracleReplay(t, np.full_like(t, 1e6), np.full_like(t, -50.0)),
-            MPCPolicy(lambda env: ChaosController()), _sb3_policy(tmp_path), _residual_sb3_policy(tmp_path)]
+            MPCPolicy(lambda env: ChaosController()), _sb3_policy(tmp_path), _residual_sb3_policy(tmp_path),
+            _integral_sb3_policy(tmp_path)]
 
 
 def test_pw_to_action_inverts_the_env_map():
@@ -357,7 +372,8 @@ def test_residual_range_is_leg_normalised_in_degrees():
 
 
 def test_residual_error_integral_and_fcm_grid():
-    from agents.residual import ERROR_INTEGRAL_SCALE_DEG_S, FINE_ERROR_SCALE_DEG, ResidualMap, planned_fcm_n
+    from agents.residual import ResidualMap, planned_fcm_n
+    from agents.wrappers import ERROR_INTEGRAL_SCALE_DEG_S, FINE_ERROR_SCALE_DEG
     from fes_gym.subjects import load_subject
 
     leg = load_subject("S9R")
@@ -382,20 +398,78 @@ def test_residual_error_integral_and_fcm_grid():
         m.reset(bad)
 
 
-def test_residual_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
-    from agents.residual import ResidualOnFeedforward
+def test_error_integral_observation_and_rectified_action():
+    from agents.wrappers import ERROR_INTEGRAL_SCALE_DEG_S, FINE_ERROR_SCALE_DEG, IntegralFeedbackPW
 
-    agent = _residual_sb3_policy(tmp_path)
-    assert agent.name == "SAC (residual)" and agent.env_observation_shape == (11,)
+    env = IntegralFeedbackPW(KneeFESEnv(task="repetitive", muscles="quadriceps", subject="S9R", fatigue=True))
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == env.observation_space.shape == (12,) and obs[-1] == 0.0
+    integral, pw_max = 0.0, env.unwrapped.pw_max_us
+    for k in range(120):
+        b = (-0.5, 0.3, 0.0, 7.0)[k % 4]  # rectified: PW 0, 0.3 PW_max, 0, PW_max (clipped)
+        obs, _, term, trunc, info = env.step(np.array([b], np.float32))
+        assert info["pw_q_us"] == pytest.approx(max(min(b, 1.0), 0.0) * pw_max) and info["pw_q_us"] <= pw_max
+        integral += (info["ref_deg"] - info["theta_deg"]) * 0.05
+        assert obs[-2] == pytest.approx((info["ref_deg"] - info["theta_deg"]) / FINE_ERROR_SCALE_DEG, abs=1e-4)
+        assert obs[-1] == pytest.approx(np.clip(integral / ERROR_INTEGRAL_SCALE_DEG_S, -10, 10), abs=1e-4)
+    assert abs(integral) > 1.0  # the episode's steady error did accumulate
+    assert env.reset(seed=0)[0][-1] == 0.0  # a new episode starts a new integral
+
+
+def test_integral_feedback_wrapper_never_delivers_more_than_pw_max():
+    from agents.wrappers import IntegralFeedbackPW
+
+    env = IntegralFeedbackPW(KneeFESEnv(fatigue=True))
+    env.reset(seed=0)
+    adversarial = [(1e12, 1e12), (np.inf, -np.inf), (-np.inf, np.inf), (1e300, -1e300), (3.0, 3.0)]
+    for k in range(60):
+        _, _, term, trunc, info = env.step(np.array(adversarial[k % len(adversarial)]))
+        assert max(info["pw_q_us"], info["pw_h_us"]) <= env.unwrapped.pw_max_us <= 420.0
+        if term or trunc:
+            break
+    with pytest.raises(ValueError, match="NaN"):
+        env.reset(seed=0)
+        env.step(np.array([np.nan, 0.0]))
+
+
+def _assert_runs_as_trained(agent, wrapper) -> dict:
+    """``agent`` (an SB3Policy) on the plain env does what its model does in the wrapper it was trained in;
+    returns the plain env's trajectory."""
     _, plain = rollout(KneeFESEnv(fatigue=True), agent)
-    wrapped = ResidualOnFeedforward(KneeFESEnv(fatigue=True))
+    wrapped = wrapper(KneeFESEnv(fatigue=True))
     obs, _ = wrapped.reset(seed=0)
     while True:
         obs, _, term, trunc, _ = wrapped.step(agent.model.predict(obs, deterministic=True)[0])
         if term or trunc:
             break
     assert plain["theta_deg"] == pytest.approx(wrapped.unwrapped.trajectory()["theta_deg"], abs=1e-9)
-    assert plain["pw_q_us"].max() <= 420.0
+    return plain
+
+
+def test_integral_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
+    from agents.wrappers import IntegralFeedbackPW
+
+    agent = _integral_sb3_policy(tmp_path)
+    assert agent.env_observation_shape == (11,)
+    _assert_runs_as_trained(agent, IntegralFeedbackPW)
+    # several envs with an observation wrapper are wrapped envs, not the native vector env (action maps only)
+    from argparse import Namespace
+
+    from agents.training import make_envs
+
+    options = Namespace(subproc=False, seed=0, randomize=None, task="track")
+    env, eval_env, _ = make_envs(options, {}, 2, IntegralFeedbackPW)
+    assert env.observation_space.shape == eval_env.observation_space.shape == (13,)
+    env.close()
+    eval_env.close()
+
+
+def test_residual_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
+    from agents.residual import ResidualOnFeedforward
+
+    agent = _residual_sb3_policy(tmp_path)
+    assert agent.name == "SAC (residual)" and agent.env_observation_shape == (11,)
+    assert _assert_runs_as_trained(agent, ResidualOnFeedforward)["pw_q_us"].max() <= 420.0
 
 
 @pytest.mark.slow
