@@ -1,0 +1,47 @@
+"""agents.curves: learning curves over training seeds, from the progress CSVs beside the models."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents import curves
+
+STEM = "sac_repetitive_fatigue_random"
+
+
+def _fake_models(folder, returns_by_seed: dict[int, list[float]], every: int = 5000):
+    for seed, returns in returns_by_seed.items():
+        name = f"{STEM}_seed{seed}"
+        (folder / f"{name}.json").write_text(json.dumps({"algo": "sac"}), encoding="utf-8")
+        rows = ["time/total_timesteps,eval/mean_reward,train/actor_loss"]
+        for k, value in enumerate(returns):  # a training row between evaluations, as SB3 writes them
+            rows += [f"{(k + 1) * every - 80},,1.0", f"{(k + 1) * every},{value},"]
+        (folder / f"{name}_progress.csv").write_text("\n".join(rows) + "\n", encoding="utf-8")
+    (folder / f"{STEM}.json").write_text("{}", encoding="utf-8")  # the stem itself is no seed
+
+
+def test_seed_curves_and_their_median(tmp_path):
+    _fake_models(tmp_path, {0: [-300.0, -50.0, -20.0], 1: [-200.0, -40.0], 2: [-100.0, -60.0, -10.0]})
+    found = curves.seed_curves(tmp_path, STEM)
+    assert sorted(found) == [0, 1, 2]
+    assert found[1] == ([5000, 10000], [-200.0, -40.0])
+    steps, median = curves.median_curve(found)
+    assert steps.tolist() == [5000, 10000]  # only the steps every seed reached
+    assert median == pytest.approx([-200.0, -50.0])
+    assert curves.seed_curves(tmp_path, "ppo_repetitive_fatigue_random") == {}
+
+
+def test_curves_command_writes_the_figure_or_refuses(tmp_path, capsys):
+    _fake_models(tmp_path, {0: [-300.0, -50.0], 3: [-100.0, -60.0]})
+    out = tmp_path / "curves.png"
+    assert curves.main([str(out), STEM, "--models", str(tmp_path)]) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and "2 seeds" in capsys.readouterr().out
+    assert curves.main([str(tmp_path / "other.png"), "ppo_x", "--models", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "no <stem>_seed<K>_progress.csv" in err and "ppo_x" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "other.png").exists()
+    assert curves.main([str(tmp_path / "x.txt"), STEM, "--models", str(tmp_path)]) == 2
+    assert np.all([not p.name.startswith(".") for p in tmp_path.iterdir()])  # no temporary file left
