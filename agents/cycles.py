@@ -1,0 +1,96 @@
+"""Where a controller's error on the repetitive task comes from: per leg and per 8 s cycle, the RMS and the
+mean (signed) tracking error, the largest PW and the quadriceps fitness at the cycle's end.
+
+    python -m agents.cycles MODEL.zip [--subjects S6L S7L ...]
+    python -m agents.cycles oracle [--patterns results/synthesis/patterns]   (the open-loop oracle's, to compare)
+
+A mean error that stays put from cycle to cycle, with a sign that depends on the leg, is a gain the policy
+does not know (a weak leg is under-stimulated, a sensitive one over-stimulated); one that grows as the fitness
+falls is fatigue the policy does not compensate. Runs one deterministic episode per leg, fatigue on, Fcm
+first-identified (the evaluation's ``repetitive_fatigue_<leg>`` scenarios).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from agents.base import Policy, rollout
+from fes_gym.cli import ArgumentParser, UsageError, run
+from fes_gym.criteria import REPETITIVE_CYCLE_S, REPETITIVE_CYCLES
+from fes_gym.subjects import SUBJECTS
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def cycle_errors(policy: Policy, subject: str) -> dict:
+    """The policy's episode on ``subject`` (repetitive, fatigue on): NRMSD (%) and, per cycle, RMS and mean
+    error (deg, measured minus reference), largest PW (us) and quadriceps fitness at the cycle's end."""
+    import gymnasium as gym
+
+    env = gym.make("fes_gym:KneeFES-v0", task="repetitive", muscles="quadriceps", fcm="first", fatigue=True,
+                   subject=subject)
+    metrics, tr = rollout(env, policy)
+    error = tr["theta_deg"] - tr["ref_deg"]
+    rows = []
+    for c in range(REPETITIVE_CYCLES):
+        inside = (tr["t_s"] > c * REPETITIVE_CYCLE_S) & (tr["t_s"] <= (c + 1) * REPETITIVE_CYCLE_S)
+        rows.append({"rms_deg": float(np.sqrt(np.mean(error[inside] ** 2))), "mean_deg": float(error[inside].mean()),
+                     "max_pw_us": float(tr["pw_q_us"][inside].max()), "fitness_end": float(tr["mu_q"][inside][-1])})
+    return {"nrmsd_pct": float(metrics["nrmsd_pct"]), "cycles": rows}
+
+
+def format_cycles(subject: str, found: dict) -> str:
+    """One line per leg: NRMSD, then the cycles' RMS | mean error | largest PW | fitness at the end."""
+    def each(key: str, fmt: str) -> str:
+        return " ".join(format(row[key], fmt) for row in found["cycles"])
+
+    return (f"{subject:>5}  NRMSD {found['nrmsd_pct']:5.2f} %  rms error {each('rms_deg', '.2f')} deg  "
+            f"mean error {each('mean_deg', '+.2f')} deg  max PW {each('max_pw_us', '.0f')} us  "
+            f"fitness {each('fitness_end', '.2f')}")
+
+
+def _policy_of(args, subject: str) -> Policy:
+    """The trained model, or the oracle's committed reduced-system pattern of ``subject``."""
+    from agents.evaluation import Unavailable, find_pattern
+    from agents.oracle import OracleReplay
+
+    if str(args.model) != "oracle":
+        return args.policy
+    try:
+        return OracleReplay.from_protocol(find_pattern(args.patterns, subject, "reduced", "first"))
+    except Unavailable as exc:
+        raise UsageError(f"--patterns {args.patterns}: {exc}") from None
+
+
+def _main(argv: list[str] | None) -> int:
+    p = ArgumentParser(prog="python -m agents.cycles", description=__doc__.split("\n")[0])
+    p.add_argument("model", type=Path, help="a trained model (zip, its JSON config beside it), or 'oracle'")
+    p.add_argument("--subjects", nargs="+", default=list(SUBJECTS), choices=list(SUBJECTS), metavar="LEG")
+    p.add_argument("--patterns", type=Path, default=ROOT / "results" / "synthesis" / "patterns",
+                   help="folder of the synthesised patterns the oracle replays")
+    args = p.parse_args(argv)
+    if str(args.model) != "oracle":
+        if not args.model.is_file():
+            raise UsageError(f"no such model file {args.model}")
+        import torch
+
+        from agents.sb3 import SB3Policy
+
+        torch.set_num_threads(1)
+        args.policy = SB3Policy(args.model)
+    print(f"{args.model}: per 8 s cycle (1 2 3), error = measured - reference")
+    for subject in args.subjects:
+        print(format_cycles(subject, cycle_errors(_policy_of(args, subject), subject)))
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The command line; bad arguments: one line on stderr, exit code 2."""
+    return run(_main, argv, prog="python -m agents.cycles")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
