@@ -1,8 +1,11 @@
 """Where a controller's error on the repetitive task comes from: per leg and per 8 s cycle, the RMS and the
 mean (signed) tracking error, the largest PW and the quadriceps fitness at the cycle's end.
 
-    python -m agents.cycles MODEL.zip [--subjects S6L S7L ...]
-    python -m agents.cycles oracle [--patterns results/synthesis/patterns]   (the open-loop oracle's, to compare)
+    python -m agents.cycles MODEL.zip [MODEL.zip ...] [--subjects S6L S7L ...] [--patterns DIR]
+    python -m agents.cycles oracle      (the open-loop oracle's own errors)
+
+Each NRMSD is also given as a ratio to the oracle's (the committed pattern of ``--patterns``), and over
+several models the ratio's IQM per leg (the mean of the middle half, as ``rliable`` computes it).
 
 A mean error that stays put from cycle to cycle, with a sign that depends on the leg, is a gain the policy
 does not know (a weak leg is under-stimulated, a sensitive one over-stimulated); one that grows as the fitness
@@ -52,38 +55,50 @@ def format_cycles(subject: str, found: dict) -> str:
             f"fitness {each('fitness_end', '.2f')}")
 
 
-def _policy_of(args, subject: str) -> Policy:
-    """The trained model, or the oracle's committed reduced-system pattern of ``subject``."""
+def oracle_of(patterns: Path, subject: str) -> Policy:
+    """The open-loop oracle: the committed reduced-system pattern of ``subject`` (no fatigue in its plan)."""
     from agents.evaluation import Unavailable, find_pattern
     from agents.oracle import OracleReplay
 
-    if str(args.model) != "oracle":
-        return args.policy
     try:
-        return OracleReplay.from_protocol(find_pattern(args.patterns, subject, "reduced", "first"))
+        return OracleReplay.from_protocol(find_pattern(patterns, subject, "reduced", "first"))
     except Unavailable as exc:
-        raise UsageError(f"--patterns {args.patterns}: {exc}") from None
+        raise UsageError(f"--patterns {patterns}: {exc}") from None
+
+
+def _load(model: Path) -> Policy:
+    if not model.is_file():
+        raise UsageError(f"no such model file {model}")
+    from agents.sb3 import SB3Policy
+
+    return SB3Policy(model)
 
 
 def _main(argv: list[str] | None) -> int:
+    from scipy.stats import trim_mean
+
     p = ArgumentParser(prog="python -m agents.cycles", description=__doc__.split("\n")[0])
-    p.add_argument("model", type=Path, help="a trained model (zip, its JSON config beside it), or 'oracle'")
+    p.add_argument("models", type=Path, nargs="+", metavar="MODEL",
+                   help="trained models (zip, each with its JSON config beside it), or 'oracle'")
     p.add_argument("--subjects", nargs="+", default=list(SUBJECTS), choices=list(SUBJECTS), metavar="LEG")
     p.add_argument("--patterns", type=Path, default=ROOT / "results" / "synthesis" / "patterns",
                    help="folder of the synthesised patterns the oracle replays")
     args = p.parse_args(argv)
-    if str(args.model) != "oracle":
-        if not args.model.is_file():
-            raise UsageError(f"no such model file {args.model}")
-        import torch
+    import torch
 
-        from agents.sb3 import SB3Policy
-
-        torch.set_num_threads(1)
-        args.policy = SB3Policy(args.model)
-    print(f"{args.model}: per 8 s cycle (1 2 3), error = measured - reference")
-    for subject in args.subjects:
-        print(format_cycles(subject, cycle_errors(_policy_of(args, subject), subject)))
+    torch.set_num_threads(1)
+    policies = [(m, None if str(m) == "oracle" else _load(m)) for m in args.models]  # all checked before any run
+    oracle = {s: cycle_errors(oracle_of(args.patterns, s), s)["nrmsd_pct"] for s in args.subjects}
+    ratios: dict[str, list[float]] = {s: [] for s in args.subjects}
+    for model, policy in policies:
+        print(f"{model}: per 8 s cycle (1 2 3), error = measured - reference")
+        for subject in args.subjects:
+            found = cycle_errors(policy or oracle_of(args.patterns, subject), subject)
+            ratios[subject].append(found["nrmsd_pct"] / oracle[subject])
+            print(f"{format_cycles(subject, found)}  ({ratios[subject][-1]:.2f} x the oracle's NRMSD)")
+    if len(policies) > 1:  # rliable's IQM: the mean of the middle half (25 % trimmed on each side)
+        print("NRMSD / the oracle's, IQM over the models: "
+              + "  ".join(f"{s} {trim_mean(r, 0.25):.2f}" for s, r in ratios.items()))
     return 0
 
 

@@ -31,7 +31,13 @@ def test_cycle_errors_of_a_leg_left_at_rest():
 
 
 def test_cycles_command_refuses_a_missing_model_or_pattern(tmp_path, capsys):
-    assert cycles.main([str(tmp_path / "none.zip")]) == 2
+    assert cycles.main(["oracle", str(tmp_path / "none.zip")]) == 2
     assert "no such model file" in capsys.readouterr().err
     assert cycles.main(["oracle", "--subjects", "S6L", "--patterns", str(tmp_path)]) == 2
     assert "no reduced pattern for S6L" in capsys.readouterr().err
+
+
+def test_cycles_command_gives_ratios_to_the_oracle_and_their_iqm(capsys):
+    assert cycles.main(["oracle", "oracle", "--subjects", "S9L"]) == 0  # the committed pattern
+    out = capsys.readouterr().out
+    assert out.count("(1.00 x the oracle's NRMSD)") == 2 and "IQM over the models: S9L 1.00" in out
