@@ -38,7 +38,7 @@ from fes_gym.io import ProtocolError, read_protocol
 from fes_gym.subjects import SUBJECTS
 
 UNSEEN_LEG = Path(__file__).with_name("legs") / "U1.toml"
-POLICIES = ("oracle", "MPC", "PID", "PPO", "SAC", "SAC-res")
+POLICIES = ("oracle", "MPC", "PID", "PPO", "SAC", "SAC-res", "PPO-int")
 METRIC_KEYS = ("nrmsd_pct", "e_mus", "e_art_w", "mean_r_co", "max_pw_q_us", "max_pw_h_us", "return",
                "terminated", "n_clipped")
 # the comparison's targets (README): SAC on the nominal track, closed loop under fatigue
@@ -49,13 +49,15 @@ SAC_TRACK_MAX_MINUTES = 30.0
 SCENARIO_SAC_TRACK = "sac_track_S6L"
 # how each closed-loop policy is judged on each leg: "interval" (the 95 % interval of the ratio's IQM over
 # training seeds wholly below the ratio) or "iqm" (the IQM at or below it, its interval stated)
-JUDGED_CLOSED_LOOP = {"SAC": "iqm", "SAC-res": "interval", "MPC": "iqm"}
+JUDGED_CLOSED_LOOP = {"SAC": "iqm", "SAC-res": "interval", "PPO-int": "iqm", "MPC": "iqm"}
 MIN_TRAINING_SEEDS = 5  # a learned controller's target is judged over at least this many training seeds
-LEARNED = ("PPO", "SAC", "SAC-res")
+LEARNED = ("PPO", "SAC", "SAC-res", "PPO-int")
 # model stems: <stem>_seed{K}.zip per training seed K (model_files); SAC-res: SAC acting as a correction
-# of the oracle's feedforward (agents/residual.py), repetitive only
+# of the oracle's feedforward (agents/residual.py), repetitive only; PPO-int: PPO from scratch with the tracking
+# error and its integral observed (agents.wrappers.IntegralFeedbackPW), repetitive only
 REPETITIVE_MODELS = {"SAC": "sac_repetitive_fatigue_random", "PPO": "ppo_repetitive_fatigue_random",
-                     "SAC-res": "sac_residual_repetitive_fatigue_random"}
+                     "SAC-res": "sac_residual_repetitive_fatigue_random",
+                     "PPO-int": "ppo_integral_repetitive_fatigue_random"}
 TRACK_MODELS = {"SAC": "sac_track_S6L", "PPO": "ppo_track_S6L"}
 # sensor-noise scenarios: the two legs where closed loop is hardest (S9L: most sensitive, S9R: weakest)
 NOISY_LEGS = ("S9L", "S9R")

@@ -33,7 +33,10 @@ PW = max(b, 0) PW_max) is read from its config under Trained models. SAC-res is 
 correction of the oracle's feedforward (`agents/residual.py`: PW = clip(PW_oracle(t) + b {range:g} deg / s,
 0, PW_max), s the nominal model's knee-angle sensitivity in deg/us; the feedforward, the tracking error
 and its integral are added to its observation; b = 0 is the oracle exactly). Its feedforward is the
-reduced-system pattern synthesised for the episode's leg, as the oracle's is. A learned controller is
+reduced-system pattern synthesised for the episode's leg, as the oracle's is. PPO-int is PPO trained from
+scratch with no oracle plan, the tracking error and its running integral added to its observation
+(`agents.wrappers.IntegralFeedbackPW`: a leg-dependent bias is what a snapshot observation cannot see,
+`results/plain_sac.md`). A learned controller is
 every training seed of its model (`<stem>_seed{{K}}.zip`, the same train.py command with `--seed K`;
 commands and wall times under Trained models), each run on every episode; its NRMSD is the interquartile
 mean (IQM) over those runs, and its NRMSD over the oracle's (the ratio) has a 95 % stratified-bootstrap
