@@ -7,6 +7,7 @@ floats; given rows of trajectories (..., n) on one grid t_s (n,), they are array
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy.integrate import trapezoid
 
 REPETITIVE_AMPLITUDE_DEG = {"S9R": 25.0}  # SPEC 4: S9R's first-identified quadriceps cannot lift 40 deg
@@ -34,6 +35,15 @@ def e_mus(t_s, alpha_q, alpha_h=None) -> float | np.ndarray:
     a_q = np.asarray(alpha_q, float)
     a_h = np.zeros_like(a_q) if alpha_h is None else np.asarray(alpha_h, float)
     return _mean_over_time(t_s, a_q**2 + a_h**2)
+
+
+@njit(cache=True)
+def r_co_now(tq_nm: float, th_nm: float) -> float:
+    """Eq. 17 at one instant, for the environments' per-step reward (compiled: the vector env calls it from
+    its own kernel); the same rate as ``r_co``, a negative torque taken as 0."""
+    tq, th = max(tq_nm, 0.0), max(th_nm, 0.0)
+    total = tq + th
+    return 1.0 - abs(th - tq) / total if total > 0.0 else 0.0
 
 
 def r_co(tq_nm, th_nm) -> np.ndarray:

@@ -60,3 +60,13 @@ def test_nrmsd_percent_of_reference_range():
     assert nrmsd(ref + 6.0, ref) == pytest.approx(10.0)
     with pytest.raises(ValueError):
         nrmsd(ref, np.ones(3))
+
+
+def test_r_co_now_is_eq17_of_r_co_at_one_instant():
+    from fes_gym.criteria import r_co_now
+
+    rng = np.random.default_rng(3)
+    tq, th = rng.uniform(-7.0, 60.0, 200), rng.uniform(-7.0, 60.0, 200)  # negative: RK4 undershoot of a decay
+    now = np.array([r_co_now(a, b) for a, b in zip(tq, th)])
+    np.testing.assert_allclose(now, r_co(tq, th), rtol=0, atol=1e-15)
+    assert now.min() >= 0.0 and now.max() <= 1.0 and r_co_now(-1.0, 5.0) == 0.0 and r_co_now(0.0, 0.0) == 0.0

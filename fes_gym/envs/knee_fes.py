@@ -300,8 +300,7 @@ class KneeFESEnv(gym.Env):
         err = theta_deg - ref
         alpha_q, alpha_h = state.alpha[0], state.alpha[1]
         tq, th = x[FC_Q] * self._r1_m, x[FC_H] * self._r2_m
-        total = tq + th
-        r_co = 1.0 - abs(th - tq) / total if total > 0.0 else 0.0
+        r_co = criteria.r_co_now(tq, th)
         dt = self.control_dt
         cost_err = 0.0 if self.task == "reach" else dt * self.w_err * err * err
         cost_q = dt * self.w_q * alpha_q * alpha_q

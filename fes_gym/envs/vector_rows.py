@@ -8,6 +8,7 @@ import math
 
 from numba import njit
 
+from fes_gym.criteria import r_co_now
 from fes_gym.envs import knee_fes as kf
 from fes_gym.envs import references as refs
 from fes_gym.model import layout as L
@@ -76,8 +77,7 @@ def _reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
     err = theta_deg - r
     alpha_q, alpha_h = alpha[b, 0], alpha[b, 1]
     tq, th = x[b, L.FC_Q] * p[b, L.QUAD + L.ARM], x[b, L.FC_H] * p[b, L.HAM + L.ARM]
-    total = tq + th
-    r_co = 1.0 - abs(th - tq) / total if total > 0.0 else 0.0
+    r_co = r_co_now(tq, th)
     cost_err = 0.0 if reach else dt * w_err * err * err
     cost_q = dt * w_q * alpha_q * alpha_q
     cost_h = dt * w_h * alpha_h * alpha_h
