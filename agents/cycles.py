@@ -75,7 +75,7 @@ def _load(model: Path) -> Policy:
 
 
 def _main(argv: list[str] | None) -> int:
-    from scipy.stats import trim_mean
+    from agents.aggregate import iqm
 
     p = ArgumentParser(prog="python -m agents.cycles", description=__doc__.split("\n")[0])
     p.add_argument("models", type=Path, nargs="+", metavar="MODEL",
@@ -88,17 +88,17 @@ def _main(argv: list[str] | None) -> int:
 
     torch.set_num_threads(1)
     policies = [(m, None if str(m) == "oracle" else _load(m)) for m in args.models]  # all checked before any run
-    oracle = {s: cycle_errors(oracle_of(args.patterns, s), s)["nrmsd_pct"] for s in args.subjects}
+    oracle = {s: cycle_errors(oracle_of(args.patterns, s), s) for s in args.subjects}
     ratios: dict[str, list[float]] = {s: [] for s in args.subjects}
     for model, policy in policies:
         print(f"{model}: per 8 s cycle (1 2 3), error = measured - reference")
         for subject in args.subjects:
-            found = cycle_errors(policy or oracle_of(args.patterns, subject), subject)
-            ratios[subject].append(found["nrmsd_pct"] / oracle[subject])
+            found = oracle[subject] if policy is None else cycle_errors(policy, subject)
+            ratios[subject].append(found["nrmsd_pct"] / oracle[subject]["nrmsd_pct"])
             print(f"{format_cycles(subject, found)}  ({ratios[subject][-1]:.2f} x the oracle's NRMSD)")
-    if len(policies) > 1:  # rliable's IQM: the mean of the middle half (25 % trimmed on each side)
+    if len(policies) > 1:
         print("NRMSD / the oracle's, IQM over the models: "
-              + "  ".join(f"{s} {trim_mean(r, 0.25):.2f}" for s, r in ratios.items()))
+              + "  ".join(f"{s} {iqm(r):.2f}" for s, r in ratios.items()))
     return 0
 
 
