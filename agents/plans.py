@@ -95,6 +95,7 @@ def load(planned_leg, task: str) -> tuple[np.ndarray, ...] | None:
 def store(planned_leg, task: str, t_s, pw_q_us, pw_h_us, range_us) -> None:
     """Write a plan into the cache (atomically); a cache that cannot be written is skipped, not an error."""
     path = plan_path(planned_leg, task)
+    tmp = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
@@ -102,6 +103,8 @@ def store(planned_leg, task: str, t_s, pw_q_us, pw_h_us, range_us) -> None:
             np.savez(f, t_s=t_s, pw_q_us=pw_q_us, pw_h_us=pw_h_us, range_us=range_us)
         os.replace(tmp, path)
     except OSError as exc:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)  # a full disk leaves no half-written plan behind
         print(f"note: plan cache {path.parent} not written ({exc.strerror or exc})", file=sys.stderr)
 
 
