@@ -1,6 +1,6 @@
 """Run a sweep of train.py trainings (seeds x algorithms x tasks x hyperparameters) as Ray Tune trials.
 
-    python sweep.py SWEEP.yaml [--out DIR] [--address ray://HOST:10001] [--cpus-per-trial 1] [--max-concurrent K]
+    python sweep.py SWEEP.yaml [--out DIR] [--address ray://HOST:10001] [--cpus-per-trial C] [--max-concurrent K]
 
 The sweep file's format is ``agents.sweep``'s docstring. A local Ray on this machine by default, an existing
 cluster with ``--address``. Every trial's command line is checked by train.py's parser before Ray starts (a
@@ -8,13 +8,17 @@ bad one: one line, exit code 2). Each trial writes ``<out>/models/<name>.zip`` w
 progress CSV as train.py does; ``<out>/trials.json`` lists the trials, done or failed (with the error). The
 same command on the same ``--out`` resumes a killed sweep: finished trials are kept, the others rerun. A
 failed trial does not stop the others; the exit code is then 1. ``python evaluate.py --sweep <out>``
-summarises the output. Needs the optional extra: ``pip install .[cluster]``. On a cluster the trials write
-to ``--out`` on the node that runs them: give a folder every node sees (a shared file system).
+summarises the output. On a local Ray with more trials than cores, every trial starts at once by default
+(``--cpus-per-trial`` = cores / trials, at least ``MIN_CPUS_PER_TRIAL``): the operating system shares the cores
+among them, so the sweep takes about trials / cores single runs, not a whole extra round for the last few
+(5 trials on 2 cores: 2.5 runs' time, not 3). Needs the optional extra: ``pip install .[cluster]``. On a
+cluster the trials write to ``--out`` on the node that runs them: give a folder every node sees (a shared file system).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -24,6 +28,7 @@ from fes_gym.cli import ArgumentParser, UsageError, run
 ROOT = Path(__file__).resolve().parent
 SWEEPS_DIR = ROOT / "results" / "sweeps"
 PLAN_FILE = "sweep_plan.json"  # the trials of the sweep in this folder: a resume must be the same sweep
+MIN_CPUS_PER_TRIAL = 0.25  # automatic packing: at most 4 trials share a core (each holds ~0.4 GB)
 
 
 def parse_args(argv: list[str] | None):
@@ -31,15 +36,29 @@ def parse_args(argv: list[str] | None):
     p.add_argument("sweep_file", type=Path, help="the sweep (YAML)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default results/sweeps/<file stem>)")
     p.add_argument("--address", default=None, help="an existing Ray cluster (default: start a local Ray)")
-    p.add_argument("--cpus-per-trial", type=float, default=1.0, help="CPUs Ray reserves per trial (default 1)")
+    p.add_argument("--cpus-per-trial", type=float, default=None,
+                   help="CPUs Ray reserves per trial (default: 1 on a cluster; on a local Ray, cores / trials when "
+                        f"trials outnumber cores, at least {MIN_CPUS_PER_TRIAL}, else 1)")
     p.add_argument("--max-concurrent", type=int, default=None, help="most trials at once (default: as CPUs allow)")
     p.add_argument("--verbose", type=int, default=1, choices=(0, 1, 2), help="Ray Tune's verbosity (default 1)")
     args = p.parse_args(argv)
-    if not args.cpus_per_trial > 0:
+    if args.cpus_per_trial is not None and not args.cpus_per_trial > 0:
         p.error(f"--cpus-per-trial must be > 0, got {args.cpus_per_trial}")
     if args.max_concurrent is not None and args.max_concurrent < 1:
         p.error(f"--max-concurrent must be >= 1, got {args.max_concurrent}")
     return args
+
+
+def cpus_per_trial(n_trials: int, address: str | None, cpu_count: int | None = None) -> float:
+    """The automatic ``--cpus-per-trial``: 1 on a cluster (its size is not known here); on a local Ray, the cores
+    shared among all trials at once when they outnumber the cores (at least MIN_CPUS_PER_TRIAL), else 1."""
+    import os
+
+    cores = cpu_count or os.cpu_count() or 1
+    if address or n_trials <= cores:
+        return 1.0
+    # rounded down to Ray's resource precision (1e-4), so that n_trials x the share never exceeds the cores
+    return max(math.floor(cores / n_trials * 1e4) / 1e4, MIN_CPUS_PER_TRIAL)
 
 
 def checked_options(trial_list: list[dict]) -> dict:
@@ -82,9 +101,10 @@ def _main(argv: list[str] | None) -> int:
     options = checked_options(trial_list)
     out.mkdir(parents=True, exist_ok=True)
     _plan(out, trial_list)
+    cpus = args.cpus_per_trial or cpus_per_trial(len(trial_list), args.address)
     start = time.perf_counter()
     try:
-        entries = run_sweep(trial_list, options, out, address=args.address, cpus_per_trial=args.cpus_per_trial,
+        entries = run_sweep(trial_list, options, out, address=args.address, cpus_per_trial=cpus,
                             max_concurrent=args.max_concurrent, verbose=args.verbose)
     except RuntimeError as exc:  # Ray missing, or no cluster at --address
         raise UsageError(str(exc)) from None

@@ -87,3 +87,28 @@ def test_two_trial_sweep_on_local_ray_resumes_and_reports_the_failure(tmp_path):
                              text=True, timeout=120)
     assert summary.returncode == 0 and "| ppo_track_learning_rate0.0003 | 1 |" in summary.stdout
     assert (out / "sweep.md").exists()
+
+
+@pytest.mark.parametrize("n_trials, address, cores, expected", [
+    (5, None, 2, 0.4),  # all five at once on two cores
+    (3, None, 2, 0.6666),  # rounded down: 3 x the share fits in the 2 cores Ray counts
+    (2, None, 2, 1.0),  # no more trials than cores: one core each
+    (40, None, 2, 0.25),  # at most four trials share a core
+    (5, "ray://head:10001", 2, 1.0),  # a cluster's size is unknown here: one CPU each
+])
+def test_automatic_cpus_per_trial_packs_a_local_sweep(n_trials, address, cores, expected):
+    from sweep import MIN_CPUS_PER_TRIAL, cpus_per_trial
+
+    share = cpus_per_trial(n_trials, address, cpu_count=cores)
+    assert share == pytest.approx(expected, abs=1e-12)
+    if address is None and n_trials * MIN_CPUS_PER_TRIAL <= cores:  # every trial of a local sweep starts at once
+        assert n_trials * share <= cores
+
+
+def test_sweep_timing_ratio_is_sweep_over_slowest_single_run_times_trials_per_core():
+    from agents.sweep_timing import report
+
+    text = report(Path("s.yaml"), {"a": 40.0, "b": 50.0, "c": 45.0, "d": 42.0, "e": 41.0}, 150.0, 2, (0.5, 1.0))
+    assert "50.0 s; x 5 trials / 2 cores used = 125.0 s" in text
+    assert "**1.20x** (target <= 1.2x: met)" in text
+    assert "missed" in report(Path("s.yaml"), {"a": 10.0, "b": 10.0}, 12.5, 4, (0.0, 0.0))  # 2 used of 4: 12.5/10
