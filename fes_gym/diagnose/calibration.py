@@ -57,18 +57,19 @@ def _kind(r: dict) -> str:
     return "no effect" if truth == ["none"] else "single" if len(truth) == 1 else "pair"
 
 
-def _first_ok(g: dict, tb: float, th: float) -> bool:
-    return g["bic_gain"] > tb and g["heldout_gain"] > th and g["heldout_ratio"] <= 1.0 - core.HELDOUT_FALL
+def _first_ok(g: dict, t1: tuple[float, float]) -> bool:
+    return core.first_supported(g["bic_gain"], g["heldout_gain"], g["heldout_ratio"], *t1)
 
 
 def decide(sel: dict, t1: tuple[float, float], t2: tuple[float, float],
            removed_pct: float = core.PAIR_MIN_REMOVED_PCT) -> set[str]:
     """The effects a run's recorded evidence names under first-step thresholds ``t1`` (BIC, held-out gains), pair
-    thresholds ``t2`` and a pair's least removed share ``removed_pct``."""
-    first = next((e for e, g in sel["singles"].items() if _first_ok(g, *t1)), "")
+    thresholds ``t2`` and a pair's least removed share ``removed_pct``: core's rules, on the JSON's numbers."""
+    first = next((e for e, g in sel["singles"].items() if _first_ok(g, t1)), "")
     ok = [(g["score_gain_over_first"], k) for k, g in sel["pairs"].items()
-          if g["bic_gain"] > t2[0] and g["heldout_gain"] > t2[1] and _first_ok(g["vs_none"], *t1)
-          and g["score_gain_over_first"] > 0 and g["removed_pct"] >= removed_pct]
+          if _first_ok(g["vs_none"], t1)
+          and core.pair_supported(g["bic_gain"], g["heldout_gain"], g["score_gain_over_first"], g["removed_pct"],
+                                  *t2, removed_pct)]
     return set(max(ok)[1].split("+")) if ok else {first} - {""}
 
 
@@ -119,7 +120,7 @@ def _evidence_of(rows: list[dict]) -> dict[str, list[dict]]:
             elif kind == "no effect":
                 out["wrong first"].append(g)
         for k, g in sel["pairs"].items():
-            if g["score_gain_over_first"] <= 0 or not _first_ok(g["vs_none"], 0.0, 0.0):
+            if g["score_gain_over_first"] <= 0 or not _first_ok(g["vs_none"], (0.0, 0.0)):
                 continue  # never a contender
             if kind in ("pair", "small second") and set(k.split("+")) == truth:
                 out["right pair"].append(g)

@@ -78,12 +78,24 @@ def _shares_pct(ssr: dict[tuple[str, ...], float], chosen: tuple[str, ...], mism
     }
 
 
+def first_supported(bic: float, heldout: float, heldout_ratio: float, bic_needed: float = FIRST_BIC_GAIN,
+                    heldout_needed: float = FIRST_HELDOUT_GAIN) -> bool:
+    """Whether a model's gains over ``none`` name it: BIC and held-out chi^2 gains above the thresholds, and its
+    held-out NRMSD ``heldout_ratio`` x the nominal's at most 1 - HELDOUT_FALL (the calibration varies them)."""
+    return bic > bic_needed and heldout > heldout_needed and heldout_ratio <= 1.0 - HELDOUT_FALL
+
+
+def pair_supported(bic: float, heldout: float, over_first: float, removed_pct: float,
+                   bic_needed: float = PAIR_BIC_GAIN, heldout_needed: float = PAIR_HELDOUT_GAIN,
+                   removed_needed_pct: float = PAIR_MIN_REMOVED_PCT) -> bool:
+    """Whether a pair's gains over each of its singles name it (its gain over ``none`` passing
+    ``first_supported`` too): BIC and held-out chi^2 gains above the thresholds, a better score than the first
+    effect's (``over_first`` > 0) and at least ``removed_needed_pct`` of what the first leaves removed."""
+    return bic > bic_needed and heldout > heldout_needed and over_first > 0 and removed_pct >= removed_needed_pct
+
+
 def _first_supported(g: Gain) -> bool:
-    return g.bic > FIRST_BIC_GAIN and g.heldout > FIRST_HELDOUT_GAIN and g.heldout_ratio <= 1.0 - HELDOUT_FALL
-
-
-def _pair_supported(g: Gain) -> bool:
-    return g.bic > PAIR_BIC_GAIN and g.heldout > PAIR_HELDOUT_GAIN
+    return first_supported(g.bic, g.heldout, g.heldout_ratio)
 
 
 def _shortfall(g: Gain, bic_needed: float, heldout_needed: float, fall: bool) -> str:
@@ -101,7 +113,7 @@ def _pair_shortfall(sel: Selection, pair: tuple[str, str]) -> str:
     """Why a pair that scores better than the first is not evidence enough, in words."""
     if not _first_supported(sel.pairs_vs_none[pair]):
         return _shortfall(sel.pairs_vs_none[pair], FIRST_BIC_GAIN, FIRST_HELDOUT_GAIN, True)
-    if not _pair_supported(sel.pairs[pair]):
+    if not (sel.pairs[pair].bic > PAIR_BIC_GAIN and sel.pairs[pair].heldout > PAIR_HELDOUT_GAIN):
         return _shortfall(sel.pairs[pair], PAIR_BIC_GAIN, PAIR_HELDOUT_GAIN, False) + " over one of its singles"
     return (f"it removes only {sel.pairs_removed_pct[pair]:.0f} % of what {sel.first or 'the nominal model'} leaves "
             f"above the noise (needs {PAIR_MIN_REMOVED_PCT:g} %)")
@@ -154,8 +166,9 @@ def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str],
         sel.pairs_vs_none = _singles_gains(prob, fits, pairs, nominal_heldout_ssr)
         sel.pairs_over_first = {k: fits[chosen].score - fits[k].score for k in pairs}
         sel.pairs_removed_pct = {k: 100.0 * (fits[chosen].ssr_deg2 - fits[k].ssr_deg2) / left for k in pairs}
-        supported = [k for k in pairs if _pair_supported(sel.pairs[k]) and _first_supported(sel.pairs_vs_none[k])
-                     and sel.pairs_over_first[k] > 0 and sel.pairs_removed_pct[k] >= PAIR_MIN_REMOVED_PCT]
+        supported = [k for k in pairs if _first_supported(sel.pairs_vs_none[k])
+                     and pair_supported(sel.pairs[k].bic, sel.pairs[k].heldout, sel.pairs_over_first[k],
+                                        sel.pairs_removed_pct[k])]
         chosen = min(supported, key=lambda k: fits[k].score) if supported else chosen
     chi2 = {k: f.ssr_deg2 / prob.var_white for k, f in fits.items()}
     for alike, (first_named, _) in ALIKE.items():
