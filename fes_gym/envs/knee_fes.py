@@ -14,7 +14,7 @@ from fes_gym import ENV_ID, criteria
 from fes_gym.envs import references as refs
 from fes_gym.envs.render import LegRenderer
 from fes_gym.model import FatigueParams, LegParams
-from fes_gym.model.layout import EPSC_H, EPSC_Q, FC_H, FC_Q, KC_H, KC_Q, MU_H, MU_Q, OMEGA, THETA
+from fes_gym.model.layout import FC_H, FC_Q, MU_H, MU_Q, OMEGA, THETA
 from fes_gym.simulator import Stepper
 from fes_gym.subjects import SUBJECTS, load_subject
 
@@ -202,7 +202,10 @@ class KneeFESEnv(gym.Env):
         self.n_steps = round(refs.task_duration_s(task) / self.control_dt)
         self._preview_steps = np.array([max(1, round(s / self.control_dt)) for s in PREVIEW_S])
         self._t_grid_s = np.arange(self.n_steps + 1 + self._preview_steps[-1]) * self.control_dt
-        self._obs = np.zeros(n_obs, np.float32)
+        self._obs = np.zeros((1, n_obs), np.float32)  # row 0 of vector_rows' functions, as are these:
+        self._k_row = np.zeros(1, np.int64)
+        self._info_col = np.zeros((len(vector_rows.INFO_KEYS), 1))
+        self._weights = np.array([self.w_err, self.w_q, self.w_h, self.w_co])
         self._lowest_cache: dict[tuple, float] = {}
         self._reference_cache: dict[tuple, np.ndarray] = {}  # (rest deg, amplitude deg): a task's fixed reference
         self._renderer: LegRenderer | None = None
@@ -215,10 +218,6 @@ class KneeFESEnv(gym.Env):
         self.leg = leg
         self.pw_max_us = leg.pw_max_us
         self._stepper: Stepper | None = None  # built at reset: the vector env draws legs it never steps here
-        self._fcm_q = leg.quadriceps.fcm_n
-        self._fcm_h = leg.hamstrings.fcm_n
-        self._kcm_q = leg.quadriceps.kcm_n_per_m
-        self._kcm_h = leg.hamstrings.kcm_n_per_m
         self._r1_m = leg.quadriceps.moment_arm_m
         self._r2_m = leg.hamstrings.moment_arm_m
 
@@ -266,7 +265,7 @@ class KneeFESEnv(gym.Env):
         self._k = 0
         self._n_clipped = 0
         self._return = 0.0
-        self._prev_action = np.full(self.n_act, -1.0)  # PW = 0: nothing stimulated before the start
+        self._prev_action = np.full((1, self.n_act), -1.0)  # PW = 0: nothing stimulated before the start
         self._terminated = False
         for v in self._traj.values():
             v[:] = 0.0
@@ -291,37 +290,19 @@ class KneeFESEnv(gym.Env):
         pw_q = (a[0] + 1.0) * half_pw
         pw_h = (a[1] + 1.0) * half_pw if self.n_act == 2 else 0.0
         state = self._stepper.step(pw_q, pw_h)
-        self._prev_action = a
+        self._prev_action[0] = a
         self._k += 1
         k = self._k
-        x = state.x
-        theta_deg = math.degrees(x[THETA])
-        ref = float(self._ref[k])
-        err = theta_deg - ref
-        alpha_q, alpha_h = state.alpha[0], state.alpha[1]
-        tq, th = x[FC_Q] * self._r1_m, x[FC_H] * self._r2_m
-        r_co = criteria.r_co_now(tq, th)
-        dt = self.control_dt
-        cost_err = 0.0 if self.task == "reach" else dt * self.w_err * err * err
-        cost_q = dt * self.w_q * alpha_q * alpha_q
-        cost_h = dt * self.w_h * alpha_h * alpha_h
-        cost_co = dt * self.w_co * r_co
-        terminated = not (SAFE_RANGE_DEG[0] <= theta_deg <= SAFE_RANGE_DEG[1])
-        truncated = k >= self.n_steps and not terminated
-        if self.task == "reach" and (terminated or truncated):
-            v = REACH_VELOCITY_S * math.degrees(x[OMEGA])
-            cost_err = self.w_err * ((theta_deg - refs.REACH_TARGET_DEG) ** 2 + v * v)
-        penalty = 0.0
-        if terminated:
-            penalty = TERMINATION_PENALTY + (self.n_steps - k) * dt * self.w_err * TERMINATION_ERROR_DEG**2
-            self._terminated = True
-        reward = -(cost_err + cost_q + cost_h + cost_co + penalty)
+        self._k_row[0] = k
+        # Eq. 11 / 18's step cost and the ends: the vector env's compiled row function, on this env as row 0
+        reward, terminated, truncated = vector_rows.reward_row(
+            self._info_col, 0, state.x[None], state.alpha[None], self._stepper.p[None], self._ref[None], self._k_row,
+            self.control_dt, self._weights, self.n_steps, self.task == "reach")
+        self._terminated = terminated
         self._return += reward
         self._record(k, pw_q, pw_h, reward)
-        info = {"t_s": k * dt, "theta_deg": theta_deg, "ref_deg": ref, "error_deg": err,
-                "pw_q_us": pw_q, "pw_h_us": pw_h, "alpha_q": alpha_q, "alpha_h": alpha_h, "r_co": r_co,
-                "cost_err": cost_err, "cost_q": cost_q, "cost_h": cost_h, "cost_co": cost_co,
-                "penalty": penalty, "clipped": clipped, "n_clipped": self._n_clipped}
+        info = dict(zip(vector_rows.INFO_KEYS, self._info_col[:, 0].tolist()))
+        info.update(pw_q_us=pw_q, pw_h_us=pw_h, clipped=clipped, n_clipped=self._n_clipped)
         if terminated or truncated:
             info["metrics"] = self.episode_metrics()
         return self._observation(), float(reward), terminated, truncated, info
@@ -355,27 +336,14 @@ class KneeFESEnv(gym.Env):
 
     def _observation(self) -> np.ndarray:
         x = self._stepper.state.x
-        k = self._k
-        theta = math.degrees(x[THETA])
+        theta_deg = math.degrees(x[THETA])
         if self.obs_noise_deg > 0.0:
-            theta += self.obs_noise_deg * float(self.np_random.standard_normal())
-        ref = self._ref
-        o = self._obs
-        o[OBS_THETA] = theta / ANGLE_SCALE_DEG
-        o[OBS_DTHETA] = math.degrees(x[OMEGA]) / VELOCITY_SCALE_DEG_S
-        o[OBS_REFERENCE] = ref[k] / ANGLE_SCALE_DEG
-        o[OBS_PREVIEW] = (ref[k + self._preview_steps] - ref[k]) / ERROR_SCALE_DEG
-        o[OBS_ERROR] = (ref[k] - theta) / ERROR_SCALE_DEG
-        j = OBS_PREVIOUS_ACTION + self.n_act
-        o[OBS_PREVIOUS_ACTION:j] = self._prev_action
-        o[j] = k / self.n_steps
-        if self.observe == "full":
-            a = self._stepper.state.alpha
-            o[j + 1:j + 1 + N_HIDDEN] = (a[0], a[1], x[FC_Q] / self._fcm_q, x[FC_H] / self._fcm_h,
-                                         x[KC_Q] / self._kcm_q, x[KC_H] / self._kcm_h, x[EPSC_Q], x[EPSC_H],
-                                         x[MU_Q], x[MU_H])
-        np.clip(o, -OBS_BOUND, OBS_BOUND, out=o)
-        return o.copy()
+            theta_deg += self.obs_noise_deg * float(self.np_random.standard_normal())
+        self._k_row[0] = self._k
+        vector_rows.observe_row(self._obs, 0, x[None], self._stepper.state.alpha[None], self._stepper.p[None],
+                                self._ref[None], self._k_row, self._prev_action, theta_deg, self._preview_steps,
+                                self.n_steps, self.observe == "full")
+        return self._obs[0].copy()
 
     def reference_deg(self, t_s) -> np.ndarray:
         """The episode's reference angle (deg) at times ``t_s`` (s from the episode start): linear
@@ -485,3 +453,7 @@ def _randomize_options(randomize, leg: LegParams) -> tuple[list[LegParams], floa
     if isinstance(randomize, bool) and leg.name not in SUBJECTS:
         legs.append(leg)
     return legs, margin, around
+
+
+# last: it reads this module's constants (the observation slots and scales, the ends' penalties)
+from fes_gym.envs import vector_rows  # noqa: E402

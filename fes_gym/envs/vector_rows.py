@@ -1,6 +1,7 @@
-"""The vector environment's step outputs, row by row in one compiled call: ``KneeFESEnv.step``'s reward terms,
-ends, recorded instant and observation, with the same arithmetic in the same order (so each row's rewards and
-observations are the single env's to the last bit; ``tests/test_vector_env.py``)."""
+"""The environment's step outputs in compiled form, row by row: the reward terms (Eq. 11 / 18), the ends and the
+observation of ``KneeFESEnv``'s docstring. The vector env computes all its rows in one call (``finish_steps``);
+the single env is row 0 of the same functions (``reward_row``, ``observe_row``), so each row's rewards and
+observations are the single env's to the last bit (``tests/test_vector_env.py``)."""
 
 from __future__ import annotations
 
@@ -68,7 +69,7 @@ def observe_rows(rows, obs, x, alpha, p, ref, k, prev_action, noise_deg, preview
 
 
 @njit(cache=True)
-def _reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
+def reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
     """``KneeFESEnv.step``'s reward terms of row b into info[:, b]; returns (reward, terminated, at the task's end)."""
     w_err, w_q, w_h, w_co = weights[0], weights[1], weights[2], weights[3]
     kb = k[b]
@@ -106,7 +107,7 @@ def finish_steps(rows, x, alpha, p, ref, k, prev_action, pw_q, pw_h, noise_deg, 
     observation. ``weights``: (w_err, w_q, w_h, w_co); ``max_steps``: the registered step limit;
     ``reach``/``full``: the task and the observation mode."""
     for b in rows:
-        r, term, at_end = _reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach)
+        r, term, at_end = reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach)
         reward[b] = r
         terminated[b] = term
         truncated[b] = at_end or (not term and k[b] >= max_steps)
