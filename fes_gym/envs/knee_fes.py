@@ -202,15 +202,12 @@ class KneeFESEnv(gym.Env):
         self.n_steps = round(refs.task_duration_s(task) / self.control_dt)
         self._preview_steps = np.array([max(1, round(s / self.control_dt)) for s in PREVIEW_S])
         self._t_grid_s = np.arange(self.n_steps + 1 + self._preview_steps[-1]) * self.control_dt
-        self._obs = np.zeros((1, n_obs), np.float32)  # row 0 of vector_rows' functions, as are these:
-        self._k_row = np.zeros(1, np.int64)
-        self._info_col = np.zeros((len(vector_rows.INFO_KEYS), 1))
-        self._weights = np.array([self.w_err, self.w_q, self.w_h, self.w_co])
         self._lowest_cache: dict[tuple, float] = {}
         self._reference_cache: dict[tuple, np.ndarray] = {}  # (rest deg, amplitude deg): a task's fixed reference
         self._renderer: LegRenderer | None = None
         self._use_leg(self.leg)
         self._alloc_trajectory()
+        self._alloc_row(n_obs)
         self._k = 0
 
     # -- setup -------------------------------------------------------------------------------------
@@ -226,6 +223,13 @@ class KneeFESEnv(gym.Env):
         if key not in self._lowest_cache:
             self._lowest_cache[key] = refs.most_extended_deg(self.leg, self.control_dt)
         return self._lowest_cache[key]
+
+    def _alloc_row(self, n_obs: int) -> None:
+        """This env as row 0 of vector_rows' compiled functions: its observation, step, info and weights."""
+        self._obs = np.zeros((1, n_obs), np.float32)
+        self._k_row = np.zeros(1, np.int64)
+        self._info_col = np.zeros((len(vector_rows.INFO_KEYS), 1))
+        self._weights = np.array([self.w_err, self.w_q, self.w_h, self.w_co])
 
     def _alloc_trajectory(self) -> None:
         n = self.n_steps + 1
