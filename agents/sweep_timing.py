@@ -75,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         args = p.parse_args(args_list)
         work = args.work or Path(tempfile.mkdtemp(prefix="sweep_timing_"))
         trial_list = trials(read_sweep(args.sweep_file), work / "alone")
+        (work / "alone" / "models").mkdir(parents=True, exist_ok=True)  # train.py writes into an existing folder
         cores = os.cpu_count() or 1
         load_before = os.getloadavg()[0]
         singles = single_runs(trial_list, cores)
