@@ -11,7 +11,7 @@ A sweep file (YAML)::
       timesteps: 100000
       fatigue: true
 
-Each trial is one train.py run (``agents.training.train``) writing ``<out>/models/<name>.zip``, ``.json`` and
+Each trial is one ``python train.py ...`` process (started by the trial's Ray worker) writing ``<out>/models/<name>.zip``, ``.json`` and
 ``_progress.csv`` as train.py writes them (TensorBoard logs under ``<out>/tb``); ``<out>/trials.json`` lists
 every trial with its status (done, or failed with the error). Ray is imported only inside the functions that
 run the sweep (the optional extra ``pip install .[cluster]``).
@@ -102,18 +102,26 @@ def trials(spec: dict, out: Path) -> list[dict]:
 
 def run_trial(config: dict, options: dict) -> None:
     """A Ray Tune function trainable: train.py's training of the trial ``config["trial"]`` (its parsed options in
-    ``options``, by name); reports the run's summary."""
-    from agents.training import reserve_outputs, train
-    from fes_gym.cli import Outputs
+    ``options``, by name), as its own ``python train.py ...`` process; reports the run's summary. In a process
+    of its own the training runs as fast as train.py alone: inside the Ray worker, beside Ray's threads, it took
+    ~20 % more CPU (results/sweeps/ppo_int_5seeds_timing.md)."""
+    import subprocess
+    import sys
 
     trial = config["trial"]
     trial_options: Namespace = options[trial["name"]]
+    stem = Path(trial_options.out_dir) / trial["name"]
     command = "python train.py " + " ".join(trial["argv"])
-    cfg = _finished_run(Path(trial_options.out_dir) / trial["name"], command)
-    if cfg is None:
-        with Outputs() as outputs:  # the model, config and progress appear together when the trial completed
-            cfg = train(trial_options, command, reserve_outputs(outputs, Path(trial_options.out_dir), trial["name"]))
-    best = _best_eval_return(Path(trial_options.out_dir) / f"{trial['name']}_progress.csv")
+    cfg = _finished_run(stem, command)
+    if cfg is None:  # train.py writes the model, config and progress together when the trial completed
+        root = Path(__file__).resolve().parents[1]  # this checkout, or the cluster worker's copy of it
+        proc = subprocess.run([sys.executable, str(root / "train.py"), *trial["argv"]], cwd=root,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        cfg = _finished_run(stem, command)
+        if proc.returncode != 0 or cfg is None:
+            last = (proc.stderr.strip().splitlines() or [f"exit code {proc.returncode}"])[-1]
+            raise RuntimeError(last.removeprefix("train.py: error: "))
+    best = _best_eval_return(stem.parent / f"{trial['name']}_progress.csv")
     _report({"timesteps_done": cfg["timesteps_done"], "wall_time_s": cfg["wall_time_s"],
              "best_eval_return": best, "saved": cfg["saved"]})
 
@@ -121,8 +129,8 @@ def run_trial(config: dict, options: dict) -> None:
 def _finished_run(stem: Path, command: str) -> dict | None:
     """The config of a run of ``command`` already saved at ``stem`` (a sweep killed after the trial had saved its
     model but before Ray recorded it), else None."""
-    config_path = stem.with_suffix(".json")
-    if not (config_path.exists() and stem.with_suffix(".zip").exists()):
+    config_path = stem.parent / f"{stem.name}.json"  # not with_suffix: a name may hold a dot (rate0.0003)
+    if not (config_path.exists() and (stem.parent / f"{stem.name}.zip").exists()):
         return None
     try:  # train() writes the config last: a complete one means the run finished
         cfg = json.loads(config_path.read_text(encoding="utf-8"))
