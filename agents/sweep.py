@@ -11,10 +11,10 @@ A sweep file (YAML)::
       timesteps: 100000
       fatigue: true
 
-Each trial is one ``python train.py ...`` process (started by the trial's Ray worker) writing ``<out>/models/<name>.zip``, ``.json`` and
-``_progress.csv`` as train.py writes them (TensorBoard logs under ``<out>/tb``); ``<out>/trials.json`` lists
-every trial with its status (done, or failed with the error). Ray is imported only inside the functions that
-run the sweep (the optional extra ``pip install .[cluster]``).
+Each trial is one ``python train.py ...`` process (started by the trial's Ray worker) writing
+``<out>/models/<name>.zip``, ``.json`` and ``_progress.csv`` as train.py writes them (TensorBoard logs under
+``<out>/tb``); ``<out>/trials.json`` lists every trial with its status (done, or failed with the error). Ray is
+imported only inside the functions that run the sweep (the optional extra ``pip install .[cluster]``).
 """
 
 from __future__ import annotations
