@@ -116,7 +116,8 @@ def run_trial(config: dict, options: dict) -> None:
     if cfg is None:  # train.py writes the model, config and progress together when the trial completed
         root = Path(__file__).resolve().parents[1]  # this checkout, or the cluster worker's copy of it
         proc = subprocess.run([sys.executable, str(root / "train.py"), *trial["argv"]], cwd=root,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                              preexec_fn=die_with_parent())
         cfg = _finished_run(stem, command)
         if proc.returncode != 0 or cfg is None:
             last = (proc.stderr.strip().splitlines() or [f"exit code {proc.returncode}"])[-1]
@@ -124,6 +125,22 @@ def run_trial(config: dict, options: dict) -> None:
     best = _best_eval_return(stem.parent / f"{trial['name']}_progress.csv")
     _report({"timesteps_done": cfg["timesteps_done"], "wall_time_s": cfg["wall_time_s"],
              "best_eval_return": best, "saved": cfg["saved"]})
+
+
+def die_with_parent() -> Callable[[], None] | None:
+    """A ``preexec_fn`` for a trial's process, or None off Linux: it has the kernel send the process SIGTERM when
+    the thread that started it dies, so that a trial's train.py stops with a Ray worker that is killed (SIGKILL
+    leaves the worker no chance to stop it); elsewhere the child runs to its end and saves a complete model. The C
+    function is looked up here, in the parent: the forked child only calls it (no import between fork and exec)."""
+    import ctypes
+    import functools
+    import signal
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return None
+    pr_set_pdeathsig = 1  # <linux/prctl.h>
+    return functools.partial(ctypes.CDLL(None, use_errno=True).prctl, pr_set_pdeathsig, signal.SIGTERM)
 
 
 def _finished_run(stem: Path, command: str) -> dict | None:

@@ -112,3 +112,30 @@ def test_sweep_timing_ratio_is_sweep_over_slowest_single_run_times_trials_per_co
     assert "50.0 s; x 5 trials / 2 cores used = 125.0 s" in text
     assert "**1.20x** (target <= 1.2x: met)" in text
     assert "missed" in report(Path("s.yaml"), {"a": 10.0, "b": 10.0}, 12.5, 4, (0.0, 0.0))  # 2 used of 4: 12.5/10
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the parent-death signal is Linux's prctl")
+def test_a_trial_process_dies_with_the_killed_worker_that_started_it():
+    import os
+    import signal
+    import time
+
+    worker = ("import subprocess, sys, time; from agents.sweep import die_with_parent; "
+              "child = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)'], "
+              "preexec_fn=die_with_parent()); print(child.pid, flush=True); time.sleep(60)")
+    parent = subprocess.Popen([sys.executable, "-c", worker], cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    child_pid = int(parent.stdout.readline())
+    parent.send_signal(signal.SIGKILL)  # as Ray kills a worker: no chance to clean up
+    parent.wait(timeout=10)
+    status = Path(f"/proc/{child_pid}/status")
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:  # gone, or a zombie that no init process has reaped yet
+            if "State:\tZ" in status.read_text():
+                break
+        except FileNotFoundError:
+            break
+        time.sleep(0.05)
+    else:
+        os.kill(child_pid, signal.SIGKILL)
+        pytest.fail("the trial's process outlived its killed worker")
