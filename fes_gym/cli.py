@@ -6,10 +6,13 @@ moved into place only when the whole command succeeded (never a partial output, 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
+import signal
 import sys
 import tempfile
+import threading
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
@@ -254,7 +257,8 @@ def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None 
     args = list(sys.argv[1:] if argv is None else argv)
     label = f"{prog}: error" if prog else "error"
     try:
-        return main(argv)
+        with _terminate_as_exception():
+            return main(argv)
     except (UsageError, ValueError, OSError) as exc:
         if "--debug" in args:
             raise
@@ -268,12 +272,38 @@ def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None 
     except KeyboardInterrupt:
         print(f"{label}: interrupted; nothing written", file=sys.stderr)
         return 130
+    except Terminated:
+        print(f"{label}: terminated (SIGTERM); nothing written", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except Exception as exc:  # noqa: BLE001 - the promise is one line, never a traceback
         if "--debug" in args:
             raise
         print(f"{label}: internal error: {type(exc).__name__}: {_one_line(exc)} (run again with --debug for the "
               "traceback)", file=sys.stderr)
         return 1
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived (``kill``, a sweep's Ray worker gone): raised where the command is, so that its outputs are
+    discarded as on Ctrl-C rather than left as temporary files. A BaseException: no ``except Exception`` stops it."""
+
+
+@contextlib.contextmanager
+def _terminate_as_exception():
+    """SIGTERM raises Terminated while the block runs (in the main thread: elsewhere Python cannot take signals)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        signal.signal(signal.SIGTERM, previous)  # a second SIGTERM is not held up by the clean-up
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _one_line(exc: BaseException) -> str:

@@ -276,6 +276,29 @@ def test_outputs_are_all_or_nothing_and_keep_an_existing_result(tmp_path):
     assert not (tmp_path / "c.txt").exists()
 
 
+def test_a_terminated_command_leaves_no_temporary_file(tmp_path):
+    """SIGTERM (``kill``, or a sweep trial whose Ray worker died) discards the outputs as Ctrl-C does: one line,
+    exit 143, and not even the hidden temporary file of an output being written."""
+    import signal
+    import subprocess
+    import sys
+
+    script = ("import sys, time; from fes_gym.cli import Outputs, run\n"
+              "def main(argv):\n"
+              "    with Outputs() as outputs:\n"
+              "        outputs.file(sys.argv[1]).write_text('half')\n"
+              "        print('writing', flush=True); time.sleep(60)\n"
+              "    return 0\n"
+              "sys.exit(run(main, [], prog='cmd'))\n")
+    proc = subprocess.Popen([sys.executable, "-c", script, str(tmp_path / "out.csv")], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert proc.stdout.readline() == "writing\n"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 143 and err == "cmd: error: terminated (SIGTERM); nothing written\n"
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_diagnose_names_a_sampling_it_cannot_use(tmp_path):
     t = np.arange(31) / 3
     write_protocol(tmp_path / "r.csv", t, np.where(t > 1, 300.0, 0.0), knee_angle_deg=np.full(t.size, 90.0))
