@@ -132,16 +132,19 @@ def hyperparameter_block(options: Namespace) -> dict:
     from agents.hyperparams import load_block
 
     block = load_block(options.algo)
-    if options.target_entropy is not None:
-        block["target_entropy"] = options.target_entropy
-    if options.ent_coef is not None:
-        block["ent_coef"] = options.ent_coef
     if options.env_wrapper is not None:
         block.pop("env_wrapper", None)
         if options.env_wrapper != "none":
             block["env_wrapper"] = options.env_wrapper
-    block.update(options.overrides)
+    block.update(explicit_hyperparameters(options))
     return block
+
+
+def explicit_hyperparameters(options: Namespace) -> dict:
+    """The hyperparameters the command itself sets (--hyperparams, --target-entropy, --ent-coef): what a
+    continued model (--init-from) takes over from its saved ones."""
+    named = {"target_entropy": options.target_entropy, "ent_coef": options.ent_coef}
+    return {**{k: v for k, v in named.items() if v is not None}, **options.overrides}
 
 
 def native_vec_env(env_kwargs: dict, n_envs: int, seed: int, action_map=None):
@@ -194,11 +197,16 @@ def make_model(options: Namespace, block: dict, env) -> tuple[object, dict]:
     if options.init_from:
         config_path = Path(options.init_from).with_suffix(".json")
         previous = json.loads(config_path.read_text(encoding="utf-8")) if config_path.exists() else {}
-        try:
-            return algo_cls.load(options.init_from, env=env, device="cpu", seed=options.seed), previous
+        changed = algo_kwargs(explicit_hyperparameters(options))
+        if "policy_kwargs" in changed:
+            raise HyperparameterError(f"--init-from {options.init_from}: --hyperparams policy_kwargs cannot change "
+                                      "the networks of a model that training continues")
+        try:  # the command's own hyperparameters replace the saved model's (SB3 sets them before its setup)
+            return algo_cls.load(options.init_from, env=env, device="cpu", seed=options.seed, **changed), previous
         except Exception as exc:  # noqa: BLE001 - SB3 raises anything from a zip that is not its model
             raise HyperparameterError(f"--init-from {options.init_from}: not a {options.algo} model for this env "
-                                      f"({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") from None
+                                      f"with these hyperparameters ({type(exc).__name__}: "
+                                      f"{' '.join(str(exc).split())[:200]})") from None
     try:
         return algo_cls(block["policy"], env, seed=options.seed, verbose=0, device="cpu", **algo_kwargs(block)), {}
     except (TypeError, ValueError, AssertionError) as exc:  # e.g. a --hyperparams value of the wrong type

@@ -542,3 +542,23 @@ def test_training_setting_is_read_from_the_config():
                                      "training reward w_co 1, wrapper agents.wrappers.RectifiedPW")
     plain = training_setting({"env_kwargs": {"task": "track", "subject": "S6L", "fcm": "updated"}})
     assert plain == "track, S6L, Fcm updated, fatigue off, training reward w_co 0, wrapper none"
+
+
+def test_a_continued_model_takes_the_commands_hyperparameters(tmp_path):
+    """--init-from loads the weights, but the command's --hyperparams / --target-entropy apply (they did not:
+    SB3's load kept the saved ones, while the JSON recorded the command's)."""
+    from stable_baselines3 import SAC
+
+    import train
+
+    common = ["--algo", "sac", "--timesteps", "200", "--eval-freq", "1000", "--tb-dir", str(tmp_path / "tb"),
+              "--out-dir", str(tmp_path)]
+    assert train.main([*common, "--name", "first", "--hyperparams", "gamma:0.95", "learning_starts:50"]) == 0
+    assert train.main([*common, "--name", "second", "--init-from", str(tmp_path / "first.zip"),
+                       "--target-entropy", "-3", "--hyperparams", "gamma:0.9", "learning_rate:1e-4"]) == 0
+    model = SAC.load(tmp_path / "second.zip", device="cpu")
+    assert model.target_entropy == -3.0 and model.gamma == 0.9 and model.lr_schedule(1.0) == 1e-4
+    cfg = json.loads((tmp_path / "second.json").read_text(encoding="utf-8"))
+    assert cfg["hyperparameters"]["gamma"] == 0.9 and cfg["init_from"]["model"].endswith("first.zip")
+    assert train.main([*common, "--name", "third", "--init-from", str(tmp_path / "first.zip"),
+                       "--hyperparams", "policy_kwargs:dict(net_arch=[8])"]) == 2
