@@ -23,6 +23,7 @@ synthesises every grid point of a randomised training run not in the cache yet (
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import os
@@ -78,7 +79,9 @@ def code_version() -> str:
 
 def plan_path(planned_leg, task: str) -> Path:
     """The cache file of the plan for this (planned) leg and task."""
-    key = hashlib.sha256(f"{planned_leg!r}|{task}|{code_version()}".encode()).hexdigest()
+    # the leg's parameters, not the file it came from: a moved or second checkout reads the same plans
+    leg = dataclasses.replace(planned_leg, source="")
+    key = hashlib.sha256(f"{leg!r}|{task}|{code_version()}".encode()).hexdigest()
     return cache_dir() / f"{key}.npz"
 
 

@@ -87,3 +87,17 @@ def test_bench_times_resets_from_the_cache(counted_synthesis, capsys):
     planned = len(counted_synthesis)  # the warm-up reset's plan and those of the 4 draws
     assert 1 <= planned <= 5
     assert plans.bench_resets(4) > 0 and len(counted_synthesis) == planned  # the same draws: all from disk
+
+
+def test_a_leg_file_moved_elsewhere_reads_the_same_plan(tmp_path):
+    """The cache key is the leg's parameters, not its file's path (a second checkout or a moved one planned
+    every leg again); a leg file with other parameters is another plan."""
+    from fes_gym.subjects import SUBJECT_DIR
+
+    moved = tmp_path / "S6L.toml"
+    moved.write_text((SUBJECT_DIR / "S6L.toml").read_text(encoding="utf-8"), encoding="utf-8")
+    bundled, copy = load_subject("S6L"), load_subject(moved)
+    assert bundled.source != copy.source
+    assert plans.plan_path(bundled, "repetitive") == plans.plan_path(copy, "repetitive")
+    assert plans.plan_path(bundled.with_fcm(bundled.fcm_first_n * 1.03), "repetitive") != plans.plan_path(
+        bundled, "repetitive")
