@@ -45,10 +45,16 @@ def make_parser() -> ArgumentParser:
                    help="co-contraction weight of the training reward (default: env_kwargs of the hyperparameters)")
     p.add_argument("--target-entropy", type=finite_float(), default=None,
                    help="SAC: entropy target of the automatic entropy coefficient (default: the block's, else -dim(A))")
+    p.add_argument("--target-entropy-final", type=finite_float(), default=None,
+                   help="SAC: move the entropy target linearly from its start value to this one over the run "
+                        "(automatic entropy coefficient only)")
     p.add_argument("--ent-coef", type=finite_float(0.0, lo_open=True), default=None,
                    help="SAC: a fixed entropy coefficient instead of the block's (default 'auto')")
     p.add_argument("--env-wrapper", default=None,
                    help="module.Class of an action wrapper, or 'none' (default: the block's env_wrapper)")
+    p.add_argument("--residual-range-deg", type=finite_float(0.0, lo_open=True), default=None,
+                   help="residual agent: static correction (deg) of action b = 1 (default: agents.residual."
+                        "RESIDUAL_RANGE_DEG; only with --env-wrapper agents.residual.ResidualOnFeedforward)")
     p.add_argument("--hyperparams", nargs="+", default=[], metavar="KEY:VALUE",
                    help="override keys of the hyperparameter block, as rl-zoo3 does (e.g. gamma:0.95 "
                         "ent_coef:auto_0.005); values are read as YAML")
@@ -75,6 +81,7 @@ def make_parser() -> ArgumentParser:
 
 def check_args(p: ArgumentParser, args: argparse.Namespace) -> None:
     """Refuse bad values on one line (``p.error``: exit code 2), before any work."""
+    from agents.sb3 import RESIDUAL_WRAPPER
     from agents.training import wrapper_class
 
     if args.env_wrapper not in (None, "none"):
@@ -82,7 +89,11 @@ def check_args(p: ArgumentParser, args: argparse.Namespace) -> None:
             wrapper_class(args.env_wrapper)
         except (ImportError, AttributeError, ValueError) as exc:
             p.error(f"--env-wrapper: cannot use {args.env_wrapper!r} ({exc})")
-    for name in ("target_entropy", "ent_coef"):
+    if args.residual_range_deg is not None and args.env_wrapper != RESIDUAL_WRAPPER:
+        p.error(f"--residual-range-deg needs --env-wrapper {RESIDUAL_WRAPPER}")
+    if args.target_entropy_final is not None and args.ent_coef is not None:
+        p.error("--target-entropy-final needs the automatic entropy coefficient, not --ent-coef")
+    for name in ("target_entropy", "target_entropy_final", "ent_coef"):
         if getattr(args, name) is not None and args.algo != "sac":
             p.error(f"--{name.replace('_', '-')} is a SAC option")
     if args.init_from is not None and not args.init_from.is_file():

@@ -1,6 +1,6 @@
 """Residual learning on the oracle's feedforward: the agent corrects the synthesised open-loop pattern.
 
-    PW(t_k) = clip(PW_ff(t_k) + b * RESIDUAL_RANGE_DEG / s, 0, PW_max)
+    PW(t_k) = clip(PW_ff(t_k) + b * range_deg / s, 0, PW_max)
 
 ``PW_ff`` is the pattern the synthesis (the oracle) plans for the leg's nominal model without fatigue
 (the reduced system for ``repetitive``, strategy 1 for ``track``), and ``b`` in [-1, 1] is the agent's
@@ -8,7 +8,8 @@ action. At b = 0 the agent *is* the open-loop oracle, so it starts from a good c
 to learn the feedback that the oracle lacks (fatigue, model error): residual policy learning (Silver et
 al. 2018, arXiv:1812.06298; Johannink et al. 2019, ICRA). The correction is in degrees: ``s`` (deg/us)
 is the nominal model's mean angle change per us added to the feedforward, so b = 1 is about
-RESIDUAL_RANGE_DEG of static correction on every leg (one us moves S9L's knee four times as far as
+``range_deg`` of static correction on every leg (RESIDUAL_RANGE_DEG unless the model was trained with
+another: train.py's ``--residual-range-deg``, recorded in its JSON) (one us moves S9L's knee four times as far as
 S9R's: in us, no single feedback gain suits all five legs; in degrees, one PI gain does). The agent
 also sees the feedforward PW now and one step ahead, the tracking error and its running integral (what
 a PI controller would use to notice a slow loss of force), scaled so that the 0.1-1 deg errors it has
@@ -97,7 +98,10 @@ def plan(planned_leg, task: str) -> tuple[OracleReplay, np.ndarray]:
 class ResidualMap:
     """Observation and action maps of a residual agent for one env; ``reset(env)`` at each episode start."""
 
-    def __init__(self):
+    def __init__(self, range_deg: float = RESIDUAL_RANGE_DEG):
+        if not (math.isfinite(range_deg) and range_deg > 0.0):
+            raise ValueError(f"residual range must be a finite number of degrees > 0, got {range_deg!r}")
+        self.range_deg = float(range_deg)
         self.feedforward: OracleReplay | None = None
         self.range_us: np.ndarray | None = None
         self.feedback = ErrorIntegral()
@@ -112,7 +116,9 @@ class ResidualMap:
         key = (leg.name, str(leg.source), fcm_n, env.task)
         if key not in _PLANS:
             _PLANS[key] = plan(leg.with_fcm(fcm_n), env.task)
-        self.feedforward, self.range_us = _PLANS[key]
+        # the plan's range is RESIDUAL_RANGE_DEG's (its bounds RESIDUAL_RANGE_US too): scaled, not planned again
+        self.feedforward, planned_range_us = _PLANS[key]
+        self.range_us = planned_range_us * (self.range_deg / RESIDUAL_RANGE_DEG)
         self.pw_max_us = env.pw_max_us
         self.dt_s = env.control_dt
         self.n_act = env.action_space.shape[0]
@@ -138,11 +144,11 @@ class ResidualMap:
 class ResidualOnFeedforward(gym.Wrapper):
     """KneeFES-v0 with the agent acting as a correction of the oracle's feedforward (module docstring)."""
 
-    def __init__(self, env: gym.Env):
+    def __init__(self, env: gym.Env, range_deg: float = RESIDUAL_RANGE_DEG):
         super().__init__(env)
         base = env.observation_space
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (base.shape[0] + N_EXTRA_OBS,), np.float32)
-        self.map = ResidualMap()
+        self.map = ResidualMap(range_deg)
         self._t_s = 0.0
 
     def reset(self, **kwargs):

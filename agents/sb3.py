@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
 
@@ -11,7 +12,7 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.base import Policy
-from agents.residual import N_EXTRA_OBS, ResidualMap
+from agents.residual import N_EXTRA_OBS, RESIDUAL_RANGE_DEG, ResidualMap
 from agents.wrappers import ACTION_MAPS, OBSERVATION_MAPS
 
 RESIDUAL_WRAPPER = "agents.residual.ResidualOnFeedforward"
@@ -68,6 +69,28 @@ class StopAfterWallTime(BaseCallback):
         return time.perf_counter() - self._start < self.budget_s
 
 
+class AnnealTargetEntropy(BaseCallback):
+    """SAC's entropy target moved linearly from its value at the start of training to ``final`` at the end of
+    ``timesteps`` steps: a coarse, exploring policy first, a precise one (a small PW noise) at the end."""
+
+    def __init__(self, final: float, timesteps: int):
+        super().__init__()
+        self.final = float(final)
+        self.timesteps = int(timesteps)
+        self.start = math.nan
+        self._t0 = 0
+
+    def _on_training_start(self) -> None:
+        self.start = float(self.model.target_entropy)
+        self._t0 = self.model.num_timesteps
+
+    def _on_step(self) -> bool:
+        done = min((self.model.num_timesteps - self._t0) / max(self.timesteps, 1), 1.0)
+        self.model.target_entropy = self.start + (self.final - self.start) * done
+        self.logger.record("train/target_entropy", self.model.target_entropy)
+        return True
+
+
 class SB3Policy(Policy):
     """A trained SAC/PPO model (zip + its JSON config from train.py), acting deterministically."""
 
@@ -87,7 +110,9 @@ class SB3Policy(Policy):
         # the observation slots the wrapper appended (agents/wrappers.py), rebuilt per episode on the plain env
         self.observation_map = OBSERVATION_MAPS[wrapper]() if wrapper in OBSERVATION_MAPS else None
         # a residual agent acts on the oracle's feedforward (agents/residual.py), through the same map
-        self.residual = ResidualMap() if wrapper == RESIDUAL_WRAPPER else None
+        self.residual = None
+        if wrapper == RESIDUAL_WRAPPER:  # with the range it was trained with (older models: the default)
+            self.residual = ResidualMap(float(self.config.get("residual_range_deg", RESIDUAL_RANGE_DEG)))
         if self.residual is not None:
             self.name += " (residual)"
         n_extra = N_EXTRA_OBS if self.residual else self.observation_map.n_extra if self.observation_map else 0

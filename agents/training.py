@@ -8,6 +8,7 @@ machine) and its progress CSV into the files train.py reserved.
 
 from __future__ import annotations
 
+import functools
 import inspect
 import json
 import math
@@ -173,6 +174,8 @@ def make_envs(options: Namespace, env_kwargs: dict, n_envs: int, wrapper):
 
     wrapper_name = f"{wrapper.__module__}.{wrapper.__qualname__}" if wrapper else None
     action_map_only = wrapper_name in ACTION_MAPS and wrapper_name not in OBSERVATION_MAPS
+    if getattr(options, "residual_range_deg", None) is not None:  # train.py allows it on the residual wrapper only
+        wrapper = functools.partial(wrapper, range_deg=options.residual_range_deg)
     if n_envs > 1 and not options.subproc and (wrapper is None or action_map_only):
         env = native_vec_env(env_kwargs, n_envs, options.seed, ACTION_MAPS.get(wrapper_name))
     else:
@@ -185,6 +188,14 @@ def make_envs(options: Namespace, env_kwargs: dict, n_envs: int, wrapper):
     eval_env = make_vec_env(ENV_ID_WITH_MODULE, n_envs=1, seed=options.seed + 10_000, env_kwargs=env_kwargs,
                             wrapper_class=wrapper)
     return env, eval_env, 5 if options.task == "random" else 1
+
+
+def inherit_residual_range(options: Namespace) -> None:
+    """A continued residual model (--init-from) keeps its residual range unless the command sets one."""
+    if options.init_from and options.residual_range_deg is None:
+        config_path = Path(options.init_from).with_suffix(".json")
+        if config_path.exists():
+            options.residual_range_deg = json.loads(config_path.read_text(encoding="utf-8")).get("residual_range_deg")
 
 
 def make_model(options: Namespace, block: dict, env) -> tuple[object, dict]:
@@ -213,7 +224,7 @@ def make_model(options: Namespace, block: dict, env) -> tuple[object, dict]:
         raise HyperparameterError(f"invalid {options.algo} hyperparameters: {exc}") from None
 
 
-def callbacks(options: Namespace, eval_env, n_eval: int, n_envs: int, run_dir: Path, name: str):
+def callbacks(options: Namespace, eval_env, n_eval: int, n_envs: int, run_dir: Path, name: str, timesteps: int):
     from stable_baselines3.common.callbacks import (
         CallbackList,
         CheckpointCallback,
@@ -222,7 +233,7 @@ def callbacks(options: Namespace, eval_env, n_eval: int, n_envs: int, run_dir: P
     )
     from tqdm import TqdmExperimentalWarning
 
-    from agents.sb3 import StopAfterWallTime
+    from agents.sb3 import AnnealTargetEntropy, StopAfterWallTime
 
     # SB3's progress bar is tqdm.rich, which warns that it is experimental on every run
     warnings.filterwarnings("ignore", category=TqdmExperimentalWarning)
@@ -235,6 +246,8 @@ def callbacks(options: Namespace, eval_env, n_eval: int, n_envs: int, run_dir: P
            ProgressBarCallback()]
     if options.max_minutes:
         out.append(StopAfterWallTime(options.max_minutes * 60.0))
+    if getattr(options, "target_entropy_final", None) is not None:
+        out.append(AnnealTargetEntropy(options.target_entropy_final, timesteps))
     return CallbackList(out)
 
 
@@ -263,6 +276,7 @@ def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
     from agents.sb3 import env_kwargs_of
 
     torch.set_num_threads(options.threads)
+    inherit_residual_range(options)
     block = hyperparameter_block(options)
     try:
         check_block(block)  # before any env or model is built
@@ -275,6 +289,9 @@ def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
     env, eval_env, n_eval = make_envs(options, env_kwargs, n_envs, wrapper)
     try:
         model, previous = make_model(options, block, env)
+        if options.target_entropy_final is not None and getattr(model, "ent_coef_optimizer", None) is None:
+            raise HyperparameterError(f"--target-entropy-final: the entropy coefficient is fixed "
+                                      f"({getattr(model, 'ent_coef', '?')}); it needs ent_coef auto")
         Path(options.tb_dir).mkdir(parents=True, exist_ok=True)
         run_dir = Path(tempfile.mkdtemp(prefix=f"{options.name}_{time.strftime('%Y%m%d-%H%M%S')}_",
                                         dir=options.tb_dir))
@@ -282,7 +299,7 @@ def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
         model.set_logger(configure(str(run_dir), ["csv", "tensorboard"]))
         start = time.perf_counter()
         model.learn(total_timesteps=timesteps,
-                    callback=callbacks(options, eval_env, n_eval, n_envs, run_dir, options.name))
+                    callback=callbacks(options, eval_env, n_eval, n_envs, run_dir, options.name, timesteps))
         wall_s = time.perf_counter() - start
     finally:
         env.close()
@@ -299,12 +316,25 @@ def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
         "timesteps_done": int(model.num_timesteps),
         "wall_time_s": round(wall_s, 1), "torch_threads": options.threads, "cpu_count": os.cpu_count(),
         "saved": "best periodic evaluation" if chosen == best else "final", "hyperparameters": block,
-        "run_dir": str(run_dir),
+        "run_dir": str(run_dir), **run_extras(options, block, previous, wall_s),
     }
-    if options.init_from:
-        config["init_from"] = {"model": str(options.init_from), "command": previous.get("command"),
-                               "timesteps_done": previous.get("timesteps_done"),
-                               "wall_time_s": previous.get("wall_time_s")}
-        config["wall_time_total_s"] = round(wall_s + float(previous.get("wall_time_s") or 0.0), 1)
     Path(files["json"]).write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
     return config
+
+
+def run_extras(options: Namespace, block: dict, previous: dict, wall_s: float) -> dict:
+    """The config entries only some runs have: the residual range, the entropy target's end, the continued run."""
+    from agents.residual import RESIDUAL_RANGE_DEG
+    from agents.sb3 import RESIDUAL_WRAPPER
+
+    extras = {}
+    if block.get("env_wrapper") == RESIDUAL_WRAPPER:  # agents.sb3.SB3Policy rebuilds the action map with it
+        extras["residual_range_deg"] = options.residual_range_deg or RESIDUAL_RANGE_DEG
+    if options.target_entropy_final is not None:
+        extras["target_entropy_final"] = options.target_entropy_final
+    if options.init_from:
+        extras["init_from"] = {"model": str(options.init_from), "command": previous.get("command"),
+                               "timesteps_done": previous.get("timesteps_done"),
+                               "wall_time_s": previous.get("wall_time_s")}
+        extras["wall_time_total_s"] = round(wall_s + float(previous.get("wall_time_s") or 0.0), 1)
+    return extras
