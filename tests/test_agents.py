@@ -48,8 +48,9 @@ def _sb3_policy(tmp_path):
     return SB3Policy(tmp_path / "sac_track_S6L.zip")
 
 
-def _residual_sb3_policy(tmp_path, stem="sac_residual"):
-    """A residual SAC (agents/residual.py) saved as train.py saves it, loaded for the plain env."""
+def _residual_sb3_policy(tmp_path, stem="sac_residual", **config):
+    """A residual SAC (agents/residual.py) saved as train.py saves it (``config``: more JSON entries), loaded
+    for the plain env."""
     from stable_baselines3 import SAC
 
     from agents.residual import ResidualOnFeedforward
@@ -58,7 +59,7 @@ def _residual_sb3_policy(tmp_path, stem="sac_residual"):
     model = SAC("MlpPolicy", ResidualOnFeedforward(KneeFESEnv()), policy_kwargs={"net_arch": [8]}, seed=0,
                 device="cpu")
     model.save(tmp_path / f"{stem}.zip")
-    cfg = {"algo": "sac", "env_kwargs": {}, "hyperparameters": {"env_wrapper": RESIDUAL_WRAPPER}}
+    cfg = {"algo": "sac", "env_kwargs": {}, "hyperparameters": {"env_wrapper": RESIDUAL_WRAPPER}, **config}
     (tmp_path / f"{stem}.json").write_text(json.dumps(cfg), encoding="utf-8")
     return SB3Policy(tmp_path / f"{stem}.zip")
 
@@ -562,3 +563,72 @@ def test_a_continued_model_takes_the_commands_hyperparameters(tmp_path):
     assert cfg["hyperparameters"]["gamma"] == 0.9 and cfg["init_from"]["model"].endswith("first.zip")
     assert train.main([*common, "--name", "third", "--init-from", str(tmp_path / "first.zip"),
                        "--hyperparams", "policy_kwargs:dict(net_arch=[8])"]) == 2
+
+
+def test_residual_range_scales_the_correction_and_is_rebuilt_from_the_config(tmp_path):
+    """--residual-range-deg 5: b = 1 adds half the default range on every muscle; SB3Policy rebuilds that map
+    from the JSON (a model without the entry keeps the default), and PW stays within PW_max."""
+    from agents.residual import RESIDUAL_RANGE_DEG, ResidualMap
+
+    env = KneeFESEnv()
+    env.reset(seed=0)
+    default, half = ResidualMap(), ResidualMap(RESIDUAL_RANGE_DEG / 2)
+    default.reset(env)
+    half.reset(env)
+    assert half.range_us == pytest.approx(default.range_us / 2)
+    assert (half.action([1.0, 1.0], 0.0) + 1) / 2 * env.pw_max_us == pytest.approx(
+        np.clip(np.array(half.feedforward.pw_at(0.0)) + half.range_us, 0, env.pw_max_us))
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="residual range must be"):
+            ResidualMap(bad)
+    assert _residual_sb3_policy(tmp_path, "r5", residual_range_deg=5.0).residual.range_deg == 5.0
+    assert _residual_sb3_policy(tmp_path, "old").residual.range_deg == RESIDUAL_RANGE_DEG
+
+
+def test_residual_range_is_kept_by_a_continued_model_and_refused_without_the_wrapper(tmp_path, capsys):
+    from argparse import Namespace
+
+    import train
+    from agents.training import inherit_residual_range
+
+    (tmp_path / "r5.json").write_text(json.dumps({"residual_range_deg": 5.0}), encoding="utf-8")
+    options = Namespace(init_from=tmp_path / "r5.zip", residual_range_deg=None)
+    inherit_residual_range(options)
+    assert options.residual_range_deg == 5.0
+    options = Namespace(init_from=tmp_path / "r5.zip", residual_range_deg=3.0)  # the command's own wins
+    inherit_residual_range(options)
+    assert options.residual_range_deg == 3.0
+    for argv, message in ((["--residual-range-deg", "5"], "--residual-range-deg needs --env-wrapper "
+                           "agents.residual.ResidualOnFeedforward"),
+                          (["--env-wrapper", "agents.residual.ResidualOnFeedforward", "--residual-range-deg", "0"],
+                           "--residual-range-deg: ")):
+        with pytest.raises(SystemExit) as exit_info:
+            train.parse_args(["--algo", "sac", *argv])
+        assert exit_info.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_target_entropy_final_moves_the_target_linearly_over_the_run(tmp_path, capsys):
+    import csv
+
+    from stable_baselines3 import SAC
+
+    import train
+
+    common = ["--algo", "sac", "--timesteps", "400", "--eval-freq", "1000", "--tb-dir", str(tmp_path / "tb"),
+              "--out-dir", str(tmp_path), "--hyperparams", "learning_starts:50", "train_freq:50", "gradient_steps:1"]
+    assert train.main([*common, "--name", "anneal", "--target-entropy", "-1", "--target-entropy-final", "-3"]) == 0
+    assert SAC.load(tmp_path / "anneal.zip", device="cpu").target_entropy == pytest.approx(-3.0)
+    with open(tmp_path / "anneal_progress.csv", encoding="utf-8") as f:
+        rows = [(float(r["time/total_timesteps"]), float(r["train/target_entropy"])) for r in csv.DictReader(f)
+                if r.get("train/target_entropy")]
+    assert rows and all(target == pytest.approx(-1.0 - 2.0 * steps / 400, abs=0.02) for steps, target in rows)
+    assert json.loads((tmp_path / "anneal.json").read_text(encoding="utf-8"))["target_entropy_final"] == -3.0
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_info:
+        train.parse_args([*common, "--name", "x", "--ent-coef", "0.1", "--target-entropy-final", "-3"])
+    assert exit_info.value.code == 2 and "needs the automatic entropy coefficient" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_info:
+        train.parse_args(["--algo", "ppo", "--target-entropy-final", "-3"])
+    assert exit_info.value.code == 2 and "--target-entropy-final is a SAC option" in capsys.readouterr().err
+    assert train.main([*common, "--name", "y", "--hyperparams", "ent_coef:0.1", "--target-entropy-final", "-3"]) == 2
+    assert "--target-entropy-final: the entropy coefficient is fixed" in capsys.readouterr().err
