@@ -55,6 +55,9 @@ def make_parser() -> ArgumentParser:
     p.add_argument("--residual-range-deg", type=finite_float(0.0, lo_open=True), default=None,
                    help="residual agent: static correction (deg) of action b = 1 (default: agents.residual."
                         "RESIDUAL_RANGE_DEG; only with --env-wrapper agents.residual.ResidualOnFeedforward)")
+    p.add_argument("--residual-change-weight", type=finite_float(0.0), default=None,
+                   help="residual agent: training-reward weight of the squared step-to-step change of its action "
+                        "(default 0; only with --env-wrapper agents.residual.ResidualOnFeedforward)")
     p.add_argument("--hyperparams", nargs="+", default=[], metavar="KEY:VALUE",
                    help="override keys of the hyperparameter block, as rl-zoo3 does (e.g. gamma:0.95 "
                         "ent_coef:auto_0.005); values are read as YAML")
@@ -89,8 +92,9 @@ def check_args(p: ArgumentParser, args: argparse.Namespace) -> None:
             wrapper_class(args.env_wrapper)
         except (ImportError, AttributeError, ValueError) as exc:
             p.error(f"--env-wrapper: cannot use {args.env_wrapper!r} ({exc})")
-    if args.residual_range_deg is not None and args.env_wrapper != RESIDUAL_WRAPPER:
-        p.error(f"--residual-range-deg needs --env-wrapper {RESIDUAL_WRAPPER}")
+    for name in ("residual_range_deg", "residual_change_weight"):
+        if getattr(args, name) is not None and args.env_wrapper != RESIDUAL_WRAPPER:
+            p.error(f"--{name.replace('_', '-')} needs --env-wrapper {RESIDUAL_WRAPPER}")
     if args.target_entropy_final is not None and args.ent_coef is not None:
         p.error("--target-entropy-final needs the automatic entropy coefficient, not --ent-coef")
     for name in ("target_entropy", "target_entropy_final", "ent_coef"):

@@ -142,22 +142,35 @@ class ResidualMap:
 
 
 class ResidualOnFeedforward(gym.Wrapper):
-    """KneeFES-v0 with the agent acting as a correction of the oracle's feedforward (module docstring)."""
+    """KneeFES-v0 with the agent acting as a correction of the oracle's feedforward (module docstring).
 
-    def __init__(self, env: gym.Env, range_deg: float = RESIDUAL_RANGE_DEG):
+    ``change_weight``: a training-reward term ``-change_weight * sum((b_k - b_(k-1))^2)`` (b_(-1) = 0, the
+    oracle), against step-to-step jitter of the correction, which the most sensitive legs turn into fast
+    tracking error; it changes what the agent is trained on, not the action map."""
+
+    def __init__(self, env: gym.Env, range_deg: float = RESIDUAL_RANGE_DEG, change_weight: float = 0.0):
         super().__init__(env)
+        if not (math.isfinite(change_weight) and change_weight >= 0.0):
+            raise ValueError(f"residual change weight must be a finite number >= 0, got {change_weight!r}")
         base = env.observation_space
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (base.shape[0] + N_EXTRA_OBS,), np.float32)
         self.map = ResidualMap(range_deg)
+        self.change_weight = float(change_weight)
         self._t_s = 0.0
+        self._b = np.zeros(0)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
         self.map.reset(self.env.unwrapped)
         self._t_s = info["t_s"]
+        self._b = np.zeros(self.map.n_act)
         return self.map.observation(obs, self._t_s), info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(self.map.action(action, self._t_s))
         self._t_s = info["t_s"]
+        if self.change_weight > 0.0:
+            b = np.clip(np.nan_to_num(np.asarray(action, dtype=np.float64).reshape(-1), nan=0.0), -1.0, 1.0)
+            reward = float(reward) - self.change_weight * float(np.sum((b - self._b) ** 2))
+            self._b = b
         return self.map.observation(obs, self._t_s), reward, terminated, truncated, info

@@ -174,8 +174,9 @@ def make_envs(options: Namespace, env_kwargs: dict, n_envs: int, wrapper):
 
     wrapper_name = f"{wrapper.__module__}.{wrapper.__qualname__}" if wrapper else None
     action_map_only = wrapper_name in ACTION_MAPS and wrapper_name not in OBSERVATION_MAPS
-    if getattr(options, "residual_range_deg", None) is not None:  # train.py allows it on the residual wrapper only
-        wrapper = functools.partial(wrapper, range_deg=options.residual_range_deg)
+    residual = {key: getattr(options, f"residual_{key}", None) for key in ("range_deg", "change_weight")}
+    if any(value is not None for value in residual.values()):  # train.py allows them on the residual wrapper only
+        wrapper = functools.partial(wrapper, **{key: value for key, value in residual.items() if value is not None})
     if n_envs > 1 and not options.subproc and (wrapper is None or action_map_only):
         env = native_vec_env(env_kwargs, n_envs, options.seed, ACTION_MAPS.get(wrapper_name))
     else:
@@ -191,11 +192,15 @@ def make_envs(options: Namespace, env_kwargs: dict, n_envs: int, wrapper):
 
 
 def inherit_residual_range(options: Namespace) -> None:
-    """A continued residual model (--init-from) keeps its residual range unless the command sets one."""
-    if options.init_from and options.residual_range_deg is None:
-        config_path = Path(options.init_from).with_suffix(".json")
-        if config_path.exists():
-            options.residual_range_deg = json.loads(config_path.read_text(encoding="utf-8")).get("residual_range_deg")
+    """A continued residual model (--init-from) keeps its residual range (and the training reward's change
+    weight) unless the command sets them."""
+    config_path = Path(options.init_from).with_suffix(".json") if options.init_from else None
+    if config_path is None or not config_path.exists():
+        return
+    saved = json.loads(config_path.read_text(encoding="utf-8"))
+    for name in ("residual_range_deg", "residual_change_weight"):
+        if getattr(options, name, None) is None:
+            setattr(options, name, saved.get(name))
 
 
 def make_model(options: Namespace, block: dict, env) -> tuple[object, dict]:
@@ -330,6 +335,7 @@ def run_extras(options: Namespace, block: dict, previous: dict, wall_s: float) -
     extras = {}
     if block.get("env_wrapper") == RESIDUAL_WRAPPER:  # agents.sb3.SB3Policy rebuilds the action map with it
         extras["residual_range_deg"] = options.residual_range_deg or RESIDUAL_RANGE_DEG
+        extras["residual_change_weight"] = options.residual_change_weight or 0.0  # training reward only
     if options.target_entropy_final is not None:
         extras["target_entropy_final"] = options.target_entropy_final
     if options.init_from:
