@@ -591,14 +591,17 @@ def test_residual_range_is_kept_by_a_continued_model_and_refused_without_the_wra
     import train
     from agents.training import inherit_residual_range
 
-    (tmp_path / "r5.json").write_text(json.dumps({"residual_range_deg": 5.0}), encoding="utf-8")
-    options = Namespace(init_from=tmp_path / "r5.zip", residual_range_deg=None)
+    saved = {"residual_range_deg": 5.0, "residual_change_weight": 1.0}
+    (tmp_path / "r5.json").write_text(json.dumps(saved), encoding="utf-8")
+    options = Namespace(init_from=tmp_path / "r5.zip", residual_range_deg=None, residual_change_weight=None)
     inherit_residual_range(options)
-    assert options.residual_range_deg == 5.0
-    options = Namespace(init_from=tmp_path / "r5.zip", residual_range_deg=3.0)  # the command's own wins
-    inherit_residual_range(options)
-    assert options.residual_range_deg == 3.0
-    for argv, message in ((["--residual-range-deg", "5"], "--residual-range-deg needs --env-wrapper "
+    assert (options.residual_range_deg, options.residual_change_weight) == (5.0, 1.0)
+    options = Namespace(init_from=tmp_path / "r5.zip", residual_range_deg=3.0, residual_change_weight=0.0)
+    inherit_residual_range(options)  # the command's own win
+    assert (options.residual_range_deg, options.residual_change_weight) == (3.0, 0.0)
+    for argv, message in ((["--residual-change-weight", "1"], "--residual-change-weight needs --env-wrapper "
+                           "agents.residual.ResidualOnFeedforward"),
+                          (["--residual-range-deg", "5"], "--residual-range-deg needs --env-wrapper "
                            "agents.residual.ResidualOnFeedforward"),
                           (["--env-wrapper", "agents.residual.ResidualOnFeedforward", "--residual-range-deg", "0"],
                            "--residual-range-deg: ")):
@@ -632,3 +635,21 @@ def test_target_entropy_final_moves_the_target_linearly_over_the_run(tmp_path, c
     assert exit_info.value.code == 2 and "--target-entropy-final is a SAC option" in capsys.readouterr().err
     assert train.main([*common, "--name", "y", "--hyperparams", "ent_coef:0.1", "--target-entropy-final", "-3"]) == 2
     assert "--target-entropy-final: the entropy coefficient is fixed" in capsys.readouterr().err
+
+
+def test_residual_change_weight_penalises_the_corrections_step_to_step_change():
+    """--residual-change-weight W: the training reward loses W * sum((b_k - b_(k-1))^2), b_(-1) = 0; the env's
+    own reward and the PW are those of the unweighted wrapper."""
+    from agents.residual import ResidualOnFeedforward
+
+    plain, weighted = ResidualOnFeedforward(KneeFESEnv()), ResidualOnFeedforward(KneeFESEnv(), change_weight=2.0)
+    plain.reset(seed=0)
+    weighted.reset(seed=0)
+    for b, penalty in (([0.5, 0.5], 2.0 * 0.5), ([-0.5, -0.5], 2.0 * 2.0), ([-0.5, -0.5], 0.0)):
+        _, r_plain, *_, info_plain = plain.step(np.array(b, np.float32))
+        _, r_weighted, *_, info_weighted = weighted.step(np.array(b, np.float32))
+        assert r_plain - r_weighted == pytest.approx(penalty)
+        assert info_weighted["pw_q_us"] == info_plain["pw_q_us"]
+    for bad in (-1.0, float("inf")):
+        with pytest.raises(ValueError, match="residual change weight must be"):
+            ResidualOnFeedforward(KneeFESEnv(), change_weight=bad)
