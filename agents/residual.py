@@ -8,10 +8,10 @@ action. At b = 0 the agent *is* the open-loop oracle, so it starts from a good c
 to learn the feedback that the oracle lacks (fatigue, model error): residual policy learning (Silver et
 al. 2018, arXiv:1812.06298; Johannink et al. 2019, ICRA). The correction is in degrees: ``s`` (deg/us)
 is the nominal model's mean angle change per us added to the feedforward, so b = 1 is about
-``range_deg`` of static correction on every leg (RESIDUAL_RANGE_DEG unless the model was trained with
-another: train.py's ``--residual-range-deg``, recorded in its JSON) (one us moves S9L's knee four times as far as
-S9R's: in us, no single feedback gain suits all five legs; in degrees, one PI gain does). The agent
-also sees the feedforward PW now and one step ahead, the tracking error and its running integral (what
+``range_deg`` of static correction on every leg (one us moves S9L's knee four times as far as S9R's: in
+us, no single feedback gain suits all five legs; in degrees, one PI gain does). ``range_deg`` is
+RESIDUAL_RANGE_DEG unless the model was trained with another (train.py's ``--residual-range-deg``, in its
+JSON). The agent also sees the feedforward PW now and one step ahead, the tracking error and its running integral (what
 a PI controller would use to notice a slow loss of force), scaled so that the 0.1-1 deg errors it has
 to correct are O(1) inputs (the env's own error channel is scaled by 30 deg, for the large errors of a
 policy learning from scratch).
