@@ -11,9 +11,9 @@ is the nominal model's mean angle change per us added to the feedforward, so b =
 ``range_deg`` of static correction on every leg (one us moves S9L's knee four times as far as S9R's: in
 us, no single feedback gain suits all five legs; in degrees, one PI gain does). ``range_deg`` is
 RESIDUAL_RANGE_DEG unless the model was trained with another (train.py's ``--residual-range-deg``, in its
-JSON). The agent also sees the feedforward PW now and one step ahead, the tracking error and its running integral (what
-a PI controller would use to notice a slow loss of force), scaled so that the 0.1-1 deg errors it has
-to correct are O(1) inputs (the env's own error channel is scaled by 30 deg, for the large errors of a
+JSON). The agent also sees the feedforward PW now and one step ahead, the tracking error and its running
+integral (what a PI controller would use to notice a slow loss of force), scaled so that the 0.1-1 deg
+errors it has to correct are O(1) inputs (the env's own error channel is scaled by 30 deg, for the large errors of a
 policy learning from scratch).
 
 ``ResidualMap`` holds the per-episode state; ``ResidualOnFeedforward`` (a gymnasium wrapper, rl-zoo3's
@@ -95,6 +95,11 @@ def plan(planned_leg, task: str) -> tuple[OracleReplay, np.ndarray]:
     return pattern, range_us
 
 
+def bounded_action(b) -> np.ndarray:
+    """The agent's action as the map applies it: flat, NaN as 0 (the feedforward), within [-1, 1]."""
+    return np.clip(np.nan_to_num(np.asarray(b, dtype=np.float64).reshape(-1), nan=0.0), -1.0, 1.0)
+
+
 class ResidualMap:
     """Observation and action maps of a residual agent for one env; ``reset(env)`` at each episode start."""
 
@@ -136,7 +141,7 @@ class ResidualMap:
 
     def action(self, b, t_s: float) -> np.ndarray:
         """The env action for agent action ``b`` at time ``t_s`` (PW within [0, PW_max])."""
-        b = np.clip(np.nan_to_num(np.asarray(b, dtype=np.float64).reshape(-1), nan=0.0), -1.0, 1.0)
+        b = bounded_action(b)
         pw = np.clip(self._ff_us(t_s) + b * self.range_us[: self.n_act], 0.0, self.pw_max_us)
         return 2.0 * pw / self.pw_max_us - 1.0
 
@@ -170,7 +175,7 @@ class ResidualOnFeedforward(gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(self.map.action(action, self._t_s))
         self._t_s = info["t_s"]
         if self.change_weight > 0.0:
-            b = np.clip(np.nan_to_num(np.asarray(action, dtype=np.float64).reshape(-1), nan=0.0), -1.0, 1.0)
+            b = bounded_action(action)
             reward = float(reward) - self.change_weight * float(np.sum((b - self._b) ** 2))
             self._b = b
         return self.map.observation(obs, self._t_s), reward, terminated, truncated, info

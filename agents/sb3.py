@@ -113,7 +113,6 @@ class SB3Policy(Policy):
         self.residual = None
         if wrapper == RESIDUAL_WRAPPER:  # with the range it was trained with (older models: the default)
             self.residual = ResidualMap(float(self.config.get("residual_range_deg", RESIDUAL_RANGE_DEG)))
-        if self.residual is not None:
             self.name += " (residual)"
         n_extra = N_EXTRA_OBS if self.residual else self.observation_map.n_extra if self.observation_map else 0
         self.env_observation_shape = (self.model.observation_space.shape[0] - n_extra,)  # what the plain env gives

@@ -174,9 +174,10 @@ def make_envs(options: Namespace, env_kwargs: dict, n_envs: int, wrapper):
 
     wrapper_name = f"{wrapper.__module__}.{wrapper.__qualname__}" if wrapper else None
     action_map_only = wrapper_name in ACTION_MAPS and wrapper_name not in OBSERVATION_MAPS
-    residual = {key: getattr(options, f"residual_{key}", None) for key in ("range_deg", "change_weight")}
-    if any(value is not None for value in residual.values()):  # train.py allows them on the residual wrapper only
-        wrapper = functools.partial(wrapper, **{key: value for key, value in residual.items() if value is not None})
+    residual = {key: value for key in ("range_deg", "change_weight")
+                if (value := getattr(options, f"residual_{key}", None)) is not None}
+    if residual:  # train.py allows them on the residual wrapper only
+        wrapper = functools.partial(wrapper, **residual)
     if n_envs > 1 and not options.subproc and (wrapper is None or action_map_only):
         env = native_vec_env(env_kwargs, n_envs, options.seed, ACTION_MAPS.get(wrapper_name))
     else:
@@ -191,7 +192,7 @@ def make_envs(options: Namespace, env_kwargs: dict, n_envs: int, wrapper):
     return env, eval_env, 5 if options.task == "random" else 1
 
 
-def inherit_residual_range(options: Namespace) -> None:
+def inherit_residual_options(options: Namespace) -> None:
     """A continued residual model (--init-from) keeps its residual range (and the training reward's change
     weight) unless the command sets them."""
     config_path = Path(options.init_from).with_suffix(".json") if options.init_from else None
@@ -281,7 +282,7 @@ def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
     from agents.sb3 import env_kwargs_of
 
     torch.set_num_threads(options.threads)
-    inherit_residual_range(options)
+    inherit_residual_options(options)
     block = hyperparameter_block(options)
     try:
         check_block(block)  # before any env or model is built

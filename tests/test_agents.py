@@ -589,15 +589,15 @@ def test_residual_range_is_kept_by_a_continued_model_and_refused_without_the_wra
     from argparse import Namespace
 
     import train
-    from agents.training import inherit_residual_range
+    from agents.training import inherit_residual_options
 
     saved = {"residual_range_deg": 5.0, "residual_change_weight": 1.0}
     (tmp_path / "r5.json").write_text(json.dumps(saved), encoding="utf-8")
     options = Namespace(init_from=tmp_path / "r5.zip", residual_range_deg=None, residual_change_weight=None)
-    inherit_residual_range(options)
+    inherit_residual_options(options)
     assert (options.residual_range_deg, options.residual_change_weight) == (5.0, 1.0)
     options = Namespace(init_from=tmp_path / "r5.zip", residual_range_deg=3.0, residual_change_weight=0.0)
-    inherit_residual_range(options)  # the command's own win
+    inherit_residual_options(options)  # the command's own win
     assert (options.residual_range_deg, options.residual_change_weight) == (3.0, 0.0)
     for argv, message in ((["--residual-change-weight", "1"], "--residual-change-weight needs --env-wrapper "
                            "agents.residual.ResidualOnFeedforward"),
