@@ -95,6 +95,13 @@ def plan(planned_leg, task: str) -> tuple[OracleReplay, np.ndarray]:
     return pattern, range_us
 
 
+def _is_number(value, lo: float, lo_open: bool) -> bool:
+    """A finite real number (not a bool) above ``lo`` (or at it, unless ``lo_open``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return False
+    return value > lo if lo_open else value >= lo
+
+
 def bounded_action(b) -> np.ndarray:
     """The agent's action as the map applies it: flat, NaN as 0 (the feedforward), within [-1, 1]."""
     return np.clip(np.nan_to_num(np.asarray(b, dtype=np.float64).reshape(-1), nan=0.0), -1.0, 1.0)
@@ -104,7 +111,7 @@ class ResidualMap:
     """Observation and action maps of a residual agent for one env; ``reset(env)`` at each episode start."""
 
     def __init__(self, range_deg: float = RESIDUAL_RANGE_DEG):
-        if not (math.isfinite(range_deg) and range_deg > 0.0):
+        if not _is_number(range_deg, 0.0, lo_open=True):
             raise ValueError(f"residual range must be a finite number of degrees > 0, got {range_deg!r}")
         self.range_deg = float(range_deg)
         self.feedforward: OracleReplay | None = None
@@ -155,7 +162,7 @@ class ResidualOnFeedforward(gym.Wrapper):
 
     def __init__(self, env: gym.Env, range_deg: float = RESIDUAL_RANGE_DEG, change_weight: float = 0.0):
         super().__init__(env)
-        if not (math.isfinite(change_weight) and change_weight >= 0.0):
+        if not _is_number(change_weight, 0.0, lo_open=False):
             raise ValueError(f"residual change weight must be a finite number >= 0, got {change_weight!r}")
         base = env.observation_space
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (base.shape[0] + N_EXTRA_OBS,), np.float32)

@@ -112,7 +112,12 @@ class SB3Policy(Policy):
         # a residual agent acts on the oracle's feedforward (agents/residual.py), through the same map
         self.residual = None
         if wrapper == RESIDUAL_WRAPPER:  # with the range it was trained with (older models: the default)
-            self.residual = ResidualMap(float(self.config.get("residual_range_deg", RESIDUAL_RANGE_DEG)))
+            range_deg = self.config.get("residual_range_deg", RESIDUAL_RANGE_DEG)
+            try:
+                self.residual = ResidualMap(float(range_deg))
+            except (TypeError, ValueError):
+                raise ValueError(f"{config_path}: residual_range_deg must be a finite number of degrees > 0, "
+                                 f"got {range_deg!r}") from None
             self.name += " (residual)"
         n_extra = N_EXTRA_OBS if self.residual else self.observation_map.n_extra if self.observation_map else 0
         self.env_observation_shape = (self.model.observation_space.shape[0] - n_extra,)  # what the plain env gives

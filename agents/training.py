@@ -201,7 +201,10 @@ def inherit_residual_options(options: Namespace) -> None:
     saved = json.loads(config_path.read_text(encoding="utf-8"))
     for name in ("residual_range_deg", "residual_change_weight"):
         if getattr(options, name, None) is None:
-            setattr(options, name, saved.get(name))
+            value = saved.get(name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise HyperparameterError(f"--init-from {config_path}: {name} must be a number, got {value!r}")
+            setattr(options, name, value)
 
 
 def make_model(options: Namespace, block: dict, env) -> tuple[object, dict]:

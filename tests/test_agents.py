@@ -578,18 +578,21 @@ def test_residual_range_scales_the_correction_and_is_rebuilt_from_the_config(tmp
     assert half.range_us == pytest.approx(default.range_us / 2)
     assert (half.action([1.0, 1.0], 0.0) + 1) / 2 * env.pw_max_us == pytest.approx(
         np.clip(np.array(half.feedforward.pw_at(0.0)) + half.range_us, 0, env.pw_max_us))
-    for bad in (0.0, -1.0, float("nan")):
+    for bad in (0.0, -1.0, float("nan"), "5", None, True):
         with pytest.raises(ValueError, match="residual range must be"):
             ResidualMap(bad)
     assert _residual_sb3_policy(tmp_path, "r5", residual_range_deg=5.0).residual.range_deg == 5.0
     assert _residual_sb3_policy(tmp_path, "old").residual.range_deg == RESIDUAL_RANGE_DEG
+    for bad in (None, "wide", -5.0):  # a corrupted config names its file and the value, on one line
+        with pytest.raises(ValueError, match=r"bad\.json: residual_range_deg must be .* got " + repr(bad)):
+            _residual_sb3_policy(tmp_path, "bad", residual_range_deg=bad)
 
 
 def test_residual_range_is_kept_by_a_continued_model_and_refused_without_the_wrapper(tmp_path, capsys):
     from argparse import Namespace
 
     import train
-    from agents.training import inherit_residual_options
+    from agents.training import HyperparameterError, inherit_residual_options
 
     saved = {"residual_range_deg": 5.0, "residual_change_weight": 1.0}
     (tmp_path / "r5.json").write_text(json.dumps(saved), encoding="utf-8")
@@ -599,6 +602,9 @@ def test_residual_range_is_kept_by_a_continued_model_and_refused_without_the_wra
     options = Namespace(init_from=tmp_path / "r5.zip", residual_range_deg=3.0, residual_change_weight=0.0)
     inherit_residual_options(options)  # the command's own win
     assert (options.residual_range_deg, options.residual_change_weight) == (3.0, 0.0)
+    (tmp_path / "bad.json").write_text(json.dumps({"residual_range_deg": "wide"}), encoding="utf-8")
+    with pytest.raises(HyperparameterError, match=r"bad\.json: residual_range_deg must be a number, got 'wide'"):
+        inherit_residual_options(Namespace(init_from=tmp_path / "bad.zip", residual_range_deg=None))
     for argv, message in ((["--residual-change-weight", "1"], "--residual-change-weight needs --env-wrapper "
                            "agents.residual.ResidualOnFeedforward"),
                           (["--residual-range-deg", "5"], "--residual-range-deg needs --env-wrapper "
@@ -650,6 +656,6 @@ def test_residual_change_weight_penalises_the_corrections_step_to_step_change():
         _, r_weighted, *_, info_weighted = weighted.step(np.array(b, np.float32))
         assert r_plain - r_weighted == pytest.approx(penalty)
         assert info_weighted["pw_q_us"] == info_plain["pw_q_us"]
-    for bad in (-1.0, float("inf")):
+    for bad in (-1.0, float("inf"), "1"):
         with pytest.raises(ValueError, match="residual change weight must be"):
             ResidualOnFeedforward(KneeFESEnv(), change_weight=bad)
