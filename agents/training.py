@@ -70,7 +70,14 @@ REAL_KEYS = {"learning_rate": (0.0, False, None), "gamma": (0.0, False, 1.0), "t
 
 
 def _check_real(key: str, value) -> None:
+    from agents.hyperparams import SCHEDULED_KEYS, linear_schedule
+
     lo, lo_in, hi = REAL_KEYS[key]
+    if key in SCHEDULED_KEYS and isinstance(value, str) and value.startswith("lin_"):
+        try:
+            value = linear_schedule(key, value).start  # its start is checked as the plain value would be
+        except ValueError as exc:
+            raise HyperparameterError(str(exc)) from None
     if isinstance(value, str) and (value == "auto" or key == "ent_coef" and value.startswith("auto_")):
         value = value.removeprefix("auto").removeprefix("_") or None
         if value is None:

@@ -191,14 +191,19 @@ def test_train_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     assert exc.value.code == 2 and message in err and err.count("\n") == 1
 
 
-def test_train_refuses_a_hyperparameter_of_the_wrong_type(tmp_path, capsys):
+@pytest.mark.parametrize("algo, item, message", [
+    ("sac", "learning_rate:fast", "learning_rate: must be a finite number, got 'fast'"),
+    ("sac", "learning_rate:lin_x", "learning_rate: 'lin_x' is neither a number nor lin_<start> with a start > 0"),
+    ("ppo", "clip_range:lin_-0.2", "clip_range: 'lin_-0.2' is neither a number nor lin_<start> with a start > 0"),
+])
+def test_train_refuses_a_hyperparameter_of_the_wrong_type(algo, item, message, tmp_path, capsys):
     import train
 
-    rc = train.main(["--algo", "sac", "--hyperparams", "learning_rate:fast", "--out-dir", str(tmp_path),
+    rc = train.main(["--algo", algo, "--hyperparams", item, "--out-dir", str(tmp_path),
                      "--tb-dir", str(tmp_path / "tb")])  # refused before any env or model is built
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1
-    assert err.startswith("train.py: error: --hyperparams: learning_rate: must be a finite number, got 'fast'")
+    assert err.startswith(f"train.py: error: --hyperparams: {message}")
     assert not list(tmp_path.glob("*.zip"))
 
 
@@ -563,6 +568,11 @@ def test_a_continued_model_takes_the_commands_hyperparameters(tmp_path):
     assert cfg["hyperparameters"]["gamma"] == 0.9 and cfg["init_from"]["model"].endswith("first.zip")
     assert train.main([*common, "--name", "third", "--init-from", str(tmp_path / "first.zip"),
                        "--hyperparams", "policy_kwargs:dict(net_arch=[8])"]) == 2
+    # rl-zoo3's lin_<start>: the rate falls linearly to 0 over the continued run
+    assert train.main([*common, "--name", "fourth", "--init-from", str(tmp_path / "first.zip"),
+                       "--hyperparams", "learning_rate:lin_1e-4"]) == 0
+    model = SAC.load(tmp_path / "fourth.zip", device="cpu")
+    assert model.lr_schedule(1.0) == pytest.approx(1e-4) and model.lr_schedule(0.25) == pytest.approx(2.5e-5)
 
 
 def test_residual_range_scales_the_correction_and_is_rebuilt_from_the_config(tmp_path):
