@@ -197,10 +197,10 @@ def load_agent(path: Path, env, train: Callable[[list[str]], object] | None = No
     if not path.exists():
         raise Unavailable(f"no committed model {path} (run train.py, or evaluate.py --train-missing)")
     agent = SB3Policy(path)
-    obs_shape, act_shape = agent.env_observation_shape, agent.model.action_space.shape
-    if obs_shape != env.observation_space.shape or act_shape != env.action_space.shape:
-        raise Unavailable(f"{path.name} expects observations {obs_shape} and actions {act_shape}, "
-                          f"the scenario has {env.observation_space.shape} and {env.action_space.shape}")
+    try:
+        agent.check_env(env)
+    except ValueError as exc:
+        raise Unavailable(str(exc)) from None
     return agent
 
 

@@ -100,6 +100,7 @@ class SB3Policy(Policy):
         self.config = json.loads(config_path.read_text(encoding="utf-8")) if config_path.exists() else {}
         algo = self.config.get("algo") or saved_algo(path)
         self.model = ALGOS[algo].load(path, device="cpu")
+        self.path = path
         self.name = algo.upper()
         self.env_kwargs = self.config.get("env_kwargs", {})
         wrapper = self.config.get("hyperparameters", {}).get("env_wrapper")
@@ -122,7 +123,18 @@ class SB3Policy(Policy):
         n_extra = N_EXTRA_OBS if self.residual else self.observation_map.n_extra if self.observation_map else 0
         self.env_observation_shape = (self.model.observation_space.shape[0] - n_extra,)  # what the plain env gives
 
+    def check_env(self, env) -> None:
+        """Refuse an env whose spaces are not the model's (e.g. both muscles for a quadriceps-only model), naming
+        the env settings it was trained with, rather than fail on the first step with NumPy's broadcast error."""
+        spaces = (self.env_observation_shape, self.model.action_space.shape)
+        if (env.observation_space.shape, env.action_space.shape) != spaces:
+            trained = {k: self.env_kwargs[k] for k in ("task", "muscles") if k in self.env_kwargs}
+            raise ValueError(f"{self.path.name} expects observations {spaces[0]} and actions {spaces[1]}, the env "
+                             f"has {env.observation_space.shape} and {env.action_space.shape} (trained with "
+                             f"{trained}: make the env with those, e.g. gym.make(..., **policy.env_kwargs))")
+
     def reset(self, env) -> None:
+        self.check_env(env)
         if self.residual is not None:
             self.residual.reset(env)
         if self.observation_map is not None:

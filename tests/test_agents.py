@@ -458,6 +458,9 @@ def test_integral_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
     agent = _integral_sb3_policy(tmp_path)
     assert agent.env_observation_shape == (11,)
     _assert_runs_as_trained(agent, IntegralFeedbackPW)
+    # an env of other spaces (quadriceps only: one action, 10 observations) is refused at reset, naming both
+    with pytest.raises(ValueError, match=r"expects observations \(11,\) and actions \(2,\), the env has \(10,\)"):
+        rollout(KneeFESEnv(muscles="quadriceps"), agent)
     # several envs with an observation wrapper are wrapped envs, not the native vector env (action maps only)
     from argparse import Namespace
 
