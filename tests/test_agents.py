@@ -672,3 +672,35 @@ def test_residual_change_weight_penalises_the_corrections_step_to_step_change():
     for bad in (-1.0, float("inf"), "1"):
         with pytest.raises(ValueError, match="residual change weight must be"):
             ResidualOnFeedforward(KneeFESEnv(), change_weight=bad)
+
+
+def test_critic_check_branches_share_their_noise(tmp_path):
+    """agents.critic_check: with common random numbers the two branches' soft returns differ only through the
+    moved action, so both differences vanish with delta (without them dG would be the noise, not ~0)."""
+    from agents.critic_check import check_critic
+
+    _integral_sb3_policy(tmp_path)
+    model = tmp_path / "sac_integral.zip"
+    tiny = check_critic(model, subject="S6L", delta=1e-7, n_states=3, n_samples=3, horizon=4)
+    moved = check_critic(model, subject="S6L", delta=1.0, n_states=3, n_samples=3, horizon=4)
+    assert tiny.dg.shape == tiny.dq.shape == (3,) and np.all(moved.dg_se >= 0.0)
+    assert np.abs(tiny.dg).max() < 1e-4 and np.abs(tiny.dq).max() < 1e-5
+    assert np.abs(moved.dg).max() > 100 * np.abs(tiny.dg).max() and np.abs(moved.dq).max() > 0.0
+    assert "S6L delta 1 " in moved.summary() and "3 states" in moved.summary()
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--delta", "0"], "argument --delta: must be a finite number > 0 and <= 1, got '0'"),
+    (["--states", "1"], "argument --states: must be a whole number >= 2, got '1'"),
+    (["--subject", "S99"], "invalid choice: 'S99'"),
+])
+def test_critic_check_bad_arguments_exit_2(extra, message, tmp_path, capsys):
+    from agents.critic_check import main
+
+    with pytest.raises(SystemExit) as exc:
+        main([str(tmp_path / "missing.zip"), *extra])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2
+    assert message in err and err.count("\n") == 1
+    assert main([str(tmp_path / "missing.zip")]) == 2
+    assert "no such model file" in capsys.readouterr().err
