@@ -98,7 +98,7 @@ def check_critic(path: Path, subject: str = "S9L", delta: float = 0.05, n_states
     import torch
 
     model, env = _model_and_env(Path(path), subject)
-    alpha = float(model.log_ent_coef.exp())
+    alpha = float(model.log_ent_coef.detach().exp())
     obs, _ = env.reset(seed=seed)
     snapshots = []  # (env before the step, its observation, the deterministic action)
     while True:
