@@ -63,7 +63,7 @@ def _model_and_env(path: Path, subject: str):
     config = json.loads(config_path.read_text(encoding="utf-8")) if config_path.exists() else {}
     algo = config.get("algo") or saved_algo(path)
     model = ALGOS[algo].load(path, device="cpu")
-    if getattr(model, "critic", None) is None or not hasattr(model, "log_ent_coef"):
+    if getattr(model, "critic", None) is None or not hasattr(model, "ent_coef_optimizer"):
         raise UsageError(f"{path}: a {algo} model has no Q critic to check (SAC only)")
     kwargs = {k: v for k, v in config.get("env_kwargs", {}).items() if k != "randomize"}
     env = gym.make("fes_gym:KneeFES-v0", **{**kwargs, "subject": subject, "fcm": "first"})
@@ -98,7 +98,8 @@ def check_critic(path: Path, subject: str = "S9L", delta: float = 0.05, n_states
     import torch
 
     model, env = _model_and_env(Path(path), subject)
-    alpha = float(model.log_ent_coef.detach().exp())
+    fixed = model.ent_coef_optimizer is None  # a fixed ent_coef, or the automatic one's current value
+    alpha = float(model.ent_coef_tensor if fixed else model.log_ent_coef.detach().exp())
     obs, _ = env.reset(seed=seed)
     snapshots = []  # (env before the step, its observation, the deterministic action)
     while True:

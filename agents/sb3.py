@@ -128,10 +128,10 @@ class SB3Policy(Policy):
         the env settings it was trained with, rather than fail on the first step with NumPy's broadcast error."""
         spaces = (self.env_observation_shape, self.model.action_space.shape)
         if (env.observation_space.shape, env.action_space.shape) != spaces:
-            trained = {k: self.env_kwargs[k] for k in ("task", "muscles") if k in self.env_kwargs}
+            trained = ", ".join(f"{k}={self.env_kwargs[k]!r}" for k in ("task", "muscles") if k in self.env_kwargs)
             raise ValueError(f"{self.path.name} expects observations {spaces[0]} and actions {spaces[1]}, the env "
                              f"has {env.observation_space.shape} and {env.action_space.shape} (trained with "
-                             f"{trained}: make the env with those, e.g. gym.make(..., **policy.env_kwargs))")
+                             f"{trained or 'the env defaults'}: make the env with those)")
 
     def reset(self, env) -> None:
         self.check_env(env)

@@ -704,3 +704,14 @@ def test_critic_check_bad_arguments_exit_2(extra, message, tmp_path, capsys):
     assert message in err and err.count("\n") == 1
     assert main([str(tmp_path / "missing.zip")]) == 2
     assert "no such model file" in capsys.readouterr().err
+
+
+def test_critic_check_refuses_a_model_without_a_q_critic(tmp_path, capsys):
+    from stable_baselines3 import PPO
+
+    from agents.critic_check import main
+
+    PPO("MlpPolicy", KneeFESEnv(), n_steps=64, policy_kwargs={"net_arch": [8]}, device="cpu").save(tmp_path / "p.zip")
+    assert main([str(tmp_path / "p.zip")]) == 2
+    err = capsys.readouterr().err
+    assert "a ppo model has no Q critic to check (SAC only)" in err and err.count("\n") == 1
