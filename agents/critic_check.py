@@ -19,7 +19,6 @@ heads, as SAC's actor loss uses). Printed per model: how often the signs agree (
 from __future__ import annotations
 
 import copy
-import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -54,24 +53,24 @@ class CriticCheck:
 
 
 def _model_and_env(path: Path, subject: str):
+    """The model and its training env (leg ``subject``, Fcm first-identified, no randomisation), as SB3Policy
+    reads them from the model's JSON."""
     import gymnasium as gym
 
-    from agents.sb3 import ALGOS, saved_algo
+    from agents.sb3 import SB3Policy
     from agents.training import wrapper_class
 
-    config_path = path.with_suffix(".json")
-    config = json.loads(config_path.read_text(encoding="utf-8")) if config_path.exists() else {}
-    algo = config.get("algo") or saved_algo(path)
-    model = ALGOS[algo].load(path, device="cpu")
+    policy = SB3Policy(path)
+    model = policy.model
     if getattr(model, "critic", None) is None or not hasattr(model, "ent_coef_optimizer"):
-        raise UsageError(f"{path}: a {algo} model has no Q critic to check (SAC only)")
-    kwargs = {k: v for k, v in config.get("env_kwargs", {}).items() if k != "randomize"}
+        raise UsageError(f"{path}: a {policy.name.lower()} model has no Q critic to check (SAC only)")
+    kwargs = {k: v for k, v in policy.env_kwargs.items() if k != "randomize"}
     env = gym.make("fes_gym:KneeFES-v0", **{**kwargs, "subject": subject, "fcm": "first"})
-    wrapper = wrapper_class(config.get("hyperparameters", {}).get("env_wrapper"))
+    wrapper = wrapper_class(policy.config.get("hyperparameters", {}).get("env_wrapper"))
     if wrapper is None:
         return model, env
-    if "residual_range_deg" in config:  # the residual agent, at the range it was trained with
-        return model, wrapper(env, range_deg=float(config["residual_range_deg"]))
+    if policy.residual is not None:  # the residual agent, at the range it was trained with
+        return model, wrapper(env, range_deg=policy.residual.range_deg)
     return model, wrapper(env)
 
 
@@ -100,21 +99,25 @@ def check_critic(path: Path, subject: str = "S9L", delta: float = 0.05, n_states
     model, env = _model_and_env(Path(path), subject)
     fixed = model.ent_coef_optimizer is None  # a fixed ent_coef, or the automatic one's current value
     alpha = float(model.ent_coef_tensor if fixed else model.log_ent_coef.detach().exp())
+    n_steps = env.unwrapped.n_steps
+    if n_steps <= horizon + n_states:
+        raise UsageError(f"{path}: an episode of {n_steps} steps is too short for --horizon {horizon} "
+                         f"and --states {n_states}")
+    drawn = set(np.random.default_rng(seed).choice(n_steps - horizon, n_states, replace=False).tolist())
     obs, _ = env.reset(seed=seed)
-    snapshots = []  # (env before the step, its observation, the deterministic action)
-    while True:
+    snapshots = []  # at the drawn steps: (env before the step, its observation, the deterministic action)
+    for k in range(n_steps):
         action, _ = model.predict(obs, deterministic=True)
-        snapshots.append((copy.deepcopy(env), obs, action))
+        if k in drawn:
+            snapshots.append((copy.deepcopy(env), obs, action))
         obs, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
             break
-    if len(snapshots) <= horizon + n_states:
-        raise UsageError(f"{path}: an episode of {len(snapshots)} steps is too short for --horizon {horizon} "
-                         f"and --states {n_states}")
-    drawn = np.sort(np.random.default_rng(seed).choice(len(snapshots) - horizon, n_states, replace=False))
+    if len(snapshots) < n_states:
+        raise UsageError(f"{path}: the deterministic episode ended at step {k + 1} of {n_steps}, before the "
+                         "drawn states")
     dq, dg, se = [], [], []
-    for k in drawn:
-        before, obs, action = snapshots[k]
+    for before, obs, action in snapshots:
         up, down = np.clip(action + delta, -1.0, 1.0), np.clip(action - delta, -1.0, 1.0)
         with torch.no_grad():
             q = [min(head.item() for head in model.critic(torch.as_tensor(obs[None]), torch.as_tensor(a[None])))
