@@ -102,6 +102,20 @@ def _is_number(value, lo: float, lo_open: bool) -> bool:
     return value > lo if lo_open else value >= lo
 
 
+def check_range_deg(range_deg, name: str = "residual range") -> float:
+    """The residual range in degrees, or ValueError naming ``name`` and the value."""
+    if not _is_number(range_deg, 0.0, lo_open=True):
+        raise ValueError(f"{name} must be a finite number of degrees > 0, got {range_deg!r}")
+    return float(range_deg)
+
+
+def check_change_weight(change_weight, name: str = "residual change weight") -> float:
+    """The training reward's change weight, or ValueError naming ``name`` and the value."""
+    if not _is_number(change_weight, 0.0, lo_open=False):
+        raise ValueError(f"{name} must be a finite number >= 0, got {change_weight!r}")
+    return float(change_weight)
+
+
 def bounded_action(b) -> np.ndarray:
     """The agent's action as the map applies it: flat, NaN as 0 (the feedforward), within [-1, 1]."""
     return np.clip(np.nan_to_num(np.asarray(b, dtype=np.float64).reshape(-1), nan=0.0), -1.0, 1.0)
@@ -111,9 +125,7 @@ class ResidualMap:
     """Observation and action maps of a residual agent for one env; ``reset(env)`` at each episode start."""
 
     def __init__(self, range_deg: float = RESIDUAL_RANGE_DEG):
-        if not _is_number(range_deg, 0.0, lo_open=True):
-            raise ValueError(f"residual range must be a finite number of degrees > 0, got {range_deg!r}")
-        self.range_deg = float(range_deg)
+        self.range_deg = check_range_deg(range_deg)
         self.feedforward: OracleReplay | None = None
         self.range_us: np.ndarray | None = None
         self.feedback = ErrorIntegral()
@@ -162,12 +174,10 @@ class ResidualOnFeedforward(gym.Wrapper):
 
     def __init__(self, env: gym.Env, range_deg: float = RESIDUAL_RANGE_DEG, change_weight: float = 0.0):
         super().__init__(env)
-        if not _is_number(change_weight, 0.0, lo_open=False):
-            raise ValueError(f"residual change weight must be a finite number >= 0, got {change_weight!r}")
         base = env.observation_space
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (base.shape[0] + N_EXTRA_OBS,), np.float32)
         self.map = ResidualMap(range_deg)
-        self.change_weight = float(change_weight)
+        self.change_weight = check_change_weight(change_weight)
         self._t_s = 0.0
         self._b = np.zeros(0)
 

@@ -12,7 +12,7 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
 from agents.base import Policy
-from agents.residual import N_EXTRA_OBS, RESIDUAL_RANGE_DEG, ResidualMap
+from agents.residual import N_EXTRA_OBS, RESIDUAL_RANGE_DEG, ResidualMap, check_range_deg
 from agents.wrappers import ACTION_MAPS, OBSERVATION_MAPS
 
 RESIDUAL_WRAPPER = "agents.residual.ResidualOnFeedforward"
@@ -114,11 +114,7 @@ class SB3Policy(Policy):
         self.residual = None
         if wrapper == RESIDUAL_WRAPPER:  # with the range it was trained with (older models: the default)
             range_deg = self.config.get("residual_range_deg", RESIDUAL_RANGE_DEG)
-            try:
-                self.residual = ResidualMap(float(range_deg))
-            except (TypeError, ValueError):
-                raise ValueError(f"{config_path}: residual_range_deg must be a finite number of degrees > 0, "
-                                 f"got {range_deg!r}") from None
+            self.residual = ResidualMap(check_range_deg(range_deg, f"{config_path}: residual_range_deg"))
             self.name += " (residual)"
         n_extra = N_EXTRA_OBS if self.residual else self.observation_map.n_extra if self.observation_map else 0
         self.env_observation_shape = (self.model.observation_space.shape[0] - n_extra,)  # what the plain env gives

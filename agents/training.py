@@ -205,13 +205,15 @@ def inherit_residual_options(options: Namespace) -> None:
     config_path = Path(options.init_from).with_suffix(".json") if options.init_from else None
     if config_path is None or not config_path.exists():
         return
+    from agents.residual import check_change_weight, check_range_deg
+
     saved = json.loads(config_path.read_text(encoding="utf-8"))
-    for name in ("residual_range_deg", "residual_change_weight"):
-        if getattr(options, name, None) is None:
-            value = saved.get(name)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
-                raise HyperparameterError(f"--init-from {config_path}: {name} must be a number, got {value!r}")
-            setattr(options, name, value)
+    for name, check in (("residual_range_deg", check_range_deg), ("residual_change_weight", check_change_weight)):
+        if getattr(options, name, None) is None and saved.get(name) is not None:
+            try:  # the same rule the wrapper applies, here naming the file the value came from
+                setattr(options, name, check(saved[name], f"--init-from {config_path}: {name}"))
+            except ValueError as exc:
+                raise HyperparameterError(str(exc)) from None
 
 
 def make_model(options: Namespace, block: dict, env) -> tuple[object, dict]:

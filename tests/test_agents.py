@@ -616,8 +616,14 @@ def test_residual_range_is_kept_by_a_continued_model_and_refused_without_the_wra
     inherit_residual_options(options)  # the command's own win
     assert (options.residual_range_deg, options.residual_change_weight) == (3.0, 0.0)
     (tmp_path / "bad.json").write_text(json.dumps({"residual_range_deg": "wide"}), encoding="utf-8")
-    with pytest.raises(HyperparameterError, match=r"bad\.json: residual_range_deg must be a number, got 'wide'"):
+    with pytest.raises(HyperparameterError, match=r"bad\.json: residual_range_deg must be a finite number of "
+                                                  r"degrees > 0, got 'wide'"):
         inherit_residual_options(Namespace(init_from=tmp_path / "bad.zip", residual_range_deg=None))
+    (tmp_path / "neg.json").write_text(json.dumps({"residual_change_weight": -1.0}), encoding="utf-8")
+    with pytest.raises(HyperparameterError, match=r"neg\.json: residual_change_weight must be a finite number >= 0, "
+                                                  r"got -1\.0"):
+        inherit_residual_options(Namespace(init_from=tmp_path / "neg.zip", residual_range_deg=None,
+                                           residual_change_weight=None))
     for argv, message in ((["--residual-change-weight", "1"], "--residual-change-weight needs --env-wrapper "
                            "agents.residual.ResidualOnFeedforward"),
                           (["--residual-range-deg", "5"], "--residual-range-deg needs --env-wrapper "
