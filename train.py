@@ -73,7 +73,10 @@ def make_parser() -> ArgumentParser:
     p.add_argument("--eval-freq", type=int_in(1), default=5000, help="evaluate every N total env steps")
     p.add_argument("--threads", type=int_in(1, 256), default=1, help="torch threads (the machine is shared)")
     p.add_argument("--init-from", type=Path, default=None,
-                   help="continue training this saved model (zip of the same algo; its JSON config is recorded)")
+                   help="continue training this saved model (zip of the same algo; its JSON config is recorded, "
+                        "and its <stem>_replay_buffer.pkl loaded if there is one)")
+    p.add_argument("--save-replay-buffer", action="store_true",
+                   help="SAC: also save the final replay buffer as <name>_replay_buffer.pkl, for --init-from")
     p.add_argument("--out-dir", type=Path, default=None,
                    help="folder for <name>.zip/.json/_progress.csv (default: a fresh results/runs/<name>_<time>/)")
     p.add_argument("--replace", action="store_true", help="replace an existing <name>.zip in --out-dir")
@@ -97,8 +100,8 @@ def check_args(p: ArgumentParser, args: argparse.Namespace) -> None:
             p.error(f"--{name.replace('_', '-')} needs --env-wrapper {RESIDUAL_WRAPPER}")
     if args.target_entropy_final is not None and args.ent_coef is not None:
         p.error("--target-entropy-final needs the automatic entropy coefficient, not --ent-coef")
-    for name in ("target_entropy", "target_entropy_final", "ent_coef"):
-        if getattr(args, name) is not None and args.algo != "sac":
+    for name in ("target_entropy", "target_entropy_final", "ent_coef", "save_replay_buffer"):
+        if getattr(args, name) not in (None, False) and args.algo != "sac":
             p.error(f"--{name.replace('_', '-')} is a SAC option")
     if args.init_from is not None and not args.init_from.is_file():
         p.error(f"--init-from: no such model file {args.init_from}")
@@ -150,13 +153,15 @@ def _out_dir(args: argparse.Namespace, outputs: Outputs) -> Path:
 
 def _main(argv: list[str] | None) -> int:
     args = parse_args(argv)
-    from agents.training import reserve_outputs, train
+    from agents.training import replay_buffer_path, reserve_outputs, train
 
     command = "python train.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    with Outputs(inputs=[args.init_from, args.subject if str(args.subject).endswith(".toml") else None]) as outputs:
+    buffer = replay_buffer_path(args.init_from) if args.init_from else None
+    with Outputs(inputs=[args.init_from, buffer, args.subject if str(args.subject).endswith(".toml") else None]) \
+            as outputs:
         out_dir = _out_dir(args, outputs)
         outputs.folder(args.tb_dir, "--tb-dir")
-        config = train(args, command, reserve_outputs(outputs, out_dir, args.name))
+        config = train(args, command, reserve_outputs(outputs, out_dir, args.name, args.save_replay_buffer))
     print(f"saved {out_dir / (args.name + '.zip')} after {config['timesteps_done']} steps in "
           f"{config['wall_time_s'] / 60:.1f} min")
     return 0

@@ -218,7 +218,7 @@ def inherit_residual_options(options: Namespace) -> None:
 
 def make_model(options: Namespace, block: dict, env) -> tuple[object, dict]:
     """(model, the config of the model it continues or {}): a new model, or ``init_from`` loaded (weights,
-    optimiser, entropy coefficient; a new replay buffer)."""
+    optimiser, entropy coefficient; the replay buffer saved beside it, else a new one)."""
     from agents.hyperparams import algo_kwargs
     from agents.sb3 import ALGOS
 
@@ -231,11 +231,12 @@ def make_model(options: Namespace, block: dict, env) -> tuple[object, dict]:
             raise HyperparameterError(f"--init-from {options.init_from}: --hyperparams policy_kwargs cannot change "
                                       "the networks of a model that training continues")
         try:  # the command's own hyperparameters replace the saved model's (SB3 sets them before its setup)
-            return algo_cls.load(options.init_from, env=env, device="cpu", seed=options.seed, **changed), previous
+            model = algo_cls.load(options.init_from, env=env, device="cpu", seed=options.seed, **changed)
         except Exception as exc:  # noqa: BLE001 - SB3 raises anything from a zip that is not its model
             raise HyperparameterError(f"--init-from {options.init_from}: not a {options.algo} model for this env "
                                       f"with these hyperparameters ({type(exc).__name__}: "
                                       f"{' '.join(str(exc).split())[:200]})") from None
+        return model, {**previous, "replay_buffer_transitions": load_replay_buffer(model, options.init_from)}
     try:
         return algo_cls(block["policy"], env, seed=options.seed, verbose=0, device="cpu", **algo_kwargs(block)), {}
     except (TypeError, ValueError, AssertionError) as exc:  # e.g. a --hyperparams value of the wrong type
@@ -270,14 +271,42 @@ def callbacks(options: Namespace, eval_env, n_eval: int, n_envs: int, run_dir: P
 
 
 OUTPUT_SUFFIXES = {"zip": ".zip", "json": ".json", "progress": "_progress.csv"}  # a run's files: <name><suffix>
+REPLAY_BUFFER_SUFFIX = "_replay_buffer.pkl"  # --save-replay-buffer's file, read back by --init-from
 
 
-def reserve_outputs(outputs, out_dir: Path, name: str) -> dict[str, Path]:
+def replay_buffer_path(model_path: Path) -> Path:
+    """Where a saved model's replay buffer lies: ``<stem>_replay_buffer.pkl`` beside its zip."""
+    model_path = Path(model_path)
+    return model_path.with_name(model_path.stem + REPLAY_BUFFER_SUFFIX)
+
+
+def reserve_outputs(outputs, out_dir: Path, name: str, replay_buffer: bool = False) -> dict[str, Path]:
     """The temporary files (``fes_gym.cli.Outputs``) a run writes, moved to ``out_dir/<name><suffix>`` when the
-    whole run succeeded; ``out_dir`` is made (with its parents) if missing."""
+    whole run succeeded (with ``replay_buffer``: the final replay buffer too); ``out_dir`` is made (with its
+    parents) if missing."""
     outputs.folder(out_dir, "--out-dir", parents=True)
-    return {kind: outputs.file(Path(out_dir) / f"{name}{suffix}", "--out-dir")
-            for kind, suffix in OUTPUT_SUFFIXES.items()}
+    suffixes = {**OUTPUT_SUFFIXES, **({"replay_buffer": REPLAY_BUFFER_SUFFIX} if replay_buffer else {})}
+    return {kind: outputs.file(Path(out_dir) / f"{name}{suffix}", "--out-dir") for kind, suffix in suffixes.items()}
+
+
+def load_replay_buffer(model, model_path: Path) -> int | None:
+    """Load the replay buffer saved beside ``model_path`` (``--save-replay-buffer``) into ``model``, so that a
+    continued off-policy run does not restart its critic from a few thousand transitions of one policy;
+    returns the number of transitions, None if there is no such file."""
+    path = replay_buffer_path(model_path)
+    if not path.exists() or not hasattr(model, "load_replay_buffer"):
+        return None
+    try:
+        with open(path, "rb") as handle:
+            model.load_replay_buffer(handle)
+    except Exception as exc:  # noqa: BLE001 - unpickling raises anything from a file that is not a buffer
+        raise HyperparameterError(f"--init-from {path}: not a replay buffer ({type(exc).__name__}: "
+                                  f"{' '.join(str(exc).split())[:200]})") from None
+    shape = tuple(model.replay_buffer.observations.shape[2:])
+    if shape != tuple(model.observation_space.shape):
+        raise HyperparameterError(f"--init-from {path}: replay buffer of observations {shape}, the model's are "
+                                  f"{tuple(model.observation_space.shape)}")
+    return int(model.replay_buffer.size())
 
 
 def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
@@ -322,22 +351,32 @@ def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
     finally:
         env.close()
         eval_env.close()
-    model.save(run_dir / "final_model")
-    best = run_dir / "best_model.zip"
-    chosen = best if best.exists() else run_dir / "final_model.zip"
-    shutil.copyfile(chosen, files["zip"])
-    if (run_dir / "progress.csv").exists():
-        shutil.copyfile(run_dir / "progress.csv", files["progress"])
+    saved = save_run(model, run_dir, files)
     config = {
         "command": command, "algo": options.algo, "env_id": ENV_ID, "env_kwargs": env_kwargs, "seed": options.seed,
         "n_envs": n_envs, "vec_env": type(env.unwrapped).__name__, "timesteps_requested": timesteps,
         "timesteps_done": int(model.num_timesteps),
         "wall_time_s": round(wall_s, 1), "torch_threads": options.threads, "cpu_count": os.cpu_count(),
-        "saved": "best periodic evaluation" if chosen == best else "final", "hyperparameters": block,
-        "run_dir": str(run_dir), **run_extras(options, block, previous, wall_s),
+        "saved": saved, "hyperparameters": block,
+        "run_dir": str(run_dir), "replay_buffer_saved": "replay_buffer" in files,
+        **run_extras(options, block, previous, wall_s),
     }
     Path(files["json"]).write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
     return config
+
+
+def save_run(model, run_dir: Path, files: dict[str, Path]) -> str:
+    """Write the run's model (its best periodic evaluation, else the final one), progress CSV and, if asked
+    for, the final replay buffer into ``files``; returns which model was saved."""
+    model.save(run_dir / "final_model")
+    if "replay_buffer" in files:
+        with open(files["replay_buffer"], "wb") as handle:  # a handle: SB3 would rename a path to end in .pkl
+            model.save_replay_buffer(handle)
+    best = run_dir / "best_model.zip"
+    shutil.copyfile(best if best.exists() else run_dir / "final_model.zip", files["zip"])
+    if (run_dir / "progress.csv").exists():
+        shutil.copyfile(run_dir / "progress.csv", files["progress"])
+    return "best periodic evaluation" if best.exists() else "final"
 
 
 def run_extras(options: Namespace, block: dict, previous: dict, wall_s: float) -> dict:
@@ -354,6 +393,7 @@ def run_extras(options: Namespace, block: dict, previous: dict, wall_s: float) -
     if options.init_from:
         extras["init_from"] = {"model": str(options.init_from), "command": previous.get("command"),
                                "timesteps_done": previous.get("timesteps_done"),
-                               "wall_time_s": previous.get("wall_time_s")}
+                               "wall_time_s": previous.get("wall_time_s"),
+                               "replay_buffer_transitions": previous.get("replay_buffer_transitions")}
         extras["wall_time_total_s"] = round(wall_s + float(previous.get("wall_time_s") or 0.0), 1)
     return extras

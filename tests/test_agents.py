@@ -176,6 +176,7 @@ def test_hyperparams_build_sb3_models():
     (["--algo", "sac", "--w-co", "-1"], "argument --w-co: must be a finite number >= 0"),
     (["--algo", "sac", "--init-from", "missing.zip"], "--init-from: no such model file missing.zip"),
     (["--algo", "ppo", "--target-entropy", "-3"], "--target-entropy is a SAC option"),
+    (["--algo", "ppo", "--save-replay-buffer"], "--save-replay-buffer is a SAC option"),
     (["--algo", "sac", "--env-wrapper", "agents.wrappers.Nope"], "--env-wrapper: cannot use 'agents.wrappers.Nope'"),
     (["--algo", "sac", "--randomize", "last"], "invalid choice: 'last'"),
     (["--algo", "sac", "--hyperparams", "gamma"], "--hyperparams: expected KEY:VALUE, got 'gamma'"),
@@ -576,6 +577,33 @@ def test_a_continued_model_takes_the_commands_hyperparameters(tmp_path):
                        "--hyperparams", "learning_rate:lin_1e-4"]) == 0
     model = SAC.load(tmp_path / "fourth.zip", device="cpu")
     assert model.lr_schedule(1.0) == pytest.approx(1e-4) and model.lr_schedule(0.25) == pytest.approx(2.5e-5)
+
+
+def test_a_saved_replay_buffer_is_loaded_by_the_continued_run(tmp_path, capsys):
+    """--save-replay-buffer writes the final buffer beside the model; --init-from that model starts with it
+    (a continued SAC run had restarted from an empty buffer and fell back); a file that is not a buffer, or
+    one of other observations, is refused on one line."""
+    import train
+
+    common = ["--algo", "sac", "--timesteps", "300", "--eval-freq", "1000", "--tb-dir", str(tmp_path / "tb"),
+              "--out-dir", str(tmp_path), "--hyperparams", "learning_starts:50"]
+    assert train.main([*common, "--name", "first", "--save-replay-buffer"]) == 0
+    first = json.loads((tmp_path / "first.json").read_text(encoding="utf-8"))
+    assert first["replay_buffer_saved"] is True and first["timesteps_done"] >= 300
+    assert train.main([*common, "--name", "second", "--init-from", str(tmp_path / "first.zip")]) == 0
+    cfg = json.loads((tmp_path / "second.json").read_text(encoding="utf-8"))
+    assert cfg["init_from"]["replay_buffer_transitions"] == first["timesteps_done"]  # every step of the first run
+    assert cfg["replay_buffer_saved"] is False
+    assert not (tmp_path / "second_replay_buffer.pkl").exists()
+    assert train.main([*common, "--name", "third", "--init-from", str(tmp_path / "second.zip")]) == 0
+    assert json.loads((tmp_path / "third.json").read_text(encoding="utf-8"))["init_from"][
+        "replay_buffer_transitions"] is None  # no buffer beside second.zip: a new one, recorded as such
+    (tmp_path / "second_replay_buffer.pkl").write_bytes(b"not a pickle")
+    capsys.readouterr()
+    assert train.main([*common, "--name", "fourth", "--init-from", str(tmp_path / "second.zip")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "second_replay_buffer.pkl: not a replay buffer" in err and "\n" not in err
+    assert not (tmp_path / "fourth.zip").exists()
 
 
 def test_residual_range_scales_the_correction_and_is_rebuilt_from_the_config(tmp_path):
