@@ -217,8 +217,9 @@ def inherit_residual_options(options: Namespace) -> None:
 
 
 def make_model(options: Namespace, block: dict, env) -> tuple[object, dict]:
-    """(model, the config of the model it continues or {}): a new model, or ``init_from`` loaded (weights,
-    optimiser, entropy coefficient; the replay buffer saved beside it, else a new one)."""
+    """(model, the config of the model it continues, with ``replay_buffer_transitions`` added, or {}): a new
+    model, or ``init_from`` loaded (weights, optimiser, entropy coefficient; the replay buffer saved beside it,
+    else a new one)."""
     from agents.hyperparams import algo_kwargs
     from agents.sb3 import ALGOS
 
@@ -373,10 +374,11 @@ def save_run(model, run_dir: Path, files: dict[str, Path]) -> str:
         with open(files["replay_buffer"], "wb") as handle:  # a handle: SB3 would rename a path to end in .pkl
             model.save_replay_buffer(handle)
     best = run_dir / "best_model.zip"
-    shutil.copyfile(best if best.exists() else run_dir / "final_model.zip", files["zip"])
+    chosen = best if best.exists() else run_dir / "final_model.zip"
+    shutil.copyfile(chosen, files["zip"])
     if (run_dir / "progress.csv").exists():
         shutil.copyfile(run_dir / "progress.csv", files["progress"])
-    return "best periodic evaluation" if best.exists() else "final"
+    return "best periodic evaluation" if chosen == best else "final"
 
 
 def run_extras(options: Namespace, block: dict, previous: dict, wall_s: float) -> dict:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import gymnasium as gym
 import numpy as np
@@ -604,6 +605,14 @@ def test_a_saved_replay_buffer_is_loaded_by_the_continued_run(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "second_replay_buffer.pkl: not a replay buffer" in err and "\n" not in err
     assert not (tmp_path / "fourth.zip").exists()
+    wide = [*common, "--env-wrapper", "agents.wrappers.IntegralFeedbackPW"]  # two more observation slots
+    assert train.main([*wide, "--name", "wide"]) == 0
+    shutil.copyfile(tmp_path / "first_replay_buffer.pkl", tmp_path / "wide_replay_buffer.pkl")
+    capsys.readouterr()
+    assert train.main([*wide, "--name", "fifth", "--init-from", str(tmp_path / "wide.zip")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "wide_replay_buffer.pkl: replay buffer of observations" in err and "the model's are" in err
+    assert "\n" not in err and not (tmp_path / "fifth.zip").exists()
 
 
 def test_residual_range_scales_the_correction_and_is_rebuilt_from_the_config(tmp_path):
