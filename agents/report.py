@@ -56,17 +56,26 @@ def findings_lines(evaluation: Evaluation) -> list[str]:
     return lines
 
 
+def chain_of(cfg: dict) -> list[dict]:
+    """The runs a model was trained in, first to last: one for a run from scratch, more for ``--init-from``."""
+    runs, prev = [cfg], cfg.get("init_from")
+    while prev:
+        runs.insert(0, prev)
+        prev = prev.get("init_from")
+    return runs
+
+
 def model_row(stem: str, cfg: dict) -> str:
     be = cfg.get("best_eval")
     best = (f" (at {be['timesteps']:,} steps, training-reward return {be['return']:.2f})"
             if be and cfg.get("saved", "").startswith("best") else "")
-    command, steps = f"`{cfg.get('command', '?')}`", f"{cfg.get('timesteps_done', '?')}"
-    wall = f"{cfg.get('wall_time_s', 0) / 60:.1f} min"
-    prev = cfg.get("init_from")
-    if prev:  # a continued run: both commands, both step counts, both wall times
-        command = f"`{prev.get('command')}`, then {command}"
-        steps = f"{prev.get('timesteps_done')} + {steps}"
-        wall = f"{(prev.get('wall_time_s') or 0) / 60:.1f} + {wall} = {cfg.get('wall_time_total_s', 0) / 60:.1f} min"
+    runs = chain_of(cfg)  # a continued run: every command, step count and wall time of its chain
+    command = ", then ".join(f"`{run.get('command', '?')}`" for run in runs)
+    steps = " + ".join(f"{run.get('timesteps_done', '?')}" for run in runs)
+    wall = " + ".join(f"{(run.get('wall_time_s') or 0) / 60:.1f}" for run in runs) + " min"
+    if len(runs) > 1:
+        steps += f" = {sum(int(run.get('timesteps_done') or 0) for run in runs)}"
+        wall = wall[:-4] + f" = {cfg.get('wall_time_total_s', 0) / 60:.1f} min"
     cores = f", {cfg['cpu_count']} cores" if cfg.get("cpu_count") else ""
     return (f"| `{stem}.zip` | {training_setting(cfg)} | {command} | {steps} | {wall} "
             f"({cfg.get('torch_threads', '?')} torch thread{cores}) | {cfg.get('saved', '?')}{best} |")

@@ -352,7 +352,7 @@ def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
     finally:
         env.close()
         eval_env.close()
-    saved = save_run(model, run_dir, files)
+    saved = save_run(model, run_dir, files, earlier_progress(options.init_from, previous))
     config = {
         "command": command, "algo": options.algo, "env_id": ENV_ID, "env_kwargs": env_kwargs, "seed": options.seed,
         "n_envs": n_envs, "vec_env": type(env.unwrapped).__name__, "timesteps_requested": timesteps,
@@ -360,15 +360,49 @@ def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
         "wall_time_s": round(wall_s, 1), "torch_threads": options.threads, "cpu_count": os.cpu_count(),
         "saved": saved, "hyperparameters": block,
         "run_dir": str(run_dir), "replay_buffer_saved": "replay_buffer" in files,
-        **run_extras(options, block, previous, wall_s),
+        **run_extras(options, block, previous, wall_s, int(model.num_timesteps)),
     }
     Path(files["json"]).write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
     return config
 
 
-def save_run(model, run_dir: Path, files: dict[str, Path]) -> str:
-    """Write the run's model (its best periodic evaluation, else the final one), progress CSV and, if asked
-    for, the final replay buffer into ``files``; returns which model was saved."""
+def earlier_progress(init_from: str | None, previous: dict) -> tuple[Path, int] | None:
+    """(the continued model's progress CSV, the env steps of its whole chain) when that CSV lies beside it."""
+    if not init_from:
+        return None
+    path = Path(init_from).with_name(Path(init_from).stem + OUTPUT_SUFFIXES["progress"])
+    steps = previous.get("timesteps_total", previous.get("timesteps_done"))
+    return (path, int(steps)) if path.exists() and steps is not None else None
+
+
+def write_progress(run_csv: Path, out: Path, earlier: tuple[Path, int] | None) -> None:
+    """The run's progress CSV; a continued run's comes after the rows of the chain it continues, its env steps
+    counted on from that chain's (so that one file is the learning curve of the whole chain)."""
+    import csv
+
+    if earlier is None:
+        shutil.copyfile(run_csv, out)
+        return
+    earlier_csv, offset = earlier
+    with earlier_csv.open(encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    with run_csv.open(encoding="utf-8") as f:
+        reader = csv.DictReader(f)
+        fields = list(dict.fromkeys([*(rows[0].keys() if rows else []), *(reader.fieldnames or [])]))
+        for row in reader:
+            if row.get("time/total_timesteps"):
+                row["time/total_timesteps"] = str(int(float(row["time/total_timesteps"])) + offset)
+            rows.append(row)
+    with out.open("w", encoding="utf-8", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=fields, restval="")
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def save_run(model, run_dir: Path, files: dict[str, Path], earlier: tuple[Path, int] | None = None) -> str:
+    """Write the run's model (its best periodic evaluation, else the final one), progress CSV (after the
+    ``earlier`` one's rows, see ``write_progress``) and, if asked for, the final replay buffer into ``files``;
+    returns which model was saved."""
     model.save(run_dir / "final_model")
     if "replay_buffer" in files:
         with open(files["replay_buffer"], "wb") as handle:  # a handle: SB3 would rename a path to end in .pkl
@@ -377,11 +411,11 @@ def save_run(model, run_dir: Path, files: dict[str, Path]) -> str:
     chosen = best if best.exists() else run_dir / "final_model.zip"
     shutil.copyfile(chosen, files["zip"])
     if (run_dir / "progress.csv").exists():
-        shutil.copyfile(run_dir / "progress.csv", files["progress"])
+        write_progress(run_dir / "progress.csv", files["progress"], earlier)
     return "best periodic evaluation" if chosen == best else "final"
 
 
-def run_extras(options: Namespace, block: dict, previous: dict, wall_s: float) -> dict:
+def run_extras(options: Namespace, block: dict, previous: dict, wall_s: float, model_steps: int) -> dict:
     """The config entries only some runs have: the residual range, the entropy target's end, the continued run."""
     from agents.residual import RESIDUAL_RANGE_DEG
     from agents.sb3 import RESIDUAL_WRAPPER
@@ -393,9 +427,14 @@ def run_extras(options: Namespace, block: dict, previous: dict, wall_s: float) -
     if options.target_entropy_final is not None:
         extras["target_entropy_final"] = options.target_entropy_final
     if options.init_from:
+        # the whole chain: the continued model's own record nests the one it continued, and so on
         extras["init_from"] = {"model": str(options.init_from), "command": previous.get("command"),
-                               "timesteps_done": previous.get("timesteps_done"),
+                               "seed": previous.get("seed"), "timesteps_done": previous.get("timesteps_done"),
                                "wall_time_s": previous.get("wall_time_s"),
-                               "replay_buffer_transitions": previous.get("replay_buffer_transitions")}
-        extras["wall_time_total_s"] = round(wall_s + float(previous.get("wall_time_s") or 0.0), 1)
+                               "replay_buffer_transitions": previous.get("replay_buffer_transitions"),
+                               "init_from": previous.get("init_from")}
+        chain_steps = previous.get("timesteps_total", previous.get("timesteps_done")) or 0
+        chain_wall_s = previous.get("wall_time_total_s", previous.get("wall_time_s")) or 0.0
+        extras["timesteps_total"] = model_steps + int(chain_steps)
+        extras["wall_time_total_s"] = round(wall_s + float(chain_wall_s), 1)
     return extras

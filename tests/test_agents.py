@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 
@@ -586,7 +587,7 @@ def test_a_saved_replay_buffer_is_loaded_by_the_continued_run(tmp_path, capsys):
     one of other observations, is refused on one line."""
     import train
 
-    common = ["--algo", "sac", "--timesteps", "300", "--eval-freq", "1000", "--tb-dir", str(tmp_path / "tb"),
+    common = ["--algo", "sac", "--timesteps", "300", "--eval-freq", "150", "--tb-dir", str(tmp_path / "tb"),
               "--out-dir", str(tmp_path), "--hyperparams", "learning_starts:50"]
     assert train.main([*common, "--name", "first", "--save-replay-buffer"]) == 0
     first = json.loads((tmp_path / "first.json").read_text(encoding="utf-8"))
@@ -597,8 +598,15 @@ def test_a_saved_replay_buffer_is_loaded_by_the_continued_run(tmp_path, capsys):
     assert cfg["replay_buffer_saved"] is False
     assert not (tmp_path / "second_replay_buffer.pkl").exists()
     assert train.main([*common, "--name", "third", "--init-from", str(tmp_path / "second.zip")]) == 0
-    assert json.loads((tmp_path / "third.json").read_text(encoding="utf-8"))["init_from"][
-        "replay_buffer_transitions"] is None  # no buffer beside second.zip: a new one, recorded as such
+    third = json.loads((tmp_path / "third.json").read_text(encoding="utf-8"))
+    assert third["init_from"]["replay_buffer_transitions"] is None  # no buffer beside second.zip: a new one
+    # the chain first -> second -> third: nested records, steps summed, one learning curve counted on
+    assert third["init_from"]["init_from"]["model"].endswith("first.zip")
+    assert third["timesteps_total"] == sum(c["timesteps_done"] for c in (first, cfg, third))
+    steps = [int(float(r["time/total_timesteps"])) for r in csv.DictReader(
+        (tmp_path / "third_progress.csv").open(encoding="utf-8")) if r.get("time/total_timesteps")]
+    offsets = (0, first["timesteps_done"], first["timesteps_done"] + cfg["timesteps_done"])
+    assert steps == [offset + k for offset in offsets for k in (150, 300)]  # two evaluations in each run
     (tmp_path / "second_replay_buffer.pkl").write_bytes(b"not a pickle")
     capsys.readouterr()
     assert train.main([*common, "--name", "fourth", "--init-from", str(tmp_path / "second.zip")]) == 2
@@ -758,3 +766,16 @@ def test_critic_check_refuses_a_model_without_a_q_critic(tmp_path, capsys):
     assert main([str(tmp_path / "p.zip")]) == 2
     err = capsys.readouterr().err
     assert "a ppo model has no Q critic to check (SAC only)" in err and err.count("\n") == 1
+
+
+def test_a_model_row_lists_every_run_of_a_chain():
+    """A model continued twice: its row in evaluation.md names the three commands, step counts and wall times."""
+    from agents.report import model_row
+
+    first = {"command": "python train.py A", "timesteps_done": 100, "wall_time_s": 60.0}
+    second = {"command": "python train.py B", "timesteps_done": 200, "wall_time_s": 120.0, "init_from": first}
+    cfg = {"command": "python train.py C", "timesteps_done": 300, "wall_time_s": 180.0, "init_from": second,
+           "wall_time_total_s": 360.0, "saved": "final", "algo": "sac", "env_kwargs": {}}
+    row = model_row("m", cfg)
+    assert "`python train.py A`, then `python train.py B`, then `python train.py C`" in row
+    assert "| 100 + 200 + 300 = 600 |" in row and "| 1.0 + 2.0 + 3.0 = 6.0 min" in row
