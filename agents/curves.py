@@ -31,10 +31,15 @@ def seed_curves(models_dir: Path, stem: str) -> dict[int, tuple[list[int], list[
 
 
 def median_curve(curves: dict[int, tuple[list[int], list[float]]]) -> tuple[np.ndarray, np.ndarray]:
-    """(env steps, median return over the seeds) at the evaluation steps every seed reached."""
-    common = sorted(set.intersection(*(set(steps) for steps, _ in curves.values())))
-    at = [dict(zip(steps, returns)) for steps, returns in curves.values()]
-    return np.array(common), np.array([np.median([a[s] for a in at]) for s in common])
+    """(env steps, median return over the seeds) over the steps every seed reached: at the first seed's
+    evaluation steps, each seed's curve interpolated linearly (a chained run's evaluations, counted on from
+    each seed's own earlier runs, fall on different steps)."""
+    lo = max(min(steps) for steps, _ in curves.values())
+    hi = min(max(steps) for steps, _ in curves.values())
+    first_steps = np.array(next(iter(curves.values()))[0])
+    grid = first_steps[(first_steps >= lo) & (first_steps <= hi)]
+    at = [np.interp(grid, steps, returns) for steps, returns in curves.values()]
+    return grid, np.median(at, axis=0)
 
 
 def plot_seed_curves(by_stem: dict[str, dict], path: Path) -> Path:

@@ -32,6 +32,10 @@ def test_seed_curves_and_their_median(tmp_path):
     assert steps.tolist() == [5000, 10000]  # only the steps every seed reached
     assert median == pytest.approx([-200.0, -50.0])
     assert curves.seed_curves(tmp_path, "ppo_repetitive_fatigue_random") == {}
+    # chained runs: each seed's evaluations on its own steps; the median still spans the steps all reached
+    steps, median = curves.median_curve({0: ([1000, 2000, 3000], [-30.0, -20.0, -10.0]),
+                                         1: ([1100, 2100, 3100], [-30.0, -20.0, -10.0])})
+    assert steps.tolist() == [2000, 3000] and median == pytest.approx([-20.5, -10.5])
 
 
 def test_curves_command_writes_the_figure_or_refuses(tmp_path, capsys):
