@@ -69,13 +69,15 @@ def model_row(stem: str, cfg: dict) -> str:
     be = cfg.get("best_eval")
     best = (f" (at {be['timesteps']:,} steps, training-reward return {be['return']:.2f})"
             if be and cfg.get("saved", "").startswith("best") else "")
-    runs = chain_of(cfg)  # a continued run: every command, step count and wall time of its chain
+    runs = chain_of(cfg)  # a continued run: every command, step count and wall time of its chain, and the sums
     command = ", then ".join(f"`{run.get('command', '?')}`" for run in runs)
     steps = " + ".join(f"{run.get('timesteps_done', '?')}" for run in runs)
-    wall = " + ".join(f"{(run.get('wall_time_s') or 0) / 60:.1f}" for run in runs) + " min"
+    minutes = [(run.get("wall_time_s") or 0) / 60 for run in runs]
+    wall = " + ".join(f"{m:.1f}" for m in minutes)
     if len(runs) > 1:
         steps += f" = {sum(int(run.get('timesteps_done') or 0) for run in runs)}"
-        wall = wall[:-4] + f" = {cfg.get('wall_time_total_s', 0) / 60:.1f} min"
+        wall += f" = {sum(minutes):.1f}"
+    wall += " min"
     cores = f", {cfg['cpu_count']} cores" if cfg.get("cpu_count") else ""
     return (f"| `{stem}.zip` | {training_setting(cfg)} | {command} | {steps} | {wall} "
             f"({cfg.get('torch_threads', '?')} torch thread{cores}) | {cfg.get('saved', '?')}{best} |")

@@ -366,13 +366,19 @@ def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
     return config
 
 
+def chain_steps(previous: dict) -> int | None:
+    """The env steps of the whole chain a continued model was trained in (its own alone if it continued none)."""
+    steps = previous.get("timesteps_total", previous.get("timesteps_done"))
+    return None if steps is None else int(steps)
+
+
 def earlier_progress(init_from: str | None, previous: dict) -> tuple[Path, int] | None:
     """(the continued model's progress CSV, the env steps of its whole chain) when that CSV lies beside it."""
     if not init_from:
         return None
     path = Path(init_from).with_name(Path(init_from).stem + OUTPUT_SUFFIXES["progress"])
-    steps = previous.get("timesteps_total", previous.get("timesteps_done"))
-    return (path, int(steps)) if path.exists() and steps is not None else None
+    steps = chain_steps(previous)
+    return (path, steps) if path.exists() and steps is not None else None
 
 
 def write_progress(run_csv: Path, out: Path, earlier: tuple[Path, int] | None) -> None:
@@ -385,10 +391,11 @@ def write_progress(run_csv: Path, out: Path, earlier: tuple[Path, int] | None) -
         return
     earlier_csv, offset = earlier
     with earlier_csv.open(encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))
+        earlier_reader = csv.DictReader(f)
+        rows = list(earlier_reader)
     with run_csv.open(encoding="utf-8") as f:
         reader = csv.DictReader(f)
-        fields = list(dict.fromkeys([*(rows[0].keys() if rows else []), *(reader.fieldnames or [])]))
+        fields = list(dict.fromkeys([*(earlier_reader.fieldnames or []), *(reader.fieldnames or [])]))
         for row in reader:
             if row.get("time/total_timesteps"):
                 row["time/total_timesteps"] = str(int(float(row["time/total_timesteps"])) + offset)
@@ -433,8 +440,7 @@ def run_extras(options: Namespace, block: dict, previous: dict, wall_s: float, m
                                "wall_time_s": previous.get("wall_time_s"),
                                "replay_buffer_transitions": previous.get("replay_buffer_transitions"),
                                "init_from": previous.get("init_from")}
-        chain_steps = previous.get("timesteps_total", previous.get("timesteps_done")) or 0
         chain_wall_s = previous.get("wall_time_total_s", previous.get("wall_time_s")) or 0.0
-        extras["timesteps_total"] = model_steps + int(chain_steps)
+        extras["timesteps_total"] = model_steps + (chain_steps(previous) or 0)
         extras["wall_time_total_s"] = round(wall_s + float(chain_wall_s), 1)
     return extras
