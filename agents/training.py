@@ -392,10 +392,10 @@ def write_progress(run_csv: Path, out: Path, earlier: tuple[Path, int] | None) -
     earlier_csv, offset = earlier
     with earlier_csv.open(encoding="utf-8") as f:
         earlier_reader = csv.DictReader(f)
-        rows = list(earlier_reader)
+        earlier_fields, rows = earlier_reader.fieldnames or [], list(earlier_reader)  # [] for an empty file
     with run_csv.open(encoding="utf-8") as f:
         reader = csv.DictReader(f)
-        fields = list(dict.fromkeys([*(earlier_reader.fieldnames or []), *(reader.fieldnames or [])]))
+        fields = list(dict.fromkeys([*earlier_fields, *(reader.fieldnames or [])]))
         for row in reader:
             if row.get("time/total_timesteps"):
                 row["time/total_timesteps"] = str(int(float(row["time/total_timesteps"])) + offset)
