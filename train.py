@@ -41,6 +41,9 @@ def make_parser() -> ArgumentParser:
     p.add_argument("--randomize", nargs="?", const="both", default=None, choices=("both", "first"),
                    help="draw leg and Fcm at every episode: Fcm within 20 %% of the identified and validation-day "
                         "values (both, the default) or of the identified one (first)")
+    p.add_argument("--randomize-subjects", nargs="+", default=None, metavar="LEG",
+                   help="with --randomize: the legs drawn, uniformly over this list (a leg listed twice is drawn "
+                        "twice as often; default the five legs once each)")
     p.add_argument("--w-co", type=finite_float(0.0), default=None,
                    help="co-contraction weight of the training reward (default: env_kwargs of the hyperparameters)")
     p.add_argument("--target-entropy", type=finite_float(), default=None,
@@ -103,6 +106,14 @@ def check_args(p: ArgumentParser, args: argparse.Namespace) -> None:
     for name in ("target_entropy", "target_entropy_final", "ent_coef", "save_replay_buffer"):
         if getattr(args, name) not in (None, False) and args.algo != "sac":
             p.error(f"--{name.replace('_', '-')} is a SAC option")
+    if args.randomize_subjects is not None:
+        from fes_gym.subjects import SUBJECTS
+
+        if not args.randomize:
+            p.error("--randomize-subjects needs --randomize")
+        unknown = [name for name in args.randomize_subjects if name not in SUBJECTS]
+        if unknown:
+            p.error(f"--randomize-subjects: unknown leg {unknown[0]!r}; legs: {', '.join(SUBJECTS)}")
     if args.init_from is not None and not args.init_from.is_file():
         p.error(f"--init-from: no such model file {args.init_from}")
 

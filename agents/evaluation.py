@@ -428,6 +428,14 @@ def findings(res: dict, models: dict | None = None) -> list[Finding]:
     return [sac_track_finding(res, models or {}), *closed_loop_findings(res)]
 
 
+def drawn_legs(subjects: list[str]) -> str:
+    """'5 legs' when each leg is drawn once, else each leg with its share of the draws ('S9L x3/7')."""
+    if len(set(subjects)) == len(subjects):
+        return f"{len(subjects)} legs"
+    counts = {name: subjects.count(name) for name in dict.fromkeys(subjects)}
+    return "legs " + " ".join(f"{name} x{n}/{len(subjects)}" if n > 1 else name for name, n in counts.items())
+
+
 def training_setting(config: dict) -> str:
     """What a model was trained on, read from its train.py config: task, legs and Fcm, fatigue, the
     training reward's w_co and the action wrapper."""
@@ -442,7 +450,7 @@ def training_setting(config: dict) -> str:
         opts = randomize if isinstance(randomize, dict) else {}
         around = "the identified" if opts.get("fcm_around") == "first" else "the identified and validation-day"
         margin = 100 * float(opts.get("fcm_margin", RANDOMIZE_FCM_MARGIN))
-        legs = f"{len(opts.get('subjects', SUBJECTS))} legs drawn, Fcm within {margin:g} % of {around} values"
+        legs = f"{drawn_legs(opts.get('subjects', SUBJECTS))} drawn, Fcm within {margin:g} % of {around} values"
     else:
         legs = f"{kw.get('subject', '?')}, Fcm {kw.get('fcm', 'first')}"
     wrapper = config.get("hyperparameters", {}).get("env_wrapper") or "none"

@@ -28,7 +28,11 @@ def env_kwargs_of(args, defaults: dict | None = None) -> dict:
     if args.fatigue:
         kwargs["fatigue"] = True
     if args.randomize:
-        kwargs["randomize"] = True if args.randomize == "both" else {"fcm_around": args.randomize}
+        subjects = getattr(args, "randomize_subjects", None)
+        if args.randomize == "both" and not subjects:
+            kwargs["randomize"] = True
+        else:
+            kwargs["randomize"] = {"fcm_around": args.randomize} | ({"subjects": list(subjects)} if subjects else {})
     if getattr(args, "w_co", None) is not None:
         kwargs["w_co"] = args.w_co
     return kwargs

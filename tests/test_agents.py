@@ -181,6 +181,8 @@ def test_hyperparams_build_sb3_models():
     (["--algo", "ppo", "--save-replay-buffer"], "--save-replay-buffer is a SAC option"),
     (["--algo", "sac", "--env-wrapper", "agents.wrappers.Nope"], "--env-wrapper: cannot use 'agents.wrappers.Nope'"),
     (["--algo", "sac", "--randomize", "last"], "invalid choice: 'last'"),
+    (["--algo", "sac", "--randomize-subjects", "S9L"], "--randomize-subjects needs --randomize"),
+    (["--algo", "sac", "--randomize", "--randomize-subjects", "S9X"], "--randomize-subjects: unknown leg 'S9X'"),
     (["--algo", "sac", "--hyperparams", "gamma"], "--hyperparams: expected KEY:VALUE, got 'gamma'"),
     (["--algo", "ppo", "--hyperparams", "tau:0.1"], "--hyperparams: unknown key 'tau' for ppo"),
     (["--algo", "sac", "--hyperparams", "gamma:[0.9"], "--hyperparams: gamma: cannot read value '[0.9'"),
@@ -552,8 +554,32 @@ def test_training_setting_is_read_from_the_config():
            "hyperparameters": {"env_wrapper": "agents.wrappers.RectifiedPW"}}
     assert training_setting(cfg) == ("repetitive, 5 legs drawn, Fcm within 20 % of the identified values, fatigue on, "
                                      "training reward w_co 1, wrapper agents.wrappers.RectifiedPW")
+    weighted = {"env_kwargs": {"task": "repetitive", "randomize": {"subjects": ["S6L", "S9L", "S9L", "S10R"]}}}
+    assert training_setting(weighted).startswith("repetitive, legs S6L S9L x2/4 S10R drawn, Fcm within 20 % of the "
+                                                 "identified and validation-day values")
     plain = training_setting({"env_kwargs": {"task": "track", "subject": "S6L", "fcm": "updated"}})
     assert plain == "track, S6L, Fcm updated, fatigue off, training reward w_co 0, wrapper none"
+
+
+def test_randomize_subjects_weights_the_legs_drawn():
+    """--randomize-subjects reaches the env as its randomize dict; a leg listed twice is drawn twice as often."""
+    import gymnasium as gym
+
+    import train
+    from agents.sb3 import env_kwargs_of
+
+    args = train.parse_args(["--algo", "sac", "--task", "track", "--randomize", "first",
+                             "--randomize-subjects", "S6L", "S9L", "S9L"])
+    kwargs = env_kwargs_of(args)
+    assert kwargs["randomize"] == {"fcm_around": "first", "subjects": ["S6L", "S9L", "S9L"]}
+    assert env_kwargs_of(train.parse_args(["--algo", "sac", "--randomize"]))["randomize"] is True
+    env = gym.make("fes_gym:KneeFES-v0", **kwargs)
+    names = []
+    for k in range(300):
+        env.reset(seed=k)
+        names.append(env.unwrapped.leg.name)
+    assert set(names) == {"S6L", "S9L"}
+    assert 0.58 < names.count("S9L") / len(names) < 0.75  # 2/3 expected; s.d. 0.027 over 300 draws
 
 
 def test_a_continued_model_takes_the_commands_hyperparameters(tmp_path):
