@@ -108,12 +108,14 @@ class SB3Policy(Policy):
         self.name = algo.upper()
         self.env_kwargs = self.config.get("env_kwargs", {})
         wrapper = self.config.get("hyperparameters", {}).get("env_wrapper")
-        if wrapper and wrapper not in ACTION_MAPS and wrapper != RESIDUAL_WRAPPER:
+        known = {*ACTION_MAPS, *OBSERVATION_MAPS, RESIDUAL_WRAPPER}
+        if wrapper and wrapper not in known:
             raise ValueError(f"{path}: trained with env_wrapper {wrapper!r}, which has no action map "
-                             f"(known: {', '.join([*ACTION_MAPS, RESIDUAL_WRAPPER])})")
-        self.action_map = ACTION_MAPS.get(wrapper)
+                             f"(known: {', '.join(sorted(known))})")
         # the observation slots the wrapper appended (agents/wrappers.py), rebuilt per episode on the plain env
         self.observation_map = OBSERVATION_MAPS[wrapper]() if wrapper in OBSERVATION_MAPS else None
+        # a stateful map (the PW an incremental agent has reached) is the observation map's own
+        self.action_map = ACTION_MAPS.get(wrapper) or getattr(self.observation_map, "action", None)
         # a residual agent acts on the oracle's feedforward (agents/residual.py), through the same map
         self.residual = None
         if wrapper == RESIDUAL_WRAPPER:  # with the range it was trained with (older models: the default)

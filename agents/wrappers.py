@@ -15,6 +15,9 @@ from fes_gym.envs.knee_fes import ERROR_SCALE_DEG, OBS_BOUND, OBS_ERROR
 
 FINE_ERROR_SCALE_DEG = 2.0  # observation: tracking error (deg) / 2
 ERROR_INTEGRAL_SCALE_DEG_S = 2.0  # observation: integral of the error (deg s) / 2
+# IncrementalIntegralPW: b = 1 raises the PW by this much in one control step (the oracle's repetitive patterns
+# rise by up to ~60 us per 50 ms, agents.cycles); b = 0.01 is then 0.6 us, where b = 0.0024 is 1 us in RectifiedPW
+PW_STEP_US = 60.0
 
 
 def rectified(action) -> np.ndarray:
@@ -85,6 +88,49 @@ class IntegralFeedbackPW(gym.Wrapper):
         return self.feedback.observation(obs), reward, terminated, truncated, info
 
 
+class IncrementalPW(ErrorIntegral):
+    """``ErrorIntegral`` plus the PW the agent moves: each action b in [-1, 1] changes each muscle's PW by
+    b PW_STEP_US, within [0, PW_max]. With the absolute maps a 1 us correction on the most sensitive leg (S9L) is a
+    change of 0.0024 in b, below what SAC's critic resolves (results/plain_sac.md); here it is b = 0.017, and
+    it lasts until the next correction. The env's observation already holds the PW reached (previous action)."""
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        self.pw_max_us = env.pw_max_us
+        self.pw_us = np.zeros(env.action_space.shape)  # the episode starts at rest, no stimulation
+
+    def action(self, action) -> np.ndarray:
+        """The env action (a = 2 PW / PW_max - 1) after the agent's change ``action``."""
+        b = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        if np.isnan(b).any():  # it would stay in the PW reached for the rest of the episode
+            raise ValueError(f"IncrementalPW: action has NaN: {action}")
+        self.pw_us = np.clip(self.pw_us + PW_STEP_US * b, 0.0, self.pw_max_us)
+        return (2.0 * self.pw_us / self.pw_max_us - 1.0).astype(np.float32)
+
+
+class IncrementalIntegralPW(gym.Wrapper):
+    """``IntegralFeedbackPW``'s observation with ``IncrementalPW``'s action: the agent changes the PW rather than
+    sets it (velocity form), from scratch and with no oracle plan."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        base = env.observation_space
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (base.shape[0] + IncrementalPW.n_extra,),
+                                            np.float32)
+        self.feedback = IncrementalPW()
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self.feedback.reset(self.env.unwrapped)
+        return self.feedback.observation(obs), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(self.feedback.action(action))
+        return self.feedback.observation(obs), reward, terminated, truncated, info
+
+
 # env_wrapper names of agents/hyperparams.yaml -> the maps SB3Policy applies to a model's actions and observations
 ACTION_MAPS = {"agents.wrappers.RectifiedPW": rectified, "agents.wrappers.IntegralFeedbackPW": rectified}
-OBSERVATION_MAPS = {"agents.wrappers.IntegralFeedbackPW": ErrorIntegral}
+# per-episode state; one with an ``action`` method is also the action map (IncrementalPW: the PW it has reached)
+OBSERVATION_MAPS = {"agents.wrappers.IntegralFeedbackPW": ErrorIntegral,
+                    "agents.wrappers.IncrementalIntegralPW": IncrementalPW}

@@ -80,11 +80,26 @@ def _integral_sb3_policy(tmp_path, stem="sac_integral"):
     return SB3Policy(tmp_path / f"{stem}.zip")
 
 
+def _incremental_sb3_policy(tmp_path, stem="sac_incremental"):
+    """A SAC trained through agents.wrappers.IncrementalIntegralPW, saved as train.py saves it."""
+    from stable_baselines3 import SAC
+
+    from agents.sb3 import SB3Policy
+    from agents.wrappers import IncrementalIntegralPW
+
+    model = SAC("MlpPolicy", IncrementalIntegralPW(KneeFESEnv()), policy_kwargs={"net_arch": [8]}, seed=1,
+                device="cpu")
+    model.save(tmp_path / f"{stem}.zip")
+    cfg = {"algo": "sac", "env_kwargs": {}, "hyperparameters": {"env_wrapper": "agents.wrappers.IncrementalIntegralPW"}}
+    (tmp_path / f"{stem}.json").write_text(json.dumps(cfg), encoding="utf-8")
+    return SB3Policy(tmp_path / f"{stem}.zip")
+
+
 def _policies(tmp_path) -> list[Policy]:
     t = np.arange(0, 5.0, 0.25)
     return [PIDPolicy(), OracleReplay(t, np.full_like(t, 1e6), np.full_like(t, -50.0)),
             MPCPolicy(lambda env: ChaosController()), _sb3_policy(tmp_path), _residual_sb3_policy(tmp_path),
-            _integral_sb3_policy(tmp_path)]
+            _integral_sb3_policy(tmp_path), _incremental_sb3_policy(tmp_path)]
 
 
 def test_pw_to_action_inverts_the_env_map():
@@ -441,6 +456,37 @@ def test_integral_feedback_wrapper_never_delivers_more_than_pw_max():
     with pytest.raises(ValueError, match="NaN"):
         env.reset(seed=0)
         env.step(np.array([np.nan, 0.0]))
+
+
+def test_incremental_action_moves_the_pw_within_its_bounds():
+    from agents.wrappers import PW_STEP_US, IncrementalIntegralPW
+
+    env = IncrementalIntegralPW(KneeFESEnv(task="repetitive", muscles="quadriceps", subject="S9L", fatigue=True))
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (12,)
+    pw_us, pw_max = 0.0, env.unwrapped.pw_max_us
+    for k in range(60):
+        b = (0.5, 1.0, -0.25, 9.0, -np.inf, 0.0)[k % 6]
+        obs, _, term, trunc, info = env.step(np.array([b], np.float32))
+        pw_us = min(max(pw_us + PW_STEP_US * float(np.clip(b, -1, 1)), 0.0), pw_max)
+        assert info["pw_q_us"] == pytest.approx(pw_us, abs=1e-3) and info["pw_q_us"] <= pw_max <= 420.0
+    assert env.reset(seed=0)[0][-1] == 0.0
+    env.step(np.array([0.0], np.float32))
+    assert env.unwrapped.trajectory()["pw_q_us"][-1] == 0.0  # a new episode starts at rest
+    for _ in range(20):  # held at full rise, the PW saturates at PW_max
+        _, _, _, _, info = env.step(np.array([1e30], np.float32))
+    assert info["pw_q_us"] == pytest.approx(pw_max)
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.array([np.nan], np.float32))
+
+
+def test_incremental_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
+    from agents.wrappers import IncrementalIntegralPW
+
+    agent = _incremental_sb3_policy(tmp_path)
+    assert agent.env_observation_shape == (11,)
+    plain = _assert_runs_as_trained(agent, IncrementalIntegralPW)
+    assert np.abs(np.diff(plain["pw_q_us"])).max() <= 60.0 + 1e-6  # each step moves the PW by PW_STEP_US at most
 
 
 def _assert_runs_as_trained(agent, wrapper) -> dict:
