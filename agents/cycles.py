@@ -1,5 +1,5 @@
 """Where a controller's error on the repetitive task comes from: per leg and per 8 s cycle, the RMS and the
-mean (signed) tracking error, the largest PW and the quadriceps fitness at the cycle's end.
+mean (signed) tracking error, the RMS of its slow part, the largest PW and the quadriceps fitness at the cycle's end.
 
     python -m agents.cycles MODEL.zip [MODEL.zip ...] [--subjects S6L S7L ...] [--patterns DIR]
     python -m agents.cycles oracle      (the open-loop oracle's own errors)
@@ -9,8 +9,9 @@ several models the ratio's IQM per leg (the mean of the middle half, as ``rliabl
 
 A mean error that stays put from cycle to cycle, with a sign that depends on the leg, is a gain the policy
 does not know (a weak leg is under-stimulated, a sensitive one over-stimulated); one that grows as the fitness
-falls is fatigue the policy does not compensate. Runs one deterministic episode per leg, fatigue on, Fcm
-first-identified (the evaluation's ``repetitive_fatigue_<leg>`` scenarios).
+falls is fatigue the policy does not compensate. A slow RMS (the error averaged over 0.45 s first) near the RMS
+is a tracking error that lasts, not ripple from a jittery PW. Runs one deterministic episode per leg, fatigue on,
+Fcm first-identified (the evaluation's ``repetitive_fatigue_<leg>`` scenarios).
 """
 
 from __future__ import annotations
@@ -26,21 +27,27 @@ from fes_gym.criteria import REPETITIVE_CYCLE_S, REPETITIVE_CYCLES
 from fes_gym.subjects import SUBJECTS
 
 ROOT = Path(__file__).resolve().parent.parent
+SLOW_WINDOW_STEPS = 9  # 0.45 s at the 20 Hz control grid: the error's slow part, its step-to-step ripple averaged out
 
 
 def cycle_errors(policy: Policy, subject: str) -> dict:
     """The policy's episode on ``subject`` (repetitive, fatigue on): NRMSD (%) and, per cycle, RMS and mean
-    error (deg, measured minus reference), largest PW (us) and quadriceps fitness at the cycle's end."""
+    error (deg, measured minus reference), RMS of the error's centred 0.45 s moving average, largest PW (us) and
+    quadriceps fitness at the cycle's end."""
     import gymnasium as gym
 
     env = gym.make("fes_gym:KneeFES-v0", task="repetitive", muscles="quadriceps", fcm="first", fatigue=True,
                    subject=subject)
     metrics, tr = rollout(env, policy)
     error = tr["theta_deg"] - tr["ref_deg"]
+    n = SLOW_WINDOW_STEPS
+    # edge samples repeated, so the average at the episode's ends is over real samples only
+    slow = np.convolve(np.pad(error, n // 2, mode="edge"), np.ones(n) / n, mode="valid")
     rows = []
     for c in range(REPETITIVE_CYCLES):
         inside = (tr["t_s"] > c * REPETITIVE_CYCLE_S) & (tr["t_s"] <= (c + 1) * REPETITIVE_CYCLE_S)
         rows.append({"rms_deg": float(np.sqrt(np.mean(error[inside] ** 2))), "mean_deg": float(error[inside].mean()),
+                     "slow_rms_deg": float(np.sqrt(np.mean(slow[inside] ** 2))),
                      "max_pw_us": float(tr["pw_q_us"][inside].max()), "fitness_end": float(tr["mu_q"][inside][-1])})
     return {"nrmsd_pct": float(metrics["nrmsd_pct"]), "cycles": rows}
 
@@ -51,7 +58,8 @@ def format_cycles(subject: str, found: dict) -> str:
         return " ".join(format(row[key], fmt) for row in found["cycles"])
 
     return (f"{subject:>5}  NRMSD {found['nrmsd_pct']:5.2f} %  rms error {each('rms_deg', '.2f')} deg  "
-            f"mean error {each('mean_deg', '+.2f')} deg  max PW {each('max_pw_us', '.0f')} us  "
+            f"mean error {each('mean_deg', '+.2f')} deg  slow rms {each('slow_rms_deg', '.2f')} deg  "
+            f"max PW {each('max_pw_us', '.0f')} us  "
             f"fitness {each('fitness_end', '.2f')}")
 
 

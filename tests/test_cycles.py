@@ -26,8 +26,36 @@ def test_cycle_errors_of_a_leg_left_at_rest():
         assert row["mean_deg"] == pytest.approx(want.mean(), abs=1e-6)
         assert row["rms_deg"] == pytest.approx(np.sqrt(np.mean(want**2)), abs=1e-6)
         assert row["max_pw_us"] == 0.0 and row["fitness_end"] == pytest.approx(1.0)
+        assert 0.97 * row["rms_deg"] < row["slow_rms_deg"] < row["rms_deg"]  # a slow reference: little averages out
     line = cycles.format_cycles("S9R", found)
     assert line.split()[0] == "S9R" and f"+{want.mean():.2f} +{want.mean():.2f}" in line
+
+
+class Jitter(Policy):
+    """The oracle's pattern with +-63 us added, the sign flipped every 4 steps (a 0.4 s period, faster than the
+    slow part's 0.45 s average but slow enough for the muscle to follow): ripple on top of its own slow error."""
+
+    def __init__(self, oracle):
+        self.oracle, self.k = oracle, 0
+
+    def reset(self, env):
+        self.oracle.reset(env)
+        self.k = 0
+
+    def act(self, obs, info):
+        self.k += 1
+        return np.clip(self.oracle.act(obs, info) + (0.3 if (self.k // 4) % 2 else -0.3), -1.0, 1.0)
+
+
+def test_slow_rms_separates_a_lasting_error_from_ripple():
+    from agents.cycles import ROOT, oracle_of
+
+    patterns = ROOT / "results" / "synthesis" / "patterns"
+    smooth = cycles.cycle_errors(oracle_of(patterns, "S9L"), "S9L")["cycles"]
+    rippled = cycles.cycle_errors(Jitter(oracle_of(patterns, "S9L")), "S9L")["cycles"]
+    for a, b in zip(smooth, rippled):
+        assert a["slow_rms_deg"] > 0.9 * a["rms_deg"]  # the open-loop oracle's error lasts (fatigue, lag)
+        assert b["rms_deg"] - b["slow_rms_deg"] > a["rms_deg"] - a["slow_rms_deg"]  # ripple adds to rms alone
 
 
 def test_cycles_command_refuses_a_missing_model_or_pattern(tmp_path, capsys):
