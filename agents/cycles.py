@@ -53,7 +53,7 @@ def cycle_errors(policy: Policy, subject: str) -> dict:
 
 
 def format_cycles(subject: str, found: dict) -> str:
-    """One line per leg: NRMSD, then the cycles' RMS | mean error | largest PW | fitness at the end."""
+    """One line per leg: NRMSD, then the cycles' RMS | mean error | slow RMS | largest PW | fitness at the end."""
     def each(key: str, fmt: str) -> str:
         return " ".join(format(row[key], fmt) for row in found["cycles"])
 
