@@ -90,7 +90,7 @@ def make_parser() -> ArgumentParser:
 
 def check_args(p: ArgumentParser, args: argparse.Namespace) -> None:
     """Refuse bad values on one line (``p.error``: exit code 2), before any work."""
-    from agents.sb3 import RESIDUAL_WRAPPER
+    from agents.sb3 import ENTROPY_ALGOS, RESIDUAL_WRAPPER
     from agents.training import wrapper_class
 
     if args.env_wrapper not in (None, "none"):
@@ -104,8 +104,8 @@ def check_args(p: ArgumentParser, args: argparse.Namespace) -> None:
     if args.target_entropy_final is not None and args.ent_coef is not None:
         p.error("--target-entropy-final needs the automatic entropy coefficient, not --ent-coef")
     for name in ("target_entropy", "target_entropy_final", "ent_coef", "save_replay_buffer"):
-        if getattr(args, name) not in (None, False) and args.algo != "sac":
-            p.error(f"--{name.replace('_', '-')} is a SAC option")
+        if getattr(args, name) not in (None, False) and args.algo not in ENTROPY_ALGOS:
+            p.error(f"--{name.replace('_', '-')} is a SAC/TQC option")
     if args.randomize_subjects is not None:
         from fes_gym.subjects import SUBJECTS
 

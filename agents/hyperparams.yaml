@@ -29,6 +29,28 @@ sac:
     gradient_steps: 8
     ent_coef: 'auto'
     policy_kwargs: "dict(net_arch=[128, 128])"
+# TQC (sb3-contrib): SAC's block with distributional critics, rl-zoo3's defaults for them (25 quantiles per
+# critic, the 2 highest of each dropped); not yet trained to a result here
+tqc:
+  KneeFES-v0:
+    n_timesteps: !!float 1.2e5
+    policy: 'MlpPolicy'
+    env_kwargs:
+      task: 'track'
+      subject: 'S6L'
+      w_co: 1.0
+    env_wrapper: agents.wrappers.RectifiedPW
+    learning_rate: !!float 7.3e-4
+    buffer_size: 200000
+    batch_size: 256
+    learning_starts: 1000
+    gamma: 0.98
+    tau: 0.02
+    train_freq: 8
+    gradient_steps: 8
+    ent_coef: 'auto'
+    top_quantiles_to_drop_per_net: 2
+    policy_kwargs: "dict(net_arch=[128, 128], n_critics=2, n_quantiles=25)"
 ppo:
   KneeFES-v0:
     n_timesteps: !!float 3e5

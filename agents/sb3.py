@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from sb3_contrib import TQC
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -17,7 +18,8 @@ from agents.wrappers import ACTION_MAPS, OBSERVATION_MAPS
 
 RESIDUAL_WRAPPER = "agents.residual.ResidualOnFeedforward"
 
-ALGOS = {"sac": SAC, "ppo": PPO}
+ALGOS = {"sac": SAC, "ppo": PPO, "tqc": TQC}
+ENTROPY_ALGOS = ("sac", "tqc")  # off-policy with SAC's automatic entropy coefficient and a replay buffer
 
 
 def env_kwargs_of(args, defaults: dict | None = None) -> dict:
@@ -40,7 +42,8 @@ def env_kwargs_of(args, defaults: dict | None = None) -> dict:
 
 def saved_algo(path: Path) -> str:
     """The algorithm of a saved SB3 model, read from the model file's own record of its constructor
-    arguments (the arguments only that algorithm of ``ALGOS`` has are all there), never from its name."""
+    arguments (those no other algorithm of ``ALGOS`` has, leaving out an algorithm that has them all, as TQC has
+    SAC's, are all there; where both match, the one with more arguments wins), never from its name."""
     import inspect
     import zipfile
 
@@ -50,12 +53,13 @@ def saved_algo(path: Path) -> str:
     except (OSError, KeyError, ValueError, zipfile.BadZipFile) as exc:
         raise ValueError(f"{path}: not a saved SB3 model ({exc})") from None
     params = {algo: set(inspect.signature(cls.__init__).parameters) for algo, cls in ALGOS.items()}
-    found = [algo for algo, own in params.items()
-             if own - set().union(*(p for a, p in params.items() if a != algo)) <= saved]
-    if len(found) != 1:
+    own = {algo: mine - set().union(*(p for a, p in params.items() if a != algo and not mine <= p))
+           for algo, mine in params.items()}
+    found = sorted((len(params[algo]), algo) for algo, mine in own.items() if mine <= saved)
+    if not found or len(found) > 1 and found[-1][0] == found[-2][0]:
         raise ValueError(f"{path}: cannot tell which of {', '.join(ALGOS)} saved it; give the algorithm as "
                          "'algo' in the JSON config beside it")
-    return found[0]
+    return found[-1][1]
 
 
 class StopAfterWallTime(BaseCallback):
