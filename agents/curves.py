@@ -1,11 +1,14 @@
 """Learning curves over training seeds: the periodic-evaluation return of each seed of a model stem against
 env steps, read from the progress CSVs train.py writes beside each model (``<stem>_seed<K>_progress.csv``).
 
-    python -m agents.curves OUT.png STEM [STEM ...] [--models results/models]
+    python -m agents.curves OUT.png STEM [STEM ...] [--models results/models [DIR ...]] [--best-by STEPS ...]
 
-One panel per stem: every seed's curve and their median. A stem's return is the training reward's over its
-periodic evaluation episodes (train.py's: with ``--randomize``, one episode on each of the five legs at the
-nominal Fcm), so curves of stems trained on the same task and reward compare directly.
+One panel per stem: every seed's curve and their median. A stem's seeds are looked for in each ``--models``
+folder in turn (the first that has any); a stopped run's progress CSV counts without its model or JSON.
+``--best-by 100000 200000`` also prints, per stem and seed, the best return reached by each step count. A stem's
+return is the training reward's over its periodic evaluation episodes (train.py's: with ``--randomize``, one
+episode on each of the five legs at the nominal Fcm), so curves of stems trained on the same task and reward
+compare directly.
 """
 
 from __future__ import annotations
@@ -16,18 +19,33 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.evaluation import read_models
-from fes_gym.cli import ArgumentParser, Outputs, UsageError, run
+from agents.evaluation import read_progress
+from fes_gym.cli import ArgumentParser, Outputs, UsageError, int_in, run
 
 ROOT = Path(__file__).resolve().parent.parent
 DPI = 100
 
 
 def seed_curves(models_dir: Path, stem: str) -> dict[int, tuple[list[int], list[float]]]:
-    """seed -> (env steps, periodic-evaluation return) of the models ``<stem>_seed<K>`` in ``models_dir``."""
-    _, curves = read_models(models_dir)
-    pattern = re.compile(rf"{re.escape(stem)}_seed(\d+)")
-    return {int(m.group(1)): curve for name, curve in sorted(curves.items()) if (m := pattern.fullmatch(name))}
+    """seed -> (env steps, periodic-evaluation return) of the progress CSVs ``<stem>_seed<K>_progress.csv`` in
+    ``models_dir`` that hold evaluations."""
+    pattern = re.compile(rf"{re.escape(stem)}_seed(\d+)_progress\.csv")
+    found = {int(m.group(1)): read_progress(path) for path in models_dir.glob(f"{stem}_seed*_progress.csv")
+             if (m := pattern.fullmatch(path.name))}
+    return {seed: curve for seed, curve in sorted(found.items()) if curve[0]}
+
+
+def best_by(curves: dict[int, tuple[list[int], list[float]]], steps: list[int]) -> str:
+    """Lines of a table: per seed, then the median over seeds, the best return reached by each step count
+    ('-' where a seed had no evaluation by then, or stopped before it)."""
+    def best(curve, n):
+        reached = [r for s, r in zip(*curve) if s <= n]
+        return max(reached) if reached and curve[0][-1] >= n else None
+
+    rows = {f"seed {seed}": [best(curve, n) for n in steps] for seed, curve in curves.items()}
+    rows["median"] = [None if None in col else float(np.median(col)) for col in zip(*rows.values())]
+    return "\n".join(f"  {name:>8}  " + "  ".join("      -" if v is None else f"{v:7.1f}" for v in values)
+                     for name, values in rows.items())
 
 
 def median_curve(curves: dict[int, tuple[list[int], list[float]]]) -> tuple[np.ndarray, np.ndarray]:
@@ -65,15 +83,22 @@ def _main(argv: list[str] | None) -> int:
     p = ArgumentParser(prog="python -m agents.curves", description=__doc__.split("\n")[0])
     p.add_argument("out", type=Path, help="figure file (.png)")
     p.add_argument("stems", nargs="+", metavar="STEM", help="model stems, e.g. sac_repetitive_fatigue_random")
-    p.add_argument("--models", type=Path, default=ROOT / "results" / "models", help="folder of the trained models")
+    p.add_argument("--models", type=Path, nargs="+", default=[ROOT / "results" / "models"], metavar="DIR",
+                   help="folders of the trained models' progress CSVs, searched in turn")
+    p.add_argument("--best-by", type=int_in(1), nargs="+", default=None, metavar="STEPS",
+                   help="also print the best return each seed reached by these env step counts")
     args = p.parse_args(argv)
-    if not args.models.is_dir():
-        raise UsageError(f"--models: no such folder {args.models}")
-    by_stem = {stem: seed_curves(args.models, stem) for stem in args.stems}
+    for folder in args.models:
+        if not folder.is_dir():
+            raise UsageError(f"--models: no such folder {folder}")
+    by_stem = {stem: next((c for d in args.models if (c := seed_curves(d, stem))), {}) for stem in args.stems}
     missing = [stem for stem, curves in by_stem.items() if not curves]
     if missing:
-        raise UsageError(f"--models {args.models}: no <stem>_seed<K>_progress.csv with evaluations for "
-                         f"{', '.join(missing)}")
+        raise UsageError(f"--models {' '.join(map(str, args.models))}: no <stem>_seed<K>_progress.csv with "
+                         f"evaluations for {', '.join(missing)}")
+    for stem, curves in by_stem.items() if args.best_by else ():
+        print(f"{stem}: best evaluation return by {', '.join(f'{n:,}' for n in args.best_by)} env steps")
+        print(best_by(curves, args.best_by))
     with Outputs() as outputs:
         plot_seed_curves(by_stem, outputs.file(args.out, "OUT", suffixes=(".png",)))
     print(f"wrote {args.out} ({', '.join(f'{s}: {len(c)} seeds' for s, c in by_stem.items())})")

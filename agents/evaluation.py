@@ -461,24 +461,26 @@ def training_setting(config: dict) -> str:
 def read_models(models_dir: Path) -> tuple[dict, dict]:
     """(stem -> train.py config, stem -> (env steps, periodic-evaluation return)) of the models in
     ``models_dir``; a config gets ``best_eval``: where the best periodic evaluation was."""
-    import csv
 
     models, curves = {}, {}
     for cfg_path in sorted(models_dir.glob("*.json")):
         models[cfg_path.stem] = json.loads(cfg_path.read_text(encoding="utf-8"))
     for stem in models:
         path = models_dir / f"{stem}_progress.csv"
-        if not path.exists():
-            continue
-        with path.open(encoding="utf-8") as f:
-            rows = [r for r in csv.DictReader(f) if r.get("eval/mean_reward")]
-        if rows:
-            steps = [int(float(r["time/total_timesteps"])) for r in rows]
-            returns = [float(r["eval/mean_reward"]) for r in rows]
-            curves[stem] = (steps, returns)
-            best = int(np.argmax(returns))
-            models[stem]["best_eval"] = {"timesteps": steps[best], "return": returns[best]}
+        if path.exists() and (curve := read_progress(path))[0]:
+            curves[stem] = curve
+            best = int(np.argmax(curve[1]))
+            models[stem]["best_eval"] = {"timesteps": curve[0][best], "return": curve[1][best]}
     return models, curves
+
+
+def read_progress(path: Path) -> tuple[list[int], list[float]]:
+    """(env steps, periodic-evaluation return) of a train.py progress CSV (SB3's logger columns)."""
+    import csv
+
+    with path.open(encoding="utf-8") as f:
+        rows = [r for r in csv.DictReader(f) if r.get("eval/mean_reward")]
+    return [int(float(r["time/total_timesteps"])) for r in rows], [float(r["eval/mean_reward"]) for r in rows]
 
 
 def machine() -> dict:

@@ -49,3 +49,23 @@ def test_curves_command_writes_the_figure_or_refuses(tmp_path, capsys):
     assert not (tmp_path / "other.png").exists()
     assert curves.main([str(tmp_path / "x.txt"), STEM, "--models", str(tmp_path)]) == 2
     assert np.all([not p.name.startswith(".") for p in tmp_path.iterdir()])  # no temporary file left
+
+
+def test_stopped_runs_count_without_json_and_best_by_prints_the_table(tmp_path, capsys):
+    models, logs = tmp_path / "models", tmp_path / "logs"
+    models.mkdir()
+    logs.mkdir()
+    _fake_models(models, {0: [-300.0, -50.0, -20.0]})
+    _fake_models(logs, {0: [-90.0, -95.0], 1: [-70.0, -40.0]})
+    for path in logs.glob("*.json"):  # a stopped run: its progress CSV only
+        path.unlink()
+    assert sorted(curves.seed_curves(logs, STEM)) == [0, 1]
+    # the first folder with the stem's seeds wins; the table shows '-' past a seed's last evaluation
+    assert curves.main([str(tmp_path / "c.png"), STEM, "--models", str(logs), str(models),
+                        "--best-by", "5000", "10000", "15000"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == f"{STEM}: best evaluation return by 5,000, 10,000, 15,000 env steps"
+    assert out[1].split() == ["seed", "0", "-90.0", "-90.0", "-"]
+    assert out[2].split() == ["seed", "1", "-70.0", "-40.0", "-"]
+    assert out[3].split() == ["median", "-80.0", "-65.0", "-"]
+    assert curves.main([str(tmp_path / "d.png"), STEM, "--models", str(tmp_path / "none")]) == 2
