@@ -30,7 +30,7 @@ sac:
     ent_coef: 'auto'
     policy_kwargs: "dict(net_arch=[128, 128])"
 # TQC (sb3-contrib): SAC's block with distributional critics, rl-zoo3's defaults for them (25 quantiles per
-# critic, the 2 highest of each dropped); not yet trained to a result here
+# critic, the 2 highest of each dropped); results/plain_sac.md, session 9, has five seeds of it to ~190k steps
 tqc:
   KneeFES-v0:
     n_timesteps: !!float 1.2e5
