@@ -5,9 +5,12 @@ env steps, read from the progress CSVs train.py writes beside each model (``<ste
 
 One panel per stem: every seed's curve and their median. A stem's seeds are looked for in each ``--models``
 folder in turn (the first that has any); a stopped run's progress CSV counts without its model or JSON.
-``--best-by 100000 200000`` also prints, per stem and seed, the best return reached by each step count. A stem's
-return is the training reward's over its periodic evaluation episodes (train.py's: with ``--randomize``, one
-episode on each of the five legs at the nominal Fcm), so curves of stems trained on the same task and reward
+``--best-by 100000 200000`` also prints, per stem and seed, the best return reached by each step count;
+``--legs-last 5`` the median of each leg's return over the last 5 evaluations, from SB3's ``evaluations.npz``
+kept as ``<stem>_seed<K>_evaluations.npz``, a chain's last run only (one column per evaluation episode: with
+``--randomize``, the five legs in ``fes_gym.subjects.SUBJECTS`` order). A stem's return is the training reward's
+over its periodic evaluation episodes (train.py's: with ``--randomize``, one episode on each of the five legs at
+the nominal Fcm), so curves of stems trained on the same task and reward
 compare directly.
 """
 
@@ -79,6 +82,22 @@ def plot_seed_curves(by_stem: dict[str, dict], path: Path) -> Path:
     return path
 
 
+def legs_last(models_dir: Path, stem: str, n_last: int) -> str:
+    """Lines: per seed with an evaluations file, the median return of each evaluation episode (leg) over the last
+    ``n_last`` evaluations."""
+    from fes_gym.subjects import SUBJECTS
+
+    lines = []
+    for path in sorted(models_dir.glob(f"{stem}_seed*_evaluations.npz")):
+        with np.load(path) as saved:
+            results = saved["results"]
+        legs = SUBJECTS if results.shape[1] == len(SUBJECTS) else [f"ep{k}" for k in range(results.shape[1])]
+        medians = np.median(results[-n_last:], axis=0)
+        lines.append(f"  {path.name.removesuffix('_evaluations.npz')} ({len(results)} evaluations): "
+                     + "  ".join(f"{leg} {v:.1f}" for leg, v in zip(legs, medians)))
+    return "\n".join(lines) or f"  no {stem}_seed<K>_evaluations.npz in {models_dir}"
+
+
 def _main(argv: list[str] | None) -> int:
     p = ArgumentParser(prog="python -m agents.curves", description=__doc__.split("\n")[0])
     p.add_argument("out", type=Path, help="figure file (.png)")
@@ -87,6 +106,9 @@ def _main(argv: list[str] | None) -> int:
                    help="folders of the trained models' progress CSVs, searched in turn")
     p.add_argument("--best-by", type=int_in(1), nargs="+", default=None, metavar="STEPS",
                    help="also print the best return each seed reached by these env step counts")
+    p.add_argument("--legs-last", type=int_in(1), default=None, metavar="N",
+                   help="also print each leg's median return over the last N evaluations "
+                        "(<stem>_seed<K>_evaluations.npz)")
     args = p.parse_args(argv)
     for folder in args.models:
         if not folder.is_dir():
@@ -99,6 +121,10 @@ def _main(argv: list[str] | None) -> int:
     for stem, curves in by_stem.items() if args.best_by else ():
         print(f"{stem}: best evaluation return by {', '.join(f'{n:,}' for n in args.best_by)} env steps")
         print(best_by(curves, args.best_by))
+    for stem in args.stems if args.legs_last else ():
+        folder = next(d for d in args.models if seed_curves(d, stem))
+        print(f"{stem}: median return per leg over the last {args.legs_last} evaluations")
+        print(legs_last(folder, stem, args.legs_last))
     with Outputs() as outputs:
         plot_seed_curves(by_stem, outputs.file(args.out, "OUT", suffixes=(".png",)))
     print(f"wrote {args.out} ({', '.join(f'{s}: {len(c)} seeds' for s, c in by_stem.items())})")

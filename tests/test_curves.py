@@ -69,3 +69,15 @@ def test_stopped_runs_count_without_json_and_best_by_prints_the_table(tmp_path, 
     assert out[2].split() == ["seed", "1", "-70.0", "-40.0", "-"]
     assert out[3].split() == ["median", "-80.0", "-65.0", "-"]
     assert curves.main([str(tmp_path / "d.png"), STEM, "--models", str(tmp_path / "none")]) == 2
+
+
+def test_legs_last_gives_each_legs_median_over_the_last_evaluations(tmp_path, capsys):
+    _fake_models(tmp_path, {0: [-90.0, -80.0, -70.0]})
+    results = np.array([[-50.0, -40.0, -30.0, -20.0, -10.0], [-5.0, -4.0, -3.0, -2.0, -1.0],
+                        [-7.0, -6.0, -5.0, -4.0, -3.0]])
+    np.savez(tmp_path / f"{STEM}_seed0_evaluations.npz", results=results, timesteps=np.array([5000, 10000, 15000]))
+    assert curves.legs_last(tmp_path, STEM, 2).split() == [f"{STEM}_seed0", "(3", "evaluations):", "S6L", "-6.0",
+                                                           "S7L", "-5.0", "S9R", "-4.0", "S9L", "-3.0", "S10R", "-2.0"]
+    assert curves.main([str(tmp_path / "c.png"), STEM, "--models", str(tmp_path), "--legs-last", "1"]) == 0
+    assert "S9L -4.0" in capsys.readouterr().out
+    assert "no ppo_seed<K>_evaluations.npz" in curves.legs_last(tmp_path, "ppo", 1)
