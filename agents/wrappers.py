@@ -15,8 +15,9 @@ from fes_gym.envs.knee_fes import ERROR_SCALE_DEG, OBS_BOUND, OBS_ERROR
 
 FINE_ERROR_SCALE_DEG = 2.0  # observation: tracking error (deg) / 2
 ERROR_INTEGRAL_SCALE_DEG_S = 2.0  # observation: integral of the error (deg s) / 2
-# IncrementalIntegralPW: b = 1 raises the PW by this much in one control step (the oracle's repetitive patterns
-# rise by up to ~60 us per 50 ms, agents.cycles); b = 0.01 is then 0.6 us, where b = 0.0024 is 1 us in RectifiedPW
+# IncrementalIntegralPW: b = 1 raises the PW by this much in one control step (the committed reduced-system patterns,
+# results/synthesis/patterns/, change by ~55 us per 50 ms at their 99th percentile); b = 0.01 is then 0.6 us, where
+# b = 0.0024 is 1 us in RectifiedPW
 PW_STEP_US = 60.0
 
 
