@@ -133,8 +133,12 @@ class Outputs:
             if not create or not parent.is_dir():
                 raise UsageError(f"{what} {path}: folder does not exist")
             _check_writable_dir(parent, what, path)
-            path.mkdir()
-            self.made_dirs.append(path)
+            try:
+                path.mkdir()
+                self.made_dirs.append(path)
+            except FileExistsError:  # made meanwhile by another process (parallel sweep trials): theirs, kept
+                if not path.is_dir():
+                    raise UsageError(f"{what} {path}: exists and is not a folder") from None
         _check_writable_dir(path, what, path)
         self._refuse_input(path, what)
         return path

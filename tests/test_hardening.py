@@ -344,3 +344,16 @@ def test_a_folder_filled_by_a_writer_is_adopted_whole_or_not_at_all(tmp_path):
                     raise RuntimeError("the last writer failed")
         assert out.exists() != fail
     assert (out / "figures" / "a.png").read_bytes() == b"png" and (out / "b.json").read_text() == "{}"
+
+
+def test_an_output_folder_made_meanwhile_by_another_process_is_used_and_kept(tmp_path, monkeypatch):
+    """Two sweep trials sharing --out-dir both find it missing; the second mkdir must not fail (it did: a trial
+    died with FileExistsError under load), and a failure of this run must not remove the other's folder."""
+    from fes_gym import cli
+
+    target = tmp_path / "models"
+    check = cli._check_writable_dir
+    monkeypatch.setattr(cli, "_check_writable_dir", lambda folder, what, path: (check(folder, what, path),
+                                                                                target.mkdir(exist_ok=True)))
+    outputs = cli.Outputs()
+    assert outputs.folder(target) == target and target.is_dir() and target not in outputs.made_dirs
