@@ -72,12 +72,17 @@ class IntegralFeedbackPW(gym.Wrapper):
     """``RectifiedPW`` with the tracking error's integral in the observation (``ErrorIntegral``): a policy
     trained from scratch (no oracle plan) that can still remove a leg's or a fatigued muscle's steady error."""
 
+    feedback_class = ErrorIntegral  # the per-episode state of the appended observation slots
+
     def __init__(self, env: gym.Env):
         super().__init__(env)
         base = env.observation_space
-        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (base.shape[0] + ErrorIntegral.n_extra,),
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (base.shape[0] + self.feedback_class.n_extra,),
                                             np.float32)
-        self.feedback = ErrorIntegral()
+        self.feedback = self.feedback_class()
+
+    def env_action(self, action) -> np.ndarray:
+        return rectified(action)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -85,7 +90,7 @@ class IntegralFeedbackPW(gym.Wrapper):
         return self.feedback.observation(obs), info
 
     def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(rectified(action))
+        obs, reward, terminated, truncated, info = self.env.step(self.env_action(action))
         return self.feedback.observation(obs), reward, terminated, truncated, info
 
 
@@ -109,25 +114,14 @@ class IncrementalPW(ErrorIntegral):
         return (2.0 * self.pw_us / self.pw_max_us - 1.0).astype(np.float32)
 
 
-class IncrementalIntegralPW(gym.Wrapper):
+class IncrementalIntegralPW(IntegralFeedbackPW):
     """``IntegralFeedbackPW``'s observation with ``IncrementalPW``'s action: the agent changes the PW rather than
     sets it (velocity form), from scratch and with no oracle plan."""
 
-    def __init__(self, env: gym.Env):
-        super().__init__(env)
-        base = env.observation_space
-        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (base.shape[0] + IncrementalPW.n_extra,),
-                                            np.float32)
-        self.feedback = IncrementalPW()
+    feedback_class = IncrementalPW
 
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
-        self.feedback.reset(self.env.unwrapped)
-        return self.feedback.observation(obs), info
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(self.feedback.action(action))
-        return self.feedback.observation(obs), reward, terminated, truncated, info
+    def env_action(self, action) -> np.ndarray:
+        return self.feedback.action(action)
 
 
 # env_wrapper names of agents/hyperparams.yaml -> the maps SB3Policy applies to a model's actions and observations
