@@ -12,6 +12,7 @@ import numpy as np
 from gymnasium import spaces
 
 from fes_gym.envs.knee_fes import ERROR_SCALE_DEG, OBS_BOUND, OBS_ERROR
+from fes_gym.model.equations import recruitment_inverse_pw_us
 
 FINE_ERROR_SCALE_DEG = 2.0  # observation: tracking error (deg) / 2
 ERROR_INTEGRAL_SCALE_DEG_S = 2.0  # observation: integral of the error (deg s) / 2
@@ -19,6 +20,9 @@ ERROR_INTEGRAL_SCALE_DEG_S = 2.0  # observation: integral of the error (deg s) /
 # results/synthesis/patterns/, change by ~55 us per 50 ms at their 99th percentile); b = 0.01 is then 0.6 us, where
 # b = 0.0024 is 1 us in RectifiedPW
 PW_STEP_US = 60.0
+# TorqueFractionIntegralPW: b = 1 asks each muscle for this multiple of the leg's gravity torque K (the shank held
+# horizontal), enough to lift it and accelerate it (plausible value, not from the paper)
+TORQUE_PER_GRAVITY = 2.0
 
 
 def rectified(action) -> np.ndarray:
@@ -124,8 +128,50 @@ class IncrementalIntegralPW(IntegralFeedbackPW):
         return self.feedback.action(action)
 
 
+class TorqueFraction(ErrorIntegral):
+    """``ErrorIntegral`` plus an action in units of the leg's own gravity torque: b asks each muscle for the
+    torque ``max(b, 0) TORQUE_PER_GRAVITY K``, and the PW is Eq. 3 inverted for the recruitment that gives it at
+    the leg's first-identified Fcm, ``alpha = torque / (Fcm r)``. The PW-to-angle gain then differs little
+    between legs: with ``rectified`` one us moves S9L's knee four times as far as S9R's (a strong quadriceps on
+    the same shank), so S9L's precise PW is a small part of the action range and of SAC's critic's resolution.
+    The map uses the identified leg (its file), never the drawn Fcm or the fatigue, which the integral sees."""
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        leg, self.pw_max_us = env.leg, env.pw_max_us
+        muscles = (leg.quadriceps, leg.hamstrings)[:env.action_space.shape[0]]
+        fcm_n = [leg.fcm_first_n] + [m.fcm_n for m in muscles[1:]]  # the model a synthesis is planned with
+        self.alpha_per_b = np.array([TORQUE_PER_GRAVITY * leg.static_torque_nm / (f * m.moment_arm_m)
+                                     for f, m in zip(fcm_n, muscles)])
+        self.curves = [(m.c1, m.c2, m.c3, leg.pw_scale_us) for m in muscles]
+
+    def action(self, action) -> np.ndarray:
+        """The env action (a = 2 PW / PW_max - 1) for the agent's torque fractions ``action``."""
+        b = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        if np.isnan(b).any():
+            raise ValueError(f"TorqueFraction: action has NaN: {action}")
+        pw_us = np.zeros(b.shape)
+        for i, (alpha, (c1, c2, c3, scale_us)) in enumerate(zip(np.maximum(b, 0.0) * self.alpha_per_b, self.curves)):
+            if alpha >= c1:  # more than Eq. 3 recruits: the most that may be delivered
+                pw_us[i] = self.pw_max_us
+            elif alpha > 0.0:  # below Eq. 3's value at PW -> 0+ the inverse is negative: not delivered
+                pw_us[i] = recruitment_inverse_pw_us(alpha, c1, c2, c3, scale_us)
+        return (2.0 * np.clip(pw_us, 0.0, self.pw_max_us) / self.pw_max_us - 1.0).astype(np.float32)
+
+
+class TorqueFractionIntegralPW(IntegralFeedbackPW):
+    """``IntegralFeedbackPW``'s observation with ``TorqueFraction``'s action: the agent asks for a torque in units
+    of the leg's gravity torque rather than for a PW, from scratch and with no oracle plan."""
+
+    feedback_class = TorqueFraction
+
+    def env_action(self, action) -> np.ndarray:
+        return self.feedback.action(action)
+
+
 # env_wrapper names of agents/hyperparams.yaml -> the maps SB3Policy applies to a model's actions and observations
 ACTION_MAPS = {"agents.wrappers.RectifiedPW": rectified, "agents.wrappers.IntegralFeedbackPW": rectified}
 # per-episode state; one with an ``action`` method is also the action map (IncrementalPW: the PW it has reached)
 OBSERVATION_MAPS = {"agents.wrappers.IntegralFeedbackPW": ErrorIntegral,
-                    "agents.wrappers.IncrementalIntegralPW": IncrementalPW}
+                    "agents.wrappers.IncrementalIntegralPW": IncrementalPW,
+                    "agents.wrappers.TorqueFractionIntegralPW": TorqueFraction}

@@ -80,17 +80,17 @@ def _integral_sb3_policy(tmp_path, stem="sac_integral"):
     return SB3Policy(tmp_path / f"{stem}.zip")
 
 
-def _incremental_sb3_policy(tmp_path, stem="sac_incremental"):
-    """A SAC trained through agents.wrappers.IncrementalIntegralPW, saved as train.py saves it."""
+def _wrapped_sb3_policy(tmp_path, wrapper: str, stem: str):
+    """A SAC trained through the wrapper ``agents.wrappers.<wrapper>``, saved as train.py saves it."""
     from stable_baselines3 import SAC
 
+    from agents import wrappers
     from agents.sb3 import SB3Policy
-    from agents.wrappers import IncrementalIntegralPW
 
-    model = SAC("MlpPolicy", IncrementalIntegralPW(KneeFESEnv()), policy_kwargs={"net_arch": [8]}, seed=1,
+    model = SAC("MlpPolicy", getattr(wrappers, wrapper)(KneeFESEnv()), policy_kwargs={"net_arch": [8]}, seed=1,
                 device="cpu")
     model.save(tmp_path / f"{stem}.zip")
-    cfg = {"algo": "sac", "env_kwargs": {}, "hyperparameters": {"env_wrapper": "agents.wrappers.IncrementalIntegralPW"}}
+    cfg = {"algo": "sac", "env_kwargs": {}, "hyperparameters": {"env_wrapper": f"agents.wrappers.{wrapper}"}}
     (tmp_path / f"{stem}.json").write_text(json.dumps(cfg), encoding="utf-8")
     return SB3Policy(tmp_path / f"{stem}.zip")
 
@@ -99,7 +99,8 @@ def _policies(tmp_path) -> list[Policy]:
     t = np.arange(0, 5.0, 0.25)
     return [PIDPolicy(), OracleReplay(t, np.full_like(t, 1e6), np.full_like(t, -50.0)),
             MPCPolicy(lambda env: ChaosController()), _sb3_policy(tmp_path), _residual_sb3_policy(tmp_path),
-            _integral_sb3_policy(tmp_path), _incremental_sb3_policy(tmp_path)]
+            _integral_sb3_policy(tmp_path), _wrapped_sb3_policy(tmp_path, "IncrementalIntegralPW", "sac_incremental"),
+            _wrapped_sb3_policy(tmp_path, "TorqueFractionIntegralPW", "sac_torque")]
 
 
 def test_pw_to_action_inverts_the_env_map():
@@ -501,10 +502,48 @@ def test_incremental_action_moves_the_pw_within_its_bounds():
 def test_incremental_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
     from agents.wrappers import IncrementalIntegralPW
 
-    agent = _incremental_sb3_policy(tmp_path)
+    agent = _wrapped_sb3_policy(tmp_path, "IncrementalIntegralPW", "sac_incremental")
     assert agent.env_observation_shape == (11,)
     plain = _assert_runs_as_trained(agent, IncrementalIntegralPW)
     assert np.abs(np.diff(plain["pw_q_us"])).max() <= 60.0 + 1e-6  # each step moves the PW by PW_STEP_US at most
+
+
+def test_torque_fraction_action_asks_each_leg_for_the_same_torque():
+    from agents.wrappers import TORQUE_PER_GRAVITY, TorqueFractionIntegralPW
+    from fes_gym.model.equations import recruitment_inverse_pw_us
+
+    for subject in ("S6L", "S9L", "S9R"):
+        env = TorqueFractionIntegralPW(KneeFESEnv(task="repetitive", muscles="quadriceps", subject=subject,
+                                                  fatigue=True, fcm="updated"))
+        obs, _ = env.reset(seed=0)
+        assert obs.shape == (12,)
+        leg, pw_max = env.unwrapped.leg, env.unwrapped.pw_max_us
+        q = leg.quadriceps
+        for b in (-0.5, 0.0, 0.004, 0.1, 0.25, 1.0, 9.0, -np.inf, np.inf):
+            _, _, _, _, info = env.step(np.array([b], np.float32))
+            # the first-identified Fcm (the leg's file), not the day's ("updated") Fcm in force
+            torque_nm = max(min(b, 1.0), 0.0) * TORQUE_PER_GRAVITY * leg.static_torque_nm
+            alpha = torque_nm / (leg.fcm_first_n * q.moment_arm_m)
+            low = q.c1 / (1.0 + np.exp(q.c2 * q.c3))  # Eq. 3 at PW -> 0+: less is not delivered
+            want = (0.0 if alpha <= low else pw_max if alpha >= q.c1
+                    else min(recruitment_inverse_pw_us(alpha, q.c1, q.c2, q.c3, leg.pw_scale_us), pw_max))
+            assert info["pw_q_us"] == pytest.approx(want, abs=1e-3) and 0.0 <= info["pw_q_us"] <= pw_max <= 420.0
+        with pytest.raises(ValueError, match="NaN"):
+            env.step(np.array([np.nan], np.float32))
+    # the strong S9L quadriceps gets less PW for the same b than S6L's, and the weak S9R's saturates first
+    pw = {}
+    for subject in ("S6L", "S9L", "S9R"):
+        env = TorqueFractionIntegralPW(KneeFESEnv(task="repetitive", muscles="quadriceps", subject=subject))
+        env.reset(seed=0)
+        pw[subject] = env.step(np.array([0.3], np.float32))[4]["pw_q_us"]
+    assert pw["S9L"] < pw["S6L"] < pw["S9R"]
+
+
+def test_torque_fraction_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
+    from agents.wrappers import TorqueFractionIntegralPW
+
+    agent = _wrapped_sb3_policy(tmp_path, "TorqueFractionIntegralPW", "sac_torque")
+    _assert_runs_as_trained(agent, TorqueFractionIntegralPW)
 
 
 def _assert_runs_as_trained(agent, wrapper) -> dict:
