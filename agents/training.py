@@ -216,10 +216,10 @@ def inherit_residual_options(options: Namespace) -> None:
                 raise HyperparameterError(str(exc)) from None
 
 
-def make_model(options: Namespace, block: dict, env) -> tuple[object, dict]:
-    """(model, the config of the model it continues, with ``replay_buffer_transitions`` added, or {}): a new
-    model, or ``init_from`` loaded (weights, optimiser, entropy coefficient; the replay buffer saved beside it,
-    else a new one)."""
+def make_model(options: Namespace, block: dict, env) -> tuple[object, dict, int | None]:
+    """(model, the config of the model it continues or {}, the transitions of the replay buffer loaded with it or
+    None): a new model, or ``init_from`` loaded (weights, optimiser, entropy coefficient; the replay buffer saved
+    beside it, else a new one)."""
     from agents.hyperparams import algo_kwargs
     from agents.sb3 import ALGOS
 
@@ -237,9 +237,10 @@ def make_model(options: Namespace, block: dict, env) -> tuple[object, dict]:
             raise HyperparameterError(f"--init-from {options.init_from}: not a {options.algo} model for this env "
                                       f"with these hyperparameters ({type(exc).__name__}: "
                                       f"{' '.join(str(exc).split())[:200]})") from None
-        return model, {**previous, "replay_buffer_transitions": load_replay_buffer(model, options.init_from)}
+        return model, previous, load_replay_buffer(model, options.init_from)
     try:
-        return algo_cls(block["policy"], env, seed=options.seed, verbose=0, device="cpu", **algo_kwargs(block)), {}
+        model = algo_cls(block["policy"], env, seed=options.seed, verbose=0, device="cpu", **algo_kwargs(block))
+        return model, {}, None
     except (TypeError, ValueError, AssertionError) as exc:  # e.g. a --hyperparams value of the wrong type
         raise HyperparameterError(f"invalid {options.algo} hyperparameters: {exc}") from None
 
@@ -336,7 +337,7 @@ def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
     wrapper = wrapper_class(block.get("env_wrapper"))
     env, eval_env, n_eval = make_envs(options, env_kwargs, n_envs, wrapper)
     try:
-        model, previous = make_model(options, block, env)
+        model, previous, buffer_transitions = make_model(options, block, env)
         if options.target_entropy_final is not None and getattr(model, "ent_coef_optimizer", None) is None:
             raise HyperparameterError(f"--target-entropy-final: the entropy coefficient is fixed "
                                       f"({getattr(model, 'ent_coef', '?')}); it needs ent_coef auto")
@@ -360,7 +361,7 @@ def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
         "wall_time_s": round(wall_s, 1), "torch_threads": options.threads, "cpu_count": os.cpu_count(),
         "saved": saved, "hyperparameters": block,
         "run_dir": str(run_dir), "replay_buffer_saved": "replay_buffer" in files,
-        **run_extras(options, block, previous, wall_s, int(model.num_timesteps)),
+        **run_extras(options, block, previous, buffer_transitions, wall_s, int(model.num_timesteps)),
     }
     Path(files["json"]).write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
     return config
@@ -422,8 +423,10 @@ def save_run(model, run_dir: Path, files: dict[str, Path], earlier: tuple[Path, 
     return "best periodic evaluation" if chosen == best else "final"
 
 
-def run_extras(options: Namespace, block: dict, previous: dict, wall_s: float, model_steps: int) -> dict:
-    """The config entries only some runs have: the residual range, the entropy target's end, the continued run."""
+def run_extras(options: Namespace, block: dict, previous: dict, buffer_transitions: int | None, wall_s: float,
+               model_steps: int) -> dict:
+    """The config entries only some runs have: the residual range, the entropy target's end, the continued run
+    (``previous``: its config; ``buffer_transitions``: those of its replay buffer loaded, None for a new buffer)."""
     from agents.residual import RESIDUAL_RANGE_DEG
     from agents.sb3 import RESIDUAL_WRAPPER
 
@@ -438,7 +441,7 @@ def run_extras(options: Namespace, block: dict, previous: dict, wall_s: float, m
         extras["init_from"] = {"model": str(options.init_from), "command": previous.get("command"),
                                "seed": previous.get("seed"), "timesteps_done": previous.get("timesteps_done"),
                                "wall_time_s": previous.get("wall_time_s"),
-                               "replay_buffer_transitions": previous.get("replay_buffer_transitions"),
+                               "replay_buffer_transitions": buffer_transitions,
                                "init_from": previous.get("init_from")}
         chain_wall_s = previous.get("wall_time_total_s", previous.get("wall_time_s")) or 0.0
         extras["timesteps_total"] = model_steps + (chain_steps(previous) or 0)
