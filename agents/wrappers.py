@@ -11,6 +11,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from agents.base import pw_to_action
 from fes_gym.envs.knee_fes import ERROR_SCALE_DEG, OBS_BOUND, OBS_ERROR
 from fes_gym.model.equations import recruitment_inverse_pw_us
 
@@ -86,7 +87,8 @@ class IntegralFeedbackPW(gym.Wrapper):
         self.feedback = self.feedback_class()
 
     def env_action(self, action) -> np.ndarray:
-        return rectified(action)
+        # a feedback class with an ``action`` method is also the action map, as SB3Policy reads OBSERVATION_MAPS
+        return getattr(self.feedback, "action", rectified)(action)
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -115,7 +117,7 @@ class IncrementalPW(ErrorIntegral):
         if np.isnan(b).any():  # it would stay in the PW reached for the rest of the episode
             raise ValueError(f"IncrementalPW: action has NaN: {action}")
         self.pw_us = np.clip(self.pw_us + PW_STEP_US * b, 0.0, self.pw_max_us)
-        return (2.0 * self.pw_us / self.pw_max_us - 1.0).astype(np.float32)
+        return pw_to_action(self.pw_us, self.pw_max_us).astype(np.float32)
 
 
 class IncrementalIntegralPW(IntegralFeedbackPW):
@@ -123,9 +125,6 @@ class IncrementalIntegralPW(IntegralFeedbackPW):
     sets it (velocity form), from scratch and with no oracle plan."""
 
     feedback_class = IncrementalPW
-
-    def env_action(self, action) -> np.ndarray:
-        return self.feedback.action(action)
 
 
 class TorqueFraction(ErrorIntegral):
@@ -156,7 +155,7 @@ class TorqueFraction(ErrorIntegral):
                 pw_us[i] = self.pw_max_us
             elif alpha > 0.0:  # below Eq. 3's value at PW -> 0+ the inverse is negative: not delivered
                 pw_us[i] = recruitment_inverse_pw_us(alpha, c1, c2, c3, scale_us)
-        return (2.0 * np.clip(pw_us, 0.0, self.pw_max_us) / self.pw_max_us - 1.0).astype(np.float32)
+        return pw_to_action(pw_us, self.pw_max_us).astype(np.float32)
 
 
 class TorqueFractionIntegralPW(IntegralFeedbackPW):
@@ -164,9 +163,6 @@ class TorqueFractionIntegralPW(IntegralFeedbackPW):
     of the leg's gravity torque rather than for a PW, from scratch and with no oracle plan."""
 
     feedback_class = TorqueFraction
-
-    def env_action(self, action) -> np.ndarray:
-        return self.feedback.action(action)
 
 
 # env_wrapper names of agents/hyperparams.yaml -> the maps SB3Policy applies to a model's actions and observations
