@@ -105,7 +105,7 @@ def check_args(p: ArgumentParser, args: argparse.Namespace) -> None:
         p.error("--target-entropy-final needs the automatic entropy coefficient, not --ent-coef")
     for name in ("target_entropy", "target_entropy_final", "ent_coef", "save_replay_buffer"):
         if getattr(args, name) not in (None, False) and args.algo not in ENTROPY_ALGOS:
-            p.error(f"--{name.replace('_', '-')} is a SAC/TQC option")
+            p.error(f"--{name.replace('_', '-')} is an option of {', '.join(ENTROPY_ALGOS)}")
     if args.randomize_subjects is not None:
         from fes_gym.subjects import SUBJECTS
 

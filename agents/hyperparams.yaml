@@ -51,6 +51,29 @@ tqc:
     ent_coef: 'auto'
     top_quantiles_to_drop_per_net: 2
     policy_kwargs: "dict(net_arch=[128, 128], n_critics=2, n_quantiles=25)"
+# CrossQ (sb3-contrib, Bhatt et al. 2024): SAC without target networks, its critics batch-renormalised on the
+# current and next transitions together; sb3-contrib's defaults for the rest (learning rate 1e-3, Adam betas
+# (0.5, 0.999), the actor updated every 3rd critic update). Widths as SAC's block (CrossQ's paper: 1024-wide
+# critics, ~15x the cost of an update on this CPU); results/plain_sac.md, session 11
+crossq:
+  KneeFES-v0:
+    n_timesteps: !!float 1.2e5
+    policy: 'MlpPolicy'
+    env_kwargs:
+      task: 'track'
+      subject: 'S6L'
+      w_co: 1.0
+    env_wrapper: agents.wrappers.RectifiedPW
+    learning_rate: !!float 1e-3
+    buffer_size: 200000
+    batch_size: 256
+    learning_starts: 1000
+    gamma: 0.98
+    train_freq: 8
+    gradient_steps: 8
+    ent_coef: 'auto'
+    policy_delay: 3
+    policy_kwargs: "dict(net_arch=dict(pi=[128, 128], qf=[128, 128]))"
 ppo:
   KneeFES-v0:
     n_timesteps: !!float 3e5

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from sb3_contrib import TQC
+from sb3_contrib import TQC, CrossQ
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -18,8 +18,8 @@ from agents.wrappers import ACTION_MAPS, OBSERVATION_MAPS
 
 RESIDUAL_WRAPPER = "agents.residual.ResidualOnFeedforward"
 
-ALGOS = {"sac": SAC, "ppo": PPO, "tqc": TQC}
-ENTROPY_ALGOS = ("sac", "tqc")  # off-policy with SAC's automatic entropy coefficient and a replay buffer
+ALGOS = {"sac": SAC, "ppo": PPO, "tqc": TQC, "crossq": CrossQ}
+ENTROPY_ALGOS = ("sac", "tqc", "crossq")  # off-policy with SAC's automatic entropy coefficient and a replay buffer
 
 
 def env_kwargs_of(args, defaults: dict | None = None) -> dict:
@@ -100,7 +100,7 @@ class AnnealTargetEntropy(BaseCallback):
 
 
 class SB3Policy(Policy):
-    """A trained SAC/PPO model (zip + its JSON config from train.py), acting deterministically."""
+    """A trained model of one of ``ALGOS`` (zip + its JSON config from train.py), acting deterministically."""
 
     def __init__(self, model_path: str | Path):
         path = Path(model_path)
@@ -109,7 +109,7 @@ class SB3Policy(Policy):
         algo = self.config.get("algo") or saved_algo(path)
         self.model = ALGOS[algo].load(path, device="cpu")
         self.path = path
-        self.name = algo.upper()
+        self.name = ALGOS[algo].__name__
         self.env_kwargs = self.config.get("env_kwargs", {})
         wrapper = self.config.get("hyperparameters", {}).get("env_wrapper")
         known = {*ACTION_MAPS, *OBSERVATION_MAPS, RESIDUAL_WRAPPER}

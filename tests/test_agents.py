@@ -189,12 +189,12 @@ def test_hyperparams_build_sb3_models():
     (["--algo", "sac", "--subject", "S99"], "unknown subject 'S99'"),
     (["--algo", "sac", "--task", "walk"], "invalid choice: 'walk'"),
     (["--algo", "ppo", "--timesteps", "0"], "argument --timesteps: must be a whole number >= 1"),
-    (["--algo", "ppo", "--ent-coef", "0.1"], "--ent-coef is a SAC/TQC option"),
+    (["--algo", "ppo", "--ent-coef", "0.1"], "--ent-coef is an option of sac, tqc, crossq"),
     (["--algo", "sac", "--ent-coef", "-1"], "argument --ent-coef: must be a finite number > 0"),
     (["--algo", "sac", "--w-co", "-1"], "argument --w-co: must be a finite number >= 0"),
     (["--algo", "sac", "--init-from", "missing.zip"], "--init-from: no such model file missing.zip"),
-    (["--algo", "ppo", "--target-entropy", "-3"], "--target-entropy is a SAC/TQC option"),
-    (["--algo", "ppo", "--save-replay-buffer"], "--save-replay-buffer is a SAC/TQC option"),
+    (["--algo", "ppo", "--target-entropy", "-3"], "--target-entropy is an option of sac, tqc, crossq"),
+    (["--algo", "ppo", "--save-replay-buffer"], "--save-replay-buffer is an option of sac, tqc, crossq"),
     (["--algo", "sac", "--env-wrapper", "agents.wrappers.Nope"], "--env-wrapper: cannot use 'agents.wrappers.Nope'"),
     (["--algo", "sac", "--randomize", "last"], "invalid choice: 'last'"),
     (["--algo", "sac", "--randomize-subjects", "S9L"], "--randomize-subjects needs --randomize"),
@@ -228,19 +228,23 @@ def test_train_refuses_a_hyperparameter_of_the_wrong_type(algo, item, message, t
     assert not list(tmp_path.glob("*.zip"))
 
 
-def test_train_tqc_runs_through_the_integral_wrapper_and_its_policy_stays_within_pw_max(tmp_path):
-    """train.py --algo tqc (sb3-contrib): SAC's entropy options apply; SB3Policy runs the model on the plain env."""
+@pytest.mark.parametrize(("algo", "name", "own_key", "own_value"), [
+    ("tqc", "TQC", "top_quantiles_to_drop_per_net", 2), ("crossq", "CrossQ", "policy_delay", 3)])
+def test_train_sb3_contrib_algo_runs_through_the_integral_wrapper_and_its_policy_stays_within_pw_max(
+        tmp_path, algo, name, own_key, own_value):
+    """train.py --algo tqc / crossq (sb3-contrib): SAC's entropy options apply, the block's own keys reach the
+    model; SB3Policy runs the model on the plain env."""
     import train
     from agents.sb3 import SB3Policy
 
-    assert train.main(["--algo", "tqc", "--task", "repetitive", "--fatigue", "--env-wrapper",
+    assert train.main(["--algo", algo, "--task", "repetitive", "--fatigue", "--env-wrapper",
                        "agents.wrappers.IntegralFeedbackPW", "--target-entropy", "-3", "--timesteps", "300",
                        "--eval-freq", "100000", "--hyperparams", "learning_starts:100", "--out-dir", str(tmp_path),
-                       "--tb-dir", str(tmp_path / "tb"), "--name", "tqc"]) == 0
-    config = json.loads((tmp_path / "tqc.json").read_text(encoding="utf-8"))
-    assert config["algo"] == "tqc" and config["hyperparameters"]["top_quantiles_to_drop_per_net"] == 2
-    agent = SB3Policy(tmp_path / "tqc.zip")
-    assert agent.name == "TQC" and agent.model.target_entropy == -3.0
+                       "--tb-dir", str(tmp_path / "tb"), "--name", algo]) == 0
+    config = json.loads((tmp_path / f"{algo}.json").read_text(encoding="utf-8"))
+    assert config["algo"] == algo and config["hyperparameters"][own_key] == own_value
+    agent = SB3Policy(tmp_path / f"{algo}.zip")
+    assert agent.name == name and agent.model.target_entropy == -3.0 and getattr(agent.model, own_key) == own_value
     env = gym.make(ENV_ID, task="repetitive", muscles="quadriceps", fatigue=True, subject="S9L")
     metrics, tr = rollout(env, agent)
     assert tr["pw_q_us"].max() <= 420.0 and metrics["max_pw_q_us"] <= 420.0
@@ -645,17 +649,17 @@ def test_sb3_policy_reads_the_algorithm_from_the_model_not_its_file_name(tmp_pat
     PPO("MlpPolicy", KneeFESEnv(), n_steps=64, batch_size=32, seed=0, device="cpu").save(tmp_path / "sac_named.zip")
     assert saved_algo(tmp_path / "sac_named.zip") == "ppo"  # no JSON config: the model's own record decides
     assert SB3Policy(tmp_path / "sac_named.zip").name == "PPO"
-    from sb3_contrib import TQC
+    from sb3_contrib import TQC, CrossQ
     from stable_baselines3 import SAC
 
-    SAC("MlpPolicy", KneeFESEnv(), policy_kwargs={"net_arch": [8]}, device="cpu").save(tmp_path / "a.zip")
-    TQC("MlpPolicy", KneeFESEnv(), policy_kwargs={"net_arch": [8]}, device="cpu").save(tmp_path / "b.zip")
-    assert (saved_algo(tmp_path / "a.zip"), saved_algo(tmp_path / "b.zip")) == ("sac", "tqc")  # TQC has SAC's all
+    for algo, cls in (("a", SAC), ("b", TQC), ("c", CrossQ)):
+        cls("MlpPolicy", KneeFESEnv(), policy_kwargs={"net_arch": [8]}, device="cpu").save(tmp_path / f"{algo}.zip")
+    assert [saved_algo(tmp_path / f"{algo}.zip") for algo in "abc"] == ["sac", "tqc", "crossq"]  # TQC has SAC's all
     import zipfile
 
     with zipfile.ZipFile(tmp_path / "empty.zip", "w") as z:
         z.writestr("data", "{}")
-    with pytest.raises(ValueError, match="cannot tell which of sac, ppo, tqc saved it"):
+    with pytest.raises(ValueError, match="cannot tell which of sac, ppo, tqc, crossq saved it"):
         saved_algo(tmp_path / "empty.zip")
     (tmp_path / "junk.zip").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="junk.zip: not a saved SB3 model"):
@@ -843,7 +847,8 @@ def test_target_entropy_final_moves_the_target_linearly_over_the_run(tmp_path, c
     assert exit_info.value.code == 2 and "needs the automatic entropy coefficient" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit_info:
         train.parse_args(["--algo", "ppo", "--target-entropy-final", "-3"])
-    assert exit_info.value.code == 2 and "--target-entropy-final is a SAC/TQC option" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "--target-entropy-final is an option of sac, tqc, crossq" in err
     assert train.main([*common, "--name", "y", "--hyperparams", "ent_coef:0.1", "--target-entropy-final", "-3"]) == 2
     assert "--target-entropy-final: the entropy coefficient is fixed" in capsys.readouterr().err
 
