@@ -54,7 +54,7 @@ tqc:
 # CrossQ (sb3-contrib, Bhatt et al. 2024): SAC without target networks, its critics batch-renormalised on the
 # current and next transitions together; sb3-contrib's defaults for the rest (learning rate 1e-3, Adam betas
 # (0.5, 0.999), the actor updated every 3rd critic update). Widths as SAC's block (CrossQ's paper: 1024-wide
-# critics, ~15x the cost of an update on this CPU); results/plain_sac.md, session 11
+# critics, more than two cores give five seeds); results/plain_sac.md, session 11
 crossq:
   KneeFES-v0:
     n_timesteps: !!float 1.2e5
