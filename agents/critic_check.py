@@ -56,14 +56,16 @@ def _model_and_env(path: Path, subject: str):
     """The model and its training env (leg ``subject``, Fcm first-identified, no randomisation), as SB3Policy
     reads them from the model's JSON."""
     import gymnasium as gym
+    from stable_baselines3 import SAC
 
     from agents.sb3 import SB3Policy
     from agents.training import wrapper_class
 
     policy = SB3Policy(path)
     model = policy.model
-    if getattr(model, "critic", None) is None or not hasattr(model, "ent_coef_optimizer"):
-        raise UsageError(f"{path}: a {policy.name.lower()} model has no Q critic to check (SAC only)")
+    if not isinstance(model, SAC):  # TQC's critic gives quantiles; CrossQ's is batch-renormalised, in train mode
+        has = "no Q critic" if getattr(model, "critic", None) is None else "not SAC's critic"
+        raise UsageError(f"{path}: a {policy.name.lower()} model has {has} to check (SAC only)")
     kwargs = {k: v for k, v in policy.env_kwargs.items() if k != "randomize"}
     env = gym.make("fes_gym:KneeFES-v0", **{**kwargs, "subject": subject, "fcm": "first"})
     wrapper = wrapper_class(policy.config.get("hyperparameters", {}).get("env_wrapper"))

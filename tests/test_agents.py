@@ -912,6 +912,13 @@ def test_critic_check_refuses_a_model_without_a_q_critic(tmp_path, capsys):
     assert main([str(tmp_path / "p.zip")]) == 2
     err = capsys.readouterr().err
     assert "a ppo model has no Q critic to check (SAC only)" in err and err.count("\n") == 1
+    from sb3_contrib import TQC, CrossQ
+
+    for name, cls in (("tqc", TQC), ("crossq", CrossQ)):  # critics that do not give SAC's Q(s, a) per head
+        cls("MlpPolicy", KneeFESEnv(), policy_kwargs={"net_arch": [8]}, device="cpu").save(tmp_path / f"{name}.zip")
+        assert main([str(tmp_path / f"{name}.zip")]) == 2
+        err = capsys.readouterr().err
+        assert f"a {name} model has not SAC's critic to check (SAC only)" in err and err.count("\n") == 1
 
 
 def test_a_model_row_lists_every_run_of_a_chain():
