@@ -51,6 +51,9 @@ def make_parser() -> ArgumentParser:
     p.add_argument("--target-entropy-final", type=finite_float(), default=None,
                    help="SAC: move the entropy target linearly from its start value to this one over the run "
                         "(automatic entropy coefficient only)")
+    p.add_argument("--average-actor-steps", type=int_in(1), default=None, metavar="N",
+                   help="SAC: evaluate and save an exponential moving average of the actor's weights over N env "
+                        "steps (Polyak averaging of the iterates) instead of the actor itself")
     p.add_argument("--ent-coef", type=finite_float(0.0, lo_open=True), default=None,
                    help="SAC: a fixed entropy coefficient instead of the block's (default 'auto')")
     p.add_argument("--env-wrapper", default=None,
@@ -103,7 +106,7 @@ def check_args(p: ArgumentParser, args: argparse.Namespace) -> None:
             p.error(f"--{name.replace('_', '-')} needs --env-wrapper {RESIDUAL_WRAPPER}")
     if args.target_entropy_final is not None and args.ent_coef is not None:
         p.error("--target-entropy-final needs the automatic entropy coefficient, not --ent-coef")
-    for name in ("target_entropy", "target_entropy_final", "ent_coef", "save_replay_buffer"):
+    for name in ("target_entropy", "target_entropy_final", "ent_coef", "save_replay_buffer", "average_actor_steps"):
         if getattr(args, name) not in (None, False) and args.algo not in ENTROPY_ALGOS:
             p.error(f"--{name.replace('_', '-')} is an option of {', '.join(ENTROPY_ALGOS)}")
     if args.randomize_subjects is not None:

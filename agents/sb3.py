@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 from sb3_contrib import TQC, CrossQ
 from stable_baselines3 import PPO, SAC
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from agents.base import Policy
 from agents.residual import N_EXTRA_OBS, RESIDUAL_RANGE_DEG, ResidualMap, check_range_deg
@@ -97,6 +97,51 @@ class AnnealTargetEntropy(BaseCallback):
         self.model.target_entropy = self.start + (self.final - self.start) * done
         self.logger.record("train/target_entropy", self.model.target_entropy)
         return True
+
+
+class AveragedActorEval(EvalCallback):
+    """SB3's ``EvalCallback`` of an exponential moving average of the actor's weights (Polyak averaging of the
+    iterates, as SWA does for SGD), over ``horizon_steps`` env steps: the actor that is evaluated and saved as the
+    best model is the average, the one that acts and learns is unchanged. SAC's actor follows its critic's
+    action gradient, which at the PW precision the fatigue target needs is mostly noise (results/plain_sac.md,
+    session 6); an average of the iterates keeps their common direction and cancels much of that noise."""
+
+    def __init__(self, eval_env, horizon_steps: int, **kwargs):
+        super().__init__(eval_env, **kwargs)
+        self.horizon_steps = int(horizon_steps)
+        self.weights, self.average = [], []
+
+    def _init_callback(self) -> None:
+        super()._init_callback()
+        # the actor's floating-point tensors (weights, and a batch-normalised one's running statistics), updated
+        # in place by its optimiser
+        self.weights = [t for t in self.model.actor.state_dict().values() if t.is_floating_point()]
+        self.average = [t.clone() for t in self.weights]
+
+    def _swap(self) -> None:
+        """Exchange the actor's weights with the average's (twice: back as they were)."""
+        import torch
+
+        with torch.no_grad():
+            for param, average in zip(self.weights, self.average):
+                current = param.detach().clone()
+                param.copy_(average)
+                average.copy_(current)
+
+    def _on_step(self) -> bool:
+        import torch
+
+        weight = min(self.training_env.num_envs / self.horizon_steps, 1.0)  # this call's env steps
+        with torch.no_grad():
+            for param, average in zip(self.weights, self.average):
+                average.lerp_(param, weight)
+        if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
+            return True
+        self._swap()
+        try:
+            return super()._on_step()
+        finally:
+            self._swap()
 
 
 class SB3Policy(Policy):

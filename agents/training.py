@@ -254,14 +254,17 @@ def callbacks(options: Namespace, eval_env, n_eval: int, n_envs: int, run_dir: P
     )
     from tqdm import TqdmExperimentalWarning
 
-    from agents.sb3 import AnnealTargetEntropy, StopAfterWallTime
+    from agents.sb3 import AnnealTargetEntropy, AveragedActorEval, StopAfterWallTime
 
     # SB3's progress bar is tqdm.rich, which warns that it is experimental on every run
     warnings.filterwarnings("ignore", category=TqdmExperimentalWarning)
     # the native vector env (VecMonitor) trains, DummyVecEnv evaluates: the same env, of another class
     warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
-    out = [EvalCallback(eval_env, n_eval_episodes=n_eval, eval_freq=max(options.eval_freq // n_envs, 1),
-                        best_model_save_path=str(run_dir), log_path=str(run_dir), deterministic=True, verbose=0),
+    evaluation = dict(n_eval_episodes=n_eval, eval_freq=max(options.eval_freq // n_envs, 1),
+                      best_model_save_path=str(run_dir), log_path=str(run_dir), deterministic=True, verbose=0)
+    average_steps = getattr(options, "average_actor_steps", None)
+    out = [AveragedActorEval(eval_env, average_steps, **evaluation) if average_steps
+           else EvalCallback(eval_env, **evaluation),
            CheckpointCallback(save_freq=max(CHECKPOINT_EVERY_STEPS // n_envs, 1),
                               save_path=str(run_dir / "checkpoints"), name_prefix=name),
            ProgressBarCallback()]
@@ -436,6 +439,8 @@ def run_extras(options: Namespace, block: dict, previous: dict, buffer_transitio
         extras["residual_change_weight"] = options.residual_change_weight or 0.0  # training reward only
     if options.target_entropy_final is not None:
         extras["target_entropy_final"] = options.target_entropy_final
+    if getattr(options, "average_actor_steps", None):
+        extras["average_actor_steps"] = options.average_actor_steps  # the saved actor is this average
     if options.init_from:
         # the whole chain: the continued model's own record nests the one it continued, and so on
         extras["init_from"] = {"model": str(options.init_from), "command": previous.get("command"),

@@ -853,6 +853,63 @@ def test_target_entropy_final_moves_the_target_linearly_over_the_run(tmp_path, c
     assert "--target-entropy-final: the entropy coefficient is fixed" in capsys.readouterr().err
 
 
+def test_averaged_actor_eval_keeps_a_moving_average_and_evaluates_and_saves_it(tmp_path):
+    """AveragedActorEval: each env step moves the average 1/horizon of the way to the actor's weights; at an
+    evaluation the saved best model carries the average, and the actor that learns is left as it was."""
+    import torch
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import configure
+
+    from agents.sb3 import AveragedActorEval
+
+    env = make_vec_env("fes_gym:KneeFES-v0", n_envs=1, seed=0, env_kwargs={"task": "track"})
+    eval_env = make_vec_env("fes_gym:KneeFES-v0", n_envs=1, seed=1, env_kwargs={"task": "track"})
+    model = SAC("MlpPolicy", env, seed=0, device="cpu", policy_kwargs={"net_arch": [8, 8]})
+    model.set_logger(configure(None, []))
+    first = [t.clone() for t in model.actor.state_dict().values()]
+    callback = AveragedActorEval(eval_env, horizon_steps=4, eval_freq=2, n_eval_episodes=1,
+                                 best_model_save_path=str(tmp_path), deterministic=True, verbose=0)
+    callback.init_callback(model)
+    with torch.no_grad():
+        for t in model.actor.state_dict().values():
+            t.fill_(1.0)
+    assert callback.on_step()  # no evaluation: the average moves a quarter of the way to 1
+    for average, start in zip(callback.average, first):
+        assert torch.allclose(average, start + 0.25 * (1.0 - start))
+    assert callback.on_step()  # the evaluation, of the average (moved once more), which is saved as the best
+    expected = [start + (1.0 - 0.75 ** 2) * (1.0 - start) for start in first]
+    assert all(torch.allclose(average, e) for average, e in zip(callback.average, expected))
+    assert all(bool((t == 1.0).all()) for t in model.actor.state_dict().values())  # the learner, as it was
+    saved = SAC.load(tmp_path / "best_model.zip", device="cpu").actor.state_dict().values()
+    assert all(torch.allclose(s, e) for s, e in zip(saved, expected))
+    assert not torch.allclose(expected[0], torch.ones_like(expected[0]))
+
+
+def test_average_actor_steps_is_recorded_and_the_saved_actor_is_not_the_final_one(tmp_path, capsys):
+    import torch
+    from stable_baselines3 import SAC
+
+    import train
+
+    common = ["--algo", "sac", "--timesteps", "400", "--eval-freq", "400", "--tb-dir", str(tmp_path / "tb"),
+              "--out-dir", str(tmp_path), "--hyperparams", "learning_starts:50", "train_freq:50", "gradient_steps:5"]
+    assert train.main([*common, "--name", "avg", "--average-actor-steps", "200"]) == 0
+    config = json.loads((tmp_path / "avg.json").read_text(encoding="utf-8"))
+    assert config["average_actor_steps"] == 200 and config["saved"] == "best periodic evaluation"
+    saved = SAC.load(tmp_path / "avg.zip", device="cpu").actor.state_dict()
+    final = SAC.load(tmp_path.joinpath(config["run_dir"], "final_model.zip"), device="cpu").actor.state_dict()
+    assert not all(torch.allclose(saved[k], final[k]) for k in final)
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_info:
+        train.parse_args(["--algo", "ppo", "--average-actor-steps", "100"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "--average-actor-steps is an option of sac, tqc, crossq" in err
+    with pytest.raises(SystemExit) as exit_info:
+        train.parse_args(["--algo", "sac", "--average-actor-steps", "0"])
+    assert exit_info.value.code == 2 and "--average-actor-steps" in capsys.readouterr().err
+
+
 def test_residual_change_weight_penalises_the_corrections_step_to_step_change():
     """--residual-change-weight W: the training reward loses W * sum((b_k - b_(k-1))^2), b_(-1) = 0; the env's
     own reward and the PW are those of the unweighted wrapper."""
