@@ -8,7 +8,8 @@ folder in turn (the first that has any); a stopped run's progress CSV counts wit
 ``--best-by 100000 200000`` also prints, per stem and seed, the best return reached by each step count;
 ``--legs-last 5`` the median of each leg's return over the last 5 evaluations, from SB3's ``evaluations.npz``
 kept as ``<stem>_seed<K>_evaluations.npz``, a chain's last run only (one column per evaluation episode: with
-``--randomize``, the five legs in ``fes_gym.subjects.SUBJECTS`` order). A stem's return is the training reward's
+``--randomize``, the five legs in ``fes_gym.subjects.SUBJECTS`` order); ``--between 300000 400000`` the median
+over the evaluations in that window of env steps, whole return and per leg. A stem's return is the training reward's
 over its periodic evaluation episodes (train.py's: with ``--randomize``, one episode on each of the five legs at
 the nominal Fcm), so curves of stems trained on the same task and reward
 compare directly.
@@ -98,6 +99,27 @@ def legs_last(models_dir: Path, stem: str, n_last: int) -> str:
     return "\n".join(lines) or f"  no {stem}_seed<K>_evaluations.npz in {models_dir}"
 
 
+def legs_between(models_dir: Path, stem: str, lo: int, hi: int) -> str:
+    """Lines: per seed with an evaluations file, the median over its evaluations at env steps in (``lo``, ``hi``]
+    of the whole return (the five legs' sum) and of each leg's: two stems trained on one trajectory (the same
+    command and seed, another evaluated actor) compare evaluation for evaluation."""
+    from fes_gym.subjects import SUBJECTS
+
+    lines = []
+    for path in sorted(models_dir.glob(f"{stem}_seed*_evaluations.npz")):
+        with np.load(path) as saved:
+            steps, results = saved["timesteps"], saved["results"]
+        chosen = results[(steps > lo) & (steps <= hi)]
+        name = path.name.removesuffix("_evaluations.npz")
+        if not len(chosen):
+            lines.append(f"  {name}: no evaluation in ({lo:,}, {hi:,}]")
+            continue
+        legs = SUBJECTS if results.shape[1] == len(SUBJECTS) else [f"ep{k}" for k in range(results.shape[1])]
+        lines.append(f"  {name} ({len(chosen)} evaluations): all {np.median(chosen.sum(axis=1)):.1f}  "
+                     + "  ".join(f"{leg} {v:.1f}" for leg, v in zip(legs, np.median(chosen, axis=0))))
+    return "\n".join(lines) or f"  no {stem}_seed<K>_evaluations.npz in {models_dir}"
+
+
 def _main(argv: list[str] | None) -> int:
     p = ArgumentParser(prog="python -m agents.curves", description=__doc__.split("\n")[0])
     p.add_argument("out", type=Path, help="figure file (.png)")
@@ -109,7 +131,12 @@ def _main(argv: list[str] | None) -> int:
     p.add_argument("--legs-last", type=int_in(1), default=None, metavar="N",
                    help="also print each leg's median return over the last N evaluations "
                         "(<stem>_seed<K>_evaluations.npz)")
+    p.add_argument("--between", type=int_in(0), nargs=2, default=None, metavar=("LO", "HI"),
+                   help="also print the median return, whole and per leg, over the evaluations at env steps in "
+                        "(LO, HI] (<stem>_seed<K>_evaluations.npz)")
     args = p.parse_args(argv)
+    if args.between and args.between[0] >= args.between[1]:
+        raise UsageError(f"--between: LO {args.between[0]} is not below HI {args.between[1]}")
     for folder in args.models:
         if not folder.is_dir():
             raise UsageError(f"--models: no such folder {folder}")
@@ -125,6 +152,10 @@ def _main(argv: list[str] | None) -> int:
         folder = next(d for d in args.models if seed_curves(d, stem))
         print(f"{stem}: median return per leg over the last {args.legs_last} evaluations")
         print(legs_last(folder, stem, args.legs_last))
+    for stem in args.stems if args.between else ():
+        folder = next(d for d in args.models if seed_curves(d, stem))
+        print(f"{stem}: median return over the evaluations in ({args.between[0]:,}, {args.between[1]:,}] env steps")
+        print(legs_between(folder, stem, *args.between))
     with Outputs() as outputs:
         plot_seed_curves(by_stem, outputs.file(args.out, "OUT", suffixes=(".png",)))
     print(f"wrote {args.out} ({', '.join(f'{s}: {len(c)} seeds' for s, c in by_stem.items())})")

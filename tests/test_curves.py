@@ -81,3 +81,20 @@ def test_legs_last_gives_each_legs_median_over_the_last_evaluations(tmp_path, ca
     assert curves.main([str(tmp_path / "c.png"), STEM, "--models", str(tmp_path), "--legs-last", "1"]) == 0
     assert "S9L -4.0" in capsys.readouterr().out
     assert "no ppo_seed<K>_evaluations.npz" in curves.legs_last(tmp_path, "ppo", 1)
+
+
+def test_between_gives_the_median_over_a_window_of_steps(tmp_path, capsys):
+    _fake_models(tmp_path, {0: [-90.0, -80.0, -70.0]})
+    results = np.array([[-50.0, -40.0, -30.0, -20.0, -10.0], [-5.0, -4.0, -3.0, -2.0, -1.0],
+                        [-7.0, -6.0, -5.0, -4.0, -3.0]])
+    np.savez(tmp_path / f"{STEM}_seed0_evaluations.npz", results=results, timesteps=np.array([5000, 10000, 15000]))
+    # (5000, 15000]: the second and third evaluations
+    assert curves.legs_between(tmp_path, STEM, 5000, 15000).split() == [
+        f"{STEM}_seed0", "(2", "evaluations):", "all", "-20.0", "S6L", "-6.0", "S7L", "-5.0", "S9R", "-4.0",
+        "S9L", "-3.0", "S10R", "-2.0"]
+    assert "no evaluation in (15,000, 20,000]" in curves.legs_between(tmp_path, STEM, 15000, 20000)
+    assert curves.main([str(tmp_path / "c.png"), STEM, "--models", str(tmp_path), "--between", "0", "5000"]) == 0
+    assert "(1 evaluations): all -150.0" in capsys.readouterr().out
+    assert curves.main([str(tmp_path / "d.png"), STEM, "--models", str(tmp_path), "--between", "5000", "5000"]) == 2
+    assert "--between: LO 5000 is not below HI 5000" in capsys.readouterr().err
+    assert not (tmp_path / "d.png").exists()
