@@ -1,4 +1,4 @@
-"""Train an SB3 agent (SAC or PPO) on KneeFES-v0.
+"""Train an SB3 agent (SAC, PPO, TQC or CrossQ) on KneeFES-v0.
 
     python train.py --algo sac [--subject S6L] [--task track] [--fatigue] [--timesteps N] [--seed S] [--n-envs K]
                     [--env-wrapper agents.residual.ResidualOnFeedforward] [--hyperparams gamma:0.95 ...]
@@ -31,7 +31,7 @@ def make_parser() -> ArgumentParser:
     from agents.sb3 import ALGOS
     from fes_gym.envs.references import TASKS
 
-    p = ArgumentParser(prog="train.py", description=__doc__.split("\n")[1])
+    p = ArgumentParser(prog="train.py", description=__doc__.split("\n")[0])
     p.add_argument("--algo", required=True, choices=list(ALGOS))
     add_leg_options(p)
     p.add_argument("--task", default="track", choices=TASKS)
