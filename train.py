@@ -27,6 +27,20 @@ RUNS_DIR = ROOT / "results" / "runs"
 TB_DIR = ROOT / "results" / "tb"
 
 
+def add_sac_options(p: ArgumentParser) -> None:
+    """SAC's (and TQC's, CrossQ's) entropy and actor-averaging options."""
+    p.add_argument("--target-entropy", type=finite_float(), default=None,
+                   help="SAC: entropy target of the automatic entropy coefficient (default: the block's, else -dim(A))")
+    p.add_argument("--target-entropy-final", type=finite_float(), default=None,
+                   help="SAC: move the entropy target linearly from its start value to this one over the run "
+                        "(automatic entropy coefficient only)")
+    p.add_argument("--average-actor-steps", type=int_in(1), default=None, metavar="N",
+                   help="SAC: evaluate and save an exponential moving average of the actor's weights over N env "
+                        "steps (Polyak averaging of the iterates) instead of the actor itself")
+    p.add_argument("--ent-coef", type=finite_float(0.0, lo_open=True), default=None,
+                   help="SAC: a fixed entropy coefficient instead of the block's (default 'auto')")
+
+
 def make_parser() -> ArgumentParser:
     from agents.sb3 import ALGOS
     from fes_gym.envs.references import TASKS
@@ -46,16 +60,7 @@ def make_parser() -> ArgumentParser:
                         "twice as often; default the five legs once each)")
     p.add_argument("--w-co", type=finite_float(0.0), default=None,
                    help="co-contraction weight of the training reward (default: env_kwargs of the hyperparameters)")
-    p.add_argument("--target-entropy", type=finite_float(), default=None,
-                   help="SAC: entropy target of the automatic entropy coefficient (default: the block's, else -dim(A))")
-    p.add_argument("--target-entropy-final", type=finite_float(), default=None,
-                   help="SAC: move the entropy target linearly from its start value to this one over the run "
-                        "(automatic entropy coefficient only)")
-    p.add_argument("--average-actor-steps", type=int_in(1), default=None, metavar="N",
-                   help="SAC: evaluate and save an exponential moving average of the actor's weights over N env "
-                        "steps (Polyak averaging of the iterates) instead of the actor itself")
-    p.add_argument("--ent-coef", type=finite_float(0.0, lo_open=True), default=None,
-                   help="SAC: a fixed entropy coefficient instead of the block's (default 'auto')")
+    add_sac_options(p)
     p.add_argument("--env-wrapper", default=None,
                    help="module.Class of an action wrapper, or 'none' (default: the block's env_wrapper)")
     p.add_argument("--residual-range-deg", type=finite_float(0.0, lo_open=True), default=None,
