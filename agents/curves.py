@@ -121,7 +121,7 @@ def legs_between(models_dir: Path, stem: str, lo: int, hi: int) -> str:
 
 
 def _main(argv: list[str] | None) -> int:
-    p = ArgumentParser(prog="python -m agents.curves", description=" ".join(__doc__.split("\n\n")[0].split()))
+    p = ArgumentParser(prog="python -m agents.curves", description=__doc__.split("\n\n")[0])
     p.add_argument("out", type=Path, help="figure file (.png)")
     p.add_argument("stems", nargs="+", metavar="STEM", help="model stems, e.g. sac_repetitive_fatigue_random")
     p.add_argument("--models", type=Path, nargs="+", default=[ROOT / "results" / "models"], metavar="DIR",

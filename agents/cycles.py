@@ -85,7 +85,7 @@ def _load(model: Path) -> Policy:
 def _main(argv: list[str] | None) -> int:
     from agents.aggregate import iqm
 
-    p = ArgumentParser(prog="python -m agents.cycles", description=" ".join(__doc__.split("\n\n")[0].split()))
+    p = ArgumentParser(prog="python -m agents.cycles", description=__doc__.split("\n\n")[0])
     p.add_argument("models", type=Path, nargs="+", metavar="MODEL",
                    help="trained models (zip, each with its JSON config beside it), or 'oracle'")
     p.add_argument("--subjects", nargs="+", default=list(SUBJECTS), choices=list(SUBJECTS), metavar="LEG")

@@ -280,7 +280,7 @@ def _write_study(study, folder: Path, command: str) -> None:
 
 
 def main(argv=None) -> int:
-    ap = ArgumentParser(prog=PROG, description=" ".join(__doc__.split("\n\n")[0].split()))
+    ap = ArgumentParser(prog=PROG, description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default="results/synthesis")
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args(argv)
