@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
@@ -13,7 +14,8 @@ from fes_gym import ENV_ID
 HYPERPARAMS_PATH = Path(__file__).with_name("hyperparams.yaml")
 # rl-zoo3 keys that are not keyword arguments of the SB3 algorithm
 ZOO_ONLY_KEYS = ("n_timesteps", "policy", "env_kwargs", "n_envs", "normalize", "env_wrapper")
-# keys that take rl-zoo3's "lin_<start>": a value falling linearly from start to 0 over the run
+# keys that take rl-zoo3's "lin_<start>": a value falling linearly from start to 0 over the run, or
+# "lin_<start>_after_<fraction>": start held for that fraction of the run's steps, then falling linearly to 0
 SCHEDULED_KEYS = ("learning_rate", "clip_range")
 
 
@@ -25,17 +27,34 @@ def load_block(algo: str, path: Path = HYPERPARAMS_PATH) -> dict:
     return dict(data[algo][ENV_ID])
 
 
+@dataclass(frozen=True)
+class HeldThenLinear:
+    """``start`` over the first ``hold`` fraction of the run, then falling linearly to 0 at its end: the
+    run's first part is the constant-rate run's, step for step, and only its last part is annealed."""
+
+    start: float
+    hold: float
+
+    def __call__(self, progress_remaining: float) -> float:
+        done = 1.0 - progress_remaining
+        return self.start if done <= self.hold else self.start * max(1.0 - done, 0.0) / (1.0 - self.hold)
+
+
 def linear_schedule(key: str, text: str):
-    """rl-zoo3's ``lin_<start>`` as an SB3 schedule (SB3 calls it with the progress remaining, 1 -> 0)."""
+    """rl-zoo3's ``lin_<start>`` as an SB3 schedule (SB3 calls it with the progress remaining, 1 -> 0), and
+    ``lin_<start>_after_<fraction>`` as a ``HeldThenLinear``."""
     from stable_baselines3.common.utils import LinearSchedule
 
+    start_text, _, hold_text = text.removeprefix("lin_").partition("_after_")
     try:
-        start = float(text.removeprefix("lin_")) if text.startswith("lin_") else math.nan
+        start = float(start_text) if text.startswith("lin_") else math.nan
+        hold = float(hold_text) if hold_text else 0.0
     except ValueError:
-        start = math.nan
-    if not math.isfinite(start) or start <= 0:
-        raise ValueError(f"{key}: {text!r} is neither a number nor lin_<start> with a start > 0")
-    return LinearSchedule(start, 0.0, 1.0)
+        start = hold = math.nan
+    if not math.isfinite(start) or start <= 0 or not 0 <= hold < 1:
+        raise ValueError(f"{key}: {text!r} is neither a number nor lin_<start>[_after_<fraction>] with a start > 0 "
+                         "and a fraction in [0, 1)")
+    return HeldThenLinear(start, hold) if hold_text else LinearSchedule(start, 0.0, 1.0)
 
 
 def algo_kwargs(block: dict) -> dict:

@@ -214,8 +214,11 @@ def test_train_bad_arguments_exit_2_with_one_line(argv, message, capsys):
 
 @pytest.mark.parametrize("algo, item, message", [
     ("sac", "learning_rate:fast", "learning_rate: must be a finite number, got 'fast'"),
-    ("sac", "learning_rate:lin_x", "learning_rate: 'lin_x' is neither a number nor lin_<start> with a start > 0"),
-    ("ppo", "clip_range:lin_-0.2", "clip_range: 'lin_-0.2' is neither a number nor lin_<start> with a start > 0"),
+    ("sac", "learning_rate:lin_x",
+     "learning_rate: 'lin_x' is neither a number nor lin_<start>[_after_<fraction>] with a start > 0 and a fraction"),
+    ("ppo", "clip_range:lin_-0.2", "clip_range: 'lin_-0.2' is neither a number nor lin_<start>[_after_<fraction>]"),
+    ("sac", "learning_rate:lin_3e-4_after_1", "learning_rate: 'lin_3e-4_after_1' is neither a number nor lin_"),
+    ("sac", "learning_rate:lin_3e-4_after_x", "learning_rate: 'lin_3e-4_after_x' is neither a number nor lin_"),
 ])
 def test_train_refuses_a_hyperparameter_of_the_wrong_type(algo, item, message, tmp_path, capsys):
     import train
@@ -724,6 +727,16 @@ def test_a_continued_model_takes_the_commands_hyperparameters(tmp_path):
                        "--hyperparams", "learning_rate:lin_1e-4"]) == 0
     model = SAC.load(tmp_path / "fourth.zip", device="cpu")
     assert model.lr_schedule(1.0) == pytest.approx(1e-4) and model.lr_schedule(0.25) == pytest.approx(2.5e-5)
+
+
+def test_a_held_then_linear_rate_is_the_constant_rate_until_its_fraction_then_falls_to_zero():
+    """lin_<start>_after_<fraction>: the constant-rate run step for step over its first part (so a run can
+    extend a constant-rate one and anneal only its end), then linear to 0 at the run's end."""
+    from agents.hyperparams import linear_schedule
+
+    rate = linear_schedule("learning_rate", "lin_3e-4_after_0.6")
+    assert rate(1.0) == rate(0.41) == 3e-4  # the same float as the constant run's
+    assert rate(0.2) == pytest.approx(1.5e-4) and rate(0.0) == 0.0 and rate(-0.01) == 0.0
 
 
 def test_a_saved_replay_buffer_is_loaded_by_the_continued_run(tmp_path, capsys):
