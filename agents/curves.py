@@ -101,11 +101,12 @@ def legs_last(models_dir: Path, stem: str, n_last: int) -> str:
 
 def legs_between(models_dir: Path, stem: str, lo: int, hi: int) -> str:
     """Lines: per seed with an evaluations file, the median over its evaluations at env steps in (``lo``, ``hi``]
-    of the whole return (the five legs' sum) and of each leg's: two stems trained on one trajectory (the same
-    command and seed, another evaluated actor) compare evaluation for evaluation."""
+    of the whole return (the five legs' sum) and of each leg's, then (two seeds or more) the median of those over
+    seeds: two stems trained on one trajectory (the same command and seed, another evaluated actor) compare
+    evaluation for evaluation."""
     from fes_gym.subjects import SUBJECTS
 
-    lines = []
+    lines, per_seed = [], []
     for path in sorted(models_dir.glob(f"{stem}_seed*_evaluations.npz")):
         with np.load(path) as saved:
             steps, results = saved["timesteps"], saved["results"]
@@ -115,9 +116,15 @@ def legs_between(models_dir: Path, stem: str, lo: int, hi: int) -> str:
             lines.append(f"  {name}: no evaluation in ({lo:,}, {hi:,}]")
             continue
         legs = SUBJECTS if results.shape[1] == len(SUBJECTS) else [f"ep{k}" for k in range(results.shape[1])]
-        lines.append(f"  {name} ({len(chosen)} evaluations): all {np.median(chosen.sum(axis=1)):.1f}  "
-                     + "  ".join(f"{leg} {v:.1f}" for leg, v in zip(legs, np.median(chosen, axis=0))))
+        per_seed.append([np.median(chosen.sum(axis=1)), *np.median(chosen, axis=0)])
+        lines.append(f"  {name} ({len(chosen)} evaluations): " + _whole_and_legs(per_seed[-1], legs))
+    if len(per_seed) > 1 and len({len(row) for row in per_seed}) == 1:
+        lines.append(f"  median over {len(per_seed)} seeds: " + _whole_and_legs(np.median(per_seed, axis=0), legs))
     return "\n".join(lines) or f"  no {stem}_seed<K>_evaluations.npz in {models_dir}"
+
+
+def _whole_and_legs(values, legs) -> str:
+    return f"all {values[0]:.1f}  " + "  ".join(f"{leg} {v:.1f}" for leg, v in zip(legs, values[1:]))
 
 
 def _main(argv: list[str] | None) -> int:

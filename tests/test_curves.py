@@ -93,6 +93,13 @@ def test_between_gives_the_median_over_a_window_of_steps(tmp_path, capsys):
         f"{STEM}_seed0", "(2", "evaluations):", "all", "-20.0", "S6L", "-6.0", "S7L", "-5.0", "S9R", "-4.0",
         "S9L", "-3.0", "S10R", "-2.0"]
     assert "no evaluation in (15,000, 20,000]" in curves.legs_between(tmp_path, STEM, 15000, 20000)
+    # with a second seed, the median over seeds of each seed's window median follows
+    np.savez(tmp_path / f"{STEM}_seed1_evaluations.npz", results=results + 10.0,
+             timesteps=np.array([5000, 10000, 15000]))
+    assert curves.legs_between(tmp_path, STEM, 5000, 15000).splitlines()[-1].split() == [
+        "median", "over", "2", "seeds:", "all", "5.0", "S6L", "-1.0", "S7L", "0.0", "S9R", "1.0", "S9L", "2.0",
+        "S10R", "3.0"]
+    (tmp_path / f"{STEM}_seed1_evaluations.npz").unlink()
     assert curves.main([str(tmp_path / "c.png"), STEM, "--models", str(tmp_path), "--between", "0", "5000"]) == 0
     assert "(1 evaluations): all -150.0" in capsys.readouterr().out
     assert curves.main([str(tmp_path / "d.png"), STEM, "--models", str(tmp_path), "--between", "5000", "5000"]) == 2
