@@ -45,16 +45,16 @@ def linear_schedule(key: str, text: str):
     ``lin_<start>_after_<fraction>`` as a ``HeldThenLinear``."""
     from stable_baselines3.common.utils import LinearSchedule
 
-    start_text, _, hold_text = text.removeprefix("lin_").partition("_after_")
+    start_text, after, hold_text = text.removeprefix("lin_").partition("_after_")
     try:
         start = float(start_text) if text.startswith("lin_") else math.nan
-        hold = float(hold_text) if hold_text else 0.0
+        hold = float(hold_text) if after else 0.0  # "lin_3e-4_after_" is refused, not read as lin_3e-4
     except ValueError:
         start = hold = math.nan
     if not math.isfinite(start) or start <= 0 or not 0 <= hold < 1:
         raise ValueError(f"{key}: {text!r} is neither a number nor lin_<start>[_after_<fraction>] with a start > 0 "
                          "and a fraction in [0, 1)")
-    return HeldThenLinear(start, hold) if hold_text else LinearSchedule(start, 0.0, 1.0)
+    return HeldThenLinear(start, hold) if after else LinearSchedule(start, 0.0, 1.0)
 
 
 def algo_kwargs(block: dict) -> dict:

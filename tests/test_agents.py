@@ -219,6 +219,7 @@ def test_train_bad_arguments_exit_2_with_one_line(argv, message, capsys):
     ("ppo", "clip_range:lin_-0.2", "clip_range: 'lin_-0.2' is neither a number nor lin_<start>[_after_<fraction>]"),
     ("sac", "learning_rate:lin_3e-4_after_1", "learning_rate: 'lin_3e-4_after_1' is neither a number nor lin_"),
     ("sac", "learning_rate:lin_3e-4_after_x", "learning_rate: 'lin_3e-4_after_x' is neither a number nor lin_"),
+    ("sac", "learning_rate:lin_3e-4_after_", "learning_rate: 'lin_3e-4_after_' is neither a number nor lin_"),
 ])
 def test_train_refuses_a_hyperparameter_of_the_wrong_type(algo, item, message, tmp_path, capsys):
     import train
