@@ -1,5 +1,6 @@
 """Where a controller's error on the repetitive task comes from: per leg and per 8 s cycle, the RMS and the
-mean (signed) tracking error, the RMS of its slow part, the largest PW and the quadriceps fitness at the cycle's end.
+mean (signed) tracking error, the RMS of its slow part, the largest PW, the RMS of the PW's change from one control
+step to the next and the quadriceps fitness at the cycle's end.
 
     python -m agents.cycles MODEL.zip [MODEL.zip ...] [--subjects S6L S7L ...] [--patterns DIR]
     python -m agents.cycles oracle      (the open-loop oracle's own errors)
@@ -10,7 +11,8 @@ several models the ratio's IQM per leg (the mean of the middle half, as ``rliabl
 A mean error that stays put from cycle to cycle, with a sign that depends on the leg, is a gain the policy
 does not know (a weak leg is under-stimulated, a sensitive one over-stimulated); one that grows as the fitness
 falls is fatigue the policy does not compensate. A slow RMS (the error averaged over 0.45 s first) near the RMS
-is a tracking error that lasts, not ripple from a jittery PW. Runs one deterministic episode per leg, fatigue on,
+is a tracking error that lasts, not ripple from a jittery PW; the PW's step-to-step change tells a smooth
+pattern from a chattering one. Runs one deterministic episode per leg, fatigue on,
 Fcm first-identified (the evaluation's ``repetitive_fatigue_<leg>`` scenarios).
 """
 
@@ -32,8 +34,8 @@ SLOW_WINDOW_STEPS = 9  # 0.45 s at the 20 Hz control grid: the error's slow part
 
 def cycle_errors(policy: Policy, subject: str) -> dict:
     """The policy's episode on ``subject`` (repetitive, fatigue on): NRMSD (%) and, per cycle, RMS and mean
-    error (deg, measured minus reference), RMS of the error's centred 0.45 s moving average, largest PW (us) and
-    quadriceps fitness at the cycle's end."""
+    error (deg, measured minus reference), RMS of the error's centred 0.45 s moving average, largest PW (us), RMS
+    of the PW's change into each control step (us) and quadriceps fitness at the cycle's end."""
     import gymnasium as gym
 
     env = gym.make("fes_gym:KneeFES-v0", task="repetitive", muscles="quadriceps", fcm="first", fatigue=True,
@@ -43,23 +45,27 @@ def cycle_errors(policy: Policy, subject: str) -> dict:
     n = SLOW_WINDOW_STEPS
     # edge samples repeated, so the average at the episode's ends is over real samples only
     slow = np.convolve(np.pad(error, n // 2, mode="edge"), np.ones(n) / n, mode="valid")
+    pw_step_us = np.diff(tr["pw_q_us"], prepend=tr["pw_q_us"][0])  # the change into each control step
     rows = []
     for c in range(REPETITIVE_CYCLES):
         inside = (tr["t_s"] > c * REPETITIVE_CYCLE_S) & (tr["t_s"] <= (c + 1) * REPETITIVE_CYCLE_S)
         rows.append({"rms_deg": float(np.sqrt(np.mean(error[inside] ** 2))), "mean_deg": float(error[inside].mean()),
                      "slow_rms_deg": float(np.sqrt(np.mean(slow[inside] ** 2))),
-                     "max_pw_us": float(tr["pw_q_us"][inside].max()), "fitness_end": float(tr["mu_q"][inside][-1])})
+                     "max_pw_us": float(tr["pw_q_us"][inside].max()),
+                     "pw_step_rms_us": float(np.sqrt(np.mean(pw_step_us[inside] ** 2))),
+                     "fitness_end": float(tr["mu_q"][inside][-1])})
     return {"nrmsd_pct": float(metrics["nrmsd_pct"]), "cycles": rows}
 
 
 def format_cycles(subject: str, found: dict) -> str:
-    """One line per leg: NRMSD, then the cycles' RMS | mean error | slow RMS | largest PW | fitness at the end."""
+    """One line per leg: NRMSD, then the cycles' RMS | mean error | slow RMS | largest PW | PW step RMS | fitness at
+    the end."""
     def each(key: str, fmt: str) -> str:
         return " ".join(format(row[key], fmt) for row in found["cycles"])
 
     return (f"{subject:>5}  NRMSD {found['nrmsd_pct']:5.2f} %  rms error {each('rms_deg', '.2f')} deg  "
             f"mean error {each('mean_deg', '+.2f')} deg  slow rms {each('slow_rms_deg', '.2f')} deg  "
-            f"max PW {each('max_pw_us', '.0f')} us  "
+            f"max PW {each('max_pw_us', '.0f')} us  PW step rms {each('pw_step_rms_us', '.0f')} us  "
             f"fitness {each('fitness_end', '.2f')}")
 
 

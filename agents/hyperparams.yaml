@@ -29,6 +29,31 @@ sac:
     gradient_steps: 8
     ent_coef: 'auto'
     policy_kwargs: "dict(net_arch=[128, 128])"
+# SAC with CAPS action smoothness (agents/caps.py; train.py only: rl-zoo3 has no such algorithm): SAC's block
+# plus the weights of its two terms. lambda_temporal 0.1 is a plausible value, not from the CAPS paper: on the
+# committed plain SAC seeds' own states its gradient is a fifth to a twentieth of the actor loss's (a one-off check,
+# results/plain_sac.md, session 15)
+sac_caps:
+  KneeFES-v0:
+    n_timesteps: !!float 1.2e5
+    policy: 'MlpPolicy'
+    env_kwargs:
+      task: 'track'
+      subject: 'S6L'
+      w_co: 1.0
+    env_wrapper: agents.wrappers.RectifiedPW
+    learning_rate: !!float 7.3e-4
+    buffer_size: 200000
+    batch_size: 256
+    learning_starts: 1000
+    gamma: 0.98
+    tau: 0.02
+    train_freq: 8
+    gradient_steps: 8
+    ent_coef: 'auto'
+    policy_kwargs: "dict(net_arch=[128, 128])"
+    lambda_temporal: 0.1
+    lambda_spatial: 0.0
 # TQC (sb3-contrib): SAC's block with distributional critics, rl-zoo3's defaults for them (25 quantiles per
 # critic, the 2 highest of each dropped); results/plain_sac.md, session 9, has five seeds of it to ~190k steps
 tqc:

@@ -13,13 +13,15 @@ from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from agents.base import Policy
+from agents.caps import CapsSAC
 from agents.residual import N_EXTRA_OBS, RESIDUAL_RANGE_DEG, ResidualMap, check_range_deg
 from agents.wrappers import ACTION_MAPS, OBSERVATION_MAPS
 
 RESIDUAL_WRAPPER = "agents.residual.ResidualOnFeedforward"
 
-ALGOS = {"sac": SAC, "ppo": PPO, "tqc": TQC, "crossq": CrossQ}
-ENTROPY_ALGOS = ("sac", "tqc", "crossq")  # off-policy with SAC's automatic entropy coefficient and a replay buffer
+ALGOS = {"sac": SAC, "ppo": PPO, "tqc": TQC, "crossq": CrossQ, "sac_caps": CapsSAC}
+# off-policy with SAC's automatic entropy coefficient and a replay buffer
+ENTROPY_ALGOS = ("sac", "tqc", "crossq", "sac_caps")
 
 
 def env_kwargs_of(args, defaults: dict | None = None) -> dict:

@@ -66,7 +66,8 @@ COUNT_KEYS = {"batch_size": 1, "n_steps": 1, "buffer_size": 1, "n_epochs": 1, "g
 REAL_KEYS = {"learning_rate": (0.0, False, None), "gamma": (0.0, False, 1.0), "tau": (0.0, False, 1.0),
              "gae_lambda": (0.0, True, 1.0), "clip_range": (0.0, False, None), "vf_coef": (0.0, True, None),
              "max_grad_norm": (0.0, False, None), "target_entropy": (None, True, None),
-             "ent_coef": (0.0, True, None)}
+             "ent_coef": (0.0, True, None), "lambda_temporal": (0.0, True, None),
+             "lambda_spatial": (0.0, True, None), "spatial_std": (0.0, True, None)}
 
 
 def _check_real(key: str, value) -> None:

@@ -189,12 +189,12 @@ def test_hyperparams_build_sb3_models():
     (["--algo", "sac", "--subject", "S99"], "unknown subject 'S99'"),
     (["--algo", "sac", "--task", "walk"], "invalid choice: 'walk'"),
     (["--algo", "ppo", "--timesteps", "0"], "argument --timesteps: must be a whole number >= 1"),
-    (["--algo", "ppo", "--ent-coef", "0.1"], "--ent-coef is an option of sac, tqc, crossq"),
+    (["--algo", "ppo", "--ent-coef", "0.1"], "--ent-coef is an option of sac, tqc, crossq, sac_caps"),
     (["--algo", "sac", "--ent-coef", "-1"], "argument --ent-coef: must be a finite number > 0"),
     (["--algo", "sac", "--w-co", "-1"], "argument --w-co: must be a finite number >= 0"),
     (["--algo", "sac", "--init-from", "missing.zip"], "--init-from: no such model file missing.zip"),
-    (["--algo", "ppo", "--target-entropy", "-3"], "--target-entropy is an option of sac, tqc, crossq"),
-    (["--algo", "ppo", "--save-replay-buffer"], "--save-replay-buffer is an option of sac, tqc, crossq"),
+    (["--algo", "ppo", "--target-entropy", "-3"], "--target-entropy is an option of sac, tqc, crossq, sac_caps"),
+    (["--algo", "ppo", "--save-replay-buffer"], "--save-replay-buffer is an option of sac, tqc, crossq, sac_caps"),
     (["--algo", "sac", "--env-wrapper", "agents.wrappers.Nope"], "--env-wrapper: cannot use 'agents.wrappers.Nope'"),
     (["--algo", "sac", "--randomize", "last"], "invalid choice: 'last'"),
     (["--algo", "sac", "--randomize-subjects", "S9L"], "--randomize-subjects needs --randomize"),
@@ -233,11 +233,12 @@ def test_train_refuses_a_hyperparameter_of_the_wrong_type(algo, item, message, t
 
 
 @pytest.mark.parametrize(("algo", "name", "own_key", "own_value"), [
-    ("tqc", "TQC", "top_quantiles_to_drop_per_net", 2), ("crossq", "CrossQ", "policy_delay", 3)])
+    ("tqc", "TQC", "top_quantiles_to_drop_per_net", 2), ("crossq", "CrossQ", "policy_delay", 3),
+    ("sac_caps", "CapsSAC", "lambda_temporal", 0.1)])
 def test_train_sb3_contrib_algo_runs_through_the_integral_wrapper_and_its_policy_stays_within_pw_max(
         tmp_path, algo, name, own_key, own_value):
-    """train.py --algo tqc / crossq (sb3-contrib): SAC's entropy options apply, the block's own keys reach the
-    model; SB3Policy runs the model on the plain env."""
+    """train.py --algo tqc / crossq (sb3-contrib) / sac_caps (agents.caps): SAC's entropy options apply, the
+    block's own keys reach the model; SB3Policy runs the model on the plain env."""
     import train
     from agents.sb3 import SB3Policy
 
@@ -656,14 +657,17 @@ def test_sb3_policy_reads_the_algorithm_from_the_model_not_its_file_name(tmp_pat
     from sb3_contrib import TQC, CrossQ
     from stable_baselines3 import SAC
 
-    for algo, cls in (("a", SAC), ("b", TQC), ("c", CrossQ)):
+    from agents.caps import CapsSAC
+
+    for algo, cls in (("a", SAC), ("b", TQC), ("c", CrossQ), ("d", CapsSAC)):
         cls("MlpPolicy", KneeFESEnv(), policy_kwargs={"net_arch": [8]}, device="cpu").save(tmp_path / f"{algo}.zip")
-    assert [saved_algo(tmp_path / f"{algo}.zip") for algo in "abc"] == ["sac", "tqc", "crossq"]  # TQC has SAC's all
+    # TQC and CapsSAC have all of SAC's arguments
+    assert [saved_algo(tmp_path / f"{algo}.zip") for algo in "abcd"] == ["sac", "tqc", "crossq", "sac_caps"]
     import zipfile
 
     with zipfile.ZipFile(tmp_path / "empty.zip", "w") as z:
         z.writestr("data", "{}")
-    with pytest.raises(ValueError, match="cannot tell which of sac, ppo, tqc, crossq saved it"):
+    with pytest.raises(ValueError, match="cannot tell which of sac, ppo, tqc, crossq, sac_caps saved it"):
         saved_algo(tmp_path / "empty.zip")
     (tmp_path / "junk.zip").write_bytes(b"not a zip")
     with pytest.raises(ValueError, match="junk.zip: not a saved SB3 model"):
@@ -862,7 +866,7 @@ def test_target_entropy_final_moves_the_target_linearly_over_the_run(tmp_path, c
     with pytest.raises(SystemExit) as exit_info:
         train.parse_args(["--algo", "ppo", "--target-entropy-final", "-3"])
     err = capsys.readouterr().err
-    assert exit_info.value.code == 2 and "--target-entropy-final is an option of sac, tqc, crossq" in err
+    assert exit_info.value.code == 2 and "--target-entropy-final is an option of sac, tqc, crossq, sac_caps" in err
     assert train.main([*common, "--name", "y", "--hyperparams", "ent_coef:0.1", "--target-entropy-final", "-3"]) == 2
     assert "--target-entropy-final: the entropy coefficient is fixed" in capsys.readouterr().err
 
@@ -918,7 +922,7 @@ def test_average_actor_steps_is_recorded_and_the_saved_actor_is_not_the_final_on
     with pytest.raises(SystemExit) as exit_info:
         train.parse_args(["--algo", "ppo", "--average-actor-steps", "100"])
     err = capsys.readouterr().err
-    assert exit_info.value.code == 2 and "--average-actor-steps is an option of sac, tqc, crossq" in err
+    assert exit_info.value.code == 2 and "--average-actor-steps is an option of sac, tqc, crossq, sac_caps" in err
     with pytest.raises(SystemExit) as exit_info:
         train.parse_args(["--algo", "sac", "--average-actor-steps", "0"])
     assert exit_info.value.code == 2 and "--average-actor-steps" in capsys.readouterr().err

@@ -25,7 +25,7 @@ def test_cycle_errors_of_a_leg_left_at_rest():
     for row in found["cycles"]:  # every cycle the same: nothing fatigues, nothing moves
         assert row["mean_deg"] == pytest.approx(want.mean(), abs=1e-6)
         assert row["rms_deg"] == pytest.approx(np.sqrt(np.mean(want**2)), abs=1e-6)
-        assert row["max_pw_us"] == 0.0 and row["fitness_end"] == pytest.approx(1.0)
+        assert row["max_pw_us"] == row["pw_step_rms_us"] == 0.0 and row["fitness_end"] == pytest.approx(1.0)
         assert 0.97 * row["rms_deg"] < row["slow_rms_deg"] < row["rms_deg"]  # a slow reference: little averages out
     line = cycles.format_cycles("S9R", found)
     assert line.split()[0] == "S9R" and f"+{want.mean():.2f} +{want.mean():.2f}" in line
@@ -56,6 +56,9 @@ def test_slow_rms_separates_a_lasting_error_from_ripple():
     for a, b in zip(smooth, rippled):
         assert a["slow_rms_deg"] > 0.9 * a["rms_deg"]  # the open-loop oracle's error lasts (fatigue, lag)
         assert b["rms_deg"] - b["slow_rms_deg"] > a["rms_deg"] - a["slow_rms_deg"]  # ripple adds to rms alone
+        # a 0.6 change of the action (126 us on S9L's 420 us range) every 4th step, where the pattern itself
+        # changes by ~9 us: the step RMS is ~126 / 2 = 63 us, less where the PW clips at 0 (58 us when written)
+        assert a["pw_step_rms_us"] < 20.0 and 45.0 < b["pw_step_rms_us"] < 70.0
 
 
 def test_cycles_command_refuses_a_missing_model_or_pattern(tmp_path, capsys):
