@@ -30,9 +30,8 @@ sac:
     ent_coef: 'auto'
     policy_kwargs: "dict(net_arch=[128, 128])"
 # SAC with CAPS action smoothness (agents/caps.py; train.py only: rl-zoo3 has no such algorithm): SAC's block
-# plus the weights of its two terms. lambda_temporal 0.1 is a plausible value, not from the CAPS paper: on the
-# committed plain SAC seeds' own states its gradient is a fifth to a twentieth of the actor loss's (a one-off check,
-# results/plain_sac.md, session 15)
+# plus the weights of its two terms; lambda_temporal 0.1 is a plausible value, not from the CAPS paper (whose
+# rewards, and so its critics' scale, differ from ours): results/plain_sac.md, session 15
 sac_caps:
   KneeFES-v0:
     n_timesteps: !!float 1.2e5
