@@ -1,9 +1,9 @@
 """SAC with CAPS, the action-smoothness regularisation of Mysore et al. (2021), "Regularizing action policies
 for smooth control with reinforcement learning", ICRA.
 
-Plain SAC's deterministic policy on the most sensitive leg (S9L) switches its PW by ~48 us RMS from one 50 ms
-step to the next, against PPO's ~21 us (results/plain_sac.md): its critic ranks nearby actions no better than a
-coin there, so the actor follows noise. CAPS adds to the actor's loss
+Plain SAC's deterministic policies on the most sensitive leg (S9L) change their PW by 11-75 us RMS from one 50 ms
+step to the next, PPO-int's by 4-6 us (``python -m agents.cycles``, results/plain_sac.md, session 15): SAC's critic
+ranks nearby actions there no better than a coin (session 13), so its actor follows noise. CAPS adds to the actor's loss
 
     lambda_temporal * mean ||mu(s) - mu(s')||  +  lambda_spatial * mean ||mu(s) - mu(s + N(0, spatial_std^2))||
 
@@ -16,6 +16,7 @@ of SB3's SAC is unchanged; with both weights 0 no hook is installed and the algo
 from __future__ import annotations
 
 import inspect
+import math
 
 import torch as th
 from stable_baselines3 import SAC
@@ -29,7 +30,7 @@ class CapsSAC(SAC):
                  **kwargs):
         for name, value in (("lambda_temporal", lambda_temporal), ("lambda_spatial", lambda_spatial),
                             ("spatial_std", spatial_std)):
-            if not float(value) >= 0.0 or value == float("inf"):  # also refuses NaN
+            if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         self.lambda_temporal = float(lambda_temporal)
         self.lambda_spatial = float(lambda_spatial)
@@ -65,5 +66,4 @@ class CapsSAC(SAC):
 # __init__ (its own signature is *args, **kwargs)
 CapsSAC.__init__.__signature__ = inspect.signature(SAC.__init__).replace(parameters=[
     *inspect.signature(SAC.__init__).parameters.values(),
-    *(inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default)
-      for name, default in (("lambda_temporal", 0.0), ("lambda_spatial", 0.0), ("spatial_std", 0.05)))])
+    *(p for p in inspect.signature(CapsSAC.__init__).parameters.values() if p.kind is inspect.Parameter.KEYWORD_ONLY)])

@@ -45,7 +45,7 @@ def cycle_errors(policy: Policy, subject: str) -> dict:
     n = SLOW_WINDOW_STEPS
     # edge samples repeated, so the average at the episode's ends is over real samples only
     slow = np.convolve(np.pad(error, n // 2, mode="edge"), np.ones(n) / n, mode="valid")
-    pw_step_us = np.diff(tr["pw_q_us"], prepend=tr["pw_q_us"][0])  # the change into each control step
+    pw_step_us = np.diff(tr["pw_q_us"], prepend=tr["pw_q_us"][0])  # change into each step, 0 into the first
     rows = []
     for c in range(REPETITIVE_CYCLES):
         inside = (tr["t_s"] > c * REPETITIVE_CYCLE_S) & (tr["t_s"] <= (c + 1) * REPETITIVE_CYCLE_S)
