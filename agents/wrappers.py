@@ -12,7 +12,7 @@ import numpy as np
 from gymnasium import spaces
 
 from agents.base import pw_to_action
-from fes_gym.envs.knee_fes import ERROR_SCALE_DEG, OBS_BOUND, OBS_ERROR
+from fes_gym.envs.knee_fes import ERROR_SCALE_DEG, OBS_BOUND, OBS_DTHETA, OBS_ERROR, OBS_PREVIOUS_ACTION
 from fes_gym.model.equations import recruitment_inverse_pw_us
 
 FINE_ERROR_SCALE_DEG = 2.0  # observation: tracking error (deg) / 2
@@ -24,6 +24,9 @@ PW_STEP_US = 60.0
 # TorqueFractionIntegralPW: b = 1 asks each muscle for this multiple of the leg's gravity torque K (the shank held
 # horizontal), enough to lift it and accelerate it (plausible value, not from the paper)
 TORQUE_PER_GRAVITY = 2.0
+# HistoryIntegralPW: control steps of the past whose velocity, error and PW the observation repeats (0.15 s at
+# 20 Hz, about the muscle's force build-up; a plausible value, not from the paper)
+HISTORY_STEPS = 3
 
 
 def rectified(action) -> np.ndarray:
@@ -71,6 +74,31 @@ class ErrorIntegral:
     def observation(self, obs: np.ndarray) -> np.ndarray:
         """``obs`` with the two slots appended, clipped to the env's bounds."""
         return np.clip(np.concatenate([obs, self.extra(obs)]), -OBS_BOUND, OBS_BOUND).astype(np.float32)
+
+
+class ErrorHistory(ErrorIntegral):
+    """``ErrorIntegral`` plus, for each of the last ``HISTORY_STEPS`` control steps (newest first), the knee
+    velocity, the fine error and the first muscle's previous action as the env observed them then: frame stacking
+    of the slots that move. The muscle's force is not measured; the recent PWs and the velocity's change show what
+    it is doing (a snapshot of angle, velocity and last PW cannot tell a force building up from one decaying).
+    Before the episode has a past, the first observation stands for it (Gymnasium's ``FrameStackObservation``
+    pads the same way). With both muscles the hamstrings' past PWs are not repeated (their last one is in the
+    env's observation)."""
+
+    n_extra = ErrorIntegral.n_extra + 3 * HISTORY_STEPS
+
+    def reset(self, env) -> None:
+        super().reset(env)
+        self.past: list[np.ndarray] = []
+
+    def observation(self, obs: np.ndarray) -> np.ndarray:
+        """``obs`` with the error's slots and the past steps' slots appended, clipped to the env's bounds."""
+        with np.errstate(over="ignore"):  # a corrupted measurement's overflow to inf is clipped below
+            now = np.array([obs[OBS_DTHETA], obs[OBS_ERROR] * ERROR_SCALE_DEG / FINE_ERROR_SCALE_DEG,
+                            obs[OBS_PREVIOUS_ACTION]])
+        past = self.past or [now] * HISTORY_STEPS
+        self.past = [now, *past[:-1]]
+        return np.clip(np.concatenate([obs, self.extra(obs), *past]), -OBS_BOUND, OBS_BOUND).astype(np.float32)
 
 
 class IntegralFeedbackPW(gym.Wrapper):
@@ -165,9 +193,18 @@ class TorqueFractionIntegralPW(IntegralFeedbackPW):
     feedback_class = TorqueFraction
 
 
+class HistoryIntegralPW(IntegralFeedbackPW):
+    """``IntegralFeedbackPW``'s action with ``ErrorHistory``'s observation: the error's integral and the last
+    0.15 s of velocity, error and PW, from scratch and with no oracle plan."""
+
+    feedback_class = ErrorHistory
+
+
 # env_wrapper names of agents/hyperparams.yaml -> the maps SB3Policy applies to a model's actions and observations
-ACTION_MAPS = {"agents.wrappers.RectifiedPW": rectified, "agents.wrappers.IntegralFeedbackPW": rectified}
+ACTION_MAPS = {"agents.wrappers.RectifiedPW": rectified, "agents.wrappers.IntegralFeedbackPW": rectified,
+               "agents.wrappers.HistoryIntegralPW": rectified}
 # per-episode state; one with an ``action`` method is also the action map (IncrementalPW: the PW it has reached)
 OBSERVATION_MAPS = {"agents.wrappers.IntegralFeedbackPW": ErrorIntegral,
                     "agents.wrappers.IncrementalIntegralPW": IncrementalPW,
-                    "agents.wrappers.TorqueFractionIntegralPW": TorqueFraction}
+                    "agents.wrappers.TorqueFractionIntegralPW": TorqueFraction,
+                    "agents.wrappers.HistoryIntegralPW": ErrorHistory}

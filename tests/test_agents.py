@@ -100,7 +100,8 @@ def _policies(tmp_path) -> list[Policy]:
     return [PIDPolicy(), OracleReplay(t, np.full_like(t, 1e6), np.full_like(t, -50.0)),
             MPCPolicy(lambda env: ChaosController()), _sb3_policy(tmp_path), _residual_sb3_policy(tmp_path),
             _integral_sb3_policy(tmp_path), _wrapped_sb3_policy(tmp_path, "IncrementalIntegralPW", "sac_incremental"),
-            _wrapped_sb3_policy(tmp_path, "TorqueFractionIntegralPW", "sac_torque")]
+            _wrapped_sb3_policy(tmp_path, "TorqueFractionIntegralPW", "sac_torque"),
+            _wrapped_sb3_policy(tmp_path, "HistoryIntegralPW", "sac_history")]
 
 
 def test_pw_to_action_inverts_the_env_map():
@@ -553,6 +554,41 @@ def test_torque_fraction_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
 
     agent = _wrapped_sb3_policy(tmp_path, "TorqueFractionIntegralPW", "sac_torque")
     _assert_runs_as_trained(agent, TorqueFractionIntegralPW)
+
+
+def test_history_observation_repeats_the_last_steps_velocity_error_and_pw():
+    from agents.wrappers import FINE_ERROR_SCALE_DEG, HISTORY_STEPS, HistoryIntegralPW, IntegralFeedbackPW
+    from fes_gym.envs.knee_fes import ERROR_SCALE_DEG, OBS_DTHETA, OBS_ERROR, OBS_PREVIOUS_ACTION
+
+    def moving(obs):
+        fine = obs[OBS_ERROR] * ERROR_SCALE_DEG / FINE_ERROR_SCALE_DEG
+        return [obs[OBS_DTHETA], float(np.clip(fine, -10.0, 10.0)), obs[OBS_PREVIOUS_ACTION]]
+
+    make = dict(task="repetitive", muscles="quadriceps", subject="S9L", fatigue=True)
+    env, integral = HistoryIntegralPW(KneeFESEnv(**make)), IntegralFeedbackPW(KneeFESEnv(**make))
+    obs, _ = env.reset(seed=0)
+    first, _ = integral.reset(seed=0)
+    assert obs.shape == env.observation_space.shape == (12 + 3 * HISTORY_STEPS,)
+    assert obs[:12] == pytest.approx(first) and obs[12:] == pytest.approx(moving(first) * HISTORY_STEPS)  # padded
+    seen = [first]
+    for k in range(40):
+        b = np.array([(0.6, 0.1, -1.0, 0.3)[k % 4]], np.float32)
+        obs, *_ = env.step(b)
+        seen.append(integral.step(b)[0])
+        assert obs[:12] == pytest.approx(seen[-1], abs=1e-6)  # IntegralFeedbackPW's observation, unchanged
+        past = [seen[max(len(seen) - 2 - j, 0)] for j in range(HISTORY_STEPS)]  # newest first
+        assert obs[12:] == pytest.approx(np.concatenate([moving(o) for o in past]), abs=1e-6)
+    assert {round(float(v), 6) for v in obs[14::3]} == {round(2.0 * p - 1.0, 6) for p in (0.6, 0.0, 0.1)}  # steps 36-38
+    assert env.reset(seed=0)[0] == pytest.approx(HistoryIntegralPW(KneeFESEnv(**make)).reset(seed=0)[0])
+
+
+def test_history_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
+    from agents.wrappers import HistoryIntegralPW
+
+    agent = _wrapped_sb3_policy(tmp_path, "HistoryIntegralPW", "sac_history")
+    assert agent.env_observation_shape == (11,)
+    plain = _assert_runs_as_trained(agent, HistoryIntegralPW)
+    assert max(plain["pw_q_us"].max(), plain["pw_h_us"].max()) <= 420.0
 
 
 def _assert_runs_as_trained(agent, wrapper) -> dict:
