@@ -195,7 +195,9 @@ class TorqueFractionIntegralPW(IntegralFeedbackPW):
 
 class HistoryIntegralPW(IntegralFeedbackPW):
     """``IntegralFeedbackPW``'s action with ``ErrorHistory``'s observation: the error's integral and the last
-    0.15 s of velocity, error and PW, from scratch and with no oracle plan."""
+    0.15 s of velocity, error and PW, from scratch and with no oracle plan. The committed plain SAC seeds, trained
+    without sensor noise, meet their target through it and are fragile under noise (S9L 7.0 x the oracle at 0.3 deg:
+    results/plain_sac.md, session 16)."""
 
     feedback_class = ErrorHistory
 
