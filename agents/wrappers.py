@@ -93,12 +93,11 @@ class ErrorHistory(ErrorIntegral):
 
     def observation(self, obs: np.ndarray) -> np.ndarray:
         """``obs`` with the error's slots and the past steps' slots appended, clipped to the env's bounds."""
-        with np.errstate(over="ignore"):  # a corrupted measurement's overflow to inf is clipped below
-            now = np.array([obs[OBS_DTHETA], obs[OBS_ERROR] * ERROR_SCALE_DEG / FINE_ERROR_SCALE_DEG,
-                            obs[OBS_PREVIOUS_ACTION]])
+        extra = self.extra(obs)  # fine error, integral
+        now = np.array([obs[OBS_DTHETA], extra[0], obs[OBS_PREVIOUS_ACTION]])
         past = self.past or [now] * HISTORY_STEPS
         self.past = [now, *past[:-1]]
-        return np.clip(np.concatenate([obs, self.extra(obs), *past]), -OBS_BOUND, OBS_BOUND).astype(np.float32)
+        return np.clip(np.concatenate([obs, extra, *past]), -OBS_BOUND, OBS_BOUND).astype(np.float32)
 
 
 class IntegralFeedbackPW(gym.Wrapper):
