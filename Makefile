@@ -17,7 +17,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/python -m fes_gym.demo
+	$(BIN)/python -m lab.demo
 	$(BIN)/python evaluate.py
 
 lint: $(STAMP)

@@ -4,8 +4,8 @@
                        [--scenarios NAME ...] [--policies NAME ...] [--models DIR] [--patterns DIR]
     python evaluate.py --sweep DIR     (a sweep.py output folder: its trials and returns over seeds)
 
-The comparison is ``agents.evaluation`` (scenarios, policies, targets), its figures ``agents.figures`` and
-its markdown ``agents.report``; this script parses the options and writes the files. The oracle replays
+The comparison is ``lab.agents.evaluation`` (scenarios, policies, targets), its figures ``lab.agents.figures`` and
+its markdown ``lab.agents.report``; this script parses the options and writes the files. The oracle replays
 the committed pattern of ``results/synthesis/patterns/``; where none is committed (the unseen leg) it is
 synthesised now (seconds; ``--no-synthesize`` reports it unavailable instead). A policy that is not
 available (no committed model, no pattern, no MPC) is reported as such, with the reason. Writes
@@ -20,14 +20,14 @@ import sys
 import tempfile
 from pathlib import Path
 
-from fes_gym.cli import ArgumentParser, Outputs, run, write_text_atomic
+from fes_gym.cli.common import ArgumentParser, Outputs, run, write_text_atomic
 
 ROOT = Path(__file__).resolve().parent
 RESULTS_DIR = ROOT / "results"
 
 
 def parse_args(argv: list[str] | None = None):
-    from agents.evaluation import POLICIES, scenarios
+    from lab.agents.evaluation import POLICIES, scenarios
 
     p = ArgumentParser(prog="evaluate.py", description=__doc__.split("\n")[0])
     p.add_argument("--train-missing", action="store_true",
@@ -61,9 +61,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _evaluate(args, argv: list[str] | None, outputs: Outputs) -> int:
-    from agents.evaluation import Sources, run_evaluation
-    from agents.figures import draw_evaluation
-    from agents.report import evaluation_markdown
+    from lab.agents.evaluation import Sources, run_evaluation
+    from lab.agents.figures import draw_evaluation
+    from lab.agents.report import evaluation_markdown
 
     train = None
     if args.train_missing:
@@ -80,8 +80,8 @@ def _evaluate(args, argv: list[str] | None, outputs: Outputs) -> int:
 
 
 def summarise_sweep(sweep_dir: Path) -> int:
-    from agents.evaluation import read_models
-    from agents.sweep import summary_markdown
+    from lab.agents.evaluation import read_models
+    from lab.agents.sweep import summary_markdown
 
     text = summary_markdown(sweep_dir, read_models)
     print(text, end="")

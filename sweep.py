@@ -2,7 +2,7 @@
 
     python sweep.py SWEEP.yaml [--out DIR] [--address ray://HOST:10001] [--cpus-per-trial C] [--max-concurrent K]
 
-The sweep file's format is ``agents.sweep``'s docstring. A local Ray on this machine by default, an existing
+The sweep file's format is ``lab.agents.sweep``'s docstring. A local Ray on this machine by default, an existing
 cluster with ``--address``. Every trial's command line is checked by train.py's parser before Ray starts (a
 bad one: one line, exit code 2). Each trial writes ``<out>/models/<name>.zip`` with its JSON config and
 progress CSV as train.py does; ``<out>/trials.json`` lists the trials, done or failed (with the error). The
@@ -23,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from fes_gym.cli import ArgumentParser, UsageError, run
+from fes_gym.cli.common import ArgumentParser, UsageError, run
 
 ROOT = Path(__file__).resolve().parent
 SWEEPS_DIR = ROOT / "results" / "sweeps"
@@ -82,7 +82,7 @@ def checked_options(trial_list: list[dict]) -> dict:
 
 def _plan(out: Path, trial_list: list[dict]) -> None:
     """Record the trials in ``out``, or check that a resumed folder holds the same ones."""
-    from fes_gym.cli import write_text_atomic
+    from fes_gym.cli.common import write_text_atomic
 
     plan = out / PLAN_FILE
     if plan.exists() and json.loads(plan.read_text(encoding="utf-8")) != trial_list:
@@ -91,7 +91,7 @@ def _plan(out: Path, trial_list: list[dict]) -> None:
 
 
 def _main(argv: list[str] | None) -> int:
-    from agents.sweep import read_sweep, run_sweep, trials, write_trials
+    from lab.agents.sweep import read_sweep, run_sweep, trials, write_trials
 
     args = parse_args(argv)
     if not args.sweep_file.is_file():

@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-from fes_gym.cli import ArgumentParser, Outputs, UsageError, add_leg_options, finite_float, int_in, run
+from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, add_leg_options, finite_float, int_in, run
 
 ROOT = Path(__file__).resolve().parent
 RUNS_DIR = ROOT / "results" / "runs"

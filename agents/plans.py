@@ -167,7 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     from concurrent.futures import ProcessPoolExecutor
 
     from agents.residual import STRATEGY_OF_TASK
-    from fes_gym.cli import ArgumentParser, int_in, run
+    from fes_gym.cli.common import ArgumentParser, int_in, run
 
     def body(args_list):
         p = ArgumentParser(prog="python -m agents.plans", description="fill the residual agent's plan cache")

@@ -287,7 +287,7 @@ def replay_buffer_path(model_path: Path) -> Path:
 
 
 def reserve_outputs(outputs, out_dir: Path, name: str, replay_buffer: bool = False) -> dict[str, Path]:
-    """The temporary files (``fes_gym.cli.Outputs``) a run writes, moved to ``out_dir/<name><suffix>`` when the
+    """The temporary files (``fes_gym.cli.common.Outputs``) a run writes, moved to ``out_dir/<name><suffix>`` when the
     whole run succeeded (with ``replay_buffer``: the final replay buffer too); ``out_dir`` is made (with its
     parents) if missing."""
     outputs.folder(out_dir, "--out-dir", parents=True)

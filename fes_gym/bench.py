@@ -15,7 +15,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from fes_gym.cli import ArgumentParser, run
+from fes_gym.cli.common import ArgumentParser, run
 from fes_gym.diagnose.bench import section as diagnose_section
 from fes_gym.envs.bench import section as env_section
 from fes_gym.envs.bench import vector_section

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import least_squares
 
-from fes_gym.cli import ArgumentParser, Outputs, UsageError, run, write_text_atomic
+from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, run, write_text_atomic
 from fes_gym.criteria import nrmsd
 from fes_gym.io import Protocol, read_protocol
 from fes_gym.model import PW_SAFETY_LIMIT_US, LegParams

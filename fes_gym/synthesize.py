@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import sys
 
-from fes_gym.cli import IMAGE_SUFFIXES, ArgumentParser, Outputs, UsageError, add_leg_options, run
+from fes_gym.cli.common import IMAGE_SUFFIXES, ArgumentParser, Outputs, UsageError, add_leg_options, run
 from fes_gym.plotting import plot_simulation
 from fes_gym.subjects import load_subject
 from fes_gym.synthesis import (

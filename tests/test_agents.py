@@ -280,7 +280,7 @@ def test_train_writes_model_config_and_logs(tmp_path):
 
 
 def test_targets_are_judged_honestly():
-    from agents import evaluation
+    from lab.agents import evaluation
 
     def entry(nrmsd, e_mus=0.2):
         return {"available": True, "nrmsd_pct": nrmsd, "e_mus": e_mus}
@@ -311,7 +311,7 @@ def test_targets_are_judged_honestly():
 
 
 def test_scenarios_cover_the_comparison():
-    from agents import evaluation
+    from lab.agents import evaluation
 
     sc = evaluation.scenarios()
     assert sc["track_S6L"]["env"]["task"] == "track"
@@ -325,7 +325,7 @@ def test_scenarios_cover_the_comparison():
 def test_the_real_mpc_stays_within_pw_max_even_on_absurd_measurements():
     """evaluate.py's MPC (fes_gym.synthesis.mpc behind MPCPolicy), fed observations at the bounds of the
     observation space (900 deg, 1800 deg/s), still commands a PW in [0, PW_max]."""
-    from agents import evaluation
+    from lab.agents import evaluation
 
     env = KneeFESEnv(fatigue=True)
     policy = evaluation.make_mpc(env)
@@ -638,8 +638,8 @@ def test_residual_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
 def test_noise_scenarios_report_every_draw(tmp_path):
     """A scenario with seeds runs each policy once per noise draw: the open-loop oracle ignores the sensor
     (s.d. 0), a feedback policy does not; the report shows mean +- s.d."""
-    from agents import evaluation
-    from agents.report import evaluation_markdown
+    from lab.agents import evaluation
+    from lab.agents.report import evaluation_markdown
 
     spec = {"env": {"task": "track", "muscles": "both", "fcm": "first", "subject": "S6L", "obs_noise_deg": 0.5},
             "strategy": "strategy1", "models": {}, "seeds": [0, 1, 2]}
@@ -660,7 +660,7 @@ def test_noise_scenarios_report_every_draw(tmp_path):
 def test_train_missing_reruns_the_command_in_the_models_config(tmp_path):
     """evaluate.py --train-missing trains a short run of the command recorded beside the model (not of words
     read off its file name): seed, wrapper and randomisation as recorded, no --init-from."""
-    from agents import evaluation
+    from lab.agents import evaluation
 
     command = ("python train.py --algo sac --task repetitive --fatigue --randomize first --env-wrapper "
                "agents.residual.ResidualOnFeedforward --init-from old.zip --seed 1 --name x --out-dir /tmp/r")
@@ -711,7 +711,7 @@ def test_sb3_policy_reads_the_algorithm_from_the_model_not_its_file_name(tmp_pat
 
 
 def test_training_setting_is_read_from_the_config():
-    from agents.evaluation import training_setting
+    from lab.agents.evaluation import training_setting
 
     cfg = {"env_kwargs": {"task": "repetitive", "fatigue": True, "w_co": 1.0, "randomize": {"fcm_around": "first"}},
            "hyperparameters": {"env_wrapper": "agents.wrappers.RectifiedPW"}}
@@ -983,9 +983,9 @@ def test_residual_change_weight_penalises_the_corrections_step_to_step_change():
 
 
 def test_critic_check_branches_share_their_noise(tmp_path):
-    """agents.critic_check: with common random numbers the two branches' soft returns differ only through the
+    """lab.agents.critic_check: with common random numbers the two branches' soft returns differ only through the
     moved action, so both differences vanish with delta (without them dG would be the noise, not ~0)."""
-    from agents.critic_check import check_critic
+    from lab.agents.critic_check import check_critic
 
     _integral_sb3_policy(tmp_path)
     model = tmp_path / "sac_integral.zip"
@@ -1003,7 +1003,7 @@ def test_critic_check_branches_share_their_noise(tmp_path):
     (["--subject", "S99"], "invalid choice: 'S99'"),
 ])
 def test_critic_check_bad_arguments_exit_2(extra, message, tmp_path, capsys):
-    from agents.critic_check import main
+    from lab.agents.critic_check import main
 
     with pytest.raises(SystemExit) as exc:
         main([str(tmp_path / "missing.zip"), *extra])
@@ -1017,7 +1017,7 @@ def test_critic_check_bad_arguments_exit_2(extra, message, tmp_path, capsys):
 def test_critic_check_refuses_a_model_without_a_q_critic(tmp_path, capsys):
     from stable_baselines3 import PPO
 
-    from agents.critic_check import main
+    from lab.agents.critic_check import main
 
     PPO("MlpPolicy", KneeFESEnv(), n_steps=64, policy_kwargs={"net_arch": [8]}, device="cpu").save(tmp_path / "p.zip")
     assert main([str(tmp_path / "p.zip")]) == 2
@@ -1034,7 +1034,7 @@ def test_critic_check_refuses_a_model_without_a_q_critic(tmp_path, capsys):
 
 def test_a_model_row_lists_every_run_of_a_chain():
     """A model continued twice: its row in evaluation.md names the three commands, step counts and wall times."""
-    from agents.report import model_row
+    from lab.agents.report import model_row
 
     first = {"command": "python train.py A", "timesteps_done": 100, "wall_time_s": 60.0}
     second = {"command": "python train.py B", "timesteps_done": 200, "wall_time_s": 120.0, "init_from": first}

@@ -1,4 +1,4 @@
-"""Aggregates over training seeds and legs (agents.aggregate, rliable) and how evaluate.py finds the seeds."""
+"""Aggregates over training seeds and legs (lab.agents.aggregate, rliable) and how evaluate.py finds the seeds."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from agents import aggregate, evaluation
 from fes_gym.subjects import SUBJECTS
+from lab.agents import aggregate, evaluation
 
 RNG = np.random.default_rng(7)
 SEEDS_X_LEGS = RNG.uniform(0.1, 0.6, size=(5, 5))  # made-up NRMSD ratios: 5 training seeds x 5 legs

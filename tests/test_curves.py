@@ -1,4 +1,4 @@
-"""agents.curves: learning curves over training seeds, from the progress CSVs beside the models."""
+"""lab.agents.curves: learning curves over training seeds, from the progress CSVs beside the models."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from agents import curves
+from lab.agents import curves
 
 STEM = "sac_repetitive_fatigue_random"
 

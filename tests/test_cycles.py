@@ -1,13 +1,13 @@
-"""agents.cycles: per-cycle error of a controller on the repetitive task with fatigue."""
+"""lab.agents.cycles: per-cycle error of a controller on the repetitive task with fatigue."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from agents import cycles
 from agents.base import Policy
 from fes_gym.criteria import repetitive_reference
+from lab.agents import cycles
 
 
 class Off(Policy):
@@ -48,7 +48,7 @@ class Jitter(Policy):
 
 
 def test_slow_rms_separates_a_lasting_error_from_ripple():
-    from agents.cycles import ROOT, oracle_of
+    from lab.agents.cycles import ROOT, oracle_of
 
     patterns = ROOT / "results" / "synthesis" / "patterns"
     smooth = cycles.cycle_errors(oracle_of(patterns, "S9L"), "S9L")["cycles"]

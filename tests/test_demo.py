@@ -2,10 +2,11 @@
 
 import pytest
 
-from fes_gym import criteria, demo
+from fes_gym import criteria
 from fes_gym.io import read_protocol
 from fes_gym.simulator import simulate
 from fes_gym.subjects import load_subject
+from lab import demo
 
 
 @pytest.mark.slow

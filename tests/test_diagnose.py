@@ -319,7 +319,7 @@ def test_pair_whose_first_effect_alone_extrapolates_worse_than_none_is_found(tmp
     """Benchmark case 9036 (S9R, 90 s): Fcm x1.40 and a no-recovery fatigue to 62 %. The shift alone fits
     the fitted part best of all singles but predicts the fatigued held-out part worse than `none`, so it is
     not among the two best singles by score; it still anchors the pairs, and the pair is found."""
-    from fes_gym.diagnose.benchmark import plan, run_case
+    from lab.diagnose.benchmark import plan, run_case
 
     spec = plan(seed_base=9000)[36]
     assert spec["effects"] == [("force_capacity_shift", None), ("fatigue", None)] and spec["leg"] == "S9R"
@@ -374,12 +374,12 @@ def test_fitted_capacity_never_goes_below_zero():
 def test_passive_candidate_takes_a_cubic_and_fits_benchmark_case_13040(tmp_path):
     """shape -1 is the generator's pure cubic; case 13040 (S7L, 30 s: Fcm-only x2.61 and a cubic passive
     torque of 4.9 N m at 60 deg) was fitted with an exponential at 2.6x the noise floor before."""
-    from fes_gym.diagnose.benchmark import plan, run_case
     from fes_gym.model.passive import (
         PASSIVE_CUBIC,
         PASSIVE_MIX,
         passive_flex_torque,
     )
+    from lab.diagnose.benchmark import plan, run_case
 
     p = load_subject("S7L").to_array()
     for theta in np.radians([-40.0, -10.0, 20.0, 60.0]):

@@ -9,10 +9,10 @@ import pytest
 
 from fes_gym import load_subject
 from fes_gym.diagnose import core
-from fes_gym.diagnose.calibration import decide
-from fes_gym.diagnose.calibration import main as calibration_main
 from fes_gym.diagnose.generator import make_case
 from fes_gym.diagnose.selection import HELDOUT_FRACTION
+from lab.diagnose.calibration import decide
+from lab.diagnose.calibration import main as calibration_main
 
 
 def test_an_effect_that_does_not_predict_the_heldout_part_is_not_named():
@@ -46,7 +46,7 @@ def test_every_named_effect_lowers_the_heldout_nrmsd_by_10_pct():
 def test_a_small_second_effect_supported_by_the_evidence_is_named(tmp_path):
     """Benchmark part 3's first case: a fatigue and a passive torque toward extension of 0.2-0.25 N m at 60 deg
     (below the size floor the diagnosis once had, 0.6 N m): both named, the held-out NRMSD at the noise floor."""
-    from fes_gym.diagnose.benchmark import plan, run_case
+    from lab.diagnose.benchmark import plan, run_case
 
     spec = next(c for c in plan() if c.get("part") == 3)
     assert spec["effects"][1] == ("passive_stiffness", "exponential")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
@@ -29,9 +30,9 @@ def alpha_ceiling(muscle: MuscleParams) -> float:
     return muscle.c1 / (1.0 + math.exp(muscle.c2 * (muscle.c3 - 1.0)))
 
 
-def test_make_by_module_prefix_and_registered_limit():
+def test_make_by_module_prefix_and_no_registered_step_limit():
     env = gym.make(f"fes_gym:{ENV_ID}")
-    assert env.spec.max_episode_steps == 480
+    assert env.spec.max_episode_steps is None  # the env ends at its task's end, at any control rate
     assert isinstance(env.unwrapped, KneeFESEnv)
     assert gym.spec(ENV_ID).entry_point == "fes_gym.envs.knee_fes:KneeFESEnv"
     assert ENV_ID == "KneeFES-v0"  # the public name users type
@@ -161,6 +162,18 @@ def test_episode_lengths_per_task():
     for task, n in (("track", 100), ("reach", 100), ("repetitive", 480), ("random", 200)):
         assert KneeFESEnv(task=task).n_steps == n
     assert KneeFESEnv(task="repetitive", control_dt=0.1).n_steps == 240
+
+
+def test_a_40_hz_repetitive_episode_runs_its_whole_24_s_through_gym_make():
+    """The registration's old 480-step limit cut a 40 Hz (control_dt 0.025 s) episode at 12 s: no metrics came out."""
+    leg = replace(load_subject("S6L"), frequency_hz=40.0)
+    env = gym.make(ENV_ID, subject=leg, task="repetitive", control_dt=0.025)
+    env.reset(seed=0)
+    steps, truncated, terminated, info = 0, False, False, {}
+    while not (truncated or terminated):
+        _, _, terminated, truncated, info = env.step(np.full(2, -1.0))
+        steps += 1
+    assert steps == 960 and truncated and not terminated and "metrics" in info
 
 
 def test_same_seed_same_episode_and_randomize_draws_legs():
@@ -318,6 +331,6 @@ def test_making_the_env_imports_no_matplotlib():
 
     code = ("import sys, gymnasium as gym; env = gym.make('fes_gym:KneeFES-v0'); env.reset(seed=0); "
             "env.step(env.action_space.sample()); import fes_gym.simulate, fes_gym.synthesis, fes_gym.plotting, "
-            "agents.evaluation, agents.figures; print('matplotlib' in sys.modules)")
+            "lab.agents.evaluation, lab.agents.figures; print('matplotlib' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert done.stdout.strip() == "False"

@@ -167,7 +167,8 @@ HYPER_KEYS = ["batch_size", "learning_rate", "gamma", "tau", "ent_coef", "target
     st.tuples(st.sampled_from(["--timesteps", "--seed", "--n-envs", "--max-minutes", "--eval-freq", "--w-co",
                                "--ent-coef", "--target-entropy", "--threads", "--fcm"]), NUMBER),
     st.tuples(st.just("--hyperparams"), st.builds(lambda k, v: f"{k}:{v}", st.sampled_from(HYPER_KEYS), NUMBER)),
-    st.tuples(st.just("--env-wrapper"), st.sampled_from(["os.path", "fes_gym.cli.Outputs", "x", "agents.nope.A"])),
+    st.tuples(st.just("--env-wrapper"),
+              st.sampled_from(["os.path", "fes_gym.cli.common.Outputs", "x", "agents.nope.A"])),
     st.tuples(st.just("--init-from"), st.sampled_from(["junk.zip", "missing.zip"])),
     st.tuples(st.just("--name"), st.sampled_from(["a/b", "..", "ok"]))), min_size=1, max_size=3))
 @settings(max_examples=6)

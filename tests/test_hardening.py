@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from clitools import ROOT, command, one_line_error
 
-from fes_gym.cli import Outputs, UsageError, run
+from fes_gym.cli.common import Outputs, UsageError, run
 from fes_gym.io import read_protocol, write_protocol
 from fes_gym.subjects import SubjectError, load_subject
 
@@ -107,7 +107,7 @@ def test_generator_refuses_bad_arguments(tmp_path, argv, needle):
     (["--hyperparams", "ent_coef:nan"], "ent_coef: must be a finite number or auto, got nan"),
     (["--hyperparams", "target_entropy:nan"], "target_entropy"),
     (["--init-from", "garbage.zip"], "--init-from garbage.zip: not a sac model"),
-    (["--env-wrapper", "fes_gym.cli.Outputs"], "is not a gymnasium.Wrapper class"),
+    (["--env-wrapper", "fes_gym.cli.common.Outputs"], "is not a gymnasium.Wrapper class"),
     (["--max-minutes", "nan"], "--max-minutes"),
     (["--name", "a/b"], "--name"),
 ])
@@ -283,7 +283,7 @@ def test_a_terminated_command_leaves_no_temporary_file(tmp_path):
     import subprocess
     import sys
 
-    script = ("import sys, time; from fes_gym.cli import Outputs, run\n"
+    script = ("import sys, time; from fes_gym.cli.common import Outputs, run\n"
               "def main(argv):\n"
               "    with Outputs() as outputs:\n"
               "        outputs.file(sys.argv[1]).write_text('half')\n"
@@ -349,7 +349,7 @@ def test_a_folder_filled_by_a_writer_is_adopted_whole_or_not_at_all(tmp_path):
 def test_an_output_folder_made_meanwhile_by_another_process_is_used_and_kept(tmp_path, monkeypatch):
     """Two sweep trials sharing --out-dir both find it missing; the second mkdir must not fail (it did: a trial
     died with FileExistsError under load), and a failure of this run must not remove the other's folder."""
-    from fes_gym import cli
+    from fes_gym.cli import common as cli
 
     target = tmp_path / "models"
     check = cli._check_writable_dir

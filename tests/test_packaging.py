@@ -59,22 +59,42 @@ def test_wheel_carries_the_package_data_and_the_env_makes_from_anywhere(installe
 
 
 @pytest.mark.slow
-def test_train_and_evaluate_run_outside_the_checkout(installed):
+def test_train_runs_outside_the_checkout_and_evaluate_in_it(installed):
+    """train.py needs only the package; evaluate.py is the laboratory's (lab/, not installed): it runs in the
+    checkout, on models made anywhere."""
     python, outside = installed
     scripts = outside / "scripts"
     scripts.mkdir()
-    for name in ("train.py", "evaluate.py"):
-        shutil.copy(ROOT / name, scripts / name)
-    for name in ("train.py", "evaluate.py"):
-        assert "usage:" in _run([str(python), str(scripts / name), "--help"], outside).stdout
+    shutil.copy(ROOT / "train.py", scripts / "train.py")
+    assert "usage:" in _run([str(python), str(scripts / "train.py"), "--help"], outside).stdout
     models, out = outside / "models", outside / "out"
     _run([str(python), str(scripts / "train.py"), "--algo", "ppo", "--timesteps", "64", "--n-envs", "1",
           "--hyperparams", "n_steps:64", "batch_size:32", "n_epochs:1", "--eval-freq", "64",
           "--out-dir", str(models), "--tb-dir", str(outside / "tb")], outside)
     assert (models / "ppo_track_S6L.zip").is_file() and (models / "ppo_track_S6L.json").is_file()
-    _run([str(python), str(scripts / "evaluate.py"), "--scenarios", "unseen_repetitive_fatigue_U1",
+    _run([sys.executable, str(ROOT / "evaluate.py"), "--scenarios", "unseen_repetitive_fatigue_U1",
           "--policies", "PID", "PPO", "--no-bench", "--out", str(out), "--models", str(models),
           "--patterns", str(outside / "no_patterns")], outside)
     text = (out / "evaluation.md").read_text(encoding="utf-8")
     assert "| PID |" in text and "unavailable: no committed model" in text  # no repetitive PPO was trained
     assert (out / "figures" / "eval_unseen_repetitive_fatigue_U1.png").is_file()
+
+
+@pytest.mark.slow
+def test_the_kneefes_console_script_and_every_alias_run_from_outside(installed):
+    python, outside = installed
+    kneefes = python.parent / "kneefes"
+    listing = _run([str(kneefes), "--help"], outside).stdout
+    from fes_gym.cli.main import SUBCOMMANDS
+
+    assert all(f"  {name} " in listing for name in SUBCOMMANDS)
+    protocol = outside / "p.csv"
+    protocol.write_text("time_s,pw_quadriceps_us\n" + "".join(f"{k / 100:.2f},{300 if k < 50 else 0}\n"
+                                                               for k in range(101)), encoding="utf-8")
+    _run([str(kneefes), "simulate", str(protocol), "--subject", "S6L", "--out", str(outside / "k.csv")], outside)
+    _run([str(python), "-m", "fes_gym.simulate", str(protocol), "--subject", "S6L",
+          "--out", str(outside / "m.csv")], outside)
+    assert (outside / "k.csv").read_text() == (outside / "m.csv").read_text()
+    for name, command in SUBCOMMANDS.items():
+        usage = _run([str(python), "-m", command.alias, "--help"], outside).stdout
+        assert usage.startswith("usage: python -m"), (name, usage[:200])

@@ -172,7 +172,7 @@ def test_cli_takes_a_recordings_pw_as_recorded_and_says_so(tmp_path, capsys):
     assert sim.metadata["pw"].startswith("recorded") and sim.metadata["frequency_hz"] == "25"
     assert sim.pw_q_us.max() == 500.0 and sim.knee_angle_deg.min() < 80.0
     src.write_text(src.read_text().replace("# frequency_hz: 25", "# frequency_hz: 5"))
-    from fes_gym.cli import run
+    from fes_gym.cli.common import run
 
     assert run(main, [str(src), "--out", str(tmp_path / "o.csv")], prog="sim") == 2
     assert "'frequency_hz' = 5: must be in [10, 100] Hz" in capsys.readouterr().err
@@ -218,7 +218,7 @@ BAD_FILES = {
 
 @pytest.mark.parametrize("case", sorted(BAD_FILES))
 def test_cli_bad_file_exit_2_one_line_no_output(case, tmp_path, capsys):
-    from fes_gym.cli import run
+    from fes_gym.cli.common import run
 
     text, expected = BAD_FILES[case]
     src = tmp_path / f"{case}.csv"
@@ -248,7 +248,7 @@ def test_cli_process_exit_code_and_usage_errors(tmp_path):
 @pytest.mark.parametrize("target, expected",
                          [("missing/o.csv", "does not exist"), (".", "is a folder, not a file name")])
 def test_cli_refuses_unusable_output_before_simulating(target, expected, tmp_path, capsys, monkeypatch):
-    from fes_gym.cli import run
+    from fes_gym.cli.common import run
 
     monkeypatch.chdir(tmp_path)
     (tmp_path / "p.csv").write_text("time_s,pw_quadriceps_us\n0.00,0\n0.01,300\n")

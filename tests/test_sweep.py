@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from agents.sweep import read_sweep, trials
+from lab.agents.sweep import read_sweep, trials
 
 ROOT = Path(__file__).resolve().parents[1]
 TWO_TRIALS = """\
@@ -106,7 +106,7 @@ def test_automatic_cpus_per_trial_packs_a_local_sweep(n_trials, address, cores, 
 
 
 def test_sweep_timing_ratio_is_sweep_over_slowest_single_run_times_trials_per_core():
-    from agents.sweep_timing import report
+    from lab.agents.sweep_timing import report
 
     text = report(Path("s.yaml"), {"a": 40.0, "b": 50.0, "c": 45.0, "d": 42.0, "e": 41.0}, 150.0, 2, (0.5, 1.0))
     assert "50.0 s; x 5 trials / 2 cores used = 125.0 s" in text
@@ -120,7 +120,7 @@ def test_a_trial_process_dies_with_the_killed_worker_that_started_it():
     import signal
     import time
 
-    worker = ("import subprocess, sys, time; from agents.sweep import die_with_parent; "
+    worker = ("import subprocess, sys, time; from lab.agents.sweep import die_with_parent; "
               "child = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)'], "
               "preexec_fn=die_with_parent()); print(child.pid, flush=True); time.sleep(60)")
     parent = subprocess.Popen([sys.executable, "-c", worker], cwd=ROOT, stdout=subprocess.PIPE, text=True)

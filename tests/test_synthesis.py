@@ -13,7 +13,7 @@ from fes_gym.subjects import SUBJECTS, load_subject
 from fes_gym.synthesis import strategies as S
 from fes_gym.synthesis.mpc import MPCController, run_closed_loop
 from fes_gym.synthesis.problem import PatternModel, protocol_from_samples
-from fes_gym.synthesis.table2 import fit_fcm, identification_profile, table2_row
+from lab.synthesis.table2 import fit_fcm, identification_profile, table2_row
 
 PW_MAX = 420.0
 
@@ -339,8 +339,8 @@ def test_synthesis_report_judges_the_data_and_writes_what_it_judged():
     import json
     from pathlib import Path
 
-    from fes_gym.synthesis import report, study
-    from fes_gym.synthesis.table2 import Table2Row
+    from lab.synthesis import report, study
+    from lab.synthesis.table2 import Table2Row
 
     res = json.loads((Path(__file__).parents[1] / "results" / "synthesis" / "synthesis.json").read_text())
     rows = [Table2Row(**r) for r in res["table2"]]

@@ -8,7 +8,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from fes_gym.cli import run
+from fes_gym.cli.common import run
 from fes_gym.io import read_protocol
 from fes_gym.synthesis import strategies as S
 from fes_gym.synthesize import PROG, main

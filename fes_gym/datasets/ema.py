@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 import scipy.io
 
-from fes_gym.cli import ArgumentParser, Outputs, run
+from fes_gym.cli.common import ArgumentParser, Outputs, run
 from fes_gym.io import Protocol, write_protocol
 from fes_gym.model import FREQUENCY_RANGE_HZ, PW_RECORDED_LIMIT_US
 

@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from fes_gym.cli import ArgumentParser, Outputs, fcm_arg, run
+from fes_gym.cli.common import ArgumentParser, Outputs, fcm_arg, run
 from fes_gym.io import ProtocolError, read_protocol
 from fes_gym.subjects import SUBJECTS, load_subject
 

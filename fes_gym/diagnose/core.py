@@ -49,7 +49,7 @@ from fes_gym.simulator import pw_above_limit_us, simulate
 
 # The evidence a model needs over a simpler one it contains (chi^2 units of the white noise variance), on the
 # fitted part (BIC) and on the held-out part (never fitted); calibrated on the benchmark's null and single-effect
-# cases: results/diagnosis/calibration.md (python -m fes_gym.diagnose.calibration)
+# cases: results/diagnosis/calibration.md (python -m lab.diagnose.calibration)
 FIRST_BIC_GAIN = 30.0  # a first effect over `none`
 FIRST_HELDOUT_GAIN = 10.0
 PAIR_BIC_GAIN = 30.0  # a pair over each of its singles

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
-from fes_gym.cli import ArgumentParser, Outputs, finite_float, int_in, run
+from fes_gym.cli.common import ArgumentParser, Outputs, finite_float, int_in, run
 from fes_gym.diagnose.effects import CANDIDATES, TruthInputs
 from fes_gym.diagnose.models import schedule, simulate_effects
 from fes_gym.io import write_protocol

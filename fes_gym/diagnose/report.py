@@ -85,7 +85,7 @@ def markdown(d: Diagnosis, recording: str) -> str:
 
 def write_outputs(d: Diagnosis, paths: dict[str, Path], recording: str) -> None:
     """Render the three files into ``paths`` (name in ``OUTPUT_NAMES`` -> where to write it: the temporary
-    files of a ``fes_gym.cli.Outputs``, which moves them into place together or removes them)."""
+    files of a ``fes_gym.cli.common.Outputs``, which moves them into place together or removes them)."""
     Path(paths["diagnosis.json"]).write_text(json.dumps(d.to_json(), indent=1) + "\n", encoding="utf-8")
     Path(paths["diagnosis.md"]).write_text(markdown(d, recording), encoding="utf-8")
     with open(paths["diagnosis.png"], "wb") as fh:

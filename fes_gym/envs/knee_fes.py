@@ -114,8 +114,7 @@ class KneeFESEnv(gym.Env):
     - Termination: the knee leaves the safe range [0, 120] deg; the step's reward then also carries a
       penalty of ``100 + (steps left) * dt * w_err * 30^2`` (leaving never pays).
     - Truncation: the task's duration is over (``track``/``reach`` 5 s, ``repetitive`` 24 s, ``random``
-      10 s). The registered ``max_episode_steps`` (480: the longest task at the finest control) is a
-      safety net above it.
+      10 s), at any control rate (the registration sets no step limit of its own).
     At the episode's end ``info["metrics"]`` holds NRMSD (%, Eq. 19), E_mus (Eq. 16), E_art (W, Eq. 15),
     mean R_co (Eq. 17), the largest PW delivered per muscle (us), the number of clipped actions and the
     return, all over the control-grid samples from t = 0.

@@ -1,6 +1,6 @@
 import sys
 
-from fes_gym.cli import run
+from fes_gym.cli.common import run
 from fes_gym.realdata.session import main
 
 sys.exit(run(main, prog="python -m fes_gym.realdata"))

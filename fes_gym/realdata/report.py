@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fes_gym.cli import Outputs  # noqa: E402
+from fes_gym.cli.common import Outputs  # noqa: E402
 
 LABELS = {"forecast": "forecast (model in force)", "never_moving": "leg that never moves",
           "no_update": "identified leg, no update", "seed_remedy": "seed's remedy (Fcm of the previous trial)",

@@ -44,7 +44,7 @@ import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
 
 from fes_gym import hammerstein
-from fes_gym.cli import ArgumentParser, Outputs, UsageError
+from fes_gym.cli.common import ArgumentParser, Outputs, UsageError
 from fes_gym.criteria import nrmsd
 from fes_gym.datasets import ema
 from fes_gym.diagnose import diagnose

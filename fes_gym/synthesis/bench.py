@@ -14,7 +14,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from fes_gym import criteria
-from fes_gym.cli import ArgumentParser, run
+from fes_gym.cli.common import ArgumentParser, run
 from fes_gym.subjects import load_subject
 from fes_gym.synthesis.mpc import MPCController, run_closed_loop
 from fes_gym.synthesis.problem import PatternModel

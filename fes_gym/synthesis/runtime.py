@@ -6,7 +6,7 @@ rollouts (strategy 1: 1.4 s instead of 0.2 s; strategy 3: 24 s instead of 3 s). 
 few short rollouts, for which numba's thread pool costs more than it gives (17-40 ms instead of 4 ms a
 re-plan on a busy 2-core machine). The solvers and the controller therefore leave the thread settings
 alone; a caller that runs many of them wraps the whole block in ``single_threaded()`` (as
-``fes_gym.synthesis.study``, ``python -m fes_gym.synthesize`` and ``agents.evaluation`` do), which sets
+``lab.synthesis.study``, ``python -m fes_gym.synthesize`` and ``lab.agents.evaluation`` do), which sets
 numba and the OpenBLAS builds that numpy and scipy load (as threadpoolctl does, through each library's
 own ``*_set_num_threads``) to one thread and puts the previous counts back after. Where no such library
 or symbol is found (another BLAS, another platform) the BLAS part does nothing.

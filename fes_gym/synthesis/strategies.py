@@ -18,7 +18,7 @@ import numpy as np
 from scipy.optimize import least_squares, minimize
 
 from fes_gym import criteria
-from fes_gym.cli import CommandFailed
+from fes_gym.errors import SolveFailed
 from fes_gym.io import write_protocol
 from fes_gym.model import LegParams
 from fes_gym.simulator import SimResult, simulate
@@ -67,7 +67,7 @@ class Strategy3Limits:
     path_tol: float = 2e-3  # numerical tolerance on the path constraints (deg, deg/s), on the pattern as written
 
 
-class SynthesisFailed(CommandFailed):
+class SynthesisFailed(SolveFailed):
     """A failed solve must never be written out as if it were a result."""
 
 

@@ -1,7 +1,7 @@
 """The controller comparison of KneeFES-v0 that ``evaluate.py`` runs: scenarios, one rollout per policy and
 scenario, and the targets judged as data.
 
-``run_evaluation`` returns an ``Evaluation``; ``agents.figures`` draws it and ``agents.report`` writes it
+``run_evaluation`` returns an ``Evaluation``; ``lab.agents.figures`` draws it and ``lab.agents.report`` writes it
 as markdown. Scenarios: nominal ``track`` on S6L; ``repetitive`` with fatigue on each of the five legs
 (quadriceps only, Fcm first-identified: the oracle was planned on that leg without fatigue); legs the
 agents were not trained on (``track`` on S10R, ``repetitive`` with fatigue on the unseen leg file
@@ -10,7 +10,7 @@ in the same environment, one deterministic episode each (20 noise draws in the n
 controller is every training seed of its model found (``model_files``), each run on every episode (noisy
 scenarios: the seeds share the 20 draws, ``episodes_per_model``); the
 scenario entry holds every run's NRMSD and, against the oracle's, the IQM of the ratio with its 95 %
-stratified-bootstrap interval (``agents.aggregate``); ``aggregates`` pools the five legs (seeds x legs).
+stratified-bootstrap interval (``lab.agents.aggregate``); ``aggregates`` pools the five legs (seeds x legs).
 """
 
 from __future__ import annotations
@@ -28,16 +28,16 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from agents import aggregate
 from agents.base import Policy, rollout
 from agents.oracle import OracleReplay
 from agents.pid import PIDPolicy
 from fes_gym import ENV_ID
-from fes_gym.findings import Finding
 from fes_gym.io import ProtocolError, read_protocol
 from fes_gym.subjects import SUBJECTS
+from lab.agents import aggregate
+from lab.findings import Finding
 
-UNSEEN_LEG = Path(__file__).with_name("legs") / "U1.toml"
+UNSEEN_LEG = Path(__file__).resolve().parents[2] / "agents" / "legs" / "U1.toml"
 POLICIES = ("oracle", "MPC", "PID", "PPO", "SAC", "SAC-res", "PPO-int")
 METRIC_KEYS = ("nrmsd_pct", "e_mus", "e_art_w", "mean_r_co", "max_pw_q_us", "max_pw_h_us", "return",
                "terminated", "n_clipped")

@@ -1,4 +1,4 @@
-"""python -m fes_gym.diagnose.long_benchmark [--duration S] [--seed-base N] — the diagnosis on 1-hour recordings.
+"""python -m lab.diagnose.long_benchmark [--duration S] [--seed-base N] — the diagnosis on 1-hour recordings.
 
 One generated recording per effect that acts throughout a session (capacity, recruitment, delay, passive
 torque, damping, the hamstrings' capacity, a sensor offset) and one without effect, each at 3600 s (the
@@ -17,10 +17,10 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from fes_gym.cli import ArgumentParser, Outputs, finite_float, int_in, run
-from fes_gym.diagnose.benchmark import OUT, run_case
+from fes_gym.cli.common import ArgumentParser, Outputs, finite_float, int_in, run
 from fes_gym.diagnose.generator import FORMS
 from fes_gym.subjects import SUBJECTS
+from lab.diagnose.benchmark import OUT, run_case
 
 THROUGHOUT = ("force_capacity_shift", "recruitment_shift", "electromechanical_delay", "passive_stiffness",
               "joint_damping", "hamstrings_capacity_shift", "sensor_offset", None)  # None: no effect
@@ -78,7 +78,7 @@ def markdown(rows: list[dict], command: str) -> str:
 
 
 def _main(argv: list[str] | None = None) -> int:
-    ap = ArgumentParser(prog="python -m fes_gym.diagnose.long_benchmark")
+    ap = ArgumentParser(prog="python -m lab.diagnose.long_benchmark")
     ap.add_argument("--duration", type=finite_float(600.0, 4 * 3600.0, lo_open=True), default=3600.0,
                     help="seconds of each long recording, in (600, 14400] (default 3600)")
     ap.add_argument("--seed-base", type=int_in(0), default=30000, help="seed of the first case (others follow)")
@@ -97,7 +97,7 @@ def _main(argv: list[str] | None = None) -> int:
                 print(f"{r['seed']} {r['leg']} {r['duration_s']:g} s {r['truth']} -> {r['found']} "
                       f"{r['elapsed_s']:.1f}s", flush=True)
         paths["json"].write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
-        command = "python -m fes_gym.diagnose.long_benchmark" + (
+        command = "python -m lab.diagnose.long_benchmark" + (
             f" --duration {args.duration:g}" if args.duration != 3600.0 else "") + (
             f" --seed-base {args.seed_base}" if args.seed_base != 30000 else "")
         paths["md"].write_text(markdown(rows, command), encoding="utf-8")
@@ -106,7 +106,7 @@ def _main(argv: list[str] | None = None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(_main, argv, prog="python -m fes_gym.diagnose.long_benchmark")
+    return run(_main, argv, prog="python -m lab.diagnose.long_benchmark")
 
 
 if __name__ == "__main__":

@@ -114,7 +114,7 @@ def run_trial(config: dict, options: dict) -> None:
     command = "python train.py " + " ".join(trial["argv"])
     cfg = _finished_run(stem, command)
     if cfg is None:  # train.py writes the model, config and progress together when the trial completed
-        root = Path(__file__).resolve().parents[1]  # this checkout, or the cluster worker's copy of it
+        root = Path(__file__).resolve().parents[2]  # this checkout, or the cluster worker's copy of it
         proc = subprocess.run([sys.executable, str(root / "train.py"), *trial["argv"]], cwd=root,
                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
                               preexec_fn=die_with_parent())
@@ -200,7 +200,7 @@ def run_sweep(trial_list: list[dict], options: dict[str, Namespace], out: Path, 
     """Run (or, where ``out`` holds a killed run of the same trials, resume) the trials on Ray Tune: a local
     Ray unless ``address`` names a cluster. Returns each trial's entry of ``trials.json``."""
     ray, tune = _ray_modules()
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     # a trial's compiled kernels use the CPUs it reserved, not every core of the node
     env_vars = {"NUMBA_NUM_THREADS": str(max(1, int(cpus_per_trial)))}
     if address:  # the cluster's workers get this checkout, without the results and the virtual env
@@ -247,7 +247,7 @@ def _entries(trial_list: list[dict], grid) -> list[dict]:
 
 
 def write_trials(out: Path, sweep_file: Path, entries: list[dict], wall_s: float) -> Path:
-    from fes_gym.cli import write_text_atomic
+    from fes_gym.cli.common import write_text_atomic
 
     doc = {"sweep_file": str(sweep_file), "wall_time_s": round(wall_s, 1), "cpu_count": os.cpu_count(),
            "trials": entries}
@@ -256,7 +256,7 @@ def write_trials(out: Path, sweep_file: Path, entries: list[dict], wall_s: float
 
 def summary_markdown(sweep_dir: Path, read_models: Callable[[Path], tuple[dict, dict]]) -> str:
     """A sweep's trials and, per algorithm, task and hyperparameters, the best periodic-evaluation return over
-    its seeds (mean, min, max): what ``evaluate.py --sweep`` prints. ``read_models``: agents.evaluation's."""
+    its seeds (mean, min, max): what ``evaluate.py --sweep`` prints. ``read_models``: lab.agents.evaluation's."""
     path = Path(sweep_dir) / TRIALS_FILE
     if not path.exists():
         raise ValueError(f"{sweep_dir}: no {TRIALS_FILE} (not a sweep.py output folder)")

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fes_gym.cli import ArgumentParser, run
+from fes_gym.cli.common import ArgumentParser, run
 from fes_gym.io import write_protocol
 from fes_gym.synthesize import main as synthesize_main
 
@@ -33,13 +33,13 @@ def default_protocol(duration_s: float = 10.0, dt_s: float = 0.01) -> tuple[np.n
 
 
 def main(argv=None) -> int:
-    ArgumentParser(prog="python -m fes_gym.demo", description="Simulate the default protocol on S6L and synthesise "
+    ArgumentParser(prog="python -m lab.demo", description="Simulate the default protocol on S6L and synthesise "
                    "the paper's three strategies into results/demo/").parse_args(argv)
     RESULTS.mkdir(parents=True, exist_ok=True)
     t, pw_q, pw_h = default_protocol()
     protocol = write_protocol(RESULTS / "protocol_default.csv", t, pw_q, pw_h,
                               metadata={"subject": "S6L", "frequency_hz": "20",
-                                        "notes": "fes_gym.demo default protocol"})
+                                        "notes": "lab.demo default protocol"})
     # the command line's main, without importing fes_gym.simulate (that would rebind fes_gym.simulate, the function)
     simulate_main = runpy.run_module("fes_gym.simulate")["main"]
     status = simulate_main([str(protocol), "--subject", "S6L", "--out", str(RESULTS / "simulation_S6L.csv"),
@@ -52,4 +52,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(run(main, prog="python -m fes_gym.demo"))
+    sys.exit(run(main, prog="python -m lab.demo"))

@@ -1,10 +1,10 @@
 """Regenerate everything under results/synthesis/: patterns, synthesis.md/json, table2.md, mpc.md and
 the figures reproducing the seed's Figs. 3-5.
 
-    python -m fes_gym.synthesis.report [--out results/synthesis] [--quick]
+    python -m lab.synthesis.report [--out results/synthesis] [--quick]
 
 ``--quick`` (for a smoke run) uses coarser reduced-system samples and one MPC leg. The study is
-``fes_gym.synthesis.study`` (it computes and judges), the figures ``fes_gym.synthesis.figures``; this
+``lab.synthesis.study`` (it computes and judges), the figures ``lab.synthesis.figures``; this
 module renders the markdown from the study's data and writes the files.
 """
 
@@ -17,11 +17,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from fes_gym.cli import ArgumentParser, Outputs, run
-from fes_gym.findings import Finding, holds_text, measured_text
+from fes_gym.cli.common import ArgumentParser, Outputs, run
 from fes_gym.subjects import SUBJECTS, TABLE2_NRMSD_PCT, load_subject
 from fes_gym.synthesis.strategies import write_pattern
-from fes_gym.synthesis.study import (
+from lab.findings import Finding, holds_text, measured_text
+from lab.synthesis.study import (
     COMPLETE_SYSTEM_LEG,
     E_ART_CLOSER,
     LOWER_R_CO,
@@ -30,9 +30,9 @@ from fes_gym.synthesis.study import (
     SynthesisStudy,
     run_study,
 )
-from fes_gym.synthesis.table2 import Table2Row, paper_table2, rows_as_dicts
+from lab.synthesis.table2 import Table2Row, paper_table2, rows_as_dicts
 
-PROG = "python -m fes_gym.synthesis.report"
+PROG = "python -m lab.synthesis.report"
 TABLE2_HEAD = """# Table 2 in silico
 
 Reduced system (quadriceps only, Eq. 18) on the repetitive reference. "Firstly identified": pattern
@@ -266,7 +266,7 @@ def synthesis_markdown(res: dict, findings: list[Finding], command: str) -> str:
 
 def _write_study(study, folder: Path, command: str) -> None:
     """Figures, patterns, tables and the JSON of the study into ``folder``."""
-    from fes_gym.synthesis.figures import draw_study
+    from lab.synthesis.figures import draw_study
 
     (folder / "patterns").mkdir()
     draw_study(study, folder)

@@ -2,8 +2,8 @@
 mean (signed) tracking error, the RMS of its slow part, the largest PW, the RMS of the PW's change from one control
 step to the next and the quadriceps fitness at the cycle's end.
 
-    python -m agents.cycles MODEL.zip [MODEL.zip ...] [--subjects S6L S7L ...] [--patterns DIR]
-    python -m agents.cycles oracle      (the open-loop oracle's own errors)
+    python -m lab.agents.cycles MODEL.zip [MODEL.zip ...] [--subjects S6L S7L ...] [--patterns DIR]
+    python -m lab.agents.cycles oracle      (the open-loop oracle's own errors)
 
 Each NRMSD is also given as a ratio to the oracle's (the committed pattern of ``--patterns``), and over
 several models the ratio's IQM per leg (the mean of the middle half, as ``rliable`` computes it).
@@ -24,11 +24,11 @@ from pathlib import Path
 import numpy as np
 
 from agents.base import Policy, rollout
-from fes_gym.cli import ArgumentParser, UsageError, run
+from fes_gym.cli.common import ArgumentParser, UsageError, run
 from fes_gym.criteria import REPETITIVE_CYCLE_S, REPETITIVE_CYCLES
 from fes_gym.subjects import SUBJECTS
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]  # the repository
 SLOW_WINDOW_STEPS = 9  # 0.45 s at the 20 Hz control grid: the error's slow part, its step-to-step ripple averaged out
 
 
@@ -71,8 +71,8 @@ def format_cycles(subject: str, found: dict) -> str:
 
 def oracle_of(patterns: Path, subject: str) -> Policy:
     """The open-loop oracle: the committed reduced-system pattern of ``subject`` (no fatigue in its plan)."""
-    from agents.evaluation import Unavailable, find_pattern
     from agents.oracle import OracleReplay
+    from lab.agents.evaluation import Unavailable, find_pattern
 
     try:
         return OracleReplay.from_protocol(find_pattern(patterns, subject, "reduced", "first"))
@@ -89,9 +89,9 @@ def _load(model: Path) -> Policy:
 
 
 def _main(argv: list[str] | None) -> int:
-    from agents.aggregate import iqm
+    from lab.agents.aggregate import iqm
 
-    p = ArgumentParser(prog="python -m agents.cycles", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="python -m lab.agents.cycles", description=__doc__.split("\n\n")[0])
     p.add_argument("models", type=Path, nargs="+", metavar="MODEL",
                    help="trained models (zip, each with its JSON config beside it), or 'oracle'")
     p.add_argument("--subjects", nargs="+", default=list(SUBJECTS), choices=list(SUBJECTS), metavar="LEG")
@@ -118,7 +118,7 @@ def _main(argv: list[str] | None) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """The command line; bad arguments: one line on stderr, exit code 2."""
-    return run(_main, argv, prog="python -m agents.cycles")
+    return run(_main, argv, prog="python -m lab.agents.cycles")
 
 
 if __name__ == "__main__":

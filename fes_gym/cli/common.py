@@ -16,17 +16,19 @@ import threading
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 
+from fes_gym.errors import InputError, SolveFailed
 from fes_gym.io import umask_mode
 from fes_gym.model import FCM_RANGE_N
 
 FCM_NAMES = ("first", "updated")
+_prog_override: str | None = None  # set by ``fes_gym.cli.main`` for the subcommand it runs
 
 
-class UsageError(Exception):
+class UsageError(InputError):
     """Bad arguments or input: reported on one line, exit code 2."""
 
 
-class CommandFailed(RuntimeError):
+class CommandFailed(SolveFailed):
     """The command ran but its result is not acceptable (a failed solve): one line, exit code 1, nothing written."""
 
 
@@ -35,6 +37,8 @@ class ArgumentParser(argparse.ArgumentParser):
     ``--debug`` (``run`` then shows the traceback of an error)."""
 
     def __init__(self, *args, **kwargs):
+        if _prog_override:  # run as ``kneefes <subcommand>``: usage lines name that, not the module alias
+            kwargs["prog"] = _prog_override
         super().__init__(*args, **kwargs)
         self.add_argument("--debug", action="store_true", help="on an error, show the Python traceback")
 
@@ -268,7 +272,7 @@ def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None 
             raise
         print(f"{label}: {_one_line(exc)}", file=sys.stderr)
         return 2
-    except CommandFailed as exc:
+    except SolveFailed as exc:
         if "--debug" in args:
             raise
         print(f"{label}: {_one_line(exc)}", file=sys.stderr)

@@ -1,13 +1,13 @@
-"""``results/evaluation.md`` rendered from an ``agents.evaluation.Evaluation`` (nothing here measures or judges)."""
+"""``results/evaluation.md`` rendered from an ``lab.agents.evaluation.Evaluation`` (nothing here measures or judges)."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from agents.evaluation import Evaluation, training_setting
 from agents.residual import RESIDUAL_RANGE_DEG
-from fes_gym.findings import holds_text, measured_text
+from lab.agents.evaluation import Evaluation, training_setting
+from lab.findings import holds_text, measured_text
 
 # how each measured quantity of a finding is written: label, format, unit
 MEASURED_FORMAT = {
@@ -40,7 +40,7 @@ scratch with no oracle plan, the tracking error and its running integral added t
 every training seed of its model (`<stem>_seed{{K}}.zip`, the same train.py command with `--seed K`;
 commands and wall times under Trained models), each run on every episode; its NRMSD is the interquartile
 mean (IQM) over those runs, and its NRMSD over the oracle's (the ratio) has a 95 % stratified-bootstrap
-interval (`agents/aggregate.py`, the `rliable` library: runs resampled within each leg, 2000 resamples,
+interval (`lab/agents/aggregate.py`, the `rliable` library: runs resampled within each leg, 2000 resamples,
 percentile interval); no single run is a headline. The targets judge the aggregate. Largest PW is over both
 muscles and all runs."""
 

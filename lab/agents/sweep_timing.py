@@ -1,6 +1,6 @@
 """Times a sweep against its single runs: issue 13's target, a sweep in <= 1.2 x its slowest single run per core.
 
-    python -m agents.sweep_timing SWEEP.yaml [--work DIR] [--out results/sweeps/<stem>_timing.md]
+    python -m lab.agents.sweep_timing SWEEP.yaml [--work DIR] [--out results/sweeps/<stem>_timing.md]
 
 1. Every trial alone: its ``python train.py ...`` command as a subprocess, wall clock from start to exit
    (imports included, as a user times it), as many at once as there are cores (one core each).
@@ -21,9 +21,9 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from fes_gym.cli import CommandFailed
+from fes_gym.cli.common import CommandFailed
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]  # the repository
 
 
 def _timed(argv: list[str]) -> float:
@@ -50,7 +50,7 @@ def report(sweep_file: Path, singles: dict[str, float], sweep_wall_s: float, cor
     ideal = slowest * len(singles) / used
     ratio = sweep_wall_s / ideal
     lines = [f"# Sweep timing: {sweep_file}", "",
-             f"`python -m agents.sweep_timing {sweep_file}` on {cores} cores, load average "
+             f"`python -m lab.agents.sweep_timing {sweep_file}` on {cores} cores, load average "
              f"{loads[0]:.2f} before and {loads[1]:.2f} after.", "",
              "| single run (train.py alone, one core each) | wall s |", "|---|---|"]
     lines += [f"| {name} | {wall:.1f} |" for name, wall in singles.items()]
@@ -64,11 +64,11 @@ def report(sweep_file: Path, singles: dict[str, float], sweep_wall_s: float, cor
 def main(argv: list[str] | None = None) -> int:
     import tempfile
 
-    from agents.sweep import read_sweep, trials
-    from fes_gym.cli import ArgumentParser, run, write_text_atomic
+    from fes_gym.cli.common import ArgumentParser, run, write_text_atomic
+    from lab.agents.sweep import read_sweep, trials
 
     def body(args_list):
-        p = ArgumentParser(prog="python -m agents.sweep_timing", description=__doc__.split("\n")[0])
+        p = ArgumentParser(prog="python -m lab.agents.sweep_timing", description=__doc__.split("\n")[0])
         p.add_argument("sweep_file", type=Path)
         p.add_argument("--work", type=Path, default=None, help="the runs' outputs (default: a temporary folder)")
         p.add_argument("--out", type=Path, default=None, help="default results/sweeps/<stem>_timing.md")
@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
         print(text, end="")
         return 0
 
-    return run(body, argv, prog="python -m agents.sweep_timing")
+    return run(body, argv, prog="python -m lab.agents.sweep_timing")
 
 
 if __name__ == "__main__":

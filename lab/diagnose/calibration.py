@@ -1,4 +1,4 @@
-"""python -m fes_gym.diagnose.calibration BENCHMARK.json [...] --out CALIBRATION.md — the evidence thresholds of
+"""python -m lab.diagnose.calibration BENCHMARK.json [...] --out CALIBRATION.md — the evidence thresholds of
 ``core._select`` against the benchmark's own cases.
 
 Every benchmark row holds the evidence its diagnosis weighed (``selection``: each single's gain over ``none``,
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fes_gym.cli import ArgumentParser, Outputs, UsageError, run
+from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, run
 from fes_gym.diagnose import core
 
 GRID_BIC = (0.0, 10.0, 30.0, 100.0, 300.0, 1000.0)  # thresholds tried (chi^2 units), first and pair steps alike
@@ -170,13 +170,13 @@ def markdown(rows: list[dict], command: str) -> str:
 
 
 def _main(argv: list[str] | None = None) -> int:
-    ap = ArgumentParser(prog="python -m fes_gym.diagnose.calibration")
+    ap = ArgumentParser(prog="python -m lab.diagnose.calibration")
     ap.add_argument("benchmark", type=Path, nargs="+",
-                    help="benchmark JSON files (python -m fes_gym.diagnose.benchmark)")
+                    help="benchmark JSON files (python -m lab.diagnose.benchmark)")
     ap.add_argument("--out", type=Path, required=True, help="the Markdown report to write")
     args = ap.parse_args(argv)
     rows = read_rows(args.benchmark)
-    command = "python -m fes_gym.diagnose.calibration " + " ".join(map(str, args.benchmark)) + f" --out {args.out}"
+    command = "python -m lab.diagnose.calibration " + " ".join(map(str, args.benchmark)) + f" --out {args.out}"
     with Outputs(inputs=args.benchmark) as outputs:
         outputs.file(args.out, "--out").write_text(markdown(rows, command), encoding="utf-8")
     print(f"wrote {args.out}")
@@ -184,7 +184,7 @@ def _main(argv: list[str] | None = None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(_main, argv, prog="python -m fes_gym.diagnose.calibration")
+    return run(_main, argv, prog="python -m lab.diagnose.calibration")
 
 
 if __name__ == "__main__":

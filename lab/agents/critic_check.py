@@ -2,7 +2,7 @@
 from, so a critic that cannot rank ``a + delta`` against ``a - delta`` as the return does holds the policy where
 it is, however long it trains.
 
-    python -m agents.critic_check MODEL.zip [MODEL.zip ...] [--subject S9L] [--delta 0.05] [--states 30]
+    python -m lab.agents.critic_check MODEL.zip [MODEL.zip ...] [--subject S9L] [--delta 0.05] [--states 30]
                                   [--samples 16] [--horizon 80]
 
 Along the model's deterministic episode on ``--subject`` (its training task, Fcm first-identified, no
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fes_gym.cli import ArgumentParser, UsageError, finite_float, int_in, run
+from fes_gym.cli.common import ArgumentParser, UsageError, finite_float, int_in, run
 from fes_gym.subjects import SUBJECTS
 
 
@@ -133,7 +133,7 @@ def check_critic(path: Path, subject: str = "S9L", delta: float = 0.05, n_states
 
 
 def _main(argv: list[str] | None) -> int:
-    p = ArgumentParser(prog="python -m agents.critic_check", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="python -m lab.agents.critic_check", description=__doc__.split("\n\n")[0])
     p.add_argument("models", nargs="+", type=Path, metavar="MODEL", help="SAC models (zip, its JSON beside it)")
     p.add_argument("--subject", default="S9L", choices=list(SUBJECTS))
     p.add_argument("--delta", type=finite_float(0.0, 1.0, lo_open=True), default=0.05,
@@ -155,7 +155,7 @@ def _main(argv: list[str] | None) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """The command line; bad arguments: one line on stderr, exit code 2."""
-    return run(_main, argv, prog="python -m agents.critic_check")
+    return run(_main, argv, prog="python -m lab.agents.critic_check")
 
 
 if __name__ == "__main__":

@@ -1,9 +1,9 @@
-"""The synthesis study behind ``results/synthesis/`` (``python -m fes_gym.synthesis.report``): strategies 1-3
+"""The synthesis study behind ``results/synthesis/`` (``python -m lab.synthesis.report``): strategies 1-3
 on S6L's complete system, the reduced system on every leg, Table 2 in silico, online re-synthesis (MPC)
 under fatigue, and the seed's findings judged on our model.
 
-``run_study`` computes and returns a ``SynthesisStudy``; ``fes_gym.synthesis.figures`` draws it and
-``fes_gym.synthesis.report`` writes it. Nothing here draws or writes files.
+``run_study`` computes and returns a ``SynthesisStudy``; ``lab.synthesis.figures`` draws it and
+``lab.synthesis.report`` writes it. Nothing here draws or writes files.
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fes_gym import criteria
-from fes_gym.findings import Finding
 from fes_gym.subjects import SUBJECTS, load_subject
 from fes_gym.synthesis.bench import plain_scipy_strategy1
 from fes_gym.synthesis.mpc import MPCController, pattern_policy, run_closed_loop
@@ -29,7 +28,8 @@ from fes_gym.synthesis.strategies import (
     strategy2,
     strategy3,
 )
-from fes_gym.synthesis.table2 import Table2Row, hold_at_pw_max_deg, table2_row
+from lab.findings import Finding
+from lab.synthesis.table2 import Table2Row, hold_at_pw_max_deg, table2_row
 
 COMPLETE_SYSTEM_LEG = "S6L"
 QUICK_SAMPLE_S = 0.5  # --quick: coarser reduced-system samples

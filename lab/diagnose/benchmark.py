@@ -1,4 +1,4 @@
-"""python -m fes_gym.diagnose.benchmark [--quick] [--seed-base N] — the diagnosis on recordings with
+"""python -m lab.diagnose.benchmark [--quick] [--seed-base N] — the diagnosis on recordings with
 concealed effects.
 
 Part 0: 44 cases (30 single effects, 5 per effect in every generator form; 6 without effect; 8 pairs) on
@@ -22,7 +22,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from fes_gym.cli import ArgumentParser, Outputs, int_in, run
+from fes_gym.cli.common import ArgumentParser, Outputs, int_in, run
 from fes_gym.diagnose.core import diagnose
 from fes_gym.diagnose.discover import term_label
 from fes_gym.diagnose.effects import CANDIDATES
@@ -346,7 +346,7 @@ def markdown(rows: list[dict], found: list[Finding], command: str, figure: str =
         "sensor noise; part 2 adds joint torques outside the vocabulary; part 3 pairs whose second effect is small "
         "(a passive torque toward full extension of 0.2-0.25 N m at 60 deg from rest on top of a fatigue or a "
         "potentiation). Every row keeps the evidence its answer weighed (`selection`), which "
-        "`python -m fes_gym.diagnose.calibration` reads.", "",
+        "`python -m lab.diagnose.calibration` reads.", "",
         "## Summary", "",
         "| measure | result | target | holds |", "|---|---|---|---|",
         *[f"| {f.name} | {f.measured} | {f.target} | {_holds(f)} |" for f in found], "",
@@ -376,7 +376,7 @@ def markdown(rows: list[dict], found: list[Finding], command: str, figure: str =
 
 
 def _main(argv: list[str] | None = None) -> int:
-    ap = ArgumentParser(prog="python -m fes_gym.diagnose.benchmark")
+    ap = ArgumentParser(prog="python -m lab.diagnose.benchmark")
     ap.add_argument("--quick", action="store_true", help="every 6th case only")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--seed-base", type=int_in(0), default=1000, help="seed of the first case (others follow)")
@@ -400,7 +400,7 @@ def _main(argv: list[str] | None = None) -> int:
                 print(f"{row['seed']} {row['leg']} {row['truth']} -> {row['found']} unexplained={row['unexplained']} "
                       f"{row['elapsed_s']:.1f}s", flush=True)
         paths["json"].write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
-        command = "python -m fes_gym.diagnose.benchmark" + (" --quick" if args.quick else "") + (
+        command = "python -m lab.diagnose.benchmark" + (" --quick" if args.quick else "") + (
             f" --seed-base {args.seed_base}" if args.seed_base != 1000 else "") + (
             f" --part {args.part}" if args.part is not None else "")
         if figured:
@@ -413,7 +413,7 @@ def _main(argv: list[str] | None = None) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(_main, argv, prog="python -m fes_gym.diagnose.benchmark")
+    return run(_main, argv, prog="python -m lab.diagnose.benchmark")
 
 
 if __name__ == "__main__":

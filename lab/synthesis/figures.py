@@ -1,4 +1,4 @@
-"""Figures of the synthesis study (``fes_gym.synthesis.study.SynthesisStudy``): the seed's Figs. 3-5 on
+"""Figures of the synthesis study (``lab.synthesis.study.SynthesisStudy``): the seed's Figs. 3-5 on
 S6L and the MPC under fatigue.
 
 Figures are drawn on ``matplotlib.figure.Figure`` directly (no pyplot), so drawing them changes no
@@ -13,7 +13,7 @@ import numpy as np
 
 from fes_gym import criteria
 from fes_gym.subjects import load_subject
-from fes_gym.synthesis.study import COMPLETE_SYSTEM_LEG, SynthesisStudy
+from lab.synthesis.study import COMPLETE_SYSTEM_LEG, SynthesisStudy
 
 DPI = 110
 STRATEGY_RUNS = ("strategy1_w1", "strategy2_w1", "strategy3")

@@ -1,4 +1,4 @@
-"""python -m fes_gym.diagnose.seed_case — the seed's own case (Sect. 3.2.2, Table 2).
+"""python -m lab.diagnose.seed_case — the seed's own case (Sect. 3.2.2, Table 2).
 
 Each leg's validation-day ("updated") quadriceps is recorded under a repetitive protocol like the
 seed's reduced-system task, with sensor noise and the seed's filter, and diagnosed against the
@@ -14,7 +14,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from fes_gym.cli import Outputs
+from fes_gym.cli.common import Outputs
 from fes_gym.diagnose.core import diagnose
 from fes_gym.diagnose.generator import FS_HZ, draw_effect, make_case, write_case
 from fes_gym.diagnose.report import OUTPUT_NAMES, write_outputs
@@ -72,7 +72,7 @@ def main() -> int:
 
     lines = [
         "# The seed's own case: updated legs diagnosed against the first-identified model", "",
-        "Made by `python -m fes_gym.diagnose.seed_case`. Each recording: the leg with its *updated* Fcm "
+        "Made by `python -m lab.diagnose.seed_case`. Each recording: the leg with its *updated* Fcm "
         f"(seed Table 2) under a {DURATION_S:.0f} s repetitive quadriceps protocol (3 cycles of 8 s: 1 s rest, "
         "3 s ramp 150-330 us, 2 s hold, 2 s ramp down), sensor noise 0.3 deg, 100 Hz, 4th-order 30 Hz "
         "Butterworth; diagnosed with `--fcm first`. The seed's NRMSD is of the measured angle against the "

@@ -1,7 +1,7 @@
 """Learning curves over training seeds: the periodic-evaluation return of each seed of a model stem against
 env steps, read from the progress CSVs train.py writes beside each model (``<stem>_seed<K>_progress.csv``).
 
-    python -m agents.curves OUT.png STEM [STEM ...] [--models results/models [DIR ...]] [--best-by STEPS ...]
+    python -m lab.agents.curves OUT.png STEM [STEM ...] [--models results/models [DIR ...]] [--best-by STEPS ...]
 
 One panel per stem: every seed's curve and their median. A stem's seeds are looked for in each ``--models``
 folder in turn (the first that has any); a stopped run's progress CSV counts without its model or JSON.
@@ -23,10 +23,10 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.evaluation import read_progress
-from fes_gym.cli import ArgumentParser, Outputs, UsageError, int_in, run
+from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, int_in, run
+from lab.agents.evaluation import read_progress
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]  # the repository
 DPI = 100
 
 
@@ -128,7 +128,7 @@ def _whole_and_legs(values, legs) -> str:
 
 
 def _main(argv: list[str] | None) -> int:
-    p = ArgumentParser(prog="python -m agents.curves", description=__doc__.split("\n\n")[0])
+    p = ArgumentParser(prog="python -m lab.agents.curves", description=__doc__.split("\n\n")[0])
     p.add_argument("out", type=Path, help="figure file (.png)")
     p.add_argument("stems", nargs="+", metavar="STEM", help="model stems, e.g. sac_repetitive_fatigue_random")
     p.add_argument("--models", type=Path, nargs="+", default=[ROOT / "results" / "models"], metavar="DIR",
@@ -171,7 +171,7 @@ def _main(argv: list[str] | None) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     """The command line; bad arguments: one line on stderr, exit code 2."""
-    return run(_main, argv, prog="python -m agents.curves")
+    return run(_main, argv, prog="python -m lab.agents.curves")
 
 
 if __name__ == "__main__":

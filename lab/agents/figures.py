@@ -1,4 +1,4 @@
-"""Figures of the controller comparison (``agents.evaluation.Evaluation``): one per scenario, the criteria
+"""Figures of the controller comparison (``lab.agents.evaluation.Evaluation``): one per scenario, the criteria
 of every policy and scenario, the performance profile over training seeds and legs, and the learning
 curves of the trained models.
 
@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from agents.evaluation import POLICIES, Evaluation, training_setting
 from fes_gym import ENV_ID
+from lab.agents.evaluation import POLICIES, Evaluation, training_setting
 
 DPI = 100
 
@@ -103,9 +103,9 @@ PROFILE_TAUS = np.linspace(0.0, 1.5, 151)  # NRMSD ratios to the oracle's at whi
 
 def plot_performance_profile(evaluation: Evaluation, path: Path) -> Path | None:
     """The fraction of runs x legs (repetitive task with fatigue) whose NRMSD is at most tau times the
-    oracle's, with its 95 % stratified-bootstrap band (``agents.aggregate.performance_profiles``; None: no
+    oracle's, with its 95 % stratified-bootstrap band (``lab.agents.aggregate.performance_profiles``; None: no
     policy has scores on every leg)."""
-    from agents.aggregate import performance_profiles
+    from lab.agents.aggregate import performance_profiles
 
     scores = {p: np.asarray(a["scores"]) for p, a in (evaluation.aggregates or {}).items() if "scores" in a}
     if not scores:

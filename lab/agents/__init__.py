@@ -1,0 +1,1 @@
+"""Evaluation, reports, learning curves, sweeps and checks of the trained controllers (evaluate.py, results/)."""

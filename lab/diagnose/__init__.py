@@ -1,0 +1,1 @@
+"""Benchmarks and calibration of the diagnosis on generated recordings (results/diagnosis/)."""

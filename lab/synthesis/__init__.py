@@ -1,0 +1,1 @@
+"""Studies and report writers of the optimal stimulation synthesis (results/synthesis/)."""
