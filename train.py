@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, add_leg_options, finite_float, int_in, run
+from fes_gym.model.limits import WEIGHT_RANGE
 
 ROOT = Path(__file__).resolve().parent
 RUNS_DIR = ROOT / "results" / "runs"
@@ -46,6 +47,8 @@ def make_parser() -> ArgumentParser:
     from fes_gym.envs.references import TASKS
 
     p = ArgumentParser(prog="train.py", description=__doc__.split("\n")[0])
+    p.add_argument("--config", metavar="FILE.yml", help="the options of a config file (configs/): the committed models "
+                   "are --config configs/ALGO.yml --seed K; options given here override the file's")
     p.add_argument("--algo", required=True, choices=list(ALGOS))
     add_leg_options(p)
     p.add_argument("--task", default="track", choices=TASKS)
@@ -58,7 +61,7 @@ def make_parser() -> ArgumentParser:
     p.add_argument("--randomize-subjects", nargs="+", default=None, metavar="LEG",
                    help="with --randomize: the legs drawn, uniformly over this list (a leg listed twice is drawn "
                         "twice as often; default the five legs once each)")
-    p.add_argument("--w-co", type=finite_float(0.0), default=None,
+    p.add_argument("--w-co", type=finite_float(*WEIGHT_RANGE), default=None,
                    help="co-contraction weight of the training reward (default: env_kwargs of the hyperparameters)")
     add_sac_options(p)
     p.add_argument("--env-wrapper", default=None,
@@ -99,7 +102,7 @@ def make_parser() -> ArgumentParser:
 def check_args(p: ArgumentParser, args: argparse.Namespace) -> None:
     """Refuse bad values on one line (``p.error``: exit code 2), before any work."""
     from agents.sb3 import ENTROPY_ALGOS, RESIDUAL_WRAPPER
-    from agents.training import wrapper_class
+    from agents.wrappers import wrapper_class
 
     if args.env_wrapper not in (None, "none"):
         try:
@@ -126,13 +129,48 @@ def check_args(p: ArgumentParser, args: argparse.Namespace) -> None:
         p.error(f"--init-from: no such model file {args.init_from}")
 
 
+def config_argv(p: ArgumentParser, path: str) -> list[str]:
+    """The options a config file stands for (``configs/*.yml``: train.py's long option names as keys, a list for
+    an option of several values, true for a flag); a committed model is ``--config FILE --seed K``."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        p.error(f"--config {path}: cannot read it ({' '.join(str(exc).split())[:200]})")
+    if not isinstance(data, dict):
+        p.error(f"--config {path}: not a mapping of train.py options")
+    known = {flag for action in p._actions for flag in action.option_strings}
+    argv: list[str] = []
+    for key, value in data.items():
+        flag = f"--{key}"
+        if flag not in known or key in ("config", "help", "debug"):
+            p.error(f"--config {path}: unknown option {key!r}")
+        if value is True:
+            argv.append(flag)
+        elif isinstance(value, list):
+            argv += [flag, *map(str, value)]
+        elif value is not None and value is not False:
+            argv += [flag, str(value)]
+    return argv
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    """train.py's options, checked; adds ``overrides`` (the --hyperparams) and ``leg_name``."""
+    """train.py's options, checked (a ``--config`` file's first, the command line's over them); adds
+    ``overrides`` (the --hyperparams) and ``leg_name``."""
     from agents.training import parse_overrides
     from fes_gym.subjects import SubjectError, check_leg_name, load_subject
 
     p = make_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--config")
+    config, rest = pre.parse_known_args(argv)
+    if config.config is not None:
+        argv = config_argv(p, config.config) + rest
     args = p.parse_args(argv)
+    if args.name and "{seed}" in args.name:
+        args.name = args.name.replace("{seed}", str(args.seed))
     check_args(p, args)
     try:
         args.overrides = parse_overrides(args.algo, args.hyperparams)

@@ -2,7 +2,8 @@
 for smooth control with reinforcement learning", ICRA.
 
 Plain SAC's deterministic policies on the most sensitive leg (S9L) change their PW by 11-75 us RMS from one 50 ms
-step to the next, PPO-int's by 4-6 us (``python -m lab.agents.cycles``, results/plain_sac.md, session 15): SAC's critic
+step to the next, PPO-int's by 4-6 us (``python -m lab.agents.cycles``, docs/experiments/plain_sac.md,
+session 15): SAC's critic
 ranks nearby actions there no better than a coin (session 13), so its actor follows noise. CAPS adds to the actor's loss
 
     lambda_temporal * mean ||mu(s) - mu(s')||  +  lambda_spatial * mean ||mu(s) - mu(s + N(0, spatial_std^2))||

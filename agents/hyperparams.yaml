@@ -31,7 +31,7 @@ sac:
     policy_kwargs: "dict(net_arch=[128, 128])"
 # SAC with CAPS action smoothness (agents/caps.py; train.py only: rl-zoo3 has no such algorithm): SAC's block
 # plus the weights of its two terms; lambda_temporal 0.1 is a plausible value, not from the CAPS paper (whose
-# rewards, and so its critics' scale, differ from ours): results/plain_sac.md, session 15
+# rewards, and so its critics' scale, differ from ours): docs/experiments/plain_sac.md, session 15
 sac_caps:
   KneeFES-v0:
     n_timesteps: !!float 1.2e5
@@ -54,7 +54,7 @@ sac_caps:
     lambda_temporal: 0.1
     lambda_spatial: 0.0
 # TQC (sb3-contrib): SAC's block with distributional critics, rl-zoo3's defaults for them (25 quantiles per
-# critic, the 2 highest of each dropped); results/plain_sac.md, session 9, has five seeds of it to ~190k steps
+# critic, the 2 highest of each dropped); docs/experiments/plain_sac.md, session 9, has five seeds of it to ~190k steps
 tqc:
   KneeFES-v0:
     n_timesteps: !!float 1.2e5
@@ -78,7 +78,7 @@ tqc:
 # CrossQ (sb3-contrib, Bhatt et al. 2024): SAC without target networks, its critics batch-renormalised on the
 # current and next transitions together; sb3-contrib's defaults for the rest (learning rate 1e-3, Adam betas
 # (0.5, 0.999), the actor updated every 3rd critic update). Widths as SAC's block (CrossQ's paper: 1024-wide
-# critics, more than two cores give five seeds); results/plain_sac.md, session 11
+# critics, more than two cores give five seeds); docs/experiments/plain_sac.md, session 11
 crossq:
   KneeFES-v0:
     n_timesteps: !!float 1.2e5

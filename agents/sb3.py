@@ -14,8 +14,8 @@ from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from agents.base import Policy
 from agents.caps import CapsSAC
-from agents.residual import N_EXTRA_OBS, RESIDUAL_RANGE_DEG, ResidualMap, check_range_deg
-from agents.wrappers import ACTION_MAPS, OBSERVATION_MAPS
+from agents.residual import RESIDUAL_RANGE_DEG, check_range_deg
+from agents.wrappers import wrapper_class
 
 RESIDUAL_WRAPPER = "agents.residual.ResidualOnFeedforward"
 
@@ -105,7 +105,7 @@ class AveragedActorEval(EvalCallback):
     """SB3's ``EvalCallback`` of an exponential moving average of the actor's weights (Polyak averaging of the
     iterates, as SWA does for SGD), over ``horizon_steps`` env steps: the actor that is evaluated and saved as the
     best model is the average, the one that acts and learns is unchanged. SAC's actor follows its critic's
-    action gradient, which at the PW precision the fatigue target needs is mostly noise (results/plain_sac.md,
+    action gradient, which at the PW precision the fatigue target needs is mostly noise (docs/experiments/plain_sac.md,
     session 6); an average of the iterates keeps their common direction and cancels much of that noise."""
 
     def __init__(self, eval_env, horizon_steps: int, **kwargs):
@@ -147,7 +147,8 @@ class AveragedActorEval(EvalCallback):
 
 
 class SB3Policy(Policy):
-    """A trained model of one of ``ALGOS`` (zip + its JSON config from train.py), acting deterministically."""
+    """A trained model of one of ``ALGOS`` (zip + its JSON config from train.py), acting deterministically in
+    the wrapper it was trained in (``wrap``: the JSON's ``env_wrapper``, with the residual range it recorded)."""
 
     def __init__(self, model_path: str | Path):
         path = Path(model_path)
@@ -159,52 +160,35 @@ class SB3Policy(Policy):
         self.name = ALGOS[algo].__name__
         self.env_kwargs = self.config.get("env_kwargs", {})
         wrapper = self.config.get("hyperparameters", {}).get("env_wrapper")
-        known = {*ACTION_MAPS, *OBSERVATION_MAPS, RESIDUAL_WRAPPER}
-        if wrapper and wrapper not in known:
-            raise ValueError(f"{path}: trained with env_wrapper {wrapper!r}, which has no action map "
-                             f"(known: {', '.join(sorted(known))})")
-        # the observation slots the wrapper appended (agents/wrappers.py), rebuilt per episode on the plain env
-        self.observation_map = OBSERVATION_MAPS[wrapper]() if wrapper in OBSERVATION_MAPS else None
-        # a stateful map (the PW an incremental agent has reached) is the observation map's own
-        self.action_map = ACTION_MAPS.get(wrapper) or getattr(self.observation_map, "action", None)
-        # a residual agent acts on the oracle's feedforward (agents/residual.py), through the same map
-        self.residual = None
+        try:
+            self.wrapper_class = wrapper_class(wrapper)
+        except (ValueError, ImportError, AttributeError) as exc:
+            raise ValueError(f"{path}: trained with env_wrapper {wrapper!r}, which cannot be rebuilt ({exc})") from None
+        self.wrapper_kwargs = {}
         if wrapper == RESIDUAL_WRAPPER:  # with the range it was trained with (older models: the default)
             range_deg = self.config.get("residual_range_deg", RESIDUAL_RANGE_DEG)
-            self.residual = ResidualMap(check_range_deg(range_deg, f"{config_path}: residual_range_deg"))
+            self.wrapper_kwargs["range_deg"] = check_range_deg(range_deg, f"{config_path}: residual_range_deg")
             self.name += " (residual)"
-        n_extra = N_EXTRA_OBS if self.residual else self.observation_map.n_extra if self.observation_map else 0
-        self.env_observation_shape = (self.model.observation_space.shape[0] - n_extra,)  # what the plain env gives
+
+    def wrap(self, env):
+        wrapped = self.wrapper_class(env, **self.wrapper_kwargs) if self.wrapper_class else env
+        self.check_env(wrapped)
+        return wrapped
 
     def check_env(self, env) -> None:
         """Refuse an env whose spaces are not the model's (e.g. both muscles for a quadriceps-only model), naming
-        the env settings it was trained with, rather than fail on the first step with NumPy's broadcast error."""
-        spaces = (self.env_observation_shape, self.model.action_space.shape)
+        the env settings it was trained with, rather than fail on the first step with NumPy's broadcast error.
+        ``env``: the wrapped env (``wrap``), whose spaces the model was trained on."""
+        spaces = (self.model.observation_space.shape, self.model.action_space.shape)
         if (env.observation_space.shape, env.action_space.shape) != spaces:
             trained = ", ".join(f"{k}={self.env_kwargs[k]!r}" for k in ("task", "muscles") if k in self.env_kwargs)
             raise ValueError(f"{self.path.name} expects observations {spaces[0]} and actions {spaces[1]}, the env "
                              f"has {env.observation_space.shape} and {env.action_space.shape} (trained with "
                              f"{trained or 'the env defaults'}: make the env with those)")
 
-    def reset(self, env) -> None:
-        self.check_env(env)
-        if self.residual is not None:
-            self.residual.reset(env)
-        if self.observation_map is not None:
-            self.observation_map.reset(env)
-
     def act(self, obs: np.ndarray, info: dict) -> np.ndarray:
         # a corrupted measurement is bounded before the network sees it; its output is bounded after
         obs = np.nan_to_num(np.asarray(obs, dtype=np.float32), nan=0.0)
-        if self.residual is not None:
-            obs = self.residual.observation(obs, info["t_s"])
-        if self.observation_map is not None:
-            obs = self.observation_map.observation(obs)
         space = self.model.observation_space
         action, _ = self.model.predict(np.clip(obs, space.low, space.high), deterministic=True)
-        if self.residual is not None:
-            return np.clip(self.residual.action(action, info["t_s"]), -1.0, 1.0)
-        action = np.clip(np.nan_to_num(np.asarray(action, dtype=np.float64), nan=-1.0), -1.0, 1.0)
-        if self.action_map is not None:  # the map the model was trained through (agents/wrappers.py)
-            action = self.action_map(action)
-        return np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+        return np.clip(np.nan_to_num(np.asarray(action, dtype=np.float64), nan=-1.0), -1.0, 1.0)

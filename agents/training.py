@@ -19,6 +19,7 @@ import warnings
 from argparse import Namespace
 from pathlib import Path
 
+from agents.wrappers import wrapper_class
 from fes_gym import ENV_ID
 from fes_gym.io import umask_mode
 
@@ -107,24 +108,6 @@ def check_block(block: dict) -> None:
             _check_real(key, value)
 
 
-def wrapper_class(name: str | None):
-    """The class an rl-zoo3 ``env_wrapper`` entry names (``module.Class``), or None; anything that is not a
-    Gymnasium wrapper class is refused (ValueError)."""
-    if not name:
-        return None
-    import importlib
-
-    import gymnasium as gym
-
-    module, _, cls = name.rpartition(".")
-    if not module:
-        raise ValueError(f"{name!r} is not module.Class")
-    found = getattr(importlib.import_module(module), cls)
-    if not (isinstance(found, type) and issubclass(found, gym.Wrapper)):
-        raise ValueError(f"{name!r} is not a gymnasium.Wrapper class")
-    return found
-
-
 def env_factory(env_id: str, env_kwargs: dict, wrapper=None):
     """A no-argument maker of one monitored (and wrapped) env, as SB3's vector envs take."""
     def make():
@@ -177,17 +160,15 @@ def make_envs(options: Namespace, env_kwargs: dict, n_envs: int, wrapper):
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    from agents.wrappers import ACTION_MAPS, OBSERVATION_MAPS
     from fes_gym.subjects import SUBJECTS
 
-    wrapper_name = f"{wrapper.__module__}.{wrapper.__qualname__}" if wrapper else None
-    action_map_only = wrapper_name in ACTION_MAPS and wrapper_name not in OBSERVATION_MAPS
+    vector_action = getattr(wrapper, "vector_action", None)  # a stateless action map: the native env takes it
     residual = {key: value for key in ("range_deg", "change_weight")
                 if (value := getattr(options, f"residual_{key}", None)) is not None}
     if residual:  # train.py allows them on the residual wrapper only
         wrapper = functools.partial(wrapper, **residual)
-    if n_envs > 1 and not options.subproc and (wrapper is None or action_map_only):
-        env = native_vec_env(env_kwargs, n_envs, options.seed, ACTION_MAPS.get(wrapper_name))
+    if n_envs > 1 and not options.subproc and (wrapper is None or vector_action is not None):
+        env = native_vec_env(env_kwargs, n_envs, options.seed, vector_action)
     else:
         env = make_vec_env(ENV_ID_WITH_MODULE, n_envs=n_envs, seed=options.seed, env_kwargs=env_kwargs,
                            vec_env_cls=SubprocVecEnv if options.subproc else DummyVecEnv, wrapper_class=wrapper)

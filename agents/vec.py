@@ -6,7 +6,7 @@ adapter resets the finished rows at once with ``reset(options={"reset_mask": don
 never reaches its own autoreset. Per-row info dicts are built for finished rows only (the step's values,
 ``metrics``, ``terminal_observation``, ``TimeLimit.truncated``); the others get ``TimeLimit.truncated``
 alone: building 256 dicts per step would cost more than the physics. Wrap it in ``VecMonitor`` for the
-episode statistics SB3 logs. An element-wise action map (``agents.wrappers.ACTION_MAPS``) stands in for
+episode statistics SB3 logs. An element-wise action map (a wrapper's ``vector_action``) stands in for
 the action wrapper a single env would get.
 """
 

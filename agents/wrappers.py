@@ -1,8 +1,9 @@
 """Env wrappers the SB3 baselines train with (rl-zoo3's ``env_wrapper`` key of agents/hyperparams.yaml).
 
-``SB3Policy`` applies the same maps to a trained model's observations and actions, so the model runs on
-the plain env: ``ACTION_MAPS`` (agent action -> env action) and ``OBSERVATION_MAPS`` (per-episode state that
-extends the env's observation), one entry per wrapper name.
+A trained model is run through the wrapper it was trained in (``SB3Policy.wrap``, as rl-zoo3's
+``create_test_env`` re-applies ``env_wrapper``): each wrapper is written once, here. A wrapper whose action map
+is stateless and element-wise says so with ``vector_action`` (the same map on a batch of actions), so that
+training may run it on the native vector env.
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ class RectifiedPW(gym.ActionWrapper):
     mean R_co 0.5 and E_mus 2.1 x the oracle's on the nominal track. With this map "off" is a wide
     region it can occupy at full entropy. Same action space; the env's PW_max bound is untouched.
     """
+
+    vector_action = staticmethod(rectified)  # stateless, element-wise: the native vector env applies it per row
 
     def action(self, action):
         return rectified(action)
@@ -114,7 +117,7 @@ class IntegralFeedbackPW(gym.Wrapper):
         self.feedback = self.feedback_class()
 
     def env_action(self, action) -> np.ndarray:
-        # a feedback class with an ``action`` method is also the action map, as SB3Policy reads OBSERVATION_MAPS
+        # a feedback class with an ``action`` method is also the action map (the PW an incremental agent reached)
         return getattr(self.feedback, "action", rectified)(action)
 
     def reset(self, **kwargs):
@@ -130,7 +133,7 @@ class IntegralFeedbackPW(gym.Wrapper):
 class IncrementalPW(ErrorIntegral):
     """``ErrorIntegral`` plus the PW the agent moves: each action b in [-1, 1] changes each muscle's PW by
     b PW_STEP_US, within [0, PW_max]. With the absolute maps a 1 us correction on the most sensitive leg (S9L) is a
-    change of 0.0024 in b, below what SAC's critic resolves (results/plain_sac.md); here it is b = 0.017, and
+    change of 0.0024 in b, below what SAC's critic resolves (docs/experiments/plain_sac.md); here it is b = 0.017, and
     it lasts until the next correction. The env's observation already holds the PW reached (previous action)."""
 
     def reset(self, env) -> None:
@@ -196,16 +199,23 @@ class HistoryIntegralPW(IntegralFeedbackPW):
     """``IntegralFeedbackPW``'s action with ``ErrorHistory``'s observation: the error's integral and the last
     0.15 s of velocity, error and PW, from scratch and with no oracle plan. The committed plain SAC seeds, trained
     without sensor noise, meet their target through it and are fragile under noise (S9L 7.0 x the oracle at 0.3 deg:
-    results/plain_sac.md, session 16)."""
+    docs/experiments/plain_sac.md, session 16)."""
 
     feedback_class = ErrorHistory
 
 
-# env_wrapper names of agents/hyperparams.yaml -> the maps SB3Policy applies to a model's actions and observations
-ACTION_MAPS = {"agents.wrappers.RectifiedPW": rectified, "agents.wrappers.IntegralFeedbackPW": rectified,
-               "agents.wrappers.HistoryIntegralPW": rectified}
-# per-episode state; one with an ``action`` method is also the action map (IncrementalPW: the PW it has reached)
-OBSERVATION_MAPS = {"agents.wrappers.IntegralFeedbackPW": ErrorIntegral,
-                    "agents.wrappers.IncrementalIntegralPW": IncrementalPW,
-                    "agents.wrappers.TorqueFractionIntegralPW": TorqueFraction,
-                    "agents.wrappers.HistoryIntegralPW": ErrorHistory}
+
+def wrapper_class(name: str | None):
+    """The class an rl-zoo3 ``env_wrapper`` entry names (``module.Class``), or None; anything that is not a
+    Gymnasium wrapper class is refused (ValueError)."""
+    if not name:
+        return None
+    import importlib
+
+    module, _, cls = name.rpartition(".")
+    if not module:
+        raise ValueError(f"{name!r} is not module.Class")
+    found = getattr(importlib.import_module(module), cls)
+    if not (isinstance(found, type) and issubclass(found, gym.Wrapper)):
+        raise ValueError(f"{name!r} is not a gymnasium.Wrapper class")
+    return found

@@ -114,20 +114,20 @@ def test_no_policy_delivers_more_than_pw_max(tmp_path):
     """Every policy, fed adversarial observations, outputs a finite action in [-1, 1]; the env then
     never commands (nor recruits) more than a PW_max pulse."""
     for policy in _policies(tmp_path):
-        env = KneeFESEnv(fatigue=True)
+        env = policy.wrap(KneeFESEnv(fatigue=True))  # a trained model acts through its training wrapper
         obs, info = env.reset(seed=0)
-        policy.reset(env)
+        policy.reset(env.unwrapped)
         for k in range(40):
             if k % 3 == 2:
-                obs = ADVERSARIAL_OBS[k % len(ADVERSARIAL_OBS)].astype(np.float32)
+                obs = np.resize(ADVERSARIAL_OBS[k % len(ADVERSARIAL_OBS)], obs.shape).astype(np.float32)
             a = policy.act(obs, info)
             assert np.all(np.isfinite(a)) and a.min() >= -1.0 and a.max() <= 1.0, policy.name
             obs, _, term, trunc, info = env.step(a)
-            assert max(info["pw_q_us"], info["pw_h_us"]) <= env.pw_max_us, policy.name
+            assert max(info["pw_q_us"], info["pw_h_us"]) <= env.unwrapped.pw_max_us, policy.name
             if term or trunc:
                 break
-        tr = env.trajectory()
-        assert max(tr["pw_q_us"].max(), tr["pw_h_us"].max()) <= env.pw_max_us <= 420.0
+        tr = env.unwrapped.trajectory()
+        assert max(tr["pw_q_us"].max(), tr["pw_h_us"].max()) <= env.unwrapped.pw_max_us <= 420.0
 
 
 def test_oracle_replay_delivers_the_pattern_exactly(tmp_path):
@@ -351,7 +351,7 @@ def test_the_mpc_plans_against_the_env_reference():
     assert ref[-1] == pytest.approx(env._ref[-1])  # held after the grid
 
 
-def test_rectified_action_map_and_sb3_policy_applies_it(tmp_path):
+def test_rectified_action_map_and_sb3_policy_acts_through_it(tmp_path):
     from stable_baselines3 import SAC
 
     from agents.sb3 import SB3Policy
@@ -367,11 +367,13 @@ def test_rectified_action_map_and_sb3_policy_applies_it(tmp_path):
     cfg = {"algo": "sac", "hyperparameters": {"env_wrapper": "agents.wrappers.RectifiedPW"}}
     (tmp_path / "sac_x.json").write_text(json.dumps(cfg), encoding="utf-8")
     agent, raw = SB3Policy(tmp_path / "sac_x.zip"), model.predict
-    obs = KneeFESEnv().reset(seed=0)[0]
-    assert agent.act(obs, {}) == pytest.approx(rectified(raw(obs, deterministic=True)[0]))
+    wrapped = agent.wrap(KneeFESEnv())  # the wrapper it was trained in, rebuilt from its JSON
+    assert isinstance(wrapped, RectifiedPW)
+    obs = wrapped.reset(seed=0)[0]
+    assert agent.act(obs, {}) == pytest.approx(np.clip(raw(obs, deterministic=True)[0], -1.0, 1.0))
     cfg["hyperparameters"]["env_wrapper"] = "agents.wrappers.Unknown"
     (tmp_path / "sac_x.json").write_text(json.dumps(cfg), encoding="utf-8")
-    with pytest.raises(ValueError, match="Unknown.*no action map"):
+    with pytest.raises(ValueError, match="Unknown.*cannot be rebuilt"):
         SB3Policy(tmp_path / "sac_x.zip")
 
 
@@ -513,7 +515,7 @@ def test_incremental_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
     from agents.wrappers import IncrementalIntegralPW
 
     agent = _wrapped_sb3_policy(tmp_path, "IncrementalIntegralPW", "sac_incremental")
-    assert agent.env_observation_shape == (11,)
+    assert agent.wrap(KneeFESEnv()).observation_space.shape == agent.model.observation_space.shape
     plain = _assert_runs_as_trained(agent, IncrementalIntegralPW)
     assert np.abs(np.diff(plain["pw_q_us"])).max() <= 60.0 + 1e-6  # each step moves the PW by PW_STEP_US at most
 
@@ -586,14 +588,14 @@ def test_history_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
     from agents.wrappers import HistoryIntegralPW
 
     agent = _wrapped_sb3_policy(tmp_path, "HistoryIntegralPW", "sac_history")
-    assert agent.env_observation_shape == (11,)
+    assert agent.wrap(KneeFESEnv()).observation_space.shape == agent.model.observation_space.shape
     plain = _assert_runs_as_trained(agent, HistoryIntegralPW)
     assert max(plain["pw_q_us"].max(), plain["pw_h_us"].max()) <= 420.0
 
 
 def _assert_runs_as_trained(agent, wrapper) -> dict:
-    """``agent`` (an SB3Policy) on the plain env does what its model does in the wrapper it was trained in;
-    returns the plain env's trajectory."""
+    """``agent`` (an SB3Policy) given the plain env acts in the wrapper it was trained in, rebuilt from its JSON
+    (with the wrapper's keywords): the same trajectory as its model stepped in ``wrapper`` by hand; returns it."""
     _, plain = rollout(KneeFESEnv(fatigue=True), agent)
     wrapped = wrapper(KneeFESEnv(fatigue=True))
     obs, _ = wrapped.reset(seed=0)
@@ -609,10 +611,10 @@ def test_integral_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
     from agents.wrappers import IntegralFeedbackPW
 
     agent = _integral_sb3_policy(tmp_path)
-    assert agent.env_observation_shape == (11,)
+    assert agent.wrap(KneeFESEnv()).observation_space.shape == agent.model.observation_space.shape
     _assert_runs_as_trained(agent, IntegralFeedbackPW)
-    # an env of other spaces (quadriceps only: one action, 10 observations) is refused at reset, naming both
-    with pytest.raises(ValueError, match=r"expects observations \(11,\) and actions \(2,\), the env has \(10,\)"):
+    # an env of other spaces (quadriceps only: one action, 10 + 2 observations) is refused, naming both
+    with pytest.raises(ValueError, match=r"expects observations \(13,\) and actions \(2,\), the env has \(12,\)"):
         rollout(KneeFESEnv(muscles="quadriceps"), agent)
     # several envs with an observation wrapper are wrapped envs, not the native vector env (action maps only)
     from argparse import Namespace
@@ -630,7 +632,8 @@ def test_residual_sb3_policy_runs_the_model_as_it_was_trained(tmp_path):
     from agents.residual import ResidualOnFeedforward
 
     agent = _residual_sb3_policy(tmp_path)
-    assert agent.name == "SAC (residual)" and agent.env_observation_shape == (11,)
+    assert agent.name == "SAC (residual)"
+    assert agent.wrap(KneeFESEnv()).observation_space.shape == agent.model.observation_space.shape
     assert _assert_runs_as_trained(agent, ResidualOnFeedforward)["pw_q_us"].max() <= 420.0
 
 
@@ -838,8 +841,8 @@ def test_residual_range_scales_the_correction_and_is_rebuilt_from_the_config(tmp
     for bad in (0.0, -1.0, float("nan"), "5", None, True):
         with pytest.raises(ValueError, match="residual range must be"):
             ResidualMap(bad)
-    assert _residual_sb3_policy(tmp_path, "r5", residual_range_deg=5.0).residual.range_deg == 5.0
-    assert _residual_sb3_policy(tmp_path, "old").residual.range_deg == RESIDUAL_RANGE_DEG
+    assert _residual_sb3_policy(tmp_path, "r5", residual_range_deg=5.0).wrapper_kwargs["range_deg"] == 5.0
+    assert _residual_sb3_policy(tmp_path, "old").wrapper_kwargs["range_deg"] == RESIDUAL_RANGE_DEG
     for bad in (None, "wide", -5.0):  # a corrupted config names its file and the value, on one line
         with pytest.raises(ValueError, match=r"bad\.json: residual_range_deg must be .* got " + repr(bad)):
             _residual_sb3_policy(tmp_path, "bad", residual_range_deg=bad)

@@ -12,6 +12,25 @@ from gymnasium import spaces
 
 from fes_gym import ENV_ID, criteria
 from fes_gym.envs import references as refs
+from fes_gym.envs import step_rows
+from fes_gym.envs.layout import (  # noqa: F401  (re-exported: the agents read the slots from here)
+    ANGLE_SCALE_DEG,
+    ERROR_SCALE_DEG,
+    N_HIDDEN,
+    OBS_BOUND,
+    OBS_DTHETA,
+    OBS_ERROR,
+    OBS_PREVIEW,
+    OBS_PREVIOUS_ACTION,
+    OBS_REFERENCE,
+    OBS_THETA,
+    PREVIEW_S,
+    REACH_VELOCITY_S,
+    SAFE_RANGE_DEG,
+    TERMINATION_ERROR_DEG,
+    TERMINATION_PENALTY,
+    VELOCITY_SCALE_DEG_S,
+)
 from fes_gym.envs.render import LegRenderer
 from fes_gym.model import FatigueParams, LegParams
 from fes_gym.model.layout import FC_H, FC_Q, MU_H, MU_Q, OMEGA, THETA
@@ -21,25 +40,6 @@ from fes_gym.subjects import SUBJECTS, load_subject
 MUSCLES = ("both", "quadriceps")
 OBSERVE = ("partial", "full")
 FCM_CHOICES = ("first", "updated")
-SAFE_RANGE_DEG = (0.0, 120.0)
-PREVIEW_S = (0.1, 0.25, 0.5, 1.0)
-# Observation scales: each entry is (physical value) / scale, so typical values are O(1).
-ANGLE_SCALE_DEG = 90.0
-VELOCITY_SCALE_DEG_S = 180.0
-ERROR_SCALE_DEG = 30.0
-N_HIDDEN = 10  # alpha, Fc/Fcm, Kc/Kcm, eps_c, mu per muscle (observe="full")
-OBS_BOUND = 10.0  # observations are clipped to [-10, 10]: finite bounds, far outside normal values
-# Observation slots (the class docstring's table), written by the env and read by name by the agents
-OBS_THETA, OBS_DTHETA, OBS_REFERENCE = 0, 1, 2
-OBS_PREVIEW = slice(3, 3 + len(PREVIEW_S))  # reference change to each preview instant
-OBS_ERROR = OBS_PREVIEW.stop  # (reference - measured angle) / ERROR_SCALE_DEG
-OBS_PREVIOUS_ACTION = OBS_ERROR + 1  # n_act slots, then the episode progress
-# Termination: a fixed penalty plus the cost of a 30 deg error held for the rest of the episode, so that
-# leaving the safe range never pays better than staying in it.
-TERMINATION_PENALTY = 100.0
-TERMINATION_ERROR_DEG = 30.0
-# Reach task (Eq. 13-14): end-state cost w_err * ((theta_f - 30)^2 + (REACH_VELOCITY_S * theta_f')^2) * 1 s.
-REACH_VELOCITY_S = 0.2
 TRAJECTORY_KEYS = ("t_s", "theta_deg", "dtheta_deg_s", "ref_deg", "tq_nm", "th_nm", "alpha_q", "alpha_h",
                    "pw_q_us", "pw_h_us", "mu_q", "mu_h", "reward")  # trajectory()'s arrays, one per control instant
 RANDOMIZE_FCM_MARGIN = 0.2  # Fcm drawn in [(1 - m) min(first, updated), (1 + m) max(first, updated)]
@@ -224,10 +224,10 @@ class KneeFESEnv(gym.Env):
         return self._lowest_cache[key]
 
     def _alloc_row(self, n_obs: int) -> None:
-        """This env as row 0 of vector_rows' compiled functions: its observation, step, info and weights."""
+        """This env as row 0 of step_rows' compiled functions: its observation, step, info and weights."""
         self._obs = np.zeros((1, n_obs), np.float32)
         self._k_row = np.zeros(1, np.int64)
-        self._info_col = np.zeros((len(vector_rows.INFO_KEYS), 1))
+        self._info_col = np.zeros((len(step_rows.INFO_KEYS), 1))
         self._weights = np.array([self.w_err, self.w_q, self.w_h, self.w_co])
 
     def _alloc_trajectory(self) -> None:
@@ -298,13 +298,13 @@ class KneeFESEnv(gym.Env):
         k = self._k
         self._k_row[0] = k
         # Eq. 11 / 18's step cost and the ends: the vector env's compiled row function, on this env as row 0
-        reward, terminated, truncated = vector_rows.reward_row(
+        reward, terminated, truncated = step_rows.reward_row(
             self._info_col, 0, state.x[None], state.alpha[None], self._stepper.p[None], self._ref[None], self._k_row,
             self.control_dt, self._weights, self.n_steps, self.task == "reach")
         self._terminated = terminated
         self._return += reward
         self._record(k, pw_q, pw_h, reward)
-        info = dict(zip(vector_rows.INFO_KEYS, self._info_col[:, 0].tolist()))
+        info = dict(zip(step_rows.INFO_KEYS, self._info_col[:, 0].tolist()))
         info.update(pw_q_us=pw_q, pw_h_us=pw_h, clipped=clipped, n_clipped=self._n_clipped)
         if terminated or truncated:
             info["metrics"] = self.episode_metrics()
@@ -343,7 +343,7 @@ class KneeFESEnv(gym.Env):
         if self.obs_noise_deg > 0.0:
             theta_deg += self.obs_noise_deg * float(self.np_random.standard_normal())
         self._k_row[0] = self._k
-        vector_rows.observe_row(self._obs, 0, x[None], self._stepper.state.alpha[None], self._stepper.p[None],
+        step_rows.observe_row(self._obs, 0, x[None], self._stepper.state.alpha[None], self._stepper.p[None],
                                 self._ref[None], self._k_row, self._prev_action, theta_deg, self._preview_steps,
                                 self.n_steps, self.observe == "full")
         return self._obs[0].copy()
@@ -353,6 +353,16 @@ class KneeFESEnv(gym.Env):
         between control instants, held after the preview grid ends (what a model-based controller
         such as the MPC plans against; set at ``reset``)."""
         return np.interp(np.asarray(t_s, dtype=np.float64), self._t_grid_s, self._ref)
+
+    @property
+    def preview_steps(self) -> np.ndarray:
+        """Control steps ahead of each preview instant of the observation (``PREVIEW_S``)."""
+        return self._preview_steps
+
+    @property
+    def reference_grid_deg(self) -> np.ndarray:
+        """This episode's reference on the control grid (with the preview's steps beyond its end), deg."""
+        return self._ref
 
     def trajectory(self) -> dict[str, np.ndarray]:
         """The episode so far on the control grid (deg, s, N m, us): copies, for plots and evaluation."""
@@ -456,7 +466,3 @@ def _randomize_options(randomize, leg: LegParams) -> tuple[list[LegParams], floa
     if isinstance(randomize, bool) and leg.name not in SUBJECTS:
         legs.append(leg)
     return legs, margin, around
-
-
-# last: it reads this module's constants (the observation slots and scales, the ends' penalties)
-from fes_gym.envs import vector_rows  # noqa: E402

@@ -6,7 +6,7 @@
 Each sub-environment is a ``KneeFESEnv`` with the same keywords, which draws its episode at reset (leg, Fcm,
 reference, noise: its own seeded ``np_random``, seed + i for sub-environment i as ``SyncVectorEnv`` does); the
 steps of all of them then run in ``fes_gym.kernels.rk4_hold_rows``, and the reward, termination and
-observation of all rows in one more compiled call (``fes_gym.envs.vector_rows``, ``KneeFESEnv.step``'s
+observation of all rows in one more compiled call (``fes_gym.envs.step_rows``, ``KneeFESEnv.step``'s
 arithmetic). So
 sub-environment i follows the trajectory of ``gymnasium.make(..., **kwargs)`` reset with seed + i under the
 same actions. Autoreset is Gymnasium 1.x's next-step mode (``metadata["autoreset_mode"]``): the step after
@@ -29,8 +29,8 @@ from gymnasium.vector.utils import batch_space
 
 from fes_gym import ENV_ID
 from fes_gym.envs import knee_fes as kf
-from fes_gym.envs import vector_rows as vr
-from fes_gym.envs.vector_rows import N_HIST, finish_steps, observe_rows
+from fes_gym.envs import step_rows as vr
+from fes_gym.envs.step_rows import N_HIST, finish_steps, observe_rows
 from fes_gym.grid import NS_PER_S, make_grid
 from fes_gym.kernels import N_WORK, rk4_hold_rows
 from fes_gym.model import PW_SAFETY_LIMIT_US, LegParams
@@ -188,7 +188,7 @@ class KneeFESVectorEnv(VectorEnv):
             env.draw_episode(seeds[b])
             self._draw_noise(b)
             self._use_leg(b, env.leg)
-            self._ref[b] = env._ref
+            self._ref[b] = env.reference_grid_deg
             self._grid_of_row[b] = self._grid_index(b)
         self._since[rows] = -1.0
         self._alpha[rows] = 0.0
@@ -271,7 +271,7 @@ class KneeFESVectorEnv(VectorEnv):
         rewards, terminated, truncated = np.zeros(n), np.zeros(n, bool), np.zeros(n, bool)
         block = np.zeros((len(vr.INFO_KEYS), n))
         finish_steps(rows, self._x, self._alpha, self._p, self._ref, self._k, self._prev_action, pw_q, pw_h,
-                     self._noise_deg(rows), env._preview_steps, self.control_dt, self._weights, self.n_steps,
+                     self._noise_deg(rows), env.preview_steps, self.control_dt, self._weights, self.n_steps,
                      self.max_episode_steps or NO_STEP_LIMIT, self.task == "reach", env.observe == "full",
                      self._return, self._terminated, self._hist, self._obs, block, rewards, terminated, truncated)
         info = dict(zip(vr.INFO_KEYS, block))
@@ -322,7 +322,7 @@ class KneeFESVectorEnv(VectorEnv):
         """KneeFESEnv._observation for rows (noise from each sub-environment's own generator)."""
         env = self.envs[0]
         observe_rows(rows, self._obs, self._x, self._alpha, self._p, self._ref, self._k, self._prev_action,
-                     self._noise_deg(rows), env._preview_steps, self.n_steps, env.observe == "full")
+                     self._noise_deg(rows), env.preview_steps, self.n_steps, env.observe == "full")
 
     def _metrics(self, rows: np.ndarray) -> dict:
         """``info["metrics"]`` of the episodes of rows, which end now: one ``episode_metrics`` call per length."""

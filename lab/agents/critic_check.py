@@ -59,7 +59,6 @@ def _model_and_env(path: Path, subject: str):
     from stable_baselines3 import SAC
 
     from agents.sb3 import SB3Policy
-    from agents.training import wrapper_class
 
     policy = SB3Policy(path)
     model = policy.model
@@ -68,12 +67,7 @@ def _model_and_env(path: Path, subject: str):
         raise UsageError(f"{path}: a {policy.name.lower()} model has {has} to check (SAC only)")
     kwargs = {k: v for k, v in policy.env_kwargs.items() if k != "randomize"}
     env = gym.make("fes_gym:KneeFES-v0", **{**kwargs, "subject": subject, "fcm": "first"})
-    wrapper = wrapper_class(policy.config.get("hyperparameters", {}).get("env_wrapper"))
-    if wrapper is None:
-        return model, env
-    if policy.residual is not None:  # the residual agent, at the range it was trained with
-        return model, wrapper(env, range_deg=policy.residual.range_deg)
-    return model, wrapper(env)
+    return model, policy.wrap(env)
 
 
 def _soft_return(env, action, model, alpha: float, horizon: int, seed: int) -> float:

@@ -198,7 +198,7 @@ def load_agent(path: Path, env, train: Callable[[list[str]], object] | None = No
         raise Unavailable(f"no committed model {path} (run train.py, or evaluate.py --train-missing)")
     agent = SB3Policy(path)
     try:
-        agent.check_env(env)
+        agent.wrap(env)  # checks the spaces of the env it will act in
     except ValueError as exc:
         raise Unavailable(str(exc)) from None
     return agent

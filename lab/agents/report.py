@@ -36,7 +36,7 @@ and its integral are added to its observation; b = 0 is the oracle exactly). Its
 reduced-system pattern synthesised for the episode's leg, as the oracle's is. PPO-int is PPO trained from
 scratch with no oracle plan, the tracking error and its running integral added to its observation
 (`agents.wrappers.IntegralFeedbackPW`: a leg-dependent bias is what a snapshot observation cannot see,
-`results/plain_sac.md`). A learned controller is
+`docs/experiments/plain_sac.md`). A learned controller is
 every training seed of its model (`<stem>_seed{{K}}.zip`, the same train.py command with `--seed K`;
 commands and wall times under Trained models), each run on every episode; its NRMSD is the interquartile
 mean (IQM) over those runs, and its NRMSD over the oracle's (the ratio) has a 95 % stratified-bootstrap

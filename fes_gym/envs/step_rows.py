@@ -1,0 +1,121 @@
+"""The environment's step outputs in compiled form, row by row: the reward terms (Eq. 11 / 18), the ends and the
+observation of ``KneeFESEnv``'s docstring. The single env owns them (it imports nothing of the vector env); the
+vector env computes all its rows in one call (``finish_steps``), the single env is row 0 of the same functions
+(``reward_row``, ``observe_row``), so each row's rewards and observations are the single env's to the last bit
+(``tests/test_vector_env.py``)."""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from fes_gym.criteria import r_co_now
+from fes_gym.envs import layout as kf
+from fes_gym.envs import references as refs
+from fes_gym.model import layout as L
+
+# rows of the step-info block, in ``KneeFESEnv.step``'s info order
+INFO_KEYS = ("t_s", "theta_deg", "ref_deg", "error_deg", "alpha_q", "alpha_h", "r_co", "cost_err", "cost_q",
+             "cost_h", "cost_co", "penalty")
+I_T, I_THETA, I_REF, I_ERR, I_ALPHA_Q, I_ALPHA_H, I_R_CO, I_COST_ERR, I_COST_Q, I_COST_H, I_COST_CO, I_PENALTY = (
+    range(len(INFO_KEYS)))
+# columns of the history a row records per control instant: the state, then these
+H_ALPHA_Q, H_ALPHA_H, H_PW_Q, H_PW_H, H_REWARD = range(L.N_STATE, L.N_STATE + 5)
+N_HIST = L.N_STATE + 5
+OBS_PREVIEW_START = kf.OBS_PREVIEW.start
+SAFE_LO_DEG, SAFE_HI_DEG = kf.SAFE_RANGE_DEG
+
+
+@njit(cache=True, inline="always")
+def _put(o, i, value):
+    o[i] = min(max(value, -kf.OBS_BOUND), kf.OBS_BOUND)
+
+
+@njit(cache=True)
+def observe_row(obs, b, x, alpha, p, ref, k, prev_action, theta_deg, preview, n_steps, full):
+    """``KneeFESEnv._observation`` of row b, its measured angle ``theta_deg`` (noise included) given."""
+    o, kb = obs[b], k[b]
+    r = ref[b, kb]
+    _put(o, kf.OBS_THETA, theta_deg / kf.ANGLE_SCALE_DEG)
+    _put(o, kf.OBS_DTHETA, math.degrees(x[b, L.OMEGA]) / kf.VELOCITY_SCALE_DEG_S)
+    _put(o, kf.OBS_REFERENCE, r / kf.ANGLE_SCALE_DEG)
+    for i in range(preview.size):
+        _put(o, OBS_PREVIEW_START + i, (ref[b, kb + preview[i]] - r) / kf.ERROR_SCALE_DEG)
+    _put(o, kf.OBS_ERROR, (r - theta_deg) / kf.ERROR_SCALE_DEG)
+    n_act = prev_action.shape[1]
+    for i in range(n_act):
+        _put(o, kf.OBS_PREVIOUS_ACTION + i, prev_action[b, i])
+    j = kf.OBS_PREVIOUS_ACTION + n_act
+    _put(o, j, kb / n_steps)
+    if full:
+        _put(o, j + 1, alpha[b, 0])
+        _put(o, j + 2, alpha[b, 1])
+        _put(o, j + 3, x[b, L.FC_Q] / p[b, L.QUAD + L.FCM])
+        _put(o, j + 4, x[b, L.FC_H] / p[b, L.HAM + L.FCM])
+        _put(o, j + 5, x[b, L.KC_Q] / p[b, L.QUAD + L.KCM])
+        _put(o, j + 6, x[b, L.KC_H] / p[b, L.HAM + L.KCM])
+        _put(o, j + 7, x[b, L.EPSC_Q])
+        _put(o, j + 8, x[b, L.EPSC_H])
+        _put(o, j + 9, x[b, L.MU_Q])
+        _put(o, j + 10, x[b, L.MU_H])
+
+
+@njit(cache=True)
+def observe_rows(rows, obs, x, alpha, p, ref, k, prev_action, noise_deg, preview, n_steps, full):
+    """``observe_row`` for rows (a reset's first observations); noise_deg: each row's angle noise (deg)."""
+    for b in rows:
+        observe_row(obs, b, x, alpha, p, ref, k, prev_action, math.degrees(x[b, L.THETA]) + noise_deg[b], preview,
+                    n_steps, full)
+
+
+@njit(cache=True)
+def reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
+    """``KneeFESEnv.step``'s reward terms of row b into info[:, b]; returns (reward, terminated, at the task's end)."""
+    w_err, w_q, w_h, w_co = weights[0], weights[1], weights[2], weights[3]
+    kb = k[b]
+    theta_deg = math.degrees(x[b, L.THETA])
+    r = ref[b, kb]
+    err = theta_deg - r
+    alpha_q, alpha_h = alpha[b, 0], alpha[b, 1]
+    tq, th = x[b, L.FC_Q] * p[b, L.QUAD + L.ARM], x[b, L.FC_H] * p[b, L.HAM + L.ARM]
+    r_co = r_co_now(tq, th)
+    cost_err = 0.0 if reach else dt * w_err * err * err
+    cost_q = dt * w_q * alpha_q * alpha_q
+    cost_h = dt * w_h * alpha_h * alpha_h
+    cost_co = dt * w_co * r_co
+    terminated = not (SAFE_LO_DEG <= theta_deg <= SAFE_HI_DEG)
+    at_end = kb >= n_steps and not terminated
+    if reach and (terminated or at_end):
+        v = kf.REACH_VELOCITY_S * math.degrees(x[b, L.OMEGA])
+        cost_err = w_err * ((theta_deg - refs.REACH_TARGET_DEG) ** 2 + v * v)
+    penalty = 0.0
+    if terminated:
+        penalty = kf.TERMINATION_PENALTY + (n_steps - kb) * dt * w_err * kf.TERMINATION_ERROR_DEG**2
+    for i, value in ((I_T, kb * dt), (I_THETA, theta_deg), (I_REF, r), (I_ERR, err), (I_ALPHA_Q, alpha_q),
+                     (I_ALPHA_H, alpha_h), (I_R_CO, r_co), (I_COST_ERR, cost_err), (I_COST_Q, cost_q),
+                     (I_COST_H, cost_h), (I_COST_CO, cost_co), (I_PENALTY, penalty)):
+        info[i, b] = value
+    return -(cost_err + cost_q + cost_h + cost_co + penalty), terminated, at_end
+
+
+@njit(cache=True)
+def finish_steps(rows, x, alpha, p, ref, k, prev_action, pw_q, pw_h, noise_deg, preview, dt, weights, n_steps,
+                 max_steps, reach, full, episode_return, episode_terminated, hist, obs, info, reward, terminated,
+                 truncated):
+    """After the integration of rows (their k already advanced): each row's reward, ends and step info
+    (``info`` (len(INFO_KEYS), B)), its history at instant k (``hist`` (B, instants, N_HIST)) and its
+    observation. ``weights``: (w_err, w_q, w_h, w_co); ``max_steps``: the registered step limit;
+    ``reach``/``full``: the task and the observation mode."""
+    for b in rows:
+        r, term, at_end = reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach)
+        reward[b] = r
+        terminated[b] = term
+        truncated[b] = at_end or (not term and k[b] >= max_steps)
+        episode_return[b] += r
+        episode_terminated[b] |= term
+        h = hist[b, k[b]]
+        h[:L.N_STATE] = x[b]
+        h[H_ALPHA_Q], h[H_ALPHA_H], h[H_PW_Q], h[H_PW_H], h[H_REWARD] = alpha[b, 0], alpha[b, 1], pw_q[b], pw_h[b], r
+        observe_row(obs, b, x, alpha, p, ref, k, prev_action, info[I_THETA, b] + noise_deg[b], preview, n_steps,
+                    full)
