@@ -42,7 +42,7 @@ class OracleReplay(Policy):
         """Synthesise the pattern now (about 1 s): ``strategy1`` (track) or ``reduced`` (repetitive)."""
         from fes_gym import synthesis
 
-        result = synthesis.strategy1(leg) if strategy == "strategy1" else synthesis.reduced(leg)
+        result = synthesis.STRATEGIES[strategy](leg)
         if not result.success:
             raise synthesis.SynthesisFailed(f"synthesis {strategy} for {leg.name} failed: {result.message}")
         t, pw_q, pw_h = result.protocol()

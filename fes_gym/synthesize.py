@@ -18,14 +18,12 @@ from fes_gym.cli.common import IMAGE_SUFFIXES, ArgumentParser, Outputs, UsageErr
 from fes_gym.plotting import plot_simulation
 from fes_gym.subjects import load_subject
 from fes_gym.synthesis import (
+    STRATEGIES,
+    WEIGHTED_STRATEGIES,
     WEIGHTINGS,
     SynthesisFailed,
     pattern_criteria,
-    reduced,
     replay,
-    strategy1,
-    strategy2,
-    strategy3,
     write_pattern,
 )
 from fes_gym.synthesis.runtime import single_threaded
@@ -54,20 +52,11 @@ def main(argv=None) -> int:
 
 def _main(args, out_tmp, plot_tmp) -> int:
     """Solve, check, then write into the reserved temporary files (moved into place by ``main``'s Outputs)."""
-    if args.weighting is not None and args.strategy == "3":
+    if args.weighting is not None and args.strategy not in WEIGHTED_STRATEGIES:
         raise UsageError("--weighting applies to strategies 1, 2 and reduced (strategy 3 has no tracking term)")
     leg = load_subject(args.subject, args.fcm)
-    weighting = args.weighting or 1
     with single_threaded():  # small linear algebra: threads only contend (fes_gym.synthesis.runtime)
-        if args.strategy == "1":
-            result = strategy1(leg, weighting=weighting)
-        elif args.strategy == "2":
-            result = strategy2(leg, weighting=weighting)
-        elif args.strategy == "3":
-            result = strategy3(leg)
-        else:
-            result = reduced(leg, weights=WEIGHTINGS[weighting])
-            result.weighting = weighting
+        result = STRATEGIES[args.strategy](leg, args.weighting or 1)
     if not result.success:
         raise SynthesisFailed(f"synthesis failed: {result.message}; nothing written")
     sim = replay(leg, result)

@@ -348,7 +348,7 @@ def test_the_mpc_plans_against_the_env_reference():
     t = np.array([0.0, 2.0, 4.0, 8.0, 30.0])
     ref = env.reference_deg(t)
     assert ref[:4] == pytest.approx(criteria.repetitive_reference(t[:4], 25.0), abs=1e-9)
-    assert ref[-1] == pytest.approx(env._ref[-1])  # held after the grid
+    assert ref[-1] == pytest.approx(env.reference_grid_deg[-1])  # held after the grid
 
 
 def test_rectified_action_map_and_sb3_policy_acts_through_it(tmp_path):

@@ -3,6 +3,8 @@ reduced system, Table 2 in silico, and receding-horizon re-synthesis (MPC)."""
 
 from fes_gym.synthesis.problem import HAMSTRINGS, QUADRICEPS, PatternModel
 from fes_gym.synthesis.strategies import (
+    STRATEGIES,
+    WEIGHTED_STRATEGIES,
     WEIGHTINGS,
     SynthesisFailed,
     SynthesisResult,
@@ -19,7 +21,7 @@ from fes_gym.synthesis.strategies import (
 )
 
 __all__ = [
-    "HAMSTRINGS", "QUADRICEPS", "PatternModel", "WEIGHTINGS", "SynthesisFailed", "SynthesisResult", "Weights",
-    "optimal_reference", "pattern_criteria", "reduced", "replay", "strategy1", "strategy2", "strategy3",
-    "synthesize_tracking", "write_pattern",
+    "HAMSTRINGS", "QUADRICEPS", "PatternModel", "STRATEGIES", "WEIGHTED_STRATEGIES", "WEIGHTINGS", "SynthesisFailed",
+    "SynthesisResult", "Weights", "optimal_reference", "pattern_criteria", "reduced", "replay", "strategy1",
+    "strategy2", "strategy3", "synthesize_tracking", "write_pattern",
 ]

@@ -436,6 +436,24 @@ def reduced(leg: LegParams, *, amplitude_deg: float | None = None, sample_s: flo
                                weights=weights, muscles=(QUADRICEPS,), strategy="reduced", **kwargs)
 
 
+def _strategy3(leg: LegParams, weighting: int = 1) -> SynthesisResult:
+    """Strategy 3 has no tracking term: its weighting is fixed (the caller refuses another)."""
+    return strategy3(leg)
+
+
+def _reduced(leg: LegParams, weighting: int = 1) -> SynthesisResult:
+    result = reduced(leg, weights=WEIGHTINGS[weighting])
+    result.weighting = weighting
+    return result
+
+
+# the synthesis of each strategy by its name, as ``kneefes synthesize --strategy`` and the oracle choose it:
+# name -> solve(leg, weighting) (scipy's METHODS table of solve_ivp, for strategies)
+STRATEGIES = {"1": strategy1, "2": strategy2, "3": _strategy3, "reduced": _reduced,
+              "strategy1": strategy1, "strategy2": strategy2, "strategy3": _strategy3}
+WEIGHTED_STRATEGIES = ("1", "2", "reduced")  # those with a tracking term (Eq. 11's weights apply)
+
+
 def replay(leg: LegParams, result: SynthesisResult, fatigue=None) -> SimResult:
     """Simulate the pattern as written (SPEC 5 grid) on a leg, with the project's simulator."""
     t, pw_q, pw_h = result.protocol()
