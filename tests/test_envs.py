@@ -207,7 +207,7 @@ def test_random_references_stay_in_the_reachable_range():
     assert 10.0 < lowest < 40.0  # SPEC 3: full-PW quadriceps extends S6L to about 20 deg
     for seed in range(5):
         env.reset(seed=seed)
-        ref = env._ref
+        ref = env.reference_grid_deg
         assert ref.min() >= lowest + 5.0 - 1e-9 and ref.max() <= 90.0 + 1e-9 and np.ptp(ref) > 5.0
         assert np.abs(np.diff(ref)).max() < 6.0  # smooth: quintic moves of >= 1.5 s
 
