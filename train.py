@@ -158,7 +158,7 @@ def config_argv(p: ArgumentParser, path: str) -> list[str]:
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """train.py's options, checked (a ``--config`` file's first, the command line's over them); adds
     ``overrides`` (the --hyperparams) and ``leg_name``."""
-    from agents.training import parse_overrides
+    from agents.training import check_block, parse_overrides
     from fes_gym.subjects import SubjectError, check_leg_name, load_subject
 
     p = make_parser()
@@ -172,8 +172,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.name and "{seed}" in args.name:
         args.name = args.name.replace("{seed}", str(args.seed))
     check_args(p, args)
-    try:
+    try:  # the values too, here: a sweep checks every trial's options with this before Ray starts
         args.overrides = parse_overrides(args.algo, args.hyperparams)
+        check_block(args.overrides)
     except ValueError as exc:
         p.error(f"--hyperparams: {exc}")
     try:
