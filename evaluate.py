@@ -49,9 +49,12 @@ def parse_args(argv: list[str] | None = None):
 
 
 def main(argv: list[str] | None = None) -> int:
+    from lab.agents.evaluation import Sources
+
     args = parse_args(argv)
     if args.sweep is not None:
         return summarise_sweep(args.sweep)
+    Sources(args.models, args.patterns).check(args.policies, ("--models", "--patterns"))  # before any work
     import torch
 
     torch.set_num_threads(1)  # one episode at a time: more threads only contend

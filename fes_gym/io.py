@@ -6,8 +6,10 @@ A file that cannot be used raises ``ProtocolError`` whose message is one line of
 
 from __future__ import annotations
 
+import errno
 import math
 import os
+import stat
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -93,13 +95,47 @@ def _is_number(text: str) -> bool:
     return True
 
 
-def _read_lines(src: str) -> list[str]:
+FILE_KINDS = ((stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a FIFO"),
+              (stat.S_ISSOCK, "a socket"))
+
+
+def not_replaceable(path: str | Path, *, folder: bool = False) -> str | None:
+    """Why ``path`` cannot be an output: it leads through a symlink loop, or it exists and is a device, FIFO or
+    socket, which the temporary file renamed over it would replace (as root, ``/dev/null`` deleted); None when it
+    is missing, a regular file or a folder. Only a stat: opening a FIFO would block."""
     try:
-        return Path(src).read_text(encoding="utf-8-sig").splitlines()
-    except FileNotFoundError:
-        raise ProtocolError(f"{src}: no such file") from None
+        mode = os.stat(path).st_mode
+    except OSError as exc:  # missing, or not reachable: the writer's own checks name it
+        return "leads through a symlink loop" if exc.errno == errno.ELOOP else None
+    if stat.S_ISREG(mode) or stat.S_ISDIR(mode):
+        return None
+    kind = next((name for test, name in FILE_KINDS if test(mode)), "a special file")
+    return f"is {kind}, not a folder" if folder else f"is {kind}, not a regular file; refusing to replace it"
+
+
+def unreadable(src: str | Path, exc: OSError) -> str:
+    """One line for an input file that cannot be opened, naming it and why."""
+    if isinstance(exc, FileNotFoundError):
+        return f"{src}: no such file"
+    if exc.errno == errno.ELOOP:
+        return f"{src}: leads through a symlink loop"
+    return f"{src}: cannot read ({exc.strerror or exc})"
+
+
+def read_lines(path: str | Path) -> list[str]:
+    """The lines of a SPEC 5 file, read once (a pipe such as /dev/stdin cannot be read again); a device other
+    than a terminal is refused before reading (/dev/zero would fill the memory)."""
+    src = str(path)
+    try:
+        with open(src, "rb") as fh:
+            mode = os.fstat(fh.fileno()).st_mode
+            if (stat.S_ISCHR(mode) or stat.S_ISBLK(mode)) and not fh.isatty():
+                raise ProtocolError(f"{src}: is a device, not a file")
+            return fh.read().decode("utf-8-sig").splitlines()
     except IsADirectoryError:
         raise ProtocolError(f"{src}: is a directory, not a CSV file") from None
+    except OSError as exc:
+        raise ProtocolError(unreadable(src, exc)) from None
     except UnicodeDecodeError as exc:
         raise ProtocolError(f"{src}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
 
@@ -211,9 +247,13 @@ def read_protocol(path: str | Path, pw_max_us: float = PW_SAFETY_LIMIT_US, *, re
 
     ``recording=True`` reads what another stimulator delivered: PW up to 1000 us is accepted and taken
     as recorded (SPEC 1; ``Protocol.recorded_pw``), whatever ``pw_max_us`` says."""
-    src = str(path)
+    return parse_protocol(str(path), read_lines(path), pw_max_us, recording=recording)
+
+
+def parse_protocol(src: str, lines: list[str], pw_max_us: float = PW_SAFETY_LIMIT_US, *,
+                   recording: bool = False) -> Protocol:
+    """``read_protocol`` of the lines ``read_lines`` read from the file ``src``."""
     limit_us = PW_RECORDED_LIMIT_US if recording else min(pw_max_us, PW_SAFETY_LIMIT_US)
-    lines = _read_lines(src)
     metadata, i = _metadata(src, lines)
     header = _header(src, lines[i], i + 1)
     rows, line_numbers = _rows(src, lines, header, i + 1)
@@ -249,6 +289,9 @@ def write_protocol(
 
     Refuses any PW outside [0, 420 us] before writing a byte (SPEC 1 safety limit). ``recorded_pw=True``
     writes a recording's PW (up to 1000 us) and marks the file so (metadata ``pw: recorded ...``)."""
+    why = not_replaceable(path)
+    if why:
+        raise ValueError(f"{path}: {why}")
     t = np.asarray(t_s, float)
     pw_q = np.asarray(pw_q_us, float)
     pw_h = np.zeros_like(t) if pw_h_us is None else np.asarray(pw_h_us, float)

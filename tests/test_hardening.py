@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
+import re
 import stat
 from pathlib import Path
 
@@ -16,6 +18,7 @@ from clitools import ROOT, command, one_line_error
 
 from fes_gym.cli.common import Outputs, UsageError, run
 from fes_gym.io import read_protocol, write_protocol
+from fes_gym.model import FatigueParams
 from fes_gym.subjects import SubjectError, load_subject
 
 S6L_TOML = (ROOT / "fes_gym" / "subjects" / "S6L.toml").read_text(encoding="utf-8")
@@ -143,7 +146,7 @@ def test_train_default_output_is_a_fresh_run_folder(tmp_path, monkeypatch):
 def test_fcm_outside_the_physical_range_is_refused(tmp_path, fcm):
     protocol(tmp_path)
     done = command("p.csv", "--fcm", fcm, "--out", "s.csv", cwd=tmp_path, module="fes_gym.simulate")
-    one_line_error(done, needle="--fcm must be a force in N within [10, 5000]")
+    one_line_error(done, needle="must be in [10, 5000] N (a human quadriceps)")
     assert not (tmp_path / "s.csv").exists()
 
 
@@ -357,3 +360,201 @@ def test_an_output_folder_made_meanwhile_by_another_process_is_used_and_kept(tmp
                                                                                 target.mkdir(exist_ok=True)))
     outputs = cli.Outputs()
     assert outputs.folder(target) == target and target.is_dir() and target not in outputs.made_dirs
+
+
+# -- issue 34: special files, symlink loops, folder typos, a pipe, a file's bad lines, the Gymnasium API ----------
+
+def _specials(folder: Path, suffix: str) -> dict[str, Path]:
+    """Outputs that are no regular file: a FIFO, a symlink loop and a name inside it."""
+    found = {"fifo": folder / f"fifo{suffix}", "loop": folder / f"loop{suffix}",
+             "inside_loop": folder / f"loop{suffix}" / f"x{suffix}"}
+    os.mkfifo(found["fifo"])
+    found["loop"].symlink_to(found["loop"].name)
+    return found
+
+
+def _kinds(folder: Path) -> dict[str, int]:
+    """Each entry's name and file type: what a regular file renamed over a special one would change."""
+    return {p.name: stat.S_IFMT(os.lstat(p).st_mode) for p in folder.iterdir()}
+
+
+@pytest.mark.parametrize("option, suffix", [("--out", ".csv"), ("--plot", ".png")])
+def test_an_output_that_is_a_fifo_or_a_symlink_loop_is_refused_untouched(tmp_path, option, suffix):
+    protocol(tmp_path)
+    specials = _specials(tmp_path, suffix)
+    before = _kinds(tmp_path)
+    for kind, path in specials.items():
+        target = str(path.relative_to(tmp_path))
+        argv = ["--out", target] if option == "--out" else ["--out", "s.csv", "--plot", target]
+        done = command("p.csv", "--subject", "S6L", *argv, cwd=tmp_path, module="fes_gym.simulate")
+        one_line_error(done, needle=f"{option} {target}: " + ("leads through a symlink loop" if "loop" in kind else
+                                                              "is a FIFO, not a regular file; refusing to replace it"))
+    assert _kinds(tmp_path) == before  # no s.csv, no temporary file; the FIFO and the link as they were
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="making a device node needs root")
+def test_as_root_a_device_such_as_dev_null_is_refused_never_replaced(tmp_path):
+    null = tmp_path / "null"  # a copy of /dev/null's node: the real one must not be at stake if this fails
+    os.mknod(null, stat.S_IFCHR | 0o666, os.makedev(1, 3))
+    protocol(tmp_path)
+    done = command("p.csv", "--subject", "S6L", "--out", "null", cwd=tmp_path, module="fes_gym.simulate")
+    one_line_error(done, needle="--out null: is a character device, not a regular file; refusing to replace it")
+    assert stat.S_ISCHR(os.lstat(null).st_mode) and os.lstat(null).st_rdev == os.makedev(1, 3)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["null", "p.csv"]
+
+
+def test_a_special_file_put_in_place_while_the_command_ran_is_not_replaced(tmp_path):
+    out = tmp_path / "o.csv"
+    with pytest.raises(UsageError, match="o.csv: is a FIFO"):
+        with Outputs() as outputs:
+            outputs.file(out).write_text("result")
+            os.mkfifo(out)
+    assert stat.S_ISFIFO(os.lstat(out).st_mode) and [p.name for p in tmp_path.iterdir()] == ["o.csv"]
+
+
+def test_the_python_api_writer_refuses_a_special_file_too(tmp_path):
+    specials = _specials(tmp_path, ".csv")
+    before = _kinds(tmp_path)
+    for kind, path in specials.items():
+        with pytest.raises(ValueError, match="leads through a symlink loop" if "loop" in kind else
+                           "is a FIFO, not a regular file; refusing to replace it"):
+            write_protocol(path, [0.0, 0.01], [0.0, 0.0])
+    assert _kinds(tmp_path) == before
+
+
+def test_an_output_folder_that_is_a_fifo_or_a_symlink_loop_is_refused(tmp_path):
+    protocol(tmp_path, "r.csv", seconds=4.0, angle=True)
+    specials = _specials(tmp_path, "")
+    before = _kinds(tmp_path)
+    for kind, path in specials.items():
+        with pytest.raises(UsageError, match="leads through a symlink loop" if "loop" in kind else
+                           "is a FIFO, not a folder"):
+            Outputs().folder(path)
+        target = str(path.relative_to(tmp_path))
+        one_line_error(command("r.csv", "--out", target, cwd=tmp_path, module="fes_gym.diagnose"), needle=target)
+    assert _kinds(tmp_path) == before
+
+
+@pytest.mark.parametrize("module, argv", [("fes_gym.simulate", ["--subject", "S6L", "--out", "x.csv"]),
+                                          ("fes_gym.datasets.ema", ["--out", "x.csv"]),
+                                          ("fes_gym.diagnose", ["--out", "d"])])
+def test_an_input_through_a_symlink_loop_is_one_line_and_exit_2(tmp_path, module, argv):
+    (tmp_path / "loop").symlink_to("loop")
+    one_line_error(command("loop", *argv, cwd=tmp_path, module=module), needle="loop: leads through a symlink loop")
+    assert [p.name for p in tmp_path.iterdir()] == ["loop"]
+
+
+@pytest.mark.parametrize("module, argv", [("fes_gym.simulate", ["--subject", "S6L", "--out", "x.csv"]),
+                                          ("fes_gym.diagnose", ["--out", "d"])])
+def test_an_input_that_is_a_device_is_refused_before_reading(tmp_path, module, argv):
+    # /dev/null stands for /dev/zero, which a reader that tried would read until the memory ran out
+    one_line_error(command("/dev/null", *argv, cwd=tmp_path, module=module),
+                   needle="/dev/null: is a device, not a file")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_ema_log_that_is_a_fifo_is_refused_without_opening_it(tmp_path):
+    os.mkfifo(tmp_path / "log.mat")  # opened, it would block: only its type is looked at
+    one_line_error(command("log.mat", "--out", "x.csv", cwd=tmp_path, module="fes_gym.datasets.ema"),
+                   needle="log.mat: not a regular file")
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--models", "none"], "--models none: no such folder"),
+    (["--models", "p.csv", "--policies", "SAC"], "--models p.csv: not a folder"),
+    (["--models", "loop", "--policies", "PPO-int"], "--models loop: leads through a symlink loop"),
+    (["--patterns", "none", "--policies", "oracle"], "--patterns none: no such folder"),
+])
+def test_a_typo_in_an_input_folder_is_an_error_never_an_empty_report(tmp_path, argv, needle):
+    protocol(tmp_path)
+    (tmp_path / "loop").symlink_to("loop")
+    done = command(*argv, "--scenarios", "track_S6L", "--no-bench", "--out", "e", cwd=tmp_path, script="evaluate.py")
+    one_line_error(done, needle=needle)
+    assert not (tmp_path / "e").exists()
+
+
+def test_the_evaluation_api_and_the_model_cards_refuse_a_missing_folder_too(tmp_path):
+    from lab.agents.evaluation import Sources
+
+    sources = Sources(tmp_path / "models", tmp_path / "patterns")
+    with pytest.raises(ValueError, match="models_dir .*models: no such folder"):
+        sources.check(["PID", "PPO"])
+    with pytest.raises(ValueError, match="patterns_dir .*patterns: no such folder"):
+        sources.check(["oracle"])
+    sources.check(["PID", "MPC"])  # they read neither folder
+    one_line_error(command("--models", "none", cwd=tmp_path, module="lab.agents.model_cards"),
+                   needle="--models none: no such folder")
+
+
+def test_simulate_reads_a_pipe_once(tmp_path):
+    import subprocess
+    import sys
+
+    text = protocol(tmp_path).read_text(encoding="utf-8")
+    leg = tmp_path / "leg.toml"
+    leg.write_text("pw_max_us = 250.0\n" + S6L_TOML, encoding="utf-8")
+    env = dict(os.environ, PYTHONPATH=str(ROOT), NUMBA_NUM_THREADS="1")
+
+    def piped(*argv: str):
+        return subprocess.run([sys.executable, "-m", "fes_gym.simulate", "/dev/stdin", *argv], input=text, cwd=tmp_path,
+                              env=env, capture_output=True, text=True, timeout=300)
+
+    done = piped("--subject", "S6L", "--out", "s.csv")
+    assert done.returncode == 0, done.stderr
+    assert read_protocol(tmp_path / "s.csv").knee_angle_deg is not None
+    # above this leg's PW_max: refused, the sample named from the one reading of the pipe
+    one_line_error(piped("--subject", "leg.toml", "--out", "t.csv"), needle="/dev/stdin:34:2 (pw_quadriceps_us): "
+                   "pulse width 300 us exceeds PW_max = 250 us")
+    assert not (tmp_path / "t.csv").exists()
+
+
+@pytest.mark.parametrize("module, out", [("fes_gym.simulate", "s.csv"), ("fes_gym.diagnose", "d")])
+@pytest.mark.parametrize("value, needle", [("1e9", "= 1e+09: must be in [10, 5000] N (a human quadriceps)"),
+                                           ("lots", "= 'lots': must be 'first', 'updated' or a force in N")])
+def test_a_bad_fcm_line_is_named_by_its_file_and_key_not_as_an_option(tmp_path, module, out, value, needle):
+    protocol(tmp_path, "r.csv", seconds=4.0, angle=True, meta={"fcm": value})
+    err = one_line_error(command("r.csv", "--out", out, cwd=tmp_path, module=module),
+                         needle=f"r.csv: metadata key 'fcm' {needle}")
+    assert "--fcm" not in err and not (tmp_path / out).exists()
+
+
+@pytest.mark.parametrize("value, needle", [("0", "= 0: must be in [10, 100] Hz"),
+                                           ("1e6", "= 1e+06: must be in [10, 100] Hz"),
+                                           ("-50", "= -50: must be in [10, 100] Hz"),
+                                           ("fast", "= 'fast': not a number")])
+def test_diagnose_refuses_a_recording_frequency_outside_10_to_100_hz(tmp_path, value, needle):
+    protocol(tmp_path, "r.csv", seconds=4.0, angle=True, meta={"frequency_hz": value})
+    one_line_error(command("r.csv", "--out", "d", cwd=tmp_path, module="fes_gym.diagnose"),
+                   needle=f"r.csv: metadata key 'frequency_hz' {needle}")
+    assert not (tmp_path / "d").exists()
+
+
+def test_diagnose_models_a_recording_at_its_own_frequency_and_says_so(tmp_path, capsys):
+    from fes_gym.diagnose.__main__ import _parser, _recording
+
+    protocol(tmp_path, "r.csv", seconds=4.0, angle=True, meta={"frequency_hz": "50"})
+    leg, _, _ = _recording(_parser().parse_args([str(tmp_path / "r.csv"), "--out", str(tmp_path / "d")]))
+    assert leg.frequency_hz == 50.0 and load_subject("S6L").frequency_hz == 20.0
+    said = f"diagnose: {tmp_path / 'r.csv'}: stimulated at 50 Hz ('# frequency_hz:'), the leg S6L at 20 Hz: "
+    assert said + "modelled at the recording's 50 Hz" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kwargs, needle", [
+    ({"fatigue": {"mu_min": math.nan}}, "fatigue mu_min = nan: must be in [0, 1]"),
+    ({"fatigue": {"t_fat_s": 0}}, "fatigue t_fat_s = 0: must be in [1, 100000] s"),
+    ({"fatigue": FatigueParams(t_rec_s=math.inf)}, "fatigue t_rec_s = inf: must be in [1, 100000] s"),
+    ({"fcm": 1e9}, "fcm = 1e+09: must be in [10, 5000] N (a human quadriceps)"),
+    ({"w_err": 1e308}, "w_err = 1e+308: must be in [0, 1e+06]"),
+    ({"w_co": math.nan}, "w_co = nan: must be in [0, 1e+06]"),
+    ({"w_h": -math.inf}, "w_h = -inf: must be in [0, 1e+06]"),
+    ({"w_q": "1"}, "w_q = '1': must be a number in [0, 1e+06]"),
+    ({"obs_noise_deg": 1e300}, "obs_noise_deg = 1e+300: must be in [0, 90] deg"),
+    ({"control_dt": math.inf}, "invalid control_dt inf"),
+])
+def test_gym_make_refuses_what_the_commands_refuse(kwargs, needle):
+    import gymnasium as gym
+
+    from fes_gym import ENV_ID
+
+    with pytest.raises(ValueError, match=re.escape(f"{ENV_ID}: {needle}")):
+        gym.make(f"fes_gym:{ENV_ID}", **kwargs)

@@ -7,18 +7,22 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import errno
 import math
 import os
 import signal
+import stat
 import sys
 import tempfile
 import threading
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 from fes_gym.errors import InputError, SolveFailed
-from fes_gym.io import umask_mode
-from fes_gym.model import FCM_RANGE_N
+from fes_gym.io import not_replaceable, umask_mode
+from fes_gym.model import FCM_RANGE_N, FREQUENCY_RANGE_HZ, LegParams
+from fes_gym.model.limits import FCM_NOTE, check_range
 
 FCM_NAMES = ("first", "updated")
 _prog_override: str | None = None  # set by ``fes_gym.cli.main`` for the subcommand it runs
@@ -50,19 +54,40 @@ class FcmError(UsageError, argparse.ArgumentTypeError):
     """A bad ``--fcm`` value: argparse reports it as an argument error, ``run`` as a usage error."""
 
 
-def fcm_arg(text: str) -> str | float:
-    """The value of ``--fcm`` (or of a file's ``# fcm:``): 'first', 'updated' or a force in N (also
-    "270 N", as the commands write it back)."""
+def fcm_arg(text: str, what: str = "Fcm") -> str | float:
+    """The value of ``--fcm`` (or of the line ``what`` of a file, ``metadata_fcm``): 'first', 'updated' or a
+    force in N (also "270 N", as the commands write it back)."""
     if text in FCM_NAMES:
         return text
     try:
         value = float(str(text).removesuffix("N").strip())
     except ValueError:
-        raise FcmError(f"--fcm must be 'first', 'updated' or a force in N, got {text!r}") from None
-    lo, hi = FCM_RANGE_N
-    if not lo <= value <= hi:  # NaN fails too
-        raise FcmError(f"--fcm must be a force in N within [{lo:g}, {hi:g}] (a human quadriceps), got {text!r}")
-    return value
+        raise FcmError(f"{what} = {text!r}: must be 'first', 'updated' or a force in N") from None
+    try:
+        return check_range(what, value, FCM_RANGE_N, "N", FCM_NOTE)
+    except InputError as exc:
+        raise FcmError(str(exc)) from None
+
+
+def metadata_fcm(src: str, metadata: dict[str, str]) -> str | float:
+    """The Fcm of a file's ``# fcm:`` line ('first' without one); a bad one is named by its file and key."""
+    return fcm_arg(metadata.get("fcm") or "first", f"{src}: metadata key 'fcm'")
+
+
+def metadata_frequency(src: str, metadata: dict[str, str], leg: LegParams) -> LegParams:
+    """``leg`` stimulated at the file's ``# frequency_hz:`` when it gives one (SPEC 1: 10-100 Hz)."""
+    if "frequency_hz" not in metadata:
+        return leg
+    what = f"{src}: metadata key 'frequency_hz'"
+    try:
+        freq = float(metadata["frequency_hz"])
+    except ValueError:
+        raise UsageError(f"{what} = {metadata['frequency_hz']!r}: not a number") from None
+    try:
+        check_range(what, freq, FREQUENCY_RANGE_HZ, "Hz")
+    except InputError as exc:
+        raise UsageError(str(exc)) from None
+    return replace(leg, frequency_hz=freq)
 
 
 def add_leg_options(parser: argparse.ArgumentParser, *, subject_default: str | None = "S6L",
@@ -87,11 +112,38 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
 
 
 def same_file(a: str | Path, b: str | Path) -> bool:
-    """True when two paths name one file, after resolving links and relative paths (and hard links)."""
+    """True when two paths name one file, after resolving links and relative paths (and hard links); a path
+    through a symlink loop names no file (its reader or writer refuses it)."""
     pa, pb = Path(a), Path(b)
-    if pa.exists() and pb.exists():
-        return os.path.samefile(pa, pb)
-    return pa.resolve() == pb.resolve()
+    try:
+        if pa.exists() and pb.exists():
+            return os.path.samefile(pa, pb)
+        return pa.resolve() == pb.resolve()
+    except (RuntimeError, OSError):  # Python < 3.13 raises RuntimeError("Symlink loop ...") from resolve
+        return False
+
+
+def _special(path: Path, what: str, *, folder: bool = False) -> None:
+    """Refuse an output through a symlink loop, or one that is a device, FIFO or socket (``not_replaceable``;
+    a folder given as a file name is named by ``file`` itself)."""
+    why = not_replaceable(path, folder=folder)
+    if why:
+        raise UsageError(f"{what} {path}: {why}")
+
+
+def input_folder(path: str | Path, what: str) -> Path:
+    """A folder a command reads: it must exist and be a folder (a typo is an error, never an empty result)."""
+    path = Path(path)
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        raise UsageError(f"{what} {path}: no such folder") from None
+    except OSError as exc:
+        why = "leads through a symlink loop" if exc.errno == errno.ELOOP else f"cannot read ({exc.strerror})"
+        raise UsageError(f"{what} {path}: {why}") from None
+    if not stat.S_ISDIR(mode):
+        raise UsageError(f"{what} {path}: not a folder")
+    return path
 
 
 IMAGE_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg", ".eps", ".ps", ".tif", ".tiff", ".webp")
@@ -101,11 +153,11 @@ class Outputs:
     """The files (and folders) one command writes, all or none.
 
     ``file(path, what)`` checks an output before any work (its folder exists and can be written, it is not
-    a folder, not read-only, not one of ``inputs``) and reserves a temporary file beside it, with the same
-    suffix so that writers that look at it (matplotlib) keep the format; the command writes the temporary
-    path. ``commit()`` moves every temporary file into place, with the user's umask mode; a failure before
-    it removes them (and any folder ``folder`` created), so no partial output and no half-overwritten
-    result. Use as a context manager: committed on success, discarded on an exception.
+    a folder, a device, FIFO or socket, nor read-only, not one of ``inputs``) and reserves a temporary file
+    beside it, with the same suffix so that writers that look at it (matplotlib) keep the format; the command
+    writes the temporary path. ``commit()`` moves every temporary file into place, with the user's umask
+    mode; a failure before it removes them (and any folder ``folder`` created), so no partial output and no
+    half-overwritten result. Use as a context manager: committed on success, discarded on an exception.
     """
 
     def __init__(self, inputs: Iterable[str | Path | None] = ()):
@@ -127,6 +179,7 @@ class Outputs:
         """A folder outputs go into: must be a writable folder, or (``create``) be made inside an existing one
         (``parents``: with its missing ancestors too); what it made is removed again on a failure."""
         path = Path(path)
+        _special(path, what, folder=True)
         self._refuse_twice(path, what)
         if path.exists() and not path.is_dir():
             raise UsageError(f"{what} {path}: exists and is not a folder")
@@ -161,6 +214,7 @@ class Outputs:
         path = Path(path)
         if suffixes and path.suffix.lower() not in suffixes:
             raise UsageError(f"{what} {path}: unknown format {path.suffix or '(none)'!r}; use {', '.join(suffixes)}")
+        _special(path, what)
         if path.is_dir():
             raise UsageError(f"{what} {path}: is a folder, not a file name")
         parent = path.resolve().parent
@@ -181,6 +235,8 @@ class Outputs:
         return Path(tmp)
 
     def commit(self) -> None:
+        for final, what in self.pending.values():  # again: one may have been put there while the command ran
+            _special(final, what)
         mode = umask_mode()
         for tmp, (final, _) in list(self.pending.items()):
             os.chmod(tmp, mode)
@@ -209,6 +265,9 @@ class Outputs:
         names = dict(self.pending)
         try:
             self.commit()
+        except UsageError:
+            self.discard()
+            raise
         except OSError as err:
             self.discard()
             _rename_error(err, names)

@@ -15,9 +15,17 @@ import argparse
 import sys
 from dataclasses import replace
 
-from fes_gym.cli.common import IMAGE_SUFFIXES, ArgumentParser, Outputs, UsageError, add_leg_options, fcm_arg
-from fes_gym.io import Protocol, marked_recorded, metadata_flag, read_protocol, write_protocol
-from fes_gym.model import FREQUENCY_RANGE_HZ, LegParams
+from fes_gym.cli.common import (
+    IMAGE_SUFFIXES,
+    ArgumentParser,
+    Outputs,
+    UsageError,
+    add_leg_options,
+    metadata_fcm,
+    metadata_frequency,
+)
+from fes_gym.io import Protocol, marked_recorded, metadata_flag, parse_protocol, read_lines, write_protocol
+from fes_gym.model import LegParams
 from fes_gym.plotting import plot_simulation
 from fes_gym.simulator import check_physical, pw_above_limit_us, simulate
 from fes_gym.subjects import load_subject
@@ -40,26 +48,14 @@ def _parser() -> ArgumentParser:
     return parser
 
 
-def _file_frequency(path: str, meta: dict, leg: LegParams) -> LegParams:
-    """The leg stimulated at the file's '# frequency_hz:' when it gives one (SPEC 1: 10-100 Hz)."""
-    if "frequency_hz" not in meta:
-        return leg
-    lo, hi = FREQUENCY_RANGE_HZ
-    try:
-        freq = float(meta["frequency_hz"])
-    except ValueError:
-        raise UsageError(f"{path}: metadata key 'frequency_hz' = {meta['frequency_hz']!r}: not a number") from None
-    if not lo <= freq <= hi:
-        raise UsageError(f"{path}: metadata key 'frequency_hz' = {freq:g}: must be in [{lo:g}, {hi:g}] Hz")
-    return replace(leg, frequency_hz=freq)
-
-
-def _read_input(path: str, leg: LegParams, header: Protocol) -> Protocol:
+def _read_input(path: str, lines: list[str], leg: LegParams, header: Protocol) -> Protocol:
     """A recording (a measured angle, or PW marked as recorded) is taken as recorded, up to 1000 us;
     anything else is a protocol and must stay within the leg's PW_max (SPEC 1)."""
     if header.knee_angle_deg is not None or marked_recorded(header.metadata):
         return header
-    return read_protocol(path, leg.pw_max_us)  # names the first sample above the limit
+    if max(header.pw_q_us.max(), header.pw_h_us.max()) <= leg.pw_max_us:
+        return replace(header, recorded_pw=False)
+    return parse_protocol(path, lines, leg.pw_max_us)  # raises, naming the first sample above the limit
 
 
 def _say_overrides(args: argparse.Namespace, meta: dict[str, str], leg: LegParams) -> None:
@@ -78,17 +74,24 @@ def main(argv=None) -> int:
         return _main(args, out.file(args.out, "--out"), plot_tmp)
 
 
-def _main(args: argparse.Namespace, out_tmp, plot_tmp) -> int:
-    """Simulate into the temporary files that ``main``'s Outputs moves into place on success."""
-    header = read_protocol(args.protocol, recording=True)
+def _leg_and_input(args: argparse.Namespace) -> tuple[LegParams, Protocol, bool]:
+    """The leg (the file's lines where no option overrides them), the checked input, and whether fatigue is on."""
+    lines = read_lines(args.protocol)  # once: a pipe cannot be read twice
+    header = parse_protocol(args.protocol, lines, recording=True)
     meta = header.metadata
     subject = args.subject or meta.get("subject")
     if not subject:
         raise UsageError("no subject: pass --subject or put '# subject: NAME' in the file")
-    fcm = args.fcm if args.fcm is not None else fcm_arg(meta.get("fcm", "first"))
+    fcm = args.fcm if args.fcm is not None else metadata_fcm(args.protocol, meta)
     fatigue = args.fatigue if args.fatigue is not None else metadata_flag(args.protocol, meta, "fatigue")
-    leg = _file_frequency(args.protocol, meta, load_subject(subject, fcm))
-    proto = _read_input(args.protocol, leg, header)
+    leg = metadata_frequency(args.protocol, meta, load_subject(subject, fcm))
+    return leg, _read_input(args.protocol, lines, leg, header), fatigue
+
+
+def _main(args: argparse.Namespace, out_tmp, plot_tmp) -> int:
+    """Simulate into the temporary files that ``main``'s Outputs moves into place on success."""
+    leg, proto, fatigue = _leg_and_input(args)
+    meta = proto.metadata
     top_us = pw_above_limit_us(leg, proto.pw_q_us, proto.pw_h_us)
     recorded = top_us is not None
     if recorded:

@@ -32,7 +32,9 @@ What ``load`` makes of it (each step is said in the recording's ``notes``):
 from __future__ import annotations
 
 import json
+import os
 import re
+import stat
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,7 +43,7 @@ import numpy as np
 import scipy.io
 
 from fes_gym.cli.common import ArgumentParser, Outputs, run
-from fes_gym.io import Protocol, write_protocol
+from fes_gym.io import Protocol, unreadable, write_protocol
 from fes_gym.model import FREQUENCY_RANGE_HZ, PW_RECORDED_LIMIT_US
 
 SAMPLE_DT_S = 0.01  # SPEC 5: 100 Hz as in the paper
@@ -74,11 +76,14 @@ class EmaRecording(Protocol):
         the angle there is a straight line between the samples either side.
     frozen_s: [start, end] of each run of one repeated value > 50 ms (its repeats were dropped).
     notes: one sentence per thing the reader did to the log (placeholder, stale value, undelivered PW ...).
+    current_ma: muscle -> the current (mA) of the pulse in force at each sample (0: none yet, or none delivered),
+        as the PW is held: a current that changes within the trial is kept sample by sample.
     """
 
     angle_gaps_s: list[list[float]] = field(default_factory=list)
     frozen_s: list[list[float]] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    current_ma: dict[str, np.ndarray] = field(default_factory=dict)
 
     def angle_measured(self) -> np.ndarray:
         """True at each sample that lies outside every reported gap (its angle is interpolated between
@@ -90,8 +95,12 @@ class EmaRecording(Protocol):
 
 
 def _load_mat(path: Path) -> dict:
-    if not path.is_file():
-        raise EmaFormatError(f"{path}: no such file")
+    try:
+        regular = stat.S_ISREG(os.stat(path).st_mode)
+    except OSError as exc:  # missing, a symlink loop, a folder that cannot be searched
+        raise EmaFormatError(unreadable(path, exc)) from None
+    if not regular:
+        raise EmaFormatError(f"{path}: not a regular file")
     try:
         return scipy.io.loadmat(path, squeeze_me=True)
     except Exception as exc:  # scipy raises ValueError, MatReadError, TypeError ... on a file that is not a .mat
@@ -283,6 +292,9 @@ def load(path: str | Path, frequency_hz: float = DEFAULT_FREQUENCY_HZ) -> EmaRec
         raise EmaFormatError(f"{src}: {exc}") from None
     pw = {m: pulse_pw_us(t_log, stim["time_s"], stim[f"pw_{m}_us"], stim[f"current_{m}_ma"], frequency_hz)
           for m in ("quadriceps", "hamstrings")}
+    # each pulse's current, held as its PW is (the same rule: the command in force at the pulse, 0 when none)
+    current = {m: pulse_pw_us(t_log, stim["time_s"], stim[f"current_{m}_ma"], stim[f"current_{m}_ma"], frequency_hz)
+               for m in ("quadriceps", "hamstrings")}
     early = (stim["time_s"] < t_angle[0]) & (((stim["pw_quadriceps_us"] > 0) & (stim["current_quadriceps_ma"] > 0))
                                              | ((stim["pw_hamstrings_us"] > 0) & (stim["current_hamstrings_ma"] > 0)))
     if early.any():
@@ -312,7 +324,7 @@ def load(path: str | Path, frequency_hz: float = DEFAULT_FREQUENCY_HZ) -> EmaRec
     return EmaRecording(t_s=t, pw_q_us=pw["quadriceps"], pw_h_us=pw["hamstrings"],
                         knee_angle_deg=90.0 - np.interp(t_log, t_angle, pitch), metadata=metadata, path=str(src),
                         recorded_pw=True,
-                        angle_gaps_s=gaps, frozen_s=frozen_rec, notes=notes)
+                        angle_gaps_s=gaps, frozen_s=frozen_rec, notes=notes, current_ma=current)
 
 
 def write(rec: EmaRecording, out: str | Path) -> Path:

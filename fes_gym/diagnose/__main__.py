@@ -6,12 +6,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from fes_gym.cli.common import ArgumentParser, Outputs, fcm_arg, run
+from fes_gym.cli.common import ArgumentParser, Outputs, fcm_arg, metadata_fcm, metadata_frequency, run
 from fes_gym.io import ProtocolError, read_protocol
 from fes_gym.subjects import SUBJECTS, load_subject
 
 PROG = "python -m fes_gym.diagnose"
-MAX_SAMPLE_INTERVAL_S = 0.05  # the noise-spectrum and residual filters need the angle at 20 Hz or faster
 
 
 def _parser() -> ArgumentParser:
@@ -26,34 +25,29 @@ def _parser() -> ArgumentParser:
     return ap
 
 
-def _file_fcm(path: str, metadata: dict[str, str]) -> str | float:
-    try:
-        return fcm_arg(metadata.get("fcm") or "first")
-    except ValueError:
-        raise ProtocolError(f"{path}: metadata key 'fcm' = {metadata['fcm']!r}: must be first, updated or a force "
-                            "in N within the physical range") from None
-
-
 def _recording(args: argparse.Namespace):
     """The leg and the recording, checked before any work (SPEC 5; at least 3 s and one pulse)."""
     rec = read_protocol(args.recording, recording=True)  # another stimulator's PW, up to 1000 us (SPEC §1)
     subject = args.subject or rec.metadata.get("subject") or "S6L"
-    fcm = args.fcm if args.fcm is not None else _file_fcm(args.recording, rec.metadata)
+    fcm = args.fcm if args.fcm is not None else metadata_fcm(args.recording, rec.metadata)
     leg = load_subject(subject, fcm=fcm)
+    recorded_at = metadata_frequency(args.recording, rec.metadata, leg)  # the recording's own pulses
     if rec.knee_angle_deg is None:
         raise ProtocolError(f"{args.recording}: no 'knee_angle_deg' values: a recording needs the measured angle")
-    if rec.dt_s > MAX_SAMPLE_INTERVAL_S:
-        raise ProtocolError(f"{args.recording}: sampled every {rec.dt_s:.6g} s; the diagnosis needs at least "
-                            f"{1 / MAX_SAMPLE_INTERVAL_S:g} Hz (the paper's recordings: 100 Hz)")
-    if rec.t_s[-1] - rec.t_s[0] < 3.0:
-        raise ProtocolError(f"{args.recording}: recording lasts {rec.t_s[-1] - rec.t_s[0]:g} s; need at least 3 s")
-    if not (rec.pw_q_us > 0).any() and not (rec.pw_h_us > 0).any():
-        raise ProtocolError(f"{args.recording}: no pulse delivered (every PW is 0): nothing to diagnose")
+    from fes_gym.diagnose.core import refusal
+
+    why = refusal(rec.t_s, rec.pw_q_us, rec.pw_h_us)
+    if why:
+        raise ProtocolError(f"{args.recording}: {why}")
     for key, given, used in (("subject", args.subject, leg.name), ("fcm", args.fcm, leg.fcm)):
         in_file = rec.metadata.get(key, used).strip()
         if given is not None and in_file != used:  # said (once all checks passed), never silent
             print(f"{args.recording}: --{key} {given} overrides the file's '# {key}: {in_file}'", file=sys.stderr)
-    return leg, rec, subject
+    if recorded_at.frequency_hz != leg.frequency_hz:  # a progress line: an error after it stays the one line
+        print(f"diagnose: {args.recording}: stimulated at {recorded_at.frequency_hz:g} Hz ('# frequency_hz:'), the leg "
+              f"{leg.name} at {leg.frequency_hz:g} Hz: modelled at the recording's {recorded_at.frequency_hz:g} Hz",
+              file=sys.stderr)
+    return recorded_at, rec, subject
 
 
 def _main(argv: list[str] | None = None) -> int:

@@ -32,8 +32,9 @@ from fes_gym.envs.layout import (  # noqa: F401  (re-exported: the agents read t
     VELOCITY_SCALE_DEG_S,
 )
 from fes_gym.envs.render import LegRenderer
-from fes_gym.model import FatigueParams, LegParams
+from fes_gym.model import FCM_RANGE_N, FatigueParams, LegParams
 from fes_gym.model.layout import FC_H, FC_Q, MU_H, MU_Q, OMEGA, THETA
+from fes_gym.model.limits import FATIGUE_RANGES, FCM_NOTE, OBS_NOISE_RANGE_DEG, WEIGHT_RANGE, check_range
 from fes_gym.simulator import Stepper
 from fes_gym.subjects import SUBJECTS, load_subject
 
@@ -126,19 +127,22 @@ class KneeFESEnv(gym.Env):
                    obs_noise_deg=0.0, control_dt=0.05, observe="partial", render_mode=None)
     ```
     - ``subject``: a leg name (S6L, S7L, S9R, S9L, S10R), the path of a leg TOML file, or ``LegParams``.
-    - ``fcm``: quadriceps Fcm ``"first"`` (identified) or ``"updated"`` (validation day), or N.
+    - ``fcm``: quadriceps Fcm ``"first"`` (identified) or ``"updated"`` (validation day), or N in [10, 5000].
     - ``task``: ``track`` (quintic 90 -> 30 deg in 5 s), ``repetitive`` (SPEC 4 reduced-system reference,
       3 x 8 s, amplitude 40 deg, 25 deg for S9R), ``reach`` (strategy 3's end state, no reference),
       ``random`` (smooth random references inside the leg's reachable range).
-    - ``fatigue``: False, True (SPEC defaults), a ``FatigueParams`` or a dict of its fields.
+    - ``fatigue``: False, True (SPEC defaults), a ``FatigueParams`` or a dict of its fields (``mu_min`` in
+      [0, 1], ``t_fat_s`` and ``t_rec_s`` in [1, 1e5] s).
     - ``randomize``: False, True (each reset draws a leg among the five and this one, and an Fcm in
       [0.8 min(first, updated), 1.2 max(first, updated)]), or a dict with ``subjects`` (list),
       ``fcm_margin`` (float) and ``fcm_around`` (``"both"``, the default range, or ``"first"``: Fcm in
       [(1 - m) first, (1 + m) first], the identified leg give or take m, leaving out the validation-day legs
       that cannot reach the references).
     - ``muscles``: ``both`` or ``quadriceps`` (the reduced system; the hamstrings get no stimulation).
-    - ``w_err, w_q, w_h, w_co``: cost weights (>= 0). ``obs_noise_deg``: s.d. of Gaussian noise on the
-      measured angle (deg). ``control_dt``: control interval (s), at least one pulse period.
+    - ``w_err, w_q, w_h, w_co``: cost weights in [0, 1e6]. ``obs_noise_deg``: s.d. of Gaussian noise on the
+      measured angle, in [0, 90] deg. ``control_dt``: control interval (s), at least one pulse period and at
+      most the episode. A value outside these ranges (NaN included) raises ``ValueError`` naming it and its range
+      (``fes_gym.model.limits``, the ranges the commands check).
     - ``observe``: ``partial`` (measurable quantities) or ``full`` (adds the hidden muscle states).
     - ``render_mode``: ``None`` or ``"rgb_array"`` (the leg, its reference and the two PW bars).
 
@@ -176,10 +180,7 @@ class KneeFESEnv(gym.Env):
         _choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
         if isinstance(fcm, str):
             _choice("fcm", fcm, FCM_CHOICES)
-        for name, value in (("w_err", w_err), ("w_q", w_q), ("w_h", w_h), ("w_co", w_co),
-                            ("obs_noise_deg", obs_noise_deg)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        _check_numbers(fcm, {"w_err": w_err, "w_q": w_q, "w_h": w_h, "w_co": w_co}, obs_noise_deg)
         self.leg = load_subject(subject, fcm)
         self.fcm = fcm
         self.task = task
@@ -189,7 +190,7 @@ class KneeFESEnv(gym.Env):
         self.render_mode = render_mode
         self.w_err, self.w_q, self.w_h, self.w_co = float(w_err), float(w_q), float(w_h), float(w_co)
         self.obs_noise_deg = float(obs_noise_deg)
-        self.control_dt = _control_dt(control_dt, self.leg)
+        self.control_dt = _control_dt(control_dt, self.leg, refs.task_duration_s(task))
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_dt)}
         self._randomize = _randomize_options(randomize, self.leg)
 
@@ -416,30 +417,42 @@ def _choice(name: str, value, allowed) -> None:
         raise ValueError(f"{ENV_ID}: invalid {name} {value!r}; allowed values: {shown}")
 
 
+def _check_numbers(fcm, weights: dict, obs_noise_deg) -> None:
+    """The numeric keywords within the ranges the commands check (``fes_gym.model.limits``): a NaN, an infinity or
+    an absurd weight would make the rewards NaN or -inf."""
+    if not isinstance(fcm, str):
+        check_range(f"{ENV_ID}: fcm", fcm, FCM_RANGE_N, "N", FCM_NOTE)
+    for name, value in weights.items():
+        check_range(f"{ENV_ID}: {name}", value, WEIGHT_RANGE, note="a cost weight")
+    check_range(f"{ENV_ID}: obs_noise_deg", obs_noise_deg, OBS_NOISE_RANGE_DEG, "deg")
+
+
 def _fatigue_params(fatigue) -> FatigueParams | None:
     if fatigue is None or fatigue is False:
         return None
     if fatigue is True:
         return FatigueParams()
-    if isinstance(fatigue, FatigueParams):
-        return fatigue
     if isinstance(fatigue, dict):
         allowed = [f.name for f in fields(FatigueParams)]
         unknown = set(fatigue) - set(allowed)
         if unknown:
             raise ValueError(f"{ENV_ID}: unknown fatigue key(s) {sorted(unknown)}; allowed: {', '.join(allowed)}")
-        return FatigueParams(**fatigue)
-    raise ValueError(f"{ENV_ID}: invalid fatigue {fatigue!r}; allowed values: False, True, FatigueParams or a dict")
+        fatigue = FatigueParams(**fatigue)
+    if not isinstance(fatigue, FatigueParams):
+        raise ValueError(f"{ENV_ID}: invalid fatigue {fatigue!r}; allowed values: False, True, FatigueParams or a dict")
+    for name, (bounds, unit) in FATIGUE_RANGES.items():  # NaN or T_fat = 0 would make every reward NaN
+        check_range(f"{ENV_ID}: fatigue {name}", getattr(fatigue, name), bounds, unit)
+    return fatigue
 
 
-def _control_dt(control_dt, leg: LegParams) -> float:
-    """At least one pulse per control interval; a whole number of pulse periods kept exact (any frequency:
-    the simulator's grid follows the pulses wherever the intervals fall)."""
+def _control_dt(control_dt, leg: LegParams, duration_s: float) -> float:
+    """At least one pulse per control interval, at most the episode; a whole number of pulse periods kept exact
+    (any frequency: the simulator's grid follows the pulses wherever the intervals fall)."""
     period_s = 1.0 / leg.frequency_hz
     pulses = control_dt / period_s if isinstance(control_dt, (int, float)) and not isinstance(control_dt, bool) else 0.0
-    if not pulses >= 1.0 - 1e-9:
+    if not (pulses >= 1.0 - 1e-9 and control_dt <= duration_s):  # NaN and inf fail too
         raise ValueError(f"{ENV_ID}: invalid control_dt {control_dt!r}; allowed values: at least one pulse period "
-                         f"{period_s:g} s (e.g. 0.05, 0.1)")
+                         f"{period_s:g} s and at most the episode's {duration_s:g} s (e.g. 0.05, 0.1)")
     return round(pulses) * period_s if abs(pulses - round(pulses)) < 1e-6 else float(control_dt)
 
 

@@ -32,6 +32,7 @@ from agents.base import Policy, rollout
 from agents.oracle import OracleReplay
 from agents.pid import PIDPolicy
 from fes_gym import ENV_ID
+from fes_gym.cli.common import input_folder
 from fes_gym.io import ProtocolError, read_protocol
 from fes_gym.subjects import SUBJECTS
 from lab.agents import aggregate
@@ -214,6 +215,15 @@ class Sources:
     patterns_dir: Path
     synthesize: bool = True
     train: Callable[[list[str]], object] | None = None
+
+    def check(self, policies: Iterable[str], names: tuple[str, str] = ("models_dir", "patterns_dir")) -> None:
+        """The folders that ``policies`` read exist (``names``: how the caller calls them): a typo in one is an
+        error, never a report of every policy unavailable."""
+        policies = set(policies)
+        if policies & set(LEARNED):
+            input_folder(self.models_dir, names[0])
+        if "oracle" in policies:
+            input_folder(self.patterns_dir, names[1])
 
 
 def model_files(models_dir: Path, stem: str) -> list[tuple[int, Path]]:
@@ -495,6 +505,7 @@ def run_evaluation(command: str, sources: Sources, *, bench: bool = True, only: 
     """Run the comparison (``only``: those scenarios; ``policies``: those policies) and judge the targets
     (where the scenarios they need were run)."""
     start = time.perf_counter()
+    sources.check(policies)
     chosen = scenarios()
     if only is not None:
         unknown = sorted(set(only) - set(chosen))
