@@ -29,7 +29,7 @@ from fes_gym.identify import (
     _as_recording,
     _check_recordings,
     measured_samples,
-    recording_currents,
+    recording_current_ma,
     recording_names,
     reference_currents,
     rest_offset_deg,
@@ -77,11 +77,15 @@ class HammersteinResult:
     message: str = ""
     extra: dict = field(default_factory=dict)
 
-    def predict(self, recording: Protocol | str | Path) -> np.ndarray:
-        """The model's angle (deg, as the sensor reads it) for any recording or protocol with PW columns."""
+    def predict(self, recording: Protocol | str | Path, quadriceps_gain_factor: float = 1.0) -> np.ndarray:
+        """The model's angle (deg, as the sensor reads it) for any recording or protocol with PW columns, at
+        its currents (one per sample where it changes), the quadriceps gain scaled by ``quadriceps_gain_factor``
+        (what an update of the model moves, as a capacity factor moves the leg's)."""
         rec = _as_recording(recording)
-        return simulate_hammerstein(self.params, rec.t_s, rec.pw_q_us, rec.pw_h_us, pw_scale_us=self.pw_scale_us,
-                                    theta0_deg=self.theta0_deg, currents_ma=recording_currents(rec),
+        gain = "quadriceps.gain_per_s2"
+        params = {**self.params, gain: self.params[gain] * quadriceps_gain_factor}
+        return simulate_hammerstein(params, rec.t_s, rec.pw_q_us, rec.pw_h_us, pw_scale_us=self.pw_scale_us,
+                                    theta0_deg=self.theta0_deg, currents_ma=recording_current_ma(rec),
                                     reference_current_ma=self.reference_current_ma)
 
     def to_json(self) -> dict:
@@ -122,15 +126,17 @@ def _sigmoid(pw_us: np.ndarray, c2: float, c3: float, scale_us: float) -> np.nda
 def simulate_hammerstein(params: dict[str, float], t_s, pw_q_us, pw_h_us=None, *, pw_scale_us: float,
                          theta0_deg: float = 90.0, currents_ma: dict | None = None,
                          reference_current_ma: dict | None = None) -> np.ndarray:
-    """The Hammerstein model's knee angle (deg, offset added) on uniform samples t_s, from rest."""
+    """The Hammerstein model's knee angle (deg, offset added) on uniform samples t_s, from rest; ``currents_ma``:
+    muscle -> one current (mA) or one per sample."""
     t = np.asarray(t_s, float)
     pws = {"quadriceps": np.asarray(pw_q_us, float),
            "hamstrings": np.zeros_like(t) if pw_h_us is None else np.asarray(pw_h_us, float)}
     drive = np.empty((t.size, 2))
     for j, m in enumerate(MUSCLES):
         cur, ref = (currents_ma or {}).get(m), (reference_current_ma or {}).get(m)
-        charge = (cur / ref) ** CHARGE_EXPONENT if cur and ref else 1.0
-        pw = np.interp(t - params[f"{m}.delay_s"], t, pws[m], left=0.0) * charge  # smooth in the delay
+        # a current per sample (one that changes within the recording) scales each pulse, before its delay
+        charge = (np.asarray(cur, float) / ref) ** CHARGE_EXPONENT if cur is not None and np.any(cur) and ref else 1.0
+        pw = np.interp(t - params[f"{m}.delay_s"], t, pws[m] * charge, left=0.0)  # smooth in the delay
         drive[:, j] = _sigmoid(pw, params[f"{m}.c2"], params[f"{m}.c3"], pw_scale_us)
     gains = np.array([params[f"{m}.gain_per_s2"] for m in MUSCLES])
     taus = np.array([params[f"{m}.tau_s"] for m in MUSCLES])
@@ -150,7 +156,7 @@ def identify(recordings, *, theta0_deg: float = 90.0, progress=None) -> Hammerst
     params = {n: s[1] for n, s in specs.items()}
     free = [n for n in specs if "." not in n or any(stimulates(r, n.split(".")[0]) for r in recs)]
     scale_us = float(max(max(r.pw_q_us.max(), r.pw_h_us.max()) for r in recs))
-    currents = [recording_currents(r) for r in recs]
+    currents = [recording_current_ma(r) for r in recs]
     reference = reference_currents(recs)
     params["sensor_offset_deg"] = rest_offset_deg(recs, theta0_deg)
     for m, sign in (("quadriceps", 1.0), ("hamstrings", -1.0)):  # start where full recruitment holds the largest swing

@@ -18,14 +18,17 @@ muscle; recording metadata ``current_quadriceps_ma``, ``current_hamstrings_ma``)
 curve of Eq. 3 exactly as ``c2 -> c2 (I / I_ref)^gamma, c3 -> c3 (I_ref / I)^gamma``. ``gamma = 1``
 (charge, a plausible value) is held unless the recordings hold two currents for that muscle.
 
-The delay shifts the simulated angle in time when one muscle is stimulated (smooth in the delay), and
-with two, the later muscle's PW command by the difference (see ``model_angle``).
+The delay is the leg's (``MuscleParams.delay_s``), simulated as ``fes_gym.simulator.delayed_commands`` says:
+the shared delay shifts the simulated angle in time (smooth in the delay), and with two muscles, the later
+muscle's PW command by the difference.
 The fit starts from a coarse grid of each muscle's threshold and force, then least squares. A parameter
 whose 95 % interval is wider than its value is held at the template's value and the fit redone (a warning
 says when that costs more than a tenth of the NRMSD); intervals come from the Jacobian at the optimum,
 the residual variance inflated by the residual's integrated autocorrelation time (samples of a
 recording are not independent). Samples inside a recording's ``angle_gaps_s`` are not fitted.
-The delays and the sensor zero are not leg-file keys: they are in ``identify.json`` and the leg's notes.
+Everything fitted is in the leg file (SPEC 3: delays, sensor zero, reference currents and exponents), so
+``fes_gym.simulator.simulate`` of the leg reproduces ``model_angle``. A fitted value that ends at a bound
+of ``PARAMETERS`` is reported as not identified ("at its bound"), though the leg keeps it (the fit used it).
 """
 
 from __future__ import annotations
@@ -75,6 +78,8 @@ CORRELATION_REPORTED = 0.8
 C3_GRID = (0.3, 0.45, 0.6, 0.75, 0.9)  # coarse start: recruitment inflexion, fraction of pw_scale_us
 FCM_GRID = (0.5, 1.0, 2.0)  # coarse start: factor on the template's Fcm
 FD_STEP = 1e-3  # forward-difference step in scaled parameters (all of order 1; the model is not smooth below)
+# a fitted value this close to a bound (a fraction of the bound, or of an additive parameter's scale) is at it
+BOUND_TOLERANCE = 1e-3
 
 
 class IdentifyError(ValueError):
@@ -92,7 +97,8 @@ class IdentifyResult:
     correlations: (a, b, r) for the free parameters whose estimates correlate above |0.8|.
     nrmsd_pct: Eq. 19 over all recordings (root mean square of the per-recording values, each over its measured range);
     per_recording_nrmsd_pct: name -> Eq. 19 of each recording, over its measured samples (``measured_samples``).
-    noise_floor_deg: the measurement noise read from the angles' second differences (white-noise estimate).
+    noise_floor_deg: the sensor noise measured on the recordings' rests, its colour included (``measured_at_rest``;
+        the second-difference white-noise estimate, ``noise_floor_white_deg``, where no recording rests).
     rest_rms_deg: RMS of the angle about its median before the first pulse (the sensor's slow wander at rest
         included, which a white-noise estimate misses; None when no recording rests 0.5 s first).
     sensor_offset_deg: measured = model + offset (the sensor's zero; a measurement effect, not physics).
@@ -132,9 +138,9 @@ class IdentifyResult:
         return model_angle(self.leg, self.values, _as_recording(recording), self.reference_current_ma)
 
     def leg_for(self, recording: Protocol | str | Path) -> LegParams:
-        """The identified leg at a recording's currents (delays and sensor offset are not leg keys: see ``values``)."""
-        exps = {m: self.values[f"{m}.current_exponent"] for m in MUSCLES}
-        return leg_at_currents(self.leg, recording_currents(_as_recording(recording)), self.reference_current_ma, exps)
+        """The identified leg at a recording's currents (one per muscle; a current that changes within the
+        recording is ``simulate``'s ``currents_ma`` per sample)."""
+        return self.leg.at_currents(recording_currents(_as_recording(recording)))
 
     def to_json(self) -> dict:
         """The SPEC 7 ``identify.json`` content."""
@@ -149,7 +155,8 @@ class IdentifyResult:
             "parameters": params,
             "correlations": [[a, b, round(r, 3)] for a, b, r in self.correlations],
             "fit": {"nrmsd_pct": self.nrmsd_pct, "per_recording": self.per_recording_nrmsd_pct,
-                    "noise_floor_deg": self.noise_floor_deg, "rest_rms_deg": self.rest_rms_deg},
+                    "noise_floor_deg": self.noise_floor_deg, "rest_rms_deg": self.rest_rms_deg,
+                    **self.extra.get("noise", {})},
             "measurement": {"sensor_offset_deg": self.sensor_offset_deg},
             "reference_current_ma": self.reference_current_ma,
             "pw_scale_us": self.leg.pw_scale_us,
@@ -157,12 +164,8 @@ class IdentifyResult:
             "rounds": self.rounds,
             "warnings": self.warnings,
             "nfev": self.nfev,
+            "free_swings": self.extra.get("free_swings", []),
         }
-
-
-def _simulate_recorded(leg: LegParams, t_s: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray) -> np.ndarray:
-    """Knee angle (deg) of the leg under a recording's PW, taken as recorded (SPEC 1: may exceed 420 us)."""
-    return simulate(leg, t_s, pw_q_us, pw_h_us, recorded_pw=True).theta_deg
 
 
 def recording_currents(rec: Protocol) -> dict[str, float | None]:
@@ -217,74 +220,51 @@ def stimulates(rec: Protocol, muscle: str) -> bool:
     return bool(((rec.pw_q_us if muscle == "quadriceps" else rec.pw_h_us) > 0).any())
 
 
-def leg_with(template: LegParams, values: dict[str, float]) -> LegParams:
-    """The template leg with the joint and muscle values of ``values`` (unknown names are ignored)."""
+_MUSCLE_FITTED = ("fcm_n", "c2", "c3", "uc_per_s", "ur_per_s", "delay_s", "current_exponent")
+
+
+def leg_with(template: LegParams, values: dict[str, float], reference_ma: dict[str, float | None] | None = None
+             ) -> LegParams:
+    """The template leg with the values of ``values`` (unknown names are ignored) and, where given, the
+    currents its recruitment curves refer to: everything a fit finds, as the leg (SPEC 3)."""
     muscles = {}
     for m in MUSCLES:
         mus = getattr(template, m)
-        changes = {k: values[f"{m}.{k}"] for k in ("fcm_n", "c2", "c3", "uc_per_s", "ur_per_s") if f"{m}.{k}" in values}
+        changes = {k: values[f"{m}.{k}"] for k in _MUSCLE_FITTED if f"{m}.{k}" in values}
+        if reference_ma is not None:
+            changes["current_ma"] = reference_ma.get(m)
         muscles[m] = replace(mus, **changes)
-    joint = {k: values[k] for k in ("inertia_kgm2", "static_torque_nm", "viscosity_nms") if k in values}
+    joint = {k: values[k] for k in ("inertia_kgm2", "static_torque_nm", "viscosity_nms", "sensor_offset_deg")
+             if k in values}
     leg = replace(template, **joint, **muscles)
     fcm_q = leg.quadriceps.fcm_n
     return replace(leg, fcm_first_n=fcm_q, fcm_updated_n=fcm_q, fcm="first")
 
 
-def leg_at_currents(leg: LegParams, currents_ma: dict[str, float | None], reference_ma: dict[str, float | None],
-                    exponents: dict[str, float]) -> LegParams:
-    """The leg as stimulated at ``currents_ma``: Eq. 3's curve moved by the charge ratio (module docstring)."""
-    muscles = {}
-    for m in MUSCLES:
-        cur, ref = currents_ma.get(m), reference_ma.get(m)
-        mus = getattr(leg, m)
-        if cur and ref and cur != ref:
-            f = (cur / ref) ** exponents[m]
-            mus = replace(mus, c2=mus.c2 * f, c3=mus.c3 / f)
-        muscles[m] = mus
-    return replace(leg, **muscles)
-
-
-def delayed_pw(t_s: np.ndarray, pw_us: np.ndarray, delay_s: float) -> np.ndarray:
-    """The PW command arriving delay_s later, linearly interpolated between samples; an instant next to a
-    sample without a pulse gets none (an interpolated sliver of a pulse would restart Eq. 5's phase)."""
-    if delay_s <= 0.0:
-        return pw_us
-    x = (t_s - delay_s - t_s[0]) / (t_s[1] - t_s[0])
-    k = np.floor(x).astype(np.int64)
-    lo, hi = np.clip(k, 0, pw_us.size - 1), np.clip(k + 1, 0, pw_us.size - 1)
-    frac = x - k
-    out = pw_us[lo] * (1.0 - frac) + pw_us[hi] * frac
-    return np.where((k < 0) | (pw_us[lo] <= 0.0) | (pw_us[hi] <= 0.0), 0.0, out)
+def recording_current_ma(rec: Protocol) -> dict[str, float | np.ndarray | None]:
+    """Per muscle, the current of a recording as ``simulate`` takes it: one per sample where the recording
+    carries one that changes (``current_ma``, e.g. an EMA log), else ``recording_currents``'."""
+    per_sample = getattr(rec, "current_ma", None) or {}
+    return {m: per_sample.get(m) if c is None and per_sample.get(m) is not None else c
+            for m, c in recording_currents(rec).items()}
 
 
 def model_angle(template: LegParams, values: dict[str, float], rec: Protocol,
                 reference_ma: dict[str, float | None]) -> np.ndarray:
-    """The identified model's angle for one recording, as its sensor reads it (offset added).
-
-    The delay the stimulated muscles share shifts the simulated angle (the model starts at rest and is
-    time-invariant, so this is exact and smooth in the delay); what one muscle has beyond the other
-    shifts its PW command (``delayed_pw``)."""
-    leg = leg_with(template, values)
-    leg = leg_at_currents(leg, recording_currents(rec), reference_ma,
-                          {m: values[f"{m}.current_exponent"] for m in MUSCLES})
-    delays = {m: values[f"{m}.delay_s"] for m in MUSCLES}
-    common = min((delays[m] for m in MUSCLES if stimulates(rec, m)), default=0.0)
-    pw_q = delayed_pw(rec.t_s, rec.pw_q_us, delays["quadriceps"] - common)
-    pw_h = delayed_pw(rec.t_s, rec.pw_h_us, delays["hamstrings"] - common)
-    theta = _simulate_recorded(leg, rec.t_s, pw_q, pw_h)
-    if common > 0.0:
-        theta = np.interp(rec.t_s - common, rec.t_s, theta, left=theta[0])
-    return theta + values["sensor_offset_deg"]
+    """The identified model's angle for one recording, as its sensor reads it: ``simulate`` of the leg the
+    values make (``leg_with``: delays, sensor zero and currents are the leg's, SPEC 3)."""
+    leg = leg_with(template, values, reference_ma)
+    return simulate(leg, rec.t_s, rec.pw_q_us, rec.pw_h_us, recorded_pw=True,
+                    currents_ma=recording_current_ma(rec)).theta_deg
 
 
 def template_values(template: LegParams) -> dict[str, float]:
-    """Every parameter of ``PARAMETERS`` at the template's value (no delay, no offset, charge exponent)."""
+    """Every parameter of ``PARAMETERS`` at the template's value (a seed leg: no delay, no offset, charge exponent)."""
     values = {"inertia_kgm2": template.inertia_kgm2, "static_torque_nm": template.static_torque_nm,
-              "viscosity_nms": template.viscosity_nms, "sensor_offset_deg": 0.0}
+              "viscosity_nms": template.viscosity_nms, "sensor_offset_deg": template.sensor_offset_deg}
     for m in MUSCLES:
         mus = getattr(template, m)
-        values.update({f"{m}.fcm_n": mus.fcm_n, f"{m}.c2": mus.c2, f"{m}.c3": mus.c3, f"{m}.uc_per_s": mus.uc_per_s,
-                       f"{m}.ur_per_s": mus.ur_per_s, f"{m}.delay_s": 0.0, f"{m}.current_exponent": CHARGE_EXPONENT})
+        values.update({f"{m}.{k}": getattr(mus, k) for k in _MUSCLE_FITTED})
     return values
 
 
@@ -565,8 +545,14 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
     template: the leg the fit starts from and whose unpinned values it keeps (name, .toml or LegParams).
     start: values to start from instead of the template's (names of ``PARAMETERS``).
     progress: a callable taking one line of text (None: silent). Returns an ``IdentifyResult``.
+    Recordings none of which delivers a pulse (a pendulum test) identify the joint alone (``fes_gym.pendulum``).
     """
     recs = [_as_recording(r) for r in recordings]
+    if recs and not any(stimulates(r, m) for r in recs for m in MUSCLES):  # a pendulum test: the joint alone
+        from fes_gym.pendulum import identify_joint  # imported here: it builds on this module
+
+        return identify_joint(recs, load_subject(template), name=name,
+                              template=template.name if isinstance(template, LegParams) else str(template))
     freq = _check_recordings(recs)
     base = load_subject(template)
     if math.isfinite(freq):
@@ -586,10 +572,11 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
     per = {n: nrmsd(mdl[k], r.knee_angle_deg[k]) for n, mdl, r, k in zip(names, models, recs, masks)}
     correlations = [(free[i], free[j], float(corr[i, j])) for i in range(len(free)) for j in range(i + 1, len(free))
                     if abs(corr[i, j]) > CORRELATION_REPORTED]
-    leg = replace(leg_with(base, values), name=name or base.name, source="",
+    leg = replace(leg_with(base, values, reference_ma), name=name or base.name, source="",
                   notes=_leg_notes(base, values, fixed, reference_ma, names))
-    return IdentifyResult(
-        leg=leg, values=values, ci95=fit.ci, fixed=dict(fixed), units={n: PARAMETERS[n][0] for n in PARAMETERS},
+    ci95, fixed = _bounds_reached(values, fit.ci, fixed)
+    return measured_at_rest(IdentifyResult(
+        leg=leg, values=values, ci95=ci95, fixed=fixed, units={n: PARAMETERS[n][0] for n in PARAMETERS},
         correlations=sorted(correlations, key=lambda c: -abs(c[2])),
         nrmsd_pct=float(math.sqrt(np.mean(np.square(list(per.values()))))), per_recording_nrmsd_pct=per,
         noise_floor_deg=float(np.median([noise_floor_deg(r.knee_angle_deg[k]) for r, k in zip(recs, masks)])),
@@ -598,7 +585,29 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
         recordings=[r.path for r in recs], template=template.name if isinstance(template, LegParams) else str(template),
         autocorrelation_factor=fit.tau, rounds=fit.history, warnings=_warnings(fit.history), nfev=fit.nfev,
         success=bool(fit.sol.success), message=str(fit.sol.message),
-    )
+    ), recs)
+
+
+def at_bound(name: str, value: float) -> tuple[float, float] | None:
+    """The range ``PARAMETERS`` allows a parameter when its value ends at one of its bounds (within
+    BOUND_TOLERANCE of the bound, or of an additive parameter's scale), else None."""
+    _, lo, hi = PARAMETERS[name]
+    return (lo, hi) if any(abs(value - b) <= BOUND_TOLERANCE * max(abs(b), ADDITIVE.get(name, 0.0)) for b in (lo, hi)
+                           ) else None
+
+
+def _bounds_reached(values: dict, ci95: dict, fixed: dict) -> tuple[dict, dict]:
+    """The intervals and held parameters with every fitted value at a bound moved from the first to the second:
+    the fit stopped there, so the recordings did not pin it (the leg keeps the value the prediction used)."""
+    ci95, fixed = dict(ci95), dict(fixed)
+    for name in list(ci95):
+        bounds = at_bound(name, values[name])
+        if bounds is not None:
+            del ci95[name]
+            fixed[name] = (f"at its bound: the fit ended at {values[name]:.4g} {PARAMETERS[name][0]}, a bound of the "
+                           f"range [{bounds[0]:g}, {bounds[1]:g}] it allows, so the recordings do not identify it "
+                           "(the model's form cannot hold them inside it); the leg keeps that value")
+    return ci95, fixed
 
 
 def recording_names(recs: list[Protocol]) -> list[str]:
@@ -613,16 +622,16 @@ def _leg_notes(base: LegParams, values: dict, fixed: dict, reference_ma: dict, n
     parts = [f"identified by fes_gym.identify from {', '.join(names)} (template {base.name})"]
     for m in MUSCLES:
         if f"{m}.delay_s" not in fixed:
-            parts.append(f"{m} electromechanical delay {1e3 * values[m + '.delay_s']:.0f} ms (not a leg key: "
-                         "see identify.json)")
+            parts.append(f"{m} electromechanical delay {1e3 * values[m + '.delay_s']:.0f} ms")
         if reference_ma[m]:
             parts.append(f"{m} recruitment at {reference_ma[m]:g} mA")
-    parts.append(f"sensor zero offset {values['sensor_offset_deg']:+.2f} deg (a measurement effect, not in the leg)")
+    parts.append(f"sensor zero offset {values['sensor_offset_deg']:+.2f} deg (a measurement effect, in "
+                 "sensor_offset_deg)")
     return "; ".join(parts)
 
 
 _MUSCLE_FILE_KEYS = ("moment_arm_m", "lext_m", "lc0_m", "l0_m", "kcm_per_fcm", "ks_n_per_m", "uc_per_s", "ur_per_s",
-                     "tau_c_s", "tau_r_s", "b", "c1", "c2", "c3")
+                     "tau_c_s", "tau_r_s", "b", "c1", "c2", "c3", "delay_s", "current_exponent")
 
 
 def leg_toml(leg: LegParams) -> str:
@@ -634,7 +643,7 @@ def leg_toml(leg: LegParams) -> str:
         lines.append(f"notes = {json.dumps(leg.notes)}")
     top = {"mass_kg": leg.mass_kg, "height_m": leg.height_m, "theta0_deg": math.degrees(leg.theta0_rad),
            "pw_max_us": min(leg.pw_max_us, PW_SAFETY_LIMIT_US), "pw_scale_us": leg.pw_scale_us,
-           "frequency_hz": leg.frequency_hz}
+           "frequency_hz": leg.frequency_hz, "sensor_offset_deg": leg.sensor_offset_deg}
     lines += [f"{k} = {float(v)!r}" for k, v in top.items()]
     lines += ["", "[joint]", f"inertia_kgm2 = {leg.inertia_kgm2!r}", f"static_torque_nm = {leg.static_torque_nm!r}",
               f"viscosity_nms = {leg.viscosity_nms!r}"]
@@ -646,6 +655,8 @@ def leg_toml(leg: LegParams) -> str:
         else:
             lines.append(f"fcm_n = {mus.fcm_n!r}")
         lines += [f"{k} = {float(getattr(mus, k))!r}" for k in _MUSCLE_FILE_KEYS]
+        if mus.current_ma is not None:
+            lines.append(f"current_ma = {float(mus.current_ma)!r}")
     return "\n".join(lines) + "\n"
 
 
@@ -736,6 +747,22 @@ def main(argv=None) -> int:
           f"({', '.join(f'{k} {v:.2f} %' for k, v in res.per_recording_nrmsd_pct.items())}); "
           f"{len(res.ci95)} parameters fitted, {len(res.fixed)} held; {json_path}")
     return 0
+
+
+def measured_at_rest(res: IdentifyResult, recs: list[Protocol]) -> IdentifyResult:
+    """The result with its noise floor measured on the recordings' rests (``fes_gym.noise``; the second-difference
+    value kept in ``identify.json`` as ``noise_floor_white_deg``, and used where no recording rests) and every free
+    swing of the recordings, measured and as the identified leg swings it (``fes_gym.swings``; SPEC 7)."""
+    from fes_gym.noise import measure_rest_noise  # imported here: both modules read this one's measured_samples
+    from fes_gym.swings import add_model, find_free_swings
+
+    swings = [find_free_swings(rec, name).swings for rec, name in zip(recs, res.per_recording_nrmsd_pct)]
+    rest = measure_rest_noise(recs, swings=swings)
+    res.extra["noise"] = {"noise_floor_white_deg": res.noise_floor_deg, "rest_noise": rest.to_json() if rest else None}
+    if rest is not None:
+        res.noise_floor_deg = rest.rms_deg
+    res.extra["free_swings"] = [s.to_json() for each in swings for s in add_model(each, res.leg)]
+    return res
 
 
 if __name__ == "__main__":

@@ -203,6 +203,7 @@ def simulate(
     atol: float = 1e-9,
     recorded_pw: bool = False,
     max_substep_s: float = MAX_SUBSTEP_S,
+    currents_ma: dict | None = None,
 ) -> SimResult:
     """Simulate a protocol sampled at times ``t_s`` (strictly increasing) with the PW in force at each sample.
 
@@ -211,6 +212,12 @@ def simulate(
     continues from a previous ``final_state`` (t_s[0] is then its time). ``recorded_pw=True`` takes a
     recording's PW as recorded, up to 1000 us (SPEC 1), beyond the leg's safety limit; the result says
     so (``SimResult.recorded_pw``).
+
+    What a leg file adds to the paper's model (SPEC 3) applies here: ``currents_ma`` (muscle -> the stimulation
+    current in mA, one value or one per sample; None: the curve's own) moves Eq. 3's curve by the charge per
+    pulse (``MuscleParams.charge_factor``); each muscle's ``delay_s`` delays its response (``delayed_commands``:
+    only from rest, ``state`` None); ``theta_deg`` is the angle as the leg's sensor reads it (plus
+    ``sensor_offset_deg``; the state and the other columns are the knee's own).
     """
     st = initial_state(leg) if state is None else state.copy()
     t = np.asarray(t_s, dtype=float)
@@ -219,8 +226,12 @@ def simulate(
     pw_h = check_pw(np.zeros_like(t) if pw_h_us is None else pw_h_us, leg, "hamstrings PW", recorded_pw=recorded_pw)
     if pw_q.shape != t.shape or pw_h.shape != t.shape:
         raise ValueError("PW arrays must have one value per sample time")
-    cq, ch = grid.pulse_commands(pw_q, pw_h)
-    p = leg.to_array(_fatigue(fatigue))
+    model_leg, drive_q, drive_h = at_currents(leg, pw_q, pw_h, currents_ma)
+    drive_q, drive_h, shared_delay_s = delayed_commands(model_leg, t, drive_q, drive_h)
+    if shared_delay_s > 0.0 and state is not None:
+        raise ValueError(f"leg {leg.name}: an electromechanical delay is simulated from rest only (state=None)")
+    cq, ch = grid.pulse_commands(drive_q, drive_h)
+    p = model_leg.to_array(_fatigue(fatigue))
     if method == "fast":
         rec = np.empty((t.size, N_REC))
         rk4_run(st.x, st.since_s, st.alpha, grid.t_s, grid.h_s, grid.pulse_t_s, cq, ch, p, grid.rec_at, rec)
@@ -229,9 +240,76 @@ def simulate(
     else:
         raise ValueError(f"method must be 'fast' or 'reference', got {method!r}")
     st.t_ns += grid.duration_ns
+    if shared_delay_s > 0.0:  # from rest, a time-invariant model's response to a later drive is the same, later
+        rec = np.column_stack([np.interp(t - shared_delay_s, t, col, left=col[0]) for col in rec.T])
     res = _result(leg, t, rec, pw_q, pw_h, st, method)
+    if leg.sensor_offset_deg != 0.0:
+        res.theta_deg = res.theta_deg + leg.sensor_offset_deg
     res.recorded_pw = recorded_pw
     return res
+
+
+def at_currents(leg: LegParams, pw_q_us: np.ndarray, pw_h_us: np.ndarray,
+                currents_ma: dict | None) -> tuple[LegParams, np.ndarray, np.ndarray]:
+    """The leg and PW commands that stand for stimulation at ``currents_ma`` (``simulate``): one current moves
+    the muscle's curve (``MuscleParams.at_current``); a current that changes within the recording scales
+    each PW by its charge factor instead (the same recruitment, pulse by pulse)."""
+    muscles, drives = {}, {}
+    for m, pw in (("quadriceps", pw_q_us), ("hamstrings", pw_h_us)):
+        mus, cur = getattr(leg, m), (currents_ma or {}).get(m)
+        levels = np.unique(np.asarray(cur, float)[pw > 0]) if cur is not None and np.ndim(cur) else None
+        if levels is not None and levels.size > 1:
+            muscles[m], drives[m] = mus, pw * mus.charge_factor(cur)
+        else:
+            one = cur if levels is None else (float(levels[0]) if levels.size else None)
+            muscles[m], drives[m] = mus.at_current(one), pw
+    return replace(leg, **muscles), drives["quadriceps"], drives["hamstrings"]
+
+
+def delayed_pw(t_s: np.ndarray, pw_us: np.ndarray, delay_s: float) -> np.ndarray:
+    """The PW command arriving delay_s later, linearly interpolated between samples; an instant next to a
+    sample without a pulse gets none (an interpolated sliver of a pulse would restart Eq. 5's phase)."""
+    if delay_s <= 0.0:
+        return pw_us
+    x = (t_s - delay_s - t_s[0]) / (t_s[1] - t_s[0])
+    k = np.floor(x).astype(np.int64)
+    lo, hi = np.clip(k, 0, pw_us.size - 1), np.clip(k + 1, 0, pw_us.size - 1)
+    frac = x - k
+    out = pw_us[lo] * (1.0 - frac) + pw_us[hi] * frac
+    return np.where((k < 0) | (pw_us[lo] <= 0.0) | (pw_us[hi] <= 0.0), 0.0, out)
+
+
+def delayed_commands(leg: LegParams, t_s: np.ndarray, pw_q_us: np.ndarray,
+                     pw_h_us: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+    """The muscles' electromechanical delays (SPEC 3 ``delay_s``), in the one form every user of them shares:
+    the delay the stimulated muscles share shifts the whole response (exact from rest, and smooth in the
+    delay, which a fit needs); what one muscle has beyond it delays its PW command (``delayed_pw``).
+    Returns both commands and the shared delay (s)."""
+    delays = leg.delays_s
+    stimulated = [m for m, pw in (("quadriceps", pw_q_us), ("hamstrings", pw_h_us)) if np.any(pw > 0)]
+    shared_s = min((delays[m] for m in stimulated), default=0.0)
+    return (delayed_pw(t_s, pw_q_us, delays["quadriceps"] - shared_s),
+            delayed_pw(t_s, pw_h_us, delays["hamstrings"] - shared_s), shared_s)
+
+
+def nominal_frame(leg: LegParams, t_s: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray, measured_deg: np.ndarray
+                  ) -> tuple[LegParams, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A recording seen by the paper's model: the leg without delays and sensor zero, the PW delayed by what
+    each muscle's delay has beyond the shared one, the measured angle moved earlier by the shared delay and
+    the sensor's zero taken off; ``simulate`` of the returned leg and PW then predicts the returned angle
+    as ``simulate`` of ``leg`` predicts ``measured_deg`` (for what fits the paper's model only: the diagnosis).
+    Returns the leg, then time, both PW and the angle, without the last samples that the shared delay moves
+    past the end of the recording (nothing was measured for them)."""
+    t = np.asarray(t_s, float)
+    pw_q, pw_h, shared_s = delayed_commands(leg, t, np.asarray(pw_q_us, float), np.asarray(pw_h_us, float))
+    measured = np.asarray(measured_deg, float)
+    keep = t.size
+    if shared_s > 0.0:
+        keep = int(np.searchsorted(t + shared_s, t[-1] + 1e-9, side="right"))
+        measured = np.interp(t[:keep] + shared_s, t, measured)
+    bare = replace(leg, sensor_offset_deg=0.0, quadriceps=replace(leg.quadriceps, delay_s=0.0),
+                   hamstrings=replace(leg.hamstrings, delay_s=0.0))
+    return bare, t[:keep], pw_q[:keep], pw_h[:keep], measured - leg.sensor_offset_deg
 
 
 def _reference_run(st: SimState, grid: Grid, cq, ch, p, rtol, atol) -> np.ndarray:

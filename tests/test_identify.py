@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fes_gym.identify import identify, leg_at_currents, main, model_angle, template_values, write_leg_toml
-from fes_gym.io import Protocol, write_protocol
+from fes_gym.identify import PARAMETERS, at_bound, identify, main, model_angle, template_values, write_leg_toml
+from fes_gym.io import Protocol, read_protocol, write_protocol
 from fes_gym.model.equations import recruitment
 from fes_gym.simulator import simulate
 from fes_gym.subjects import load_subject
@@ -110,14 +110,19 @@ def test_leg_file_loads_and_reproduces_the_fit(session, tmp_path):
     assert all(abs(r) > 0.8 for _, _, r in doc["correlations"])
 
 
+def at_reference(leg, quadriceps_ma, exponent=1.0, hamstrings_ma=None):
+    """The leg with its curves referring to these currents (a leg file's current_ma, current_exponent)."""
+    return replace(leg, quadriceps=replace(leg.quadriceps, current_ma=quadriceps_ma, current_exponent=exponent),
+                   hamstrings=replace(leg.hamstrings, current_ma=hamstrings_ma))
+
+
 def test_current_moves_the_recruitment_curve_as_the_charge():
     leg = true_leg()
-    moved = leg_at_currents(leg, {"quadriceps": 36.0, "hamstrings": None}, {"quadriceps": 30.0, "hamstrings": 20.0},
-                            {"quadriceps": 1.0, "hamstrings": 1.0})
+    moved = at_reference(leg, 30.0, hamstrings_ma=20.0).at_currents({"quadriceps": 36.0, "hamstrings": None})
     p, q = leg.to_array(), moved.to_array()
     for pw in (80.0, 200.0, 300.0):
         assert recruitment(pw, q, 0) == pytest.approx(recruitment(pw * 36.0 / 30.0, p, 0), rel=1e-12)
-    assert moved.hamstrings == leg.hamstrings
+    assert moved.hamstrings == replace(leg.hamstrings, current_ma=20.0)
 
 
 def test_unstimulated_muscle_is_held(session):
@@ -212,10 +217,121 @@ def test_two_currents_pin_how_the_current_moves_the_curve():
     rng = np.random.default_rng(19)
     leg = true_leg()
     ref = recorded(leg, "quadriceps", rng, plateaus=(150, 250, 350), current_ma=28.0, path="q28.csv")
-    moved = leg_at_currents(leg, {"quadriceps": 34.0}, {"quadriceps": 28.0}, {"quadriceps": 1.6})
+    moved = at_reference(leg, 28.0, 1.6).at_currents({"quadriceps": 34.0})
     other = recorded(moved, "quadriceps", rng, plateaus=(150, 250, 350), current_ma=34.0, path="q34.csv")
     res = identify([ref, other], "S6L")
     assert "quadriceps.current_exponent" not in res.fixed
     lo, hi = res.ci95["quadriceps.current_exponent"]
     assert lo <= 1.6 <= hi and hi - lo < 0.5
     assert res.reference_current_ma["quadriceps"] == 28.0
+
+
+def test_the_leg_file_holds_everything_identify_fitted(session, tmp_path):
+    """Delays, sensor zero and current dependence are leg keys: the loaded leg, simulated, is identify's own
+    prediction (the library exactly; the command to the 5 decimals it writes)."""
+    _, recs, res = session
+    leg = load_subject(str(write_leg_toml(res, tmp_path / "fitted.toml")))
+    assert leg.sensor_offset_deg == res.values["sensor_offset_deg"] != 0.0
+    for m in ("quadriceps", "hamstrings"):
+        assert getattr(leg, m).delay_s == res.values[f"{m}.delay_s"] > 0.0
+        assert getattr(leg, m).current_ma == res.reference_current_ma[m] == 30.0
+        assert getattr(leg, m).current_exponent == res.values[f"{m}.current_exponent"]
+    for rec, predicted in zip(recs, res.model_deg):
+        sim = simulate(leg, rec.t_s, rec.pw_q_us, rec.pw_h_us, recorded_pw=True).theta_deg
+        assert np.max(np.abs(sim - predicted)) < 1e-9
+    stronger = replace(recs[0], metadata={**recs[0].metadata, "current_quadriceps_ma": "33"})
+    at_33 = simulate(leg, stronger.t_s, stronger.pw_q_us, stronger.pw_h_us, currents_ma={"quadriceps": 33.0})
+    assert np.max(np.abs(at_33.theta_deg - res.simulate(stronger))) < 1e-9
+    src, out = tmp_path / "rec.csv", tmp_path / "sim.csv"
+    rec = recs[0]
+    write_protocol(src, rec.t_s, rec.pw_q_us, rec.pw_h_us, knee_angle_deg=rec.knee_angle_deg, metadata=rec.metadata)
+    command = [sys.executable, "-m", "fes_gym.simulate", str(src), "--subject", str(tmp_path / "fitted.toml"),
+               "--out", str(out)]
+    done = subprocess.run(command, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    simulated = read_protocol(out, recording=True).knee_angle_deg
+    assert np.max(np.abs(simulated - res.model_deg[0])) <= 5.1e-6  # the file's 5 decimals
+
+
+def test_a_fitted_value_at_its_bound_is_not_reported_as_identified(session, monkeypatch):
+    _, recs, res = session
+    assert at_bound("quadriceps.delay_s", 0.25) == (0.0, 0.25) and at_bound("quadriceps.delay_s", 0.0) == (0.0, 0.25)
+    assert at_bound("quadriceps.delay_s", 0.1) is None and at_bound("quadriceps.fcm_n", 320.0) is None
+    monkeypatch.setitem(PARAMETERS, "quadriceps.delay_s", ("s", 0.0, 0.03))  # the true 40 ms lies beyond it
+    bound = identify(recs[:1], "S6L", start={**res.values, "quadriceps.delay_s": 0.02}, max_rounds=1)
+    assert bound.values["quadriceps.delay_s"] == pytest.approx(0.03, abs=1e-4)
+    assert "quadriceps.delay_s" not in bound.ci95
+    entry = bound.to_json()["parameters"]["quadriceps.delay_s"]
+    assert entry["fixed"] is True and entry["ci95"] is None and entry["why"].startswith("at its bound")
+    assert bound.leg.quadriceps.delay_s == bound.values["quadriceps.delay_s"]  # the leg is what predicted
+    assert all(at_bound(n, res.values[n]) is None for n in res.ci95)  # the free fit reached no bound
+
+
+def test_delays_and_sensor_zero_are_simulated_once_and_seen_by_the_diagnosis():
+    from fes_gym.simulator import nominal_frame
+
+    t, pw = ramps((250, 400))
+    leg = true_leg()
+    late = replace(leg, sensor_offset_deg=-2.0, quadriceps=replace(leg.quadriceps, delay_s=0.06),
+                   hamstrings=replace(leg.hamstrings, delay_s=0.02))
+    zero = np.zeros_like(t)
+    measured = simulate(late, t, pw, zero).theta_deg  # the quadriceps alone: its whole delay shifts the angle
+    bare, t_frame, pw_q, pw_h, seen = nominal_frame(late, t, pw, zero, measured)
+    assert bare.sensor_offset_deg == 0.0 and bare.quadriceps.delay_s == bare.hamstrings.delay_s == 0.0
+    assert t_frame.size == t.size - 6  # nothing was measured 60 ms after the end
+    np.testing.assert_allclose(simulate(bare, t_frame, pw_q, pw_h).theta_deg, seen, atol=1e-9)
+    assert np.max(np.abs(simulate(leg, t, pw, zero).theta_deg - measured)) > 1.0
+    with pytest.raises(ValueError, match="from rest"):
+        simulate(late, t, pw, zero, state=simulate(leg, t[:10], pw[:10]).final_state)
+
+
+def test_a_current_that_changes_within_a_recording_acts_pulse_by_pulse():
+    t, pw = ramps((250, 400))
+    leg = at_reference(true_leg(), 30.0)
+    current = np.where(t < 4.0, 30.0, 36.0)
+    changing = simulate(leg, t, pw, currents_ma={"quadriceps": current}).theta_deg
+    as_charge = simulate(leg, t, pw * current / 30.0, recorded_pw=True).theta_deg
+    np.testing.assert_allclose(changing, as_charge, atol=1e-12)
+    steady = simulate(leg, t, pw, currents_ma={"quadriceps": np.full_like(t, 36.0)}).theta_deg
+    np.testing.assert_allclose(steady, simulate(leg.at_currents({"quadriceps": 36.0}), t, pw).theta_deg, atol=1e-9)
+    assert np.max(np.abs(changing - simulate(leg, t, pw).theta_deg)) > 0.5
+
+
+def test_the_diagnosis_does_not_rediscover_what_the_leg_holds():
+    """A leg with an 80 ms delay and a -2 deg sensor zero: diagnosed against itself, nothing is missing;
+    against the same leg without them, the delay and the offset are what is."""
+    from fes_gym.diagnose import diagnose
+
+    t, pw = ramps((250, 400))
+    bare = true_leg()
+    leg = replace(bare, sensor_offset_deg=-2.0, quadriceps=replace(bare.quadriceps, delay_s=0.08))
+    measured = simulate(leg, t, pw).theta_deg + np.random.default_rng(1).normal(0.0, 0.05, t.size)
+    itself = diagnose(leg, t, pw, None, measured, recorded_pw=True)
+    assert [e.effect for e in itself.effects] == ["none"] and not itself.unexplained
+    lost = diagnose(bare, t, pw, None, measured, recorded_pw=True).to_json()["effects"]
+    assert [e["effect"] for e in lost] == ["electromechanical_delay", "sensor_offset"]
+    delay, offset = lost
+    assert delay["ranges"]["delay_ms"] == [0.0, 300.0]
+    lo, hi = delay["intervals"]["delay_ms"]
+    assert lo <= 80.0 <= hi and hi - lo < 5.0
+    lo, hi = offset["intervals"]["offset_deg"]
+    assert lo - 0.01 <= -2.0 <= hi + 0.01 and offset["ranges"]["offset_deg"] == [-30.0, 30.0]
+
+
+@pytest.mark.parametrize("line, words", [("delay_s = -0.01", "quadriceps.delay_s"),
+                                         ("current_ma = 0.0", "quadriceps.current_ma"),
+                                         ("current_exponent = -1.0", "quadriceps.current_exponent")])
+def test_a_leg_file_refuses_what_no_leg_has(session, tmp_path, line, words):
+    from fes_gym.subjects import SubjectError
+
+    _, _, res = session
+    text = write_leg_toml(res, tmp_path / "fitted.toml").read_text()
+    key = line.split(" = ")[0]
+    lines = [ln for ln in text.splitlines() if not ln.startswith(f"{key} = ")]
+    at = lines.index("[quadriceps]") + 1
+    (tmp_path / "bad.toml").write_text("\n".join(lines[:at] + [line] + lines[at:]) + "\n")
+    with pytest.raises(SubjectError, match=words):
+        load_subject(str(tmp_path / "bad.toml"))
+    (tmp_path / "far.toml").write_text(text.replace("sensor_offset_deg = ", "sensor_offset_deg = 95.0 #"))
+    with pytest.raises(SubjectError, match="sensor_offset_deg"):
+        load_subject(str(tmp_path / "far.toml"))

@@ -45,7 +45,7 @@ from fes_gym.diagnose.signals import lowpass, noise_floor, sensor_filter, slow_n
 from fes_gym.diagnose.signature import describe_signature, signature
 from fes_gym.diagnose.words import explain, remaining_words
 from fes_gym.model import LegParams
-from fes_gym.simulator import pw_above_limit_us, simulate
+from fes_gym.simulator import nominal_frame, pw_above_limit_us, simulate
 
 # The evidence a model needs over a simpler one it contains (chi^2 units of the white noise variance), on the
 # fitted part (BIC) and on the held-out part (never fitted); calibrated on the benchmark's null and single-effect
@@ -233,12 +233,27 @@ def _parts(model_deg: np.ndarray, meas: np.ndarray, n_fit: int) -> tuple[float, 
     return _nrmsd(model_deg[:n_fit], meas[:n_fit]), _nrmsd(model_deg[n_fit:], meas[n_fit:])
 
 
+def _ranges_and_intervals(effect: str, fit: Fit, leg: LegParams) -> tuple[dict, dict]:
+    """Per fitted parameter, the range the fit allowed and its 95 % interval (None: none computed), both moved
+    as the report moves the value (a delay is reported less the sensor filter's lag)."""
+    c = CANDIDATES[effect]
+    fitted, reported = fit.params[effect], c.report(fit, leg)
+    ranges, intervals = {}, {}
+    for name, lo, hi in zip(c.names, c.lower, c.upper):
+        shift = float(reported.get(name, fitted[name]) - fitted[name])
+        ranges[name] = [round(lo + shift, 4), round(hi + shift, 4)]
+        ci = fit.intervals.get(effect, {}).get(name)
+        intervals[name] = None if ci is None else [round(ci[0] + shift, 4), round(ci[1] + shift, 4)]
+    return ranges, intervals
+
+
 def _found(ranked: list[str], final: Fit, shares: dict[str, float], leg: LegParams,
            hamstrings: bool) -> list[FoundEffect]:
     """SPEC §6's ``effects``: the physics found, ranked (``none`` when there is none: a measurement effect is
     never the physics left out), then the measurement effects."""
     found = [FoundEffect(CANDIDATES[e].effect, _report_params(e, final, leg), round(max(0.0, min(100.0, shares[e])), 1),
-                         CANDIDATES[e].muscle(final.params[e], hamstrings), CANDIDATES[e].kind) for e in ranked]
+                         CANDIDATES[e].muscle(final.params[e], hamstrings), CANDIDATES[e].kind,
+                         *_ranges_and_intervals(e, final, leg)) for e in ranked]
     physics = [f for f in found if f.kind == PHYSICS]
     return (physics or [FoundEffect("none", {}, 0.0)]) + [f for f in found if f.kind != PHYSICS]
 
@@ -323,6 +338,24 @@ def _unexplained(whole: Whole, noise, slow_noise_factor: float) -> bool:
                 or smooth_rms > UNEXPLAINED_SMOOTH_RATIO * noise.smoothed_deg(2.0) * slow_noise_factor)
 
 
+MIN_RECORDING_S = 3.0  # a shorter recording leaves too little to fit and hold out
+MAX_SAMPLE_INTERVAL_S = 0.05  # the noise-spectrum and residual filters need the angle at 20 Hz or faster
+
+
+def refusal(t_s, pw_q_us, pw_h_us) -> str | None:
+    """Why a recording cannot be diagnosed (sampled too slowly, too short, no pulse), or None."""
+    t = np.asarray(t_s, float)
+    dt = (t[-1] - t[0]) / (t.size - 1) if t.size > 1 else math.inf
+    if dt > MAX_SAMPLE_INTERVAL_S:
+        return (f"sampled every {dt:.6g} s; the diagnosis needs at least {1 / MAX_SAMPLE_INTERVAL_S:g} Hz (the "
+                "paper's recordings: 100 Hz)")
+    if t[-1] - t[0] < MIN_RECORDING_S:
+        return f"recording lasts {t[-1] - t[0]:g} s; need at least {MIN_RECORDING_S:g} s"
+    if not (np.asarray(pw_q_us) > 0).any() and not (pw_h_us is not None and (np.asarray(pw_h_us) > 0).any()):
+        return "no pulse delivered (every PW is 0): nothing to diagnose"
+    return None
+
+
 def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw: bool = False,
              progress: Callable[[str], None] | None = None) -> Diagnosis:
     """Diagnose one recording against ``leg`` (the model as identified).
@@ -330,9 +363,10 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     ``recorded_pw``: the PW is what another stimulator delivered and may reach 1000 us (SPEC §1); it is taken
     as recorded and the answer says so when it exceeds the leg's PW_max. A recording longer than
     ``long.LONG_RECORDING_S`` is analysed on its first part and the chosen model run over the whole (``long``);
-    ``progress`` (a callable taking one line) hears of each stage then."""
+    ``progress`` (a callable taking one line) hears of each stage then. An identified leg's delays and sensor zero
+    are taken off first (``simulator.nominal_frame``): an effect named is one beyond what the leg holds."""
     t0 = time.perf_counter()
-    t_all, pw_q_all, pw_h_all, raw_all, meas_all, cleaned = _arrays(t_s, pw_q_us, pw_h_us, measured_deg)
+    leg, t_all, pw_q_all, pw_h_all, raw_all, meas_all, cleaned = _arrays(leg, t_s, pw_q_us, pw_h_us, measured_deg)
     n = analysed_samples(t_all, progress)
     t, pw_q, pw_h, raw, meas = (a[:n] for a in (t_all, pw_q_all, pw_h_all, raw_all, meas_all))
     fs = (t.size - 1) / (t[-1] - t[0])
@@ -384,13 +418,14 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     )
 
 
-def _arrays(t_s, pw_q_us, pw_h_us, measured_deg):
-    """The recording as float arrays: time, both PW (none for the hamstrings: 0), the angle as measured and
-    with the outliers taken out; and what the effects that clean found."""
+def _arrays(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg):
+    """The leg without its delays and sensor zero and the recording in its frame (``nominal_frame``), as float
+    arrays: time, both PW (none for the hamstrings: 0), the angle as measured and with the outliers taken out;
+    and what the effects that clean found."""
     t = np.asarray(t_s, float)
-    raw = np.asarray(measured_deg, float)
     pw_h = np.zeros_like(t) if pw_h_us is None else np.asarray(pw_h_us, float)
-    return (t, np.asarray(pw_q_us, float), pw_h, raw, *_clean(t, raw))
+    leg, t, pw_q, pw_h, raw = nominal_frame(leg, t, np.asarray(pw_q_us, float), pw_h, measured_deg)
+    return (leg, t, pw_q, pw_h, raw, *_clean(t, raw))
 
 
 def _ambiguous(singles: list[str], chosen: tuple[str, ...], chi2: dict[tuple[str, ...], float]) -> list[str]:

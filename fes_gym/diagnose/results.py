@@ -30,6 +30,8 @@ class Fit:
     lag_s: float = 0.0  # measurement (sensor) lag fitted with this model
     sensor_lag_s: float = 0.0  # the filter's own lag as read from the noise: not part of an electromechanical delay
     duration_s: float = 0.0  # of the recording
+    # effect -> parameter -> its 95 % interval (from the fit's Jacobian; absent: not from a least-squares fit)
+    intervals: dict[str, dict[str, tuple[float, float]]] = field(default_factory=dict)
 
     @property
     def ssr_deg2(self) -> float:
@@ -77,16 +79,20 @@ class Selection:
 @dataclass
 class FoundEffect:
     """One entry of SPEC §6's ``effects``: the effect, its reported parameters, the share of the mismatch
-    it explains, the muscle it concerns (None for joint and measurement effects), and its kind."""
+    it explains, the muscle it concerns (None for joint and measurement effects), and its kind; per fitted
+    parameter, the range the fit allowed and its 95 % interval (SPEC §8; None: not available)."""
 
     effect: str
     parameters: dict[str, float]
     explained_pct: float
     muscle: str | None = None
     kind: str = "physics"
+    ranges: dict[str, list[float]] = field(default_factory=dict)
+    intervals: dict[str, list[float] | None] = field(default_factory=dict)
 
     def to_json(self) -> dict:
-        out = {"effect": self.effect, "parameters": self.parameters, "explained_pct": self.explained_pct}
+        out = {"effect": self.effect, "parameters": self.parameters, "explained_pct": self.explained_pct,
+               "ranges": self.ranges, "intervals": self.intervals}
         if self.muscle:
             out["muscle"] = self.muscle
         if self.kind != "physics":

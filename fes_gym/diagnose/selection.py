@@ -25,6 +25,7 @@ from fes_gym.diagnose.models import (
 )
 from fes_gym.diagnose.results import EffectSet, Fit, Gain
 from fes_gym.diagnose.signals import NoiseFloor, causal_lag_s, filter_lag_s
+from fes_gym.identify import _autocorrelation_time
 from fes_gym.model import LegParams
 
 HELDOUT_FRACTION = 0.3  # the last 30 % of the recording is never fitted
@@ -203,7 +204,24 @@ def _fit_continuous(prob: Problem, effects: tuple[str, ...], starts: list[np.nda
             if other.status == 0 and other.cost <= (1.0 + PROBE_MARGIN) * sol.cost:
                 other = solve(other.x, budget - other.nfev)
             sol = other if other.cost < sol.cost else sol
-    return prob.finish(effects, _to_set(effects, sol.x, fixed), prob.n_eval - n0)
+    fit = prob.finish(effects, _to_set(effects, sol.x, fixed), prob.n_eval - n0)
+    fit.intervals = _intervals(effects, sol, lo.size)
+    return fit
+
+
+def _intervals(effects: tuple[str, ...], sol, n_par: int) -> dict[str, dict[str, tuple[float, float]]]:
+    """95 % intervals of a fit's parameters from its Jacobian on the fitted part, the residual variance
+    inflated by the residual's integrated autocorrelation time (its samples are not independent)."""
+    n_res = sol.fun.size
+    var = 2.0 * sol.cost / max(n_res - n_par, 1) * _autocorrelation_time([sol.fun])
+    sd = np.sqrt(np.clip(np.diag(np.linalg.pinv(sol.jac.T @ sol.jac)) * var, 0.0, None))
+    out, i = {}, 0
+    for e in effects:
+        out[e] = {}
+        for n in CANDIDATES[e].names:
+            out[e][n] = (float(sol.x[i] - 1.96 * sd[i]), float(sol.x[i] + 1.96 * sd[i]))
+            i += 1
+    return out
 
 
 def _vector(fit: Fit) -> np.ndarray:

@@ -46,10 +46,29 @@ class MuscleParams:
     c1: float = 1.0
     c2: float = 8.0
     c3: float = 0.5
+    # what an identification finds beyond the paper's muscle (SPEC 3; 0 / None: the paper's muscle)
+    delay_s: float = 0.0  # electromechanical delay: the response follows each pulse this much later
+    current_ma: float | None = None  # the stimulation current Eq. 3's curve refers to (None: not recorded)
+    current_exponent: float = 1.0  # a pulse at I recruits like one of PW (I / current_ma)^exponent (1: the charge)
 
     @property
     def kcm_n_per_m(self) -> float:
         return self.kcm_per_fcm * self.fcm_n / self.lc0_m
+
+    def charge_factor(self, current_ma):
+        """The factor (I / current_ma)^current_exponent by which a pulse at current I recruits like a longer
+        one at the curve's own current (1 where either current is unknown); I may be an array (per pulse)."""
+        if self.current_ma is None or current_ma is None:
+            return 1.0
+        return (np.asarray(current_ma, float) / self.current_ma) ** self.current_exponent
+
+    def at_current(self, current_ma: float | None) -> "MuscleParams":
+        """The muscle stimulated at one current: Eq. 3's curve moved by the charge factor f, exactly as
+        c2 -> c2 f, c3 -> c3 / f (the same as PW -> PW f), and referring to that current from then on."""
+        if not current_ma or self.current_ma is None or current_ma == self.current_ma:
+            return self
+        f = float(self.charge_factor(current_ma))
+        return replace(self, c2=self.c2 * f, c3=self.c3 / f, current_ma=float(current_ma))
 
 
 @dataclass(frozen=True)
@@ -86,6 +105,7 @@ class LegParams:
     fcm: str = "first"
     pw_scale_us: float = PW_SCALE_US
     pw_min_us: float | None = None  # None: default_pw_min_us of the muscles, set at construction
+    sensor_offset_deg: float = 0.0  # the angle sensor's zero: it reads the knee angle plus this (SPEC 3)
     source: str = ""
     notes: str = ""
     extra: dict = field(default_factory=dict, compare=False, repr=False)
@@ -106,6 +126,15 @@ class LegParams:
         else:
             raise ValueError(f"fcm must be 'first', 'updated' or a positive force in N, got {fcm!r}")
         return replace(self, fcm=label, quadriceps=replace(self.quadriceps, fcm_n=value))
+
+    @property
+    def delays_s(self) -> dict[str, float]:
+        return {"quadriceps": self.quadriceps.delay_s, "hamstrings": self.hamstrings.delay_s}
+
+    def at_currents(self, currents_ma: dict[str, float | None]) -> "LegParams":
+        """The leg stimulated at one current per muscle (``MuscleParams.at_current``; absent or None: unchanged)."""
+        return replace(self, quadriceps=self.quadriceps.at_current(currents_ma.get("quadriceps")),
+                       hamstrings=self.hamstrings.at_current(currents_ma.get("hamstrings")))
 
     def to_array(self, fatigue: FatigueParams | None = None) -> np.ndarray:
         """Flat float64 parameter vector in the layout of ``fes_gym.model.layout``."""

@@ -15,7 +15,9 @@ from fes_gym.cli.common import Outputs  # noqa: E402
 
 LABELS = {"forecast": "forecast (model in force)", "never_moving": "leg that never moves",
           "no_update": "identified leg, no update", "seed_remedy": "seed's remedy (Fcm of the previous trial)",
-          "hammerstein": "Hammerstein"}
+          "hammerstein": "Hammerstein (never updated)",
+          "hammerstein_updated": "Hammerstein updated by the forecast's rule"}
+BEATS_RATIO = 0.85  # the forecast earns its keep when its median NRMSD ratio to the updated Hammerstein is at most this
 
 
 def _write(outputs: Outputs, path: Path, text: str | None = None, figure=None) -> None:
@@ -32,16 +34,38 @@ def _median(rows: list[dict], key: str) -> float | None:
     return float(np.median(values)) if values else None
 
 
-def summary(rows: list[dict]) -> dict:
-    """Medians over the walked trials, and where the physiological forecast loses."""
+def against_updated_hammerstein(rows: list[dict]) -> dict:
+    """Whether the physiological forecast beats the Hammerstein model updated by the same rule: the median over
+    the walked trials of the ratio of their NRMSD (target <= BEATS_RATIO), and that said in words."""
+    ratios = [r["forecast_nrmsd_pct"] / r["hammerstein_updated_nrmsd_pct"] for r in rows
+              if r["forecast_nrmsd_pct"] is not None and r["hammerstein_updated_nrmsd_pct"]]
+    ratio = float(np.median(ratios)) if ratios else None
+    beats = ratio is not None and ratio <= BEATS_RATIO
+    if ratio is None:
+        words = "no walked trial compares the forecast with the updated Hammerstein model"
+    elif beats:
+        words = (f"the physiological forecast beats the Hammerstein model updated by the same rule: median NRMSD "
+                 f"ratio {ratio:.2f} (target <= {BEATS_RATIO:g})")
+    else:
+        words = (f"the physiological forecast does NOT beat the Hammerstein model updated by the same rule on this "
+                 f"session: median NRMSD ratio {ratio:.2f} (target <= {BEATS_RATIO:g}); here the forecast's gain "
+                 "comes from its update rule, not from the physiological model")
+    return {"median_ratio": None if ratio is None else round(ratio, 3), "target": BEATS_RATIO, "beats": beats,
+            "words": words}
+
+
+def summary(rows: list[dict], skipped: list[dict] | None = None) -> dict:
+    """Medians over the walked trials (the skipped ones are in none of them), and where the physiological
+    forecast loses."""
     keys = [k for k in rows[0] if k.endswith("_nrmsd_pct")]
     med = {k: _median(rows, k) for k in keys}
     loses = {other: [r["trial"] for r in rows if r[f"{other}_nrmsd_pct"] is not None
                      and r[f"{other}_nrmsd_pct"] < r["forecast_nrmsd_pct"]]
-             for other in ("never_moving", "seed_remedy", "hammerstein", "no_update")}
+             for other in ("never_moving", "seed_remedy", "hammerstein", "hammerstein_updated", "no_update")}
     named = _named(rows)
     rises = [r["trial"] for r in named if r["heldout_corrected_nrmsd_pct"] > r["heldout_nominal_nrmsd_pct"]]
-    return {"median": med, "forecast_loses_to": loses, "trials_with_effects": len(named),
+    return {"median": med, "forecast_loses_to": loses, "against_updated_hammerstein": against_updated_hammerstein(rows),
+            "walked": len(rows), "skipped": len(skipped or []), "trials_with_effects": len(named),
             "trials_with_physics": sum(r["effects"][0]["effect"] != "none" for r in rows),
             "heldout_rises_where_named": rises, "unexplained": [r["trial"] for r in rows if r["unexplained"]]}
 
@@ -57,7 +81,8 @@ def _figures(session: dict, out: Path, outputs: Outputs) -> list[str]:
     for ax, tr in zip(axes[:, 0], trials):
         t = np.arange(tr.traces["measured"].size) * 0.01
         ax.plot(t, tr.traces["measured"], "k", lw=1.0, label="measured")
-        for name, style in (("forecast", "C0"), ("no_update", "C3:"), ("seed_remedy", "C2--"), ("hammerstein", "C1-.")):
+        for name, style in (("forecast", "C0"), ("no_update", "C3:"), ("seed_remedy", "C2--"), ("hammerstein", "C1-."),
+                            ("hammerstein_updated", "C4--")):
             if name in tr.traces:
                 ax.plot(t, tr.traces[name], style, lw=0.8, label=LABELS[name])
         ax.set_title(f"{tr.trial}: forecast {tr.nrmsd_pct['forecast']:.1f} %, never-moving "
@@ -94,6 +119,10 @@ def _figures(session: dict, out: Path, outputs: Outputs) -> list[str]:
 
 def _fmt(v: float | None) -> str:
     return "—" if v is None else f"{v:.1f}"
+
+
+def _fmt_ratio(v: float | None) -> str:
+    return "—" if v is None else f"{v:.2f}"
 
 
 def _effects_text(effects: list[dict]) -> str:
@@ -144,6 +173,9 @@ def targets(session: dict, rows: list[dict], summ: dict) -> list[dict]:
         {"target": "median corrected held-out NRMSD <= 20 %",
          "measured": f"{_fmt(med['heldout_corrected_nrmsd_pct'])} %",
          "holds": med["heldout_corrected_nrmsd_pct"] <= 20.0},
+        {"target": f"forecast / Hammerstein updated by the same rule, median NRMSD ratio <= {BEATS_RATIO:g}",
+         "measured": _fmt_ratio(summ["against_updated_hammerstein"]["median_ratio"]),
+         "holds": summ["against_updated_hammerstein"]["beats"]},
         {"target": "the whole session in <= 20 min", "measured": f"{session['elapsed_s'] / 60:.1f} min",
          "holds": session["elapsed_s"] <= 1200.0},
     ]
@@ -156,9 +188,18 @@ METHOD = ("How each column is made (`fes_gym/realdata/session.py`): *forecast*: 
           "seen (this rule was chosen on this one session: other sessions may want another); *never moves*: the "
           "angle before the first pulse, held; *no update*: the identified leg as it is; *seed's remedy*: the "
           "quadriceps Fcm refitted on the previous trial that stimulated it; *Hammerstein*: fitted on the same "
-          "recruitment curves; *in-sample capacity*: the capacity refitted on the trial itself (one parameter, "
+          "recruitment curves, never updated; *Hammerstein updated*: the same model with its quadriceps gain "
+          "carried by the forecast's own rule (refitted on the same trials, the same robust charge trend), the fair "
+          "baseline; *in-sample capacity*: the capacity refitted on the trial itself (one parameter, "
           "in-sample: a bound, not a forecast). The diagnosis runs against the forecast's model; its effects "
           "are reported, and only the capacity is carried to the next trial.")
+
+
+def _skipped_md(skipped: list[dict]) -> list[str]:
+    if not skipped:
+        return []
+    return (["Trials not walked (in no median and no target; the charge they delivered still counts):", ""]
+            + [f"- {s['trial']}: {s['reason']}" for s in skipped] + [""])
 
 
 def readme(session: dict, rows: list[dict], summ: dict, command: str) -> str:
@@ -177,19 +218,24 @@ def readme(session: dict, rows: list[dict], summ: dict, command: str) -> str:
               "NRMSD (Eq. 19, % of the measured range, outside the angle gaps) of each model on the whole trial; "
               "held-out: the diagnosis' last 30 %, nominal (the model in force) and corrected (with the effects "
               "it found).", "",
-              "| trial | controller | forecast | never moves | no update | seed's remedy | Hammerstein | in-sample "
-              "capacity | effects found | held-out nominal → corrected |", "|---|---|---|---|---|---|---|---|---|---|"]
+              "| trial | controller | forecast | never moves | no update | seed's remedy | Hammerstein | Hammerstein "
+              "updated | in-sample capacity | effects found | held-out nominal → corrected |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     lines = lines[:-2] + [METHOD, ""] + lines[-2:]
     for r in rows:
         lines.append(f"| {r['trial']} | {r['controller']} | {_fmt(r['forecast_nrmsd_pct'])} | "
                      f"{_fmt(r['never_moving_nrmsd_pct'])} | {_fmt(r['no_update_nrmsd_pct'])} | "
                      f"{_fmt(r['seed_remedy_nrmsd_pct'])} | {_fmt(r['hammerstein_nrmsd_pct'])} | "
+                     f"{_fmt(r['hammerstein_updated_nrmsd_pct'])} | "
                      f"{_fmt(r['in_sample_capacity_nrmsd_pct'])} (×{r['in_sample_capacity_factor']:.2f}) | "
                      f"{_effects_text(r['effects'])} | {_fmt(r['heldout_nominal_nrmsd_pct'])} → "
                      f"{_fmt(r['heldout_corrected_nrmsd_pct'])} |")
     lines += ["", "Medians: " + ", ".join(f"{k.removesuffix('_nrmsd_pct').replace('_', ' ')} {_fmt(v)} %"
-                                         for k, v in med.items()) + ".", "", "## Where the physiological model loses",
-              ""]
+                                         for k, v in med.items()) + ".", ""]
+    lines += _skipped_md(session.get("skipped", []))
+    lines += ["## Where the physiological model loses", "",
+              f"- **Against the Hammerstein model updated by the same rule**: "
+              f"{summ['against_updated_hammerstein']['words']}."]
     for other, names in summ["forecast_loses_to"].items():
         lines.append(f"- to the {LABELS[other]}: {len(names)} of {len(rows)} trials"
                      + (f" ({', '.join(names)})" if names else "") + ".")
@@ -212,7 +258,7 @@ def readme(session: dict, rows: list[dict], summ: dict, command: str) -> str:
 def write_report(session: dict, out: Path, command: str, outputs: Outputs) -> None:
     """Write session.json, identify.json, the figures and README.md into ``out``, through ``outputs``."""
     rows = [tr.to_json() for tr in session["trials"]]
-    summ = summary(rows)
+    summ = summary(rows, session.get("skipped"))
     summ["targets"] = targets(session, rows, summ)
     _write(outputs, out / "identify.json", json.dumps(session["ident"].to_json(), indent=1) + "\n")
     _figures(session, out, outputs)
@@ -222,7 +268,7 @@ def write_report(session: dict, out: Path, command: str, outputs: Outputs) -> No
            "identification": {"nrmsd_pct": ident.nrmsd_pct, "per_recording": ident.per_recording_nrmsd_pct,
                               "hammerstein_nrmsd_pct": ham.nrmsd_pct,
                               "hammerstein_per_recording": ham.per_recording_nrmsd_pct},
-           "trials": rows, "summary": summ}
+           "trials": rows, "skipped": session.get("skipped", []), "summary": summ}
     _write(outputs, out / "hammerstein.json", json.dumps(ham.to_json(), indent=1) + "\n")
     _write(outputs, out / "session.json", json.dumps(doc, indent=1) + "\n")
     _write(outputs, out / "README.md", readme(session, rows, summ, command))

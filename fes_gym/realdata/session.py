@@ -20,7 +20,14 @@ FOLDER holds one session's EMA logs (``fes_gym.datasets.ema``), named so that th
    carrying them did not forecast better on the one session at hand;
 3. compared with, on the same samples: a leg that never moves (the angle before the first pulse, the
    model-free floor), the identified leg with no update, the seed's remedy (the quadriceps Fcm refitted on
-   the previous trial) and the Hammerstein model identified on the same recruitment curves.
+   the previous trial), the Hammerstein model identified on the same recruitment curves as it is, and the
+   same Hammerstein model updated by the forecast's own rule (its quadriceps gain refitted on each trial
+   that teaches the forecast a capacity, carried by the same trend): the fair baseline.
+
+A later trial that delivers no pulse, or that the diagnosis refuses (``diagnose.core.refusal``: too short,
+sampled too slowly), is listed in ``skipped`` with the reason and left out of every median and target; the
+charge it delivered still counts. A trial whose current changes within it is simulated pulse by pulse at
+its current (``simulator.at_currents``); it enters the trend at its charge-weighted mean current.
 
 A trial teaches a capacity only where its largest quadriceps pulse recruits at least ``MIN_RECRUITMENT``
 on the identified curve: below, a capacity factor only stands in for a threshold the curve has wrong
@@ -48,19 +55,12 @@ from fes_gym.cli.common import ArgumentParser, Outputs, UsageError
 from fes_gym.criteria import nrmsd
 from fes_gym.datasets import ema
 from fes_gym.diagnose import diagnose
-from fes_gym.identify import (
-    MUSCLES,
-    delayed_pw,
-    identify,
-    leg_at_currents,
-    leg_with,
-    model_angle,
-    recording_currents,
-    stimulates,
-)
+from fes_gym.diagnose.core import refusal
+from fes_gym.identify import identify, leg_with, model_angle, recording_current_ma, recording_currents
 from fes_gym.model.equations import recruitment
 from fes_gym.model.layout import QUAD
 from fes_gym.realdata.report import write_report
+from fes_gym.simulator import at_currents
 
 FCM_Q = "quadriceps.fcm_n"
 CAPACITY_BOUNDS = (0.1, 5.0)  # a one-parameter capacity refit searches this factor range
@@ -72,7 +72,7 @@ TREND_REACH = 2.0  # a trend from a few trials is not extrapolated beyond 2x the
 # teaches no capacity: there the capacity trades off with the recruitment threshold, not with the force
 MIN_RECRUITMENT = 0.1
 REST_S = 0.5  # the never-moving leg holds the median angle of the samples before the first pulse (at most this long)
-MODELS = ("forecast", "never_moving", "no_update", "seed_remedy", "hammerstein")
+MODELS = ("forecast", "never_moving", "no_update", "seed_remedy", "hammerstein", "hammerstein_updated")
 
 
 @dataclass
@@ -92,24 +92,27 @@ class Model:
 
     def peak_recruitment(self, rec: ema.EmaRecording) -> float:
         """Eq. 3 at the recording's largest quadriceps PW, on the identified curve moved to its current."""
-        p = self.for_diagnosis(rec, 1.0)[0].to_array()
-        return float(recruitment(float(rec.pw_q_us.max()), p, QUAD))
+        leg, pw_q, _, _ = self.for_diagnosis(rec, 1.0)
+        return float(recruitment(float(pw_q.max()), leg.to_array(), QUAD))
 
     def for_diagnosis(self, rec: ema.EmaRecording, capacity: float):
-        """What ``diagnose`` takes so that its nominal model is this one (``model_angle``): the leg at the
-        recording's currents, each muscle's PW delayed by what its delay has beyond the shared one, and the
-        measured angle with the sensor offset taken off and moved earlier by the shared delay. The PW is a
-        recording's (up to 1000 us, SPEC §1): ``diagnose(..., recorded_pw=True)`` takes it as recorded."""
-        v = self.values(capacity)
-        exps = {m: v[f"{m}.current_exponent"] for m in MUSCLES}
-        leg = leg_at_currents(leg_with(self.ident.leg, v), recording_currents(rec), self.ident.reference_current_ma,
-                              exps)
-        delays = {m: v[f"{m}.delay_s"] for m in MUSCLES}
-        common = min((delays[m] for m in MUSCLES if stimulates(rec, m)), default=0.0)
-        pw_q = delayed_pw(rec.t_s, rec.pw_q_us, delays["quadriceps"] - common)
-        pw_h = delayed_pw(rec.t_s, rec.pw_h_us, delays["hamstrings"] - common)
-        measured = np.interp(rec.t_s + common, rec.t_s, rec.knee_angle_deg) - v["sensor_offset_deg"]
-        return leg, pw_q, pw_h, measured
+        """What ``diagnose`` takes so that its nominal model is this one (``model_angle``): the leg (its delays
+        and sensor zero included: ``diagnose`` takes them off) at the recording's currents, and the PW that
+        stands for them (``simulator.at_currents``). The PW is a recording's (up to 1000 us, SPEC §1):
+        ``diagnose(..., recorded_pw=True)`` takes it as recorded."""
+        leg = leg_with(self.ident.leg, self.values(capacity), self.ident.reference_current_ma)
+        leg, pw_q, pw_h = at_currents(leg, rec.pw_q_us, rec.pw_h_us, recording_current_ma(rec))
+        return leg, pw_q, pw_h, rec.knee_angle_deg
+
+
+@dataclass
+class UpdatedHammerstein:
+    """The Hammerstein model with a capacity factor on its quadriceps gain: what the forecast's rule updates."""
+
+    ham: object  # fes_gym.hammerstein.HammersteinResult
+
+    def angle(self, rec: ema.EmaRecording, capacity: float = 1.0) -> np.ndarray:
+        return self.ham.predict(rec, capacity)
 
 
 @dataclass
@@ -131,6 +134,10 @@ class TrialResult:
     unexplained: bool
     explanation: str
     angle_gaps: int
+    quadriceps_current_ma: float | None = None
+    current_changes: bool = False
+    hammerstein_forecast_gain: float = 1.0
+    hammerstein_in_sample_gain: float = 1.0
     traces: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     def to_json(self) -> dict:
@@ -142,7 +149,11 @@ class TrialResult:
                    forecast_capacity_factor=round(self.forecast_capacity, 4),
                    in_sample_capacity_factor=round(self.in_sample_capacity, 4),
                    teaches_capacity=self.teaches_capacity, peak_quadriceps_recruitment=round(self.peak_recruitment, 4),
-                   in_sample_capacity_nrmsd_pct=_round(self.in_sample_nrmsd_pct), angle_gaps=self.angle_gaps)
+                   in_sample_capacity_nrmsd_pct=_round(self.in_sample_nrmsd_pct), angle_gaps=self.angle_gaps,
+                   quadriceps_current_ma=None if self.quadriceps_current_ma is None
+                   else round(self.quadriceps_current_ma, 3), current_changes_within_trial=self.current_changes,
+                   hammerstein_forecast_gain_factor=round(self.hammerstein_forecast_gain, 4),
+                   hammerstein_in_sample_gain_factor=round(self.hammerstein_in_sample_gain, 4))
         return out
 
 
@@ -160,11 +171,24 @@ def load_session(folder: Path, frequency_hz: float) -> list[ema.EmaRecording]:
     return [ema.load(p, frequency_hz) for p in paths]
 
 
+def _quadriceps_current_per_sample(rec: ema.EmaRecording) -> np.ndarray:
+    """The quadriceps current (mA) at each sample: the recording's one current, or its own per sample."""
+    current = recording_current_ma(rec)["quadriceps"]
+    return np.broadcast_to(np.asarray(0.0 if current is None else current, float), rec.t_s.shape)
+
+
 def quadriceps_charge_mc(rec: ema.EmaRecording) -> float:
     """Charge delivered to the quadriceps (mC): PW x current per pulse, summed over the pulses."""
-    current = recording_currents(rec)["quadriceps"] or 0.0
     f = float(rec.metadata["frequency_hz"])
-    return float(np.sum(rec.pw_q_us) * rec.dt_s * f * current * 1e-6)
+    return float(np.sum(rec.pw_q_us * _quadriceps_current_per_sample(rec)) * rec.dt_s * f * 1e-6)
+
+
+def quadriceps_current_ma(rec: ema.EmaRecording) -> float | None:
+    """The trial's quadriceps current (mA), weighted by the charge each pulse delivers (one current where it
+    holds one); None where no pulse with a known current reached the quadriceps."""
+    current = _quadriceps_current_per_sample(rec)
+    weight = rec.pw_q_us * current
+    return float(np.sum(weight * current) / np.sum(weight)) if np.sum(weight) > 0 else None
 
 
 def score(model_deg: np.ndarray, rec: ema.EmaRecording) -> float:
@@ -181,9 +205,10 @@ def never_moving(rec: ema.EmaRecording) -> np.ndarray:
     return np.full(rec.t_s.size, float(np.median(rec.knee_angle_deg[:n_rest])))
 
 
-def refit_capacity(model: Model, rec: ema.EmaRecording) -> tuple[float | None, float]:
-    """The quadriceps capacity factor that best fits the recording alone (one parameter), and its NRMSD;
-    None (and the identified leg's NRMSD) where the recording never stimulates the quadriceps."""
+def refit_capacity(model, rec: ema.EmaRecording) -> tuple[float | None, float]:
+    """The quadriceps capacity factor that best fits the recording alone (one parameter) for a model with an
+    ``angle(rec, capacity)`` (``Model``, ``UpdatedHammerstein``), and its NRMSD; None (and the model's NRMSD
+    as it is) where the recording never stimulates the quadriceps."""
     ok = rec.angle_measured()
     if not (rec.pw_q_us > 0).any():
         return None, score(model.angle(rec), rec)
@@ -197,16 +222,19 @@ def refit_capacity(model: Model, rec: ema.EmaRecording) -> tuple[float | None, f
     return factor, score(model.angle(rec, factor), rec)
 
 
-def trend_capacity(history: list[tuple[float, float, float]], charge_mc: float, current_ma: float) -> float:
+def trend_capacity(history: list[tuple[float, float | None, float]], charge_mc: float,
+                   current_ma: float | None) -> float:
     """The capacity factor of a trial from the (charge before, quadriceps current, factor) the earlier trials
     taught: log f = a + b Q + g ln(I / I_first), a capacity that falls with the charge Q delivered so far
     (b <= 0: nothing recovers between trials) and grows with the current beyond what the identified charge
-    exponent says (g >= 0, fitted once two currents are seen); robust to one odd trial (soft-L1), from
-    TREND_MIN_TRIALS on, within TREND_REACH of the capacities taught; before, the last one (1 before any)."""
+    exponent says (g >= 0, fitted once two currents are seen, and only where every current is known); robust to
+    one odd trial (soft-L1), from TREND_MIN_TRIALS on, within TREND_REACH of the capacities taught; before,
+    the last one (1 before any). A current of None (not known) leaves the current term out."""
     if len(history) < TREND_MIN_TRIALS:
         return history[-1][2] if history else 1.0
-    q, cur, f = (np.array(c, float) for c in zip(*history))
-    with_current = np.unique(cur).size > 1
+    q, cur, f = (np.array([np.nan if v is None else v for v in c], float) for c in zip(*history))
+    known = current_ma is not None and current_ma > 0 and bool(np.all(cur > 0))  # NaN compares False
+    with_current = known and np.unique(cur).size > 1
     cols = [np.ones_like(q), q / CHARGE_SCALE_MC] + ([np.log(cur / cur[0])] if with_current else [])
     x = np.array(cols).T
     lo = [-np.inf, -np.inf] + ([0.0] if with_current else [])
@@ -219,32 +247,74 @@ def trend_capacity(history: list[tuple[float, float, float]], charge_mc: float, 
     return float(np.clip(value, lo_f, hi_f))
 
 
-def walk_trial(model: Model, rec: ema.EmaRecording, history: list[tuple[float, float, float]], charge_mc: float,
-               previous_refit: float, ham) -> tuple[TrialResult, float]:
-    """Forecast, baselines and diagnosis of one later trial; returns its result and its own capacity refit."""
-    forecast = trend_capacity(history, charge_mc, recording_currents(rec)["quadriceps"] or 0.0)
+@dataclass
+class Walk:
+    """What the walk carries from trial to trial: the charge delivered so far and what the trials taught."""
+
+    charge_mc: float
+    seed_refit: float  # the seed's remedy: the last quadriceps capacity refitted on a trial
+    history: list[tuple[float, float | None, float]] = field(default_factory=list)  # (charge, current, capacity)
+    ham_history: list[tuple[float, float | None, float]] = field(default_factory=list)  # the same, Hammerstein gain
+
+
+def walk_trial(model: Model, ham: UpdatedHammerstein, rec: ema.EmaRecording, walk: Walk) -> TrialResult:
+    """Forecast, baselines and diagnosis of one later trial; then what it teaches joins ``walk``."""
+    current = quadriceps_current_ma(rec)
+    forecast = trend_capacity(walk.history, walk.charge_mc, current)
+    ham_forecast = trend_capacity(walk.ham_history, walk.charge_mc, current)
     traces = {"measured": rec.knee_angle_deg, "forecast": model.angle(rec, forecast), "never_moving": never_moving(rec),
-              "no_update": model.angle(rec, 1.0), "seed_remedy": model.angle(rec, previous_refit),
-              "hammerstein": ham.predict(rec)}
+              "no_update": model.angle(rec, 1.0), "seed_remedy": model.angle(rec, walk.seed_refit),
+              "hammerstein": ham.angle(rec), "hammerstein_updated": ham.angle(rec, ham_forecast)}
     own_refit, refit_nrmsd = refit_capacity(model, rec)
     peak = model.peak_recruitment(rec)
-    refit = forecast if own_refit is None else own_refit
+    teaches = own_refit is not None and peak >= MIN_RECRUITMENT
+    ham_refit = refit_capacity(ham, rec)[0] if teaches else None  # the same trials teach both models
     leg, pw_q, pw_h, measured = model.for_diagnosis(rec, forecast)
     diag = diagnose(leg, rec.t_s, pw_q, pw_h, measured, recorded_pw=True)
-    effects = [e.to_json() for e in diag.effects]
-    scores = {m: score(traces[m], rec) for m in MODELS}
-    return TrialResult(
-        trial=Path(rec.path).stem, controller=rec.metadata["controller"], charge_before_mc=charge_mc, nrmsd_pct=scores,
-        forecast_capacity=forecast, in_sample_capacity=refit, peak_recruitment=peak,
-        teaches_capacity=own_refit is not None and peak >= MIN_RECRUITMENT, in_sample_nrmsd_pct=refit_nrmsd,
-        effects=effects, heldout_nominal_nrmsd_pct=diag.fit["heldout_nominal_nrmsd_pct"],
+    result = TrialResult(
+        trial=Path(rec.path).stem, controller=rec.metadata["controller"], charge_before_mc=walk.charge_mc,
+        nrmsd_pct={m: score(traces[m], rec) for m in MODELS}, forecast_capacity=forecast,
+        in_sample_capacity=forecast if own_refit is None else own_refit, peak_recruitment=peak,
+        teaches_capacity=teaches, in_sample_nrmsd_pct=refit_nrmsd, effects=[e.to_json() for e in diag.effects],
+        heldout_nominal_nrmsd_pct=diag.fit["heldout_nominal_nrmsd_pct"],
         heldout_corrected_nrmsd_pct=diag.fit["heldout_corrected_nrmsd_pct"], unexplained=diag.unexplained,
-        explanation=diag.explanation, angle_gaps=len(rec.angle_gaps_s), traces=traces,
-    ), previous_refit if own_refit is None else own_refit
+        explanation=diag.explanation, angle_gaps=len(rec.angle_gaps_s), quadriceps_current_ma=current,
+        current_changes=recording_currents(rec)["quadriceps"] is None and current is not None,
+        hammerstein_forecast_gain=ham_forecast, hammerstein_in_sample_gain=ham_refit or ham_forecast, traces=traces)
+    # only finite figures are carried: no trial's failure reaches the next one's forecast
+    if teaches and all(math.isfinite(v) for v in (walk.charge_mc, own_refit, ham_refit)):
+        walk.history.append((walk.charge_mc, current, own_refit))
+        walk.ham_history.append((walk.charge_mc, current, ham_refit))
+    if own_refit is not None and math.isfinite(own_refit):
+        walk.seed_refit = own_refit
+    return result
+
+
+def skip_reason(rec: ema.EmaRecording) -> str | None:
+    """Why a later trial is not walked (forecast, diagnosed, counted): what the diagnosis refuses."""
+    return refusal(rec.t_s, rec.pw_q_us, rec.pw_h_us)
 
 
 def _progress(text: str) -> None:
     print(f"[realdata {time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
+
+
+def _walk(model: Model, ham: UpdatedHammerstein, recs: list[ema.EmaRecording], walk: Walk, progress):
+    """Every later trial in time order: walked, or skipped with the reason (its charge counted either way)."""
+    trials, skipped = [], []
+    for k, rec in enumerate(recs, start=1):
+        progress(f"trial {k}/{len(recs)}: {Path(rec.path).name}")
+        why = skip_reason(rec)
+        if why is None:
+            result = walk_trial(model, ham, rec, walk)
+            trials.append(result)
+            progress(f"  forecast {result.nrmsd_pct['forecast']:.1f} %, never-moving "
+                     f"{result.nrmsd_pct['never_moving']:.1f} %, effects {[e['effect'] for e in result.effects]}")
+        else:
+            skipped.append({"trial": Path(rec.path).stem, "reason": why})
+            progress(f"  skipped: {why}")
+        walk.charge_mc += quadriceps_charge_mc(rec)
+    return trials, skipped
 
 
 def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_progress) -> dict:
@@ -261,22 +331,15 @@ def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_p
     model = Model(ident)
     progress("identifying the Hammerstein model on the same trials")
     ham = hammerstein.identify(recs[:n_rc], progress=progress)
-    charge = sum(quadriceps_charge_mc(r) for r in recs[:n_rc])
-    history: list[tuple[float, float, float]] = []
     quad_rc = [r for r in recs[:n_rc] if (r.pw_q_us > 0).any()]
-    previous = refit_capacity(model, quad_rc[-1])[0] if quad_rc else 1.0
-    trials = []
-    for k, rec in enumerate(recs[n_rc:], start=1):
-        progress(f"trial {k}/{len(recs) - n_rc}: {Path(rec.path).name}")
-        result, previous = walk_trial(model, rec, history, charge, previous, ham)
-        trials.append(result)
-        if result.teaches_capacity:
-            history.append((charge, recording_currents(rec)["quadriceps"], result.in_sample_capacity))
-        charge += quadriceps_charge_mc(rec)
-        progress(f"  forecast {result.nrmsd_pct['forecast']:.1f} %, never-moving "
-                 f"{result.nrmsd_pct['never_moving']:.1f} %, effects {[e['effect'] for e in result.effects]}")
-    return {"ident": ident, "rc": recs[:n_rc], "recordings": recs[n_rc:], "trials": trials,
-            "elapsed_s": time.perf_counter() - t0, "hammerstein": ham}
+    walk = Walk(charge_mc=sum(quadriceps_charge_mc(r) for r in recs[:n_rc]),
+                seed_refit=refit_capacity(model, quad_rc[-1])[0] if quad_rc else 1.0)
+    trials, skipped = _walk(model, UpdatedHammerstein(ham), recs[n_rc:], walk, progress)
+    if not trials:
+        raise UsageError("no later trial can be walked: " + "; ".join(f"{s['trial']}: {s['reason']}" for s in skipped))
+    walked = {t.trial for t in trials}
+    return {"ident": ident, "rc": recs[:n_rc], "recordings": [r for r in recs[n_rc:] if Path(r.path).stem in walked],
+            "trials": trials, "skipped": skipped, "elapsed_s": time.perf_counter() - t0, "hammerstein": ham}
 
 
 def main(argv=None) -> int:

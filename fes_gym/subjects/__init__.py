@@ -6,11 +6,14 @@ every other value comes from SPEC 3's formulas and plausible values unless the f
 - top level: ``notes``, ``theta0_deg``, ``pw_max_us`` (the leg's safety limit, <= 420 us),
   ``pw_scale_us`` (Eq. 3's PW normalisation, default 420 us), ``pw_min_us`` (stimulation threshold: no
   pattern delivers a pulse below it; default the PW at which Eq. 3 recruits 5 %, ~56 us), ``frequency_hz``
-  (10-100 Hz, default 20)
+  (10-100 Hz, default 20), ``sensor_offset_deg`` (the angle sensor reads the knee angle plus this; default 0)
 - ``[joint]``: ``viscosity_nms``, ``inertia_kgm2``, ``static_torque_nm``
 - ``[quadriceps]`` and ``[hamstrings]`` (whose force is ``fcm_n``, default 200 N): ``moment_arm_m``,
   ``lext_m``, ``lc0_m``, ``l0_m``, ``kcm_per_fcm``, ``ks_n_per_m``, ``uc_per_s``, ``ur_per_s``,
-  ``tau_c_s``, ``tau_r_s``, ``b``, ``c1``, ``c2``, ``c3``
+  ``tau_c_s``, ``tau_r_s``, ``b``, ``c1``, ``c2``, ``c3``, and what an identification adds: ``delay_s``
+  (electromechanical delay, default 0), ``current_ma`` (the current Eq. 3's curve refers to; default none:
+  currents are ignored), ``current_exponent`` (a pulse at I recruits like one of PW (I / current_ma)^exponent;
+  default 1, the charge)
 
 Unknown keys are refused (a typo must not silently fall back to a default).
 """
@@ -18,6 +21,7 @@ Unknown keys are refused (a typo must not silently fall back to a default).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 try:
@@ -44,6 +48,10 @@ TABLE2_NRMSD_PCT = {"S6L": (8.46, 8.46), "S7L": (42.9, 21.6), "S9R": (55.9, 13.2
                     "S10R": (36.6, 17.2)}
 
 
+MAX_DELAY_S = 1.0  # no electromechanical delay of a muscle comes near (plausible bound)
+MAX_SENSOR_OFFSET_DEG = 90.0  # an angle sensor further off is mounted on something else (plausible bound)
+
+
 class SubjectError(ValueError):
     """A leg file or name that cannot be used; the message names the file, key and value."""
 
@@ -68,6 +76,9 @@ _MUSCLE_KEYS = {
     "c1": (lambda v: 0 < v <= 1, "in (0, 1]"),
     "c2": (_positive, "> 0"),
     "c3": (lambda v: 0 < v < 1, "in (0, 1)"),
+    "delay_s": (lambda v: 0 <= v <= MAX_DELAY_S, f"in [0, {MAX_DELAY_S:g}] s"),
+    "current_ma": (_positive, "> 0"),
+    "current_exponent": (lambda v: v >= 0, ">= 0"),
 }
 _TOP_KEYS = {
     "mass_kg": (lambda v: MASS_RANGE_KG[0] <= v <= MASS_RANGE_KG[1],
@@ -79,6 +90,8 @@ _TOP_KEYS = {
     "pw_min_us": (_positive, "> 0 and below pw_max_us"),
     "frequency_hz": (lambda v: FREQUENCY_RANGE_HZ[0] <= v <= FREQUENCY_RANGE_HZ[1],
                      f"in [{FREQUENCY_RANGE_HZ[0]:g}, {FREQUENCY_RANGE_HZ[1]:g}] Hz"),
+    "sensor_offset_deg": (lambda v: abs(v) <= MAX_SENSOR_OFFSET_DEG, f"in [-{MAX_SENSOR_OFFSET_DEG:g}, "
+                                                                     f"{MAX_SENSOR_OFFSET_DEG:g}] deg"),
 }
 _JOINT_KEYS = {
     "viscosity_nms": (lambda v: v >= 0, ">= 0"),
@@ -161,6 +174,7 @@ def _parse(src: str, data: dict) -> LegParams:
         )
     except ValueError as exc:  # no default threshold for this recruitment curve
         raise SubjectError(f"{src}: {exc}") from None
+    leg = replace(leg, sensor_offset_deg=top.get("sensor_offset_deg", 0.0))
     _check_consistent(src, leg)
     return leg
 
