@@ -27,6 +27,8 @@ SUBCOMMANDS = {
                            "identify a leg from recordings: a leg file and identify.json (SPEC 7)"),
     "realdata": Subcommand("fes_gym.realdata.session", "fes_gym.realdata",
                            "a lab's real session: identify, forecast and diagnose every trial (SPEC 8)"),
+    "twin": Subcommand("fes_gym.realdata.twin", "fes_gym.realdata.twin",
+                       "the lab's closed-loop controllers replayed on a real session's identified leg (SPEC 8)"),
     "ema": Subcommand("fes_gym.datasets.ema", "fes_gym.datasets.ema",
                       "convert one of the lab's .mat logs into a SPEC 5 recording"),
     "generate": Subcommand("fes_gym.diagnose.generator", "fes_gym.diagnose.generator",

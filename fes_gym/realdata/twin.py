@@ -1,0 +1,439 @@
+"""Closed-loop validation of a session's twin: the lab's own controller replayed on the identified leg.
+
+Command line::
+
+    python -m fes_gym.realdata.twin FOLDER --out DIR [--models DIR] [--template S6L] [--frequency-hz 50]
+
+FOLDER holds one session's EMA logs, as for ``python -m fes_gym.realdata``. The twin of each closed-loop trial
+(PID, PID-ILC, PID-ES) is the leg identified on the session's opening recruitment-curve trials
+(``fes_gym.identify``), with the quadriceps capacity the session's forecast gives that trial (the rule of
+``fes_gym.realdata.session``: a trend in the charge delivered so far, taught by the earlier trials; the
+diagnosis is not run), at the trial's currents, with the identified delays and sensor zero.
+
+The replay runs the lab's controller (``agents.ema_controllers``: gains and settings from the trial's log, the
+lab's loop passes at their logged times, Ts = 1 / loop rate) in closed loop on the twin: each pass reads the
+twin's angle at the latest valid IMU sample of the log before it (the log's sampling, gaps and frozen stretches)
+against the reference the lab's code had at that sample, and its command reaches each muscle after that muscle's
+delay, pulse by pulse at the stimulation frequency (50 Hz: the lab's configuration). The PW is the lab's map,
+up to 500 us: a replay of what the lab delivered (SPEC 1's recorded PW), never a pattern this project proposes.
+
+Compared with what happened, over the controller's on span: the replayed knee angle against the real one at the
+valid IMU samples (NRMSD, Eq. 19 over the real range), the replayed signed PW (quadriceps - hamstrings) against
+the delivered one per loop pass (NRMSD), the replayed tracking RMSE against the real one (the lab's error
+column). Before the replay, the logged error sequence run through the controller offline must reproduce the
+logged u (``offline_max_abs_u_diff``): the check that the controller is the lab's.
+
+Writes ``twin.json`` (SPEC 8), ``README.md`` and one figure per trial into DIR.
+"""
+
+from __future__ import annotations
+
+import bisect
+import json
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from agents.ema_controllers import LabController, LabSettings, settled_settings  # noqa: E402
+from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, run  # noqa: E402
+from fes_gym.criteria import nrmsd  # noqa: E402
+from fes_gym.datasets import ema, ema_control  # noqa: E402
+from fes_gym.identify import identify, leg_with  # noqa: E402
+from fes_gym.model import PW_RECORDED_LIMIT_US, PW_SAFETY_LIMIT_US  # noqa: E402
+from fes_gym.realdata.session import (  # noqa: E402
+    MIN_RECRUITMENT,
+    Model,
+    load_session,
+    quadriceps_charge_mc,
+    quadriceps_current_ma,
+    refit_capacity,
+    skip_reason,
+    trend_capacity,
+)
+from fes_gym.simulator import Stepper  # noqa: E402
+
+SIM_DT_S = 0.005  # twin step: a quarter of the 50 Hz pulse period, finer than the IMU's ~5 ms
+SETTLE_S = 1.0  # the twin starts at rest this long before the controller is switched on
+PITCH_ZERO_DEG = 90.0  # knee angle = 90 - the logged shank pitch (fes_gym.datasets.ema)
+RATIO_BAND = (0.75, 1.33)  # issue 33's target: replay RMSE / real RMSE within it on >= 75 % of the trials
+RATIO_SHARE = 0.75
+ANGLE_NRMSD_TARGET_PCT = 20.0
+LEARNED = ("MPC", "PPO-int", "SAC", "SAC-res")
+LEARNED_REASON = ("our learned controllers on the twins are not evaluated by this command yet (issue 33, item 4)")
+
+
+@dataclass
+class Replay:
+    """One closed-loop replay on the twin. u, pw_q_us, pw_h_us: per loop pass (0 outside the replayed span);
+    twin_knee_deg: the twin's knee angle at each IMU row (as the sensor reads it; NaN outside the span)."""
+
+    u: np.ndarray
+    pw_q_us: np.ndarray
+    pw_h_us: np.ndarray
+    twin_knee_deg: np.ndarray
+
+
+def session_twins(recs: list[ema.EmaRecording], template: str, progress) -> tuple[object, dict[str, float]]:
+    """Identify the leg on the opening recruitment curves; per later trial, the capacity factor the session's
+    forecast gives it (``session.walk_trial``'s rule: the trend the earlier trials taught, charge counted for
+    every trial, skipped ones included)."""
+    n_rc = next((k for k, r in enumerate(recs) if not r.metadata["controller"].startswith("rc")), len(recs))
+    if n_rc == 0:
+        raise UsageError(f"{Path(recs[0].path).name}: the session does not open with a recruitment-curve trial "
+                         "(controller rc-*): nothing to identify the leg on")
+    progress(f"identifying the leg on the first {n_rc} trials (recruitment curves)")
+    ident = identify(recs[:n_rc], template=template, progress=progress)
+    model = Model(ident)
+    charge_mc = sum(quadriceps_charge_mc(r) for r in recs[:n_rc])
+    history: list[tuple[float, float | None, float]] = []
+    capacity = {}
+    for rec in recs[n_rc:]:
+        if skip_reason(rec) is None:
+            current = quadriceps_current_ma(rec)
+            capacity[Path(rec.path).stem] = trend_capacity(history, charge_mc, current)
+            refit, _ = refit_capacity(model, rec)
+            if refit is not None and math.isfinite(refit) and model.peak_recruitment(rec) >= MIN_RECRUITMENT:
+                history.append((charge_mc, current, refit))
+        charge_mc += quadriceps_charge_mc(rec)
+    return ident, capacity
+
+
+def _current_ma(current: np.ndarray) -> float | None:
+    on = current[current > 0]
+    return float(np.median(on)) if on.size else None
+
+
+def twin_leg(ident, capacity: float, log: ema_control.ClosedLoopLog):
+    """The identified leg with the trial's capacity, at the trial's currents; its PW limit raised to a
+    recording's (the lab's 500 us are replayed as recorded), its delays kept in ``delays_s`` for the replay."""
+    values = dict(ident.values)
+    values["quadriceps.fcm_n"] *= capacity
+    leg = leg_with(ident.leg, values, ident.reference_current_ma)
+    leg = leg.at_currents({"quadriceps": _current_ma(log.current_q_ma), "hamstrings": _current_ma(log.current_h_ma)})
+    return replace(leg, pw_max_us=PW_RECORDED_LIMIT_US)
+
+
+class _Twin:
+    """The twin stepped every SIM_DT_S from rest at ``t0_s`` (log clock), each muscle's command delayed."""
+
+    def __init__(self, leg, t0_s: float):
+        self.delays_s = (leg.quadriceps.delay_s, leg.hamstrings.delay_s)
+        bare = replace(leg, quadriceps=replace(leg.quadriceps, delay_s=0.0),
+                       hamstrings=replace(leg.hamstrings, delay_s=0.0))
+        self.stepper = Stepper(bare, control_dt_s=SIM_DT_S)
+        self.offset_deg = leg.sensor_offset_deg
+        self.t0_s = t0_s
+        self.knee_deg = [self.stepper.state.theta_deg]  # at t0 + j SIM_DT_S
+        self.command_t_s: list[float] = []  # log time of each pass
+        self.command_pw_us: list[tuple[float, float]] = []  # (quadriceps, hamstrings) PW of each pass
+
+    @property
+    def t_s(self) -> float:
+        return self.t0_s + (len(self.knee_deg) - 1) * SIM_DT_S
+
+    def sensor_knee_deg(self, t_s: float) -> float:
+        """The knee angle as the sensor reads it at a time already simulated."""
+        if len(self.knee_deg) == 1:
+            return self.knee_deg[0] + self.offset_deg
+        x = min(max((t_s - self.t0_s) / SIM_DT_S, 0.0), len(self.knee_deg) - 1.0)
+        j = min(int(x), len(self.knee_deg) - 2)
+        return self.knee_deg[j] + (x - j) * (self.knee_deg[j + 1] - self.knee_deg[j]) + self.offset_deg
+
+    def command(self, t_s: float, pw_q_us: float, pw_h_us: float) -> None:
+        self.command_t_s.append(t_s)
+        self.command_pw_us.append((pw_q_us, pw_h_us))
+
+    def _pw_at(self, t_s: float, muscle: int) -> float:
+        """The PW of ``muscle`` (0 quadriceps, 1 hamstrings) arriving at t_s: the last command its delay ago."""
+        k = bisect.bisect_right(self.command_t_s, t_s - self.delays_s[muscle]) - 1
+        return self.command_pw_us[k][muscle] if k >= 0 else 0.0
+
+    def step(self) -> None:
+        t = self.t_s
+        self.stepper.step(self._pw_at(t, 0), self._pw_at(t, 1))
+        self.knee_deg.append(self.stepper.state.theta_deg)
+
+
+def replay(leg, log: ema_control.ClosedLoopLog, settings: LabSettings | None = None) -> Replay:
+    """The lab's controller (``settings``, default the log's) in closed loop on the twin (module docstring), from
+    SETTLE_S before it was switched on to its last pass on."""
+    k_on = np.flatnonzero(log.on)
+    t0 = max(float(log.loop_t_s[k_on[0]]) - SETTLE_S, float(log.loop_t_s[0]))
+    passes = np.flatnonzero((log.loop_t_s >= t0) & (np.arange(log.loop_t_s.size) <= k_on[-1]))
+    rows = np.flatnonzero(log.valid)
+    imu_t, ref = log.imu_t_s[rows], log.reference_pitch_deg[rows]
+    ctrl = LabController(settings or LabSettings.from_log(log))
+    twin = _Twin(leg, t0)
+    out = Replay(np.zeros(log.u.size), np.zeros(log.u.size), np.zeros(log.u.size), np.full(log.imu_t_s.size, np.nan))
+    for k in passes:
+        t = float(log.loop_t_s[k])
+        while twin.t_s < t:
+            twin.step()
+        i = int(np.searchsorted(imu_t, t, side="right")) - 1
+        error = float(ref[i] - (PITCH_ZERO_DEG - twin.sensor_knee_deg(imu_t[i]))) if i >= 0 else 0.0
+        u = ctrl.step(error, t, bool(log.on[k]))
+        pw_q, pw_h = ctrl.pw_us(u)
+        pw_q, pw_h = pw_q * (log.current_q_ma[k] > 0), pw_h * (log.current_h_ma[k] > 0)
+        twin.command(t, pw_q, pw_h)
+        out.u[k], out.pw_q_us[k], out.pw_h_us[k] = u, pw_q, pw_h
+    span = (log.imu_t_s >= t0) & (log.imu_t_s <= twin.t_s)
+    out.twin_knee_deg[span] = [twin.sensor_knee_deg(t) for t in log.imu_t_s[span]]
+    return out
+
+
+def _pw_stats(pw_us: np.ndarray) -> dict[str, float]:
+    return {"median_us": round(float(np.median(pw_us)), 1), "max_us": round(float(np.max(pw_us)), 1),
+            "above_limit_fraction": round(float(np.mean(pw_us > PW_SAFETY_LIMIT_US)), 4)}
+
+
+def replay_metrics(log: ema_control.ClosedLoopLog, rep: Replay) -> dict[str, float]:
+    """A replay against what happened, over the on span: tracking RMSE and bias (deg), RMSE / real RMSE,
+    NRMSD of the knee angle (valid IMU rows) and of the signed PW (loop passes) against the real ones (%)."""
+    rows = log.tracked()
+    real_knee = PITCH_ZERO_DEG - log.pitch_deg[rows]
+    twin_knee = rep.twin_knee_deg[rows]
+    replay_error = log.error_deg[rows] + twin_knee - real_knee  # reference - the twin's pitch
+    real_error = log.error_deg[rows]
+    pw_q, pw_h = log.delivered_pw_us()
+    rmse = float(np.sqrt(np.mean(replay_error ** 2)))
+    real_rmse = float(np.sqrt(np.mean(real_error ** 2)))
+    return {"replay_rmse_deg": round(rmse, 3), "replay_bias_deg": round(float(np.mean(replay_error)), 3),
+            "rmse_ratio": round(rmse / real_rmse, 3) if real_rmse > 0 else None,
+            "replay_angle_nrmsd_pct": _nrmsd_pct(twin_knee, real_knee),
+            "replay_pw_nrmsd_pct": _nrmsd_pct((rep.pw_q_us - rep.pw_h_us)[log.on], (pw_q - pw_h)[log.on])}
+
+
+def _nrmsd_pct(replayed: np.ndarray, real: np.ndarray) -> float | None:
+    """Eq. 19 (%), None where the real signal is constant (no range to normalise by)."""
+    return round(float(nrmsd(replayed, real)), 2) if np.ptp(real) > 0 else None
+
+
+def compare(log: ema_control.ClosedLoopLog, rep: Replay, capacity: float, no_update: Replay | None = None,
+            settled: tuple | None = None) -> dict:
+    """The SPEC 8 row of one trial: the replay against what happened (module docstring); ``no_update``: the
+    same replay on the identified leg without the forecast's capacity, beside it; ``settled``: the log's
+    ``settled_settings`` when already known."""
+    real = ema_control.tracking(log)
+    pw_q, pw_h = log.delivered_pw_us()
+    on = log.on
+    settings, offline = settled or settled_settings(log)
+    metrics = replay_metrics(log, rep)
+    row = {"trial": real["trial"], "controller": log.controller, "real_rmse_deg": round(real["rmse_deg"], 3),
+           "replay_rmse_deg": metrics.pop("replay_rmse_deg"),
+           "replay_angle_nrmsd_pct": metrics.pop("replay_angle_nrmsd_pct"),
+           "replay_pw_nrmsd_pct": metrics.pop("replay_pw_nrmsd_pct"),
+           "learned": {**{name: None for name in LEARNED}, "reason": LEARNED_REASON}, **metrics,
+           "real_bias_deg": round(real["bias_deg"], 3), "on_s": real["on_s"], "samples": real["samples"],
+           "loop_hz": real["loop_hz"], "pid_ts_s": 1.0 / settings.loop_hz, "co_activation": settings.co_activation,
+           "capacity_factor": round(capacity, 4),
+           "offline_max_abs_u_diff": float(f"{offline['max_abs_u_diff']:.3g}"),
+           "offline_fraction_within_1e-6": round(offline["fraction_within_1e-6"], 4),
+           "offline_max_abs_gain_diff": offline.get("max_abs_gain_diff"),
+           "real_pw": {"quadriceps": _pw_stats(pw_q[on]), "hamstrings": _pw_stats(pw_h[on])},
+           "replay_pw": {"quadriceps": _pw_stats(rep.pw_q_us[on]), "hamstrings": _pw_stats(rep.pw_h_us[on])},
+           "settings": {k: log.settings[k] for k in ema_control.GUI_ROWS[2:]}, "notes": log.notes}
+    if no_update is not None:
+        row["no_update"] = replay_metrics(log, no_update)
+    return row
+
+
+def _in_band_fraction(ratios: list[float | None]) -> float:
+    """Share of the trials whose ratio lies in RATIO_BAND (a trial without a ratio counts as outside)."""
+    inside = [r is not None and RATIO_BAND[0] <= r <= RATIO_BAND[1] for r in ratios]
+    return round(float(np.mean(inside)), 3)
+
+
+def _median(values: list[float | None]) -> float | None:
+    known = [v for v in values if v is not None]
+    return round(float(np.median(known)), 3) if known else None
+
+
+def summary(rows: list[dict]) -> dict:
+    """Medians over the replayed trials and issue 33's two twin targets; ``no_update``: the same figures of the
+    replay on the identified leg without the forecast's capacity."""
+    ratios = [r["rmse_ratio"] for r in rows]
+    angle = _median([r["replay_angle_nrmsd_pct"] for r in rows])
+    plain = [r["no_update"] for r in rows if "no_update" in r]
+    no_update = {"rmse_ratio_in_band_fraction": _in_band_fraction([p["rmse_ratio"] for p in plain]),
+                 "median_replay_angle_nrmsd_pct": _median([p["replay_angle_nrmsd_pct"] for p in plain])}
+    return {"trials": len(rows), "median_real_rmse_deg": _median([r["real_rmse_deg"] for r in rows]),
+            "median_replay_rmse_deg": _median([r["replay_rmse_deg"] for r in rows]),
+            "median_rmse_ratio": _median(ratios), "rmse_ratio_in_band_fraction": _in_band_fraction(ratios),
+            "median_replay_angle_nrmsd_pct": angle,
+            "median_replay_pw_nrmsd_pct": _median([r["replay_pw_nrmsd_pct"] for r in rows]),
+            "max_offline_u_diff": max(r["offline_max_abs_u_diff"] for r in rows),
+            "no_update": no_update if plain else None,
+            "targets": {"rmse_ratio_band": list(RATIO_BAND),
+                        "rmse_ratio_met": bool(_in_band_fraction(ratios) >= RATIO_SHARE),
+                        "angle_nrmsd_target_pct": ANGLE_NRMSD_TARGET_PCT,
+                        "angle_nrmsd_met": angle is not None and angle <= ANGLE_NRMSD_TARGET_PCT}}
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return "n/a" if value is None else format(value, spec)
+
+
+def figure(log: ema_control.ClosedLoopLog, rep: Replay, row: dict, offset_deg: float, plain: Replay | None = None):
+    """Reference, real and replayed knee angle (sensor zero taken off; ``plain``: the no-update replay too); PW
+    beneath (hamstrings negative)."""
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
+    start, end = log.on_span_s
+    rows = log.valid & (log.imu_t_s >= start - SETTLE_S) & (log.imu_t_s <= end)
+    t = log.imu_t_s[rows]
+    top.plot(t, PITCH_ZERO_DEG - log.reference_pitch_deg[rows] - offset_deg, "k--", lw=1, label="reference")
+    top.plot(t, PITCH_ZERO_DEG - log.pitch_deg[rows] - offset_deg, "C0", lw=1,
+             label=f"real leg (RMSE {row['real_rmse_deg']:.1f} deg)")
+    nrmsd_text = _fmt(row["replay_angle_nrmsd_pct"], ".0f")
+    top.plot(t, rep.twin_knee_deg[rows] - offset_deg, "C3", lw=1,
+             label=f"twin replay (RMSE {row['replay_rmse_deg']:.1f} deg, NRMSD {nrmsd_text} %)")
+    if plain is not None:
+        top.plot(t, plain.twin_knee_deg[rows] - offset_deg, "C2", lw=0.7, alpha=0.7,
+                 label=f"replay, no forecast (RMSE {row['no_update']['replay_rmse_deg']:.1f} deg)")
+    top.set_ylabel("knee angle (deg)")
+    top.invert_yaxis()  # extension (smaller knee angle) upwards, as the lab's pitch
+    top.legend(loc="upper right", fontsize=8)
+    top.set_title(f"{row['trial']} ({row['controller']}): the lab's controller on the real leg and on the twin")
+    passes = (log.loop_t_s >= start - SETTLE_S) & (log.loop_t_s <= end)
+    pw_q, pw_h = log.delivered_pw_us()
+    bottom.plot(log.loop_t_s[passes], (pw_q - pw_h)[passes], "C0", lw=0.8, label="real (delivered)")
+    bottom.plot(log.loop_t_s[passes], (rep.pw_q_us - rep.pw_h_us)[passes], "C3", lw=0.8,
+                label=f"twin replay (NRMSD {_fmt(row['replay_pw_nrmsd_pct'], '.0f')} %)")
+    for limit in (PW_SAFETY_LIMIT_US, -PW_SAFETY_LIMIT_US):
+        bottom.axhline(limit, color="grey", ls=":", lw=0.8)
+    bottom.set_ylabel("PW (us): + quadriceps, - hamstrings")
+    bottom.set_xlabel("log time (s)")
+    bottom.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def readme(doc: dict) -> str:
+    s = doc["summary"]
+    lines = ["# Closed-loop twins: the lab's controllers replayed on the identified leg", "",
+             f"Command: `{doc['command']}` ({doc['elapsed_s']:.0f} s). Twin: the leg identified on "
+             f"{', '.join(doc['identified_on'])} (NRMSD {doc['identification_nrmsd_pct']:.2f} %), sensor zero "
+             f"{doc['sensor_offset_deg']:.3f} deg, delays {doc['delays_s']}. The lab's PW (up to 500 us) is replayed "
+             "as recorded; no controller of this project may exceed 420 us.", "",
+             "| trial | controller | loop Hz | real RMSE (deg) | replay RMSE (deg) | ratio | angle NRMSD (%) | "
+             "PW NRMSD (%) | real bias (deg) | replay bias (deg) | capacity | no-update ratio | "
+             "no-update angle NRMSD (%) | offline max abs(u diff) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in doc["trials"]:
+        plain = r.get("no_update", {})
+        lines.append(f"| {r['trial']} | {r['controller']} | {r['loop_hz']:g} | {r['real_rmse_deg']:.2f} | "
+                     f"{r['replay_rmse_deg']:.2f} | {_fmt(r['rmse_ratio'], '.2f')} | "
+                     f"{_fmt(r['replay_angle_nrmsd_pct'], '.1f')} | {_fmt(r['replay_pw_nrmsd_pct'], '.1f')} | "
+                     f"{r['real_bias_deg']:.2f} | {r['replay_bias_deg']:.2f} | {r['capacity_factor']:.2f} | "
+                     f"{_fmt(plain.get('rmse_ratio'), '.2f')} | {_fmt(plain.get('replay_angle_nrmsd_pct'), '.1f')} | "
+                     f"{r['offline_max_abs_u_diff']:.2g} |")
+    band = s["targets"]["rmse_ratio_band"]
+    share_pct = s["rmse_ratio_in_band_fraction"] * 100
+    ratio_met = "met" if s["targets"]["rmse_ratio_met"] else "not met"
+    lines += ["", f"Replay RMSE / real RMSE within {band[0]}-{band[1]} on {share_pct:.0f} % of the trials "
+              f"(target >= 75 %: {ratio_met}); median "
+              f"replayed-angle NRMSD {_fmt(s['median_replay_angle_nrmsd_pct'], '.1f')} % (target <= 20 %: "
+              f"{'met' if s['targets']['angle_nrmsd_met'] else 'not met'}).", "",
+              "Errors are the lab's (reference - pitch), equal to this project's measured - reference knee angle: a "
+              "positive bias is a knee short of the reference. Capacity: the quadriceps capacity factor the session's "
+              "forecast gives the trial (the twin); no-update: the same replay on the identified leg as it is "
+              "(capacity 1). Offline: the logged error sequence run through the replayed controller reproduces the "
+              "logged u to within the last column (Ts = 1 / loop rate; the lab's derivative on u two passes back, as "
+              "its code calls it). `learned`: " + LEARNED_REASON + ".", ""]
+    if doc["skipped"]:
+        lines += ["Not replayed: " + "; ".join(f"{x['trial']} ({x['reason']})" for x in doc["skipped"]), ""]
+    return "\n".join(lines)
+
+
+def _progress(text: str) -> None:
+    print(f"[twin {time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
+
+
+def run_twins(folder: Path, template: str, frequency_hz: float, progress=_progress) -> tuple[dict, list]:
+    """Every closed-loop trial of the session replayed on its twin: (the twin.json document without the
+    command, [(log, replay, row, no-update replay)] for the figures)."""
+    t_start = time.perf_counter()
+    recs = load_session(folder, frequency_hz)
+    closed = [r for r in recs if r.metadata["controller"] in ema_control.MODE_OF_KIND]
+    if not closed:
+        raise UsageError(f"{folder}: no closed-loop trial (pid, pid-ilc, pid-es) in this session")
+    ident, capacity = session_twins(recs, template, progress)
+    done, skipped = [], []
+    for rec in closed:
+        stem = Path(rec.path).stem
+        if stem not in capacity:
+            skipped.append({"trial": stem, "reason": skip_reason(rec) or "not a later trial"})
+            continue
+        try:
+            log = ema_control.load(rec.path)
+            ema_control.tracking(log)
+        except ema.EmaFormatError as exc:
+            skipped.append({"trial": stem, "reason": str(exc)})
+            continue
+        settled = settled_settings(log)
+        rep = replay(twin_leg(ident, capacity[stem], log), log, settled[0])
+        plain = replay(twin_leg(ident, 1.0, log), log, settled[0])
+        row = compare(log, rep, capacity[stem], plain, settled)
+        progress(f"{stem}: real RMSE {row['real_rmse_deg']:.1f} deg, replay {row['replay_rmse_deg']:.1f} deg, "
+                 f"angle NRMSD {row['replay_angle_nrmsd_pct']:.1f} %")
+        done.append((log, rep, row, plain))
+    if not done:
+        raise UsageError("no closed-loop trial can be replayed: " + "; ".join(f"{s['trial']}: {s['reason']}"
+                                                                              for s in skipped))
+    rows = [row for _, _, row, _ in done]
+    doc = {"identified_on": [Path(r).stem for r in ident.recordings], "identification_nrmsd_pct": ident.nrmsd_pct,
+           "sensor_offset_deg": ident.sensor_offset_deg, "delays_s": ident.leg.delays_s,
+           "frequency_hz": frequency_hz, "trials": rows, "skipped": skipped, "summary": summary(rows),
+           "elapsed_s": time.perf_counter() - t_start}
+    return doc, done
+
+
+def _write(outputs: Outputs, path: Path, text: str | None = None, fig=None) -> None:
+    tmp = outputs.file(path, "--out")
+    if fig is not None:
+        fig.savefig(tmp, dpi=90)
+        plt.close(fig)
+    else:
+        tmp.write_text(text)
+
+
+def main(argv=None) -> int:
+    parser = ArgumentParser(prog="python -m fes_gym.realdata.twin",
+                            description="Replay the lab's closed-loop controllers on the session's identified leg "
+                                        "(its twin) and compare with what happened (EMA .mat logs).")
+    parser.add_argument("folder", type=Path, help="one session's .mat logs (names sort in time order)")
+    parser.add_argument("--out", required=True, type=Path, help="output folder (created if missing)")
+    parser.add_argument("--models", type=Path, help="trained controllers to run on the twins (not used yet: "
+                                                    "twin.json's 'learned' says so)")
+    parser.add_argument("--template", default="S6L", help="leg the identification starts from (default S6L)")
+    parser.add_argument("--frequency-hz", type=float, default=ema.DEFAULT_FREQUENCY_HZ,
+                        help="stimulation frequency of the logs (default 50: the lab's configuration)")
+    args = parser.parse_args(argv)
+    if args.models is not None and not args.models.is_dir():
+        raise UsageError(f"--models {args.models}: not a folder")
+    if args.folder.exists() and args.out.exists() and os.path.samefile(args.folder, args.out):
+        raise UsageError(f"--out {args.out}: is the input folder; write the results elsewhere")
+    command = " ".join(["python -m fes_gym.realdata.twin", *(sys.argv[1:] if argv is None else argv)])
+    with Outputs() as outputs:
+        outputs.folder(args.out, "--out")
+        doc, done = run_twins(args.folder, args.template, args.frequency_hz)
+        doc = {"command": command, **doc}
+        for log, rep, row, plain in done:
+            _write(outputs, args.out / f"{row['trial']}.png",
+                   fig=figure(log, rep, row, doc["sensor_offset_deg"], plain))
+        _write(outputs, args.out / "twin.json", json.dumps(doc, indent=1) + "\n")
+        _write(outputs, args.out / "README.md", readme(doc))
+    _progress(f"wrote {args.out}/twin.json, README.md and {len(done)} figures ({doc['elapsed_s']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(run(main, prog="python -m fes_gym.realdata.twin"))
