@@ -123,7 +123,13 @@ def _selection_words(sel: Selection, singles: list[str], chosen: tuple[str, ...]
     """The best-scoring models the evidence did not support, and why."""
     text = ""
     top = singles[0] if singles else ""
-    if top and top not in chosen and top != sel.first and sel.singles[top].bic > FIRST_BIC_GAIN:
+    if top in sel.at_bound and top not in chosen:
+        c = CANDIDATES[top]
+        edges = ", ".join(f"{n} {sel.at_bound[top][n]:.4g} (allowed {lo:g} to {hi:g})"
+                          for n, lo, hi in zip(c.names, c.lower, c.upper) if n in sel.at_bound[top])
+        text += (f" {top} scores best of the single effects but sits at the edge of its allowed range ({edges}): "
+                 "its form cannot hold the data, so it is not named as what the leg does.")
+    elif top and top not in chosen and top != sel.first and sel.singles[top].bic > FIRST_BIC_GAIN:
         text += (f" {top} scores best of the single effects but is not named: "
                  f"{_shortfall(sel.singles[top], FIRST_BIC_GAIN, FIRST_HELDOUT_GAIN, True)}.")
     better = [k for k, v in sel.pairs_over_first.items() if v > 0 and k != chosen]
@@ -150,7 +156,9 @@ def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str],
     (or ``none``'s, when no single is supported: each effect of a pair may extrapolate badly alone)."""
     sel = Selection(singles={k[0]: g for k, g in _singles_gains(prob, fits, [(e,) for e in singles],
                                                                 nominal_heldout_ssr).items()})
-    sel.first = next((e for e in singles if _first_supported(sel.singles[e])), "")
+    sel.at_bound = {e: {n: round(fits[(e,)].params[e][n], 4) for n in names} for e in singles
+                    if (names := CANDIDATES[e].at_bound(fits[(e,)].params[e]))}
+    sel.first = next((e for e in singles if _first_supported(sel.singles[e]) and e not in sel.at_bound), "")
     chosen = (sel.first,) if sel.first else ()
     excess = fits[chosen or (singles[0],)].ssr_deg2 - prob.n * noise_rms_deg**2
     left = max(fits[chosen].ssr_deg2 - prob.n * noise_rms_deg**2, 1e-9)  # what the pair may remove
@@ -166,13 +174,13 @@ def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str],
         sel.pairs_vs_none = _singles_gains(prob, fits, pairs, nominal_heldout_ssr)
         sel.pairs_over_first = {k: fits[chosen].score - fits[k].score for k in pairs}
         sel.pairs_removed_pct = {k: 100.0 * (fits[chosen].ssr_deg2 - fits[k].ssr_deg2) / left for k in pairs}
-        supported = [k for k in pairs if _first_supported(sel.pairs_vs_none[k])
+        supported = [k for k in pairs if _first_supported(sel.pairs_vs_none[k]) and not _pair_at_bound(fits[k])
                      and pair_supported(sel.pairs[k].bic, sel.pairs[k].heldout, sel.pairs_over_first[k],
                                         sel.pairs_removed_pct[k])]
         chosen = min(supported, key=lambda k: fits[k].score) if supported else chosen
     chi2 = {k: f.ssr_deg2 / prob.var_white for k, f in fits.items()}
     for alike, (first_named, _) in ALIKE.items():
-        if len(chosen) == 1 and chosen[0] in alike and chosen[0] != first_named \
+        if len(chosen) == 1 and chosen[0] in alike and chosen[0] != first_named and first_named not in sel.at_bound \
                 and chi2[(first_named,)] - chi2[chosen] < AMBIGUOUS_GAIN:
             chosen = (first_named,)  # not separable here (one PW level): the seed's own finding comes first
     return chosen, sel
@@ -231,6 +239,11 @@ def _figures(prob: Problem, final: Fit, whole: Whole, noise, filter_kind: str, f
 def _parts(model_deg: np.ndarray, meas: np.ndarray, n_fit: int) -> tuple[float, float]:
     """NRMSD on the fitted part and on the held-out part."""
     return _nrmsd(model_deg[:n_fit], meas[:n_fit]), _nrmsd(model_deg[n_fit:], meas[n_fit:])
+
+
+def _pair_at_bound(fit: Fit) -> bool:
+    """A pair one of whose effects sits at a limit of its range is not named either (``Effect.at_bound``)."""
+    return any(CANDIDATES[e].at_bound(fit.params[e]) for e in fit.effects)
 
 
 def _ranges_and_intervals(effect: str, fit: Fit, leg: LegParams) -> tuple[dict, dict]:

@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     from fes_gym.diagnose.results import Fit
 
 PHYSICS = "physics"
+BOUND_TOLERANCE = 0.01  # of a parameter's allowed range: closer to a limit than this, the fit sits at it
 MEASUREMENT = "measurement"  # SPEC §6: estimated and reported, never the physics left out
 
 
@@ -94,6 +95,20 @@ class Effect:
     forms: ClassVar[tuple[str, ...]]
     short: ClassVar[str]
     size_unit: ClassVar[str]
+
+    def at_bound(self, p: dict[str, float]) -> list[str]:
+        """The parameters of the fitted ``p`` that sit at a limit of their allowed range the physics does not set
+        (within ``BOUND_TOLERANCE`` of the range): such a fit says the form cannot hold the data, not what the
+        leg does, so it is never named. A bound at 0 (no delay, no recovery, a linear course) and the limits of a
+        form parameter (``shape``, ``choice``) are the quantity's own, not the fit's."""
+        out = []
+        for name, lo, hi in zip(self.names, self.lower, self.upper):
+            if name in (self.shape, self.choice) or name not in p:
+                continue
+            tol = BOUND_TOLERANCE * (hi - lo)
+            if (lo != 0.0 and p[name] <= lo + tol) or (hi != 0.0 and p[name] >= hi - tol):
+                out.append(name)
+        return out
 
     @property
     def effect(self) -> str:
