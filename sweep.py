@@ -77,6 +77,8 @@ def checked_options(trial_list: list[dict]) -> dict:
         except SystemExit:
             message = err.getvalue().strip().splitlines()[-1] if err.getvalue().strip() else "bad options"
             raise UsageError(f"trial {t['name']}: {message.removeprefix('train.py: error: ')}") from None
+        except UsageError as exc:  # a value train.py checks after parsing (--hyperparams)
+            raise UsageError(f"trial {t['name']}: {exc}") from None
     return options
 
 

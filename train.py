@@ -172,11 +172,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.name and "{seed}" in args.name:
         args.name = args.name.replace("{seed}", str(args.seed))
     check_args(p, args)
-    try:  # the values too, here: a sweep checks every trial's options with this before Ray starts
+    try:
         args.overrides = parse_overrides(args.algo, args.hyperparams)
-        check_block(args.overrides)
     except ValueError as exc:
         p.error(f"--hyperparams: {exc}")
+    try:  # the values too, here: a sweep checks every trial's options with this before Ray starts
+        check_block(args.overrides)
+    except ValueError as exc:
+        raise UsageError(f"--hyperparams: {exc}") from None
     try:
         args.leg_name = load_subject(args.subject).name
     except SubjectError as exc:

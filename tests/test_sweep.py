@@ -18,7 +18,7 @@ seeds: [3]
 algorithms: [ppo]
 tasks: [track]
 hyperparameters:
-  learning_rate: [0.0003, "not-a-rate"]
+  clip_range_vf: [0.2, "not-a-rate"]  # the second passes train.py's checks and fails when its model is built
   n_steps: [32]
   batch_size: [64]
   n_epochs: [1]
@@ -72,21 +72,21 @@ def test_two_trial_sweep_on_local_ray_resumes_and_reports_the_failure(tmp_path):
     cmd = [sys.executable, "sweep.py", str(sweep_file), "--out", str(out), "--verbose", "0"]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=400)
     assert proc.returncode == 1, proc.stderr[-2000:]
-    assert "trial ppo_track_learning_ratenot-a-rate_seed3 failed" in proc.stderr
+    assert "trial ppo_track_clip_range_vfnot-a-rate_seed3 failed" in proc.stderr
     doc = json.loads((out / "trials.json").read_text(encoding="utf-8"))
     status = {t["name"]: t["status"] for t in doc["trials"]}
-    assert status == {"ppo_track_learning_rate0.0003_seed3": "done",
-                      "ppo_track_learning_ratenot-a-rate_seed3": "failed"}
-    model = out / "models" / "ppo_track_learning_rate0.0003_seed3.zip"
+    assert status == {"ppo_track_clip_range_vf0.2_seed3": "done",
+                      "ppo_track_clip_range_vfnot-a-rate_seed3": "failed"}
+    model = out / "models" / "ppo_track_clip_range_vf0.2_seed3.zip"
     config = json.loads(model.with_suffix(".json").read_text(encoding="utf-8"))
     assert config["seed"] == 3 and config["timesteps_done"] >= 128 and config["vec_env"] == "NativeVecEnv"
-    assert (out / "models" / "ppo_track_learning_rate0.0003_seed3_progress.csv").exists()
+    assert (out / "models" / "ppo_track_clip_range_vf0.2_seed3_progress.csv").exists()
     stamp = model.stat().st_mtime_ns
     again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=400)  # resumes the same sweep
     assert again.returncode == 1 and model.stat().st_mtime_ns == stamp  # the finished trial is not rerun
     summary = subprocess.run([sys.executable, "evaluate.py", "--sweep", str(out)], cwd=ROOT, capture_output=True,
                              text=True, timeout=120)
-    assert summary.returncode == 0 and "| ppo_track_learning_rate0.0003 | 1 |" in summary.stdout
+    assert summary.returncode == 0 and "| ppo_track_clip_range_vf0.2 | 1 |" in summary.stdout
     assert (out / "sweep.md").exists()
 
 
