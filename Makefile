@@ -23,8 +23,8 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/python -m ruff check .
 
-test: lint
-	$(BIN)/python -m pytest -q -p no:cacheprovider
+test: lint  # one pytest worker per core, as test-fast
+	$(BIN)/python -m pytest -q -p no:cacheprovider -n auto
 
 test-fast: lint  # one pytest worker per core (pytest-xdist, in the dev extra)
 	$(BIN)/python -m pytest -q -p no:cacheprovider -n auto -m "not slow"

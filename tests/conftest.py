@@ -20,6 +20,10 @@ def _source_digest() -> str:
 # after an edit of fes_gym/model/equations.py a stale kernel would run. A cache folder per source state avoids it
 # (subprocesses of the tests inherit it).
 os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache" / _source_digest()))
+# one pytest worker per core (make test-fast, make test): torch's own thread pool would oversubscribe them (a CAPS
+# training test took 5x as long beside another worker)
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 # the residual agent's plans (agents.plans) in the tests' own cache, not the user's
 os.environ.setdefault("FES_GYM_PLAN_CACHE", str(ROOT / ".pytest_cache" / "plans"))
 

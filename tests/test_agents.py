@@ -236,6 +236,7 @@ def test_train_refuses_a_hyperparameter_of_the_wrong_type(algo, item, message, t
 @pytest.mark.parametrize(("algo", "name", "own_key", "own_value"), [
     ("tqc", "TQC", "top_quantiles_to_drop_per_net", 2), ("crossq", "CrossQ", "policy_delay", 3),
     ("sac_caps", "CapsSAC", "lambda_temporal", 0.1)])
+@pytest.mark.slow
 def test_train_sb3_contrib_algo_runs_through_the_integral_wrapper_and_its_policy_stays_within_pw_max(
         tmp_path, algo, name, own_key, own_value):
     """train.py --algo tqc / crossq (sb3-contrib) / sac_caps (agents.caps): SAC's entropy options apply, the
@@ -748,6 +749,7 @@ def test_randomize_subjects_weights_the_legs_drawn():
     assert 0.58 < names.count("S9L") / len(names) < 0.75  # 2/3 expected; s.d. 0.027 over 300 draws
 
 
+@pytest.mark.slow
 def test_a_continued_model_takes_the_commands_hyperparameters(tmp_path):
     """--init-from loads the weights, but the command's --hyperparams / --target-entropy apply (they did not:
     SB3's load kept the saved ones, while the JSON recorded the command's)."""
@@ -783,6 +785,7 @@ def test_a_held_then_linear_rate_is_the_constant_rate_until_its_fraction_then_fa
     assert rate(0.2) == pytest.approx(1.5e-4) and rate(0.0) == 0.0 and rate(-0.01) == 0.0
 
 
+@pytest.mark.slow
 def test_a_saved_replay_buffer_is_loaded_by_the_continued_run(tmp_path, capsys):
     """--save-replay-buffer writes the final buffer beside the model; --init-from that model starts with it
     (a continued SAC run had restarted from an empty buffer and fell back); a file that is not a buffer, or

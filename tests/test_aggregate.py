@@ -74,6 +74,7 @@ def _results(ratios: np.ndarray, mpc_ratio: float = 0.4) -> dict:
     return res
 
 
+@pytest.mark.slow
 def test_aggregate_over_legs_and_the_targets_judge_seeds_not_a_run():
     res = _results(SEEDS_X_LEGS)
     pooled = evaluation.aggregate_over_legs(res, ("oracle", "MPC", "SAC-res", "PPO"))
@@ -116,6 +117,7 @@ def test_evaluation_finds_every_seed_file_present(tmp_path):
     assert evaluation.model_files(tmp_path / "none", stem) == []
 
 
+@pytest.mark.slow
 def test_a_scenario_runs_every_training_seed(tmp_path):
     from stable_baselines3 import PPO
 

@@ -1,6 +1,7 @@
 """The benchmark's report: rows, consistent figures, and the file it writes (no timing asserted)."""
 
 import numpy as np
+import pytest
 
 from fes_gym.bench import bench_protocol, bench_simulator, render
 
@@ -39,9 +40,8 @@ def test_vector_section_is_consistent():
     assert all(_number(v) > 0 for v in rows.values())
 
 
+@pytest.mark.slow
 def test_diagnosis_section_measures_the_command_in_its_own_process(tmp_path):
-    import pytest
-
     from fes_gym.diagnose.bench import _run_command
     from fes_gym.io import write_protocol
 

@@ -32,6 +32,7 @@ def test_smoothness_loss_is_the_weighted_mean_distance_of_the_deterministic_acti
         assert float(spatial.smoothness_loss(obs, next_obs)) > 0.0
 
 
+@pytest.mark.slow
 def test_the_actor_step_adds_the_smoothness_gradient_on_a_replay_batch():
     """The hook on the actor's optimiser back-propagates the CAPS terms of the batch it draws, on top of the
     gradient already there (SAC's actor loss); without weights there is no hook."""
@@ -53,6 +54,7 @@ def test_the_actor_step_adds_the_smoothness_gradient_on_a_replay_batch():
     assert any(e.abs().sum() > 0 for e in expected)
 
 
+@pytest.mark.slow
 def test_a_large_temporal_weight_makes_the_policy_change_its_action_less_from_step_to_step():
     """The same run with and without a (large) temporal term: the deterministic action's mean change along the
     stored transitions falls many-fold (the behaviour CAPS is for; 0.17 against 0.005 when written)."""

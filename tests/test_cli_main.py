@@ -34,6 +34,7 @@ def test_unknown_or_missing_subcommand_is_one_line_and_exit_2(capsys):
     assert main([]) == 2
 
 
+@pytest.mark.slow
 def test_a_subcommand_runs_the_same_command_as_its_alias(tmp_path):
     protocol = tmp_path / "p.csv"
     protocol.write_text("time_s,pw_quadriceps_us\n" + "".join(f"{k / 100:.2f},{300 if k < 50 else 0}\n"

@@ -160,6 +160,7 @@ def _broken(key):
     ("negative current", "current_quadriceps_ma, sample 8: negative value -1"),
     ("nan pw", "row 4 (pw_hamstrings_us), sample 10: not a finite number"),
 ])
+@pytest.mark.slow
 def test_bad_logs_give_one_line_exit_2_and_no_output(tmp_path, key, words):
     out = tmp_path / "rec.csv"
     done = run_cli(save(tmp_path, _broken(key)), "--out", out)
@@ -173,6 +174,7 @@ def test_bad_logs_give_one_line_exit_2_and_no_output(tmp_path, key, words):
     (["absent.mat"], "no such file"),
     (["LOG", "--frequency-hz", "5"], "outside 10-100 Hz"),
 ])
+@pytest.mark.slow
 def test_bad_files_and_arguments(tmp_path, args, words):
     (tmp_path / "not_a_mat.mat").write_text("hello")
     log = save(tmp_path, lab_log())

@@ -105,6 +105,7 @@ def diagnosed():
     return out
 
 
+@pytest.mark.slow
 def test_none_is_answered_none(diagnosed):
     _, d = diagnosed["none"]
     assert d.effect == "none" and not d.unexplained and d.windows == []
@@ -133,6 +134,7 @@ def test_effect_is_named_sized_and_fit_improves(diagnosed, effect):
     assert inside[gap].mean() > 0.9
 
 
+@pytest.mark.slow
 def test_cli_writes_spec6_outputs(tmp_path, capsys):
     rng = np.random.default_rng(9)
     leg = load_subject("S10R")
@@ -151,6 +153,7 @@ def test_cli_writes_spec6_outputs(tmp_path, capsys):
     assert "recruitment" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_cli_takes_a_recordings_pw_above_the_safety_limit_as_recorded(tmp_path, capsys):
     """Another stimulator's 500 us pulses (SPEC §1): diagnosed, and the answer says they were taken as recorded."""
     rng = np.random.default_rng(4)
@@ -223,6 +226,7 @@ def test_sensor_filter_is_read_from_the_noise_spectrum(kind, decimals):
 
 
 @pytest.mark.parametrize("effect", [None, "electromechanical_delay"])
+@pytest.mark.slow
 def test_causally_filtered_recording_lag_is_the_sensors(effect):
     """A causal anti-noise filter delays the angle by ~9.5 ms: not an electromechanical delay, and a
     real one is sized without it."""
@@ -239,6 +243,7 @@ def test_causally_filtered_recording_lag_is_the_sensors(effect):
         assert d.windows == []
 
 
+@pytest.mark.slow
 def test_one_pw_level_cannot_separate_capacity_from_recruitment():
     """At a single PW a capacity factor and a recruitment shift change the force alike: say so."""
     leg = load_subject("S6L")
@@ -258,6 +263,7 @@ def _ratio(d):
     return d.fit["heldout_corrected_nrmsd_pct"] / d.fit["heldout_noise_floor_nrmsd_pct"]
 
 
+@pytest.mark.slow
 def test_recruitment_change_with_a_slope_change_is_fitted_to_the_noise():
     """A recruitment change that also flattens the curve: threshold and slope both recovered."""
     leg = load_subject("S10R")
@@ -274,6 +280,7 @@ def test_recruitment_change_with_a_slope_change_is_fitted_to_the_noise():
 
 
 @pytest.mark.parametrize("form, seed, floor_above_0", [("no_recovery", 32, True), ("linear", 51, False)])
+@pytest.mark.slow
 def test_quadriceps_only_fatigue_with_hamstrings_stimulated_is_fitted_to_the_noise(form, seed, floor_above_0):
     """The generator's non-SPEC fatigue forms spare the hamstrings and do not recover: with hamstring
     bursts in the rests the candidate's switch says so, its recovery rate goes to 0, and the fit
@@ -393,6 +400,7 @@ def test_passive_candidate_takes_a_cubic_and_fits_benchmark_case_13040(tmp_path)
     assert all(s["rel_err"] < 0.05 for s in row["sizes"])
 
 
+@pytest.mark.slow
 def test_linear_fatigue_over_90_s_is_fitted_exactly_with_curvature_0():
     """The fatigue candidate's curvature c = 0 is a straight, linear loss (not a limit at a bound): a
     generated linear fatigue losing about 40 % over 90 s is fitted to the noise floor with c ~ 0, its

@@ -26,6 +26,7 @@ def test_stlsq_keeps_the_terms_that_make_the_signal_and_sizes_them():
 
 @pytest.mark.parametrize("kind, seed, label_start", [("coulomb_friction", 3, "tanh(omega"),
                                                      ("stretch_reflex", 1, "max(-omega")])
+@pytest.mark.slow
 def test_torque_outside_the_vocabulary_is_discovered_with_the_right_term(kind, seed, label_start):
     rng = np.random.default_rng(seed)
     truth = draw_unmodelled(rng, kind)
@@ -45,6 +46,7 @@ def test_torque_outside_the_vocabulary_is_discovered_with_the_right_term(kind, s
     assert "that no effect of the vocabulary describes" in d.explanation
 
 
+@pytest.mark.slow
 def test_cli_reports_the_discovered_torque(tmp_path):
     rng = np.random.default_rng(5)
     case = make_case(rng, load_subject("S7L"), [], 30.0, unmodelled=[draw_unmodelled(rng, "activation_damping")])

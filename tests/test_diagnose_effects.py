@@ -24,6 +24,7 @@ def _diagnose(effect, form, seed, leg="S6L", duration_s=30.0, **kw):
 
 @pytest.mark.parametrize("effect, form", [("sensor_offset", "constant"), ("sensor_drift", "linear"),
                                           ("outliers", "spikes"), ("outliers", "dropouts")])
+@pytest.mark.slow
 def test_a_sensor_fault_alone_is_named_but_not_as_physics(effect, form):
     case, d = _diagnose(effect, form, 71)
     dj = d.to_json()
@@ -57,6 +58,7 @@ def test_joint_damping_is_named_and_sized():
     assert "muscle" not in d.to_json()["effects"][0]
 
 
+@pytest.mark.slow
 def test_hamstrings_capacity_change_is_reported_as_the_hamstrings():
     case, d = _diagnose("hamstrings_capacity_shift", "fcm_and_kcm", 76, leg="S9L", hamstrings=True)
     first = d.to_json()["effects"][0]
@@ -65,6 +67,7 @@ def test_hamstrings_capacity_change_is_reported_as_the_hamstrings():
     assert "hamstrings are" in d.explanation
 
 
+@pytest.mark.slow
 def test_quadriceps_effects_name_their_muscle():
     _, d = _diagnose("force_capacity_shift", "fcm_and_kcm", 77)
     assert d.to_json()["effects"][0]["muscle"] == "quadriceps"

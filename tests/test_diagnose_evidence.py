@@ -15,6 +15,7 @@ from lab.diagnose.calibration import decide
 from lab.diagnose.calibration import main as calibration_main
 
 
+@pytest.mark.slow
 def test_an_effect_that_does_not_predict_the_heldout_part_is_not_named():
     """A nominal leg whose sensor zero is 2 deg off on the fitted part only: an offset fits that part far better
     (a huge BIC gain) but predicts the held-out part worse than the nominal model, so nothing is named and the
@@ -31,6 +32,7 @@ def test_an_effect_that_does_not_predict_the_heldout_part_is_not_named():
     assert "is not named" in d.explanation and "held-out" in d.explanation
 
 
+@pytest.mark.slow
 def test_every_named_effect_lowers_the_heldout_nrmsd_by_10_pct():
     """The same recording with the offset throughout: it predicts the held-out part too and is named."""
     leg = load_subject("S6L")

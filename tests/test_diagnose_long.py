@@ -61,6 +61,7 @@ def short_thresholds(monkeypatch):
     monkeypatch.setattr(long, "CHUNK_S", 15.0)
 
 
+@pytest.mark.slow
 def test_a_long_recording_is_chosen_on_its_first_part_and_judged_over_the_whole(short_thresholds):
     leg = load_subject("S6L")
     rng = np.random.default_rng(4)
@@ -83,6 +84,7 @@ def test_a_long_recording_is_chosen_on_its_first_part_and_judged_over_the_whole(
     assert "recording lasts 150 s" in d.explanation and len(said) == 3
 
 
+@pytest.mark.slow
 def test_the_command_on_a_long_recording_says_its_progress_and_writes_all(short_thresholds, tmp_path, capsys):
     leg = load_subject("S9L")
     rng = np.random.default_rng(8)

@@ -323,6 +323,7 @@ def test_any_stimulation_frequency_steps_like_the_simulator(frequency_hz):
     np.testing.assert_allclose(angles, sim.theta_deg[1:], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_making_the_env_imports_no_matplotlib():
     """``gym.make`` (and the simulator, the synthesis, the comparison) leaves a notebook's matplotlib alone:
     nothing is imported until a figure is drawn."""

@@ -36,6 +36,7 @@ def snapshot(folder: Path) -> dict[str, bytes]:
 
 
 @pytest.mark.parametrize("form", ["same", "relative", "link"])
+@pytest.mark.slow
 def test_simulate_refuses_to_overwrite_its_input(tmp_path, form):
     rec = protocol(tmp_path, "rec.csv", angle=True)
     before = rec.read_bytes()
@@ -58,6 +59,7 @@ def _read_only(folder: Path) -> Path:
 
 
 @pytest.mark.parametrize("where", ["read_only", "file_in_the_way", "missing"])
+@pytest.mark.slow
 def test_unwritable_output_folders_are_one_line_and_leave_nothing(tmp_path, where):
     protocol(tmp_path, "rec.csv", seconds=4.0, angle=True)
     if where == "read_only":
@@ -122,6 +124,7 @@ def test_train_refuses_bad_options_before_training(tmp_path, argv, needle):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["garbage.zip"]
 
 
+@pytest.mark.slow
 def test_train_never_replaces_a_named_model_unless_told(tmp_path):
     (tmp_path / "m").mkdir()
     (tmp_path / "m" / "x.zip").write_bytes(b"the committed model")
@@ -486,6 +489,7 @@ def test_the_evaluation_api_and_the_model_cards_refuse_a_missing_folder_too(tmp_
                    needle="--models none: no such folder")
 
 
+@pytest.mark.slow
 def test_simulate_reads_a_pipe_once(tmp_path):
     import subprocess
     import sys

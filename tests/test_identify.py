@@ -63,6 +63,7 @@ def truth(leg):
     return v
 
 
+@pytest.mark.slow
 def test_recovers_the_leg_within_its_intervals(session):
     leg, _, res = session
     true = truth(leg)
@@ -170,6 +171,7 @@ def _cli(*args, cwd):
 
 @pytest.mark.parametrize("case", ["missing", "no_angle", "frequencies", "not_toml", "template", "no_pulse", "gaps",
                                   "report_is_file", "report_is_out"])
+@pytest.mark.slow
 def test_bad_input_one_line_exit_2_no_output(tmp_path, case):
     t = np.round(np.arange(0.0, 2.0, 0.01), 6)
     pw = np.where(t > 0.5, 300.0, 0.0)
@@ -226,6 +228,7 @@ def test_two_currents_pin_how_the_current_moves_the_curve():
     assert res.reference_current_ma["quadriceps"] == 28.0
 
 
+@pytest.mark.slow
 def test_the_leg_file_holds_everything_identify_fitted(session, tmp_path):
     """Delays, sensor zero and current dependence are leg keys: the loaded leg, simulated, is identify's own
     prediction (the library exactly; the command to the 5 decimals it writes)."""
@@ -297,6 +300,7 @@ def test_a_current_that_changes_within_a_recording_acts_pulse_by_pulse():
     assert np.max(np.abs(changing - simulate(leg, t, pw).theta_deg)) > 0.5
 
 
+@pytest.mark.slow
 def test_the_diagnosis_does_not_rediscover_what_the_leg_holds():
     """A leg with an 80 ms delay and a -2 deg sensor zero: diagnosed against itself, nothing is missing;
     against the same leg without them, the delay and the offset are what is."""

@@ -55,6 +55,7 @@ def recording(session, noise):
 
 # correlation times 0.2 s (AR(1) 0.95 at 100 Hz), 0.05 and 0.1 s (low-pass): the real IMU's are 0.05-0.3 s
 @pytest.mark.parametrize("seed, colour", [(0, "ar1 0.95"), (1, "lowpass 5 Hz"), (2, "lowpass 2 Hz")])
+@pytest.mark.slow
 def test_coloured_noise_measured_at_its_rms_where_second_differences_miss_it(session, seed, colour):
     rng = np.random.default_rng(seed)
     kind, value = colour.split()[:2]

@@ -36,6 +36,7 @@ def test_golden_files_are_there():
 
 @pytest.mark.parametrize("path", GOLDEN, ids=lambda p: p.stem)
 @pytest.mark.parametrize("method", ["fast", "reference"])
+@pytest.mark.slow
 def test_golden_rollouts_reproduced(path, method):
     proto, leg, fatigue = golden_setup(path)
     r = simulate(leg, proto.t_s, proto.pw_q_us, proto.pw_h_us, fatigue=fatigue, method=method)
@@ -258,6 +259,7 @@ def test_cli_refuses_unusable_output_before_simulating(target, expected, tmp_pat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.csv"]
 
 
+@pytest.mark.slow
 def test_the_package_exports_the_verbs_and_the_cli_runs_without_warnings(tmp_path):
     assert fes_gym.simulate is simulate and fes_gym.Stepper is Stepper and fes_gym.simulate_batch is simulate_batch
     assert "fes_gym.simulate" not in sys.modules  # no library module imports the command line

@@ -54,6 +54,7 @@ def test_trials_are_the_product_with_train_py_command_lines(tmp_path):
     ("seeds: [0\n", "line 2, column 1: not valid YAML"),
     ("seeds: [0]\nalgorithms: [ppo]\ntasks: [track]\nhyperparameters: {gamma: [2.0]}\n", "gamma: 2.0 is out of range"),
 ])
+@pytest.mark.slow
 def test_bad_sweep_files_exit_2_with_one_line_before_ray(tmp_path, text, named):
     path = tmp_path / "bad.yaml"
     path.write_text(text, encoding="utf-8")

@@ -140,6 +140,7 @@ def test_every_pattern_and_written_file_is_within_pw_max(complete, leg, tmp_path
         assert _in_pw_range(proto.pw_q_us, proto.pw_h_us)
 
 
+@pytest.mark.slow
 def test_no_fresh_pattern_has_a_sub_threshold_pulse(complete, leg, tmp_path):
     """Strategies 1-3 and both weightings, as solved and as written: each PW 0 or >= PW_min (~55 us);
     and each still drives the quadriceps well above the threshold."""
@@ -168,6 +169,7 @@ PRODUCERS = {  # every pattern producer, each as short as it can be made
 
 
 @pytest.mark.parametrize("x_value", [np.nan, 7.0, -3.0])
+@pytest.mark.slow
 def test_a_failed_solve_is_reported_and_never_written(leg, tmp_path, monkeypatch, x_value):
     """Every producer, its optimiser forced to fail (returning NaN, or PW far outside [0, PW_max]):
     reported as failed, PW still in [0, PW_max], and write_pattern refuses it (no file, not even a partial one)."""
@@ -247,6 +249,7 @@ def test_reduced_system_is_quadriceps_only_on_the_repetitive_reference():
 
 
 @pytest.mark.parametrize("subject", ["S7L", "S9R"])  # validation-day quadriceps 0.37x and 3.2x the model's
+@pytest.mark.slow
 def test_mpc_reestimates_fcm_and_keeps_tracking_on_a_changed_leg(subject):
     # planned on the first-identified leg, run on the validation-day leg with fatigue on. Amplitude 25 deg:
     # S7L's validation-day quadriceps (100 N) holds at most ~58 deg at PW_max, so SPEC 4's 40 deg (50 deg)
@@ -268,6 +271,7 @@ def test_mpc_reestimates_fcm_and_keeps_tracking_on_a_changed_leg(subject):
     assert ctrl.fcm_scale == 1.0 and not ctrl.replan_ms
 
 
+@pytest.mark.slow
 def test_mpc_leaves_a_plan_at_zero_when_the_reference_moves():
     """A warm start at PW 0 (after a rest) must not stay there: the first delivered pulse's jump in
     recruitment (alpha(0+) > 0) made the forward difference say 'stay at 0' (found in evaluate.py, S7L)."""

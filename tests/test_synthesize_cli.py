@@ -55,6 +55,7 @@ def test_bad_input_is_one_line_exit_2_and_no_file(tmp_path, capsys, monkeypatch,
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.slow
 def test_bad_input_from_a_real_process_has_no_traceback(tmp_path):
     done = subprocess.run([sys.executable, "-m", "fes_gym.synthesize", "--strategy", "2", "--subject", "nobody",
                            "--out", str(tmp_path / "p.csv")], capture_output=True, text=True)
