@@ -254,6 +254,13 @@ def test_the_leg_file_holds_everything_identify_fitted(session, tmp_path):
     assert done.returncode == 0, done.stderr
     simulated = read_protocol(out, recording=True).knee_angle_deg
     assert np.max(np.abs(simulated - res.model_deg[0])) <= 5.1e-6  # the file's 5 decimals
+    # the command reads a recording's own current from its metadata, as identify does
+    write_protocol(src, stronger.t_s, stronger.pw_q_us, stronger.pw_h_us, knee_angle_deg=stronger.knee_angle_deg,
+                   metadata=stronger.metadata)
+    done = subprocess.run([*command[:-1], str(tmp_path / "sim33.csv")], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    simulated = read_protocol(tmp_path / "sim33.csv", recording=True).knee_angle_deg
+    assert np.max(np.abs(simulated - res.simulate(stronger))) <= 5.1e-6
 
 
 def test_a_fitted_value_at_its_bound_is_not_reported_as_identified(session, monkeypatch):

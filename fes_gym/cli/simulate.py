@@ -24,6 +24,7 @@ from fes_gym.cli.common import (
     metadata_fcm,
     metadata_frequency,
 )
+from fes_gym.identify import recording_currents
 from fes_gym.io import Protocol, marked_recorded, metadata_flag, parse_protocol, read_lines, write_protocol
 from fes_gym.model import LegParams
 from fes_gym.plotting import plot_simulation
@@ -98,8 +99,9 @@ def _main(args: argparse.Namespace, out_tmp, plot_tmp) -> int:
         print(f"{args.protocol}: PW up to {top_us:g} us, above the "
               f"{leg.pw_max_us:g} us safety limit, taken as recorded (a recording, not a pattern to deliver)",
               file=sys.stderr)
+    # a recording's stimulation current (its '# current_*' metadata), which a leg file's curves may refer to
     res = simulate(leg, proto.t_s, proto.pw_q_us, proto.pw_h_us, fatigue=fatigue, method=args.method,
-                   recorded_pw=recorded)
+                   recorded_pw=recorded, currents_ma=recording_currents(proto))
     check_physical(res, args.protocol)
     _say_overrides(args, meta, leg)  # once nothing can fail any more: an error stays one line
     out_meta = dict(meta)
