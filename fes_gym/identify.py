@@ -44,8 +44,10 @@ from scipy.optimize import least_squares
 
 from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, run, write_text_atomic
 from fes_gym.criteria import nrmsd
+from fes_gym.errors import InputError
 from fes_gym.io import Protocol, read_protocol
-from fes_gym.model import PW_SAFETY_LIMIT_US, LegParams
+from fes_gym.model import FCM_RANGE_N, FREQUENCY_RANGE_HZ, PW_SAFETY_LIMIT_US, LegParams
+from fes_gym.model.limits import check_range
 from fes_gym.simulator import simulate
 from fes_gym.subjects import SUBJECTS, check_leg_name, load_subject
 
@@ -61,7 +63,7 @@ JOINT_PARAMETERS = {
     "sensor_offset_deg": ("deg", -30.0, 30.0),
 }
 MUSCLE_PARAMETERS = {
-    "fcm_n": ("N", 5.0, 5000.0),
+    "fcm_n": ("N", *FCM_RANGE_N),  # the leg file's range: what identify writes it can load
     "c2": ("1", 0.5, 80.0),
     "c3": ("fraction of pw_scale_us", 0.01, 2.0),
     "uc_per_s": ("1/s", 1.0, 100.0),
@@ -427,11 +429,13 @@ def _check_recordings(recs: list[Protocol]) -> float:
         if not ((r.pw_q_us > 0).any() or (r.pw_h_us > 0).any()):
             raise IdentifyError(f"{r.path}: no pulse delivered (every PW is 0): nothing to identify from")
         if "frequency_hz" in r.metadata:
+            what = f"{r.path}: metadata key 'frequency_hz'"
             try:
-                freqs.add(float(r.metadata["frequency_hz"]))
+                freqs.add(check_range(what, float(r.metadata["frequency_hz"]), FREQUENCY_RANGE_HZ, "Hz"))
+            except InputError as exc:  # out of SPEC 1's range (0 Hz divided by zero, -50 Hz left no pulse)
+                raise IdentifyError(str(exc)) from None
             except ValueError:
-                raise IdentifyError(f"{r.path}: metadata key 'frequency_hz' = {r.metadata['frequency_hz']!r}: "
-                                    "not a number") from None
+                raise IdentifyError(f"{what} = {r.metadata['frequency_hz']!r}: not a number") from None
     if len(freqs) > 1:
         raise IdentifyError(f"recordings at different stimulation frequencies ({sorted(freqs)} Hz): identify one leg "
                             "per frequency")

@@ -170,7 +170,8 @@ def _cli(*args, cwd):
 
 
 @pytest.mark.parametrize("case", ["missing", "no_angle", "frequencies", "not_toml", "template", "no_pulse", "gaps",
-                                  "report_is_file", "report_is_out"])
+                                  "report_is_file", "report_is_out", "frequency_0", "frequency_negative",
+                                  "template_absurd"])
 @pytest.mark.slow
 def test_bad_input_one_line_exit_2_no_output(tmp_path, case):
     t = np.round(np.arange(0.0, 2.0, 0.01), 6)
@@ -199,6 +200,13 @@ def test_bad_input_one_line_exit_2_no_output(tmp_path, case):
         args += ["--report", str(tmp_path / "r")]
     elif case == "report_is_out":
         args += ["--report", str(tmp_path / "leg.toml")]
+    elif case.startswith("frequency_"):  # 0 Hz divided by zero, -50 Hz indexed an empty pulse train (exit 1)
+        hz = "0" if case == "frequency_0" else "-50"
+        write_protocol(good, t, pw, knee_angle_deg=90.0 - 0.01 * pw, metadata={"frequency_hz": hz})
+    elif case == "template_absurd":  # a hamstrings force no muscle has: the loader's range, not a NaN fit
+        (tmp_path / "t.toml").write_text('name = "T"\nmass_kg = 70\nheight_m = 1.8\n[quadriceps]\nfcm_first_n = 250'
+                                         '\nfcm_updated_n = 200\n[hamstrings]\nfcm_n = 1e300\n', encoding="utf-8")
+        args += ["--template", str(tmp_path / "t.toml")]
     proc = _cli(*args, cwd=tmp_path)
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr

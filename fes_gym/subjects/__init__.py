@@ -100,7 +100,7 @@ _JOINT_KEYS = {
 }
 _FCM_KEY = (lambda v: FCM_RANGE_N[0] <= v <= FCM_RANGE_N[1], f"in [{FCM_RANGE_N[0]:g}, {FCM_RANGE_N[1]:g}] N")
 _QUAD_KEYS = {"fcm_first_n": _FCM_KEY, "fcm_updated_n": _FCM_KEY, **_MUSCLE_KEYS}
-_HAM_KEYS = {"fcm_n": (_positive, "> 0"), **_MUSCLE_KEYS}
+_HAM_KEYS = {"fcm_n": _FCM_KEY, **_MUSCLE_KEYS}
 _SECTIONS = {"joint": _JOINT_KEYS, "quadriceps": _QUAD_KEYS, "hamstrings": _HAM_KEYS}
 _REQUIRED = ("name", "mass_kg", "height_m", "quadriceps.fcm_first_n", "quadriceps.fcm_updated_n")
 
