@@ -90,3 +90,27 @@ def test_registry_is_the_vocabulary():
         assert len(e.names) == len(e.lower) == len(e.upper) == len(e.grid) and e.forms and e.short, name
         assert all(lo < hi for lo, hi in zip(e.lower, e.upper)), name
     assert FS_HZ == 100.0
+
+
+def test_a_fit_at_a_limit_of_its_range_or_pinning_nothing_is_never_credible():
+    """The real-session fits named a 25 N m passive torque (its range's top), +-150 us recruitment shifts and a
+    passive torque whose 95 % interval spanned thousands of N m: none of these is what a leg does."""
+    from types import SimpleNamespace
+
+    from fes_gym.diagnose.core import _not_credible
+    from fes_gym.diagnose.effects import CANDIDATES
+
+    passive, recruitment = CANDIDATES["passive_stiffness"], CANDIDATES["recruitment_shift"]
+    assert passive.at_bound({"torque_at_60deg_nm": 25.0, "width_rad": 0.5, "shape": 1.0}) == ["torque_at_60deg_nm"]
+    assert passive.at_bound({"torque_at_60deg_nm": 0.0, "width_rad": 0.5, "shape": -1.0}) == []  # 0 and a form's ends
+    assert recruitment.at_bound({"threshold_shift_us": -149.0, "slope_factor": 0.4}) == ["threshold_shift_us",
+                                                                                         "slope_factor"]
+    assert recruitment.at_bound({"threshold_shift_us": -136.7, "slope_factor": 1.66}) == []
+    wide = {"torque_at_60deg_nm": (-6631.0, 6673.0), "width_rad": (-2229.0, 2232.0), "shape": (-273.0, 273.0)}
+    assert passive.unidentified(wide) == ["torque_at_60deg_nm", "width_rad", "shape"]
+    assert passive.unidentified({**wide, "torque_at_60deg_nm": (10.0, 12.0)}) == []  # one pinned: the effect shows
+    fit = SimpleNamespace(params={"passive_stiffness": {"torque_at_60deg_nm": 1.66, "width_rad": 0.89, "shape": 0.0}},
+                          intervals={"passive_stiffness": wide})
+    assert set(_not_credible("passive_stiffness", fit)) == {"torque_at_60deg_nm", "width_rad", "shape"}
+    fit.intervals = {"passive_stiffness": {k: (v - 0.1, v + 0.1) for k, v in fit.params["passive_stiffness"].items()}}
+    assert _not_credible("passive_stiffness", fit) == {}

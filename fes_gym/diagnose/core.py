@@ -123,12 +123,10 @@ def _selection_words(sel: Selection, singles: list[str], chosen: tuple[str, ...]
     """The best-scoring models the evidence did not support, and why."""
     text = ""
     top = singles[0] if singles else ""
-    if top in sel.at_bound and top not in chosen:
-        c = CANDIDATES[top]
-        edges = ", ".join(f"{n} {sel.at_bound[top][n]:.4g} (allowed {lo:g} to {hi:g})"
-                          for n, lo, hi in zip(c.names, c.lower, c.upper) if n in sel.at_bound[top])
-        text += (f" {top} scores best of the single effects but sits at the edge of its allowed range ({edges}): "
-                 "its form cannot hold the data, so it is not named as what the leg does.")
+    if top in sel.not_credible and top not in chosen:
+        why = "; ".join(f"{n} {reason}" for n, reason in sel.not_credible[top].items())
+        text += (f" {top} scores best of the single effects but is not named, since its fit says nothing of the leg "
+                 f"({why}).")
     elif top and top not in chosen and top != sel.first and sel.singles[top].bic > FIRST_BIC_GAIN:
         text += (f" {top} scores best of the single effects but is not named: "
                  f"{_shortfall(sel.singles[top], FIRST_BIC_GAIN, FIRST_HELDOUT_GAIN, True)}.")
@@ -156,9 +154,8 @@ def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str],
     (or ``none``'s, when no single is supported: each effect of a pair may extrapolate badly alone)."""
     sel = Selection(singles={k[0]: g for k, g in _singles_gains(prob, fits, [(e,) for e in singles],
                                                                 nominal_heldout_ssr).items()})
-    sel.at_bound = {e: {n: round(fits[(e,)].params[e][n], 4) for n in names} for e in singles
-                    if (names := CANDIDATES[e].at_bound(fits[(e,)].params[e]))}
-    sel.first = next((e for e in singles if _first_supported(sel.singles[e]) and e not in sel.at_bound), "")
+    sel.not_credible = {e: why for e in singles if (why := _not_credible(e, fits[(e,)]))}
+    sel.first = next((e for e in singles if _first_supported(sel.singles[e]) and e not in sel.not_credible), "")
     chosen = (sel.first,) if sel.first else ()
     excess = fits[chosen or (singles[0],)].ssr_deg2 - prob.n * noise_rms_deg**2
     left = max(fits[chosen].ssr_deg2 - prob.n * noise_rms_deg**2, 1e-9)  # what the pair may remove
@@ -174,14 +171,14 @@ def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str],
         sel.pairs_vs_none = _singles_gains(prob, fits, pairs, nominal_heldout_ssr)
         sel.pairs_over_first = {k: fits[chosen].score - fits[k].score for k in pairs}
         sel.pairs_removed_pct = {k: 100.0 * (fits[chosen].ssr_deg2 - fits[k].ssr_deg2) / left for k in pairs}
-        supported = [k for k in pairs if _first_supported(sel.pairs_vs_none[k]) and not _pair_at_bound(fits[k])
+        supported = [k for k in pairs if _first_supported(sel.pairs_vs_none[k]) and not _pair_not_credible(fits[k])
                      and pair_supported(sel.pairs[k].bic, sel.pairs[k].heldout, sel.pairs_over_first[k],
                                         sel.pairs_removed_pct[k])]
         chosen = min(supported, key=lambda k: fits[k].score) if supported else chosen
     chi2 = {k: f.ssr_deg2 / prob.var_white for k, f in fits.items()}
     for alike, (first_named, _) in ALIKE.items():
-        if len(chosen) == 1 and chosen[0] in alike and chosen[0] != first_named and first_named not in sel.at_bound \
-                and chi2[(first_named,)] - chi2[chosen] < AMBIGUOUS_GAIN:
+        if len(chosen) == 1 and chosen[0] in alike and chosen[0] != first_named \
+                and first_named not in sel.not_credible and chi2[(first_named,)] - chi2[chosen] < AMBIGUOUS_GAIN:
             chosen = (first_named,)  # not separable here (one PW level): the seed's own finding comes first
     return chosen, sel
 
@@ -241,9 +238,23 @@ def _parts(model_deg: np.ndarray, meas: np.ndarray, n_fit: int) -> tuple[float, 
     return _nrmsd(model_deg[:n_fit], meas[:n_fit]), _nrmsd(model_deg[n_fit:], meas[n_fit:])
 
 
-def _pair_at_bound(fit: Fit) -> bool:
-    """A pair one of whose effects sits at a limit of its range is not named either (``Effect.at_bound``)."""
-    return any(CANDIDATES[e].at_bound(fit.params[e]) for e in fit.effects)
+def _not_credible(effect: str, fit: Fit) -> dict[str, str]:
+    """Why the fit of ``effect`` says nothing of the leg, per parameter: it sits at a limit of its range that the
+    physics does not set (``Effect.at_bound``: the form cannot hold the data), or its 95 % interval is wider than
+    the whole range (``Effect.unidentified``: the recording does not pin it). Such an effect is never named."""
+    c, p, ci = CANDIDATES[effect], fit.params[effect], fit.intervals.get(effect, {})
+    bounds = {n: (lo, hi) for n, lo, hi in zip(c.names, c.lower, c.upper)}
+    why = {n: f"{p[n]:.4g} at the edge of its allowed range {bounds[n][0]:g} to {bounds[n][1]:g}"
+           for n in c.at_bound(p)}
+    for n in c.unidentified(ci):
+        why.setdefault(n, f"95 % interval [{ci[n][0]:.3g}, {ci[n][1]:.3g}], wider than its allowed range "
+                          f"{bounds[n][0]:g} to {bounds[n][1]:g}")
+    return why
+
+
+def _pair_not_credible(fit: Fit) -> bool:
+    """A pair one of whose effects says nothing of the leg is not named either (``_not_credible``)."""
+    return any(_not_credible(e, fit) for e in fit.effects)
 
 
 def _ranges_and_intervals(effect: str, fit: Fit, leg: LegParams) -> tuple[dict, dict]:

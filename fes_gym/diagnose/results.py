@@ -67,7 +67,7 @@ class Selection:
     pairs_removed_pct: dict[tuple[str, str], float] = field(default_factory=dict)  # of what ``first`` leaves above
     # the noise (or `none`)
     pairs_tried: bool = False  # False: what the first leaves above the noise is less than a pair needs
-    at_bound: dict[str, dict[str, float]] = field(default_factory=dict)  # effect -> its parameters at a range's limit
+    not_credible: dict[str, dict[str, str]] = field(default_factory=dict)  # effect -> parameter -> why not named
 
     def to_json(self) -> dict:
         return {"singles": {e: g.to_json() for e, g in self.singles.items()}, "first": self.first,
@@ -75,7 +75,7 @@ class Selection:
                                                       "removed_pct": round(self.pairs_removed_pct[k], 1),
                                                       "vs_none": self.pairs_vs_none[k].to_json()}
                           for k, g in self.pairs.items()}, "pairs_tried": self.pairs_tried,
-                "at_bound": self.at_bound}
+                "not_credible": self.not_credible}
 
 
 @dataclass

@@ -110,6 +110,15 @@ class Effect:
                 out.append(name)
         return out
 
+    def unidentified(self, intervals: dict[str, tuple[float, float]]) -> list[str]:
+        """Every fitted parameter, when each one's 95 % interval is wider than its whole allowed range: the
+        recording pins none of them, so the fit says nothing of the leg (one loose parameter, a recovery rate
+        on a short recording say, does not: the effect is there, that parameter is not shown); else none."""
+        names = [n for n in self.names if n != self.choice and n in intervals]
+        wide = [name for name, lo, hi in zip(self.names, self.lower, self.upper)
+                if name in names and intervals[name][1] - intervals[name][0] > hi - lo]
+        return wide if wide and len(wide) == len(names) else []
+
     @property
     def effect(self) -> str:
         """The SPEC §6 effect name this candidate reports."""
