@@ -45,7 +45,7 @@ from scipy.optimize import least_squares
 from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, run, write_text_atomic
 from fes_gym.criteria import nrmsd
 from fes_gym.errors import InputError
-from fes_gym.io import Protocol, read_protocol
+from fes_gym.io import Protocol, json_text, read_protocol
 from fes_gym.model import FCM_RANGE_N, FREQUENCY_RANGE_HZ, PW_SAFETY_LIMIT_US, LegParams
 from fes_gym.model.limits import check_range
 from fes_gym.simulator import simulate
@@ -381,7 +381,7 @@ def _intervals(prob: _Problem, sol) -> tuple[dict, np.ndarray, float]:
         ci[name] = (values[name] - half, values[name] + half)
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = cov_u / np.outer(sd_u, sd_u)
-    return ci, np.nan_to_num(corr), tau
+    return ci, np.clip(np.nan_to_num(corr, nan=0.0), -1.0, 1.0), tau  # a zero variance: no correlation
 
 
 def _fit_round(prob: _Problem, start: dict[str, float]):
@@ -672,7 +672,7 @@ def write_leg_toml(result: IdentifyResult | LegParams, path: str | Path) -> Path
 
 
 def identify_json(result: IdentifyResult) -> str:
-    return json.dumps(result.to_json(), indent=2) + "\n"
+    return json_text(result.to_json(), indent=2)
 
 
 def write_identify_json(result: IdentifyResult, path: str | Path) -> Path:

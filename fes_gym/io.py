@@ -74,6 +74,29 @@ def metadata_flag(src: str, metadata: dict[str, str], key: str, default: bool = 
     return FLAG_WORDS[words[0]]
 
 
+def finite_json(value):
+    """``value`` with every NaN or infinite number replaced by None (JSON's null: not computed), numpy scalars and
+    arrays made plain, so that no file the project writes holds a NaN or an overflow (JSON has neither)."""
+    if isinstance(value, dict):
+        return {k: finite_json(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [finite_json(v) for v in value]
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+def json_text(value, indent: int | None = 1) -> str:
+    """The JSON text of ``value`` as every command writes it: finite numbers only (``finite_json``), a newline."""
+    import json
+
+    return json.dumps(finite_json(value), indent=indent, allow_nan=False) + "\n"
+
+
 def umask_mode(folder: bool = False) -> int:
     """The mode (0666, or 0777 for a folder, less the user's umask) that a plain ``open`` (``mkdir``) would give;
     mkstemp gives 0600 and mkdtemp 0700."""

@@ -112,3 +112,15 @@ def test_writer_writes_a_recordings_pw_marked_as_recorded(tmp_path):
     np.testing.assert_array_equal(back.pw_q_us, pw)
     with pytest.raises(ProtocolError, match="exceeds PW_max = 420 us"):
         read_protocol(path)  # the mark alone never lets a delivering reader accept it
+
+
+def test_json_the_commands_write_holds_no_nan_or_overflow():
+    import json
+    import math
+
+    from fes_gym.io import json_text
+
+    text = json_text({"a": math.nan, "b": [math.inf, 1.5, np.float64(-math.inf)], "c": np.float32(2.0),
+                      "d": np.array([1, 2]), "e": np.bool_(True), "f": "x"}, indent=None)
+    assert json.loads(text) == {"a": None, "b": [None, 1.5, None], "c": 2.0, "d": [1, 2], "e": True, "f": "x"}
+    assert "NaN" not in text and "Infinity" not in text and text.endswith("\n")

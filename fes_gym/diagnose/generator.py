@@ -14,7 +14,6 @@ The diagnosis never imports this module.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -25,7 +24,7 @@ from scipy import signal
 from fes_gym.cli.common import ArgumentParser, Outputs, finite_float, int_in, run
 from fes_gym.diagnose.effects import CANDIDATES, TruthInputs
 from fes_gym.diagnose.models import schedule, simulate_effects
-from fes_gym.io import write_protocol
+from fes_gym.io import json_text, write_protocol
 from fes_gym.model import LegParams
 from fes_gym.model.equations import recruitment
 from fes_gym.model.layout import FCM, QUAD
@@ -245,7 +244,7 @@ def write_case(case: Case, csv_path: Path, truth_path: Path) -> None:
     write_protocol(csv_path, case.t_s, case.pw_q_us, case.pw_h_us, knee_angle_deg=np.round(case.measured_deg, 4),
                    metadata={"subject": case.leg.name, "frequency_hz": f"{case.leg.frequency_hz:g}"})
     truth_path.parent.mkdir(parents=True, exist_ok=True)
-    truth_path.write_text(json.dumps(case.truth, indent=1) + "\n", encoding="utf-8")
+    truth_path.write_text(json_text(case.truth), encoding="utf-8")
 
 
 MAX_DURATION_S = 4 * 3600.0  # a long lab session; what the diagnosis is asked to handle

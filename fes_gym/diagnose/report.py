@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from fes_gym.diagnose.effects import PHYSICS
 from fes_gym.diagnose.figures import diagnosis_figure
 from fes_gym.diagnose.results import Diagnosis, FoundEffect
 from fes_gym.diagnose.signals import BAND_HZ_FRAC
+from fes_gym.io import json_text
 
 OUTPUT_NAMES = ("diagnosis.json", "diagnosis.md", "diagnosis.png")
 
@@ -86,7 +86,7 @@ def markdown(d: Diagnosis, recording: str) -> str:
 def write_outputs(d: Diagnosis, paths: dict[str, Path], recording: str) -> None:
     """Render the three files into ``paths`` (name in ``OUTPUT_NAMES`` -> where to write it: the temporary
     files of a ``fes_gym.cli.common.Outputs``, which moves them into place together or removes them)."""
-    Path(paths["diagnosis.json"]).write_text(json.dumps(d.to_json(), indent=1) + "\n", encoding="utf-8")
+    Path(paths["diagnosis.json"]).write_text(json_text(d.to_json()), encoding="utf-8")
     Path(paths["diagnosis.md"]).write_text(markdown(d, recording), encoding="utf-8")
     with open(paths["diagnosis.png"], "wb") as fh:
         diagnosis_figure(d, fh)

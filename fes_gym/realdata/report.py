@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import matplotlib
@@ -12,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fes_gym.cli.common import Outputs  # noqa: E402
+from fes_gym.io import json_text
 
 LABELS = {"forecast": "forecast (model in force)", "never_moving": "leg that never moves",
           "no_update": "identified leg, no update", "seed_remedy": "seed's remedy (Fcm of the previous trial)",
@@ -260,7 +260,7 @@ def write_report(session: dict, out: Path, command: str, outputs: Outputs) -> No
     rows = [tr.to_json() for tr in session["trials"]]
     summ = summary(rows, session.get("skipped"))
     summ["targets"] = targets(session, rows, summ)
-    _write(outputs, out / "identify.json", json.dumps(session["ident"].to_json(), indent=1) + "\n")
+    _write(outputs, out / "identify.json", json_text(session["ident"].to_json()))
     _figures(session, out, outputs)
     ident, ham = session["ident"], session["hammerstein"]
     doc = {"command": command, "elapsed_s": round(session["elapsed_s"], 1),
@@ -269,6 +269,6 @@ def write_report(session: dict, out: Path, command: str, outputs: Outputs) -> No
                               "hammerstein_nrmsd_pct": ham.nrmsd_pct,
                               "hammerstein_per_recording": ham.per_recording_nrmsd_pct},
            "trials": rows, "skipped": session.get("skipped", []), "summary": summ}
-    _write(outputs, out / "hammerstein.json", json.dumps(ham.to_json(), indent=1) + "\n")
-    _write(outputs, out / "session.json", json.dumps(doc, indent=1) + "\n")
+    _write(outputs, out / "hammerstein.json", json_text(ham.to_json()))
+    _write(outputs, out / "session.json", json_text(doc))
     _write(outputs, out / "README.md", readme(session, rows, summ, command))

@@ -29,7 +29,6 @@ Writes ``twin.json`` (SPEC 8), ``README.md`` and one figure per trial into DIR.
 from __future__ import annotations
 
 import bisect
-import json
 import math
 import os
 import sys
@@ -48,6 +47,7 @@ from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, run  # noqa:
 from fes_gym.criteria import nrmsd  # noqa: E402
 from fes_gym.datasets import ema, ema_control  # noqa: E402
 from fes_gym.identify import identify, leg_with  # noqa: E402
+from fes_gym.io import json_text
 from fes_gym.model import PW_RECORDED_LIMIT_US, PW_SAFETY_LIMIT_US  # noqa: E402
 from fes_gym.realdata.session import (  # noqa: E402
     MIN_RECRUITMENT,
@@ -429,7 +429,7 @@ def main(argv=None) -> int:
         for log, rep, row, plain in done:
             _write(outputs, args.out / f"{row['trial']}.png",
                    fig=figure(log, rep, row, doc["sensor_offset_deg"], plain))
-        _write(outputs, args.out / "twin.json", json.dumps(doc, indent=1) + "\n")
+        _write(outputs, args.out / "twin.json", json_text(doc))
         _write(outputs, args.out / "README.md", readme(doc))
     _progress(f"wrote {args.out}/twin.json, README.md and {len(done)} figures ({doc['elapsed_s']:.0f} s)")
     return 0
