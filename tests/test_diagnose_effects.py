@@ -114,3 +114,12 @@ def test_a_fit_at_a_limit_of_its_range_or_pinning_nothing_is_never_credible():
     assert set(_not_credible("passive_stiffness", fit)) == {"torque_at_60deg_nm", "width_rad", "shape"}
     fit.intervals = {"passive_stiffness": {k: (v - 0.1, v + 0.1) for k, v in fit.params["passive_stiffness"].items()}}
     assert _not_credible("passive_stiffness", fit) == {}
+
+
+def test_near_a_bound_is_judged_on_the_bound_s_own_scale():
+    """A recovery time constant allowed 5-5000 s is not at its 5 s bound at 51 s (1 % of the range would say so)."""
+    from fes_gym.diagnose.effects import CANDIDATES
+
+    potentiation = CANDIDATES["potentiation"]
+    assert potentiation.at_bound({"t_pot_s": 60.0, "mu_max": 1.5, "t_rec_s": 51.6}) == []
+    assert potentiation.at_bound({"t_pot_s": 60.0, "mu_max": 1.5, "t_rec_s": 5.04}) == ["t_rec_s"]

@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     from fes_gym.diagnose.results import Fit
 
 PHYSICS = "physics"
-BOUND_TOLERANCE = 0.01  # of a parameter's allowed range: closer to a limit than this, the fit sits at it
+BOUND_TOLERANCE = 0.01  # of a parameter's range (and of the bound): closer to a limit than this, the fit sits at it
 MEASUREMENT = "measurement"  # SPEC §6: estimated and reported, never the physics left out
 
 
@@ -105,8 +105,10 @@ class Effect:
         for name, lo, hi in zip(self.names, self.lower, self.upper):
             if name in (self.shape, self.choice) or name not in p:
                 continue
-            tol = BOUND_TOLERANCE * (hi - lo)
-            if (lo != 0.0 and p[name] <= lo + tol) or (hi != 0.0 and p[name] >= hi - tol):
+            # the range's share, but no more than the bound's own share: a time constant allowed 5-5000 s is at
+            # its 5 s bound near 5 s, not up to 55 s
+            near_lo, near_hi = (BOUND_TOLERANCE * min(hi - lo, abs(b)) for b in (lo, hi))
+            if (lo != 0.0 and p[name] <= lo + near_lo) or (hi != 0.0 and p[name] >= hi - near_hi):
                 out.append(name)
         return out
 
