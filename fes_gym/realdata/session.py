@@ -342,18 +342,27 @@ def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_p
             "trials": trials, "skipped": skipped, "elapsed_s": time.perf_counter() - t0, "hammerstein": ham}
 
 
-def main(argv=None) -> int:
-    parser = ArgumentParser(prog="python -m fes_gym.realdata",
-                            description="Identify a leg on a real session's recruitment curves, then forecast and "
-                                        "diagnose each later trial (EMA .mat logs).")
+def session_parser(prog: str, description: str) -> ArgumentParser:
+    """The options every command on a whole session takes: the folder of its logs, --out, --template, --frequency-hz."""
+    parser = ArgumentParser(prog=prog, description=description)
     parser.add_argument("folder", type=Path, help="one session's .mat logs (names sort in time order)")
     parser.add_argument("--out", required=True, type=Path, help="output folder (created if missing)")
     parser.add_argument("--template", default="S6L", help="leg the identification starts from (default S6L)")
     parser.add_argument("--frequency-hz", type=float, default=ema.DEFAULT_FREQUENCY_HZ,
                         help="stimulation frequency of the logs (default 50: the lab's configuration)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def refuse_output_in_input(args) -> None:
     if args.folder.exists() and args.out.exists() and os.path.samefile(args.folder, args.out):
-        raise UsageError(f"--out {args.out}: is the input folder; write the report elsewhere")
+        raise UsageError(f"--out {args.out}: is the input folder; write the results elsewhere")
+
+
+def main(argv=None) -> int:
+    parser = session_parser("python -m fes_gym.realdata", "Identify a leg on a real session's recruitment curves, "
+                            "then forecast and diagnose each later trial (EMA .mat logs).")
+    args = parser.parse_args(argv)
+    refuse_output_in_input(args)
     with Outputs() as outputs:
         outputs.folder(args.out, "--out")
         recs = load_session(args.folder, args.frequency_hz)

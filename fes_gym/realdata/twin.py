@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import bisect
 import math
-import os
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -43,7 +42,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from agents.ema_controllers import LabController, LabSettings, settled_settings  # noqa: E402
-from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, run  # noqa: E402
+from fes_gym.cli.common import Outputs, UsageError, run  # noqa: E402
 from fes_gym.criteria import nrmsd  # noqa: E402
 from fes_gym.datasets import ema, ema_control  # noqa: E402
 from fes_gym.identify import identify, leg_with  # noqa: E402
@@ -56,6 +55,8 @@ from fes_gym.realdata.session import (  # noqa: E402
     quadriceps_charge_mc,
     quadriceps_current_ma,
     refit_capacity,
+    refuse_output_in_input,
+    session_parser,
     skip_reason,
     trend_capacity,
 )
@@ -406,21 +407,14 @@ def _write(outputs: Outputs, path: Path, text: str | None = None, fig=None) -> N
 
 
 def main(argv=None) -> int:
-    parser = ArgumentParser(prog="python -m fes_gym.realdata.twin",
-                            description="Replay the lab's closed-loop controllers on the session's identified leg "
-                                        "(its twin) and compare with what happened (EMA .mat logs).")
-    parser.add_argument("folder", type=Path, help="one session's .mat logs (names sort in time order)")
-    parser.add_argument("--out", required=True, type=Path, help="output folder (created if missing)")
+    parser = session_parser("python -m fes_gym.realdata.twin", "Replay the lab's closed-loop controllers on the "
+                            "session's identified leg (its twin) and compare with what happened (EMA .mat logs).")
     parser.add_argument("--models", type=Path, help="trained controllers to run on the twins (not used yet: "
                                                     "twin.json's 'learned' says so)")
-    parser.add_argument("--template", default="S6L", help="leg the identification starts from (default S6L)")
-    parser.add_argument("--frequency-hz", type=float, default=ema.DEFAULT_FREQUENCY_HZ,
-                        help="stimulation frequency of the logs (default 50: the lab's configuration)")
     args = parser.parse_args(argv)
     if args.models is not None and not args.models.is_dir():
         raise UsageError(f"--models {args.models}: not a folder")
-    if args.folder.exists() and args.out.exists() and os.path.samefile(args.folder, args.out):
-        raise UsageError(f"--out {args.out}: is the input folder; write the results elsewhere")
+    refuse_output_in_input(args)
     command = " ".join(["python -m fes_gym.realdata.twin", *(sys.argv[1:] if argv is None else argv)])
     with Outputs() as outputs:
         outputs.folder(args.out, "--out")
