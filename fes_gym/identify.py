@@ -7,7 +7,11 @@ Command line::
 What is fitted, each value starting from the template leg (``PARAMETERS`` lists names, units, bounds):
 
 - the joint: gravity torque K, viscosity B, and the angle sensor's zero (a measurement effect, reported
-  apart); the inertia J is held: the angle alone shows only the ratios of torques to J (SPEC 7);
+  apart); the inertia J is held: the angle alone shows only the ratios of torques to J (SPEC 7). Where the
+  recordings hold free swings of 5 deg or more (releases after a burst, falls), K and B are the ones those
+  swings show (``fes_gym.swings.joint_from_swings``) and are held there while the muscles are fitted: fitted
+  on the whole recordings, B traded with the muscles' relaxation (a real knee: damping ratio 0.14 against its
+  swings' 0.084);
 - per stimulated muscle: force scale Fcm (Kcm follows it, SPEC 3), recruitment slope c2 and inflexion
   c3 (Eq. 3), calcium rates Uc, Ur (Eq. 4), an electromechanical delay, and how the stimulation
   current moves the recruitment curve.
@@ -53,6 +57,9 @@ from fes_gym.subjects import SUBJECTS, check_leg_name, load_subject
 
 MUSCLES = ("quadriceps", "hamstrings")
 GAPS_KEY = "angle_gaps_s"  # recording metadata: spans without a measured angle
+MIN_SWING_DEG = 5.0  # a free swing this large shows the joint (smaller ones swing stiffer: 1.2-1.6 Hz on one real
+# knee where its large ones swing at 0.96 Hz), and at least MIN_SWINGS of them identify it (plausible values)
+MIN_SWINGS = 2
 CURRENT_KEYS = {"quadriceps": "current_quadriceps_ma", "hamstrings": "current_hamstrings_ma"}  # recording metadata
 
 # name -> (unit, lower bound, upper bound); muscle names are prefixed "quadriceps." / "hamstrings."
@@ -274,6 +281,23 @@ def noise_floor_deg(angle_deg: np.ndarray) -> float:
     """White measurement noise from second differences (var 6 sigma^2), robust to the motion (median)."""
     d2 = np.diff(np.asarray(angle_deg, float), 2)
     return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
+
+
+def _joint_from_swings(base: LegParams, recs: list[Protocol]) -> tuple[dict[str, float], str] | None:
+    """K and B from the recordings' free swings of at least ``MIN_SWING_DEG`` (``swings.joint_from_swings``, the
+    inertia kept from anthropometry), when there are ``MIN_SWINGS`` of them; None otherwise (the fit then takes
+    K and B from the whole recordings, where the muscles' relaxation trades with the damping)."""
+    from fes_gym.swings import find_free_swings, joint_from_swings  # imported here: it builds on this module
+
+    swings = [s for rec, name in zip(recs, recording_names(recs)) for s in find_free_swings(rec, name).swings
+              if s.measured.amplitude_deg >= MIN_SWING_DEG]
+    if len(swings) < MIN_SWINGS:
+        return None
+    est = joint_from_swings(swings, base)
+    why = (f"from the recordings' {len(swings)} free swings of {MIN_SWING_DEG:g} deg or more (measured "
+           f"{est.measured_hz:.3g} Hz, damping ratio {est.measured_damping_ratio:.3g}; the leg swings them at "
+           f"{est.model_hz:.3g} Hz, {est.model_damping_ratio:.3g}), with the inertia held: held there")
+    return {"static_torque_nm": est.static_torque_nm, "viscosity_nms": est.viscosity_nms}, why
 
 
 def _initial_fixed(recs: list[Protocol]) -> dict[str, str]:
@@ -566,6 +590,10 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
     reference_ma = reference_currents(recs)
     fixed = _initial_fixed(recs)
     values = _start_values(base, recs, start)
+    joint = _joint_from_swings(base, recs) if start is None else None
+    if joint is not None:  # the recordings' own free swings show the joint: held there while the muscles are fitted
+        values.update(joint[0])
+        fixed.update({n: joint[1] for n in joint[0]})
     if start is None:
         values = _coarse_start(base, values, fixed, recs, reference_ma)
     fit = _fit(base, values, fixed, recs, reference_ma, progress, max_rounds)

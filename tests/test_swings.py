@@ -139,6 +139,9 @@ def test_identify_json_lists_the_free_swings_and_the_rest_noise():
         assert s["measured_damping_ratio"] == pytest.approx(zeta, rel=0.10)
         assert s["model_hz"] == pytest.approx(s["measured_hz"], rel=0.03)
         assert s["model_damping_ratio"] == pytest.approx(s["measured_damping_ratio"], rel=0.10)
+    for name, true in (("static_torque_nm", truth.static_torque_nm), ("viscosity_nms", truth.viscosity_nms)):
+        held = report["parameters"][name]  # the joint from the swings, held while the muscles are fitted
+        assert held["fixed"] and "free swings" in held["why"] and held["value"] == pytest.approx(true, rel=0.1)
     fit = report["fit"]
     assert fit["noise_floor_deg"] == pytest.approx(NOISE_DEG, rel=0.2)  # measured on the 3 s before the first burst
     assert fit["noise_floor_deg"] == fit["rest_noise"]["rms_deg"]
