@@ -174,6 +174,8 @@ class IdentifyResult:
             "warnings": self.warnings,
             "nfev": self.nfev,
             "free_swings": self.extra.get("free_swings", []),
+            # recordings longer than the diagnosis reads whole, fitted on their first part (s from the start)
+            "analysed_s": self.extra.get("analysed_s", {}),
         }
 
 
@@ -470,6 +472,23 @@ def _as_recording(item: Protocol | str | Path) -> Protocol:
     return item if isinstance(item, Protocol) else read_protocol(item, recording=True)
 
 
+def _first_part(rec: Protocol, progress=None) -> Protocol:
+    """A recording longer than the diagnosis reads whole is fitted on the same first part
+    (``diagnose.long.analysed_samples``: time and memory bounded by that part, not by the hours of a log); the
+    cut is said through ``progress`` and in the recording's metadata (``analysed_s``)."""
+    from fes_gym.diagnose.long import analysed_samples  # imported here: the diagnosis builds on this module
+
+    name = Path(rec.path).name if rec.path else "recording"
+    n = analysed_samples(rec.t_s, progress and (lambda line: progress(f"{name}: {line}")))
+    if n == rec.t_s.size:
+        return rec
+    cut = {f: getattr(rec, f)[:n] for f in ("t_s", "pw_q_us", "pw_h_us", "knee_angle_deg")}
+    if getattr(rec, "current_ma", None):
+        cut["current_ma"] = {m: v[:n] for m, v in rec.current_ma.items()}
+    metadata = {**rec.metadata, "analysed_s": f"[{rec.t_s[0]:g}, {rec.t_s[n - 1]:g}]"}
+    return replace(rec, metadata=metadata, **cut)
+
+
 def reference_currents(recs: list[Protocol]) -> dict[str, float | None]:
     """Per muscle, the current of the first recording that stimulates it (None: none recorded)."""
     currents = [recording_currents(r) for r in recs]
@@ -575,7 +594,7 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
     progress: a callable taking one line of text (None: silent). Returns an ``IdentifyResult``.
     Recordings none of which delivers a pulse (a pendulum test) identify the joint alone (``fes_gym.pendulum``).
     """
-    recs = [_as_recording(r) for r in recordings]
+    recs = [_first_part(_as_recording(r), progress) for r in recordings]
     if recs and not any(stimulates(r, m) for r in recs for m in MUSCLES):  # a pendulum test: the joint alone
         from fes_gym.pendulum import identify_joint  # imported here: it builds on this module
 
@@ -617,6 +636,7 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
         recordings=[r.path for r in recs], template=template.name if isinstance(template, LegParams) else str(template),
         autocorrelation_factor=fit.tau, rounds=fit.history, warnings=_warnings(fit.history), nfev=fit.nfev,
         success=bool(fit.sol.success), message=str(fit.sol.message),
+        extra={"analysed_s": {n: r.metadata["analysed_s"] for n, r in zip(names, recs) if "analysed_s" in r.metadata}},
     ), recs)
 
 

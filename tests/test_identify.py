@@ -354,3 +354,21 @@ def test_a_leg_file_refuses_what_no_leg_has(session, tmp_path, line, words):
     (tmp_path / "far.toml").write_text(text.replace("sensor_offset_deg = ", "sensor_offset_deg = 95.0 #"))
     with pytest.raises(SubjectError, match="sensor_offset_deg"):
         load_subject(str(tmp_path / "far.toml"))
+
+
+def test_a_long_recording_is_fitted_on_the_part_the_diagnosis_reads_and_says_so(monkeypatch):
+    """Time and memory bounded by that part (a 10-hour log took > 300 s and 2.7 GB); identify.json names the cut."""
+    from fes_gym.diagnose import long
+
+    monkeypatch.setattr(long, "LONG_RECORDING_S", 20.0)  # as the diagnosis' own test does: a short stand-in
+    monkeypatch.setattr(long, "ANALYSED_S", 15.0)
+    leg = true_leg()
+    t = np.round(np.arange(0.0, 30.0, 0.02), 6)
+    pw = np.where((t % 6.0 > 1.0) & (t % 6.0 < 3.0), 300.0, 0.0)
+    rec = Protocol(t, pw, np.zeros_like(t), simulate(leg, t, pw, np.zeros_like(t)).theta_deg,
+                   metadata={"frequency_hz": "50"}, path="long.csv")
+    said = []
+    res = identify([rec], "S6L", max_rounds=1, progress=said.append)
+    assert res.model_deg[0].size == np.searchsorted(t, 15.0, side="right")
+    assert any("long.csv: 30 s recording: the model is chosen on its first 15 s" in line for line in said)
+    assert res.to_json()["analysed_s"] == {"long.csv": "[0, 15]"}
