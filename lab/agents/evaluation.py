@@ -242,21 +242,26 @@ def model_files(models_dir: Path, stem: str) -> list[tuple[int, Path]]:
     return sorted(found.items())
 
 
+def _oracle(spec: dict, env, sources: Sources) -> Policy:
+    try:
+        pattern = find_pattern(sources.patterns_dir, env.unwrapped.leg.name, spec["strategy"], spec["env"]["fcm"])
+    except Unavailable:
+        if not sources.synthesize:
+            raise
+        return synthesize_pattern(env, spec["strategy"])
+    return OracleReplay.from_protocol(pattern)
+
+
+# the policies that are not trained models, by name: (scenario, env, sources) -> the policy
+PLANNED_POLICIES = {"oracle": _oracle, "MPC": lambda spec, env, sources: make_mpc(env),
+                    "PID": lambda spec, env, sources: PIDPolicy()}
+
+
 def make_policies(policy_name: str, spec: dict, env, sources: Sources) -> list[tuple[int | None, Policy]]:
     """The policy ``policy_name`` for the scenario ``spec``: [(None, policy)], or for a learned controller
     [(training seed, policy)] of every model found (raises Unavailable, with the reason)."""
-    if policy_name == "oracle":
-        try:
-            pattern = find_pattern(sources.patterns_dir, env.unwrapped.leg.name, spec["strategy"], spec["env"]["fcm"])
-        except Unavailable:
-            if not sources.synthesize:
-                raise
-            return [(None, synthesize_pattern(env, spec["strategy"]))]
-        return [(None, OracleReplay.from_protocol(pattern))]
-    if policy_name == "MPC":
-        return [(None, make_mpc(env))]
-    if policy_name == "PID":
-        return [(None, PIDPolicy())]
+    if policy_name in PLANNED_POLICIES:
+        return [(None, PLANNED_POLICIES[policy_name](spec, env, sources))]
     if policy_name not in spec["models"]:
         raise Unavailable(f"no {policy_name} model for this task (trained on repetitive only)")
     stem = spec["models"][policy_name]
