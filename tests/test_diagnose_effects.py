@@ -123,3 +123,6 @@ def test_near_a_bound_is_judged_on_the_bound_s_own_scale():
     potentiation = CANDIDATES["potentiation"]
     assert potentiation.at_bound({"t_pot_s": 60.0, "mu_max": 1.5, "t_rec_s": 51.6}) == []
     assert potentiation.at_bound({"t_pot_s": 60.0, "mu_max": 1.5, "t_rec_s": 5.04}) == ["t_rec_s"]
+    # no recovery seen within the recording (the 5000 s limit) is what the data shows, not a fit at its edge
+    assert potentiation.at_bound({"t_pot_s": 900.0, "mu_max": 1.5, "t_rec_s": 5000.0}) == []
+    assert potentiation.at_bound({"t_pot_s": 60.0, "mu_max": 4.0, "t_rec_s": 5000.0}) == ["mu_max"]

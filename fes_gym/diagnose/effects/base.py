@@ -87,6 +87,9 @@ class Effect:
     shape_split: ClassVar[float] = 0.0
     shape_start_ratio: ClassVar[float] = 1.5
     needs_hamstrings: ClassVar[bool] = False
+    # time constants whose upper limit stands for "longer than the recording shows" (no recovery seen): that
+    # limit is the quantity's own, as a bound at 0 is, not the fit's
+    open_upper: ClassVar[tuple[str, ...]] = ()
     fitted: ClassVar[bool] = True  # False: found on the recording itself before the fit (``clean``)
     absorbs_sensor_lag: ClassVar[bool] = False  # True: fits the whole delay itself, no separate sensor lag
     benchmark_part: ClassVar[int] = 0  # the benchmark's part that first drew it (earlier parts keep their seeds)
@@ -100,7 +103,8 @@ class Effect:
         """The parameters of the fitted ``p`` that sit at a limit of their allowed range the physics does not set
         (within ``BOUND_TOLERANCE`` of the range): such a fit says the form cannot hold the data, not what the
         leg does, so it is never named. A bound at 0 (no delay, no recovery, a linear course) and the limits of a
-        form parameter (``shape``, ``choice``) are the quantity's own, not the fit's."""
+        form parameter (``shape``, ``choice``) and an ``open_upper`` time constant are the quantity's own, not the
+        fit's."""
         out = []
         for name, lo, hi in zip(self.names, self.lower, self.upper):
             if name in (self.shape, self.choice) or name not in p:
@@ -108,7 +112,8 @@ class Effect:
             # the range's share, but no more than the bound's own share: a time constant allowed 5-5000 s is at
             # its 5 s bound near 5 s, not up to 55 s
             near_lo, near_hi = (BOUND_TOLERANCE * min(hi - lo, abs(b)) for b in (lo, hi))
-            if (lo != 0.0 and p[name] <= lo + near_lo) or (hi != 0.0 and p[name] >= hi - near_hi):
+            if (lo != 0.0 and p[name] <= lo + near_lo) or (hi != 0.0 and name not in self.open_upper
+                                                          and p[name] >= hi - near_hi):
                 out.append(name)
         return out
 

@@ -110,6 +110,7 @@ class Potentiation(_Capacity):
     """SPEC's fitness equation with a ceiling above 1: capacity climbs while stimulated, decays at rest."""
 
     name = "potentiation"
+    open_upper = ("t_pot_s", "t_rec_s")  # a rise or a recovery slower than the recording shows
     names = ("t_pot_s", "mu_max", "t_rec_s")
     lower, upper = (3.0, 1.02, 5.0), (900.0, 4.0, 5000.0)
     grid = ((10.0, 25.0, 60.0, 150.0, 400.0), (1.3, 2.0), (50.0, 1000.0))
