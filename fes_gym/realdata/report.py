@@ -20,11 +20,13 @@ LABELS = {"forecast": "forecast (model in force)", "never_moving": "leg that nev
 BEATS_RATIO = 0.85  # the forecast earns its keep when its median NRMSD ratio to the updated Hammerstein is at most this
 
 
-def _write(outputs: Outputs, path: Path, text: str | None = None, figure=None) -> None:
-    """Into the temporary file ``outputs`` reserves: the report appears whole when the command succeeds."""
+def write_output(outputs: Outputs, path: Path, text: str | None = None, figure=None) -> None:
+    """Into the temporary file ``outputs`` reserves (the outputs appear whole when the command succeeds): the text,
+    or the figure, then closed."""
     tmp = outputs.file(path, "--out")
     if figure is not None:
         figure.savefig(tmp, dpi=90)
+        plt.close(figure)
     else:
         tmp.write_text(text, encoding="utf-8")
 
@@ -92,8 +94,7 @@ def _figures(session: dict, out: Path, outputs: Outputs) -> list[str]:
     axes[0, 0].legend(fontsize=7, ncol=5, loc="lower left")
     axes[-1, 0].set_xlabel("time (s)")
     fig.tight_layout()
-    _write(outputs, out / "trials.png", figure=fig)
-    plt.close(fig)
+    write_output(outputs, out / "trials.png", figure=fig)
     rows = [tr.to_json() for tr in trials]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.6))
     x = np.arange(len(rows)) + 1
@@ -112,8 +113,7 @@ def _figures(session: dict, out: Path, outputs: Outputs) -> list[str]:
     a2.set_ylabel("quadriceps capacity / identified")
     a2.legend(fontsize=7)
     fig.tight_layout()
-    _write(outputs, out / "session.png", figure=fig)
-    plt.close(fig)
+    write_output(outputs, out / "session.png", figure=fig)
     return ["trials.png", "session.png"]
 
 
@@ -260,7 +260,7 @@ def write_report(session: dict, out: Path, command: str, outputs: Outputs) -> No
     rows = [tr.to_json() for tr in session["trials"]]
     summ = summary(rows, session.get("skipped"))
     summ["targets"] = targets(session, rows, summ)
-    _write(outputs, out / "identify.json", json_text(session["ident"].to_json()))
+    write_output(outputs, out / "identify.json", json_text(session["ident"].to_json()))
     _figures(session, out, outputs)
     ident, ham = session["ident"], session["hammerstein"]
     doc = {"command": command, "elapsed_s": round(session["elapsed_s"], 1),
@@ -269,6 +269,6 @@ def write_report(session: dict, out: Path, command: str, outputs: Outputs) -> No
                               "hammerstein_nrmsd_pct": ham.nrmsd_pct,
                               "hammerstein_per_recording": ham.per_recording_nrmsd_pct},
            "trials": rows, "skipped": session.get("skipped", []), "summary": summ}
-    _write(outputs, out / "hammerstein.json", json_text(ham.to_json()))
-    _write(outputs, out / "session.json", json_text(doc))
-    _write(outputs, out / "README.md", readme(session, rows, summ, command))
+    write_output(outputs, out / "hammerstein.json", json_text(ham.to_json()))
+    write_output(outputs, out / "session.json", json_text(doc))
+    write_output(outputs, out / "README.md", readme(session, rows, summ, command))

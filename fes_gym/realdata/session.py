@@ -252,15 +252,29 @@ class Walk:
     """What the walk carries from trial to trial: the charge delivered so far and what the trials taught."""
 
     charge_mc: float
-    seed_refit: float  # the seed's remedy: the last quadriceps capacity refitted on a trial
+    seed_refit: float = 1.0  # the seed's remedy: the last quadriceps capacity refitted on a trial
     history: list[tuple[float, float | None, float]] = field(default_factory=list)  # (charge, current, capacity)
     ham_history: list[tuple[float, float | None, float]] = field(default_factory=list)  # the same, Hammerstein gain
+
+    def forecast(self, current_ma: float | None) -> float:
+        """The capacity factor the trend gives a trial at this point of the session (``trend_capacity``)."""
+        return trend_capacity(self.history, self.charge_mc, current_ma)
+
+    def learn(self, current_ma: float | None, capacity: float, ham_gain: float | None = None) -> None:
+        """A trial that teaches a capacity (and the Hammerstein gain beside it) joins the trend; only finite figures
+        are carried, so no trial's failure reaches the next one's forecast."""
+        figures = (self.charge_mc, capacity) + (() if ham_gain is None else (ham_gain,))
+        if not all(math.isfinite(v) for v in figures):
+            return
+        self.history.append((self.charge_mc, current_ma, capacity))
+        if ham_gain is not None:
+            self.ham_history.append((self.charge_mc, current_ma, ham_gain))
 
 
 def walk_trial(model: Model, ham: UpdatedHammerstein, rec: ema.EmaRecording, walk: Walk) -> TrialResult:
     """Forecast, baselines and diagnosis of one later trial; then what it teaches joins ``walk``."""
     current = quadriceps_current_ma(rec)
-    forecast = trend_capacity(walk.history, walk.charge_mc, current)
+    forecast = walk.forecast(current)
     ham_forecast = trend_capacity(walk.ham_history, walk.charge_mc, current)
     traces = {"measured": rec.knee_angle_deg, "forecast": model.angle(rec, forecast), "never_moving": never_moving(rec),
               "no_update": model.angle(rec, 1.0), "seed_remedy": model.angle(rec, walk.seed_refit),
@@ -281,10 +295,8 @@ def walk_trial(model: Model, ham: UpdatedHammerstein, rec: ema.EmaRecording, wal
         explanation=diag.explanation, angle_gaps=len(rec.angle_gaps_s), quadriceps_current_ma=current,
         current_changes=recording_currents(rec)["quadriceps"] is None and current is not None,
         hammerstein_forecast_gain=ham_forecast, hammerstein_in_sample_gain=ham_refit or ham_forecast, traces=traces)
-    # only finite figures are carried: no trial's failure reaches the next one's forecast
-    if teaches and all(math.isfinite(v) for v in (walk.charge_mc, own_refit, ham_refit)):
-        walk.history.append((walk.charge_mc, current, own_refit))
-        walk.ham_history.append((walk.charge_mc, current, ham_refit))
+    if teaches:
+        walk.learn(current, own_refit, ham_refit)
     if own_refit is not None and math.isfinite(own_refit):
         walk.seed_refit = own_refit
     return result
@@ -317,12 +329,18 @@ def _walk(model: Model, ham: UpdatedHammerstein, recs: list[ema.EmaRecording], w
     return trials, skipped
 
 
-def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_progress) -> dict:
-    """Identify on the opening recruitment-curve trials, then walk the rest in time order (module docstring)."""
+def opening_curves(recs: list[ema.EmaRecording]) -> int:
+    """How many trials open the session with recruitment curves (controller rc-*): the leg is identified on them."""
     n_rc = next((k for k, r in enumerate(recs) if not r.metadata["controller"].startswith("rc")), len(recs))
     if n_rc == 0:
         raise UsageError(f"{Path(recs[0].path).name}: the session does not open with a recruitment-curve trial "
                          "(controller rc-*): nothing to identify the leg on")
+    return n_rc
+
+
+def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_progress) -> dict:
+    """Identify on the opening recruitment-curve trials, then walk the rest in time order (module docstring)."""
+    n_rc = opening_curves(recs)
     if n_rc == len(recs):
         raise UsageError("the session holds only recruitment-curve trials: nothing to forecast")
     progress(f"{len(recs)} trials; identifying the leg on the first {n_rc} (recruitment curves)")

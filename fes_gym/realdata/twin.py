@@ -29,7 +29,6 @@ Writes ``twin.json`` (SPEC 8), ``README.md`` and one figure per trial into DIR.
 from __future__ import annotations
 
 import bisect
-import math
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -42,23 +41,25 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from agents.ema_controllers import LabController, LabSettings, settled_settings  # noqa: E402
-from fes_gym.cli.common import Outputs, UsageError, run  # noqa: E402
+from fes_gym.cli.common import Outputs, UsageError, input_folder, run  # noqa: E402
 from fes_gym.criteria import nrmsd  # noqa: E402
 from fes_gym.datasets import ema, ema_control  # noqa: E402
 from fes_gym.identify import identify, leg_with  # noqa: E402
 from fes_gym.io import json_text
 from fes_gym.model import PW_RECORDED_LIMIT_US, PW_SAFETY_LIMIT_US  # noqa: E402
+from fes_gym.realdata.report import write_output  # noqa: E402
 from fes_gym.realdata.session import (  # noqa: E402
     MIN_RECRUITMENT,
     Model,
+    Walk,
     load_session,
+    opening_curves,
     quadriceps_charge_mc,
     quadriceps_current_ma,
     refit_capacity,
     refuse_output_in_input,
     session_parser,
     skip_reason,
-    trend_capacity,
 )
 from fes_gym.simulator import Stepper  # noqa: E402
 
@@ -87,24 +88,20 @@ def session_twins(recs: list[ema.EmaRecording], template: str, progress) -> tupl
     """Identify the leg on the opening recruitment curves; per later trial, the capacity factor the session's
     forecast gives it (``session.walk_trial``'s rule: the trend the earlier trials taught, charge counted for
     every trial, skipped ones included)."""
-    n_rc = next((k for k, r in enumerate(recs) if not r.metadata["controller"].startswith("rc")), len(recs))
-    if n_rc == 0:
-        raise UsageError(f"{Path(recs[0].path).name}: the session does not open with a recruitment-curve trial "
-                         "(controller rc-*): nothing to identify the leg on")
+    n_rc = opening_curves(recs)
     progress(f"identifying the leg on the first {n_rc} trials (recruitment curves)")
     ident = identify(recs[:n_rc], template=template, progress=progress)
     model = Model(ident)
-    charge_mc = sum(quadriceps_charge_mc(r) for r in recs[:n_rc])
-    history: list[tuple[float, float | None, float]] = []
+    walk = Walk(charge_mc=sum(quadriceps_charge_mc(r) for r in recs[:n_rc]))
     capacity = {}
     for rec in recs[n_rc:]:
         if skip_reason(rec) is None:
             current = quadriceps_current_ma(rec)
-            capacity[Path(rec.path).stem] = trend_capacity(history, charge_mc, current)
+            capacity[Path(rec.path).stem] = walk.forecast(current)
             refit, _ = refit_capacity(model, rec)
-            if refit is not None and math.isfinite(refit) and model.peak_recruitment(rec) >= MIN_RECRUITMENT:
-                history.append((charge_mc, current, refit))
-        charge_mc += quadriceps_charge_mc(rec)
+            if refit is not None and model.peak_recruitment(rec) >= MIN_RECRUITMENT:
+                walk.learn(current, refit)
+        walk.charge_mc += quadriceps_charge_mc(rec)
     return ident, capacity
 
 
@@ -397,23 +394,14 @@ def run_twins(folder: Path, template: str, frequency_hz: float, progress=_progre
     return doc, done
 
 
-def _write(outputs: Outputs, path: Path, text: str | None = None, fig=None) -> None:
-    tmp = outputs.file(path, "--out")
-    if fig is not None:
-        fig.savefig(tmp, dpi=90)
-        plt.close(fig)
-    else:
-        tmp.write_text(text)
-
-
 def main(argv=None) -> int:
     parser = session_parser("python -m fes_gym.realdata.twin", "Replay the lab's closed-loop controllers on the "
                             "session's identified leg (its twin) and compare with what happened (EMA .mat logs).")
     parser.add_argument("--models", type=Path, help="trained controllers to run on the twins (not used yet: "
                                                     "twin.json's 'learned' says so)")
     args = parser.parse_args(argv)
-    if args.models is not None and not args.models.is_dir():
-        raise UsageError(f"--models {args.models}: not a folder")
+    if args.models is not None:
+        input_folder(args.models, "--models")
     refuse_output_in_input(args)
     command = " ".join(["python -m fes_gym.realdata.twin", *(sys.argv[1:] if argv is None else argv)])
     with Outputs() as outputs:
@@ -421,10 +409,10 @@ def main(argv=None) -> int:
         doc, done = run_twins(args.folder, args.template, args.frequency_hz)
         doc = {"command": command, **doc}
         for log, rep, row, plain in done:
-            _write(outputs, args.out / f"{row['trial']}.png",
-                   fig=figure(log, rep, row, doc["sensor_offset_deg"], plain))
-        _write(outputs, args.out / "twin.json", json_text(doc))
-        _write(outputs, args.out / "README.md", readme(doc))
+            write_output(outputs, args.out / f"{row['trial']}.png",
+                         figure=figure(log, rep, row, doc["sensor_offset_deg"], plain))
+        write_output(outputs, args.out / "twin.json", json_text(doc))
+        write_output(outputs, args.out / "README.md", readme(doc))
     _progress(f"wrote {args.out}/twin.json, README.md and {len(done)} figures ({doc['elapsed_s']:.0f} s)")
     return 0
 
