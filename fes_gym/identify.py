@@ -285,14 +285,21 @@ def noise_floor_deg(angle_deg: np.ndarray) -> float:
     return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
 
 
-def _joint_from_swings(base: LegParams, recs: list[Protocol]) -> tuple[dict[str, float], str] | None:
-    """K and B from the recordings' free swings of at least ``MIN_SWING_DEG`` (``swings.joint_from_swings``, the
-    inertia kept from anthropometry), when there are ``MIN_SWINGS`` of them; None otherwise (the fit then takes
-    K and B from the whole recordings, where the muscles' relaxation trades with the damping)."""
-    from fes_gym.swings import find_free_swings, joint_from_swings  # imported here: it builds on this module
+def free_swings(recs: list[Protocol]) -> list[list]:
+    """Each recording's free swings (``swings.find_free_swings``), found once for the joint and the report."""
+    from fes_gym.swings import find_free_swings  # imported here: it builds on this module
 
-    swings = [s for rec, name in zip(recs, recording_names(recs)) for s in find_free_swings(rec, name).swings
-              if s.measured.amplitude_deg >= MIN_SWING_DEG]
+    return [find_free_swings(rec, name).swings for rec, name in zip(recs, recording_names(recs))]
+
+
+def _joint_from_swings(base: LegParams, found: list[list]) -> tuple[dict[str, float], str] | None:
+    """K and B from the recordings' free swings (``free_swings``) of at least ``MIN_SWING_DEG``
+    (``swings.joint_from_swings``, the inertia kept from anthropometry), when there are ``MIN_SWINGS`` of them;
+    None otherwise (the fit then takes K and B from the whole recordings, where the muscles' relaxation trades
+    with the damping)."""
+    from fes_gym.swings import joint_from_swings  # imported here: it builds on this module
+
+    swings = [s for each in found for s in each if s.measured.amplitude_deg >= MIN_SWING_DEG]
     if len(swings) < MIN_SWINGS:
         return None
     est = joint_from_swings(swings, base)
@@ -609,7 +616,8 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
     reference_ma = reference_currents(recs)
     fixed = _initial_fixed(recs)
     values = _start_values(base, recs, start)
-    joint = _joint_from_swings(base, recs) if start is None else None
+    swings = free_swings(recs)
+    joint = _joint_from_swings(base, swings) if start is None else None
     if joint is not None:  # the recordings' own free swings show the joint: held there while the muscles are fitted
         values.update(joint[0])
         fixed.update({n: joint[1] for n in joint[0]})
@@ -637,7 +645,7 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
         autocorrelation_factor=fit.tau, rounds=fit.history, warnings=_warnings(fit.history), nfev=fit.nfev,
         success=bool(fit.sol.success), message=str(fit.sol.message),
         extra={"analysed_s": {n: r.metadata["analysed_s"] for n, r in zip(names, recs) if "analysed_s" in r.metadata}},
-    ), recs)
+    ), recs, swings)
 
 
 def at_bound(name: str, value: float) -> tuple[float, float] | None:
@@ -801,14 +809,13 @@ def main(argv=None) -> int:
     return 0
 
 
-def measured_at_rest(res: IdentifyResult, recs: list[Protocol]) -> IdentifyResult:
+def measured_at_rest(res: IdentifyResult, recs: list[Protocol], swings: list[list]) -> IdentifyResult:
     """The result with its noise floor measured on the recordings' rests (``fes_gym.noise``; the second-difference
     value kept in ``identify.json`` as ``noise_floor_white_deg``, and used where no recording rests) and every free
-    swing of the recordings, measured and as the identified leg swings it (``fes_gym.swings``; SPEC 7)."""
+    swing of the recordings (``free_swings``), measured and as the identified leg swings it (SPEC 7)."""
     from fes_gym.noise import measure_rest_noise  # imported here: both modules read this one's measured_samples
-    from fes_gym.swings import add_model, find_free_swings
+    from fes_gym.swings import add_model
 
-    swings = [find_free_swings(rec, name).swings for rec, name in zip(recs, res.per_recording_nrmsd_pct)]
     rest = measure_rest_noise(recs, swings=swings)
     res.extra["noise"] = {"noise_floor_white_deg": res.noise_floor_deg, "rest_noise": rest.to_json() if rest else None}
     if rest is not None:

@@ -112,4 +112,4 @@ def identify_joint(recs: list[Protocol], base: LegParams, *, name: str | None = 
         reference_current_ma={m: None for m in MUSCLES}, model_deg=models, recordings=[r.path for r in recs],
         template=template or base.name, nfev=est.iterations * len(swings),
         message=f"pendulum test: the joint from {len(swings)} free swing(s), the muscles held; NRMSD over the "
-                "swings (from each one's start)"), recs)
+                "swings (from each one's start)"), recs, [found[n].swings for n in names])
