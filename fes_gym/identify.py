@@ -49,9 +49,8 @@ from scipy.optimize import least_squares
 from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, run, write_text_atomic
 from fes_gym.criteria import nrmsd
 from fes_gym.errors import InputError
-from fes_gym.io import Protocol, json_text, read_protocol
-from fes_gym.model import FCM_RANGE_N, FREQUENCY_RANGE_HZ, PW_SAFETY_LIMIT_US, LegParams
-from fes_gym.model.limits import check_range
+from fes_gym.io import Protocol, json_text, metadata_frequency_hz, read_protocol
+from fes_gym.model import FCM_RANGE_N, PW_SAFETY_LIMIT_US, LegParams
 from fes_gym.simulator import simulate
 from fes_gym.subjects import SUBJECTS, check_leg_name, load_subject
 
@@ -461,14 +460,12 @@ def _check_recordings(recs: list[Protocol]) -> float:
             raise IdentifyError(f"{r.path}: the knee angle never moves: nothing to identify from")
         if not ((r.pw_q_us > 0).any() or (r.pw_h_us > 0).any()):
             raise IdentifyError(f"{r.path}: no pulse delivered (every PW is 0): nothing to identify from")
-        if "frequency_hz" in r.metadata:
-            what = f"{r.path}: metadata key 'frequency_hz'"
-            try:
-                freqs.add(check_range(what, float(r.metadata["frequency_hz"]), FREQUENCY_RANGE_HZ, "Hz"))
-            except InputError as exc:  # out of SPEC 1's range (0 Hz divided by zero, -50 Hz left no pulse)
-                raise IdentifyError(str(exc)) from None
-            except ValueError:
-                raise IdentifyError(f"{what} = {r.metadata['frequency_hz']!r}: not a number") from None
+        try:  # out of SPEC 1's range, 0 Hz divided by zero and -50 Hz left no pulse
+            freq = metadata_frequency_hz(r.path, r.metadata)
+        except InputError as exc:
+            raise IdentifyError(str(exc)) from None
+        if freq is not None:
+            freqs.add(freq)
     if len(freqs) > 1:
         raise IdentifyError(f"recordings at different stimulation frequencies ({sorted(freqs)} Hz): identify one leg "
                             "per frequency")

@@ -74,6 +74,23 @@ def metadata_flag(src: str, metadata: dict[str, str], key: str, default: bool = 
     return FLAG_WORDS[words[0]]
 
 
+def metadata_frequency_hz(src, metadata: dict[str, str]) -> float | None:
+    """A file's ``# frequency_hz:`` (None without one), checked against SPEC 1's 10-100 Hz; a bad one is named by
+    its file and key (``InputError``)."""
+    from fes_gym.errors import InputError
+    from fes_gym.model import FREQUENCY_RANGE_HZ
+    from fes_gym.model.limits import check_range
+
+    if "frequency_hz" not in metadata:
+        return None
+    what = f"{src}: metadata key 'frequency_hz'"
+    try:
+        value = float(metadata["frequency_hz"])
+    except ValueError:
+        raise InputError(f"{what} = {metadata['frequency_hz']!r}: not a number") from None
+    return check_range(what, value, FREQUENCY_RANGE_HZ, "Hz")
+
+
 def finite_json(value):
     """``value`` with every NaN or infinite number replaced by None (JSON's null: not computed), numpy scalars and
     arrays made plain, so that no file the project writes holds a NaN or an overflow (JSON has neither)."""

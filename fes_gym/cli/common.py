@@ -20,8 +20,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from fes_gym.errors import InputError, SolveFailed
-from fes_gym.io import not_replaceable, umask_mode
-from fes_gym.model import FCM_RANGE_N, FREQUENCY_RANGE_HZ, LegParams
+from fes_gym.io import metadata_frequency_hz, not_replaceable, umask_mode
+from fes_gym.model import FCM_RANGE_N, LegParams
 from fes_gym.model.limits import FCM_NOTE, check_range
 
 FCM_NAMES = ("first", "updated")
@@ -76,18 +76,8 @@ def metadata_fcm(src: str, metadata: dict[str, str]) -> str | float:
 
 def metadata_frequency(src: str, metadata: dict[str, str], leg: LegParams) -> LegParams:
     """``leg`` stimulated at the file's ``# frequency_hz:`` when it gives one (SPEC 1: 10-100 Hz)."""
-    if "frequency_hz" not in metadata:
-        return leg
-    what = f"{src}: metadata key 'frequency_hz'"
-    try:
-        freq = float(metadata["frequency_hz"])
-    except ValueError:
-        raise UsageError(f"{what} = {metadata['frequency_hz']!r}: not a number") from None
-    try:
-        check_range(what, freq, FREQUENCY_RANGE_HZ, "Hz")
-    except InputError as exc:
-        raise UsageError(str(exc)) from None
-    return replace(leg, frequency_hz=freq)
+    freq = metadata_frequency_hz(src, metadata)
+    return leg if freq is None else replace(leg, frequency_hz=freq)
 
 
 def add_leg_options(parser: argparse.ArgumentParser, *, subject_default: str | None = "S6L",
