@@ -378,7 +378,7 @@ class _Problem:
         return jac
 
 
-def _autocorrelation_time(parts: list[np.ndarray]) -> float:
+def autocorrelation_time(parts: list[np.ndarray]) -> float:
     """Integrated autocorrelation time of the residuals (samples), sample-weighted over recordings;
     the sum stops at the first lag whose autocorrelation falls below 0.05 (Sokal-style window)."""
     taus, sizes = [], []
@@ -403,7 +403,7 @@ def _intervals(prob: _Problem, sol) -> tuple[dict, np.ndarray, float]:
     n_res, n_par = jac.shape
     s2 = 2.0 * sol.cost / max(n_res - n_par, 1)
     sizes = np.cumsum([k.sum() for k in prob.masks])[:-1]
-    tau = _autocorrelation_time(np.split(sol.fun, sizes))
+    tau = autocorrelation_time(np.split(sol.fun, sizes))
     cov_u = np.linalg.pinv(jac.T @ jac) * s2 * tau
     sd_u = np.sqrt(np.clip(np.diag(cov_u), 0.0, None))
     values = prob.values(sol.x)

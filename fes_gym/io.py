@@ -7,6 +7,7 @@ A file that cannot be used raises ``ProtocolError`` whose message is one line of
 from __future__ import annotations
 
 import errno
+import json
 import math
 import os
 import stat
@@ -109,8 +110,6 @@ def finite_json(value):
 
 def json_text(value, indent: int | None = 1) -> str:
     """The JSON text of ``value`` as every command writes it: finite numbers only (``finite_json``), a newline."""
-    import json
-
     return json.dumps(finite_json(value), indent=indent, allow_nan=False) + "\n"
 
 

@@ -25,7 +25,7 @@ from fes_gym.diagnose.models import (
 )
 from fes_gym.diagnose.results import EffectSet, Fit, Gain
 from fes_gym.diagnose.signals import NoiseFloor, causal_lag_s, filter_lag_s
-from fes_gym.identify import _autocorrelation_time
+from fes_gym.identify import autocorrelation_time
 from fes_gym.model import LegParams
 
 HELDOUT_FRACTION = 0.3  # the last 30 % of the recording is never fitted
@@ -213,7 +213,7 @@ def _intervals(effects: tuple[str, ...], sol, n_par: int) -> dict[str, dict[str,
     """95 % intervals of a fit's parameters from its Jacobian on the fitted part, the residual variance
     inflated by the residual's integrated autocorrelation time (its samples are not independent)."""
     n_res = sol.fun.size
-    var = 2.0 * sol.cost / max(n_res - n_par, 1) * _autocorrelation_time([sol.fun])
+    var = 2.0 * sol.cost / max(n_res - n_par, 1) * autocorrelation_time([sol.fun])
     sd = np.sqrt(np.clip(np.diag(np.linalg.pinv(sol.jac.T @ sol.jac)) * var, 0.0, None))
     out, i = {}, 0
     for e in effects:
