@@ -49,7 +49,7 @@ from scipy.optimize import least_squares
 from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, run, write_text_atomic
 from fes_gym.criteria import nrmsd
 from fes_gym.errors import InputError
-from fes_gym.io import Protocol, json_text, metadata_frequency_hz, read_protocol
+from fes_gym.io import Protocol, json_text, metadata_frequency_hz, read_protocol, recording_currents
 from fes_gym.model import FCM_RANGE_N, PW_SAFETY_LIMIT_US, LegParams
 from fes_gym.simulator import simulate
 from fes_gym.subjects import SUBJECTS, check_leg_name, load_subject
@@ -59,7 +59,6 @@ GAPS_KEY = "angle_gaps_s"  # recording metadata: spans without a measured angle
 MIN_SWING_DEG = 5.0  # a free swing this large shows the joint (smaller ones swing stiffer: 1.2-1.6 Hz on one real
 # knee where its large ones swing at 0.96 Hz), and at least MIN_SWINGS of them identify it (plausible values)
 MIN_SWINGS = 2
-CURRENT_KEYS = {"quadriceps": "current_quadriceps_ma", "hamstrings": "current_hamstrings_ma"}  # recording metadata
 
 # name -> (unit, lower bound, upper bound); muscle names are prefixed "quadriceps." / "hamstrings."
 JOINT_PARAMETERS = {
@@ -176,24 +175,6 @@ class IdentifyResult:
             # recordings longer than the diagnosis reads whole, fitted on their first part (s from the start)
             "analysed_s": self.extra.get("analysed_s", {}),
         }
-
-
-def recording_currents(rec: Protocol) -> dict[str, float | None]:
-    """Per muscle, the stimulation current (mA) from the recording's metadata (None: not recorded, or
-    several levels such as ``"28, 30 (changed during the trial)"``, which no one current stands for)."""
-    out: dict[str, float | None] = {}
-    for m, key in CURRENT_KEYS.items():
-        text = rec.metadata.get(key, "").strip()
-        if text == "" or "," in text:
-            out[m] = None
-            continue
-        try:
-            out[m] = float(text.removesuffix("mA").strip())
-        except ValueError:
-            raise IdentifyError(f"{rec.path}: metadata key '{key}' = {text!r}: not a current in mA") from None
-        if not math.isfinite(out[m]) or out[m] < 0:
-            raise IdentifyError(f"{rec.path}: metadata key '{key}' = {text!r}: must be a current >= 0 mA")
-    return out
 
 
 def measured_samples(rec: Protocol) -> np.ndarray:

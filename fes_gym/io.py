@@ -75,6 +75,29 @@ def metadata_flag(src: str, metadata: dict[str, str], key: str, default: bool = 
     return FLAG_WORDS[words[0]]
 
 
+CURRENT_KEYS = {"quadriceps": "current_quadriceps_ma", "hamstrings": "current_hamstrings_ma"}  # recording metadata
+
+
+def recording_currents(rec: Protocol) -> dict[str, float | None]:
+    """Per muscle, the stimulation current (mA) from the recording's metadata (None: not recorded, or
+    several levels such as ``"28, 30 (changed during the trial)"``, which no one current stands for)."""
+    from fes_gym.errors import InputError
+
+    out: dict[str, float | None] = {}
+    for m, key in CURRENT_KEYS.items():
+        text = rec.metadata.get(key, "").strip()
+        if text == "" or "," in text:
+            out[m] = None
+            continue
+        try:
+            out[m] = float(text.removesuffix("mA").strip())
+        except ValueError:
+            raise InputError(f"{rec.path}: metadata key '{key}' = {text!r}: not a current in mA") from None
+        if not math.isfinite(out[m]) or out[m] < 0:
+            raise InputError(f"{rec.path}: metadata key '{key}' = {text!r}: must be a current >= 0 mA")
+    return out
+
+
 def metadata_frequency_hz(src, metadata: dict[str, str]) -> float | None:
     """A file's ``# frequency_hz:`` (None without one), checked against SPEC 1's 10-100 Hz; a bad one is named by
     its file and key (``InputError``)."""

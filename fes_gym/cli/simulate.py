@@ -24,8 +24,15 @@ from fes_gym.cli.common import (
     metadata_fcm,
     metadata_frequency,
 )
-from fes_gym.identify import recording_currents
-from fes_gym.io import Protocol, marked_recorded, metadata_flag, parse_protocol, read_lines, write_protocol
+from fes_gym.io import (
+    Protocol,
+    marked_recorded,
+    metadata_flag,
+    parse_protocol,
+    read_lines,
+    recording_currents,
+    write_protocol,
+)
 from fes_gym.model import LegParams
 from fes_gym.plotting import plot_simulation
 from fes_gym.simulator import check_physical, pw_above_limit_us, simulate

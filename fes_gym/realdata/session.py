@@ -56,7 +56,8 @@ from fes_gym.criteria import nrmsd
 from fes_gym.datasets import ema
 from fes_gym.diagnose import diagnose
 from fes_gym.diagnose.core import refusal
-from fes_gym.identify import identify, leg_with, model_angle, recording_current_ma, recording_currents
+from fes_gym.identify import identify, leg_with, model_angle, recording_current_ma
+from fes_gym.io import recording_currents
 from fes_gym.model.equations import recruitment
 from fes_gym.model.layout import QUAD
 from fes_gym.realdata.report import write_report
