@@ -28,14 +28,13 @@ from fes_gym.identify import (
     MUSCLES,
     _as_recording,
     _check_recordings,
-    measured_samples,
     recording_current_ma,
     recording_names,
     reference_currents,
     rest_offset_deg,
     stimulates,
 )
-from fes_gym.io import Protocol
+from fes_gym.io import Protocol, measured_samples
 
 SUBSTEPS = 4  # RK4 steps per sample (2.5 ms at 100 Hz: the pendulum's period is ~1 s)
 # name -> (unit, start, lower, upper); muscle names are prefixed "quadriceps." / "hamstrings."

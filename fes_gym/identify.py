@@ -49,13 +49,21 @@ from scipy.optimize import least_squares
 from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, run, write_text_atomic
 from fes_gym.criteria import nrmsd
 from fes_gym.errors import InputError
-from fes_gym.io import Protocol, json_text, metadata_frequency_hz, read_protocol, recording_currents
+from fes_gym.io import (
+    Protocol,
+    json_text,
+    measured_samples,
+    metadata_frequency_hz,
+    read_protocol,
+    recording_currents,
+)
 from fes_gym.model import FCM_RANGE_N, PW_SAFETY_LIMIT_US, LegParams
+from fes_gym.noise import measure_rest_noise, noise_floor_deg
 from fes_gym.simulator import simulate
 from fes_gym.subjects import SUBJECTS, check_leg_name, load_subject
+from fes_gym.swings import add_model, find_free_swings, joint_from_swings
 
 MUSCLES = ("quadriceps", "hamstrings")
-GAPS_KEY = "angle_gaps_s"  # recording metadata: spans without a measured angle
 MIN_SWING_DEG = 5.0  # a free swing this large shows the joint (smaller ones swing stiffer: 1.2-1.6 Hz on one real
 # knee where its large ones swing at 0.96 Hz), and at least MIN_SWINGS of them identify it (plausible values)
 MIN_SWINGS = 2
@@ -177,23 +185,6 @@ class IdentifyResult:
         }
 
 
-def measured_samples(rec: Protocol) -> np.ndarray:
-    """True at each sample whose angle was measured: outside every span of the recording's ``angle_gaps_s``
-    metadata (JSON ``[[start_s, end_s], ...]``, bridged by a reader, not measured), which the fit ignores."""
-    text = rec.metadata.get(GAPS_KEY, "").strip()
-    ok = np.ones(rec.t_s.size, bool)
-    if not text:
-        return ok
-    try:
-        spans = [(float(a), float(b)) for a, b in json.loads(text)]
-    except (ValueError, TypeError):
-        raise IdentifyError(f"{rec.path}: metadata key '{GAPS_KEY}' = {text!r}: not a list of [start_s, end_s]"
-                            ) from None
-    for start, end in spans:
-        ok &= ~((rec.t_s > start) & (rec.t_s < end))
-    return ok
-
-
 def rest_rms_deg(recs: list[Protocol], min_rest_s: float = 0.5) -> float | None:
     """RMS of the angle about its median over the samples before the first pulse, pooled over the recordings
     that rest at least min_rest_s first (None: none does)."""
@@ -259,16 +250,8 @@ def template_values(template: LegParams) -> dict[str, float]:
     return values
 
 
-def noise_floor_deg(angle_deg: np.ndarray) -> float:
-    """White measurement noise from second differences (var 6 sigma^2), robust to the motion (median)."""
-    d2 = np.diff(np.asarray(angle_deg, float), 2)
-    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
-
-
 def free_swings(recs: list[Protocol]) -> list[list]:
     """Each recording's free swings (``swings.find_free_swings``), found once for the joint and the report."""
-    from fes_gym.swings import find_free_swings  # imported here: it builds on this module
-
     return [find_free_swings(rec, name).swings for rec, name in zip(recs, recording_names(recs))]
 
 
@@ -277,8 +260,6 @@ def _joint_from_swings(base: LegParams, found: list[list]) -> tuple[dict[str, fl
     (``swings.joint_from_swings``, the inertia kept from anthropometry), when there are ``MIN_SWINGS`` of them;
     None otherwise (the fit then takes K and B from the whole recordings, where the muscles' relaxation trades
     with the damping)."""
-    from fes_gym.swings import joint_from_swings  # imported here: it builds on this module
-
     swings = [s for each in found for s in each if s.measured.amplitude_deg >= MIN_SWING_DEG]
     if len(swings) < MIN_SWINGS:
         return None
@@ -791,8 +772,6 @@ def measured_at_rest(res: IdentifyResult, recs: list[Protocol], swings: list[lis
     """The result with its noise floor measured on the recordings' rests (``fes_gym.noise``; the second-difference
     value kept in ``identify.json`` as ``noise_floor_white_deg``, and used where no recording rests) and every free
     swing of the recordings (``free_swings``), measured and as the identified leg swings it (SPEC 7)."""
-    from fes_gym.noise import measure_rest_noise  # imported here: both modules read this one's measured_samples
-    from fes_gym.swings import add_model
 
     rest = measure_rest_noise(recs, swings=swings)
     res.extra["noise"] = {"noise_floor_white_deg": res.noise_floor_deg, "rest_noise": rest.to_json() if rest else None}

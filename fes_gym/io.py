@@ -75,6 +75,28 @@ def metadata_flag(src: str, metadata: dict[str, str], key: str, default: bool = 
     return FLAG_WORDS[words[0]]
 
 
+GAPS_KEY = "angle_gaps_s"  # recording metadata: spans without a measured angle
+
+
+def measured_samples(rec: Protocol) -> np.ndarray:
+    """True at each sample whose angle was measured: outside every span of the recording's ``angle_gaps_s``
+    metadata (JSON ``[[start_s, end_s], ...]``, bridged by a reader, not measured), which the fit ignores."""
+    from fes_gym.errors import InputError
+
+    text = rec.metadata.get(GAPS_KEY, "").strip()
+    ok = np.ones(rec.t_s.size, bool)
+    if not text:
+        return ok
+    try:
+        spans = [(float(a), float(b)) for a, b in json.loads(text)]
+    except (ValueError, TypeError):
+        raise InputError(f"{rec.path}: metadata key '{GAPS_KEY}' = {text!r}: not a list of [start_s, end_s]"
+                            ) from None
+    for start, end in spans:
+        ok &= ~((rec.t_s > start) & (rec.t_s < end))
+    return ok
+
+
 CURRENT_KEYS = {"quadriceps": "current_quadriceps_ma", "hamstrings": "current_hamstrings_ma"}  # recording metadata
 
 

@@ -7,7 +7,7 @@ floor, and any piece that still moves is left out by its RMS against the still o
 autocovariance up to ``MAX_LAG_S`` is solved from the pieces' lagged products with the bias that removing each
 piece's line leaves in them corrected exactly (a linear system, no model of the noise's shape), so a slow
 (coloured) noise is measured at its full RMS, not at the part a line through 2 s leaves. That RMS is the floor
-a perfect model's residual shows; the second differences that ``fes_gym.identify.noise_floor_deg`` read see
+a perfect model's residual shows; the second differences that ``noise_floor_deg`` read see
 only the white part of the noise, 10-100x below it on a low-pass filtered sensor.
 """
 
@@ -19,8 +19,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from fes_gym.identify import measured_samples, noise_floor_deg
-from fes_gym.io import Protocol
+from fes_gym.io import Protocol, measured_samples
 from fes_gym.swings import FreeSwing, find_free_swings
 
 SETTLE_S = 1.0  # a rest starts this long after the last pulse (the muscle's force has decayed)
@@ -36,6 +35,12 @@ MAX_LAG_S = 1.0
 # to solve for stay ~100 (their cost grows as n^3)
 SAMPLE_S = 0.01
 CORRELATION_CUT = 0.05  # the correlation time sums the autocorrelation up to its first lag below 0.05 (Sokal)
+
+
+def noise_floor_deg(angle_deg: np.ndarray) -> float:
+    """White measurement noise from second differences (var 6 sigma^2), robust to the motion (median)."""
+    d2 = np.diff(np.asarray(angle_deg, float), 2)
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
 
 
 @dataclass

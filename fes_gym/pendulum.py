@@ -21,13 +21,12 @@ from fes_gym.identify import (
     IdentifyResult,
     leg_with,
     measured_at_rest,
-    measured_samples,
-    noise_floor_deg,
     recording_names,
     template_values,
 )
-from fes_gym.io import Protocol
+from fes_gym.io import Protocol, measured_samples
 from fes_gym.model import LegParams
+from fes_gym.noise import noise_floor_deg
 from fes_gym.swings import WHY_INERTIA, FreeSwing, find_free_swings, joint_from_swings, simulated_swing_deg
 
 WHY_MUSCLES = "no recording stimulates it (a pendulum test identifies the joint alone): held at the template's value"

@@ -22,8 +22,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.signal import savgol_filter
 
-from fes_gym.identify import measured_samples
-from fes_gym.io import Protocol
+from fes_gym.io import Protocol, measured_samples
 from fes_gym.model import LegParams
 from fes_gym.model.layout import OMEGA
 from fes_gym.simulator import initial_state, simulate

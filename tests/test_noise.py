@@ -9,9 +9,8 @@ import pytest
 from scipy.signal import butter, lfilter
 
 from fes_gym.criteria import nrmsd
-from fes_gym.identify import noise_floor_deg
 from fes_gym.io import Protocol
-from fes_gym.noise import measure_rest_noise
+from fes_gym.noise import measure_rest_noise, noise_floor_deg
 from fes_gym.simulator import simulate
 from fes_gym.subjects import load_subject
 
