@@ -211,9 +211,7 @@ def measure_rest_noise(recordings: Protocol | list[Protocol], *, low_hz: float =
     envelope still exceeds a quarter of it are left out and the floor measured again (None where no rest
     remains: the leg never stood still)."""
     recs = [recordings] if isinstance(recordings, Protocol) else list(recordings)
-    dt_s = float(np.median(np.concatenate([np.diff(rec.t_s) for rec in recs])))
-    step = max(1, int(round(SAMPLE_S / dt_s)))
-    dt_s *= step
+    dt_s, step = _reading_step(recs)
     found, where = _pieces(recs, [None] * len(recs), step)
     if not found:
         return None
@@ -223,6 +221,22 @@ def measure_rest_noise(recordings: Protocol | list[Protocol], *, low_hz: float =
     moving = [swinging_samples(rec, found_swings, floor_deg) for rec, found_swings in zip(recs, swings)]
     found, where = _pieces(recs, moving, step)
     return _estimate(found, where, dt_s, low_hz) if found else None
+
+
+def measure_still_noise(rec: Protocol, moving: np.ndarray, *, low_hz: float = LOW_HZ) -> RestNoise | None:
+    """The noise of one recording on its rests outside ``moving`` (a mask of the samples where the leg is known
+    to move, e.g. where a model of the leg has not come to rest after a release): one pass, no swing search.
+    None where no still rest remains."""
+    dt_s, step = _reading_step([rec])
+    found, where = _pieces([rec], [np.asarray(moving, bool)], step)
+    return _estimate(found, where, dt_s, low_hz) if found else None
+
+
+def _reading_step(recs: list[Protocol]) -> tuple[float, int]:
+    """The interval (s) at which rests are read (every step-th sample, ``SAMPLE_S`` or finer), and the step."""
+    dt_s = float(np.median(np.concatenate([np.diff(rec.t_s) for rec in recs])))
+    step = max(1, int(round(SAMPLE_S / dt_s)))
+    return dt_s * step, step
 
 
 def _low_share(rho: np.ndarray, dt_s: float, low_hz: float) -> float:

@@ -41,7 +41,15 @@ from fes_gym.diagnose.selection import (
     own_lag,
     pair_gain,
 )
-from fes_gym.diagnose.signals import lowpass, noise_floor, sensor_filter, slow_noise_ratio, windows
+from fes_gym.diagnose.signals import (
+    SensorFloor,
+    lowpass,
+    noise_floor,
+    sensor_filter,
+    sensor_floor,
+    slow_noise_ratio,
+    windows,
+)
 from fes_gym.diagnose.signature import describe_signature, signature
 from fes_gym.diagnose.words import explain, remaining_words
 from fes_gym.model import LegParams
@@ -211,9 +219,11 @@ def _candidates(fits: dict[tuple[str, ...], Fit], nominal_deg: np.ndarray, meas:
     return sorted(out, key=lambda c: -c.score)
 
 
-def _figures(prob: Problem, final: Fit, whole: Whole, noise, filter_kind: str, filter_misfit: float, colour: float):
+def _figures(prob: Problem, final: Fit, whole: Whole, floor: SensorFloor, filter_kind: str, filter_misfit: float,
+             colour: float):
     """SPEC §6's ``fit`` block: NRMSD of nominal and corrected models on both parts of the whole recording,
-    and the measurement chain as read."""
+    the sensor's floor (``noise_floor_deg``, what ``unexplained`` is judged against; the band's and the rests'
+    estimates beside it), and the measurement chain as read."""
     meas, n_fit = whole.measured_deg, prob.n_fit
     (nom_fit, nom_held), (cor_fit, cor_held) = (_parts(whole.nominal_deg, meas, n_fit),
                                                 _parts(whole.corrected_deg, meas, n_fit))
@@ -222,13 +232,15 @@ def _figures(prob: Problem, final: Fit, whole: Whole, noise, filter_kind: str, f
         "corrected_nrmsd_pct": cor_fit,
         "heldout_nominal_nrmsd_pct": nom_held,
         "heldout_corrected_nrmsd_pct": cor_held,
-        "noise_floor_deg": round(noise.rms_deg, 4),
+        "noise_floor_deg": round(floor.rms_deg, 4),
+        "noise_floor_band_deg": round(floor.band.rms_deg, 4),
+        "rest_noise": floor.rest.to_json() if floor.rest else None,
         "measurement_lag_ms": round(1e3 * final.lag_s, 2),
         "measurement_filter": filter_kind,
         "measurement_filter_misfit_db": round(filter_misfit, 2) if math.isfinite(filter_misfit) else None,
         "measurement_filter_lag_ms": round(1e3 * prob.sensor_lag_s, 2),
-        "noise_floor_nrmsd_pct": _pct(noise.rms_deg, meas[:n_fit]),
-        "heldout_noise_floor_nrmsd_pct": _pct(noise.rms_deg, meas[n_fit:]),
+        "noise_floor_nrmsd_pct": _pct(floor.rms_deg, meas[:n_fit]),
+        "heldout_noise_floor_nrmsd_pct": _pct(floor.rms_deg, meas[n_fit:]),
         "slow_noise_ratio": round(colour, 2),
     }
 
@@ -352,14 +364,13 @@ def _rescore(prob: Problem, fits: dict[tuple[str, ...], Fit], factor: float) -> 
     prob.var_white *= factor
 
 
-def _unexplained(whole: Whole, noise, slow_noise_factor: float) -> bool:
-    """Whether structure above the noise remains after the correction, over the whole recording (slow
-    structure against ``slow_noise_factor`` x the smoothed white noise: the slow noise the rests show when it
-    is coloured)."""
+def _unexplained(whole: Whole, floor: SensorFloor) -> bool:
+    """Whether structure beyond what the sensor does alone remains after the correction, over the whole
+    recording: the residual's RMS against the sensor's floor, its slow part against the floor's slow part."""
     rc = whole.measured_deg - whole.corrected_deg
-    smooth_rms = float(np.sqrt(np.mean(lowpass(rc, noise.fs_hz) ** 2)))
-    return bool(np.sqrt(np.mean(rc**2)) > UNEXPLAINED_RMS_RATIO * noise.rms_deg
-                or smooth_rms > UNEXPLAINED_SMOOTH_RATIO * noise.smoothed_deg(2.0) * slow_noise_factor)
+    smooth_rms = float(np.sqrt(np.mean(lowpass(rc, floor.band.fs_hz) ** 2)))
+    return bool(np.sqrt(np.mean(rc**2)) > UNEXPLAINED_RMS_RATIO * floor.rms_deg
+                or smooth_rms > UNEXPLAINED_SMOOTH_RATIO * floor.slow_deg())
 
 
 MIN_RECORDING_S = 3.0  # a shorter recording leaves too little to fit and hold out
@@ -409,7 +420,8 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     mismatch = max(ssr[()] - prob.n * noise.rms_deg**2, 1e-9)
     shares = _shares_pct(ssr, chosen, mismatch) if chosen else {}
     ranked = sorted(chosen, key=lambda e: -shares[e])
-    unexplained = _unexplained(whole, noise, colour if coloured else 1.0)
+    floor = sensor_floor(t, pw_q, pw_h, meas, nominal_run.theta_deg, noise, colour if coloured else 1.0)
+    unexplained = _unexplained(whole, floor)
     found_terms = (discover(prob, list({final.effects: final, (): fits[()]}.values()),
                             lambda th: _parts(th, meas, prob.n_fit)) if unexplained else None)
     sig = signature(t, pw_q, meas, nominal_run, leg)
@@ -431,7 +443,7 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     return Diagnosis(
         subject=leg.name, effect=effects[0].effect, explanation=explanation,
         windows=windows(wt, whole.measured_deg - whole.base_deg, noise), parameters=effects[0].parameters,
-        fit=_figures(prob, final, whole, noise, filter_kind, filter_misfit, colour),
+        fit=_figures(prob, final, whole, floor, filter_kind, filter_misfit, colour),
         candidates=_candidates(fits, nominal_run.theta_deg, meas, prob.n_fit, leg), effects=effects,
         unexplained=unexplained, discovered=found_terms, heldout_fraction=whole.heldout_fraction(prob.n_fit),
         ambiguous_with=ambiguous, signature=sig, signature_text=sig_text,

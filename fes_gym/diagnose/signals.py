@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal, stats
+
+from fes_gym.io import Protocol
+from fes_gym.noise import DEAD_FRACTION, RestNoise, measure_still_noise
 
 BAND_HZ_FRAC = (0.08, 0.18)  # of fs: above the movement (< 3 Hz), where a 30 Hz anti-noise filter is still flat
 WINDOW_LOWPASS_HZ = 2.0  # the effects change the angle on the time scale of a contraction
@@ -153,3 +157,41 @@ def slow_noise_ratio(t_s: np.ndarray, residual_deg: np.ndarray, pw_q_us: np.ndar
     t = np.asarray(t_s, float)[rest]
     slow = slow - np.polyval(np.polyfit(t, slow, 1), t)
     return float(np.std(slow)) / max(noise.smoothed_deg(WINDOW_LOWPASS_HZ), 1e-12)
+
+
+@dataclass(frozen=True)
+class SensorFloor:
+    """What the sensor alone leaves in a perfect model's residual, as the diagnosis judges structure against it.
+
+    ``band``: the high-band estimate from the residual over the whole recording (white at the band's level);
+    ``slow_noise_factor``: how much more slow residual the residual's rests hold than that white noise leaves,
+    where that is taken as the sensor's (coloured noise: ``slow_noise_ratio``), else 1; ``rest``: the noise the
+    raw angle shows where the leg is still (``fes_gym.noise``, colour included), None where no rest is still.
+    The floor is the largest of what these say."""
+
+    band: NoiseFloor
+    rest: RestNoise | None
+    slow_noise_factor: float = 1.0
+
+    def slow_deg(self) -> float:
+        """The floor of the residual's part below WINDOW_LOWPASS_HZ."""
+        at_rest = self.rest.rms_deg * math.sqrt(self.rest.low_share) if self.rest else 0.0
+        return max(self.band.smoothed_deg(WINDOW_LOWPASS_HZ) * self.slow_noise_factor, at_rest)
+
+    @property
+    def rms_deg(self) -> float:
+        """The floor's RMS: the band's white noise with its slow part raised to ``slow_deg``, or the rest's RMS."""
+        white_slow = self.band.smoothed_deg(WINDOW_LOWPASS_HZ)
+        coloured = math.sqrt(self.band.rms_deg**2 + max(0.0, self.slow_deg() ** 2 - white_slow**2))
+        return max(coloured, self.rest.rms_deg if self.rest else 0.0)
+
+
+def sensor_floor(t_s: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray, measured_deg: np.ndarray,
+                 model_deg: np.ndarray, band: NoiseFloor, slow_noise_factor: float = 1.0) -> SensorFloor:
+    """The sensor's floor, its rest part measured on the recording's still rests: no pulse, settled, and where
+    the model's leg (``model_deg``, starting at rest) is back within DEAD_FRACTION of the band's noise of its rest
+    angle, so that a swing after a release, or the slow settling the model shows, is not taken for noise."""
+    moving = np.abs(np.asarray(model_deg, float) - float(model_deg[0])) > DEAD_FRACTION * band.rms_deg
+    rec = Protocol(np.asarray(t_s, float), np.asarray(pw_q_us, float), np.asarray(pw_h_us, float),
+                   np.asarray(measured_deg, float))
+    return SensorFloor(band, measure_still_noise(rec, moving), slow_noise_factor)
