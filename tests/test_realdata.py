@@ -224,7 +224,9 @@ def test_session_end_to_end(tmp_path):
     held = {t["target"]: t["holds"] for t in doc["summary"]["targets"]}
     assert held["the whole session in <= 20 min"]
     assert held["identification NRMSD <= 5 % on every recruitment-curve trial"]
-    assert (out / "trials.png").stat().st_size > 0 and json.loads((out / "identify.json").read_text())["parameters"]
+    assert all((out / "trials" / f"{r['trial']}.png").stat().st_size > 0 for r in rows)  # one figure per walked trial
+    assert (out / "session.png").stat().st_size > 0 and "`session.png`" in readme
+    assert json.loads((out / "identify.json").read_text())["parameters"]
 
 
 @pytest.mark.slow

@@ -12,6 +12,8 @@ import numpy as np  # noqa: E402
 
 from fes_gym.cli.common import Outputs  # noqa: E402
 from fes_gym.io import json_text
+from fes_gym.realdata import figures
+from fes_gym.realdata.accounts import one_account
 
 LABELS = {"forecast": "forecast (model in force)", "never_moving": "leg that never moves",
           "no_update": "identified leg, no update", "seed_remedy": "seed's remedy (Fcm of the previous trial)",
@@ -78,43 +80,37 @@ def _named(rows: list[dict]) -> list[dict]:
 
 
 def _figures(session: dict, out: Path, outputs: Outputs) -> list[str]:
-    trials = session["trials"]
-    fig, axes = plt.subplots(len(trials), 1, figsize=(11, 2.2 * len(trials)), squeeze=False)
-    for ax, tr in zip(axes[:, 0], trials):
-        t = np.arange(tr.traces["measured"].size) * 0.01
-        ax.plot(t, tr.traces["measured"], "k", lw=1.0, label="measured")
-        for name, style in (("forecast", "C0"), ("no_update", "C3:"), ("seed_remedy", "C2--"), ("hammerstein", "C1-."),
-                            ("hammerstein_updated", "C4--")):
-            if name in tr.traces:
-                ax.plot(t, tr.traces[name], style, lw=0.8, label=LABELS[name])
-        ax.set_title(f"{tr.trial}: forecast {tr.nrmsd_pct['forecast']:.1f} %, never-moving "
-                     f"{tr.nrmsd_pct['never_moving']:.1f} %", fontsize=9)
-        ax.set_ylabel("knee (deg)")
-        ax.invert_yaxis()
-    axes[0, 0].legend(fontsize=7, ncol=5, loc="lower left")
-    axes[-1, 0].set_xlabel("time (s)")
-    fig.tight_layout()
-    write_output(outputs, out / "trials.png", figure=fig)
-    rows = [tr.to_json() for tr in trials]
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 3.6))
-    x = np.arange(len(rows)) + 1
-    for name in LABELS:
-        y = [r[f"{name}_nrmsd_pct"] for r in rows]
-        if any(v is not None for v in y):
-            a1.plot(x, [np.nan if v is None else v for v in y], "o-", ms=3, label=LABELS[name])
-    a1.set_xlabel("walked trial (time order)")
-    a1.set_ylabel("NRMSD (%)")
-    a1.legend(fontsize=7)
-    a2.plot([r["charge_before_mc"] for r in rows], [r["in_sample_capacity_factor"] for r in rows], "ko",
-            label="refit on the trial itself")
-    a2.plot([r["charge_before_mc"] for r in rows], [r["forecast_capacity_factor"] for r in rows], "C0x",
-            label="forecast from the earlier trials")
-    a2.set_xlabel("quadriceps charge delivered before the trial (mC)")
-    a2.set_ylabel("quadriceps capacity / identified")
-    a2.legend(fontsize=7)
-    fig.tight_layout()
-    write_output(outputs, out / "session.png", figure=fig)
-    return ["trials.png", "session.png"]
+    """The figures (``fes_gym.realdata.figures``) written through ``outputs``: one per walked trial in ``trials/``,
+    ``session.png``, and ``swings.png`` where the identification found free swings; their names under ``out``."""
+    outputs.folder(out / "trials", "--out")
+    names = []
+    for trial in session["trials"]:
+        names.append(f"trials/{trial.trial}.png")
+        write_output(outputs, out / names[-1], figure=figures.trial_figure(trial, LABELS))
+    write_output(outputs, out / "session.png", figure=figures.session_figure(session["trials"], LABELS))
+    names.append("session.png")
+    swings = figures.reported_swings(session["ident"], session["rc"])
+    if swings:
+        write_output(outputs, out / "swings.png", figure=figures.swings_figure(swings, session["ident"].leg))
+        names.append("swings.png")
+    return names
+
+
+FIGURE_TEXT = {"trials": "one per walked trial: the measured angle against the forecast, the Hammerstein model "
+                         "updated by the same rule and the leg that never moves; the PW; the residual against "
+                         "twice the trial's noise floor",
+               "session.png": "against the quadriceps charge delivered before each trial: each model's NRMSD, the "
+                              "quadriceps capacity and the Hammerstein gain, refitted and forecast",
+               "swings.png": "each free swing of the recruitment curves: measured, the damped sinusoid fitted, and "
+                             "the identified leg's own swing from the same start"}
+
+
+def figures_md(names: list[str]) -> str:
+    """The README's line on the figures ``_figures`` wrote."""
+    per_trial = [n for n in names if n.startswith("trials/")]
+    parts = [f"`trials/<trial>.png` ({len(per_trial)}, {FIGURE_TEXT['trials']})"] if per_trial else []
+    parts += [f"`{n}` ({FIGURE_TEXT[n]})" for n in names if n in FIGURE_TEXT]
+    return "Figures: " + "; ".join(parts) + "."
 
 
 def _fmt(v: float | None) -> str:
@@ -202,7 +198,28 @@ def _skipped_md(skipped: list[dict]) -> list[str]:
             + [f"- {s['trial']}: {s['reason']}" for s in skipped] + [""])
 
 
-def readme(session: dict, rows: list[dict], summ: dict, command: str) -> str:
+def account_md(session_effects: list[dict], withdrawn: list[dict]) -> list[str]:
+    """The session's one account (``accounts.one_account``) in words."""
+    lines = ["## One account of the session", "",
+             "An effect named on two or more trials is judged across them on each trial's 95 % intervals "
+             "(`fes_gym/realdata/accounts.py`): constant, or a course with the quadriceps charge delivered (three "
+             "trials or more), else contradicted and withdrawn from every trial that named it.", ""]
+    for e in session_effects:
+        muscle = f" ({e['muscle']})" if "muscle" in e else ""
+        course = ", ".join(f"{n}: {c}" + (f" ({e['slope_per_100_mc'][n]:+.3g} per 100 mC)"
+                                           if n in e["slope_per_100_mc"] else "") for n, c in e["course"].items())
+        lines.append(f"- **{e['effect']}{muscle}**, named for the session on {len(e['trials'])} trials "
+                     f"({', '.join(e['trials'])}): {course}.")
+    for e in withdrawn:
+        muscle = f" ({e['muscle']})" if "muscle" in e else ""
+        lines.append(f"- {e['effect']}{muscle} on {', '.join(e['trials'])}: **withdrawn**, since {e['why']}.")
+    if not session_effects and not withdrawn:
+        lines.append("- No physics effect is named on more than one trial: each named effect is its trial's own.")
+    return lines + [""]
+
+
+def readme(session: dict, rows: list[dict], summ: dict, command: str, figure_names: list[str],
+           account: list[str]) -> str:
     med = summ["median"]
     recs = [*session["rc"], *session["recordings"]]
     pw_top = max(max(r.pw_q_us.max(), r.pw_h_us.max()) for r in recs)
@@ -233,6 +250,7 @@ def readme(session: dict, rows: list[dict], summ: dict, command: str) -> str:
     lines += ["", "Medians: " + ", ".join(f"{k.removesuffix('_nrmsd_pct').replace('_', ' ')} {_fmt(v)} %"
                                          for k, v in med.items()) + ".", ""]
     lines += _skipped_md(session.get("skipped", []))
+    lines += account
     lines += ["## Where the physiological model loses", "",
               f"- **Against the Hammerstein model updated by the same rule**: "
               f"{summ['against_updated_hammerstein']['words']}."]
@@ -250,25 +268,26 @@ def readme(session: dict, rows: list[dict], summ: dict, command: str) -> str:
                      + ", ".join(summ["heldout_rises_where_named"]) + ".")
     lines += ["", "## Targets", "", "| target | measured | holds |", "|---|---|---|"]
     lines += [f"| {t['target']} | {t['measured']} | {'yes' if t['holds'] else 'no'} |" for t in summ["targets"]]
-    lines += ["", "Figures: `trials.png` (measured and predicted angle per trial), `session.png` (NRMSD per trial; "
-              "the quadriceps capacity against the charge delivered before each trial).", ""]
+    lines += ["", figures_md(figure_names), ""]
     return "\n".join(lines)
 
 
 def write_report(session: dict, out: Path, command: str, outputs: Outputs) -> None:
     """Write session.json, identify.json, the figures and README.md into ``out``, through ``outputs``."""
-    rows = [tr.to_json() for tr in session["trials"]]
+    rows, session_effects, withdrawn = one_account([tr.to_json() for tr in session["trials"]])
     summ = summary(rows, session.get("skipped"))
     summ["targets"] = targets(session, rows, summ)
     write_output(outputs, out / "identify.json", json_text(session["ident"].to_json()))
-    _figures(session, out, outputs)
+    figure_names = _figures(session, out, outputs)
     ident, ham = session["ident"], session["hammerstein"]
     doc = {"command": command, "elapsed_s": round(session["elapsed_s"], 1),
            "identified_on": [Path(r.path).stem for r in session["rc"]],
            "identification": {"nrmsd_pct": ident.nrmsd_pct, "per_recording": ident.per_recording_nrmsd_pct,
                               "hammerstein_nrmsd_pct": ham.nrmsd_pct,
                               "hammerstein_per_recording": ham.per_recording_nrmsd_pct},
-           "trials": rows, "skipped": session.get("skipped", []), "summary": summ}
+           "trials": rows, "skipped": session.get("skipped", []), "session_effects": session_effects,
+           "withdrawn_effects": withdrawn, "summary": summ}
     write_output(outputs, out / "hammerstein.json", json_text(ham.to_json()))
     write_output(outputs, out / "session.json", json_text(doc))
-    write_output(outputs, out / "README.md", readme(session, rows, summ, command))
+    write_output(outputs, out / "README.md", readme(session, rows, summ, command, figure_names,
+                                                    account_md(session_effects, withdrawn)))

@@ -139,7 +139,8 @@ class TrialResult:
     current_changes: bool = False
     hammerstein_forecast_gain: float = 1.0
     hammerstein_in_sample_gain: float = 1.0
-    traces: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    noise_floor_deg: float | None = None  # the diagnosis' measured noise floor (RMS) on this trial
+    traces: dict[str, np.ndarray] = field(default_factory=dict, repr=False)  # MODELS' angles (gaps NaN), t_s, PW
 
     def to_json(self) -> dict:
         out = {"trial": self.trial, "controller": self.controller}
@@ -277,7 +278,9 @@ def walk_trial(model: Model, ham: UpdatedHammerstein, rec: ema.EmaRecording, wal
     current = quadriceps_current_ma(rec)
     forecast = walk.forecast(current)
     ham_forecast = trend_capacity(walk.ham_history, walk.charge_mc, current)
-    traces = {"measured": rec.knee_angle_deg, "forecast": model.angle(rec, forecast), "never_moving": never_moving(rec),
+    traces = {"t_s": rec.t_s, "pw_q_us": rec.pw_q_us, "pw_h_us": rec.pw_h_us,
+              "measured": np.where(rec.angle_measured(), rec.knee_angle_deg, np.nan),  # gaps: not measured
+              "forecast": model.angle(rec, forecast), "never_moving": never_moving(rec),
               "no_update": model.angle(rec, 1.0), "seed_remedy": model.angle(rec, walk.seed_refit),
               "hammerstein": ham.angle(rec), "hammerstein_updated": ham.angle(rec, ham_forecast)}
     own_refit, refit_nrmsd = refit_capacity(model, rec)
@@ -295,7 +298,8 @@ def walk_trial(model: Model, ham: UpdatedHammerstein, rec: ema.EmaRecording, wal
         heldout_corrected_nrmsd_pct=diag.fit["heldout_corrected_nrmsd_pct"], unexplained=diag.unexplained,
         explanation=diag.explanation, angle_gaps=len(rec.angle_gaps_s), quadriceps_current_ma=current,
         current_changes=recording_currents(rec)["quadriceps"] is None and current is not None,
-        hammerstein_forecast_gain=ham_forecast, hammerstein_in_sample_gain=ham_refit or ham_forecast, traces=traces)
+        hammerstein_forecast_gain=ham_forecast, hammerstein_in_sample_gain=ham_refit or ham_forecast,
+        noise_floor_deg=diag.fit["noise_floor_deg"], traces=traces)
     if teaches:
         walk.learn(current, own_refit, ham_refit)
     if own_refit is not None and math.isfinite(own_refit):
