@@ -343,7 +343,8 @@ def test_generator_fatigue_follows_the_activation_of_the_moved_recruitment_curve
     accumulates alpha on the moved curve: a threshold 50 us lower recruits more and fatigues faster."""
     from dataclasses import replace
 
-    from fes_gym.diagnose.generator import GEN_STEP_S, _activation_s, _apply
+    from fes_gym.diagnose.generator import GEN_STEP_S, _apply
+    from fes_gym.diagnose.models import delivered_activation_s
 
     leg = load_subject("S9R")
     t, pw = _bursts(30.0)
@@ -354,7 +355,7 @@ def test_generator_fatigue_follows_the_activation_of_the_moved_recruitment_curve
     g_moved = _apply(leg, sched, [shift, fat])[1].gains
     q = leg.quadriceps
     moved = replace(leg, quadriceps=replace(q, c3=q.c3 - 50.0 / leg.pw_max_us))
-    cum_nom, cum_moved = _activation_s(leg, sched), _activation_s(moved, sched)
+    cum_nom, cum_moved = (delivered_activation_s(m, sched.pw_q_pulses_us) for m in (leg, moved))
     assert cum_moved[-1] > 1.08 * cum_nom[-1]  # the lower threshold recruits > 8 % more over the session
     np.testing.assert_allclose(g_moved, 0.4 + 0.6 * np.exp(-cum_moved / 15.0), rtol=1e-12)
     np.testing.assert_allclose(g_nom, 0.4 + 0.6 * np.exp(-cum_nom / 15.0), rtol=1e-12)

@@ -85,9 +85,11 @@ def test_registry_is_the_vocabulary():
     """Every SPEC §6 name but none comes from one registry entry with its fit, forms and words."""
     assert set(EFFECTS) == {"none", "fatigue", "potentiation", "force_capacity_shift", "recruitment_shift",
                             "electromechanical_delay", "passive_stiffness", "joint_damping", "sensor_offset",
-                            "sensor_drift", "outliers"}
+                            "sensor_drift", "outliers", "low_threshold_fatigue", "unstimulated_movement"}
     for name, e in CANDIDATES.items():
-        assert len(e.names) == len(e.lower) == len(e.upper) == len(e.grid) and e.forms and e.short, name
+        assert len(e.names) == len(e.lower) == len(e.upper) and e.short, name
+        assert len(e.grid) == len(e.names) or not e.fitted, name  # found before the fit: no start grid
+        assert e.forms or e.benchmark_part is None, name  # never drawn on its own: no forms
         assert all(lo < hi for lo, hi in zip(e.lower, e.upper)), name
     assert FS_HZ == 100.0
 

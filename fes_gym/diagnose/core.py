@@ -74,6 +74,12 @@ COLOURED_RATIO = 2.0  # rests with more than 2x the slow residual white noise le
 # chi^2 is counted in units of its slow variance (what a model could fit of it is noise, not physics)
 
 
+def _ranked(ssr: dict[tuple[str, ...], float], chosen: tuple[str, ...], noise_ssr_deg2: float):
+    """Each chosen effect's share of the mismatch above the noise, and the effects by share."""
+    shares = _shares_pct(ssr, chosen, max(ssr[()] - noise_ssr_deg2, 1e-9)) if chosen else {}
+    return shares, sorted(chosen, key=lambda e: -shares[e])
+
+
 def _shares_pct(ssr: dict[tuple[str, ...], float], chosen: tuple[str, ...], mismatch: float) -> dict[str, float]:
     """Share of the mismatch each effect explains (Shapley split over the effects of the final model)."""
     if len(chosen) == 1:
@@ -294,26 +300,48 @@ def _found(ranked: list[str], final: Fit, shares: dict[str, float], leg: LegPara
     return (physics or [FoundEffect("none", {}, 0.0)]) + [f for f in found if f.kind != PHYSICS]
 
 
-def _clean(t: np.ndarray, measured_deg: np.ndarray) -> tuple[np.ndarray, dict[str, dict[str, float]]]:
-    """The recording with what the effects that are not fitted (outliers) found taken out, and what they found."""
+def _spans(t: np.ndarray, mask: np.ndarray) -> list[list[float]]:
+    """[start_s, end_s] of each run of True in ``mask``."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
+    return [[round(float(t[a]), 3), round(float(t[b - 1]), 3)] for a, b in zip(edges[::2], edges[1::2])]
+
+
+def _clean(t: np.ndarray, measured_deg: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray, rest_deg: float):
+    """The recording with what the effects that are not fitted found taken out: outliers replaced by their
+    neighbours, a stretch to leave out of every fit (an unstimulated movement) bridged by a straight line as an
+    angle gap is; the samples left out; and per effect found, its parameters and the stretches it left out."""
     found = {}
+    left_out = np.zeros(t.size, bool)
     for name, e in CANDIDATES.items():
         if not e.fitted:
-            measured_deg, params = e.clean(t, measured_deg)
+            measured_deg, params = e.clean(t, measured_deg, pw_q_us, pw_h_us, rest_deg)
+            gone = np.isnan(measured_deg)
+            if gone.any():
+                measured_deg = np.where(gone, np.interp(t, t[~gone], measured_deg[~gone]), measured_deg)
+                left_out |= gone
             if params:
-                found[name] = params
-    return measured_deg, found
+                found[name] = (params, _spans(t, gone))
+    return measured_deg, left_out, found
 
 
-def _cleaned_effects(found: dict[str, dict[str, float]], raw_deg: np.ndarray, prob: Problem, nominal_deg: np.ndarray,
-                     noise_rms_deg: float) -> tuple[list[FoundEffect], str]:
-    """The effects found before the fit, with the share of the raw mismatch they remove, and their words."""
+def _pinned(found: dict) -> set[str]:
+    """The fitted candidates that what was found before the fit pins (``Effect.replaces``): not tried again."""
+    return {CANDIDATES[name].replaces for name in found} - {""}
+
+
+def _cleaned_effects(found: dict[str, tuple[dict[str, float], list[list[float]]]], raw_deg: np.ndarray, prob: Problem,
+                     nominal_deg: np.ndarray, noise_rms_deg: float) -> tuple[list[FoundEffect], str]:
+    """The effects found before the fit, with the share of the raw mismatch they remove (the samples left out
+    weigh nothing after), the stretches they left out of the fit, and their words."""
     ssr_raw = float(((raw_deg - nominal_deg) ** 2).sum())
-    ssr_clean = float(((prob.measured - nominal_deg) ** 2).sum())
+    ssr_clean = float((((prob.measured - nominal_deg) * prob.counted) ** 2).sum())
     share = 100.0 * (ssr_raw - ssr_clean) / max(ssr_raw - prob.n * noise_rms_deg**2, 1e-9)
-    out = [FoundEffect(name, {k: round(v, 4) for k, v in p.items()}, round(max(0.0, min(100.0, share)), 1), None,
-                       CANDIDATES[name].kind) for name, p in found.items()]
-    return out, "".join(CANDIDATES[name].words(p) for name, p in found.items())
+    out = [FoundEffect(CANDIDATES[name].effect, {k: round(v, 4) for k, v in p.items()},
+                       round(max(0.0, min(100.0, share)), 1), None, CANDIDATES[name].kind,
+                       ranges={n: [lo, hi] for n, lo, hi in zip(c.names, c.lower, c.upper)},
+                       intervals=c.intervals(p), windows=spans)
+           for name, (p, spans) in found.items() for c in (CANDIDATES[name],)]
+    return out, "".join(CANDIDATES[name].words(p) for name, (p, _) in found.items())
 
 
 def _caveats(chosen: tuple[str, ...], ranked: list[str], ambiguous: list[str], prob: Problem, final: Fit) -> str:
@@ -401,7 +429,8 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     ``progress`` (a callable taking one line) hears of each stage then. An identified leg's delays and sensor zero
     are taken off first (``simulator.nominal_frame``): an effect named is one beyond what the leg holds."""
     t0 = time.perf_counter()
-    leg, t_all, pw_q_all, pw_h_all, raw_all, meas_all, cleaned = _arrays(leg, t_s, pw_q_us, pw_h_us, measured_deg)
+    leg, t_all, pw_q_all, pw_h_all, raw_all, meas_all, left_out, cleaned = _arrays(leg, t_s, pw_q_us, pw_h_us,
+                                                                                   measured_deg)
     n = analysed_samples(t_all, progress)
     t, pw_q, pw_h, raw, meas = (a[:n] for a in (t_all, pw_q_all, pw_h_all, raw_all, meas_all))
     fs = (t.size - 1) / (t[-1] - t[0])
@@ -409,17 +438,15 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     r0 = meas - nominal_run.theta_deg
     noise = noise_floor(r0, fs, leg.frequency_hz)
     filter_kind, filter_misfit = sensor_filter(r0, fs, leg.frequency_hz)
-    prob = Problem(leg, t, pw_q, pw_h, meas, noise, filter_kind)
-    nominal_heldout_ssr = float(((meas - nominal_run.theta_deg)[prob.n_fit:] ** 2).sum())
+    prob = Problem(leg, t, pw_q, pw_h, meas, noise, filter_kind, left_out[:n], pinned=_pinned(cleaned))
+    nominal_heldout_ssr = float((((meas - nominal_run.theta_deg) * prob.counted)[prob.n_fit:] ** 2).sum())
     fits, singles, chosen, colour, sel = _choose(prob, t, meas, pw_q, pw_h, noise, nominal_heldout_ssr)
     coloured = colour > COLOURED_RATIO and not _physics(chosen)  # the slow residual is the sensor's noise
     final = fits[chosen]
-    whole = (Whole(t, meas, nominal_run.theta_deg, fits[()].theta_deg, final.theta_deg) if n == t_all.size else
-             extend(leg, t_all, pw_q_all, pw_h_all, meas_all, fits[()], final, prob.n_fit, n, recorded_pw, progress))
+    whole = _whole(leg, (t_all, pw_q_all, pw_h_all, meas_all), left_out, prob, fits[()], final,
+                   nominal_run.theta_deg, recorded_pw, progress)
     ssr = {k: f.ssr_deg2 for k, f in fits.items()}
-    mismatch = max(ssr[()] - prob.n * noise.rms_deg**2, 1e-9)
-    shares = _shares_pct(ssr, chosen, mismatch) if chosen else {}
-    ranked = sorted(chosen, key=lambda e: -shares[e])
+    shares, ranked = _ranked(ssr, chosen, prob.n * noise.rms_deg**2)
     floor = sensor_floor(t, pw_q, pw_h, meas, nominal_run.theta_deg, noise, colour if coloured else 1.0)
     unexplained = _unexplained(whole, floor)
     found_terms = (discover(prob, list({final.effects: final, (): fits[()]}.values()),
@@ -454,14 +481,28 @@ def diagnose(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, *, recorded_pw
     )
 
 
+def _whole(leg: LegParams, recording_all: tuple, left_out: np.ndarray, prob: Problem, none_fit: Fit, final: Fit,
+           nominal_deg: np.ndarray, recorded_pw: bool, progress) -> Whole:
+    """The models over the whole recording (``recording_all``: time, both PW and the cleaned angle); beyond the
+    analysed part by ``long.extend``. At the samples ``left_out`` of every fit the measured angle is set to the
+    corrected model's: they are not judged either."""
+    t_all, pw_q_all, pw_h_all, meas_all = recording_all
+    n = prob.n
+    whole = (Whole(t_all[:n], meas_all[:n], nominal_deg, none_fit.theta_deg, final.theta_deg) if n == t_all.size
+             else extend(leg, t_all, pw_q_all, pw_h_all, meas_all, none_fit, final, prob.n_fit, n, recorded_pw,
+                         progress))
+    whole.measured_deg = np.where(left_out, whole.corrected_deg, whole.measured_deg)
+    return whole
+
+
 def _arrays(leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg):
     """The leg without its delays and sensor zero and the recording in its frame (``nominal_frame``), as float
-    arrays: time, both PW (none for the hamstrings: 0), the angle as measured and with the outliers taken out;
-    and what the effects that clean found."""
+    arrays: time, both PW (none for the hamstrings: 0), the angle as measured and as cleaned (``_clean``), the
+    samples left out of every fit, and what the effects that clean found."""
     t = np.asarray(t_s, float)
     pw_h = np.zeros_like(t) if pw_h_us is None else np.asarray(pw_h_us, float)
     leg, t, pw_q, pw_h, raw = nominal_frame(leg, t, np.asarray(pw_q_us, float), pw_h, measured_deg)
-    return (leg, t, pw_q, pw_h, raw, *_clean(t, raw))
+    return (leg, t, pw_q, pw_h, raw, *_clean(t, raw, pw_q, pw_h, math.degrees(leg.theta0_rad)))
 
 
 def _ambiguous(singles: list[str], chosen: tuple[str, ...], chi2: dict[tuple[str, ...], float]) -> list[str]:
@@ -480,7 +521,7 @@ def _choose(prob: Problem, t: np.ndarray, meas: np.ndarray, pw_q: np.ndarray, pw
         fits[(e,)] = fit_effects(prob, (e,))
     singles = sorted(prob.candidates, key=lambda e: fits[(e,)].score)
     chosen, sel = _select(prob, fits, singles, noise.rms_deg, nominal_heldout_ssr)
-    colour = slow_noise_ratio(t, meas - fits[(singles[0],)].theta_deg, pw_q, pw_h, noise)
+    colour = slow_noise_ratio(t, (meas - fits[(singles[0],)].theta_deg) * prob.counted, pw_q, pw_h, noise)
     if colour > COLOURED_RATIO and _physics(chosen):
         chosen, sel = _against_slow_noise(prob, fits, chosen, colour**2, noise.rms_deg, nominal_heldout_ssr, sel)
     return fits, singles, chosen, colour, sel

@@ -175,7 +175,8 @@ def sensitivities(prob: Problem, final: Fit) -> tuple[np.ndarray, np.ndarray]:
     eps = np.where(sign == 0, 1.0, sign) * np.minimum(PROBE_NM / np.where(active, rms, 1.0), PROBE_MAX)
     probes = [([LIBRARY[j][:2]], eps[j:j + 1] * active[j]) for j in range(eps.size)]
     theta = _angles(prob, final, prob.sched_fit, [([], np.zeros(0)), *probes])
-    return (theta[1:] - theta[0]).T / eps, prob.measured[: prob.n_fit] - theta[0]
+    counted = prob.counted[: prob.n_fit]  # the samples left out of every fit weigh nothing here either
+    return (theta[1:] - theta[0]).T / eps * counted[:, None], (prob.measured[: prob.n_fit] - theta[0]) * counted
 
 
 def supports(a: np.ndarray, y: np.ndarray) -> list[tuple[tuple[int, ...], np.ndarray]]:
@@ -210,7 +211,7 @@ def _angles(prob: Problem, final: Fit, sched, models: list[tuple[Terms, np.ndarr
         for b, row in enumerate(theta):
             if not np.all(np.abs(row) < UNSTABLE_DEG):
                 continue  # a run-away model: no lag aligns it
-            lag = best_lag(prob.t[:nf], row[:nf], prob.measured[:nf], prob.lag_max_s)
+            lag = best_lag(prob.t[:nf], row[:nf], prob.measured[:nf], prob.lag_max_s, prob.counted[:nf])
             theta[b] = delayed(sched.t_s, row, lag) if lag > 0 else row
     return theta
 
@@ -220,7 +221,7 @@ def refit(prob: Problem, final: Fit, sup: tuple[int, ...],
     """The support's coefficients, and the parameters of its forms in ``FREE_PARAMETER``, fitted on the angle of
     the fitted part (the effects held as fitted): the terms, their coefficients, their 95 % intervals and the
     fitted part's SSR (deg^2)."""
-    meas = prob.measured[: prob.n_fit]
+    meas, counted = prob.measured[: prob.n_fit], prob.counted[: prob.n_fit]
     forms = [LIBRARY[i][0] for i in sup]
     free = [k for k, f in enumerate(forms) if f in FREE_PARAMETER]
     scale = np.maximum(np.abs(coef0), 1e-3)
@@ -236,7 +237,7 @@ def refit(prob: Problem, final: Fit, sup: tuple[int, ...],
     lo = np.concatenate([np.full(n, -np.inf), [FREE_PARAMETER[forms[k]][0] for k in free]])
     hi = np.concatenate([np.full(n, np.inf), [FREE_PARAMETER[forms[k]][1] for k in free]])
     def resid(z: np.ndarray) -> np.ndarray:
-        r = _angles(prob, final, prob.sched_fit, [(terms_of(z), z[:n] * scale)])[0] - meas
+        r = (_angles(prob, final, prob.sched_fit, [(terms_of(z), z[:n] * scale)])[0] - meas) * counted
         return np.clip(np.nan_to_num(r, nan=UNSTABLE_DEG), -UNSTABLE_DEG, UNSTABLE_DEG)  # a run-away model: far off
 
     sol = least_squares(resid, z0, bounds=(lo, hi), diff_step=1e-3, xtol=1e-4, ftol=1e-4, max_nfev=REFIT_NFEV)

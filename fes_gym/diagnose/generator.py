@@ -23,10 +23,9 @@ from scipy import signal
 
 from fes_gym.cli.common import ArgumentParser, Outputs, finite_float, int_in, run
 from fes_gym.diagnose.effects import CANDIDATES, TruthInputs
-from fes_gym.diagnose.models import schedule, simulate_effects
+from fes_gym.diagnose.models import delivered_activation_s, schedule, simulate_effects
 from fes_gym.io import json_text, write_protocol
 from fes_gym.model import LegParams
-from fes_gym.model.equations import recruitment
 from fes_gym.model.layout import FCM, QUAD
 from fes_gym.model.passive import passive_flex_torque
 from fes_gym.model.terms import TERM_ACT_VELOCITY, TERM_COULOMB, TERM_EXTENSION_ABOVE, TERM_EXTENSION_STOP
@@ -73,16 +72,6 @@ def random_protocol(rng: np.random.Generator, duration_s: float, pw_max_us: floa
             pw[sel] = np.where(t[sel] < start + 0.5 * length, level, other)
         start += length + rng.uniform(1.0, 3.0)
     return np.round(np.clip(pw, 0.0, pw_max_us))
-
-
-def _activation_s(leg: LegParams, sched) -> np.ndarray:
-    """Cumulative delivered stimulation after each pulse: sum of alpha x (tau_c + tau_r / 2), in s, with
-    alpha on ``leg``'s recruitment curve: pass the leg as the effects leave it (a moved curve recruits
-    other fibres, and those are the ones that fatigue or potentiate)."""
-    p = leg.to_array()
-    q = leg.quadriceps
-    a = np.array([recruitment(pw, p, QUAD) for pw in sched.pw_q_pulses_us])
-    return np.cumsum(a * (q.tau_c_s + 0.5 * q.tau_r_s))
 
 
 def hamstring_protocol(rng: np.random.Generator, pw_q_us: np.ndarray, pw_max_us: float = 420.0) -> np.ndarray:
@@ -141,9 +130,9 @@ def _term_slots(unmodelled: list[dict]) -> np.ndarray | None:
     return np.array([[v for u in unmodelled for v in (u["form"], u["coefficient"], u["parameter"])]])
 
 
-def _apply(leg: LegParams, sched, effects: list[dict]):
+def _apply(leg: LegParams, sched, effects: list[dict], stimulated: np.ndarray | None = None):
     """The parameter array and the other kernel inputs (``TruthInputs``) that carry the effects in their
-    drawn forms.
+    drawn forms (``stimulated``: True at each sample with a pulse, for the effects placed in the rests).
 
     Fatigue and potentiation follow the activation the leg actually has: the recruitment curve as a
     recruitment shift leaves it (SPEC's fitness in the kernel does so by itself; the per-pulse forms
@@ -152,7 +141,10 @@ def _apply(leg: LegParams, sched, effects: list[dict]):
     q = leg.quadriceps
     for e in effects:
         q = CANDIDATES[e["effect"]].truth_curve(q, e, leg)
-    truth = TruthInputs(q, leg.hamstrings, _activation_s(replace(leg, quadriceps=q), sched), sched.h_s)
+    # the stimulation on the curve as the effects leave it: those are the fibres that fatigue or potentiate
+    truth = TruthInputs(q, leg.hamstrings, delivered_activation_s(replace(leg, quadriceps=q), sched.pw_q_pulses_us),
+                        sched.h_s, sched.pw_q_pulses_us)
+    truth.stimulated = stimulated
     for e in effects:
         CANDIDATES[e["effect"]].truth(truth, e, leg)
     p = replace(leg, quadriceps=truth.q, hamstrings=truth.h,
@@ -197,7 +189,7 @@ def make_case(rng: np.random.Generator, leg: LegParams, effects: list[dict], dur
     pw_q = random_protocol(rng, duration_s, leg.pw_max_us) if pw_q_us is None else np.asarray(pw_q_us, float)
     pw_h = hamstring_protocol(rng, pw_q, leg.pw_max_us) if hamstrings else np.zeros_like(t)
     sched = schedule(leg, t, pw_q, pw_h, max_step_s=GEN_STEP_S)
-    p, tr = _apply(leg, sched, effects)
+    p, tr = _apply(leg, sched, effects, (pw_q > 0) | (pw_h > 0))
     nominal = simulate(leg, t, pw_q, pw_h).theta_deg
     unmodelled = [_within_reach(u, nominal) for u in unmodelled or []]
     theta, mu = simulate_effects(leg, sched, [{}], gains=tr.gains[None, :], delay_steps=[tr.delay_steps],
@@ -219,7 +211,8 @@ def make_case(rng: np.random.Generator, leg: LegParams, effects: list[dict], dur
     info = {"capacity_end": cap_end,
             "passive_at_max_ext_nm": float(passive_flex_torque(float(np.radians(clean.min())), leg.to_array(),
                                                                tr.passive)),
-            "sensor_range_deg": float(np.ptp(sensor - clean))}
+            "sensor_range_deg": float(np.ptp(sensor - clean)),
+            "cum_activation_s": tr.cum_activation_s, "pulse_period_s": 1.0 / leg.frequency_hz}
     truth = {
         "subject": leg.name,
         "fcm": leg.fcm,

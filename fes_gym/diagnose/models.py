@@ -3,8 +3,9 @@
 An *effect set* maps effect names to their parameters, e.g. ``{"fatigue": {"loss_rate_per_s": 0.02,
 "curvature": 1.4, "recovery_per_s": 0.02}}``; each effect of ``fes_gym.diagnose.effects`` turns its
 parameters into kernel inputs (a changed leg, a fitness model, a passive torque, a time shift, what the
-sensor adds), never into equations. ``simulate_effects`` runs a batch of effect sets with the simulator's
-compiled kernel (``fes_gym.kernels``, whose optional inputs carry what the nominal model leaves out).
+sensor adds, per-pulse capacity factors), never into equations. ``simulate_effects`` runs a batch of effect
+sets with the simulator's compiled kernel (``fes_gym.kernels``, whose optional inputs carry what the nominal
+model leaves out).
 """
 
 from __future__ import annotations
@@ -18,7 +19,8 @@ from fes_gym.diagnose.results import EffectSet
 from fes_gym.grid import Grid, make_grid
 from fes_gym.kernels import DELAY_H_S, DELAY_Q_S, MU_FLOOR, NOMINAL_EXTRA, PASSIVE, TERMS, rk4_batch
 from fes_gym.model import LegParams
-from fes_gym.model.layout import FC_H, FC_Q, HAM, MU_MIN, MU_Q, OMEGA, THETA
+from fes_gym.model.equations import recruitment
+from fes_gym.model.layout import FC_H, FC_Q, HAM, MU_MIN, MU_Q, OMEGA, QUAD, THETA
 from fes_gym.model.passive import PASSIVE_LEN
 from fes_gym.simulator import initial_state
 
@@ -61,6 +63,47 @@ def kernel_inputs(leg: LegParams, effects: EffectSet) -> KernelInputs:
     return k
 
 
+def delivered_activation_s(leg: LegParams, pw_q_pulses_us: np.ndarray, before_s: float = 0.0) -> np.ndarray:
+    """The stimulation delivered to the quadriceps after each pulse (s of full recruitment): ``before_s``
+    delivered earlier plus the sum of alpha x (tau_c + tau_r / 2), alpha on ``leg``'s recruitment curve (pass
+    the leg as the effects leave it: a moved curve recruits other fibres)."""
+    p = leg.to_array()
+    q = leg.quadriceps
+    a = np.array([recruitment(pw, p, QUAD) for pw in pw_q_pulses_us])
+    return before_s + np.cumsum(a * (q.tau_c_s + 0.5 * q.tau_r_s))
+
+
+def _pulse_gains(inputs: list[KernelInputs], pw_q_pulses_us: np.ndarray,
+                 delivered_before_s: np.ndarray | None = None) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """Per set, the product of its effects' per-pulse quadriceps gains (``KernelInputs.pulse_gains``), shape
+    (B, n_pulses), on the stimulation delivered from ``delivered_before_s`` (per set; None: 0) on, and what each
+    set has delivered by its last pulse; (None, delivered_before_s) when no set has any."""
+    if not any(k.pulse_gains for k in inputs):
+        return None, delivered_before_s
+    gains = np.ones((len(inputs), pw_q_pulses_us.size))
+    delivered_end_s = np.zeros(len(inputs)) if delivered_before_s is None else delivered_before_s.copy()
+    for b, k in enumerate(inputs):
+        if k.pulse_gains:
+            delivered_s = delivered_activation_s(k.leg, pw_q_pulses_us, delivered_end_s[b])
+            for pulse_gain in k.pulse_gains:
+                gains[b] *= pulse_gain(k.leg, pw_q_pulses_us, delivered_s)
+            if delivered_s.size:
+                delivered_end_s[b] = delivered_s[-1]
+    return gains, delivered_end_s
+
+
+def _gain_array(n_b: int, n_pulses: int, *quadriceps: np.ndarray | None) -> np.ndarray | None:
+    """The kernel's ``gain`` (B, n_pulses, 2): the product of the given quadriceps gains (each (B, n_pulses) or
+    broadcast to it), the hamstrings' 1; None (the nominal code) when none is given."""
+    given = [g for g in quadriceps if g is not None]
+    if not given:
+        return None
+    g = np.ones((n_b, n_pulses, 2))
+    for q in given:
+        g[:, :, 0] *= np.atleast_2d(q)
+    return g
+
+
 def _kernel_arrays(leg: LegParams, inputs: list[KernelInputs]) -> tuple[np.ndarray, np.ndarray]:
     """Per effect set, the flat parameters and the kernel's ``extra`` vector: its passive torque, and the
     fitness held >= 0 (a fatigue of curvature < 1, its floor below 0, stops at 0: never a negative capacity)."""
@@ -93,10 +136,7 @@ def _run(leg: LegParams, sched: Schedule, effect_sets: list[EffectSet], cols: np
         extra[:, TERMS: TERMS + given.shape[1]] = given
     if delay_steps is not None:
         extra[:, DELAY_Q_S] = extra[:, DELAY_H_S] = np.asarray(delay_steps, float) * sched.h_s
-    g = None
-    if gains is not None:
-        g = np.ones((n_b, sched.pw_q_pulses_us.size, 2))
-        g[:, :, 0] = np.atleast_2d(gains)
+    g = _gain_array(n_b, sched.pw_q_pulses_us.size, gains, _pulse_gains(inputs, sched.pw_q_pulses_us)[0])
     grid = sched.grid
     out = np.empty((n_b, sched.t_s.size, cols.size))
     pw_q, pw_h = (np.tile(pw, (n_b, 1)) for pw in (sched.pw_q_pulses_us, sched.pw_h_pulses_us))
@@ -132,7 +172,9 @@ def simulate_effects_streamed(leg: LegParams, t_s: np.ndarray, pw_q_us: np.ndarr
                               max_step_s: float = SCORE_STEP_S) -> tuple[np.ndarray, np.ndarray]:
     """``simulate_effects`` over a long recording, integrated chunk by chunk (``chunk_samples`` samples each),
     the kernel's state carried from one chunk to the next: the integration grid held at any time is one
-    chunk's, not the recording's. Same answer as one run over the whole grid (same pulses, same boundaries)."""
+    chunk's, not the recording's. Same answer as one run over the whole grid (same pulses, same boundaries), but
+    for per-pulse gains: a chunk starts at full capacity, so the drive of a pulse that runs past a chunk's end (at
+    most tau_c + tau_r, once a chunk) is not scaled by its gain."""
     t = np.asarray(t_s, float)
     inputs = [kernel_inputs(leg, eff) for eff in effect_sets]
     ps, extra = _kernel_arrays(leg, inputs)
@@ -140,13 +182,16 @@ def simulate_effects_streamed(leg: LegParams, t_s: np.ndarray, pw_q_us: np.ndarr
     x, since_s, alpha = np.tile(initial_state(leg).x, (n_b, 1)), np.full((n_b, 2), -1.0), np.zeros((n_b, 2))
     out = np.empty((n_b, t.size, RECORDED.size))
     t0_ns = 0
+    delivered_s = None  # per set, the stimulation delivered by the previous chunks (for per-pulse gains)
     for a in range(0, t.size - 1, max(1, chunk_samples)):
         b = min(a + max(1, chunk_samples), t.size - 1) + 1
         sched = schedule(leg, t[a:b], pw_q_us[a:b], pw_h_us[a:b], max_step_s, t0_ns)
         g = sched.grid
         pw_q, pw_h = (np.tile(pw, (n_b, 1)) for pw in (sched.pw_q_pulses_us, sched.pw_h_pulses_us))
         part = np.empty((n_b, b - a, RECORDED.size))
-        rk4_batch(x, since_s, alpha, g.t_s, g.h_s, g.pulse_t_s, pw_q, pw_h, ps, None, extra, g.rec_at, RECORDED, part)
+        pulse_gains, delivered_s = _pulse_gains(inputs, sched.pw_q_pulses_us, delivered_s)
+        gains = _gain_array(n_b, sched.pw_q_pulses_us.size, pulse_gains)
+        rk4_batch(x, since_s, alpha, g.t_s, g.h_s, g.pulse_t_s, pw_q, pw_h, ps, gains, extra, g.rec_at, RECORDED, part)
         out[:, a:b] = part  # the first row is the previous chunk's last: the same state
         t0_ns += g.duration_ns
     return _angles(t, out, inputs), out[:, :, 1]

@@ -30,6 +30,9 @@ class Fit:
     lag_s: float = 0.0  # measurement (sensor) lag fitted with this model
     sensor_lag_s: float = 0.0  # the filter's own lag as read from the noise: not part of an electromechanical delay
     duration_s: float = 0.0  # of the recording
+    # stimulation delivered to the quadriceps over the recording (s of full recruitment, on the curve as the
+    # effects leave it: ``models.delivered_activation_s``)
+    delivered_s: float = 0.0
     # effect -> parameter -> its 95 % interval (from the fit's Jacobian; absent: not from a least-squares fit)
     intervals: dict[str, dict[str, tuple[float, float]]] = field(default_factory=dict)
 
@@ -82,7 +85,8 @@ class Selection:
 class FoundEffect:
     """One entry of SPEC §6's ``effects``: the effect, its reported parameters, the share of the mismatch
     it explains, the muscle it concerns (None for joint and measurement effects), and its kind; per fitted
-    parameter, the range the fit allowed and its 95 % interval (SPEC §8; None: not available)."""
+    parameter, the range the fit allowed and its 95 % interval (SPEC §8; None: not available); the stretches
+    it left out of the fit ([start_s, end_s]: an effect found before the fit)."""
 
     effect: str
     parameters: dict[str, float]
@@ -91,10 +95,13 @@ class FoundEffect:
     kind: str = "physics"
     ranges: dict[str, list[float]] = field(default_factory=dict)
     intervals: dict[str, list[float] | None] = field(default_factory=dict)
+    windows: list[list[float]] = field(default_factory=list)
 
     def to_json(self) -> dict:
         out = {"effect": self.effect, "parameters": self.parameters, "explained_pct": self.explained_pct,
                "ranges": self.ranges, "intervals": self.intervals}
+        if self.windows:
+            out["windows"] = self.windows
         if self.muscle:
             out["muscle"] = self.muscle
         if self.kind != "physics":

@@ -20,6 +20,8 @@ from fes_gym.diagnose.models import (
     SCORE_STEP_S,
     Schedule,
     delayed,
+    delivered_activation_s,
+    kernel_inputs,
     schedule,
     simulate_effects,
 )
@@ -55,12 +57,14 @@ def own_lag(effects) -> bool:
     return any(CANDIDATES[e].absorbs_sensor_lag for e in effects)
 
 
-def best_lag(t_s: np.ndarray, theta_deg: np.ndarray, meas_deg: np.ndarray, lag_max_s: float) -> float:
-    """The measurement lag in [0, lag_max_s] that best aligns theta with meas (Gauss-Newton on the shift)."""
+def best_lag(t_s: np.ndarray, theta_deg: np.ndarray, meas_deg: np.ndarray, lag_max_s: float,
+             counted: np.ndarray | None = None) -> float:
+    """The measurement lag in [0, lag_max_s] that best aligns theta with meas (Gauss-Newton on the shift), over
+    the samples ``counted`` (1; 0: left out) or all."""
     lag = 0.0
     for _ in range(4):
         th = delayed(t_s, theta_deg, lag) if lag > 0 else theta_deg
-        d = np.gradient(th, t_s)
+        d = np.gradient(th, t_s) * (1.0 if counted is None else counted)
         dd = float(d @ d)
         if dd <= 0.0:
             break
@@ -75,10 +79,13 @@ def best_lag(t_s: np.ndarray, theta_deg: np.ndarray, meas_deg: np.ndarray, lag_m
 class Problem:
     """The recording and the leg, with a schedule for the fitted part and one for the whole."""
 
-    def __init__(self, leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, noise: NoiseFloor, filter_kind: str):
+    def __init__(self, leg: LegParams, t_s, pw_q_us, pw_h_us, measured_deg, noise: NoiseFloor, filter_kind: str,
+                 left_out: np.ndarray | None = None, pinned: set[str] = frozenset()):
         self.leg = leg
         self.measured = np.asarray(measured_deg, float)
         self.n = self.measured.size
+        # 1 at each sample every fit counts, 0 at those ``left_out`` (an unstimulated movement: no model's to fit)
+        self.counted = np.ones(self.n) if left_out is None else np.where(left_out, 0.0, 1.0)
         self.n_fit = int(round((1.0 - HELDOUT_FRACTION) * (self.n - 1))) + 1
         self.sched_all = schedule(leg, t_s, pw_q_us, pw_h_us, max_step_s=SCORE_STEP_S)
         self.sched_fit = schedule(leg, t_s[: self.n_fit], pw_q_us[: self.n_fit], pw_h_us[: self.n_fit])
@@ -91,9 +98,10 @@ class Problem:
         self.lag_max_s = SENSOR_LAG_MARGIN * causal_lag_s(fs)  # profiled in every model without a delay
         self.last_lags = np.zeros(0)
         self.pulls_hamstrings = bool(np.any(np.asarray(pw_h_us) > 0))  # form switches (``choice``) are tried
-        # the candidates this recording can show (a hamstrings' effect needs hamstring stimulation)
+        # the candidates this recording can show (a hamstrings' effect needs hamstring stimulation; one that the
+        # recording pinned before the fit, ``pinned``, is not tried again)
         self.candidates = [e for e, c in CANDIDATES.items()
-                           if c.fitted and (self.pulls_hamstrings or not c.needs_hamstrings)]
+                           if c.fitted and (self.pulls_hamstrings or not c.needs_hamstrings) and e not in pinned]
 
     def choices(self, effects: tuple[str, ...]) -> list[tuple[str, str]]:
         """The (effect, switch) pairs tried both ways for this recording."""
@@ -110,7 +118,7 @@ class Problem:
             for b, eff in enumerate(sets):
                 if own_lag(eff):
                     continue
-                lags[b] = best_lag(self.t[:nf], theta[b, :nf], self.measured[:nf], self.lag_max_s)
+                lags[b] = best_lag(self.t[:nf], theta[b, :nf], self.measured[:nf], self.lag_max_s, self.counted[:nf])
                 if lags[b] > 0:
                     n = theta.shape[1]
                     theta[b] = delayed(self.t[:n], theta[b], lags[b])
@@ -119,14 +127,16 @@ class Problem:
 
     def finish(self, effects: tuple[str, ...], params: EffectSet, n_eval: int = 0) -> Fit:
         theta, mu = self.run([params], self.sched_all)
-        r = self.measured - theta[0]
+        r = (self.measured - theta[0]) * self.counted
         ssr_fit = float(r[: self.n_fit] @ r[: self.n_fit])
         ssr_held = float(r[self.n_fit:] @ r[self.n_fit:])
         k = (sum(len(CANDIDATES[e].names) for e in effects) + len(self.choices(effects))
              + (self.lag_max_s > 0 and not own_lag(effects)))
         score = (ssr_fit + ssr_held) / self.var_white + k * math.log(self.n_fit)
+        delivered_s = delivered_activation_s(kernel_inputs(self.leg, params).leg, self.sched_all.pw_q_pulses_us)
         return Fit(effects, params, theta[0], mu[0], ssr_fit, ssr_held, score, n_eval, float(self.last_lags[0]),
-                   self.sensor_lag_s, float(self.t[-1] - self.t[0]))
+                   self.sensor_lag_s, float(self.t[-1] - self.t[0]),
+                   float(delivered_s[-1]) if delivered_s.size else 0.0)
 
 
 def _to_set(effects: tuple[str, ...], z: np.ndarray, fixed: EffectSet | None = None) -> EffectSet:
@@ -170,9 +180,9 @@ def _fit_continuous(prob: Problem, effects: tuple[str, ...], starts: list[np.nda
         starts = [np.array(z) for z in itertools.product(*[g for e in effects for g in CANDIDATES[e].grid])]
     starts = [np.clip(z, lo, hi) for z in starts]
     n0 = prob.n_eval
-    meas = prob.measured[: prob.n_fit]
+    meas, counted = prob.measured[: prob.n_fit], prob.counted[: prob.n_fit]
     theta, _ = prob.run([_to_set(effects, z, fixed) for z in starts], prob.sched_fit)
-    ssr = ((theta - meas) ** 2).sum(axis=1)
+    ssr = (((theta - meas) * counted) ** 2).sum(axis=1)
     names = [(e, n) for e in effects for n in CANDIDATES[e].names]
     shape_at = [i for i, (e, n) in enumerate(names) if n == CANDIDATES[e].shape]
     split = np.array([CANDIDATES[names[i][0]].shape_split for i in shape_at])
@@ -184,7 +194,7 @@ def _fit_continuous(prob: Problem, effects: tuple[str, ...], starts: list[np.nda
 
     def resid(z):
         th, _ = prob.run([_to_set(effects, z, fixed)], prob.sched_fit)
-        return th[0] - meas
+        return (th[0] - meas) * counted
 
     budget = 25 * lo.size + 10
 

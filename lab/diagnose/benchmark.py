@@ -5,7 +5,7 @@ Part 0: 44 cases (30 single effects, 5 per effect in every generator form; 6 wit
 all five legs, 90 s recordings and some of 30 s (one per effect, two of the none cases, two pairs), with
 the anti-noise filter applied forward-backward, causally or not at all, some with hamstring bursts; part 1
 the measurement layer, joint damping and the hamstrings; part 2 torques outside the vocabulary; part 3
-pairs with a small second effect (see ``plan``).
+pairs with a small second effect; parts 4 on the effects added since, each in its own part (see ``plan``).
 Each is written as SPEC 5 CSV, read back and diagnosed on one thread; the truth stays in the
 generator's JSON. Writes results/diagnosis/benchmark.md and .json for the default seed base (1000),
 benchmark_seed<N>.md and .json for another.
@@ -43,6 +43,8 @@ SMALL_SECOND = {"effect": "passive_stiffness", "form": "exponential", "torque_at
 SMALL_FIRSTS = ("fatigue", "potentiation")
 
 
+# the parts of the effects added after part 3 (each effect's ``benchmark_part``)
+LATER_PARTS = sorted({e.benchmark_part for e in CANDIDATES.values()} - {0, 1, 2, 3, None})
 SENSOR_NOISE = [{"coloured_deg": 0.4}, {"coloured_deg": 0.8}, {"quantum_deg": 0.1}, {"quantum_deg": 0.25},
                 {"coloured_deg": 0.5, "quantum_deg": 0.1}]  # a nominal leg through a noisy sensor: no physics
 
@@ -53,7 +55,8 @@ def plan(quick: bool = False, seed_base: int = 1000) -> list[dict]:
     joint damping, the hamstrings): 5 cases of each part-1 effect in turn through its forms, then a
     nominal leg through coloured or quantised sensor noise (``SENSOR_NOISE``). Part 2: 5 cases of each
     torque outside the vocabulary (``generator.UNMODELLED``). Part 3: 10 pairs whose second effect is small
-    (``SMALL_SECOND``)."""
+    (``SMALL_SECOND``). Parts 4 on (``LATER_PARTS``): 5 cases of each later effect in turn through its forms, in
+    the order of their parts, so that every earlier case keeps its seed."""
     cases = _part0()
     for i, (name, effect) in enumerate((n, e) for n, e in CANDIDATES.items() if e.benchmark_part == 1):
         for k in range(5):
@@ -68,6 +71,12 @@ def plan(quick: bool = False, seed_base: int = 1000) -> list[dict]:
     for k in range(10):  # part 3: pairs with a small second effect
         cases.append({"effects": [(SMALL_FIRSTS[k % 2], None), (SMALL_SECOND["effect"], SMALL_SECOND["form"])],
                       "small": SMALL_SECOND, "leg": SUBJECTS[k % 5], "duration_s": 90.0, "part": 3})
+    later = sorted((e.benchmark_part, n) for n, e in CANDIDATES.items() if e.benchmark_part in LATER_PARTS)
+    for i, (part, name) in enumerate(later):
+        effect = CANDIDATES[name]
+        for k in range(5):
+            cases.append({"effects": [(name, effect.forms[k % len(effect.forms)])], "leg": SUBJECTS[(i + k) % 5],
+                          "duration_s": 30.0 if k == 2 else 90.0, "part": part, "hamstrings": effect.needs_hamstrings})
     for n, c in enumerate(cases):
         c["seed"] = seed_base + n
         # the measurement chain varies too: every 4th recording filtered causally, every 7th unfiltered;
@@ -181,7 +190,20 @@ def _share(name: str, hits: list[bool], target: float | None, target_text: str) 
 def findings(rows: list[dict]) -> list[Finding]:
     """The benchmark's summary, judged against its targets: part 0 as first drawn, then part 1."""
     part = [[r for r in rows if r.get("part", 0) == k] for k in (0, 1, 2, 3)]
-    return _findings0(part[0]) + _findings1(part[1]) + _findings2(part[2]) + _findings3(part[3], rows)
+    return (_findings0(part[0]) + _findings1(part[1]) + _findings2(part[2]) + _findings3(part[3], rows)
+            + _findings_later([r for r in rows if r.get("part", 0) in LATER_PARTS]))
+
+
+def _findings_later(rows: list[dict]) -> list[Finding]:
+    """The effects added after part 3: each found, and its size."""
+    out = []
+    for name in dict.fromkeys(r["truth"][0] for r in rows):
+        mine = [r for r in rows if r["truth"] == [name]]
+        out.append(_share(f"part {mine[0]['part']}: {name} found", [name in r["found"] for r in mine], 0.8,
+                          ">= 80 %"))
+        out.append(_share(f"part {mine[0]['part']}: {name} sizes within 20 % of truth",
+                          [s["rel_err"] <= 0.2 for r in mine for s in r["sizes"]], None, ""))
+    return out
 
 
 def _findings3(rows: list[dict], every: list[dict]) -> list[Finding]:
@@ -345,7 +367,8 @@ def markdown(rows: list[dict], found: list[Finding], command: str, figure: str =
         "a nominal leg seen through coloured (low-frequency, AR(1) with a 1 s time constant) or quantised "
         "sensor noise; part 2 adds joint torques outside the vocabulary; part 3 pairs whose second effect is small "
         "(a passive torque toward full extension of 0.2-0.25 N m at 60 deg from rest on top of a fatigue or a "
-        "potentiation). Every row keeps the evidence its answer weighed (`selection`), which "
+        "potentiation); parts 4 on each add one effect added since, 5 cases through its forms. Every row keeps the "
+        "evidence its answer weighed (`selection`), which "
         "`python -m lab.diagnose.calibration` reads.", "",
         "## Summary", "",
         "| measure | result | target | holds |", "|---|---|---|---|",
@@ -380,7 +403,8 @@ def _main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="every 6th case only")
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--seed-base", type=int_in(0), default=1000, help="seed of the first case (others follow)")
-    ap.add_argument("--part", type=int, choices=(0, 1, 2, 3), help="only this part's cases (seeds as in the whole)")
+    ap.add_argument("--part", type=int, choices=(0, 1, 2, 3, *LATER_PARTS),
+                    help="only this part's cases (seeds as in the whole)")
     args = ap.parse_args(argv)
     # each draw keeps its own files: benchmark.* for the default seed base, benchmark_seed<N>.* for others
     stem = "benchmark" if args.seed_base == 1000 else f"benchmark_seed{args.seed_base}"

@@ -22,12 +22,16 @@ if TYPE_CHECKING:
 PHYSICS = "physics"
 BOUND_TOLERANCE = 0.01  # of a parameter's range (and of the bound): closer to a limit than this, the fit sits at it
 MEASUREMENT = "measurement"  # SPEC §6: estimated and reported, never the physics left out
+# SPEC §6: found on the recording, left out of every fit and reported, never the physics left out; not the sensor's
+# either (the leg did move): a movement of the person's own
+FLAGGED = "flagged"
 
 
 @dataclass
 class KernelInputs:
     """What one effect set changes in the nominal run: the leg, its fitness model, the passive torque,
-    a time shift of the whole response, and what the sensor adds to the angle."""
+    a time shift of the whole response, what the sensor adds to the angle, and per-pulse factors on the
+    quadriceps' force capacity."""
 
     leg: LegParams
     fatigue: FatigueParams | None = None
@@ -35,6 +39,9 @@ class KernelInputs:
     passive: np.ndarray = field(default_factory=lambda: np.zeros(PASSIVE_LEN))
     delay_s: float = 0.0
     sensor_deg: list = field(default_factory=list)  # functions t_s -> deg added to the model's angle
+    # functions (leg, pw_q_pulses_us, delivered_s) -> a factor per pulse on the quadriceps' Fcm and Kcm, from each
+    # pulse's PW and the stimulation delivered by then (s of full recruitment, ``models.delivered_activation_s``)
+    pulse_gains: list = field(default_factory=list)
 
     def quadriceps(self, **changes: float) -> None:
         self.leg = replace(self.leg, quadriceps=replace(self.leg.quadriceps, **changes))
@@ -47,12 +54,14 @@ class KernelInputs:
 class TruthInputs:
     """The generator's kernel inputs for effects in its own forms (which need not be the candidates'):
     the quadriceps as the effects leave it, per-pulse capacity gains, the fitness model, a pulse delay in
-    substeps, the passive torque, an Fcm factor that leaves Kcm alone, and the sensor's additions."""
+    substeps, the passive torque, an Fcm factor that leaves Kcm alone, the sensor's additions, and where the
+    protocol stimulates."""
 
     q: MuscleParams
     h: MuscleParams
     cum_activation_s: np.ndarray  # delivered stimulation after each pulse (s of full recruitment)
     h_s: float
+    pw_q_pulses_us: np.ndarray  # each pulse's quadriceps PW
     gains: np.ndarray = None  # type: ignore[assignment]
     fatigue: FatigueParams | None = None
     delay_steps: int = 0
@@ -61,6 +70,7 @@ class TruthInputs:
     viscosity_factor: float = 1.0
     sensor_deg: list = field(default_factory=list)  # functions (t_s, rng) -> deg added to the angle
     glitches: list = field(default_factory=list)  # functions (angle_deg, rng) -> angle_deg, after the sensor's filter
+    stimulated: np.ndarray | None = None  # True at each sample with a pulse on either muscle (None: not given)
 
     def __post_init__(self):
         if self.gains is None:
@@ -92,7 +102,9 @@ class Effect:
     open_upper: ClassVar[tuple[str, ...]] = ()
     fitted: ClassVar[bool] = True  # False: found on the recording itself before the fit (``clean``)
     absorbs_sensor_lag: ClassVar[bool] = False  # True: fits the whole delay itself, no separate sensor lag
-    benchmark_part: ClassVar[int] = 0  # the benchmark's part that first drew it (earlier parts keep their seeds)
+    benchmark_part: ClassVar[int | None] = 0  # the benchmark's part that first drew it (earlier parts keep their
+    # seeds); None: never drawn on its own
+    replaces: ClassVar[str] = ""  # a fitted candidate that what ``clean`` found pins (not tried again when found)
     reported_as: ClassVar[str] = ""  # the SPEC §6 name when it differs from ``name`` (one muscle's variant)
     # for the generator and the benchmark
     forms: ClassVar[tuple[str, ...]]
@@ -146,6 +158,17 @@ class Effect:
     def words(self, fit: Fit, leg: LegParams) -> str:
         """The finding in a sentence or two."""
         raise NotImplementedError
+
+    def clean(self, t_s: np.ndarray, measured_deg: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray,
+              rest_deg: float) -> tuple[np.ndarray, dict[str, float] | None]:
+        """An effect found on the recording before the fit (``fitted = False``): the angle with it taken out (NaN at
+        the samples to leave out of every fit) and what was found (None when nothing); ``rest_deg``: the leg's rest
+        angle in the recording's frame."""
+        raise NotImplementedError
+
+    def intervals(self, params: dict[str, float]) -> dict[str, list[float]]:
+        """The 95 % intervals of what ``clean`` found, per parameter of ``names`` (none by default)."""
+        return {}
 
     # the generator's truth
     def draw(self, rng: np.random.Generator, form: str) -> dict:

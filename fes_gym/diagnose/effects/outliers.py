@@ -44,9 +44,11 @@ class Outliers(Effect):
     short = "outliers"
     size_unit = "samples"
 
-    def clean(self, t_s: np.ndarray, measured_deg: np.ndarray) -> tuple[np.ndarray, dict[str, float] | None]:
+    def clean(self, t_s: np.ndarray, measured_deg: np.ndarray, pw_q_us: np.ndarray | None = None,
+              pw_h_us: np.ndarray | None = None,
+              rest_deg: float | None = None) -> tuple[np.ndarray, dict[str, float] | None]:
         """The recording with its outliers replaced by their neighbours' interpolation, and what was found
-        (None when nothing)."""
+        (None when nothing). The PW plays no part: a sample is an outlier whatever the stimulation."""
         d = measured_deg - ndimage.median_filter(measured_deg, NEIGHBOURHOOD, mode="nearest")
         step = np.diff(measured_deg)
         # the noise's scale from the median residual and from sample-to-sample steps (a filtered noise is
