@@ -23,6 +23,7 @@ map on the plain env.
 
 from __future__ import annotations
 
+import hashlib
 import math
 
 import gymnasium as gym
@@ -31,7 +32,7 @@ from gymnasium import spaces
 
 from agents.oracle import OracleReplay
 from agents.wrappers import ErrorIntegral
-from fes_gym.envs.knee_fes import OBS_BOUND
+from fes_gym.envs.knee_fes import OBS_BOUND, RECORDED
 
 RESIDUAL_RANGE_DEG = 10.0  # b = +-1: about +-10 deg of static correction (fatigue needs a few deg)
 SENSITIVITY_PROBE_US = 5.0  # s = mean angle change (deg) when this is added to the feedforward, / 5 us
@@ -95,6 +96,35 @@ def plan(planned_leg, task: str) -> tuple[OracleReplay, np.ndarray]:
     return pattern, range_us
 
 
+def plan_recorded(planned_leg, reference_deg, duration_s: float) -> tuple[OracleReplay, np.ndarray]:
+    """The feedforward of a ``recorded`` task (``reference_deg(t_s)``: its reference, ``duration_s`` long) for the
+    planned leg, and its range per muscle: the reduced system's synthesis (quadriceps only, Eq. 18, blocks of
+    REDUCED_SAMPLE_S) on that reference over the whole episode, from the disk cache (``agents.plans``, under the
+    reference's digest) or planned now (seconds to a minute: the solve grows with the episode's length)."""
+    from agents import plans
+    from fes_gym.synthesis import QUADRICEPS, SynthesisFailed
+    from fes_gym.synthesis.problem import SAMPLE_DT_S
+    from fes_gym.synthesis.strategies import REDUCED_SAMPLE_S, synthesize_tracking
+
+    n_samples = math.ceil(duration_s / REDUCED_SAMPLE_S - 1e-9)
+    t_s = np.arange(round(n_samples * REDUCED_SAMPLE_S / SAMPLE_DT_S) + 1) * SAMPLE_DT_S
+    ref = np.asarray(reference_deg(t_s), dtype=np.float64)
+    task = f"{RECORDED} reduced {REDUCED_SAMPLE_S:g} s {hashlib.sha256(ref.tobytes()).hexdigest()}"
+    cached = plans.load(planned_leg, task)
+    if cached is not None:
+        t, pw_q_us, pw_h_us, range_us = cached
+        return OracleReplay(t, pw_q_us, pw_h_us, source="synthesised (recorded reference), from the plan cache",
+                            subject=planned_leg.name), range_us
+    result = synthesize_tracking(planned_leg, ref, n_samples=n_samples, sample_s=REDUCED_SAMPLE_S,
+                                 muscles=(QUADRICEPS,), strategy="reduced")
+    if not result.success:
+        raise SynthesisFailed(f"feedforward of the recorded reference for {planned_leg.name} failed: {result.message}")
+    pattern = OracleReplay(*result.protocol(), source="synthesised now (recorded reference)", subject=planned_leg.name)
+    range_us = residual_range_us(planned_leg, pattern)
+    plans.store(planned_leg, task, pattern.t_s, pattern.pw_q_us, pattern.pw_h_us, range_us)
+    return pattern, range_us
+
+
 def _is_number(value, lo: float, lo_open: bool) -> bool:
     """A finite real number (not a bool) above ``lo`` (or at it, unless ``lo_open``)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
@@ -132,13 +162,18 @@ class ResidualMap:
 
     def reset(self, env) -> None:
         """``env`` is the unwrapped KneeFESEnv (after its reset: the episode's leg is drawn)."""
-        if env.task not in STRATEGY_OF_TASK:
+        if env.task not in STRATEGY_OF_TASK and env.task != RECORDED:
             raise ValueError(f"residual agent: no feedforward for task {env.task!r} "
-                             f"(allowed: {', '.join(STRATEGY_OF_TASK)})")
+                             f"(allowed: {', '.join([*STRATEGY_OF_TASK, RECORDED])})")
         leg = env.leg
         fcm_n = planned_fcm_n(leg)
-        key = (leg.name, str(leg.source), fcm_n, env.task)
-        if key not in _PLANS:
+        if env.task == RECORDED:  # a recorded task's plan is its leg's (every parameter) and its reference's
+            key = (repr(leg), fcm_n, env.reference_grid_deg.tobytes())
+        else:
+            key = (leg.name, str(leg.source), fcm_n, env.task)
+        if key not in _PLANS and env.task == RECORDED:
+            _PLANS[key] = plan_recorded(leg.with_fcm(fcm_n), env.reference_deg, env.n_steps * env.control_dt)
+        elif key not in _PLANS:
             _PLANS[key] = plan(leg.with_fcm(fcm_n), env.task)
         # the plan's range is RESIDUAL_RANGE_DEG's (its bounds RESIDUAL_RANGE_US too): scaled, not planned again
         self.feedforward, planned_range_us = _PLANS[key]

@@ -232,6 +232,12 @@ def measure_still_noise(rec: Protocol, moving: np.ndarray, *, low_hz: float = LO
     return _estimate(found, where, dt_s, low_hz) if found else None
 
 
+def reading_interval_s(recordings: list[Protocol]) -> float:
+    """The interval (s) at which ``measure_rest_noise`` reads these recordings' rests: ``RestNoise.dt_s``, the lag
+    of its ``lag1_correlation`` (identify.json's ``fit.rest_noise`` leaves it out)."""
+    return _reading_step(list(recordings))[0]
+
+
 def _reading_step(recs: list[Protocol]) -> tuple[float, int]:
     """The interval (s) at which rests are read (every step-th sample, ``SAMPLE_S`` or finer), and the step."""
     dt_s = float(np.median(np.concatenate([np.diff(rec.t_s) for rec in recs])))

@@ -15,7 +15,7 @@ from agents.ema_controllers import LabController, LabSettings, lab_pw_us, replay
 from fes_gym.cli.common import run
 from fes_gym.datasets import ema_control
 from fes_gym.datasets.ema_control import GUI_ROWS
-from fes_gym.realdata import twin
+from fes_gym.realdata import twin, twin_control
 from fes_gym.subjects import load_subject
 
 SETTINGS = {"kp": 2.3e-3, "ki": 1.2e-3, "kd": 6.4e-4, "step_time_s": 0.5, "ilc_alpha": 0.2, "ilc_beta": 0.8,
@@ -229,25 +229,59 @@ def test_twin_replay_of_its_own_closed_loop_is_exact(tmp_path):
 def _fake_identification(monkeypatch):
     leg = replace(load_subject("S6L"), frequency_hz=50.0)
     ident = SimpleNamespace(leg=leg, values={"quadriceps.fcm_n": leg.quadriceps.fcm_n}, reference_current_ma={},
-                            recordings=["rc"], nrmsd_pct=3.0, sensor_offset_deg=0.0)
+                            recordings=["rc"], nrmsd_pct=3.0, sensor_offset_deg=0.0, extra={})
     monkeypatch.setattr(twin, "session_twins", lambda recs, template, progress: (
         ident, {Path(r.path).stem: 1.0 for r in recs}))
 
 
+def _one_seed_models(folder: Path) -> Path:
+    """A models folder with training seed 0 of each learned controller (links to the committed models): a quick
+    --models."""
+    folder.mkdir()
+    for name in twin_control.LEARNED_MODELS:
+        for suffix in (".zip", ".json"):
+            stem = f"{twin_control.LEARNED_MODELS[name]}_seed0"
+            (folder / f"{stem}{suffix}").symlink_to(twin.MODELS_DIR / f"{stem}{suffix}")
+    return folder
+
+
 def test_command_writes_spec8_keys_figures_and_readme(tmp_path, monkeypatch):
+    """With models: MPC, PPO-int and SAC on the twin, numbers with their seeds; SAC-res, not planned, null with why."""
     _fake_identification(monkeypatch)
     folder, out = tmp_path / "session", tmp_path / "out"
     folder.mkdir()
     save(folder, closed_loop_log("pid-es"), "pid-es")
-    assert run(twin.main, [str(folder), "--out", str(out)], prog="twin") == 0
+    models = _one_seed_models(tmp_path / "models")
+    assert run(twin.main, [str(folder), "--out", str(out), "--models", str(models)], prog="twin") == 0
     doc = json.loads((out / "twin.json").read_text())
     row = doc["trials"][0]
     for key in ("trial", "controller", "real_rmse_deg", "replay_rmse_deg", "replay_angle_nrmsd_pct",
-                "replay_pw_nrmsd_pct", "learned"):
+                "replay_pw_nrmsd_pct", "learned", "learned_seeds", "learned_interval"):
         assert key in row
-    assert set(row["learned"]) >= set(twin.LEARNED) and row["learned"]["reason"] and "no_update" in row
+    learned = row["learned"]
+    assert set(learned) >= set(twin.LEARNED) and "no_update" in row
+    assert all(learned[name] > 0 for name in ("MPC", "PPO-int", "SAC"))
+    assert learned["SAC-res"] is None and "--plan-residual" in learned["reason"]
+    assert row["learned_seeds"]["SAC"] == {"0": learned["SAC"]}
+    assert row["learned_interval"]["SAC"] == [learned["SAC"]] * 2
+    assert all(pw["max_us"] <= 420.0 for pw in row["learned_pw"].values())
+    assert doc["summary"]["learned"]["controllers"]["MPC"]["trials"] == 1
     assert "summary" in doc and (out / f"{row['trial']}.png").stat().st_size > 0
-    assert "| " + row["trial"] in (out / "README.md").read_text()
+    readme = (out / "README.md").read_text()
+    assert "| " + row["trial"] in readme and "## Our controllers on the twins" in readme
+
+
+def test_learned_is_null_with_a_reason_without_models(tmp_path, monkeypatch):
+    _fake_identification(monkeypatch)
+    folder, out, models = tmp_path / "session", tmp_path / "out", tmp_path / "no_models"
+    folder.mkdir()
+    models.mkdir()
+    save(folder, closed_loop_log("pid"), "pid")
+    assert run(twin.main, [str(folder), "--out", str(out), "--models", str(models)], prog="twin") == 0
+    learned = json.loads((out / "twin.json").read_text())["trials"][0]["learned"]
+    assert learned["MPC"] > 0  # planned, no model needed
+    assert learned["PPO-int"] is None and learned["SAC"] is None and learned["SAC-res"] is None
+    assert f"no trained model {twin_control.LEARNED_MODELS['PPO-int']}_seed*.zip in {models}" in learned["reason"]
 
 
 @pytest.mark.parametrize("case", ["missing", "no_closed_loop", "not_mat"])

@@ -32,7 +32,8 @@ from fes_gym.envs.layout import (  # noqa: F401  (re-exported: the agents read t
     VELOCITY_SCALE_DEG_S,
 )
 from fes_gym.envs.render import LegRenderer
-from fes_gym.model import FCM_RANGE_N, FatigueParams, LegParams
+from fes_gym.errors import InputError
+from fes_gym.model import FCM_RANGE_N, PW_SAFETY_LIMIT_US, FatigueParams, LegParams
 from fes_gym.model.layout import FC_H, FC_Q, MU_H, MU_Q, OMEGA, THETA
 from fes_gym.model.limits import FATIGUE_RANGES, FCM_NOTE, OBS_NOISE_RANGE_DEG, WEIGHT_RANGE, check_range
 from fes_gym.simulator import Stepper
@@ -44,10 +45,13 @@ FCM_CHOICES = ("first", "updated")
 TRAJECTORY_KEYS = ("t_s", "theta_deg", "dtheta_deg_s", "ref_deg", "tq_nm", "th_nm", "alpha_q", "alpha_h",
                    "pw_q_us", "pw_h_us", "mu_q", "mu_h", "reward")  # trajectory()'s arrays, one per control instant
 RANDOMIZE_FCM_MARGIN = 0.2  # Fcm drawn in [(1 - m) min(first, updated), (1 + m) max(first, updated)]
+# the task whose reference is given as an array (``reference_deg``, e.g. a recorded trial's); references.TASKS'
+# the env makes itself (train.py's --task)
+RECORDED = "recorded"
 
 
 ENV_KWARGS = ("subject", "fcm", "task", "fatigue", "randomize", "muscles", "w_err", "w_q", "w_h", "w_co",
-              "obs_noise_deg", "control_dt", "observe", "render_mode")
+              "obs_noise_deg", "control_dt", "observe", "render_mode", "reference_deg")
 
 
 class KneeFESEnv(gym.Env):
@@ -115,7 +119,8 @@ class KneeFESEnv(gym.Env):
     - Termination: the knee leaves the safe range [0, 120] deg; the step's reward then also carries a
       penalty of ``100 + (steps left) * dt * w_err * 30^2`` (leaving never pays).
     - Truncation: the task's duration is over (``track``/``reach`` 5 s, ``repetitive`` 24 s, ``random``
-      10 s), at any control rate (the registration sets no step limit of its own).
+      10 s, ``recorded`` len(reference_deg) - 1 control intervals), at any control rate (the registration sets
+      no step limit of its own).
     At the episode's end ``info["metrics"]`` holds NRMSD (%, Eq. 19), E_mus (Eq. 16), E_art (W, Eq. 15),
     mean R_co (Eq. 17), the largest PW delivered per muscle (us), the number of clipped actions and the
     return, all over the control-grid samples from t = 0.
@@ -124,13 +129,14 @@ class KneeFESEnv(gym.Env):
     ```python
     gymnasium.make("fes_gym:KneeFES-v0", subject="S6L", fcm="first", task="track", fatigue=False,
                    randomize=False, muscles="both", w_err=1.0, w_q=1.0, w_h=1.0, w_co=0.0,
-                   obs_noise_deg=0.0, control_dt=0.05, observe="partial", render_mode=None)
+                   obs_noise_deg=0.0, control_dt=0.05, observe="partial", render_mode=None, reference_deg=None)
     ```
     - ``subject``: a leg name (S6L, S7L, S9R, S9L, S10R), the path of a leg TOML file, or ``LegParams``.
     - ``fcm``: quadriceps Fcm ``"first"`` (identified) or ``"updated"`` (validation day), or N in [10, 5000].
     - ``task``: ``track`` (quintic 90 -> 30 deg in 5 s), ``repetitive`` (SPEC 4 reduced-system reference,
       3 x 8 s, amplitude 40 deg, 25 deg for S9R), ``reach`` (strategy 3's end state, no reference),
-      ``random`` (smooth random references inside the leg's reachable range).
+      ``random`` (smooth random references inside the leg's reachable range), ``recorded`` (the reference
+      ``reference_deg``, e.g. what a recorded trial's controller tracked).
     - ``fatigue``: False, True (SPEC defaults), a ``FatigueParams`` or a dict of its fields (``mu_min`` in
       [0, 1], ``t_fat_s`` and ``t_rec_s`` in [1, 1e5] s).
     - ``randomize``: False, True (each reset draws a leg among the five and this one, and an Fcm in
@@ -145,6 +151,10 @@ class KneeFESEnv(gym.Env):
       (``fes_gym.model.limits``, the ranges the commands check).
     - ``observe``: ``partial`` (measurable quantities) or ``full`` (adds the hidden muscle states).
     - ``render_mode``: ``None`` or ``"rgb_array"`` (the leg, its reference and the two PW bars).
+    - ``reference_deg``: the ``recorded`` task's reference (and only its): a 1-D array of knee angles in [0, 120]
+      deg, one per control instant t = k ``control_dt`` from the episode's start (k = 0 ... n, n >= 1), so the
+      episode lasts n control intervals; beyond its end the preview holds its last value. An empty, non-1-D or
+      non-finite array, or one outside that range, raises ``ValueError`` (the first bad sample named).
 
     ## Version History
     * v0: Initial version (fes_gym 0.1.0).
@@ -168,20 +178,22 @@ class KneeFESEnv(gym.Env):
         control_dt: float = 0.05,
         observe: str = "partial",
         render_mode: str | None = None,
+        reference_deg=None,
         **unknown,
     ):
         if unknown:
             allowed = ", ".join(ENV_KWARGS)
             raise TypeError(f"{ENV_ID}: unknown keyword argument(s) {', '.join(map(repr, unknown))}; "
                             f"allowed: {allowed}")
-        _choice("task", task, refs.TASKS)
+        _choice("task", task, (*refs.TASKS, RECORDED))
+        recorded = _recorded_reference(task, reference_deg)
         _choice("muscles", muscles, MUSCLES)
         _choice("observe", observe, OBSERVE)
         _choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
         if isinstance(fcm, str):
             _choice("fcm", fcm, FCM_CHOICES)
         _check_numbers(fcm, {"w_err": w_err, "w_q": w_q, "w_h": w_h, "w_co": w_co}, obs_noise_deg)
-        self.leg = load_subject(subject, fcm)
+        self.leg = _safe_leg(subject, fcm)
         self.fcm = fcm
         self.task = task
         self.fatigue = _fatigue_params(fatigue)
@@ -190,7 +202,8 @@ class KneeFESEnv(gym.Env):
         self.render_mode = render_mode
         self.w_err, self.w_q, self.w_h, self.w_co = float(w_err), float(w_q), float(w_h), float(w_co)
         self.obs_noise_deg = float(obs_noise_deg)
-        self.control_dt = _control_dt(control_dt, self.leg, refs.task_duration_s(task))
+        duration_s = refs.task_duration_s(task) if recorded is None else math.inf  # recorded: len - 1 intervals
+        self.control_dt = _control_dt(control_dt, self.leg, duration_s)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_dt)}
         self._randomize = _randomize_options(randomize, self.leg)
 
@@ -199,9 +212,7 @@ class KneeFESEnv(gym.Env):
         n_obs = OBS_PREVIOUS_ACTION + self.n_act + 1 + (N_HIDDEN if observe == "full" else 0)
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n_obs,), np.float32)
 
-        self.n_steps = round(refs.task_duration_s(task) / self.control_dt)
-        self._preview_steps = np.array([max(1, round(s / self.control_dt)) for s in PREVIEW_S])
-        self._t_grid_s = np.arange(self.n_steps + 1 + self._preview_steps[-1]) * self.control_dt
+        self._set_grid(duration_s, recorded)
         self._lowest_cache: dict[tuple, float] = {}
         self._reference_cache: dict[tuple, np.ndarray] = {}  # (rest deg, amplitude deg): a task's fixed reference
         self._renderer: LegRenderer | None = None
@@ -211,6 +222,17 @@ class KneeFESEnv(gym.Env):
         self._k = 0
 
     # -- setup -------------------------------------------------------------------------------------
+    def _set_grid(self, duration_s: float, recorded: np.ndarray | None) -> None:
+        """The control grid: the episode's steps, the preview's, the grid's times (with the preview's steps beyond
+        the end) and, for the recorded task, its reference on the grid, the last value held for the preview."""
+        self.n_steps = round(duration_s / self.control_dt) if recorded is None else recorded.size - 1
+        self._preview_steps = np.array([max(1, round(s / self.control_dt)) for s in PREVIEW_S])
+        self._t_grid_s = np.arange(self.n_steps + 1 + self._preview_steps[-1]) * self.control_dt
+        self._recorded_ref = None
+        if recorded is not None:
+            self._recorded_ref = np.concatenate([recorded, np.full(self._preview_steps[-1], recorded[-1])])
+            self._recorded_ref.flags.writeable = False  # shared by the episodes
+
     def _use_leg(self, leg: LegParams) -> None:
         self.leg = leg
         self.pw_max_us = leg.pw_max_us
@@ -246,6 +268,9 @@ class KneeFESEnv(gym.Env):
             ends = (base.fcm_first_n,) if around == "first" else (base.fcm_first_n, base.fcm_updated_n)
             lo, hi = (1.0 - margin) * min(ends), (1.0 + margin) * max(ends)
             self._use_leg(base.with_fcm(float(self.np_random.uniform(lo, hi))))
+        if self._recorded_ref is not None:
+            self._ref = self._recorded_ref
+            return
         rest_deg = math.degrees(self.leg.theta0_rad)
         amplitude_deg = criteria.repetitive_amplitude_deg(self.leg.name)
         if self.task == "random":
@@ -427,6 +452,36 @@ def _check_numbers(fcm, weights: dict, obs_noise_deg) -> None:
     check_range(f"{ENV_ID}: obs_noise_deg", obs_noise_deg, OBS_NOISE_RANGE_DEG, "deg")
 
 
+def _safe_leg(subject, fcm) -> LegParams:
+    """The leg (``load_subject``); a LegParams passed in is no checked file, so its PW_max is checked here against
+    the patient-safety limit."""
+    leg = load_subject(subject, fcm)
+    check_range(f"{ENV_ID}: the leg's pw_max_us", leg.pw_max_us, (0.0, PW_SAFETY_LIMIT_US), "us",
+                "the patient-safety limit")
+    return leg
+
+
+def _recorded_reference(task: str, reference_deg) -> np.ndarray | None:
+    """The ``recorded`` task's reference as float64 (a copy), checked; None for the other tasks, which refuse one."""
+    if task != RECORDED:
+        if reference_deg is not None:
+            raise InputError(f"{ENV_ID}: reference_deg is the '{RECORDED}' task's; task {task!r} makes its own")
+        return None
+    try:
+        ref = np.array(reference_deg, dtype=np.float64)
+        got = "none" if reference_deg is None else f"shape {ref.shape}"
+    except (TypeError, ValueError):
+        ref, got = np.empty(0), "no array of numbers"
+    if ref.ndim != 1 or ref.size < 2:
+        raise InputError(f"{ENV_ID}: task '{RECORDED}' needs reference_deg, a 1-D array of at least 2 knee angles "
+                         f"(deg), one per control instant; got {got}")
+    bad = np.flatnonzero(~((ref >= SAFE_RANGE_DEG[0]) & (ref <= SAFE_RANGE_DEG[1])))  # NaN fails too
+    if bad.size:
+        check_range(f"{ENV_ID}: reference_deg[{bad[0]}]", float(ref[bad[0]]), SAFE_RANGE_DEG, "deg",
+                    "the safe range")
+    return ref
+
+
 def _fatigue_params(fatigue) -> FatigueParams | None:
     if fatigue is None or fatigue is False:
         return None
@@ -446,13 +501,15 @@ def _fatigue_params(fatigue) -> FatigueParams | None:
 
 
 def _control_dt(control_dt, leg: LegParams, duration_s: float) -> float:
-    """At least one pulse per control interval, at most the episode; a whole number of pulse periods kept exact
-    (any frequency: the simulator's grid follows the pulses wherever the intervals fall)."""
+    """At least one pulse per control interval, at most the episode (``duration_s``: inf where the episode is a
+    number of intervals); a whole number of pulse periods kept exact (any frequency: the simulator's grid follows
+    the pulses wherever the intervals fall)."""
     period_s = 1.0 / leg.frequency_hz
     pulses = control_dt / period_s if isinstance(control_dt, (int, float)) and not isinstance(control_dt, bool) else 0.0
-    if not (pulses >= 1.0 - 1e-9 and control_dt <= duration_s):  # NaN and inf fail too
+    if not (1.0 - 1e-9 <= pulses < math.inf and control_dt <= duration_s):  # NaN and inf fail too
+        most = f" and at most the episode's {duration_s:g} s" if math.isfinite(duration_s) else ""
         raise ValueError(f"{ENV_ID}: invalid control_dt {control_dt!r}; allowed values: at least one pulse period "
-                         f"{period_s:g} s and at most the episode's {duration_s:g} s (e.g. 0.05, 0.1)")
+                         f"{period_s:g} s{most} (e.g. 0.05, 0.1)")
     return round(pulses) * period_s if abs(pulses - round(pulses)) < 1e-6 else float(control_dt)
 
 

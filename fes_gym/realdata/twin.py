@@ -2,7 +2,8 @@
 
 Command line::
 
-    python -m fes_gym.realdata.twin FOLDER --out DIR [--models DIR] [--template S6L] [--frequency-hz 50]
+    python -m fes_gym.realdata.twin FOLDER --out DIR [--models DIR] [--plan-residual] [--template S6L]
+                                    [--frequency-hz 50]
 
 FOLDER holds one session's EMA logs, as for ``python -m fes_gym.realdata``. The twin of each closed-loop trial
 (PID, PID-ILC, PID-ES) is the leg identified on the session's opening recruitment-curve trials
@@ -23,6 +24,11 @@ the delivered one per loop pass (NRMSD), the replayed tracking RMSE against the 
 column). Before the replay, the logged error sequence run through the controller offline must reproduce the
 logged u (``offline_max_abs_u_diff``): the check that the controller is the lab's.
 
+Our controllers on the same twins (``fes_gym.realdata.twin_control``): MPC, and PPO-int, SAC and SAC-res from
+``--models`` (default: the checkout's results/models; SAC-res only with ``--plan-residual``, which plans its
+feedforward on each trial's reference), each tracking the trial's recorded reference through the identified sensor,
+at PW <= 420 us: ``learned`` in twin.json, beside ``real_rmse_deg``.
+
 Writes ``twin.json`` (SPEC 8), ``README.md`` and one figure per trial into DIR.
 """
 
@@ -31,7 +37,7 @@ from __future__ import annotations
 import bisect
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import matplotlib
@@ -47,6 +53,7 @@ from fes_gym.datasets import ema, ema_control  # noqa: E402
 from fes_gym.identify import identify, leg_with  # noqa: E402
 from fes_gym.io import json_text
 from fes_gym.model import PW_RECORDED_LIMIT_US, PW_SAFETY_LIMIT_US  # noqa: E402
+from fes_gym.realdata import twin_control  # noqa: E402
 from fes_gym.realdata.report import write_output  # noqa: E402
 from fes_gym.realdata.session import (  # noqa: E402
     MIN_RECRUITMENT,
@@ -62,6 +69,7 @@ from fes_gym.realdata.session import (  # noqa: E402
     skip_reason,
 )
 from fes_gym.simulator import Stepper  # noqa: E402
+from fes_gym.synthesis.runtime import single_threaded  # noqa: E402
 
 SIM_DT_S = 0.005  # twin step: a quarter of the 50 Hz pulse period, finer than the IMU's ~5 ms
 SETTLE_S = 1.0  # the twin starts at rest this long before the controller is switched on
@@ -69,8 +77,9 @@ PITCH_ZERO_DEG = 90.0  # knee angle = 90 - the logged shank pitch (fes_gym.datas
 RATIO_BAND = (0.75, 1.33)  # issue 33's target: replay RMSE / real RMSE within it on >= 75 % of the trials
 RATIO_SHARE = 0.75
 ANGLE_NRMSD_TARGET_PCT = 20.0
-LEARNED = ("MPC", "PPO-int", "SAC", "SAC-res")
-LEARNED_REASON = ("our learned controllers on the twins are not evaluated by this command yet (issue 33, item 4)")
+LEARNED = twin_control.CONTROLLERS
+LEARNED_RATIO_TARGET = 0.5  # issue 33's target for our best controller: median learned / real RMSE at most this
+MODELS_DIR = Path(__file__).resolve().parents[2] / "results" / "models"
 
 
 @dataclass
@@ -216,10 +225,11 @@ def _nrmsd_pct(replayed: np.ndarray, real: np.ndarray) -> float | None:
 
 
 def compare(log: ema_control.ClosedLoopLog, rep: Replay, capacity: float, no_update: Replay | None = None,
-            settled: tuple | None = None) -> dict:
+            settled: tuple | None = None, ours: dict | None = None) -> dict:
     """The SPEC 8 row of one trial: the replay against what happened (module docstring); ``no_update``: the
     same replay on the identified leg without the forecast's capacity, beside it; ``settled``: the log's
-    ``settled_settings`` when already known."""
+    ``settled_settings`` when already known; ``ours``: our controllers on the twin (``twin_control.evaluate_trial``'s
+    keys), null with a reason where not given."""
     real = ema_control.tracking(log)
     pw_q, pw_h = log.delivered_pw_us()
     on = log.on
@@ -229,7 +239,7 @@ def compare(log: ema_control.ClosedLoopLog, rep: Replay, capacity: float, no_upd
            "replay_rmse_deg": metrics.pop("replay_rmse_deg"),
            "replay_angle_nrmsd_pct": metrics.pop("replay_angle_nrmsd_pct"),
            "replay_pw_nrmsd_pct": metrics.pop("replay_pw_nrmsd_pct"),
-           "learned": {**{name: None for name in LEARNED}, "reason": LEARNED_REASON}, **metrics,
+           **(ours or {"learned": {**{name: None for name in LEARNED}, "reason": "not run"}}), **metrics,
            "real_bias_deg": round(real["bias_deg"], 3), "on_s": real["on_s"], "samples": real["samples"],
            "loop_hz": real["loop_hz"], "pid_ts_s": 1.0 / settings.loop_hz, "co_activation": settings.co_activation,
            "capacity_factor": round(capacity, 4),
@@ -255,9 +265,24 @@ def _median(values: list[float | None]) -> float | None:
     return round(float(np.median(known)), 3) if known else None
 
 
+def learned_summary(rows: list[dict]) -> dict:
+    """Our controllers over the trials: per controller the median of its RMSE / the real RMSE (the trials it ran
+    on), the best (lowest median) and issue 33's target for it, and the trials no controller can follow within
+    420 us (the twin at 420 us held does not reach the reference's most extended angle)."""
+    ratios = {name: [r["learned"][name] / r["real_rmse_deg"] for r in rows
+                     if r["learned"].get(name) is not None and r["real_rmse_deg"] > 0] for name in LEARNED}
+    per = {name: {"median_rmse_ratio": _median(v), "trials": len(v)} for name, v in ratios.items()}
+    ranked = sorted((p["median_rmse_ratio"], name) for name, p in per.items() if p["median_rmse_ratio"] is not None)
+    best = ranked[0][1] if ranked else None
+    return {"controllers": per, "best": best, "ratio_target": LEARNED_RATIO_TARGET,
+            "ratio_target_met": bool(ranked and ranked[0][0] <= LEARNED_RATIO_TARGET),
+            "cannot_follow_within_420_us": [r["trial"] for r in rows if not r.get("follows_within_420_us", True)]}
+
+
 def summary(rows: list[dict]) -> dict:
     """Medians over the replayed trials and issue 33's two twin targets; ``no_update``: the same figures of the
-    replay on the identified leg without the forecast's capacity."""
+    replay on the identified leg without the forecast's capacity; ``learned``: our controllers
+    (``learned_summary``)."""
     ratios = [r["rmse_ratio"] for r in rows]
     angle = _median([r["replay_angle_nrmsd_pct"] for r in rows])
     plain = [r["no_update"] for r in rows if "no_update" in r]
@@ -269,7 +294,7 @@ def summary(rows: list[dict]) -> dict:
             "median_replay_angle_nrmsd_pct": angle,
             "median_replay_pw_nrmsd_pct": _median([r["replay_pw_nrmsd_pct"] for r in rows]),
             "max_offline_u_diff": max(r["offline_max_abs_u_diff"] for r in rows),
-            "no_update": no_update if plain else None,
+            "no_update": no_update if plain else None, "learned": learned_summary(rows),
             "targets": {"rmse_ratio_band": list(RATIO_BAND),
                         "rmse_ratio_met": bool(_in_band_fraction(ratios) >= RATIO_SHARE),
                         "angle_nrmsd_target_pct": ANGLE_NRMSD_TARGET_PCT,
@@ -280,12 +305,39 @@ def _fmt(value: float | None, spec: str) -> str:
     return "n/a" if value is None else format(value, spec)
 
 
-def figure(log: ema_control.ClosedLoopLog, rep: Replay, row: dict, offset_deg: float, plain: Replay | None = None):
-    """Reference, real and replayed knee angle (sensor zero taken off; ``plain``: the no-update replay too); PW
-    beneath (hamstrings negative)."""
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True, gridspec_kw={"height_ratios": [3, 2]})
+OUR_COLOURS = {"MPC": "C1", "PPO-int": "C4", "SAC": "C8", "SAC-res": "C9"}
+
+
+def _ours_panel(ax, log: ema_control.ClosedLoopLog, rows: np.ndarray, rep: Replay, row: dict, offset_deg: float,
+                traces: dict) -> None:
+    """The reference, the lab's controller on the twin and each of ours on it (its drawn run: ``traces``)."""
+    t = log.imu_t_s[rows]
+    ax.plot(t, PITCH_ZERO_DEG - log.reference_pitch_deg[rows] - offset_deg, "k--", lw=1, label="reference")
+    ax.plot(t, rep.twin_knee_deg[rows] - offset_deg, "C3", lw=0.7, alpha=0.6, label="lab's controller on the twin")
+    for name, (label, rmse_deg, t_s, knee_deg) in traces.items():
+        ax.plot(t_s, knee_deg, OUR_COLOURS[name], lw=1, label=f"{label} (RMSE {rmse_deg:.1f} deg)")
+    ax.set_ylabel("knee angle (deg)")
+    ax.invert_yaxis()
+    ax.legend(loc="upper right", fontsize=7, ncol=2)
+    follows = "" if row.get("follows_within_420_us", True) else (
+        f": the twin cannot follow within 420 us (at 420 us held it reaches {row['reach_420_deg']:.0f} deg)")
+    ax.set_title(f"our controllers on the twin, PW <= {PW_SAFETY_LIMIT_US:g} us (learned: the seed nearest the "
+                 f"IQM){follows}", fontsize=9)
+
+
+def figure(log: ema_control.ClosedLoopLog, rep: Replay, row: dict, offset_deg: float, plain: Replay | None = None,
+           traces: dict | None = None):
+    """Reference, real and replayed knee angle (sensor zero taken off; ``plain``: the no-update replay too); our
+    controllers on the twin beneath it (``traces``: ``twin_control.evaluate_trial``'s, where given); PW at the
+    bottom (hamstrings negative)."""
+    ratios = [3, 3, 2] if traces else [3, 2]
+    fig, axes = plt.subplots(len(ratios), 1, figsize=(11, 2.75 * len(ratios)), sharex=True,
+                             gridspec_kw={"height_ratios": ratios})
+    top, bottom = axes[0], axes[-1]
     start, end = log.on_span_s
     rows = log.valid & (log.imu_t_s >= start - SETTLE_S) & (log.imu_t_s <= end)
+    if traces:
+        _ours_panel(axes[1], log, rows, rep, row, offset_deg, traces)
     t = log.imu_t_s[rows]
     top.plot(t, PITCH_ZERO_DEG - log.reference_pitch_deg[rows] - offset_deg, "k--", lw=1, label="reference")
     top.plot(t, PITCH_ZERO_DEG - log.pitch_deg[rows] - offset_deg, "C0", lw=1,
@@ -345,25 +397,75 @@ def readme(doc: dict) -> str:
               "forecast gives the trial (the twin); no-update: the same replay on the identified leg as it is "
               "(capacity 1). Offline: the logged error sequence run through the replayed controller reproduces the "
               "logged u to within the last column (Ts = 1 / loop rate; the lab's derivative on u two passes back, as "
-              "its code calls it). `learned`: " + LEARNED_REASON + ".", ""]
+              "its code calls it).", "", *learned_readme(doc)]
     if doc["skipped"]:
         lines += ["Not replayed: " + "; ".join(f"{x['trial']} ({x['reason']})" for x in doc["skipped"]), ""]
     return "\n".join(lines)
+
+
+def learned_readme(doc: dict) -> list[str]:
+    """The README's section on our controllers on the twins (``twin_control``)."""
+    s, sensor = doc["summary"]["learned"], doc["sensor"]
+    lines = ["## Our controllers on the twins", "",
+             f"Each trial's recorded reference as KneeFES-v0's `recorded` task on its twin at PW <= "
+             f"{PW_SAFETY_LIMIT_US:g} us, quadriceps only, {1 / twin_control.CONTROL_DT_S:g} Hz, through the "
+             f"identified sensor (zero {sensor['offset_deg']:.3f} deg, AR(1) noise {sensor['noise_rms_deg']:.3f} deg "
+             f"RMS, lag-1 correlation {sensor['noise_lag1_correlation']:.3f} at {sensor['noise_dt_s']:g} s) and the "
+             f"quadriceps' delay; models from `{doc['models_dir']}`. "
+             "RMSE (deg) over the on span against the recorded reference, as `real RMSE`; learned controllers: IQM "
+             "over training seeds [min, max]. Reach: the twin's most extended knee angle at 420 us held, against the "
+             "reference's; sat.: the median seed's share of the on span at 420 us.", "",
+             "| trial | real RMSE | " + " | ".join(LEARNED) + " | reach at 420 us / reference (deg) | "
+             + " | ".join(f"{name} sat." for name in LEARNED) + " |",
+             "|---|---|" + "---|" * (2 * len(LEARNED) + 1)]
+    for r in doc["trials"]:
+        learned, interval = r["learned"], r.get("learned_interval", {})
+        cells = [_fmt(learned[name], ".2f") + (f" [{interval[name][0]:.2f}, {interval[name][1]:.2f}]"
+                                                if name in interval else "") for name in LEARNED]
+        sat = [_fmt(r.get("learned_pw", {}).get(name, {}).get("saturated_fraction"), ".2f") for name in LEARNED]
+        reach = (f"{r['reach_420_deg']:.1f} / {r['reference_most_extended_deg']:.1f}"
+                 + ("" if r["follows_within_420_us"] else " (cannot follow)")) if "reach_420_deg" in r else "n/a"
+        lines.append(f"| {r['trial']} | {r['real_rmse_deg']:.2f} | " + " | ".join(cells) + f" | {reach} | "
+                     + " | ".join(sat) + " |")
+    ratios = ", ".join(f"{name} {_fmt(p['median_rmse_ratio'], '.2f')} ({p['trials']} trials)"
+                       for name, p in s["controllers"].items())
+    met = "met" if s["ratio_target_met"] else "not met"
+    lines += ["", f"Median over trials of our RMSE / the real RMSE: {ratios}; best {s['best'] or 'none'} (target <= "
+              f"{s['ratio_target']:g}: {met}).", ""]
+    if s["cannot_follow_within_420_us"]:
+        lines += ["Cannot be followed within 420 us (the twin at 420 us held stays short of the reference's most "
+                  "extended angle): " + ", ".join(s["cannot_follow_within_420_us"]) + ".", ""]
+    reasons = {r["learned"]["reason"] for r in doc["trials"] if r["learned"].get("reason")}
+    if reasons:
+        lines += ["Not evaluated: " + " / ".join(sorted(reasons)), ""]
+    return lines
 
 
 def _progress(text: str) -> None:
     print(f"[twin {time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
 
 
-def run_twins(folder: Path, template: str, frequency_hz: float, progress=_progress) -> tuple[dict, list]:
-    """Every closed-loop trial of the session replayed on its twin: (the twin.json document without the
-    command, [(log, replay, row, no-update replay)] for the figures)."""
+def recorded_trial(log: ema_control.ClosedLoopLog) -> twin_control.RecordedTrial:
+    """What our controllers track of a trial (``twin_control.RecordedTrial``): the lab's reference as a knee angle."""
+    rows = log.valid
+    return twin_control.RecordedTrial(log.on_span_s, log.imu_t_s[rows], PITCH_ZERO_DEG - log.reference_pitch_deg[rows],
+                                      log.tracked()[rows])
+
+
+def run_twins(folder: Path, template: str, frequency_hz: float, progress=_progress, models_dir: Path = MODELS_DIR,
+              plan_residual: bool = False) -> tuple[dict, list]:
+    """Every closed-loop trial of the session replayed on its twin, and our controllers (``models_dir``;
+    ``plan_residual``: SAC-res too) on it: (the twin.json document without the command, [(log, replay, row,
+    no-update replay, our controllers' traces)] for the figures)."""
     t_start = time.perf_counter()
     recs = load_session(folder, frequency_hz)
     closed = [r for r in recs if r.metadata["controller"] in ema_control.MODE_OF_KIND]
     if not closed:
         raise UsageError(f"{folder}: no closed-loop trial (pid, pid-ilc, pid-es) in this session")
     ident, capacity = session_twins(recs, template, progress)
+    identified_on = {Path(name).stem for name in ident.recordings}
+    sensor = twin_control.identified_sensor(ident, [r for r in recs if Path(r.path).stem in identified_on])
+    found, why = twin_control.controllers(models_dir, sensor, plan_residual)
     done, skipped = [], []
     for rec in closed:
         stem = Path(rec.path).stem
@@ -377,18 +479,23 @@ def run_twins(folder: Path, template: str, frequency_hz: float, progress=_progre
             skipped.append({"trial": stem, "reason": str(exc)})
             continue
         settled = settled_settings(log)
-        rep = replay(twin_leg(ident, capacity[stem], log), log, settled[0])
+        leg = twin_leg(ident, capacity[stem], log)
+        rep = replay(leg, log, settled[0])
         plain = replay(twin_leg(ident, 1.0, log), log, settled[0])
-        row = compare(log, rep, capacity[stem], plain, settled)
+        with single_threaded():  # MPC's re-plans and SAC-res's plans: threads only contend
+            ours, traces = twin_control.evaluate_trial(recorded_trial(log), leg, sensor, found, why)
+        row = compare(log, rep, capacity[stem], plain, settled, ours)
+        learned = ", ".join(f"{name} {_fmt(value, '.1f')}" for name, value in row["learned"].items() if name in LEARNED)
         progress(f"{stem}: real RMSE {row['real_rmse_deg']:.1f} deg, replay {row['replay_rmse_deg']:.1f} deg, "
-                 f"angle NRMSD {row['replay_angle_nrmsd_pct']:.1f} %")
-        done.append((log, rep, row, plain))
+                 f"angle NRMSD {row['replay_angle_nrmsd_pct']:.1f} %; ours: {learned} deg")
+        done.append((log, rep, row, plain, traces))
     if not done:
         raise UsageError("no closed-loop trial can be replayed: " + "; ".join(f"{s['trial']}: {s['reason']}"
                                                                               for s in skipped))
-    rows = [row for _, _, row, _ in done]
+    rows = [row for _, _, row, _, _ in done]
     doc = {"identified_on": [Path(r).stem for r in ident.recordings], "identification_nrmsd_pct": ident.nrmsd_pct,
            "sensor_offset_deg": ident.sensor_offset_deg, "delays_s": ident.leg.delays_s,
+           "sensor": asdict(sensor), "models_dir": str(models_dir),
            "frequency_hz": frequency_hz, "trials": rows, "skipped": skipped, "summary": summary(rows),
            "elapsed_s": time.perf_counter() - t_start}
     return doc, done
@@ -397,8 +504,10 @@ def run_twins(folder: Path, template: str, frequency_hz: float, progress=_progre
 def main(argv=None) -> int:
     parser = session_parser("python -m fes_gym.realdata.twin", "Replay the lab's closed-loop controllers on the "
                             "session's identified leg (its twin) and compare with what happened (EMA .mat logs).")
-    parser.add_argument("--models", type=Path, help="trained controllers to run on the twins (not used yet: "
-                                                    "twin.json's 'learned' says so)")
+    parser.add_argument("--models", type=Path, help="trained controllers to run on the twins (default: the "
+                                                    "checkout's results/models)")
+    parser.add_argument("--plan-residual", action="store_true", help="run SAC-res too: plans its feedforward on "
+                                                                     "each trial's reference (tens of seconds a trial)")
     args = parser.parse_args(argv)
     if args.models is not None:
         input_folder(args.models, "--models")
@@ -406,11 +515,12 @@ def main(argv=None) -> int:
     command = " ".join(["python -m fes_gym.realdata.twin", *(sys.argv[1:] if argv is None else argv)])
     with Outputs() as outputs:
         outputs.folder(args.out, "--out")
-        doc, done = run_twins(args.folder, args.template, args.frequency_hz)
+        doc, done = run_twins(args.folder, args.template, args.frequency_hz, models_dir=args.models or MODELS_DIR,
+                              plan_residual=args.plan_residual)
         doc = {"command": command, **doc}
-        for log, rep, row, plain in done:
+        for log, rep, row, plain, traces in done:
             write_output(outputs, args.out / f"{row['trial']}.png",
-                         figure=figure(log, rep, row, doc["sensor_offset_deg"], plain))
+                         figure=figure(log, rep, row, doc["sensor_offset_deg"], plain, traces))
         write_output(outputs, args.out / "twin.json", json_text(doc))
         write_output(outputs, args.out / "README.md", readme(doc))
     _progress(f"wrote {args.out}/twin.json, README.md and {len(done)} figures ({doc['elapsed_s']:.0f} s)")

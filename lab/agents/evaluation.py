@@ -18,7 +18,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import re
 import shlex
 import time
 from collections.abc import Callable, Iterable
@@ -29,6 +28,7 @@ import gymnasium as gym
 import numpy as np
 
 from agents.base import Policy, rollout
+from agents.models import REPETITIVE_MODELS, model_files
 from agents.oracle import OracleReplay
 from agents.pid import PIDPolicy
 from fes_gym import ENV_ID
@@ -53,12 +53,8 @@ SCENARIO_SAC_TRACK = "sac_track_S6L"
 JUDGED_CLOSED_LOOP = {"SAC": "iqm", "SAC-res": "interval", "PPO-int": "iqm", "MPC": "iqm"}
 MIN_TRAINING_SEEDS = 5  # a learned controller's target is judged over at least this many training seeds
 LEARNED = ("PPO", "SAC", "SAC-res", "PPO-int")
-# model stems: <stem>_seed{K}.zip per training seed K (model_files); SAC-res: SAC acting as a correction
-# of the oracle's feedforward (agents/residual.py), repetitive only; PPO-int: PPO from scratch with the tracking
-# error and its integral observed (agents.wrappers.IntegralFeedbackPW), repetitive only
-REPETITIVE_MODELS = {"SAC": "sac_repetitive_fatigue_random", "PPO": "ppo_repetitive_fatigue_random",
-                     "SAC-res": "sac_residual_repetitive_fatigue_random",
-                     "PPO-int": "ppo_integral_repetitive_fatigue_random"}
+# model stems: <stem>_seed{K}.zip per training seed K (agents.models.model_files); REPETITIVE_MODELS (SAC-res,
+# PPO-int: repetitive only) is agents.models'
 TRACK_MODELS = {"SAC": "sac_track_S6L", "PPO": "ppo_track_S6L"}
 # sensor-noise scenarios: the two legs where closed loop is hardest (S9L: most sensitive, S9R: weakest)
 NOISY_LEGS = ("S9L", "S9R")
@@ -154,21 +150,15 @@ def synthesize_pattern(env, strategy: str) -> OracleReplay:
 
 
 def make_mpc(env) -> Policy:
-    """The synthesis package's MPC (``fes_gym.synthesis.mpc.MPCController``) behind the policy interface:
-    it plans with the env's nominal leg (fatigue, when on, is a model error it has to absorb) against
-    the env's reference, on the env's control interval."""
+    """The synthesis package's MPC behind the policy interface (``agents.mpc.synthesis_mpc``): it plans with the
+    env's nominal leg (fatigue, when on, is a model error it has to absorb) against the env's reference, on the
+    env's control interval."""
+    from agents.mpc import synthesis_mpc
+
     try:
-        from fes_gym.synthesis import HAMSTRINGS, QUADRICEPS
-        from fes_gym.synthesis.mpc import MPCController
+        return synthesis_mpc()
     except ImportError as exc:
         raise Unavailable(f"no MPC controller (fes_gym.synthesis.mpc: {exc})") from None
-    from agents.mpc import MPCPolicy
-
-    def build(e):
-        muscles = (QUADRICEPS,) if e.muscles == "quadriceps" else (QUADRICEPS, HAMSTRINGS)
-        return MPCController(e.leg, e.reference_deg, muscles=muscles, control_dt_s=e.control_dt)
-
-    return MPCPolicy(build)
 
 
 def retraining_argv(config: dict, model_path: Path) -> list[str]:
@@ -224,22 +214,6 @@ class Sources:
             input_folder(self.models_dir, names[0])
         if "oracle" in policies:
             input_folder(self.patterns_dir, names[1])
-
-
-def model_files(models_dir: Path, stem: str) -> list[tuple[int, Path]]:
-    """(training seed, model) of every model of ``stem`` in ``models_dir``, by seed: ``<stem>_seed{K}.zip``,
-    and a ``<stem>.zip`` of the earlier naming under the seed its JSON config records (where no
-    ``_seed`` file of that seed is there)."""
-    found: dict[int, Path] = {}
-    legacy = models_dir / f"{stem}.zip"
-    if legacy.exists():
-        config = legacy.with_suffix(".json")
-        found[int(json.loads(config.read_text(encoding="utf-8")).get("seed", 0)) if config.exists() else 0] = legacy
-    for path in models_dir.glob(f"{stem}_seed*.zip"):
-        match = re.fullmatch(rf"{re.escape(stem)}_seed(\d+)", path.stem)
-        if match:
-            found[int(match.group(1))] = path
-    return sorted(found.items())
 
 
 def _oracle(spec: dict, env, sources: Sources) -> Policy:
