@@ -32,8 +32,15 @@ def test_an_opening_rest_off_the_legs_rest_pins_the_offset(offset_deg):
     assert cleaned == pytest.approx(angle - found["offset_deg"])
 
 
+def test_a_rest_within_the_legs_own_variation_is_neither_named_nor_taken_off():
+    t, angle, pw = _recording(0.5 * MIN_OFFSET_DEG)
+    cleaned, found = RestOffset().clean(t, angle, pw, np.zeros_like(pw), REST_DEG)
+    assert found["offset_deg"] == pytest.approx(0.5 * MIN_OFFSET_DEG, abs=0.05)
+    assert not RestOffset().reported(found) and RestOffset().reported(dict(found, offset_deg=3.0))
+    assert cleaned is angle
+
+
 @pytest.mark.parametrize("offset_deg, rest_s, wobble_deg", [
-    (0.5 * MIN_OFFSET_DEG, 5.0, 0.0),  # within the leg's own rest variation: the zero holds
     (3.0, 1.0, 0.0),  # too short to read
     (3.0, 5.0, 3.0),  # the leg still moves there
 ])

@@ -61,3 +61,21 @@ def test_free_swings_after_bursts_are_not_flagged(leg_name):
     case = make_case(rng, leg, [dict(draw_effect(rng, "joint_damping", "viscous"), viscosity_factor=0.3)], 60.0)
     cleaned, found = UnstimulatedMovement().clean(case.t_s, case.measured_deg, case.pw_q_us, case.pw_h_us)
     assert found is None and cleaned is case.measured_deg
+
+
+def test_a_swing_about_a_centre_held_off_rest_is_no_movement():
+    """After a long stimulation a real leg swung out about a centre its fading tone held 3 deg off its rest (the
+    shared session's last pid-es trial): each half-cycle ends a little farther from the rest than it started, but
+    every swing is narrower than the one before. A kick from that swing, widening it, is flagged."""
+    t = np.arange(int(12.0 * FS_HZ) + 1) / FS_HZ
+    pw = np.where(t < 2.0, 400.0, 0.0)
+    swing = np.where(t >= 2.0, 14.0 * np.exp(-0.15 * (t - 2.0)) * np.cos(2 * np.pi * 0.9 * (t - 2.0)), 0.0)
+    angle = 90.0 - 3.0 * np.exp(-(t - 2.0).clip(0) / 30.0) * (t >= 2.0) + swing
+    on = t < 2.0  # the stimulated leg extends smoothly to 60 deg and is released there
+    angle[on] = 90.0 - 15.0 * (1.0 - np.cos(np.pi * np.minimum(t[on], 1.0))) + np.random.default_rng(0).normal(
+        0.0, 0.05, on.sum())
+    rest = np.r_[np.full(200, 90.0), angle]  # a still rest before it: the rest the detector reads
+    t_all, pw_all = np.arange(rest.size) / FS_HZ, np.r_[np.zeros(200), pw]
+    assert UnstimulatedMovement().clean(t_all, rest, pw_all, np.zeros_like(pw_all))[1] is None
+    kicked = rest + np.where((t_all > 9.0) & (t_all < 10.5), 12.0 * np.sin(np.pi * (t_all - 9.0) / 1.5), 0.0)
+    assert UnstimulatedMovement().clean(t_all, kicked, pw_all, np.zeros_like(pw_all))[1] is not None

@@ -340,8 +340,8 @@ def _cleaned_effects(found: dict[str, tuple[dict[str, float], list[list[float]]]
                        round(max(0.0, min(100.0, share)), 1), None, CANDIDATES[name].kind,
                        ranges={n: [lo, hi] for n, lo, hi in zip(c.names, c.lower, c.upper)},
                        intervals=c.intervals(p), windows=spans)
-           for name, (p, spans) in found.items() for c in (CANDIDATES[name],)]
-    return out, "".join(CANDIDATES[name].words(p) for name, (p, _) in found.items())
+           for name, (p, spans) in found.items() for c in (CANDIDATES[name],) if c.reported(p)]
+    return out, "".join(CANDIDATES[name].words(p) for name, (p, _) in found.items() if CANDIDATES[name].reported(p))
 
 
 def _caveats(chosen: tuple[str, ...], ranked: list[str], ambiguous: list[str], prob: Problem, final: Fit) -> str:

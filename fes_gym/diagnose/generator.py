@@ -22,7 +22,7 @@ import numpy as np
 from scipy import signal
 
 from fes_gym.cli.common import ArgumentParser, Outputs, finite_float, int_in, run
-from fes_gym.diagnose.effects import CANDIDATES, TruthInputs
+from fes_gym.diagnose.effects import CANDIDATES, Effect, TruthInputs
 from fes_gym.diagnose.models import delivered_activation_s, schedule, simulate_effects
 from fes_gym.io import json_text, write_protocol
 from fes_gym.model import LegParams
@@ -51,8 +51,9 @@ class Case:
     truth: dict
 
 
-def random_protocol(rng: np.random.Generator, duration_s: float, pw_max_us: float = 420.0) -> np.ndarray:
-    """Quadriceps bursts of 1.5-4 s at 150-420 us (flat, trapezoid or two-level), 1-3 s rests."""
+def random_protocol(rng: np.random.Generator, duration_s: float, pw_max_us: float = 420.0,
+                    rest_s: tuple[float, float] = (1.0, 3.0)) -> np.ndarray:
+    """Quadriceps bursts of 1.5-4 s at 150-420 us (flat, trapezoid or two-level), rests of ``rest_s`` (s)."""
     t = np.arange(int(round(duration_s * FS_HZ)) + 1) / FS_HZ
     pw = np.zeros_like(t)
     start = rng.uniform(0.5, 1.5)
@@ -70,7 +71,7 @@ def random_protocol(rng: np.random.Generator, duration_s: float, pw_max_us: floa
         else:
             other = rng.uniform(150.0, pw_max_us)
             pw[sel] = np.where(t[sel] < start + 0.5 * length, level, other)
-        start += length + rng.uniform(1.0, 3.0)
+        start += length + rng.uniform(*rest_s)
     return np.round(np.clip(pw, 0.0, pw_max_us))
 
 
@@ -186,7 +187,9 @@ def make_case(rng: np.random.Generator, leg: LegParams, effects: list[dict], dur
     noise of ``coloured_deg`` (std) and rounds to ``quantum_deg`` if given. ``unmodelled``: joint torques
     outside the vocabulary (``draw_unmodelled``), carried by the kernel's terms."""
     t = np.arange(int(round(duration_s * FS_HZ)) + 1) / FS_HZ
-    pw_q = random_protocol(rng, duration_s, leg.pw_max_us) if pw_q_us is None else np.asarray(pw_q_us, float)
+    rests = max((CANDIDATES[e["effect"]].protocol_rest_s for e in effects), default=Effect.protocol_rest_s)
+    pw_q = (random_protocol(rng, duration_s, leg.pw_max_us, rests) if pw_q_us is None
+            else np.asarray(pw_q_us, float))
     pw_h = hamstring_protocol(rng, pw_q, leg.pw_max_us) if hamstrings else np.zeros_like(t)
     sched = schedule(leg, t, pw_q, pw_h, max_step_s=GEN_STEP_S)
     p, tr = _apply(leg, sched, effects, (pw_q > 0) | (pw_h > 0))

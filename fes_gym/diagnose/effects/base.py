@@ -105,6 +105,7 @@ class Effect:
     benchmark_part: ClassVar[int | None] = 0  # the benchmark's part that first drew it (earlier parts keep their
     # seeds); None: never drawn on its own
     replaces: ClassVar[str] = ""  # a fitted candidate that what ``clean`` found pins (not tried again when found)
+    protocol_rest_s: ClassVar[tuple[float, float]] = (1.0, 3.0)  # the rests of a random protocol that shows it (s)
     reported_as: ClassVar[str] = ""  # the SPEC §6 name when it differs from ``name`` (one muscle's variant)
     # for the generator and the benchmark
     forms: ClassVar[tuple[str, ...]]
@@ -169,6 +170,10 @@ class Effect:
     def intervals(self, params: dict[str, float]) -> dict[str, list[float]]:
         """The 95 % intervals of what ``clean`` found, per parameter of ``names`` (none by default)."""
         return {}
+
+    def reported(self, params: dict[str, float]) -> bool:
+        """Whether what ``clean`` found is named in the answer."""
+        return True
 
     # the generator's truth
     def draw(self, rng: np.random.Generator, form: str) -> dict:

@@ -3,11 +3,13 @@
 Before any pulse a paralysed leg hangs at its rest, which the identified leg holds (``theta0``, in the diagnosis'
 frame: the identified sensor zero taken off): there the model is exact whatever its error once the muscles pull.
 So a still opening rest of at least ``MIN_REST_S`` pins the sensor's zero directly, where a fit over the whole
-recording lets a model's own error during stimulation (tens of degrees on real legs) trade with the offset. A rest
-level at least ``MIN_OFFSET_DEG`` and ``SIGMAS`` of its uncertainty off the leg's rest is named ``sensor_offset``
-and taken off the angle before the fit; the fitted ``sensor_offset`` is then not tried again. Below that the
-opening rest says the zero holds, and the fitted candidate stays as before (a recording without such a rest, as
-the generator's, is diagnosed as before).
+recording lets a model's own error during stimulation (tens of degrees on real legs) trade with the offset.
+Where its level is at least ``MIN_OFFSET_DEG`` and ``SIGMAS`` of its uncertainty off the leg's rest it is named
+``sensor_offset`` and taken off the angle before the fit; a smaller one is the leg's own rest that day (or the
+sensor's slow noise over a few seconds: taking it off would carry that noise into the rest of the recording)
+and is neither named nor taken off. Either way the fitted ``sensor_offset`` is not tried: the rest has said what
+the zero is. A recording without such a rest (the generator's) is diagnosed as before, with the fitted
+candidate.
 
 What the angle alone cannot tell: a leg whose own rest moved (a tone that holds it extended, a strap that pulls
 it) reads the same as a sensor whose zero moved. Before any stimulation of the trial, in a leg with no voluntary
@@ -54,8 +56,8 @@ class RestOffset(Effect):
 
     def clean(self, t_s: np.ndarray, measured_deg: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray,
               rest_deg: float) -> tuple[np.ndarray, dict[str, float] | None]:
-        """The angle less the offset its opening rest shows from ``rest_deg`` (the leg's rest), and what was found
-        (None where the rest is too short, still moves, or agrees with the leg's)."""
+        """The angle less the offset its opening rest shows from ``rest_deg`` (the leg's rest) where it is
+        ``reported``, and what was found (None where the rest is too short or still moves: nothing is read)."""
         t = np.asarray(t_s, float)
         rest = opening_rest(t, pw_q_us, pw_h_us)
         y = np.asarray(measured_deg, float)[rest]
@@ -68,9 +70,12 @@ class RestOffset(Effect):
             return measured_deg, None
         offset = level - rest_deg
         sigma = spread / math.sqrt(max(rest_s / NOISE_CORRELATION_S, 1.0))
-        if abs(offset) < max(MIN_OFFSET_DEG, SIGMAS * sigma):
-            return measured_deg, None
-        return measured_deg - offset, {"offset_deg": offset, "offset_sigma_deg": sigma, "rest_s": rest_s}
+        found = {"offset_deg": offset, "offset_sigma_deg": sigma, "rest_s": rest_s}
+        return (measured_deg - offset if self.reported(found) else measured_deg), found
+
+    def reported(self, params: dict[str, float]) -> bool:
+        """Named only when the offset stands out of the leg's own rest variation and of its uncertainty."""
+        return abs(params["offset_deg"]) >= max(MIN_OFFSET_DEG, SIGMAS * params["offset_sigma_deg"])
 
     def intervals(self, params: dict[str, float]) -> dict[str, list[float]]:
         """The 95 % interval of the offset read at rest."""

@@ -96,9 +96,14 @@ def _movements(t_s: np.ndarray, y: np.ndarray, relaxed_from_s: float, rest_deg: 
     turns = sorted(set(_turning_points(y, turn_deg)) | set(halts))
     out: list[tuple[float, float, float]] = []
     event: list[float] | None = None
+    swing_deg = None  # the previous half-cycle's peak-to-peak: a free swing's shrink, whatever centre it swings about
     for a, b in zip(turns[:-1], turns[1:]):
         away = np.abs(y[a:b + 1] - rest_deg)
-        beyond = np.flatnonzero(away > away[0] + move_deg)
+        # farther from rest than it started, and (after a first half-cycle) a wider swing than the one before: a leg
+        # swinging out after a long stimulation swings about a centre its fading tone still holds off the rest
+        grows = swing_deg is None or abs(y[b] - y[a]) > swing_deg + move_deg
+        swing_deg = abs(y[b] - y[a])
+        beyond = np.flatnonzero(away > away[0] + move_deg) if grows else np.zeros(0, int)
         # where it set off and where it got to (a run's last turning point is its highest or lowest sample after
         # the one before, however long the leg has been still there)
         onset = a + int(np.flatnonzero(np.abs(y[a:b + 1] - y[a]) <= turn_deg)[-1])
@@ -123,6 +128,7 @@ class UnstimulatedMovement(Effect):
     lower = upper = grid = ()
     benchmark_part = 4  # after every part the committed benchmark draws: their seeds stay as they were
     forms = ("extension", "flexion")
+    protocol_rest_s = (4.0, 8.0)  # a movement is looked for from RELAXED_S after a burst: rests must be longer
     short = "unstimulated"
     size_unit = "largest excursion (deg)"
 

@@ -1,0 +1,163 @@
+"""Known effects added to a real session's later trials: does the diagnosis name each at its size, and no new physics?
+
+Command line::
+
+    python -m lab.realdata.inject FOLDER --out DIR [--last 5] [--template S6L]
+
+The session is walked as ``python -m fes_gym.realdata`` walks it (identified on its recruitment curves, each later
+trial forecast); then each of its last ``--last`` walked trials is diagnosed again against the same forecast model
+with one known effect added to the recording (``INJECTIONS``): a sensor offset, a sensor drift, a lag of the whole
+angle, and the PW column scaled (the stimulator delivering less than it logged). An injection is *found* when the
+diagnosis names the effect it should (``expected``) and its size, less what the diagnosis of the trial as recorded
+gave, is within the tolerance of the size added, and *clean* when no physics effect appears that the trial as
+recorded did not show. Writes DIR/injected.json and DIR/README.md. A laboratory check: nothing in it is tuned, and
+the trials it runs on are the session's last (held out from whatever was chosen on the session's earlier ones).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from fes_gym.cli.common import Outputs
+from fes_gym.diagnose import diagnose
+from fes_gym.diagnose.effects import MEASUREMENT
+from fes_gym.io import json_text
+from fes_gym.realdata.session import Model, load_session, run_session, session_parser
+
+
+@dataclass(frozen=True)
+class Injection:
+    """One known effect: how it changes a recording, the effect (and parameter) it should be named as, the size
+    added, and the tolerance on the size found (absolute, in the parameter's unit)."""
+
+    name: str
+    change: Callable  # (recording, leg's quadriceps c3 in us) -> recording
+    expected: tuple[str, ...]  # effect names any of which names it
+    parameter: str
+    size: Callable  # (recording, c3_us) -> the size the named parameter should move by
+    tolerance: Callable  # size -> allowed absolute error
+
+
+def _offset(rec, _c3_us):
+    return replace(rec, knee_angle_deg=rec.knee_angle_deg + 3.0)
+
+
+def _drift(rec, _c3_us):
+    return replace(rec, knee_angle_deg=rec.knee_angle_deg + 2.0 * (rec.t_s - rec.t_s[0]) / 60.0)
+
+
+def _lag(rec, _c3_us):
+    return replace(rec, knee_angle_deg=np.interp(rec.t_s - 0.15, rec.t_s, rec.knee_angle_deg,
+                                                 left=rec.knee_angle_deg[0]))
+
+
+PW_SCALE = 1.15  # the log says 15 % more PW than the stimulator delivered
+
+
+def _pw_scaled(rec, _c3_us):
+    return replace(rec, pw_q_us=rec.pw_q_us * PW_SCALE)
+
+
+INJECTIONS = (
+    Injection("offset +3 deg", _offset, ("sensor_offset",), "offset_deg", lambda r, c: 3.0, lambda s: 1.0),
+    Injection("drift +2 deg/min", _drift, ("sensor_drift",), "drift_deg_per_min", lambda r, c: 2.0, lambda s: 1.0),
+    Injection("angle lag +150 ms", _lag, ("electromechanical_delay",), "total_delay_ms", lambda r, c: 150.0,
+              lambda s: 50.0),
+    # the same delivered PW reads 15 % higher: the curve's half point moves by 15 % of where it was
+    Injection("PW logged x1.15", _pw_scaled, ("recruitment_shift",), "threshold_shift_us",
+              lambda r, c: (PW_SCALE - 1.0) * c, lambda s: 0.4 * abs(s)),
+)
+
+
+def _physics(effects: list[dict]) -> set[str]:
+    return {e["effect"] for e in effects if e["effect"] != "none" and e.get("kind") != MEASUREMENT}
+
+
+def _named(effects: list[dict], names: tuple[str, ...]) -> dict | None:
+    return next((e for e in effects if e["effect"] in names), None)
+
+
+def judge(inj: Injection, base: list[dict], injected: list[dict], size_added: float) -> dict:
+    """Whether ``injected`` (a diagnosis' effects) names the injection at its size against ``base`` (the trial as
+    recorded), and which physics effects it names that ``base`` did not."""
+    hit = _named(injected, inj.expected)
+    before = _named(base, inj.expected)
+    found_size = None
+    if hit is not None and inj.parameter in hit["parameters"]:
+        was = before["parameters"].get(inj.parameter, 0.0) if before else 0.0
+        found_size = hit["parameters"][inj.parameter] - was
+    at_size = found_size is not None and abs(found_size - size_added) <= inj.tolerance(size_added)
+    new = sorted(_physics(injected) - _physics(base) - set(inj.expected))
+    return {"injection": inj.name, "expected": list(inj.expected), "size_added": round(size_added, 3),
+            "size_found": None if found_size is None else round(found_size, 3), "named": hit is not None,
+            "at_size": at_size, "new_physics": new, "found": at_size and not new,
+            "effects": [e["effect"] for e in injected]}
+
+
+def run(folder: Path, last: int, template: str, frequency_hz: float, progress) -> dict:
+    t0 = time.perf_counter()
+    session = run_session(load_session(folder, frequency_hz), template, progress)
+    model = Model(session["ident"])
+    rows = []
+    for tr, rec in list(zip(session["trials"], session["recordings"]))[-last:]:
+        leg, _, _, _ = model.for_diagnosis(rec, tr.forecast_capacity)
+        c3_us = leg.quadriceps.c3 * leg.pw_scale_us
+        for inj in INJECTIONS:
+            progress(f"{tr.trial}: {inj.name}")
+            changed = inj.change(rec, c3_us)
+            leg, pw_q, pw_h, angle = model.for_diagnosis(changed, tr.forecast_capacity)
+            d = diagnose(leg, changed.t_s, pw_q, pw_h, angle, recorded_pw=True)
+            row = judge(inj, tr.effects, [e.to_json() for e in d.effects], inj.size(rec, c3_us))
+            rows.append({"trial": tr.trial, **row})
+            progress(f"  {'found' if row['found'] else 'MISSED'}: {row['effects']}, size {row['size_found']} "
+                     f"(added {row['size_added']}), new physics {row['new_physics']}")
+    per = {inj.name: [r for r in rows if r["injection"] == inj.name] for inj in INJECTIONS}
+    summary = {name: {"found": sum(r["found"] for r in rs), "of": len(rs)} for name, rs in per.items()}
+    total = sum(r["found"] for r in rows)
+    return {"trials": [tr.trial for tr in session["trials"]][-last:], "rows": rows, "summary": summary,
+            "found": total, "of": len(rows), "found_pct": round(100.0 * total / max(len(rows), 1), 1),
+            "elapsed_s": round(time.perf_counter() - t0, 1)}
+
+
+def readme(result: dict, command: str) -> str:
+    lines = ["# Known effects added to real trials", "",
+             f"Made by `{command}` ({result['elapsed_s'] / 60:.1f} min; module docstring of `lab/realdata/inject.py` "
+             "for the rule). Found: the expected effect named, its size (less the trial as recorded) within the "
+             "tolerance, and no physics effect the recorded trial did not show.", "",
+             f"**{result['found']} of {result['of']} found ({result['found_pct']:g} %).**", "",
+             "| injection | found |", "|---|---|"]
+    lines += [f"| {k} | {v['found']} of {v['of']} |" for k, v in result["summary"].items()]
+    lines += ["", "| trial | injection | effects named | size found (added) | new physics | found |",
+              "|---|---|---|---|---|---|"]
+    lines += [f"| {r['trial']} | {r['injection']} | {', '.join(r['effects'])} | {r['size_found']} "
+              f"({r['size_added']}) | {', '.join(r['new_physics']) or '—'} | {'yes' if r['found'] else 'no'} |"
+              for r in result["rows"]]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    parser = session_parser("python -m lab.realdata.inject", "Add known effects to a real session's last trials "
+                            "and check that the diagnosis names each at its size.")
+    parser.add_argument("--last", type=int, default=5, help="how many of the last walked trials (default 5)")
+    args = parser.parse_args(argv)
+
+    def progress(text: str) -> None:
+        print(f"[inject {time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
+
+    command = " ".join(["python -m lab.realdata.inject", *(sys.argv[1:] if argv is None else argv)])
+    with Outputs() as outputs:
+        outputs.folder(args.out, "--out")
+        result = run(args.folder, max(1, args.last), args.template, args.frequency_hz, progress)
+        outputs.file(args.out / "injected.json").write_text(json_text(result), encoding="utf-8")
+        outputs.file(args.out / "README.md").write_text(readme(result, command), encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,22 @@
+"""The laboratory's injection check judges a diagnosis against the trial as recorded (lab/realdata/inject.py)."""
+
+from __future__ import annotations
+
+from lab.realdata.inject import INJECTIONS, judge
+
+OFFSET = INJECTIONS[0]
+
+
+def _offset(value_deg: float) -> dict:
+    return {"effect": "sensor_offset", "kind": "measurement", "parameters": {"offset_deg": value_deg}}
+
+
+def test_an_offset_is_found_at_its_size_over_the_recorded_one():
+    row = judge(OFFSET, [{"effect": "none"}, _offset(-1.8)], [{"effect": "none"}, _offset(1.0)], 3.0)
+    assert row["found"] and row["size_found"] == 2.8
+
+
+def test_wrong_size_or_new_physics_is_not_found():
+    assert not judge(OFFSET, [{"effect": "none"}], [{"effect": "none"}, _offset(5.0)], 3.0)["found"]
+    new = judge(OFFSET, [{"effect": "none"}], [{"effect": "passive_stiffness", "parameters": {}}, _offset(3.0)], 3.0)
+    assert new["at_size"] and new["new_physics"] == ["passive_stiffness"] and not new["found"]
