@@ -158,7 +158,7 @@ def config_argv(p: ArgumentParser, path: str) -> list[str]:
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """train.py's options, checked (a ``--config`` file's first, the command line's over them); adds
     ``overrides`` (the --hyperparams) and ``leg_name``."""
-    from agents.training import check_block, parse_overrides
+    from agents.training import check_block, check_rollout, parse_overrides
     from fes_gym.subjects import SubjectError, check_leg_name, load_subject
 
     p = make_parser()
@@ -180,6 +180,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         check_block(args.overrides)
     except ValueError as exc:
         raise UsageError(f"--hyperparams: {exc}") from None
+    try:
+        check_rollout(args)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     try:
         args.leg_name = load_subject(args.subject).name
     except SubjectError as exc:

@@ -108,6 +108,33 @@ def check_block(block: dict) -> None:
             _check_real(key, value)
 
 
+def run_length(options: Namespace, block: dict) -> tuple[int, int]:
+    """(total env steps, number of envs) of a run: the options', else the block's (one env when it names none)."""
+    return options.timesteps or int(block["n_timesteps"]), options.n_envs or int(block.get("n_envs", 1))
+
+
+def check_rollout(options: Namespace) -> None:
+    """Refuse an on-policy run (PPO) whose steps are fewer than one rollout, n_steps x n_envs: SB3 collects a whole
+    rollout before it looks at the total, so such a run would train more steps than asked, with its schedules
+    past their end. A continued model (--init-from) keeps its own n_steps unless --hyperparams sets it: not
+    known before it is loaded, so not checked here."""
+    from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+
+    from agents.sb3 import ALGOS
+
+    algo = ALGOS[options.algo]
+    if not issubclass(algo, OnPolicyAlgorithm) or options.init_from and "n_steps" not in options.overrides:
+        return
+    block = hyperparameter_block(options)
+    timesteps, n_envs = run_length(options, block)
+    n_steps = int(block.get("n_steps", inspect.signature(algo.__init__).parameters["n_steps"].default))
+    if timesteps < n_steps * n_envs:
+        given = f"--timesteps {timesteps}" if options.timesteps else f"n_timesteps {timesteps}"
+        raise HyperparameterError(f"{given}: fewer than one {options.algo} rollout, n_steps x n_envs = {n_steps} x "
+                                  f"{n_envs} = {n_steps * n_envs} steps; give at least that many, or a smaller "
+                                  "--hyperparams n_steps:N or --n-envs")
+
+
 def env_factory(env_id: str, env_kwargs: dict, wrapper=None):
     """A no-argument maker of one monitored (and wrapped) env, as SB3's vector envs take."""
     def make():
@@ -316,8 +343,7 @@ def train(options: Namespace, command: str, files: dict[str, Path]) -> dict:
         check_block(block)  # before any env or model is built
     except HyperparameterError as exc:
         raise HyperparameterError(f"--hyperparams: {exc}") from None
-    timesteps = options.timesteps or int(block["n_timesteps"])
-    n_envs = options.n_envs or int(block.get("n_envs", 1))
+    timesteps, n_envs = run_length(options, block)
     env_kwargs = env_kwargs_of(options, block.get("env_kwargs"))
     wrapper = wrapper_class(block.get("env_wrapper"))
     env, eval_env, n_eval = make_envs(options, env_kwargs, n_envs, wrapper)

@@ -17,7 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
+from fes_gym.errors import InputError
 from fes_gym.model import PW_RECORDED_LIMIT_US, PW_SAFETY_LIMIT_US
+from fes_gym.model.limits import CURRENT_NOTE, CURRENT_RANGE_MA, KNEE_ANGLE_RANGE_DEG, TIME_RANGE_S, check_range
 
 TIME = "time_s"
 PW_Q = "pw_quadriceps_us"
@@ -28,6 +30,7 @@ FORCE_H = "hamstrings_force_n"
 COLUMNS = (TIME, PW_Q, PW_H, ANGLE, FORCE_Q, FORCE_H)
 REQUIRED = (TIME, PW_Q)
 OPTIONAL_VALUES = (ANGLE, FORCE_Q, FORCE_H)  # may be left empty (a protocol only to be simulated)
+RANGES = {TIME: (TIME_RANGE_S, "s"), ANGLE: (KNEE_ANGLE_RANGE_DEG, "deg")}  # column -> (bounds, unit)
 METADATA_ORDER = ("subject", "frequency_hz", "fcm", "fatigue", "pw", "notes")
 # metadata "pw" of a file whose PW are a recording's, not a pattern to deliver (SPEC 1)
 RECORDED_PW_NOTE = (f"recorded (as another stimulator delivered it, up to {PW_RECORDED_LIMIT_US:g} us; "
@@ -81,8 +84,6 @@ GAPS_KEY = "angle_gaps_s"  # recording metadata: spans without a measured angle
 def measured_samples(rec: Protocol) -> np.ndarray:
     """True at each sample whose angle was measured: outside every span of the recording's ``angle_gaps_s``
     metadata (JSON ``[[start_s, end_s], ...]``, bridged by a reader, not measured), which the fit ignores."""
-    from fes_gym.errors import InputError
-
     text = rec.metadata.get(GAPS_KEY, "").strip()
     ok = np.ones(rec.t_s.size, bool)
     if not text:
@@ -103,8 +104,6 @@ CURRENT_KEYS = {"quadriceps": "current_quadriceps_ma", "hamstrings": "current_ha
 def recording_currents(rec: Protocol) -> dict[str, float | None]:
     """Per muscle, the stimulation current (mA) from the recording's metadata (None: not recorded, or
     several levels such as ``"28, 30 (changed during the trial)"``, which no one current stands for)."""
-    from fes_gym.errors import InputError
-
     out: dict[str, float | None] = {}
     for m, key in CURRENT_KEYS.items():
         text = rec.metadata.get(key, "").strip()
@@ -112,20 +111,17 @@ def recording_currents(rec: Protocol) -> dict[str, float | None]:
             out[m] = None
             continue
         try:
-            out[m] = float(text.removesuffix("mA").strip())
+            value = float(text.removesuffix("mA").strip())
         except ValueError:
             raise InputError(f"{rec.path}: metadata key '{key}' = {text!r}: not a current in mA") from None
-        if not math.isfinite(out[m]) or out[m] < 0:
-            raise InputError(f"{rec.path}: metadata key '{key}' = {text!r}: must be a current >= 0 mA")
+        out[m] = check_range(f"{rec.path}: metadata key '{key}'", value, CURRENT_RANGE_MA, "mA", CURRENT_NOTE)
     return out
 
 
 def metadata_frequency_hz(src, metadata: dict[str, str]) -> float | None:
     """A file's ``# frequency_hz:`` (None without one), checked against SPEC 1's 10-100 Hz; a bad one is named by
     its file and key (``InputError``)."""
-    from fes_gym.errors import InputError
     from fes_gym.model import FREQUENCY_RANGE_HZ
-    from fes_gym.model.limits import check_range
 
     if "frequency_hz" not in metadata:
         return None
@@ -299,6 +295,21 @@ def _values(src: str, header: list[str], lines: list[str], rows: range, line_num
     return data
 
 
+def _check_ranges(src: str, data: dict[str, np.ndarray], header: list[str], line_numbers: range) -> None:
+    """Times and angles within their physical ranges (``RANGES``); an empty angle cell (NaN) is ``_angle``'s."""
+    for name, (bounds, unit) in RANGES.items():
+        if name not in data:
+            continue
+        bad = np.flatnonzero((data[name] < bounds[0]) | (data[name] > bounds[1]))  # NaN compares False
+        if bad.size:
+            r = int(bad[0])
+            try:
+                check_range(f"{src}:{line_numbers[r]}:{header.index(name) + 1} ({name})", float(data[name][r]),
+                            bounds, unit)
+            except InputError as exc:
+                raise ProtocolError(str(exc)) from None
+
+
 def _check_time(src: str, t: np.ndarray, tcol: int, line_numbers: range) -> None:
     steps = np.diff(t)
     bad = np.flatnonzero(steps <= 0)
@@ -342,6 +353,7 @@ def parse_protocol(src: str, lines: list[str], pw_max_us: float = PW_SAFETY_LIMI
     header = _header(src, lines[i], i + 1)
     rows, line_numbers = _rows(src, lines, header, i + 1)
     data = _values(src, header, lines, rows, line_numbers, limit_us)
+    _check_ranges(src, data, header, line_numbers)
     t = data[TIME]
     _check_time(src, t, header.index(TIME) + 1, line_numbers)
     forces = {n: data[n] for n in (FORCE_Q, FORCE_H) if n in data and not np.isnan(data[n]).any()}
@@ -355,6 +367,18 @@ def parse_protocol(src: str, lines: list[str], pw_max_us: float = PW_SAFETY_LIMI
         path=src,
         recorded_pw=recording,
     )
+
+
+def _value_format(name: str, values: np.ndarray, t: np.ndarray) -> str:
+    """How a column of values is written: to 5 decimals; an angle that is NaN throughout as empty cells (a
+    protocol, SPEC 5). Any other NaN or inf is refused: it would be written as 'nan', which no reader takes."""
+    if name == ANGLE and np.isnan(values).all():
+        return ""  # "".format(value) is the empty cell
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        raise ValueError(f"{name}: {values[bad[0]]} at t = {t[bad[0]]:.12g} s is not a finite number"
+                         + (" (leave every angle empty for a protocol)" if name == ANGLE else ""))
+    return "{:.5f}"
 
 
 def write_protocol(
@@ -377,6 +401,8 @@ def write_protocol(
     if why:
         raise ValueError(f"{path}: {why}")
     t = np.asarray(t_s, float)
+    if t.ndim != 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ValueError(f"{TIME}: sample times must be finite and increase strictly (SPEC 5)")
     pw_q = np.asarray(pw_q_us, float)
     pw_h = np.zeros_like(t) if pw_h_us is None else np.asarray(pw_h_us, float)
     limit_us = PW_RECORDED_LIMIT_US if recorded_pw else PW_SAFETY_LIMIT_US
@@ -391,7 +417,7 @@ def write_protocol(
             v = np.asarray(values, float)
             if v.shape != t.shape:
                 raise ValueError(f"{name}: {v.size} values for {t.size} sample times")
-            columns.append((name, v, "{:.5f}"))
+            columns.append((name, v, _value_format(name, v, t)))
     meta = dict(metadata or {})
     if recorded_pw:
         meta["pw"] = RECORDED_PW_NOTE

@@ -36,6 +36,7 @@ from fes_gym.model.layout import (
     TAU_R,
     THETA,
 )
+from fes_gym.model.limits import KNEE_ANGLE_RANGE_DEG
 
 GRID_CACHE_SIZE = 4096  # control-interval grids a Stepper keeps (one per phase in the pulse period)
 
@@ -166,14 +167,13 @@ def check_pw(pw_us: np.ndarray, leg: LegParams, what: str = "PW", *, recorded_pw
     return pw
 
 
-THETA_PHYSICAL_DEG = (-60.0, 240.0)  # beyond any knee: hyperextension to a folded leg (plausible bounds)
 FORCE_PHYSICAL_N = 2e4  # no muscle force of this model reaches it (Fcm <= 5000 N)
 
 
 def check_physical(res: SimResult, what: str) -> None:
     """Refuse a result outside physical ranges (non-finite, angles far beyond a knee's, forces beyond any
     muscle's): a model or parameter error, never a result to write."""
-    lo, hi = THETA_PHYSICAL_DEG
+    lo, hi = KNEE_ANGLE_RANGE_DEG
     columns = (("knee angle", res.theta_deg, lo, hi, "deg"), ("quadriceps force", res.fq_n, -FORCE_PHYSICAL_N,
                FORCE_PHYSICAL_N, "N"), ("hamstrings force", res.fh_n, -FORCE_PHYSICAL_N, FORCE_PHYSICAL_N, "N"))
     for name, values, low, high, unit in columns:

@@ -39,7 +39,7 @@ def test_a_config_is_the_command_each_committed_model_records(config, monkeypatc
 
 def test_config_options_are_checked_and_the_command_line_wins(tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(sys, "argv", ["train.py"])
-    assert _parse(["--config", str(ROOT / "configs" / "ppo_int.yml"), "--timesteps", "64"])["timesteps"] == 64
+    assert _parse(["--config", str(ROOT / "configs" / "ppo_int.yml"), "--timesteps", "2048"])["timesteps"] == 2048
     bad = tmp_path / "bad.yml"
     for text, message in (("algo: ppo\ntimestep: 5\n", "unknown option 'timestep'"), ("- a\n", "not a mapping"),
                           ("algo: [\n", "cannot read it")):

@@ -157,7 +157,7 @@ def _broken(key):
     ("only placeholder", "fewer than two"),
     ("text", "'stim_lists' is not a numeric table"),
     ("pw above 1000", "1200 us exceeds the 1000 us a recording may hold"),
-    ("negative current", "current_quadriceps_ma, sample 8: negative value -1"),
+    ("negative current", "current_quadriceps_ma, sample 8 = -1: must be in [0, 150] mA"),
     ("nan pw", "row 4 (pw_hamstrings_us), sample 10: not a finite number"),
 ])
 @pytest.mark.slow

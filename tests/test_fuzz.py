@@ -16,6 +16,8 @@ from clitools import ROOT, command
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
+from fes_gym.io import read_protocol
+
 settings.register_profile("ci", max_examples=12, deadline=None, derandomize=True,
                           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 settings.register_profile("fuzz", max_examples=300, deadline=None,
@@ -94,6 +96,12 @@ def _check(done, folder: Path, inputs: dict[str, bytes]) -> None:
         assert {q.relative_to(folder) for q in folder.rglob("*")} == expected, "a failed command left an output"
 
 
+def _reads_back(done, csv: Path) -> None:
+    """What a command accepted is a SPEC 5 file again: no 'nan', nothing outside the ranges its reader checks."""
+    if done.returncode == 0:
+        read_protocol(csv, recording=True)
+
+
 def _folder(tmp_path_factory, files: dict[str, bytes]) -> Path:
     folder = tmp_path_factory.mktemp("fuzz")
     for name, data in files.items():
@@ -110,7 +118,10 @@ def test_simulate_fuzz(tmp_path_factory, data, leg, use_leg, extra):
     inputs = {"p.csv": data, "leg.toml": leg}
     folder = _folder(tmp_path_factory, inputs)
     argv = ["p.csv", "--out", "s.csv", *(["--subject", "leg.toml"] if use_leg else []), *extra]
-    _check(command(*argv, cwd=folder, module="fes_gym.simulate"), folder, inputs)
+    done = command(*argv, cwd=folder, module="fes_gym.simulate")
+    _check(done, folder, inputs)
+    _reads_back(done, folder / next((a.removeprefix("--out=") for a in reversed(extra) if a.startswith("--out=")),
+                                    "s.csv"))
 
 
 @given(data=csv_files(), extra=st.lists(st.sampled_from(["--fcm=updated", "--fcm=-3", "--subject=S99",
@@ -194,7 +205,7 @@ def test_ema_fuzz(tmp_path_factory, data, out, freq):
 
 EMA_NAMES = ["2019-07-02_093734_rc-quadriceps.mat", "2019-07-02_094000_openloop.mat", "2019-07-02_094500_pid.mat",
              "x.mat"]
-ODD_VALUES = [float("nan"), float("inf"), -1.0, 0.0, 1e9, 500.0, 1000.5, -90.0]
+ODD_VALUES = [float("nan"), float("inf"), -1.0, 0.0, 1e9, 500.0, 1000.5, -90.0, 151.0, 1e300]
 
 
 @st.composite

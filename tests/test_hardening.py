@@ -128,7 +128,7 @@ def test_train_refuses_bad_options_before_training(tmp_path, argv, needle):
 def test_train_never_replaces_a_named_model_unless_told(tmp_path):
     (tmp_path / "m").mkdir()
     (tmp_path / "m" / "x.zip").write_bytes(b"the committed model")
-    done = command("--algo", "ppo", "--timesteps", "10", "--out-dir", "m", "--name", "x", "--tb-dir", "tb",
+    done = command("--algo", "ppo", "--timesteps", "1024", "--out-dir", "m", "--name", "x", "--tb-dir", "tb",
                    cwd=tmp_path, script="train.py", outside=True)
     one_line_error(done, needle="pass --replace")
     assert (tmp_path / "m" / "x.zip").read_bytes() == b"the committed model"
@@ -156,11 +156,19 @@ def test_fcm_outside_the_physical_range_is_refused(tmp_path, fcm):
 @pytest.mark.parametrize("edit, needle", [
     (lambda s: s.replace('name = "S6L"', 'name = "../evil"'), "key 'name' = '../evil'"),
     (lambda s: s.replace("mass_kg = 50.0", "mass_kg = 1e-9"), "key 'mass_kg' = 1e-09: must be in [10, 300] kg"),
+    # values far beyond any knee's (a typo, another unit): refused, never simulated (the file ends in [quadriceps])
+    (lambda s: s.replace("height_m = 1.69", "height_m = 1e-300"), "key 'height_m' = 1e-300: must be in [0.5, 2.5] m"),
+    (lambda s: s + "moment_arm_m = 1e308\n", "key 'quadriceps.moment_arm_m' = 1e+308: must be in (0, 0.2] m"),
+    (lambda s: s + "tau_c_s = 1e-300\n", "key 'quadriceps.tau_c_s' = 1e-300: must be in [0.0001, 1] s"),
+    (lambda s: s + "b = 1e-300\n", "key 'quadriceps.b' = 1e-300: must be in [0.01, 10]"),
+    (lambda s: s + "current_ma = 1e9\n", "key 'quadriceps.current_ma' = 1000000000.0: must be in [1, 150] mA"),
+    (lambda s: s + "[hamstrings]\nks_n_per_m = 1e308\n", "'hamstrings.ks_n_per_m' = 1e+308: must be in (0, 1e+07] N/m"),
+    (lambda s: s + "[joint]\nviscosity_nms = 1e308\n", "'joint.viscosity_nms' = 1e+308: must be in [0, 1000] N m"),
 ])
 def test_bad_leg_files_are_refused_at_load(tmp_path, edit, needle):
     leg = tmp_path / "leg.toml"
     leg.write_text(edit(S6L_TOML), encoding="utf-8")
-    with pytest.raises(SubjectError, match=needle.replace("[", r"\[").replace("(", r"\(")):
+    with pytest.raises(SubjectError, match=re.escape(needle)):
         load_subject(leg)
     protocol(tmp_path)
     one_line_error(command("p.csv", "--subject", "leg.toml", "--out", "s.csv", cwd=tmp_path,
@@ -562,3 +570,122 @@ def test_gym_make_refuses_what_the_commands_refuse(kwargs, needle):
 
     with pytest.raises(ValueError, match=re.escape(f"{ENV_ID}: {needle}")):
         gym.make(f"fes_gym:{ENV_ID}", **kwargs)
+
+
+# -- issue 34, the last mile: physical ranges of a log and a file, a leg through a link loop, a PPO budget, NaN --
+
+def _ema_log(folder: Path, edit=None) -> Path:
+    """A lab log of a second (``fes_gym.datasets.ema``'s layout: placeholder row, angle at 200 Hz, stimulation at
+    100 Hz with the quadriceps at 32 mA), ``edit(angle, stim)`` applied to its tables before it is saved."""
+    import scipy.io
+
+    t = 0.8 + np.arange(200) * 0.005
+    angle = np.vstack([np.r_[0.0, 10.0 * t], np.zeros(t.size + 1), np.r_[0.0, t]])
+    ts = np.arange(0.0, 1.9, 0.01)
+    stim = np.vstack([np.full(ts.size, 32.0), np.zeros(ts.size), np.full(ts.size, 300.0), np.zeros(ts.size), ts])
+    if edit:
+        edit(angle, stim)
+    path = folder / "2019-07-02_093734_rc-quadriceps.mat"
+    scipy.io.savemat(path, {"angle_err_lists": angle, "stim_lists": stim})
+    return path
+
+
+def _put(table: str, row: int, sample: int, value: float):
+    def edit(angle, stim):
+        {"angle": angle, "stim": stim}[table][row, sample] = value
+    return edit
+
+
+@pytest.mark.parametrize("edit, needle", [
+    (_put("angle", 0, 40, 400.0), "variable 'angle_err_lists' pitch_deg, sample 41 = 400: must be in [-150, 150] "
+                                  "deg (knee angle = 90 - pitch in [-60, 240] deg)"),
+    (_put("angle", 0, 40, -1e9), "pitch_deg, sample 41 = -1e+09: must be in [-150, 150] deg"),
+    (_put("stim", 0, 12, 151.0), "variable 'stim_lists' current_quadriceps_ma, sample 13 = 151: must be in [0, 150] "
+                                 "mA (a surface stimulator's range)"),
+    (_put("stim", 1, 3, -2.0), "current_hamstrings_ma, sample 4 = -2: must be in [0, 150] mA"),
+    (lambda angle, stim: (_put("angle", 2, 200, 1e300)(angle, stim), _put("stim", 4, 189, 1e300)(angle, stim)),
+     "the logs span 1e+300 s"),  # refused before a grid of 1e302 samples is allocated
+])
+def test_an_ema_log_outside_physical_ranges_is_refused_at_its_first_bad_sample(tmp_path, edit, needle):
+    log = _ema_log(tmp_path, edit)
+    done = command(log.name, "--out", "r.csv", cwd=tmp_path, module="fes_gym.datasets.ema")
+    assert str(log.name) in one_line_error(done, needle=needle)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [log.name]
+
+
+def test_an_ema_log_keeps_reading_a_non_finite_pitch_as_a_gap(tmp_path):
+    from fes_gym.datasets import ema
+
+    rec = ema.load(_ema_log(tmp_path, _put("angle", 0, 40, math.nan)))
+    assert "1 angle samples with a non-finite value or time dropped" in rec.metadata["notes"]
+    assert np.isfinite(rec.knee_angle_deg).all()
+
+
+@pytest.mark.parametrize("module, argv", [("fes_gym.simulate", ["p.csv", "--out", "s.csv"]),
+                                          ("fes_gym.diagnose", ["p.csv", "--out", "d"]),
+                                          ("fes_gym.synthesize", ["--strategy", "1", "--out", "s.csv"])])
+def test_a_leg_file_through_a_symlink_loop_is_one_line_naming_it(tmp_path, module, argv):
+    protocol(tmp_path, seconds=4.0, angle=True)
+    (tmp_path / "b.toml").symlink_to("a.toml")
+    (tmp_path / "a.toml").symlink_to("b.toml")
+    before = _kinds(tmp_path)
+    one_line_error(command(*argv, "--subject", "a.toml", cwd=tmp_path, module=module),
+                   needle="a.toml: leads through a symlink loop")
+    assert _kinds(tmp_path) == before
+    (tmp_path / "dir.toml").mkdir()
+    with pytest.raises(SubjectError, match="dir.toml: not a regular file"):
+        load_subject(tmp_path / "dir.toml")  # a folder named like a leg file: said so
+
+
+def test_train_refuses_a_ppo_budget_below_one_rollout_before_building_anything(tmp_path, capsys):
+    import train
+
+    argv = ["--algo", "ppo", "--out-dir", str(tmp_path / "m"), "--tb-dir", str(tmp_path / "tb")]
+    assert train.main([*argv, "--timesteps", "64"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and ("--timesteps 64: fewer than one ppo rollout, n_steps x n_envs = 512 x 2 = 1024 "
+                                     "steps") in err
+    assert train.main([*argv, "--timesteps", "64", "--n-envs", "1", "--hyperparams", "n_timesteps:64"]) == 2
+    assert "512 x 1 = 512" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+    # a rollout that fits is accepted (and SAC, off-policy, has no rollout)
+    fits = train.parse_args([*argv, "--timesteps", "64", "--n-envs", "1", "--hyperparams", "n_steps:64"])
+    assert fits.timesteps == 64
+    assert train.parse_args(["--algo", "sac", "--timesteps", "1"]).timesteps == 1
+
+
+@pytest.mark.parametrize("cells, meta, needle", [
+    ("0,0,1e308\n0.01,0,90\n", {}, "p.csv:3:3 (knee_angle_deg) = 1e+308: must be in [-60, 240] deg"),
+    ("0,0,90\n0.01,0,-61\n", {}, "p.csv:4:3 (knee_angle_deg) = -61: must be in [-60, 240] deg"),
+    ("-1e308,0,90\n1e308,0,90\n", {}, "p.csv:3:1 (time_s) = -1e+308: must be in [-1e+12, 1e+12] s"),
+    ("0,0,90\n0.01,0,80\n", {"current_quadriceps_ma": "1e9"},
+     "metadata key 'current_quadriceps_ma' = 1e+09: must be in [0, 150] mA"),
+])
+def test_a_recording_outside_physical_ranges_is_refused_at_read(tmp_path, cells, meta, needle):
+    head = "".join(f"# {k}: {v}\n" for k, v in {"subject": "S6L", **meta}.items())
+    (tmp_path / "p.csv").write_text(f"{head}time_s,pw_quadriceps_us,knee_angle_deg\n{cells}", encoding="utf-8")
+    # identify refuses a still angle before it reads a current
+    modules = [("fes_gym.simulate", "s.csv")] + [("fes_gym.identify", "fit.toml")] * (not meta)
+    for module, out in modules:
+        one_line_error(command("p.csv", "--out", out, cwd=tmp_path, module=module), needle=needle)
+    assert [p.name for p in tmp_path.iterdir()] == ["p.csv"]
+
+
+def test_no_csv_holds_a_nan_the_angle_of_a_protocol_is_left_empty(tmp_path):
+    t = np.arange(5) / 100
+    path = write_protocol(tmp_path / "p.csv", t, np.zeros(5), knee_angle_deg=np.full(5, math.nan))
+    assert "nan" not in path.read_text(encoding="utf-8").lower()
+    assert path.read_text(encoding="utf-8").splitlines()[1] == "0,0,0,"  # SPEC 5: the angle cell empty
+    assert read_protocol(path).knee_angle_deg is None
+    for kwargs, needle in [({"knee_angle_deg": np.r_[90.0, math.nan, 90, 90, 90]},
+                            "knee_angle_deg: nan at t = 0.01 s is not a finite number (leave every angle empty"),
+                           ({"quadriceps_force_n": np.r_[0.0, 0, 0, math.inf, 0]},
+                            "quadriceps_force_n: inf at t = 0.03 s is not a finite number"),
+                           ({"hamstrings_force_n": np.full(5, math.nan)}, "hamstrings_force_n: nan at t = 0 s"),
+                           ({"t_s": np.r_[0.0, math.nan, 0.02, 0.03, 0.04]}, "time_s: sample times must be finite"),
+                           ({"t_s": t[::-1]}, "increase strictly")]:
+        args = {"t_s": t, **kwargs}
+        with pytest.raises(ValueError, match=re.escape(needle)):
+            write_protocol(tmp_path / "q.csv", args.pop("t_s"), np.zeros(5), **args)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["p.csv"]
+

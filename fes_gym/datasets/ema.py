@@ -27,6 +27,11 @@ What ``load`` makes of it (each step is said in the recording's ``notes``):
   is exactly what the simulator reads back (SPEC 1-2);
 - PW is taken as recorded, up to 1000 us (SPEC 1): the lab commands up to 500 us, above this project's 420 us
   delivery limit; such a recording is for simulation and diagnosis, never a pattern to deliver.
+
+A log that cannot be a measurement is refused in one line naming the file, the variable and row, and the first
+bad sample: a pitch whose knee angle lies outside the physical range (``fes_gym.model.limits``; a non-finite
+pitch is a gap, dropped as above), a current outside 0-150 mA, a PW outside 0-1000 us, a non-finite stimulation
+value, stimulation times that go back.
 """
 
 from __future__ import annotations
@@ -43,8 +48,10 @@ import numpy as np
 import scipy.io
 
 from fes_gym.cli.common import ArgumentParser, Outputs, run
+from fes_gym.errors import InputError
 from fes_gym.io import Protocol, unreadable, write_protocol
 from fes_gym.model import FREQUENCY_RANGE_HZ, PW_RECORDED_LIMIT_US
+from fes_gym.model.limits import CURRENT_NOTE, CURRENT_RANGE_MA, KNEE_ANGLE_RANGE_DEG, check_range
 
 SAMPLE_DT_S = 0.01  # SPEC 5: 100 Hz as in the paper
 GAP_S = 0.05  # longer intervals without a valid angle sample are reported
@@ -52,6 +59,10 @@ FROZEN_S = 0.05  # a run of one identical value longer than this is a frozen sen
 STALE_WINDOW_S = 1.5  # the previous trial's value lasted up to 1.03 s into a log of this session
 STALE_JUMP_DEG = 0.05  # ~40 quanta of the IMU (0.00115 deg): the stale value ends in a jump, not a drift
 DEFAULT_FREQUENCY_HZ = 50.0  # the lab's configuration file (not logged)
+MAX_LOG_S = 86400.0  # a trial is minutes; a day at 100 Hz is 8.6 million samples (plausible bound)
+# the pitches whose knee angle (90 - pitch) lies in the physical range
+PITCH_RANGE_DEG = (90.0 - KNEE_ANGLE_RANGE_DEG[1], 90.0 - KNEE_ANGLE_RANGE_DEG[0])
+PITCH_NOTE = f"knee angle = 90 - pitch in [{KNEE_ANGLE_RANGE_DEG[0]:g}, {KNEE_ANGLE_RANGE_DEG[1]:g}] deg"
 
 ANGLE_VAR = "angle_err_lists"
 STIM_VAR = "stim_lists"
@@ -131,6 +142,20 @@ def _table(mat: dict, name: str, rows: tuple[str, ...], src: Path) -> np.ndarray
     return a
 
 
+def _check_samples(what: str, values: np.ndarray, bounds: tuple[float, float], unit: str, note: str = "",
+                   gaps: np.ndarray | None = None) -> None:
+    """Refuse the first sample of ``values`` outside ``bounds`` (NaN included) as ``check_range`` words it:
+    ``WHAT, sample K = VALUE: must be in [LO, HI] UNIT (NOTE)``; ``gaps`` marks samples the reader drops as no
+    measurement, not judged."""
+    outside = ~((values >= bounds[0]) & (values <= bounds[1]))
+    bad = np.flatnonzero(outside if gaps is None else outside & ~gaps)
+    if bad.size:
+        try:
+            check_range(f"{what}, sample {bad[0] + 1}", float(values[bad[0]]), bounds, unit, note)
+        except InputError as exc:
+            raise EmaFormatError(str(exc)) from None
+
+
 def _runs(values: np.ndarray) -> list[tuple[int, int]]:
     """[first, last] index of each maximal run of identical consecutive values."""
     change = np.flatnonzero(np.diff(values) != 0)
@@ -142,6 +167,8 @@ def _runs(values: np.ndarray) -> list[tuple[int, int]]:
 def _valid_angle(table: np.ndarray, src: Path, notes: list[str]) -> tuple[np.ndarray, np.ndarray, list[list[float]]]:
     """Log times and pitch of the samples that are measurements; frozen runs as [start, end] log times."""
     pitch, t = table[0], table[2]
+    _check_samples(f"{src}: variable '{ANGLE_VAR}' pitch_deg", pitch, PITCH_RANGE_DEG, "deg", PITCH_NOTE,
+                   gaps=~np.isfinite(pitch))
     keep = np.isfinite(pitch) & np.isfinite(t)
     if (~keep).any():
         notes.append(f"{int((~keep).sum())} angle samples with a non-finite value or time dropped")
@@ -184,7 +211,9 @@ def _stim_log(table: np.ndarray, src: Path, notes: list[str]) -> dict[str, np.nd
         if bad.size:
             raise EmaFormatError(f"{src}: variable '{STIM_VAR}' row {r + 1} ({name}), sample {bad[0] + 1}: "
                                  "not a finite number")
-    for name in STIM_ROWS[:4]:
+    for name in STIM_ROWS[:2]:
+        _check_samples(f"{src}: variable '{STIM_VAR}' {name}", log[name], CURRENT_RANGE_MA, "mA", CURRENT_NOTE)
+    for name in STIM_ROWS[2:4]:
         bad = np.flatnonzero(log[name] < 0)
         if bad.size:
             raise EmaFormatError(f"{src}: variable '{STIM_VAR}' {name}, sample {bad[0] + 1}: "
@@ -268,6 +297,9 @@ def _spans(spans: list[list[float]]) -> str:
 
 def _grid(t_angle: np.ndarray, t_stim_end: float, notes: list[str]) -> np.ndarray:
     end = min(t_angle[-1], t_stim_end)
+    if not end - t_angle[0] <= MAX_LOG_S:  # before the grid is allocated (a time of 1e300 s in a log)
+        raise EmaFormatError(f"the logs span {end - t_angle[0]:g} s (log times {t_angle[0]:g} to {end:g} s): a "
+                             f"trial's log is not longer than {MAX_LOG_S:g} s (a day)")
     if t_angle[-1] - end > 0.1:
         notes.append(f"stimulation log ends {t_angle[-1] - end:.2f} s before the angle log: recording cut there")
     n = int(np.floor((end - t_angle[0]) / SAMPLE_DT_S + 1e-9)) + 1

@@ -18,6 +18,12 @@ WEIGHT_RANGE = (0.0, 1e6)
 # tires within a second to one that barely tires in a day (SPEC's defaults: 30 s and 50 s)
 FATIGUE_RANGES = {"mu_min": ((0.0, 1.0), ""), "t_fat_s": ((1.0, 1e5), "s"), "t_rec_s": ((1.0, 1e5), "s")}
 OBS_NOISE_RANGE_DEG = (0.0, 90.0)  # a sensor noise beyond the knee's whole range measures nothing
+KNEE_ANGLE_RANGE_DEG = (-60.0, 240.0)  # beyond any knee: hyperextension to a folded leg (plausible bounds)
+# a sample time in s: a log's clock may be Unix time (1.7e9 s); far beyond it a number is not a time in s (and
+# the differences of two such times overflow)
+TIME_RANGE_S = (-1e12, 1e12)
+CURRENT_RANGE_MA = (0.0, 150.0)  # a stimulation current: surface stimulators deliver up to 100-150 mA (plausible)
+CURRENT_NOTE = "a surface stimulator's range"  # why CURRENT_RANGE_MA ends where it does
 
 
 def allowed(bounds: tuple[float, float], unit: str = "", note: str = "") -> str:

@@ -25,6 +25,7 @@ THRESHOLD_RECRUITMENT = 0.05
 # to a heavy adult (plausible bounds, not from the paper): outside them the model only produces nonsense
 FCM_RANGE_N = (10.0, 5000.0)
 MASS_RANGE_KG = (10.0, 300.0)
+HEIGHT_RANGE_M = (0.5, 2.5)  # a body height (m), a child to a very tall adult (plausible bounds)
 
 
 @dataclass(frozen=True)

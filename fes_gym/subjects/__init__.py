@@ -21,6 +21,8 @@ Unknown keys are refused (a typo must not silently fall back to a default).
 from __future__ import annotations
 
 import math
+import os
+import stat
 from dataclasses import replace
 from pathlib import Path
 
@@ -29,9 +31,12 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from fes_gym.io import unreadable
+from fes_gym.model.limits import CURRENT_RANGE_MA
 from fes_gym.model.params import (
     FCM_RANGE_N,
     FREQUENCY_RANGE_HZ,
+    HEIGHT_RANGE_M,
     MASS_RANGE_KG,
     PW_RECORDED_LIMIT_US,
     PW_SAFETY_LIMIT_US,
@@ -56,47 +61,51 @@ class SubjectError(ValueError):
     """A leg file or name that cannot be used; the message names the file, key and value."""
 
 
-def _positive(v):
-    return v > 0
+def _within(lo: float, hi: float, unit: str = "", lo_open: bool = False):
+    """A check of a value in [lo, hi] (``lo_open``: (lo, hi]) and its words. Where no physics sets them, the bounds
+    are plausible ones, far beyond any human knee's value: a typo (1e308, another unit) is refused, never simulated."""
+    return ((lambda v: (v > lo if lo_open else v >= lo) and v <= hi),
+            f"in {'(' if lo_open else '['}{lo:g}, {hi:g}]" + (f" {unit}" if unit else ""))
 
 
 # key -> (check, description of the allowed values)
 _MUSCLE_KEYS = {
-    "moment_arm_m": (_positive, "> 0"),
-    "lext_m": (_positive, "> 0"),
-    "lc0_m": (_positive, "> 0"),
-    "l0_m": (_positive, "> 0"),
-    "kcm_per_fcm": (_positive, "> 0"),
-    "ks_n_per_m": (_positive, "> 0"),
-    "uc_per_s": (_positive, "> 0"),
-    "ur_per_s": (_positive, "> 0"),
-    "tau_c_s": (_positive, "> 0"),
-    "tau_r_s": (_positive, "> 0"),
-    "b": (_positive, "> 0"),
-    "c1": (lambda v: 0 < v <= 1, "in (0, 1]"),
-    "c2": (_positive, "> 0"),
+    "moment_arm_m": _within(0, 0.2, "m", lo_open=True),
+    "lext_m": _within(0, 2.0, "m", lo_open=True),
+    "lc0_m": _within(0, 2.0, "m", lo_open=True),
+    "l0_m": _within(0, 2.0, "m", lo_open=True),
+    "kcm_per_fcm": _within(0, 1e3, lo_open=True),
+    "ks_n_per_m": _within(0, 1e7, "N/m", lo_open=True),
+    "uc_per_s": _within(0, 1e3, "1/s", lo_open=True),
+    "ur_per_s": _within(0, 1e3, "1/s", lo_open=True),
+    "tau_c_s": _within(1e-4, 1.0, "s"),  # below 0.1 ms a calcium phase is no dynamics the grid resolves
+    "tau_r_s": _within(1e-4, 1.0, "s"),
+    "b": _within(0.01, 10.0),  # a narrower force-length curve is force at one strain only
+    "c1": _within(0, 1, lo_open=True),
+    "c2": _within(0, 1e3, lo_open=True),
     "c3": (lambda v: 0 < v < 1, "in (0, 1)"),
-    "delay_s": (lambda v: 0 <= v <= MAX_DELAY_S, f"in [0, {MAX_DELAY_S:g}] s"),
-    "current_ma": (_positive, "> 0"),
-    "current_exponent": (lambda v: v >= 0, ">= 0"),
+    "delay_s": _within(0, MAX_DELAY_S, "s"),
+    "current_ma": _within(1.0, CURRENT_RANGE_MA[1], "mA"),  # a curve recorded at under 1 mA recruits nothing
+    "current_exponent": _within(0, 10.0),
 }
 _TOP_KEYS = {
     "mass_kg": (lambda v: MASS_RANGE_KG[0] <= v <= MASS_RANGE_KG[1],
                 f"in [{MASS_RANGE_KG[0]:g}, {MASS_RANGE_KG[1]:g}] kg (a human body mass)"),
-    "height_m": (lambda v: 0 < v < 3, "in (0, 3) m"),
+    "height_m": (lambda v: HEIGHT_RANGE_M[0] <= v <= HEIGHT_RANGE_M[1],
+                 f"in [{HEIGHT_RANGE_M[0]:g}, {HEIGHT_RANGE_M[1]:g}] m (a human height)"),
     "theta0_deg": (lambda v: 0 < v < 180, "in (0, 180)"),
     "pw_max_us": (lambda v: 0 < v <= PW_SAFETY_LIMIT_US, f"in (0, {PW_SAFETY_LIMIT_US:g}] us (patient-safety limit)"),
     "pw_scale_us": (lambda v: 0 < v <= PW_RECORDED_LIMIT_US, f"in (0, {PW_RECORDED_LIMIT_US:g}] us"),
-    "pw_min_us": (_positive, "> 0 and below pw_max_us"),
+    "pw_min_us": (lambda v: v > 0, "> 0 and below pw_max_us"),
     "frequency_hz": (lambda v: FREQUENCY_RANGE_HZ[0] <= v <= FREQUENCY_RANGE_HZ[1],
                      f"in [{FREQUENCY_RANGE_HZ[0]:g}, {FREQUENCY_RANGE_HZ[1]:g}] Hz"),
     "sensor_offset_deg": (lambda v: abs(v) <= MAX_SENSOR_OFFSET_DEG, f"in [-{MAX_SENSOR_OFFSET_DEG:g}, "
                                                                      f"{MAX_SENSOR_OFFSET_DEG:g}] deg"),
 }
 _JOINT_KEYS = {
-    "viscosity_nms": (lambda v: v >= 0, ">= 0"),
-    "inertia_kgm2": (_positive, "> 0"),
-    "static_torque_nm": (_positive, "> 0"),
+    "viscosity_nms": _within(0, 1e3, "N m s/rad"),
+    "inertia_kgm2": _within(0, 100.0, "kg m^2", lo_open=True),
+    "static_torque_nm": _within(0, 1e4, "N m", lo_open=True),
 }
 _FCM_KEY = (lambda v: FCM_RANGE_N[0] <= v <= FCM_RANGE_N[1], f"in [{FCM_RANGE_N[0]:g}, {FCM_RANGE_N[1]:g}] N")
 _QUAD_KEYS = {"fcm_first_n": _FCM_KEY, "fcm_updated_n": _FCM_KEY, **_MUSCLE_KEYS}
@@ -197,12 +206,18 @@ def load_subject(subject: str | Path | LegParams, fcm: str | float = "first") ->
         return subject.with_fcm(fcm)
     name = str(subject)
     path = SUBJECT_DIR / f"{name}.toml" if name in SUBJECTS else Path(name)
-    if not path.suffix == ".toml" or not path.is_file():
-        raise SubjectError(
-            f"unknown subject {name!r}: give one of {', '.join(SUBJECTS)} or the path of an existing .toml leg file"
-        )
+    unknown = SubjectError(f"unknown subject {name!r}: give one of {', '.join(SUBJECTS)} or the path of an existing "
+                           ".toml leg file")
+    if not path.suffix == ".toml":
+        raise unknown
     try:
+        if not stat.S_ISREG(os.stat(path).st_mode):  # a folder, or a FIFO that reading would block on
+            raise SubjectError(f"{path}: not a regular file (a leg file is a .toml file)")
         data = tomllib.loads(path.read_text(encoding="utf-8-sig"))  # a BOM accepted, as in CSVs
+    except FileNotFoundError:
+        raise unknown from None
+    except OSError as exc:  # a symlink loop, a file that cannot be read
+        raise SubjectError(unreadable(path, exc)) from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SubjectError(f"{path}: not valid TOML: {exc}") from None
     leg = _parse(str(path), data)

@@ -150,8 +150,9 @@ def complete_system_lines(res: dict, command: str) -> list[str]:
              "| final velocity (deg/s) | solve (s) | iterations | rollout batches |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for k, d in cs.items():
+        nrmsd = f"{d['nrmsd_pct']:.3f}" if "nrmsd_pct" in d else "-"  # strategy 3 tracks no reference
         lines.append(f"| {k} | {d['success']} | {d['e_art_w']:.4f} | {d['e_mus']:.4f} | {d['mean_r_co']:.4f} | "
-                     f"{d['torque_weighted_r_co']:.4f} | {d.get('nrmsd_pct', float('nan')):.3f} | "
+                     f"{d['torque_weighted_r_co']:.4f} | {nrmsd} | "
                      f"{d['final_theta_deg']:.3f} | {d['final_dtheta_deg_s']:.3f} | "
                      f"{d['solve_time_s']:.2f} | {d['iterations']} | {d['rollout_batches']} |")
     p = res["plain_scipy_strategy1"]
