@@ -74,7 +74,7 @@ def test_user_leg_file_with_overrides(tmp_path):
         (GOOD.replace("height_m", "frequency_hz = 120.0\nheight_m"),
          "key 'frequency_hz' = 120.0: must be in [10, 100] Hz"),
         (GOOD.replace("height_m", "pw_scale_us = 0\nheight_m"), "key 'pw_scale_us' = 0: must be in (0, 1000] us"),
-        (GOOD + "c3 = 1.5\n", "key 'quadriceps.c3' = 1.5: must be in (0, 1)"),
+        (GOOD + "c3 = 2.5\n", "key 'quadriceps.c3' = 2.5: must be in (0, 2] (fraction of pw_scale_us)"),
         (GOOD + "fcm_first_n = 1\n", "not valid TOML"),
         (GOOD + "l0_m = 0.01\n", "key 'quadriceps.l0_m' = 0.01: must exceed lc0_m"),
     ],
@@ -100,3 +100,17 @@ def test_recruitment_scale_is_a_leg_parameter_apart_from_the_safety_limit(tmp_pa
     assert (leg.pw_scale_us, leg.pw_max_us) == (600.0, 300.0)
     assert leg.to_array()[PW_SCALE] == 600.0 and leg.to_array()[PW_MAX] == 300.0
     assert load_subject(write(tmp_path, GOOD.replace("height_m", "frequency_hz = 33.3\nheight_m"))).frequency_hz == 33.3
+
+
+def test_every_value_identify_may_fit_loads(tmp_path):
+    """What identify writes it can load: each fitted muscle parameter at either end of identify's range (a half point
+    c3 above ~1.2 x pw_scale_us puts the derived PW_min above the 420 us limit: such a leg is refused for that)."""
+    from fes_gym.identify import MUSCLE_PARAMETERS
+
+    for name in ("c2", "c3", "uc_per_s", "ur_per_s", "delay_s", "current_exponent"):
+        for value in MUSCLE_PARAMETERS[name][1:]:
+            if name == "c3" and value > 1.0:
+                value = 1.1  # beyond 1 (the old limit), below where PW_min would pass PW_max
+            path = tmp_path / f"{name}_{value}.toml"
+            path.write_text(GOOD + f"{name} = {value}\n")
+            assert getattr(load_subject(str(path)).quadriceps, name) == value

@@ -83,7 +83,9 @@ _MUSCLE_KEYS = {
     "b": _within(0.01, 10.0),  # a narrower force-length curve is force at one strain only
     "c1": _within(0, 1, lo_open=True),
     "c2": _within(0, 1e3, lo_open=True),
-    "c3": (lambda v: 0 < v < 1, "in (0, 1)"),
+    # the half point as a fraction of pw_scale_us, up to 2x it: the range identify fits (a weak muscle recorded up to
+    # 1000 us), so that every leg file identify writes loads
+    "c3": _within(0, 2.0, "(fraction of pw_scale_us)", lo_open=True),
     "delay_s": _within(0, MAX_DELAY_S, "s"),
     "current_ma": _within(1.0, CURRENT_RANGE_MA[1], "mA"),  # a curve recorded at under 1 mA recruits nothing
     "current_exponent": _within(0, 10.0),
