@@ -60,7 +60,7 @@ from fes_gym.io import (
 from fes_gym.model import FCM_RANGE_N, PW_SAFETY_LIMIT_US, LegParams
 from fes_gym.noise import measure_rest_noise, noise_floor_deg
 from fes_gym.simulator import simulate
-from fes_gym.subjects import SUBJECTS, check_leg_name, load_subject
+from fes_gym.subjects import SUBJECTS, SubjectError, check_leg_name, leg_from_text, load_subject
 from fes_gym.swings import add_model, find_free_swings, joint_from_swings
 
 MUSCLES = ("quadriceps", "hamstrings")
@@ -654,7 +654,8 @@ _MUSCLE_FILE_KEYS = ("moment_arm_m", "lext_m", "lc0_m", "l0_m", "kcm_per_fcm", "
 
 
 def leg_toml(leg: LegParams) -> str:
-    """A SPEC 3 leg file holding every value of ``leg`` explicitly (no formula left to the loader)."""
+    """A SPEC 3 leg file holding every value of ``leg`` explicitly (no formula left to the loader); IdentifyError
+    where the loader would refuse it (e.g. a half point so high that PW_min passes PW_max)."""
     lines = [f"# Leg {leg.name}, every value explicit. What was fitted, with its interval: identify.json.",
              "# Values not fitted are the template's (SPEC 3 plausible values unless the template says otherwise).",
              f"name = {json.dumps(leg.name)}"]
@@ -676,14 +677,18 @@ def leg_toml(leg: LegParams) -> str:
         lines += [f"{k} = {float(getattr(mus, k))!r}" for k in _MUSCLE_FILE_KEYS]
         if mus.current_ma is not None:
             lines.append(f"current_ma = {float(mus.current_ma)!r}")
-    return "\n".join(lines) + "\n"
+    text = "\n".join(lines) + "\n"
+    try:  # what identify writes it can load: a leg the loader refuses is never written
+        leg_from_text(text, f"identified leg {leg.name}")
+    except SubjectError as exc:
+        raise IdentifyError(f"{exc}: the fit leaves no leg file the tools can load, so none is written") from None
+    return text
 
 
 def write_leg_toml(result: IdentifyResult | LegParams, path: str | Path) -> Path:
     """Write the identified leg as a SPEC 3 file, atomically; ``load_subject(path)`` reads it back."""
     leg = result.leg if isinstance(result, IdentifyResult) else result
-    path = Path(path)
-    return write_text_atomic(path, leg_toml(leg))
+    return write_text_atomic(Path(path), leg_toml(leg))
 
 
 def identify_json(result: IdentifyResult) -> str:

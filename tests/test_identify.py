@@ -372,3 +372,16 @@ def test_a_long_recording_is_fitted_on_the_part_the_diagnosis_reads_and_says_so(
     assert res.model_deg[0].size == np.searchsorted(t, 15.0, side="right")
     assert any("long.csv: 30 s recording: the model is chosen on its first 15 s" in line for line in said)
     assert res.to_json()["analysed_s"] == {"long.csv": "[0, 15]"}
+
+
+def test_a_leg_the_loader_would_refuse_is_never_written(tmp_path):
+    """A quadriceps half point at identify's upper c3 bound puts PW_min above PW_max: one line, no file."""
+    from dataclasses import replace
+
+    from fes_gym.identify import IdentifyError
+
+    leg = load_subject("S6L")
+    high = replace(leg, quadriceps=replace(leg.quadriceps, c3=PARAMETERS["quadriceps.c3"][2]))
+    with pytest.raises(IdentifyError, match="pw_min_us.*none is written"):
+        write_leg_toml(high, tmp_path / "fitted.toml")
+    assert not (tmp_path / "fitted.toml").exists()

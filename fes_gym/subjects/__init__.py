@@ -201,6 +201,14 @@ def _check_consistent(src: str, leg: LegParams) -> None:
                                "(tendon length > 0)")
 
 
+def leg_from_text(text: str, src: str) -> LegParams:
+    """The leg a SPEC 3 file's ``text`` holds (``src`` names it in messages), checked as ``load_subject`` checks it."""
+    try:
+        return _parse(src, tomllib.loads(text))
+    except tomllib.TOMLDecodeError as exc:
+        raise SubjectError(f"{src}: not valid TOML: {exc}") from None
+
+
 def load_subject(subject: str | Path | LegParams, fcm: str | float = "first") -> LegParams:
     """A leg by name (``"S6L"``), by path to a TOML file, or a ``LegParams`` passed through;
     ``fcm`` selects the quadriceps Fcm: ``"first"`` (identified), ``"updated"`` (validation day) or N."""
