@@ -81,6 +81,12 @@ def metadata_flag(src: str, metadata: dict[str, str], key: str, default: bool = 
 GAPS_KEY = "angle_gaps_s"  # recording metadata: spans without a measured angle
 
 
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[i0, i1) of every run of True in ``mask`` (a recording's rests, stretches left out, ...)."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], np.asarray(mask).astype(np.int8), [0]])))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
+
+
 def measured_samples(rec: Protocol) -> np.ndarray:
     """True at each sample whose angle was measured: outside every span of the recording's ``angle_gaps_s``
     metadata (JSON ``[[start_s, end_s], ...]``, bridged by a reader, not measured), which the fit ignores."""

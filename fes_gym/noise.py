@@ -19,7 +19,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from fes_gym.io import Protocol, measured_samples
+from fes_gym.io import Protocol, measured_samples, true_runs
 from fes_gym.swings import FreeSwing, find_free_swings
 
 SETTLE_S = 1.0  # a rest starts this long after the last pulse (the muscle's force has decayed)
@@ -80,26 +80,29 @@ def rest_pieces(rec: Protocol, *, settle_s: float = SETTLE_S, piece_s: float = P
     """Index arrays of the pieces of the recording's rests (no pulse, settled, measured, contiguous, and
     outside ``swinging``, a mask of the samples where a free swing has not died out)."""
     t = rec.t_s
-    stim = (rec.pw_q_us > 0) | (rec.pw_h_us > 0)
-    last = np.maximum.accumulate(np.where(stim, t, -math.inf))  # time of the last pulse at or before each sample
+    stim, last = _last_pulse_s(rec)
     ok = ~stim & (t - last >= settle_s) & measured_samples(rec)
     if swinging is not None:
         ok &= ~swinging
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], ok.astype(np.int8), [0]])))
     pieces = []
-    for a, b in zip(edges[::2], edges[1::2]):
+    for a, b in true_runs(ok):
         length_s = t[b - 1] - t[a]
         n = int(length_s // piece_s) if length_s >= piece_s else int(length_s >= MIN_PIECE_S)
         pieces += [idx for idx in np.array_split(np.arange(a, b), n)] if n else []
     return pieces
 
 
+def _last_pulse_s(rec: Protocol) -> tuple[np.ndarray, np.ndarray]:
+    """Where either muscle has a pulse, and the time of the last pulse at or before each sample (-inf before any)."""
+    stim = (rec.pw_q_us > 0) | (rec.pw_h_us > 0)
+    return stim, np.maximum.accumulate(np.where(stim, rec.t_s, -math.inf))
+
+
 def swinging_samples(rec: Protocol, swings: list[FreeSwing], floor_deg: float) -> np.ndarray:
     """True from each swing's release (or the recording's start, for a fall) until its fitted envelope falls
     below DEAD_FRACTION of ``floor_deg``: the leg still moves there, however little."""
     t = rec.t_s
-    stim = (rec.pw_q_us > 0) | (rec.pw_h_us > 0)
-    last = np.maximum.accumulate(np.where(stim, t, -math.inf))
+    last = _last_pulse_s(rec)[1]
     out = np.zeros(t.size, bool)
     for s in swings:
         fit = s.measured

@@ -22,7 +22,7 @@ import numpy as np
 from scipy.optimize import least_squares
 from scipy.signal import savgol_filter
 
-from fes_gym.io import Protocol, measured_samples
+from fes_gym.io import Protocol, measured_samples, true_runs
 from fes_gym.model import LegParams
 from fes_gym.model.layout import OMEGA
 from fes_gym.simulator import initial_state, simulate
@@ -181,9 +181,7 @@ def _not_a_swing(fit: OscillationFit) -> str | None:
 def _stretches(rec: Protocol, min_rest_s: float) -> list[tuple[int, int]]:
     """[i0, i1) of every run of samples with no pulse on either muscle lasting at least min_rest_s."""
     off = (rec.pw_q_us <= 0) & (rec.pw_h_us <= 0)
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], off.astype(np.int8), [0]])))
-    runs = zip(edges[::2], edges[1::2])
-    return [(int(a), int(b)) for a, b in runs if rec.t_s[b - 1] - rec.t_s[a] >= min_rest_s]
+    return [(a, b) for a, b in true_runs(off) if rec.t_s[b - 1] - rec.t_s[a] >= min_rest_s]
 
 
 def _swing_start(t_s, velocity, i0: int, i1: int, release: bool) -> int | None:

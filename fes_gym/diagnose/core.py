@@ -52,6 +52,7 @@ from fes_gym.diagnose.signals import (
 )
 from fes_gym.diagnose.signature import describe_signature, signature
 from fes_gym.diagnose.words import explain, remaining_words
+from fes_gym.io import true_runs
 from fes_gym.model import LegParams
 from fes_gym.simulator import nominal_frame, pw_above_limit_us, simulate
 
@@ -302,8 +303,7 @@ def _found(ranked: list[str], final: Fit, shares: dict[str, float], leg: LegPara
 
 def _spans(t: np.ndarray, mask: np.ndarray) -> list[list[float]]:
     """[start_s, end_s] of each run of True in ``mask``."""
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
-    return [[round(float(t[a]), 3), round(float(t[b - 1]), 3)] for a, b in zip(edges[::2], edges[1::2])]
+    return [[round(float(t[a]), 3), round(float(t[b - 1]), 3)] for a, b in true_runs(mask)]
 
 
 def _clean(t: np.ndarray, measured_deg: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray, rest_deg: float):

@@ -33,9 +33,14 @@ def write_output(outputs: Outputs, path: Path, text: str | None = None, figure=N
         tmp.write_text(text, encoding="utf-8")
 
 
+def median_known(values) -> float | None:
+    """The median of the values that are not None (None if none is)."""
+    known = [v for v in values if v is not None]
+    return float(np.median(known)) if known else None
+
+
 def _median(rows: list[dict], key: str) -> float | None:
-    values = [r[key] for r in rows if r[key] is not None]
-    return float(np.median(values)) if values else None
+    return median_known(r[key] for r in rows)
 
 
 def against_updated_hammerstein(rows: list[dict]) -> dict:

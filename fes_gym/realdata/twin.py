@@ -54,7 +54,7 @@ from fes_gym.identify import identify, leg_with  # noqa: E402
 from fes_gym.io import json_text
 from fes_gym.model import PW_RECORDED_LIMIT_US, PW_SAFETY_LIMIT_US  # noqa: E402
 from fes_gym.realdata import twin_control  # noqa: E402
-from fes_gym.realdata.report import write_output  # noqa: E402
+from fes_gym.realdata.report import median_known, write_output  # noqa: E402
 from fes_gym.realdata.session import (  # noqa: E402
     MIN_RECRUITMENT,
     Model,
@@ -261,8 +261,8 @@ def _in_band_fraction(ratios: list[float | None]) -> float:
 
 
 def _median(values: list[float | None]) -> float | None:
-    known = [v for v in values if v is not None]
-    return round(float(np.median(known)), 3) if known else None
+    median = median_known(values)
+    return None if median is None else round(median, 3)
 
 
 def learned_summary(rows: list[dict]) -> dict:

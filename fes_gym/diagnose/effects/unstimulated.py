@@ -19,7 +19,7 @@ import numpy as np
 from scipy import signal
 
 from fes_gym.diagnose.effects.base import FLAGGED, Effect, TruthInputs
-from fes_gym.io import Protocol
+from fes_gym.io import Protocol, true_runs
 from fes_gym.noise import measure_rest_noise, noise_floor_deg
 
 # a movement is looked for from this long after the last pulse: the muscle's force has then fallen below 1 % of
@@ -45,12 +45,6 @@ MARGIN_S = 0.1  # a flagged stretch is widened by this on each side: the smoothe
 # the generator's movement: placed this long after RELAXED_S and before the rest's end
 PLACE_MARGIN_S = 0.2
 MIN_PLACED_S = 0.5  # a protocol whose longest rest leaves less than this for the movement cannot hold one
-
-
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """[i0, i1) of every run of True in ``mask``."""
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(np.int8), [0]])))
-    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2])]
 
 
 def _turning_points(y: np.ndarray, turn_deg: float) -> list[int]:
@@ -92,7 +86,8 @@ def _movements(t_s: np.ndarray, y: np.ndarray, relaxed_from_s: float, rest_deg: 
         rest_deg = float(np.median(y[still]))
     # where the leg has been still a while counts as a turning point too: from there a passive leg only goes back
     # toward rest (a rest reached without overshoot and a movement on the same way are one half-cycle otherwise)
-    halts = [i1 - 1 for i0, i1 in _runs(np.abs(np.gradient(y, t_s)) < STILL_DEG_S) if t_s[i1 - 1] - t_s[i0] >= HALT_S]
+    slow = np.abs(np.gradient(y, t_s)) < STILL_DEG_S
+    halts = [i1 - 1 for i0, i1 in true_runs(slow) if t_s[i1 - 1] - t_s[i0] >= HALT_S]
     turns = sorted(set(_turning_points(y, turn_deg)) | set(halts))
     out: list[tuple[float, float, float]] = []
     event: list[float] | None = None
@@ -148,7 +143,7 @@ class UnstimulatedMovement(Effect):
         move_deg = max(MOVE_MIN_DEG, MOVE_NOISE_RATIO * noise_deg)
         b, a = signal.butter(2, SMOOTH_HZ / (0.5 * fs_hz))
         smooth = signal.filtfilt(b, a, measured_deg, method="gust")
-        runs = [(i0, i1, (t[i0 - 1] if i0 > 0 else -math.inf) + RELAXED_S) for i0, i1 in _runs(~stimulated)]
+        runs = [(i0, i1, (t[i0 - 1] if i0 > 0 else -math.inf) + RELAXED_S) for i0, i1 in true_runs(~stimulated)]
         relaxed = np.zeros(t.size, bool)
         for i0, i1, relaxed_from_s in runs:
             relaxed[i0:i1] = t[i0:i1] >= relaxed_from_s
@@ -190,7 +185,7 @@ class UnstimulatedMovement(Effect):
         sign = -1.0 if e["form"] == "extension" else 1.0  # extension lowers the knee angle
 
         def movement(t_s, rng):
-            i0, i1 = max(_runs(~stimulated), key=lambda r: r[1] - r[0])
+            i0, i1 = max(true_runs(~stimulated), key=lambda r: r[1] - r[0])
             room_s = ((t_s[i0 - 1] if i0 > 0 else t_s[0]) + RELAXED_S + PLACE_MARGIN_S, t_s[i1 - 1] - PLACE_MARGIN_S)
             length_s = min(e["duration_s"], room_s[1] - room_s[0])
             if length_s < MIN_PLACED_S:
