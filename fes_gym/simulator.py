@@ -37,6 +37,7 @@ from fes_gym.model.layout import (
     THETA,
 )
 from fes_gym.model.limits import KNEE_ANGLE_RANGE_DEG
+from fes_gym.model.muscles import HUXLEY, CompiledMuscleModel, muscle_model_of
 
 GRID_CACHE_SIZE = 4096  # control-interval grids a Stepper keeps (one per phase in the pulse period)
 
@@ -79,9 +80,13 @@ class SimState:
 
 
 def initial_state(leg: LegParams, theta_deg: float | None = None) -> SimState:
-    """SPEC 2's initial state: at rest (theta0 unless given), still, no force, fitness 1."""
-    p = leg.to_array()
+    """SPEC 2's initial state: at rest (theta0 unless given), still, no force, fitness 1 (or the leg's muscle
+    model's state at rest: ``fes_gym.model.muscles``)."""
     theta = leg.theta0_rad if theta_deg is None else math.radians(theta_deg)
+    model = muscle_model_of(leg)
+    if model is not HUXLEY:
+        return SimState(model.initial_x(leg, theta), np.array([-1.0, -1.0]), np.zeros(2), 0)
+    p = leg.to_array()
     x = np.zeros(N_STATE)
     x[THETA] = theta
     x[EPSC_Q] = rest_strain(theta, p, QUAD)
@@ -133,6 +138,8 @@ class SimResult(BatchResult):
     subject: str = ""
     recorded_pw: bool = False  # PW taken as recorded (may exceed the 420 us safety limit, SPEC 1)
     extra: dict = field(default_factory=dict)
+    muscle_model: str = "huxley"  # the muscles' model (``fes_gym.model.muscles``); kc_* and epsc_* are Huxley's
+    muscle_states: dict = field(default_factory=dict)  # another model's states by name (e.g. Ding's "a_n_per_s_q")
 
 
 def _trajectory(t_s, rec: np.ndarray, r_q, r_h) -> dict[str, np.ndarray]:
@@ -221,7 +228,8 @@ def simulate(
     """
     st = initial_state(leg) if state is None else state.copy()
     t = np.asarray(t_s, dtype=float)
-    grid = make_grid(leg, t, t0_ns=st.t_ns, max_substep_s=max_substep_s)
+    muscles = muscle_model_of(leg)
+    grid = make_grid(leg, t, t0_ns=st.t_ns, max_substep_s=_max_step_s(muscles, leg, max_substep_s))
     pw_q = check_pw(pw_q_us, leg, "quadriceps PW", recorded_pw=recorded_pw)
     pw_h = check_pw(np.zeros_like(t) if pw_h_us is None else pw_h_us, leg, "hamstrings PW", recorded_pw=recorded_pw)
     if pw_q.shape != t.shape or pw_h.shape != t.shape:
@@ -231,22 +239,61 @@ def simulate(
     if shared_delay_s > 0.0 and state is not None:
         raise ValueError(f"leg {leg.name}: an electromechanical delay is simulated from rest only (state=None)")
     cq, ch = grid.pulse_commands(drive_q, drive_h)
-    p = model_leg.to_array(_fatigue(fatigue))
-    if method == "fast":
-        rec = np.empty((t.size, N_REC))
-        rk4_run(st.x, st.since_s, st.alpha, grid.t_s, grid.h_s, grid.pulse_t_s, cq, ch, p, grid.rec_at, rec)
-    elif method == "reference":
-        rec = _reference_run(st, grid, cq, ch, p, rtol, atol)
-    else:
+    if method not in ("fast", "reference"):
         raise ValueError(f"method must be 'fast' or 'reference', got {method!r}")
-    st.t_ns += grid.duration_ns
-    if shared_delay_s > 0.0:  # from rest, a time-invariant model's response to a later drive is the same, later
-        rec = np.column_stack([np.interp(t - shared_delay_s, t, col, left=col[0]) for col in rec.T])
-    res = _result(leg, t, rec, pw_q, pw_h, st, method)
+    if muscles is not HUXLEY:
+        res = _compiled_run(muscles, model_leg, st, grid, t, cq, ch, fatigue, method, rtol, atol, shared_delay_s)
+        res.pw_q_us, res.pw_h_us = pw_q, pw_h
+    else:
+        res = _huxley_run(model_leg, st, grid, t, cq, ch, fatigue, method, rtol, atol, shared_delay_s, pw_q, pw_h)
+    res.subject = leg.name
     if leg.sensor_offset_deg != 0.0:
         res.theta_deg = res.theta_deg + leg.sensor_offset_deg
     res.recorded_pw = recorded_pw
     return res
+
+
+def _max_step_s(muscles, leg: LegParams, max_substep_s: float) -> float:
+    """The grid's longest step: the caller's, and no longer than another muscle model needs."""
+    return max_substep_s if muscles is HUXLEY else min(max_substep_s, muscles.max_step_s(leg))
+
+
+def _delayed(rec: np.ndarray, t: np.ndarray, shared_delay_s: float) -> np.ndarray:
+    """From rest, a time-invariant model's response to a later drive is the same, later."""
+    if shared_delay_s <= 0.0:
+        return rec
+    return np.column_stack([np.interp(t - shared_delay_s, t, col, left=col[0]) for col in rec.T])
+
+
+def _huxley_run(model_leg, st, grid, t, cq, ch, fatigue, method, rtol, atol, shared_delay_s, pw_q, pw_h) -> SimResult:
+    p = model_leg.to_array(_fatigue(fatigue))
+    if method == "fast":
+        rec = np.empty((t.size, N_REC))
+        rk4_run(st.x, st.since_s, st.alpha, grid.t_s, grid.h_s, grid.pulse_t_s, cq, ch, p, grid.rec_at, rec)
+    else:
+        rec = _reference_run(st, grid, cq, ch, p, rtol, atol)
+    st.t_ns += grid.duration_ns
+    return _result(model_leg, t, _delayed(rec, t, shared_delay_s), pw_q, pw_h, st, method)
+
+
+def _compiled_fatigue(model: CompiledMuscleModel, fatigue) -> bool:
+    """Whether another model's own fatigue runs: SPEC 2's fitness parameters are the Huxley muscle's, not its."""
+    fat = _fatigue(fatigue)
+    if fat is not None and fat != FatigueParams():
+        raise ValueError(f"the {model.name} muscle model tires by its own parameters: give fatigue=True, not "
+                         "FatigueParams")
+    return fat is not None
+
+
+def _compiled_run(model: CompiledMuscleModel, leg: LegParams, st: SimState, grid: Grid, t, cq, ch, fatigue, method,
+                  rtol, atol, shared_delay_s) -> SimResult:
+    """``simulate`` for a leg whose muscles follow another model than Huxley's (``fes_gym.model.muscles``)."""
+    p = model.params_array(leg, _compiled_fatigue(model, fatigue))
+    rec = model.run(st.x, st.since_s, st.alpha, grid, cq, ch, p, method, rtol, atol)
+    st.t_ns += grid.duration_ns
+    fields_ = model.trajectory(_delayed(rec, t, shared_delay_s), p)
+    states = fields_.pop("states")
+    return SimResult(t_s=t, **fields_, final_state=st, method=method, muscle_model=model.name, muscle_states=states)
 
 
 def at_currents(leg: LegParams, pw_q_us: np.ndarray, pw_h_us: np.ndarray,
@@ -255,10 +302,11 @@ def at_currents(leg: LegParams, pw_q_us: np.ndarray, pw_h_us: np.ndarray,
     the muscle's curve (``MuscleParams.at_current``); a current that changes within the recording scales
     each PW by its charge factor instead (the same recruitment, pulse by pulse)."""
     muscles, drives = {}, {}
+    huxley = leg.muscle_model is None  # another model's curve is not Eq. 3's: its PW is scaled instead
     for m, pw in (("quadriceps", pw_q_us), ("hamstrings", pw_h_us)):
         mus, cur = getattr(leg, m), (currents_ma or {}).get(m)
         levels = np.unique(np.asarray(cur, float)[pw > 0]) if cur is not None and np.ndim(cur) else None
-        if levels is not None and levels.size > 1:
+        if (levels is not None and levels.size > 1) or (not huxley and cur is not None):
             muscles[m], drives[m] = mus, pw * mus.charge_factor(cur)
         else:
             one = cur if levels is None else (float(levels[0]) if levels.size else None)
@@ -384,7 +432,9 @@ class Stepper:
         self.dt_ns = round(control_dt_s * NS_PER_S)
         period_ns = NS_PER_S / leg.frequency_hz
         self._period_ns = round(period_ns) if abs(period_ns - round(period_ns)) < 1e-6 else 0  # 0: no exact period
-        self.p = leg.to_array(_fatigue(fatigue))
+        self.muscles = muscle_model_of(leg)
+        self.p = (leg.to_array(_fatigue(fatigue)) if self.muscles is HUXLEY
+                  else self.muscles.params_array(leg, _compiled_fatigue(self.muscles, fatigue)))
         self._grids: dict[int, Grid] = {}
         n_pulses = math.ceil(control_dt_s * leg.frequency_hz) + 1
         self._cmd_q = np.zeros(n_pulses)
@@ -402,22 +452,29 @@ class Stepper:
         if grid is None:
             if len(self._grids) >= GRID_CACHE_SIZE:  # no exact period: intervals rarely repeat
                 self._grids.clear()
-            grid = self._grids[key] = make_grid(self.leg, (0.0, self.dt_ns / NS_PER_S), t0_ns=t_ns)
+            grid = self._grids[key] = make_grid(self.leg, (0.0, self.dt_ns / NS_PER_S), t0_ns=t_ns,
+                                                max_substep_s=_max_step_s(self.muscles, self.leg, MAX_SUBSTEP_S))
         return grid
 
     def step(self, pw_q_us: float, pw_h_us: float = 0.0) -> SimState:
         pw_max = self.leg.pw_max_us
         s = self.state
         g = self.grid_at(s.t_ns)
-        rk4_hold(s.x, s.since_s, s.alpha, g.t_s, g.h_s, g.pulse_t_s, min(max(pw_q_us, 0.0), pw_max),
-                 min(max(pw_h_us, 0.0), pw_max), self.p, self._cmd_q, self._cmd_h)
+        pw_q, pw_h = min(max(pw_q_us, 0.0), pw_max), min(max(pw_h_us, 0.0), pw_max)
+        if self.muscles is HUXLEY:
+            rk4_hold(s.x, s.since_s, s.alpha, g.t_s, g.h_s, g.pulse_t_s, pw_q, pw_h, self.p, self._cmd_q, self._cmd_h)
+        else:
+            n = g.n_pulses
+            self._cmd_q[:n], self._cmd_h[:n] = pw_q, pw_h
+            self.muscles.run(s.x, s.since_s, s.alpha, g, self._cmd_q[:n], self._cmd_h[:n], self.p, "fast", 0.0, 0.0)
         s.t_ns += self.dt_ns
         return s
 
     @property
     def torques_nm(self) -> tuple[float, float]:
         x = self.state.x
-        return x[FC_Q] * self.p[QUAD + ARM], x[FC_H] * self.p[HAM + ARM]
+        f_q, f_h = (x[FC_Q], x[FC_H]) if self.muscles is HUXLEY else self.muscles.forces_n(x, self.p)
+        return f_q * self.p[QUAD + ARM], f_h * self.p[HAM + ARM]
 
 
 def simulate_batch(
@@ -437,6 +494,9 @@ def simulate_batch(
     leg_list = [legs] * n_b if isinstance(legs, LegParams) else list(legs)
     if len(leg_list) != n_b or ph.shape != pq.shape:
         raise ValueError("need one leg (or a single leg) and one hamstrings row per quadriceps row")
+    if any(leg.muscle_model is not None for leg in leg_list):
+        raise ValueError("the batch API simulates the Huxley muscle (SPEC 2); simulate each leg of another muscle "
+                         "model with simulate()")
     for leg in leg_list:
         check_pw(pq, leg, "quadriceps PW")
         check_pw(ph, leg, "hamstrings PW")

@@ -88,7 +88,8 @@ class LegParams:
     ``pw_max_us`` is the most this leg may be stimulated with (<= 420 us, SPEC 1); ``pw_scale_us`` is
     Eq. 3's normalisation of PW, a model parameter that a recording above 420 us can be fitted with.
     ``pw_min_us`` is the stimulation threshold: a pattern delivers each pulse at 0 (not at all) or at
-    PW >= pw_min_us, never in between (default: the PW at which Eq. 3 recruits THRESHOLD_RECRUITMENT)."""
+    PW >= pw_min_us, never in between (default: the PW at which Eq. 3 recruits THRESHOLD_RECRUITMENT, or the muscle
+    model's own threshold, ``muscle_model``)."""
 
     name: str
     mass_kg: float
@@ -107,14 +108,17 @@ class LegParams:
     pw_scale_us: float = PW_SCALE_US
     pw_min_us: float | None = None  # None: default_pw_min_us of the muscles, set at construction
     sensor_offset_deg: float = 0.0  # the angle sensor's zero: it reads the knee angle plus this (SPEC 3)
+    # None: the muscles are the paper's Huxley muscles (quadriceps, hamstrings above); else another model's
+    # parameters (``fes_gym.model.muscles``), the geometry, delays and currents still those above
+    muscle_model: object = None
     source: str = ""
     notes: str = ""
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
         if self.pw_min_us is None:
-            object.__setattr__(self, "pw_min_us", default_pw_min_us(self.quadriceps, self.hamstrings,
-                                                                    self.pw_scale_us))
+            object.__setattr__(self, "pw_min_us", default_pw_min_us(self.quadriceps, self.hamstrings, self.pw_scale_us)
+                               if self.muscle_model is None else self.muscle_model.default_pw_min_us())
 
     def with_fcm(self, fcm: str | float) -> "LegParams":
         """The same leg with the quadriceps Fcm of 'first', 'updated', or a value in N."""

@@ -1,0 +1,65 @@
+"""The seam between the knee and its muscles: what a muscle model tells the simulator, the leg files and
+identification (cocofest's ``FesModel`` in spirit: one class per model, its states, parameters and what may be fitted).
+
+Both muscles of a leg follow one model. The knee (Eq. 2 of the paper, its joint block and the moment arms), the
+pulse schedule (SPEC 1: pulses at k/f, PW 0 not delivered), the electromechanical delays, the stimulation
+current's charge factor and the sensor's zero are the leg's, whatever its muscles.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+
+class MuscleModel(ABC):
+    """A muscle model: its name, what it is, its per-muscle states and leg-file keys, what identification fits."""
+
+    name: str
+    citation: str
+    state_names: tuple[str, ...]  # per muscle, in state order
+    file_keys: tuple[str, ...]  # per-muscle leg-file keys of the model's own parameters
+    # per-muscle parameters identification may fit: key -> (unit, lower, upper)
+    fitted: dict[str, tuple[str, float, float]]
+    force_key: str  # the fitted key that scales the muscle's force (a capacity factor multiplies it)
+    threshold_key: str  # the fitted key that sets where force begins with the pulse width
+
+    @abstractmethod
+    def muscle_values(self, leg, muscle: str) -> dict[str, float]:
+        """The muscle's values of ``fitted``."""
+
+    @abstractmethod
+    def with_muscle_values(self, leg, muscle: str, changes: dict[str, float]):
+        """The leg with the muscle's fitted values changed."""
+
+
+class CompiledMuscleModel(MuscleModel):
+    """A model the generic simulator path integrates: its own state vector, kernel and recorded columns."""
+
+    n_state: int
+    n_rec: int
+
+    @abstractmethod
+    def max_step_s(self, leg) -> float:
+        """The longest integration step (s) its kernel is accurate at on this leg."""
+
+    @abstractmethod
+    def params_array(self, leg, fatigue_on: bool) -> np.ndarray:
+        """The flat float64 parameter vector its kernel reads."""
+
+    @abstractmethod
+    def initial_x(self, leg, theta_rad: float) -> np.ndarray:
+        """The state at rest at the angle theta_rad: still, no force, rested."""
+
+    @abstractmethod
+    def run(self, x, since_s, alpha, grid, pw_q, pw_h, p, method: str, rtol: float, atol: float) -> np.ndarray:
+        """Integrate a grid from (x, since_s, alpha), advanced in place; the recorded rows (n_samples, n_rec)."""
+
+    @abstractmethod
+    def trajectory(self, rec: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
+        """``BatchResult``'s fields but t_s (SPEC units) from recorded rows, and ``"states"``: the named states."""
+
+    @abstractmethod
+    def forces_n(self, x: np.ndarray, p: np.ndarray) -> tuple[float, float]:
+        """Each muscle's pull on the joint (N) in state x (parameters p)."""

@@ -1,0 +1,40 @@
+"""The paper's muscle (Benoussaad et al. 2015, Eqs. 1, 3-9, as SPEC 2 fixes it) behind the seam.
+
+Its parameters are the leg's ``quadriceps`` and ``hamstrings`` (``fes_gym.model.params.MuscleParams``), its state
+and kernels ``fes_gym.model.layout`` and ``fes_gym.kernels``: the simulator's tuned paths (fast, reference, step,
+batch, vector), which every other part of the project (synthesis, diagnosis effects) reads.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from fes_gym.model.muscles.base import MuscleModel
+from fes_gym.model.params import FCM_RANGE_N
+
+
+class HuxleyModel(MuscleModel):
+    name = "huxley"
+    citation = "Benoussaad et al. 2015 (Huxley-type, after Bestel-Sorine and El Makssoud), as SPEC 2 fixes it"
+    state_names = ("kc", "fc_n", "epsc")
+    file_keys = ("moment_arm_m", "lext_m", "lc0_m", "l0_m", "kcm_per_fcm", "ks_n_per_m", "uc_per_s", "ur_per_s",
+                 "tau_c_s", "tau_r_s", "b", "c1", "c2", "c3")
+    fitted = {
+        "fcm_n": ("N", *FCM_RANGE_N),  # the leg file's range: what identify writes it can load
+        "c2": ("1", 0.5, 80.0),
+        "c3": ("fraction of pw_scale_us", 0.01, 2.0),
+        "uc_per_s": ("1/s", 1.0, 100.0),
+        "ur_per_s": ("1/s", 0.3, 60.0),
+    }
+    force_key = "fcm_n"
+    threshold_key = "c3"
+
+    def muscle_values(self, leg, muscle: str) -> dict[str, float]:
+        mus = getattr(leg, muscle)
+        return {k: float(getattr(mus, k)) for k in self.fitted}
+
+    def with_muscle_values(self, leg, muscle: str, changes: dict[str, float]):
+        return replace(leg, **{muscle: replace(getattr(leg, muscle), **changes)})
+
+
+HUXLEY = HuxleyModel()
