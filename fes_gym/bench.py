@@ -19,6 +19,7 @@ from fes_gym.cli.common import ArgumentParser, run
 from fes_gym.diagnose.bench import section as diagnose_section
 from fes_gym.envs.bench import section as env_section
 from fes_gym.envs.bench import vector_section
+from fes_gym.model.muscles import with_muscle_model
 from fes_gym.simulator import Stepper, simulate, simulate_batch
 from fes_gym.subjects import load_subject
 from fes_gym.synthesis.bench import section as synthesis_section
@@ -45,6 +46,20 @@ def _best_time(fn, repeats: int) -> float:
     return best
 
 
+def _step_time(leg, n_steps: int) -> float:
+    """Best wall time (s) of n_steps random 50 ms control steps of the step API on the leg."""
+    stepper = Stepper(leg, control_dt_s=0.05)
+    commands = np.round(np.random.default_rng(3).uniform(0, 420, (n_steps, 2)))
+    stepper.step(0.0, 0.0)  # compiles (or loads the cache) before timing
+
+    def steps():
+        stepper.reset()
+        for q, h in commands:
+            stepper.step(q, h)
+
+    return _best_time(steps, 2)
+
+
 def bench_simulator(duration_s: float = 60.0, n_steps: int = 20_000, batch: int = 256) -> dict:
     leg = load_subject("S6L")
     t, pw_q, pw_h = bench_protocol(duration_s)
@@ -55,16 +70,7 @@ def bench_simulator(duration_s: float = 60.0, n_steps: int = 20_000, batch: int 
     wall_ref = time.perf_counter() - t0
     diff_deg = float(np.abs(fast.theta_deg - ref.theta_deg).max())
 
-    stepper = Stepper(leg, control_dt_s=0.05)
-    commands = np.round(np.random.default_rng(3).uniform(0, 420, (n_steps, 2)))
-    stepper.step(0.0, 0.0)
-
-    def steps():
-        stepper.reset()
-        for q, h in commands:
-            stepper.step(q, h)
-
-    wall_steps = _best_time(steps, 2)
+    wall_steps = _step_time(leg, n_steps)
 
     n_pulses = int(round(duration_s * leg.frequency_hz))
     pq = np.round(np.random.default_rng(5).uniform(0, 420, (batch, n_pulses)))
@@ -96,6 +102,33 @@ def bench_simulator(duration_s: float = 60.0, n_steps: int = 20_000, batch: int 
     }
 
 
+def bench_muscles(duration_s: float = 60.0, n_steps: int = 20_000) -> dict:
+    """Ding's muscle model against the paper's on the same protocol and leg (``fes_gym.model.muscles``)."""
+    huxley = load_subject("S6L")
+    ding = with_muscle_model(huxley, "ding")
+    t, pw_q, pw_h = bench_protocol(duration_s)
+    for leg in (huxley, ding):
+        simulate(leg, t[:50], pw_q[:50], pw_h[:50])  # compiles (or loads the cache) before timing
+    wall = {leg.muscle_model is None: _best_time(lambda leg=leg: simulate(leg, t, pw_q, pw_h), 5)
+            for leg in (huxley, ding)}
+    fast = simulate(ding, t, pw_q, pw_h)
+    t0 = time.perf_counter()
+    ref = simulate(ding, t, pw_q, pw_h, method="reference")
+    wall_ref = time.perf_counter() - t0
+    wall_steps = _step_time(ding, n_steps)
+    return {
+        "title": f"Muscle models: Ding's and the paper's (Huxley) on the same {duration_s:g} s protocol on S6L",
+        "rows": [
+            ("Ding fast path (RK4 at tauc/4), simulated s per wall s", f"{duration_s / wall[False]:,.0f}", ""),
+            ("Ding fast path time / Huxley fast path time", f"{wall[False] / wall[True]:.2f} x", ""),
+            ("Ding speed ratio fast / reference (LSODA rtol 1e-7)", f"{wall_ref / wall[False]:,.0f} x", ""),
+            ("Ding largest angle difference fast vs reference (deg)",
+             f"{float(np.abs(fast.theta_deg - ref.theta_deg).max()):.5f}", "<= 0.05"),
+            ("Ding step API: 50 ms control steps per s (one leg, one core)", f"{n_steps / wall_steps:,.0f}", ""),
+        ],
+    }
+
+
 def render(sections: list[dict], command: str) -> str:
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     lines = [
@@ -115,6 +148,7 @@ def render(sections: list[dict], command: str) -> str:
 
 SECTIONS = {  # name -> section(quick) -> {"title": str, "rows": [(measure, value, target), ...]}
     "simulator": lambda quick: bench_simulator(duration_s=5.0, n_steps=500, batch=8) if quick else bench_simulator(),
+    "muscles": lambda quick: bench_muscles(duration_s=5.0, n_steps=500) if quick else bench_muscles(),
     "synthesis": synthesis_section, "env": env_section, "vector": vector_section, "diagnosis": diagnose_section,
 }
 

@@ -37,7 +37,6 @@ of ``PARAMETERS`` is reported as not identified ("at its bound"), though the leg
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 from dataclasses import dataclass, field, replace
@@ -57,10 +56,11 @@ from fes_gym.io import (
     read_protocol,
     recording_currents,
 )
-from fes_gym.model import FCM_RANGE_N, PW_SAFETY_LIMIT_US, LegParams
+from fes_gym.model import LegParams
+from fes_gym.model.muscles import HUXLEY, MUSCLE_MODELS, MuscleModel, muscle_model_of, with_muscle_model
 from fes_gym.noise import measure_rest_noise, noise_floor_deg
 from fes_gym.simulator import simulate
-from fes_gym.subjects import SUBJECTS, SubjectError, check_leg_name, leg_from_text, load_subject
+from fes_gym.subjects import SUBJECTS, SubjectError, check_leg_name, leg_from_text, leg_text, load_subject
 from fes_gym.swings import add_model, find_free_swings, joint_from_swings
 
 MUSCLES = ("quadriceps", "hamstrings")
@@ -75,23 +75,36 @@ JOINT_PARAMETERS = {
     "viscosity_nms": ("N m s/rad", 0.0, 20.0),
     "sensor_offset_deg": ("deg", -30.0, 30.0),
 }
-MUSCLE_PARAMETERS = {
-    "fcm_n": ("N", *FCM_RANGE_N),  # the leg file's range: what identify writes it can load
-    "c2": ("1", 0.5, 80.0),
-    "c3": ("fraction of pw_scale_us", 0.01, 2.0),
-    "uc_per_s": ("1/s", 1.0, 100.0),
-    "ur_per_s": ("1/s", 0.3, 60.0),
+# what every muscle model's muscle has besides its own (``MuscleModel.fitted``): the leg's (SPEC 3)
+SHARED_MUSCLE_PARAMETERS = {
     "delay_s": ("s", 0.0, 0.25),
     "current_exponent": ("1", 0.0, 5.0),
 }
-PARAMETERS = {**JOINT_PARAMETERS, **{f"{m}.{k}": v for m in MUSCLES for k, v in MUSCLE_PARAMETERS.items()}}
+
+
+def muscle_parameters(model: MuscleModel) -> dict[str, tuple[str, float, float]]:
+    """A muscle's fitted parameters under a muscle model: name -> (unit, lower bound, upper bound)."""
+    return {**model.fitted, **SHARED_MUSCLE_PARAMETERS}
+
+
+def _parameter_table(model: MuscleModel) -> dict[str, tuple[str, float, float]]:
+    return {**JOINT_PARAMETERS, **{f"{m}.{k}": v for m in MUSCLES for k, v in muscle_parameters(model).items()}}
+
+
+MUSCLE_PARAMETERS = muscle_parameters(HUXLEY)
+PARAMETERS = _parameter_table(HUXLEY)  # the paper's muscle (SPEC 2)
+
+
+def parameters_for(leg: LegParams) -> dict[str, tuple[str, float, float]]:
+    """What identification fits on a leg: ``PARAMETERS`` for the paper's muscle, else its muscle model's table."""
+    model = muscle_model_of(leg)
+    return PARAMETERS if model is HUXLEY else _parameter_table(model)
 # parameters that may be 0, fitted as (value + c) / c: name -> c
 ADDITIVE = {"sensor_offset_deg": 1.0, "quadriceps.delay_s": 0.02, "hamstrings.delay_s": 0.02}
 CHARGE_EXPONENT = 1.0  # recruitment follows the charge per pulse (plausible value)
 WHY_INERTIA = "the angle alone shows only the ratios of torques to inertia: J held at the template's value"
 CORRELATION_REPORTED = 0.8
-C3_GRID = (0.3, 0.45, 0.6, 0.75, 0.9)  # coarse start: recruitment inflexion, fraction of pw_scale_us
-FCM_GRID = (0.5, 1.0, 2.0)  # coarse start: factor on the template's Fcm
+FORCE_GRID = (0.5, 1.0, 2.0)  # coarse start: factor on the template's force scale (``MuscleModel.force_key``)
 FD_STEP = 1e-3  # forward-difference step in scaled parameters (all of order 1; the model is not smooth below)
 # a fitted value this close to a bound (a fraction of the bound, or of an additive parameter's scale) is at it
 BOUND_TOLERANCE = 1e-3
@@ -167,6 +180,7 @@ class IdentifyResult:
         return {
             "recordings": self.recordings,
             "template": self.template,
+            "muscle_model": muscle_model_of(self.leg).name,
             "parameters": params,
             "correlations": [[a, b, round(r, 3)] for a, b, r in self.correlations],
             "fit": {"nrmsd_pct": self.nrmsd_pct, "per_recording": self.per_recording_nrmsd_pct,
@@ -202,23 +216,24 @@ def stimulates(rec: Protocol, muscle: str) -> bool:
     return bool(((rec.pw_q_us if muscle == "quadriceps" else rec.pw_h_us) > 0).any())
 
 
-_MUSCLE_FITTED = ("fcm_n", "c2", "c3", "uc_per_s", "ur_per_s", "delay_s", "current_exponent")
-
-
 def leg_with(template: LegParams, values: dict[str, float], reference_ma: dict[str, float | None] | None = None
              ) -> LegParams:
     """The template leg with the values of ``values`` (unknown names are ignored) and, where given, the
     currents its recruitment curves refer to: everything a fit finds, as the leg (SPEC 3)."""
+    model = muscle_model_of(template)
     muscles = {}
     for m in MUSCLES:
-        mus = getattr(template, m)
-        changes = {k: values[f"{m}.{k}"] for k in _MUSCLE_FITTED if f"{m}.{k}" in values}
+        changes = {k: values[f"{m}.{k}"] for k in SHARED_MUSCLE_PARAMETERS if f"{m}.{k}" in values}
         if reference_ma is not None:
             changes["current_ma"] = reference_ma.get(m)
-        muscles[m] = replace(mus, **changes)
+        muscles[m] = replace(getattr(template, m), **changes)
     joint = {k: values[k] for k in ("inertia_kgm2", "static_torque_nm", "viscosity_nms", "sensor_offset_deg")
              if k in values}
     leg = replace(template, **joint, **muscles)
+    for m in MUSCLES:
+        own = {k: values[f"{m}.{k}"] for k in model.fitted if f"{m}.{k}" in values}
+        if own:
+            leg = model.with_muscle_values(leg, m, own)
     fcm_q = leg.quadriceps.fcm_n
     return replace(leg, fcm_first_n=fcm_q, fcm_updated_n=fcm_q, fcm="first")
 
@@ -244,9 +259,11 @@ def template_values(template: LegParams) -> dict[str, float]:
     """Every parameter of ``PARAMETERS`` at the template's value (a seed leg: no delay, no offset, charge exponent)."""
     values = {"inertia_kgm2": template.inertia_kgm2, "static_torque_nm": template.static_torque_nm,
               "viscosity_nms": template.viscosity_nms, "sensor_offset_deg": template.sensor_offset_deg}
+    model = muscle_model_of(template)
     for m in MUSCLES:
         mus = getattr(template, m)
-        values.update({f"{m}.{k}": getattr(mus, k) for k in _MUSCLE_FITTED})
+        values.update({f"{m}.{k}": v for k, v in model.muscle_values(template, m).items()})
+        values.update({f"{m}.{k}": getattr(mus, k) for k in SHARED_MUSCLE_PARAMETERS})
     return values
 
 
@@ -270,12 +287,12 @@ def _joint_from_swings(base: LegParams, found: list[list]) -> tuple[dict[str, fl
     return {"static_torque_nm": est.static_torque_nm, "viscosity_nms": est.viscosity_nms}, why
 
 
-def _initial_fixed(recs: list[Protocol]) -> dict[str, str]:
+def _initial_fixed(recs: list[Protocol], model: MuscleModel) -> dict[str, str]:
     fixed = {"inertia_kgm2": WHY_INERTIA}
     currents = [recording_currents(r) for r in recs]
     for m in MUSCLES:
         if not any(stimulates(r, m) for r in recs):
-            for k in MUSCLE_PARAMETERS:
+            for k in muscle_parameters(model):
                 fixed[f"{m}.{k}"] = f"the {m} is not stimulated in any recording: held at the template's value"
             continue
         levels = {c[m] for c, r in zip(currents, recs) if stimulates(r, m) and c[m] is not None}
@@ -292,6 +309,7 @@ class _Problem:
     def __init__(self, template, values, free, recs, reference_ma, progress):
         self.template, self.base, self.free, self.recs = template, dict(values), list(free), recs
         self.reference_ma, self.progress = reference_ma, progress
+        self.table = parameters_for(template)
         self.shift = np.array([ADDITIVE.get(n, 0.0) for n in self.free])
         self.scale = np.array([ADDITIVE.get(n) or abs(values[n]) or 1.0 for n in self.free])
         self.masks = [measured_samples(r) for r in recs]
@@ -308,8 +326,8 @@ class _Problem:
         return np.array([(values[n] + s) / c for n, s, c in zip(self.free, self.shift, self.scale)])
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        lo = np.array([(PARAMETERS[n][1] + s) / c for n, s, c in zip(self.free, self.shift, self.scale)])
-        hi = np.array([(PARAMETERS[n][2] + s) / c for n, s, c in zip(self.free, self.shift, self.scale)])
+        lo = np.array([(self.table[n][1] + s) / c for n, s, c in zip(self.free, self.shift, self.scale)])
+        hi = np.array([(self.table[n][2] + s) / c for n, s, c in zip(self.free, self.shift, self.scale)])
         return lo, hi
 
     def residual(self, u: np.ndarray) -> np.ndarray:
@@ -476,24 +494,27 @@ def _start_values(base: LegParams, recs: list[Protocol], start: dict[str, float]
     """Template values, the sensor zero read off the samples before the first pulse, then ``start``."""
     values = template_values(base)
     values["sensor_offset_deg"] = rest_offset_deg(recs, math.degrees(base.theta0_rad))
+    table = parameters_for(base)
     for name, v in (start or {}).items():
-        if name not in PARAMETERS:
-            raise IdentifyError(f"unknown parameter {name!r} in start (allowed: {', '.join(PARAMETERS)})")
+        if name not in table:
+            raise IdentifyError(f"unknown parameter {name!r} in start (allowed: {', '.join(table)})")
         values[name] = float(v)
     return values
 
 
 def _coarse_start(base, values, fixed, recs, reference_ma) -> dict[str, float]:
-    """Each stimulated muscle's recruitment threshold (c3) and force (Fcm) from a coarse grid, one muscle
-    after the other: a leg far from the template must not leave the fit in another valley."""
+    """Each stimulated muscle's threshold and force scale (its model's ``threshold_key`` and ``force_key``) from a
+    coarse grid, one muscle after the other: a leg far from the template must not leave the fit in another valley."""
     values = dict(values)
+    model = muscle_model_of(base)
     for m in MUSCLES:
-        if f"{m}.c3" in fixed:
+        threshold, force = f"{m}.{model.threshold_key}", f"{m}.{model.force_key}"
+        if threshold in fixed:
             continue
         best, best_cost = None, math.inf
-        for c3 in C3_GRID:
-            for factor in FCM_GRID:
-                trial = {**values, f"{m}.c3": c3, f"{m}.fcm_n": values[f"{m}.fcm_n"] * factor}
+        for level in model.threshold_grid:
+            for factor in FORCE_GRID:
+                trial = {**values, threshold: level, force: values[force] * factor}
                 cost = float(np.sum(_Problem(base, trial, [], recs, reference_ma, None).residual(np.empty(0)) ** 2))
                 if cost < best_cost:
                     best, best_cost = trial, cost
@@ -519,7 +540,7 @@ def _fit(base, values, fixed, recs, reference_ma, progress, max_rounds) -> _Fit:
     template = template_values(base)
     history, nfev = [], 0
     for rounds in range(1, max_rounds + 1):
-        free = [n for n in PARAMETERS if n not in fixed]
+        free = [n for n in parameters_for(base) if n not in fixed]
         prob = _Problem(base, values, free, recs, reference_ma, progress)
         if progress:
             progress(f"round {rounds}: {len(free)} free parameters")
@@ -552,11 +573,14 @@ def _warnings(history: list[dict]) -> list[str]:
 
 
 def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str | None = None,
-             start: dict[str, float] | None = None, max_rounds: int = 8, progress=None) -> IdentifyResult:
+             start: dict[str, float] | None = None, max_rounds: int = 8, progress=None,
+             muscle_model: str | None = None) -> IdentifyResult:
     """Fit a leg to recordings (SPEC 5 files or ``Protocol`` objects with the measured angle).
 
     template: the leg the fit starts from and whose unpinned values it keeps (name, .toml or LegParams).
-    start: values to start from instead of the template's (names of ``PARAMETERS``).
+    start: values to start from instead of the template's (names of ``parameters_for`` the leg).
+    muscle_model: the muscles' model to fit (``fes_gym.model.muscles.MUSCLE_MODELS``; None: the template's own;
+    a template of another model starts from that model's plausible values for its forces).
     progress: a callable taking one line of text (None: silent). Returns an ``IdentifyResult``.
     Recordings none of which delivers a pulse (a pendulum test) identify the joint alone (``fes_gym.pendulum``).
     """
@@ -568,12 +592,15 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
                               template=template.name if isinstance(template, LegParams) else str(template))
     freq = _check_recordings(recs)
     base = load_subject(template)
+    if muscle_model is not None:
+        base = with_muscle_model(base, muscle_model)
+    table = parameters_for(base)
     if math.isfinite(freq):
         base = replace(base, frequency_hz=freq)
     pw_top = max(max(r.pw_q_us.max(), r.pw_h_us.max()) for r in recs)
     base = replace(base, pw_scale_us=max(base.pw_scale_us, float(pw_top)))  # Eq. 3's scale covers the recordings
     reference_ma = reference_currents(recs)
-    fixed = _initial_fixed(recs)
+    fixed = _initial_fixed(recs, muscle_model_of(base))
     values = _start_values(base, recs, start)
     swings = free_swings(recs)
     joint = _joint_from_swings(base, swings) if start is None else None
@@ -592,9 +619,9 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
                     if abs(corr[i, j]) > CORRELATION_REPORTED]
     leg = replace(leg_with(base, values, reference_ma), name=name or base.name, source="",
                   notes=_leg_notes(base, values, fixed, reference_ma, names))
-    ci95, fixed = _bounds_reached(values, fit.ci, fixed)
+    ci95, fixed = _bounds_reached(values, fit.ci, fixed, table)
     return measured_at_rest(IdentifyResult(
-        leg=leg, values=values, ci95=ci95, fixed=fixed, units={n: PARAMETERS[n][0] for n in PARAMETERS},
+        leg=leg, values=values, ci95=ci95, fixed=fixed, units={n: table[n][0] for n in table},
         correlations=sorted(correlations, key=lambda c: -abs(c[2])),
         nrmsd_pct=float(math.sqrt(np.mean(np.square(list(per.values()))))), per_recording_nrmsd_pct=per,
         noise_floor_deg=float(np.median([noise_floor_deg(r.knee_angle_deg[k]) for r, k in zip(recs, masks)])),
@@ -607,23 +634,23 @@ def identify(recordings, template: str | Path | LegParams = "S6L", *, name: str 
     ), recs, swings)
 
 
-def at_bound(name: str, value: float) -> tuple[float, float] | None:
-    """The range ``PARAMETERS`` allows a parameter when its value ends at one of its bounds (within
-    BOUND_TOLERANCE of the bound, or of an additive parameter's scale), else None."""
-    _, lo, hi = PARAMETERS[name]
+def at_bound(name: str, value: float, table: dict | None = None) -> tuple[float, float] | None:
+    """The range the fit allows a parameter (``table``, default ``PARAMETERS``) when its value ends at one of its
+    bounds (within BOUND_TOLERANCE of the bound, or of an additive parameter's scale), else None."""
+    _, lo, hi = (PARAMETERS if table is None else table)[name]
     return (lo, hi) if any(abs(value - b) <= BOUND_TOLERANCE * max(abs(b), ADDITIVE.get(name, 0.0)) for b in (lo, hi)
                            ) else None
 
 
-def _bounds_reached(values: dict, ci95: dict, fixed: dict) -> tuple[dict, dict]:
+def _bounds_reached(values: dict, ci95: dict, fixed: dict, table: dict) -> tuple[dict, dict]:
     """The intervals and held parameters with every fitted value at a bound moved from the first to the second:
     the fit stopped there, so the recordings did not pin it (the leg keeps the value the prediction used)."""
     ci95, fixed = dict(ci95), dict(fixed)
     for name in list(ci95):
-        bounds = at_bound(name, values[name])
+        bounds = at_bound(name, values[name], table)
         if bounds is not None:
             del ci95[name]
-            fixed[name] = (f"at its bound: the fit ended at {values[name]:.4g} {PARAMETERS[name][0]}, a bound of the "
+            fixed[name] = (f"at its bound: the fit ended at {values[name]:.4g} {table[name][0]}, a bound of the "
                            f"range [{bounds[0]:g}, {bounds[1]:g}] it allows, so the recordings do not identify it "
                            "(the model's form cannot hold them inside it); the leg keeps that value")
     return ci95, fixed
@@ -649,35 +676,13 @@ def _leg_notes(base: LegParams, values: dict, fixed: dict, reference_ma: dict, n
     return "; ".join(parts)
 
 
-_MUSCLE_FILE_KEYS = ("moment_arm_m", "lext_m", "lc0_m", "l0_m", "kcm_per_fcm", "ks_n_per_m", "uc_per_s", "ur_per_s",
-                     "tau_c_s", "tau_r_s", "b", "c1", "c2", "c3", "delay_s", "current_exponent")
-
-
 def leg_toml(leg: LegParams) -> str:
-    """A SPEC 3 leg file holding every value of ``leg`` explicitly (no formula left to the loader); IdentifyError
-    where the loader would refuse it (e.g. a half point so high that PW_min passes PW_max)."""
-    lines = [f"# Leg {leg.name}, every value explicit. What was fitted, with its interval: identify.json.",
-             "# Values not fitted are the template's (SPEC 3 plausible values unless the template says otherwise).",
-             f"name = {json.dumps(leg.name)}"]
-    if leg.notes:
-        lines.append(f"notes = {json.dumps(leg.notes)}")
-    top = {"mass_kg": leg.mass_kg, "height_m": leg.height_m, "theta0_deg": math.degrees(leg.theta0_rad),
-           "pw_max_us": min(leg.pw_max_us, PW_SAFETY_LIMIT_US), "pw_scale_us": leg.pw_scale_us,
-           "frequency_hz": leg.frequency_hz, "sensor_offset_deg": leg.sensor_offset_deg}
-    lines += [f"{k} = {float(v)!r}" for k, v in top.items()]
-    lines += ["", "[joint]", f"inertia_kgm2 = {leg.inertia_kgm2!r}", f"static_torque_nm = {leg.static_torque_nm!r}",
-              f"viscosity_nms = {leg.viscosity_nms!r}"]
-    for m in MUSCLES:
-        mus = getattr(leg, m)
-        lines += ["", f"[{m}]"]
-        if m == "quadriceps":
-            lines += [f"fcm_first_n = {mus.fcm_n!r}", f"fcm_updated_n = {mus.fcm_n!r}"]
-        else:
-            lines.append(f"fcm_n = {mus.fcm_n!r}")
-        lines += [f"{k} = {float(getattr(mus, k))!r}" for k in _MUSCLE_FILE_KEYS]
-        if mus.current_ma is not None:
-            lines.append(f"current_ma = {float(mus.current_ma)!r}")
-    text = "\n".join(lines) + "\n"
+    """A SPEC 3 leg file holding every value of ``leg`` explicitly (``subjects.leg_text``; PW_min the one the loader
+    derives from the fitted curve); IdentifyError where the loader would refuse it (e.g. a half point so high that
+    PW_min passes PW_max)."""
+    text = leg_text(replace(leg, pw_min_us=None), comments=[
+        f"Leg {leg.name}, every value explicit. What was fitted, with its interval: identify.json.",
+        "Values not fitted are the template's (SPEC 3 plausible values unless the template says otherwise)."])
     try:  # what identify writes it can load: a leg the loader refuses is never written
         leg_from_text(text, f"identified leg {leg.name}")
     except SubjectError as exc:
@@ -742,6 +747,8 @@ def main(argv=None) -> int:
     parser.add_argument("--template", default="S6L", help=f"leg to start from ({', '.join(SUBJECTS)} or a .toml file)")
     parser.add_argument("--out", required=True, help="leg file to write (.toml)")
     parser.add_argument("--name", help="the identified leg's name (default: the --out file's stem)")
+    parser.add_argument("--muscle-model", choices=tuple(MUSCLE_MODELS),
+                        help="the muscles' model to fit (default: the template's own)")
     parser.add_argument("--report", help="folder for identify.json and a figure per recording (default: "
                                          "identify.json beside --out)")
     args = parser.parse_args(argv)
@@ -759,7 +766,7 @@ def main(argv=None) -> int:
         json_tmp = outputs.file(json_path, "--report" if report else "--out (identify.json beside it)")
         figure_tmps = [outputs.file(report / f"fit_{k + 1}_{Path(r.path).stem}.png", "--report")
                        for k, r in enumerate(recs)] if report else []
-        res = identify(recs, args.template, name=args.name or out.stem,
+        res = identify(recs, args.template, name=args.name or out.stem, muscle_model=args.muscle_model,
                        progress=lambda line: print(f"identify: {line}", file=sys.stderr, flush=True))
         leg_tmp.write_text(leg_toml(res.leg), encoding="utf-8")
         json_tmp.write_text(identify_json(res), encoding="utf-8")

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fes_gym.bench import bench_protocol, bench_simulator, render
+from fes_gym.bench import bench_muscles, bench_protocol, bench_simulator, render
 
 
 def _number(text: str) -> float:
@@ -28,6 +28,12 @@ def test_simulator_section_is_consistent(tmp_path):
     assert _number(rows["largest angle difference fast vs reference (deg)"]) <= 0.05
     text = render([sec], "python -m fes_gym.bench")
     assert "| speed ratio fast / reference |" in text and "`python -m fes_gym.bench`" in text
+
+
+def test_muscles_section_is_consistent():
+    rows = {name: value for name, value, _ in bench_muscles(duration_s=3.0, n_steps=100)["rows"]}
+    assert _number(rows["Ding largest angle difference fast vs reference (deg)"]) <= 0.05
+    assert all(_number(v) > 0 for v in rows.values())
 
 
 def test_vector_section_is_consistent():

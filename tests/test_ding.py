@@ -8,7 +8,7 @@ import pytest
 
 from fes_gym.model.muscles import DING, HUXLEY, MUSCLE_MODELS, muscle_model_named, muscle_model_of, with_muscle_model
 from fes_gym.model.muscles.ding import DingMuscle, kernel
-from fes_gym.model.muscles.ding.equations import CN, E, force_length, force_velocity
+from fes_gym.model.muscles.ding.equations import E, force_length, force_velocity
 from fes_gym.simulator import Stepper, simulate, simulate_batch
 from fes_gym.subjects import load_subject
 

@@ -227,6 +227,22 @@ def test_session_end_to_end(tmp_path):
     assert all((out / "trials" / f"{r['trial']}.png").stat().st_size > 0 for r in rows)  # one figure per walked trial
     assert (out / "session.png").stat().st_size > 0 and "`session.png`" in readme
     assert json.loads((out / "identify.json").read_text())["parameters"]
+    _check_ding_column(out, doc, readme)
+
+
+def _check_ding_column(out, doc, readme):
+    """Ding's muscle model, identified on the same curves and carried by the same rule, is the third forecast."""
+    first, second = rows = doc["trials"]
+    ding = json.loads((out / "identify_ding.json").read_text())
+    assert ding["muscle_model"] == "ding" and "quadriceps.a_scale_n_per_s" in ding["parameters"]
+    assert doc["identification"]["ding_nrmsd_pct"] < 10.0
+    assert all(r["ding_updated_nrmsd_pct"] is not None for r in rows)
+    assert second["ding_forecast_capacity_factor"] == pytest.approx(first["ding_in_sample_capacity_factor"], rel=1e-3)
+    assert first["ding_in_sample_capacity_factor"] < 0.95  # Ding too sees the leg tire
+    models = doc["summary"]["muscle_models"]
+    assert set(models["median_nrmsd_pct"]) == {"huxley (the paper's)", "ding", "hammerstein (black box)"}
+    assert sum(models["best_on_trials"].values()) == 2 and models["best"] in models["median_nrmsd_pct"]
+    assert "## Which muscle model forecasts this leg" in readme and "Ding updated" in readme
 
 
 @pytest.mark.slow

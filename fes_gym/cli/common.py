@@ -1,7 +1,8 @@
 """What every command line of the project shares: one parser class (one-line errors, exit code 2 for bad
-usage or input, ``--debug``), the leg options (``--subject``, ``--fcm``), argument types that refuse NaN and
-out-of-range numbers, and ``Outputs``: every file a command writes goes to a temporary name beside it and is
-moved into place only when the whole command succeeded (never a partial output, never an input overwritten)."""
+usage or input, ``--debug``), the leg options (``--subject``, ``--fcm``, ``--muscle-model``), argument types that
+refuse NaN and out-of-range numbers, and ``Outputs``: every file a command writes goes to a temporary name beside it
+and is moved into place only when the whole command succeeded (never a partial output, never an input
+overwritten)."""
 
 from __future__ import annotations
 
@@ -81,9 +82,11 @@ def metadata_frequency(src: str, metadata: dict[str, str], leg: LegParams) -> Le
 
 
 def add_leg_options(parser: argparse.ArgumentParser, *, subject_default: str | None = "S6L",
-                    fcm_default: str | None = "first", default_note: str = "") -> None:
+                    fcm_default: str | None = "first", default_note: str = "", muscle_model: bool = False) -> None:
     """``--subject`` (a leg name of ``fes_gym.subjects.SUBJECTS`` or a leg .toml file) and ``--fcm``
-    (``fcm_arg``). ``default_note`` says where a None default is taken from."""
+    (``fcm_arg``). ``default_note`` says where a None default is taken from. ``muscle_model``: also
+    ``--muscle-model`` (default: the leg's own), for a command that builds its leg with ``leg_from_options``."""
+    from fes_gym.model.muscles import MUSCLE_MODELS
     from fes_gym.subjects import SUBJECTS
 
     subject_default_text = f"default {subject_default}" if subject_default else default_note
@@ -92,6 +95,22 @@ def add_leg_options(parser: argparse.ArgumentParser, *, subject_default: str | N
     fcm_default_text = f"default {fcm_default}" if fcm_default else default_note
     parser.add_argument("--fcm", default=fcm_default, type=fcm_arg,
                         help=f"quadriceps Fcm of the model: first, updated, or a force in N; {fcm_default_text}")
+    if muscle_model:
+        parser.add_argument("--muscle-model", choices=tuple(MUSCLE_MODELS),
+                            help="the muscles' model: huxley (the paper's) or ding (Ding et al. 2003/2007; where the "
+                                 "leg file has no [ding.*] values, plausible ones for the leg's Fcm); default: the "
+                                 "leg file's own")
+
+
+def leg_from_options(args: argparse.Namespace, subject: str, fcm: str | float) -> LegParams:
+    """The leg of ``add_leg_options``: ``subject`` at ``fcm`` (the command's choice from its options and input),
+    its muscles following ``--muscle-model`` where the command takes it and it is given."""
+    from fes_gym.model.muscles import with_muscle_model
+    from fes_gym.subjects import load_subject
+
+    leg = load_subject(subject, fcm)
+    name = getattr(args, "muscle_model", None)  # None also for a command without the option
+    return leg if name is None else with_muscle_model(leg, name)
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:

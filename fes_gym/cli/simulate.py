@@ -1,12 +1,14 @@
 """``kneefes simulate`` (alias ``python -m fes_gym.simulate``): simulate a SPEC 5 protocol or recording and write
 it back with the knee angle and muscle forces (the library is ``fes_gym.simulator``)::
 
-    python -m fes_gym.simulate PROTOCOL.csv --subject S6L [--fcm updated] [--fatigue] --out SIM.csv [--plot SIM.png]
+    python -m fes_gym.simulate PROTOCOL.csv --subject S6L [--fcm updated] [--muscle-model ding] [--fatigue] \
+        --out SIM.csv [--plot SIM.png]
 
 A recording (a measured angle, or PW marked as recorded) may hold PW up to 1000 us: it is taken as
 recorded and said so on stderr and in the output's metadata; a protocol above the leg's PW_max is
 refused (SPEC 1). A file's ``# frequency_hz:`` sets the stimulation frequency (10-100 Hz). Bad input:
-one line on stderr, exit code 2, no output file.
+one line on stderr, exit code 2, no output file. The output's ``# muscle_model:`` names the muscles' model
+(``--muscle-model``, else the leg file's own).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from fes_gym.cli.common import (
     Outputs,
     UsageError,
     add_leg_options,
+    leg_from_options,
     metadata_fcm,
     metadata_frequency,
 )
@@ -34,9 +37,9 @@ from fes_gym.io import (
     write_protocol,
 )
 from fes_gym.model import LegParams
+from fes_gym.model.muscles import muscle_model_of
 from fes_gym.plotting import plot_simulation
 from fes_gym.simulator import check_physical, pw_above_limit_us, simulate
-from fes_gym.subjects import load_subject
 
 
 def _parser() -> ArgumentParser:
@@ -46,7 +49,7 @@ def _parser() -> ArgumentParser:
     )
     parser.add_argument("protocol", help="SPEC 5 CSV: time_s, pw_quadriceps_us[, pw_hamstrings_us]")
     add_leg_options(parser, subject_default=None, fcm_default=None,
-                    default_note="default: the file's '# subject:' / '# fcm:' (first if absent)")
+                    default_note="default: the file's '# subject:' / '# fcm:' (first if absent)", muscle_model=True)
     parser.add_argument("--fatigue", action=argparse.BooleanOptionalAction, default=None,
                         help="time-varying Fcm (SPEC 2 fitness model, defaults); "
                              "default: the file's '# fatigue:' (off if absent)")
@@ -92,7 +95,7 @@ def _leg_and_input(args: argparse.Namespace) -> tuple[LegParams, Protocol, bool]
         raise UsageError("no subject: pass --subject or put '# subject: NAME' in the file")
     fcm = args.fcm if args.fcm is not None else metadata_fcm(args.protocol, meta)
     fatigue = args.fatigue if args.fatigue is not None else metadata_flag(args.protocol, meta, "fatigue")
-    leg = metadata_frequency(args.protocol, meta, load_subject(subject, fcm))
+    leg = metadata_frequency(args.protocol, meta, leg_from_options(args, subject, fcm))
     return leg, _read_input(args.protocol, lines, leg, header), fatigue
 
 
@@ -113,7 +116,7 @@ def _main(args: argparse.Namespace, out_tmp, plot_tmp) -> int:
     _say_overrides(args, meta, leg)  # once nothing can fail any more: an error stays one line
     out_meta = dict(meta)
     out_meta.update(subject=leg.name, frequency_hz=f"{leg.frequency_hz:g}", fcm=leg.fcm,
-                    fatigue="on (SPEC defaults)" if fatigue else "off")
+                    fatigue="on (SPEC defaults)" if fatigue else "off", muscle_model=muscle_model_of(leg).name)
     out_meta.setdefault("notes", f"simulated by fes_gym.simulate ({args.method} path)")
     write_protocol(out_tmp, proto.t_s, proto.pw_q_us, proto.pw_h_us, knee_angle_deg=res.theta_deg,
                    quadriceps_force_n=res.fq_n, hamstrings_force_n=res.fh_n, metadata=out_meta,

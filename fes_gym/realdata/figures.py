@@ -21,10 +21,10 @@ from fes_gym.io import measured_samples
 from fes_gym.swings import add_model, simulated_swing_deg
 
 MODEL_COLOURS = {"forecast": "C0", "never_moving": "0.45", "no_update": "C3", "seed_remedy": "C2", "hammerstein": "C1",
-                 "hammerstein_updated": "C4"}  # one colour per model in every figure
+                 "hammerstein_updated": "C4", "ding_updated": "C5"}  # one colour per model in every figure
 # the models a trial's figure draws: (model, line style, its name in the title)
 TRIAL_MODELS = (("forecast", "-", "forecast"), ("hammerstein_updated", "--", "updated Hammerstein"),
-                ("never_moving", ":", "never moves"))
+                ("ding_updated", "-.", "updated Ding"), ("never_moving", ":", "never moves"))
 # the angle axis shows the measured range and the forecast's, the forecast's no further than this many measured
 # ranges (at least MIN_ANGLE_RANGE_DEG) beyond it: a model far off (thousands of % NRMSD) must not flatten the
 # measurement; the other models may leave the axis
@@ -62,14 +62,15 @@ def trial_figure(trial, labels: dict[str, str]) -> Figure:
     ax, ax_pw, ax_res = fig.subplots(3, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1.2, 1.6]})
     ax.plot(t, measured, color="k", lw=1.0, label="measured")
     lo, hi = angle_limits_deg(measured.filled(np.nan), tr["forecast"])
-    for name, style, _ in TRIAL_MODELS:
+    drawn = [(name, style, title) for name, style, title in TRIAL_MODELS if name in tr]  # Ding: when walked
+    for name, style, _ in drawn:
         leaves = bool(np.any((tr[name] < lo) | (tr[name] > hi)))
         ax.plot(t, tr[name], style, color=MODEL_COLOURS[name], lw=1.0,
                 label=labels[name] + (" (leaves the axis)" if leaves else ""))
     ax.set_ylim(hi, lo)  # inverted: flexion down
     ax.set_ylabel("knee angle (deg)\n0 = full extension")
     ax.set_title(f"{trial.trial} ({trial.controller})\nNRMSD "
-                 + ", ".join(f"{title} {_pct(trial.nrmsd_pct[n])}" for n, _, title in TRIAL_MODELS),
+                 + ", ".join(f"{title} {_pct(trial.nrmsd_pct[n])}" for n, _, title in drawn),
                  fontsize=10)
     ax_pw.step(t, tr["pw_q_us"], where="post", color="C1", lw=0.8, label="quadriceps")
     ax_pw.step(t, tr["pw_h_us"], where="post", color="C2", lw=0.8, label="hamstrings")

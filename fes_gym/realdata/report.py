@@ -18,7 +18,11 @@ from fes_gym.realdata.accounts import one_account
 LABELS = {"forecast": "forecast (model in force)", "never_moving": "leg that never moves",
           "no_update": "identified leg, no update", "seed_remedy": "seed's remedy (Fcm of the previous trial)",
           "hammerstein": "Hammerstein (never updated)",
-          "hammerstein_updated": "Hammerstein updated by the forecast's rule"}
+          "hammerstein_updated": "Hammerstein updated by the forecast's rule",
+          "ding_updated": "Ding's muscle model updated by the forecast's rule"}
+# the muscle models compared, each identified on the same trials and updated by the same rule: name -> column
+MUSCLE_MODEL_COLUMNS = {"huxley (the paper's)": "forecast", "ding": "ding_updated",
+                        "hammerstein (black box)": "hammerstein_updated"}
 BEATS_RATIO = 0.85  # the forecast earns its keep when its median NRMSD ratio to the updated Hammerstein is at most this
 
 
@@ -63,6 +67,23 @@ def against_updated_hammerstein(rows: list[dict]) -> dict:
             "words": words}
 
 
+def muscle_models(rows: list[dict]) -> dict:
+    """Which model forecasts this session best, each identified on the same trials and updated by the same rule:
+    per model its median NRMSD over the walked trials and on how many trials it is the best of them; the best by
+    median (None where a model was not walked)."""
+    cols = {name: col for name, col in MUSCLE_MODEL_COLUMNS.items() if any(r[f"{col}_nrmsd_pct"] is not None
+                                                                          for r in rows)}
+    wins = dict.fromkeys(cols, 0)
+    for r in rows:
+        known = {n: r[f"{c}_nrmsd_pct"] for n, c in cols.items() if r[f"{c}_nrmsd_pct"] is not None}
+        if len(known) == len(cols):
+            wins[min(known, key=known.get)] += 1
+    med = {n: _median(rows, f"{c}_nrmsd_pct") for n, c in cols.items()}
+    best = min((n for n in med if med[n] is not None), key=med.get, default=None)
+    return {"median_nrmsd_pct": {n: None if v is None else round(v, 2) for n, v in med.items()},
+            "best_on_trials": wins, "best": best}
+
+
 def summary(rows: list[dict], skipped: list[dict] | None = None) -> dict:
     """Medians over the walked trials (the skipped ones are in none of them), and where the physiological
     forecast loses."""
@@ -70,10 +91,12 @@ def summary(rows: list[dict], skipped: list[dict] | None = None) -> dict:
     med = {k: _median(rows, k) for k in keys}
     loses = {other: [r["trial"] for r in rows if r[f"{other}_nrmsd_pct"] is not None
                      and r[f"{other}_nrmsd_pct"] < r["forecast_nrmsd_pct"]]
-             for other in ("never_moving", "seed_remedy", "hammerstein", "hammerstein_updated", "no_update")}
+             for other in ("never_moving", "seed_remedy", "hammerstein", "hammerstein_updated", "ding_updated",
+                           "no_update")}
     named = _named(rows)
     rises = [r["trial"] for r in named if r["heldout_corrected_nrmsd_pct"] > r["heldout_nominal_nrmsd_pct"]]
     return {"median": med, "forecast_loses_to": loses, "against_updated_hammerstein": against_updated_hammerstein(rows),
+            "muscle_models": muscle_models(rows),
             "walked": len(rows), "skipped": len(skipped or []), "trials_with_effects": len(named),
             "trials_with_physics": sum(r["effects"][0]["effect"] != "none" for r in rows),
             "heldout_rises_where_named": rises, "unexplained": [r["trial"] for r in rows if r["unexplained"]]}
@@ -141,12 +164,14 @@ def _per_trial(nrmsd_pct: dict[str, float]) -> str:
     return ", ".join(f"{Path(k).stem} {v:.2f} %" for k, v in nrmsd_pct.items())
 
 
-def _identification_md(ident, ham) -> list[str]:
+def _identification_md(ident, ham, ding=None) -> list[str]:
+    ding_text = ("" if ding is None else f" Ding's muscle model (`fes_gym.model.muscles.ding`, `identify_ding.json`) "
+                 f"on the same trials: {ding.nrmsd_pct:.2f} %; per trial {_per_trial(ding.per_recording_nrmsd_pct)}.")
     lines = [f"Identified on {', '.join(Path(p).name for p in ident.recordings)} (template {ident.template}, "
              f"`fes_gym.identify`): NRMSD {ident.nrmsd_pct:.2f} % over all; per trial "
              f"{_per_trial(ident.per_recording_nrmsd_pct)}. The Hammerstein model (`fes_gym.hammerstein`) on the "
-             f"same trials: {ham.nrmsd_pct:.2f} %; per trial {_per_trial(ham.per_recording_nrmsd_pct)}. "
-             "Parameters (`identify.json` has the correlations):", "",
+             f"same trials: {ham.nrmsd_pct:.2f} %; per trial {_per_trial(ham.per_recording_nrmsd_pct)}.{ding_text} "
+             "Parameters of the paper's model (`identify.json` has the correlations):", "",
              "| parameter | value | 95 % interval | held? |", "|---|---|---|---|"]
     for name, value in ident.values.items():
         ci = ident.ci95.get(name)
@@ -191,9 +216,10 @@ METHOD = ("How each column is made (`fes_gym/realdata/session.py`): *forecast*: 
           "quadriceps Fcm refitted on the previous trial that stimulated it; *Hammerstein*: fitted on the same "
           "recruitment curves, never updated; *Hammerstein updated*: the same model with its quadriceps gain "
           "carried by the forecast's own rule (refitted on the same trials, the same robust charge trend), the fair "
-          "baseline; *in-sample capacity*: the capacity refitted on the trial itself (one parameter, "
-          "in-sample: a bound, not a forecast). The diagnosis runs against the forecast's model; its effects "
-          "are reported, and only the capacity is carried to the next trial.")
+          "baseline; *Ding updated*: Ding's muscle model identified on the same recruitment curves, its quadriceps "
+          "A_scale carried by the same rule; *in-sample capacity*: the capacity refitted on the trial itself (one "
+          "parameter, in-sample: a bound, not a forecast). The diagnosis runs against the forecast's model; its "
+          "effects are reported, and only the capacity is carried to the next trial.")
 
 
 def _skipped_md(skipped: list[dict]) -> list[str]:
@@ -223,6 +249,19 @@ def account_md(session_effects: list[dict], withdrawn: list[dict]) -> list[str]:
     return lines + [""]
 
 
+def muscle_models_md(models: dict, n_trials: int) -> list[str]:
+    """The comparison of the muscle models (``muscle_models``) in words."""
+    lines = ["## Which muscle model forecasts this leg", "",
+             "Each identified on the same recruitment curves and updated by the same rule (the capacity of the "
+             "quadriceps' force scale, refitted on the same trials and carried by the same charge trend):", ""]
+    for name, med in models["median_nrmsd_pct"].items():
+        lines.append(f"- {name}: median {_fmt(med)} %, the best of them on {models['best_on_trials'][name]} of "
+                     f"{n_trials} trials.")
+    if models["best"] is not None:
+        lines.append(f"- Best by median on this session: **{models['best']}** (one session: not a general answer).")
+    return lines + [""]
+
+
 def readme(session: dict, rows: list[dict], summ: dict, command: str, figure_names: list[str],
            account: list[str]) -> str:
     med = summ["median"]
@@ -235,20 +274,20 @@ def readme(session: dict, rows: list[dict], summ: dict, command: str, figure_nam
              f"what is derived from them). PW is taken as recorded (up to {pw_top:g} us here; the project delivers "
              "at most 420 us): these are recordings, never patterns to deliver. Stimulation frequency "
              f"{freq} Hz ({session['rc'][0].metadata.get('frequency_source', '')}).", "", "## Identification", ""]
-    lines += _identification_md(session["ident"], session["hammerstein"])
+    lines += _identification_md(session["ident"], session["hammerstein"], session.get("ding"))
     lines += ["", "## The later trials, in time order", "",
               "NRMSD (Eq. 19, % of the measured range, outside the angle gaps) of each model on the whole trial; "
               "held-out: the diagnosis' last 30 %, nominal (the model in force) and corrected (with the effects "
               "it found).", "",
               "| trial | controller | forecast | never moves | no update | seed's remedy | Hammerstein | Hammerstein "
-              "updated | in-sample capacity | effects found | held-out nominal → corrected |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "updated | Ding updated | in-sample capacity | effects found | held-out nominal → corrected |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     lines = lines[:-2] + [METHOD, ""] + lines[-2:]
     for r in rows:
         lines.append(f"| {r['trial']} | {r['controller']} | {_fmt(r['forecast_nrmsd_pct'])} | "
                      f"{_fmt(r['never_moving_nrmsd_pct'])} | {_fmt(r['no_update_nrmsd_pct'])} | "
                      f"{_fmt(r['seed_remedy_nrmsd_pct'])} | {_fmt(r['hammerstein_nrmsd_pct'])} | "
-                     f"{_fmt(r['hammerstein_updated_nrmsd_pct'])} | "
+                     f"{_fmt(r['hammerstein_updated_nrmsd_pct'])} | {_fmt(r['ding_updated_nrmsd_pct'])} | "
                      f"{_fmt(r['in_sample_capacity_nrmsd_pct'])} (×{r['in_sample_capacity_factor']:.2f}) | "
                      f"{_effects_text(r['effects'])} | {_fmt(r['heldout_nominal_nrmsd_pct'])} → "
                      f"{_fmt(r['heldout_corrected_nrmsd_pct'])} |")
@@ -256,6 +295,7 @@ def readme(session: dict, rows: list[dict], summ: dict, command: str, figure_nam
                                          for k, v in med.items()) + ".", ""]
     lines += _skipped_md(session.get("skipped", []))
     lines += account
+    lines += muscle_models_md(summ["muscle_models"], len(rows))
     lines += ["## Where the physiological model loses", "",
               f"- **Against the Hammerstein model updated by the same rule**: "
               f"{summ['against_updated_hammerstein']['words']}."]
@@ -283,13 +323,18 @@ def write_report(session: dict, out: Path, command: str, outputs: Outputs) -> No
     summ = summary(rows, session.get("skipped"))
     summ["targets"] = targets(session, rows, summ)
     write_output(outputs, out / "identify.json", json_text(session["ident"].to_json()))
+    if session.get("ding") is not None:
+        write_output(outputs, out / "identify_ding.json", json_text(session["ding"].to_json()))
     figure_names = _figures(session, out, outputs)
     ident, ham = session["ident"], session["hammerstein"]
     doc = {"command": command, "elapsed_s": round(session["elapsed_s"], 1),
            "identified_on": [Path(r.path).stem for r in session["rc"]],
            "identification": {"nrmsd_pct": ident.nrmsd_pct, "per_recording": ident.per_recording_nrmsd_pct,
                               "hammerstein_nrmsd_pct": ham.nrmsd_pct,
-                              "hammerstein_per_recording": ham.per_recording_nrmsd_pct},
+                              "hammerstein_per_recording": ham.per_recording_nrmsd_pct,
+                              **({} if session.get("ding") is None else
+                                 {"ding_nrmsd_pct": session["ding"].nrmsd_pct,
+                                  "ding_per_recording": session["ding"].per_recording_nrmsd_pct})},
            "trials": rows, "skipped": session.get("skipped", []), "session_effects": session_effects,
            "withdrawn_effects": withdrawn, "summary": summ}
     write_output(outputs, out / "hammerstein.json", json_text(ham.to_json()))

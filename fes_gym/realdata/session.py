@@ -22,7 +22,9 @@ FOLDER holds one session's EMA logs (``fes_gym.datasets.ema``), named so that th
    model-free floor), the identified leg with no update, the seed's remedy (the quadriceps Fcm refitted on
    the previous trial), the Hammerstein model identified on the same recruitment curves as it is, and the
    same Hammerstein model updated by the forecast's own rule (its quadriceps gain refitted on each trial
-   that teaches the forecast a capacity, carried by the same trend): the fair baseline.
+   that teaches the forecast a capacity, carried by the same trend): the fair baseline; and Ding's muscle model
+   (``fes_gym.model.muscles.ding``) identified on the same trials and updated by the same rule (its quadriceps
+   A_scale as the capacity), so that which muscle model forecasts this leg best is measured, not assumed.
 
 A later trial that delivers no pulse, or that the diagnosis refuses (``diagnose.core.refusal``: too short,
 sampled too slowly), is listed in ``skipped`` with the reason and left out of every median and target; the
@@ -40,6 +42,7 @@ gaps the reader reported. Writes ``session.json``, ``identify.json``, ``README.m
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 import sys
@@ -58,12 +61,10 @@ from fes_gym.diagnose import diagnose
 from fes_gym.diagnose.core import refusal
 from fes_gym.identify import identify, leg_with, model_angle, recording_current_ma
 from fes_gym.io import recording_currents
-from fes_gym.model.equations import recruitment
-from fes_gym.model.layout import QUAD
+from fes_gym.model.muscles import muscle_model_of
 from fes_gym.realdata.report import write_report
 from fes_gym.simulator import at_currents
 
-FCM_Q = "quadriceps.fcm_n"
 CAPACITY_BOUNDS = (0.1, 5.0)  # a one-parameter capacity refit searches this factor range
 TREND_MIN_TRIALS = 2  # a charge trend is fitted from this many taught capacities on (before: the last one)
 CHARGE_SCALE_MC = 100.0  # charges enter the trend fit in units of 100 mC (the fit's parameters of order 1)
@@ -73,18 +74,20 @@ TREND_REACH = 2.0  # a trend from a few trials is not extrapolated beyond 2x the
 # teaches no capacity: there the capacity trades off with the recruitment threshold, not with the force
 MIN_RECRUITMENT = 0.1
 REST_S = 0.5  # the never-moving leg holds the median angle of the samples before the first pulse (at most this long)
-MODELS = ("forecast", "never_moving", "no_update", "seed_remedy", "hammerstein", "hammerstein_updated")
+MODELS = ("forecast", "never_moving", "no_update", "seed_remedy", "hammerstein", "hammerstein_updated", "ding_updated")
+UPDATED = ("forecast", "hammerstein_updated", "ding_updated")  # the models the same update rule carries
 
 
 @dataclass
 class Model:
-    """The identified leg and how it predicts a recording: ``identify``'s values, with a capacity factor."""
+    """The identified leg and how it predicts a recording: ``identify``'s values, with a capacity factor on the
+    quadriceps' force scale (its muscle model's ``force_key``: Fcm for Huxley, A_scale for Ding)."""
 
     ident: object  # fes_gym.identify.IdentifyResult
 
     def values(self, capacity: float = 1.0) -> dict[str, float]:
         values = dict(self.ident.values)
-        values[FCM_Q] *= capacity
+        values[f"quadriceps.{muscle_model_of(self.ident.leg).force_key}"] *= capacity
         return values
 
     def angle(self, rec: ema.EmaRecording, capacity: float = 1.0) -> np.ndarray:
@@ -92,9 +95,10 @@ class Model:
         return model_angle(self.ident.leg, self.values(capacity), rec, self.ident.reference_current_ma)
 
     def peak_recruitment(self, rec: ema.EmaRecording) -> float:
-        """Eq. 3 at the recording's largest quadriceps PW, on the identified curve moved to its current."""
+        """The share of the quadriceps brought into play by the recording's largest PW (Eq. 3 for Huxley), on the
+        identified curve at the recording's current."""
         leg, pw_q, _, _ = self.for_diagnosis(rec, 1.0)
-        return float(recruitment(float(pw_q.max()), leg.to_array(), QUAD))
+        return muscle_model_of(leg).activation(leg, "quadriceps", float(pw_q.max()))
 
     def for_diagnosis(self, rec: ema.EmaRecording, capacity: float):
         """What ``diagnose`` takes so that its nominal model is this one (``model_angle``): the leg (its delays
@@ -139,6 +143,8 @@ class TrialResult:
     current_changes: bool = False
     hammerstein_forecast_gain: float = 1.0
     hammerstein_in_sample_gain: float = 1.0
+    ding_forecast_capacity: float | None = None  # Ding's quadriceps A_scale factor, forecast and refitted
+    ding_in_sample_capacity: float | None = None
     noise_floor_deg: float | None = None  # the diagnosis' measured noise floor (RMS) on this trial
     traces: dict[str, np.ndarray] = field(default_factory=dict, repr=False)  # MODELS' angles (gaps NaN), t_s, PW
 
@@ -155,12 +161,18 @@ class TrialResult:
                    quadriceps_current_ma=None if self.quadriceps_current_ma is None
                    else round(self.quadriceps_current_ma, 3), current_changes_within_trial=self.current_changes,
                    hammerstein_forecast_gain_factor=round(self.hammerstein_forecast_gain, 4),
-                   hammerstein_in_sample_gain_factor=round(self.hammerstein_in_sample_gain, 4))
+                   hammerstein_in_sample_gain_factor=round(self.hammerstein_in_sample_gain, 4),
+                   ding_forecast_capacity_factor=_round4(self.ding_forecast_capacity),
+                   ding_in_sample_capacity_factor=_round4(self.ding_in_sample_capacity))
         return out
 
 
 def _round(x: float | None) -> float | None:
     return None if x is None else round(float(x), 2)
+
+
+def _round4(x: float | None) -> float | None:
+    return None if x is None else round(float(x), 4)
 
 
 def load_session(folder: Path, frequency_hz: float) -> list[ema.EmaRecording]:
@@ -251,47 +263,55 @@ def trend_capacity(history: list[tuple[float, float | None, float]], charge_mc: 
 
 @dataclass
 class Walk:
-    """What the walk carries from trial to trial: the charge delivered so far and what the trials taught."""
+    """What the walk carries from trial to trial: the charge delivered so far and what the trials taught each
+    updated model (``UPDATED``: name -> (charge before, current, capacity factor) per teaching trial)."""
 
     charge_mc: float
     seed_refit: float = 1.0  # the seed's remedy: the last quadriceps capacity refitted on a trial
-    history: list[tuple[float, float | None, float]] = field(default_factory=list)  # (charge, current, capacity)
-    ham_history: list[tuple[float, float | None, float]] = field(default_factory=list)  # the same, Hammerstein gain
+    histories: dict[str, list[tuple[float, float | None, float]]] = field(
+        default_factory=lambda: {name: [] for name in UPDATED})
 
-    def forecast(self, current_ma: float | None) -> float:
-        """The capacity factor the trend gives a trial at this point of the session (``trend_capacity``)."""
-        return trend_capacity(self.history, self.charge_mc, current_ma)
+    def forecast(self, current_ma: float | None, model: str = "forecast") -> float:
+        """The capacity factor the trend gives a trial of this model at this point of the session
+        (``trend_capacity``)."""
+        return trend_capacity(self.histories[model], self.charge_mc, current_ma)
 
-    def learn(self, current_ma: float | None, capacity: float, ham_gain: float | None = None) -> None:
-        """A trial that teaches a capacity (and the Hammerstein gain beside it) joins the trend; only finite figures
-        are carried, so no trial's failure reaches the next one's forecast."""
-        figures = (self.charge_mc, capacity) + (() if ham_gain is None else (ham_gain,))
-        if not all(math.isfinite(v) for v in figures):
+    def learn(self, current_ma: float | None, capacities: dict[str, float | None]) -> None:
+        """A trial that teaches a capacity joins each model's trend (models given None learn nothing); only when
+        every figure is finite, so no trial's failure reaches the next one's forecast."""
+        known = {m: c for m, c in capacities.items() if c is not None}
+        if not all(math.isfinite(v) for v in (self.charge_mc, *known.values())):
             return
-        self.history.append((self.charge_mc, current_ma, capacity))
-        if ham_gain is not None:
-            self.ham_history.append((self.charge_mc, current_ma, ham_gain))
+        for model, capacity in known.items():
+            self.histories[model].append((self.charge_mc, current_ma, capacity))
 
 
-def walk_trial(model: Model, ham: UpdatedHammerstein, rec: ema.EmaRecording, walk: Walk) -> TrialResult:
-    """Forecast, baselines and diagnosis of one later trial; then what it teaches joins ``walk``."""
+def walk_trial(model: Model, ham: UpdatedHammerstein, rec: ema.EmaRecording, walk: Walk,
+               ding: Model | None = None) -> TrialResult:
+    """Forecast, baselines and diagnosis of one later trial; then what it teaches joins ``walk``. ``ding``: Ding's
+    muscle model identified on the same trials (None: its column is left empty)."""
     current = quadriceps_current_ma(rec)
     forecast = walk.forecast(current)
-    ham_forecast = trend_capacity(walk.ham_history, walk.charge_mc, current)
+    ham_forecast = walk.forecast(current, "hammerstein_updated")
+    ding_forecast = walk.forecast(current, "ding_updated") if ding is not None else None
     traces = {"t_s": rec.t_s, "pw_q_us": rec.pw_q_us, "pw_h_us": rec.pw_h_us,
               "measured": np.where(rec.angle_measured(), rec.knee_angle_deg, np.nan),  # gaps: not measured
               "forecast": model.angle(rec, forecast), "never_moving": never_moving(rec),
               "no_update": model.angle(rec, 1.0), "seed_remedy": model.angle(rec, walk.seed_refit),
-              "hammerstein": ham.angle(rec), "hammerstein_updated": ham.angle(rec, ham_forecast)}
+              "hammerstein": ham.angle(rec), "hammerstein_updated": ham.angle(rec, ham_forecast),
+              "ding_updated": None if ding is None else ding.angle(rec, ding_forecast)}
     own_refit, refit_nrmsd = refit_capacity(model, rec)
     peak = model.peak_recruitment(rec)
     teaches = own_refit is not None and peak >= MIN_RECRUITMENT
-    ham_refit = refit_capacity(ham, rec)[0] if teaches else None  # the same trials teach both models
+    # the same trials teach every updated model
+    ham_refit = refit_capacity(ham, rec)[0] if teaches else None
+    ding_refit = refit_capacity(ding, rec)[0] if teaches and ding is not None else None
     leg, pw_q, pw_h, measured = model.for_diagnosis(rec, forecast)
     diag = diagnose(leg, rec.t_s, pw_q, pw_h, measured, recorded_pw=True)
     result = TrialResult(
         trial=Path(rec.path).stem, controller=rec.metadata["controller"], charge_before_mc=walk.charge_mc,
-        nrmsd_pct={m: score(traces[m], rec) for m in MODELS}, forecast_capacity=forecast,
+        nrmsd_pct={m: None if traces[m] is None else score(traces[m], rec) for m in MODELS},
+        forecast_capacity=forecast,
         in_sample_capacity=forecast if own_refit is None else own_refit, peak_recruitment=peak,
         teaches_capacity=teaches, in_sample_nrmsd_pct=refit_nrmsd, effects=[e.to_json() for e in diag.effects],
         heldout_nominal_nrmsd_pct=diag.fit["heldout_nominal_nrmsd_pct"],
@@ -299,9 +319,10 @@ def walk_trial(model: Model, ham: UpdatedHammerstein, rec: ema.EmaRecording, wal
         explanation=diag.explanation, angle_gaps=len(rec.angle_gaps_s), quadriceps_current_ma=current,
         current_changes=recording_currents(rec)["quadriceps"] is None and current is not None,
         hammerstein_forecast_gain=ham_forecast, hammerstein_in_sample_gain=ham_refit or ham_forecast,
-        noise_floor_deg=diag.fit["noise_floor_deg"], traces=traces)
+        ding_forecast_capacity=ding_forecast, ding_in_sample_capacity=ding_refit or ding_forecast,
+        noise_floor_deg=diag.fit["noise_floor_deg"], traces={k: v for k, v in traces.items() if v is not None})
     if teaches:
-        walk.learn(current, own_refit, ham_refit)
+        walk.learn(current, {"forecast": own_refit, "hammerstein_updated": ham_refit, "ding_updated": ding_refit})
     if own_refit is not None and math.isfinite(own_refit):
         walk.seed_refit = own_refit
     return result
@@ -316,14 +337,15 @@ def _progress(text: str) -> None:
     print(f"[realdata {time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
 
 
-def _walk(model: Model, ham: UpdatedHammerstein, recs: list[ema.EmaRecording], walk: Walk, progress):
+def _walk(model: Model, ham: UpdatedHammerstein, ding: Model | None, recs: list[ema.EmaRecording], walk: Walk,
+          progress):
     """Every later trial in time order: walked, or skipped with the reason (its charge counted either way)."""
     trials, skipped = [], []
     for k, rec in enumerate(recs, start=1):
         progress(f"trial {k}/{len(recs)}: {Path(rec.path).name}")
         why = skip_reason(rec)
         if why is None:
-            result = walk_trial(model, ham, rec, walk)
+            result = walk_trial(model, ham, rec, walk, ding)
             trials.append(result)
             progress(f"  forecast {result.nrmsd_pct['forecast']:.1f} %, never-moving "
                      f"{result.nrmsd_pct['never_moving']:.1f} %, effects {[e['effect'] for e in result.effects]}")
@@ -343,8 +365,9 @@ def opening_curves(recs: list[ema.EmaRecording]) -> int:
     return n_rc
 
 
-def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_progress) -> dict:
-    """Identify on the opening recruitment-curve trials, then walk the rest in time order (module docstring)."""
+def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_progress, ding: bool = True) -> dict:
+    """Identify on the opening recruitment-curve trials, then walk the rest in time order (module docstring).
+    ``ding``: also identify and walk Ding's muscle model beside the paper's."""
     n_rc = opening_curves(recs)
     if n_rc == len(recs):
         raise UsageError("the session holds only recruitment-curve trials: nothing to forecast")
@@ -354,15 +377,21 @@ def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_p
     model = Model(ident)
     progress("identifying the Hammerstein model on the same trials")
     ham = hammerstein.identify(recs[:n_rc], progress=progress)
+    ding_ident = None
+    if ding:
+        progress("identifying Ding's muscle model on the same trials")
+        ding_ident = identify(recs[:n_rc], template=template, muscle_model="ding", progress=progress)
     quad_rc = [r for r in recs[:n_rc] if (r.pw_q_us > 0).any()]
     walk = Walk(charge_mc=sum(quadriceps_charge_mc(r) for r in recs[:n_rc]),
                 seed_refit=refit_capacity(model, quad_rc[-1])[0] if quad_rc else 1.0)
-    trials, skipped = _walk(model, UpdatedHammerstein(ham), recs[n_rc:], walk, progress)
+    trials, skipped = _walk(model, UpdatedHammerstein(ham), None if ding_ident is None else Model(ding_ident),
+                            recs[n_rc:], walk, progress)
     if not trials:
         raise UsageError("no later trial can be walked: " + "; ".join(f"{s['trial']}: {s['reason']}" for s in skipped))
     walked = {t.trial for t in trials}
     return {"ident": ident, "rc": recs[:n_rc], "recordings": [r for r in recs[n_rc:] if Path(r.path).stem in walked],
-            "trials": trials, "skipped": skipped, "elapsed_s": time.perf_counter() - t0, "hammerstein": ham}
+            "trials": trials, "skipped": skipped, "elapsed_s": time.perf_counter() - t0, "hammerstein": ham,
+            "ding": ding_ident}
 
 
 def session_parser(prog: str, description: str) -> ArgumentParser:
@@ -384,12 +413,15 @@ def refuse_output_in_input(args) -> None:
 def main(argv=None) -> int:
     parser = session_parser("python -m fes_gym.realdata", "Identify a leg on a real session's recruitment curves, "
                             "then forecast and diagnose each later trial (EMA .mat logs).")
+    parser.add_argument("--ding", action=argparse.BooleanOptionalAction, default=True,
+                        help="also identify Ding's muscle model on the same trials and forecast with it by the same "
+                             "rule, for the report's comparison of muscle models (default: yes)")
     args = parser.parse_args(argv)
     refuse_output_in_input(args)
     with Outputs() as outputs:
         outputs.folder(args.out, "--out")
         recs = load_session(args.folder, args.frequency_hz)
-        session = run_session(recs, args.template)
+        session = run_session(recs, args.template, ding=args.ding)
         write_report(session, args.out, " ".join(["python -m fes_gym.realdata", *sys.argv[1:]]) if argv is None
                      else " ".join(["python -m fes_gym.realdata", *argv]), outputs)
     _progress(f"wrote {args.out}/README.md, session.json, identify.json and figures "

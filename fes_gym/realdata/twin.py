@@ -109,7 +109,7 @@ def session_twins(recs: list[ema.EmaRecording], template: str, progress) -> tupl
             capacity[Path(rec.path).stem] = walk.forecast(current)
             refit, _ = refit_capacity(model, rec)
             if refit is not None and model.peak_recruitment(rec) >= MIN_RECRUITMENT:
-                walk.learn(current, refit)
+                walk.learn(current, {"forecast": refit})
         walk.charge_mc += quadriceps_charge_mc(rec)
     return ident, capacity
 

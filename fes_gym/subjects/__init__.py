@@ -14,15 +14,23 @@ every other value comes from SPEC 3's formulas and plausible values unless the f
   (electromechanical delay, default 0), ``current_ma`` (the current Eq. 3's curve refers to; default none:
   currents are ignored), ``current_exponent`` (a pulse at I recruits like one of PW (I / current_ma)^exponent;
   default 1, the charge)
+- ``muscle_model``: the muscles' model, ``"huxley"`` (the paper's, SPEC 2; default) or ``"ding"`` (Ding's,
+  ``fes_gym.model.muscles.ding``); for Ding's, ``[ding.quadriceps]`` and ``[ding.hamstrings]``:
+  ``a_scale_n_per_s``, ``pd0_us``, ``pdt_us``, ``tau_c_s``, ``r0_km_offset``, ``tau1_s``, ``tau2_s``, ``km``,
+  ``alpha_a_per_s2``, ``alpha_tau1_per_n``, ``alpha_km_per_s_n``, ``tau_fat_s`` (default: the papers' values
+  scaled to the muscle's Fcm, ``ding_params_for``; PW_min defaults to Ding's threshold). The knee, geometry,
+  delays and currents above are the leg's under either model.
 
-Unknown keys are refused (a typo must not silently fall back to a default).
+Unknown keys are refused (a typo must not silently fall back to a default). ``leg_text`` writes a leg as a file.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import stat
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -33,6 +41,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from fes_gym.io import unreadable
 from fes_gym.model.limits import CURRENT_RANGE_MA
+from fes_gym.model.muscles import MUSCLE_MODELS, DingParams, ding_params_for, muscle_model_of
 from fes_gym.model.params import (
     FCM_RANGE_N,
     FREQUENCY_RANGE_HZ,
@@ -113,6 +122,23 @@ _FCM_KEY = (lambda v: FCM_RANGE_N[0] <= v <= FCM_RANGE_N[1], f"in [{FCM_RANGE_N[
 _QUAD_KEYS = {"fcm_first_n": _FCM_KEY, "fcm_updated_n": _FCM_KEY, **_MUSCLE_KEYS}
 _HAM_KEYS = {"fcm_n": _FCM_KEY, **_MUSCLE_KEYS}
 _SECTIONS = {"joint": _JOINT_KEYS, "quadriceps": _QUAD_KEYS, "hamstrings": _HAM_KEYS}
+# [ding.quadriceps], [ding.hamstrings]: the fields of Ding's muscle (``ding.params.MUSCLE_KEYS``; units in the names;
+# the papers' values lie well inside)
+_DING_KEYS = {
+    "a_scale_n_per_s": _within(0, 1e6, "N/s", lo_open=True),
+    "pd0_us": _within(0, 1000.0, "us"),
+    "pdt_us": _within(0, 5000.0, "us", lo_open=True),
+    "tau_c_s": _within(1e-4, 1.0, "s"),  # as the Huxley muscle's: below 0.1 ms no dynamics the grid resolves
+    "r0_km_offset": _within(0, 10.0),
+    "tau1_s": _within(0, 5.0, "s", lo_open=True),
+    "tau2_s": _within(0, 5.0, "s"),
+    "km": _within(0, 10.0, lo_open=True),
+    "alpha_a_per_s2": _within(-100.0, 0, "1/s^2"),  # force lowers A, never raises it
+    "alpha_tau1_per_n": _within(0, 1.0, "1/N"),
+    "alpha_km_per_s_n": _within(0, 1.0, "1/(s N)"),
+    "tau_fat_s": _within(1.0, 1e5, "s"),
+}
+_MUSCLES = ("quadriceps", "hamstrings")
 _REQUIRED = ("name", "mass_kg", "height_m", "quadriceps.fcm_first_n", "quadriceps.fcm_updated_n")
 
 
@@ -133,24 +159,51 @@ def check_leg_name(what: str, name: str) -> str:
     return name
 
 
+def _table(src: str, key: str, value, keys: dict) -> dict[str, float]:
+    """The numbers of the table ``key``, each checked by ``keys``."""
+    if not isinstance(value, dict):
+        raise SubjectError(f"{src}: key '{key}' must be a table ([{key}])")
+    numbers = {}
+    for sub, v in value.items():
+        if sub not in keys:
+            raise SubjectError(f"{src}: unknown key '{key}.{sub}' (allowed: {', '.join(keys)})")
+        numbers[sub] = _number(src, f"{key}.{sub}", v, keys[sub])
+    return numbers
+
+
+def _ding_tables(src: str, value) -> dict[str, dict[str, float]]:
+    """``[ding.quadriceps]`` and ``[ding.hamstrings]``: muscle -> its given values."""
+    if not isinstance(value, dict):
+        raise SubjectError(f"{src}: key 'ding' must be a table ([ding.quadriceps], [ding.hamstrings])")
+    tables = {}
+    for muscle, table in value.items():
+        if muscle not in _MUSCLES:
+            raise SubjectError(f"{src}: unknown key 'ding.{muscle}' (allowed: {', '.join(_MUSCLES)})")
+        tables[muscle] = _table(src, f"ding.{muscle}", table, _DING_KEYS)
+    return tables
+
+
 def _parse(src: str, data: dict) -> LegParams:
-    top, sections = {}, {}
+    top, sections, ding = {}, {}, {}
+    model = data.get("muscle_model", "huxley")
     for key, value in data.items():
         if key in ("name", "notes"):
             if not isinstance(value, str):
                 raise SubjectError(f"{src}: key '{key}' = {value!r}: must be a string")
+        elif key == "muscle_model":
+            if not isinstance(value, str) or value not in MUSCLE_MODELS:
+                raise SubjectError(f"{src}: key 'muscle_model' = {value!r}: must be one of {', '.join(MUSCLE_MODELS)}")
+        elif key == "ding":
+            if model != "ding":
+                raise SubjectError(f"{src}: key 'ding' ([ding.*] tables) in a leg whose muscle_model is {model!r}: "
+                                   "it would be ignored (give muscle_model = \"ding\" or remove the tables)")
+            ding = _ding_tables(src, value)
         elif key in _SECTIONS:
-            if not isinstance(value, dict):
-                raise SubjectError(f"{src}: key '{key}' must be a table ([{key}])")
-            sections[key] = {}
-            for sub, v in value.items():
-                if sub not in _SECTIONS[key]:
-                    raise SubjectError(f"{src}: unknown key '{key}.{sub}' (allowed: {', '.join(_SECTIONS[key])})")
-                sections[key][sub] = _number(src, f"{key}.{sub}", v, _SECTIONS[key][sub])
+            sections[key] = _table(src, key, value, _SECTIONS[key])
         elif key in _TOP_KEYS:
             top[key] = _number(src, key, value, _TOP_KEYS[key])
         else:
-            allowed = ", ".join(["name", "notes", *_TOP_KEYS, *_SECTIONS])
+            allowed = ", ".join(["name", "notes", "muscle_model", "ding", *_TOP_KEYS, *_SECTIONS])
             raise SubjectError(f"{src}: unknown key '{key}' (allowed: {allowed})")
     for key in _REQUIRED:
         sec, _, sub = key.rpartition(".")
@@ -186,8 +239,18 @@ def _parse(src: str, data: dict) -> LegParams:
     except ValueError as exc:  # no default threshold for this recruitment curve
         raise SubjectError(f"{src}: {exc}") from None
     leg = replace(leg, sensor_offset_deg=top.get("sensor_offset_deg", 0.0))
+    if model == "ding":
+        leg = _with_ding(leg, ding, top.get("pw_min_us"))
     _check_consistent(src, leg)
     return leg
+
+
+def _with_ding(leg: LegParams, given: dict[str, dict[str, float]], pw_min_us: float | None) -> LegParams:
+    """The leg with Ding's muscles: the values the file gives, the others plausible ones scaled to this leg's
+    forces; pw_min_us None (not in the file): LegParams takes Ding's own threshold."""
+    plausible = ding_params_for(leg)
+    muscles = {m: replace(getattr(plausible, m), **given.get(m, {})) for m in _MUSCLES}
+    return replace(leg, muscle_model=DingParams(**muscles), pw_min_us=pw_min_us)
 
 
 def _check_consistent(src: str, leg: LegParams) -> None:
@@ -199,6 +262,51 @@ def _check_consistent(src: str, leg: LegParams) -> None:
         if m.l0_m <= m.lc0_m:
             raise SubjectError(f"{src}: key '{label}.l0_m' = {m.l0_m:g}: must exceed lc0_m = {m.lc0_m:g} "
                                "(tendon length > 0)")
+
+
+def _derived_pw_min_us(leg: LegParams) -> float | None:
+    """The PW_min the loader derives for the leg's muscles when its file gives none (None: it derives none)."""
+    try:
+        return replace(leg, pw_min_us=None).pw_min_us
+    except ValueError:  # a recruitment curve that never reaches the threshold
+        return None
+
+
+def leg_text(leg: LegParams, comments: Sequence[str] = ()) -> str:
+    """A SPEC 3 leg file holding every value of ``leg`` explicitly: ``leg_from_text`` reads back an equal leg (its
+    ``source`` aside; the quadriceps Fcm in force is the file's fcm_first_n, as the loader takes it). PW_min is
+    written where it is not what the loader derives from the muscles. ``comments``: the file's head lines
+    (without '# '; default: one naming the leg)."""
+    lines = [f"# {line}" for line in comments or [f"Leg {leg.name}, every value explicit (SPEC 3)."]]
+    lines.append(f"name = {json.dumps(leg.name)}")
+    if leg.notes:
+        lines.append(f"notes = {json.dumps(leg.notes)}")
+    top = {"mass_kg": leg.mass_kg, "height_m": leg.height_m, "theta0_deg": math.degrees(leg.theta0_rad),
+           "pw_max_us": min(leg.pw_max_us, PW_SAFETY_LIMIT_US), "pw_scale_us": leg.pw_scale_us}
+    if leg.pw_min_us != _derived_pw_min_us(leg):
+        top["pw_min_us"] = leg.pw_min_us
+    top.update(frequency_hz=leg.frequency_hz, sensor_offset_deg=leg.sensor_offset_deg)
+    lines += [f"{k} = {float(v)!r}" for k, v in top.items()]
+    model = muscle_model_of(leg)
+    if leg.muscle_model is not None:
+        lines.append(f"muscle_model = {json.dumps(model.name)}")
+    lines += ["", "[joint]", f"inertia_kgm2 = {float(leg.inertia_kgm2)!r}",
+              f"static_torque_nm = {float(leg.static_torque_nm)!r}", f"viscosity_nms = {float(leg.viscosity_nms)!r}"]
+    for m in _MUSCLES:
+        mus = getattr(leg, m)
+        lines += ["", f"[{m}]"]
+        if m == "quadriceps":
+            lines += [f"fcm_first_n = {float(mus.fcm_n)!r}", f"fcm_updated_n = {float(leg.fcm_updated_n)!r}"]
+        else:
+            lines.append(f"fcm_n = {float(mus.fcm_n)!r}")
+        lines += [f"{k} = {float(getattr(mus, k))!r}" for k in _MUSCLE_KEYS if k != "current_ma"]
+        if mus.current_ma is not None:
+            lines.append(f"current_ma = {float(mus.current_ma)!r}")
+    if leg.muscle_model is not None:
+        for m in _MUSCLES:
+            mus = getattr(leg.muscle_model, m)
+            lines += ["", f"[{model.name}.{m}]"] + [f"{k} = {float(getattr(mus, k))!r}" for k in model.file_keys]
+    return "\n".join(lines) + "\n"
 
 
 def leg_from_text(text: str, src: str) -> LegParams:

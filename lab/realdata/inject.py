@@ -102,7 +102,7 @@ def judge(inj: Injection, base: list[dict], injected: list[dict], size_added: fl
 
 def run(folder: Path, last: int, template: str, frequency_hz: float, progress) -> dict:
     t0 = time.perf_counter()
-    session = run_session(load_session(folder, frequency_hz), template, progress)
+    session = run_session(load_session(folder, frequency_hz), template, progress, ding=False)  # the diagnosis only
     model = Model(session["ident"])
     rows = []
     for tr, rec in list(zip(session["trials"], session["recordings"]))[-last:]:

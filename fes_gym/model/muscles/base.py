@@ -24,6 +24,7 @@ class MuscleModel(ABC):
     fitted: dict[str, tuple[str, float, float]]
     force_key: str  # the fitted key that scales the muscle's force (a capacity factor multiplies it)
     threshold_key: str  # the fitted key that sets where force begins with the pulse width
+    threshold_grid: tuple[float, ...]  # values of threshold_key an identification's coarse start tries
 
     @abstractmethod
     def muscle_values(self, leg, muscle: str) -> dict[str, float]:
@@ -32,6 +33,10 @@ class MuscleModel(ABC):
     @abstractmethod
     def with_muscle_values(self, leg, muscle: str, changes: dict[str, float]):
         """The leg with the muscle's fitted values changed."""
+
+    @abstractmethod
+    def activation(self, leg, muscle: str, pw_us: float) -> float:
+        """The share of the muscle's force a pulse of pw_us brings into play (0-1): Eq. 3's recruitment for Huxley."""
 
 
 class CompiledMuscleModel(MuscleModel):

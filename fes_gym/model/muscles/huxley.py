@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+from fes_gym.model.equations import recruitment
+from fes_gym.model.layout import HAM, QUAD
 from fes_gym.model.muscles.base import MuscleModel
 from fes_gym.model.params import FCM_RANGE_N
 
@@ -28,6 +30,7 @@ class HuxleyModel(MuscleModel):
     }
     force_key = "fcm_n"
     threshold_key = "c3"
+    threshold_grid = (0.3, 0.45, 0.6, 0.75, 0.9)  # recruitment inflexion, fraction of pw_scale_us
 
     def muscle_values(self, leg, muscle: str) -> dict[str, float]:
         mus = getattr(leg, muscle)
@@ -35,6 +38,9 @@ class HuxleyModel(MuscleModel):
 
     def with_muscle_values(self, leg, muscle: str, changes: dict[str, float]):
         return replace(leg, **{muscle: replace(getattr(leg, muscle), **changes)})
+
+    def activation(self, leg, muscle: str, pw_us: float) -> float:
+        return float(recruitment(pw_us, leg.to_array(), QUAD if muscle == "quadriceps" else HAM))
 
 
 HUXLEY = HuxleyModel()

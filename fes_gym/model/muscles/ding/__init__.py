@@ -20,9 +20,9 @@ import numpy as np
 from fes_gym.model.layout import ARM, HAM, N_PARAMS, QUAD, THETA
 from fes_gym.model.muscles.base import CompiledMuscleModel
 from fes_gym.model.muscles.ding import kernel
-from fes_gym.model.muscles.ding.equations import A, K_M, T1
-from fes_gym.model.params import FatigueParams
+from fes_gym.model.muscles.ding.equations import K_M, T1, A, pulse_width_factor
 from fes_gym.model.muscles.ding.params import A_SCALE, MUSCLE_KEYS, DingMuscle, DingParams
+from fes_gym.model.params import FatigueParams
 
 __all__ = ["DING", "DingModel", "DingMuscle", "DingParams", "ding_params_for"]
 
@@ -47,6 +47,7 @@ class DingModel(CompiledMuscleModel):
     }
     force_key = "a_scale_n_per_s"
     threshold_key = "pd0_us"
+    threshold_grid = (40.0, 90.0, 140.0, 200.0, 270.0)  # PD0 (us)
     n_state = kernel.N_STATE
     n_rec = kernel.N_REC
 
@@ -57,6 +58,10 @@ class DingModel(CompiledMuscleModel):
     def with_muscle_values(self, leg, muscle: str, changes: dict[str, float]):
         dp = leg.muscle_model
         return replace(leg, muscle_model=replace(dp, **{muscle: replace(getattr(dp, muscle), **changes)}))
+
+    def activation(self, leg, muscle: str, pw_us: float) -> float:
+        offset = kernel.DQ if muscle == "quadriceps" else kernel.DH
+        return float(pulse_width_factor(pw_us, self.params_array(leg, False), offset))
 
     def max_step_s(self, leg) -> float:
         # RK4 at tauc / 4 (2.75 ms for the papers' 11 ms): within 0.03 deg of LSODA on full-PW bursts (tests);
@@ -89,11 +94,12 @@ class DingModel(CompiledMuscleModel):
 
     def trajectory(self, rec: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
         q, h = kernel.Q, kernel.H
+        pull_q, pull_h = rec[..., kernel.N_STATE + 2], rec[..., kernel.N_STATE + 3]
         states = {f"{name}_{m}": np.ascontiguousarray(rec[..., k + col])
                   for m, k in (("q", q), ("h", h)) for name, col in kernel.STATE_COLUMNS.items()}
         return {"theta_deg": np.degrees(rec[..., THETA]), "dtheta_deg_s": np.degrees(rec[..., 1]),
-                "fq_n": rec[..., kernel.N_STATE + 2].copy(), "fh_n": rec[..., kernel.N_STATE + 3].copy(),
-                "tq_nm": rec[..., kernel.N_STATE + 2] * p[QUAD + ARM], "th_nm": rec[..., kernel.N_STATE + 3] * p[HAM + ARM],
+                "fq_n": pull_q.copy(), "fh_n": pull_h.copy(), "tq_nm": pull_q * p[QUAD + ARM],
+                "th_nm": pull_h * p[HAM + ARM],
                 "alpha_q": rec[..., kernel.N_STATE].copy(), "alpha_h": rec[..., kernel.N_STATE + 1].copy(),
                 # the capacity left: A against its rest value (the fitness of SPEC 2's model)
                 "mu_q": rec[..., q + A] / p[kernel.DQ + A_SCALE], "mu_h": rec[..., h + A] / p[kernel.DH + A_SCALE],

@@ -18,7 +18,6 @@ from numba import njit
 
 from fes_gym.model.equations import muscle_length
 from fes_gym.model.layout import ARM, L0, LC0, SIGN
-
 from fes_gym.model.muscles.ding.params import (
     A_SCALE,
     ALPHA_A,

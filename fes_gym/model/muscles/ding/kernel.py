@@ -14,13 +14,13 @@ from scipy.integrate import solve_ivp
 from fes_gym.model.equations import knee_acceleration
 from fes_gym.model.layout import ARM, FATIGUE_ON, HAM, N_PARAMS, OMEGA, QUAD, THETA
 from fes_gym.model.muscles.ding.equations import (
-    A,
     CN,
-    E,
-    F,
     K_M,
     MUSCLE_STATES,
     T1,
+    A,
+    E,
+    F,
     enhancement,
     joint_force,
     muscle_derivatives,
