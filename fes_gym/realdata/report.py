@@ -23,6 +23,7 @@ LABELS = {"forecast": "forecast (model in force)", "never_moving": "leg that nev
 # the muscle models compared, each identified on the same trials and updated by the same rule: name -> column
 MUSCLE_MODEL_COLUMNS = {"huxley (the paper's)": "forecast", "ding": "ding_updated",
                         "hammerstein (black box)": "hammerstein_updated"}
+CLEAR_WIN_RATIO = 1.1  # a model whose median is within a tenth of the best's is no clear loser (one session's spread)
 BEATS_RATIO = 0.85  # the forecast earns its keep when its median NRMSD ratio to the updated Hammerstein is at most this
 
 
@@ -79,9 +80,11 @@ def muscle_models(rows: list[dict]) -> dict:
         if len(known) == len(cols):
             wins[min(known, key=known.get)] += 1
     med = {n: _median(rows, f"{c}_nrmsd_pct") for n, c in cols.items()}
-    best = min((n for n in med if med[n] is not None), key=med.get, default=None)
+    ranked = sorted((n for n in med if med[n] is not None), key=med.get)
+    margin = med[ranked[1]] / med[ranked[0]] if len(ranked) > 1 and med[ranked[0]] > 0 else None
     return {"median_nrmsd_pct": {n: None if v is None else round(v, 2) for n, v in med.items()},
-            "best_on_trials": wins, "best": best}
+            "best_on_trials": wins, "best": ranked[0] if ranked else None,
+            "runner_up_over_best": None if margin is None else round(margin, 3)}
 
 
 def summary(rows: list[dict], skipped: list[dict] | None = None) -> dict:
@@ -257,8 +260,12 @@ def muscle_models_md(models: dict, n_trials: int) -> list[str]:
     for name, med in models["median_nrmsd_pct"].items():
         lines.append(f"- {name}: median {_fmt(med)} %, the best of them on {models['best_on_trials'][name]} of "
                      f"{n_trials} trials.")
+    margin = models["runner_up_over_best"]
     if models["best"] is not None:
-        lines.append(f"- Best by median on this session: **{models['best']}** (one session: not a general answer).")
+        clear = (f"the next one's median {margin:.2f}x it" + (": no clear winner" if margin < CLEAR_WIN_RATIO else "")
+                 if margin is not None else "the only one walked")
+        lines.append(f"- Best by median on this session: **{models['best']}** ({clear}; one session: not a general "
+                     "answer).")
     return lines + [""]
 
 
