@@ -17,6 +17,7 @@ from fes_gym.envs.layout import (  # noqa: F401  (re-exported: the agents read t
     ANGLE_SCALE_DEG,
     ERROR_SCALE_DEG,
     N_HIDDEN,
+    N_HIDDEN_DING,
     OBS_BOUND,
     OBS_DTHETA,
     OBS_ERROR,
@@ -36,6 +37,14 @@ from fes_gym.errors import InputError
 from fes_gym.model import FCM_RANGE_N, PW_SAFETY_LIMIT_US, FatigueParams, LegParams
 from fes_gym.model.layout import FC_H, FC_Q, MU_H, MU_Q, OMEGA, THETA
 from fes_gym.model.limits import FATIGUE_RANGES, FCM_NOTE, OBS_NOISE_RANGE_DEG, WEIGHT_RANGE, check_range
+from fes_gym.model.muscles import (
+    HUXLEY,
+    MUSCLE_MODELS,
+    MuscleModel,
+    muscle_model_named,
+    muscle_model_of,
+    with_muscle_model,
+)
 from fes_gym.simulator import Stepper
 from fes_gym.subjects import SUBJECTS, load_subject
 
@@ -51,7 +60,7 @@ RECORDED = "recorded"
 
 
 ENV_KWARGS = ("subject", "fcm", "task", "fatigue", "randomize", "muscles", "w_err", "w_q", "w_h", "w_co",
-              "obs_noise_deg", "control_dt", "observe", "render_mode", "reference_deg")
+              "obs_noise_deg", "control_dt", "observe", "render_mode", "reference_deg", "muscle_model")
 
 
 class KneeFESEnv(gym.Env):
@@ -61,8 +70,10 @@ class KneeFESEnv(gym.Env):
     stimulation (FES) of the quadriceps (extensor) and the hamstrings (flexor). The muscles follow the
     multi-scale Hill-Huxley model of Benoussaad et al. 2015 (Eqs. 1-9, SPEC 2): recruitment by pulse width
     (PW), calcium dynamics, contractile element with hidden stiffness/force/strain states, optional
-    fatigue. The agent chooses the PW of each muscle once per control interval so that the knee angle
-    tracks a reference while using as little muscle activation as possible.
+    fatigue. With ``muscle_model="ding"`` the muscles follow Ding's model instead (Ding et al. 2003's force
+    and fatigue with Ding et al. 2007's PW dependence, ``fes_gym.model.muscles.ding``) on the same knee,
+    geometry and pulse schedule. The agent chooses the PW of each muscle once per control interval so that the
+    knee angle tracks a reference while using as little muscle activation as possible.
     Knee angle ``theta``: 0 deg is full extension, flexion positive, rest (shank vertical) 90 deg.
 
     ## Action Space
@@ -93,7 +104,11 @@ class KneeFESEnv(gym.Env):
 
     With ``observe="full"`` the hidden muscle states follow: recruitment alpha_q, alpha_h; force
     Fc / Fcm and stiffness Kc / Kcm of each muscle; contractile strain eps_c of each muscle; fitness
-    mu_q, mu_h (1 without fatigue). For the ``reach`` task the "reference" is the constant target 30 deg.
+    mu_q, mu_h (1 without fatigue). With ``muscle_model="ding"`` they are Ding's (14 slots): the PW factor
+    alpha_q, alpha_h, then each of these for the quadriceps and the hamstrings in turn: E (Eq. 1's pulse sum),
+    CN (normalised Ca2+-troponin), F / Fcm (the isometric force over the leg's Fcm), A / A_rest,
+    tau1 / tau1_rest and Km / Km_rest (the fatigue states; 1 without fatigue).
+    For the ``reach`` task the "reference" is the constant target 30 deg.
 
     ## Rewards
     Minus the paper's cost (Eq. 11; Eq. 18 with ``muscles="quadriceps"``) accumulated over the step,
@@ -102,7 +117,10 @@ class KneeFESEnv(gym.Env):
         r = -dt * (w_err * e^2 + w_q * alpha_q^2 + w_h * alpha_h^2 + w_co * R_co)
 
     with ``dt = control_dt`` (s), ``e = theta - theta_ref`` (deg) at the end of the step, alpha the
-    recruitment in force (0-1) and R_co the co-contraction rate of Eq. 17 (0-1). Units: deg^2 s; the
+    recruitment in force (0-1) and R_co the co-contraction rate of Eq. 17 (0-1). With ``muscle_model="ding"``
+    alpha is the PW factor 1 - exp(-(PW - PD0) / PDt) of the muscle's last delivered pulse, as ``simulate``
+    reports it (it holds until the next delivered pulse), and the torques are the muscles' pulls on the joint
+    (Ding's force through its force-length and force-velocity curves) times their moment arms. Units: deg^2 s; the
     weights of the activation terms carry deg^2. So an episode's return is minus the paper's F_cost, and a
     step costs about 1 for a 4.5 deg error at dt = 0.05 s (a well-tracking policy scores ~0.01-0.3 per step).
     The default weights are the paper's *weighting1* (``w_err = w_q = w_h = 1``), ``w_co = 0``.
@@ -111,7 +129,8 @@ class KneeFESEnv(gym.Env):
     ``info`` holds each term (``cost_err``, ``cost_q``, ``cost_h``, ``cost_co``).
 
     ## Starting State
-    The leg at rest: theta = 90 deg (the leg's theta0), theta' = 0, no muscle force, fitness 1 (SPEC 2).
+    The leg at rest: theta = 90 deg (the leg's theta0), theta' = 0, no muscle force, fitness 1 (SPEC 2; Ding:
+    no calcium, no force, A, tau1 and Km at rest).
     With ``randomize`` the leg and its quadriceps Fcm are drawn at each reset; with ``task="random"``
     the reference is drawn at each reset. Both draws use the environment's seeded ``np_random``.
 
@@ -129,7 +148,8 @@ class KneeFESEnv(gym.Env):
     ```python
     gymnasium.make("fes_gym:KneeFES-v0", subject="S6L", fcm="first", task="track", fatigue=False,
                    randomize=False, muscles="both", w_err=1.0, w_q=1.0, w_h=1.0, w_co=0.0,
-                   obs_noise_deg=0.0, control_dt=0.05, observe="partial", render_mode=None, reference_deg=None)
+                   obs_noise_deg=0.0, control_dt=0.05, observe="partial", render_mode=None, reference_deg=None,
+                   muscle_model="huxley")
     ```
     - ``subject``: a leg name (S6L, S7L, S9R, S9L, S10R), the path of a leg TOML file, or ``LegParams``.
     - ``fcm``: quadriceps Fcm ``"first"`` (identified) or ``"updated"`` (validation day), or N in [10, 5000].
@@ -138,7 +158,9 @@ class KneeFESEnv(gym.Env):
       ``random`` (smooth random references inside the leg's reachable range), ``recorded`` (the reference
       ``reference_deg``, e.g. what a recorded trial's controller tracked).
     - ``fatigue``: False, True (SPEC defaults), a ``FatigueParams`` or a dict of its fields (``mu_min`` in
-      [0, 1], ``t_fat_s`` and ``t_rec_s`` in [1, 1e5] s).
+      [0, 1], ``t_fat_s`` and ``t_rec_s`` in [1, 1e5] s). With ``muscle_model="ding"`` the muscles tire by Ding's
+      own fatigue (A, tau1, Km): False or True only (a ``FatigueParams`` other than the defaults, or a dict
+      that makes one, raises ``ValueError``).
     - ``randomize``: False, True (each reset draws a leg among the five and this one, and an Fcm in
       [0.8 min(first, updated), 1.2 max(first, updated)]), or a dict with ``subjects`` (list),
       ``fcm_margin`` (float) and ``fcm_around`` (``"both"``, the default range, or ``"first"``: Fcm in
@@ -155,9 +177,18 @@ class KneeFESEnv(gym.Env):
       deg, one per control instant t = k ``control_dt`` from the episode's start (k = 0 ... n, n >= 1), so the
       episode lasts n control intervals; beyond its end the preview holds its last value. An empty, non-1-D or
       non-finite array, or one outside that range, raises ``ValueError`` (the first bad sample named).
+    - ``muscle_model``: ``"huxley"`` (the paper's muscle, SPEC 2) or ``"ding"`` (``fes_gym.model.muscles``): the
+      leg's muscles follow that model. A leg without Ding's parameters (a named subject, a Huxley leg file or
+      ``LegParams``) gets plausible ones (``with_muscle_model``: the papers' muscle scaled to the leg's Fcm, PW_min
+      Ding's threshold); a leg with its own (a leg file with ``muscle_model = "ding"``, a ``LegParams``) keeps
+      them, ``fcm`` scaling its quadriceps' force (A_scale) by the new Fcm over the leg's. ``fcm`` and
+      ``randomize`` draw Fcm as for Huxley, Ding's force following it; ``info["fcm_n"]`` is that Fcm. A leg
+      whose muscles follow another model than ``muscle_model`` raises ``ValueError``. The native vector env
+      (``make_vec(..., vectorization_mode="vector_entry_point")``) steps the Huxley muscle only and raises
+      ``ValueError`` for Ding: ``vectorization_mode="sync"`` (Gymnasium's ``SyncVectorEnv`` of these envs) runs it.
 
     ## Version History
-    * v0: Initial version (fes_gym 0.1.0).
+    * v0: Initial version (fes_gym 0.1.0); the ``muscle_model`` keyword (default ``"huxley"``: the initial env).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
@@ -179,6 +210,7 @@ class KneeFESEnv(gym.Env):
         observe: str = "partial",
         render_mode: str | None = None,
         reference_deg=None,
+        muscle_model: str = "huxley",
         **unknown,
     ):
         if unknown:
@@ -190,13 +222,16 @@ class KneeFESEnv(gym.Env):
         _choice("muscles", muscles, MUSCLES)
         _choice("observe", observe, OBSERVE)
         _choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
+        _choice("muscle_model", muscle_model, tuple(MUSCLE_MODELS))
         if isinstance(fcm, str):
             _choice("fcm", fcm, FCM_CHOICES)
         _check_numbers(fcm, {"w_err": w_err, "w_q": w_q, "w_h": w_h, "w_co": w_co}, obs_noise_deg)
-        self.leg = _safe_leg(subject, fcm)
+        self.muscle_model = muscle_model
+        self._muscle_model = muscle_model_named(muscle_model)
+        self.leg, subject_leg = _safe_leg(subject, fcm, self._muscle_model)
         self.fcm = fcm
         self.task = task
-        self.fatigue = _fatigue_params(fatigue)
+        self.fatigue = _fatigue_params(fatigue, self._muscle_model)
         self.muscles = muscles
         self.observe = observe
         self.render_mode = render_mode
@@ -205,13 +240,9 @@ class KneeFESEnv(gym.Env):
         duration_s = refs.task_duration_s(task) if recorded is None else math.inf  # recorded: len - 1 intervals
         self.control_dt = _control_dt(control_dt, self.leg, duration_s)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.control_dt)}
-        self._randomize = _randomize_options(randomize, self.leg)
+        self._randomize = _randomize_options(randomize, subject_leg)
 
-        self.n_act = 2 if muscles == "both" else 1
-        self.action_space = spaces.Box(-1.0, 1.0, (self.n_act,), np.float32)
-        n_obs = OBS_PREVIOUS_ACTION + self.n_act + 1 + (N_HIDDEN if observe == "full" else 0)
-        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n_obs,), np.float32)
-
+        n_obs = self._set_spaces()
         self._set_grid(duration_s, recorded)
         self._lowest_cache: dict[tuple, float] = {}
         self._reference_cache: dict[tuple, np.ndarray] = {}  # (rest deg, amplitude deg): a task's fixed reference
@@ -222,6 +253,19 @@ class KneeFESEnv(gym.Env):
         self._k = 0
 
     # -- setup -------------------------------------------------------------------------------------
+    def _set_spaces(self) -> int:
+        """The action and observation spaces, and the compiled row functions of the muscles' state layout
+        (``step_rows``); returns the observation's size."""
+        self.n_act = 2 if self.muscles == "both" else 1
+        self.action_space = spaces.Box(-1.0, 1.0, (self.n_act,), np.float32)
+        huxley = self._muscle_model is HUXLEY
+        n_hidden = N_HIDDEN if huxley else N_HIDDEN_DING
+        n_obs = OBS_PREVIOUS_ACTION + self.n_act + 1 + (n_hidden if self.observe == "full" else 0)
+        self._reward_row = step_rows.reward_row if huxley else step_rows.reward_row_ding
+        self._observe_row = step_rows.observe_row if huxley else step_rows.observe_row_ding
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n_obs,), np.float32)
+        return n_obs
+
     def _set_grid(self, duration_s: float, recorded: np.ndarray | None) -> None:
         """The control grid: the episode's steps, the preview's, the grid's times (with the preview's steps beyond
         the end) and, for the recorded task, its reference on the grid, the last value held for the preview."""
@@ -267,7 +311,7 @@ class KneeFESEnv(gym.Env):
             base = legs[int(self.np_random.integers(len(legs)))]
             ends = (base.fcm_first_n,) if around == "first" else (base.fcm_first_n, base.fcm_updated_n)
             lo, hi = (1.0 - margin) * min(ends), (1.0 + margin) * max(ends)
-            self._use_leg(base.with_fcm(float(self.np_random.uniform(lo, hi))))
+            self._use_leg(_leg_with_fcm(base, float(self.np_random.uniform(lo, hi)), self._muscle_model))
         if self._recorded_ref is not None:
             self._ref = self._recorded_ref
             return
@@ -324,7 +368,7 @@ class KneeFESEnv(gym.Env):
         k = self._k
         self._k_row[0] = k
         # Eq. 11 / 18's step cost and the ends: the vector env's compiled row function, on this env as row 0
-        reward, terminated, truncated = step_rows.reward_row(
+        reward, terminated, truncated = self._reward_row(
             self._info_col, 0, state.x[None], state.alpha[None], self._stepper.p[None], self._ref[None], self._k_row,
             self.control_dt, self._weights, self.n_steps, self.task == "reach")
         self._terminated = terminated
@@ -353,14 +397,18 @@ class KneeFESEnv(gym.Env):
         tr["theta_deg"][k] = math.degrees(x[THETA])
         tr["dtheta_deg_s"][k] = math.degrees(x[OMEGA])
         tr["ref_deg"][k] = self._ref[k]
-        tr["tq_nm"][k] = x[FC_Q] * self._r1_m
-        tr["th_nm"][k] = x[FC_H] * self._r2_m
+        if self._muscle_model is HUXLEY:
+            tr["tq_nm"][k] = x[FC_Q] * self._r1_m
+            tr["th_nm"][k] = x[FC_H] * self._r2_m
+            tr["mu_q"][k] = x[MU_Q]
+            tr["mu_h"][k] = x[MU_H]
+        else:
+            tr["tq_nm"][k], tr["th_nm"][k], tr["mu_q"][k], tr["mu_h"][k] = step_rows.ding_torques_fitness(
+                x, self._stepper.p)
         tr["alpha_q"][k] = self._stepper.state.alpha[0]
         tr["alpha_h"][k] = self._stepper.state.alpha[1]
         tr["pw_q_us"][k] = pw_q
         tr["pw_h_us"][k] = pw_h
-        tr["mu_q"][k] = x[MU_Q]
-        tr["mu_h"][k] = x[MU_H]
         tr["reward"][k] = reward
 
     def _observation(self) -> np.ndarray:
@@ -369,9 +417,9 @@ class KneeFESEnv(gym.Env):
         if self.obs_noise_deg > 0.0:
             theta_deg += self.obs_noise_deg * float(self.np_random.standard_normal())
         self._k_row[0] = self._k
-        step_rows.observe_row(self._obs, 0, x[None], self._stepper.state.alpha[None], self._stepper.p[None],
-                                self._ref[None], self._k_row, self._prev_action, theta_deg, self._preview_steps,
-                                self.n_steps, self.observe == "full")
+        self._observe_row(self._obs, 0, x[None], self._stepper.state.alpha[None], self._stepper.p[None],
+                          self._ref[None], self._k_row, self._prev_action, theta_deg, self._preview_steps,
+                          self.n_steps, self.observe == "full")
         return self._obs[0].copy()
 
     def reference_deg(self, t_s) -> np.ndarray:
@@ -452,13 +500,44 @@ def _check_numbers(fcm, weights: dict, obs_noise_deg) -> None:
     check_range(f"{ENV_ID}: obs_noise_deg", obs_noise_deg, OBS_NOISE_RANGE_DEG, "deg")
 
 
-def _safe_leg(subject, fcm) -> LegParams:
-    """The leg (``load_subject``); a LegParams passed in is no checked file, so its PW_max is checked here against
-    the patient-safety limit."""
-    leg = load_subject(subject, fcm)
+def _safe_leg(subject, fcm, muscles: MuscleModel = HUXLEY) -> tuple[LegParams, LegParams]:
+    """The leg (``load_subject``) with its muscles following ``muscles`` (``_leg_with_fcm``), and the leg a
+    randomized reset moves to its drawn Fcm (the same leg for Huxley; the subject's as given for another model);
+    a LegParams passed in is no checked file, so its PW_max is checked here against the patient-safety limit."""
+    if muscles is HUXLEY:
+        leg = subject_leg = load_subject(subject, fcm)
+        _check_model(leg, muscles)
+    else:
+        subject_leg = subject if isinstance(subject, LegParams) else load_subject(subject)
+        leg = _leg_with_fcm(subject_leg, fcm, muscles)
     check_range(f"{ENV_ID}: the leg's pw_max_us", leg.pw_max_us, (0.0, PW_SAFETY_LIMIT_US), "us",
                 "the patient-safety limit")
-    return leg
+    return leg, subject_leg
+
+
+def _check_model(leg: LegParams, muscles: MuscleModel) -> None:
+    """A leg whose muscles follow another model than the one asked for is refused (never converted silently)."""
+    own = muscle_model_of(leg)
+    if own is not muscles and (muscles is HUXLEY or own is not HUXLEY):
+        raise InputError(f"{ENV_ID}: the leg {leg.name}'s muscles follow the {own.name} model; give "
+                         f"muscle_model={own.name!r} (muscle_model={muscles.name!r} was given)")
+
+
+def _leg_with_fcm(leg: LegParams, fcm, muscles: MuscleModel) -> LegParams:
+    """``leg.with_fcm(fcm)`` with its muscles following ``muscles``: for Huxley that alone; a leg without the other
+    model's parameters gets plausible ones scaled to the new Fcm (``with_muscle_model``); a leg with its own keeps
+    them, its quadriceps' force (the model's ``force_key``) scaled by the new Fcm over the leg's."""
+    if muscles is HUXLEY:
+        return leg.with_fcm(fcm)
+    _check_model(leg, muscles)
+    moved = leg.with_fcm(fcm)
+    if leg.muscle_model is None:
+        return with_muscle_model(moved, muscles.name)
+    scale = moved.quadriceps.fcm_n / leg.quadriceps.fcm_n
+    if scale == 1.0:
+        return moved
+    force = muscles.muscle_values(leg, "quadriceps")[muscles.force_key]
+    return muscles.with_muscle_values(moved, "quadriceps", {muscles.force_key: force * scale})
 
 
 def _recorded_reference(task: str, reference_deg) -> np.ndarray | None:
@@ -482,7 +561,17 @@ def _recorded_reference(task: str, reference_deg) -> np.ndarray | None:
     return ref
 
 
-def _fatigue_params(fatigue) -> FatigueParams | None:
+def _fatigue_params(fatigue, muscles: MuscleModel = HUXLEY) -> FatigueParams | None:
+    """The fatigue keyword as ``Stepper`` takes it; another muscle model than Huxley tires by its own parameters
+    (``simulator``: on or off, SPEC 2's FatigueParams at their defaults only)."""
+    fat = _huxley_fatigue(fatigue)
+    if muscles is not HUXLEY and fat is not None and fat != FatigueParams():
+        raise ValueError(f"{ENV_ID}: with muscle_model={muscles.name!r} the muscles tire by the model's own fatigue, "
+                         f"not SPEC 2's FatigueParams; give fatigue=True or False, not {fatigue!r}")
+    return fat
+
+
+def _huxley_fatigue(fatigue) -> FatigueParams | None:
     if fatigue is None or fatigue is False:
         return None
     if fatigue is True:

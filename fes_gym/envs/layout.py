@@ -8,6 +8,7 @@ ANGLE_SCALE_DEG = 90.0
 VELOCITY_SCALE_DEG_S = 180.0
 ERROR_SCALE_DEG = 30.0
 N_HIDDEN = 10  # alpha, Fc/Fcm, Kc/Kcm, eps_c, mu per muscle (observe="full")
+N_HIDDEN_DING = 14  # muscle_model="ding": alpha, E, CN, F/Fcm, A/A_rest, tau1/tau1_rest, Km/Km_rest per muscle
 OBS_BOUND = 10.0  # observations are clipped to [-10, 10]: finite bounds, far outside normal values
 # Observation slots (the class docstring's table), written by the env and read by name by the agents
 OBS_THETA, OBS_DTHETA, OBS_REFERENCE = 0, 1, 2

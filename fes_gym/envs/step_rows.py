@@ -2,7 +2,8 @@
 observation of ``KneeFESEnv``'s docstring. The single env owns them (it imports nothing of the vector env); the
 vector env computes all its rows in one call (``finish_steps``), the single env is row 0 of the same functions
 (``reward_row``, ``observe_row``), so each row's rewards and observations are the single env's to the last bit
-(``tests/test_vector_env.py``)."""
+(``tests/test_vector_env.py``). ``reward_row_ding`` and ``observe_row_ding`` are the same for a leg whose muscles
+follow Ding's model (``muscle_model="ding"``: its state layout, ``fes_gym.model.muscles.ding.kernel``)."""
 
 from __future__ import annotations
 
@@ -14,6 +15,9 @@ from fes_gym.criteria import r_co_now
 from fes_gym.envs import layout as kf
 from fes_gym.envs import references as refs
 from fes_gym.model import layout as L
+from fes_gym.model.muscles.ding import equations as DS  # Ding's per-muscle state slots
+from fes_gym.model.muscles.ding import kernel as D
+from fes_gym.model.muscles.ding import params as DP  # Ding's per-muscle parameter slots
 
 # rows of the step-info block, in ``KneeFESEnv.step``'s info order
 INFO_KEYS = ("t_s", "theta_deg", "ref_deg", "error_deg", "alpha_q", "alpha_h", "r_co", "cost_err", "cost_q",
@@ -69,16 +73,11 @@ def observe_rows(rows, obs, x, alpha, p, ref, k, prev_action, noise_deg, preview
                     n_steps, full)
 
 
-@njit(cache=True)
-def reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
-    """``KneeFESEnv.step``'s reward terms of row b into info[:, b]; returns (reward, terminated, at the task's end)."""
+@njit(cache=True, inline="always")
+def _reward_terms(info, b, theta_deg, omega_deg_s, alpha_q, alpha_h, tq, th, r, kb, dt, weights, n_steps, reach):
+    """The reward terms of row b from its angle, velocity, recruitment and torques (any muscle model)."""
     w_err, w_q, w_h, w_co = weights[0], weights[1], weights[2], weights[3]
-    kb = k[b]
-    theta_deg = math.degrees(x[b, L.THETA])
-    r = ref[b, kb]
     err = theta_deg - r
-    alpha_q, alpha_h = alpha[b, 0], alpha[b, 1]
-    tq, th = x[b, L.FC_Q] * p[b, L.QUAD + L.ARM], x[b, L.FC_H] * p[b, L.HAM + L.ARM]
     r_co = r_co_now(tq, th)
     cost_err = 0.0 if reach else dt * w_err * err * err
     cost_q = dt * w_q * alpha_q * alpha_q
@@ -87,7 +86,7 @@ def reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
     terminated = not (SAFE_LO_DEG <= theta_deg <= SAFE_HI_DEG)
     at_end = kb >= n_steps and not terminated
     if reach and (terminated or at_end):
-        v = kf.REACH_VELOCITY_S * math.degrees(x[b, L.OMEGA])
+        v = kf.REACH_VELOCITY_S * omega_deg_s
         cost_err = w_err * ((theta_deg - refs.REACH_TARGET_DEG) ** 2 + v * v)
     penalty = 0.0
     if terminated:
@@ -97,6 +96,53 @@ def reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
                      (I_COST_H, cost_h), (I_COST_CO, cost_co), (I_PENALTY, penalty)):
         info[i, b] = value
     return -(cost_err + cost_q + cost_h + cost_co + penalty), terminated, at_end
+
+
+@njit(cache=True)
+def reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
+    """``KneeFESEnv.step``'s reward terms of row b into info[:, b]; returns (reward, terminated, at the task's end)."""
+    kb = k[b]
+    tq, th = x[b, L.FC_Q] * p[b, L.QUAD + L.ARM], x[b, L.FC_H] * p[b, L.HAM + L.ARM]
+    return _reward_terms(info, b, math.degrees(x[b, L.THETA]), math.degrees(x[b, L.OMEGA]), alpha[b, 0],
+                         alpha[b, 1], tq, th, ref[b, kb], kb, dt, weights, n_steps, reach)
+
+
+@njit(cache=True)
+def ding_torques_fitness(x, p):
+    """A Ding leg's torques (N m: each muscle's pull on the joint times its moment arm) and each muscle's capacity
+    left, A / A_rest (the trajectory's mu_q, mu_h, as ``simulate`` reports them), in state x (parameters p)."""
+    f_q, f_h = D.joint_forces(x, p)
+    return (f_q * p[L.QUAD + L.ARM], f_h * p[L.HAM + L.ARM], x[D.Q + DS.A] / p[D.DQ + DP.A_SCALE],
+            x[D.H + DS.A] / p[D.DH + DP.A_SCALE])
+
+
+@njit(cache=True)
+def reward_row_ding(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
+    """``reward_row`` for a leg whose muscles follow Ding's model (x, p in its layout)."""
+    kb = k[b]
+    tq, th, _, _ = ding_torques_fitness(x[b], p[b])
+    return _reward_terms(info, b, math.degrees(x[b, L.THETA]), math.degrees(x[b, L.OMEGA]), alpha[b, 0],
+                         alpha[b, 1], tq, th, ref[b, kb], kb, dt, weights, n_steps, reach)
+
+
+@njit(cache=True)
+def observe_row_ding(obs, b, x, alpha, p, ref, k, prev_action, theta_deg, preview, n_steps, full):
+    """``observe_row`` for a leg whose muscles follow Ding's model: the same measured part; with ``full`` the
+    recruitment (each muscle's PW factor) and Ding's states of each muscle, E, CN, F / Fcm, A / A_rest,
+    tau1 / tau1_rest, Km / Km_rest (``N_HIDDEN_DING`` slots)."""
+    observe_row(obs, b, x, alpha, p, ref, k, prev_action, theta_deg, preview, n_steps, False)
+    if full:
+        o = obs[b]
+        j = kf.OBS_PREVIOUS_ACTION + prev_action.shape[1]
+        _put(o, j + 1, alpha[b, 0])
+        _put(o, j + 2, alpha[b, 1])
+        for i, (m, d, fcm) in enumerate(((D.Q, D.DQ, L.QUAD + L.FCM), (D.H, D.DH, L.HAM + L.FCM))):
+            _put(o, j + 3 + i, x[b, m + DS.E])
+            _put(o, j + 5 + i, x[b, m + DS.CN])
+            _put(o, j + 7 + i, x[b, m + DS.F] / p[b, fcm])
+            _put(o, j + 9 + i, x[b, m + DS.A] / p[b, d + DP.A_SCALE])
+            _put(o, j + 11 + i, x[b, m + DS.T1] / p[b, d + DP.TAU1])
+            _put(o, j + 13 + i, x[b, m + DS.K_M] / p[b, d + DP.KM])
 
 
 @njit(cache=True)

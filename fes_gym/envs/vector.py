@@ -83,7 +83,8 @@ class KneeFESVectorEnv(VectorEnv):
     ``KneeFESEnv`` (``render_mode`` None only), ``max_episode_steps`` (the registered safety net, as
     ``TimeLimit`` applies it to the single environment) and ``num_threads``: the threads of the compiled step
     (default 1: on a shared machine a parallel step waits at every call for its descheduled threads; None:
-    numba's setting)."""
+    numba's setting). The Huxley muscle only: ``muscle_model="ding"`` raises ``ValueError`` (the single env and
+    Gymnasium's ``SyncVectorEnv`` of it run Ding's model)."""
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
@@ -95,8 +96,12 @@ class KneeFESVectorEnv(VectorEnv):
         self.num_threads = None if num_threads is None else min(num_threads, numba.config.NUMBA_NUM_THREADS)
         if env_kwargs.get("render_mode") is not None:
             raise ValueError(f"{ENV_ID}: the vector environment does not render; render_mode must be None")
-        self.envs = [kf.KneeFESEnv(**env_kwargs) for _ in range(num_envs)]
-        first = self.envs[0]
+        first = kf.KneeFESEnv(**env_kwargs)
+        if first.muscle_model != "huxley":
+            raise ValueError(f"{ENV_ID}: the native vector environment steps the Huxley muscle only (its compiled "
+                             f"batch kernel, fes_gym.kernels.rk4_hold_rows); for muscle_model={first.muscle_model!r} "
+                             "use gymnasium.make_vec(..., vectorization_mode='sync'), a SyncVectorEnv of single envs")
+        self.envs = [first] + [kf.KneeFESEnv(**env_kwargs) for _ in range(num_envs - 1)]
         self.num_envs = num_envs
         self.single_observation_space = first.observation_space
         self.single_action_space = first.action_space

@@ -7,6 +7,10 @@ scales both, SPEC 2) from the measured angles of the last ``estimation_window_s`
 Gauss-Newton step, and (3) re-solves Eq. 11/18 over the next ``horizon_s`` (blocks of ``block_s``),
 warm-started from the previous plan, with a few Gauss-Newton iterations. It applies the first block.
 Horizon, block, window and iteration counts are plausible choices, not the paper's.
+
+Both the controller and ``run_closed_loop`` are the Huxley muscle's (its state layout, its Fcm and Kcm scaled by
+the estimate, its compiled rollouts): a leg of another muscle model (``fes_gym.model.muscles``) raises ValueError
+(``huxley_only``), naming what plans or runs it instead.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ from scipy.optimize import least_squares
 from fes_gym import criteria
 from fes_gym.model import LegParams
 from fes_gym.model.layout import MU_Q, OMEGA, THETA
+from fes_gym.model.muscles import muscle_model_of
 from fes_gym.model.params import scale_quadriceps_fcm
 from fes_gym.simulator import Stepper
 from fes_gym.synthesis.problem import QUADRICEPS, PatternModel
@@ -51,6 +56,9 @@ class MPCController:
                  muscles=(QUADRICEPS,), horizon_s: float = 1.2, block_s: float = 0.2, control_dt_s: float = 0.05,
                  weights: Weights = WEIGHTINGS[1], estimate_fcm: bool = True, estimation_window_s: float = 1.0,
                  max_batches: int = 4, fcm_scale_bounds=(0.1, 5.0)):
+        huxley_only(leg_model, "MPCController plans with the Huxley muscle's compiled rollouts and re-estimates its "
+                               "Fcm and Kcm", "synthesise its pattern offline (fes_gym.synthesis.strategy1, "
+                               "strategy2, strategy3, reduced) or control KneeFES-v0 with muscle_model='{name}'")
         self.leg = leg_model
         self.reference_fn = reference_fn
         self.muscles = tuple(muscles)
@@ -209,7 +217,10 @@ def run_closed_loop(plant: LegParams, act: Callable[[float, float, float], tuple
                     control_dt_s: float = 0.05, fatigue=None) -> ClosedLoopRun:
     """Drive ``plant`` with ``act(t_s, theta_deg, dtheta_deg_s)`` every control interval (an
     ``MPCController.act``, or an open-loop pattern's lookup) and record the angle at each instant; the
-    whole run under ``runtime.single_threaded()``."""
+    whole run under ``runtime.single_threaded()``. The Huxley muscle only (the run reads its fitness state)."""
+    huxley_only(plant, "run_closed_loop records the Huxley muscle's fitness state",
+                "replay a pattern with fes_gym.synthesis.replay (fes_gym.simulator.simulate) or run a controller on "
+                "KneeFES-v0 with muscle_model='{name}'")
     plant_stepper = Stepper(plant, control_dt_s=control_dt_s, fatigue=fatigue)
     n = round(duration_s / control_dt_s)
     t = np.arange(n + 1) * control_dt_s
@@ -227,6 +238,14 @@ def run_closed_loop(plant: LegParams, act: Callable[[float, float, float], tuple
             plant_stepper.step(pw[k, 0], pw[k, 1])
     pw[n] = pw[n - 1]
     return ClosedLoopRun(t, theta, np.asarray(reference_fn(t), float), pw[:, 0], pw[:, 1], mu)
+
+
+def huxley_only(leg: LegParams, what: str, instead: str) -> None:
+    """One ValueError line for a leg whose muscles follow another model than Huxley's: what needs Huxley's, and
+    what works instead (``{name}``: the leg's model)."""
+    if leg.muscle_model is not None:
+        name = muscle_model_of(leg).name
+        raise ValueError(f"{what}; leg {leg.name}'s muscles follow the {name} model: {instead.format(name=name)}")
 
 
 def pattern_policy(pw_q_us: np.ndarray, pw_h_us: np.ndarray, sample_s: float) -> Callable:

@@ -4,20 +4,25 @@ The pattern is ``n_samples`` PW samples per stimulated muscle, each held for ``s
 number of pulses). Variables are z = PW / PW_max in [0, 1], quadriceps samples first. Costs and
 constraints are evaluated on the 0.01 s sample grid and are vectorised over rollouts, so one batch of
 perturbed rollouts gives every gradient and constraint Jacobian of an iterate.
+
+``PatternModel`` rolls out the paper's Huxley muscle in one compiled batch (``_kernels``); a leg whose muscles follow
+another model (``fes_gym.model.muscles``: Ding's) is rolled out by ``SeamPatternModel`` through that model's own
+kernel. ``pattern_model`` picks the one a leg needs.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from fes_gym.grid import NS_PER_S, make_grid
+from fes_gym.grid import MAX_SUBSTEP_S, NS_PER_S, Grid, make_grid
 from fes_gym.kernels import N_REC
 from fes_gym.model import LegParams
 from fes_gym.model.layout import N_STATE, OMEGA, THETA
+from fes_gym.model.muscles import HUXLEY, CompiledMuscleModel, muscle_model_of
 from fes_gym.model.params import scale_quadriceps_fcm
-from fes_gym.simulator import GRID_CACHE_SIZE, SimState, _fatigue, initial_state
+from fes_gym.simulator import GRID_CACHE_SIZE, SimState, _compiled_fatigue, _fatigue, _max_step_s, initial_state
 from fes_gym.synthesis._kernels import perturbed_rollouts, rollout_checkpoints
 
 SAMPLE_DT_S = 0.01  # grid of the cost integrals (and of SPEC 5 files)
@@ -70,10 +75,15 @@ class PatternModel:
     ``muscles``: the stimulated muscles (QUADRICEPS, HAMSTRINGS); the others get PW 0 (not delivered).
     ``fcm_scale`` multiplies the quadriceps Fcm and Kcm (what fatigue does, SPEC 2), for online use.
     Pulses fall at k/f on the start state's clock; a sample's PW holds for the pulses within it.
+    The Huxley muscle only: a leg of another muscle model raises ValueError (``pattern_model`` gives its model).
     """
 
     def __init__(self, leg: LegParams, n_samples: int, sample_s: float, *, muscles=(QUADRICEPS, HAMSTRINGS),
                  fatigue=None, state: SimState | None = None, fcm_scale: float = 1.0):
+        if type(self) is PatternModel and leg.muscle_model is not None:
+            raise ValueError(f"PatternModel rolls out the Huxley muscle (fes_gym.kernels); leg {leg.name}'s muscles "
+                             f"follow the {muscle_model_of(leg).name} model: use "
+                             "fes_gym.synthesis.problem.pattern_model(leg, ...)")
         self.leg = leg
         self.n_samples = int(n_samples)
         self.sample_s = float(sample_s)
@@ -85,7 +95,7 @@ class PatternModel:
         self.n_rows = self.n_samples * self.seg_rows + 1
         self.t_s = np.arange(self.n_rows) * SAMPLE_DT_S
         self._seg_row = np.arange(self.n_samples + 1, dtype=np.int64) * self.seg_rows
-        self.p = leg.to_array(_fatigue(fatigue))
+        self.p = self._params(fatigue)
         self._grids: dict[int, tuple] = {}
         self.set_fcm_scale(fcm_scale)
         self.set_state(initial_state(leg) if state is None else state)
@@ -93,11 +103,17 @@ class PatternModel:
         self.n_vars = n_m * self.n_samples
         self._var_muscle = np.repeat(np.asarray(self.muscles, np.int64), self.n_samples)
         self._var_seg = np.tile(np.arange(self.n_samples, dtype=np.int64), n_m)
-        self._rec = np.empty((self.n_rows, N_REC))
-        self._cx = np.empty((self.n_samples, N_STATE))
+        self._alloc(N_STATE, N_REC)
+
+    def _params(self, fatigue) -> np.ndarray:
+        return self.leg.to_array(_fatigue(fatigue))
+
+    def _alloc(self, n_state: int, n_rec: int) -> None:
+        self._rec = np.empty((self.n_rows, n_rec))
+        self._cx = np.empty((self.n_samples, n_state))
         self._csince = np.empty((self.n_samples, 2))
         self._calpha = np.empty((self.n_samples, 2))
-        self._out = np.empty((self.n_vars, self.n_rows, N_REC))
+        self._out = np.empty((self.n_vars, self.n_rows, n_rec))
 
     @property
     def duration_s(self) -> float:
@@ -118,11 +134,14 @@ class PatternModel:
         if key not in self._grids:
             if len(self._grids) >= GRID_CACHE_SIZE:
                 self._grids.clear()
-            grid = make_grid(self.leg, self.t_s, t0_ns=t_ns)
+            grid = self._make_grid(t_ns)
             seg_ns = grid.sample_ns[:: self.seg_rows]
             self._grids[key] = (grid, grid.sample_step[:: self.seg_rows].copy(), np.searchsorted(grid.pulse_ns, seg_ns),
                                 np.searchsorted(seg_ns, grid.pulse_ns, side="right") - 1)
         return self._grids[key]
+
+    def _make_grid(self, t_ns: int) -> Grid:
+        return make_grid(self.leg, self.t_s, t0_ns=t_ns)
 
     def set_fcm_scale(self, scale: float) -> None:
         scale_quadriceps_fcm(self.p, self.leg.to_array(), scale)
@@ -159,6 +178,111 @@ class PatternModel:
             ev.perturbed = Trajectories.from_rec(self.t_s, self._out)
             ev.dz = dz
         return ev
+
+
+class SeamPatternModel(PatternModel):
+    """``PatternModel`` for a leg whose muscles follow another compiled model than Huxley's
+    (``fes_gym.model.muscles``, e.g. Ding's): the same pattern, variables, sample grid and ``Evaluation``, the model's
+    own state, parameters and integration step (``simulate``'s fast path: its grid is ``simulate``'s). A rollout is
+    ``CompiledMuscleModel.run``: the nominal one segment by segment (each segment's start state checkpointed),
+    each forward difference from its segment's checkpoint, one call per variable (not one compiled batch as for
+    Huxley: some times slower). No electromechanical delay, as ``PatternModel``; no ``fcm_scale`` (the MPC's
+    online factor is on the Huxley muscle's Fcm and Kcm)."""
+
+    def __init__(self, leg: LegParams, n_samples: int, sample_s: float, **kwargs):
+        self.muscle = muscle_model_of(leg)
+        if not isinstance(self.muscle, CompiledMuscleModel):
+            raise ValueError(f"SeamPatternModel rolls out a compiled muscle model other than Huxley's; leg "
+                             f"{leg.name}'s muscles follow the {self.muscle.name} model: use PatternModel")
+        self._stretch_cache: dict[int, tuple] = {}
+        super().__init__(leg, n_samples, sample_s, **kwargs)
+
+    def _params(self, fatigue) -> np.ndarray:
+        return self.muscle.params_array(self.leg, _compiled_fatigue(self.muscle, fatigue))
+
+    def _alloc(self, n_state: int, n_rec: int) -> None:
+        super()._alloc(self.muscle.n_state, self.muscle.n_rec)
+
+    def _make_grid(self, t_ns: int) -> Grid:
+        return make_grid(self.leg, self.t_s, t0_ns=t_ns, max_substep_s=_max_step_s(self.muscle, self.leg,
+                                                                                   MAX_SUBSTEP_S))
+
+    def set_fcm_scale(self, scale: float) -> None:
+        if scale != 1.0:
+            raise ValueError(f"fcm_scale scales the Huxley muscle's Fcm and Kcm; leg {self.leg.name}'s muscles follow "
+                             f"the {self.muscle.name} model")
+
+    def set_state(self, state: SimState) -> None:
+        super().set_state(state)
+        key = id(self.grid)
+        if key not in self._stretch_cache or self._stretch_cache[key][0] is not self.grid:
+            if len(self._stretch_cache) >= GRID_CACHE_SIZE:
+                self._stretch_cache.clear()
+            self._stretch_cache[key] = (self.grid, self._stretches())
+        self._nominal_runs, self._restart_runs = self._stretch_cache[key][1]
+
+    def _stretches(self) -> tuple[list, list]:
+        """Each segment's stretch of the horizon's grid, and the stretch from each segment's start to the end:
+        (sub-grid, first row, first pulse, the segment's end pulse)."""
+        g, last_row = self.grid, self.n_rows - 1
+        nominal, restart = [], []
+        for s in range(self.n_samples):
+            i0, i1 = int(self._seg_step[s]), int(self._seg_step[s + 1])
+            r0, r1 = int(self._seg_row[s]), int(self._seg_row[s + 1])
+            p0, p1 = int(self._seg_pulse[s]), int(self._seg_pulse[s + 1])
+            nominal.append((_stretch(g, i0, i1, r0, r1, p0, p1), r0, p0, p1))
+            restart.append((_stretch(g, i0, g.n_steps, r0, last_row, p0, g.n_pulses), r0, p0, p1))
+        return nominal, restart
+
+    def _trajectories(self, rec: np.ndarray) -> Trajectories:
+        f = self.muscle.trajectory(rec, self.p)
+        return Trajectories(self.t_s, f["theta_deg"], f["dtheta_deg_s"], f["alpha_q"], f["alpha_h"])
+
+    def _run(self, x, since, alpha, grid: Grid, pq, ph) -> np.ndarray:
+        return self.muscle.run(x, since, alpha, grid, pq, ph, self.p, "fast", 0.0, 0.0)
+
+    def evaluate(self, z: np.ndarray, *, with_gradient: bool = True, fd_step: float = FD_STEP,
+                 dz: np.ndarray | None = None) -> Evaluation:
+        """``PatternModel.evaluate``, rolled out by the leg's muscle model."""
+        z = np.clip(np.asarray(z, float), 0.0, 1.0)
+        pq, ph = self._pulses(z)
+        x, since, alpha = self.x0.copy(), self.since0.copy(), self.alpha0.copy()
+        for s, (grid, r0, p0, p1) in enumerate(self._nominal_runs):
+            self._cx[s], self._csince[s], self._calpha[s] = x, since, alpha
+            # a segment's last row (its state before the next segment's pulses) is the next segment's first
+            self._rec[r0:r0 + grid.sample_ns.size] = self._run(x, since, alpha, grid, pq[p0:p1], ph[p0:p1])
+        ev = Evaluation(z, self._trajectories(self._rec))
+        if with_gradient:
+            if dz is None:
+                dz = np.where(z + fd_step <= 1.0, fd_step, -fd_step)
+            delta_us = dz * self.pw_max_us
+            for b in range(self.n_vars):
+                s = self._var_seg[b]
+                grid, r0, p0, p1 = self._restart_runs[s]
+                q, h = pq[p0:].copy(), ph[p0:].copy()
+                (q if self._var_muscle[b] == QUADRICEPS else h)[:p1 - p0] += delta_us[b]
+                self._out[b, :r0] = self._rec[:r0]
+                self._out[b, r0:] = self._run(self._cx[s].copy(), self._csince[s].copy(), self._calpha[s].copy(),
+                                              grid, q, h)
+            ev.perturbed = self._trajectories(self._out)
+            ev.dz = dz
+        return ev
+
+
+def _stretch(g: Grid, i0: int, i1: int, r0: int, r1: int, p0: int, p1: int) -> Grid:
+    """Steps i0 .. i1 - 1 of grid g (samples r0 .. r1, pulses p0 .. p1 - 1) as a grid of their own."""
+    t0_s, s0_ns = g.t_s[i0], g.sample_ns[r0]
+    rec_at = g.rec_at[i0:i1 + 1]
+    return replace(g, t0_ns=g.t0_ns + int(s0_ns), t_s=g.t_s[i0:i1 + 1] - t0_s, h_s=g.h_s[i0:i1],
+                   sample_ns=g.sample_ns[r0:r1 + 1] - s0_ns, sample_step=g.sample_step[r0:r1 + 1] - i0,
+                   rec_at=np.where(rec_at >= 0, rec_at - r0, -1), pulse_ns=g.pulse_ns[p0:p1] - s0_ns,
+                   pulse_t_s=g.pulse_t_s[p0:p1] - t0_s, first_pulse=g.first_pulse + p0)
+
+
+def pattern_model(leg: LegParams, n_samples: int, sample_s: float, **kwargs) -> PatternModel:
+    """The pattern model a leg's muscles need: ``PatternModel`` (Huxley's compiled batch) or ``SeamPatternModel``."""
+    cls = PatternModel if muscle_model_of(leg) is HUXLEY else SeamPatternModel
+    return cls(leg, n_samples, sample_s, **kwargs)
 
 
 def trapezoid_weights_s(n_rows: int, dt_s: float = SAMPLE_DT_S) -> np.ndarray:

@@ -6,6 +6,10 @@ or at >= the leg's PW_min) and returns a ``SynthesisResult``. Its PW are clipped
 rounded to 0.01 us (PW_min rounded up), so the reported criteria are those of the pattern as written.
 A solve that did not converge (or broke a constraint) has ``success = False``; ``write_pattern``
 refuses it.
+
+Every strategy plans for a leg of either muscle model (``fes_gym.model.muscles``): the Huxley muscle's rollouts
+are its compiled batch (``problem.PatternModel``), another model's its own kernel (``problem.SeamPatternModel``,
+slower).
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from fes_gym import criteria
 from fes_gym.errors import SolveFailed
 from fes_gym.io import write_protocol
 from fes_gym.model import LegParams
+from fes_gym.model.muscles import muscle_model_of
 from fes_gym.simulator import SimResult, simulate
 from fes_gym.synthesis.problem import (
     HAMSTRINGS,
@@ -28,6 +33,7 @@ from fes_gym.synthesis.problem import (
     SAMPLE_DT_S,
     PatternModel,
     Trajectories,
+    pattern_model,
     protocol_from_samples,
     trapezoid_weights_s,
 )
@@ -211,7 +217,7 @@ def synthesize_tracking(leg: LegParams, reference_deg: np.ndarray, *, n_samples:
     """
     if solver not in ("gauss-newton", "lbfgsb"):
         raise ValueError(f"solver must be 'gauss-newton' or 'lbfgsb', got {solver!r}")
-    model = PatternModel(leg, n_samples, sample_s, muscles=muscles, fatigue=fatigue)
+    model = pattern_model(leg, n_samples, sample_s, muscles=muscles, fatigue=fatigue)
     ref = np.asarray(reference_deg, float)
     if ref.shape != model.t_s.shape:
         raise ValueError(f"reference needs {model.t_s.size} samples on the {SAMPLE_DT_S} s grid, got {ref.shape}")
@@ -395,7 +401,7 @@ def strategy3(leg: LegParams, *, limits: Strategy3Limits = Strategy3Limits(), we
     of (3), (2) whose pattern meets Eq. 14 within the tolerances of ``limits`` is the result.
     ``muscles=(QUADRICEPS,)`` leaves the hamstrings unstimulated (what the least effort costs without them).
     """
-    model = PatternModel(leg, N_SAMPLES, T_END_S / N_SAMPLES, muscles=muscles)
+    model = pattern_model(leg, N_SAMPLES, T_END_S / N_SAMPLES, muscles=muscles)
     cache, eq14, stages = _Cached(model), _Eq14(model, limits), []
     t0 = time.perf_counter()
     z = np.full(model.n_vars, INIT_FRACTION)
@@ -489,6 +495,8 @@ def write_pattern(path, result: SynthesisResult, leg: LegParams, notes: str = ""
                               f"threshold PW_min = {leg.pw_min_us:g} us; nothing written")
     meta = {"subject": leg.name, "frequency_hz": f"{leg.frequency_hz:g}", "fcm": leg.fcm, "fatigue": "off",
             "notes": notes or f"fes_gym.synthesis {result.strategy}", "strategy": result.strategy}
+    if leg.muscle_model is not None:  # planned for another muscle model than the subject's file may hold
+        meta["muscle_model"] = muscle_model_of(leg).name
     if result.weighting is not None:
         meta["weighting"] = str(result.weighting)
     write_protocol(path, t, pw_q, pw_h, metadata=meta)
