@@ -118,8 +118,8 @@ class KneeFESEnv(gym.Env):
 
     with ``dt = control_dt`` (s), ``e = theta - theta_ref`` (deg) at the end of the step, alpha the
     recruitment in force (0-1) and R_co the co-contraction rate of Eq. 17 (0-1). With ``muscle_model="ding"``
-    alpha is the PW factor 1 - exp(-(PW - PD0) / PDt) of the muscle's last delivered pulse, as ``simulate``
-    reports it (it holds until the next delivered pulse), and the torques are the muscles' pulls on the joint
+    alpha is the PW factor 1 - exp(-(PW - PD0) / PDt) of the muscle's last pulse, as ``simulate`` reports it
+    (0 from an undelivered one, as Eq. 3's alpha), and the torques are the muscles' pulls on the joint
     (Ding's force through its force-length and force-velocity curves) times their moment arms. Units: deg^2 s; the
     weights of the activation terms carry deg^2. So an episode's return is minus the paper's F_cost, and a
     step costs about 1 for a 4.5 deg error at dt = 0.05 s (a well-tracking policy scores ~0.01-0.3 per step).

@@ -58,7 +58,7 @@ def enhancement(interval_s, p, d):
 
 @njit(cache=True, error_model="numpy", fastmath=True)
 def muscle_derivatives(x, k, w, p, d, fatigue_on, dx):
-    """d/dt of one muscle's states x[k:k + 6] into dx[k:k + 6]; w is the last delivered pulse's PW factor."""
+    """d/dt of one muscle's states x[k:k + 6] into dx[k:k + 6]; w is the PW factor of the last pulse instant."""
     tau_c = p[d + TAU_C]
     cn = x[k + CN]
     force = x[k + F]

@@ -4,7 +4,7 @@ layout, the right-hand side, a fixed-step RK4 on a ``fes_gym.grid.Grid`` and a S
 The parameter vector is the Huxley layout's (``fes_gym.model.layout``: its joint block, the moment arms, the
 fatigue switch and f), followed by one ``params.SIZE`` block per muscle. Between pulses the model is smooth; a
 delivered pulse (PW > 0) adds R_i to the muscle's E (Eq. 1) and sets its PW factor (Ding 2007), which holds until
-the next delivered pulse. RK4 steps of the grid (<= its max substep) line up with every pulse.
+the next pulse instant (an undelivered one, PW 0, sets it to 0). RK4 steps of the grid (<= its max substep) line up with every pulse.
 """
 
 import numpy as np
@@ -65,14 +65,16 @@ def _record(rec, r, x, alpha, p):
 
 @njit(cache=True, error_model="numpy", fastmath=True)
 def _deliver(x, since_s, alpha, pw_q_us, pw_h_us, p):
+    """A pulse instant: a delivered pulse (PW > 0) adds R_i to E and sets the PW factor; an undelivered one (PW 0)
+    sets it to 0, as SPEC 2's PW 0 sets alpha = 0 (by then CN, decaying with tauc, drives little force)."""
+    alpha[0] = pulse_width_factor(pw_q_us, p, DQ)  # 0 for PW 0
     if pw_q_us > 0.0:
         x[Q + E] += enhancement(since_s[0], p, DQ)
         since_s[0] = 0.0
-        alpha[0] = pulse_width_factor(pw_q_us, p, DQ)
+    alpha[1] = pulse_width_factor(pw_h_us, p, DH)
     if pw_h_us > 0.0:
         x[H + E] += enhancement(since_s[1], p, DH)
         since_s[1] = 0.0
-        alpha[1] = pulse_width_factor(pw_h_us, p, DH)
 
 
 @njit(cache=True, error_model="numpy", fastmath=True)
