@@ -76,13 +76,17 @@ class HammersteinResult:
     message: str = ""
     extra: dict = field(default_factory=dict)
 
-    def predict(self, recording: Protocol | str | Path, quadriceps_gain_factor: float = 1.0) -> np.ndarray:
+    def predict(self, recording: Protocol | str | Path, quadriceps_gain_factor: float = 1.0,
+                quadriceps_delay_s: float | None = None) -> np.ndarray:
         """The model's angle (deg, as the sensor reads it) for any recording or protocol with PW columns, at
         its currents (one per sample where it changes), the quadriceps gain scaled by ``quadriceps_gain_factor``
-        (what an update of the model moves, as a capacity factor moves the leg's)."""
+        and its delay ``quadriceps_delay_s`` (None: the fitted one): what an update of the model moves, as a
+        capacity factor and a delay move the leg's."""
         rec = _as_recording(recording)
         gain = "quadriceps.gain_per_s2"
         params = {**self.params, gain: self.params[gain] * quadriceps_gain_factor}
+        if quadriceps_delay_s is not None:
+            params["quadriceps.delay_s"] = quadriceps_delay_s
         return simulate_hammerstein(params, rec.t_s, rec.pw_q_us, rec.pw_h_us, pw_scale_us=self.pw_scale_us,
                                     theta0_deg=self.theta0_deg, currents_ma=recording_current_ma(rec),
                                     reference_current_ma=self.reference_current_ma)

@@ -19,6 +19,7 @@ from fes_gym.realdata.session import (
     never_moving,
     quadriceps_charge_mc,
     quadriceps_current_ma,
+    refit_state,
     score,
     skip_reason,
     trend_capacity,
@@ -116,6 +117,30 @@ def test_the_diagnosis_sees_the_model_in_force(tmp_path):
     assert model.peak_recruitment(rec) == pytest.approx(1.0 / (1.0 + np.exp(8.0 * (0.5 - 350.0 / 420.0))), rel=1e-6)
     rec.pw_q_us = np.minimum(rec.pw_q_us, 60.0)
     assert model.peak_recruitment(rec) < MIN_RECRUITMENT  # 60 us barely recruits: its capacity is not taught
+
+
+def test_a_trial_teaches_its_capacity_and_delay_together(tmp_path):
+    """A trial whose leg responds 80 ms after its pulses at 0.7 of the capacity: the two-parameter refit finds both,
+    from the model's identified 0 ms and full capacity; the walk carries the delay as a constant (a median)."""
+    rng = np.random.default_rng(8)
+    t = np.round(np.arange(0.0, 8.0, 0.01), 6)
+    write_log(tmp_path / "a_openloop.mat", t, np.where((t % 2.0 > 0.5) & (t % 2.0 < 1.2), 350.0, 0.0), 1.0, rng)
+    rec = ema.load(tmp_path / "a_openloop.mat")
+    reference = {"quadriceps": 32.0, "hamstrings": None}
+    truth = Model(SimpleNamespace(leg=LEG, values={**template_values(LEG), "quadriceps.delay_s": 0.08},
+                                  reference_current_ma=reference))
+    rec.knee_angle_deg = truth.angle(rec, 0.7)
+    model = Model(SimpleNamespace(leg=LEG, values=template_values(LEG), reference_current_ma=reference))
+    capacity, delay_s, nrmsd_pct = refit_state(model, rec, 1.0)
+    assert capacity == pytest.approx(0.7, rel=0.02) and delay_s == pytest.approx(0.08, abs=0.005) and nrmsd_pct < 0.5
+    from fes_gym.realdata.session import Walk
+    walk = Walk(charge_mc=0.0)
+    assert walk.forecast_delay_s() is None  # before any trial taught one: the identified delay
+    for d in (0.08, 0.20, 0.09):
+        walk.learn(32.0, {"forecast": 0.7}, {"forecast": d})
+    assert walk.forecast_delay_s() == pytest.approx(0.09)  # the median: one odd trial does not move it
+    walk.learn(32.0, {"forecast": float("nan")}, {"forecast": 0.05})  # a failed refit teaches nothing
+    assert len(walk.delays_s["forecast"]) == 3
 
 
 def test_trials_the_diagnosis_refuses_are_skipped(tmp_path):

@@ -211,7 +211,8 @@ def targets(session: dict, rows: list[dict], summ: dict) -> list[dict]:
 
 
 METHOD = ("How each column is made (`fes_gym/realdata/session.py`): *forecast*: the identified leg with the "
-          "quadriceps capacity (Fcm factor) the earlier trials taught, carried by a session trend: a robust "
+          "quadriceps capacity (Fcm factor) and delay the earlier trials taught (each refitted on its trial together; "
+          "the delay a constant of the leg, their median), the capacity carried by a session trend: a robust "
           "log-linear fit of each earlier trial's own capacity on the quadriceps charge delivered before it (falling "
           "only: no recovery in the breaks) and on the current, extrapolated no further than 2x the capacities "
           "seen (this rule was chosen on this one session: other sessions may want another); *never moves*: the "
@@ -220,8 +221,8 @@ METHOD = ("How each column is made (`fes_gym/realdata/session.py`): *forecast*: 
           "recruitment curves, never updated; *Hammerstein updated*: the same model with its quadriceps gain "
           "carried by the forecast's own rule (refitted on the same trials, the same robust charge trend), the fair "
           "baseline; *Ding updated*: Ding's muscle model identified on the same recruitment curves, its quadriceps "
-          "A_scale carried by the same rule; *in-sample capacity*: the capacity refitted on the trial itself (one "
-          "parameter, in-sample: a bound, not a forecast). The diagnosis runs against the forecast's model; its "
+          "A_scale carried by the same rule; *in-sample capacity*: the capacity and delay refitted on the trial itself "
+          "(two parameters, in-sample: a bound, not a forecast). The diagnosis runs against the forecast's model; its "
           "effects are reported, and only the capacity is carried to the next trial.")
 
 
@@ -309,9 +310,9 @@ def readme(session: dict, rows: list[dict], summ: dict, command: str, figure_nam
     for other, names in summ["forecast_loses_to"].items():
         lines.append(f"- to the {LABELS[other]}: {len(names)} of {len(rows)} trials"
                      + (f" ({', '.join(names)})" if names else "") + ".")
-    lines.append(f"- its own form: even the capacity refitted on each trial itself (in-sample, one parameter) leaves a "
-                 f"median {_fmt(med['in_sample_capacity_nrmsd_pct'])} %; no update of the capacity alone can "
-                 "forecast better than that.")
+    lines.append(f"- its own form: even the capacity and delay refitted on each trial itself (in-sample, two "
+                 f"parameters) leave a median {_fmt(med['in_sample_capacity_nrmsd_pct'])} %; no update of these two "
+                 "alone can forecast better than that.")
     lines.append(f"- the diagnosis names physics on {summ['trials_with_physics']} of {len(rows)} trials, and leaves "
                  f"structure above the noise that its vocabulary does not explain on {len(summ['unexplained'])} of "
                  f"{len(rows)} (`unexplained` in session.json).")

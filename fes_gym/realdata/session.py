@@ -12,7 +12,11 @@ FOLDER holds one session's EMA logs (``fes_gym.datasets.ema``), named so that th
    taught, carried forward by the session-level physics their capacities show: a capacity that falls with
    the quadriceps charge delivered so far in the session and does not recover in the breaks, and that
    moves with the stimulation current (``trend_capacity``: a robust log-linear fit, from the second taught
-   trial on; before, the last one);
+   trial on; before, the last one), and with the quadriceps' electromechanical delay the earlier trials showed (a
+   constant of the leg: the median of their own refits; before any, the identified one). Each teaching trial
+   refits the two together (``refit_state``): on the shared session the recruitment curves' slow ramps traded the
+   delay with the contraction rate (183 ms identified), where its later trials' bursts fit best with the model
+   50-150 ms earlier on 8 of 10;
 2. **diagnosed** against that model (``fes_gym.diagnose``), which names what changed; the model in force
    takes on the capacity part in its own one-parameter form (the trial's quadriceps capacity refitted on the
    trial, the figure the next forecast starts from): the diagnosis' ``force_capacity_shift`` also moves Kcm
@@ -73,6 +77,10 @@ TREND_REACH = 2.0  # a trend from a few trials is not extrapolated beyond 2x the
 # a trial whose largest quadriceps pulse recruits less than this (Eq. 3, the identified curve at its current)
 # teaches no capacity: there the capacity trades off with the recruitment threshold, not with the force
 MIN_RECRUITMENT = 0.1
+DELAY_Q = "quadriceps.delay_s"
+DELAY_BOUNDS_S = (0.0, 0.25)  # what a trial's refit may give the quadriceps delay: identify's range
+DELAY_GRID_POINTS = 11  # the refit's first delay grid: every 25 ms of DELAY_BOUNDS_S
+DELAY_STEP_S = 0.005  # and its second, about the best of the first
 REST_S = 0.5  # the never-moving leg holds the median angle of the samples before the first pulse (at most this long)
 MODELS = ("forecast", "never_moving", "no_update", "seed_remedy", "hammerstein", "hammerstein_updated", "ding_updated")
 UPDATED = ("forecast", "hammerstein_updated", "ding_updated")  # the models the same update rule carries
@@ -85,14 +93,21 @@ class Model:
 
     ident: object  # fes_gym.identify.IdentifyResult
 
-    def values(self, capacity: float = 1.0) -> dict[str, float]:
+    def values(self, capacity: float = 1.0, delay_s: float | None = None) -> dict[str, float]:
         values = dict(self.ident.values)
         values[f"quadriceps.{muscle_model_of(self.ident.leg).force_key}"] *= capacity
+        if delay_s is not None:
+            values[DELAY_Q] = delay_s
         return values
 
-    def angle(self, rec: ema.EmaRecording, capacity: float = 1.0) -> np.ndarray:
-        """The knee angle (deg) the model predicts for the recording, as its sensor reads it."""
-        return model_angle(self.ident.leg, self.values(capacity), rec, self.ident.reference_current_ma)
+    @property
+    def identified_delay_s(self) -> float:
+        return self.ident.values[DELAY_Q]
+
+    def angle(self, rec: ema.EmaRecording, capacity: float = 1.0, delay_s: float | None = None) -> np.ndarray:
+        """The knee angle (deg) the model predicts for the recording, as its sensor reads it, with a capacity
+        factor and the quadriceps delay ``delay_s`` (None: the identified one)."""
+        return model_angle(self.ident.leg, self.values(capacity, delay_s), rec, self.ident.reference_current_ma)
 
     def peak_recruitment(self, rec: ema.EmaRecording) -> float:
         """The share of the quadriceps brought into play by the recording's largest PW (Eq. 3 for Huxley), on the
@@ -100,12 +115,12 @@ class Model:
         leg, pw_q, _, _ = self.for_diagnosis(rec, 1.0)
         return muscle_model_of(leg).activation(leg, "quadriceps", float(pw_q.max()))
 
-    def for_diagnosis(self, rec: ema.EmaRecording, capacity: float):
+    def for_diagnosis(self, rec: ema.EmaRecording, capacity: float, delay_s: float | None = None):
         """What ``diagnose`` takes so that its nominal model is this one (``model_angle``): the leg (its delays
         and sensor zero included: ``diagnose`` takes them off) at the recording's currents, and the PW that
         stands for them (``simulator.at_currents``). The PW is a recording's (up to 1000 us, SPEC §1):
         ``diagnose(..., recorded_pw=True)`` takes it as recorded."""
-        leg = leg_with(self.ident.leg, self.values(capacity), self.ident.reference_current_ma)
+        leg = leg_with(self.ident.leg, self.values(capacity, delay_s), self.ident.reference_current_ma)
         leg, pw_q, pw_h = at_currents(leg, rec.pw_q_us, rec.pw_h_us, recording_current_ma(rec))
         return leg, pw_q, pw_h, rec.knee_angle_deg
 
@@ -116,8 +131,12 @@ class UpdatedHammerstein:
 
     ham: object  # fes_gym.hammerstein.HammersteinResult
 
-    def angle(self, rec: ema.EmaRecording, capacity: float = 1.0) -> np.ndarray:
-        return self.ham.predict(rec, capacity)
+    @property
+    def identified_delay_s(self) -> float:
+        return self.ham.params[DELAY_Q]
+
+    def angle(self, rec: ema.EmaRecording, capacity: float = 1.0, delay_s: float | None = None) -> np.ndarray:
+        return self.ham.predict(rec, capacity, delay_s)
 
 
 @dataclass
@@ -145,6 +164,8 @@ class TrialResult:
     hammerstein_in_sample_gain: float = 1.0
     ding_forecast_capacity: float | None = None  # Ding's quadriceps A_scale factor, forecast and refitted
     ding_in_sample_capacity: float | None = None
+    # per updated model (``UPDATED``): the quadriceps delay (s) it forecast and the one the trial's refit gave
+    delays_s: dict[str, dict[str, float | None]] = field(default_factory=dict)
     noise_floor_deg: float | None = None  # the diagnosis' measured noise floor (RMS) on this trial
     traces: dict[str, np.ndarray] = field(default_factory=dict, repr=False)  # MODELS' angles (gaps NaN), t_s, PW
 
@@ -163,7 +184,9 @@ class TrialResult:
                    hammerstein_forecast_gain_factor=round(self.hammerstein_forecast_gain, 4),
                    hammerstein_in_sample_gain_factor=round(self.hammerstein_in_sample_gain, 4),
                    ding_forecast_capacity_factor=_round4(self.ding_forecast_capacity),
-                   ding_in_sample_capacity_factor=_round4(self.ding_in_sample_capacity))
+                   ding_in_sample_capacity_factor=_round4(self.ding_in_sample_capacity),
+                   quadriceps_delay_ms={m: {k: None if v is None else round(1e3 * v, 1) for k, v in d.items()}
+                                        for m, d in self.delays_s.items()})
         return out
 
 
@@ -223,17 +246,42 @@ def refit_capacity(model, rec: ema.EmaRecording) -> tuple[float | None, float]:
     """The quadriceps capacity factor that best fits the recording alone (one parameter) for a model with an
     ``angle(rec, capacity)`` (``Model``, ``UpdatedHammerstein``), and its NRMSD; None (and the model's NRMSD
     as it is) where the recording never stimulates the quadriceps."""
-    ok = rec.angle_measured()
     if not (rec.pw_q_us > 0).any():
         return None, score(model.angle(rec), rec)
+    factor = _refit_factor(model, rec, None, rec.angle_measured())
+    return factor, score(model.angle(rec, factor), rec)
 
+
+def _refit_factor(model, rec: ema.EmaRecording, delay_s: float | None, ok: np.ndarray) -> float:
+    """The capacity factor that best fits the recording at this quadriceps delay (None: the model's own; bounded,
+    in ln factor)."""
     def ssr(log_factor: float) -> float:
-        return float(np.sum((model.angle(rec, math.exp(log_factor))[ok] - rec.knee_angle_deg[ok]) ** 2))
+        return float(np.sum((model.angle(rec, math.exp(log_factor), delay_s)[ok] - rec.knee_angle_deg[ok]) ** 2))
 
     lo, hi = (math.log(b) for b in CAPACITY_BOUNDS)
-    best = minimize_scalar(ssr, bounds=(lo, hi), method="bounded", options={"xatol": 5e-3})
-    factor = math.exp(best.x)
-    return factor, score(model.angle(rec, factor), rec)
+    return math.exp(minimize_scalar(ssr, bounds=(lo, hi), method="bounded", options={"xatol": 5e-3}).x)
+
+
+def _best_delay_s(model, rec: ema.EmaRecording, capacity: float, delays_s: np.ndarray, ok: np.ndarray) -> float:
+    ssr = [float(np.sum((model.angle(rec, capacity, d)[ok] - rec.knee_angle_deg[ok]) ** 2)) for d in delays_s]
+    return float(delays_s[int(np.argmin(ssr))])
+
+
+def refit_state(model, rec: ema.EmaRecording, capacity: float) -> tuple[float, float, float]:
+    """The quadriceps capacity factor and delay (s) that best fit the recording alone, for a model with an
+    ``angle(rec, capacity, delay_s)``, and its NRMSD: the delay on a grid over DELAY_BOUNDS_S at ``capacity``, the
+    capacity refitted there (within CAPACITY_BOUNDS), then the delay to DELAY_STEP_S about it and the capacity
+    again. A search, not a gradient: a muscle's delay beyond the other's moves its PW command by whole samples
+    (``simulator.delayed_pw``), so the fit is flat between them."""
+    ok = rec.angle_measured()
+    coarse = np.linspace(*DELAY_BOUNDS_S, DELAY_GRID_POINTS)
+    delay = _best_delay_s(model, rec, capacity, coarse, ok)
+    factor = _refit_factor(model, rec, delay, ok)
+    half = coarse[1] - coarse[0]
+    fine = np.clip(np.arange(delay - half, delay + half + 1e-9, DELAY_STEP_S), *DELAY_BOUNDS_S)
+    delay = _best_delay_s(model, rec, factor, np.unique(fine), ok)
+    factor = _refit_factor(model, rec, delay, ok)
+    return factor, delay, score(model.angle(rec, factor, delay), rec)
 
 
 def trend_capacity(history: list[tuple[float, float | None, float]], charge_mc: float,
@@ -270,20 +318,31 @@ class Walk:
     seed_refit: float = 1.0  # the seed's remedy: the last quadriceps capacity refitted on a trial
     histories: dict[str, list[tuple[float, float | None, float]]] = field(
         default_factory=lambda: {name: [] for name in UPDATED})
+    delays_s: dict[str, list[float]] = field(default_factory=lambda: {name: [] for name in UPDATED})
 
     def forecast(self, current_ma: float | None, model: str = "forecast") -> float:
         """The capacity factor the trend gives a trial of this model at this point of the session
         (``trend_capacity``)."""
         return trend_capacity(self.histories[model], self.charge_mc, current_ma)
 
-    def learn(self, current_ma: float | None, capacities: dict[str, float | None]) -> None:
-        """A trial that teaches a capacity joins each model's trend (models given None learn nothing); only when
-        every figure is finite, so no trial's failure reaches the next one's forecast."""
+    def forecast_delay_s(self, model: str = "forecast") -> float | None:
+        """The quadriceps delay (s) the earlier trials taught this model: a constant of the leg, their median;
+        None before any (the identified one)."""
+        taught = self.delays_s[model]
+        return float(np.median(taught)) if taught else None
+
+    def learn(self, current_ma: float | None, capacities: dict[str, float | None],
+              delays_s: dict[str, float] | None = None) -> None:
+        """A trial that teaches a capacity (and a delay) joins each model's trend (models given None learn nothing);
+        only when every figure is finite, so no trial's failure reaches the next one's forecast."""
         known = {m: c for m, c in capacities.items() if c is not None}
-        if not all(math.isfinite(v) for v in (self.charge_mc, *known.values())):
+        delays = {m: d for m, d in (delays_s or {}).items() if m in known}
+        if not all(math.isfinite(v) for v in (self.charge_mc, *known.values(), *delays.values())):
             return
         for model, capacity in known.items():
             self.histories[model].append((self.charge_mc, current_ma, capacity))
+        for model, delay in delays.items():
+            self.delays_s[model].append(delay)
 
 
 def walk_trial(model: Model, ham: UpdatedHammerstein, rec: ema.EmaRecording, walk: Walk,
@@ -291,28 +350,34 @@ def walk_trial(model: Model, ham: UpdatedHammerstein, rec: ema.EmaRecording, wal
     """Forecast, baselines and diagnosis of one later trial; then what it teaches joins ``walk``. ``ding``: Ding's
     muscle model identified on the same trials (None: its column is left empty)."""
     current = quadriceps_current_ma(rec)
-    forecast = walk.forecast(current)
-    ham_forecast = walk.forecast(current, "hammerstein_updated")
-    ding_forecast = walk.forecast(current, "ding_updated") if ding is not None else None
+    updated = {"forecast": model, "hammerstein_updated": ham, "ding_updated": ding}
+    updated = {name: m for name, m in updated.items() if m is not None}
+    capacities = {name: walk.forecast(current, name) for name in updated}
+    delays = {name: walk.forecast_delay_s(name) for name in updated}
+    forecast, ham_forecast, ding_forecast = (capacities.get(n) for n in UPDATED)
     traces = {"t_s": rec.t_s, "pw_q_us": rec.pw_q_us, "pw_h_us": rec.pw_h_us,
               "measured": np.where(rec.angle_measured(), rec.knee_angle_deg, np.nan),  # gaps: not measured
-              "forecast": model.angle(rec, forecast), "never_moving": never_moving(rec),
-              "no_update": model.angle(rec, 1.0), "seed_remedy": model.angle(rec, walk.seed_refit),
-              "hammerstein": ham.angle(rec), "hammerstein_updated": ham.angle(rec, ham_forecast),
-              "ding_updated": None if ding is None else ding.angle(rec, ding_forecast)}
-    own_refit, refit_nrmsd = refit_capacity(model, rec)
+              "never_moving": never_moving(rec), "no_update": model.angle(rec, 1.0),
+              "seed_remedy": model.angle(rec, walk.seed_refit), "hammerstein": ham.angle(rec), "ding_updated": None,
+              **{name: m.angle(rec, capacities[name], delays[name]) for name, m in updated.items()}}
+    own_refit, _ = refit_capacity(model, rec)  # the seed's remedy: the capacity alone, at the identified delay
     peak = model.peak_recruitment(rec)
     teaches = own_refit is not None and peak >= MIN_RECRUITMENT
-    # the same trials teach every updated model
-    ham_refit = refit_capacity(ham, rec)[0] if teaches else None
-    ding_refit = refit_capacity(ding, rec)[0] if teaches and ding is not None else None
-    leg, pw_q, pw_h, measured = model.for_diagnosis(rec, forecast)
+    # the same trials teach every updated model its capacity and delay, refitted together
+    refits = {name: refit_state(m, rec, capacities[name]) for name, m in updated.items()} if teaches else {}
+    if teaches:
+        own, _, refit_nrmsd = refits["forecast"]
+    else:
+        own, refit_nrmsd = None, score(traces["forecast"], rec)
+    ham_refit = refits["hammerstein_updated"][0] if teaches else None
+    ding_refit = refits["ding_updated"][0] if "ding_updated" in refits else None
+    leg, pw_q, pw_h, measured = model.for_diagnosis(rec, forecast, delays["forecast"])
     diag = diagnose(leg, rec.t_s, pw_q, pw_h, measured, recorded_pw=True)
     result = TrialResult(
         trial=Path(rec.path).stem, controller=rec.metadata["controller"], charge_before_mc=walk.charge_mc,
         nrmsd_pct={m: None if traces[m] is None else score(traces[m], rec) for m in MODELS},
         forecast_capacity=forecast,
-        in_sample_capacity=forecast if own_refit is None else own_refit, peak_recruitment=peak,
+        in_sample_capacity=forecast if own is None else own, peak_recruitment=peak,
         teaches_capacity=teaches, in_sample_nrmsd_pct=refit_nrmsd, effects=[e.to_json() for e in diag.effects],
         heldout_nominal_nrmsd_pct=diag.fit["heldout_nominal_nrmsd_pct"],
         heldout_corrected_nrmsd_pct=diag.fit["heldout_corrected_nrmsd_pct"], unexplained=diag.unexplained,
@@ -320,9 +385,11 @@ def walk_trial(model: Model, ham: UpdatedHammerstein, rec: ema.EmaRecording, wal
         current_changes=recording_currents(rec)["quadriceps"] is None and current is not None,
         hammerstein_forecast_gain=ham_forecast, hammerstein_in_sample_gain=ham_refit or ham_forecast,
         ding_forecast_capacity=ding_forecast, ding_in_sample_capacity=ding_refit or ding_forecast,
-        noise_floor_deg=diag.fit["noise_floor_deg"], traces={k: v for k, v in traces.items() if v is not None})
+        noise_floor_deg=diag.fit["noise_floor_deg"], traces={k: v for k, v in traces.items() if v is not None},
+        delays_s={name: {"forecast": delays[name] if delays[name] is not None else m.identified_delay_s,
+                         "in_sample": refits[name][1] if teaches else None} for name, m in updated.items()})
     if teaches:
-        walk.learn(current, {"forecast": own_refit, "hammerstein_updated": ham_refit, "ding_updated": ding_refit})
+        walk.learn(current, {name: r[0] for name, r in refits.items()}, {name: r[1] for name, r in refits.items()})
     if own_refit is not None and math.isfinite(own_refit):
         walk.seed_refit = own_refit
     return result

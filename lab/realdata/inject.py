@@ -106,12 +106,13 @@ def run(folder: Path, last: int, template: str, frequency_hz: float, progress) -
     model = Model(session["ident"])
     rows = []
     for tr, rec in list(zip(session["trials"], session["recordings"]))[-last:]:
-        leg, _, _, _ = model.for_diagnosis(rec, tr.forecast_capacity)
+        delay_s = tr.delays_s["forecast"]["forecast"]  # the model in force: the delay the earlier trials taught
+        leg, _, _, _ = model.for_diagnosis(rec, tr.forecast_capacity, delay_s)
         c3_us = leg.quadriceps.c3 * leg.pw_scale_us
         for inj in INJECTIONS:
             progress(f"{tr.trial}: {inj.name}")
             changed = inj.change(rec, c3_us)
-            leg, pw_q, pw_h, angle = model.for_diagnosis(changed, tr.forecast_capacity)
+            leg, pw_q, pw_h, angle = model.for_diagnosis(changed, tr.forecast_capacity, delay_s)
             d = diagnose(leg, changed.t_s, pw_q, pw_h, angle, recorded_pw=True)
             row = judge(inj, tr.effects, [e.to_json() for e in d.effects], inj.size(rec, c3_us))
             rows.append({"trial": tr.trial, **row})
