@@ -231,7 +231,7 @@ def _fake_identification(monkeypatch):
     ident = SimpleNamespace(leg=leg, values={"quadriceps.fcm_n": leg.quadriceps.fcm_n}, reference_current_ma={},
                             recordings=["rc"], nrmsd_pct=3.0, sensor_offset_deg=0.0, extra={})
     monkeypatch.setattr(twin, "session_twins", lambda recs, template, progress: (
-        ident, {Path(r.path).stem: 1.0 for r in recs}))
+        ident, {Path(r.path).stem: (1.0, 0.0) for r in recs}))
 
 
 def _one_seed_models(folder: Path) -> Path:

@@ -7,9 +7,9 @@ Command line::
 
 FOLDER holds one session's EMA logs, as for ``python -m fes_gym.realdata``. The twin of each closed-loop trial
 (PID, PID-ILC, PID-ES) is the leg identified on the session's opening recruitment-curve trials
-(``fes_gym.identify``), with the quadriceps capacity the session's forecast gives that trial (the rule of
-``fes_gym.realdata.session``: a trend in the charge delivered so far, taught by the earlier trials; the
-diagnosis is not run), at the trial's currents, with the identified delays and sensor zero.
+(``fes_gym.identify``), with the quadriceps capacity and delay the session's forecast gives that trial (the rule of
+``fes_gym.realdata.session``: a trend in the charge delivered so far and the median delay, taught by the earlier
+trials; the diagnosis is not run), at the trial's currents, with the identified sensor zero.
 
 The replay runs the lab's controller (``agents.ema_controllers``: gains and settings from the trial's log, the
 lab's loop passes at their logged times, Ts = 1 / loop rate) in closed loop on the twin: each pass reads the
@@ -63,7 +63,7 @@ from fes_gym.realdata.session import (  # noqa: E402
     opening_curves,
     quadriceps_charge_mc,
     quadriceps_current_ma,
-    refit_capacity,
+    refit_state,
     refuse_output_in_input,
     session_parser,
     skip_reason,
@@ -93,25 +93,27 @@ class Replay:
     twin_knee_deg: np.ndarray
 
 
-def session_twins(recs: list[ema.EmaRecording], template: str, progress) -> tuple[object, dict[str, float]]:
-    """Identify the leg on the opening recruitment curves; per later trial, the capacity factor the session's
-    forecast gives it (``session.walk_trial``'s rule: the trend the earlier trials taught, charge counted for
-    every trial, skipped ones included)."""
+def session_twins(recs: list[ema.EmaRecording], template: str, progress
+                  ) -> tuple[object, dict[str, tuple[float, float]]]:
+    """Identify the leg on the opening recruitment curves; per later trial, the capacity factor and quadriceps
+    delay (s) the session's forecast gives it (``session.walk_trial``'s rule: the trend and the median delay the
+    earlier trials taught, charge counted for every trial, skipped ones included)."""
     n_rc = opening_curves(recs)
     progress(f"identifying the leg on the first {n_rc} trials (recruitment curves)")
     ident = identify(recs[:n_rc], template=template, progress=progress)
     model = Model(ident)
     walk = Walk(charge_mc=sum(quadriceps_charge_mc(r) for r in recs[:n_rc]))
-    capacity = {}
+    state = {}
     for rec in recs[n_rc:]:
         if skip_reason(rec) is None:
             current = quadriceps_current_ma(rec)
-            capacity[Path(rec.path).stem] = walk.forecast(current)
-            refit, _ = refit_capacity(model, rec)
-            if refit is not None and model.peak_recruitment(rec) >= MIN_RECRUITMENT:
-                walk.learn(current, {"forecast": refit})
+            capacity, delay_s = walk.forecast(current), walk.forecast_delay_s()
+            state[Path(rec.path).stem] = capacity, model.identified_delay_s if delay_s is None else delay_s
+            if (rec.pw_q_us > 0).any() and model.peak_recruitment(rec) >= MIN_RECRUITMENT:
+                refit, refit_delay_s, _ = refit_state(model, rec, capacity)
+                walk.learn(current, {"forecast": refit}, {"forecast": refit_delay_s})
         walk.charge_mc += quadriceps_charge_mc(rec)
-    return ident, capacity
+    return ident, state
 
 
 def _current_ma(current: np.ndarray) -> float | None:
@@ -119,11 +121,14 @@ def _current_ma(current: np.ndarray) -> float | None:
     return float(np.median(on)) if on.size else None
 
 
-def twin_leg(ident, capacity: float, log: ema_control.ClosedLoopLog):
-    """The identified leg with the trial's capacity, at the trial's currents; its PW limit raised to a
-    recording's (the lab's 500 us are replayed as recorded), its delays kept in ``delays_s`` for the replay."""
+def twin_leg(ident, capacity: float, log: ema_control.ClosedLoopLog, delay_s: float | None = None):
+    """The identified leg with the trial's capacity and quadriceps delay (None: the identified one), at the trial's
+    currents; its PW limit raised to a recording's (the lab's 500 us are replayed as recorded), its delays kept in
+    ``delays_s`` for the replay."""
     values = dict(ident.values)
     values["quadriceps.fcm_n"] *= capacity
+    if delay_s is not None:
+        values["quadriceps.delay_s"] = delay_s
     leg = leg_with(ident.leg, values, ident.reference_current_ma)
     leg = leg.at_currents({"quadriceps": _current_ma(log.current_q_ma), "hamstrings": _current_ma(log.current_h_ma)})
     return replace(leg, pw_max_us=PW_RECORDED_LIMIT_US)
@@ -462,14 +467,14 @@ def run_twins(folder: Path, template: str, frequency_hz: float, progress=_progre
     closed = [r for r in recs if r.metadata["controller"] in ema_control.MODE_OF_KIND]
     if not closed:
         raise UsageError(f"{folder}: no closed-loop trial (pid, pid-ilc, pid-es) in this session")
-    ident, capacity = session_twins(recs, template, progress)
+    ident, state = session_twins(recs, template, progress)
     identified_on = {Path(name).stem for name in ident.recordings}
     sensor = twin_control.identified_sensor(ident, [r for r in recs if Path(r.path).stem in identified_on])
     found, why = twin_control.controllers(models_dir, sensor, plan_residual)
     done, skipped = [], []
     for rec in closed:
         stem = Path(rec.path).stem
-        if stem not in capacity:
+        if stem not in state:
             skipped.append({"trial": stem, "reason": skip_reason(rec) or "not a later trial"})
             continue
         try:
@@ -479,12 +484,13 @@ def run_twins(folder: Path, template: str, frequency_hz: float, progress=_progre
             skipped.append({"trial": stem, "reason": str(exc)})
             continue
         settled = settled_settings(log)
-        leg = twin_leg(ident, capacity[stem], log)
+        capacity, delay_s = state[stem]
+        leg = twin_leg(ident, capacity, log, delay_s)
         rep = replay(leg, log, settled[0])
         plain = replay(twin_leg(ident, 1.0, log), log, settled[0])
         with single_threaded():  # MPC's re-plans and SAC-res's plans: threads only contend
             ours, traces = twin_control.evaluate_trial(recorded_trial(log), leg, sensor, found, why)
-        row = compare(log, rep, capacity[stem], plain, settled, ours)
+        row = {**compare(log, rep, capacity, plain, settled, ours), "quadriceps_delay_ms": round(1e3 * delay_s, 1)}
         learned = ", ".join(f"{name} {_fmt(value, '.1f')}" for name, value in row["learned"].items() if name in LEARNED)
         progress(f"{stem}: real RMSE {row['real_rmse_deg']:.1f} deg, replay {row['replay_rmse_deg']:.1f} deg, "
                  f"angle NRMSD {row['replay_angle_nrmsd_pct']:.1f} %; ours: {learned} deg")
