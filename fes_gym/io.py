@@ -387,6 +387,9 @@ def _value_format(name: str, values: np.ndarray, t: np.ndarray) -> str:
     return "{:.5f}"
 
 
+WRITE_BLOCK_ROWS = 100_000  # rows formatted at a time: a 10-hour recording's lines all at once took ~0.4 GB
+
+
 def write_protocol(
     path: str | Path,
     t_s,
@@ -428,15 +431,18 @@ def write_protocol(
     if recorded_pw:
         meta["pw"] = RECORDED_PW_NOTE
     ordered = [k for k in METADATA_ORDER if k in meta] + [k for k in meta if k not in METADATA_ORDER]
-    out = [f"# {k}: {str(meta[k]).replace(chr(10), ' ')}" for k in ordered]
-    out.append(",".join(c[0] for c in columns))
-    for r in range(t.size):
-        out.append(",".join(fmt.format(vals[r]) for _, vals, fmt in columns))
+    head = [f"# {k}: {str(meta[k]).replace(chr(10), ' ')}" for k in ordered]
+    head.append(",".join(c[0] for c in columns))
+    row_format = ",".join(fmt for _, _, fmt in columns) + "\n"
+    filled = [vals for _, vals, fmt in columns if fmt]  # an empty angle column takes no value
     path = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent if str(path.parent) else ".")
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write("\n".join(out) + "\n")
+            fh.write("\n".join(head) + "\n")
+            for a in range(0, t.size, WRITE_BLOCK_ROWS):
+                block = zip(*(v[a:a + WRITE_BLOCK_ROWS].tolist() for v in filled))
+                fh.write("".join(row_format.format(*row) for row in block))
         os.chmod(tmp, umask_mode())
         os.replace(tmp, path)
     except BaseException:

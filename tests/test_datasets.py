@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+import tracemalloc
 from dataclasses import replace
 
 import numpy as np
@@ -109,6 +110,26 @@ def test_tables_stored_the_other_way_round_and_no_stimulation(tmp_path):
     log = {k: v.T for k, v in log.items()}
     rec = ema.load(save(tmp_path, log))
     assert rec.pw_q_us.max() == 0.0 and "no stimulation delivered" in rec.metadata["notes"]
+
+
+def test_a_long_log_is_read_in_a_few_copies_of_the_tables_it_needs(tmp_path):
+    """A noisy angle changes at every sample: its runs of one value are arrays, not a Python object per sample
+    (17 x the angle table before), and a table the reader does not use (a closed-loop log's) is not loaded."""
+    n = 200_000  # 1000 s at 200 Hz
+    t = np.round(np.arange(n) * 0.005, 6)
+    pitch = 45.0 + 10.0 * np.sin(t) + np.random.default_rng(1).normal(0.0, 0.01, n)
+    angle = np.vstack([np.r_[0.0, pitch], np.zeros(n + 1), np.r_[0.0, t + 0.8]])
+    ts = np.round(np.arange(0.0, t[-1], 0.01), 6)
+    stim = np.vstack([np.full(ts.size, 32.0), np.zeros(ts.size), np.where(ts % 6.0 < 2.0, 300.0, 0.0),
+                      np.zeros(ts.size), ts + 0.8])
+    path = save(tmp_path, {"angle_err_lists": angle, "stim_lists": stim, "control_lists": np.zeros((10, n))})
+    tracemalloc.start()
+    try:
+        rec = ema.load(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert rec.t_s.size == ts.size - 1 and peak < 6 * angle.nbytes  # 4.2 x
 
 
 def run_cli(*args):

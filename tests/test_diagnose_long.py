@@ -4,9 +4,11 @@ threshold is chosen on its first part and judged over the whole (thresholds shru
 from __future__ import annotations
 
 import json
+import tracemalloc
 
 import numpy as np
 import pytest
+from scipy import signal
 
 from fes_gym import load_subject
 from fes_gym.diagnose import long
@@ -14,6 +16,7 @@ from fes_gym.diagnose.__main__ import main
 from fes_gym.diagnose.core import diagnose
 from fes_gym.diagnose.generator import draw_effect, make_case, random_protocol, write_case
 from fes_gym.diagnose.models import SCORE_STEP_S, schedule, simulate_effects, simulate_effects_streamed
+from fes_gym.diagnose.signals import WINDOW_LOWPASS_HZ, lowpass
 from fes_gym.simulator import simulate
 
 SETS = [{}, {"fatigue": {"loss_rate_per_s": 0.02, "curvature": 1.4, "recovery_per_s": 0.02}},
@@ -97,6 +100,21 @@ def test_the_command_on_a_long_recording_says_its_progress_and_writes_all(short_
     assert j["effect"] == "none" and j["effects"][1]["effect"] == "sensor_offset"
     assert j["effects"][1]["parameters"]["offset_deg"] == pytest.approx(case.truth["effects"][0]["offset_deg"], abs=0.1)
     assert (tmp_path / "d" / "diagnosis.png").stat().st_size > 0
+
+
+def test_smoothing_a_long_series_holds_a_few_copies_of_it_and_equals_the_whole_series_fit():
+    """The whole recording's smoothing (``lowpass``) sets Gustafsson's edges up on the filter's response, not on
+    the whole series: a few arrays of its length (19 before), the same values to rounding."""
+    x = np.random.default_rng(0).normal(size=400_000).cumsum()  # 67 min at 100 Hz
+    tracemalloc.start()
+    try:
+        y = lowpass(x, 100.0)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 8 * x.nbytes  # 5.5 x
+    b, a = signal.butter(2, WINDOW_LOWPASS_HZ / 50.0)
+    np.testing.assert_allclose(y, signal.filtfilt(b, a, x, method="gust"), rtol=0, atol=1e-12 * np.abs(x).max())
 
 
 def test_a_long_series_is_drawn_as_its_envelope_and_a_short_one_whole():

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from fes_gym import io
 from fes_gym.io import ProtocolError, marked_recorded, read_protocol, write_protocol
 
 
@@ -112,6 +113,18 @@ def test_writer_writes_a_recordings_pw_marked_as_recorded(tmp_path):
     np.testing.assert_array_equal(back.pw_q_us, pw)
     with pytest.raises(ProtocolError, match="exceeds PW_max = 420 us"):
         read_protocol(path)  # the mark alone never lets a delivering reader accept it
+
+
+def test_writer_formats_the_rows_block_by_block_as_each_cell_alone(tmp_path, monkeypatch):
+    """Rows are formatted a block at a time (a day's lines at once took gigabytes): every row is written, each cell
+    as its column's format says, an empty angle column (a protocol) between filled ones included."""
+    monkeypatch.setattr(io, "WRITE_BLOCK_ROWS", 3)
+    t = np.round(np.arange(0, 0.1, 0.01), 10)
+    pw = np.arange(t.size) * 10.0
+    for angle, cell in ((90.0 - t, "89.96000"), (np.full(t.size, np.nan), "")):
+        path = write_protocol(tmp_path / "p.csv", t, pw, knee_angle_deg=angle, quadriceps_force_n=pw / 3.0)
+        lines = path.read_text().splitlines()
+        assert len(lines) == 1 + t.size and lines[5] == f"0.04,40,0,{cell},13.33333" and lines[-1].startswith("0.09,")
 
 
 def test_json_the_commands_write_holds_no_nan_or_overflow():

@@ -105,7 +105,8 @@ class EmaRecording(Protocol):
         return ok
 
 
-def _load_mat(path: Path) -> dict:
+def _load_mat(path: Path, names: tuple[str, ...] | None = None) -> dict:
+    """The file's variables (only ``names`` when given: a lab log may hold other long tables)."""
     try:
         regular = stat.S_ISREG(os.stat(path).st_mode)
     except OSError as exc:  # missing, a symlink loop, a folder that cannot be searched
@@ -113,7 +114,7 @@ def _load_mat(path: Path) -> dict:
     if not regular:
         raise EmaFormatError(f"{path}: not a regular file")
     try:
-        return scipy.io.loadmat(path, squeeze_me=True)
+        return scipy.io.loadmat(path, squeeze_me=True, variable_names=names)
     except Exception as exc:  # scipy raises ValueError, MatReadError, TypeError ... on a file that is not a .mat
         why = f"{type(exc).__name__}: {exc}".replace("\n", " ")
         raise EmaFormatError(f"{path}: not a readable MATLAB .mat file ({why})") from None
@@ -156,12 +157,11 @@ def _check_samples(what: str, values: np.ndarray, bounds: tuple[float, float], u
             raise EmaFormatError(str(exc)) from None
 
 
-def _runs(values: np.ndarray) -> list[tuple[int, int]]:
-    """[first, last] index of each maximal run of identical consecutive values."""
+def _runs(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First and last index of each maximal run of identical consecutive values (arrays: a noisy angle changes at
+    nearly every sample, and 10 hours at 200 Hz of index pairs as Python tuples took a gigabyte)."""
     change = np.flatnonzero(np.diff(values) != 0)
-    starts = np.concatenate(([0], change + 1))
-    ends = np.concatenate((change, [values.size - 1]))
-    return list(zip(starts.tolist(), ends.tolist()))
+    return np.concatenate(([0], change + 1)), np.concatenate((change, [values.size - 1]))
 
 
 def _valid_angle(table: np.ndarray, src: Path, notes: list[str]) -> tuple[np.ndarray, np.ndarray, list[list[float]]]:
@@ -183,19 +183,18 @@ def _valid_angle(table: np.ndarray, src: Path, notes: list[str]) -> tuple[np.nda
         t, pitch = t[mono], pitch[mono]
     if t.size < 2:
         raise EmaFormatError(f"{src}: variable '{ANGLE_VAR}' holds fewer than two angle samples after the placeholder")
-    runs = _runs(pitch)
-    first, last = runs[0]
+    starts, ends = _runs(pitch)
+    last = int(ends[0])
     if last + 1 < t.size and t[last] - t[0] <= STALE_WINDOW_S and abs(pitch[last + 1] - pitch[last]) > STALE_JUMP_DEG:
-        notes.append(f"leading value {pitch[0]:.4f} deg held for {last - first + 1} samples up to log time "
+        notes.append(f"leading value {pitch[0]:.4f} deg held for {last + 1} samples up to log time "
                      f"{t[last]:.3f} s, then a jump: the previous trial's last value, dropped")
         t, pitch = t[last + 1:], pitch[last + 1:]
-        runs = _runs(pitch)
-    keep = np.ones(t.size, bool)
-    frozen = []
-    for a, b in runs:
-        if t[b] - t[a] > FROZEN_S:
-            keep[a + 1:b + 1] = False
-            frozen.append([float(t[a]), float(t[b])])
+        starts, ends = _runs(pitch)
+    long_run = t[ends] - t[starts] > FROZEN_S
+    repeat = np.repeat(long_run, ends - starts + 1)  # per sample: in a frozen run ...
+    repeat[starts] = False  # ... after its first sample, the one measurement it holds
+    keep = ~repeat
+    frozen = [[a, b] for a, b in zip(t[starts[long_run]].tolist(), t[ends[long_run]].tolist())]
     if frozen:
         notes.append(f"{len(frozen)} frozen stretches (one value repeated > {FROZEN_S * 1e3:g} ms, longest "
                      f"{max(b - a for a, b in frozen) * 1e3:.0f} ms): repeats dropped, listed in frozen_s")
@@ -314,9 +313,11 @@ def load(path: str | Path, frequency_hz: float = DEFAULT_FREQUENCY_HZ) -> EmaRec
     lo, hi = FREQUENCY_RANGE_HZ
     if not lo <= frequency_hz <= hi:
         raise EmaFormatError(f"stimulation frequency {frequency_hz:g} Hz is outside {lo:g}-{hi:g} Hz (SPEC 1)")
-    mat = _load_mat(src)
+    mat = _load_mat(src, (ANGLE_VAR, STIM_VAR, GUI_VAR))
     notes: list[str] = []
+    # the raw angle table is let go once read: at 200 Hz it is the largest thing the reader holds
     t_angle, pitch, frozen = _valid_angle(_table(mat, ANGLE_VAR, ANGLE_ROWS, src), src, notes)
+    del mat[ANGLE_VAR]
     stim = _stim_log(_table(mat, STIM_VAR, STIM_ROWS, src), src, notes)
     try:
         t_log = _grid(t_angle, stim["time_s"][-1], notes)
@@ -335,8 +336,8 @@ def load(path: str | Path, frequency_hz: float = DEFAULT_FREQUENCY_HZ) -> EmaRec
         notes.append("no stimulation delivered in this trial")
     origin = float(t_log[0])
     t = np.round(t_log - origin, 9)
-    step = np.diff(t_angle)
-    gaps = [[float(a - origin), float(b - origin)] for a, b, d in zip(t_angle[:-1], t_angle[1:], step) if d > GAP_S]
+    gaps = [[float(t_angle[i] - origin), float(t_angle[i + 1] - origin)]
+            for i in np.flatnonzero(np.diff(t_angle) > GAP_S).tolist()]
     frozen_rec = [[a - origin, b - origin] for a, b in frozen]
     kind, kind_source = controller_kind(src, mat, pw["quadriceps"], pw["hamstrings"])
     metadata = {

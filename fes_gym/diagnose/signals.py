@@ -57,8 +57,15 @@ def noise_floor(residual_deg: np.ndarray, fs_hz: float, stim_hz: float = 20.0) -
 
 
 def lowpass(x: np.ndarray, fs_hz: float, cutoff_hz: float = WINDOW_LOWPASS_HZ) -> np.ndarray:
+    """Zero-phase 2nd-order Butterworth with Gustafsson's edges (no end transients).
+
+    The edges' least squares is set up on the first and last ``irlen`` samples, beyond which the filter's impulse
+    response has fallen below 1e-300 of its start (80 s at 2 Hz): the same solution up to rounding, without the
+    matrices of the signal's length it builds otherwise (some 20 arrays: 0.5 GB for 10 hours at 100 Hz). A
+    signal up to 2 x ``irlen`` long is filtered whole, as without it."""
     b, a = signal.butter(2, cutoff_hz / (0.5 * fs_hz))
-    return signal.filtfilt(b, a, x, method="gust")  # Gustafsson edges: no end transients
+    irlen = int(np.ceil(np.log(np.finfo(float).tiny) / np.log(np.abs(np.roots(a)).max())))
+    return signal.filtfilt(b, a, x, method="gust", irlen=irlen)
 
 
 def windows(t_s: np.ndarray, residual_deg: np.ndarray, noise: NoiseFloor) -> list[list[float]]:

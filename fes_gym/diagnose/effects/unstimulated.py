@@ -16,9 +16,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import signal
 
 from fes_gym.diagnose.effects.base import FLAGGED, Effect, TruthInputs
+from fes_gym.diagnose.signals import lowpass
 from fes_gym.io import Protocol, true_runs
 from fes_gym.noise import measure_rest_noise, noise_floor_deg
 
@@ -141,8 +141,7 @@ class UnstimulatedMovement(Effect):
         noise_deg = rest.rms_deg if rest else noise_floor_deg(measured_deg)
         turn_deg = max(TURN_MIN_DEG, TURN_NOISE_RATIO * noise_deg)
         move_deg = max(MOVE_MIN_DEG, MOVE_NOISE_RATIO * noise_deg)
-        b, a = signal.butter(2, SMOOTH_HZ / (0.5 * fs_hz))
-        smooth = signal.filtfilt(b, a, measured_deg, method="gust")
+        smooth = lowpass(measured_deg, fs_hz, SMOOTH_HZ)
         runs = [(i0, i1, (t[i0 - 1] if i0 > 0 else -math.inf) + RELAXED_S) for i0, i1 in true_runs(~stimulated)]
         relaxed = np.zeros(t.size, bool)
         for i0, i1, relaxed_from_s in runs:

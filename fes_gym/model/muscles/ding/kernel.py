@@ -4,7 +4,8 @@ layout, the right-hand side, a fixed-step RK4 on a ``fes_gym.grid.Grid`` and a S
 The parameter vector is the Huxley layout's (``fes_gym.model.layout``: its joint block, the moment arms, the
 fatigue switch and f), followed by one ``params.SIZE`` block per muscle. Between pulses the model is smooth; a
 delivered pulse (PW > 0) adds R_i to the muscle's E (Eq. 1) and sets its PW factor (Ding 2007), which holds until
-the next pulse instant (an undelivered one, PW 0, sets it to 0). RK4 steps of the grid (<= its max substep) line up with every pulse.
+the next pulse instant (an undelivered one, PW 0, sets it to 0). RK4 steps of the grid (<= its max substep) line up
+with every pulse.
 """
 
 import numpy as np
