@@ -30,6 +30,21 @@ def test_registry_names_the_models():
         muscle_model_named("hill")
 
 
+def test_models_survive_copies_and_pickles(ding_leg):
+    """The models are compared by identity (``muscle_model_of(leg) is HUXLEY``): a deep-copied or pickled stepper
+    (an env copied by a wrapper) keeps the registered objects."""
+    import copy
+    import pickle
+
+    for model in (HUXLEY, DING):
+        assert copy.deepcopy(model) is model and copy.copy(model) is model
+        assert pickle.loads(pickle.dumps(model)) is model
+    stepper = copy.deepcopy(Stepper(load_subject("S6L")))
+    assert stepper.muscles is HUXLEY
+    stepper.step(300.0)  # the Huxley path, not another model's
+    assert pickle.loads(pickle.dumps(Stepper(ding_leg))).muscles is DING
+
+
 def test_plausible_leg_scales_to_the_legs_forces(ding_leg):
     leg = load_subject("S6L")
     q = ding_leg.muscle_model.quadriceps

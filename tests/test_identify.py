@@ -385,3 +385,27 @@ def test_a_leg_the_loader_would_refuse_is_never_written(tmp_path):
     with pytest.raises(IdentifyError, match="pw_min_us.*none is written"):
         write_leg_toml(high, tmp_path / "fitted.toml")
     assert not (tmp_path / "fitted.toml").exists()
+
+
+@pytest.mark.slow
+def test_ding_is_identified_and_its_leg_file_reproduces_the_fit(tmp_path):
+    """A leg whose muscles follow Ding's model, recorded on its ramps: ``identify(..., muscle_model="ding")`` fits
+    Ding's parameters, the leg file it writes loads as Ding, and simulating that file reproduces the fit (SPEC 7)."""
+    from fes_gym.model.muscles import with_muscle_model
+    from fes_gym.model.muscles.ding import DING
+
+    leg = with_muscle_model(true_leg(), "ding")
+    leg = DING.with_muscle_values(leg, "quadriceps", {"pd0_us": 110.0, "a_scale_n_per_s": 7000.0})
+    rng = np.random.default_rng(3)
+    recs = [recorded(leg, "quadriceps", rng, plateaus=(200, 300, 420))]
+    res = identify(recs, "S6L", muscle_model="ding")
+    assert res.to_json()["muscle_model"] == "ding" and "quadriceps.pd0_us" in res.values
+    assert "quadriceps.c3" not in res.values  # Huxley's parameters are not Ding's
+    assert res.nrmsd_pct < 2.0 * 100.0 * NOISE_DEG / np.ptp(recs[0].knee_angle_deg)
+    assert res.values["quadriceps.pd0_us"] == pytest.approx(110.0, abs=15.0)
+    path = write_leg_toml(res, tmp_path / "ding.toml")
+    loaded = load_subject(str(path))
+    assert loaded.muscle_model.quadriceps.pd0_us == res.values["quadriceps.pd0_us"]
+    again = simulate(loaded, recs[0].t_s, recs[0].pw_q_us, recs[0].pw_h_us, recorded_pw=True,
+                     currents_ma={"quadriceps": 30.0}).theta_deg
+    assert np.max(np.abs(again - res.model_deg[0])) < 1e-9

@@ -26,6 +26,17 @@ class MuscleModel(ABC):
     threshold_key: str  # the fitted key that sets where force begins with the pulse width
     threshold_grid: tuple[float, ...]  # values of threshold_key an identification's coarse start tries
 
+    # a model is a stateless singleton of ``MUSCLE_MODELS``, compared by identity: a copied or pickled env, leg or
+    # stepper keeps the one object
+    def __copy__(self):
+        return self
+
+    def __deepcopy__(self, memo):
+        return self
+
+    def __reduce__(self):
+        return _registered, (self.name,)
+
     @abstractmethod
     def muscle_values(self, leg, muscle: str) -> dict[str, float]:
         """The muscle's values of ``fitted``."""
@@ -68,3 +79,9 @@ class CompiledMuscleModel(MuscleModel):
     @abstractmethod
     def forces_n(self, x: np.ndarray, p: np.ndarray) -> tuple[float, float]:
         """Each muscle's pull on the joint (N) in state x (parameters p)."""
+
+
+def _registered(name: str) -> MuscleModel:
+    """The registered model of that name (what a pickled model becomes again)."""
+    from fes_gym.model.muscles import MUSCLE_MODELS  # the registry imports this module
+    return MUSCLE_MODELS[name]
