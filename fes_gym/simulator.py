@@ -37,7 +37,7 @@ from fes_gym.model.layout import (
     THETA,
 )
 from fes_gym.model.limits import KNEE_ANGLE_RANGE_DEG
-from fes_gym.model.muscles import HUXLEY, CompiledMuscleModel, muscle_model_of
+from fes_gym.model.muscles import HUXLEY, CompiledMuscleModel, MuscleModel, muscle_model_of
 
 GRID_CACHE_SIZE = 4096  # control-interval grids a Stepper keeps (one per phase in the pulse period)
 
@@ -276,19 +276,20 @@ def _huxley_run(model_leg, st, grid, t, cq, ch, fatigue, method, rtol, atol, sha
     return _result(model_leg, t, _delayed(rec, t, shared_delay_s), pw_q, pw_h, st, method)
 
 
-def _compiled_fatigue(model: CompiledMuscleModel, fatigue) -> bool:
-    """Whether another model's own fatigue runs: SPEC 2's fitness parameters are the Huxley muscle's, not its."""
+def model_fatigue_on(model: MuscleModel, fatigue, what: str = "") -> bool:
+    """Whether another model than Huxley's runs its own fatigue: SPEC 2's fitness parameters are the Huxley muscle's,
+    so only their defaults (True) or none are taken; ValueError (its message led by ``what``) for others."""
     fat = _fatigue(fatigue)
     if fat is not None and fat != FatigueParams():
-        raise ValueError(f"the {model.name} muscle model tires by its own parameters: give fatigue=True, not "
-                         "FatigueParams")
+        raise ValueError(f"{what}the {model.name} muscle model tires by its own fatigue (its own parameters), not "
+                         f"SPEC 2's FatigueParams: give fatigue=True or False, not {fatigue!r}")
     return fat is not None
 
 
 def _compiled_run(model: CompiledMuscleModel, leg: LegParams, st: SimState, grid: Grid, t, cq, ch, fatigue, method,
                   rtol, atol, shared_delay_s) -> SimResult:
     """``simulate`` for a leg whose muscles follow another model than Huxley's (``fes_gym.model.muscles``)."""
-    p = model.params_array(leg, _compiled_fatigue(model, fatigue))
+    p = model.params_array(leg, model_fatigue_on(model, fatigue))
     rec = model.run(st.x, st.since_s, st.alpha, grid, cq, ch, p, method, rtol, atol)
     st.t_ns += grid.duration_ns
     fields_ = model.trajectory(_delayed(rec, t, shared_delay_s), p)
@@ -434,7 +435,7 @@ class Stepper:
         self._period_ns = round(period_ns) if abs(period_ns - round(period_ns)) < 1e-6 else 0  # 0: no exact period
         self.muscles = muscle_model_of(leg)
         self.p = (leg.to_array(_fatigue(fatigue)) if self.muscles is HUXLEY
-                  else self.muscles.params_array(leg, _compiled_fatigue(self.muscles, fatigue)))
+                  else self.muscles.params_array(leg, model_fatigue_on(self.muscles, fatigue)))
         self._grids: dict[int, Grid] = {}
         n_pulses = math.ceil(control_dt_s * leg.frequency_hz) + 1
         self._cmd_q = np.zeros(n_pulses)

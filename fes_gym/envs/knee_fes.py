@@ -45,7 +45,7 @@ from fes_gym.model.muscles import (
     muscle_model_of,
     with_muscle_model,
 )
-from fes_gym.simulator import Stepper
+from fes_gym.simulator import Stepper, model_fatigue_on
 from fes_gym.subjects import SUBJECTS, load_subject
 
 MUSCLES = ("both", "quadriceps")
@@ -565,9 +565,8 @@ def _fatigue_params(fatigue, muscles: MuscleModel = HUXLEY) -> FatigueParams | N
     """The fatigue keyword as ``Stepper`` takes it; another muscle model than Huxley tires by its own parameters
     (``simulator``: on or off, SPEC 2's FatigueParams at their defaults only)."""
     fat = _huxley_fatigue(fatigue)
-    if muscles is not HUXLEY and fat is not None and fat != FatigueParams():
-        raise ValueError(f"{ENV_ID}: with muscle_model={muscles.name!r} the muscles tire by the model's own fatigue, "
-                         f"not SPEC 2's FatigueParams; give fatigue=True or False, not {fatigue!r}")
+    if muscles is not HUXLEY:  # checked here, where the env is made, not at its first reset's Stepper
+        model_fatigue_on(muscles, fat, f"{ENV_ID}: with muscle_model={muscles.name!r}, ")
     return fat
 
 

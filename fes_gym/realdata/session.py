@@ -18,8 +18,8 @@ FOLDER holds one session's EMA logs (``fes_gym.datasets.ema``), named so that th
    delay with the contraction rate (183 ms identified), where its later trials' bursts fit best with the model
    50-150 ms earlier on 8 of 10;
 2. **diagnosed** against that model (``fes_gym.diagnose``), which names what changed; the model in force
-   takes on the capacity part in its own one-parameter form (the trial's quadriceps capacity refitted on the
-   trial, the figure the next forecast starts from): the diagnosis' ``force_capacity_shift`` also moves Kcm
+   takes on the capacity part in its own form (the trial's quadriceps capacity and delay refitted on the
+   trial, the figures the next forecast starts from): the diagnosis' ``force_capacity_shift`` also moves Kcm
    and a sensor lag, and its other effects (recruitment, stiffness ...) are reported, not carried, since
    carrying them did not forecast better on the one session at hand;
 3. compared with, on the same samples: a leg that never moves (the angle before the first pulse, the
@@ -183,19 +183,15 @@ class TrialResult:
                    else round(self.quadriceps_current_ma, 3), current_changes_within_trial=self.current_changes,
                    hammerstein_forecast_gain_factor=round(self.hammerstein_forecast_gain, 4),
                    hammerstein_in_sample_gain_factor=round(self.hammerstein_in_sample_gain, 4),
-                   ding_forecast_capacity_factor=_round4(self.ding_forecast_capacity),
-                   ding_in_sample_capacity_factor=_round4(self.ding_in_sample_capacity),
+                   ding_forecast_capacity_factor=_round(self.ding_forecast_capacity, 4),
+                   ding_in_sample_capacity_factor=_round(self.ding_in_sample_capacity, 4),
                    quadriceps_delay_ms={m: {k: None if v is None else round(1e3 * v, 1) for k, v in d.items()}
                                         for m, d in self.delays_s.items()})
         return out
 
 
-def _round(x: float | None) -> float | None:
-    return None if x is None else round(float(x), 2)
-
-
-def _round4(x: float | None) -> float | None:
-    return None if x is None else round(float(x), 4)
+def _round(x: float | None, digits: int = 2) -> float | None:
+    return None if x is None else round(float(x), digits)
 
 
 def load_session(folder: Path, frequency_hz: float) -> list[ema.EmaRecording]:
@@ -252,19 +248,22 @@ def refit_capacity(model, rec: ema.EmaRecording) -> tuple[float | None, float]:
     return factor, score(model.angle(rec, factor), rec)
 
 
+def _ssr(model, rec: ema.EmaRecording, capacity: float, delay_s: float | None, ok: np.ndarray) -> float:
+    """The squared residual of the model's angle at this capacity and quadriceps delay, over the measured samples."""
+    return float(np.sum((model.angle(rec, capacity, delay_s)[ok] - rec.knee_angle_deg[ok]) ** 2))
+
+
 def _refit_factor(model, rec: ema.EmaRecording, delay_s: float | None, ok: np.ndarray) -> float:
     """The capacity factor that best fits the recording at this quadriceps delay (None: the model's own; bounded,
     in ln factor)."""
-    def ssr(log_factor: float) -> float:
-        return float(np.sum((model.angle(rec, math.exp(log_factor), delay_s)[ok] - rec.knee_angle_deg[ok]) ** 2))
-
     lo, hi = (math.log(b) for b in CAPACITY_BOUNDS)
-    return math.exp(minimize_scalar(ssr, bounds=(lo, hi), method="bounded", options={"xatol": 5e-3}).x)
+    best = minimize_scalar(lambda log_factor: _ssr(model, rec, math.exp(log_factor), delay_s, ok), bounds=(lo, hi),
+                           method="bounded", options={"xatol": 5e-3})
+    return math.exp(best.x)
 
 
 def _best_delay_s(model, rec: ema.EmaRecording, capacity: float, delays_s: np.ndarray, ok: np.ndarray) -> float:
-    ssr = [float(np.sum((model.angle(rec, capacity, d)[ok] - rec.knee_angle_deg[ok]) ** 2)) for d in delays_s]
-    return float(delays_s[int(np.argmin(ssr))])
+    return float(delays_s[int(np.argmin([_ssr(model, rec, capacity, d, ok) for d in delays_s]))])
 
 
 def refit_state(model, rec: ema.EmaRecording, capacity: float) -> tuple[float, float, float]:
@@ -325,11 +324,11 @@ class Walk:
         (``trend_capacity``)."""
         return trend_capacity(self.histories[model], self.charge_mc, current_ma)
 
-    def forecast_delay_s(self, model: str = "forecast") -> float | None:
+    def forecast_delay_s(self, model: str = "forecast", identified_s: float | None = None) -> float | None:
         """The quadriceps delay (s) the earlier trials taught this model: a constant of the leg, their median;
-        None before any (the identified one)."""
+        before any, ``identified_s`` (the model's identified one; None: the model's own, unnamed)."""
         taught = self.delays_s[model]
-        return float(np.median(taught)) if taught else None
+        return float(np.median(taught)) if taught else identified_s
 
     def learn(self, current_ma: float | None, capacities: dict[str, float | None],
               delays_s: dict[str, float] | None = None) -> None:
@@ -353,7 +352,7 @@ def walk_trial(model: Model, ham: UpdatedHammerstein, rec: ema.EmaRecording, wal
     updated = {"forecast": model, "hammerstein_updated": ham, "ding_updated": ding}
     updated = {name: m for name, m in updated.items() if m is not None}
     capacities = {name: walk.forecast(current, name) for name in updated}
-    delays = {name: walk.forecast_delay_s(name) for name in updated}
+    delays = {name: walk.forecast_delay_s(name, m.identified_delay_s) for name, m in updated.items()}
     forecast, ham_forecast, ding_forecast = (capacities.get(n) for n in UPDATED)
     traces = {"t_s": rec.t_s, "pw_q_us": rec.pw_q_us, "pw_h_us": rec.pw_h_us,
               "measured": np.where(rec.angle_measured(), rec.knee_angle_deg, np.nan),  # gaps: not measured
@@ -386,8 +385,8 @@ def walk_trial(model: Model, ham: UpdatedHammerstein, rec: ema.EmaRecording, wal
         hammerstein_forecast_gain=ham_forecast, hammerstein_in_sample_gain=ham_refit or ham_forecast,
         ding_forecast_capacity=ding_forecast, ding_in_sample_capacity=ding_refit or ding_forecast,
         noise_floor_deg=diag.fit["noise_floor_deg"], traces={k: v for k, v in traces.items() if v is not None},
-        delays_s={name: {"forecast": delays[name] if delays[name] is not None else m.identified_delay_s,
-                         "in_sample": refits[name][1] if teaches else None} for name, m in updated.items()})
+        delays_s={name: {"forecast": delays[name], "in_sample": refits[name][1] if teaches else None}
+                  for name in updated})
     if teaches:
         walk.learn(current, {name: r[0] for name, r in refits.items()}, {name: r[1] for name, r in refits.items()})
     if own_refit is not None and math.isfinite(own_refit):

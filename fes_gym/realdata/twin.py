@@ -107,8 +107,8 @@ def session_twins(recs: list[ema.EmaRecording], template: str, progress
     for rec in recs[n_rc:]:
         if skip_reason(rec) is None:
             current = quadriceps_current_ma(rec)
-            capacity, delay_s = walk.forecast(current), walk.forecast_delay_s()
-            state[Path(rec.path).stem] = capacity, model.identified_delay_s if delay_s is None else delay_s
+            capacity = walk.forecast(current)
+            state[Path(rec.path).stem] = capacity, walk.forecast_delay_s("forecast", model.identified_delay_s)
             if (rec.pw_q_us > 0).any() and model.peak_recruitment(rec) >= MIN_RECRUITMENT:
                 refit, refit_delay_s, _ = refit_state(model, rec, capacity)
                 walk.learn(current, {"forecast": refit}, {"forecast": refit_delay_s})
@@ -125,11 +125,7 @@ def twin_leg(ident, capacity: float, log: ema_control.ClosedLoopLog, delay_s: fl
     """The identified leg with the trial's capacity and quadriceps delay (None: the identified one), at the trial's
     currents; its PW limit raised to a recording's (the lab's 500 us are replayed as recorded), its delays kept in
     ``delays_s`` for the replay."""
-    values = dict(ident.values)
-    values["quadriceps.fcm_n"] *= capacity
-    if delay_s is not None:
-        values["quadriceps.delay_s"] = delay_s
-    leg = leg_with(ident.leg, values, ident.reference_current_ma)
+    leg = leg_with(ident.leg, Model(ident).values(capacity, delay_s), ident.reference_current_ma)
     leg = leg.at_currents({"quadriceps": _current_ma(log.current_q_ma), "hamstrings": _current_ma(log.current_h_ma)})
     return replace(leg, pw_max_us=PW_RECORDED_LIMIT_US)
 

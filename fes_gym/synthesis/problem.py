@@ -22,7 +22,7 @@ from fes_gym.model import LegParams
 from fes_gym.model.layout import N_STATE, OMEGA, THETA
 from fes_gym.model.muscles import HUXLEY, CompiledMuscleModel, muscle_model_of
 from fes_gym.model.params import scale_quadriceps_fcm
-from fes_gym.simulator import GRID_CACHE_SIZE, SimState, _compiled_fatigue, _fatigue, _max_step_s, initial_state
+from fes_gym.simulator import GRID_CACHE_SIZE, SimState, _fatigue, _max_step_s, initial_state, model_fatigue_on
 from fes_gym.synthesis._kernels import perturbed_rollouts, rollout_checkpoints
 
 SAMPLE_DT_S = 0.01  # grid of the cost integrals (and of SPEC 5 files)
@@ -198,7 +198,7 @@ class SeamPatternModel(PatternModel):
         super().__init__(leg, n_samples, sample_s, **kwargs)
 
     def _params(self, fatigue) -> np.ndarray:
-        return self.muscle.params_array(self.leg, _compiled_fatigue(self.muscle, fatigue))
+        return self.muscle.params_array(self.leg, model_fatigue_on(self.muscle, fatigue))
 
     def _alloc(self, n_state: int, n_rec: int) -> None:
         super()._alloc(self.muscle.n_state, self.muscle.n_rec)

@@ -19,7 +19,7 @@ class MuscleModel(ABC):
     name: str
     citation: str
     state_names: tuple[str, ...]  # per muscle, in state order
-    file_keys: tuple[str, ...]  # per-muscle leg-file keys of the model's own parameters
+    file_keys: tuple[str, ...]  # the keys of its own per-muscle leg-file tables, [<name>.quadriceps] and so on
     # per-muscle parameters identification may fit: key -> (unit, lower, upper)
     fitted: dict[str, tuple[str, float, float]]
     force_key: str  # the fitted key that scales the muscle's force (a capacity factor multiplies it)

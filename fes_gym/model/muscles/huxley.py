@@ -19,8 +19,7 @@ class HuxleyModel(MuscleModel):
     name = "huxley"
     citation = "Benoussaad et al. 2015 (Huxley-type, after Bestel-Sorine and El Makssoud), as SPEC 2 fixes it"
     state_names = ("kc", "fc_n", "epsc")
-    file_keys = ("moment_arm_m", "lext_m", "lc0_m", "l0_m", "kcm_per_fcm", "ks_n_per_m", "uc_per_s", "ur_per_s",
-                 "tau_c_s", "tau_r_s", "b", "c1", "c2", "c3")
+    file_keys = ()  # its parameters are the leg file's [quadriceps] and [hamstrings] keys (fes_gym.subjects)
     fitted = {
         "fcm_n": ("N", *FCM_RANGE_N),  # the leg file's range: what identify writes it can load
         "c2": ("1", 0.5, 80.0),
