@@ -5,8 +5,9 @@ a single polynomial piece and RK4 keeps its order; only the |eps_c'| and sign(N)
 across. Optional inputs carry what the nominal model leaves out (the diagnosis' effects); their
 default, ``None``, is the nominal model (and compiles to the nominal code, with no test in the loop):
 
-- ``gain`` (n_pulses, 2): per pulse and muscle, a factor on that muscle's force capacity (Fcm and Kcm
-  together), set when the pulse arrives.
+- ``gain`` (n_pulses, 2 or 3): per pulse and muscle, a factor on that muscle's force capacity (Fcm and Kcm
+  together), set when the pulse arrives; a third column is a joint torque (N m, toward flexion) in force from
+  the arrival of that quadriceps pulse to the next one's (a slow torque the stimulation drives: a tone).
 - ``extra`` (N_EXTRA,): each muscle's electromechanical delay (s, the pulse arrives that much later), an
   extra joint damping (N m s/rad, added to B), a fitness floor (mu held >= it; ``NO_FLOOR``: not held) and a
   passive torque beyond K sin(theta_r) (``fes_gym.model.passive``), then N_TERMS slots of joint torque terms
@@ -66,10 +67,12 @@ def _hold_floor(x, extra):
 
 
 @njit(cache=True, error_model="numpy", fastmath=True)
-def _extra_terms(x, p, extra, dx):
-    """What ``extra`` adds to the nominal right-hand side dx."""
+def _extra_terms(x, p, extra, dx, pulse_torque_nm):
+    """What ``extra`` and the pulses' joint torque (``gain``'s third column) add to the nominal right-hand side dx."""
     if extra is None:  # the nominal model: compiled to nothing
         return
+    if pulse_torque_nm != 0.0:
+        dx[OMEGA] += pulse_torque_nm / p[J]
     floor = extra[MU_FLOOR]
     if floor > NO_FLOOR:
         for m in (MU_Q, MU_H):
@@ -140,11 +143,15 @@ def rk4_core(x, since_s, alpha, t_s, h_s, i0, i1, pulse_t_s, pw_q, pw_h, p0, gai
     if work is None:
         work = np.empty((N_WORK, N_STATE))
     k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
+    torque = 0.0  # the joint torque of the last quadriceps pulse that arrived (gain's third column)
     for i in range(i0, i1 + 1):
         if i < i1:
             reach = t_s[i] + ARRIVAL_TOL_S
             j_q = _deliver_due(QUAD, j_q, n_p, reach, pulse_t_s, d_q, pw_q, p, p0, gain, alpha, since_s)
             j_h = _deliver_due(HAM, j_h, n_p, reach, pulse_t_s, d_h, pw_h, p, p0, gain, alpha, since_s)
+            if gain is not None:
+                if gain.shape[1] > 2 and j_q > 0:
+                    torque = gain[j_q - 1, 2]
         if rec.shape[0] > 0 and rec_at[i] >= 0:
             _record(rec, rec_at[i], x, alpha, rec_cols)
         if i == i1:
@@ -158,22 +165,22 @@ def rk4_core(x, since_s, alpha, t_s, h_s, i0, i1, pulse_t_s, pw_q, pw_h, p0, gai
         pq2, ph2 = _phase(s_q, h, p, QUAD), _phase(s_h, h, p, HAM)
         _hold_floor(x, extra)
         derivatives(x, pq0, ph0, alpha[0], alpha[1], p, k1)
-        _extra_terms(x, p, extra, k1)
+        _extra_terms(x, p, extra, k1, torque)
         for k in range(N_STATE):  # explicit loops: no temporaries in the hot path
             xt[k] = x[k] + half * k1[k]
         _hold_floor(xt, extra)
         derivatives(xt, pq1, ph1, alpha[0], alpha[1], p, k2)
-        _extra_terms(xt, p, extra, k2)
+        _extra_terms(xt, p, extra, k2, torque)
         for k in range(N_STATE):
             xt[k] = x[k] + half * k2[k]
         _hold_floor(xt, extra)
         derivatives(xt, pq1, ph1, alpha[0], alpha[1], p, k3)
-        _extra_terms(xt, p, extra, k3)
+        _extra_terms(xt, p, extra, k3, torque)
         for k in range(N_STATE):
             xt[k] = x[k] + h * k3[k]
         _hold_floor(xt, extra)
         derivatives(xt, pq2, ph2, alpha[0], alpha[1], p, k4)
-        _extra_terms(xt, p, extra, k4)
+        _extra_terms(xt, p, extra, k4, torque)
         for k in range(N_STATE):
             x[k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
         _hold_floor(x, extra)
@@ -202,7 +209,7 @@ def rk4_hold(x, since_s, alpha, t_s, h_s, pulse_t_s, pw_q_us, pw_h_us, p, buf_q,
 @njit(cache=True, parallel=True, error_model="numpy", fastmath=True)
 def rk4_batch(x, since_s, alpha, t_s, h_s, pulse_t_s, pw_q, pw_h, p, gain, extra, rec_at, rec_cols, rec):
     """``rk4_core`` over a whole grid for a batch: x (B, N_STATE), since_s (B, 2), alpha (B, 2), pw_* (B, n_pulses),
-    p (B, N_PARAMS), gain (B, n_pulses, 2) or None, extra (B, N_EXTRA) or None, rec (B, n_rec, rec_cols.size).
+    p (B, N_PARAMS), gain (B, n_pulses, 2 or 3) or None, extra (B, N_EXTRA) or None, rec (B, n_rec, rec_cols.size).
     Rows run in parallel."""
     for b in prange(x.shape[0]):
         if extra is None:

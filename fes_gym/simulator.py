@@ -42,7 +42,8 @@ from fes_gym.model.muscles import HUXLEY, CompiledMuscleModel, MuscleModel, musc
 GRID_CACHE_SIZE = 4096  # control-interval grids a Stepper keeps (one per phase in the pulse period)
 
 
-def _fatigue(fatigue: bool | FatigueParams | None) -> FatigueParams | None:
+def fatigue_params(fatigue: bool | FatigueParams | None) -> FatigueParams | None:
+    """SPEC 2's fatigue as the simulator's ``fatigue`` argument gives it: True, its defaults; False or None, none."""
     if fatigue is True:
         return FatigueParams()
     if fatigue is False or fatigue is None:
@@ -229,7 +230,7 @@ def simulate(
     st = initial_state(leg) if state is None else state.copy()
     t = np.asarray(t_s, dtype=float)
     muscles = muscle_model_of(leg)
-    grid = make_grid(leg, t, t0_ns=st.t_ns, max_substep_s=_max_step_s(muscles, leg, max_substep_s))
+    grid = make_grid(leg, t, t0_ns=st.t_ns, max_substep_s=grid_step_s(muscles, leg, max_substep_s))
     pw_q = check_pw(pw_q_us, leg, "quadriceps PW", recorded_pw=recorded_pw)
     pw_h = check_pw(np.zeros_like(t) if pw_h_us is None else pw_h_us, leg, "hamstrings PW", recorded_pw=recorded_pw)
     if pw_q.shape != t.shape or pw_h.shape != t.shape:
@@ -253,7 +254,7 @@ def simulate(
     return res
 
 
-def _max_step_s(muscles, leg: LegParams, max_substep_s: float) -> float:
+def grid_step_s(muscles, leg: LegParams, max_substep_s: float) -> float:
     """The grid's longest step: the caller's, and no longer than another muscle model needs."""
     return max_substep_s if muscles is HUXLEY else min(max_substep_s, muscles.max_step_s(leg))
 
@@ -266,7 +267,7 @@ def _delayed(rec: np.ndarray, t: np.ndarray, shared_delay_s: float) -> np.ndarra
 
 
 def _huxley_run(model_leg, st, grid, t, cq, ch, fatigue, method, rtol, atol, shared_delay_s, pw_q, pw_h) -> SimResult:
-    p = model_leg.to_array(_fatigue(fatigue))
+    p = model_leg.to_array(fatigue_params(fatigue))
     if method == "fast":
         rec = np.empty((t.size, N_REC))
         rk4_run(st.x, st.since_s, st.alpha, grid.t_s, grid.h_s, grid.pulse_t_s, cq, ch, p, grid.rec_at, rec)
@@ -279,7 +280,7 @@ def _huxley_run(model_leg, st, grid, t, cq, ch, fatigue, method, rtol, atol, sha
 def model_fatigue_on(model: MuscleModel, fatigue, what: str = "") -> bool:
     """Whether another model than Huxley's runs its own fatigue: SPEC 2's fitness parameters are the Huxley muscle's,
     so only their defaults (True) or none are taken; ValueError (its message led by ``what``) for others."""
-    fat = _fatigue(fatigue)
+    fat = fatigue_params(fatigue)
     if fat is not None and fat != FatigueParams():
         raise ValueError(f"{what}the {model.name} muscle model tires by its own fatigue (its own parameters), not "
                          f"SPEC 2's FatigueParams: give fatigue=True or False, not {fatigue!r}")
@@ -434,7 +435,7 @@ class Stepper:
         period_ns = NS_PER_S / leg.frequency_hz
         self._period_ns = round(period_ns) if abs(period_ns - round(period_ns)) < 1e-6 else 0  # 0: no exact period
         self.muscles = muscle_model_of(leg)
-        self.p = (leg.to_array(_fatigue(fatigue)) if self.muscles is HUXLEY
+        self.p = (leg.to_array(fatigue_params(fatigue)) if self.muscles is HUXLEY
                   else self.muscles.params_array(leg, model_fatigue_on(self.muscles, fatigue)))
         self._grids: dict[int, Grid] = {}
         n_pulses = math.ceil(control_dt_s * leg.frequency_hz) + 1
@@ -454,7 +455,7 @@ class Stepper:
             if len(self._grids) >= GRID_CACHE_SIZE:  # no exact period: intervals rarely repeat
                 self._grids.clear()
             grid = self._grids[key] = make_grid(self.leg, (0.0, self.dt_ns / NS_PER_S), t0_ns=t_ns,
-                                                max_substep_s=_max_step_s(self.muscles, self.leg, MAX_SUBSTEP_S))
+                                                max_substep_s=grid_step_s(self.muscles, self.leg, MAX_SUBSTEP_S))
         return grid
 
     def step(self, pw_q_us: float, pw_h_us: float = 0.0) -> SimState:
@@ -508,7 +509,7 @@ def simulate_batch(
     if pq.shape[1] < grid.n_pulses:
         raise ValueError(f"{duration_s:g} s at {leg_list[0].frequency_hz:g} Hz needs {grid.n_pulses} pulses per row, "
                          f"got {pq.shape[1]}")
-    fat = _fatigue(fatigue)
+    fat = fatigue_params(fatigue)
     x = np.stack([initial_state(leg).x for leg in leg_list])
     since = np.full((n_b, 2), -1.0)
     alpha = np.zeros((n_b, 2))

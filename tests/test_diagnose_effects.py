@@ -85,7 +85,8 @@ def test_registry_is_the_vocabulary():
     """Every SPEC §6 name but none comes from one registry entry with its fit, forms and words."""
     assert set(EFFECTS) == {"none", "fatigue", "potentiation", "force_capacity_shift", "recruitment_shift",
                             "electromechanical_delay", "passive_stiffness", "joint_damping", "sensor_offset",
-                            "sensor_drift", "outliers", "low_threshold_fatigue", "unstimulated_movement"}
+                            "sensor_drift", "outliers", "low_threshold_fatigue", "unstimulated_movement",
+                            "tonic_extension"}
     for name, e in CANDIDATES.items():
         assert len(e.names) == len(e.lower) == len(e.upper) and e.short, name
         assert len(e.grid) == len(e.names) or not e.fitted, name  # found before the fit: no start grid
@@ -113,9 +114,9 @@ def test_a_fit_at_a_limit_of_its_range_or_pinning_nothing_is_never_credible():
     assert passive.unidentified({**wide, "torque_at_60deg_nm": (10.0, 12.0)}) == []  # one pinned: the effect shows
     fit = SimpleNamespace(params={"passive_stiffness": {"torque_at_60deg_nm": 1.66, "width_rad": 0.89, "shape": 0.0}},
                           intervals={"passive_stiffness": wide})
-    assert set(_not_credible("passive_stiffness", fit)) == {"torque_at_60deg_nm", "width_rad", "shape"}
+    assert set(_not_credible("passive_stiffness", fit, None, None)) == {"torque_at_60deg_nm", "width_rad", "shape"}
     fit.intervals = {"passive_stiffness": {k: (v - 0.1, v + 0.1) for k, v in fit.params["passive_stiffness"].items()}}
-    assert _not_credible("passive_stiffness", fit) == {}
+    assert _not_credible("passive_stiffness", fit, None, None) == {}
 
 
 def test_near_a_bound_is_judged_on_the_bound_s_own_scale():

@@ -67,3 +67,24 @@ def test_the_diagnosis_names_the_rests_offset_and_still_the_physics():
     assert named["sensor_offset"].parameters["offset_deg"] == pytest.approx(3.0, abs=0.2)
     assert "rest_s" in named["sensor_offset"].parameters  # read at rest, not fitted
     assert "sensor_offset" not in d.selection.singles
+
+
+def test_a_drift_that_the_opening_rest_contradicts_is_not_credible():
+    """A sensor's zero drifts whether the leg moves or not: a fitted drift must hold in the rest before the first
+    pulse. One that the rest shows is kept; one that only stands in for the model's error while the muscles pull
+    (it moves the zero where the leg was still) is not."""
+    from types import SimpleNamespace
+
+    from fes_gym.diagnose.effects import CANDIDATES
+
+    drift = CANDIDATES["sensor_drift"]
+    t = np.arange(0.0, 30.0, 0.01)
+    pw = np.where(t >= 8.0, 300.0, 0.0)
+    prob = SimpleNamespace(t=t, pw_q_us=pw, pw_h_us=0 * pw, measured=0.01 * np.sin(7.0 * t))
+    ramp = 2.0 * t / 60.0
+    still = SimpleNamespace(theta_deg=np.zeros_like(t))
+    assert "drift_deg_per_min" in drift.unsupported(SimpleNamespace(theta_deg=-20.0 * t / 60.0), still, prob)
+    shown = SimpleNamespace(t=t, pw_q_us=pw, pw_h_us=0 * pw, measured=prob.measured + ramp)
+    assert drift.unsupported(SimpleNamespace(theta_deg=ramp), still, shown) == {}
+    short = SimpleNamespace(t=t, pw_q_us=np.where(t >= 1.0, 300.0, 0.0), pw_h_us=0 * pw, measured=prob.measured)
+    assert drift.unsupported(SimpleNamespace(theta_deg=-20.0 * t / 60.0), still, short) == {}  # no rest to judge

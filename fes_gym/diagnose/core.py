@@ -169,7 +169,7 @@ def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str],
     (or ``none``'s, when no single is supported: each effect of a pair may extrapolate badly alone)."""
     sel = Selection(singles={k[0]: g for k, g in _singles_gains(prob, fits, [(e,) for e in singles],
                                                                 nominal_heldout_ssr).items()})
-    sel.not_credible = {e: why for e in singles if (why := _not_credible(e, fits[(e,)]))}
+    sel.not_credible = {e: why for e in singles if (why := _not_credible(e, fits[(e,)], fits[()], prob))}
     sel.first = next((e for e in singles if _first_supported(sel.singles[e]) and e not in sel.not_credible), "")
     chosen = (sel.first,) if sel.first else ()
     excess = fits[chosen or (singles[0],)].ssr_deg2 - prob.n * noise_rms_deg**2
@@ -186,7 +186,8 @@ def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str],
         sel.pairs_vs_none = _singles_gains(prob, fits, pairs, nominal_heldout_ssr)
         sel.pairs_over_first = {k: fits[chosen].score - fits[k].score for k in pairs}
         sel.pairs_removed_pct = {k: 100.0 * (fits[chosen].ssr_deg2 - fits[k].ssr_deg2) / left for k in pairs}
-        supported = [k for k in pairs if _first_supported(sel.pairs_vs_none[k]) and not _pair_not_credible(fits[k])
+        supported = [k for k in pairs if _first_supported(sel.pairs_vs_none[k])
+                     and not _pair_not_credible(fits[k], fits[()], prob)
                      and pair_supported(sel.pairs[k].bic, sel.pairs[k].heldout, sel.pairs_over_first[k],
                                         sel.pairs_removed_pct[k])]
         chosen = min(supported, key=lambda k: fits[k].score) if supported else chosen
@@ -257,10 +258,11 @@ def _parts(model_deg: np.ndarray, meas: np.ndarray, n_fit: int) -> tuple[float, 
     return _nrmsd(model_deg[:n_fit], meas[:n_fit]), _nrmsd(model_deg[n_fit:], meas[n_fit:])
 
 
-def _not_credible(effect: str, fit: Fit) -> dict[str, str]:
+def _not_credible(effect: str, fit: Fit, none_fit: Fit, prob: Problem) -> dict[str, str]:
     """Why the fit of ``effect`` says nothing of the leg, per parameter: it sits at a limit of its range that the
-    physics does not set (``Effect.at_bound``: the form cannot hold the data), or its 95 % interval is wider than
-    the whole range (``Effect.unidentified``: the recording does not pin it). Such an effect is never named."""
+    physics does not set (``Effect.at_bound``: the form cannot hold the data), its 95 % interval is wider than
+    the whole range (``Effect.unidentified``: the recording does not pin it), or the recording does not show what
+    makes the effect itself (``Effect.unsupported``, against ``none_fit``). Such an effect is never named."""
     c, p, ci = CANDIDATES[effect], fit.params[effect], fit.intervals.get(effect, {})
     bounds = {n: (lo, hi) for n, lo, hi in zip(c.names, c.lower, c.upper)}
     why = {n: f"{p[n]:.4g} at the edge of its allowed range {bounds[n][0]:g} to {bounds[n][1]:g}"
@@ -268,12 +270,14 @@ def _not_credible(effect: str, fit: Fit) -> dict[str, str]:
     for n in c.unidentified(ci):
         why.setdefault(n, f"95 % interval [{ci[n][0]:.3g}, {ci[n][1]:.3g}], wider than its allowed range "
                           f"{bounds[n][0]:g} to {bounds[n][1]:g}")
+    for n, reason in c.unsupported(fit, none_fit, prob).items():
+        why.setdefault(n, reason)
     return why
 
 
-def _pair_not_credible(fit: Fit) -> bool:
+def _pair_not_credible(fit: Fit, none_fit: Fit, prob: Problem) -> bool:
     """A pair one of whose effects says nothing of the leg is not named either (``_not_credible``)."""
-    return any(_not_credible(e, fit) for e in fit.effects)
+    return any(_not_credible(e, fit, none_fit, prob) for e in fit.effects)
 
 
 def _ranges_and_intervals(effect: str, fit: Fit, leg: LegParams) -> tuple[dict, dict]:

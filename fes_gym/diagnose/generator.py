@@ -196,6 +196,7 @@ def make_case(rng: np.random.Generator, leg: LegParams, effects: list[dict], dur
     nominal = simulate(leg, t, pw_q, pw_h).theta_deg
     unmodelled = [_within_reach(u, nominal) for u in unmodelled or []]
     theta, mu = simulate_effects(leg, sched, [{}], gains=tr.gains[None, :], delay_steps=[tr.delay_steps],
+                                 torques_nm=tr.torques_nm[None, :] if tr.torques_nm.any() else None,
                                  passive=tr.passive[None, :], p=p[None, :], terms=_term_slots(unmodelled or []))
     clean = theta[0]
     sigma = rng.uniform(0.2, 0.5) if noise_deg is None else noise_deg

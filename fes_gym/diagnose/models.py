@@ -92,15 +92,39 @@ def _pulse_gains(inputs: list[KernelInputs], pw_q_pulses_us: np.ndarray,
     return gains, delivered_end_s
 
 
-def _gain_array(n_b: int, n_pulses: int, *quadriceps: np.ndarray | None) -> np.ndarray | None:
-    """The kernel's ``gain`` (B, n_pulses, 2): the product of the given quadriceps gains (each (B, n_pulses) or
-    broadcast to it), the hamstrings' 1; None (the nominal code) when none is given."""
+def _pulse_torques(inputs: list[KernelInputs], pw_q_pulses_us: np.ndarray, states_before: list | None = None
+                   ) -> tuple[np.ndarray | None, list | None]:
+    """Per set, the sum of its effects' per-pulse joint torques (``KernelInputs.pulse_torques``), shape
+    (B, n_pulses), from each effect's state ``states_before`` (per set, per effect; None: the recording's start),
+    and the states after the last pulse; (None, states_before) when no set has any."""
+    if not any(k.pulse_torques for k in inputs):
+        return None, states_before
+    torques = np.zeros((len(inputs), pw_q_pulses_us.size))
+    states_after = []
+    for b, k in enumerate(inputs):
+        before = states_before[b] if states_before else [None] * len(k.pulse_torques)
+        after = []
+        for pulse_torque, state in zip(k.pulse_torques, before):
+            torque, state = pulse_torque(k.leg, pw_q_pulses_us, state)
+            torques[b] += torque
+            after.append(state)
+        states_after.append(after)
+    return torques, states_after
+
+
+def _gain_array(n_b: int, n_pulses: int, *quadriceps: np.ndarray | None, torques_nm: np.ndarray | None = None
+                ) -> np.ndarray | None:
+    """The kernel's ``gain`` (B, n_pulses, 2, or 3 with ``torques_nm`` (B, n_pulses) as its joint torque): the
+    product of the given quadriceps gains (each (B, n_pulses) or broadcast to it), the hamstrings' 1; None (the
+    nominal code) when none is given."""
     given = [g for g in quadriceps if g is not None]
-    if not given:
+    if not given and torques_nm is None:
         return None
-    g = np.ones((n_b, n_pulses, 2))
+    g = np.ones((n_b, n_pulses, 2 if torques_nm is None else 3))
     for q in given:
         g[:, :, 0] *= np.atleast_2d(q)
+    if torques_nm is not None:
+        g[:, :, 2] = np.atleast_2d(torques_nm)
     return g
 
 
@@ -120,7 +144,8 @@ def _kernel_arrays(leg: LegParams, inputs: list[KernelInputs]) -> tuple[np.ndarr
 
 def _run(leg: LegParams, sched: Schedule, effect_sets: list[EffectSet], cols: np.ndarray, *,
          gains: np.ndarray | None = None, delay_steps: np.ndarray | None = None, passive: np.ndarray | None = None,
-         p: np.ndarray | None = None, terms: np.ndarray | None = None) -> tuple[np.ndarray, list[KernelInputs]]:
+         p: np.ndarray | None = None, terms: np.ndarray | None = None, torques_nm: np.ndarray | None = None
+         ) -> tuple[np.ndarray, list[KernelInputs]]:
     """The kernel's columns ``cols`` at the recording's samples, shape (B, n, cols.size), and each set's inputs."""
     n_b = len(effect_sets)
     inputs = [kernel_inputs(leg, eff) for eff in effect_sets]
@@ -136,7 +161,10 @@ def _run(leg: LegParams, sched: Schedule, effect_sets: list[EffectSet], cols: np
         extra[:, TERMS: TERMS + given.shape[1]] = given
     if delay_steps is not None:
         extra[:, DELAY_Q_S] = extra[:, DELAY_H_S] = np.asarray(delay_steps, float) * sched.h_s
-    g = _gain_array(n_b, sched.pw_q_pulses_us.size, gains, _pulse_gains(inputs, sched.pw_q_pulses_us)[0])
+    if torques_nm is None:
+        torques_nm = _pulse_torques(inputs, sched.pw_q_pulses_us)[0]
+    g = _gain_array(n_b, sched.pw_q_pulses_us.size, gains, _pulse_gains(inputs, sched.pw_q_pulses_us)[0],
+                    torques_nm=torques_nm)
     grid = sched.grid
     out = np.empty((n_b, sched.t_s.size, cols.size))
     pw_q, pw_h = (np.tile(pw, (n_b, 1)) for pw in (sched.pw_q_pulses_us, sched.pw_h_pulses_us))
@@ -149,7 +177,8 @@ def simulate_effects(leg: LegParams, sched: Schedule, effect_sets: list[EffectSe
         np.ndarray, np.ndarray]:
     """Knee angle (deg) and quadriceps fitness mu_q at the recording's samples, shape (B, n), one row per
     effect set, from the simulator's kernel (``fes_gym.kernels``). ``overrides``: ``gains`` (quadriceps, per
-    pulse) / ``delay_steps`` (both muscles, in steps of ``sched.h_s``) / ``passive`` / ``p`` override the kernel
+    pulse) / ``torques_nm`` (a joint torque toward flexion per pulse) / ``delay_steps`` (both muscles, in steps of
+    ``sched.h_s``) / ``passive`` / ``p`` override the kernel
     inputs (the generator's forms); ``terms`` (B, <= N_TERMS x TERM_LEN) adds joint torque terms
     (``fes_gym.model.terms``)."""
     out, inputs = _run(leg, sched, effect_sets, RECORDED, **overrides)
@@ -183,6 +212,7 @@ def simulate_effects_streamed(leg: LegParams, t_s: np.ndarray, pw_q_us: np.ndarr
     out = np.empty((n_b, t.size, RECORDED.size))
     t0_ns = 0
     delivered_s = None  # per set, the stimulation delivered by the previous chunks (for per-pulse gains)
+    tones = None  # per set, the state of each per-pulse torque after the previous chunks
     for a in range(0, t.size - 1, max(1, chunk_samples)):
         b = min(a + max(1, chunk_samples), t.size - 1) + 1
         sched = schedule(leg, t[a:b], pw_q_us[a:b], pw_h_us[a:b], max_step_s, t0_ns)
@@ -190,7 +220,8 @@ def simulate_effects_streamed(leg: LegParams, t_s: np.ndarray, pw_q_us: np.ndarr
         pw_q, pw_h = (np.tile(pw, (n_b, 1)) for pw in (sched.pw_q_pulses_us, sched.pw_h_pulses_us))
         part = np.empty((n_b, b - a, RECORDED.size))
         pulse_gains, delivered_s = _pulse_gains(inputs, sched.pw_q_pulses_us, delivered_s)
-        gains = _gain_array(n_b, sched.pw_q_pulses_us.size, pulse_gains)
+        torques_nm, tones = _pulse_torques(inputs, sched.pw_q_pulses_us, tones)
+        gains = _gain_array(n_b, sched.pw_q_pulses_us.size, pulse_gains, torques_nm=torques_nm)
         rk4_batch(x, since_s, alpha, g.t_s, g.h_s, g.pulse_t_s, pw_q, pw_h, ps, gains, extra, g.rec_at, RECORDED, part)
         out[:, a:b] = part  # the first row is the previous chunk's last: the same state
         t0_ns += g.duration_ns

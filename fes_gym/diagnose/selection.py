@@ -92,6 +92,7 @@ class Problem:
         self.var_white = noise.white_deg**2
         self.n_eval = 0
         self.t = np.asarray(t_s, float)
+        self.pw_q_us, self.pw_h_us = np.asarray(pw_q_us, float), np.asarray(pw_h_us, float)
         fs = (self.n - 1) / (self.t[-1] - self.t[0])
         self.filter_kind = filter_kind
         self.sensor_lag_s = filter_lag_s(filter_kind, fs)  # what the filter, as read, delays the angle by

@@ -22,7 +22,7 @@ from fes_gym.model import LegParams
 from fes_gym.model.layout import N_STATE, OMEGA, THETA
 from fes_gym.model.muscles import HUXLEY, CompiledMuscleModel, muscle_model_of
 from fes_gym.model.params import scale_quadriceps_fcm
-from fes_gym.simulator import GRID_CACHE_SIZE, SimState, _fatigue, _max_step_s, initial_state, model_fatigue_on
+from fes_gym.simulator import GRID_CACHE_SIZE, SimState, fatigue_params, grid_step_s, initial_state, model_fatigue_on
 from fes_gym.synthesis._kernels import perturbed_rollouts, rollout_checkpoints
 
 SAMPLE_DT_S = 0.01  # grid of the cost integrals (and of SPEC 5 files)
@@ -106,7 +106,7 @@ class PatternModel:
         self._alloc(N_STATE, N_REC)
 
     def _params(self, fatigue) -> np.ndarray:
-        return self.leg.to_array(_fatigue(fatigue))
+        return self.leg.to_array(fatigue_params(fatigue))
 
     def _alloc(self, n_state: int, n_rec: int) -> None:
         self._rec = np.empty((self.n_rows, n_rec))
@@ -204,7 +204,7 @@ class SeamPatternModel(PatternModel):
         super()._alloc(self.muscle.n_state, self.muscle.n_rec)
 
     def _make_grid(self, t_ns: int) -> Grid:
-        return make_grid(self.leg, self.t_s, t0_ns=t_ns, max_substep_s=_max_step_s(self.muscle, self.leg,
+        return make_grid(self.leg, self.t_s, t0_ns=t_ns, max_substep_s=grid_step_s(self.muscle, self.leg,
                                                                                    MAX_SUBSTEP_S))
 
     def set_fcm_scale(self, scale: float) -> None:

@@ -8,10 +8,17 @@ The session is walked as ``python -m fes_gym.realdata`` walks it (identified on 
 trial forecast); then each of its last ``--last`` walked trials is diagnosed again against the same forecast model
 with one known effect added to the recording (``INJECTIONS``): a sensor offset, a sensor drift, a lag of the whole
 angle, and the PW column scaled (the stimulator delivering less than it logged). An injection is *found* when the
-diagnosis names the effect it should (``expected``) and its size, less what the diagnosis of the trial as recorded
-gave, is within the tolerance of the size added, and *clean* when no physics effect appears that the trial as
-recorded did not show. Writes DIR/injected.json and DIR/README.md. A laboratory check: nothing in it is tuned, and
-the trials it runs on are the session's last (held out from whatever was chosen on the session's earlier ones).
+diagnosis names the effect it should (``expected``) and its size, less the same effect's fit on the trial as
+recorded (named there or not: a real trial holds its own delay, threshold, zero, which the forecast may have
+wrong before anything is added), is within the tolerance of the size added, and *clean* when no physics effect
+appears that the trial as recorded did not show. ``size_less_named`` keeps the earlier rule's figure (less what
+the recorded trial's diagnosis named, 0 where it named nothing), and ``found_less_named`` its verdict.
+
+For an effect that adds to the angle (a sensor's offset or drift) the difference of two fits is the injection
+whenever the rest of the fit is the same: found by that rule says the fit is stable, not that what the injected
+trial names is right; the named value itself (``effects``) says that. Writes DIR/injected.json and DIR/README.md. A
+laboratory check: nothing in it is tuned, and the trials it runs on are the session's last (held out from whatever
+was chosen on the session's earlier ones).
 """
 
 from __future__ import annotations
@@ -83,20 +90,33 @@ def _named(effects: list[dict], names: tuple[str, ...]) -> dict | None:
     return next((e for e in effects if e["effect"] in names), None)
 
 
-def judge(inj: Injection, base: list[dict], injected: list[dict], size_added: float) -> dict:
+def _fitted(candidates: list[dict], names: tuple[str, ...], parameter: str) -> float | None:
+    """The parameter as the single-effect fit of one of ``names`` gave it (a diagnosis' ``candidates``)."""
+    return next((c["parameters"][c["effect"]][parameter] for c in candidates
+                 if c["effect"] in names and parameter in c["parameters"].get(c["effect"], {})), None)
+
+
+def judge(inj: Injection, base: list[dict], injected: list[dict], size_added: float,
+          base_candidates: list[dict] | None = None) -> dict:
     """Whether ``injected`` (a diagnosis' effects) names the injection at its size against ``base`` (the trial as
-    recorded), and which physics effects it names that ``base`` did not."""
+    recorded: its effects, and its ``candidates`` for the same effect's own fit), and which physics effects it
+    names that ``base`` did not."""
     hit = _named(injected, inj.expected)
     before = _named(base, inj.expected)
-    found_size = None
+    found_size = less_named = None
     if hit is not None and inj.parameter in hit["parameters"]:
-        was = before["parameters"].get(inj.parameter, 0.0) if before else 0.0
-        found_size = hit["parameters"][inj.parameter] - was
+        named_was = before["parameters"].get(inj.parameter, 0.0) if before else 0.0
+        fitted_was = _fitted(base_candidates or [], inj.expected, inj.parameter)
+        less_named = hit["parameters"][inj.parameter] - named_was
+        found_size = hit["parameters"][inj.parameter] - (named_was if fitted_was is None else fitted_was)
     at_size = found_size is not None and abs(found_size - size_added) <= inj.tolerance(size_added)
+    at_size_less_named = less_named is not None and abs(less_named - size_added) <= inj.tolerance(size_added)
     new = sorted(_physics(injected) - _physics(base) - set(inj.expected))
     return {"injection": inj.name, "expected": list(inj.expected), "size_added": round(size_added, 3),
-            "size_found": None if found_size is None else round(found_size, 3), "named": hit is not None,
+            "size_found": None if found_size is None else round(found_size, 3),
+            "size_less_named": None if less_named is None else round(less_named, 3), "named": hit is not None,
             "at_size": at_size, "new_physics": new, "found": at_size and not new,
+            "found_less_named": at_size_less_named and not new,
             "effects": [e["effect"] for e in injected]}
 
 
@@ -107,38 +127,46 @@ def run(folder: Path, last: int, template: str, frequency_hz: float, progress) -
     rows = []
     for tr, rec in list(zip(session["trials"], session["recordings"]))[-last:]:
         delay_s = tr.delays_s["forecast"]["forecast"]  # the model in force: the delay the earlier trials taught
-        leg, _, _, _ = model.for_diagnosis(rec, tr.forecast_capacity, delay_s)
+        leg, pw_q, pw_h, angle = model.for_diagnosis(rec, tr.forecast_capacity, delay_s)
         c3_us = leg.quadriceps.c3 * leg.pw_scale_us
+        recorded = diagnose(leg, rec.t_s, pw_q, pw_h, angle, recorded_pw=True).to_json()  # for its candidates' fits
         for inj in INJECTIONS:
             progress(f"{tr.trial}: {inj.name}")
             changed = inj.change(rec, c3_us)
             leg, pw_q, pw_h, angle = model.for_diagnosis(changed, tr.forecast_capacity, delay_s)
             d = diagnose(leg, changed.t_s, pw_q, pw_h, angle, recorded_pw=True)
-            row = judge(inj, tr.effects, [e.to_json() for e in d.effects], inj.size(rec, c3_us))
+            row = judge(inj, tr.effects, [e.to_json() for e in d.effects], inj.size(rec, c3_us),
+                        recorded["candidates"])
             rows.append({"trial": tr.trial, **row})
             progress(f"  {'found' if row['found'] else 'MISSED'}: {row['effects']}, size {row['size_found']} "
                      f"(added {row['size_added']}), new physics {row['new_physics']}")
     per = {inj.name: [r for r in rows if r["injection"] == inj.name] for inj in INJECTIONS}
-    summary = {name: {"found": sum(r["found"] for r in rs), "of": len(rs)} for name, rs in per.items()}
+    summary = {name: {"found": sum(r["found"] for r in rs), "found_less_named": sum(r["found_less_named"] for r in rs),
+                      "of": len(rs)} for name, rs in per.items()}
     total = sum(r["found"] for r in rows)
     return {"trials": [tr.trial for tr in session["trials"]][-last:], "rows": rows, "summary": summary,
-            "found": total, "of": len(rows), "found_pct": round(100.0 * total / max(len(rows), 1), 1),
+            "found": total, "found_less_named": sum(r["found_less_named"] for r in rows), "of": len(rows),
+            "found_pct": round(100.0 * total / max(len(rows), 1), 1),
             "elapsed_s": round(time.perf_counter() - t0, 1)}
 
 
 def readme(result: dict, command: str) -> str:
     lines = ["# Known effects added to real trials", "",
              f"Made by `{command}` ({result['elapsed_s'] / 60:.1f} min; module docstring of `lab/realdata/inject.py` "
-             "for the rule). Found: the expected effect named, its size (less the trial as recorded) within the "
-             "tolerance, and no physics effect the recorded trial did not show.", "",
-             f"**{result['found']} of {result['of']} found ({result['found_pct']:g} %).**", "",
-             "| injection | found |", "|---|---|"]
-    lines += [f"| {k} | {v['found']} of {v['of']} |" for k, v in result["summary"].items()]
-    lines += ["", "| trial | injection | effects named | size found (added) | new physics | found |",
+             "for the rule). Found: the expected effect named, its size (less the same effect's fit on the trial as "
+             "recorded, named there or not) within the tolerance, and no physics effect the recorded trial did not "
+             "show. In brackets: the size less what the recorded trial's diagnosis named (0 where it named nothing), "
+             "the earlier rule.", "",
+             f"**{result['found']} of {result['of']} found ({result['found_pct']:g} %)**; by the earlier rule "
+             f"{result['found_less_named']} of {result['of']}.", "",
+             "| injection | found | by the earlier rule |", "|---|---|---|"]
+    lines += [f"| {k} | {v['found']} of {v['of']} | {v['found_less_named']} of {v['of']} |"
+              for k, v in result["summary"].items()]
+    lines += ["", "| trial | injection | effects named | size found [less named] (added) | new physics | found |",
               "|---|---|---|---|---|---|"]
     lines += [f"| {r['trial']} | {r['injection']} | {', '.join(r['effects'])} | {r['size_found']} "
-              f"({r['size_added']}) | {', '.join(r['new_physics']) or '—'} | {'yes' if r['found'] else 'no'} |"
-              for r in result["rows"]]
+              f"[{r.get('size_less_named')}] ({r['size_added']}) | {', '.join(r['new_physics']) or '—'} | "
+              f"{'yes' if r['found'] else 'no'} |" for r in result["rows"]]
     return "\n".join(lines) + "\n"
 
 

@@ -22,6 +22,7 @@ from fes_gym.diagnose.effects.passive import PassiveStiffness
 from fes_gym.diagnose.effects.recruitment import RecruitmentShift
 from fes_gym.diagnose.effects.rest_offset import RestOffset
 from fes_gym.diagnose.effects.sensor import SensorDrift, SensorOffset
+from fes_gym.diagnose.effects.tonic import TonicExtension
 from fes_gym.diagnose.effects.unstimulated import UnstimulatedMovement
 
 CANDIDATES: dict[str, Effect] = {e.name: e for e in (
@@ -29,7 +30,7 @@ CANDIDATES: dict[str, Effect] = {e.name: e for e in (
     PassiveStiffness(), JointDamping(), HamstringsCapacityShift(), SensorOffset(), SensorDrift(), Outliers(),
     UnstimulatedMovement(),  # after Outliers: a spike is no movement
     RestOffset(),  # after both: the opening rest read clean
-    LowThresholdFatigue(),
+    LowThresholdFatigue(), TonicExtension(),
 )}
 EFFECTS = ("none", *dict.fromkeys(e.effect for e in CANDIDATES.values()))
 # fatigue and potentiation both act on the same fitness state: never fitted together

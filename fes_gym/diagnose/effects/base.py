@@ -42,6 +42,10 @@ class KernelInputs:
     # functions (leg, pw_q_pulses_us, delivered_s) -> a factor per pulse on the quadriceps' Fcm and Kcm, from each
     # pulse's PW and the stimulation delivered by then (s of full recruitment, ``models.delivered_activation_s``)
     pulse_gains: list = field(default_factory=list)
+    # functions (leg, pw_q_pulses_us, state_before) -> (a joint torque per pulse, N m toward flexion, in force from
+    # that quadriceps pulse on; the state after the last pulse): a torque the stimulation drives (a tone), its
+    # state carried from one chunk of a long recording to the next (None: the recording's start)
+    pulse_torques: list = field(default_factory=list)
 
     def quadriceps(self, **changes: float) -> None:
         self.leg = replace(self.leg, quadriceps=replace(self.leg.quadriceps, **changes))
@@ -63,6 +67,7 @@ class TruthInputs:
     h_s: float
     pw_q_pulses_us: np.ndarray  # each pulse's quadriceps PW
     gains: np.ndarray = None  # type: ignore[assignment]
+    torques_nm: np.ndarray = None  # type: ignore[assignment]  # per pulse, a joint torque toward flexion (N m)
     fatigue: FatigueParams | None = None
     delay_steps: int = 0
     passive: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -75,6 +80,8 @@ class TruthInputs:
     def __post_init__(self):
         if self.gains is None:
             self.gains = np.ones(self.cum_activation_s.size)
+        if self.torques_nm is None:
+            self.torques_nm = np.zeros(self.cum_activation_s.size)
 
 
 class Effect:
@@ -138,6 +145,12 @@ class Effect:
         wide = [name for name, lo, hi in zip(self.names, self.lower, self.upper)
                 if name in names and intervals[name][1] - intervals[name][0] > hi - lo]
         return wide if wide and len(wide) == len(names) else []
+
+    def unsupported(self, fit: Fit, none_fit: Fit, prob) -> dict[str, str]:
+        """Why the recording (``prob``: a ``selection.Problem``) does not show what makes this effect itself, per
+        parameter, however much ``fit`` gains over ``none_fit`` elsewhere (none by default: the gain is the
+        evidence)."""
+        return {}
 
     @property
     def effect(self) -> str:

@@ -1,12 +1,22 @@
 """Measurement effects (SPEC §6): what the angle sensor adds, estimated and reported like the physics but
 never as the physics left out. ``sensor_offset``: the sensor's zero off by a constant; ``sensor_drift``:
-the zero moving at a steady rate during the recording (a slow wander, to first order)."""
+the zero moving at a steady rate during the recording (a slow wander, to first order).
+
+A sensor's zero drifts whether the leg moves or not. So a drift fitted over the whole recording must also hold
+where the leg is known to rest, before the first pulse (``rest_offset.opening_rest``, when at least
+``rest_offset.MIN_REST_S`` long): a drift that leaves there more than ``REST_WORSENING`` times the squared
+residual of the model without it is contradicted by the recording itself (it stands in for the model's error
+while the muscles pull) and is never named."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from fes_gym.diagnose.effects.base import MEASUREMENT, Effect, KernelInputs, TruthInputs
+from fes_gym.diagnose.effects.rest_offset import MIN_REST_S, opening_rest
+
+# plausible value: a drift the opening rest shows lowers its residual there, one it contradicts raises it
+REST_WORSENING = 2.0
 
 
 class _Sensor(Effect):
@@ -66,6 +76,18 @@ class SensorDrift(_Sensor):
         m = np.linspace(0.0, duration_s / 60.0, 201)
         zero = m * (p["drift_deg_per_min"] + p.get("bend_deg_per_min2", 0.0) * m)
         return float(np.ptp(zero))
+
+    def unsupported(self, fit, none_fit, prob) -> dict[str, str]:
+        rest = opening_rest(prob.t, prob.pw_q_us, prob.pw_h_us)
+        t = prob.t[rest]
+        if t.size < 2 or t[-1] - t[0] < MIN_REST_S:
+            return {}
+        without = float(np.sum((prob.measured - none_fit.theta_deg)[rest] ** 2))
+        ratio = float(np.sum((prob.measured - fit.theta_deg)[rest] ** 2)) / max(without, 1e-300)
+        if ratio <= REST_WORSENING:
+            return {}
+        return {"drift_deg_per_min": f"the {t[-1] - t[0]:.0f} s rest before the first pulse contradicts it: the "
+                                     f"drift leaves there {ratio:.3g}x the squared residual of the model without it"}
 
     def report(self, fit, leg) -> dict[str, float]:
         p = dict(fit.params[self.name])
