@@ -22,7 +22,7 @@ def test_wrong_size_or_new_physics_is_not_found():
     assert new["at_size"] and new["new_physics"] == ["passive_stiffness"] and not new["found"]
 
 
-def test_the_size_is_counted_from_the_recorded_trials_own_fit_of_the_effect_named_or_not():
+def test_the_size_is_also_counted_from_the_recorded_trials_own_fit_of_the_effect_named_or_not():
     """A real trial may already hold a delay the forecast lacks: an added lag is what the injected trial's delay
     has beyond the recorded trial's own fit of it, though the recorded diagnosis did not name it."""
     lag = next(i for i in INJECTIONS if i.expected == ("electromechanical_delay",))
@@ -30,6 +30,6 @@ def test_the_size_is_counted_from_the_recorded_trials_own_fit_of_the_effect_name
     own = {"electromechanical_delay": {"total_delay_ms": 65.0}}
     own_fit = [{"effect": "electromechanical_delay", "parameters": own}]
     row = judge(lag, [{"effect": "none"}], [delay], 150.0, own_fit)
-    assert row["found"] and row["size_found"] == 150.0 and row["size_less_named"] == 215.0
-    assert not row["found_less_named"]
-    assert not judge(lag, [{"effect": "none"}], [delay], 150.0)["found"]  # without the recorded fit: 215 ms
+    assert row["found_less_own_fit"] and row["size_less_own_fit"] == 150.0
+    assert not row["found"] and row["size_found"] == 215.0  # less what the recorded trial named: nothing
+    assert not judge(lag, [{"effect": "none"}], [delay], 150.0)["found_less_own_fit"]  # no recorded fit: 215 ms

@@ -8,15 +8,14 @@ The session is walked as ``python -m fes_gym.realdata`` walks it (identified on 
 trial forecast); then each of its last ``--last`` walked trials is diagnosed again against the same forecast model
 with one known effect added to the recording (``INJECTIONS``): a sensor offset, a sensor drift, a lag of the whole
 angle, and the PW column scaled (the stimulator delivering less than it logged). An injection is *found* when the
-diagnosis names the effect it should (``expected``) and its size, less the same effect's fit on the trial as
-recorded (named there or not: a real trial holds its own delay, threshold, zero, which the forecast may have
-wrong before anything is added), is within the tolerance of the size added, and *clean* when no physics effect
-appears that the trial as recorded did not show. ``size_less_named`` keeps the earlier rule's figure (less what
-the recorded trial's diagnosis named, 0 where it named nothing), and ``found_less_named`` its verdict.
-
-For an effect that adds to the angle (a sensor's offset or drift) the difference of two fits is the injection
-whenever the rest of the fit is the same: found by that rule says the fit is stable, not that what the injected
-trial names is right; the named value itself (``effects``) says that. Writes DIR/injected.json and DIR/README.md. A
+diagnosis names the effect it should (``expected``) and its size, less what the diagnosis of the trial as recorded
+named (0 where it named nothing), is within the tolerance of the size added, and *clean* when no physics effect
+appears that the trial as recorded did not show. ``size_less_own_fit`` and ``found_less_own_fit`` count the size
+from the same effect's fit on the trial as recorded instead, named there or not: a real trial holds its own delay,
+threshold, zero, which the forecast may have wrong before anything is added (a lag added to a trial 65 ms later
+than the forecast is found at 215 ms by the first rule). For an effect that adds to the angle (a sensor's offset or
+drift) the difference of two fits is the injection whenever the rest of the fit is the same: found by that rule
+says the fit is stable, not that what the injected trial names is right. Writes DIR/injected.json and DIR/README.md. A
 laboratory check: nothing in it is tuned, and the trials it runs on are the session's last (held out from whatever
 was chosen on the session's earlier ones).
 """
@@ -103,20 +102,20 @@ def judge(inj: Injection, base: list[dict], injected: list[dict], size_added: fl
     names that ``base`` did not."""
     hit = _named(injected, inj.expected)
     before = _named(base, inj.expected)
-    found_size = less_named = None
+    found_size = less_own_fit = None
     if hit is not None and inj.parameter in hit["parameters"]:
         named_was = before["parameters"].get(inj.parameter, 0.0) if before else 0.0
         fitted_was = _fitted(base_candidates or [], inj.expected, inj.parameter)
-        less_named = hit["parameters"][inj.parameter] - named_was
-        found_size = hit["parameters"][inj.parameter] - (named_was if fitted_was is None else fitted_was)
+        found_size = hit["parameters"][inj.parameter] - named_was
+        less_own_fit = hit["parameters"][inj.parameter] - (named_was if fitted_was is None else fitted_was)
     at_size = found_size is not None and abs(found_size - size_added) <= inj.tolerance(size_added)
-    at_size_less_named = less_named is not None and abs(less_named - size_added) <= inj.tolerance(size_added)
+    at_size_own_fit = less_own_fit is not None and abs(less_own_fit - size_added) <= inj.tolerance(size_added)
     new = sorted(_physics(injected) - _physics(base) - set(inj.expected))
     return {"injection": inj.name, "expected": list(inj.expected), "size_added": round(size_added, 3),
             "size_found": None if found_size is None else round(found_size, 3),
-            "size_less_named": None if less_named is None else round(less_named, 3), "named": hit is not None,
+            "size_less_own_fit": None if less_own_fit is None else round(less_own_fit, 3), "named": hit is not None,
             "at_size": at_size, "new_physics": new, "found": at_size and not new,
-            "found_less_named": at_size_less_named and not new,
+            "found_less_own_fit": at_size_own_fit and not new,
             "effects": [e["effect"] for e in injected]}
 
 
@@ -141,11 +140,12 @@ def run(folder: Path, last: int, template: str, frequency_hz: float, progress) -
             progress(f"  {'found' if row['found'] else 'MISSED'}: {row['effects']}, size {row['size_found']} "
                      f"(added {row['size_added']}), new physics {row['new_physics']}")
     per = {inj.name: [r for r in rows if r["injection"] == inj.name] for inj in INJECTIONS}
-    summary = {name: {"found": sum(r["found"] for r in rs), "found_less_named": sum(r["found_less_named"] for r in rs),
-                      "of": len(rs)} for name, rs in per.items()}
+    summary = {name: {"found": sum(r["found"] for r in rs),
+                      "found_less_own_fit": sum(r["found_less_own_fit"] for r in rs), "of": len(rs)}
+               for name, rs in per.items()}
     total = sum(r["found"] for r in rows)
     return {"trials": [tr.trial for tr in session["trials"]][-last:], "rows": rows, "summary": summary,
-            "found": total, "found_less_named": sum(r["found_less_named"] for r in rows), "of": len(rows),
+            "found": total, "found_less_own_fit": sum(r["found_less_own_fit"] for r in rows), "of": len(rows),
             "found_pct": round(100.0 * total / max(len(rows), 1), 1),
             "elapsed_s": round(time.perf_counter() - t0, 1)}
 
@@ -153,20 +153,21 @@ def run(folder: Path, last: int, template: str, frequency_hz: float, progress) -
 def readme(result: dict, command: str) -> str:
     lines = ["# Known effects added to real trials", "",
              f"Made by `{command}` ({result['elapsed_s'] / 60:.1f} min; module docstring of `lab/realdata/inject.py` "
-             "for the rule). Found: the expected effect named, its size (less the same effect's fit on the trial as "
-             "recorded, named there or not) within the tolerance, and no physics effect the recorded trial did not "
-             "show. In brackets: the size less what the recorded trial's diagnosis named (0 where it named nothing), "
-             "the earlier rule.", "",
-             f"**{result['found']} of {result['of']} found ({result['found_pct']:g} %)**; by the earlier rule "
-             f"{result['found_less_named']} of {result['of']}.", "",
-             "| injection | found | by the earlier rule |", "|---|---|---|"]
-    lines += [f"| {k} | {v['found']} of {v['of']} | {v['found_less_named']} of {v['of']} |"
+             "for the rule). Found: the expected effect named, its size (less what the trial as recorded named) "
+             "within the tolerance, and no physics effect the recorded trial did not show. In brackets and in the "
+             "last column: the size less the same effect's fit on the trial as recorded, named there or not (for a "
+             "sensor's offset or drift that difference holds by construction whenever the fit is stable).", "",
+             f"**{result['found']} of {result['of']} found ({result['found_pct']:g} %)**; less the recorded trial's "
+             f"own fit: {result['found_less_own_fit']} of {result['of']}.", "",
+             "| injection | found | less the recorded trial's own fit |", "|---|---|---|"]
+    lines += [f"| {k} | {v['found']} of {v['of']} | {v['found_less_own_fit']} of {v['of']} |"
               for k, v in result["summary"].items()]
-    lines += ["", "| trial | injection | effects named | size found [less named] (added) | new physics | found |",
-              "|---|---|---|---|---|---|"]
+    lines += ["", "| trial | injection | effects named | size found [less own fit] (added) | new physics | found | "
+              "less own fit |", "|---|---|---|---|---|---|---|"]
     lines += [f"| {r['trial']} | {r['injection']} | {', '.join(r['effects'])} | {r['size_found']} "
-              f"[{r.get('size_less_named')}] ({r['size_added']}) | {', '.join(r['new_physics']) or '—'} | "
-              f"{'yes' if r['found'] else 'no'} |" for r in result["rows"]]
+              f"[{r['size_less_own_fit']}] ({r['size_added']}) | {', '.join(r['new_physics']) or '—'} | "
+              f"{'yes' if r['found'] else 'no'} | {'yes' if r['found_less_own_fit'] else 'no'} |"
+              for r in result["rows"]]
     return "\n".join(lines) + "\n"
 
 
