@@ -129,3 +129,26 @@ def test_near_a_bound_is_judged_on_the_bound_s_own_scale():
     # no recovery seen within the recording (the 5000 s limit) is what the data shows, not a fit at its edge
     assert potentiation.at_bound({"t_pot_s": 900.0, "mu_max": 1.5, "t_rec_s": 5000.0}) == []
     assert potentiation.at_bound({"t_pot_s": 60.0, "mu_max": 4.0, "t_rec_s": 5000.0}) == ["mu_max"]
+
+
+def test_where_the_model_error_dominates_an_effect_its_intervals_cannot_tell_from_none_is_not_credible():
+    """A real trial's fatigue named with a loss rate of 0.023 /s [-0.020, 0.065]: the fit cannot tell it from no
+    fatigue. Judged so only where the model's own error sets the residual (on a correct model the chi^2 gain is
+    the evidence, and a small passive torque whose width is loose is still shown)."""
+    from types import SimpleNamespace
+
+    from fes_gym.diagnose.core import _not_credible
+    from fes_gym.diagnose.effects import CANDIDATES
+
+    fatigue = CANDIDATES["fatigue"]
+    spanning = {"loss_rate_per_s": (-0.0198, 0.0653), "curvature": (0.0, 0.0), "recovery_per_s": (-0.28, 0.47)}
+    assert fatigue.indistinct(spanning) == ["loss_rate_per_s"]
+    assert fatigue.indistinct({**spanning, "loss_rate_per_s": (0.01, 0.03)}) == []
+    drift = CANDIDATES["sensor_drift"]  # absent only when both its rate and its bend are 0
+    assert drift.indistinct({"drift_deg_per_min": (-58.0, 4.5), "bend_deg_per_min2": (-21.6, 52.8)}) == [
+        "drift_deg_per_min", "bend_deg_per_min2"]
+    assert drift.indistinct({"drift_deg_per_min": (-58.0, -4.5), "bend_deg_per_min2": (-21.6, 52.8)}) == []
+    fit = SimpleNamespace(params={"fatigue": {"loss_rate_per_s": 0.0227, "curvature": 0.0, "recovery_per_s": 0.096}},
+                          intervals={"fatigue": spanning})
+    assert _not_credible("fatigue", fit, None, None, model_error=False) == {}
+    assert "holds 0" in _not_credible("fatigue", fit, None, None, model_error=True)["loss_rate_per_s"]

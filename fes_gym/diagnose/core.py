@@ -70,6 +70,11 @@ PAIR_ANCHORS = 2  # pairs tried: every pair that contains one of the two best si
 # supported single, or the single that best fits the fitted part (it may extrapolate badly for want of the second)
 UNEXPLAINED_RMS_RATIO = 1.5  # corrected residual RMS above 1.5 x noise floor ...
 UNEXPLAINED_SMOOTH_RATIO = 2.5  # ... or its slow part above 2.5 x the smoothed noise: structure remains
+# the best single's residual RMS above this x the noise floor: the model's own error, not the sensor's noise, sets
+# the residual, so chi^2 gains against the noise overstate the evidence and an effect is named only where its
+# intervals (inflated by the residual's own correlation) exclude its absence (``Effect.indistinct``); a plausible
+# value (real trials: 10-1000x; correct models on generated recordings: ~1x)
+MODEL_ERROR_RATIO = 3.0
 AMBIGUOUS_GAIN = 10.0  # another single effect whose chi^2 is within this of the first's fits as well
 COLOURED_RATIO = 2.0  # rests with more than 2x the slow residual white noise leaves: the noise is coloured, and
 # chi^2 is counted in units of its slow variance (what a model could fit of it is noise, not physics)
@@ -169,7 +174,8 @@ def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str],
     (or ``none``'s, when no single is supported: each effect of a pair may extrapolate badly alone)."""
     sel = Selection(singles={k[0]: g for k, g in _singles_gains(prob, fits, [(e,) for e in singles],
                                                                 nominal_heldout_ssr).items()})
-    sel.not_credible = {e: why for e in singles if (why := _not_credible(e, fits[(e,)], fits[()], prob))}
+    model_error = math.sqrt(fits[(singles[0],)].ssr_deg2 / prob.n) > MODEL_ERROR_RATIO * noise_rms_deg
+    sel.not_credible = {e: why for e in singles if (why := _not_credible(e, fits[(e,)], fits[()], prob, model_error))}
     sel.first = next((e for e in singles if _first_supported(sel.singles[e]) and e not in sel.not_credible), "")
     chosen = (sel.first,) if sel.first else ()
     excess = fits[chosen or (singles[0],)].ssr_deg2 - prob.n * noise_rms_deg**2
@@ -187,7 +193,7 @@ def _select(prob: Problem, fits: dict[tuple[str, ...], Fit], singles: list[str],
         sel.pairs_over_first = {k: fits[chosen].score - fits[k].score for k in pairs}
         sel.pairs_removed_pct = {k: 100.0 * (fits[chosen].ssr_deg2 - fits[k].ssr_deg2) / left for k in pairs}
         supported = [k for k in pairs if _first_supported(sel.pairs_vs_none[k])
-                     and not _pair_not_credible(fits[k], fits[()], prob)
+                     and not _pair_not_credible(fits[k], fits[()], prob, model_error)
                      and pair_supported(sel.pairs[k].bic, sel.pairs[k].heldout, sel.pairs_over_first[k],
                                         sel.pairs_removed_pct[k])]
         chosen = min(supported, key=lambda k: fits[k].score) if supported else chosen
@@ -258,10 +264,12 @@ def _parts(model_deg: np.ndarray, meas: np.ndarray, n_fit: int) -> tuple[float, 
     return _nrmsd(model_deg[:n_fit], meas[:n_fit]), _nrmsd(model_deg[n_fit:], meas[n_fit:])
 
 
-def _not_credible(effect: str, fit: Fit, none_fit: Fit, prob: Problem) -> dict[str, str]:
+def _not_credible(effect: str, fit: Fit, none_fit: Fit, prob: Problem, model_error: bool = False) -> dict[str, str]:
     """Why the fit of ``effect`` says nothing of the leg, per parameter: it sits at a limit of its range that the
     physics does not set (``Effect.at_bound``: the form cannot hold the data), its 95 % interval is wider than
-    the whole range (``Effect.unidentified``: the recording does not pin it), or the recording does not show what
+    the whole range (``Effect.unidentified``: the recording does not pin it), where the model's own error dominates
+    (``model_error``, ``MODEL_ERROR_RATIO``) every interval of the parameters that make it holds their value without
+    it (``Effect.indistinct``), or the recording does not show what
     makes the effect itself (``Effect.unsupported``, against ``none_fit``). Such an effect is never named."""
     c, p, ci = CANDIDATES[effect], fit.params[effect], fit.intervals.get(effect, {})
     bounds = {n: (lo, hi) for n, lo, hi in zip(c.names, c.lower, c.upper)}
@@ -270,14 +278,17 @@ def _not_credible(effect: str, fit: Fit, none_fit: Fit, prob: Problem) -> dict[s
     for n in c.unidentified(ci):
         why.setdefault(n, f"95 % interval [{ci[n][0]:.3g}, {ci[n][1]:.3g}], wider than its allowed range "
                           f"{bounds[n][0]:g} to {bounds[n][1]:g}")
+    for n in c.indistinct(ci) if model_error else ():
+        why.setdefault(n, f"95 % interval [{ci[n][0]:.3g}, {ci[n][1]:.3g}] holds {c.null[n]:g}, its value without the "
+                          "effect")
     for n, reason in c.unsupported(fit, none_fit, prob).items():
         why.setdefault(n, reason)
     return why
 
 
-def _pair_not_credible(fit: Fit, none_fit: Fit, prob: Problem) -> bool:
+def _pair_not_credible(fit: Fit, none_fit: Fit, prob: Problem, model_error: bool) -> bool:
     """A pair one of whose effects says nothing of the leg is not named either (``_not_credible``)."""
-    return any(_not_credible(e, fit, none_fit, prob) for e in fit.effects)
+    return any(_not_credible(e, fit, none_fit, prob, model_error) for e in fit.effects)
 
 
 def _ranges_and_intervals(effect: str, fit: Fit, leg: LegParams) -> tuple[dict, dict]:

@@ -112,6 +112,9 @@ class Effect:
     benchmark_part: ClassVar[int | None] = 0  # the benchmark's part that first drew it (earlier parts keep their
     # seeds); None: never drawn on its own
     replaces: ClassVar[str] = ""  # a fitted candidate that what ``clean`` found pins (not tried again when found)
+    # the parameters' values at which the effect vanishes (the nominal model): an effect none of whose 95 %
+    # intervals excludes its value there is not shown by the recording (``indistinct``)
+    null: ClassVar[dict[str, float]] = {}
     protocol_rest_s: ClassVar[tuple[float, float]] = (1.0, 3.0)  # the rests of a random protocol that shows it (s)
     reported_as: ClassVar[str] = ""  # the SPEC §6 name when it differs from ``name`` (one muscle's variant)
     # for the generator and the benchmark
@@ -145,6 +148,14 @@ class Effect:
         wide = [name for name, lo, hi in zip(self.names, self.lower, self.upper)
                 if name in names and intervals[name][1] - intervals[name][0] > hi - lo]
         return wide if wide and len(wide) == len(names) else []
+
+    def indistinct(self, intervals: dict[str, tuple[float, float]]) -> list[str]:
+        """The ``null`` parameters, when each one's 95 % interval holds its value without the effect: the fit cannot
+        tell the effect from its absence (however much it lowers the residual, which real legs' model errors
+        share with it); else none."""
+        given = [n for n in self.null if n in intervals]
+        held = [n for n in given if intervals[n][0] <= self.null[n] <= intervals[n][1]]
+        return held if given and len(held) == len(given) else []
 
     def unsupported(self, fit: Fit, none_fit: Fit, prob) -> dict[str, str]:
         """Why the recording (``prob``: a ``selection.Problem``) does not show what makes this effect itself, per

@@ -9,6 +9,7 @@ from fes_gym.diagnose.effects.base import Effect, KernelInputs, TruthInputs
 
 class ForceCapacityShift(Effect):
     name = "force_capacity_shift"
+    null = {"fcm_factor": 1.0, "kcm_ratio": 1.0}
     names = ("fcm_factor", "kcm_ratio")
     lower, upper = (0.2, 0.25), (5.0, 4.0)
     grid = ((0.3, 0.5, 0.7, 0.85, 1.15, 1.4, 2.0, 3.0, 4.0), (1.0,))

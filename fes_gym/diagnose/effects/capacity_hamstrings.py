@@ -10,6 +10,7 @@ from fes_gym.diagnose.effects.base import Effect, KernelInputs, TruthInputs
 
 class HamstringsCapacityShift(Effect):
     name = "hamstrings_capacity_shift"
+    null = {"fcm_factor": 1.0}
     reported_as = "force_capacity_shift"
     needs_hamstrings = True
     names = ("fcm_factor",)

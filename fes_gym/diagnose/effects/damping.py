@@ -11,6 +11,7 @@ class JointDamping(Effect):
     """B times a factor: the leg's own viscosity parameter, so the kernel needs nothing new."""
 
     name = "joint_damping"
+    null = {"viscosity_factor": 1.0}
     names = ("viscosity_factor",)
     lower, upper = (0.05, ), (12.0,)
     grid = ((0.2, 0.4, 0.7, 1.5, 2.5, 4.0, 7.0),)

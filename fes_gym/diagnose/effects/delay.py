@@ -14,6 +14,7 @@ def physiological_delay_ms(fit) -> float:
 
 class ElectromechanicalDelay(Effect):
     name = "electromechanical_delay"
+    null = {"delay_ms": 0.0}
     names = ("delay_ms",)
     lower, upper = (0.0,), (300.0,)
     grid = ((15.0, 35.0, 60.0, 100.0, 150.0, 220.0),)

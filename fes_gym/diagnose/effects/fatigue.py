@@ -44,6 +44,7 @@ class Fatigue(_Capacity):
     families of forms, and the fit is started in each (always: it is cheap)."""
 
     name = "fatigue"
+    null = {"loss_rate_per_s": 0.0}
     names = ("loss_rate_per_s", "curvature", "recovery_per_s")
     lower, upper = (0.0, 0.0, 0.0), (0.3, 10.0, 0.2)
     grid = ((0.003, 0.008, 0.02, 0.05, 0.12), (0.0, 2.0), (0.02, 0.001))
@@ -110,6 +111,7 @@ class Potentiation(_Capacity):
     """SPEC's fitness equation with a ceiling above 1: capacity climbs while stimulated, decays at rest."""
 
     name = "potentiation"
+    null = {"mu_max": 1.0}
     open_upper = ("t_pot_s", "t_rec_s")  # a rise or a recovery slower than the recording shows
     names = ("t_pot_s", "mu_max", "t_rec_s")
     lower, upper = (3.0, 1.02, 5.0), (900.0, 4.0, 5000.0)

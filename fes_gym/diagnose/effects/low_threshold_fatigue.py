@@ -79,6 +79,7 @@ def _truth_rise_us(e: dict, cum_activation_s: np.ndarray, pulse_period_s: float)
 
 class LowThresholdFatigue(Effect):
     name = "low_threshold_fatigue"
+    null = {"rise_rate_us_per_s": 0.0}
     names = ("rise_rate_us_per_s", "saturation_per_s")
     # a random 90 s protocol delivers ~17 s of full recruitment: a rise of up to ~300 us over 1 s of it, and a
     # ceiling approached within 0.5 s (s = 2) is a recruitment shift, not this

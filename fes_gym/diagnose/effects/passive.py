@@ -24,6 +24,7 @@ class PassiveStiffness(Effect):
     toward full extension only (1: exponential), mixed in between."""
 
     name = "passive_stiffness"
+    null = {"torque_at_60deg_nm": 0.0}
     names = ("torque_at_60deg_nm", "width_rad", "shape")
     lower, upper = (0.0, 0.12, -1.0), (25.0, 2.0, 1.0)
     grid = ((0.5, 1.5, 3.0, 6.0, 12.0), (0.25, 0.6), (-1.0, 0.0, 1.0))

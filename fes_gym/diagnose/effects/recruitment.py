@@ -9,6 +9,7 @@ from fes_gym.diagnose.effects.base import Effect, KernelInputs
 
 class RecruitmentShift(Effect):
     name = "recruitment_shift"
+    null = {"threshold_shift_us": 0.0, "slope_factor": 1.0}
     # the threshold moves; the slope of the curve (c2) may change with it
     names = ("threshold_shift_us", "slope_factor")
     lower, upper = (-150.0, 0.4), (150.0, 2.5)

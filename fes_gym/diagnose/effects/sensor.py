@@ -29,6 +29,7 @@ class _Sensor(Effect):
 
 class SensorOffset(_Sensor):
     name = "sensor_offset"
+    null = {"offset_deg": 0.0}
     names = ("offset_deg",)
     lower, upper = (-30.0,), (30.0,)
     grid = ((-8.0, -4.0, -1.5, 1.5, 4.0, 8.0),)
@@ -59,6 +60,7 @@ class SensorOffset(_Sensor):
 
 class SensorDrift(_Sensor):
     name = "sensor_drift"
+    null = {"drift_deg_per_min": 0.0, "bend_deg_per_min2": 0.0}
     names = ("zero_start_deg", "drift_deg_per_min", "bend_deg_per_min2")  # a slow wander to second order
     lower, upper = (-30.0, -30.0, -30.0), (30.0, 30.0, 30.0)
     grid = ((-2.0, 0.0, 2.0), (-4.0, -1.5, 1.5, 4.0), (0.0,))

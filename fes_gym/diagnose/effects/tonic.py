@@ -71,6 +71,7 @@ def after_stimulation(t_s: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray)
 
 class TonicExtension(Effect):
     name = "tonic_extension"
+    null = {"tone_nm": 0.0}
     names = ("tone_nm", "time_constant_s")
     # at full recruitment the tone may reach what the stimulated quadriceps itself pulls (tens of N m on these
     # legs: plausible values, not from the paper); the time constant from ten times the muscle's own relaxation to
