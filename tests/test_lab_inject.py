@@ -33,3 +33,15 @@ def test_the_size_is_also_counted_from_the_recorded_trials_own_fit_of_the_effect
     assert row["found_less_own_fit"] and row["size_less_own_fit"] == 150.0
     assert not row["found"] and row["size_found"] == 215.0  # less what the recorded trial named: nothing
     assert not judge(lag, [{"effect": "none"}], [delay], 150.0)["found_less_own_fit"]  # no recorded fit: 215 ms
+
+
+def test_the_reference_check_compares_physics_only_muscle_by_muscle():
+    from lab.realdata.reference_check import _physics, readme
+
+    forecast = [{"effect": "none"}, _offset(2.0), {"effect": "force_capacity_shift", "muscle": "quadriceps"}]
+    identified = [{"effect": "force_capacity_shift", "muscle": "hamstrings"}]
+    assert _physics(forecast) == ["force_capacity_shift:quadriceps"]
+    assert _physics(identified) == ["force_capacity_shift:hamstrings"] and _physics([_offset(1.0)]) == []
+    text = readme({"rows": [{"trial": "t1", "forecast": [], "identified_leg": [], "agrees": True}], "agree": 1,
+                   "of": 1, "named_by_one_only": 0, "elapsed_s": 60.0}, "cmd")
+    assert "**The same physics on 1 of 1 trials**" in text and "| t1 | none | none | yes |" in text
