@@ -81,3 +81,11 @@ def test_one_trial_alone_keeps_its_own_effect_and_measurement_effects_are_not_ju
     assert not session and not withdrawn
     assert [e["effect"] for e in rows[0]["effects"]] == ["recruitment_shift", "sensor_offset"]
     assert [e["effect"] for e in rows[1]["effects"]] == ["sensor_offset"]
+
+
+def test_the_report_says_where_a_corrected_figure_holds_a_withdrawn_effect():
+    from fes_gym.realdata.report import _withdrawn_text
+
+    assert _withdrawn_text({"withdrawn": [{"effect": "recruitment_shift", "muscle": "quadriceps", "why": "..."}]}) == (
+        " (recruitment_shift withdrawn for the session)")
+    assert _withdrawn_text({}) == ""

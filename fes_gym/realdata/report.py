@@ -152,6 +152,12 @@ def _fmt_ratio(v: float | None) -> str:
     return "—" if v is None else f"{v:.2f}"
 
 
+def _withdrawn_text(row: dict) -> str:
+    """What was withdrawn from a trial for the session: its held-out corrected figure still holds it."""
+    gone = [w["effect"] for w in row.get("withdrawn", [])]
+    return f" ({', '.join(gone)} withdrawn for the session)" if gone else ""
+
+
 def _effects_text(effects: list[dict]) -> str:
     parts = []
     for e in effects:
@@ -297,8 +303,11 @@ def readme(session: dict, rows: list[dict], summ: dict, command: str, figure_nam
                      f"{_fmt(r['seed_remedy_nrmsd_pct'])} | {_fmt(r['hammerstein_nrmsd_pct'])} | "
                      f"{_fmt(r['hammerstein_updated_nrmsd_pct'])} | {_fmt(r['ding_updated_nrmsd_pct'])} | "
                      f"{_fmt(r['in_sample_capacity_nrmsd_pct'])} (×{r['in_sample_capacity_factor']:.2f}) | "
-                     f"{_effects_text(r['effects'])} | {_fmt(r['heldout_nominal_nrmsd_pct'])} → "
-                     f"{_fmt(r['heldout_corrected_nrmsd_pct'])} |")
+                     f"{_effects_text(r['effects'])}{_withdrawn_text(r)} | {_fmt(r['heldout_nominal_nrmsd_pct'])} → "
+                     f"{_fmt(r['heldout_corrected_nrmsd_pct'])}{' *' if r.get('withdrawn') else ''} |")
+    if any(r.get("withdrawn") for r in rows):
+        lines += ["", "\\* corrected with the trial's diagnosis as it stood, before an effect it named was withdrawn "
+                  "for the session (below): what that form fits of the trial, not what the leg is shown to do."]
     lines += ["", "Medians: " + ", ".join(f"{k.removesuffix('_nrmsd_pct').replace('_', ' ')} {_fmt(v)} %"
                                          for k, v in med.items()) + ".", ""]
     lines += _skipped_md(session.get("skipped", []))
