@@ -67,12 +67,14 @@ def _hold_floor(x, extra):
 
 
 @njit(cache=True, error_model="numpy", fastmath=True)
-def _extra_terms(x, p, extra, dx, pulse_torque_nm):
-    """What ``extra`` and the pulses' joint torque (``gain``'s third column) add to the nominal right-hand side dx."""
+def _extra_terms(x, p, extra, dx, gain, j_q):
+    """What ``extra`` and the joint torque of the last quadriceps pulse that arrived (pulse j_q - 1, ``gain``'s
+    third column) add to the nominal right-hand side dx."""
     if extra is None:  # the nominal model: compiled to nothing
         return
-    if pulse_torque_nm != 0.0:
-        dx[OMEGA] += pulse_torque_nm / p[J]
+    if gain is not None:
+        if gain.shape[1] > 2 and j_q > 0:
+            dx[OMEGA] += gain[j_q - 1, 2] / p[J]
     floor = extra[MU_FLOOR]
     if floor > NO_FLOOR:
         for m in (MU_Q, MU_H):
@@ -143,15 +145,11 @@ def rk4_core(x, since_s, alpha, t_s, h_s, i0, i1, pulse_t_s, pw_q, pw_h, p0, gai
     if work is None:
         work = np.empty((N_WORK, N_STATE))
     k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
-    torque = 0.0  # the joint torque of the last quadriceps pulse that arrived (gain's third column)
     for i in range(i0, i1 + 1):
         if i < i1:
             reach = t_s[i] + ARRIVAL_TOL_S
             j_q = _deliver_due(QUAD, j_q, n_p, reach, pulse_t_s, d_q, pw_q, p, p0, gain, alpha, since_s)
             j_h = _deliver_due(HAM, j_h, n_p, reach, pulse_t_s, d_h, pw_h, p, p0, gain, alpha, since_s)
-            if gain is not None:
-                if gain.shape[1] > 2 and j_q > 0:
-                    torque = gain[j_q - 1, 2]
         if rec.shape[0] > 0 and rec_at[i] >= 0:
             _record(rec, rec_at[i], x, alpha, rec_cols)
         if i == i1:
@@ -165,22 +163,22 @@ def rk4_core(x, since_s, alpha, t_s, h_s, i0, i1, pulse_t_s, pw_q, pw_h, p0, gai
         pq2, ph2 = _phase(s_q, h, p, QUAD), _phase(s_h, h, p, HAM)
         _hold_floor(x, extra)
         derivatives(x, pq0, ph0, alpha[0], alpha[1], p, k1)
-        _extra_terms(x, p, extra, k1, torque)
+        _extra_terms(x, p, extra, k1, gain, j_q)
         for k in range(N_STATE):  # explicit loops: no temporaries in the hot path
             xt[k] = x[k] + half * k1[k]
         _hold_floor(xt, extra)
         derivatives(xt, pq1, ph1, alpha[0], alpha[1], p, k2)
-        _extra_terms(xt, p, extra, k2, torque)
+        _extra_terms(xt, p, extra, k2, gain, j_q)
         for k in range(N_STATE):
             xt[k] = x[k] + half * k2[k]
         _hold_floor(xt, extra)
         derivatives(xt, pq1, ph1, alpha[0], alpha[1], p, k3)
-        _extra_terms(xt, p, extra, k3, torque)
+        _extra_terms(xt, p, extra, k3, gain, j_q)
         for k in range(N_STATE):
             xt[k] = x[k] + h * k3[k]
         _hold_floor(xt, extra)
         derivatives(xt, pq2, ph2, alpha[0], alpha[1], p, k4)
-        _extra_terms(xt, p, extra, k4, torque)
+        _extra_terms(xt, p, extra, k4, gain, j_q)
         for k in range(N_STATE):
             x[k] += h / 6.0 * (k1[k] + 2.0 * k2[k] + 2.0 * k3[k] + k4[k])
         _hold_floor(x, extra)

@@ -29,6 +29,7 @@ import math
 from dataclasses import replace
 
 import numpy as np
+from numba import njit
 from scipy import signal
 
 from fes_gym.diagnose.effects.base import Effect, KernelInputs, TruthInputs
@@ -41,12 +42,20 @@ MIN_REST_S = 1.0  # of such rests, the least that can show a tone outlasting the
 MIN_REST_SHARE = 0.25  # of the no-tone model's squared residual there, what the tone must remove
 
 
+@njit(cache=True)
+def _recruited(pw_us, p):
+    """Each pulse's quadriceps recruitment (Eq. 3) on the curve of parameters p."""
+    out = np.empty(pw_us.size)
+    for j in range(pw_us.size):
+        out[j] = recruitment(pw_us[j], p, QUAD)
+    return out
+
+
 def tone(leg: LegParams, pw_q_pulses_us: np.ndarray, time_constant_s: float, before: float | None = None
          ) -> np.ndarray:
     """The tone z after each pulse (0..1), from ``before`` (None: 0, a rested leg) on, driven by each pulse's
     recruitment on ``leg``'s curve."""
-    p = leg.to_array()
-    drive = np.array([recruitment(pw, p, QUAD) for pw in np.asarray(pw_q_pulses_us, float)])
+    drive = _recruited(np.asarray(pw_q_pulses_us, float), leg.to_array())
     if drive.size == 0:
         return drive
     keep = math.exp(-1.0 / (leg.frequency_hz * time_constant_s))
