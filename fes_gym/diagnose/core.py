@@ -269,8 +269,8 @@ def _not_credible(effect: str, fit: Fit, none_fit: Fit, prob: Problem, model_err
     physics does not set (``Effect.at_bound``: the form cannot hold the data), its 95 % interval is wider than
     the whole range (``Effect.unidentified``: the recording does not pin it), where the model's own error dominates
     (``model_error``, ``MODEL_ERROR_RATIO``) every interval of the parameters that make it holds their value without
-    it (``Effect.indistinct``), or the recording does not show what
-    makes the effect itself (``Effect.unsupported``, against ``none_fit``). Such an effect is never named."""
+    it (``Effect.indistinct``), or the recording does not show what makes the effect itself (``Effect.unsupported``,
+    against ``none_fit``). Such an effect is never named."""
     c, p, ci = CANDIDATES[effect], fit.params[effect], fit.intervals.get(effect, {})
     bounds = {n: (lo, hi) for n, lo, hi in zip(c.names, c.lower, c.upper)}
     why = {n: f"{p[n]:.4g} at the edge of its allowed range {bounds[n][0]:g} to {bounds[n][1]:g}"

@@ -22,7 +22,6 @@ was chosen on the session's earlier ones).
 
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -30,11 +29,10 @@ from typing import Callable
 
 import numpy as np
 
-from fes_gym.cli.common import Outputs
 from fes_gym.diagnose import diagnose
 from fes_gym.diagnose.effects import MEASUREMENT
-from fes_gym.io import json_text
 from fes_gym.realdata.session import Model, load_session, run_session, session_parser
+from lab.realdata.check import check_main
 
 
 @dataclass(frozen=True)
@@ -175,18 +173,8 @@ def main(argv=None) -> int:
     parser = session_parser("python -m lab.realdata.inject", "Add known effects to a real session's last trials "
                             "and check that the diagnosis names each at its size.")
     parser.add_argument("--last", type=int, default=5, help="how many of the last walked trials (default 5)")
-    args = parser.parse_args(argv)
-
-    def progress(text: str) -> None:
-        print(f"[inject {time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
-
-    command = " ".join(["python -m lab.realdata.inject", *(sys.argv[1:] if argv is None else argv)])
-    with Outputs() as outputs:
-        outputs.folder(args.out, "--out")
-        result = run(args.folder, max(1, args.last), args.template, args.frequency_hz, progress)
-        outputs.file(args.out / "injected.json").write_text(json_text(result), encoding="utf-8")
-        outputs.file(args.out / "README.md").write_text(readme(result, command), encoding="utf-8")
-    return 0
+    return check_main(parser, argv, "injected.json", lambda args, progress: run(
+        args.folder, max(1, args.last), args.template, args.frequency_hz, progress), readme)
 
 
 if __name__ == "__main__":

@@ -14,14 +14,12 @@ DIR/reference_check.json and DIR/README.md. A laboratory check: nothing in it is
 
 from __future__ import annotations
 
-import sys
 import time
 
-from fes_gym.cli.common import Outputs
 from fes_gym.diagnose import diagnose
 from fes_gym.diagnose.effects import MEASUREMENT
-from fes_gym.io import json_text
 from fes_gym.realdata.session import Model, load_session, run_session, session_parser
+from lab.realdata.check import check_main
 
 
 def _physics(effects: list[dict]) -> list[str]:
@@ -63,18 +61,8 @@ def readme(result: dict, command: str) -> str:
 def main(argv=None) -> int:
     parser = session_parser("python -m lab.realdata.reference_check", "Diagnose a real session's walked trials "
                             "against the identified leg as well as the forecast: do the names change?")
-    args = parser.parse_args(argv)
-
-    def progress(text: str) -> None:
-        print(f"[reference_check {time.strftime('%H:%M:%S')}] {text}", file=sys.stderr, flush=True)
-
-    command = " ".join(["python -m lab.realdata.reference_check", *(sys.argv[1:] if argv is None else argv)])
-    with Outputs() as outputs:
-        outputs.folder(args.out, "--out")
-        result = run(args.folder, args.template, args.frequency_hz, progress)
-        outputs.file(args.out / "reference_check.json").write_text(json_text(result), encoding="utf-8")
-        outputs.file(args.out / "README.md").write_text(readme(result, command), encoding="utf-8")
-    return 0
+    return check_main(parser, argv, "reference_check.json", lambda args, progress: run(
+        args.folder, args.template, args.frequency_hz, progress), readme)
 
 
 if __name__ == "__main__":

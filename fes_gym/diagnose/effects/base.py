@@ -84,6 +84,13 @@ class TruthInputs:
             self.torques_nm = np.zeros(self.cum_activation_s.size)
 
 
+def residual_ratio(fit: Fit, none_fit: Fit, prob, at: np.ndarray) -> float:
+    """The squared residual ``fit`` leaves at the samples ``at`` (a mask of ``prob.measured``) over the one
+    ``none_fit`` (the model without the effect) leaves there: what an effect does where it must show itself."""
+    without = float(np.sum((prob.measured - none_fit.theta_deg)[at] ** 2))
+    return float(np.sum((prob.measured - fit.theta_deg)[at] ** 2)) / max(without, 1e-300)
+
+
 class Effect:
     """One SPEC §6 effect as a fit: parameter names (with units), bounds and a coarse start grid;
     ``choice`` names a 0/1 form switch that is tried both ways only when the hamstrings are stimulated

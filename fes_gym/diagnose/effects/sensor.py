@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fes_gym.diagnose.effects.base import MEASUREMENT, Effect, KernelInputs, TruthInputs
+from fes_gym.diagnose.effects.base import MEASUREMENT, Effect, KernelInputs, TruthInputs, residual_ratio
 from fes_gym.diagnose.effects.rest_offset import MIN_REST_S, opening_rest
 
 # plausible value: a drift the opening rest shows lowers its residual there, one it contradicts raises it
@@ -84,8 +84,7 @@ class SensorDrift(_Sensor):
         t = prob.t[rest]
         if t.size < 2 or t[-1] - t[0] < MIN_REST_S:
             return {}
-        without = float(np.sum((prob.measured - none_fit.theta_deg)[rest] ** 2))
-        ratio = float(np.sum((prob.measured - fit.theta_deg)[rest] ** 2)) / max(without, 1e-300)
+        ratio = residual_ratio(fit, none_fit, prob, rest)
         if ratio <= REST_WORSENING:
             return {}
         return {"drift_deg_per_min": f"the {t[-1] - t[0]:.0f} s rest before the first pulse contradicts it: the "

@@ -32,7 +32,7 @@ import numpy as np
 from numba import njit
 from scipy import signal
 
-from fes_gym.diagnose.effects.base import Effect, KernelInputs, TruthInputs
+from fes_gym.diagnose.effects.base import Effect, KernelInputs, TruthInputs, residual_ratio
 from fes_gym.model import LegParams
 from fes_gym.model.equations import recruitment
 from fes_gym.model.layout import QUAD
@@ -102,8 +102,7 @@ class TonicExtension(Effect):
         if rest_s < MIN_REST_S:
             return {"tone_nm": f"the recording holds {rest_s:.1f} s of rest after stimulation (at least "
                                f"{MIN_REST_S:g} s are needed to show a tone that outlasts it)"}
-        left = float(np.sum((prob.measured - none_fit.theta_deg)[rests] ** 2))
-        removed = 1.0 - float(np.sum((prob.measured - fit.theta_deg)[rests] ** 2)) / max(left, 1e-300)
+        removed = 1.0 - residual_ratio(fit, none_fit, prob, rests)
         if removed < MIN_REST_SHARE:
             return {"tone_nm": f"removes {100 * removed:.0f} % of the residual in the {rest_s:.1f} s of rest after "
                                f"stimulation (at least {100 * MIN_REST_SHARE:.0f} %: a tone outlasts the pulses)"}
