@@ -45,3 +45,13 @@ def test_the_reference_check_compares_physics_only_muscle_by_muscle():
     text = readme({"rows": [{"trial": "t1", "forecast": [], "identified_leg": [], "agrees": True}], "agree": 1,
                    "of": 1, "named_by_one_only": 0, "elapsed_s": 60.0}, "cmd")
     assert "**The same physics on 1 of 1 trials**" in text and "| t1 | none | none | yes |" in text
+
+
+def test_the_session_checks_answer_a_missing_folder_in_one_line_and_exit_2(tmp_path, capsys):
+    from lab.realdata import inject, reference_check
+
+    for command in (inject, reference_check):
+        assert command.main([str(tmp_path / "missing"), "--out", str(tmp_path / "out")]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "not a folder" in err and "Traceback" not in err
+    assert not (tmp_path / "out").exists()
