@@ -219,6 +219,7 @@ def test_session_end_to_end(tmp_path):
     assert [s["trial"] for s in doc["skipped"]] == ["2019-07-02_094200_openloop", "2019-07-02_094300_pid"]
     assert "no pulse" in doc["skipped"][0]["reason"] and "need at least 3 s" in doc["skipped"][1]["reason"]
     assert doc["summary"]["walked"] == 2 and doc["summary"]["skipped"] == 2
+    assert doc["joint_account"]["chosen_form"] is None and "needs 4" in doc["joint_account"]["why"]  # 2 trials
     first, second = rows
     assert first["current_changes_within_trial"] and 32.0 < first["quadriceps_current_ma"] < 34.0
     assert second["quadriceps_current_ma"] == 32.0 and not second["current_changes_within_trial"]

@@ -83,13 +83,14 @@ def _judge(members: list[tuple[dict, dict]], may_evolve: bool) -> tuple[dict[str
             course[name], slope[name] = COURSE, s
             continue
         a, b = pairs[0]
-        why.append(f"{name} {_iv(iv[a])} on {members[a][0]['trial']} and {_iv(iv[b])} on {members[b][0]['trial']} "
-                   "exclude each other" + (", and no course with the charge delivered holds every trial's"
-                                           if may_evolve else " (a constant of the leg)"))
+        why.append(f"{name} {interval_text(iv[a])} on {members[a][0]['trial']} and {interval_text(iv[b])} on "
+                   f"{members[b][0]['trial']} exclude each other"
+                   + (", and no course with the charge delivered holds every trial's" if may_evolve
+                      else " (a constant of the leg)"))
     return course, slope, why
 
 
-def _iv(interval) -> str:
+def interval_text(interval) -> str:
     return f"[{interval[0]:.3g}, {interval[1]:.3g}]"
 
 

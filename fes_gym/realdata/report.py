@@ -13,7 +13,7 @@ import numpy as np  # noqa: E402
 from fes_gym.cli.common import Outputs  # noqa: E402
 from fes_gym.io import json_text
 from fes_gym.realdata import figures
-from fes_gym.realdata.accounts import one_account
+from fes_gym.realdata.accounts import interval_text, one_account
 
 LABELS = {"forecast": "forecast (model in force)", "never_moving": "leg that never moves",
           "no_update": "identified leg, no update", "seed_remedy": "seed's remedy (Fcm of the previous trial)",
@@ -245,7 +245,7 @@ def account_md(session_effects: list[dict], withdrawn: list[dict]) -> list[str]:
              "An effect named on two or more trials is judged across them on each trial's 95 % intervals "
              "(`fes_gym/realdata/accounts.py`): constant, or a course with the quadriceps charge delivered (three "
              "trials or more), else contradicted and withdrawn from every trial that named it.", ""]
-    for e in session_effects:
+    for e in (e for e in session_effects if e.get("source") != "joint_account"):
         muscle = f" ({e['muscle']})" if "muscle" in e else ""
         course = ", ".join(f"{n}: {c}" + (f" ({e['slope_per_100_mc'][n]:+.3g} per 100 mC)"
                                            if n in e["slope_per_100_mc"] else "") for n, c in e["course"].items())
@@ -256,6 +256,34 @@ def account_md(session_effects: list[dict], withdrawn: list[dict]) -> list[str]:
         lines.append(f"- {e['effect']}{muscle} on {', '.join(e['trials'])}: **withdrawn**, since {e['why']}.")
     if not session_effects and not withdrawn:
         lines.append("- No physics effect is named on more than one trial: each named effect is its trial's own.")
+    return lines + [""]
+
+
+def joint_md(account: dict) -> list[str]:
+    """The session fitted as one account (``joint.joint_account``) in words."""
+    lines = ["## The session fitted as one account", "",
+             "Every stimulated later trial fitted at once (`fes_gym/realdata/joint.py`): the identified leg with the "
+             f"session's quadriceps delay ({account.get('quadriceps_delay_ms', '?')} ms), its quadriceps' states "
+             "as straight courses in the quadriceps charge delivered before each trial. The form is chosen on "
+             "the last trials (" + ", ".join(account.get("held_out", [])) + "), fitted on the earlier ones.", ""]
+    if account["chosen_form"] is None:
+        return lines + [f"- Not fitted: {account['why']}.", ""]
+    lines += ["| form | held-out median NRMSD | median NRMSD, all trials in the fit | at a limit |",
+              "|---|---|---|---|"]
+    for form, fit in account["forms"].items():
+        chosen = " (chosen)" if form == account["chosen_form"] else ""
+        lines.append(f"| {form}{chosen} | {_fmt(fit['heldout_median_nrmsd_pct'])} % | "
+                     f"{_fmt(median_known(fit['nrmsd_pct'].values()))} % | {', '.join(fit['at_bound']) or '-'} |")
+    lines += ["", f"Chosen: {account['why']}.", ""]
+    for e in account["named"]:
+        (parameter, course), = e["course"].items()
+        values = [v[parameter] for v in e["parameters_per_trial"].values()]
+        lines.append(f"- **{e['effect']} ({e['muscle']}), {e['state']}**: {parameter} {course}, from "
+                     f"{values[0]:.3g} to {values[-1]:.3g} over the session; 95 % intervals "
+                     + ", ".join(f"{n} {interval_text(iv)}" for n, iv in e["intervals"].items()) + ".")
+    lines += [f"- {e['state']}: not named, since {e['why']}." for e in account["not_named"]]
+    if not account["named"]:
+        lines.append("- The session's trials together name no state of the quadriceps.")
     return lines + [""]
 
 
@@ -337,6 +365,8 @@ def readme(session: dict, rows: list[dict], summ: dict, command: str, figure_nam
 def write_report(session: dict, out: Path, command: str, outputs: Outputs) -> None:
     """Write session.json, identify.json, the figures and README.md into ``out``, through ``outputs``."""
     rows, session_effects, withdrawn = one_account([tr.to_json() for tr in session["trials"]])
+    joint = session["joint_account"]
+    session_effects = session_effects + joint["named"]
     summ = summary(rows, session.get("skipped"))
     summ["targets"] = targets(session, rows, summ)
     write_output(outputs, out / "identify.json", json_text(session["ident"].to_json()))
@@ -353,8 +383,8 @@ def write_report(session: dict, out: Path, command: str, outputs: Outputs) -> No
                                  {"ding_nrmsd_pct": session["ding"].nrmsd_pct,
                                   "ding_per_recording": session["ding"].per_recording_nrmsd_pct})},
            "trials": rows, "skipped": session.get("skipped", []), "session_effects": session_effects,
-           "withdrawn_effects": withdrawn, "summary": summ}
+           "withdrawn_effects": withdrawn, "joint_account": joint, "summary": summ}
     write_output(outputs, out / "hammerstein.json", json_text(ham.to_json()))
     write_output(outputs, out / "session.json", json_text(doc))
     write_output(outputs, out / "README.md", readme(session, rows, summ, command, figure_names,
-                                                    account_md(session_effects, withdrawn)))
+                                                    account_md(session_effects, withdrawn) + joint_md(joint)))

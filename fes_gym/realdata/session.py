@@ -30,6 +30,11 @@ FOLDER holds one session's EMA logs (``fes_gym.datasets.ema``), named so that th
    (``fes_gym.model.muscles.ding``) identified on the same trials and updated by the same rule (its quadriceps
    A_scale as the capacity), so that which muscle model forecasts this leg best is measured, not assumed.
 
+Once every trial is walked, the session is fitted as one account (``fes_gym.realdata.joint``): the stimulated
+trials together, the identified leg at the session's delay, the quadriceps' capacity and recruitment curve as
+courses in the charge delivered, the form chosen on the last trials; the states it names join ``session_effects``
+(``"source": "joint_account"``), beside the effects the trials' own diagnoses share.
+
 A later trial that delivers no pulse, or that the diagnosis refuses (``diagnose.core.refusal``: too short,
 sampled too slowly), is listed in ``skipped`` with the reason and left out of every median and target; the
 charge it delivered still counts. A trial whose current changes within it is simulated pulse by pulse at
@@ -66,6 +71,7 @@ from fes_gym.diagnose.core import refusal
 from fes_gym.identify import identify, leg_with, model_angle, recording_current_ma
 from fes_gym.io import recording_currents
 from fes_gym.model.muscles import muscle_model_of
+from fes_gym.realdata.joint import JointTrial, joint_account
 from fes_gym.realdata.report import write_report
 from fes_gym.simulator import at_currents
 
@@ -455,9 +461,12 @@ def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_p
     if not trials:
         raise UsageError("no later trial can be walked: " + "; ".join(f"{s['trial']}: {s['reason']}" for s in skipped))
     walked = {t.trial for t in trials}
-    return {"ident": ident, "rc": recs[:n_rc], "recordings": [r for r in recs[n_rc:] if Path(r.path).stem in walked],
-            "trials": trials, "skipped": skipped, "elapsed_s": time.perf_counter() - t0, "hammerstein": ham,
-            "ding": ding_ident}
+    recordings = [r for r in recs[n_rc:] if Path(r.path).stem in walked]
+    account = joint_account(ident, walk.forecast_delay_s("forecast", model.identified_delay_s),
+                            [JointTrial(t.trial, r, t.charge_before_mc) for t, r in zip(trials, recordings)
+                             if (r.pw_q_us > 0).any()], progress)
+    return {"ident": ident, "rc": recs[:n_rc], "recordings": recordings, "trials": trials, "skipped": skipped,
+            "joint_account": account, "elapsed_s": time.perf_counter() - t0, "hammerstein": ham, "ding": ding_ident}
 
 
 def session_parser(prog: str, description: str) -> ArgumentParser:

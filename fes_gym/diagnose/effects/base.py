@@ -27,6 +27,23 @@ MEASUREMENT = "measurement"  # SPEC §6: estimated and reported, never the physi
 FLAGGED = "flagged"
 
 
+def at_bound(names, lower, upper, p: dict[str, float], open_upper=()) -> list[str]:
+    """The parameters of ``p`` that sit at a limit of their allowed range (within ``BOUND_TOLERANCE`` of the
+    range, and no more than of the bound itself). A bound at 0 (no delay, no recovery, a linear course) and the
+    upper limit of an ``open_upper`` one ("longer than the recording shows") are the quantity's own, not the fit's."""
+    out = []
+    for name, lo, hi in zip(names, lower, upper):
+        if name not in p:
+            continue
+        # the range's share, but no more than the bound's own share: a time constant allowed 5-5000 s is at
+        # its 5 s bound near 5 s, not up to 55 s
+        near_lo, near_hi = (BOUND_TOLERANCE * min(hi - lo, abs(b)) for b in (lo, hi))
+        if (lo != 0.0 and p[name] <= lo + near_lo) or (hi != 0.0 and name not in open_upper
+                                                      and p[name] >= hi - near_hi):
+            out.append(name)
+    return out
+
+
 @dataclass
 class KernelInputs:
     """What one effect set changes in the nominal run: the leg, its fitness model, the passive torque,
@@ -131,21 +148,14 @@ class Effect:
 
     def at_bound(self, p: dict[str, float]) -> list[str]:
         """The parameters of the fitted ``p`` that sit at a limit of their allowed range the physics does not set
-        (within ``BOUND_TOLERANCE`` of the range): such a fit says the form cannot hold the data, not what the
-        leg does, so it is never named. A bound at 0 (no delay, no recovery, a linear course) and the limits of a
-        form parameter (``shape``, ``choice``) and an ``open_upper`` time constant are the quantity's own, not the
-        fit's."""
-        out = []
-        for name, lo, hi in zip(self.names, self.lower, self.upper):
-            if name in (self.shape, self.choice) or name not in p:
-                continue
-            # the range's share, but no more than the bound's own share: a time constant allowed 5-5000 s is at
-            # its 5 s bound near 5 s, not up to 55 s
-            near_lo, near_hi = (BOUND_TOLERANCE * min(hi - lo, abs(b)) for b in (lo, hi))
-            if (lo != 0.0 and p[name] <= lo + near_lo) or (hi != 0.0 and name not in self.open_upper
-                                                          and p[name] >= hi - near_hi):
-                out.append(name)
-        return out
+        (``at_bound``): such a fit says the form cannot hold the data, not what the leg does, so it is never named.
+        The limits of a form parameter (``shape``, ``choice``) and an ``open_upper`` time constant are the
+        quantity's own, not the fit's."""
+        exempt = {self.shape, self.choice}
+        names = [n for n in self.names if n not in exempt]
+        lower = [lo for n, lo in zip(self.names, self.lower) if n not in exempt]
+        upper = [hi for n, hi in zip(self.names, self.upper) if n not in exempt]
+        return at_bound(names, lower, upper, p, self.open_upper)
 
     def unidentified(self, intervals: dict[str, tuple[float, float]]) -> list[str]:
         """Every fitted parameter, when each one's 95 % interval is wider than its whole allowed range: the

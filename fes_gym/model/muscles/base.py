@@ -25,6 +25,7 @@ class MuscleModel(ABC):
     force_key: str  # the fitted key that scales the muscle's force (a capacity factor multiplies it)
     threshold_key: str  # the fitted key that sets where force begins with the pulse width
     threshold_grid: tuple[float, ...]  # values of threshold_key an identification's coarse start tries
+    slope_key: str  # the fitted key that sets how fast recruitment rises with the pulse width past the threshold
 
     # a model is a stateless singleton of ``MUSCLE_MODELS``, compared by identity: a copied or pickled env, leg or
     # stepper keeps the one object
@@ -44,6 +45,11 @@ class MuscleModel(ABC):
     @abstractmethod
     def with_muscle_values(self, leg, muscle: str, changes: dict[str, float]):
         """The leg with the muscle's fitted values changed."""
+
+    @abstractmethod
+    def moved_curve(self, leg, values: dict[str, float], shift_us: float, steepness: float) -> dict[str, float]:
+        """A muscle's ``fitted`` values with its PW-to-recruitment curve moved by shift_us toward longer pulses and
+        its rise steeper by the factor ``steepness`` (a session's threshold that rises and steepens)."""
 
     @abstractmethod
     def activation(self, leg, muscle: str, pw_us: float) -> float:

@@ -30,6 +30,7 @@ class HuxleyModel(MuscleModel):
     force_key = "fcm_n"
     threshold_key = "c3"
     threshold_grid = (0.3, 0.45, 0.6, 0.75, 0.9)  # recruitment inflexion, fraction of pw_scale_us
+    slope_key = "c2"
 
     def muscle_values(self, leg, muscle: str) -> dict[str, float]:
         mus = getattr(leg, muscle)
@@ -37,6 +38,10 @@ class HuxleyModel(MuscleModel):
 
     def with_muscle_values(self, leg, muscle: str, changes: dict[str, float]):
         return replace(leg, **{muscle: replace(getattr(leg, muscle), **changes)})
+
+    def moved_curve(self, leg, values: dict[str, float], shift_us: float, steepness: float) -> dict[str, float]:
+        # Eq. 3: c3 is the inflexion (a fraction of pw_scale_us), c2 the slope there
+        return {**values, "c3": values["c3"] + shift_us / leg.pw_scale_us, "c2": values["c2"] * steepness}
 
     def activation(self, leg, muscle: str, pw_us: float) -> float:
         return float(recruitment(pw_us, leg.to_array(), QUAD if muscle == "quadriceps" else HAM))

@@ -48,6 +48,7 @@ class DingModel(CompiledMuscleModel):
     force_key = "a_scale_n_per_s"
     threshold_key = "pd0_us"
     threshold_grid = (40.0, 90.0, 140.0, 200.0, 270.0)  # PD0 (us)
+    slope_key = "pdt_us"
     n_state = kernel.N_STATE
     n_rec = kernel.N_REC
 
@@ -58,6 +59,10 @@ class DingModel(CompiledMuscleModel):
     def with_muscle_values(self, leg, muscle: str, changes: dict[str, float]):
         dp = leg.muscle_model
         return replace(leg, muscle_model=replace(dp, **{muscle: replace(getattr(dp, muscle), **changes)}))
+
+    def moved_curve(self, leg, values: dict[str, float], shift_us: float, steepness: float) -> dict[str, float]:
+        # A(PW) rises from PD0 over the width PDt (Ding 2007)
+        return {**values, "pd0_us": values["pd0_us"] + shift_us, "pdt_us": values["pdt_us"] / steepness}
 
     def activation(self, leg, muscle: str, pw_us: float) -> float:
         offset = kernel.DQ if muscle == "quadriceps" else kernel.DH
