@@ -59,6 +59,7 @@ from fes_gym.io import (
 from fes_gym.model import LegParams
 from fes_gym.model.muscles import HUXLEY, MUSCLE_MODELS, MuscleModel, muscle_model_of, with_muscle_model
 from fes_gym.noise import measure_rest_noise, noise_floor_deg
+from fes_gym.plotting import save_figure
 from fes_gym.simulator import simulate
 from fes_gym.subjects import SUBJECTS, SubjectError, check_leg_name, leg_from_text, leg_text, load_subject
 from fes_gym.swings import add_model, find_free_swings, joint_from_swings
@@ -734,7 +735,7 @@ def figure_png(result: IdentifyResult, index: int, rec: Protocol) -> bytes:
     ax_pw.legend(loc="best", fontsize=8)
     fig.tight_layout()
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100)
+    save_figure(fig, buf, dpi=100)
     plt.close(fig)
     return buf.getvalue()
 

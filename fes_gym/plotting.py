@@ -7,7 +7,38 @@ screen.
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
+
+PALETTE_COLOURS = 256  # line figures hold a few hundred colours (antialiased edges): a palette keeps them
+
+
+def palette_png(png: bytes) -> bytes:
+    """A rendered PNG as an 8-bit palette PNG: the same picture at about a third of the bytes (every figure the
+    project commits goes through it; the figures are opaque, so nothing is lost but colours beyond the palette's)."""
+    from PIL import Image
+
+    with Image.open(io.BytesIO(png)) as im:
+        quantized = im.convert("RGB").quantize(colors=PALETTE_COLOURS, method=Image.Quantize.MEDIANCUT,
+                                               dither=Image.Dither.NONE)
+    out = io.BytesIO()
+    quantized.save(out, format="png", optimize=True)
+    return out.getvalue()
+
+
+def save_figure(fig, path, dpi: int) -> None:
+    """Save a matplotlib figure: to a binary file object or a ``.png`` path as a palette PNG (``palette_png``), to
+    another path in the format its suffix names (a user's ``--plot x.pdf``)."""
+    if not hasattr(path, "write") and Path(path).suffix.lower() != ".png":
+        fig.savefig(path, dpi=dpi)
+        return
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    data = palette_png(buf.getvalue())
+    if hasattr(path, "write"):
+        path.write(data)
+    else:
+        Path(path).write_bytes(data)
 
 
 def plot_simulation(result, path: str | Path, *, measured_deg=None, reference_deg=None, title: str = "") -> Path:
@@ -41,5 +72,5 @@ def plot_simulation(result, path: str | Path, *, measured_deg=None, reference_de
     for a in axes[:2]:  # beside the data, not over it (the PW and fitness panels share the forces' legend)
         a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
     fig.suptitle(title or f"{result.subject}: simulated knee-FES response, fatigue {'on' if fatigue else 'off'}")
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     return Path(path)

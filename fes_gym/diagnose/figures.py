@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from fes_gym.diagnose.results import Diagnosis
+from fes_gym.plotting import save_figure
 
 MAX_DRAWN_SAMPLES = 20_000  # a longer series (over 200 s at 100 Hz) is drawn as its envelope: each of ...
 ENVELOPE_BINS = 4_000  # ... this many bins as its lowest and highest sample (the figure is 1,000 px wide)
@@ -74,7 +75,7 @@ def diagnosis_figure(d: Diagnosis, path) -> None:
     more = " + unexplained structure" if d.unexplained else ""
     fig.suptitle(f"{d.subject} (quadriceps Fcm: {d.fcm}): {d.effect}{more}")
     fig.tight_layout()
-    fig.savefig(path, dpi=100, format="png")
+    save_figure(fig, path, dpi=100)
 
 
 def benchmark_figure(rows: list[dict], labels: list[str], units: dict[str, str], path) -> None:
@@ -110,4 +111,4 @@ def benchmark_figure(rows: list[dict], labels: list[str], units: dict[str, str],
         ax.legend(fontsize=7, loc="upper left")
     fig.suptitle("Diagnosis benchmark: answers and fitted sizes against the concealed truth (all five legs)")
     fig.tight_layout()
-    fig.savefig(path, dpi=100, format="png")
+    save_figure(fig, path, dpi=100)

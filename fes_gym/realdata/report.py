@@ -12,6 +12,7 @@ import numpy as np  # noqa: E402
 
 from fes_gym.cli.common import Outputs  # noqa: E402
 from fes_gym.io import json_text
+from fes_gym.plotting import save_figure
 from fes_gym.realdata import figures
 from fes_gym.realdata.accounts import interval_text, one_account
 
@@ -32,7 +33,7 @@ def write_output(outputs: Outputs, path: Path, text: str | None = None, figure=N
     or the figure, then closed."""
     tmp = outputs.file(path, "--out")
     if figure is not None:
-        figure.savefig(tmp, dpi=90)
+        save_figure(figure, tmp, dpi=90)
         plt.close(figure)
     else:
         tmp.write_text(text, encoding="utf-8")

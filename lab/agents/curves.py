@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, int_in, run
+from fes_gym.plotting import save_figure
 from lab.agents.evaluation import read_progress
 
 ROOT = Path(__file__).resolve().parents[2]  # the repository
@@ -79,7 +80,7 @@ def plot_seed_curves(by_stem: dict[str, dict], path: Path) -> Path:
         ax.set_title(stem, fontsize=9)
         ax.legend(fontsize=7)
     axes[0].set_ylabel("evaluation return (-)\nminus the training reward's cost, 5 legs")
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI)
     return path
 
 

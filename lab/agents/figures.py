@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from fes_gym import ENV_ID
+from fes_gym.plotting import save_figure
 from lab.agents.evaluation import POLICIES, Evaluation, training_setting
 
 DPI = 100
@@ -69,7 +70,7 @@ def plot_scenario(name: str, scenario: dict, trajectories: dict, path: Path) -> 
     axes[-1].set_xlabel("time (s)")
     fig.legend(*axes[0].get_legend_handles_labels(), loc="outside right upper", fontsize=8)
     fig.suptitle(scenario_title(name, scenario))
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI)
     return path
 
 
@@ -94,7 +95,7 @@ def plot_criteria(evaluation: Evaluation, path: Path) -> Path:
     axes[-1].set_xlabel("scenario (task, fatigue and leg in its name; quadriceps Fcm first-identified)")
     fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=len(POLICIES), fontsize=8)
     fig.suptitle(f"{ENV_ID}: criteria per policy and scenario (no bar: policy unavailable)")
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI)
     return path
 
 
@@ -125,7 +126,7 @@ def plot_performance_profile(evaluation: Evaluation, path: Path) -> Path | None:
                  "(band: 95 % stratified-bootstrap interval over training seeds; dotted: the 0.5 x target)",
                  fontsize=10)
     ax.legend(fontsize=8, loc="lower right")
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI)
     return path
 
 
@@ -143,7 +144,7 @@ def plot_learning_curves(evaluation: Evaluation, path: Path) -> Path | None:
     ax.set_title("Learning curves: deterministic evaluation episodes during training\n"
                  "(task, legs, Fcm and fatigue of each model in its label)", fontsize=10)
     fig.legend(*ax.get_legend_handles_labels(), loc="outside lower center", ncol=2, fontsize=7)
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI)
     return path
 
 

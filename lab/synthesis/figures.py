@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from fes_gym import criteria
+from fes_gym.plotting import save_figure
 from fes_gym.subjects import load_subject
 from lab.synthesis.study import COMPLETE_SYSTEM_LEG, SynthesisStudy
 
@@ -58,7 +59,7 @@ def fig3(study: SynthesisStudy, path: Path) -> Path:
         # the first column has every line of its row (strategy 3 has no reference)
         _legend_right(ax[row, 2], *ax[row, 0].get_legend_handles_labels())
     fig.suptitle(f"{leg_title(COMPLETE_SYSTEM_LEG)}: complete system, the three strategies (cf. seed Fig. 3)")
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI)
     return path
 
 
@@ -76,7 +77,7 @@ def fig4(study: SynthesisStudy, path: Path) -> Path:
         a.set_xlabel("time (s)")
     _legend_right(ax[1])
     fig.suptitle(f"{leg_title(COMPLETE_SYSTEM_LEG)}: weight coefficient effects, strategy 1 (cf. seed Fig. 4)")
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI)
     return path
 
 
@@ -98,7 +99,7 @@ def fig5(study: SynthesisStudy, path: Path) -> Path:
     ax[1].set_ylabel("criterion / the largest of the three (%)")
     _legend_right(ax[1])
     fig.suptitle(f"{leg_title(COMPLETE_SYSTEM_LEG)}: comparison of the three strategies (cf. seed Fig. 5)")
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI)
     return path
 
 
@@ -123,7 +124,7 @@ def fig_mpc(study: SynthesisStudy, path: Path) -> Path:
     for a in ax[-1]:
         a.set_xlabel("time (s)")
     fig.suptitle("Repetitive task, fatigue on: open-loop pattern vs MPC (model: the first-identified leg)")
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path, dpi=DPI)
     return path
 
 
