@@ -89,6 +89,8 @@ def test_the_forms_are_chosen_on_the_last_trials_only():
     assert "held-out" in why
     few = joint_account(IDENT, DELAY_S, trials[:3])
     assert few["chosen_form"] is None and "needs 4" in few["why"]
+    still = replace(trials[3], rec=replace(trials[3].rec, knee_angle_deg=np.full(trials[3].rec.t_s.size, 90.0)))
+    assert joint_account(IDENT, DELAY_S, [*trials[:3], still])["trials"] == [t.name for t in trials[:3]]
 
 
 def test_the_report_says_which_form_was_chosen_and_why():

@@ -49,6 +49,7 @@ CHARGE_UNIT_MC = 100.0  # courses are per 100 mC of quadriceps charge (the fit's
 HOLD_OUT_SHARE = 1 / 3  # the last third of the trials (at least MIN_HELD_OUT) judge the forms
 MIN_HELD_OUT = 2
 MIN_TRIALS = 4  # fewer stimulated trials cannot both fit a course and test it on later ones
+MIN_MEASURED = 100  # a trial joins with at least this many measured angle samples, over a range above 0
 FD_STEP = 1e-3  # finite-difference step, relative (the parameters are of order 1)
 MIN_HELDOUT_GAIN = 0.10  # a richer form must forecast the held-out trials this much better (plausible value)
 # name -> (lower, upper, start, identified value); the limits are plausible values: a capacity x0.1-x5 (the walk's),
@@ -240,7 +241,10 @@ def _state_entry(ident, fit: FormFit, state: str, trials: list[JointTrial]) -> t
 
 def joint_account(ident, delay_s: float, trials: list[JointTrial], progress=lambda text: None) -> dict:
     """The session's joint account (module docstring), JSON-ready: every form's fit on all trials, the held-out
-    choice, and the states named for the session (or why none is)."""
+    choice, and the states named for the session (or why none is). A trial with under ``MIN_MEASURED`` measured
+    angle samples, or whose angle never moves, is left out."""
+    trials = [t for t in trials if t.rec.angle_measured().sum() >= MIN_MEASURED
+              and np.ptp(t.rec.knee_angle_deg[t.rec.angle_measured()]) > 0]
     if len(trials) < MIN_TRIALS:
         return {"trials": [t.name for t in trials], "chosen_form": None, "named": [],
                 "why": f"{len(trials)} trials stimulate the quadriceps; a joint account needs {MIN_TRIALS}"}
