@@ -23,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from fes_gym.cli.common import ArgumentParser, UsageError, run
+from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, finite_float, int_in, run
 
 ROOT = Path(__file__).resolve().parent
 SWEEPS_DIR = ROOT / "results" / "sweeps"
@@ -36,17 +36,13 @@ def parse_args(argv: list[str] | None):
     p.add_argument("sweep_file", type=Path, help="the sweep (YAML)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default results/sweeps/<file stem>)")
     p.add_argument("--address", default=None, help="an existing Ray cluster (default: start a local Ray)")
-    p.add_argument("--cpus-per-trial", type=float, default=None,
+    p.add_argument("--cpus-per-trial", type=finite_float(0.0, lo_open=True), default=None,
                    help="CPUs Ray reserves per trial (default: 1 on a cluster; on a local Ray, cores / trials when "
                         f"trials outnumber cores, at least {MIN_CPUS_PER_TRIAL}, else 1)")
-    p.add_argument("--max-concurrent", type=int, default=None, help="most trials at once (default: as CPUs allow)")
+    p.add_argument("--max-concurrent", type=int_in(1), default=None,
+                   help="most trials at once (default: as CPUs allow)")
     p.add_argument("--verbose", type=int, default=1, choices=(0, 1, 2), help="Ray Tune's verbosity (default 1)")
-    args = p.parse_args(argv)
-    if args.cpus_per_trial is not None and not args.cpus_per_trial > 0:
-        p.error(f"--cpus-per-trial must be > 0, got {args.cpus_per_trial}")
-    if args.max_concurrent is not None and args.max_concurrent < 1:
-        p.error(f"--max-concurrent must be >= 1, got {args.max_concurrent}")
-    return args
+    return p.parse_args(argv)
 
 
 def cpus_per_trial(n_trials: int, address: str | None, cpu_count: int | None = None) -> float:
@@ -70,6 +66,8 @@ def checked_options(trial_list: list[dict]) -> dict:
 
     options = {}
     for t in trial_list:
+        if t["name"] in options:  # two trials would write one model
+            raise UsageError(f"trial {t['name']}: listed twice (a seed, algorithm, task or value repeated)")
         err = io.StringIO()
         try:
             with contextlib.redirect_stderr(err):
@@ -101,7 +99,7 @@ def _main(argv: list[str] | None) -> int:
     out = (args.out or SWEEPS_DIR / args.sweep_file.stem).resolve()
     trial_list = trials(read_sweep(args.sweep_file), out)
     options = checked_options(trial_list)
-    out.mkdir(parents=True, exist_ok=True)
+    Outputs().folder(out, "--out", parents=True)  # a file there, a read-only folder: one line naming --out
     _plan(out, trial_list)
     cpus = args.cpus_per_trial or cpus_per_trial(len(trial_list), args.address)
     start = time.perf_counter()

@@ -354,6 +354,7 @@ def read_protocol(path: str | Path, pw_max_us: float = PW_SAFETY_LIMIT_US, *, re
 def parse_protocol(src: str, lines: list[str], pw_max_us: float = PW_SAFETY_LIMIT_US, *,
                    recording: bool = False) -> Protocol:
     """``read_protocol`` of the lines ``read_lines`` read from the file ``src``."""
+    pw_max_us = check_range("pw_max_us", pw_max_us, (0.0, PW_RECORDED_LIMIT_US), "us")  # NaN would be no limit
     limit_us = PW_RECORDED_LIMIT_US if recording else min(pw_max_us, PW_SAFETY_LIMIT_US)
     metadata, i = _metadata(src, lines)
     header = _header(src, lines[i], i + 1)
@@ -384,7 +385,27 @@ def _value_format(name: str, values: np.ndarray, t: np.ndarray) -> str:
     if bad.size:
         raise ValueError(f"{name}: {values[bad[0]]} at t = {t[bad[0]]:.12g} s is not a finite number"
                          + (" (leave every angle empty for a protocol)" if name == ANGLE else ""))
+    if name in RANGES:
+        _check_written_range(name, values, t)
     return "{:.5f}"
+
+
+def _sample_times(t_s) -> np.ndarray:
+    """The times a file is written at, as its reader takes them: at least two, finite, increasing, in range."""
+    t = np.asarray(t_s, float)
+    if t.ndim != 1 or t.size < 2 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise ValueError(f"{TIME}: sample times must be finite, increase strictly and be at least two (SPEC 5)")
+    _check_written_range(TIME, t, t)
+    return t
+
+
+def _check_written_range(name: str, values: np.ndarray, t: np.ndarray) -> None:
+    """A column within the range its reader checks (``RANGES``): every file written reads back."""
+    bounds, unit = RANGES[name]
+    bad = np.flatnonzero((values < bounds[0]) | (values > bounds[1]))
+    if bad.size:
+        where = f"{name}[{bad[0]}]" if name == TIME else f"{name} at t = {t[bad[0]]:.12g} s"
+        check_range(where, float(values[bad[0]]), bounds, unit)
 
 
 WRITE_BLOCK_ROWS = 100_000  # rows formatted at a time: a 10-hour recording's lines all at once took ~0.4 GB
@@ -409,9 +430,7 @@ def write_protocol(
     why = not_replaceable(path)
     if why:
         raise ValueError(f"{path}: {why}")
-    t = np.asarray(t_s, float)
-    if t.ndim != 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
-        raise ValueError(f"{TIME}: sample times must be finite and increase strictly (SPEC 5)")
+    t = _sample_times(t_s)
     pw_q = np.asarray(pw_q_us, float)
     pw_h = np.zeros_like(t) if pw_h_us is None else np.asarray(pw_h_us, float)
     limit_us = PW_RECORDED_LIMIT_US if recorded_pw else PW_SAFETY_LIMIT_US

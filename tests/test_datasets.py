@@ -193,7 +193,7 @@ def test_bad_logs_give_one_line_exit_2_and_no_output(tmp_path, key, words):
 @pytest.mark.parametrize("args, words", [
     (["not_a_mat.mat"], "not a readable MATLAB .mat file"),
     (["absent.mat"], "no such file"),
-    (["LOG", "--frequency-hz", "5"], "outside 10-100 Hz"),
+    (["LOG", "--frequency-hz", "5"], "stimulation frequency_hz = 5: must be in [10, 100] Hz (SPEC 1)"),
 ])
 @pytest.mark.slow
 def test_bad_files_and_arguments(tmp_path, args, words):

@@ -689,3 +689,120 @@ def test_no_csv_holds_a_nan_the_angle_of_a_protocol_is_left_empty(tmp_path):
             write_protocol(tmp_path / "q.csv", args.pop("t_s"), np.zeros(5), **args)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["p.csv"]
 
+
+
+# -- issue 34, another round: empty values, a file name ending in '/', legs and limits made through the API, actions
+# that are no numbers, config and sweep values that did not fit their option -----------------------------------
+
+@pytest.mark.parametrize("module, argv, needle", [
+    ("fes_gym.diagnose", ["r.csv", "--out", ""], "argument --out: an empty value"),  # was the current folder
+    ("fes_gym.simulate", ["r.csv", "--subject", "", "--out", "s.csv"], "argument --subject: an empty value"),
+    ("fes_gym.identify", ["r.csv", "--out", "fit.toml", "--report", ""], "argument --report: an empty value"),
+    ("fes_gym.simulate", ["r.csv", "--out", "s.csv/"], "--out s.csv/: ends in '/', a folder, not a file name"),
+])
+def test_an_empty_value_or_a_folder_name_for_a_file_is_refused(tmp_path, module, argv, needle):
+    protocol(tmp_path, "r.csv", seconds=4.0, angle=True)
+    one_line_error(command(*argv, cwd=tmp_path, module=module), needle=needle)
+    assert [p.name for p in tmp_path.iterdir()] == ["r.csv"]
+
+
+def test_kneefes_without_a_subcommand_says_so_on_one_line(capsys):
+    from fes_gym.cli.main import main
+
+    assert main([]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and err.startswith("kneefes: error: no subcommand; one of: simulate")
+
+
+@pytest.mark.parametrize("change, needle", [
+    ({"frequency_hz": 5.0}, "leg S6L: frequency_hz = 5: must be in [10, 100] Hz (SPEC 1)"),
+    ({"frequency_hz": 200.0}, "leg S6L: frequency_hz = 200: must be in [10, 100] Hz"),
+    ({"frequency_hz": math.nan}, "leg S6L: frequency_hz = nan: must be in [10, 100] Hz"),
+    ({"pw_max_us": math.nan}, "leg S6L: pw_max_us = nan: must be in [0, 1000] us"),  # was no limit at all
+])
+def test_a_leg_made_through_the_api_keeps_spec_1(change, needle):
+    from dataclasses import replace
+
+    with pytest.raises(ValueError, match=re.escape(needle)):
+        replace(load_subject("S6L"), **change)  # simulate and the env (200 Hz was accepted) never see such a leg
+
+
+def test_the_api_takes_numpy_numbers_and_refuses_an_fcm_the_commands_refuse():
+    import gymnasium as gym
+
+    assert load_subject("S6L", np.int64(270)).quadriceps.fcm_n == 270.0  # was refused
+    env = gym.make("fes_gym:KneeFES-v0", fcm=np.float32(250), control_dt=np.float32(0.05)).unwrapped
+    assert env.leg.quadriceps.fcm_n == 250.0 and env.control_dt == 0.05
+    with pytest.raises(SubjectError, match=re.escape("fcm = 1e+09: must be in [10, 5000] N (a human quadriceps)")):
+        load_subject("S6L", 1e9)  # was a 1e9 N quadriceps
+
+
+def test_the_readers_and_writer_refuse_a_limit_or_a_file_that_would_not_read_back(tmp_path):
+    path = tmp_path / "p.csv"
+    path.write_text("time_s,pw_quadriceps_us\n0,0\n0.01,1000\n", encoding="utf-8")
+    with pytest.raises(ValueError, match=re.escape("pw_max_us = nan: must be in [0, 1000] us")):
+        read_protocol(path, pw_max_us=math.nan)  # NaN compared False: 1000 us was read as within the limit
+    t = np.array([0.0, 0.01])
+    two = "sample times must be finite, increase strictly and be at least two"  # one sample was written
+    for args, kwargs, needle in [(([0.0], [0.0]), {}, two), (([], []), {}, two),
+                                 ((t, [0, 0]), {"knee_angle_deg": [90, 1e6]},
+                                  "knee_angle_deg at t = 0.01 s = 1e+06: must be in [-60, 240] deg"),
+                                 (([0, 1e13], [0, 0]), {}, "time_s[1] = 1e+13: must be in [-1e+12, 1e+12] s")]:
+        with pytest.raises(ValueError, match=re.escape(needle)):
+            write_protocol(tmp_path / "q.csv", *args, **kwargs)
+    assert [p.name for p in tmp_path.iterdir()] == ["p.csv"]
+    from fes_gym.datasets import ema
+
+    with pytest.raises(ValueError, match=re.escape("stimulation frequency_hz = '50': must be a number in [10, 100]")):
+        ema.load(_ema_log(tmp_path), "50")  # was a TypeError
+
+
+def test_actions_and_seeds_that_are_no_numbers_are_one_line_value_errors():
+    import gymnasium as gym
+
+    env = gym.make("fes_gym:KneeFES-v0").unwrapped
+    env.reset(seed=0)
+    for action in ("ab", {"a": 1}, [1 + 2j, 0]):
+        with pytest.raises(ValueError, match=re.escape("action must have 2 value(s) (both), got ")):
+            env.step(action)
+    vec = gym.make_vec("fes_gym:KneeFES-v0", num_envs=2, vectorization_mode="vector_entry_point")
+    vec.reset(seed=np.int64(3))  # was "'numpy.int64' object is not iterable"
+    with pytest.raises(ValueError, match=re.escape("seed must be an integer or a list of 2, got 1.5")):
+        vec.reset(seed=1.5)
+    with pytest.raises(ValueError, match=re.escape("actions must have shape (2, 2) (num_envs, actions), got shape")):
+        vec.step(np.zeros(3))
+    for kwargs, needle in [({"fcm_margin": "0.1"}, "randomize fcm_margin = '0.1': must be a number in [0, 1]"),
+                           ({"fcm_margin": None}, "randomize fcm_margin = None: must be a number"),
+                           ({"subjects": "S6L"}, "randomize subjects must be a list of legs, got 'S6L'")]:
+        with pytest.raises(ValueError, match=re.escape(needle)):
+            gym.make("fes_gym:KneeFES-v0", randomize=kwargs)
+
+
+@pytest.mark.parametrize("line, needle", [
+    ("timesteps: false", "option 'timesteps' = False: needs a value, not true or false"),  # was the default budget
+    ("fatigue: 'yes'", "option 'fatigue' = 'yes': true or false (a flag)"),
+    ("timesteps: [1, 2]", "option 'timesteps' = [1, 2]: one value, not a list"),
+])
+def test_a_config_value_that_does_not_fit_its_option_is_named(tmp_path, capsys, line, needle):
+    import train
+
+    (tmp_path / "c.yml").write_text(f"algo: sac\n{line}\n", encoding="utf-8")
+    with pytest.raises(SystemExit) as stop:
+        train.parse_args(["--config", str(tmp_path / "c.yml"), "--out-dir", str(tmp_path / "m")])
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and err.count("\n") == 1 and needle in err and "c.yml" in err
+    assert [p.name for p in tmp_path.iterdir()] == ["c.yml"]
+
+
+@pytest.mark.parametrize("seeds, argv, needle", [
+    ("[0]", ["--cpus-per-trial", "inf"], "--cpus-per-trial: must be a finite number > 0, got 'inf'"),  # was exit 1
+    ("[0, 0]", [], "trial sac_track_seed0: listed twice"),  # two trials wrote one model
+    ("[0]", ["--out", "blocker"], "--out"),  # was "[Errno 17] File exists"
+])
+def test_sweep_values_that_cannot_run_are_refused_before_ray(tmp_path, seeds, argv, needle):
+    (tmp_path / "s.yml").write_text(f"seeds: {seeds}\nalgorithms: [sac]\ntasks: [track]\ntrain: {{timesteps: 1}}\n",
+                                    encoding="utf-8")
+    (tmp_path / "blocker").write_text("a file the user keeps")
+    before = snapshot(tmp_path)
+    one_line_error(command("s.yml", "--out", "o", *argv, cwd=tmp_path, script="sweep.py"), needle=needle)
+    assert snapshot(tmp_path) == before and not (tmp_path / "o").exists()

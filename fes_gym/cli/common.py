@@ -50,6 +50,13 @@ class ArgumentParser(argparse.ArgumentParser):
     def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
+    def _get_value(self, action, arg_string):
+        """An empty value is no name, number or path (``--out ''`` was the current folder, ``--subject ''`` the
+        file's own): refused, as argparse refuses a bad one."""
+        if arg_string == "":
+            raise argparse.ArgumentError(action, "an empty value: not a name, a number or a path")
+        return super()._get_value(action, arg_string)
+
 
 class FcmError(UsageError, argparse.ArgumentTypeError):
     """A bad ``--fcm`` value: argparse reports it as an argument error, ``run`` as a usage error."""
@@ -220,6 +227,8 @@ class Outputs:
     def file(self, path: str | Path, what: str = "--out", suffixes: Sequence[str] = ()) -> Path:
         """Check the output ``path`` (its suffix one of ``suffixes`` when given) and return the temporary
         path to write instead."""
+        if str(path).endswith(("/", os.sep)):  # Path() drops the '/' of a folder's name
+            raise UsageError(f"{what} {path}: ends in '/', a folder, not a file name")
         path = Path(path)
         if suffixes and path.suffix.lower() not in suffixes:
             raise UsageError(f"{what} {path}: unknown format {path.suffix or '(none)'!r}; use {', '.join(suffixes)}")

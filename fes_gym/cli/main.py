@@ -47,9 +47,12 @@ def usage() -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
-    if not args or args[0] in ("-h", "--help"):
+    if not args:  # bad usage: one line, as for an unknown subcommand
+        print(f"kneefes: error: no subcommand; one of: {', '.join(SUBCOMMANDS)} (kneefes --help)", file=sys.stderr)
+        return 2
+    if args[0] in ("-h", "--help"):
         print(usage(), end="")
-        return 0 if args else 2
+        return 0
     if args[0] == "--version":
         from fes_gym import __version__
 

@@ -310,9 +310,7 @@ def _grid(t_angle: np.ndarray, t_stim_end: float, notes: list[str]) -> np.ndarra
 def load(path: str | Path, frequency_hz: float = DEFAULT_FREQUENCY_HZ) -> EmaRecording:
     """Read one EMA .mat log as a SPEC 5 recording at 100 Hz (see the module docstring for each step)."""
     src = Path(path)
-    lo, hi = FREQUENCY_RANGE_HZ
-    if not lo <= frequency_hz <= hi:
-        raise EmaFormatError(f"stimulation frequency {frequency_hz:g} Hz is outside {lo:g}-{hi:g} Hz (SPEC 1)")
+    frequency_hz = check_range("stimulation frequency_hz", frequency_hz, FREQUENCY_RANGE_HZ, "Hz", "SPEC 1")
     mat = _load_mat(src, (ANGLE_VAR, STIM_VAR, GUI_VAR))
     notes: list[str] = []
     # the raw angle table is let go once read: at 200 Hz it is the largest thing the reader holds

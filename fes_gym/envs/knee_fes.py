@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import reprlib
 from dataclasses import fields
+from numbers import Real
 from pathlib import Path
 
 import gymnasium as gym
@@ -348,9 +350,7 @@ class KneeFESEnv(gym.Env):
                                      "fcm_n": self.leg.quadriceps.fcm_n}
 
     def step(self, action):
-        a = np.asarray(action, dtype=np.float64).reshape(-1)
-        if a.shape[0] != self.n_act:
-            raise ValueError(f"action must have {self.n_act} value(s) ({self.muscles}), got shape {np.shape(action)}")
+        a = action_array(action, (self.n_act,), f"action must have {self.n_act} value(s) ({self.muscles})")
         if np.isnan(a).any():
             raise ValueError(f"action contains NaN: {action!r}")
         if self._k >= self.n_steps or self._terminated:
@@ -484,6 +484,18 @@ def measured(obs: np.ndarray) -> tuple[float, float, float]:
     return (float(obs[0]) * ANGLE_SCALE_DEG, float(obs[1]) * VELOCITY_SCALE_DEG_S, float(obs[2]) * ANGLE_SCALE_DEG)
 
 
+def action_array(action, shape: tuple[int, ...], what: str) -> np.ndarray:
+    """``action`` as float64 numbers of ``shape`` (any nesting of as many values); text, a dict, complex numbers or
+    another count raise ValueError ``WHAT, got ...``. NaN is the caller's to refuse, out-of-range values to clip."""
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError):  # 'ab', [None, 'x'], {...}, 1 + 2j, a ragged list
+        raise ValueError(f"{what}, got {reprlib.repr(action)}, not numbers") from None
+    if a.size != math.prod(shape):
+        raise ValueError(f"{what}, got shape {a.shape}")
+    return a.reshape(shape)
+
+
 def _choice(name: str, value, allowed) -> None:
     if value not in allowed:
         shown = ", ".join(repr(a) for a in allowed)
@@ -593,7 +605,7 @@ def _control_dt(control_dt, leg: LegParams, duration_s: float) -> float:
     number of intervals); a whole number of pulse periods kept exact (any frequency: the simulator's grid follows
     the pulses wherever the intervals fall)."""
     period_s = 1.0 / leg.frequency_hz
-    pulses = control_dt / period_s if isinstance(control_dt, (int, float)) and not isinstance(control_dt, bool) else 0.0
+    pulses = control_dt / period_s if isinstance(control_dt, Real) and not isinstance(control_dt, bool) else 0.0
     if not (1.0 - 1e-9 <= pulses < math.inf and control_dt <= duration_s):  # NaN and inf fail too
         most = f" and at most the episode's {duration_s:g} s" if math.isfinite(duration_s) else ""
         raise ValueError(f"{ENV_ID}: invalid control_dt {control_dt!r}; allowed values: at least one pulse period "
@@ -612,10 +624,12 @@ def _randomize_options(randomize, leg: LegParams) -> tuple[list[LegParams], floa
         if unknown:
             raise ValueError(f"{ENV_ID}: unknown randomize key(s) {sorted(unknown)}; "
                              "allowed: subjects, fcm_margin, fcm_around")
+        if isinstance(randomize.get("subjects"), str):  # list("S6L") would be three unknown legs
+            raise ValueError(f"{ENV_ID}: randomize subjects must be a list of legs, got {randomize['subjects']!r}")
         names = list(randomize.get("subjects", names))
-        margin = float(randomize.get("fcm_margin", margin))
+        margin = check_range(f"{ENV_ID}: randomize fcm_margin", randomize.get("fcm_margin", margin), (0.0, 1.0))
         around = randomize.get("fcm_around", around)
-        if not names or not 0.0 <= margin < 1.0:
+        if not names or not margin < 1.0:
             raise ValueError(f"{ENV_ID}: randomize needs a non-empty 'subjects' list and 0 <= fcm_margin < 1")
         _choice("randomize fcm_around", around, ("both", "first"))
     elif randomize is not True:

@@ -22,6 +22,9 @@ gives), and its generator put back where the single env's stands if the episode 
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from numbers import Integral
+
 import numba
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -149,8 +152,12 @@ class KneeFESVectorEnv(VectorEnv):
         options = dict(options or {})
         mask = options.pop("reset_mask", None)
         mask = np.ones(self.num_envs, bool) if mask is None else _reset_mask(mask, self.num_envs)
-        seeds = [None] * self.num_envs if seed is None else (
-            [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed))
+        if seed is None or isinstance(seed, Integral):  # numpy's integers too
+            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
+        elif isinstance(seed, Iterable) and not isinstance(seed, str):
+            seeds = list(seed)
+        else:
+            raise ValueError(f"{ENV_ID}: seed must be an integer or a list of {self.num_envs}, got {seed!r}")
         if len(seeds) != self.num_envs:
             raise ValueError(f"{ENV_ID}: need {self.num_envs} seeds, got {len(seeds)}")
         infos = self._reset_rows(np.flatnonzero(mask), seeds)
@@ -158,7 +165,8 @@ class KneeFESVectorEnv(VectorEnv):
         return self._obs.copy(), infos
 
     def step(self, actions):
-        a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, self.n_act)
+        a = kf.action_array(actions, (self.num_envs, self.n_act),
+                            f"{ENV_ID}: actions must have shape ({self.num_envs}, {self.n_act}) (num_envs, actions)")
         stepped = ~self._autoreset
         if np.isnan(a[stepped]).any():
             raise ValueError(f"action contains NaN: rows {np.flatnonzero(np.isnan(a).any(axis=1)).tolist()}")

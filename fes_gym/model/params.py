@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from numbers import Real
 
 import numpy as np
 
 from fes_gym.model import layout as L
 from fes_gym.model.equations import recruitment_inverse_pw_us
+from fes_gym.model.limits import check_range
 
 PW_SAFETY_LIMIT_US = 420.0  # SPEC 1: nothing the project outputs may command more
 PW_RECORDED_LIMIT_US = 1000.0  # SPEC 1: the most a recording (another stimulator's delivery) may hold
@@ -116,6 +118,10 @@ class LegParams:
     extra: dict = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self):
+        # however the leg was made (a file, ``replace``, the API): SPEC 1's frequencies, a PW limit no recording
+        # exceeds (above 420 us only for a recording's replay, the twin's)
+        check_range(f"leg {self.name}: frequency_hz", self.frequency_hz, FREQUENCY_RANGE_HZ, "Hz", "SPEC 1")
+        check_range(f"leg {self.name}: pw_max_us", self.pw_max_us, (0.0, PW_RECORDED_LIMIT_US), "us")
         if self.pw_min_us is None:
             object.__setattr__(self, "pw_min_us", default_pw_min_us(self.quadriceps, self.hamstrings, self.pw_scale_us)
                                if self.muscle_model is None else self.muscle_model.default_pw_min_us())
@@ -126,10 +132,10 @@ class LegParams:
             value, label = self.fcm_first_n, "first"
         elif fcm == "updated":
             value, label = self.fcm_updated_n, "updated"
-        elif isinstance(fcm, (int, float)) and not isinstance(fcm, bool) and math.isfinite(fcm) and fcm > 0:
+        elif isinstance(fcm, Real) and not isinstance(fcm, bool) and math.isfinite(fcm) and fcm > 0:  # numpy's too
             value, label = float(fcm), f"{float(fcm):g} N"
         else:
-            raise ValueError(f"fcm must be 'first', 'updated' or a positive force in N, got {fcm!r}")
+            raise ValueError(f"fcm = {fcm!r}: must be 'first', 'updated' or a force in N")
         return replace(self, fcm=label, quadriceps=replace(self.quadriceps, fcm_n=value))
 
     @property

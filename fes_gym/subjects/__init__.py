@@ -32,6 +32,7 @@ import os
 import stat
 from collections.abc import Sequence
 from dataclasses import replace
+from numbers import Real
 from pathlib import Path
 
 try:
@@ -39,8 +40,9 @@ try:
 except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
+from fes_gym.errors import InputError
 from fes_gym.io import unreadable
-from fes_gym.model.limits import CURRENT_RANGE_MA
+from fes_gym.model.limits import CURRENT_RANGE_MA, FCM_NOTE, check_range
 from fes_gym.model.muscles import MUSCLE_MODELS, DingParams, ding_params_for, muscle_model_of
 from fes_gym.model.params import (
     FCM_RANGE_N,
@@ -319,7 +321,13 @@ def leg_from_text(text: str, src: str) -> LegParams:
 
 def load_subject(subject: str | Path | LegParams, fcm: str | float = "first") -> LegParams:
     """A leg by name (``"S6L"``), by path to a TOML file, or a ``LegParams`` passed through;
-    ``fcm`` selects the quadriceps Fcm: ``"first"`` (identified), ``"updated"`` (validation day) or N."""
+    ``fcm`` selects the quadriceps Fcm: ``"first"`` (identified), ``"updated"`` (validation day) or N, in the range
+    the commands' ``--fcm`` takes."""
+    if isinstance(fcm, Real) and not isinstance(fcm, bool):
+        try:
+            check_range("fcm", fcm, FCM_RANGE_N, "N", FCM_NOTE)
+        except InputError as exc:
+            raise SubjectError(str(exc)) from None
     if isinstance(subject, LegParams):
         return subject.with_fcm(fcm)
     name = str(subject)
