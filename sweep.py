@@ -23,7 +23,7 @@ import sys
 import time
 from pathlib import Path
 
-from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, finite_float, int_in, run
+from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, finite_float, int_in, options_argv, run
 
 ROOT = Path(__file__).resolve().parent
 SWEEPS_DIR = ROOT / "results" / "sweeps"
@@ -80,6 +80,15 @@ def checked_options(trial_list: list[dict]) -> dict:
     return options
 
 
+def check_train_section(train_section: dict, by_option_name, path: Path) -> None:
+    """The sweep's ``train`` values against train.py's options (``timesteps: false`` would be left out unseen)."""
+    import train
+
+    parser = train.make_parser()
+    parser.prog = "sweep.py"
+    options_argv(by_option_name(train_section), f"{path}: train", parser)
+
+
 def _plan(out: Path, trial_list: list[dict]) -> None:
     """Record the trials in ``out``, or check that a resumed folder holds the same ones."""
     from fes_gym.cli.common import write_text_atomic
@@ -91,13 +100,15 @@ def _plan(out: Path, trial_list: list[dict]) -> None:
 
 
 def _main(argv: list[str] | None) -> int:
-    from lab.agents.sweep import read_sweep, run_sweep, trials, write_trials
+    from lab.agents.sweep import read_sweep, run_sweep, train_options, trials, write_trials
 
     args = parse_args(argv)
     if not args.sweep_file.is_file():
         raise UsageError(f"no such sweep file {args.sweep_file}")
     out = (args.out or SWEEPS_DIR / args.sweep_file.stem).resolve()
-    trial_list = trials(read_sweep(args.sweep_file), out)
+    spec = read_sweep(args.sweep_file)
+    check_train_section(spec["train"], train_options, args.sweep_file)
+    trial_list = trials(spec, out)
     options = checked_options(trial_list)
     Outputs().folder(out, "--out", parents=True)  # a file there, a read-only folder: one line naming --out
     _plan(out, trial_list)

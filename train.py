@@ -20,7 +20,16 @@ import sys
 import time
 from pathlib import Path
 
-from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, add_leg_options, finite_float, int_in, run
+from fes_gym.cli.common import (
+    ArgumentParser,
+    Outputs,
+    UsageError,
+    add_leg_options,
+    finite_float,
+    int_in,
+    options_argv,
+    run,
+)
 from fes_gym.model.limits import WEIGHT_RANGE
 
 ROOT = Path(__file__).resolve().parent
@@ -140,36 +149,7 @@ def config_argv(p: ArgumentParser, path: str) -> list[str]:
         p.error(f"--config {path}: cannot read it ({' '.join(str(exc).split())[:200]})")
     if not isinstance(data, dict):
         p.error(f"--config {path}: not a mapping of train.py options")
-    known = {flag: action for action in p._actions for flag in action.option_strings}
-    argv: list[str] = []
-    for key, value in data.items():
-        flag = f"--{key}"
-        if flag not in known or key in ("config", "help", "debug"):
-            p.error(f"--config {path}: unknown option {key!r}")
-        misfit = _config_misfit(known[flag], value)
-        if misfit:
-            p.error(f"--config {path}: option {key!r} = {value!r}: {misfit}")
-        if value is True:
-            argv.append(flag)
-        elif isinstance(value, list):
-            argv += [flag, *map(str, value)]
-        elif value is not None and value is not False:
-            argv += [flag, str(value)]
-    return argv
-
-
-def _config_misfit(action: argparse.Action, value) -> str | None:
-    """Why a config file's value does not fit its option (None: it fits; null is the option's default): a flag takes
-    true or false, an option of one value neither a list nor true/false (``timesteps: false`` was left out)."""
-    if value is None:
-        return None
-    if action.nargs == 0:
-        return None if isinstance(value, bool) else "true or false (a flag)"
-    if isinstance(value, bool):
-        return None if action.nargs == "?" else "needs a value, not true or false"
-    if isinstance(value, list) and action.nargs in (None, "?"):
-        return "one value, not a list"
-    return None
+    return options_argv(data, f"--config {path}", p, refused=("config", "help", "debug"))
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:

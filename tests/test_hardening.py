@@ -806,3 +806,22 @@ def test_sweep_values_that_cannot_run_are_refused_before_ray(tmp_path, seeds, ar
     before = snapshot(tmp_path)
     one_line_error(command("s.yml", "--out", "o", *argv, cwd=tmp_path, script="sweep.py"), needle=needle)
     assert snapshot(tmp_path) == before and not (tmp_path / "o").exists()
+
+
+def test_a_sweep_train_value_that_does_not_fit_and_a_bad_trials_file_are_one_line(tmp_path):
+    """A sweep's ``train: {timesteps: false}`` was left out unseen (train.py's default budget ran); evaluate.py
+    --sweep on a trials.json that is not one was a TypeError, exit 1; generator --duration 0.02 was scipy's text."""
+    sweep_file = tmp_path / "s.yaml"
+    sweep_file.write_text("seeds: [0]\nalgorithms: [ppo]\ntasks: [track]\nhyperparameters: {}\n"
+                          "train:\n  timesteps: false\n", encoding="utf-8")
+    proc = command(str(sweep_file), "--out", str(tmp_path / "out"), cwd=ROOT, script="sweep.py")
+    assert one_line_error(proc).strip() == (f"sweep.py: error: {sweep_file}: train: option 'timesteps' = False: "
+                                            "needs a value, not true or false")
+    assert not (tmp_path / "out").exists()
+    (tmp_path / "sweep").mkdir()
+    (tmp_path / "sweep" / "trials.json").write_text('{"trials": 3}', encoding="utf-8")
+    proc = command("--sweep", str(tmp_path / "sweep"), cwd=ROOT, script="evaluate.py")
+    assert "not a sweep's trials.json" in one_line_error(proc)
+    proc = command(str(tmp_path / "g.csv"), str(tmp_path / "g.json"), "--duration", "0.02", cwd=tmp_path,
+                   module="fes_gym.diagnose.generator")
+    assert "--duration" in one_line_error(proc) and not (tmp_path / "g.csv").exists()

@@ -58,6 +58,45 @@ class ArgumentParser(argparse.ArgumentParser):
         return super()._get_value(action, arg_string)
 
 
+def options_argv(options: dict, where: str, parser: argparse.ArgumentParser | None = None,
+                 refused: tuple[str, ...] = ()) -> list[str]:
+    """A command line from a mapping of long option names (a config file's, a sweep's ``train``): true for a flag,
+    a list for an option of several values, null or false left out. Given the command's ``parser``, an unknown or
+    ``refused`` name and a value that does not fit its option (``option_misfit``) are ``parser.error``s naming
+    ``where``."""
+    known = {} if parser is None else {f: a for a in parser._actions for f in a.option_strings}
+    argv: list[str] = []
+    for key, value in options.items():
+        flag = f"--{key}"
+        if parser is not None:
+            if flag not in known or key in refused:
+                parser.error(f"{where}: unknown option {key!r}")
+            misfit = option_misfit(known[flag], value)
+            if misfit:
+                parser.error(f"{where}: option {key!r} = {value!r}: {misfit}")
+        if value is True:
+            argv.append(flag)
+        elif isinstance(value, list):
+            argv += [flag, *map(str, value)]
+        elif value is not None and value is not False:
+            argv += [flag, str(value)]
+    return argv
+
+
+def option_misfit(action: argparse.Action, value) -> str | None:
+    """Why a mapping's value does not fit its option (None: it fits; null is the option's default): a flag takes
+    true or false, an option of one value neither a list nor true/false (``timesteps: false`` was left out)."""
+    if value is None:
+        return None
+    if action.nargs == 0:
+        return None if isinstance(value, bool) else "true or false (a flag)"
+    if isinstance(value, bool):
+        return None if action.nargs == "?" else "needs a value, not true or false"
+    if isinstance(value, list) and action.nargs in (None, "?"):
+        return "one value, not a list"
+    return None
+
+
 class FcmError(UsageError, argparse.ArgumentTypeError):
     """A bad ``--fcm`` value: argparse reports it as an argument error, ``run`` as a usage error."""
 

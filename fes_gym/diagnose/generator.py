@@ -22,6 +22,7 @@ import numpy as np
 from scipy import signal
 
 from fes_gym.cli.common import ArgumentParser, Outputs, finite_float, int_in, run
+from fes_gym.diagnose.core import MIN_RECORDING_S
 from fes_gym.diagnose.effects import CANDIDATES, Effect, TruthInputs
 from fes_gym.diagnose.models import delivered_activation_s, schedule, simulate_effects
 from fes_gym.io import json_text, write_protocol
@@ -254,8 +255,9 @@ def _parser():
     ap.add_argument("truth", type=Path)
     ap.add_argument("--leg", default="S6L", help="leg name or .toml file (default S6L)")
     ap.add_argument("--effect", action="append", default=[], help="effect or effect:form (repeat for a pair)")
-    ap.add_argument("--duration", type=finite_float(0.0, MAX_DURATION_S, lo_open=True), default=90.0,
-                    help=f"seconds, in (0, {MAX_DURATION_S:g}] (default 90)")
+    # a recording the diagnosis would refuse is no test of it (and too short to low-pass)
+    ap.add_argument("--duration", type=finite_float(MIN_RECORDING_S, MAX_DURATION_S), default=90.0,
+                    help=f"seconds, in [{MIN_RECORDING_S:g}, {MAX_DURATION_S:g}] (default 90)")
     ap.add_argument("--filter", default="zero_phase", choices=("zero_phase", "causal", "none"))
     ap.add_argument("--hamstrings", action="store_true")
     ap.add_argument("--coloured-noise", type=finite_float(0.0, 10.0), default=0.0,

@@ -27,6 +27,8 @@ from argparse import Namespace
 from collections.abc import Callable
 from pathlib import Path
 
+from fes_gym.cli.common import options_argv
+
 SWEEP_KEYS = ("seeds", "algorithms", "tasks", "hyperparameters", "train")
 NOT_SETTABLE = ("algo", "task", "seed", "hyperparams", "out_dir", "tb_dir", "name")  # the sweep sets these
 TRIALS_FILE = "trials.json"
@@ -66,16 +68,9 @@ def read_sweep(path: Path) -> dict:
     return spec
 
 
-def _option_argv(options: dict) -> list[str]:
-    """train.py options from a mapping: ``{fatigue: true, timesteps: 300}`` -> ``--fatigue --timesteps 300``."""
-    argv = []
-    for key, value in options.items():
-        flag = "--" + str(key).replace("_", "-")
-        if value is True:
-            argv.append(flag)
-        elif value not in (False, None):
-            argv += [flag, *(map(str, value) if isinstance(value, list) else [str(value)])]
-    return argv
+def train_options(train: dict) -> dict:
+    """A sweep's ``train`` section by train.py's long option names (``n_envs`` -> ``n-envs``)."""
+    return {str(key).replace("_", "-"): value for key, value in train.items()}
 
 
 def _tag(value) -> str:
@@ -87,6 +82,7 @@ def trials(spec: dict, out: Path) -> list[dict]:
     grid_keys = list(spec["hyperparameters"])
     varying = [k for k in grid_keys if len(spec["hyperparameters"][k]) > 1]
     out_args = ["--out-dir", str(out / "models"), "--tb-dir", str(out / "tb")]
+    train_argv = options_argv(train_options(spec["train"]), "train")
     result = []
     for algo, task, values, seed in itertools.product(spec["algorithms"], spec["tasks"],
                                                       itertools.product(*spec["hyperparameters"].values()),
@@ -94,8 +90,8 @@ def trials(spec: dict, out: Path) -> list[dict]:
         chosen = dict(zip(grid_keys, values))
         name = "_".join([str(algo), str(task), *(f"{k}{_tag(chosen[k])}" for k in varying), f"seed{seed}"])
         hyper = ["--hyperparams", *(f"{k}:{json.dumps(v)}" for k, v in chosen.items())] if chosen else []
-        argv = ["--algo", str(algo), "--task", str(task), "--seed", str(seed), *_option_argv(spec["train"]),
-                *hyper, *out_args, "--name", name]
+        argv = ["--algo", str(algo), "--task", str(task), "--seed", str(seed), *train_argv, *hyper, *out_args,
+                "--name", name]
         result.append({"name": name, "argv": argv})
     return result
 
@@ -254,13 +250,28 @@ def write_trials(out: Path, sweep_file: Path, entries: list[dict], wall_s: float
     return write_text_atomic(out / TRIALS_FILE, json.dumps(doc, indent=2) + "\n")
 
 
+def _trials_doc(path: Path) -> dict:
+    """A sweep's trials file as ``summary_markdown`` reads it, or ValueError naming the file and what is wrong."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        ok = (isinstance(doc, dict) and isinstance(doc.get("trials"), list) and {"sweep_file", "wall_time_s",
+              "cpu_count"} <= set(doc) and all(isinstance(t, dict) and {"name", "status"} <= set(t)
+                                                 for t in doc["trials"]))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not readable as a sweep's {TRIALS_FILE}: {exc}") from None
+    if not ok:
+        raise ValueError(f"{path}: not a sweep's {TRIALS_FILE} (sweep_file, wall_time_s, cpu_count and trials with "
+                         "name and status)")
+    return doc
+
+
 def summary_markdown(sweep_dir: Path, read_models: Callable[[Path], tuple[dict, dict]]) -> str:
     """A sweep's trials and, per algorithm, task and hyperparameters, the best periodic-evaluation return over
     its seeds (mean, min, max): what ``evaluate.py --sweep`` prints. ``read_models``: lab.agents.evaluation's."""
     path = Path(sweep_dir) / TRIALS_FILE
     if not path.exists():
         raise ValueError(f"{sweep_dir}: no {TRIALS_FILE} (not a sweep.py output folder)")
-    doc = json.loads(path.read_text(encoding="utf-8"))
+    doc = _trials_doc(path)
     models, _ = read_models(Path(sweep_dir) / "models")
     lines = [f"# Sweep {doc['sweep_file']}", "", f"{len(doc['trials'])} trials, {doc['wall_time_s']} s wall "
              f"on {doc['cpu_count']} cores.", "", "| trial | status | env steps | wall s | best eval return |",
