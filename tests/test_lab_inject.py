@@ -53,5 +53,5 @@ def test_the_session_checks_answer_a_missing_folder_in_one_line_and_exit_2(tmp_p
     for command in (inject, reference_check):
         assert command.main([str(tmp_path / "missing"), "--out", str(tmp_path / "out")]) == 2
         err = capsys.readouterr().err
-        assert err.count("\n") == 1 and "not a folder" in err and "Traceback" not in err
+        assert err.count("\n") == 1 and "missing: no such folder" in err and "Traceback" not in err
     assert not (tmp_path / "out").exists()

@@ -285,3 +285,14 @@ def test_sessions_that_cannot_be_walked(tmp_path, names, words):
     done = run_cli(tmp_path, "--out", tmp_path / "out")
     assert done.returncode == 2 and words in done.stderr, done.stderr
     assert done.stderr.strip().count("\n") == 0 and not (tmp_path / "out").exists()
+
+
+def test_a_folder_typo_and_a_bad_template_are_one_line_before_any_work(tmp_path, capsys):
+    from fes_gym.cli.common import run
+    from fes_gym.realdata.session import main
+
+    assert run(main, [str(tmp_path / "lucs"), "--out", str(tmp_path / "out")], prog="realdata") == 2
+    assert capsys.readouterr().err.strip().endswith("lucs: no such folder")
+    assert run(main, [str(tmp_path), "--out", str(tmp_path / "out"), "--template", "S99"], prog="realdata") == 2
+    err = capsys.readouterr().err
+    assert "unknown subject 'S99'" in err and err.count("\n") == 1 and not (tmp_path / "out").exists()

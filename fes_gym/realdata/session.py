@@ -74,6 +74,7 @@ from fes_gym.model.muscles import muscle_model_of
 from fes_gym.realdata.joint import JointTrial, joint_account
 from fes_gym.realdata.report import write_report
 from fes_gym.simulator import at_currents
+from fes_gym.subjects import load_subject
 
 CAPACITY_BOUNDS = (0.1, 5.0)  # a one-parameter capacity refit searches this factor range
 TREND_MIN_TRIALS = 2  # a charge trend is fitted from this many taught capacities on (before: the last one)
@@ -202,6 +203,8 @@ def _round(x: float | None, digits: int = 2) -> float | None:
 
 def load_session(folder: Path, frequency_hz: float) -> list[ema.EmaRecording]:
     """Every .mat log of the folder, in time order (their names sort so)."""
+    if not folder.exists():
+        raise UsageError(f"{folder}: no such folder")
     if not folder.is_dir():
         raise UsageError(f"{folder}: not a folder")
     paths = sorted(folder.glob("*.mat"))
@@ -495,6 +498,7 @@ def main(argv=None) -> int:
     refuse_output_in_input(args)
     with Outputs() as outputs:
         outputs.folder(args.out, "--out")
+        load_subject(args.template)  # a bad template fails before any log is read
         recs = load_session(args.folder, args.frequency_hz)
         session = run_session(recs, args.template, ding=args.ding)
         write_report(session, args.out, " ".join(["python -m fes_gym.realdata", *sys.argv[1:]]) if argv is None
