@@ -26,14 +26,14 @@ from fes_gym.criteria import nrmsd
 from fes_gym.identify import (
     CHARGE_EXPONENT,
     MUSCLES,
-    _as_recording,
-    _check_recordings,
     recording_current_ma,
     recording_names,
     reference_currents,
     rest_offset_deg,
     stimulates,
 )
+from fes_gym.identify.fit import _check_recordings
+from fes_gym.identify.legs import as_recording
 from fes_gym.io import Protocol, measured_samples
 
 SUBSTEPS = 4  # RK4 steps per sample (2.5 ms at 100 Hz: the pendulum's period is ~1 s)
@@ -82,7 +82,7 @@ class HammersteinResult:
         its currents (one per sample where it changes), the quadriceps gain scaled by ``quadriceps_gain_factor``
         and its delay ``quadriceps_delay_s`` (None: the fitted one): what an update of the model moves, as a
         capacity factor and a delay move the leg's."""
-        rec = _as_recording(recording)
+        rec = as_recording(recording)
         gain = "quadriceps.gain_per_s2"
         params = {**self.params, gain: self.params[gain] * quadriceps_gain_factor}
         if quadriceps_delay_s is not None:
@@ -153,7 +153,7 @@ def _specs() -> dict[str, tuple]:
 
 def identify(recordings, *, theta0_deg: float = 90.0, progress=None) -> HammersteinResult:
     """Fit the Hammerstein model to recordings (SPEC 5 files or ``Protocol`` objects with the angle)."""
-    recs = [_as_recording(r) for r in recordings]
+    recs = [as_recording(r) for r in recordings]
     _check_recordings(recs)
     specs = _specs()
     params = {n: s[1] for n, s in specs.items()}

@@ -214,7 +214,7 @@ def test_bad_input_one_line_exit_2_no_output(tmp_path, case):
 
 
 def test_a_held_value_that_binds_the_fit_is_said():
-    from fes_gym.identify import _warnings
+    from fes_gym.identify.fit import _warnings
 
     history = [{"free": 9, "nrmsd_pct": 3.0, "held": "quadriceps.fcm_n"}, {"free": 8, "nrmsd_pct": 4.5, "held": ""}]
     (line,) = _warnings(history)
