@@ -164,7 +164,7 @@ class SB3Policy(Policy):
             self.wrapper_class = wrapper_class(wrapper)
         except (ValueError, ImportError, AttributeError) as exc:
             raise ValueError(f"{path}: trained with env_wrapper {wrapper!r}, which cannot be rebuilt ({exc})") from None
-        self.wrapper_kwargs = {}
+        self.wrapper_kwargs = dict(getattr(self.wrapper_class, "evaluation_kwargs", {}))  # e.g. no training draws
         if wrapper == RESIDUAL_WRAPPER:  # with the range it was trained with (older models: the default)
             range_deg = self.config.get("residual_range_deg", RESIDUAL_RANGE_DEG)
             self.wrapper_kwargs["range_deg"] = check_range_deg(range_deg, f"{config_path}: residual_range_deg")

@@ -8,12 +8,15 @@ training may run it on the native vector env.
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from agents.base import pw_to_action
 from fes_gym.envs.knee_fes import ERROR_SCALE_DEG, OBS_BOUND, OBS_DTHETA, OBS_ERROR, OBS_PREVIOUS_ACTION
+from fes_gym.envs.real_setup import RandomisedSetup
 from fes_gym.model.equations import recruitment_inverse_pw_us
 
 FINE_ERROR_SCALE_DEG = 2.0  # observation: tracking error (deg) / 2
@@ -58,6 +61,7 @@ class ErrorIntegral:
     start, ``observation`` once per step)."""
 
     n_extra = 2  # observation slots appended: error / FINE_ERROR_SCALE_DEG, integral / ERROR_INTEGRAL_SCALE_DEG_S
+    integral_limit_deg_s = math.inf  # the integral's anti-windup clamp (inf: none, as the committed PPO-int had)
 
     def __init__(self):
         self.dt_s = 0.0
@@ -71,7 +75,8 @@ class ErrorIntegral:
     def extra(self, obs: np.ndarray) -> np.ndarray:
         """The appended slots for the env's observation ``obs`` (integrates its error: once per step)."""
         error_deg = float(obs[OBS_ERROR]) * ERROR_SCALE_DEG
-        self.error_integral_deg_s += error_deg * self.dt_s
+        limit = self.integral_limit_deg_s
+        self.error_integral_deg_s = min(max(self.error_integral_deg_s + error_deg * self.dt_s, -limit), limit)
         return np.array([error_deg / FINE_ERROR_SCALE_DEG, self.error_integral_deg_s / ERROR_INTEGRAL_SCALE_DEG_S])
 
     def observation(self, obs: np.ndarray) -> np.ndarray:
@@ -128,6 +133,27 @@ class IntegralFeedbackPW(gym.Wrapper):
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(self.env_action(action))
         return self.feedback.observation(obs), reward, terminated, truncated, info
+
+
+class ClampedErrorIntegral(ErrorIntegral):
+    """``ErrorIntegral`` with anti-windup: the integral held within what its slot shows (+-OBS_BOUND x its scale),
+    so that after a long saturation (a reference the leg cannot reach at PW_max) it unwinds as soon as the error
+    turns, instead of after as long again."""
+
+    integral_limit_deg_s = OBS_BOUND * ERROR_INTEGRAL_SCALE_DEG_S
+
+
+class RandomisedIntegralFeedbackPW(IntegralFeedbackPW):
+    """``IntegralFeedbackPW`` with the integral's anti-windup (``ClampedErrorIntegral``), trained through a new real
+    setup each episode (``fes_gym.envs.real_setup.RandomisedSetup``: the sensor's zero, coloured noise and gaps, the
+    muscles' delays) so that one policy serves a setup it has not seen. Evaluated (``evaluation_kwargs``, which
+    ``agents.sb3.SB3Policy`` applies) without the draws: on the setup the scenario or twin gives it."""
+
+    feedback_class = ClampedErrorIntegral
+    evaluation_kwargs = {"randomise": False}
+
+    def __init__(self, env: gym.Env, randomise: bool = True):
+        super().__init__(RandomisedSetup(env) if randomise else env)
 
 
 class IncrementalPW(ErrorIntegral):

@@ -1,5 +1,6 @@
 """What a real setup adds to KneeFES-v0 between a controller and the leg: the angle sensor's zero and coloured
-noise (``SensorReading``) and the muscles' electromechanical delay (``DelayedCommand``).
+noise (``SensorReading``) and the muscles' electromechanical delay (``DelayedCommand``); and, for training that
+survives them, a new such setup each episode with the sensor's gaps (``RandomisedSetup``).
 
 Both are Gymnasium wrappers of the env (``fes_gym.realdata.twin`` runs our controllers on a session's twin through
 them); a trained model's own wrapper goes around them (``agents.sb3.SB3Policy.wrap``). The env's reward, trajectory
@@ -20,6 +21,7 @@ from fes_gym.envs.layout import (
     ANGLE_SCALE_DEG,
     ERROR_SCALE_DEG,
     OBS_BOUND,
+    OBS_DTHETA,
     OBS_ERROR,
     OBS_PREVIOUS_ACTION,
     OBS_REFERENCE,
@@ -53,12 +55,17 @@ class SensorReading(gym.ObservationWrapper):
     def __init__(self, env: gym.Env, offset_deg: float = 0.0, noise_rms_deg: float = 0.0,
                  noise_lag1_correlation: float = 0.0, noise_dt_s: float = 0.01):
         super().__init__(env)
+        self.configure(offset_deg, noise_rms_deg, noise_lag1_correlation, noise_dt_s)
+        self.noise_deg = math.nan  # the noise of the last observation; NaN: none drawn in this episode yet
+
+    def configure(self, offset_deg: float, noise_rms_deg: float, noise_lag1_correlation: float,
+                  noise_dt_s: float) -> None:
+        """The sensor's zero and noise from the next observation on (the class docstring's arguments)."""
         self.offset_deg = check_range(f"{ENV_ID} sensor: offset_deg", offset_deg, SENSOR_OFFSET_RANGE_DEG, "deg")
         self.noise_rms_deg = check_range(f"{ENV_ID} sensor: noise_rms_deg", noise_rms_deg, OBS_NOISE_RANGE_DEG, "deg")
         lag1 = check_range(f"{ENV_ID} sensor: noise_lag1_correlation", noise_lag1_correlation, (0.0, 1.0))
         dt_s = check_range(f"{ENV_ID} sensor: noise_dt_s", noise_dt_s, NOISE_DT_RANGE_S, "s")
-        self.correlation = lag1 ** (env.unwrapped.control_dt / dt_s)  # between successive observations
-        self.noise_deg = math.nan  # the noise of the last observation; NaN: none drawn in this episode yet
+        self.correlation = lag1 ** (self.env.unwrapped.control_dt / dt_s)  # between successive observations
 
     def reset(self, **kwargs):
         obs, info = self.env.reset(**kwargs)
@@ -94,12 +101,16 @@ class DelayedCommand(gym.Wrapper):
 
     def __init__(self, env: gym.Env, delays_s):
         super().__init__(env)
-        n_act = env.action_space.shape[0]
+        self.set_delays(delays_s)
+
+    def set_delays(self, delays_s) -> None:
+        """The delays from the next ``reset`` on (the class docstring's argument)."""
+        n_act = self.env.action_space.shape[0]
         delays_s = list(np.atleast_1d(np.asarray(delays_s, dtype=object)))
         if len(delays_s) != n_act:
             raise InputError(f"{ENV_ID} delay: delays_s needs one delay per action entry ({n_act}), "
                              f"got {len(delays_s)}")
-        dt_s = env.unwrapped.control_dt
+        dt_s = self.env.unwrapped.control_dt
         self.delay_steps = [round(check_range(f"{ENV_ID} delay: delays_s[{i}]", d, DELAY_RANGE_S, "s") / dt_s)
                             for i, d in enumerate(delays_s)]
         self._sent: deque = deque(maxlen=max(self.delay_steps) + 1)  # the commands sent, newest last
@@ -121,3 +132,90 @@ class DelayedCommand(gym.Wrapper):
         obs = np.array(obs, dtype=np.float32)
         obs[OBS_PREVIOUS_ACTION:OBS_PREVIOUS_ACTION + arriving.size] = self._sent[-1]
         return obs, reward, terminated, truncated, info
+
+
+# A real setup drawn each episode (plausible values, from the lab's logs and the legs identified on them): the sensor's
+# zero against the leg's rest; its noise from the lab's IMU at rest (0.01-0.09 deg RMS, lag-1 correlation 0.99 at
+# 0.01 s) to the seed's sensor (0.2-0.5 deg, white); the delays identified (quadriceps 0.06-0.24 s); the logs' angle
+# gaps (50-240 ms, a few a minute)
+SETUP_RANGES = {
+    "offset_deg": (-3.0, 3.0),
+    "noise_rms_deg": (0.0, 0.5),
+    "noise_lag1_correlation": (0.0, 0.99),
+    "quadriceps_delay_s": (0.0, 0.25),
+    "hamstrings_delay_s": (0.0, 0.1),
+    "gaps_per_min": (0.0, 6.0),
+    "gap_s": (0.05, 0.24),
+}
+SETUP_NOISE_DT_S = 0.01  # the noise's correlation is drawn at this sample interval (the lab's 100 Hz)
+SETUP_SEED_SALT = 0x5E7  # the setup's draws: their own stream, seeded with the episode's seed
+
+
+class RandomisedSetup(gym.Wrapper):
+    """
+    A new real setup each episode: ``SensorReading`` over ``DelayedCommand`` with each value drawn uniformly from
+    its range in ``SETUP_RANGES`` (``ranges`` overrides some; a range (v, v) holds v), and the sensor's gaps. A gap
+    starts at a control step with probability gaps_per_min x control_dt / 60 and lasts gap_s; through it the
+    controller's reading holds its last value (angle and velocity; the error follows the moving reference against the
+    held angle), as a controller reading a sensor that has stopped sending does.
+
+    The draws come from the wrapper's own generator, seeded by ``reset(seed=...)`` (with ``SETUP_SEED_SALT``), so an
+    episode's setup repeats with its seed and leaves the env's own draws (leg, Fcm, noise) as they are. ``setup``
+    holds the episode's values. The env's reward and metrics stay the knee's. Domain randomisation for training:
+    a controller to be judged on one setup is run through ``SensorReading`` and ``DelayedCommand`` with it.
+    """
+
+    def __init__(self, env: gym.Env, ranges: dict | None = None):
+        unknown = set(ranges or {}) - set(SETUP_RANGES)
+        if unknown:
+            raise InputError(f"{ENV_ID} setup: unknown range(s) {sorted(unknown)}; known: {', '.join(SETUP_RANGES)}")
+        self.ranges = {**SETUP_RANGES, **(ranges or {})}
+        n_act = env.action_space.shape[0]
+        self.delay = DelayedCommand(env, [0.0] * n_act)
+        self.sensor = SensorReading(self.delay, noise_dt_s=SETUP_NOISE_DT_S)
+        super().__init__(self.sensor)
+        if not all(lo <= hi for lo, hi in self.ranges.values()):  # NaN fails too
+            raise InputError(f"{ENV_ID} setup: every range needs low <= high, got {self.ranges}")
+        for end in (0, 1):  # either end of every range is a setup the wrappers take
+            self._apply({name: r[end] for name, r in self.ranges.items()})
+        self._rng = np.random.default_rng(SETUP_SEED_SALT)
+        self.setup: dict[str, float] = {}
+        self._gap_left = 0
+        self._held: np.ndarray | None = None
+
+    def _apply(self, s: dict[str, float]) -> None:
+        self.sensor.configure(s["offset_deg"], s["noise_rms_deg"], s["noise_lag1_correlation"], SETUP_NOISE_DT_S)
+        self.delay.set_delays([s["quadriceps_delay_s"], s["hamstrings_delay_s"]][:len(self.delay.delay_steps)])
+        check_range(f"{ENV_ID} setup: gaps_per_min", s["gaps_per_min"], (0.0, 600.0), "/min")
+        check_range(f"{ENV_ID} setup: gap_s", s["gap_s"], (0.0, 10.0), "s")
+
+    def _draw(self) -> None:
+        self.setup = {name: float(self._rng.uniform(lo, hi)) for name, (lo, hi) in self.ranges.items()}
+        self._apply(self.setup)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng([seed, SETUP_SEED_SALT])
+        self._draw()
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._gap_left, self._held = 0, obs.copy()
+        return obs, {**info, "setup": dict(self.setup)}
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        dt_s = self.env.unwrapped.control_dt
+        if self._gap_left == 0 and self._rng.random() < self.setup["gaps_per_min"] * dt_s / 60.0:
+            self._gap_left = max(1, round(self.setup["gap_s"] / dt_s))
+        if self._gap_left > 0:
+            self._gap_left -= 1
+            obs = self._held_reading(obs)
+        else:
+            self._held = obs.copy()
+        return obs, reward, terminated, truncated, info
+
+    def _held_reading(self, obs: np.ndarray) -> np.ndarray:
+        held = np.array(obs, dtype=np.float32)
+        held[OBS_THETA], held[OBS_DTHETA] = self._held[OBS_THETA], self._held[OBS_DTHETA]
+        # error = reference - reading: the reference moved on, the reading did not
+        held[OBS_ERROR] = obs[OBS_ERROR] + (obs[OBS_THETA] - self._held[OBS_THETA]) * ANGLE_SCALE_DEG / ERROR_SCALE_DEG
+        return np.clip(held, -OBS_BOUND, OBS_BOUND)

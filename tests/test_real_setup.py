@@ -1,0 +1,95 @@
+"""fes_gym.envs.real_setup.RandomisedSetup (a new real setup each episode) and the PPO-int wrapper trained through
+it, with its integral's anti-windup."""
+
+import numpy as np
+import pytest
+
+from agents.wrappers import ClampedErrorIntegral, ErrorIntegral, RandomisedIntegralFeedbackPW
+from fes_gym.envs.knee_fes import (
+    ANGLE_SCALE_DEG,
+    ERROR_SCALE_DEG,
+    OBS_DTHETA,
+    OBS_ERROR,
+    OBS_REFERENCE,
+    OBS_THETA,
+    KneeFESEnv,
+)
+from fes_gym.envs.real_setup import SETUP_RANGES, RandomisedSetup
+from fes_gym.errors import InputError
+
+
+def _env(**kwargs) -> KneeFESEnv:
+    return KneeFESEnv(task="repetitive", muscles="quadriceps", **kwargs)
+
+
+def test_each_episode_draws_its_setup_within_the_ranges_and_repeats_with_its_seed():
+    env = RandomisedSetup(_env())
+    setups = [env.reset(seed=s)[1]["setup"] for s in range(40)]
+    for name, (lo, hi) in SETUP_RANGES.items():
+        values = [s[name] for s in setups]
+        assert lo <= min(values) and max(values) <= hi and np.ptp(values) > 0.3 * (hi - lo), name
+    assert env.reset(seed=7)[1]["setup"] == setups[7]  # the seed repeats the setup ...
+    assert env.sensor.offset_deg == setups[7]["offset_deg"]
+    assert env.delay.delay_steps == [round(setups[7]["quadriceps_delay_s"] / 0.05)]
+    plain = _env()
+    plain.reset(seed=7)
+    assert env.unwrapped.leg == plain.leg  # ... and leaves the env's own draws as they were
+
+
+def test_a_held_range_gives_that_setup_and_the_reading_carries_it():
+    env = RandomisedSetup(_env(), {"offset_deg": (2.0, 2.0), "noise_rms_deg": (0.0, 0.0), "gaps_per_min": (0.0, 0.0),
+                                   "quadriceps_delay_s": (0.0, 0.0)})
+    obs, _ = env.reset(seed=1)
+    obs, *_, info = env.step([0.0])
+    assert obs[OBS_THETA] * ANGLE_SCALE_DEG == pytest.approx(info["theta_deg"] + 2.0, abs=1e-3)
+    assert obs[OBS_REFERENCE] * ANGLE_SCALE_DEG == pytest.approx(info["ref_deg"] + 2.0, abs=1e-3)
+
+
+def test_through_a_gap_the_reading_holds_and_the_error_follows_the_reference():
+    env = RandomisedSetup(_env(), {"noise_rms_deg": (0.0, 0.0), "gaps_per_min": (600.0, 600.0),
+                                   "gap_s": (0.2, 0.2), "quadriceps_delay_s": (0.0, 0.0)})
+    obs, _ = env.reset(seed=2)
+    held = 0
+    for _ in range(200):
+        before = obs
+        obs, *_ = env.step([0.5])  # the leg moves every step: an unchanged reading is a gap
+        held += int(obs[OBS_THETA] == before[OBS_THETA] and obs[OBS_DTHETA] == before[OBS_DTHETA])
+        reading = obs[OBS_THETA] * ANGLE_SCALE_DEG
+        assert obs[OBS_ERROR] * ERROR_SCALE_DEG == pytest.approx(obs[OBS_REFERENCE] * ANGLE_SCALE_DEG - reading,
+                                                                 abs=1e-3)
+    assert held > 50  # 600 gaps a minute of 4 steps each: most steps are in one
+
+
+def test_a_bad_range_is_refused_naming_it():
+    with pytest.raises(InputError, match="unknown range"):
+        RandomisedSetup(_env(), {"offset": (0.0, 1.0)})
+    with pytest.raises(InputError, match="low <= high"):
+        RandomisedSetup(_env(), {"gap_s": (0.2, 0.1)})
+    with pytest.raises(InputError, match="delays_s"):
+        RandomisedSetup(_env(), {"quadriceps_delay_s": (0.0, 5.0)})
+
+
+def test_the_clamped_integral_unwinds_at_once_where_the_plain_one_winds_up():
+    class Env:
+        control_dt = 0.05
+
+    obs = np.zeros(16, np.float32)
+    plain, clamped = ErrorIntegral(), ClampedErrorIntegral()
+    for f in (plain, clamped):
+        f.reset(Env())
+        obs[OBS_ERROR] = 30.0 / ERROR_SCALE_DEG  # a 30 deg error held for 60 s: the leg cannot reach it
+        for _ in range(1200):
+            f.extra(obs)
+        obs[OBS_ERROR] = -30.0 / ERROR_SCALE_DEG
+        f.extra(obs)
+    assert plain.error_integral_deg_s == pytest.approx(1800.0 - 1.5, rel=1e-6)  # wound up far beyond its slot
+    assert clamped.error_integral_deg_s == pytest.approx(20.0 - 1.5)  # within what its slot shows
+
+
+def test_the_wrapper_trains_through_the_draws_and_is_evaluated_without_them():
+    wrapped = RandomisedIntegralFeedbackPW(_env())
+    assert isinstance(wrapped.env, RandomisedSetup)
+    obs, info = wrapped.reset(seed=0)
+    assert "setup" in info and obs.shape == (wrapped.observation_space.shape[0],)
+    evaluated = RandomisedIntegralFeedbackPW(_env(), **RandomisedIntegralFeedbackPW.evaluation_kwargs)
+    assert isinstance(evaluated.env, KneeFESEnv) and evaluated.observation_space == wrapped.observation_space
