@@ -39,10 +39,13 @@ class OracleReplay(Policy):
 
     @classmethod
     def synthesised(cls, leg, strategy: str) -> "OracleReplay":
-        """Synthesise the pattern now (about 1 s): ``strategy1`` (track) or ``reduced`` (repetitive)."""
+        """Synthesise the pattern now, on one thread: ``strategy1`` (track, about 0.2 s) or ``reduced``
+        (repetitive, 1-2 s)."""
         from fes_gym import synthesis
+        from fes_gym.synthesis.runtime import single_threaded
 
-        result = synthesis.STRATEGIES[strategy](leg)
+        with single_threaded():  # small linear algebra, short rollouts: threads only contend (S9L: 2 s, not 2 min)
+            result = synthesis.STRATEGIES[strategy](leg)
         if not result.success:
             raise synthesis.SynthesisFailed(f"synthesis {strategy} for {leg.name} failed: {result.message}")
         t, pw_q, pw_h = result.protocol()

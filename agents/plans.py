@@ -1,7 +1,7 @@
 """Disk cache of the residual agent's feedforward plans, and the command that fills it for a training grid.
 
 The residual agent (``agents.residual``) needs, for every leg and planned Fcm it meets, the oracle's pattern
-and its per-muscle correction range: a synthesis with the PW_min on/off search, seconds each. A randomised
+and its per-muscle correction range: a synthesis with the PW_min on/off search, 0.2-2 s each. A randomised
 training run meets some 70 grid points, so without a cache every run of every seed pays minutes of synthesis
 (SAC-res then trains at a fifth of its speed). A plan is a pure function of the planned leg (every
 parameter, by its ``repr``), the task and the code that computes it, so it is stored under a hash of the three:

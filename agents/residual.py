@@ -104,6 +104,7 @@ def plan_recorded(planned_leg, reference_deg, duration_s: float) -> tuple[Oracle
     from agents import plans
     from fes_gym.synthesis import QUADRICEPS, SynthesisFailed
     from fes_gym.synthesis.problem import SAMPLE_DT_S
+    from fes_gym.synthesis.runtime import single_threaded
     from fes_gym.synthesis.strategies import REDUCED_SAMPLE_S, synthesize_tracking
 
     n_samples = math.ceil(duration_s / REDUCED_SAMPLE_S - 1e-9)
@@ -115,8 +116,9 @@ def plan_recorded(planned_leg, reference_deg, duration_s: float) -> tuple[Oracle
         t, pw_q_us, pw_h_us, range_us = cached
         return OracleReplay(t, pw_q_us, pw_h_us, source="synthesised (recorded reference), from the plan cache",
                             subject=planned_leg.name), range_us
-    result = synthesize_tracking(planned_leg, ref, n_samples=n_samples, sample_s=REDUCED_SAMPLE_S,
-                                 muscles=(QUADRICEPS,), strategy="reduced")
+    with single_threaded():  # as OracleReplay.synthesised: threads only contend
+        result = synthesize_tracking(planned_leg, ref, n_samples=n_samples, sample_s=REDUCED_SAMPLE_S,
+                                     muscles=(QUADRICEPS,), strategy="reduced")
     if not result.success:
         raise SynthesisFailed(f"feedforward of the recorded reference for {planned_leg.name} failed: {result.message}")
     pattern = OracleReplay(*result.protocol(), source="synthesised now (recorded reference)", subject=planned_leg.name)

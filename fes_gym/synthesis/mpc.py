@@ -121,10 +121,10 @@ class MPCController:
         def residuals(z):
             return tracking_residuals(evaluate(z).nominal, ref, weights)
 
-        def jacobian(z):
+        def jacobian(z, on):
             ev = evaluate(z)
             return ev.jacobian(tracking_residuals(ev.nominal, ref, weights),
-                               tracking_residuals(ev.perturbed, ref, weights))
+                               tracking_residuals(ev.perturbed, ref, weights))[:, on]
 
         def solve(onoff: OnOff, z_start: np.ndarray):
             try:

@@ -45,21 +45,26 @@ class Trajectories:
 
     @classmethod
     def from_rec(cls, t_s: np.ndarray, rec: np.ndarray) -> "Trajectories":
+        """Copies, not views: the models reuse their record buffers, and an evaluation may be kept."""
         return cls(t_s, np.degrees(rec[..., THETA]), np.degrees(rec[..., OMEGA]),
-                   rec[..., N_STATE], rec[..., N_STATE + 1])
+                   np.array(rec[..., N_STATE]), np.array(rec[..., N_STATE + 1]))
 
 
 @dataclass
 class Evaluation:
-    """The nominal rollout of z and, if asked, one forward-difference rollout per variable.
+    """The nominal rollout of z and, if asked, one forward-difference rollout per variable of ``columns``.
 
-    ``dz[b]`` is the signed step of variable b (backward at the upper bound, so PW never exceeds PW_max).
+    ``dz[b]`` is the signed step of the b-th of them (backward at the upper bound, so PW never exceeds
+    PW_max); ``columns`` is a mask over the variables (None: every one), and the gradient and Jacobian have
+    one column per variable it holds. ``start`` is what the model restarts the perturbed rollouts from.
     """
 
     z: np.ndarray
     nominal: Trajectories
     perturbed: Trajectories | None = None
     dz: np.ndarray | None = None
+    columns: np.ndarray | None = None
+    start: tuple = ()
 
     def gradient(self, f_nominal: float, f_perturbed: np.ndarray) -> np.ndarray:
         return (np.asarray(f_perturbed) - f_nominal) / self.dz
@@ -124,11 +129,11 @@ class PatternModel:
         self.x0 = state.x.copy()
         self.since0 = state.since_s.copy()
         self.alpha0 = state.alpha.copy()
-        self.grid, self._seg_step, self._seg_pulse, self._pulse_seg = self._grid_at(state.t_ns)
+        self.grid, self._seg_step, self._seg_pulse, self._pulse_seg, self.alpha_rows = self._grid_at(state.t_ns)
 
     def _grid_at(self, t_ns: int) -> tuple:
-        """The horizon's grid from t_ns, with each segment's first step and pulse and each pulse's segment;
-        the same for every start at the same phase of the pulse period (MPC re-plans there)."""
+        """The horizon's grid from t_ns, with each segment's first step and pulse, each pulse's segment and
+        ``alpha_rows``; the same for every start at the same phase of the pulse period (MPC re-plans there)."""
         period_ns = NS_PER_S / self.leg.frequency_hz
         key = t_ns % round(period_ns) if abs(period_ns - round(period_ns)) < 1e-6 else t_ns
         if key not in self._grids:
@@ -136,8 +141,9 @@ class PatternModel:
                 self._grids.clear()
             grid = self._make_grid(t_ns)
             seg_ns = grid.sample_ns[:: self.seg_rows]
+            pulse_seg = np.searchsorted(seg_ns, grid.pulse_ns, side="right") - 1
             self._grids[key] = (grid, grid.sample_step[:: self.seg_rows].copy(), np.searchsorted(grid.pulse_ns, seg_ns),
-                                np.searchsorted(seg_ns, grid.pulse_ns, side="right") - 1)
+                                pulse_seg, _alpha_rows(grid, pulse_seg))
         return self._grids[key]
 
     def _make_grid(self, t_ns: int) -> Grid:
@@ -160,23 +166,42 @@ class PatternModel:
         return pw_q[self._pulse_seg], pw_h[self._pulse_seg]
 
     def evaluate(self, z: np.ndarray, *, with_gradient: bool = True, fd_step: float = FD_STEP,
-                 dz: np.ndarray | None = None) -> Evaluation:
+                 dz: np.ndarray | None = None, columns: np.ndarray | None = None) -> Evaluation:
         """The rollout of z and, with_gradient, one per variable b moved by dz[b] (default: the forward
-        difference step, backward at PW_max); a dz of -z[b] switches that sample off."""
-        z = np.clip(np.asarray(z, float), 0.0, 1.0)
+        difference step, backward at PW_max); a dz of -z[b] switches that sample off. ``columns``: a mask of
+        the variables moved (default: every one), as in ``perturb``."""
+        ev = self._nominal(np.clip(np.asarray(z, float), 0.0, 1.0))
+        if with_gradient:
+            self.perturb(ev, fd_step=fd_step, dz=dz, columns=columns)
+        return ev
+
+    def _nominal(self, z: np.ndarray) -> Evaluation:
         pq, ph = self._pulses(z)
         g = self.grid
         rollout_checkpoints(self.x0, self.since0, self.alpha0, pq, ph, g.t_s, g.h_s, g.pulse_t_s, self.p, g.rec_at,
                             self._seg_step, self._rec, self._cx, self._csince, self._calpha)
-        ev = Evaluation(z, Trajectories.from_rec(self.t_s, self._rec))
-        if with_gradient:
-            if dz is None:
-                dz = np.where(z + fd_step <= 1.0, fd_step, -fd_step)
-            perturbed_rollouts(self._cx, self._csince, self._calpha, pq, ph, self._var_muscle, self._var_seg,
-                               dz * self.pw_max_us, g.t_s, g.h_s, g.pulse_t_s, self.p, g.rec_at, self._seg_step,
-                               self._seg_pulse, self._seg_row, self._rec, self._out)
-            ev.perturbed = Trajectories.from_rec(self.t_s, self._out)
-            ev.dz = dz
+        return Evaluation(z, Trajectories.from_rec(self.t_s, self._rec),
+                          start=(pq, ph, self._cx.copy(), self._csince.copy(), self._calpha.copy(), self._rec.copy()))
+
+    def _steps(self, ev: Evaluation, fd_step: float, dz: np.ndarray | None,
+               columns: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(mask of the variables moved, their steps dz)."""
+        cols = np.ones(self.n_vars, bool) if columns is None else np.asarray(columns, bool)
+        if dz is None:
+            dz = np.where(ev.z + fd_step <= 1.0, fd_step, -fd_step)
+        return cols, np.asarray(dz, float)[cols]
+
+    def perturb(self, ev: Evaluation, *, fd_step: float = FD_STEP, dz: np.ndarray | None = None,
+                columns: np.ndarray | None = None) -> Evaluation:
+        """Add to ``ev`` (this model's nominal rollout) one rollout per variable of the mask ``columns`` (default:
+        every one), moved by its dz (``evaluate``'s): a Jacobian in the delivered samples costs their rollouts only."""
+        cols, dz = self._steps(ev, fd_step, dz, columns)
+        pq, ph, cx, csince, calpha, rec = ev.start
+        g, out = self.grid, self._out[: dz.size]
+        perturbed_rollouts(cx, csince, calpha, pq, ph, self._var_muscle[cols], self._var_seg[cols], dz * self.pw_max_us,
+                           g.t_s, g.h_s, g.pulse_t_s, self.p, g.rec_at, self._seg_step, self._seg_pulse, self._seg_row,
+                           rec, out)
+        ev.perturbed, ev.dz, ev.columns = Trajectories.from_rec(self.t_s, out), dz, cols
         return ev
 
 
@@ -241,32 +266,45 @@ class SeamPatternModel(PatternModel):
     def _run(self, x, since, alpha, grid: Grid, pq, ph) -> np.ndarray:
         return self.muscle.run(x, since, alpha, grid, pq, ph, self.p, "fast", 0.0, 0.0)
 
-    def evaluate(self, z: np.ndarray, *, with_gradient: bool = True, fd_step: float = FD_STEP,
-                 dz: np.ndarray | None = None) -> Evaluation:
-        """``PatternModel.evaluate``, rolled out by the leg's muscle model."""
-        z = np.clip(np.asarray(z, float), 0.0, 1.0)
+    def _nominal(self, z: np.ndarray) -> Evaluation:
+        """``PatternModel._nominal``, rolled out by the leg's muscle model."""
         pq, ph = self._pulses(z)
         x, since, alpha = self.x0.copy(), self.since0.copy(), self.alpha0.copy()
         for s, (grid, r0, p0, p1) in enumerate(self._nominal_runs):
             self._cx[s], self._csince[s], self._calpha[s] = x, since, alpha
             # a segment's last row (its state before the next segment's pulses) is the next segment's first
             self._rec[r0:r0 + grid.sample_ns.size] = self._run(x, since, alpha, grid, pq[p0:p1], ph[p0:p1])
-        ev = Evaluation(z, self._trajectories(self._rec))
-        if with_gradient:
-            if dz is None:
-                dz = np.where(z + fd_step <= 1.0, fd_step, -fd_step)
-            delta_us = dz * self.pw_max_us
-            for b in range(self.n_vars):
-                s = self._var_seg[b]
-                grid, r0, p0, p1 = self._restart_runs[s]
-                q, h = pq[p0:].copy(), ph[p0:].copy()
-                (q if self._var_muscle[b] == QUADRICEPS else h)[:p1 - p0] += delta_us[b]
-                self._out[b, :r0] = self._rec[:r0]
-                self._out[b, r0:] = self._run(self._cx[s].copy(), self._csince[s].copy(), self._calpha[s].copy(),
-                                              grid, q, h)
-            ev.perturbed = self._trajectories(self._out)
-            ev.dz = dz
+        return Evaluation(z, self._trajectories(self._rec),
+                          start=(pq, ph, self._cx.copy(), self._csince.copy(), self._calpha.copy(), self._rec.copy()))
+
+    def perturb(self, ev: Evaluation, *, fd_step: float = FD_STEP, dz: np.ndarray | None = None,
+                columns: np.ndarray | None = None) -> Evaluation:
+        """``PatternModel.perturb``, one call of the leg's muscle model per variable."""
+        cols, dz = self._steps(ev, fd_step, dz, columns)
+        pq, ph, cx, csince, calpha, rec = ev.start
+        delta_us = dz * self.pw_max_us
+        out = self._out[: dz.size]
+        for k, b in enumerate(np.flatnonzero(cols)):
+            s = self._var_seg[b]
+            grid, r0, p0, p1 = self._restart_runs[s]
+            q, h = pq[p0:].copy(), ph[p0:].copy()
+            (q if self._var_muscle[b] == QUADRICEPS else h)[:p1 - p0] += delta_us[k]
+            out[k, :r0] = rec[:r0]
+            out[k, r0:] = self._run(cx[s].copy(), csince[s].copy(), calpha[s].copy(), grid, q, h)
+        ev.perturbed, ev.dz, ev.columns = self._trajectories(out), dz, cols
         return ev
+
+
+def _alpha_rows(g: Grid, pulse_seg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, weights in s) with sum(weights * alpha[rows] ** 2) the trapezoid integral of alpha ** 2 on the
+    sample grid, in one row per sample instead of one per 0.01 s. The recruitment in force (both models) is
+    that of the last pulse delivered at or before a row, and every pulse of a sample has that sample's PW: the
+    rows from a sample's first pulse to the next sample's first hold one value for any z (rows before the first
+    pulse hold the start's). So each such run of rows is its first row with their weights summed."""
+    last = np.searchsorted(g.pulse_ns, g.sample_ns, side="right") - 1
+    holder = np.where(last >= 0, pulse_seg[np.maximum(last, 0)], -1)
+    first = np.flatnonzero(np.r_[True, holder[1:] != holder[:-1]])
+    return first, np.add.reduceat(trapezoid_weights_s(g.sample_ns.size), first)
 
 
 def _stretch(g: Grid, i0: int, i1: int, r0: int, r1: int, p0: int, p1: int) -> Grid:

@@ -9,13 +9,13 @@ optimisation by an active set, so that every constraint of the continuous proble
 2. each sample on where step 1 gave at least PW_min / 2, else off (the nearer of 0 and PW_min);
 3. the continuous problem over the on samples only, each bounded below by PW_min, the off ones at 0;
 4. one batch of rollouts tries every single switch (an off sample to PW_min, an on one to 0) with the
-   other samples kept, and bounded linear least squares on a second batch (the Jacobian) predicts each
-   switch's merit once the other on samples are re-fitted. The set of all kept-others switches that
-   help, then the MAX_TRIED single switches that promise most, are re-solved (3) in turn; the first
-   that lowers the merit is kept (else the best kept-others switch, if one helps). This repeats until
-   no switch is predicted to help, or ``max_rounds``. The result is a local optimum of the on/off
-   choice: no single switch lowers the merit with the others kept, nor is predicted to once they are
-   re-fitted (a prediction, checked by a re-solve for the few most promising).
+   other samples kept, and bounded linear least squares on the Jacobian (the solver's last, else a
+   second batch) predicts each switch's merit once the other on samples are re-fitted. The set of all
+   kept-others switches that help, then the MAX_TRIED single switches that promise most, are re-solved
+   (3) in turn; the first that lowers the merit is kept (else the best kept-others switch, if one
+   helps). This repeats until no switch is predicted to help, or ``max_rounds``. The result is a local
+   optimum of the on/off choice: no single switch lowers the merit with the others kept, nor is
+   predicted to once they are re-fitted (a prediction, checked by a re-solve for the few most promising).
 
 Variables are z = PW / PW_max as in ``problem.PatternModel``.
 """
@@ -77,15 +77,13 @@ class OnOff:
         """fun(z) of the full vector as a function of the on samples."""
         return lambda sub: fun(self.full(sub))
 
-    def restrict_jac(self, jac: Callable) -> Callable:
-        """A Jacobian (or gradient) in z as one in the on samples: their columns only."""
-        return lambda sub: np.asarray(jac(self.full(sub)))[..., self.on]
-
 
 # solve(onoff, z_start) -> (z, converged, message): the continuous problem over onoff's samples
 Solve = Callable[[OnOff, np.ndarray], tuple[np.ndarray, bool, str]]
 # residuals(trajectories) -> (..., m), one row per rollout: the merit is their sum of squares
 Residuals = Callable[[Trajectories], np.ndarray]
+# jacobian(z, on) -> (m, n_on): the Jacobian of the residuals at z in the variables of the mask ``on`` only
+Jacobian = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
 @dataclass
@@ -108,26 +106,47 @@ class ActiveSetResult:
                 "delivered_samples": int(np.count_nonzero(self.z > 0))}
 
 
-def switch_gains(model: PatternModel, z: np.ndarray, z_min: float,
-                 residuals: Residuals) -> tuple[float, np.ndarray, np.ndarray]:
+def switch_gains(model: PatternModel, z: np.ndarray, z_min: float, residuals: Residuals,
+                 jacobian: Jacobian | None = None) -> tuple[float, np.ndarray, np.ndarray]:
     """Merit of z and how much each single switch (off -> PW_min, on -> 0) lowers it: with every other
     sample kept (exact, one batch of rollouts) and with the other on samples re-fitted within their
-    bounds (predicted by bounded linear least squares on the forward-difference Jacobian, a second batch)."""
-    switched = np.where(z > 0.0, 0.0, z_min)
+    bounds (predicted by bounded linear least squares on the forward-difference Jacobian in the on samples:
+    ``jacobian(z, on)``, the solver's last one, else a second batch)."""
+    on = z > 0.0
+    switched = np.where(on, 0.0, z_min)
     probe = model.evaluate(z, dz=switched - z)
     r0, r_switched = residuals(probe.nominal), residuals(probe.perturbed)
     m = float(r0 @ r0)
     kept = m - np.sum(r_switched**2, axis=-1)
-    ev = model.evaluate(z)
-    jac = ev.jacobian(r0, residuals(ev.perturbed))
+    if jacobian is None:
+        ev = model.evaluate(z, columns=on)
+        jac = ev.jacobian(r0, residuals(ev.perturbed))
+    else:
+        jac = jacobian(z, on)
     refitted = kept.copy()
-    for b in np.flatnonzero(_at_the_edge(model, z, z_min)):
-        free = z > 0.0
-        free[b] = False
-        if free.any():
-            fit = lsq_linear(jac[:, free], -r_switched[b], bounds=(z_min - z[free], 1.0 - z[free]), method="bvls")
-            refitted[b] = m - 2.0 * float(fit.cost)
+    edge = np.flatnonzero(_at_the_edge(model, z, z_min))
+    if edge.size and on.any():
+        refitted[edge] = m - _refitted_merits(jac, on, z, z_min, r_switched[edge], edge)
     return m, kept, np.maximum(kept, refitted)
+
+
+def _refitted_merits(jac: np.ndarray, on: np.ndarray, z: np.ndarray, z_min: float, r: np.ndarray,
+                     edge: np.ndarray) -> np.ndarray:
+    """For each switch b of ``edge`` (its residuals r[i]): min ||r[i] + J dz||^2 over the on samples but b,
+    within their bounds. On J = QR it is ||Q^T r[i] + R dz||^2 plus the part of r[i] outside J's range: the
+    same bounded least squares in n_on rows instead of m, one factorisation for every switch."""
+    q, rq = np.linalg.qr(jac)
+    c = r @ q
+    out = np.sum(r**2, axis=-1)  # what is left when no sample is free to re-fit
+    outside = out - np.sum(c**2, axis=-1)
+    var = np.flatnonzero(on)  # column k of jac is variable var[k]
+    for i, b in enumerate(edge):
+        free = var != b
+        if free.any():
+            zf = z[var[free]]
+            fit = lsq_linear(rq[:, free], -c[i], bounds=(z_min - zf, 1.0 - zf), method="bvls")
+            out[i] = 2.0 * float(fit.cost) + outside[i]
+    return out
 
 
 def _at_the_edge(model: PatternModel, z: np.ndarray, z_min: float) -> np.ndarray:
@@ -156,9 +175,10 @@ def _moves(on: np.ndarray, kept: np.ndarray, refitted: np.ndarray, tol: float, m
 
 
 def deliverable(model: PatternModel, z_relaxed: np.ndarray, solve: Solve, residuals: Residuals, *,
-                max_rounds: int = 8, max_tried: int = MAX_TRIED) -> ActiveSetResult:
+                jacobian: Jacobian | None = None, max_rounds: int = 8, max_tried: int = MAX_TRIED) -> ActiveSetResult:
     """Steps 2-4 of the module docstring, from the continuous solution ``z_relaxed``; the merit is the
-    sum of squares of ``residuals``. After ``max_rounds`` the last pattern is the result, unprobed."""
+    sum of squares of ``residuals`` (``jacobian``: theirs, as the solver evaluated it, so that a probe reuses
+    the solver's last Jacobian). After ``max_rounds`` the last pattern is the result, unprobed."""
     z_min = threshold_z(model)
     onoff = OnOff(np.asarray(z_relaxed) >= 0.5 * z_min, z_min)
     z, converged, message = solve(onoff, z_relaxed)
@@ -168,8 +188,8 @@ def deliverable(model: PatternModel, z_relaxed: np.ndarray, solve: Solve, residu
             r = residuals(model.evaluate(z, with_gradient=False).nominal)
             out.z, out.merit, out.converged, out.message = z, float(r @ r), converged, message
             break
-        m, kept, refitted = switch_gains(model, z, z_min, residuals)
-        out.n_batches += 2
+        m, kept, refitted = switch_gains(model, z, z_min, residuals, jacobian)
+        out.n_batches += 1 if jacobian is not None else 2  # the solver's Jacobian is counted where it was made
         out.z, out.merit, out.converged, out.message = z, m, converged, message
         tol = SWITCH_REL_TOL * abs(m)
         if refitted.max() <= tol:
@@ -193,11 +213,11 @@ def deliverable(model: PatternModel, z_relaxed: np.ndarray, solve: Solve, residu
 
 
 def least_squares_on(solver: Callable, onoff: OnOff, z_start: np.ndarray, residuals: Callable,
-                     jacobian: Callable, **kwargs) -> tuple[np.ndarray, object | None]:
+                     jacobian: Jacobian, **kwargs) -> tuple[np.ndarray, object | None]:
     """``solver`` (scipy.optimize.least_squares or a stand-in) over the on samples of ``onoff``, within
     its bounds; returns the full z and the solver's result (None when no sample is on: nothing to solve)."""
     if onoff.n_on == 0:
         return onoff.full(np.zeros(0)), None
-    res = solver(onoff.restrict(residuals), onoff.sub(z_start), jac=onoff.restrict_jac(jacobian),
+    res = solver(onoff.restrict(residuals), onoff.sub(z_start), jac=lambda sub: jacobian(onoff.full(sub), onoff.on),
                  bounds=onoff.bounds(), **kwargs)
     return onoff.full(np.clip(res.x, onoff.z_min, 1.0) if np.all(np.isfinite(res.x)) else res.x), res

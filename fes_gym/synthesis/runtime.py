@@ -1,15 +1,17 @@
 """Thread pools for the synthesis and the MPC, set once by the caller for a block of work.
 
-The solvers' linear algebra is small (the trust-region SVD of a 1503 x 40 Jacobian): a multi-threaded
+The solvers' linear algebra is small (the trust-region SVD of a 541 x 40 Jacobian): a multi-threaded
 OpenBLAS gains nothing there, and on a busy machine its spinning threads took 4x the time of all the
 rollouts (strategy 1: 1.4 s instead of 0.2 s; strategy 3: 24 s instead of 3 s). An MPC re-plan is a
 few short rollouts, for which numba's thread pool costs more than it gives (17-40 ms instead of 4 ms a
 re-plan on a busy 2-core machine). The solvers and the controller therefore leave the thread settings
 alone; a caller that runs many of them wraps the whole block in ``single_threaded()`` (as
-``lab.synthesis.study``, ``python -m fes_gym.synthesize`` and ``lab.agents.evaluation`` do), which sets
-numba and the OpenBLAS builds that numpy and scipy load (as threadpoolctl does, through each library's
-own ``*_set_num_threads``) to one thread and puts the previous counts back after. Where no such library
-or symbol is found (another BLAS, another platform) the BLAS part does nothing.
+``lab.synthesis.study``, ``python -m fes_gym.synthesize``, ``lab.agents.evaluation`` and the residual
+agent's plans, ``agents.oracle.OracleReplay.synthesised``, do: 5-90 s a plan without it, 0.2-2.5 s with
+it, on a busy 2-core machine), which sets numba and the OpenBLAS builds that numpy and scipy load (as
+threadpoolctl does, through each library's own ``*_set_num_threads``) to one thread and puts the previous
+counts back after. Where no such library or symbol is found (another BLAS, another platform) the BLAS part
+does nothing.
 """
 
 from __future__ import annotations

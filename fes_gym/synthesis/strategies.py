@@ -15,6 +15,7 @@ slower).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 
@@ -31,6 +32,7 @@ from fes_gym.synthesis.problem import (
     HAMSTRINGS,
     QUADRICEPS,
     SAMPLE_DT_S,
+    Evaluation,
     PatternModel,
     Trajectories,
     pattern_model,
@@ -116,27 +118,42 @@ def _safe_samples(model: PatternModel, z: np.ndarray) -> tuple[np.ndarray, np.nd
 
 
 class _Cached:
-    """Evaluate z once for fun, jac and constraints (scipy asks for them separately)."""
+    """Evaluate z once for fun, jac and constraints (scipy asks for them separately). The forward differences
+    (a batch of rollouts, some 50 nominal ones) only when a Jacobian is asked for, and only in the variables of
+    its mask ``columns`` (the delivered samples): a trial step the solver rejects costs one rollout."""
 
     def __init__(self, model: PatternModel):
         self.model = model
         self.ev = None
         self.n_batches = 0
 
-    def __call__(self, z):
-        if self.ev is None or not np.array_equal(self.ev.z, np.clip(z, 0.0, 1.0)):
-            self.ev = self.model.evaluate(z)
+    def __call__(self, z, columns: np.ndarray | None = None) -> Evaluation:
+        z = np.clip(z, 0.0, 1.0)
+        if self.ev is None or not np.array_equal(self.ev.z, z):
+            self.ev = self.model.evaluate(z, with_gradient=False)
+        if columns is not None and (self.ev.perturbed is None or not np.array_equal(self.ev.columns, columns)):
+            self.model.perturb(self.ev, columns=columns)
             self.n_batches += 1
         return self.ev
 
+    def jacobian(self, residuals_of: Callable) -> Callable:
+        """``pulses.Jacobian`` of the residuals ``residuals_of(trajectories)``."""
+        def jac(z, on):
+            ev = self(z, on)
+            return ev.jacobian(residuals_of(ev.nominal), residuals_of(ev.perturbed))
+        return jac
 
-def tracking_residuals(traj: Trajectories, reference_deg: np.ndarray, weights: Weights) -> np.ndarray:
+
+def tracking_residuals(traj: Trajectories, reference_deg: np.ndarray, weights: Weights,
+                       alpha_rows: tuple | None = None) -> np.ndarray:
     """Eq. 11 (Eq. 18 when alpha_h is 0) as residuals r with sum(r^2) = F_cost on the sample grid;
-    angles in degrees (SPEC 4)."""
+    angles in degrees (SPEC 4). ``alpha_rows``: the model's (``PatternModel.alpha_rows``), the same F_cost in
+    a third of the residuals (the solvers' linear algebra grows with their number); None: one per row."""
     w = trapezoid_weights_s(traj.theta_deg.shape[-1])
+    rows, w_alpha = (slice(None), w) if alpha_rows is None else alpha_rows
     return np.concatenate([np.sqrt(weights.w_err * w) * (traj.theta_deg - reference_deg),
-                           np.sqrt(weights.w_q * w) * traj.alpha_q, np.sqrt(weights.w_h * w) * traj.alpha_h],
-                          axis=-1)
+                           np.sqrt(weights.w_q * w_alpha) * traj.alpha_q[..., rows],
+                           np.sqrt(weights.w_h * w_alpha) * traj.alpha_h[..., rows]], axis=-1)
 
 
 def tracking_cost(traj: Trajectories, reference_deg: np.ndarray, weights: Weights) -> np.ndarray:
@@ -168,17 +185,15 @@ def _lbfgsb_converged(res) -> bool:
 
 
 def _tracking_solve(cache: _Cached, ref: np.ndarray, weights: Weights, solver: str, max_batches: int,
-                    iterations: list, tol: float = 1e-6) -> Solve:
+                    iterations: list, tol: float = 1e-6, alpha_rows: tuple | None = None) -> Solve:
     """Eq. 11 over the on samples of an ``OnOff`` (``pulses.Solve``); appends each solve's iterations."""
     def residuals(z):
-        return tracking_residuals(cache(z).nominal, ref, weights)
+        return tracking_residuals(cache(z).nominal, ref, weights, alpha_rows)
 
-    def jacobian(z):
-        ev = cache(z)
-        return ev.jacobian(tracking_residuals(ev.nominal, ref, weights), tracking_residuals(ev.perturbed, ref, weights))
+    jacobian = cache.jacobian(lambda traj: tracking_residuals(traj, ref, weights, alpha_rows))
 
-    def cost_and_gradient(z):
-        ev = cache(z)
+    def cost_and_gradient(z, on):
+        ev = cache(z, on)
         f = float(tracking_cost(ev.nominal, ref, weights))
         return f, ev.gradient(f, tracking_cost(ev.perturbed, ref, weights))
 
@@ -191,8 +206,7 @@ def _tracking_solve(cache: _Cached, ref: np.ndarray, weights: Weights, solver: s
             iterations.append(int(res.njev or res.nfev))
             return z, res.status > 0, str(res.message)
         lb, ub = onoff.bounds()
-        fun = onoff.restrict(cost_and_gradient)
-        res = _minimize("L-BFGS-B", lambda sub: (lambda f, g: (f, g[onoff.on]))(*fun(sub)), onoff.sub(z_start),
+        res = _minimize("L-BFGS-B", lambda sub: cost_and_gradient(onoff.full(sub), onoff.on), onoff.sub(z_start),
                         jac=True, bounds=list(zip(lb, ub)), options={"maxfun": max_batches, "maxiter": max_batches})
         iterations.append(int(res.nit))
         x = np.asarray(res.x, float)
@@ -225,11 +239,13 @@ def synthesize_tracking(leg: LegParams, reference_deg: np.ndarray, *, n_samples:
     start = np.full(model.n_vars, INIT_FRACTION) if z0 is None else np.clip(np.asarray(z0, float), 0.0, 1.0)
     iterations: list[int] = []
     t0 = time.perf_counter()
-    solve = _tracking_solve(cache, ref, weights, solver, max_batches, iterations)
+    solve = _tracking_solve(cache, ref, weights, solver, max_batches, iterations, alpha_rows=model.alpha_rows)
     # the continuous solve only tells which samples to deliver and where to start: converged loosely
-    relaxed = _tracking_solve(cache, ref, weights, solver, max_batches, iterations, tol=RELAXED_TOL)
+    relaxed = _tracking_solve(cache, ref, weights, solver, max_batches, iterations, tol=RELAXED_TOL,
+                              alpha_rows=model.alpha_rows)
     z_relaxed, relaxed_ok, _ = relaxed(OnOff.everything(model.n_vars), start)
-    active = deliverable(model, z_relaxed, solve, lambda traj: tracking_residuals(traj, ref, weights))
+    residuals_of = lambda traj: tracking_residuals(traj, ref, weights, model.alpha_rows)  # noqa: E731
+    active = deliverable(model, z_relaxed, solve, residuals_of, jacobian=cache.jacobian(residuals_of))
     elapsed = time.perf_counter() - t0
     pw_q, pw_h, finite = _safe_samples(model, active.z)
     f0 = float(tracking_cost(model.evaluate(start, with_gradient=False).nominal, ref, weights))
@@ -356,9 +372,8 @@ def _penalty_solve(cache: _Cached, residuals_of, max_batches: int, stages: list)
     """Gauss-Newton on a penalty merit over the on samples of an ``OnOff`` (``pulses.Solve``)."""
     def solve(onoff: OnOff, z_start: np.ndarray):
         z, res = least_squares_on(_least_squares, onoff, z_start, lambda z: residuals_of(cache(z).nominal),
-                                  lambda z: cache(z).jacobian(residuals_of(cache(z).nominal),
-                                                              residuals_of(cache(z).perturbed)),
-                                  method="trf", ftol=1e-6, xtol=1e-6, max_nfev=max_batches)
+                                  cache.jacobian(residuals_of), method="trf", ftol=1e-6, xtol=1e-6,
+                                  max_nfev=max_batches)
         message = "no sample delivered" if res is None else str(res.message)
         stages.append(message)
         return z, res is None or res.status > 0, message
@@ -372,13 +387,14 @@ def _sqp(cache: _Cached, eq14: _Eq14, weights: Weights, onoff: OnOff, z_start: n
         return onoff.full(np.zeros(0)), False, SimpleNamespace(message="no sample delivered", nit=0)
 
     def fun(z):
-        ev = cache(z)
+        ev = cache(z, onoff.on)
         f = eff_scale * float(effort_cost(ev.nominal, weights))
-        return f, ev.gradient(f, eff_scale * effort_cost(ev.perturbed, weights))[onoff.on]
+        return f, ev.gradient(f, eff_scale * effort_cost(ev.perturbed, weights))
 
     def con(c):
+        jac = cache.jacobian(c)
         return dict(type="ineq", fun=onoff.restrict(lambda z: c(cache(z).nominal)),
-                    jac=onoff.restrict_jac(lambda z: cache(z).jacobian(c(cache(z).nominal), c(cache(z).perturbed))))
+                    jac=lambda sub: jac(onoff.full(sub), onoff.on))
 
     lb, ub = onoff.bounds()
     res = _minimize("SLSQP", onoff.restrict(fun), onoff.sub(z_start), jac=True, bounds=list(zip(lb, ub)),
@@ -409,7 +425,8 @@ def strategy3(leg: LegParams, *, limits: Strategy3Limits = Strategy3Limits(), we
         z, relaxed_ok, _ = _penalty_solve(cache, _penalty_residuals(eq14, weights, rho), max_batches, stages)(
             OnOff.everything(model.n_vars), z)
     merit = _penalty_residuals(eq14, weights, penalties[-1])
-    active = deliverable(model, z, _penalty_solve(cache, merit, max_batches, stages), merit)
+    active = deliverable(model, z, _penalty_solve(cache, merit, max_batches, stages), merit,
+                         jacobian=cache.jacobian(merit))
     onoff = OnOff(active.z > 0, threshold_z(model))
     z_sqp, sqp_ok, res = _sqp(cache, eq14, weights, onoff, active.z, sqp_maxiter)
     elapsed = time.perf_counter() - t0
