@@ -252,7 +252,8 @@ def test_command_writes_spec8_keys_figures_and_readme(tmp_path, monkeypatch):
     folder.mkdir()
     save(folder, closed_loop_log("pid-es"), "pid-es")
     models = _one_seed_models(tmp_path / "models")
-    assert run(twin.main, [str(folder), "--out", str(out), "--models", str(models)], prog="twin") == 0
+    assert run(twin.main, [str(folder), "--out", str(out), "--models", str(models), "--no-plan-residual"],
+               prog="twin") == 0
     doc = json.loads((out / "twin.json").read_text())
     row = doc["trials"][0]
     for key in ("trial", "controller", "real_rmse_deg", "replay_rmse_deg", "replay_angle_nrmsd_pct",
@@ -261,7 +262,7 @@ def test_command_writes_spec8_keys_figures_and_readme(tmp_path, monkeypatch):
     learned = row["learned"]
     assert set(learned) >= set(twin.LEARNED) and "no_update" in row
     assert all(learned[name] > 0 for name in ("MPC", "PPO-int", "SAC"))
-    assert learned["SAC-res"] is None and "--plan-residual" in learned["reason"]
+    assert learned["SAC-res"] is None and "--no-plan-residual" in learned["reason"]
     assert row["learned_seeds"]["SAC"] == {"0": learned["SAC"]}
     assert row["learned_interval"]["SAC"] == [learned["SAC"]] * 2
     assert all(pw["max_us"] <= 420.0 for pw in row["learned_pw"].values())

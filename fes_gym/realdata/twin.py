@@ -2,7 +2,7 @@
 
 Command line::
 
-    python -m fes_gym.realdata.twin FOLDER --out DIR [--models DIR] [--plan-residual] [--template S6L]
+    python -m fes_gym.realdata.twin FOLDER --out DIR [--models DIR] [--no-plan-residual] [--template S6L]
                                     [--frequency-hz 50]
 
 FOLDER holds one session's EMA logs, as for ``python -m fes_gym.realdata``. The twin of each closed-loop trial
@@ -25,15 +25,16 @@ column). Before the replay, the logged error sequence run through the controller
 logged u (``offline_max_abs_u_diff``): the check that the controller is the lab's.
 
 Our controllers on the same twins (``fes_gym.realdata.twin_control``): MPC, and PPO-int, SAC and SAC-res from
-``--models`` (default: the checkout's results/models; SAC-res only with ``--plan-residual``, which plans its
-feedforward on each trial's reference), each tracking the trial's recorded reference through the identified sensor,
-at PW <= 420 us: ``learned`` in twin.json, beside ``real_rmse_deg``.
+``--models`` (default: the checkout's results/models; SAC-res's feedforward is planned on each trial's reference,
+seconds a trial, unless ``--no-plan-residual``), each tracking the trial's recorded reference through the identified
+sensor, at PW <= 420 us: ``learned`` in twin.json, beside ``real_rmse_deg``.
 
 Writes ``twin.json`` (SPEC 8), ``README.md`` and one figure per trial into DIR.
 """
 
 from __future__ import annotations
 
+import argparse
 import bisect
 import sys
 import time
@@ -454,7 +455,7 @@ def recorded_trial(log: ema_control.ClosedLoopLog) -> twin_control.RecordedTrial
 
 
 def run_twins(folder: Path, template: str, frequency_hz: float, progress=_progress, models_dir: Path = MODELS_DIR,
-              plan_residual: bool = False) -> tuple[dict, list]:
+              plan_residual: bool = True) -> tuple[dict, list]:
     """Every closed-loop trial of the session replayed on its twin, and our controllers (``models_dir``;
     ``plan_residual``: SAC-res too) on it: (the twin.json document without the command, [(log, replay, row,
     no-update replay, our controllers' traces)] for the figures)."""
@@ -508,8 +509,9 @@ def main(argv=None) -> int:
                             "session's identified leg (its twin) and compare with what happened (EMA .mat logs).")
     parser.add_argument("--models", type=Path, help="trained controllers to run on the twins (default: the "
                                                     "checkout's results/models)")
-    parser.add_argument("--plan-residual", action="store_true", help="run SAC-res too: plans its feedforward on "
-                                                                     "each trial's reference (tens of seconds a trial)")
+    parser.add_argument("--plan-residual", action=argparse.BooleanOptionalAction, default=True,
+                        help="run SAC-res too, its feedforward planned on each trial's reference (seconds a trial, "
+                             "kept in the plan cache; default: yes)")
     args = parser.parse_args(argv)
     if args.models is not None:
         input_folder(args.models, "--models")

@@ -46,8 +46,8 @@ CONTROL_DT_S = 0.05  # the env's default, the rate every model was trained at
 NOISE_SEED = 0  # one noise draw, the same for every controller and training seed (paired)
 SATURATED_US = PW_SAFETY_LIMIT_US - 0.5  # a control interval at this PW or more is at the limit
 REACH_MARGIN_DEG = 1.0  # a reference the twin's most extended angle at 420 us misses by more cannot be followed
-RESIDUAL_NOT_PLANNED = ("its feedforward must be planned on each trial's recorded reference (a synthesis of the "
-                        "whole on span, tens of seconds a trial); run with --plan-residual")
+RESIDUAL_NOT_PLANNED = ("its feedforward, planned on each trial's recorded reference, was left out "
+                        "(--no-plan-residual)")
 
 
 @dataclass(frozen=True)
