@@ -27,6 +27,7 @@ from fes_gym.cli.common import (
     add_leg_options,
     finite_float,
     int_in,
+    load_yaml,
     options_argv,
     run,
 )
@@ -144,7 +145,7 @@ def config_argv(p: ArgumentParser, path: str) -> list[str]:
     import yaml
 
     try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        data = load_yaml(Path(path).read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         p.error(f"--config {path}: cannot read it ({' '.join(str(exc).split())[:200]})")
     if not isinstance(data, dict):

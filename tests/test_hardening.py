@@ -825,3 +825,17 @@ def test_a_sweep_train_value_that_does_not_fit_and_a_bad_trials_file_are_one_lin
     proc = command(str(tmp_path / "g.csv"), str(tmp_path / "g.json"), "--duration", "0.02", cwd=tmp_path,
                    module="fes_gym.diagnose.generator")
     assert "--duration" in one_line_error(proc) and not (tmp_path / "g.csv").exists()
+
+
+def test_a_key_given_twice_in_a_config_or_a_sweep_file_is_one_line(tmp_path):
+    """PyYAML keeps the last of two equal keys: ``timesteps: 1000`` then ``timesteps: 600000`` trained the second,
+    silently."""
+    config = tmp_path / "c.yml"
+    config.write_text("algo: ppo\ntimesteps: 1000\ntimesteps: 600000\n", encoding="utf-8")
+    proc = command("--config", str(config), "--out-dir", str(tmp_path / "m"), cwd=ROOT, script="train.py")
+    assert "key 'timesteps' given twice" in one_line_error(proc) and not (tmp_path / "m").exists()
+    sweep_file = tmp_path / "s.yaml"
+    sweep_file.write_text("seeds: [0]\nseeds: [1]\nalgorithms: [ppo]\ntasks: [track]\nhyperparameters: {}\n"
+                          "train: {}\n", encoding="utf-8")
+    proc = command(str(sweep_file), "--out", str(tmp_path / "out"), cwd=ROOT, script="sweep.py")
+    assert "key 'seeds' given twice" in one_line_error(proc) and not (tmp_path / "out").exists()

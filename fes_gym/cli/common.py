@@ -58,6 +58,27 @@ class ArgumentParser(argparse.ArgumentParser):
         return super()._get_value(action, arg_string)
 
 
+def load_yaml(text: str):
+    """A user's YAML file (a train config, a sweep): ``yaml.safe_load``, but a key given twice in one mapping is a
+    ``yaml.YAMLError`` naming it and its line (PyYAML keeps the last one, silently)."""
+    import yaml
+
+    class UniqueKeys(yaml.SafeLoader):
+        pass
+
+    def mapping(loader, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = loader.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(None, None, f"key {key!r} given twice", key_node.start_mark)
+            seen.add(key)
+        return loader.construct_mapping(node, deep)
+
+    UniqueKeys.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, mapping)
+    return yaml.load(text, Loader=UniqueKeys)  # a SafeLoader: plain data only
+
+
 def options_argv(options: dict, where: str, parser: argparse.ArgumentParser | None = None,
                  refused: tuple[str, ...] = ()) -> list[str]:
     """A command line from a mapping of long option names (a config file's, a sweep's ``train``): true for a flag,

@@ -27,7 +27,7 @@ from argparse import Namespace
 from collections.abc import Callable
 from pathlib import Path
 
-from fes_gym.cli.common import options_argv
+from fes_gym.cli.common import load_yaml, options_argv
 
 SWEEP_KEYS = ("seeds", "algorithms", "tasks", "hyperparameters", "train")
 NOT_SETTABLE = ("algo", "task", "seed", "hyperparams", "out_dir", "tb_dir", "name")  # the sweep sets these
@@ -40,7 +40,7 @@ def read_sweep(path: Path) -> dict:
     import yaml
 
     try:
-        spec = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        spec = load_yaml(Path(path).read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}, column {mark.column + 1}:" if mark else ""
