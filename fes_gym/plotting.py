@@ -10,6 +10,10 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
+from fes_gym.errors import InputError
+from fes_gym.model.limits import check_range
+
+DPI_RANGE = (1.0, 1200.0)  # a print's resolution at most: far above it a figure's pixels exhaust the memory
 PALETTE_COLOURS = 256  # line figures hold a few hundred colours (antialiased edges): a palette keeps them
 
 
@@ -28,7 +32,11 @@ def palette_png(png: bytes) -> bytes:
 
 def save_figure(fig, path, dpi: int) -> None:
     """Save a matplotlib figure: to a binary file object or a ``.png`` path as a palette PNG (``palette_png``), to
-    another path in the format its suffix names (a user's ``--plot x.pdf``)."""
+    another path in the format its suffix names (a user's ``--plot x.pdf``). A ``dpi`` outside ``DPI_RANGE``, or a
+    path with no suffix (matplotlib would write another file, PATH.png), raises an InputError naming it."""
+    check_range("save_figure: dpi", dpi, DPI_RANGE)
+    if not hasattr(path, "write") and not Path(path).suffix:
+        raise InputError(f"save_figure: {path}: no suffix to name the figure's format (.png, .pdf, .svg, ...)")
     if not hasattr(path, "write") and Path(path).suffix.lower() != ".png":
         fig.savefig(path, dpi=dpi)
         return

@@ -69,6 +69,37 @@ def test_a_bad_range_is_refused_naming_it():
         RandomisedSetup(_env(), {"quadriceps_delay_s": (0.0, 5.0)})
 
 
+@pytest.mark.parametrize("ranges, words", [
+    ({"offset_deg": (1.0,)}, "offset_deg = \\(1.0,\\): must be a \\(low, high\\) pair"),
+    ({"offset_deg": (1.0, 2.0, 3.0)}, "offset_deg = .*: must be a \\(low, high\\) pair"),
+    ({"offset_deg": 1.0}, "offset_deg = 1.0: must be a \\(low, high\\) pair"),
+    ({"offset_deg": "ab"}, "offset_deg = 'ab': must be a \\(low, high\\) pair"),
+    ({"offset_deg": (float("nan"), 1.0)}, "offset_deg = nan: must be in \\[-90, 90\\]"),
+    ({"offset_deg": (0.0, float("inf"))}, "offset_deg = inf: must be in \\[-90, 90\\]"),
+    ({"gap_s": (-0.1, 0.1)}, "gap_s = -0.1"),
+    ([("offset_deg", (0.0, 1.0))], "ranges = .*: must be a dict"),
+])
+def test_a_range_that_is_no_pair_or_no_number_is_refused_in_one_line_naming_it(ranges, words):
+    with pytest.raises(InputError, match=words) as caught:
+        RandomisedSetup(_env(), ranges)
+    assert "\n" not in str(caught.value)
+
+
+def test_a_negative_seed_is_refused_naming_it_and_seedless_resets_go_on():
+    env = RandomisedSetup(_env())
+    with pytest.raises(InputError, match="seed = -1: must be a non-negative integer"):
+        env.reset(seed=-1)
+    for _ in range(3):
+        obs, _ = env.reset(seed=None)
+        assert env.observation_space.contains(obs)
+
+
+def test_unseeded_copies_draw_different_setups():
+    """A vector env's copies reset with no seed each: one fixed stream would give them all the same setups."""
+    first, second = (RandomisedSetup(_env()).reset(seed=None)[1]["setup"] for _ in range(2))
+    assert first != second
+
+
 def test_the_clamped_integral_unwinds_at_once_where_the_plain_one_winds_up():
     class Env:
         control_dt = 0.05

@@ -5,10 +5,13 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+import scipy.io
 
+from fes_gym.cli.common import UsageError
 from fes_gym.datasets.ema import EmaRecording
 from fes_gym.identify import template_values
 from fes_gym.realdata.joint import FORMS, JointTrial, choose_form, joint_account, trial_angle
+from fes_gym.realdata.session import load_session
 from fes_gym.subjects import load_subject
 
 LEG = replace(load_subject("S6L"), frequency_hz=50.0)
@@ -101,3 +104,32 @@ def test_the_report_says_which_form_was_chosen_and_why():
     text = "\n".join(joint_md(account))
     assert "| capacity (chosen) |" in text and f"Chosen: {account['why']}." in text
     assert "**force_capacity_shift (quadriceps), capacity**: fcm_factor course with the charge" in text
+
+
+def _log(path, seed: int) -> None:
+    """A 4 s log as the lab writes it (pitch at 200 Hz after a placeholder row; current and command at 100 Hz)."""
+    t_fine, t = np.round(np.arange(0.0, 4.0, 0.005), 6), np.round(np.arange(0.0, 4.0, 0.01), 6)
+    pitch = 90.0 + np.random.default_rng(seed).normal(0.0, 0.1, t_fine.size)
+    angle = np.vstack([np.r_[0.0, pitch], np.zeros(t_fine.size + 1), np.r_[0.0, t_fine + 0.8]])
+    stim = np.vstack([np.full(t.size, 32.0), np.zeros(t.size), np.where(t > 1.0, 300.0, 0.0), np.zeros(t.size),
+                      t + 0.8])
+    scipy.io.savemat(path, {"angle_err_lists": angle, "stim_lists": stim})
+
+
+def test_a_session_with_a_trial_twice_is_refused_naming_the_copy(tmp_path):
+    """A copy of a trial under a later name would join the account as one more trial, later in the charge, and
+    count the same evidence twice."""
+    _log(tmp_path / "2019-07-02_094419_pid.mat", 1)
+    _log(tmp_path / "2019-07-02_094912_pid.mat", 2)
+    assert len(load_session(tmp_path, 50.0)) == 2
+    (tmp_path / "2019-07-02_095000_pid.mat").write_bytes((tmp_path / "2019-07-02_094419_pid.mat").read_bytes())
+    with pytest.raises(UsageError, match="095000_pid.mat: the same log as 2019-07-02_094419_pid.mat"):
+        load_session(tmp_path, 50.0)
+
+
+def test_trials_whose_angle_never_moves_are_left_out_saying_so():
+    trials = [_trial(k) for k in range(5)]  # the angle 0 throughout: nothing to fit
+    account = joint_account(IDENT, DELAY_S, trials)
+    assert account["chosen_form"] is None and account["trials"] == []
+    assert account["why"] == ("0 of 5 trials that stimulate the quadriceps can join (5 left out: under 100 measured "
+                              "angle samples or an angle that never moves); a joint account needs 4")

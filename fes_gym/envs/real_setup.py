@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
+from numbers import Integral
 
 import gymnasium as gym
 import numpy as np
@@ -151,6 +153,21 @@ SETUP_NOISE_DT_S = 0.01  # the noise's correlation is drawn at this sample inter
 SETUP_SEED_SALT = 0x5E7  # the setup's draws: their own stream, seeded with the episode's seed
 
 
+def _checked_ranges(ranges) -> dict:
+    """``SETUP_RANGES`` with ``ranges`` over some, each a (low, high) pair (its values are checked
+    by the wrappers that take them, low <= high by ``RandomisedSetup``); else an InputError naming the range."""
+    ranges = {} if ranges is None else ranges
+    if not isinstance(ranges, dict):
+        raise InputError(f"{ENV_ID} setup: ranges = {ranges!r}: must be a dict of name -> (low, high)")
+    unknown = set(ranges) - set(SETUP_RANGES)
+    if unknown:
+        raise InputError(f"{ENV_ID} setup: unknown range(s) {sorted(unknown)}; known: {', '.join(SETUP_RANGES)}")
+    for name, r in ranges.items():
+        if isinstance(r, (str, bytes)) or not isinstance(r, (Sequence, np.ndarray)) or len(r) != 2:
+            raise InputError(f"{ENV_ID} setup: {name} = {r!r}: must be a (low, high) pair")
+    return {**SETUP_RANGES, **ranges}
+
+
 class RandomisedSetup(gym.Wrapper):
     """
     A new real setup each episode: ``SensorReading`` over ``DelayedCommand`` with each value drawn uniformly from
@@ -160,25 +177,24 @@ class RandomisedSetup(gym.Wrapper):
     held angle), as a controller reading a sensor that has stopped sending does.
 
     The draws come from the wrapper's own generator, seeded by ``reset(seed=...)`` (with ``SETUP_SEED_SALT``), so an
-    episode's setup repeats with its seed and leaves the env's own draws (leg, Fcm, noise) as they are. ``setup``
+    episode's setup repeats with its seed and leaves the env's own draws (leg, Fcm, noise) as they are; never seeded,
+    it starts from fresh entropy, so that unseeded copies (a vector env's) draw different setups. ``setup``
     holds the episode's values. The env's reward and metrics stay the knee's. Domain randomisation for training:
     a controller to be judged on one setup is run through ``SensorReading`` and ``DelayedCommand`` with it.
     """
 
     def __init__(self, env: gym.Env, ranges: dict | None = None):
-        unknown = set(ranges or {}) - set(SETUP_RANGES)
-        if unknown:
-            raise InputError(f"{ENV_ID} setup: unknown range(s) {sorted(unknown)}; known: {', '.join(SETUP_RANGES)}")
-        self.ranges = {**SETUP_RANGES, **(ranges or {})}
+        self.ranges = _checked_ranges(ranges)
         n_act = env.action_space.shape[0]
         self.delay = DelayedCommand(env, [0.0] * n_act)
         self.sensor = SensorReading(self.delay, noise_dt_s=SETUP_NOISE_DT_S)
         super().__init__(self.sensor)
-        if not all(lo <= hi for lo, hi in self.ranges.values()):  # NaN fails too
-            raise InputError(f"{ENV_ID} setup: every range needs low <= high, got {self.ranges}")
         for end in (0, 1):  # either end of every range is a setup the wrappers take
             self._apply({name: r[end] for name, r in self.ranges.items()})
-        self._rng = np.random.default_rng(SETUP_SEED_SALT)
+        for name, (lo, hi) in self.ranges.items():  # both ends are numbers the wrappers take
+            if lo > hi:
+                raise InputError(f"{ENV_ID} setup: {name} = ({lo:g}, {hi:g}): needs low <= high")
+        self._rng = np.random.default_rng()  # unseeded resets: fresh entropy, as the env's own np_random
         self.setup: dict[str, float] = {}
         self._gap_left = 0
         self._held: np.ndarray | None = None
@@ -195,6 +211,8 @@ class RandomisedSetup(gym.Wrapper):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, Integral) or seed < 0:
+                raise InputError(f"{ENV_ID} setup: seed = {seed!r}: must be a non-negative integer or None")
             self._rng = np.random.default_rng([seed, SETUP_SEED_SALT])
         self._draw()
         obs, info = self.env.reset(seed=seed, options=options)

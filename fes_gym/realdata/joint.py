@@ -243,11 +243,15 @@ def joint_account(ident, delay_s: float, trials: list[JointTrial], progress=lamb
     """The session's joint account (module docstring), JSON-ready: every form's fit on all trials, the held-out
     choice, and the states named for the session (or why none is). A trial with under ``MIN_MEASURED`` measured
     angle samples, or whose angle never moves, is left out."""
+    given = len(trials)
     trials = [t for t in trials if t.rec.angle_measured().sum() >= MIN_MEASURED
               and np.ptp(t.rec.knee_angle_deg[t.rec.angle_measured()]) > 0]
     if len(trials) < MIN_TRIALS:
+        left_out = (f" ({given - len(trials)} left out: under {MIN_MEASURED} measured angle samples or an angle that "
+                    "never moves)") if given > len(trials) else ""
         return {"trials": [t.name for t in trials], "chosen_form": None, "named": [],
-                "why": f"{len(trials)} trials stimulate the quadriceps; a joint account needs {MIN_TRIALS}"}
+                "why": f"{len(trials)} of {given} trials that stimulate the quadriceps can join{left_out}; a joint "
+                       f"account needs {MIN_TRIALS}"}
     progress(f"joint account: choosing its form on the last {_held_out(len(trials))} of {len(trials)} trials")
     chosen, heldout, why = choose_form(ident, delay_s, trials)
     progress(f"joint account: {chosen}; fitting every form on all {len(trials)} trials")

@@ -52,6 +52,7 @@ gaps the reader reported. Writes ``session.json``, ``identify.json``, ``README.m
 from __future__ import annotations
 
 import argparse
+import hashlib
 import math
 import os
 import sys
@@ -202,7 +203,8 @@ def _round(x: float | None, digits: int = 2) -> float | None:
 
 
 def load_session(folder: Path, frequency_hz: float) -> list[ema.EmaRecording]:
-    """Every .mat log of the folder, in time order (their names sort so)."""
+    """Every .mat log of the folder, in time order (their names sort so); a log that is byte for byte an earlier one
+    (a copy under another name) is refused, as the session would count its trial twice."""
     if not folder.exists():
         raise UsageError(f"{folder}: no such folder")
     if not folder.is_dir():
@@ -210,7 +212,14 @@ def load_session(folder: Path, frequency_hz: float) -> list[ema.EmaRecording]:
     paths = sorted(folder.glob("*.mat"))
     if not paths:
         raise UsageError(f"{folder}: no .mat logs in this folder")
-    return [ema.load(p, frequency_hz) for p in paths]
+    recs = [ema.load(p, frequency_hz) for p in paths]  # each read (or refused) before its bytes are compared
+    seen: dict[str, Path] = {}
+    for p in paths:
+        digest = hashlib.sha256(p.read_bytes()).hexdigest()
+        if digest in seen:
+            raise UsageError(f"{p}: the same log as {seen[digest].name} (a copy?): a session holds each trial once")
+        seen[digest] = p
+    return recs
 
 
 def _quadriceps_current_per_sample(rec: ema.EmaRecording) -> np.ndarray:
