@@ -839,3 +839,21 @@ def test_a_key_given_twice_in_a_config_or_a_sweep_file_is_one_line(tmp_path):
                           "train: {}\n", encoding="utf-8")
     proc = command(str(sweep_file), "--out", str(tmp_path / "out"), cwd=ROOT, script="sweep.py")
     assert "key 'seeds' given twice" in one_line_error(proc) and not (tmp_path / "out").exists()
+
+
+def test_the_synthesis_refuses_a_leg_with_a_recordings_pw_limit():
+    """A leg may hold a recording's PW limit (up to 1000 us, for the twin's replay); through the API the synthesis
+    took it as its bound and wrote a 1000 us pattern (strategy 1 on a weak S9R)."""
+    from dataclasses import replace
+
+    from fes_gym import synthesis
+    from fes_gym.errors import InputError
+    from fes_gym.synthesis.problem import PatternModel
+
+    leg = replace(load_subject("S9R"), pw_max_us=1000.0).with_fcm(60.0)
+    for strategy in ("strategy1", "reduced"):
+        with pytest.raises(InputError, match="pw_max_us = 1000 us: a synthesised pattern is delivered"):
+            synthesis.STRATEGIES[strategy](leg)
+    with pytest.raises(InputError, match="within 420 us"):
+        PatternModel(leg, 10, 0.25)  # the MPC's model too
+    assert PatternModel(replace(leg, pw_max_us=420.0), 10, 0.25).pw_max_us == 420.0

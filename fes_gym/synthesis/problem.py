@@ -16,12 +16,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from fes_gym.errors import InputError
 from fes_gym.grid import MAX_SUBSTEP_S, NS_PER_S, Grid, make_grid
 from fes_gym.kernels import N_REC
 from fes_gym.model import LegParams
 from fes_gym.model.layout import N_STATE, OMEGA, THETA
 from fes_gym.model.muscles import HUXLEY, CompiledMuscleModel, muscle_model_of
-from fes_gym.model.params import scale_quadriceps_fcm
+from fes_gym.model.params import PW_SAFETY_LIMIT_US, scale_quadriceps_fcm
 from fes_gym.simulator import GRID_CACHE_SIZE, SimState, fatigue_params, grid_step_s, initial_state, model_fatigue_on
 from fes_gym.synthesis._kernels import perturbed_rollouts, rollout_checkpoints
 
@@ -89,6 +90,9 @@ class PatternModel:
             raise ValueError(f"PatternModel rolls out the Huxley muscle (fes_gym.kernels); leg {leg.name}'s muscles "
                              f"follow the {muscle_model_of(leg).name} model: use "
                              "fes_gym.synthesis.problem.pattern_model(leg, ...)")
+        if not leg.pw_max_us <= PW_SAFETY_LIMIT_US:  # a leg may hold a recording's limit (up to 1000 us)
+            raise InputError(f"leg {leg.name}: pw_max_us = {leg.pw_max_us:g} us: a synthesised pattern is delivered, "
+                             f"so its PW stays within {PW_SAFETY_LIMIT_US:g} us (SPEC 1)")
         self.leg = leg
         self.n_samples = int(n_samples)
         self.sample_s = float(sample_s)
