@@ -80,13 +80,14 @@ def checked_options(trial_list: list[dict]) -> dict:
     return options
 
 
-def check_train_section(train_section: dict, by_option_name, path: Path) -> None:
-    """The sweep's ``train`` values against train.py's options (``timesteps: false`` would be left out unseen)."""
+def check_train_section(options: dict, path: Path) -> None:
+    """The sweep's ``train`` values, by train.py's option names, against its options (``timesteps: false`` would
+    be left out unseen)."""
     import train
 
     parser = train.make_parser()
     parser.prog = "sweep.py"
-    options_argv(by_option_name(train_section), f"{path}: train", parser)
+    options_argv(options, f"{path}: train", parser)
 
 
 def _plan(out: Path, trial_list: list[dict]) -> None:
@@ -107,7 +108,7 @@ def _main(argv: list[str] | None) -> int:
         raise UsageError(f"no such sweep file {args.sweep_file}")
     out = (args.out or SWEEPS_DIR / args.sweep_file.stem).resolve()
     spec = read_sweep(args.sweep_file)
-    check_train_section(spec["train"], train_options, args.sweep_file)
+    check_train_section(train_options(spec["train"]), args.sweep_file)
     trial_list = trials(spec, out)
     options = checked_options(trial_list)
     Outputs().folder(out, "--out", parents=True)  # a file there, a read-only folder: one line naming --out

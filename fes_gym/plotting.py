@@ -35,15 +35,17 @@ def save_figure(fig, path, dpi: int) -> None:
     another path in the format its suffix names (a user's ``--plot x.pdf``). A ``dpi`` outside ``DPI_RANGE``, or a
     path with no suffix (matplotlib would write another file, PATH.png), raises an InputError naming it."""
     check_range("save_figure: dpi", dpi, DPI_RANGE)
-    if not hasattr(path, "write") and not Path(path).suffix:
+    to_file_object = hasattr(path, "write")
+    suffix = "" if to_file_object else Path(path).suffix.lower()
+    if not to_file_object and not suffix:
         raise InputError(f"save_figure: {path}: no suffix to name the figure's format (.png, .pdf, .svg, ...)")
-    if not hasattr(path, "write") and Path(path).suffix.lower() != ".png":
+    if not to_file_object and suffix != ".png":
         fig.savefig(path, dpi=dpi)
         return
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     data = palette_png(buf.getvalue())
-    if hasattr(path, "write"):
+    if to_file_object:
         path.write(data)
     else:
         Path(path).write_bytes(data)

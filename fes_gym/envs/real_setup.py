@@ -149,6 +149,8 @@ SETUP_RANGES = {
     "gaps_per_min": (0.0, 6.0),
     "gap_s": (0.05, 0.24),
 }
+GAP_RATE_RANGE_PER_MIN = (0.0, 600.0)  # ten gaps a second is no sensor at all
+GAP_RANGE_S = (0.0, 10.0)  # a gap of seconds is a lost sensor, not a dropout
 SETUP_NOISE_DT_S = 0.01  # the noise's correlation is drawn at this sample interval (the lab's 100 Hz)
 SETUP_SEED_SALT = 0x5E7  # the setup's draws: their own stream, seeded with the episode's seed
 
@@ -202,8 +204,8 @@ class RandomisedSetup(gym.Wrapper):
     def _apply(self, s: dict[str, float]) -> None:
         self.sensor.configure(s["offset_deg"], s["noise_rms_deg"], s["noise_lag1_correlation"], SETUP_NOISE_DT_S)
         self.delay.set_delays([s["quadriceps_delay_s"], s["hamstrings_delay_s"]][:len(self.delay.delay_steps)])
-        check_range(f"{ENV_ID} setup: gaps_per_min", s["gaps_per_min"], (0.0, 600.0), "/min")
-        check_range(f"{ENV_ID} setup: gap_s", s["gap_s"], (0.0, 10.0), "s")
+        check_range(f"{ENV_ID} setup: gaps_per_min", s["gaps_per_min"], GAP_RATE_RANGE_PER_MIN, "/min")
+        check_range(f"{ENV_ID} setup: gap_s", s["gap_s"], GAP_RANGE_S, "s")
 
     def _draw(self) -> None:
         self.setup = {name: float(self._rng.uniform(lo, hi)) for name, (lo, hi) in self.ranges.items()}

@@ -39,12 +39,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 
+from fes_gym.criteria import nrmsd
 from fes_gym.diagnose.effects.base import at_bound
-from fes_gym.identify import leg_with, recording_current_ma
+from fes_gym.identify import model_angle
 from fes_gym.model.muscles import muscle_model_of
-from fes_gym.simulator import simulate
+from fes_gym.realdata.accounts import Z95
 
-Z95 = 1.959964
 CHARGE_UNIT_MC = 100.0  # courses are per 100 mC of quadriceps charge (the fit's parameters of order 1)
 HOLD_OUT_SHARE = 1 / 3  # the last third of the trials (at least MIN_HELD_OUT) judge the forms
 MIN_HELD_OUT = 2
@@ -105,13 +105,12 @@ def _values(ident, delay_s: float, p: dict[str, float], charge_mc: float) -> dic
 
 def trial_angle(ident, delay_s: float, p: dict[str, float], trial: JointTrial) -> np.ndarray:
     """The knee angle (deg) the account gives one trial, as its sensor reads it (``identify.model_angle``)."""
-    rec = trial.rec
-    leg = leg_with(ident.leg, _values(ident, delay_s, p, trial.charge_before_mc), ident.reference_current_ma)
-    return simulate(leg, rec.t_s, rec.pw_q_us, rec.pw_h_us, recorded_pw=True,
-                    currents_ma=recording_current_ma(rec)).theta_deg
+    values = _values(ident, delay_s, p, trial.charge_before_mc)
+    return model_angle(ident.leg, values, trial.rec, ident.reference_current_ma)
 
 
 def _scaled_residual(ident, delay_s, names, x, trial: JointTrial) -> np.ndarray:
+    """The trial's residual over its measured samples, scaled so that its sum of squares is Eq. 19's NRMSD^2."""
     rec = trial.rec
     ok = rec.angle_measured()
     measured = rec.knee_angle_deg[ok]
@@ -122,8 +121,12 @@ def _scaled_residual(ident, delay_s, names, x, trial: JointTrial) -> np.ndarray:
 
 def nrmsd_pct(ident, delay_s: float, p: dict[str, float], trial: JointTrial) -> float:
     """Eq. 19 over the measured range of the trial, in %, on its measured samples."""
-    r = _scaled_residual(ident, delay_s, list(p), list(p.values()), trial)
-    return 100.0 * float(np.sqrt(np.sum(r ** 2)))
+    ok = trial.rec.angle_measured()
+    return float(nrmsd(trial_angle(ident, delay_s, p, trial)[ok], trial.rec.knee_angle_deg[ok]))
+
+
+def _range(name: str) -> list[float]:
+    return [round(PARAMETERS[name][0], 5), round(PARAMETERS[name][1], 5)]
 
 
 @dataclass
@@ -139,7 +142,7 @@ class FormFit:
     def to_json(self) -> dict:
         return {"parameters": {k: round(v, 5) for k, v in self.parameters.items()},
                 "intervals": {k: [round(a, 5), round(b, 5)] for k, (a, b) in self.intervals.items()},
-                "ranges": {k: [round(PARAMETERS[k][0], 5), round(PARAMETERS[k][1], 5)] for k in self.parameters},
+                "ranges": {k: _range(k) for k in self.parameters},
                 "at_bound": self.at_bound, "nfev": self.nfev}
 
 
@@ -210,7 +213,7 @@ def choose_form(ident, delay_s: float, trials: list[JointTrial]) -> tuple[str, d
 
 def _state_entry(ident, fit: FormFit, state: str, trials: list[JointTrial]) -> tuple[dict | None, str]:
     """A state of the fitted form as the session names it (a course, or a constant shift), or None and why the
-    data do not show it (module docstring); ("", None) for a state the form does not hold."""
+    data do not show it (module docstring); (None, "") for a state the form does not hold."""
     effect, parameter, a, b, key, in_ln = STATES[state]
     if a not in fit.parameters:
         return None, ""
@@ -236,7 +239,7 @@ def _state_entry(ident, fit: FormFit, state: str, trials: list[JointTrial]) -> t
             "parameters_per_trial": {t.name: {parameter: value(p[a], p[b], t.charge_before_mc)} for t in trials},
             "fit": {a: round(p[a], 5), b: round(p[b], 5)},
             "intervals": {a: [round(lo_a, 5), round(hi_a, 5)], b: [round(lo_b, 5), round(hi_b, 5)]},
-            "ranges": {n: [round(PARAMETERS[n][0], 5), round(PARAMETERS[n][1], 5)] for n in (a, b)}}, ""
+            "ranges": {n: _range(n) for n in (a, b)}}, ""
 
 
 def joint_account(ident, delay_s: float, trials: list[JointTrial], progress=lambda text: None) -> dict:

@@ -215,7 +215,8 @@ def load_session(folder: Path, frequency_hz: float) -> list[ema.EmaRecording]:
     recs = [ema.load(p, frequency_hz) for p in paths]  # each read (or refused) before its bytes are compared
     seen: dict[str, Path] = {}
     for p in paths:
-        digest = hashlib.sha256(p.read_bytes()).hexdigest()
+        with open(p, "rb") as f:  # streamed: a 10-hour log is hundreds of MB
+            digest = hashlib.file_digest(f, "sha256").hexdigest()
         if digest in seen:
             raise UsageError(f"{p}: the same log as {seen[digest].name} (a copy?): a session holds each trial once")
         seen[digest] = p
