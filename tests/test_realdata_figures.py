@@ -1,5 +1,6 @@
 """fes_gym.realdata's figures: one per walked trial, the session's, the free swings; written all or none."""
 
+import math
 from types import SimpleNamespace
 
 import numpy as np
@@ -127,3 +128,23 @@ def test_a_failure_while_writing_leaves_no_partial_output(tmp_path, monkeypatch)
     with pytest.raises(RuntimeError, match="drawing failed"):
         write_figures(session_of([walked("t1_pid", 0.0), walked("t2_pid", 10.0)]), out)
     assert not out.exists() and not list(tmp_path.rglob("*.png*"))
+
+
+def test_the_joint_accounts_courses_are_drawn():
+    trials = [walked("t1_pid", 0.0), walked("t2_pid", 20.0), walked("t3_pid", 45.0)]
+
+    def account(form, parameters):
+        return {"chosen_form": form, "forms": {form: {"parameters": parameters}}, "named": []}
+
+    capacity = account("capacity", {"capacity_ln0": math.log(0.5), "capacity_slope": -0.4})
+    _, ax_cap, _ = figures.session_figure(trials, LABELS, capacity).axes
+    line = next(ln for ln in ax_cap.lines if ln.get_label().startswith("joint account (capacity form"))
+    x, y = line.get_xdata(), line.get_ydata()
+    assert x[0] == 0.0 and x[-1] == 45.0 and abs(y[0] - 0.5) < 1e-9 and abs(y[-1] - 0.5 * math.exp(-0.18)) < 1e-9
+    threshold = account("threshold", {"capacity_ln0": 0.0, "capacity_slope": 0.0, "threshold_us0": -40.0,
+                                      "threshold_slope_us": 20.0})
+    axes = figures.session_figure(trials, LABELS, threshold).axes
+    assert len(axes) == 4 and "threshold" in axes[3].get_ylabel()
+    y = next(ln for ln in axes[3].lines if ln.get_label().startswith("joint account")).get_ydata()
+    assert abs(y[0] + 40.0) < 1e-9 and abs(y[-1] - (-40.0 + 20.0 * 0.45)) < 1e-9
+    assert len(figures.session_figure(trials, LABELS).axes) == 3  # no account: as before

@@ -18,6 +18,7 @@ from matplotlib.figure import Figure
 
 from fes_gym.identify import free_swings
 from fes_gym.io import measured_samples
+from fes_gym.realdata.joint import CHARGE_UNIT_MC
 from fes_gym.swings import add_model, simulated_swing_deg
 
 MODEL_COLOURS = {"forecast": "C0", "never_moving": "0.45", "no_update": "C3", "seed_remedy": "C2", "hammerstein": "C1",
@@ -138,12 +139,32 @@ def _factor_panel(ax, trials, charge_mc: np.ndarray, refit: list[float], forecas
                 label="trial teaches none (too little recruitment)")
 
 
-def session_figure(trials, labels: dict[str, str]) -> Figure:
+def _account_course(ax, account: dict | None, charge_mc: np.ndarray, intercept: str, slope: str, in_ln: bool,
+                    colour: str) -> None:
+    """The joint account's course of one state (``joint.STATES``) over the session's charge, where its chosen form
+    holds that state: a factor (``in_ln``) or a value, from its intercept and slope per ``joint.CHARGE_UNIT_MC``."""
+    form = (account or {}).get("chosen_form")
+    if form is None or intercept not in account["forms"][form]["parameters"]:
+        return
+    p = account["forms"][form]["parameters"]
+    q = np.linspace(0.0, float(charge_mc.max()), 50)
+    course = p[intercept] + p[slope] * q / CHARGE_UNIT_MC
+    named = any(e["fit"].get(intercept) is not None for e in account.get("named", []))
+    ax.plot(q, np.exp(course) if in_ln else course, "-", color=colour, lw=2.0, alpha=0.5,
+            label=f"joint account ({form} form; {'named' if named else 'not named: joint_account in session.json'})")
+
+
+def session_figure(trials, labels: dict[str, str], account: dict | None = None) -> Figure:
     """Against the quadriceps charge delivered before each trial: the NRMSD of each model, the quadriceps capacity
-    factor refitted and forecast, the Hammerstein gain factor refitted and forecast."""
+    factor refitted and forecast (with the joint ``account``'s course, where given), the Hammerstein gain factor
+    refitted and forecast, and the account's threshold course where its chosen form holds one."""
     charge_mc = np.array([tr.charge_before_mc for tr in trials], float)
-    fig = Figure(figsize=(11, 9.5), layout="constrained")
-    ax_nrmsd, ax_cap, ax_gain = fig.subplots(3, 1, sharex=True, gridspec_kw={"height_ratios": [2.2, 1.4, 1.4]})
+    form = (account or {}).get("chosen_form")
+    threshold = form is not None and "threshold_us0" in account["forms"][form]["parameters"]
+    fig = Figure(figsize=(11, 11.5 if threshold else 9.5), layout="constrained")
+    axes = fig.subplots(4 if threshold else 3, 1, sharex=True,
+                        gridspec_kw={"height_ratios": [2.2, 1.4, 1.4] + ([1.2] if threshold else [])})
+    ax_nrmsd, ax_cap, ax_gain = axes[:3]
     _nrmsd_panel(ax_nrmsd, trials, charge_mc, labels)
     ax_nrmsd.set_ylabel("NRMSD (%, Eq. 19)")
     trial_axis = ax_nrmsd.secondary_xaxis("top")  # which trial each point is, to find its own figure
@@ -151,12 +172,17 @@ def session_figure(trials, labels: dict[str, str]) -> Figure:
     trial_axis.set_xlabel("walked trial, in time order (README's table)", fontsize=9)
     _factor_panel(ax_cap, trials, charge_mc, [tr.in_sample_capacity for tr in trials],
                   [tr.forecast_capacity for tr in trials], MODEL_COLOURS["forecast"], "capacity")
+    _account_course(ax_cap, account, charge_mc, "capacity_ln0", "capacity_slope", True, MODEL_COLOURS["forecast"])
     ax_cap.set_ylabel("quadriceps capacity\n/ identified")
     _factor_panel(ax_gain, trials, charge_mc, [tr.hammerstein_in_sample_gain for tr in trials],
                   [tr.hammerstein_forecast_gain for tr in trials], MODEL_COLOURS["hammerstein_updated"], "gain")
     ax_gain.set_ylabel("Hammerstein quadriceps\ngain / identified")
-    ax_gain.set_xlabel("quadriceps charge delivered before the trial (mC)")
-    for a in (ax_nrmsd, ax_cap, ax_gain):
+    if threshold:
+        _account_course(axes[3], account, charge_mc, "threshold_us0", "threshold_slope_us", False, "C0")
+        axes[3].axhline(0.0, color="0.6", lw=0.6, label="identified (no shift)")
+        axes[3].set_ylabel("quadriceps threshold\nshift (us)")
+    axes[-1].set_xlabel("quadriceps charge delivered before the trial (mC)")
+    for a in axes:
         a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, borderaxespad=0.0)
     return fig
 

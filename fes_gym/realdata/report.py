@@ -15,6 +15,7 @@ from fes_gym.io import json_text
 from fes_gym.plotting import save_figure
 from fes_gym.realdata import figures
 from fes_gym.realdata.accounts import interval_text, one_account
+from fes_gym.realdata.spread import spread_md
 
 LABELS = {"forecast": "forecast (model in force)", "never_moving": "leg that never moves",
           "no_update": "identified leg, no update", "seed_remedy": "seed's remedy (Fcm of the previous trial)",
@@ -119,7 +120,8 @@ def _figures(session: dict, out: Path, outputs: Outputs) -> list[str]:
     for trial in session["trials"]:
         names.append(f"trials/{trial.trial}.png")
         write_output(outputs, out / names[-1], figure=figures.trial_figure(trial, LABELS))
-    write_output(outputs, out / "session.png", figure=figures.session_figure(session["trials"], LABELS))
+    write_output(outputs, out / "session.png", figure=figures.session_figure(session["trials"], LABELS,
+                                                                               session.get("joint_account")))
     names.append("session.png")
     swings = figures.reported_swings(session["ident"], session["rc"])
     if swings:
@@ -132,7 +134,8 @@ FIGURE_TEXT = {"trials": "one per walked trial: the measured angle against the f
                          "updated by the same rule and the leg that never moves; the PW; the residual against "
                          "twice the trial's noise floor",
                "session.png": "against the quadriceps charge delivered before each trial: each model's NRMSD, the "
-                              "quadriceps capacity and the Hammerstein gain, refitted and forecast",
+                              "quadriceps capacity and the Hammerstein gain, refitted and forecast; the joint "
+                              "account's courses",
                "swings.png": "each free swing of the recruitment curves: measured, the damped sinusoid fitted, and "
                              "the identified leg's own swing from the same start"}
 
@@ -384,8 +387,10 @@ def write_report(session: dict, out: Path, command: str, outputs: Outputs) -> No
                                  {"ding_nrmsd_pct": session["ding"].nrmsd_pct,
                                   "ding_per_recording": session["ding"].per_recording_nrmsd_pct})},
            "trials": rows, "skipped": session.get("skipped", []), "session_effects": session_effects,
-           "withdrawn_effects": withdrawn, "joint_account": joint, "summary": summ}
+           "withdrawn_effects": withdrawn, "joint_account": joint, "trial_spread": session["trial_spread"],
+           "summary": summ}
     write_output(outputs, out / "hammerstein.json", json_text(ham.to_json()))
     write_output(outputs, out / "session.json", json_text(doc))
     write_output(outputs, out / "README.md", readme(session, rows, summ, command, figure_names,
-                                                    account_md(session_effects, withdrawn) + joint_md(joint)))
+                                                    account_md(session_effects, withdrawn) + joint_md(joint)
+                                                    + spread_md(session["trial_spread"])))

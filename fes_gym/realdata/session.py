@@ -74,6 +74,7 @@ from fes_gym.io import recording_currents
 from fes_gym.model.muscles import muscle_model_of
 from fes_gym.realdata.joint import JointTrial, joint_account
 from fes_gym.realdata.report import write_report
+from fes_gym.realdata.spread import trial_spread
 from fes_gym.simulator import at_currents
 from fes_gym.subjects import load_subject
 
@@ -479,7 +480,8 @@ def run_session(recs: list[ema.EmaRecording], template: str = "S6L", progress=_p
                             [JointTrial(t.trial, r, t.charge_before_mc) for t, r in zip(trials, recordings)
                              if (r.pw_q_us > 0).any()], progress)
     return {"ident": ident, "rc": recs[:n_rc], "recordings": recordings, "trials": trials, "skipped": skipped,
-            "joint_account": account, "elapsed_s": time.perf_counter() - t0, "hammerstein": ham, "ding": ding_ident}
+            "joint_account": account, "trial_spread": trial_spread(trials, recordings),
+            "elapsed_s": time.perf_counter() - t0, "hammerstein": ham, "ding": ding_ident}
 
 
 def session_parser(prog: str, description: str) -> ArgumentParser:

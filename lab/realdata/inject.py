@@ -46,6 +46,7 @@ class Injection:
     parameter: str
     size: Callable  # (recording, c3_us) -> the size the named parameter should move by
     tolerance: Callable  # size -> allowed absolute error
+    spread: str | None = None  # the session's trial spread (``fes_gym.realdata.spread``) in the same quantity
 
 
 def _offset(rec, _c3_us):
@@ -69,10 +70,12 @@ def _pw_scaled(rec, _c3_us):
 
 
 INJECTIONS = (
-    Injection("offset +3 deg", _offset, ("sensor_offset",), "offset_deg", lambda r, c: 3.0, lambda s: 1.0),
-    Injection("drift +2 deg/min", _drift, ("sensor_drift",), "drift_deg_per_min", lambda r, c: 2.0, lambda s: 1.0),
+    Injection("offset +3 deg", _offset, ("sensor_offset",), "offset_deg", lambda r, c: 3.0, lambda s: 1.0,
+              "opening_rest_level_deg"),
+    Injection("drift +2 deg/min", _drift, ("sensor_drift",), "drift_deg_per_min", lambda r, c: 2.0, lambda s: 1.0,
+              "opening_rest_slope_deg_per_min"),
     Injection("angle lag +150 ms", _lag, ("electromechanical_delay",), "total_delay_ms", lambda r, c: 150.0,
-              lambda s: 50.0),
+              lambda s: 50.0, "quadriceps_delay_ms"),
     # the same delivered PW reads 15 % higher: the curve's half point moves by 15 % of where it was
     Injection("PW logged x1.15", _pw_scaled, ("recruitment_shift",), "threshold_shift_us",
               lambda r, c: (PW_SCALE - 1.0) * c, lambda s: 0.4 * abs(s)),
@@ -157,8 +160,13 @@ def readme(result: dict, command: str) -> str:
              "sensor's offset or drift that difference holds by construction whenever the fit is stable).", "",
              f"**{result['found']} of {result['of']} found ({result['found_pct']:g} %)**; less the recorded trial's "
              f"own fit: {result['found_less_own_fit']} of {result['of']}.", "",
-             "| injection | found | less the recorded trial's own fit |", "|---|---|---|"]
-    lines += [f"| {k} | {v['found']} of {v['of']} | {v['found_less_own_fit']} of {v['of']} |"
+             "The last column: the smallest change the session's own trials tell apart in the same quantity "
+             "(`fes_gym/realdata/spread.py`: twice their spread): an injection below it is one the trials already "
+             "differ by before anything is added.", "",
+             "| injection | found | less the recorded trial's own fit | the session's smallest change told apart |",
+             "|---|---|---|---|"]
+    lines += [f"| {k} | {v['found']} of {v['of']} | {v['found_less_own_fit']} of {v['of']} | "
+              f"{'-' if v.get('smallest_told_apart') is None else format(v['smallest_told_apart'], '.3g')} |"
               for k, v in result["summary"].items()]
     lines += ["", "| trial | injection | effects named | size found [less own fit] (added) | new physics | found | "
               "less own fit |", "|---|---|---|---|---|---|---|"]
