@@ -174,9 +174,6 @@ def test_sync_vector_env_runs_ding():
 
 
 def test_what_needs_the_huxley_muscle_refuses_ding(ding_leg):
-    with pytest.raises(ValueError, match=r"native vector environment steps the Huxley muscle only.*"
-                                         r"vectorization_mode='sync'"):
-        gym.make_vec(f"fes_gym:{ENV_ID}", num_envs=2, vectorization_mode="vector_entry_point", muscle_model="ding")
     with pytest.raises(ValueError, match=r"own fatigue.*give fatigue=True or False"):
         KneeFESEnv(muscle_model="ding", fatigue={"mu_min": 0.5})
     KneeFESEnv(muscle_model="ding", fatigue={})  # SPEC 2's defaults: Ding's fatigue on, as simulate takes it

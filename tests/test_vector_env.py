@@ -11,6 +11,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 
 import fes_gym  # noqa: F401  (registers the env)
 from fes_gym import ENV_ID
+from fes_gym.envs.knee_fes import TRAJECTORY_KEYS
+from fes_gym.envs.layout import N_HIDDEN_DING, OBS_PREVIOUS_ACTION
 from fes_gym.subjects import load_subject
 
 MODULE_ID = f"fes_gym:{ENV_ID}"
@@ -60,11 +62,12 @@ def test_each_row_follows_the_single_env_with_seed_plus_row(kwargs):
             assert m_native[key] == pytest.approx(value, rel=1e-9, abs=1e-9, nan_ok=True), key
 
 
-def test_next_step_autoreset_ignores_the_action_and_pays_nothing(tmp_path):
-    leg = tmp_path / "strong_hamstrings.toml"  # as in test_envs: hamstrings that flex past 120 deg
+@pytest.mark.parametrize("muscle_model", ["huxley", "ding"])
+def test_next_step_autoreset_ignores_the_action_and_pays_nothing(tmp_path, muscle_model):
+    leg = tmp_path / "strong_hamstrings.toml"  # as in test_envs: hamstrings that flex past 120 deg (either model)
     leg.write_text('name = "H"\nmass_kg = 50.0\nheight_m = 1.69\n[quadriceps]\nfcm_first_n = 270.0\n'
                    'fcm_updated_n = 270.0\n[hamstrings]\nfcm_n = 600.0\n', encoding="utf-8")
-    native, sync = make_both(2, subject=str(leg))
+    native, sync = make_both(2, subject=str(leg), muscle_model=muscle_model)
     actions = np.tile(np.array([[-1.0, 1.0], [-1.0, -1.0]], np.float32), (40, 1, 1))
     ends = run_both(native, sync, actions, seed=0)
     k, row, metrics, _ = ends[0]
@@ -78,13 +81,15 @@ def test_next_step_autoreset_ignores_the_action_and_pays_nothing(tmp_path):
     assert info["_t_s"].tolist() == [False, True] and info["subject"][0] == "H"
 
 
-def test_noise_and_draws_after_early_ends_follow_the_single_env(tmp_path):
+@pytest.mark.parametrize("muscle_model", ["huxley", "ding"])
+def test_noise_and_draws_after_early_ends_follow_the_single_env(tmp_path, muscle_model):
     """Noisy observations with legs drawn at each reset: after episodes that end early (termination, a reset_mask
     reset) each row's generator stands where the single env's does, so the next draws and noise agree."""
     leg = tmp_path / "strong_hamstrings.toml"  # flexes past 120 deg: early terminations
     leg.write_text('name = "H"\nmass_kg = 50.0\nheight_m = 1.69\n[quadriceps]\nfcm_first_n = 270.0\n'
                    'fcm_updated_n = 270.0\n[hamstrings]\nfcm_n = 600.0\n', encoding="utf-8")
-    kwargs = {"subject": str(leg), "randomize": True, "obs_noise_deg": 1.0, "control_dt": 0.25}
+    kwargs = {"subject": str(leg), "randomize": True, "obs_noise_deg": 1.0, "control_dt": 0.25,
+              "muscle_model": muscle_model}
     native, sync = make_both(3, **kwargs)
     actions = np.random.default_rng(3).uniform(-1.0, 1.0, (70, 3, 2)).astype(np.float32)
     actions[..., 1] = np.where(actions[..., 1] > 0.0, 1.0, actions[..., 1])  # hamstrings often at PW_max
@@ -104,6 +109,32 @@ def test_noise_and_draws_after_early_ends_follow_the_single_env(tmp_path):
         np.testing.assert_allclose(obs[0], o, atol=1e-6)
         if term or trunc:
             break
+
+
+@pytest.mark.parametrize("kwargs", [
+    {"task": "track", "control_dt": 0.25, "fatigue": True, "observe": "full", "obs_noise_deg": 0.5},
+    {"task": "random", "control_dt": 0.5, "randomize": True, "muscles": "quadriceps"},
+])
+def test_ding_rows_follow_the_single_ding_env(kwargs):
+    """muscle_model="ding" (its own fatigue on, then off with legs drawn at each reset): every row is the single
+    Ding env reset with seed + row over several episodes (next-step autoresets included), its observations in
+    Ding's layout, rewards, ends, metrics and trajectory."""
+    native, sync = make_both(3, muscle_model="ding", **kwargs)
+    n_act = native.single_action_space.shape[0]
+    hidden = N_HIDDEN_DING if kwargs.get("observe") == "full" else 0
+    assert native.single_observation_space.shape == (OBS_PREVIOUS_ACTION + n_act + 1 + hidden,)
+    actions = np.random.default_rng(1).uniform(-1.3, 1.3, (55, 3, n_act)).astype(np.float32)
+    ends = run_both(native, sync, actions, seed=11)
+    assert len(ends) >= 3 * 2  # at least two episodes per row
+    for _, _, m_native, m_sync in ends:
+        assert m_native.keys() == m_sync.keys()
+        for key, value in m_sync.items():
+            assert m_native[key] == pytest.approx(value, rel=1e-9, abs=1e-9, nan_ok=True), key
+    for b in range(3):
+        tr_native, tr_single = native.unwrapped.trajectory(b), sync.unwrapped.envs[b].unwrapped.trajectory()
+        for key in TRAJECTORY_KEYS:
+            np.testing.assert_allclose(tr_native[key], tr_single[key], rtol=1e-12, atol=1e-12, err_msg=key)
+        assert (tr_single["mu_q"].min() < 1.0) == bool(kwargs.get("fatigue"))  # A / A_rest: Ding's fatigue acts
 
 
 def test_reset_mask_resets_only_those_rows():
@@ -187,12 +218,13 @@ def test_train_with_n_envs_trains_on_the_native_vector_env(tmp_path):
     assert (out / "ppo_track_S6L.zip").exists()
 
 
-def test_threads_change_nothing_but_speed():
+@pytest.mark.parametrize("muscle_model", ["huxley", "ding"])
+def test_threads_change_nothing_but_speed(muscle_model):
     """The compiled step on all of numba's threads gives the one-thread trajectories."""
     obs = []
     for threads in (1, None):
         envs = gym.make_vec(MODULE_ID, num_envs=5, vectorization_mode="vector_entry_point", num_threads=threads,
-                            randomize=True, fatigue=True)
+                            randomize=True, fatigue=True, muscle_model=muscle_model)
         envs.reset(seed=2)
         for a in np.random.default_rng(0).uniform(-1, 1, (30, 5, 2)):
             o, *_ = envs.step(a)

@@ -63,7 +63,7 @@ def bench_vector(num_envs: int, mode: str, n_steps: int, seed: int = 0, **kwargs
 def vector_section(quick: bool = False) -> dict:
     """The native vector env's section of ``results/bench.md``: against SyncVectorEnv at N = 64 (same run) and
     its throughput at N = 256, with ``num_threads`` 1 (its default) and all of numba's (on a loaded machine the
-    parallel step waits for descheduled threads at every call)."""
+    parallel step waits for descheduled threads at every call); then both at N = 64 with Ding's muscle."""
     n_steps = 20 if quick else 400
     sync_64 = bench_vector(64, "sync", n_steps // 4)
     threads = numba.get_num_threads()
@@ -75,5 +75,9 @@ def vector_section(quick: bool = False) -> dict:
                  (f"native / sync, N = 64, {n_threads} thread(s)", f"{at_64 / sync_64:.1f} x", ">= 10 x"),
                  (f"native, N = 256, {n_threads} thread(s): env steps per s", f"{at_256:,.0f}",
                   ">= 500,000 on 2 cores")]
+    ding_sync = bench_vector(64, "sync", n_steps // 4, muscle_model="ding")
+    ding_native = bench_vector(64, "vector_entry_point", n_steps, muscle_model="ding")
+    rows += [("Ding's muscle, native, N = 64, 1 thread(s): env steps per s", f"{ding_native:,.0f}", ""),
+             ("Ding's muscle, native / sync, N = 64, 1 thread(s)", f"{ding_native / ding_sync:.1f} x", "")]
     return {"title": f"{ENV_ID} vector env (make_vec, track task, random actions, autoresets included)",
             "rows": rows}

@@ -186,8 +186,7 @@ class KneeFESEnv(gym.Env):
       them, ``fcm`` scaling its quadriceps' force (A_scale) by the new Fcm over the leg's. ``fcm`` and
       ``randomize`` draw Fcm as for Huxley, Ding's force following it; ``info["fcm_n"]`` is that Fcm. A leg
       whose muscles follow another model than ``muscle_model`` raises ``ValueError``. The native vector env
-      (``make_vec(..., vectorization_mode="vector_entry_point")``) steps the Huxley muscle only and raises
-      ``ValueError`` for Ding: ``vectorization_mode="sync"`` (Gymnasium's ``SyncVectorEnv`` of these envs) runs it.
+      (``make_vec(..., vectorization_mode="vector_entry_point")``) steps either model, each row this env's.
 
     ## Version History
     * v0: Initial version (fes_gym 0.1.0); the ``muscle_model`` keyword (default ``"huxley"``: the initial env).

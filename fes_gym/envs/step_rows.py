@@ -3,13 +3,15 @@ observation of ``KneeFESEnv``'s docstring. The single env owns them (it imports 
 vector env computes all its rows in one call (``finish_steps``), the single env is row 0 of the same functions
 (``reward_row``, ``observe_row``), so each row's rewards and observations are the single env's to the last bit
 (``tests/test_vector_env.py``). ``reward_row_ding`` and ``observe_row_ding`` are the same for a leg whose muscles
-follow Ding's model (``muscle_model="ding"``: its state layout, ``fes_gym.model.muscles.ding.kernel``)."""
+follow Ding's model (``muscle_model="ding"``: its state layout, ``fes_gym.model.muscles.ding.kernel``); the vector
+env's functions take ``ding`` (its rows' layout) to pick them, and ``ding_hold_rows`` integrates its Ding rows."""
 
 from __future__ import annotations
 
 import math
 
-from numba import njit
+import numpy as np
+from numba import njit, prange
 
 from fes_gym.criteria import r_co_now
 from fes_gym.envs import layout as kf
@@ -24,9 +26,9 @@ INFO_KEYS = ("t_s", "theta_deg", "ref_deg", "error_deg", "alpha_q", "alpha_h", "
              "cost_h", "cost_co", "penalty")
 I_T, I_THETA, I_REF, I_ERR, I_ALPHA_Q, I_ALPHA_H, I_R_CO, I_COST_ERR, I_COST_Q, I_COST_H, I_COST_CO, I_PENALTY = (
     range(len(INFO_KEYS)))
-# columns of the history a row records per control instant: the state, then these
-H_ALPHA_Q, H_ALPHA_H, H_PW_Q, H_PW_H, H_REWARD = range(L.N_STATE, L.N_STATE + 5)
-N_HIST = L.N_STATE + 5
+# columns of the history a row records per control instant (rad, rad/s, N m, us), whatever its muscle model
+H_THETA, H_OMEGA, H_TQ, H_TH, H_MU_Q, H_MU_H, H_ALPHA_Q, H_ALPHA_H, H_PW_Q, H_PW_H, H_REWARD = range(11)
+N_HIST = 11
 OBS_PREVIEW_START = kf.OBS_PREVIEW.start
 SAFE_LO_DEG, SAFE_HI_DEG = kf.SAFE_RANGE_DEG
 
@@ -65,14 +67,6 @@ def observe_row(obs, b, x, alpha, p, ref, k, prev_action, theta_deg, preview, n_
         _put(o, j + 10, x[b, L.MU_H])
 
 
-@njit(cache=True)
-def observe_rows(rows, obs, x, alpha, p, ref, k, prev_action, noise_deg, preview, n_steps, full):
-    """``observe_row`` for rows (a reset's first observations); noise_deg: each row's angle noise (deg)."""
-    for b in rows:
-        observe_row(obs, b, x, alpha, p, ref, k, prev_action, math.degrees(x[b, L.THETA]) + noise_deg[b], preview,
-                    n_steps, full)
-
-
 @njit(cache=True, inline="always")
 def _reward_terms(info, b, theta_deg, omega_deg_s, alpha_q, alpha_h, tq, th, r, kb, dt, weights, n_steps, reach):
     """The reward terms of row b from its angle, velocity, recruitment and torques (any muscle model)."""
@@ -101,10 +95,7 @@ def _reward_terms(info, b, theta_deg, omega_deg_s, alpha_q, alpha_h, tq, th, r, 
 @njit(cache=True)
 def reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
     """``KneeFESEnv.step``'s reward terms of row b into info[:, b]; returns (reward, terminated, at the task's end)."""
-    kb = k[b]
-    tq, th = x[b, L.FC_Q] * p[b, L.QUAD + L.ARM], x[b, L.FC_H] * p[b, L.HAM + L.ARM]
-    return _reward_terms(info, b, math.degrees(x[b, L.THETA]), math.degrees(x[b, L.OMEGA]), alpha[b, 0],
-                         alpha[b, 1], tq, th, ref[b, kb], kb, dt, weights, n_steps, reach)
+    return _reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach, False)
 
 
 @njit(cache=True)
@@ -117,10 +108,25 @@ def ding_torques_fitness(x, p):
 
 
 @njit(cache=True)
+def torques_fitness(x, p, ding):
+    """The torques (N m) and each muscle's fitness (``trajectory()``'s tq, th, mu_q, mu_h) in state x of a leg whose
+    muscles follow Ding's model (``ding``) or Huxley's."""
+    if ding:
+        return ding_torques_fitness(x, p)
+    return x[L.FC_Q] * p[L.QUAD + L.ARM], x[L.FC_H] * p[L.HAM + L.ARM], x[L.MU_Q], x[L.MU_H]
+
+
+@njit(cache=True)
 def reward_row_ding(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
     """``reward_row`` for a leg whose muscles follow Ding's model (x, p in its layout)."""
+    return _reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach, True)
+
+
+@njit(cache=True, inline="always")
+def _reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach, ding):
+    """``reward_row`` of a row whose muscles follow Ding's model (``ding``) or Huxley's."""
     kb = k[b]
-    tq, th, _, _ = ding_torques_fitness(x[b], p[b])
+    tq, th, _, _ = torques_fitness(x[b], p[b], ding)
     return _reward_terms(info, b, math.degrees(x[b, L.THETA]), math.degrees(x[b, L.OMEGA]), alpha[b, 0],
                          alpha[b, 1], tq, th, ref[b, kb], kb, dt, weights, n_steps, reach)
 
@@ -145,23 +151,66 @@ def observe_row_ding(obs, b, x, alpha, p, ref, k, prev_action, theta_deg, previe
             _put(o, j + 13 + i, x[b, m + DS.K_M] / p[b, d + DP.KM])
 
 
+@njit(cache=True, inline="always")
+def _record(h, x, alpha, p, pw_q, pw_h, reward, ding):
+    """A row's history at one control instant (``h``: its N_HIST columns)."""
+    h[H_THETA], h[H_OMEGA] = x[L.THETA], x[L.OMEGA]
+    h[H_TQ], h[H_TH], h[H_MU_Q], h[H_MU_H] = torques_fitness(x, p, ding)
+    h[H_ALPHA_Q], h[H_ALPHA_H], h[H_PW_Q], h[H_PW_H], h[H_REWARD] = alpha[0], alpha[1], pw_q, pw_h, reward
+
+
+@njit(cache=True, inline="always")
+def _observe(obs, b, x, alpha, p, ref, k, prev_action, theta_deg, preview, n_steps, full, ding):
+    """``observe_row`` or, for a row whose muscles follow Ding's model, ``observe_row_ding``."""
+    if ding:
+        observe_row_ding(obs, b, x, alpha, p, ref, k, prev_action, theta_deg, preview, n_steps, full)
+    else:
+        observe_row(obs, b, x, alpha, p, ref, k, prev_action, theta_deg, preview, n_steps, full)
+
+
+@njit(cache=True)
+def start_rows(rows, obs, x, alpha, p, ref, k, prev_action, noise_deg, preview, n_steps, full, ding, hist):
+    """A reset's first observation of rows, and their history at instant 0 (nothing delivered, no reward);
+    noise_deg: each row's angle noise (deg)."""
+    for b in rows:
+        _record(hist[b, 0], x[b], alpha[b], p[b], 0.0, 0.0, 0.0, ding)
+        _observe(obs, b, x, alpha, p, ref, k, prev_action, math.degrees(x[b, L.THETA]) + noise_deg[b], preview,
+                 n_steps, full, ding)
+
+
 @njit(cache=True)
 def finish_steps(rows, x, alpha, p, ref, k, prev_action, pw_q, pw_h, noise_deg, preview, dt, weights, n_steps,
-                 max_steps, reach, full, episode_return, episode_terminated, hist, obs, info, reward, terminated,
+                 max_steps, reach, full, ding, episode_return, episode_terminated, hist, obs, info, reward, terminated,
                  truncated):
     """After the integration of rows (their k already advanced): each row's reward, ends and step info
     (``info`` (len(INFO_KEYS), B)), its history at instant k (``hist`` (B, instants, N_HIST)) and its
     observation. ``weights``: (w_err, w_q, w_h, w_co); ``max_steps``: the registered step limit;
-    ``reach``/``full``: the task and the observation mode."""
+    ``reach``/``full``: the task and the observation mode; ``ding``: the rows' muscles follow Ding's model."""
     for b in rows:
-        r, term, at_end = reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach)
+        r, term, at_end = _reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach, ding)
         reward[b] = r
         terminated[b] = term
         truncated[b] = at_end or (not term and k[b] >= max_steps)
         episode_return[b] += r
         episode_terminated[b] |= term
-        h = hist[b, k[b]]
-        h[:L.N_STATE] = x[b]
-        h[H_ALPHA_Q], h[H_ALPHA_H], h[H_PW_Q], h[H_PW_H], h[H_REWARD] = alpha[b, 0], alpha[b, 1], pw_q[b], pw_h[b], r
-        observe_row(obs, b, x, alpha, p, ref, k, prev_action, info[I_THETA, b] + noise_deg[b], preview, n_steps,
-                    full)
+        _record(hist[b, k[b]], x[b], alpha[b], p[b], pw_q[b], pw_h[b], r, ding)
+        _observe(obs, b, x, alpha, p, ref, k, prev_action, info[I_THETA, b] + noise_deg[b], preview, n_steps, full,
+                 ding)
+
+
+@njit(cache=True, parallel=True, error_model="numpy", fastmath=True)
+def ding_hold_rows(x, since_s, alpha, active, grid_of_row, t_all, h_all, pulse_all, t_start, h_start, pulse_start,
+                   pw_q_us, pw_h_us, p, buf_q, buf_h):
+    """``fes_gym.kernels.rk4_hold_rows`` for rows whose muscles follow Ding's model (x, p in its layout): each
+    active row's control interval on its own grid g = grid_of_row[b], its command held for every pulse, by Ding's
+    RK4 (``kernel.rk4_run``, what ``Stepper.step`` runs for one such leg). Rows run in parallel."""
+    no_rec_at = np.empty(0, np.int64)
+    no_rec = np.empty((0, D.N_REC))
+    for b in prange(x.shape[0]):
+        if not active[b]:
+            continue
+        g = grid_of_row[b]
+        buf_q[b, :] = pw_q_us[b]
+        buf_h[b, :] = pw_h_us[b]
+        D.rk4_run(x[b], since_s[b], alpha[b], t_all[t_start[g]:t_start[g + 1]], h_all[h_start[g]:h_start[g + 1]],
+                  pulse_all[pulse_start[g]:pulse_start[g + 1]], buf_q[b], buf_h[b], p[b], no_rec_at, no_rec)

@@ -5,10 +5,11 @@
 
 Each sub-environment is a ``KneeFESEnv`` with the same keywords, which draws its episode at reset (leg, Fcm,
 reference, noise: its own seeded ``np_random``, seed + i for sub-environment i as ``SyncVectorEnv`` does); the
-steps of all of them then run in ``fes_gym.kernels.rk4_hold_rows``, and the reward, termination and
-observation of all rows in one more compiled call (``fes_gym.envs.step_rows``, ``KneeFESEnv.step``'s
-arithmetic). So
-sub-environment i follows the trajectory of ``gymnasium.make(..., **kwargs)`` reset with seed + i under the
+steps of all of them then run in one compiled call of their muscle model's kernel (``HOLD_ROWS``: Huxley's
+``fes_gym.kernels.rk4_hold_rows``; with ``muscle_model="ding"``, ``step_rows.ding_hold_rows``, Ding's RK4 as the
+single env runs it), and the reward, termination and observation of all rows in one more compiled call
+(``fes_gym.envs.step_rows``, ``KneeFESEnv.step``'s arithmetic in that model's state layout). So sub-environment i
+follows the trajectory of ``gymnasium.make(..., **kwargs)`` reset with seed + i under the
 same actions. Autoreset is Gymnasium 1.x's next-step mode (``metadata["autoreset_mode"]``): the step after
 an episode ends resets that sub-environment, ignores its action and returns reward 0; ``reset`` takes
 ``options={"reset_mask": mask}`` to reset some sub-environments only.
@@ -33,16 +34,20 @@ from gymnasium.vector.utils import batch_space
 from fes_gym import ENV_ID
 from fes_gym.envs import knee_fes as kf
 from fes_gym.envs import step_rows as vr
-from fes_gym.envs.step_rows import N_HIST, finish_steps, observe_rows
-from fes_gym.grid import NS_PER_S, make_grid
+from fes_gym.envs.step_rows import N_HIST, finish_steps, start_rows
+from fes_gym.grid import MAX_SUBSTEP_S, NS_PER_S, make_grid
 from fes_gym.kernels import N_WORK, rk4_hold_rows
 from fes_gym.model import PW_SAFETY_LIMIT_US, LegParams
 from fes_gym.model import layout as L
-from fes_gym.simulator import initial_state
+from fes_gym.model.muscles import DING, HUXLEY, muscle_model_of
+from fes_gym.simulator import Stepper, grid_step_s
 
 GRID_TABLE_SIZE = 4096  # control-interval grids kept (one per leg timing and phase in the pulse period)
-# what a leg's control-interval grid depends on besides its phase
+# what a leg's control-interval grid depends on besides its phase and its longest step
 TIMING_SLOTS = [L.FREQ, L.QUAD + L.TAU_C, L.QUAD + L.TAU_R, L.HAM + L.TAU_C, L.HAM + L.TAU_R]
+# each muscle model's compiled control interval of all rows (a model step_rows' row functions know: a new one needs
+# its entry and its row functions)
+HOLD_ROWS = {HUXLEY: rk4_hold_rows, DING: vr.ding_hold_rows}
 LEGS_KEPT_PER_ENV = 4  # legs whose row constants are kept, per sub-environment (randomize: a new leg per episode)
 NO_STEP_LIMIT = 2**62  # max_episode_steps None
 
@@ -59,7 +64,8 @@ class GridTable:
         self.max_pulses = 1
 
     def index(self, leg, timing: tuple, phase_ns: int, t_ns: int) -> int:
-        """The row of the grid of an interval starting at ``t_ns`` (phase ``phase_ns`` in the pulse period)."""
+        """The row of the grid of an interval starting at ``t_ns`` (phase ``phase_ns`` in the pulse period);
+        ``timing``: the leg's longest grid step (s), then its values of TIMING_SLOTS."""
         key = (timing, phase_ns)
         g = self._index.get(key)
         if g is None:
@@ -68,7 +74,7 @@ class GridTable:
                 self._grids.clear()
                 self.generation += 1
             g = self._index[key] = len(self._grids)
-            self._grids.append(make_grid(leg, (0.0, self.dt_ns / NS_PER_S), t0_ns=t_ns))
+            self._grids.append(make_grid(leg, (0.0, self.dt_ns / NS_PER_S), t0_ns=t_ns, max_substep_s=timing[0]))
             self._concatenate()
         return g
 
@@ -86,8 +92,7 @@ class KneeFESVectorEnv(VectorEnv):
     ``KneeFESEnv`` (``render_mode`` None only), ``max_episode_steps`` (the registered safety net, as
     ``TimeLimit`` applies it to the single environment) and ``num_threads``: the threads of the compiled step
     (default 1: on a shared machine a parallel step waits at every call for its descheduled threads; None:
-    numba's setting). The Huxley muscle only: ``muscle_model="ding"`` raises ``ValueError`` (the single env and
-    Gymnasium's ``SyncVectorEnv`` of it run Ding's model)."""
+    numba's setting). Either muscle model (``muscle_model``, Huxley's or Ding's): each row is the single env's."""
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
@@ -100,10 +105,9 @@ class KneeFESVectorEnv(VectorEnv):
         if env_kwargs.get("render_mode") is not None:
             raise ValueError(f"{ENV_ID}: the vector environment does not render; render_mode must be None")
         first = kf.KneeFESEnv(**env_kwargs)
-        if first.muscle_model != "huxley":
-            raise ValueError(f"{ENV_ID}: the native vector environment steps the Huxley muscle only (its compiled "
-                             f"batch kernel, fes_gym.kernels.rk4_hold_rows); for muscle_model={first.muscle_model!r} "
-                             "use gymnasium.make_vec(..., vectorization_mode='sync'), a SyncVectorEnv of single envs")
+        self._muscle_model = muscle_model_of(first.leg)
+        self._hold_rows = HOLD_ROWS[self._muscle_model]
+        self._ding = self._muscle_model is DING  # the state layout step_rows' row functions read
         self.envs = [first] + [kf.KneeFESEnv(**env_kwargs) for _ in range(num_envs - 1)]
         self.num_envs = num_envs
         self.single_observation_space = first.observation_space
@@ -121,7 +125,8 @@ class KneeFESVectorEnv(VectorEnv):
         self._autoreset = np.zeros(num_envs, bool)
 
     def _alloc(self, n: int, n_ref: int, n_obs: int) -> None:
-        self._x = np.zeros((n, L.N_STATE))
+        p, _, x0 = self._leg_constants(self.envs[0])[:3]  # the sizes of the muscle model's vectors
+        self._x = np.zeros((n, x0.size))
         self._since = np.full((n, 2), -1.0)
         self._alpha = np.zeros((n, 2))
         self._t_ns = np.zeros(n, np.int64)
@@ -131,8 +136,9 @@ class KneeFESVectorEnv(VectorEnv):
         self._grid_of_row = np.zeros(n, np.int64)
         self._grid_generation = -1
         self._buf = np.empty((2, n, 1))
-        self._work = np.empty((n, N_WORK, L.N_STATE))
-        self._p = np.zeros((n, L.N_PARAMS))
+        # the kernel's scratch after the pulse buffers: Huxley's RK4 stages per row (Ding's kernel makes its own)
+        self._scratch = (np.empty((n, N_WORK, L.N_STATE)),) if self._muscle_model is HUXLEY else ()
+        self._p = np.zeros((n, p.size))
         self._pw_max = np.zeros(n)
         self._ref = np.zeros((n, n_ref))
         self._k = np.zeros(n, np.int64)
@@ -211,9 +217,7 @@ class KneeFESVectorEnv(VectorEnv):
         self._n_clipped[rows] = 0
         self._return[rows] = 0.0
         self._terminated[rows] = False
-        self._hist[rows, 0] = 0.0
-        self._hist[rows, 0, :L.N_STATE] = self._x[rows]
-        self._observe(rows)
+        self._start(rows)
         legs = [self.envs[b].leg for b in rows]
         return _vector_info({"t_s": np.zeros(rows.size), "theta_deg": np.degrees(self._x[rows, L.THETA]),
                              "ref_deg": self._ref[rows, 0], "pw_max_us": np.array([leg.pw_max_us for leg in legs]),
@@ -226,13 +230,21 @@ class KneeFESVectorEnv(VectorEnv):
         if cached is None or cached[0] is not leg:
             if len(self._leg_rows) >= LEGS_KEPT_PER_ENV * self.num_envs:
                 self._leg_rows.clear()
-            p = leg.to_array(self.envs[b].fatigue)
-            period_ns = NS_PER_S / leg.frequency_hz
-            period_ns = round(period_ns) if abs(period_ns - round(period_ns)) < 1e-6 else 0  # 0: no exact period
-            cached = self._leg_rows[id(leg)] = (leg, (p, min(leg.pw_max_us, PW_SAFETY_LIMIT_US), initial_state(leg).x,
-                                                      tuple(p[TIMING_SLOTS]), period_ns,
-                                                      period_ns > 0 and self._dt_ns % period_ns == 0))
+            cached = self._leg_rows[id(leg)] = (leg, self._leg_constants(self.envs[b]))
         self._p[b], self._pw_max[b], self._x[b], self._timing[b], self._period_ns[b], self._fixed_grid[b] = cached[1]
+
+    def _leg_constants(self, env: kf.KneeFESEnv) -> tuple:
+        """The row constants of ``env``'s leg (``_use_leg``'s): its parameter vector and initial state as the single
+        env's ``Stepper`` makes them, PW_max, grid timing (``GridTable.index``), exact pulse period (ns, 0: none)
+        and whether every control interval has the same grid."""
+        leg = env.leg
+        stepper = Stepper(leg, control_dt_s=self.control_dt, fatigue=env.fatigue)
+        p = stepper.p
+        period_ns = NS_PER_S / leg.frequency_hz
+        period_ns = round(period_ns) if abs(period_ns - round(period_ns)) < 1e-6 else 0  # 0: no exact period
+        return (p, min(leg.pw_max_us, PW_SAFETY_LIMIT_US), stepper.state.x,
+                (grid_step_s(self._muscle_model, leg, MAX_SUBSTEP_S), *p[TIMING_SLOTS]), period_ns,
+                period_ns > 0 and self._dt_ns % period_ns == 0)
 
     def _grid_index(self, b: int) -> int:
         """Row b's grid for the interval it starts now (the table's row)."""
@@ -256,14 +268,14 @@ class KneeFESVectorEnv(VectorEnv):
         if self._buf.shape[2] < self._grids.max_pulses:
             self._buf = np.empty((2, self.num_envs, self._grids.max_pulses))
         args = (self._x, self._since, self._alpha, stepped, self._grid_of_row, *self._grids.arrays, pw_q, pw_h,
-                self._p, self._buf[0], self._buf[1], self._work)
+                self._p, self._buf[0], self._buf[1], *self._scratch)
         threads = numba.get_num_threads()
         if self.num_threads is None or self.num_threads == threads:
-            rk4_hold_rows(*args)
+            self._hold_rows(*args)
         else:
             numba.set_num_threads(self.num_threads)
             try:
-                rk4_hold_rows(*args)
+                self._hold_rows(*args)
             finally:
                 numba.set_num_threads(threads)
         self._t_ns[rows] += self._dt_ns
@@ -285,7 +297,7 @@ class KneeFESVectorEnv(VectorEnv):
         block = np.zeros((len(vr.INFO_KEYS), n))
         finish_steps(rows, self._x, self._alpha, self._p, self._ref, self._k, self._prev_action, pw_q, pw_h,
                      self._noise_deg(rows), env.preview_steps, self.control_dt, self._weights, self.n_steps,
-                     self.max_episode_steps or NO_STEP_LIMIT, self.task == "reach", env.observe == "full",
+                     self.max_episode_steps or NO_STEP_LIMIT, self.task == "reach", env.observe == "full", self._ding,
                      self._return, self._terminated, self._hist, self._obs, block, rewards, terminated, truncated)
         info = dict(zip(vr.INFO_KEYS, block))
         info.update(pw_q_us=pw_q, pw_h_us=pw_h, clipped=clipped, n_clipped=self._n_clipped.copy())
@@ -322,20 +334,19 @@ class KneeFESVectorEnv(VectorEnv):
         def column(c: int) -> np.ndarray:
             return self._hist[rows, :n, c]
 
-        p = self._p[rows]
-        return {"t_s": np.arange(n) * self.control_dt, "theta_deg": np.degrees(column(L.THETA)),
-                "dtheta_deg_s": np.degrees(column(L.OMEGA)), "ref_deg": self._ref[rows, :n],
-                "tq_nm": column(L.FC_Q) * p[:, L.QUAD + L.ARM, None],
-                "th_nm": column(L.FC_H) * p[:, L.HAM + L.ARM, None],
-                "alpha_q": column(vr.H_ALPHA_Q), "alpha_h": column(vr.H_ALPHA_H), "pw_q_us": column(vr.H_PW_Q),
-                "pw_h_us": column(vr.H_PW_H), "mu_q": column(L.MU_Q), "mu_h": column(L.MU_H),
-                "reward": column(vr.H_REWARD)}
+        return {"t_s": np.arange(n) * self.control_dt, "theta_deg": np.degrees(column(vr.H_THETA)),
+                "dtheta_deg_s": np.degrees(column(vr.H_OMEGA)), "ref_deg": self._ref[rows, :n],
+                "tq_nm": column(vr.H_TQ), "th_nm": column(vr.H_TH), "alpha_q": column(vr.H_ALPHA_Q),
+                "alpha_h": column(vr.H_ALPHA_H), "pw_q_us": column(vr.H_PW_Q), "pw_h_us": column(vr.H_PW_H),
+                "mu_q": column(vr.H_MU_Q), "mu_h": column(vr.H_MU_H), "reward": column(vr.H_REWARD)}
 
-    def _observe(self, rows: np.ndarray) -> None:
-        """KneeFESEnv._observation for rows (noise from each sub-environment's own generator)."""
+    def _start(self, rows: np.ndarray) -> None:
+        """KneeFESEnv.reset's observation of rows (noise from each sub-environment's own generator) and their
+        history at instant 0."""
         env = self.envs[0]
-        observe_rows(rows, self._obs, self._x, self._alpha, self._p, self._ref, self._k, self._prev_action,
-                     self._noise_deg(rows), env.preview_steps, self.n_steps, env.observe == "full")
+        start_rows(rows, self._obs, self._x, self._alpha, self._p, self._ref, self._k, self._prev_action,
+                   self._noise_deg(rows), env.preview_steps, self.n_steps, env.observe == "full", self._ding,
+                   self._hist)
 
     def _metrics(self, rows: np.ndarray) -> dict:
         """``info["metrics"]`` of the episodes of rows, which end now: one ``episode_metrics`` call per length."""
