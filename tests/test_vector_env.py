@@ -43,6 +43,15 @@ def run_both(native, sync, actions: np.ndarray, seed: int) -> list:
     return ends
 
 
+def assert_episodes_agree(ends) -> None:
+    """At least two episodes per row (3 rows), each with the same episode metrics natively and in sync."""
+    assert len(ends) >= 3 * 2
+    for _, _, m_native, m_sync in ends:
+        assert m_native.keys() == m_sync.keys()
+        for key, value in m_sync.items():
+            assert m_native[key] == pytest.approx(value, rel=1e-9, abs=1e-9, nan_ok=True), key
+
+
 @pytest.mark.parametrize("kwargs", [
     {"task": "track", "control_dt": 0.25, "randomize": True, "fatigue": True, "obs_noise_deg": 0.5},
     {"task": "random", "control_dt": 0.5, "observe": "full", "randomize": True, "muscles": "quadriceps"},
@@ -54,12 +63,7 @@ def test_each_row_follows_the_single_env_with_seed_plus_row(kwargs):
     native, sync = make_both(3, **kwargs)
     assert isinstance(native.unwrapped, VectorEnv) and native.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
     actions = np.random.default_rng(1).uniform(-1.3, 1.3, (55, *native.action_space.shape)).astype(np.float32)
-    ends = run_both(native, sync, actions, seed=11)
-    assert len(ends) >= 3 * 2  # at least two episodes per row
-    for _, _, m_native, m_sync in ends:
-        assert m_native.keys() == m_sync.keys()
-        for key, value in m_sync.items():
-            assert m_native[key] == pytest.approx(value, rel=1e-9, abs=1e-9, nan_ok=True), key
+    assert_episodes_agree(run_both(native, sync, actions, seed=11))
 
 
 @pytest.mark.parametrize("muscle_model", ["huxley", "ding"])
@@ -124,12 +128,7 @@ def test_ding_rows_follow_the_single_ding_env(kwargs):
     hidden = N_HIDDEN_DING if kwargs.get("observe") == "full" else 0
     assert native.single_observation_space.shape == (OBS_PREVIOUS_ACTION + n_act + 1 + hidden,)
     actions = np.random.default_rng(1).uniform(-1.3, 1.3, (55, 3, n_act)).astype(np.float32)
-    ends = run_both(native, sync, actions, seed=11)
-    assert len(ends) >= 3 * 2  # at least two episodes per row
-    for _, _, m_native, m_sync in ends:
-        assert m_native.keys() == m_sync.keys()
-        for key, value in m_sync.items():
-            assert m_native[key] == pytest.approx(value, rel=1e-9, abs=1e-9, nan_ok=True), key
+    assert_episodes_agree(run_both(native, sync, actions, seed=11))
     for b in range(3):
         tr_native, tr_single = native.unwrapped.trajectory(b), sync.unwrapped.envs[b].unwrapped.trajectory()
         for key in TRAJECTORY_KEYS:
