@@ -151,9 +151,18 @@ class RandomisedIntegralFeedbackPW(IntegralFeedbackPW):
 
     feedback_class = ClampedErrorIntegral
     evaluation_kwargs = {"randomise": False}
+    setup_ranges: dict | None = None  # RandomisedSetup's ranges over some of SETUP_RANGES (None: all as they are)
 
     def __init__(self, env: gym.Env, randomise: bool = True):
-        super().__init__(RandomisedSetup(env) if randomise else env)
+        super().__init__(RandomisedSetup(env, self.setup_ranges) if randomise else env)
+
+
+class NoisyIntegralFeedbackPW(RandomisedIntegralFeedbackPW):
+    """``RandomisedIntegralFeedbackPW`` with only the sensor's noise drawn each episode (0-0.5 deg RMS, white to
+    coloured: SETUP_RANGES'), learnt from the start; the sensor's zero, the delays and the gaps held at none."""
+
+    setup_ranges = {"offset_deg": (0.0, 0.0), "quadriceps_delay_s": (0.0, 0.0), "hamstrings_delay_s": (0.0, 0.0),
+                    "gaps_per_min": (0.0, 0.0)}
 
 
 class IncrementalPW(ErrorIntegral):

@@ -4,7 +4,12 @@ it, with its integral's anti-windup."""
 import numpy as np
 import pytest
 
-from agents.wrappers import ClampedErrorIntegral, ErrorIntegral, RandomisedIntegralFeedbackPW
+from agents.wrappers import (
+    ClampedErrorIntegral,
+    ErrorIntegral,
+    NoisyIntegralFeedbackPW,
+    RandomisedIntegralFeedbackPW,
+)
 from fes_gym.envs.knee_fes import (
     ANGLE_SCALE_DEG,
     ERROR_SCALE_DEG,
@@ -124,3 +129,15 @@ def test_the_wrapper_trains_through_the_draws_and_is_evaluated_without_them():
     assert "setup" in info and obs.shape == (wrapped.observation_space.shape[0],)
     evaluated = RandomisedIntegralFeedbackPW(_env(), **RandomisedIntegralFeedbackPW.evaluation_kwargs)
     assert isinstance(evaluated.env, KneeFESEnv) and evaluated.observation_space == wrapped.observation_space
+
+
+def test_the_noise_only_wrapper_draws_the_sensors_noise_and_nothing_else():
+    wrapped = NoisyIntegralFeedbackPW(_env())
+    setups = [wrapped.reset(seed=s)[1]["setup"] for s in range(20)]
+    for name in ("offset_deg", "quadriceps_delay_s", "hamstrings_delay_s", "gaps_per_min"):
+        assert all(s[name] == 0.0 for s in setups), name
+    noise = [s["noise_rms_deg"] for s in setups]
+    assert SETUP_RANGES["noise_rms_deg"][0] <= min(noise) and max(noise) <= SETUP_RANGES["noise_rms_deg"][1]
+    assert np.ptp(noise) > 0.2 and np.ptp([s["noise_lag1_correlation"] for s in setups]) > 0.4
+    evaluated = NoisyIntegralFeedbackPW(_env(), **NoisyIntegralFeedbackPW.evaluation_kwargs)
+    assert isinstance(evaluated.env, KneeFESEnv)
