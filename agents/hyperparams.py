@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import math
 import sys
 from dataclasses import dataclass
@@ -57,12 +58,35 @@ def linear_schedule(key: str, text: str):
     return HeldThenLinear(start, hold) if after else LinearSchedule(start, 0.0, 1.0)
 
 
+def policy_kwargs_of(text: str) -> dict:
+    """rl-zoo3's policy_kwargs string, ``dict(net_arch=[128, 128], ...)``, read as data: dict(...) calls of numbers,
+    strings, lists and tuples only (rl-zoo3 evals it: a config, a sweep or --hyperparams could run any code)."""
+    try:
+        value = _data(ast.parse(text, mode="eval").body)
+    except (SyntaxError, ValueError, TypeError):
+        value = None
+    if not isinstance(value, dict):
+        raise ValueError(f"policy_kwargs: {text!r} is not dict(KEY=VALUE, ...) of numbers, strings and lists")
+    return value
+
+
+def _data(node: ast.expr):
+    if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args:
+        if any(k.arg is None for k in node.keywords):  # dict(**x)
+            raise ValueError("no ** in policy_kwargs")
+        return {k.arg: _data(k.value) for k in node.keywords}
+    if isinstance(node, (ast.List, ast.Tuple)):
+        items = [_data(e) for e in node.elts]
+        return items if isinstance(node, ast.List) else tuple(items)
+    return ast.literal_eval(node)  # a number (-1.0 too), a string, True/False/None; any other node a ValueError
+
+
 def algo_kwargs(block: dict) -> dict:
-    """SB3 constructor keywords of a block (policy_kwargs evaluated as rl-zoo3 does: a dict(...) string;
-    ``lin_<start>`` schedules built)."""
+    """SB3 constructor keywords of a block (policy_kwargs read as rl-zoo3 writes it, a dict(...) string:
+    ``policy_kwargs_of``; ``lin_<start>`` schedules built)."""
     kwargs = {k: v for k, v in block.items() if k not in ZOO_ONLY_KEYS}
     if isinstance(kwargs.get("policy_kwargs"), str):
-        kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"], {"dict": dict})  # rl-zoo3's own convention
+        kwargs["policy_kwargs"] = policy_kwargs_of(kwargs["policy_kwargs"])
     for key in SCHEDULED_KEYS:
         if isinstance(kwargs.get(key), str):
             kwargs[key] = linear_schedule(key, kwargs[key])

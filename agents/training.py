@@ -106,6 +106,26 @@ def check_block(block: dict) -> None:
                 raise HyperparameterError(f"{key}: must be a whole number >= {COUNT_KEYS[key]}, got {value!r}")
         elif key in REAL_KEYS:
             _check_real(key, value)
+        elif key == "policy_kwargs":
+            _check_policy_kwargs(value)
+
+
+def _check_policy_kwargs(value) -> None:
+    """policy_kwargs as data (``policy_kwargs_of``) whose net_arch, if given, is layer sizes >= 1 (a list, or a
+    dict of lists per network): a size of -5 was torch's error after the envs were built, exit 1."""
+    from agents.hyperparams import policy_kwargs_of
+
+    try:
+        kwargs = policy_kwargs_of(value) if isinstance(value, str) else value
+    except ValueError as exc:
+        raise HyperparameterError(str(exc)) from None
+    if not isinstance(kwargs, dict):
+        raise HyperparameterError(f"policy_kwargs: must be dict(KEY=VALUE, ...), got {value!r}")
+    arch = kwargs.get("net_arch", [])
+    for sizes in arch.values() if isinstance(arch, dict) else [arch]:
+        if not isinstance(sizes, (list, tuple)) or not all(type(n) is int and n >= 1 for n in sizes):
+            raise HyperparameterError(f"policy_kwargs: net_arch = {arch!r}: must be layer sizes, whole numbers >= 1 "
+                                      "(a list, or a dict of lists)")
 
 
 def run_length(options: Namespace, block: dict) -> tuple[int, int]:

@@ -236,7 +236,11 @@ def _metadata(src: str, lines: list[str]) -> tuple[dict[str, str], int]:
             key, sep, value = body.partition(":")
             if not sep or not key.strip():
                 raise ProtocolError(f"{src}:{i + 1}:1: metadata line must read '# key: value', got {lines[i]!r}")
-            metadata[key.strip()] = value.strip()
+            key, value = key.strip(), value.strip()
+            if metadata.get(key, value) != value:  # the last one was taken, silently (e.g. two frequencies)
+                raise ProtocolError(f"{src}:{i + 1}:1: metadata key {key!r} given twice, as {metadata[key]!r} and "
+                                    f"{value!r}")
+            metadata[key] = value
         i += 1
     if i == len(lines):
         raise ProtocolError(f"{src}:{i + 1}:1: no header row (expected e.g. '{TIME},{PW_Q},{PW_H}')")
@@ -324,6 +328,9 @@ def _check_time(src: str, t: np.ndarray, tcol: int, line_numbers: range) -> None
         raise ProtocolError(f"{src}:{line_numbers[r]}:{tcol} ({TIME}): time {t[r]:.12g} s is not after the previous "
                             f"{t[r - 1]:.12g} s (time must increase strictly)")
     dt = steps[0]
+    if dt < 1e-9:  # the grid counts whole nanoseconds: its refusal named no file
+        raise ProtocolError(f"{src}:{line_numbers[1]}:{tcol} ({TIME}): step {dt:g} s is below the 1 ns the simulator "
+                            "resolves")
     off = np.flatnonzero(np.abs(steps - dt) > 1e-6 + 1e-4 * dt)
     if off.size:
         r = off[0] + 1
@@ -455,6 +462,8 @@ def write_protocol(
     row_format = ",".join(fmt for _, _, fmt in columns) + "\n"
     filled = [vals for _, vals, fmt in columns if fmt]  # an empty angle column takes no value
     path = Path(path)
+    if path.is_symlink():  # written through, as the commands' outputs are: renamed over, /dev/stdout was replaced
+        path = path.resolve()
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent if str(path.parent) else ".")
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:

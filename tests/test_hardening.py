@@ -857,3 +857,126 @@ def test_the_synthesis_refuses_a_leg_with_a_recordings_pw_limit():
     with pytest.raises(InputError, match="within 420 us"):
         PatternModel(leg, 10, 0.25)  # the MPC's model too
     assert PatternModel(replace(leg, pw_max_us=420.0), 10, 0.25).pw_max_us == 420.0
+
+
+# -- issue 34, a third round: code in a config, outputs through a link, legs made through the API, logs and
+# recordings that cannot be measurements, inputs given twice ----------------------------------------------------
+
+def test_policy_kwargs_are_read_as_data_never_run(tmp_path, capsys):
+    """rl-zoo3's policy_kwargs string was eval'ed: --hyperparams, a config or a sweep file could run any code."""
+    import train
+    from agents.hyperparams import policy_kwargs_of
+
+    argv = ["--algo", "sac", "--timesteps", "1", "--out-dir", str(tmp_path / "m"), "--tb-dir", str(tmp_path / "tb")]
+    marker = tmp_path / "ran"
+    for value, needle in [(f"__import__('os').system('touch {marker}')", "is not dict(KEY=VALUE, ...)"),
+                          ("dict(net_arch=[-5])", "net_arch = [-5]: must be layer sizes")]:  # was torch's, exit 1
+        assert train.main([*argv, "--hyperparams", f"policy_kwargs:{value}"]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and needle in err, err
+    assert not marker.exists() and not any(tmp_path.iterdir())
+    assert policy_kwargs_of("dict(net_arch=dict(pi=[64, 64], vf=[64]), log_std_init=-1.0)") == {
+        "net_arch": {"pi": [64, 64], "vf": [64]}, "log_std_init": -1.0}
+
+
+def test_an_output_that_is_a_symlink_is_written_through(tmp_path):
+    """The temporary file lay beside the link's target and was renamed over the link itself: across file systems
+    (``--out /dev/stdout`` into a file, a link into /dev/shm) the rename failed after the work, with a figure
+    already in place; on one, the link became a plain file and its target kept the old result."""
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    target, link = tmp_path / "b" / "sim.csv", tmp_path / "a" / "sim.csv"
+    target.write_text("old result", encoding="utf-8")
+    link.symlink_to(target)
+    with Outputs() as out:
+        out.file(link).write_text("new result", encoding="utf-8")
+    assert link.is_symlink() and target.read_text(encoding="utf-8") == "new result"
+    write_protocol(link, np.array([0.0, 0.01]), np.zeros(2))  # the Python API's writer too
+    assert link.is_symlink() and read_protocol(target).t_s.size == 2
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["a", "b", "sim.csv", "sim.csv"]
+
+
+@pytest.mark.parametrize("change, needle", [
+    ({"viscosity_nms": math.nan}, "leg S6L: viscosity_nms = nan: must be a finite number"),  # simulated to NaN
+    ({"inertia_kgm2": -1.0}, "leg S6L: inertia_kgm2 = -1.0: must be a finite number > 0"),  # a knee at 856 deg
+    ({"theta0_rad": 100.0}, "leg S6L: theta0_rad = 100: must be in [0, 3.14159] rad"),  # at rest at 5730 deg
+    ({"sensor_offset_deg": math.inf}, "leg S6L: sensor_offset_deg = inf: must be a finite number"),
+    ({"quadriceps": {"tau_c_s": 0.0}}, "muscle: tau_c_s = 0.0: must be a finite number > 0"),
+    ({"quadriceps": {"fcm_n": -300.0}}, "muscle: fcm_n = -300.0: must be a finite number > 0"),
+    ({"hamstrings": {"delay_s": math.nan}}, "muscle: delay_s = nan: must be a finite number >= 0"),  # NaN forces
+])
+def test_a_leg_made_through_the_api_is_finite_and_physical(change, needle):
+    from dataclasses import replace
+
+    leg = load_subject("S6L")
+    with pytest.raises(ValueError, match=re.escape(needle)):
+        replace(leg, **{k: replace(getattr(leg, k), **v) if isinstance(v, dict) else v for k, v in change.items()})
+
+
+def _resaved(log: Path, **changes) -> Path:
+    import scipy.io
+
+    mat = scipy.io.loadmat(log, squeeze_me=True)
+    scipy.io.savemat(log, {k: changes.get(k, lambda a: a)(mat[k]) for k in ("angle_err_lists", "stim_lists")})
+    return log
+
+
+def _shift(table: str, row: int, by: float = 0.0, times: float = 1.0):
+    def edit(angle, stim):
+        a = {"angle": angle, "stim": stim}[table]
+        a[row, 1 if table == "angle" else 0:] = a[row, 1 if table == "angle" else 0:] * times + by
+    return edit
+
+
+@pytest.mark.parametrize("make, needle", [
+    (lambda f: _resaved(_ema_log(f), angle_err_lists=lambda a: a + 1j),
+     "variable 'angle_err_lists' holds complex numbers"),  # the imaginary part was dropped, a numpy warning said so
+    (lambda f: _ema_log(f, _shift("stim", 4, by=100.0)), "starts after the angle log ends (0.805 to 1.795 s): the logs "
+                                                         "never overlap"),  # was 'no stimulation delivered', exit 0
+    (lambda f: _ema_log(f, lambda a, s: (_shift("angle", 2, times=1e3)(a, s), _shift("stim", 4, times=1e3)(a, s))),
+     "angle samples every 5 s (median), more than 0.05 s apart"),  # times in ms: a line per 'gap', exit 0
+])
+def test_an_ema_log_that_cannot_be_a_measurement_is_refused(tmp_path, make, needle):
+    log = make(tmp_path)
+    one_line_error(command(log.name, "--out", "r.csv", cwd=tmp_path, module="fes_gym.datasets.ema"), needle=needle)
+    assert [p.name for p in tmp_path.iterdir()] == [log.name]
+
+
+def test_diagnose_refuses_an_angle_that_never_moves(tmp_path):
+    """A stuck sensor was diagnosed, exit 0, with every NRMSD 0.00 % (Eq. 19 of a constant angle)."""
+    t = np.arange(401) / 100
+    write_protocol(tmp_path / "r.csv", t, np.where((t > 1) & (t < 2), 300.0, 0.0), knee_angle_deg=np.full(401, 45.0),
+                   metadata={"subject": "S6L"})
+    one_line_error(command("r.csv", "--out", "d", cwd=tmp_path, module="fes_gym.diagnose"),
+                   needle="r.csv: the knee angle never moves (constant at 45 deg")
+    assert [p.name for p in tmp_path.iterdir()] == ["r.csv"]
+
+
+def test_inputs_given_twice_are_refused(tmp_path):
+    """identify fitted a recording given twice (under two names) at double weight; the generator drew and applied
+    one effect twice; a protocol's metadata key given twice took the last value."""
+    protocol(tmp_path, "r.csv", seconds=4.0, angle=True)
+    (tmp_path / "l.csv").symlink_to("r.csv")
+    one_line_error(command("r.csv", "l.csv", "--out", "fit.toml", cwd=tmp_path, module="fes_gym.identify"),
+                   needle="l.csv: the recording r.csv given twice")
+    one_line_error(command("g.csv", "g.json", "--effect", "fatigue", "--effect", "fatigue:linear", "--duration", "3",
+                           cwd=tmp_path, module="fes_gym.diagnose.generator"), needle="fatigue given twice")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["l.csv", "r.csv"]
+    head = "time_s,pw_quadriceps_us\n0,0\n0.01,100\n"
+    (tmp_path / "m.csv").write_text(f"# frequency_hz: 20\n# frequency_hz: 50\n{head}", encoding="utf-8")
+    with pytest.raises(ValueError, match=re.escape("m.csv:2:1: metadata key 'frequency_hz' given twice, as '20' and "
+                                                   "'50'")):
+        read_protocol(tmp_path / "m.csv")
+    (tmp_path / "m.csv").write_text(f"# frequency_hz: 20\n# frequency_hz: 20\n{head}", encoding="utf-8")
+    assert read_protocol(tmp_path / "m.csv").metadata["frequency_hz"] == "20"  # the same line twice is one
+
+
+def test_a_step_below_a_nanosecond_and_a_subcommands_errors_name_their_file_and_command(tmp_path, capsys):
+    from fes_gym.cli.main import main
+
+    (tmp_path / "p.csv").write_text("time_s,pw_quadriceps_us\n0,0\n1e-300,100\n", encoding="utf-8")
+    with pytest.raises(ValueError, match=re.escape("p.csv:3:1 (time_s): step 1e-300 s is below the 1 ns")):
+        read_protocol(tmp_path / "p.csv")  # was the grid's words, with no file named
+    assert main(["generate", str(tmp_path / "g.csv"), str(tmp_path / "g.csv")]) == 2
+    err = capsys.readouterr().err  # was 'python -m fes_gym.diagnose.generator: error: ...'
+    assert err.count("\n") == 1 and err.startswith("kneefes generate: error: truth "), err

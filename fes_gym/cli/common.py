@@ -230,10 +230,11 @@ class Outputs:
 
     ``file(path, what)`` checks an output before any work (its folder exists and can be written, it is not
     a folder, a device, FIFO or socket, nor read-only, not one of ``inputs``) and reserves a temporary file
-    beside it, with the same suffix so that writers that look at it (matplotlib) keep the format; the command
-    writes the temporary path. ``commit()`` moves every temporary file into place, with the user's umask
-    mode; a failure before it removes them (and any folder ``folder`` created), so no partial output and no
-    half-overwritten result. Use as a context manager: committed on success, discarded on an exception.
+    beside it (a symlink is written through: beside its target), with the same suffix so that writers that look
+    at it (matplotlib) keep the format; the command writes the temporary path. ``commit()`` moves every temporary
+    file into place, with the user's umask mode; a failure before it removes them (and any folder ``folder``
+    created), so no partial output and no half-overwritten result. Use as a context manager: committed on
+    success, discarded on an exception.
     """
 
     def __init__(self, inputs: Iterable[str | Path | None] = ()):
@@ -303,6 +304,8 @@ class Outputs:
             raise UsageError(f"{what} {path}: exists and is read-only; refusing to replace it")
         self._refuse_input(path, what)
         self._refuse_twice(path, what)
+        if path.is_symlink():  # written through, as '>' writes: renamed over the link, the temporary file beside
+            path = path.resolve()  # its target failed across file systems after the work (--out /dev/stdout)
         try:
             fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f"{path.suffix}.part{path.suffix}",
                                        dir=parent)
@@ -400,6 +403,7 @@ def run(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None 
     """Run ``main``: input errors (UsageError, ValueError and its kin, OSError) are one line on stderr and
     exit 2; any other error is one line and exit 1, with the traceback only under ``--debug``."""
     args = list(sys.argv[1:] if argv is None else argv)
+    prog = _prog_override or prog  # a module's own run inside ``kneefes`` names the subcommand, not the alias
     label = f"{prog}: error" if prog else "error"
     try:
         with _terminate_as_exception():

@@ -124,6 +124,8 @@ def _table(mat: dict, name: str, rows: tuple[str, ...], src: Path) -> np.ndarray
     """The variable as a float array of shape (len(rows), n), transposed if stored the other way round."""
     if name not in mat:
         raise EmaFormatError(f"{src}: variable '{name}' is missing (expected rows {', '.join(rows)})")
+    if np.iscomplexobj(mat[name]):  # a cast to float drops the imaginary part with only a numpy warning
+        raise EmaFormatError(f"{src}: variable '{name}' holds complex numbers, not a log's real values")
     try:
         a = np.asarray(mat[name], dtype=float)
     except (TypeError, ValueError):
@@ -183,6 +185,10 @@ def _valid_angle(table: np.ndarray, src: Path, notes: list[str]) -> tuple[np.nda
         t, pitch = t[mono], pitch[mono]
     if t.size < 2:
         raise EmaFormatError(f"{src}: variable '{ANGLE_VAR}' holds fewer than two angle samples after the placeholder")
+    step = float(np.median(np.diff(t)))
+    if step > GAP_S:  # every interval a gap: a line per gap, and a recording of straight lines
+        raise EmaFormatError(f"{src}: variable '{ANGLE_VAR}' time_s: angle samples every {step:g} s (median), more "
+                             f"than {GAP_S:g} s apart: not the IMU's 200 Hz log (times in ms?)")
     starts, ends = _runs(pitch)
     last = int(ends[0])
     if last + 1 < t.size and t[last] - t[0] <= STALE_WINDOW_S and abs(pitch[last + 1] - pitch[last]) > STALE_JUMP_DEG:
@@ -294,8 +300,11 @@ def _spans(spans: list[list[float]]) -> str:
     return json.dumps([[round(a, 3), round(b, 3)] for a, b in spans])
 
 
-def _grid(t_angle: np.ndarray, t_stim_end: float, notes: list[str]) -> np.ndarray:
-    end = min(t_angle[-1], t_stim_end)
+def _grid(t_angle: np.ndarray, t_stim: np.ndarray, notes: list[str]) -> np.ndarray:
+    if t_stim[0] >= t_angle[-1]:  # its pulses would all fall after the recording: "no stimulation", exit 0
+        raise EmaFormatError(f"the stimulation log (log times {t_stim[0]:g} to {t_stim[-1]:g} s) starts after the "
+                             f"angle log ends ({t_angle[0]:g} to {t_angle[-1]:g} s): the logs never overlap")
+    end = min(t_angle[-1], t_stim[-1])
     if not end - t_angle[0] <= MAX_LOG_S:  # before the grid is allocated (a time of 1e300 s in a log)
         raise EmaFormatError(f"the logs span {end - t_angle[0]:g} s (log times {t_angle[0]:g} to {end:g} s): a "
                              f"trial's log is not longer than {MAX_LOG_S:g} s (a day)")
@@ -318,7 +327,7 @@ def load(path: str | Path, frequency_hz: float = DEFAULT_FREQUENCY_HZ) -> EmaRec
     del mat[ANGLE_VAR]
     stim = _stim_log(_table(mat, STIM_VAR, STIM_ROWS, src), src, notes)
     try:
-        t_log = _grid(t_angle, stim["time_s"][-1], notes)
+        t_log = _grid(t_angle, stim["time_s"], notes)
     except EmaFormatError as exc:
         raise EmaFormatError(f"{src}: {exc}") from None
     pw = {m: pulse_pw_us(t_log, stim["time_s"], stim[f"pw_{m}_us"], stim[f"current_{m}_ma"], frequency_hz)

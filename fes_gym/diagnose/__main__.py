@@ -36,7 +36,7 @@ def _recording(args: argparse.Namespace):
         raise ProtocolError(f"{args.recording}: no 'knee_angle_deg' values: a recording needs the measured angle")
     from fes_gym.diagnose.core import refusal
 
-    why = refusal(rec.t_s, rec.pw_q_us, rec.pw_h_us)
+    why = refusal(rec.t_s, rec.pw_q_us, rec.pw_h_us, rec.knee_angle_deg)
     if why:
         raise ProtocolError(f"{args.recording}: {why}")
     for key, given, used in (("subject", args.subject, leg.name), ("fcm", args.fcm, leg.fcm)):

@@ -420,8 +420,9 @@ MIN_RECORDING_S = 3.0  # a shorter recording leaves too little to fit and hold o
 MAX_SAMPLE_INTERVAL_S = 0.05  # the noise-spectrum and residual filters need the angle at 20 Hz or faster
 
 
-def refusal(t_s, pw_q_us, pw_h_us) -> str | None:
-    """Why a recording cannot be diagnosed (sampled too slowly, too short, no pulse), or None."""
+def refusal(t_s, pw_q_us, pw_h_us, measured_deg=None) -> str | None:
+    """Why a recording cannot be diagnosed (sampled too slowly, too short, no pulse, given ``measured_deg`` an angle
+    that never moves), or None."""
     t = np.asarray(t_s, float)
     dt = (t[-1] - t[0]) / (t.size - 1) if t.size > 1 else math.inf
     if dt > MAX_SAMPLE_INTERVAL_S:
@@ -431,6 +432,9 @@ def refusal(t_s, pw_q_us, pw_h_us) -> str | None:
         return f"recording lasts {t[-1] - t[0]:g} s; need at least {MIN_RECORDING_S:g} s"
     if not (np.asarray(pw_q_us) > 0).any() and not (pw_h_us is not None and (np.asarray(pw_h_us) > 0).any()):
         return "no pulse delivered (every PW is 0): nothing to diagnose"
+    if measured_deg is not None and np.ptp(measured_deg) == 0:  # every NRMSD (Eq. 19) was reported as 0.00 %
+        return (f"the knee angle never moves (constant at {float(measured_deg[0]):g} deg, a stuck sensor?): nothing "
+                "to diagnose")
     return None
 
 

@@ -281,6 +281,8 @@ def _main(argv: list[str] | None = None) -> int:
         if name not in FORMS or (form and form not in FORMS[name]):
             known = ", ".join(f"{k}:{'|'.join(v)}" for k, v in FORMS.items())
             ap.error(f"unknown effect/form {spec!r}; known: {known}")
+        if any(e["effect"] == name for e in effects):  # drawn twice, applied twice, one truth size for both
+            ap.error(f"--effect {spec}: {name} given twice; a pair is two different effects")
         effects.append(draw_effect(rng, name, form or None))
     with Outputs(inputs=[args.leg if args.leg.endswith(".toml") else None]) as outputs:
         csv_tmp, truth_tmp = outputs.file(args.csv, "csv"), outputs.file(args.truth, "truth")

@@ -6,7 +6,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, write_text_atomic
+from fes_gym.cli.common import ArgumentParser, Outputs, UsageError, same_file, write_text_atomic
 from fes_gym.identify.fit import (
     as_recording,
     identify,
@@ -103,6 +103,10 @@ def main(argv=None) -> int:
         raise UsageError(f"--out {args.out!r}: a leg file must end in .toml")
     check_leg_name("--name" if args.name else f"--out {out} (the leg's name)", args.name or out.stem)
     report = Path(args.report) if args.report else None
+    for k, path in enumerate(args.recordings):  # twice, it weighed double in the fit, silently
+        first = next((p for p in args.recordings[:k] if same_file(p, path)), None)
+        if first is not None:
+            raise UsageError(f"{path}: the recording {first} given twice")
     recs = [as_recording(p) for p in args.recordings]
     load_subject(args.template)  # a bad template fails before the fit
     inputs = [*args.recordings, args.template if args.template.endswith(".toml") else None]

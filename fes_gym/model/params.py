@@ -7,11 +7,12 @@ come from the paper; every default below is one of SPEC 3's *documented plausibl
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field, fields, replace
 from numbers import Real
 
 import numpy as np
 
+from fes_gym.errors import InputError
 from fes_gym.model import layout as L
 from fes_gym.model.equations import recruitment_inverse_pw_us
 from fes_gym.model.limits import check_range
@@ -28,6 +29,27 @@ THRESHOLD_RECRUITMENT = 0.05
 FCM_RANGE_N = (10.0, 5000.0)
 MASS_RANGE_KG = (10.0, 300.0)
 HEIGHT_RANGE_M = (0.5, 2.5)  # a body height (m), a child to a very tall adult (plausible bounds)
+
+
+def check_numbers(obj, what: str, positive: frozenset[str], nonnegative: frozenset[str] = frozenset()) -> None:
+    """Every number of the dataclass ``obj`` finite, those named ``positive`` > 0 and ``nonnegative`` >= 0, however
+    it was made (a file, ``replace``, the API): a NaN viscosity or a negative inertia simulated to NaN or a knee at
+    856 deg, silently. Where no physics fixes a sign (a fit may explore it), only finite."""
+    for f in fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, bool) or not isinstance(value, Real):  # names, None (not given), nested parameters
+            continue
+        sign = " > 0" if f.name in positive else " >= 0" if f.name in nonnegative else ""
+        if not math.isfinite(value) or (value <= 0 if f.name in positive else value < 0 if sign else False):
+            raise InputError(f"{what}: {f.name} = {value!r}: must be a finite number{sign}")
+
+
+# lengths, forces, rates and time constants that the equations divide by or that are no muscle at or below 0
+_MUSCLE_POSITIVE = frozenset({"fcm_n", "lext_m", "lc0_m", "l0_m", "moment_arm_m", "kcm_per_fcm", "ks_n_per_m",
+                              "uc_per_s", "ur_per_s", "tau_c_s", "tau_r_s", "b", "c1", "c2", "current_ma"})
+_MUSCLE_NONNEGATIVE = frozenset({"delay_s", "current_exponent"})
+_LEG_POSITIVE = frozenset({"mass_kg", "height_m", "inertia_kgm2", "theta0_rad", "pw_scale_us", "fcm_first_n",
+                           "fcm_updated_n"})
 
 
 @dataclass(frozen=True)
@@ -53,6 +75,9 @@ class MuscleParams:
     delay_s: float = 0.0  # electromechanical delay: the response follows each pulse this much later
     current_ma: float | None = None  # the stimulation current Eq. 3's curve refers to (None: not recorded)
     current_exponent: float = 1.0  # a pulse at I recruits like one of PW (I / current_ma)^exponent (1: the charge)
+
+    def __post_init__(self):
+        check_numbers(self, "muscle", _MUSCLE_POSITIVE, _MUSCLE_NONNEGATIVE)
 
     @property
     def kcm_n_per_m(self) -> float:
@@ -122,9 +147,11 @@ class LegParams:
         # exceeds (above 420 us only for a recording's replay, the twin's)
         check_range(f"leg {self.name}: frequency_hz", self.frequency_hz, FREQUENCY_RANGE_HZ, "Hz", "SPEC 1")
         check_range(f"leg {self.name}: pw_max_us", self.pw_max_us, (0.0, PW_RECORDED_LIMIT_US), "us")
+        check_range(f"leg {self.name}: theta0_rad", self.theta0_rad, (0.0, math.pi), "rad")  # 100 rad: 5730 deg
         if self.pw_min_us is None:
             object.__setattr__(self, "pw_min_us", default_pw_min_us(self.quadriceps, self.hamstrings, self.pw_scale_us)
                                if self.muscle_model is None else self.muscle_model.default_pw_min_us())
+        check_numbers(self, f"leg {self.name}", _LEG_POSITIVE, frozenset({"pw_min_us"}))
 
     def with_fcm(self, fcm: str | float) -> "LegParams":
         """The same leg with the quadriceps Fcm of 'first', 'updated', or a value in N."""
