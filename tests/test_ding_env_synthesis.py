@@ -1,6 +1,7 @@
 """KneeFES-v0 and the synthesis on a leg whose muscles follow Ding's model (muscle_model="ding"): the env's episode
 is the simulator's, its observations lie in its space, it never delivers more than 420 us, what needs the Huxley
-muscle refuses Ding in one ValueError line, and a synthesised pattern is deliverable and tracks."""
+muscle refuses Ding in one ValueError line, and a synthesised pattern is deliverable and tracks (the MPC on Ding:
+test_mpc_ding.py)."""
 
 from __future__ import annotations
 
@@ -21,7 +22,6 @@ from fes_gym.model.muscles.ding.equations import CN, K_M, T1, A, E, F
 from fes_gym.simulator import Stepper, simulate
 from fes_gym.subjects import load_subject
 from fes_gym.synthesis import strategies as S
-from fes_gym.synthesis.mpc import MPCController, pattern_policy, run_closed_loop
 from fes_gym.synthesis.problem import PatternModel, SeamPatternModel, pattern_model, protocol_from_samples
 
 PW_SAFETY_US = 420.0
@@ -181,15 +181,8 @@ def test_what_needs_the_huxley_muscle_refuses_ding(ding_leg):
         KneeFESEnv(subject=ding_leg)
     with pytest.raises(ValueError, match="invalid muscle_model 'hill'"):
         KneeFESEnv(muscle_model="hill")
-    ref = lambda t: np.full_like(np.asarray(t, float), 60.0)  # noqa: E731
-    with pytest.raises(ValueError, match=r"MPCController plans with the Huxley.*strategy1.*muscle_model='ding'"):
-        MPCController(ding_leg, ref)
-    with pytest.raises(ValueError, match=r"run_closed_loop.*fes_gym.synthesis.replay"):
-        run_closed_loop(ding_leg, pattern_policy(np.zeros(4), np.zeros(4), 0.25), ref, 1.0)
     with pytest.raises(ValueError, match=r"PatternModel rolls out the Huxley muscle.*pattern_model"):
         PatternModel(ding_leg, 4, 0.25)
-    with pytest.raises(ValueError, match="fcm_scale"):
-        pattern_model(ding_leg, 4, 0.25, fcm_scale=0.8)
 
 
 def test_seam_rollouts_are_the_simulator(ding_leg):

@@ -8,6 +8,7 @@ import pytest
 
 from fes_gym import criteria
 from fes_gym.io import read_protocol
+from fes_gym.model.muscles import with_muscle_model
 from fes_gym.simulator import simulate
 from fes_gym.subjects import SUBJECTS, load_subject
 from fes_gym.synthesis import strategies as S
@@ -193,10 +194,12 @@ def test_an_iteration_limit_is_a_failure_not_a_result(leg, tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+@pytest.mark.parametrize("muscle_model", ["huxley", "ding"])
 @pytest.mark.parametrize("x_value", [None, np.nan, 7.0, -3.0])  # None: scipy's own solver
-def test_mpc_actions_stay_within_pw_max_when_its_solver_fails(leg, monkeypatch, x_value):
+def test_mpc_actions_stay_within_pw_max_when_its_solver_fails(leg, monkeypatch, x_value, muscle_model):
     from fes_gym.synthesis import mpc
 
+    leg = with_muscle_model(leg, muscle_model)  # Huxley: the leg itself
     ref = lambda t: criteria.repetitive_reference(t, 40.0, cycles=1)  # noqa: E731
     if x_value is not None:
         monkeypatch.setattr(mpc, "least_squares", _broken_solver(x_value))

@@ -47,6 +47,7 @@ from fes_gym.model.muscles import (
     muscle_model_of,
     with_muscle_model,
 )
+from fes_gym.model.muscles.readout import ding_torques_fitness
 from fes_gym.simulator import Stepper, model_fatigue_on
 from fes_gym.subjects import SUBJECTS, load_subject
 
@@ -402,7 +403,7 @@ class KneeFESEnv(gym.Env):
             tr["mu_q"][k] = x[MU_Q]
             tr["mu_h"][k] = x[MU_H]
         else:
-            tr["tq_nm"][k], tr["th_nm"][k], tr["mu_q"][k], tr["mu_h"][k] = step_rows.ding_torques_fitness(
+            tr["tq_nm"][k], tr["th_nm"][k], tr["mu_q"][k], tr["mu_h"][k] = ding_torques_fitness(
                 x, self._stepper.p)
         tr["alpha_q"][k] = self._stepper.state.alpha[0]
         tr["alpha_h"][k] = self._stepper.state.alpha[1]

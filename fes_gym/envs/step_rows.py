@@ -20,6 +20,7 @@ from fes_gym.model import layout as L
 from fes_gym.model.muscles.ding import equations as DS  # Ding's per-muscle state slots
 from fes_gym.model.muscles.ding import kernel as D
 from fes_gym.model.muscles.ding import params as DP  # Ding's per-muscle parameter slots
+from fes_gym.model.muscles.readout import torques_fitness
 
 # rows of the step-info block, in ``KneeFESEnv.step``'s info order
 INFO_KEYS = ("t_s", "theta_deg", "ref_deg", "error_deg", "alpha_q", "alpha_h", "r_co", "cost_err", "cost_q",
@@ -96,24 +97,6 @@ def _reward_terms(info, b, theta_deg, omega_deg_s, alpha_q, alpha_h, tq, th, r, 
 def reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
     """``KneeFESEnv.step``'s reward terms of row b into info[:, b]; returns (reward, terminated, at the task's end)."""
     return _reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach, False)
-
-
-@njit(cache=True)
-def ding_torques_fitness(x, p):
-    """A Ding leg's torques (N m: each muscle's pull on the joint times its moment arm) and each muscle's capacity
-    left, A / A_rest (the trajectory's mu_q, mu_h, as ``simulate`` reports them), in state x (parameters p)."""
-    f_q, f_h = D.joint_forces(x, p)
-    return (f_q * p[L.QUAD + L.ARM], f_h * p[L.HAM + L.ARM], x[D.Q + DS.A] / p[D.DQ + DP.A_SCALE],
-            x[D.H + DS.A] / p[D.DH + DP.A_SCALE])
-
-
-@njit(cache=True)
-def torques_fitness(x, p, ding):
-    """The torques (N m) and each muscle's fitness (``trajectory()``'s tq, th, mu_q, mu_h) in state x of a leg whose
-    muscles follow Ding's model (``ding``) or Huxley's."""
-    if ding:
-        return ding_torques_fitness(x, p)
-    return x[L.FC_Q] * p[L.QUAD + L.ARM], x[L.FC_H] * p[L.HAM + L.ARM], x[L.MU_Q], x[L.MU_H]
 
 
 @njit(cache=True)

@@ -278,9 +278,3 @@ def anthropometric_leg(
         notes=notes,
     )
 
-
-def scale_quadriceps_fcm(p: np.ndarray, base: np.ndarray, scale: float) -> None:
-    """Set ``p``'s quadriceps Fcm to ``scale`` times ``base``'s (both ``to_array`` vectors), and its Kcm with
-    it (Kcm is proportional to Fcm, SPEC 3): the named way to change a leg's strength in a kernel vector."""
-    for slot in (L.FCM, L.KCM):
-        p[L.QUAD + slot] = scale * base[L.QUAD + slot]

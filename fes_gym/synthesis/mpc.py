@@ -1,16 +1,16 @@
-"""Online synthesis: receding-horizon re-synthesis (MPC) that re-estimates the quadriceps Fcm.
+"""Online synthesis: receding-horizon re-synthesis (MPC) that re-estimates the quadriceps' force scale.
 
 The paper names online synthesis as the way past time-varying muscles (Sect. 4); this is it on our
 model. Every control interval the controller (1) corrects its internal model's knee angle and
-velocity to the measured ones, (2) re-estimates a factor on the quadriceps Fcm (and Kcm, as fatigue
-scales both, SPEC 2) from the measured angles of the last ``estimation_window_s`` by one damped
-Gauss-Newton step, and (3) re-solves Eq. 11/18 over the next ``horizon_s`` (blocks of ``block_s``),
-warm-started from the previous plan, with a few Gauss-Newton iterations. It applies the first block.
+velocity to the measured ones, (2) re-estimates a factor on the quadriceps' force scale (its muscle model's
+``force_key``, ``problem.QuadricepsForce``: Fcm and Kcm for Huxley, as fatigue scales both, SPEC 2; A_rest and A
+for Ding) from the measured angles of the last ``estimation_window_s`` by one damped Gauss-Newton step, and
+(3) re-solves Eq. 11/18 over the next ``horizon_s`` (blocks of ``block_s``), warm-started from the previous plan,
+with a few Gauss-Newton iterations. It applies the first block.
 Horizon, block, window and iteration counts are plausible choices, not the paper's.
 
-Both the controller and ``run_closed_loop`` are the Huxley muscle's (its state layout, its Fcm and Kcm scaled by
-the estimate, its compiled rollouts): a leg of another muscle model (``fes_gym.model.muscles``) raises ValueError
-(``huxley_only``), naming what plans or runs it instead.
+It plans with the leg's own muscle model (``problem.pattern_model``: Huxley's compiled batch, or another model's
+rollouts through the seam, ``fes_gym.model.muscles``); ``run_closed_loop`` drives a plant of either.
 """
 
 from __future__ import annotations
@@ -26,39 +26,37 @@ from scipy.optimize import least_squares
 
 from fes_gym import criteria
 from fes_gym.model import LegParams
-from fes_gym.model.layout import MU_Q, OMEGA, THETA
-from fes_gym.model.muscles import muscle_model_of
-from fes_gym.model.params import scale_quadriceps_fcm
+from fes_gym.model.layout import OMEGA, THETA
+from fes_gym.model.muscles import DING
+from fes_gym.model.muscles.readout import torques_fitness
 from fes_gym.simulator import Stepper
-from fes_gym.synthesis.problem import QUADRICEPS, PatternModel
+from fes_gym.synthesis.problem import QUADRICEPS, pattern_model
 from fes_gym.synthesis.pulses import OnOff, Solve, deliverable, least_squares_on, threshold_z
 from fes_gym.synthesis.runtime import single_threaded
 from fes_gym.synthesis.strategies import INIT_FRACTION, WEIGHTINGS, Weights, tracking_cost, tracking_residuals
 
 
 class MPCController:
-    """Receding-horizon FES controller with online Fcm re-estimation.
+    """Receding-horizon FES controller with online re-estimation of the quadriceps' force scale.
 
     Interface (what ``agents.mpc.MPCPolicy`` wraps):
 
     - ``MPCController(leg_model, reference_fn, ...)``: ``leg_model`` is the model it plans with (e.g.
       the first-identified leg); ``reference_fn(t_s_array) -> theta_deg_array`` is the desired angle.
-    - ``reset()``: back to t = 0 with the leg at rest and the Fcm factor at 1.
+    - ``reset()``: back to t = 0 with the leg at rest and the force factor at 1.
     - ``act(t_s, measured_theta_deg, measured_dtheta_deg_s) -> (pw_q_us, pw_h_us)``: call once per
       control interval, at t_s = k * control_dt_s (pulse instants), with the measurement at t_s; returns
       the PW to hold until the next call, always 0 or within [PW_min, PW_max] (hamstrings 0 unless
       ``muscles`` includes them).
 
-    ``fcm_scale`` is the current estimate; ``replan_ms`` records the time of every re-plan.
+    ``fcm_scale`` is the current estimate of the factor on the quadriceps' force scale (Fcm for Huxley, A_rest for
+    Ding; named for the paper's Fcm); ``replan_ms`` records the time of every re-plan.
     """
 
     def __init__(self, leg_model: LegParams, reference_fn: Callable[[np.ndarray], np.ndarray], *,
                  muscles=(QUADRICEPS,), horizon_s: float = 1.2, block_s: float = 0.2, control_dt_s: float = 0.05,
                  weights: Weights = WEIGHTINGS[1], estimate_fcm: bool = True, estimation_window_s: float = 1.0,
                  max_batches: int = 4, fcm_scale_bounds=(0.1, 5.0)):
-        huxley_only(leg_model, "MPCController plans with the Huxley muscle's compiled rollouts and re-estimates its "
-                               "Fcm and Kcm", "synthesise its pattern offline (fes_gym.synthesis.strategy1, "
-                               "strategy2, strategy3, reduced) or control KneeFES-v0 with muscle_model='{name}'")
         self.leg = leg_model
         self.reference_fn = reference_fn
         self.muscles = tuple(muscles)
@@ -68,10 +66,9 @@ class MPCController:
         self.window = max(1, round(estimation_window_s / control_dt_s))
         self.max_batches = max_batches
         self.fcm_scale_bounds = fcm_scale_bounds
-        self.model = PatternModel(leg_model, round(horizon_s / block_s), block_s, muscles=self.muscles)
+        self.model = pattern_model(leg_model, round(horizon_s / block_s), block_s, muscles=self.muscles)
         self._stepper = Stepper(leg_model, control_dt_s=control_dt_s)
         self._probe = Stepper(leg_model, control_dt_s=control_dt_s)
-        self._base_p = self._stepper.p.copy()
         self.reset()
 
     def reset(self) -> None:
@@ -85,16 +82,18 @@ class MPCController:
         self.fcm_scale_log: list[tuple[float, float]] = []
 
     def _set_scale(self, stepper: Stepper, scale: float) -> None:
-        scale_quadriceps_fcm(stepper.p, self._base_p, scale)
+        """The stepper's quadriceps force (its kernel vector's and its state's) at ``scale`` times the model's."""
+        self.model.quadriceps_force.scale_params(stepper.p, scale)
+        self.model.quadriceps_force.scale_state(stepper.state.x, scale)
 
     def _estimate(self) -> None:
-        """One damped Gauss-Newton step on the Fcm factor: measured vs predicted angles over the window."""
+        """One damped Gauss-Newton step on the force factor: measured vs predicted angles over the window."""
         if len(self._history) < self.window:
             return
         pred = []
         for scale in (self.fcm_scale, self.fcm_scale * 1.05):
-            self._set_scale(self._probe, scale)
             self._probe.reset(state=self._history[0][0])
+            self._set_scale(self._probe, scale)
             theta = []
             for _, (pq, ph) in self._history:
                 theta.append(self._probe.step(pq, ph).x[THETA])
@@ -102,7 +101,7 @@ class MPCController:
         sens = (pred[1] - pred[0]) / (0.05 * self.fcm_scale)
         err = np.asarray(self._measured) - pred[0]
         info = float(sens @ sens)
-        if info < 1e-6:  # muscle (nearly) silent over the window: Fcm not observable
+        if info < 1e-6:  # muscle (nearly) silent over the window: its force not observable
             return
         step = float(sens @ err) / (info + 1e-4)
         lo, hi = self.fcm_scale_bounds
@@ -198,7 +197,8 @@ class MPCController:
 
 @dataclass
 class ClosedLoopRun:
-    """A run of a policy on a plant, sampled at every control instant (degrees, us)."""
+    """A run of a policy on a plant, sampled at every control instant (degrees, us); ``mu_q`` is the quadriceps'
+    fitness in its muscle model's terms (``simulate``'s mu_q: Huxley's mu, Ding's A / A_rest)."""
 
     t_s: np.ndarray
     theta_deg: np.ndarray
@@ -216,12 +216,10 @@ def run_closed_loop(plant: LegParams, act: Callable[[float, float, float], tuple
                     reference_fn: Callable[[np.ndarray], np.ndarray], duration_s: float, *,
                     control_dt_s: float = 0.05, fatigue=None) -> ClosedLoopRun:
     """Drive ``plant`` with ``act(t_s, theta_deg, dtheta_deg_s)`` every control interval (an
-    ``MPCController.act``, or an open-loop pattern's lookup) and record the angle at each instant; the
-    whole run under ``runtime.single_threaded()``. The Huxley muscle only (the run reads its fitness state)."""
-    huxley_only(plant, "run_closed_loop records the Huxley muscle's fitness state",
-                "replay a pattern with fes_gym.synthesis.replay (fes_gym.simulator.simulate) or run a controller on "
-                "KneeFES-v0 with muscle_model='{name}'")
+    ``MPCController.act``, or an open-loop pattern's lookup) and record the angle and the quadriceps' fitness at
+    each instant; the whole run under ``runtime.single_threaded()``. The plant's muscles follow any model."""
     plant_stepper = Stepper(plant, control_dt_s=control_dt_s, fatigue=fatigue)
+    ding = plant_stepper.muscles is DING
     n = round(duration_s / control_dt_s)
     t = np.arange(n + 1) * control_dt_s
     theta = np.empty(n + 1)
@@ -230,7 +228,7 @@ def run_closed_loop(plant: LegParams, act: Callable[[float, float, float], tuple
     with single_threaded():
         for k in range(n + 1):
             x = plant_stepper.state.x
-            theta[k], mu[k] = math.degrees(x[THETA]), x[MU_Q]
+            theta[k], mu[k] = math.degrees(x[THETA]), torques_fitness(x, plant_stepper.p, ding)[2]
             if k == n:
                 break
             pw[k] = act(t[k], theta[k], math.degrees(x[OMEGA]))
@@ -238,14 +236,6 @@ def run_closed_loop(plant: LegParams, act: Callable[[float, float, float], tuple
             plant_stepper.step(pw[k, 0], pw[k, 1])
     pw[n] = pw[n - 1]
     return ClosedLoopRun(t, theta, np.asarray(reference_fn(t), float), pw[:, 0], pw[:, 1], mu)
-
-
-def huxley_only(leg: LegParams, what: str, instead: str) -> None:
-    """One ValueError line for a leg whose muscles follow another model than Huxley's: what needs Huxley's, and
-    what works instead (``{name}``: the leg's model)."""
-    if leg.muscle_model is not None:
-        name = muscle_model_of(leg).name
-        raise ValueError(f"{what}; leg {leg.name}'s muscles follow the {name} model: {instead.format(name=name)}")
 
 
 def pattern_policy(pw_q_us: np.ndarray, pw_h_us: np.ndarray, sample_s: float) -> Callable:

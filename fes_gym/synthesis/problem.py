@@ -7,7 +7,8 @@ perturbed rollouts gives every gradient and constraint Jacobian of an iterate.
 
 ``PatternModel`` rolls out the paper's Huxley muscle in one compiled batch (``_kernels``); a leg whose muscles follow
 another model (``fes_gym.model.muscles``: Ding's) is rolled out by ``SeamPatternModel`` through that model's own
-kernel. ``pattern_model`` picks the one a leg needs.
+kernel. ``pattern_model`` picks the one a leg needs; ``QuadricepsForce`` is where either holds the quadriceps' force
+scale, which the MPC re-estimates.
 """
 
 from __future__ import annotations
@@ -22,8 +23,16 @@ from fes_gym.kernels import N_REC
 from fes_gym.model import LegParams
 from fes_gym.model.layout import N_STATE, OMEGA, THETA
 from fes_gym.model.muscles import HUXLEY, CompiledMuscleModel, muscle_model_of
-from fes_gym.model.params import PW_SAFETY_LIMIT_US, scale_quadriceps_fcm
-from fes_gym.simulator import GRID_CACHE_SIZE, SimState, fatigue_params, grid_step_s, initial_state, model_fatigue_on
+from fes_gym.model.params import PW_SAFETY_LIMIT_US
+from fes_gym.simulator import (
+    GRID_CACHE_SIZE,
+    SimState,
+    Stepper,
+    fatigue_params,
+    grid_step_s,
+    initial_state,
+    model_fatigue_on,
+)
 from fes_gym.synthesis._kernels import perturbed_rollouts, rollout_checkpoints
 
 SAMPLE_DT_S = 0.01  # grid of the cost integrals (and of SPEC 5 files)
@@ -75,11 +84,49 @@ class Evaluation:
         return ((np.asarray(c_perturbed) - c_nominal[None, :]) / self.dz[:, None]).T
 
 
+@dataclass(frozen=True)
+class QuadricepsForce:
+    """Where a leg's kernel vector and state hold its quadriceps' force scale (its muscle model's ``force_key``), and
+    their values at the leg's own: Huxley's Fcm and Kcm (Kcm is proportional, SPEC 3) and no state (its fitness mu is
+    a fraction); Ding's A_rest and A. ``of`` finds them by halving the force key, so that a factor on the force
+    (what fatigue or another day does to it) is one code path for every model behind the seam."""
+
+    p_slots: np.ndarray
+    p_base: np.ndarray
+    x_slots: np.ndarray
+    x_base: np.ndarray
+
+    @classmethod
+    def of(cls, leg: LegParams) -> "QuadricepsForce":
+        muscle = muscle_model_of(leg)
+        force = muscle.muscle_values(leg, "quadriceps")[muscle.force_key]
+        base = Stepper(leg)
+        halved = Stepper(muscle.with_muscle_values(leg, "quadriceps", {muscle.force_key: 0.5 * force}))
+        p_slots = np.flatnonzero(halved.p != base.p)
+        x_slots = np.flatnonzero(halved.state.x != base.state.x)
+        # halving is exact in floating point: a slot that moved otherwise is no force scale a factor multiplies
+        if not (np.array_equal(halved.p[p_slots], 0.5 * base.p[p_slots])
+                and np.array_equal(halved.state.x[x_slots], 0.5 * base.state.x[x_slots])):
+            raise ValueError(f"the {muscle.name} model's {muscle.force_key} moves its kernel vector or state out of "
+                             "proportion: no factor on the quadriceps' force scales it")
+        return cls(p_slots, base.p[p_slots], x_slots, base.state.x[x_slots])
+
+    def scale_params(self, p: np.ndarray, scale: float) -> None:
+        """The kernel vector p's force scale at ``scale`` times the leg's."""
+        p[self.p_slots] = scale * self.p_base
+
+    def scale_state(self, x: np.ndarray, scale: float) -> None:
+        """The state x's force scale (Ding's A) at ``scale`` times the leg's at rest: a model without fatigue, as the
+        MPC plans with, keeps it there."""
+        x[self.x_slots] = scale * self.x_base
+
+
 class PatternModel:
     """A leg model, a horizon of ``n_samples`` samples of ``sample_s`` per muscle, and a start state.
 
     ``muscles``: the stimulated muscles (QUADRICEPS, HAMSTRINGS); the others get PW 0 (not delivered).
-    ``fcm_scale`` multiplies the quadriceps Fcm and Kcm (what fatigue does, SPEC 2), for online use.
+    ``fcm_scale`` multiplies the quadriceps' force scale (``QuadricepsForce``: Fcm and Kcm for Huxley, what fatigue
+    does, SPEC 2; A_rest and A for Ding) in the kernel vector and the start state, for online use.
     Pulses fall at k/f on the start state's clock; a sample's PW holds for the pulses within it.
     The Huxley muscle only: a leg of another muscle model raises ValueError (``pattern_model`` gives its model).
     """
@@ -106,8 +153,10 @@ class PatternModel:
         self._seg_row = np.arange(self.n_samples + 1, dtype=np.int64) * self.seg_rows
         self.p = self._params(fatigue)
         self._grids: dict[int, tuple] = {}
-        self.set_fcm_scale(fcm_scale)
+        self.quadriceps_force = QuadricepsForce.of(leg)
+        self.fcm_scale = float(fcm_scale)  # set_state scales the start state's force with it
         self.set_state(initial_state(leg) if state is None else state)
+        self.set_fcm_scale(fcm_scale)
         n_m = len(self.muscles)
         self.n_vars = n_m * self.n_samples
         self._var_muscle = np.repeat(np.asarray(self.muscles, np.int64), self.n_samples)
@@ -129,8 +178,10 @@ class PatternModel:
         return self.n_samples * self.sample_s
 
     def set_state(self, state: SimState) -> None:
-        """Start from a simulator state (any time: the grid follows the pulse train's phase there)."""
+        """Start from a simulator state (any time: the grid follows the pulse train's phase there), its quadriceps'
+        force at ``fcm_scale``."""
         self.x0 = state.x.copy()
+        self.quadriceps_force.scale_state(self.x0, self.fcm_scale)
         self.since0 = state.since_s.copy()
         self.alpha0 = state.alpha.copy()
         self.grid, self._seg_step, self._seg_pulse, self._pulse_seg, self.alpha_rows = self._grid_at(state.t_ns)
@@ -154,7 +205,9 @@ class PatternModel:
         return make_grid(self.leg, self.t_s, t0_ns=t_ns)
 
     def set_fcm_scale(self, scale: float) -> None:
-        scale_quadriceps_fcm(self.p, self.leg.to_array(), scale)
+        self.fcm_scale = float(scale)
+        self.quadriceps_force.scale_params(self.p, scale)
+        self.quadriceps_force.scale_state(self.x0, scale)
 
     def samples_us(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """PW per sample (us) of each muscle, clipped to [0, PW_max]; below PW_RESOLUTION_US it is 0."""
@@ -215,8 +268,7 @@ class SeamPatternModel(PatternModel):
     own state, parameters and integration step (``simulate``'s fast path: its grid is ``simulate``'s). A rollout is
     ``CompiledMuscleModel.run``: the nominal one segment by segment (each segment's start state checkpointed),
     each forward difference from its segment's checkpoint, one call per variable (not one compiled batch as for
-    Huxley: some times slower). No electromechanical delay, as ``PatternModel``; no ``fcm_scale`` (the MPC's
-    online factor is on the Huxley muscle's Fcm and Kcm)."""
+    Huxley: some times slower). No electromechanical delay, as ``PatternModel``."""
 
     def __init__(self, leg: LegParams, n_samples: int, sample_s: float, **kwargs):
         self.muscle = muscle_model_of(leg)
@@ -235,11 +287,6 @@ class SeamPatternModel(PatternModel):
     def _make_grid(self, t_ns: int) -> Grid:
         return make_grid(self.leg, self.t_s, t0_ns=t_ns, max_substep_s=grid_step_s(self.muscle, self.leg,
                                                                                    MAX_SUBSTEP_S))
-
-    def set_fcm_scale(self, scale: float) -> None:
-        if scale != 1.0:
-            raise ValueError(f"fcm_scale scales the Huxley muscle's Fcm and Kcm; leg {self.leg.name}'s muscles follow "
-                             f"the {self.muscle.name} model")
 
     def set_state(self, state: SimState) -> None:
         super().set_state(state)
