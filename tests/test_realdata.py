@@ -248,8 +248,9 @@ def test_session_end_to_end(tmp_path):
     assert "python -m fes_gym.realdata" in readme and "2019-07-02_094500_pid" in readme and "## Targets" in readme
     assert "Hammerstein updated" in readme and "2019-07-02_094200_openloop: no pulse" in readme
     held = {t["target"]: t["holds"] for t in doc["summary"]["targets"]}
-    assert held["the whole session in <= 20 min"]
-    assert held["identification NRMSD <= 5 % on every recruitment-curve trial"]
+    assert held["identification NRMSD <= 4 % on every recruitment-curve trial"] == (
+        max(doc["identification"]["per_recording"].values()) <= 4.0)
+    assert "a session of 16 trials in <= 5 min: <= 18.8 s a trial" in held and "forecast median NRMSD <= 10 %" in held
     assert all((out / "trials" / f"{r['trial']}.png").stat().st_size > 0 for r in rows)  # one figure per walked trial
     assert (out / "session.png").stat().st_size > 0 and "`session.png`" in readme
     assert json.loads((out / "identify.json").read_text())["parameters"]
@@ -296,3 +297,16 @@ def test_a_folder_typo_and_a_bad_template_are_one_line_before_any_work(tmp_path,
     assert run(main, [str(tmp_path), "--out", str(tmp_path / "out"), "--template", "S99"], prog="realdata") == 2
     err = capsys.readouterr().err
     assert "unknown subject 'S99'" in err and err.count("\n") == 1 and not (tmp_path / "out").exists()
+
+
+def test_the_free_swing_target_is_the_median_error_of_frequency_and_damping():
+    from fes_gym.realdata.report import _swings_target
+
+    def swing(hz, zeta):
+        return {"measured_hz": 1.0, "measured_damping_ratio": 0.1, "model_hz": hz, "model_damping_ratio": zeta}
+
+    held = _swings_target([swing(1.05, 0.108), swing(0.92, 0.095), swing(1.5, 0.2)])
+    assert held["holds"] and "median |error| 8 % (frequency), 8 % (damping) over 3 swings" in held["measured"]
+    assert not _swings_target([swing(1.05, 0.2), swing(1.0, 0.13)])["holds"]  # damping 50 % off at the median
+    assert _swings_target([]) == {"target": _swings_target([])["target"], "measured": "no free swing found",
+                                  "holds": False}

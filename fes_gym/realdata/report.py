@@ -27,6 +27,11 @@ MUSCLE_MODEL_COLUMNS = {"huxley (the paper's)": "forecast", "ding": "ding_update
                         "hammerstein (black box)": "hammerstein_updated"}
 CLEAR_WIN_RATIO = 1.1  # a model whose median is within a tenth of the best's is no clear loser (one session's spread)
 BEATS_RATIO = 0.85  # the forecast earns its keep when its median NRMSD ratio to the updated Hammerstein is at most this
+# issue 32's targets for one session
+IDENT_TARGET_PCT = 4.0
+FORECAST_TARGET_PCT = 10.0
+SWING_TOLERANCE = 0.10
+SESSION_S_PER_TRIAL = 300.0 / 16
 
 
 def write_output(outputs: Outputs, path: Path, text: str | None = None, figure=None) -> None:
@@ -199,9 +204,15 @@ def targets(session: dict, rows: list[dict], summ: dict) -> list[dict]:
     named = _named(rows)
     fell = [r for r in named if r["heldout_corrected_nrmsd_pct"] <= 0.9 * r["heldout_nominal_nrmsd_pct"]]
     worst_ident = max(session["ident"].per_recording_nrmsd_pct.values())
+    n_trials = len(session["rc"]) + len(rows) + len(session.get("skipped", []))
+    per_trial_s = session["elapsed_s"] / max(n_trials, 1)
     return [
-        {"target": "identification NRMSD <= 5 % on every recruitment-curve trial",
-         "measured": f"worst {worst_ident:.2f} %", "holds": worst_ident <= 5.0},
+        {"target": f"identification NRMSD <= {IDENT_TARGET_PCT:g} % on every recruitment-curve trial",
+         "measured": f"worst {worst_ident:.2f} %", "holds": worst_ident <= IDENT_TARGET_PCT},
+        _swings_target(session["ident"].extra.get("free_swings", [])),
+        {"target": f"forecast median NRMSD <= {FORECAST_TARGET_PCT:g} %",
+         "measured": f"{_fmt(med['forecast_nrmsd_pct'])} %",
+         "holds": med["forecast_nrmsd_pct"] is not None and med["forecast_nrmsd_pct"] <= FORECAST_TARGET_PCT},
         {"target": "forecast median NRMSD below the never-moving leg's and the seed's remedy's",
          "measured": f"{_fmt(med['forecast_nrmsd_pct'])} % vs {_fmt(med['never_moving_nrmsd_pct'])} % and "
                      f"{_fmt(med['seed_remedy_nrmsd_pct'])} %",
@@ -215,9 +226,24 @@ def targets(session: dict, rows: list[dict], summ: dict) -> list[dict]:
         {"target": f"forecast / Hammerstein updated by the same rule, median NRMSD ratio <= {BEATS_RATIO:g}",
          "measured": _fmt_ratio(summ["against_updated_hammerstein"]["median_ratio"]),
          "holds": summ["against_updated_hammerstein"]["beats"]},
-        {"target": "the whole session in <= 20 min", "measured": f"{session['elapsed_s'] / 60:.1f} min",
-         "holds": session["elapsed_s"] <= 1200.0},
+        {"target": f"a session of 16 trials in <= 5 min: <= {SESSION_S_PER_TRIAL:.1f} s a trial",
+         "measured": f"{per_trial_s:.1f} s a trial ({session['elapsed_s'] / 60:.1f} min for {n_trials}; the machine's "
+                     "load counts)", "holds": per_trial_s <= SESSION_S_PER_TRIAL},
     ]
+
+
+def _swings_target(swings: list[dict]) -> dict:
+    """The identified leg's free swings against the recordings' (``identify.json`` ``free_swings``): the median over
+    the swings of the relative error of the model's frequency and of its damping ratio."""
+    target = (f"free swings: the model's frequency and damping ratio within {100 * SWING_TOLERANCE:.0f} % of the "
+              "measured")
+    pairs = [(s["model_hz"] / s["measured_hz"] - 1.0, s["model_damping_ratio"] / s["measured_damping_ratio"] - 1.0)
+             for s in swings if s.get("model_hz") and s["measured_hz"] and s["measured_damping_ratio"]]
+    if not pairs:
+        return {"target": target, "measured": "no free swing found", "holds": False}
+    hz, zeta = (float(np.median(np.abs(v))) for v in zip(*pairs))
+    return {"target": target, "measured": f"median |error| {100 * hz:.0f} % (frequency), {100 * zeta:.0f} % (damping) "
+                                          f"over {len(pairs)} swings", "holds": max(hz, zeta) <= SWING_TOLERANCE}
 
 
 METHOD = ("How each column is made (`fes_gym/realdata/session.py`): *forecast*: the identified leg with the "
