@@ -454,10 +454,14 @@ def write_protocol(
                 raise ValueError(f"{name}: {v.size} values for {t.size} sample times")
             columns.append((name, v, _value_format(name, v, t)))
     meta = dict(metadata or {})
+    for key in meta:  # the reader takes '# key: value' lines: a key it would split, strip or end is not read back
+        if not isinstance(key, str) or not key.strip() or key != key.strip() or any(c in key for c in ":\r\n"):
+            raise ValueError(f"metadata key {key!r}: must be a non-empty name without ':', a line break or "
+                             "surrounding spaces (a '# key: value' line)")
     if recorded_pw:
         meta["pw"] = RECORDED_PW_NOTE
     ordered = [k for k in METADATA_ORDER if k in meta] + [k for k in meta if k not in METADATA_ORDER]
-    head = [f"# {k}: {str(meta[k]).replace(chr(10), ' ')}" for k in ordered]
+    head = [f"# {k}: {' '.join(str(meta[k]).splitlines())}" for k in ordered]
     head.append(",".join(c[0] for c in columns))
     row_format = ",".join(fmt for _, _, fmt in columns) + "\n"
     filled = [vals for _, vals, fmt in columns if fmt]  # an empty angle column takes no value

@@ -980,3 +980,31 @@ def test_a_step_below_a_nanosecond_and_a_subcommands_errors_name_their_file_and_
     assert main(["generate", str(tmp_path / "g.csv"), str(tmp_path / "g.csv")]) == 2
     err = capsys.readouterr().err  # was 'python -m fes_gym.diagnose.generator: error: ...'
     assert err.count("\n") == 1 and err.startswith("kneefes generate: error: truth "), err
+
+
+def test_a_pw_scale_in_ms_a_sweep_that_sets_its_own_folder_and_unreadable_metadata_are_refused(tmp_path, capsys):
+    """helper-18's leftovers: pw_scale_us = 0.42 (ms) loaded; a sweep's train: {out-dir: ...} was ignored silently;
+    write_protocol wrote a metadata key that its reader splits ('a: b') or a line break, a file that did not read
+    back."""
+    from dataclasses import replace
+
+    import sweep
+
+    leg = load_subject("S6L")
+    with pytest.raises(ValueError, match=re.escape("pw_scale_us = 0.42: must be in [10, 1000] us")):
+        replace(leg, pw_scale_us=0.42)
+    toml = tmp_path / "leg.toml"
+    toml.write_text('name = "X"\nmass_kg = 70.0\nheight_m = 1.7\npw_scale_us = 0.42\n', encoding="utf-8")
+    with pytest.raises(ValueError, match=re.escape("(below 10 us: a value in ms?)")):
+        load_subject(str(toml))
+    spec = tmp_path / "s.yml"
+    spec.write_text("algorithms: [ppo]\ntasks: [track]\nseeds: [0]\ntrain:\n  out-dir: elsewhere\n", encoding="utf-8")
+    assert sweep.main([str(spec), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "train.out_dir is set by the sweep itself" in err and not (tmp_path / "out").exists()
+    for key in ("a: b", "two\nlines", " padded", ""):
+        with pytest.raises(ValueError, match="metadata key"):
+            write_protocol(tmp_path / "p.csv", np.array([0.0, 0.01]), np.zeros(2), metadata={key: "v"})
+    write_protocol(tmp_path / "p.csv", np.array([0.0, 0.01]), np.zeros(2), metadata={"notes": "one\r\ntwo"})
+    assert read_protocol(tmp_path / "p.csv").metadata["notes"] == "one two"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["leg.toml", "p.csv", "s.yml"]

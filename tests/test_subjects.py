@@ -73,7 +73,7 @@ def test_user_leg_file_with_overrides(tmp_path):
         (GOOD.replace("height_m", "frequency_hz = 5\nheight_m"), "key 'frequency_hz' = 5: must be in [10, 100] Hz"),
         (GOOD.replace("height_m", "frequency_hz = 120.0\nheight_m"),
          "key 'frequency_hz' = 120.0: must be in [10, 100] Hz"),
-        (GOOD.replace("height_m", "pw_scale_us = 0\nheight_m"), "key 'pw_scale_us' = 0: must be in (0, 1000] us"),
+        (GOOD.replace("height_m", "pw_scale_us = 0\nheight_m"), "key 'pw_scale_us' = 0: must be in [10, 1000] us"),
         (GOOD + "c3 = 2.5\n", "key 'quadriceps.c3' = 2.5: must be in (0, 2] (fraction of pw_scale_us)"),
         (GOOD + "fcm_first_n = 1\n", "not valid TOML"),
         (GOOD + "l0_m = 0.01\n", "key 'quadriceps.l0_m' = 0.01: must exceed lc0_m"),

@@ -29,6 +29,8 @@ THRESHOLD_RECRUITMENT = 0.05
 FCM_RANGE_N = (10.0, 5000.0)
 MASS_RANGE_KG = (10.0, 300.0)
 HEIGHT_RANGE_M = (0.5, 2.5)  # a body height (m), a child to a very tall adult (plausible bounds)
+# Eq. 3's PW normalisation (us): below 10 us no stimulator's PW range, a value given in ms (plausible bounds)
+PW_SCALE_RANGE_US = (10.0, PW_RECORDED_LIMIT_US)
 
 
 def check_numbers(obj, what: str, positive: frozenset[str], nonnegative: frozenset[str] = frozenset()) -> None:
@@ -148,6 +150,7 @@ class LegParams:
         check_range(f"leg {self.name}: frequency_hz", self.frequency_hz, FREQUENCY_RANGE_HZ, "Hz", "SPEC 1")
         check_range(f"leg {self.name}: pw_max_us", self.pw_max_us, (0.0, PW_RECORDED_LIMIT_US), "us")
         check_range(f"leg {self.name}: theta0_rad", self.theta0_rad, (0.0, math.pi), "rad")  # 100 rad: 5730 deg
+        check_range(f"leg {self.name}: pw_scale_us", self.pw_scale_us, PW_SCALE_RANGE_US, "us")
         if self.pw_min_us is None:
             object.__setattr__(self, "pw_min_us", default_pw_min_us(self.quadriceps, self.hamstrings, self.pw_scale_us)
                                if self.muscle_model is None else self.muscle_model.default_pw_min_us())

@@ -62,7 +62,7 @@ def read_sweep(path: Path) -> dict:
     for key, values in spec["hyperparameters"].items():
         if not isinstance(values, list) or not values:
             raise ValueError(f"{path}: hyperparameters.{key} must be a non-empty list of values, got {values!r}")
-    fixed = set(spec["train"]) & set(NOT_SETTABLE)
+    fixed = {str(k).replace("-", "_") for k in spec["train"]} & set(NOT_SETTABLE)  # out-dir and out_dir alike
     if fixed:
         raise ValueError(f"{path}: train.{sorted(fixed)[0]} is set by the sweep itself")
     return spec
