@@ -23,11 +23,11 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/python -m ruff check .
 
-test: lint  # one pytest worker per core, as test-fast
-	$(BIN)/python -m pytest -q -p no:cacheprovider -n auto
+test: lint  # one pytest worker per core, as test-fast; an idle worker takes tests from a busy one (worksteal)
+	$(BIN)/python -m pytest -q -p no:cacheprovider -n auto --dist worksteal
 
 test-fast: lint  # one pytest worker per core (pytest-xdist, in the dev extra)
-	$(BIN)/python -m pytest -q -p no:cacheprovider -n auto -m "not slow"
+	$(BIN)/python -m pytest -q -p no:cacheprovider -n auto --dist worksteal -m "not slow"
 
 # the fuzzing suite with many more examples than CI runs (tests/test_fuzz.py; minutes)
 fuzz: $(STAMP)

@@ -1001,7 +1001,8 @@ def test_a_pw_scale_in_ms_a_sweep_that_sets_its_own_folder_and_unreadable_metada
     spec.write_text("algorithms: [ppo]\ntasks: [track]\nseeds: [0]\ntrain:\n  out-dir: elsewhere\n", encoding="utf-8")
     assert sweep.main([str(spec), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "train.out_dir is set by the sweep itself" in err and not (tmp_path / "out").exists()
+    assert err.count("\n") == 1 and "train.out_dir is set by the sweep itself" in err
+    assert not (tmp_path / "out").exists()
     for key in ("a: b", "two\nlines", " padded", ""):
         with pytest.raises(ValueError, match="metadata key"):
             write_protocol(tmp_path / "p.csv", np.array([0.0, 0.01]), np.zeros(2), metadata={key: "v"})

@@ -306,7 +306,7 @@ def test_the_free_swing_target_is_the_median_error_of_frequency_and_damping():
         return {"measured_hz": 1.0, "measured_damping_ratio": 0.1, "model_hz": hz, "model_damping_ratio": zeta}
 
     held = _swings_target([swing(1.05, 0.108), swing(0.92, 0.095), swing(1.5, 0.2)])
-    assert held["holds"] and "median |error| 8 % (frequency), 8 % (damping) over 3 swings" in held["measured"]
+    assert held["holds"] and "median absolute error 8 % (frequency), 8 % (damping) over 3 swings" in held["measured"]
     assert not _swings_target([swing(1.05, 0.2), swing(1.0, 0.13)])["holds"]  # damping 50 % off at the median
     assert _swings_target([]) == {"target": _swings_target([])["target"], "measured": "no free swing found",
                                   "holds": False}

@@ -242,8 +242,9 @@ def _swings_target(swings: list[dict]) -> dict:
     if not pairs:
         return {"target": target, "measured": "no free swing found", "holds": False}
     hz, zeta = (float(np.median(np.abs(v))) for v in zip(*pairs))
-    return {"target": target, "measured": f"median |error| {100 * hz:.0f} % (frequency), {100 * zeta:.0f} % (damping) "
-                                          f"over {len(pairs)} swings", "holds": max(hz, zeta) <= SWING_TOLERANCE}
+    measured = (f"median absolute error {100 * hz:.0f} % (frequency), {100 * zeta:.0f} % (damping) over {len(pairs)} "
+                "swings")
+    return {"target": target, "measured": measured, "holds": max(hz, zeta) <= SWING_TOLERANCE}
 
 
 METHOD = ("How each column is made (`fes_gym/realdata/session.py`): *forecast*: the identified leg with the "
