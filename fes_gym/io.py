@@ -418,6 +418,17 @@ def _check_written_range(name: str, values: np.ndarray, t: np.ndarray) -> None:
 WRITE_BLOCK_ROWS = 100_000  # rows formatted at a time: a 10-hour recording's lines all at once took ~0.4 GB
 
 
+def _metadata_lines(meta: dict) -> list[str]:
+    """The '# key: value' lines of ``meta`` (METADATA_ORDER first), each value on one line; a key the reader would
+    split, strip or end (':', a line break, surrounding spaces) is refused: it would not read back."""
+    for key in meta:
+        if not isinstance(key, str) or not key.strip() or key != key.strip() or any(c in key for c in ":\r\n"):
+            raise ValueError(f"metadata key {key!r}: must be a non-empty name without ':', a line break or "
+                             "surrounding spaces (a '# key: value' line)")
+    ordered = [k for k in METADATA_ORDER if k in meta] + [k for k in meta if k not in METADATA_ORDER]
+    return [f"# {k}: {' '.join(str(meta[k]).splitlines())}" for k in ordered]
+
+
 def write_protocol(
     path: str | Path,
     t_s,
@@ -454,14 +465,9 @@ def write_protocol(
                 raise ValueError(f"{name}: {v.size} values for {t.size} sample times")
             columns.append((name, v, _value_format(name, v, t)))
     meta = dict(metadata or {})
-    for key in meta:  # the reader takes '# key: value' lines: a key it would split, strip or end is not read back
-        if not isinstance(key, str) or not key.strip() or key != key.strip() or any(c in key for c in ":\r\n"):
-            raise ValueError(f"metadata key {key!r}: must be a non-empty name without ':', a line break or "
-                             "surrounding spaces (a '# key: value' line)")
     if recorded_pw:
         meta["pw"] = RECORDED_PW_NOTE
-    ordered = [k for k in METADATA_ORDER if k in meta] + [k for k in meta if k not in METADATA_ORDER]
-    head = [f"# {k}: {' '.join(str(meta[k]).splitlines())}" for k in ordered]
+    head = _metadata_lines(meta)
     head.append(",".join(c[0] for c in columns))
     row_format = ",".join(fmt for _, _, fmt in columns) + "\n"
     filled = [vals for _, vals, fmt in columns if fmt]  # an empty angle column takes no value
