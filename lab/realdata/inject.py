@@ -141,9 +141,12 @@ def run(folder: Path, last: int, template: str, frequency_hz: float, progress) -
             progress(f"  {'found' if row['found'] else 'MISSED'}: {row['effects']}, size {row['size_found']} "
                      f"(added {row['size_added']}), new physics {row['new_physics']}")
     per = {inj.name: [r for r in rows if r["injection"] == inj.name] for inj in INJECTIONS}
-    summary = {name: {"found": sum(r["found"] for r in rs),
-                      "found_less_own_fit": sum(r["found_less_own_fit"] for r in rs), "of": len(rs)}
-               for name, rs in per.items()}
+    spread = session["trial_spread"]["quantities"]
+    summary = {inj.name: {"found": sum(r["found"] for r in per[inj.name]),
+                          "found_less_own_fit": sum(r["found_less_own_fit"] for r in per[inj.name]),
+                          "of": len(per[inj.name]),
+                          "smallest_told_apart": spread[inj.spread]["smallest_told_apart"] if inj.spread else None}
+               for inj in INJECTIONS}
     total = sum(r["found"] for r in rows)
     return {"trials": [tr.trial for tr in session["trials"]][-last:], "rows": rows, "summary": summary,
             "found": total, "found_less_own_fit": sum(r["found_less_own_fit"] for r in rows), "of": len(rows),
