@@ -142,6 +142,21 @@ def test_stepper_equals_simulate(ding_leg):
     assert f_q == pytest.approx(res.tq_nm[-1], abs=1e-6)
 
 
+@pytest.mark.parametrize("model", ["huxley", "ding"])
+def test_torques_and_fitness_read_what_simulate_reports(model):
+    """A model's ``torques_fitness`` (what the env and the MPC's closed loop read) is ``simulate``'s tq, th, mu."""
+    leg = with_muscle_model(load_subject("S6L"), model)
+    t = np.arange(0.0, 2.0, 0.05)
+    pw = np.where(t < 1.0, 420.0, 200.0)
+    res = simulate(leg, t, pw, pw[::-1], fatigue=True)
+    stepper = Stepper(leg, control_dt_s=0.05, fatigue=True)
+    for pw_q, pw_h in zip(pw[:-1], pw[::-1][:-1]):
+        stepper.step(pw_q, pw_h)
+    read = muscle_model_named(model).torques_fitness(stepper.state.x, stepper.p)
+    np.testing.assert_allclose(read, [res.tq_nm[-1], res.th_nm[-1], res.mu_q[-1], res.mu_h[-1]], rtol=0, atol=1e-9)
+    assert read[2] < 1.0
+
+
 def test_safety_and_batch_refusals(ding_leg):
     t = np.arange(0.0, 1.0, 0.01)
     with pytest.raises(ValueError, match="exceeds PW_max"):

@@ -13,6 +13,7 @@ import fes_gym  # noqa: F401  (registers the env)
 from fes_gym import ENV_ID
 from fes_gym.envs.knee_fes import TRAJECTORY_KEYS
 from fes_gym.envs.layout import N_HIDDEN_DING, OBS_PREVIOUS_ACTION
+from fes_gym.model.muscles.ding import DingModel
 from fes_gym.subjects import load_subject
 
 MODULE_ID = f"fes_gym:{ENV_ID}"
@@ -172,6 +173,14 @@ def test_bad_arguments_give_one_clear_error(kwargs, named):
     kwargs = {"num_envs": 2, **kwargs}
     with pytest.raises(ValueError, match=named):
         gym.make_vec(MODULE_ID, vectorization_mode="vector_entry_point", **kwargs)
+
+
+def test_a_muscle_model_without_a_batch_step_is_refused_in_one_line(monkeypatch):
+    """The vector env steps what the model's ``hold_rows`` gives; a model without one is named, the sync env offered."""
+    monkeypatch.setattr(DingModel, "hold_rows", None)
+    with pytest.raises(ValueError, match=r"no compiled step for the ding muscle model.*vectorization_mode='sync'") as e:
+        gym.make_vec(MODULE_ID, num_envs=2, vectorization_mode="vector_entry_point", muscle_model="ding")
+    assert "\n" not in str(e.value)
 
 
 def test_sb3_adapter_steps_like_make_vec_env_and_resets_at_once():

@@ -37,7 +37,7 @@ from fes_gym.envs.layout import (  # noqa: F401  (re-exported: the agents read t
 from fes_gym.envs.render import LegRenderer
 from fes_gym.errors import InputError
 from fes_gym.model import FCM_RANGE_N, PW_SAFETY_LIMIT_US, FatigueParams, LegParams
-from fes_gym.model.layout import FC_H, FC_Q, MU_H, MU_Q, OMEGA, THETA
+from fes_gym.model.layout import OMEGA, THETA
 from fes_gym.model.limits import FATIGUE_RANGES, FCM_NOTE, OBS_NOISE_RANGE_DEG, WEIGHT_RANGE, check_range
 from fes_gym.model.muscles import (
     HUXLEY,
@@ -47,7 +47,6 @@ from fes_gym.model.muscles import (
     muscle_model_of,
     with_muscle_model,
 )
-from fes_gym.model.muscles.readout import ding_torques_fitness
 from fes_gym.simulator import Stepper, model_fatigue_on
 from fes_gym.subjects import SUBJECTS, load_subject
 
@@ -260,11 +259,9 @@ class KneeFESEnv(gym.Env):
         (``step_rows``); returns the observation's size."""
         self.n_act = 2 if self.muscles == "both" else 1
         self.action_space = spaces.Box(-1.0, 1.0, (self.n_act,), np.float32)
-        huxley = self._muscle_model is HUXLEY
-        n_hidden = N_HIDDEN if huxley else N_HIDDEN_DING
-        n_obs = OBS_PREVIOUS_ACTION + self.n_act + 1 + (n_hidden if self.observe == "full" else 0)
-        self._reward_row = step_rows.reward_row if huxley else step_rows.reward_row_ding
-        self._observe_row = step_rows.observe_row if huxley else step_rows.observe_row_ding
+        rows = step_rows.row_layout(self._muscle_model)
+        n_obs = OBS_PREVIOUS_ACTION + self.n_act + 1 + (rows.n_hidden if self.observe == "full" else 0)
+        self._reward_row, self._observe_row = rows.reward_row, rows.observe_row
         self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, (n_obs,), np.float32)
         return n_obs
 
@@ -283,8 +280,6 @@ class KneeFESEnv(gym.Env):
         self.leg = leg
         self.pw_max_us = leg.pw_max_us
         self._stepper: Stepper | None = None  # built at reset: the vector env draws legs it never steps here
-        self._r1_m = leg.quadriceps.moment_arm_m
-        self._r2_m = leg.hamstrings.moment_arm_m
 
     def _lowest_deg(self) -> float:
         key = (self.leg.name, self.leg.quadriceps.fcm_n, self.leg.source)
@@ -397,14 +392,8 @@ class KneeFESEnv(gym.Env):
         tr["theta_deg"][k] = math.degrees(x[THETA])
         tr["dtheta_deg_s"][k] = math.degrees(x[OMEGA])
         tr["ref_deg"][k] = self._ref[k]
-        if self._muscle_model is HUXLEY:
-            tr["tq_nm"][k] = x[FC_Q] * self._r1_m
-            tr["th_nm"][k] = x[FC_H] * self._r2_m
-            tr["mu_q"][k] = x[MU_Q]
-            tr["mu_h"][k] = x[MU_H]
-        else:
-            tr["tq_nm"][k], tr["th_nm"][k], tr["mu_q"][k], tr["mu_h"][k] = ding_torques_fitness(
-                x, self._stepper.p)
+        tr["tq_nm"][k], tr["th_nm"][k], tr["mu_q"][k], tr["mu_h"][k] = self._muscle_model.torques_fitness(
+            x, self._stepper.p)
         tr["alpha_q"][k] = self._stepper.state.alpha[0]
         tr["alpha_h"][k] = self._stepper.state.alpha[1]
         tr["pw_q_us"][k] = pw_q

@@ -3,24 +3,28 @@ observation of ``KneeFESEnv``'s docstring. The single env owns them (it imports 
 vector env computes all its rows in one call (``finish_steps``), the single env is row 0 of the same functions
 (``reward_row``, ``observe_row``), so each row's rewards and observations are the single env's to the last bit
 (``tests/test_vector_env.py``). ``reward_row_ding`` and ``observe_row_ding`` are the same for a leg whose muscles
-follow Ding's model (``muscle_model="ding"``: its state layout, ``fes_gym.model.muscles.ding.kernel``); the vector
-env's functions take ``ding`` (its rows' layout) to pick them, and ``ding_hold_rows`` integrates its Ding rows."""
+follow Ding's model (``muscle_model="ding"``: its state layout, ``fes_gym.model.muscles.ding.kernel``). Which of them
+a muscle model's rows take is ``row_layout(model)`` (its ``env_rows``); the vector env's functions take its ``ding``
+flag."""
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 
-import numpy as np
-from numba import njit, prange
+from numba import njit
 
+from fes_gym import ENV_ID
 from fes_gym.criteria import r_co_now
 from fes_gym.envs import layout as kf
 from fes_gym.envs import references as refs
 from fes_gym.model import layout as L
+from fes_gym.model.muscles import MuscleModel
 from fes_gym.model.muscles.ding import equations as DS  # Ding's per-muscle state slots
 from fes_gym.model.muscles.ding import kernel as D
 from fes_gym.model.muscles.ding import params as DP  # Ding's per-muscle parameter slots
-from fes_gym.model.muscles.readout import torques_fitness
+from fes_gym.model.muscles.huxley import huxley_torques_fitness
 
 # rows of the step-info block, in ``KneeFESEnv.step``'s info order
 INFO_KEYS = ("t_s", "theta_deg", "ref_deg", "error_deg", "alpha_q", "alpha_h", "r_co", "cost_err", "cost_q",
@@ -94,6 +98,14 @@ def _reward_terms(info, b, theta_deg, omega_deg_s, alpha_q, alpha_h, tq, th, r, 
 
 
 @njit(cache=True)
+def _torques_fitness(x, p, ding):
+    """The model's ``torques_fitness`` of a row in Ding's layout (``ding``) or Huxley's."""
+    if ding:
+        return D.torques_fitness(x, p)
+    return huxley_torques_fitness(x, p)
+
+
+@njit(cache=True)
 def reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
     """``KneeFESEnv.step``'s reward terms of row b into info[:, b]; returns (reward, terminated, at the task's end)."""
     return _reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach, False)
@@ -109,7 +121,7 @@ def reward_row_ding(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach):
 def _reward_row(info, b, x, alpha, p, ref, k, dt, weights, n_steps, reach, ding):
     """``reward_row`` of a row whose muscles follow Ding's model (``ding``) or Huxley's."""
     kb = k[b]
-    tq, th, _, _ = torques_fitness(x[b], p[b], ding)
+    tq, th, _, _ = _torques_fitness(x[b], p[b], ding)
     return _reward_terms(info, b, math.degrees(x[b, L.THETA]), math.degrees(x[b, L.OMEGA]), alpha[b, 0],
                          alpha[b, 1], tq, th, ref[b, kb], kb, dt, weights, n_steps, reach)
 
@@ -138,7 +150,7 @@ def observe_row_ding(obs, b, x, alpha, p, ref, k, prev_action, theta_deg, previe
 def _record(h, x, alpha, p, pw_q, pw_h, reward, ding):
     """A row's history at one control instant (``h``: its N_HIST columns)."""
     h[H_THETA], h[H_OMEGA] = x[L.THETA], x[L.OMEGA]
-    h[H_TQ], h[H_TH], h[H_MU_Q], h[H_MU_H] = torques_fitness(x, p, ding)
+    h[H_TQ], h[H_TH], h[H_MU_Q], h[H_MU_H] = _torques_fitness(x, p, ding)
     h[H_ALPHA_Q], h[H_ALPHA_H], h[H_PW_Q], h[H_PW_H], h[H_REWARD] = alpha[0], alpha[1], pw_q, pw_h, reward
 
 
@@ -181,19 +193,25 @@ def finish_steps(rows, x, alpha, p, ref, k, prev_action, pw_q, pw_h, noise_deg, 
                  ding)
 
 
-@njit(cache=True, parallel=True, error_model="numpy", fastmath=True)
-def ding_hold_rows(x, since_s, alpha, active, grid_of_row, t_all, h_all, pulse_all, t_start, h_start, pulse_start,
-                   pw_q_us, pw_h_us, p, buf_q, buf_h):
-    """``fes_gym.kernels.rk4_hold_rows`` for rows whose muscles follow Ding's model (x, p in its layout): each
-    active row's control interval on its own grid g = grid_of_row[b], its command held for every pulse, by Ding's
-    RK4 (``kernel.rk4_run``, what ``Stepper.step`` runs for one such leg). Rows run in parallel."""
-    no_rec_at = np.empty(0, np.int64)
-    no_rec = np.empty((0, D.N_REC))
-    for b in prange(x.shape[0]):
-        if not active[b]:
-            continue
-        g = grid_of_row[b]
-        buf_q[b, :] = pw_q_us[b]
-        buf_h[b, :] = pw_h_us[b]
-        D.rk4_run(x[b], since_s[b], alpha[b], t_all[t_start[g]:t_start[g + 1]], h_all[h_start[g]:h_start[g + 1]],
-                  pulse_all[pulse_start[g]:pulse_start[g + 1]], buf_q[b], buf_h[b], p[b], no_rec_at, no_rec)
+@dataclass(frozen=True)
+class RowLayout:
+    """How the env reads the rows of a muscle model's state: the ``ding`` flag of the compiled row functions (numba
+    caches no function passed as an argument, so they branch on it), the single env's row functions and the full
+    observation's hidden slots."""
+
+    ding: bool
+    reward_row: Callable
+    observe_row: Callable
+    n_hidden: int
+
+
+ROW_LAYOUTS = {"huxley": RowLayout(False, reward_row, observe_row, kf.N_HIDDEN),
+               "ding": RowLayout(True, reward_row_ding, observe_row_ding, kf.N_HIDDEN_DING)}
+
+
+def row_layout(model: MuscleModel) -> RowLayout:
+    """The row layout the model names (``env_rows``); ValueError for a model that names none of them."""
+    if model.env_rows not in ROW_LAYOUTS:
+        raise ValueError(f"{ENV_ID}: the env reads no rows of the {model.name} muscle model: its env_rows is "
+                         f"{model.env_rows!r}, not one of {', '.join(ROW_LAYOUTS)}")
+    return ROW_LAYOUTS[model.env_rows]

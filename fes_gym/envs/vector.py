@@ -5,10 +5,10 @@
 
 Each sub-environment is a ``KneeFESEnv`` with the same keywords, which draws its episode at reset (leg, Fcm,
 reference, noise: its own seeded ``np_random``, seed + i for sub-environment i as ``SyncVectorEnv`` does); the
-steps of all of them then run in one compiled call of their muscle model's kernel (``HOLD_ROWS``: Huxley's
-``fes_gym.kernels.rk4_hold_rows``; with ``muscle_model="ding"``, ``step_rows.ding_hold_rows``, Ding's RK4 as the
-single env runs it), and the reward, termination and observation of all rows in one more compiled call
-(``fes_gym.envs.step_rows``, ``KneeFESEnv.step``'s arithmetic in that model's state layout). So sub-environment i
+steps of all of them then run in one compiled call of their muscle model's kernel (its ``hold_rows``: Huxley's
+``fes_gym.kernels.rk4_hold_rows``; with ``muscle_model="ding"``, Ding's RK4 as the single env runs it), and the
+reward, termination and observation of all rows in one more compiled call (``fes_gym.envs.step_rows``,
+``KneeFESEnv.step``'s arithmetic in that model's row layout). So sub-environment i
 follows the trajectory of ``gymnasium.make(..., **kwargs)`` reset with seed + i under the
 same actions. Autoreset is Gymnasium 1.x's next-step mode (``metadata["autoreset_mode"]``): the step after
 an episode ends resets that sub-environment, ignores its action and returns reward 0; ``reset`` takes
@@ -36,18 +36,14 @@ from fes_gym.envs import knee_fes as kf
 from fes_gym.envs import step_rows as vr
 from fes_gym.envs.step_rows import N_HIST, finish_steps, start_rows
 from fes_gym.grid import MAX_SUBSTEP_S, NS_PER_S, make_grid
-from fes_gym.kernels import N_WORK, rk4_hold_rows
 from fes_gym.model import PW_SAFETY_LIMIT_US, LegParams
 from fes_gym.model import layout as L
-from fes_gym.model.muscles import DING, HUXLEY, muscle_model_of
+from fes_gym.model.muscles import muscle_model_of
 from fes_gym.simulator import Stepper, grid_step_s
 
 GRID_TABLE_SIZE = 4096  # control-interval grids kept (one per leg timing and phase in the pulse period)
 # what a leg's control-interval grid depends on besides its phase and its longest step
 TIMING_SLOTS = [L.FREQ, L.QUAD + L.TAU_C, L.QUAD + L.TAU_R, L.HAM + L.TAU_C, L.HAM + L.TAU_R]
-# each muscle model's compiled control interval of all rows (a model step_rows' row functions know: a new one needs
-# its entry and its row functions)
-HOLD_ROWS = {HUXLEY: rk4_hold_rows, DING: vr.ding_hold_rows}
 LEGS_KEPT_PER_ENV = 4  # legs whose row constants are kept, per sub-environment (randomize: a new leg per episode)
 NO_STEP_LIMIT = 2**62  # max_episode_steps None
 
@@ -106,8 +102,12 @@ class KneeFESVectorEnv(VectorEnv):
             raise ValueError(f"{ENV_ID}: the vector environment does not render; render_mode must be None")
         first = kf.KneeFESEnv(**env_kwargs)
         self._muscle_model = muscle_model_of(first.leg)
-        self._hold_rows = HOLD_ROWS[self._muscle_model]
-        self._ding = self._muscle_model is DING  # the state layout step_rows' row functions read
+        self._hold_rows = self._muscle_model.hold_rows
+        if self._hold_rows is None:
+            raise ValueError(f"{ENV_ID}: the native vector environment has no compiled step for the "
+                             f"{self._muscle_model.name} muscle model (its hold_rows); use "
+                             "gymnasium.make_vec(..., vectorization_mode='sync'), a SyncVectorEnv of single envs")
+        self._ding = vr.row_layout(self._muscle_model).ding  # the state layout step_rows' row functions read
         self.envs = [first] + [kf.KneeFESEnv(**env_kwargs) for _ in range(num_envs - 1)]
         self.num_envs = num_envs
         self.single_observation_space = first.observation_space
@@ -136,8 +136,7 @@ class KneeFESVectorEnv(VectorEnv):
         self._grid_of_row = np.zeros(n, np.int64)
         self._grid_generation = -1
         self._buf = np.empty((2, n, 1))
-        # the kernel's scratch after the pulse buffers: Huxley's RK4 stages per row (Ding's kernel makes its own)
-        self._scratch = (np.empty((n, N_WORK, L.N_STATE)),) if self._muscle_model is HUXLEY else ()
+        self._scratch = self._muscle_model.hold_rows_scratch(n)  # hold_rows' arguments after the pulse buffers
         self._p = np.zeros((n, p.size))
         self._pw_max = np.zeros(n)
         self._ref = np.zeros((n, n_ref))

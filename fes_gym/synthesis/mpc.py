@@ -27,8 +27,6 @@ from scipy.optimize import least_squares
 from fes_gym import criteria
 from fes_gym.model import LegParams
 from fes_gym.model.layout import OMEGA, THETA
-from fes_gym.model.muscles import DING
-from fes_gym.model.muscles.readout import torques_fitness
 from fes_gym.simulator import Stepper
 from fes_gym.synthesis.problem import QUADRICEPS, pattern_model
 from fes_gym.synthesis.pulses import OnOff, Solve, deliverable, least_squares_on, threshold_z
@@ -219,7 +217,6 @@ def run_closed_loop(plant: LegParams, act: Callable[[float, float, float], tuple
     ``MPCController.act``, or an open-loop pattern's lookup) and record the angle and the quadriceps' fitness at
     each instant; the whole run under ``runtime.single_threaded()``. The plant's muscles follow any model."""
     plant_stepper = Stepper(plant, control_dt_s=control_dt_s, fatigue=fatigue)
-    ding = plant_stepper.muscles is DING
     n = round(duration_s / control_dt_s)
     t = np.arange(n + 1) * control_dt_s
     theta = np.empty(n + 1)
@@ -228,7 +225,7 @@ def run_closed_loop(plant: LegParams, act: Callable[[float, float, float], tuple
     with single_threaded():
         for k in range(n + 1):
             x = plant_stepper.state.x
-            theta[k], mu[k] = math.degrees(x[THETA]), torques_fitness(x, plant_stepper.p, ding)[2]
+            theta[k], mu[k] = math.degrees(x[THETA]), plant_stepper.muscles.torques_fitness(x, plant_stepper.p)[2]
             if k == n:
                 break
             pw[k] = act(t[k], theta[k], math.degrees(x[OMEGA]))

@@ -2,7 +2,8 @@
 
 A leg's ``muscle_model`` is None for Huxley (its muscles are the leg's ``quadriceps`` and ``hamstrings``) or
 a model's parameters (``ding.DingParams``). ``MUSCLE_MODELS`` is the table of names a command takes
-(``--muscle-model``); adding a model is one package here and its entry.
+(``--muscle-model``); adding a model is one package here and its entry (a model with a state layout of its own
+also needs its rows in ``fes_gym.envs.step_rows``: ``base.MuscleModel.env_rows``).
 """
 
 from __future__ import annotations

@@ -14,7 +14,8 @@ import numpy as np
 
 
 class MuscleModel(ABC):
-    """A muscle model: its name, what it is, its per-muscle states and leg-file keys, what identification fits."""
+    """A muscle model: its name, what it is, its per-muscle states and leg-file keys, what identification fits, and
+    its compiled pieces for the envs (its row layout, its batch step, its torques-and-fitness readout)."""
 
     name: str
     citation: str
@@ -26,6 +27,12 @@ class MuscleModel(ABC):
     threshold_key: str  # the fitted key that sets where force begins with the pulse width
     threshold_grid: tuple[float, ...]  # values of threshold_key an identification's coarse start tries
     slope_key: str  # the fitted key that sets how fast recruitment rises with the pulse width past the threshold
+    # the env's row layout of its state (``fes_gym.envs.step_rows.ROW_LAYOUTS``), a model with another model's state
+    # slots may name that model's; None: no env
+    env_rows: str | None = None
+    # the vector env's control interval of all rows, compiled: ``fes_gym.kernels.rk4_hold_rows``'s arguments up to
+    # its pulse buffers, then ``hold_rows_scratch``'s arrays; None: no native vector env (Gymnasium's sync one runs)
+    hold_rows = None
 
     # a model is a stateless singleton of ``MUSCLE_MODELS``, compared by identity: a copied or pickled env, leg or
     # stepper keeps the one object
@@ -54,6 +61,15 @@ class MuscleModel(ABC):
     @abstractmethod
     def activation(self, leg, muscle: str, pw_us: float) -> float:
         """The share of the muscle's force a pulse of pw_us brings into play (0-1): Eq. 3's recruitment for Huxley."""
+
+    @abstractmethod
+    def torques_fitness(self, x: np.ndarray, p: np.ndarray) -> tuple[float, float, float, float]:
+        """The torques (N m) and each muscle's fitness (``simulate``'s tq, th, mu_q, mu_h) in state x (parameters p),
+        as the env's rows read them."""
+
+    def hold_rows_scratch(self, n_rows: int) -> tuple[np.ndarray, ...]:
+        """The scratch arrays ``hold_rows`` takes after the pulse buffers, for n_rows rows."""
+        return ()
 
 
 class CompiledMuscleModel(MuscleModel):

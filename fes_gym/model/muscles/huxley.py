@@ -9,10 +9,20 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+import numpy as np
+from numba import njit
+
+from fes_gym.kernels import N_WORK, rk4_hold_rows
 from fes_gym.model.equations import recruitment
-from fes_gym.model.layout import HAM, QUAD
+from fes_gym.model.layout import ARM, FC_H, FC_Q, HAM, MU_H, MU_Q, N_STATE, QUAD
 from fes_gym.model.muscles.base import MuscleModel
 from fes_gym.model.params import FCM_RANGE_N
+
+
+@njit(cache=True)
+def huxley_torques_fitness(x, p):
+    """``HuxleyModel.torques_fitness``, compiled (the env's rows call it)."""
+    return x[FC_Q] * p[QUAD + ARM], x[FC_H] * p[HAM + ARM], x[MU_Q], x[MU_H]
 
 
 class HuxleyModel(MuscleModel):
@@ -31,6 +41,8 @@ class HuxleyModel(MuscleModel):
     threshold_key = "c3"
     threshold_grid = (0.3, 0.45, 0.6, 0.75, 0.9)  # recruitment inflexion, fraction of pw_scale_us
     slope_key = "c2"
+    env_rows = "huxley"
+    hold_rows = staticmethod(rk4_hold_rows)  # a numba function binds as a method otherwise
 
     def muscle_values(self, leg, muscle: str) -> dict[str, float]:
         mus = getattr(leg, muscle)
@@ -45,6 +57,12 @@ class HuxleyModel(MuscleModel):
 
     def activation(self, leg, muscle: str, pw_us: float) -> float:
         return float(recruitment(pw_us, leg.to_array(), QUAD if muscle == "quadriceps" else HAM))
+
+    def torques_fitness(self, x: np.ndarray, p: np.ndarray) -> tuple[float, float, float, float]:
+        return huxley_torques_fitness(x, p)
+
+    def hold_rows_scratch(self, n_rows: int) -> tuple[np.ndarray, ...]:
+        return (np.empty((n_rows, N_WORK, N_STATE)),)  # rk4_hold_rows' RK4 stages per row
 
 
 HUXLEY = HuxleyModel()

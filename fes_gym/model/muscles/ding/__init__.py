@@ -49,6 +49,8 @@ class DingModel(CompiledMuscleModel):
     threshold_key = "pd0_us"
     threshold_grid = (40.0, 90.0, 140.0, 200.0, 270.0)  # PD0 (us)
     slope_key = "pdt_us"
+    env_rows = "ding"
+    hold_rows = staticmethod(kernel.rk4_hold_rows)  # a numba function binds as a method otherwise
     n_state = kernel.N_STATE
     n_rec = kernel.N_REC
 
@@ -67,6 +69,9 @@ class DingModel(CompiledMuscleModel):
     def activation(self, leg, muscle: str, pw_us: float) -> float:
         offset = kernel.DQ if muscle == "quadriceps" else kernel.DH
         return float(pulse_width_factor(pw_us, self.params_array(leg, False), offset))
+
+    def torques_fitness(self, x: np.ndarray, p: np.ndarray) -> tuple[float, float, float, float]:
+        return kernel.torques_fitness(x, p)
 
     def max_step_s(self, leg) -> float:
         # RK4 at tauc / 4 (2.75 ms for the papers' 11 ms): within 0.03 deg of LSODA on full-PW bursts (tests);

@@ -1,5 +1,6 @@
 """Ding's muscle model on the knee (Eq. 2 of the paper, ``fes_gym.model.equations.knee_acceleration``): the state
-layout, the right-hand side, a fixed-step RK4 on a ``fes_gym.grid.Grid`` and a SciPy reference path.
+layout, the right-hand side, a fixed-step RK4 on a ``fes_gym.grid.Grid`` (and on the vector env's rows,
+``rk4_hold_rows``), a SciPy reference path and the torques and fitness the env reads of a state.
 
 The parameter vector is the Huxley layout's (``fes_gym.model.layout``: its joint block, the moment arms, the
 fatigue switch and f), followed by one ``params.SIZE`` block per muscle. Between pulses the model is smooth; a
@@ -9,7 +10,7 @@ with every pulse.
 """
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from scipy.integrate import solve_ivp
 
 from fes_gym.model.equations import knee_acceleration
@@ -27,7 +28,7 @@ from fes_gym.model.muscles.ding.equations import (
     muscle_derivatives,
     pulse_width_factor,
 )
-from fes_gym.model.muscles.ding.params import SIZE
+from fes_gym.model.muscles.ding.params import A_SCALE, SIZE
 
 Q = 2  # quadriceps states x[Q:Q + MUSCLE_STATES]
 H = Q + MUSCLE_STATES  # hamstrings
@@ -54,6 +55,14 @@ def derivatives(x, w_q, w_h, p, dx):
 def joint_forces(x, p):
     """Each muscle's pull on the joint (N) in state x."""
     return (joint_force(x[Q + F], x[THETA], x[OMEGA], p, QUAD), joint_force(x[H + F], x[THETA], x[OMEGA], p, HAM))
+
+
+@njit(cache=True)
+def torques_fitness(x, p):
+    """``DingModel.torques_fitness``, compiled (the env's rows call it): each muscle's pull on the joint times its
+    moment arm, and its capacity left, A / A_rest (``trajectory()``'s mu_q, mu_h)."""
+    f_q, f_h = joint_forces(x, p)
+    return f_q * p[QUAD + ARM], f_h * p[HAM + ARM], x[Q + A] / p[DQ + A_SCALE], x[H + A] / p[DH + A_SCALE]
 
 
 @njit(cache=True, error_model="numpy", fastmath=True)
@@ -112,6 +121,24 @@ def rk4_run(x, since_s, alpha, t_s, h_s, pulse_t_s, pw_q, pw_h, p, rec_at, rec):
         for m in range(2):
             if since_s[m] >= 0.0:
                 since_s[m] += h
+
+
+@njit(cache=True, parallel=True, error_model="numpy", fastmath=True)
+def rk4_hold_rows(x, since_s, alpha, active, grid_of_row, t_all, h_all, pulse_all, t_start, h_start, pulse_start,
+                  pw_q_us, pw_h_us, p, buf_q, buf_h):
+    """``DingModel.hold_rows``: ``fes_gym.kernels.rk4_hold_rows`` for rows in this layout, each active row's
+    control interval on its own grid g = grid_of_row[b], its command held for every pulse, by ``rk4_run`` (what
+    ``Stepper.step`` runs for one such leg). Rows run in parallel."""
+    no_rec_at = np.empty(0, np.int64)
+    no_rec = np.empty((0, N_REC))
+    for b in prange(x.shape[0]):
+        if not active[b]:
+            continue
+        g = grid_of_row[b]
+        buf_q[b, :] = pw_q_us[b]
+        buf_h[b, :] = pw_h_us[b]
+        rk4_run(x[b], since_s[b], alpha[b], t_all[t_start[g]:t_start[g + 1]], h_all[h_start[g]:h_start[g + 1]],
+                pulse_all[pulse_start[g]:pulse_start[g + 1]], buf_q[b], buf_h[b], p[b], no_rec_at, no_rec)
 
 
 def reference_run(x, since_s, alpha, grid, pw_q, pw_h, p, rtol, atol) -> np.ndarray:
