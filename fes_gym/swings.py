@@ -98,6 +98,7 @@ class FreeSwing:
         """SPEC 7's ``free_swings`` entry."""
         model = self.model
         return {"trial": self.trial, "t_start_s": round(self.t_start_s, 4), "kind": self.kind,
+                "amplitude_deg": round(self.measured.amplitude_deg, 4),
                 "measured_hz": self.measured.hz, "measured_damping_ratio": self.measured.damping_ratio,
                 "model_hz": model.hz if model else None, "model_damping_ratio": model.damping_ratio if model else None}
 
@@ -268,6 +269,32 @@ class JointEstimate:
     def leg(self, leg: LegParams) -> LegParams:
         return replace(leg, inertia_kgm2=self.inertia_kgm2, static_torque_nm=self.static_torque_nm,
                        viscosity_nms=self.viscosity_nms)
+
+
+MIN_TREND_SWINGS = 3  # an amplitude trend needs this many swings ...
+MIN_TREND_SPAN = 3.0  # ... whose amplitudes span at least this factor
+
+
+def amplitude_trend(swings: list[dict]) -> dict | None:
+    """How the swings' frequency and damping ratio change with their amplitude (SPEC 7 ``free_swings`` entries): the
+    exponent of each as a power of the amplitude (a least-squares slope of log on log), measured and as the model
+    swings them; None with fewer than MIN_TREND_SWINGS swings or amplitudes spanning less than MIN_TREND_SPAN. A
+    linear joint swings at one frequency and damping ratio whatever the amplitude (exponents ~0, the gravity term's
+    sine aside); relaxed muscle is stiffer in small movements (its short-range stiffness) and friction damps them
+    more, which the angle alone cannot tell apart."""
+    rows = [s for s in swings if s.get("amplitude_deg") and s.get("model_hz") and s["measured_hz"] > 0
+            and s["measured_damping_ratio"] > 0 and s["model_damping_ratio"] > 0]
+    amp = np.array([s["amplitude_deg"] for s in rows], float)
+    if len(rows) < MIN_TREND_SWINGS or amp.max() < MIN_TREND_SPAN * amp.min():
+        return None
+    log_amp = np.log(amp)
+
+    def exponent(key: str) -> float:
+        return round(float(np.polyfit(log_amp, np.log([s[key] for s in rows]), 1)[0]), 4)
+
+    return {"swings": len(rows), "amplitude_range_deg": [round(float(amp.min()), 3), round(float(amp.max()), 3)],
+            **{f"{key}_exponent": exponent(key) for key in ("measured_hz", "measured_damping_ratio", "model_hz",
+                                                             "model_damping_ratio")}}
 
 
 def weighted_median(values, weights) -> float:

@@ -310,3 +310,26 @@ def test_the_free_swing_target_is_the_median_error_of_frequency_and_damping():
     assert not _swings_target([swing(1.05, 0.2), swing(1.0, 0.13)])["holds"]  # damping 50 % off at the median
     assert _swings_target([]) == {"target": _swings_target([])["target"], "measured": "no free swing found",
                                   "holds": False}
+
+
+def test_the_swings_amplitude_trend_is_a_power_of_the_amplitude_and_said_in_words():
+    from fes_gym.realdata.report import swings_md
+    from fes_gym.swings import amplitude_trend
+
+    def swing(amp, hz, zeta):
+        return {"trial": "rc.mat", "t_start_s": 1.0, "kind": "release", "amplitude_deg": amp, "measured_hz": hz,
+                "measured_damping_ratio": zeta, "model_hz": 0.96, "model_damping_ratio": 0.084}
+
+    stiff_small = [swing(a, 1.2 * a**-0.1, 0.12 * a**-0.2) for a in (0.5, 2.0, 8.0, 20.0)]
+    trend = amplitude_trend(stiff_small)
+    assert trend["swings"] == 4 and trend["amplitude_range_deg"] == [0.5, 20.0]
+    assert abs(trend["measured_hz_exponent"] + 0.1) < 1e-3
+    assert abs(trend["measured_damping_ratio_exponent"] + 0.2) < 1e-3
+    assert trend["model_hz_exponent"] == 0.0
+    text = "\n".join(swings_md(stiff_small, trend))
+    assert "amplitude^-0.10" in text and "holds the large swings, not the small ones" in text
+    assert amplitude_trend(stiff_small[:2]) is None  # too few
+    assert amplitude_trend([swing(a, 1.0, 0.1) for a in (2.0, 3.0, 5.0)]) is None  # amplitudes too alike
+    linear = [swing(a, 0.96, 0.084) for a in (0.5, 2.0, 8.0)]
+    text = "\n".join(swings_md(linear, amplitude_trend(linear)))
+    assert "changes with the amplitude as the measured swings do" in text

@@ -48,7 +48,7 @@ from fes_gym.model import LegParams
 from fes_gym.model.muscles import MuscleModel, muscle_model_of, with_muscle_model
 from fes_gym.noise import measure_rest_noise, noise_floor_deg
 from fes_gym.subjects import load_subject
-from fes_gym.swings import add_model, find_free_swings, joint_from_swings
+from fes_gym.swings import add_model, amplitude_trend, find_free_swings, joint_from_swings
 
 
 def free_swings(recs: list[Protocol]) -> list[list]:
@@ -421,4 +421,5 @@ def measured_at_rest(res: IdentifyResult, recs: list[Protocol], swings: list[lis
     if rest is not None:
         res.noise_floor_deg = rest.rms_deg
     res.extra["free_swings"] = [s.to_json() for each in swings for s in add_model(each, res.leg)]
+    res.extra["free_swings_amplitude_trend"] = amplitude_trend(res.extra["free_swings"])
     return res

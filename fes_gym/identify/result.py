@@ -100,6 +100,7 @@ class IdentifyResult:
             "warnings": self.warnings,
             "nfev": self.nfev,
             "free_swings": self.extra.get("free_swings", []),
+            "free_swings_amplitude_trend": self.extra.get("free_swings_amplitude_trend"),
             # recordings longer than the diagnosis reads whole, fitted on their first part (s from the start)
             "analysed_s": self.extra.get("analysed_s", {}),
         }

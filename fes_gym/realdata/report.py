@@ -31,6 +31,7 @@ BEATS_RATIO = 0.85  # the forecast earns its keep when its median NRMSD ratio to
 IDENT_TARGET_PCT = 4.0
 FORECAST_TARGET_PCT = 10.0
 SWING_TOLERANCE = 0.10
+TREND_EXPONENT_GAP = 0.05  # measured and model swings change alike with amplitude within this exponent (plausible)
 SESSION_S_PER_TRIAL = 300.0 / 16
 
 
@@ -195,7 +196,45 @@ def _identification_md(ident, ham, ding=None) -> list[str]:
         ci = ident.ci95.get(name)
         ci_text = f"[{ci[0]:.4g}, {ci[1]:.4g}]" if ci else "—"
         lines.append(f"| {name} ({ident.units[name]}) | {value:.4g} | {ci_text} | {ident.fixed.get(name, '')} |")
-    return lines
+    return lines + [""] + swings_md(ident.extra.get("free_swings", []), ident.extra.get("free_swings_amplitude_trend"))
+
+
+def swings_md(swings: list[dict], trend: dict | None) -> list[str]:
+    """The free swings of the identification's trials, measured and as the identified leg swings them, and how the
+    measured ones change with their amplitude (``swings.amplitude_trend``)."""
+    if not swings:
+        return ["No free swing was found in the identification's trials."]
+    lines = ["Free swings of those trials (each release after a burst; `identify.json` `free_swings`): measured, and "
+             "the identified leg swinging from the same start.", "",
+             "| trial | start (s) | amplitude (deg) | measured Hz | model Hz | measured damping ratio | model damping "
+             "ratio |", "|---|---|---|---|---|---|---|"]
+    lines += [f"| {Path(w['trial']).stem} | {w['t_start_s']:.1f} | {_fmt(w.get('amplitude_deg'))} | "
+              f"{w['measured_hz']:.3f} | {_fmt3(w['model_hz'])} | {w['measured_damping_ratio']:.3f} | "
+              f"{_fmt3(w['model_damping_ratio'])} |" for w in swings]
+    if trend is None:
+        return lines + ["", "Too few swings, or amplitudes too alike, to say how the swing changes with its size."]
+    lo, hi = trend["amplitude_range_deg"]
+    power = {k: f"{round(trend[f'{k}_exponent'], 2) + 0.0:+.2f}" for k in  # + 0.0: no "-0.00"
+             ("measured_hz", "measured_damping_ratio", "model_hz", "model_damping_ratio")}
+    return lines + ["", f"Over {trend['swings']} swings of {lo:.2g} to {hi:.2g} deg the measured frequency goes as "
+                    f"amplitude^{power['measured_hz']} and the damping ratio as "
+                    f"amplitude^{power['measured_damping_ratio']}; the identified leg's as "
+                    f"amplitude^{power['model_hz']} and ^{power['model_damping_ratio']}. "
+                    "A negative exponent is a knee stiffer (or more damped) in small swings than in large ones: the "
+                    "short-range stiffness of relaxed muscle, or friction, which the angle alone cannot tell apart. "
+                    + ("The identified joint (one K and one B, fitted to the swings' amplitude-weighted medians) "
+                       "holds the large swings, not the small ones." if _differs(trend) else
+                       "The identified joint changes with the amplitude as the measured swings do.")]
+
+
+def _differs(trend: dict) -> bool:
+    """Whether the measured swings change with their amplitude otherwise than the model's (an exponent 0.05 apart)."""
+    return any(abs(trend[f"measured_{k}_exponent"] - trend[f"model_{k}_exponent"]) > TREND_EXPONENT_GAP
+               for k in ("hz", "damping_ratio"))
+
+
+def _fmt3(v: float | None) -> str:
+    return "—" if v is None else f"{v:.3f}"
 
 
 def targets(session: dict, rows: list[dict], summ: dict) -> list[dict]:
