@@ -474,9 +474,9 @@ class Stepper:
 
     @property
     def torques_nm(self) -> tuple[float, float]:
-        x = self.state.x
-        f_q, f_h = (x[FC_Q], x[FC_H]) if self.muscles is HUXLEY else self.muscles.forces_n(x, self.p)
-        return f_q * self.p[QUAD + ARM], f_h * self.p[HAM + ARM]
+        """Each muscle's torque on the joint (N m) in the stepper's state, as its muscle model reads it."""
+        tq, th, _, _ = self.muscles.torques_fitness(self.state.x, self.p)
+        return tq, th
 
 
 def simulate_batch(

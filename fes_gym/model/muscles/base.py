@@ -98,10 +98,6 @@ class CompiledMuscleModel(MuscleModel):
     def trajectory(self, rec: np.ndarray, p: np.ndarray) -> dict[str, np.ndarray]:
         """``BatchResult``'s fields but t_s (SPEC units) from recorded rows, and ``"states"``: the named states."""
 
-    @abstractmethod
-    def forces_n(self, x: np.ndarray, p: np.ndarray) -> tuple[float, float]:
-        """Each muscle's pull on the joint (N) in state x (parameters p)."""
-
 
 def _registered(name: str) -> MuscleModel:
     """The registered model of that name (what a pickled model becomes again)."""

@@ -115,8 +115,5 @@ class DingModel(CompiledMuscleModel):
                 "mu_q": rec[..., q + A] / p[kernel.DQ + A_SCALE], "mu_h": rec[..., h + A] / p[kernel.DH + A_SCALE],
                 "states": states}
 
-    def forces_n(self, x: np.ndarray, p: np.ndarray) -> tuple[float, float]:
-        return kernel.joint_forces(x, p)
-
 
 DING = DingModel()
