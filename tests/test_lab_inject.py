@@ -55,3 +55,16 @@ def test_the_session_checks_answer_a_missing_folder_in_one_line_and_exit_2(tmp_p
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "missing: no such folder" in err and "Traceback" not in err
     assert not (tmp_path / "out").exists()
+
+
+def test_the_readme_sets_each_injection_beside_the_sessions_smallest_change_told_apart():
+    from lab.realdata.inject import readme
+
+    summary = {inj.name: {"found": 1, "found_less_own_fit": 2, "of": 5,
+                          "smallest_told_apart": {"opening_rest_slope_deg_per_min": 3.13}.get(inj.spread)}
+               for inj in INJECTIONS}
+    text = readme({"rows": [], "summary": summary, "found": 4, "found_less_own_fit": 8, "of": 20, "found_pct": 20.0,
+                   "elapsed_s": 60.0}, "cmd")
+    assert "| drift +2 deg/min | 1 of 5 | 2 of 5 | 3.13 |" in text and "| offset +3 deg | 1 of 5 | 2 of 5 | - |" in text
+    assert [i.spread for i in INJECTIONS] == ["opening_rest_level_deg", "opening_rest_slope_deg_per_min",
+                                              "quadriceps_delay_ms", None]
