@@ -75,7 +75,8 @@ def make_parser() -> ArgumentParser:
                    help="co-contraction weight of the training reward (default: env_kwargs of the hyperparameters)")
     add_sac_options(p)
     p.add_argument("--env-wrapper", default=None,
-                   help="module.Class of an action wrapper, or 'none' (default: the block's env_wrapper)")
+                   help="module.Class of a gymnasium.Wrapper (action or observation), or 'none' (default: the block's "
+                        "env_wrapper)")
     p.add_argument("--residual-range-deg", type=finite_float(0.0, lo_open=True), default=None,
                    help="residual agent: static correction (deg) of action b = 1 (default: agents.residual."
                         "RESIDUAL_RANGE_DEG; only with --env-wrapper agents.residual.ResidualOnFeedforward)")

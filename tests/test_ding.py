@@ -24,7 +24,7 @@ def bursts(duration_s=6.0, dt=0.01, pw=420.0):
 
 
 def test_registry_names_the_models():
-    assert set(MUSCLE_MODELS) == {"huxley", "ding"}
+    assert {"huxley", "ding"} <= set(MUSCLE_MODELS)  # a model added is one more entry, not this test's edit
     assert muscle_model_of(load_subject("S6L")) is HUXLEY
     with pytest.raises(ValueError, match="unknown muscle model 'hill'.*huxley, ding"):
         muscle_model_named("hill")
@@ -172,3 +172,28 @@ def test_huxley_model_table_matches_its_leg():
     assert stronger.quadriceps.fcm_n == 600.0
     ding = with_muscle_model(leg, "ding")
     assert DING.with_muscle_values(ding, "hamstrings", {"pd0_us": 90.0}).muscle_model.hamstrings.pd0_us == 90.0
+
+
+def test_a_third_muscle_model_gets_its_own_parameters_and_a_leg_file_refuses_what_it_cannot_hold(monkeypatch):
+    """A newcomer's 'ding2' (a copy of Ding's package) was given Ding's parameters by with_muscle_model and ran as
+    Ding silently; a leg file naming it loaded as Huxley's muscles."""
+    from dataclasses import replace as dc_replace
+
+    from fes_gym.model.muscles import with_muscle_model
+    from fes_gym.model.muscles.ding import DingModel, ding_params_for
+    from fes_gym.subjects import leg_from_text, leg_text
+
+    class Ding2(DingModel):
+        name = "ding2"
+
+        def default_params(self, leg):
+            return dc_replace(ding_params_for(leg), name="ding2")
+
+    monkeypatch.setitem(MUSCLE_MODELS, "ding2", Ding2())
+    leg = with_muscle_model(load_subject("S6L"), "ding2")
+    assert leg.muscle_model.name == "ding2" and muscle_model_of(leg) is MUSCLE_MODELS["ding2"]
+    with pytest.raises(ValueError, match="a leg file holds huxley or ding muscles, not the ding2 model's"):
+        leg_text(leg)
+    text = leg_text(load_subject("S6L")).replace("\n[joint]", 'muscle_model = "ding2"\n\n[joint]', 1)
+    with pytest.raises(ValueError, match="muscle_model' = 'ding2': must be one of huxley, ding"):
+        leg_from_text(text, "x.toml")

@@ -43,7 +43,7 @@ except ModuleNotFoundError:  # Python 3.10
 from fes_gym.errors import InputError
 from fes_gym.io import unreadable
 from fes_gym.model.limits import CURRENT_RANGE_MA, FCM_NOTE, check_range
-from fes_gym.model.muscles import MUSCLE_MODELS, DingParams, ding_params_for, muscle_model_of
+from fes_gym.model.muscles import DingParams, ding_params_for, muscle_model_of
 from fes_gym.model.params import (
     FCM_RANGE_N,
     FREQUENCY_RANGE_HZ,
@@ -125,6 +125,7 @@ _FCM_KEY = (lambda v: FCM_RANGE_N[0] <= v <= FCM_RANGE_N[1], f"in [{FCM_RANGE_N[
 _QUAD_KEYS = {"fcm_first_n": _FCM_KEY, "fcm_updated_n": _FCM_KEY, **_MUSCLE_KEYS}
 _HAM_KEYS = {"fcm_n": _FCM_KEY, **_MUSCLE_KEYS}
 _SECTIONS = {"joint": _JOINT_KEYS, "quadriceps": _QUAD_KEYS, "hamstrings": _HAM_KEYS}
+FILE_MUSCLE_MODELS = ("huxley", "ding")  # the muscle models a leg file holds (their tables below)
 # [ding.quadriceps], [ding.hamstrings]: the fields of Ding's muscle (``ding.params.MUSCLE_KEYS``; units in the names;
 # the papers' values lie well inside)
 _DING_KEYS = {
@@ -186,6 +187,13 @@ def _ding_tables(src: str, value) -> dict[str, dict[str, float]]:
     return tables
 
 
+def _check_muscle_model(src: str, value) -> None:
+    """A leg file's ``muscle_model``: one whose tables it can hold (another would load as Huxley's muscles)."""
+    if not isinstance(value, str) or value not in FILE_MUSCLE_MODELS:
+        raise SubjectError(f"{src}: key 'muscle_model' = {value!r}: must be one of {', '.join(FILE_MUSCLE_MODELS)} "
+                           "(the models leg files hold)")
+
+
 def _parse(src: str, data: dict) -> LegParams:
     top, sections, ding = {}, {}, {}
     model = data.get("muscle_model", "huxley")
@@ -194,8 +202,7 @@ def _parse(src: str, data: dict) -> LegParams:
             if not isinstance(value, str):
                 raise SubjectError(f"{src}: key '{key}' = {value!r}: must be a string")
         elif key == "muscle_model":
-            if not isinstance(value, str) or value not in MUSCLE_MODELS:
-                raise SubjectError(f"{src}: key 'muscle_model' = {value!r}: must be one of {', '.join(MUSCLE_MODELS)}")
+            _check_muscle_model(src, value)
         elif key == "ding":
             if model != "ding":
                 raise SubjectError(f"{src}: key 'ding' ([ding.*] tables) in a leg whose muscle_model is {model!r}: "
@@ -291,6 +298,9 @@ def leg_text(leg: LegParams, comments: Sequence[str] = ()) -> str:
     top.update(frequency_hz=leg.frequency_hz, sensor_offset_deg=leg.sensor_offset_deg)
     lines += [f"{k} = {float(v)!r}" for k, v in top.items()]
     model = muscle_model_of(leg)
+    if model.name not in FILE_MUSCLE_MODELS:  # its tables would be refused on reading
+        raise ValueError(f"leg {leg.name}: a leg file holds {' or '.join(FILE_MUSCLE_MODELS)} muscles, not the "
+                         f"{model.name} model's")
     if leg.muscle_model is not None:
         lines.append(f"muscle_model = {json.dumps(model.name)}")
     lines += ["", "[joint]", f"inertia_kgm2 = {float(leg.inertia_kgm2)!r}",

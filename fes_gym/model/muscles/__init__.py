@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 from fes_gym.model.muscles.base import CompiledMuscleModel, MuscleModel
-from fes_gym.model.muscles.ding import DING, DingMuscle, DingParams, ding_params_for
+from fes_gym.model.muscles.ding import DING, DingMuscle, DingParams, ding_params_for  # noqa: F401  (re-exported)
 from fes_gym.model.muscles.huxley import HUXLEY
 
 MUSCLE_MODELS: dict[str, MuscleModel] = {"huxley": HUXLEY, "ding": DING}
@@ -34,11 +34,10 @@ def muscle_model_of(leg) -> MuscleModel:
 
 
 def with_muscle_model(leg, name: str):
-    """The leg with its muscles following model ``name``: the leg itself where they already do; Ding's model with
-    plausible values for the leg's forces (``ding.ding_params_for``) where it has none. PW_min becomes the new
-    model's default threshold."""
+    """The leg with its muscles following model ``name``: the leg itself where they already do; the model's own
+    plausible values for the leg's forces (``MuscleModel.default_params``: Ding's ``ding_params_for``) where it has
+    none. PW_min becomes the new model's default threshold."""
     model = muscle_model_named(name)
     if muscle_model_of(leg) is model:
         return leg
-    params = None if model is HUXLEY else ding_params_for(leg)
-    return replace(leg, muscle_model=params, pw_min_us=None)
+    return replace(leg, muscle_model=model.default_params(leg), pw_min_us=None)

@@ -59,6 +59,11 @@ class MuscleModel(ABC):
         its rise steeper by the factor ``steepness`` (a session's threshold that rises and steepens)."""
 
     @abstractmethod
+    def default_params(self, leg):
+        """The model's parameters for a leg whose muscles follow another model (its ``LegParams.muscle_model``):
+        plausible values for the leg's forces; None for the paper's Huxley muscles, which are the leg's own."""
+
+    @abstractmethod
     def activation(self, leg, muscle: str, pw_us: float) -> float:
         """The share of the muscle's force a pulse of pw_us brings into play (0-1): Eq. 3's recruitment for Huxley."""
 

@@ -55,6 +55,9 @@ class HuxleyModel(MuscleModel):
         # Eq. 3: c3 is the inflexion (a fraction of pw_scale_us), c2 the slope there
         return {**values, "c3": values["c3"] + shift_us / leg.pw_scale_us, "c2": values["c2"] * steepness}
 
+    def default_params(self, leg) -> None:
+        return None
+
     def activation(self, leg, muscle: str, pw_us: float) -> float:
         return float(recruitment(pw_us, leg.to_array(), QUAD if muscle == "quadriceps" else HAM))
 

@@ -70,6 +70,9 @@ class DingModel(CompiledMuscleModel):
         offset = kernel.DQ if muscle == "quadriceps" else kernel.DH
         return float(pulse_width_factor(pw_us, self.params_array(leg, False), offset))
 
+    def default_params(self, leg) -> DingParams:
+        return ding_params_for(leg)
+
     def torques_fitness(self, x: np.ndarray, p: np.ndarray) -> tuple[float, float, float, float]:
         return kernel.torques_fitness(x, p)
 
