@@ -59,26 +59,33 @@ def linear_schedule(key: str, text: str):
 
 
 def policy_kwargs_of(text: str) -> dict:
-    """rl-zoo3's policy_kwargs string, ``dict(net_arch=[128, 128], ...)``, read as data: dict(...) calls of numbers,
-    strings, lists and tuples only (rl-zoo3 evals it: a config, a sweep or --hyperparams could run any code)."""
+    """rl-zoo3's policy_kwargs string, ``dict(net_arch=[128, 128], ...)``, read as data: dict(...) calls (each key
+    once) of finite numbers, strings, True/False/None, lists and tuples only (rl-zoo3 evals it: a config, a sweep or
+    --hyperparams could run any code)."""
     try:
         value = _data(ast.parse(text, mode="eval").body)
-    except (SyntaxError, ValueError, TypeError):
+    except (SyntaxError, ValueError, TypeError, RecursionError, MemoryError):  # the parser's words for deep nesting
         value = None
     if not isinstance(value, dict):
-        raise ValueError(f"policy_kwargs: {text!r} is not dict(KEY=VALUE, ...) of numbers, strings and lists")
+        raise ValueError(f"policy_kwargs: {text!r} is not dict(KEY=VALUE, ...) of numbers, strings and lists, "
+                         "each key once")
     return value
 
 
 def _data(node: ast.expr):
     if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "dict" and not node.args:
-        if any(k.arg is None for k in node.keywords):  # dict(**x)
-            raise ValueError("no ** in policy_kwargs")
+        keys = [k.arg for k in node.keywords]
+        if None in keys or len(set(keys)) < len(keys):  # dict(**x), or a key twice (eval's SyntaxError)
+            raise ValueError("dict(**x) or a key twice")
         return {k.arg: _data(k.value) for k in node.keywords}
     if isinstance(node, (ast.List, ast.Tuple)):
         items = [_data(e) for e in node.elts]
         return items if isinstance(node, ast.List) else tuple(items)
-    return ast.literal_eval(node)  # a number (-1.0 too), a string, True/False/None; any other node a ValueError
+    value = ast.literal_eval(node)  # -1.0 too; any node that is no literal a ValueError
+    # literal_eval also reads bytes, sets, dicts, complex numbers, ... and 1e999 (inf): none is a policy's setting
+    if value is None or type(value) in (bool, int, str) or type(value) is float and math.isfinite(value):
+        return value
+    raise ValueError(f"{value!r} is not a finite number, a string, True/False/None or a list")
 
 
 def algo_kwargs(block: dict) -> dict:

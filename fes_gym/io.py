@@ -422,7 +422,8 @@ def _metadata_lines(meta: dict) -> list[str]:
     """The '# key: value' lines of ``meta`` (METADATA_ORDER first), each value on one line; a key the reader would
     split, strip or end (':', a line break, surrounding spaces) is refused: it would not read back."""
     for key in meta:
-        if not isinstance(key, str) or not key.strip() or key != key.strip() or any(c in key for c in ":\r\n"):
+        # splitlines: the reader's own line breaks, \u2028 and \x85 too
+        if not isinstance(key, str) or not key.strip() or key != key.strip() or ":" in key or key.splitlines() != [key]:
             raise ValueError(f"metadata key {key!r}: must be a non-empty name without ':', a line break or "
                              "surrounding spaces (a '# key: value' line)")
     ordered = [k for k in METADATA_ORDER if k in meta] + [k for k in meta if k not in METADATA_ORDER]

@@ -16,6 +16,7 @@ anthropometry: an angle shows only the ratios K/J and B/J, never J itself.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -275,6 +276,19 @@ MIN_TREND_SWINGS = 3  # an amplitude trend needs this many swings ...
 MIN_TREND_SPAN = 3.0  # ... whose amplitudes span at least this factor
 
 
+SWING_KEYS = ("measured_hz", "measured_damping_ratio", "model_hz", "model_damping_ratio")
+
+
+def comparable(swing: dict) -> bool:
+    """Whether a ``free_swings`` entry holds a measured and a model swing to compare: each of ``SWING_KEYS`` a finite
+    number > 0 (the model's are None where it did not swing; a NaN or a negative one would reach a log or a ratio)."""
+    return all(_positive(swing.get(key)) for key in SWING_KEYS)
+
+
+def _positive(value) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and 0 < value < math.inf
+
+
 def amplitude_trend(swings: list[dict]) -> dict | None:
     """How the swings' frequency and damping ratio change with their amplitude (SPEC 7 ``free_swings`` entries): the
     exponent of each as a power of the amplitude (a least-squares slope of log on log), measured and as the model
@@ -282,8 +296,7 @@ def amplitude_trend(swings: list[dict]) -> dict | None:
     linear joint swings at one frequency and damping ratio whatever the amplitude (exponents ~0, the gravity term's
     sine aside); relaxed muscle is stiffer in small movements (its short-range stiffness) and friction damps them
     more, which the angle alone cannot tell apart."""
-    rows = [s for s in swings if s.get("amplitude_deg") and s.get("model_hz") and s["measured_hz"] > 0
-            and s["measured_damping_ratio"] > 0 and s["model_damping_ratio"] > 0]
+    rows = [s for s in swings if comparable(s) and _positive(s.get("amplitude_deg"))]
     amp = np.array([s["amplitude_deg"] for s in rows], float)
     if len(rows) < MIN_TREND_SWINGS or amp.max() < MIN_TREND_SPAN * amp.min():
         return None

@@ -1009,3 +1009,114 @@ def test_a_pw_scale_in_ms_a_sweep_that_sets_its_own_folder_and_unreadable_metada
     write_protocol(tmp_path / "p.csv", np.array([0.0, 0.01]), np.zeros(2), metadata={"notes": "one\r\ntwo"})
     assert read_protocol(tmp_path / "p.csv").metadata["notes"] == "one two"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["leg.toml", "p.csv", "s.yml"]
+
+
+# -- issue 34, a fourth round: today's code (policy_kwargs as data, links, metadata keys, the swings and the session
+# spread, the MPC's settings) --------------------------------------------------------------------------------------
+
+def test_policy_kwargs_that_nest_deeply_repeat_a_key_or_hold_no_plain_number_are_refused(tmp_path, capsys):
+    """A deep chain was the parser's RecursionError / MemoryError, exit 1; a key twice was the last one, silently;
+    bytes, sets, complex numbers, dicts and 1e999 (inf) were passed to the policy."""
+    import train
+    from agents.hyperparams import policy_kwargs_of
+
+    for text in ["dict(a=" + "-" * 3000 + "1)", "dict(a=" + "1+" * 100000 + "1)", "dict(net_arch=[64], net_arch=[8])",
+                 "dict(a=b'x')", "dict(a={1, 2})", "dict(a=1j)", "dict(log_std_init=1e999)", "dict(a={'b': 1})",
+                 "dict(a=...)"]:
+        with pytest.raises(ValueError, match=re.escape("is not dict(KEY=VALUE, ...)")):
+            policy_kwargs_of(text)
+    assert policy_kwargs_of("dict(net_arch=[8], log_std_init=-1.0, ortho_init=False, x=None)") == {
+        "net_arch": [8], "log_std_init": -1.0, "ortho_init": False, "x": None}
+    argv = ["--algo", "sac", "--timesteps", "1", "--out-dir", str(tmp_path / "m"), "--tb-dir", str(tmp_path / "tb")]
+    assert train.main([*argv, "--hyperparams", "policy_kwargs:dict(a=" + "-" * 3000 + "1)"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("train.py: error: --hyperparams: policy_kwargs: "), err[-300:]
+    assert not any(tmp_path.iterdir())
+
+
+def test_an_output_link_to_another_format_is_refused_before_the_work(tmp_path):
+    """--plot fig.png, a link to t.txt: the name's suffix passed and matplotlib refused the target's after the
+    work, in words naming no file ("Format 'txt' is not supported")."""
+    from fes_gym.cli.common import IMAGE_SUFFIXES
+
+    (tmp_path / "t.txt").write_text("old", encoding="utf-8")
+    (tmp_path / "fig.png").symlink_to(tmp_path / "t.txt")
+    with pytest.raises(UsageError, match=re.escape("--plot " + str(tmp_path / "fig.png") + " (a link to")):
+        Outputs().file(tmp_path / "fig.png", "--plot", IMAGE_SUFFIXES)
+    (tmp_path / "ok.png").symlink_to(tmp_path / "target.pdf")  # a link to a figure format is written through
+    assert Outputs().file(tmp_path / "ok.png", "--plot", IMAGE_SUFFIXES).suffix == ".pdf"
+
+
+def test_a_metadata_key_with_any_line_break_the_reader_splits_on_is_refused(tmp_path):
+    """The key check looked for '\\r' and '\\n' only: 'a\\u2028b' (or \\x0b, \\x85) was written, and its reader
+    (str.splitlines) refused the file it had written."""
+    for key in ("a\u2028b", "a\x0bb", "a\x85b", "a\x1cb"):
+        with pytest.raises(ValueError, match="metadata key"):
+            write_protocol(tmp_path / "p.csv", np.array([0.0, 0.01]), np.zeros(2), metadata={key: "v"})
+    assert not any(tmp_path.iterdir())
+
+
+def test_free_swings_with_nan_negative_or_missing_numbers_are_not_compared():
+    """amplitude_trend took a NaN or negative amplitude into a log (LinAlgError, LAPACK's words on stderr) and a
+    None damping ratio into a comparison (TypeError); the swing target wrote 'nan %' into the README."""
+    from fes_gym.realdata.report import _swings_target
+    from fes_gym.swings import amplitude_trend
+
+    def swing(amplitude, model_hz=1.0, model_zeta=0.1):
+        return {"trial": "t.csv", "t_start_s": 1.0, "kind": "release", "amplitude_deg": amplitude,
+                "measured_hz": 1.0, "measured_damping_ratio": 0.1, "model_hz": model_hz,
+                "model_damping_ratio": model_zeta}
+
+    for bad in (swing(math.nan), swing(-1.0), swing(math.inf), swing(1.0, model_zeta=None),
+                swing(1.0, model_hz=math.nan)):
+        assert amplitude_trend([bad, swing(3.0), swing(10.0)]) is None  # two usable swings: too few
+        assert "nan" not in _swings_target([bad, swing(3.0)])["measured"]
+    assert amplitude_trend([swing(1.0), swing(3.0), swing(10.0)])["swings"] == 3
+
+
+def test_a_trials_spread_leaves_out_values_that_are_no_finite_number():
+    """A NaN capacity (or a zero or negative one, taken in ln), a None one, or a NaN angle in the opening rest made
+    the spread NaN ('nan (ln) | xnan' in the README) or a TypeError."""
+    from test_realdata_spread import recording, walked
+
+    from fes_gym.realdata.spread import spread_md, trial_spread
+
+    recs = [recording(6.0), recording(7.0, 1.0), recording(8.0, -1.0), recording(6.0)]
+    recs[0].knee_angle_deg[100] = np.nan
+    for bad in (math.nan, 0.0, -1.0, None):
+        trials = [walked("a", 50, bad), walked("b", 60, 1.1), walked("c", 70, 0.9), walked("d", 80, 1.0)]
+        spread = trial_spread(trials, recs)
+        assert spread["quantities"]["quadriceps_capacity_factor"]["trials"] == 3
+        assert "nan" not in "\n".join(spread_md(spread)).lower()
+    assert spread["quantities"]["opening_rest_level_deg"]["trials"] == 4
+
+
+def test_the_mpcs_settings_and_a_closed_loops_pulses_are_checked():
+    """Inverted or NaN force-factor bounds were taken (the estimate NaN or pinned, a negative force), a zero block
+    or interval was a ZeroDivisionError, max_batches 0 and a NaN reference planned nothing, silently;
+    run_closed_loop let an act give 480 us on a plant whose pw_max_us is 500 (a bare AssertionError otherwise)."""
+    from dataclasses import replace
+
+    from fes_gym import criteria
+    from fes_gym.model.muscles import with_muscle_model
+    from fes_gym.synthesis.mpc import MPCController, run_closed_loop
+
+    leg = with_muscle_model(load_subject("S6L"), "ding")
+
+    def ref(t):
+        return criteria.quintic_reference(t, 90.0, 50.0, 2.0)
+
+    for kwargs, needle in [({"fcm_scale_bounds": (5.0, 0.1)}, "lower bound is above"),
+                           ({"fcm_scale_bounds": (math.nan, 5.0)}, "fcm_scale_bounds = nan"),
+                           ({"fcm_scale_bounds": (-5.0, -1.0)}, "fcm_scale_bounds = -5"),
+                           ({"block_s": 0.0}, "block_s = 0"), ({"control_dt_s": 0.0}, "control_dt_s = 0"),
+                           ({"horizon_s": 0.05}, "shorter than one block"), ({"max_batches": 0}, "max_batches = 0")]:
+        with pytest.raises(ValueError, match=re.escape(needle)):
+            MPCController(leg, ref, **kwargs)
+    with pytest.raises(ValueError, match="not finite angles"):
+        MPCController(leg, lambda t: np.full_like(t, np.nan)).act(0.0, 90.0, 0.0)
+    for plant, pw in [(replace(leg, pw_max_us=500.0), 480.0), (leg, math.nan), (leg, -5.0)]:
+        with pytest.raises(ValueError, match=re.escape("must be within [0, 420] us")):
+            run_closed_loop(plant, lambda *a, pw=pw: (pw, 0.0), ref, 0.2)
+    with pytest.raises(ValueError, match=re.escape("control_dt_s = 0")):
+        run_closed_loop(leg, lambda *a: (0.0, 0.0), ref, 1.0, control_dt_s=0.0)

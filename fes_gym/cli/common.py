@@ -291,9 +291,13 @@ class Outputs:
         if str(path).endswith(("/", os.sep)):  # Path() drops the '/' of a folder's name
             raise UsageError(f"{what} {path}: ends in '/', a folder, not a file name")
         path = Path(path)
-        if suffixes and path.suffix.lower() not in suffixes:
-            raise UsageError(f"{what} {path}: unknown format {path.suffix or '(none)'!r}; use {', '.join(suffixes)}")
         _special(path, what)
+        # a link's target is what is written, in its own suffix's format (a.png -> t.txt failed after the work)
+        named = path.resolve() if path.is_symlink() else path
+        if suffixes and named.suffix.lower() not in suffixes:
+            link = f" (a link to {named})" if named != path else ""
+            raise UsageError(f"{what} {path}{link}: unknown format {named.suffix or '(none)'!r}; use "
+                             f"{', '.join(suffixes)}")
         if path.is_dir():
             raise UsageError(f"{what} {path}: is a folder, not a file name")
         parent = path.resolve().parent
@@ -304,8 +308,8 @@ class Outputs:
             raise UsageError(f"{what} {path}: exists and is read-only; refusing to replace it")
         self._refuse_input(path, what)
         self._refuse_twice(path, what)
-        if path.is_symlink():  # written through, as '>' writes: renamed over the link, the temporary file beside
-            path = path.resolve()  # its target failed across file systems after the work (--out /dev/stdout)
+        # a link is written through, as '>' writes: renamed over the link, the temporary file beside its target
+        path = named  # failed across file systems after the work (--out /dev/stdout)
         try:
             fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f"{path.suffix}.part{path.suffix}",
                                        dir=parent)

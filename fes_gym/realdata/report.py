@@ -16,6 +16,7 @@ from fes_gym.plotting import save_figure
 from fes_gym.realdata import figures
 from fes_gym.realdata.accounts import interval_text, one_account
 from fes_gym.realdata.spread import spread_md
+from fes_gym.swings import comparable
 
 LABELS = {"forecast": "forecast (model in force)", "never_moving": "leg that never moves",
           "no_update": "identified leg, no update", "seed_remedy": "seed's remedy (Fcm of the previous trial)",
@@ -209,7 +210,7 @@ def swings_md(swings: list[dict], trend: dict | None) -> list[str]:
              "| trial | start (s) | amplitude (deg) | measured Hz | model Hz | measured damping ratio | model damping "
              "ratio |", "|---|---|---|---|---|---|---|"]
     lines += [f"| {Path(w['trial']).stem} | {w['t_start_s']:.1f} | {_fmt(w.get('amplitude_deg'))} | "
-              f"{w['measured_hz']:.3f} | {_fmt3(w['model_hz'])} | {w['measured_damping_ratio']:.3f} | "
+              f"{_fmt3(w['measured_hz'])} | {_fmt3(w['model_hz'])} | {_fmt3(w['measured_damping_ratio'])} | "
               f"{_fmt3(w['model_damping_ratio'])} |" for w in swings]
     if trend is None:
         return lines + ["", "Too few swings, or amplitudes too alike, to say how the swing changes with its size."]
@@ -234,7 +235,7 @@ def _differs(trend: dict) -> bool:
 
 
 def _fmt3(v: float | None) -> str:
-    return "—" if v is None else f"{v:.3f}"
+    return "—" if v is None or not np.isfinite(v) else f"{v:.3f}"
 
 
 def targets(session: dict, rows: list[dict], summ: dict) -> list[dict]:
@@ -277,7 +278,7 @@ def _swings_target(swings: list[dict]) -> dict:
     target = (f"free swings: the model's frequency and damping ratio within {100 * SWING_TOLERANCE:.0f} % of the "
               "measured")
     pairs = [(s["model_hz"] / s["measured_hz"] - 1.0, s["model_damping_ratio"] / s["measured_damping_ratio"] - 1.0)
-             for s in swings if s.get("model_hz") and s["measured_hz"] and s["measured_damping_ratio"]]
+             for s in swings if comparable(s)]
     if not pairs:
         return {"target": target, "measured": "no free swing found", "holds": False}
     hz, zeta = (float(np.median(np.abs(v))) for v in zip(*pairs))

@@ -22,6 +22,7 @@ differ by. Quantities with fewer than ``MIN_TRIALS`` trials are reported without
 from __future__ import annotations
 
 import math
+import numbers
 
 import numpy as np
 
@@ -42,7 +43,7 @@ def opening_rest_line(rec) -> tuple[float, float] | None:
     """The still opening rest's level (deg, its median) and slope (deg/min), or None where the recording has no
     such rest (too short, or moving: ``rest_offset``'s rule)."""
     rest = opening_rest(rec.t_s, rec.pw_q_us, rec.pw_h_us)
-    ok = rec.angle_measured()[rest]
+    ok = rec.angle_measured()[rest] & np.isfinite(rec.knee_angle_deg[rest])  # a NaN sample is no measurement
     t, y = rec.t_s[rest][ok], rec.knee_angle_deg[rest][ok]
     if t.size < 3 or t[-1] - t[0] < MIN_REST_S:
         return None
@@ -64,7 +65,13 @@ def _per_trial(trials, recordings) -> dict[str, dict[str, float]]:
         if tr.teaches_capacity and delay_s is not None:
             values["quadriceps_delay_ms"][tr.trial] = 1e3 * delay_s
             values["quadriceps_capacity_factor"][tr.trial] = tr.in_sample_capacity
-    return values
+    # a value that is no finite number (a factor no positive one) shows nothing: it would make the SD NaN
+    return {name: {k: x for k, x in v.items() if _finite(x) and (x > 0 or not QUANTITIES[name][2])}
+            for name, v in values.items()}
+
+
+def _finite(x) -> bool:
+    return isinstance(x, numbers.Real) and math.isfinite(x)
 
 
 def trial_spread(trials, recordings) -> dict:

@@ -25,13 +25,18 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from fes_gym import criteria
-from fes_gym.model import LegParams
+from fes_gym.model import PW_SAFETY_LIMIT_US, LegParams
 from fes_gym.model.layout import OMEGA, THETA
+from fes_gym.model.limits import InputError, check_range
 from fes_gym.simulator import Stepper
 from fes_gym.synthesis.problem import QUADRICEPS, pattern_model
 from fes_gym.synthesis.pulses import OnOff, Solve, deliverable, least_squares_on, threshold_z
 from fes_gym.synthesis.runtime import single_threaded
 from fes_gym.synthesis.strategies import INIT_FRACTION, WEIGHTINGS, Weights, tracking_cost, tracking_residuals
+
+CONTROL_DT_RANGE_S = (1e-3, 10.0)  # plausible: a pulse period at 100 Hz is 10 ms
+DURATION_RANGE_S = (1e-3, 3600.0)  # horizon, block, window, a closed-loop run
+FCM_SCALE_RANGE = (1e-3, 100.0)  # a factor on the force: 0 or below is no muscle, NaN no estimate
 
 
 class MPCController:
@@ -55,6 +60,14 @@ class MPCController:
                  muscles=(QUADRICEPS,), horizon_s: float = 1.2, block_s: float = 0.2, control_dt_s: float = 0.05,
                  weights: Weights = WEIGHTINGS[1], estimate_fcm: bool = True, estimation_window_s: float = 1.0,
                  max_batches: int = 4, fcm_scale_bounds=(0.1, 5.0)):
+        _check_times(control_dt_s, horizon_s=horizon_s, block_s=block_s, estimation_window_s=estimation_window_s)
+        lo, hi = (check_range("MPC fcm_scale_bounds", b, FCM_SCALE_RANGE) for b in fcm_scale_bounds)
+        if not lo <= hi:  # np.clip would return hi: the estimate pinned there, silently
+            raise InputError(f"MPC fcm_scale_bounds = {tuple(fcm_scale_bounds)}: the lower bound is above the upper")
+        if isinstance(max_batches, bool) or not isinstance(max_batches, int) or max_batches < 1:
+            raise InputError(f"MPC max_batches = {max_batches!r}: must be a whole number >= 1")
+        if round(horizon_s / block_s) < 1:
+            raise InputError(f"MPC horizon_s = {horizon_s:g} s: shorter than one block of {block_s:g} s")
         self.leg = leg_model
         self.reference_fn = reference_fn
         self.muscles = tuple(muscles)
@@ -63,7 +76,7 @@ class MPCController:
         self.estimate_fcm = estimate_fcm
         self.window = max(1, round(estimation_window_s / control_dt_s))
         self.max_batches = max_batches
-        self.fcm_scale_bounds = fcm_scale_bounds
+        self.fcm_scale_bounds = (lo, hi)
         self.model = pattern_model(leg_model, round(horizon_s / block_s), block_s, muscles=self.muscles)
         self._stepper = Stepper(leg_model, control_dt_s=control_dt_s)
         self._probe = Stepper(leg_model, control_dt_s=control_dt_s)
@@ -179,6 +192,8 @@ class MPCController:
         self.model.set_state(state)
         self.model.set_fcm_scale(self.fcm_scale)
         ref = np.asarray(self.reference_fn(t_s + self.model.t_s), float)
+        if not np.all(np.isfinite(ref)):  # its residuals NaN: every solve fails, and the plan is kept silently
+            raise ValueError(f"MPC reference at t = {t_s:g} s: not finite angles")
         self.z = self._plan(ref)
         pw_q_blocks, pw_h_blocks = self.model.samples_us(self.z)
         pw_q = float(np.clip(pw_q_blocks[0], 0.0, self.leg.pw_max_us))
@@ -216,6 +231,8 @@ def run_closed_loop(plant: LegParams, act: Callable[[float, float, float], tuple
     """Drive ``plant`` with ``act(t_s, theta_deg, dtheta_deg_s)`` every control interval (an
     ``MPCController.act``, or an open-loop pattern's lookup) and record the angle and the quadriceps' fitness at
     each instant; the whole run under ``runtime.single_threaded()``. The plant's muscles follow any model."""
+    _check_times(control_dt_s, duration_s=duration_s)
+    limit_us = min(plant.pw_max_us, PW_SAFETY_LIMIT_US)  # a plant's own limit may be a recording's, up to 1000 us
     plant_stepper = Stepper(plant, control_dt_s=control_dt_s, fatigue=fatigue)
     n = round(duration_s / control_dt_s)
     t = np.arange(n + 1) * control_dt_s
@@ -229,10 +246,20 @@ def run_closed_loop(plant: LegParams, act: Callable[[float, float, float], tuple
             if k == n:
                 break
             pw[k] = act(t[k], theta[k], math.degrees(x[OMEGA]))
-            assert 0.0 <= pw[k].min() and pw[k].max() <= plant.pw_max_us
+            if not (0.0 <= pw[k].min() and pw[k].max() <= limit_us):  # NaN fails too
+                raise ValueError(f"act at t = {t[k]:g} s gave PW {pw[k].tolist()} us: must be within [0, "
+                                 f"{limit_us:g}] us")
             plant_stepper.step(pw[k, 0], pw[k, 1])
     pw[n] = pw[n - 1]
     return ClosedLoopRun(t, theta, np.asarray(reference_fn(t), float), pw[:, 0], pw[:, 1], mu)
+
+
+def _check_times(control_dt_s: float, **durations_s: float) -> None:
+    """The control interval and the other durations (s) finite and within plausible ranges: 0 divided, NaN was
+    'cannot convert float NaN to integer'."""
+    check_range("control_dt_s", control_dt_s, CONTROL_DT_RANGE_S, "s")
+    for name, value in durations_s.items():
+        check_range(name, value, DURATION_RANGE_S, "s")
 
 
 def pattern_policy(pw_q_us: np.ndarray, pw_h_us: np.ndarray, sample_s: float) -> Callable:
