@@ -148,3 +148,12 @@ def test_the_joint_accounts_courses_are_drawn():
     y = next(ln for ln in axes[3].lines if ln.get_label().startswith("joint account")).get_ydata()
     assert abs(y[0] + 40.0) < 1e-9 and abs(y[-1] - (-40.0 + 20.0 * 0.45)) < 1e-9
     assert len(figures.session_figure(trials, LABELS).axes) == 3  # no account: as before
+
+
+def test_a_hand_built_account_that_cannot_be_drawn_is_refused_in_one_error():
+    trials = [walked("t1_pid", 0.0), walked("t2_pid", 20.0)]
+    with pytest.raises(ValueError, match="its chosen form 'capacity' is not among its fitted forms"):
+        figures.session_figure(trials, LABELS, {"chosen_form": "capacity", "forms": {}})
+    broken = {"chosen_form": "capacity", "forms": {"capacity": {"parameters": {"capacity_ln0": float("nan")}}}}
+    with pytest.raises(ValueError, match="capacity_ln0 and capacity_slope must be finite numbers, got nan and None"):
+        figures.session_figure(trials, LABELS, broken)

@@ -147,6 +147,9 @@ def _account_course(ax, account: dict | None, charge_mc: np.ndarray, intercept: 
     if form is None or intercept not in account["forms"][form]["parameters"]:
         return
     p = account["forms"][form]["parameters"]
+    if not all(isinstance(p.get(k), (int, float)) and math.isfinite(p[k]) for k in (intercept, slope)):
+        raise ValueError(f"joint account's {form} form: {intercept} and {slope} must be finite numbers, got "
+                         f"{p.get(intercept)!r} and {p.get(slope)!r}")
     q = np.linspace(0.0, float(charge_mc.max()), 50)
     course = p[intercept] + p[slope] * q / CHARGE_UNIT_MC
     named = any(e["fit"].get(intercept) is not None for e in account.get("named", []))
@@ -160,6 +163,8 @@ def session_figure(trials, labels: dict[str, str], account: dict | None = None) 
     refitted and forecast, and the account's threshold course where its chosen form holds one."""
     charge_mc = np.array([tr.charge_before_mc for tr in trials], float)
     form = (account or {}).get("chosen_form")
+    if form is not None and form not in account.get("forms", {}):
+        raise ValueError(f"joint account: its chosen form {form!r} is not among its fitted forms")
     threshold = form is not None and "threshold_us0" in account["forms"][form]["parameters"]
     fig = Figure(figsize=(11, 11.5 if threshold else 9.5), layout="constrained")
     axes = fig.subplots(4 if threshold else 3, 1, sharex=True,
