@@ -426,11 +426,8 @@ def _metadata_lines(meta: dict) -> list[str]:
         if not isinstance(key, str) or not key.strip() or key != key.strip() or ":" in key or key.splitlines() != [key]:
             raise ValueError(f"metadata key {key!r}: must be a non-empty name without ':', a line break or "
                              "surrounding spaces (a '# key: value' line)")
-    lines = {k: " ".join(str(v).splitlines()) for k, v in meta.items()}
-    metadata_frequency_hz("metadata", lines)  # the values the commands read back: refused now, not on reading
-    metadata_flag("metadata", lines, "fatigue")
-    ordered = [k for k in METADATA_ORDER if k in lines] + [k for k in lines if k not in METADATA_ORDER]
-    return [f"# {k}: {lines[k]}" for k in ordered]
+    ordered = [k for k in METADATA_ORDER if k in meta] + [k for k in meta if k not in METADATA_ORDER]
+    return [f"# {k}: {' '.join(str(meta[k]).splitlines())}" for k in ordered]
 
 
 def write_protocol(

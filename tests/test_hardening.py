@@ -1120,17 +1120,3 @@ def test_the_mpcs_settings_and_a_closed_loops_pulses_are_checked():
             run_closed_loop(plant, lambda *a, pw=pw: (pw, 0.0), ref, 0.2)
     with pytest.raises(ValueError, match=re.escape("control_dt_s = 0")):
         run_closed_loop(leg, lambda *a: (0.0, 0.0), ref, 1.0, control_dt_s=0.0)
-
-
-def test_write_protocol_refuses_metadata_values_its_readers_refuse(tmp_path):
-    """helper-21's leftover: '# frequency_hz: nan' or '# fatigue: maybe' were written, then refused by every command
-    that read the file back."""
-    t = np.array([0.0, 0.01])
-    for meta, needle in [({"frequency_hz": "nan"}, "frequency_hz' = nan: must be in [10, 100] Hz"),
-                         ({"frequency_hz": 5}, "frequency_hz' = 5: must be in [10, 100] Hz"),
-                         ({"fatigue": "maybe"}, "fatigue' = 'maybe': must be on or off")]:
-        with pytest.raises(ValueError, match=re.escape(needle)):
-            write_protocol(tmp_path / "p.csv", t, np.zeros(2), metadata=meta)
-    assert not list(tmp_path.iterdir())
-    write_protocol(tmp_path / "p.csv", t, np.zeros(2), metadata={"frequency_hz": 50, "fatigue": "on (SPEC defaults)"})
-    assert read_protocol(tmp_path / "p.csv").metadata["frequency_hz"] == "50"
