@@ -306,8 +306,7 @@ def amplitude_trend(swings: list[dict]) -> dict | None:
         return round(float(np.polyfit(log_amp, np.log([s[key] for s in rows]), 1)[0]), 4)
 
     return {"swings": len(rows), "amplitude_range_deg": [round(float(amp.min()), 3), round(float(amp.max()), 3)],
-            **{f"{key}_exponent": exponent(key) for key in ("measured_hz", "measured_damping_ratio", "model_hz",
-                                                             "model_damping_ratio")}}
+            **{f"{key}_exponent": exponent(key) for key in SWING_KEYS}}
 
 
 def weighted_median(values, weights) -> float:

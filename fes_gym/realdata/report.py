@@ -16,7 +16,7 @@ from fes_gym.plotting import save_figure
 from fes_gym.realdata import figures
 from fes_gym.realdata.accounts import interval_text, one_account
 from fes_gym.realdata.spread import spread_md
-from fes_gym.swings import comparable
+from fes_gym.swings import SWING_KEYS, comparable
 
 LABELS = {"forecast": "forecast (model in force)", "never_moving": "leg that never moves",
           "no_update": "identified leg, no update", "seed_remedy": "seed's remedy (Fcm of the previous trial)",
@@ -215,8 +215,7 @@ def swings_md(swings: list[dict], trend: dict | None) -> list[str]:
     if trend is None:
         return lines + ["", "Too few swings, or amplitudes too alike, to say how the swing changes with its size."]
     lo, hi = trend["amplitude_range_deg"]
-    power = {k: f"{round(trend[f'{k}_exponent'], 2) + 0.0:+.2f}" for k in  # + 0.0: no "-0.00"
-             ("measured_hz", "measured_damping_ratio", "model_hz", "model_damping_ratio")}
+    power = {k: f"{round(trend[f'{k}_exponent'], 2) + 0.0:+.2f}" for k in SWING_KEYS}  # + 0.0: no "-0.00"
     return lines + ["", f"Over {trend['swings']} swings of {lo:.2g} to {hi:.2g} deg the measured frequency goes as "
                     f"amplitude^{power['measured_hz']} and the damping ratio as "
                     f"amplitude^{power['measured_damping_ratio']}; the identified leg's as "

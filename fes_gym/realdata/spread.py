@@ -26,7 +26,7 @@ import numbers
 
 import numpy as np
 
-from fes_gym.diagnose.effects.rest_offset import MIN_REST_S, STILL_SPREAD_DEG, opening_rest
+from fes_gym.diagnose.effects.rest_offset import opening_rest, still_rest
 
 SPREAD_FACTOR = 2.0
 MIN_TRIALS = 3
@@ -45,13 +45,11 @@ def opening_rest_line(rec) -> tuple[float, float] | None:
     rest = opening_rest(rec.t_s, rec.pw_q_us, rec.pw_h_us)
     ok = rec.angle_measured()[rest] & np.isfinite(rec.knee_angle_deg[rest])  # a NaN sample is no measurement
     t, y = rec.t_s[rest][ok], rec.knee_angle_deg[rest][ok]
-    if t.size < 3 or t[-1] - t[0] < MIN_REST_S:
-        return None
-    level = float(np.median(y))
-    if math.sqrt(float(np.mean((y - level) ** 2))) > STILL_SPREAD_DEG:
+    still = still_rest(t, y) if t.size >= 3 else None  # a line needs three samples
+    if still is None:
         return None
     slope_deg_per_s = float(np.polyfit(t - t[0], y, 1)[0])
-    return level, 60.0 * slope_deg_per_s
+    return still[0], 60.0 * slope_deg_per_s
 
 
 def _per_trial(trials, recordings) -> dict[str, dict[str, float]]:

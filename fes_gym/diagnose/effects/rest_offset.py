@@ -40,6 +40,17 @@ def opening_rest(t_s: np.ndarray, pw_q_us: np.ndarray, pw_h_us: np.ndarray) -> s
     return slice(0, int(pulsed[0]) if pulsed.size else len(t_s))
 
 
+def still_rest(t_s: np.ndarray, angle_deg: np.ndarray) -> tuple[float, float, float] | None:
+    """A rest's level (deg, its median), the RMS about it (deg) and its length (s), or None where it is shorter
+    than ``MIN_REST_S`` or still moves (that RMS above ``STILL_SPREAD_DEG``): nothing is read off it."""
+    rest_s = float(t_s[-1] - t_s[0]) if t_s.size > 1 else 0.0
+    if rest_s < MIN_REST_S:
+        return None
+    level = float(np.median(angle_deg))
+    spread = float(np.sqrt(np.mean((angle_deg - level) ** 2)))
+    return None if spread > STILL_SPREAD_DEG else (level, spread, rest_s)
+
+
 class RestOffset(Effect):
     name = "sensor_offset_at_rest"
     reported_as = "sensor_offset"
@@ -60,14 +71,10 @@ class RestOffset(Effect):
         ``reported``, and what was found (None where the rest is too short or still moves: nothing is read)."""
         t = np.asarray(t_s, float)
         rest = opening_rest(t, pw_q_us, pw_h_us)
-        y = np.asarray(measured_deg, float)[rest]
-        rest_s = float(t[rest][-1] - t[0]) if y.size > 1 else 0.0
-        if rest_s < MIN_REST_S:
+        still = still_rest(t[rest], np.asarray(measured_deg, float)[rest])
+        if still is None:
             return measured_deg, None
-        level = float(np.median(y))
-        spread = float(np.sqrt(np.mean((y - level) ** 2)))
-        if spread > STILL_SPREAD_DEG:
-            return measured_deg, None
+        level, spread, rest_s = still
         offset = level - rest_deg
         sigma = spread / math.sqrt(max(rest_s / NOISE_CORRELATION_S, 1.0))
         found = {"offset_deg": offset, "offset_sigma_deg": sigma, "rest_s": rest_s}
